@@ -1,0 +1,71 @@
+//! Command-line helpers shared by the subcommands: reading area tables and
+//! options from files, writing results.
+
+use std::path::Path;
+
+use anyhow::{Context, Result, bail};
+
+use crate::engine::{AnalysisOptions, AreaTable};
+
+/// Reads a file, or standard input for "-".
+pub fn read_input(path: &Path) -> Result<String> {
+    if path.as_os_str() == "-" {
+        let mut s = String::new();
+        std::io::Read::read_to_string(&mut std::io::stdin(), &mut s)
+            .context("cannot read standard input")?;
+        Ok(s)
+    } else {
+        std::fs::read_to_string(path).with_context(|| format!("cannot read {}", path.display()))
+    }
+}
+
+/// An area table from JSON (design.md section 3) or CSV rows
+/// `phase,position_cm,area_cm2` (then the heart rate must be given).
+pub fn parse_area_table(
+    text: &str,
+    source: &str,
+    heart_rate_bpm: Option<f64>,
+) -> Result<AreaTable> {
+    let looks_json = text.trim_start().starts_with('{');
+    let table = if looks_json {
+        let mut table: AreaTable = serde_json::from_str(text)
+            .with_context(|| format!("{source} is not a valid area table"))?;
+        if let Some(hr) = heart_rate_bpm {
+            table.heart_rate_bpm = hr;
+        }
+        table
+    } else {
+        let Some(hr) = heart_rate_bpm else {
+            bail!("{source} is a CSV area table: give the heart rate with --heart-rate BPM");
+        };
+        AreaTable::from_csv(text, hr)
+            .with_context(|| format!("{source} is not a valid CSV area table"))?
+    };
+    table
+        .validate()
+        .with_context(|| format!("{source} is not a valid area table"))?;
+    Ok(table)
+}
+
+pub fn parse_options(text: &str, source: &str) -> Result<AnalysisOptions> {
+    let options: AnalysisOptions = serde_json::from_str(text)
+        .with_context(|| format!("{source} is not a valid options file"))?;
+    options
+        .validate()
+        .with_context(|| format!("{source} is not a valid options file"))?;
+    Ok(options)
+}
+
+/// Writes `value` as pretty JSON to `path`, or to standard output.
+pub fn write_json(value: &impl serde::Serialize, path: Option<&Path>) -> Result<()> {
+    let text = serde_json::to_string_pretty(value).context("cannot encode the result as JSON")?;
+    match path {
+        Some(p) => {
+            std::fs::write(p, text + "\n").with_context(|| format!("cannot write {}", p.display()))
+        }
+        None => {
+            println!("{text}");
+            Ok(())
+        }
+    }
+}

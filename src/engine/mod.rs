@@ -1,0 +1,20 @@
+//! The numerical engine: pure functions from an area table to the flow. No
+//! I/O, no async; it knows nothing of HTTP, SQL or DICOM.
+
+pub mod error;
+pub mod field;
+pub mod optimize;
+pub mod options;
+pub mod periodic;
+pub mod reconstruct;
+pub mod result;
+pub mod search;
+pub mod spline;
+pub mod table;
+pub mod trig;
+
+pub use error::{EngineError, InputError};
+pub use options::AnalysisOptions;
+pub use reconstruct::reconstruct;
+pub use result::{Reconstruction, Status};
+pub use table::AreaTable;

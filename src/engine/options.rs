@@ -1,0 +1,150 @@
+//! Analysis options (design.md section 3). Every field is optional in JSON;
+//! the defaults are the paper's.
+
+use serde::{Deserialize, Serialize};
+
+use super::error::InputError;
+
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct AnalysisOptions {
+    /// Length of each of the two distal blocks, cm.
+    pub block_length_cm: f64,
+    /// Physiological bounds on the mean flow, cm³/s (cardiac output 4-6 l/min).
+    pub mean_flow_min_cm3_s: f64,
+    pub mean_flow_max_cm3_s: f64,
+    /// Harmonics of the heart rate in the trigonometric fit of S in time.
+    pub harmonics: usize,
+    pub blood_density_g_cm3: f64,
+    pub blood_viscosity_poise: f64,
+    /// Where along the segment local flows are reported (fractions of its length).
+    pub report_fractions: Vec<f64>,
+    /// The alpha search range, cm³/s². Null: from wave speeds of 0.1-50 m/s
+    /// at the table's mean area (alpha = c² sqrt(S)).
+    pub alpha_search_min: Option<f64>,
+    pub alpha_search_max: Option<f64>,
+    /// Points of the log-spaced alpha scan per decade.
+    pub scan_points_per_decade: usize,
+    /// Samples of the returned curves over one cycle (t = 0 and t = T both included).
+    pub curve_points: usize,
+}
+
+impl Default for AnalysisOptions {
+    fn default() -> Self {
+        Self {
+            block_length_cm: 1.0,
+            mean_flow_min_cm3_s: 66.7,
+            mean_flow_max_cm3_s: 100.0,
+            harmonics: 3,
+            blood_density_g_cm3: 1.06,
+            blood_viscosity_poise: 0.035,
+            report_fractions: vec![0.1, 0.5, 0.9],
+            alpha_search_min: None,
+            alpha_search_max: None,
+            scan_points_per_decade: 16,
+            curve_points: 101,
+        }
+    }
+}
+
+fn positive(field: &str, v: f64) -> Result<(), InputError> {
+    if v.is_finite() && v > 0.0 {
+        Ok(())
+    } else {
+        Err(InputError::new(
+            format!("options.{field}"),
+            format!("must be a positive finite number, got {v}"),
+        ))
+    }
+}
+
+impl AnalysisOptions {
+    /// Checks the options on their own; checks against a table (enough
+    /// phases, long enough segment) are in [`AnalysisOptions::validate_for`].
+    pub fn validate(&self) -> Result<(), InputError> {
+        positive("block_length_cm", self.block_length_cm)?;
+        positive("mean_flow_min_cm3_s", self.mean_flow_min_cm3_s)?;
+        positive("mean_flow_max_cm3_s", self.mean_flow_max_cm3_s)?;
+        if self.mean_flow_min_cm3_s >= self.mean_flow_max_cm3_s {
+            return Err(InputError::new(
+                "options.mean_flow_min_cm3_s",
+                format!(
+                    "must be below mean_flow_max_cm3_s, got min {} >= max {}",
+                    self.mean_flow_min_cm3_s, self.mean_flow_max_cm3_s
+                ),
+            ));
+        }
+        if self.harmonics == 0 || self.harmonics > 32 {
+            return Err(InputError::new(
+                "options.harmonics",
+                format!("must be between 1 and 32, got {}", self.harmonics),
+            ));
+        }
+        positive("blood_density_g_cm3", self.blood_density_g_cm3)?;
+        positive("blood_viscosity_poise", self.blood_viscosity_poise)?;
+        for (i, &f) in self.report_fractions.iter().enumerate() {
+            if !f.is_finite() || !(0.0..=1.0).contains(&f) {
+                return Err(InputError::new(
+                    format!("options.report_fractions[{i}]"),
+                    format!("must be a fraction of the segment length in [0, 1], got {f}"),
+                ));
+            }
+        }
+        if let Some(a) = self.alpha_search_min {
+            positive("alpha_search_min", a)?;
+        }
+        if let Some(a) = self.alpha_search_max {
+            positive("alpha_search_max", a)?;
+        }
+        if let (Some(lo), Some(hi)) = (self.alpha_search_min, self.alpha_search_max) {
+            if lo >= hi {
+                return Err(InputError::new(
+                    "options.alpha_search_min",
+                    format!("must be below alpha_search_max, got min {lo} >= max {hi}"),
+                ));
+            }
+        }
+        if !(2..=200).contains(&self.scan_points_per_decade) {
+            return Err(InputError::new(
+                "options.scan_points_per_decade",
+                format!(
+                    "must be between 2 and 200, got {}",
+                    self.scan_points_per_decade
+                ),
+            ));
+        }
+        if !(3..=10_000).contains(&self.curve_points) {
+            return Err(InputError::new(
+                "options.curve_points",
+                format!("must be between 3 and 10000, got {}", self.curve_points),
+            ));
+        }
+        Ok(())
+    }
+
+    /// Checks that these options can be applied to a table with `phases`
+    /// phases over a segment of `length_cm`.
+    pub fn validate_for(&self, phases: usize, length_cm: f64) -> Result<(), InputError> {
+        self.validate()?;
+        let need = 2 * self.harmonics + 1;
+        if phases < need {
+            return Err(InputError::new(
+                "phases",
+                format!(
+                    "{} harmonics need at least {need} phases, the table has {phases}",
+                    self.harmonics
+                ),
+            ));
+        }
+        if length_cm < 2.0 * self.block_length_cm * (1.0 - 1e-9) {
+            return Err(InputError::new(
+                "positions_cm",
+                format!(
+                    "the segment ({length_cm} cm) is shorter than two blocks of {} cm",
+                    self.block_length_cm
+                ),
+            ));
+        }
+        Ok(())
+    }
+}

@@ -1,0 +1,528 @@
+//! From an area table to the flow: fit, blocks, alpha search, and every
+//! output at alpha_opt.
+
+use super::error::EngineError;
+use super::field::{AreaField, Block, Sampled, TimeGrid, dot};
+use super::options::AnalysisOptions;
+use super::periodic::{BlockSolve, Periodic, fundamental, solve_block};
+use super::result::*;
+use super::search::{Pair, search};
+use super::table::AreaTable;
+use super::trig::{self, TrigBasis};
+
+/// Wave speeds (cm/s) that bound the default alpha search range.
+const SEARCH_WAVE_SPEED_CM_S: [f64; 2] = [10.0, 5000.0];
+/// Relative accuracy asked of the monodromy matrix (design.md: alpha moves by
+/// percents at ODE tolerances looser than ~1e-8).
+const MONODROMY_RTOL: f64 = 1e-10;
+const MAX_STEPS: usize = 1 << 17;
+
+/// Runs the paper's block method on `table`.
+pub fn reconstruct(
+    table: &AreaTable,
+    options: &AnalysisOptions,
+) -> Result<Reconstruction, EngineError> {
+    table.validate()?;
+    options.validate_for(table.phases.len(), table.length_cm())?;
+    let period = table.period_s();
+    let basis = TrigBasis::new(options.harmonics, period);
+    let times: Vec<f64> = table.phases.iter().map(|p| p * period).collect();
+    let fit = trig::fit(basis, &times, &table.areas_cm2)?;
+    let field = AreaField::new(&fit, &table.positions_cm);
+    let (x0, x1) = (field.x_first, field.x_last);
+    let l = options.block_length_cm;
+    let up_block = field.block(x1 - 2.0 * l, x1 - l);
+    let down_block = field.block(x1 - l, x1);
+    let seg_block = field.block(x0, x1);
+
+    let mean_area = fit.coeffs[0].iter().sum::<f64>() / fit.coeffs[0].len() as f64;
+    let sqrt_s = mean_area.sqrt();
+    let lo = options
+        .alpha_search_min
+        .unwrap_or(SEARCH_WAVE_SPEED_CM_S[0].powi(2) * sqrt_s);
+    let hi = options
+        .alpha_search_max
+        .unwrap_or(SEARCH_WAVE_SPEED_CM_S[1].powi(2) * sqrt_s);
+    if lo >= hi {
+        return Err(super::error::InputError::new(
+            "options.alpha_search_min",
+            format!("the alpha search range [{lo}, {hi}] is empty"),
+        )
+        .into());
+    }
+
+    let intervals = options.curve_points - 1;
+    let grid = choose_grid(
+        period,
+        intervals,
+        &[&up_block, &down_block, &seg_block],
+        lo,
+        hi,
+    );
+    let up = up_block.sample(&grid);
+    let down = down_block.sample(&grid);
+    let seg = seg_block.sample(&grid);
+
+    let mut pair = Pair::new(&up, &down);
+    let found = search(
+        &mut pair,
+        lo,
+        hi,
+        options.scan_points_per_decade,
+        options.mean_flow_min_cm3_s,
+        options.mean_flow_max_cm3_s,
+    );
+
+    let fit_rel = fit.residual_rms_cm2 / fit.pulsatile_rms_cm2.max(f64::MIN_POSITIVE);
+    let womersley = womersley(&field, &table.positions_cm, options);
+    let mut warnings = Vec::new();
+    if fit_rel > 0.05 {
+        warnings.push(format!(
+            "the {}-harmonic fit leaves {:.1} % of the pulsatile area signal unexplained (noise, or more harmonics in the data than fitted): the flow is not reliable",
+            options.harmonics,
+            100.0 * fit_rel
+        ));
+    }
+    let mut diagnostics = Diagnostics {
+        identified: false,
+        optimum_on_edge: None,
+        max_velocity_ratio: None,
+        consistency_curvature: None,
+        alpha_relative_width: None,
+        fit_residual_cm2: fit.residual_rms_cm2,
+        fit_residual_relative: fit_rel,
+        floquet_multiplier: None,
+        upstream_block: None,
+        downstream_block: None,
+        integration_steps: grid.steps,
+        evaluations: 0,
+    };
+    let mut result = Reconstruction {
+        status: Status::Ok,
+        reason: None,
+        alpha_min: None,
+        alpha_max: None,
+        alpha_opt: None,
+        mse: None,
+        mean_flow: None,
+        kotin: None,
+        wave_speed_cm_s: None,
+        heart_rate_bpm: table.heart_rate_bpm,
+        period_s: period,
+        segment_length_cm: x1 - x0,
+        curves: None,
+        reynolds: None,
+        womersley,
+        feasible_set: found.pieces.clone(),
+        alpha_search_range: [lo, hi],
+        scan: found.scan.clone(),
+        diagnostics: diagnostics.clone(),
+        warnings: Vec::new(),
+        options: options.clone(),
+    };
+
+    let Some((piece_index, opt)) = found.optimum.clone() else {
+        let any_admissible = found.scan.inadmissible.iter().any(Option::is_none);
+        if any_admissible {
+            result.status = Status::NoFeasibleAlpha;
+            let q: Vec<f64> = found
+                .scan
+                .block_mean_flow_cm3_s
+                .iter()
+                .flatten()
+                .copied()
+                .collect();
+            let (qlo, qhi) = q
+                .iter()
+                .fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), &v| {
+                    (a.min(v), b.max(v))
+                });
+            result.reason = Some(format!(
+                "no alpha in [{lo:.4e}, {hi:.4e}] gives a block mean flow within [{}, {}] cm³/s (admissible alphas give {qlo:.2} to {qhi:.2} cm³/s)",
+                options.mean_flow_min_cm3_s, options.mean_flow_max_cm3_s
+            ));
+        } else {
+            result.status = Status::NoAdmissibleSolution;
+            let why = found
+                .scan
+                .inadmissible
+                .iter()
+                .flatten()
+                .next()
+                .map_or("", |w| w.describe());
+            result.reason = Some(format!(
+                "no alpha in [{lo:.4e}, {hi:.4e}] gives both blocks a physically admissible periodic solution ({why})"
+            ));
+        }
+        warnings.push(result.reason.clone().unwrap_or_default());
+        diagnostics.evaluations = pair.evaluations;
+        result.diagnostics = diagnostics;
+        result.warnings = warnings;
+        return Ok(result);
+    };
+
+    let alpha = opt.alpha;
+    let piece = &found.pieces[piece_index];
+    result.alpha_opt = Some(alpha);
+    result.alpha_min = piece.low_bound.is_qbar_root().then_some(piece.alpha_low);
+    result.alpha_max = piece.high_bound.is_qbar_root().then_some(piece.alpha_high);
+    let i_opt = opt.consistency.unwrap_or(f64::NAN);
+    result.mse = Some((i_opt / period).sqrt());
+    result.wave_speed_cm_s = Some((alpha / sqrt_s).sqrt());
+
+    let edge_tol = 1e-4;
+    diagnostics.optimum_on_edge = if (alpha / piece.alpha_low).ln().abs() < edge_tol {
+        Some(Edge::Low)
+    } else if (piece.alpha_high / alpha).ln().abs() < edge_tol {
+        Some(Edge::High)
+    } else {
+        None
+    };
+    if let Some(edge) = diagnostics.optimum_on_edge {
+        let (side, bound) = match edge {
+            Edge::Low => ("lower", piece.low_bound),
+            Edge::High => ("upper", piece.high_bound),
+        };
+        warnings.push(format!(
+            "alpha_opt lies on the {side} edge of the feasible set ({}): alpha is set by that bound, not measured from the data",
+            serde_json::to_value(bound).ok().and_then(|v| v.as_str().map(str::to_owned)).unwrap_or_default()
+        ));
+    }
+    // Curvature of I in ln(alpha), where both blocks stay admissible.
+    let d: f64 = 1e-3;
+    let (ip, im) = (
+        pair.eval(alpha * d.exp()).consistency,
+        pair.eval(alpha * (-d).exp()).consistency,
+    );
+    if let (Some(ip), Some(im)) = (ip, im) {
+        let curv = (ip - 2.0 * i_opt + im) / (d * d);
+        diagnostics.consistency_curvature = Some(curv);
+        diagnostics.alpha_relative_width =
+            (curv > 0.0).then(|| (2.0 * i_opt.max(0.0) / curv).sqrt());
+    }
+    if diagnostics.alpha_relative_width.is_none_or(|w| w > 0.1) {
+        warnings.push(
+            "I(alpha) is nearly flat at alpha_opt (a 10 % change of alpha less than doubles it): alpha is poorly determined by the data"
+                .to_owned(),
+        );
+    }
+    diagnostics.upstream_block = Some(block_diagnostics(&up_block, &up, &opt.upstream, alpha));
+    diagnostics.downstream_block = Some(block_diagnostics(
+        &down_block,
+        &down,
+        &opt.downstream,
+        alpha,
+    ));
+    if let Some(c) = result.wave_speed_cm_s {
+        if !(200.0..=2000.0).contains(&c) {
+            warnings.push(format!(
+                "alpha_opt implies a pulse-wave velocity of {:.2} m/s, outside the 2-20 m/s of a human aorta",
+                c / 100.0
+            ));
+        }
+    }
+
+    // The whole segment at alpha_opt.
+    let mut work = Vec::new();
+    let seg_solve = solve_block(&seg, alpha, &mut work);
+    let sol = match seg_solve.solution {
+        Ok(p) => p,
+        Err(why) => {
+            result.status = Status::SegmentInadmissible;
+            result.reason = Some(format!(
+                "at alpha_opt the whole segment has no admissible periodic solution: {}",
+                why.describe()
+            ));
+            warnings.push(result.reason.clone().unwrap_or_default());
+            diagnostics.evaluations = pair.evaluations;
+            result.diagnostics = diagnostics;
+            result.warnings = warnings;
+            return Ok(result);
+        }
+    };
+    result.mean_flow = Some(sol.mean);
+    result.kotin = Some(kotin(&seg, alpha));
+    let outputs = outputs(&field, &seg, &sol, alpha, table, options);
+    diagnostics.max_velocity_ratio = Some(outputs.max_velocity_ratio);
+    diagnostics.floquet_multiplier = Some(outputs.floquet);
+    if outputs.max_velocity_ratio > 0.5 {
+        warnings.push(format!(
+            "the solution is near-sonic (max |u|/c = {:.2}): a spurious branch of the Riccati equation, not a physiological flow",
+            outputs.max_velocity_ratio
+        ));
+    }
+    if outputs.curves.sensitivity_s.is_none() {
+        warnings.push(
+            "the Floquet multiplier is 1: the sensitivity P is not unique and Q(t) is not determined (a travelling wave without reflections)"
+                .to_owned(),
+        );
+    }
+    if result.kotin == Some(false) {
+        warnings.push("Kotin's condition -A·C > 0 does not hold for all t at alpha_opt".to_owned());
+    }
+    diagnostics.identified = diagnostics.optimum_on_edge.is_none()
+        && outputs.max_velocity_ratio <= 0.5
+        && fit_rel <= 0.05
+        && diagnostics.alpha_relative_width.is_some_and(|w| w <= 0.1);
+    if !diagnostics.identified {
+        warnings.push(
+            "alpha is not identified by the data (see diagnostics): treat alpha_opt and the flow as bounded by the priors, not measured"
+                .to_owned(),
+        );
+    }
+    result.curves = Some(outputs.curves);
+    result.reynolds = Some(outputs.reynolds);
+    diagnostics.evaluations = pair.evaluations;
+    result.diagnostics = diagnostics;
+    result.warnings = warnings;
+    Ok(result)
+}
+
+/// The coarsest grid (a multiple of the output intervals) on which the
+/// monodromy of every block agrees with the one on twice as many steps.
+fn choose_grid(period: f64, intervals: usize, blocks: &[&Block], lo: f64, hi: f64) -> TimeGrid {
+    let alphas = [lo, (lo * hi).sqrt(), hi];
+    let mut per = 2usize;
+    while intervals * per < 256 {
+        per *= 2;
+    }
+    let mut work = Vec::new();
+    let monodromies = |grid: &TimeGrid, work: &mut Vec<[f64; 4]>| {
+        let mut out = Vec::new();
+        for b in blocks {
+            let s = b.sample(grid);
+            for &a in &alphas {
+                if s.points.is_empty() {
+                    out.push(None);
+                    continue;
+                }
+                fundamental(&s, a, work);
+                out.push(work.last().copied());
+            }
+        }
+        out
+    };
+    let mut grid = TimeGrid::new(period, intervals * per);
+    let mut current = monodromies(&grid, &mut work);
+    while grid.steps * 2 <= MAX_STEPS {
+        let finer = TimeGrid::new(period, grid.steps * 2);
+        let next = monodromies(&finer, &mut work);
+        let worst = current
+            .iter()
+            .zip(&next)
+            .filter_map(|(a, b)| {
+                let (a, b) = (a.as_ref()?, b.as_ref()?);
+                let scale = b.iter().fold(0.0f64, |m, v| m.max(v.abs()));
+                let diff = a
+                    .iter()
+                    .zip(b)
+                    .fold(0.0f64, |m, (x, y)| m.max((x - y).abs()));
+                (scale.is_finite() && diff.is_finite()).then(|| diff / scale.max(f64::MIN_POSITIVE))
+            })
+            .fold(0.0f64, f64::max);
+        if worst < MONODROMY_RTOL {
+            break;
+        }
+        grid = finer;
+        current = next;
+    }
+    grid
+}
+
+fn kotin(s: &Sampled, alpha: f64) -> bool {
+    s.points.iter().all(|p| -p.a * (p.c0 + alpha * p.c1) > 0.0)
+}
+
+fn block_diagnostics(
+    block: &Block,
+    s: &Sampled,
+    solve: &BlockSolve,
+    alpha: f64,
+) -> BlockDiagnostics {
+    let sol = solve.solution.as_ref().ok();
+    BlockDiagnostics {
+        x_start_cm: block.x0,
+        x_end_cm: block.x1,
+        discriminant: solve.discriminant.is_finite().then_some(solve.discriminant),
+        continuous_solutions: solve.continuous_solutions,
+        mean_flow_cm3_s: sol.map(|p| p.mean),
+        max_velocity_ratio: sol.map(|p| p.max_velocity_ratio),
+        floquet_multiplier: sol.map(|p| p.floquet_multiplier),
+        kotin: Some(kotin(s, alpha)),
+        inadmissible: solve.solution.as_ref().err().copied(),
+    }
+}
+
+struct Outputs {
+    curves: Curves,
+    reynolds: Reynolds,
+    max_velocity_ratio: f64,
+    floquet: f64,
+}
+
+fn outputs(
+    field: &AreaField,
+    seg: &Sampled,
+    sol: &Periodic,
+    alpha: f64,
+    table: &AreaTable,
+    options: &AnalysisOptions,
+) -> Outputs {
+    let grid = seg.grid;
+    let intervals = options.curve_points - 1;
+    let stride = grid.steps / intervals;
+    let idx: Vec<usize> = (0..=intervals).map(|k| k * stride).collect();
+    let t_s: Vec<f64> = idx.iter().map(|&n| n as f64 * grid.h).collect();
+    let inlet: Vec<f64> = idx.iter().map(|&n| sol.q[n]).collect();
+
+    // Basis derivatives at the output times, for S and Phi anywhere in x.
+    let m = field.basis.len();
+    let mut scratch_v = vec![vec![0.0; m]; t_s.len()];
+    let mut scratch_d1 = vec![vec![0.0; m]; t_s.len()];
+    let mut d2 = vec![0.0; m];
+    for (k, &t) in t_s.iter().enumerate() {
+        field
+            .basis
+            .eval(t, &mut scratch_v[k], &mut scratch_d1[k], &mut d2);
+    }
+    let flow_at = |x: f64| -> Vec<f64> {
+        let phi = field.phi_coeffs(x);
+        inlet
+            .iter()
+            .zip(&scratch_d1)
+            .map(|(q, d1)| q - dot(&phi, d1))
+            .collect()
+    };
+    let area_at = |x: f64| -> Vec<f64> {
+        let c = field.coeffs_at(x);
+        scratch_v.iter().map(|v| dot(&c, v)).collect()
+    };
+    let length = field.x_last - field.x_first;
+    let local_flows = options
+        .report_fractions
+        .iter()
+        .map(|&f| {
+            let x = field.x_first + f * length;
+            LocalFlow {
+                position_cm: x,
+                fraction: f,
+                flow_cm3_s: flow_at(x),
+            }
+        })
+        .collect();
+
+    let positions = table.positions_cm.clone();
+    let columns_q: Vec<Vec<f64>> = positions.iter().map(|&x| flow_at(x)).collect();
+    let columns_s: Vec<Vec<f64>> = positions.iter().map(|&x| area_at(x)).collect();
+    let nt = t_s.len();
+    let transpose = |cols: &[Vec<f64>]| -> Vec<Vec<f64>> {
+        (0..nt)
+            .map(|k| cols.iter().map(|c| c[k]).collect())
+            .collect()
+    };
+
+    // Reynolds from v = q/S and r = sqrt(S/pi); averages skip the repeated t = T.
+    let (rho, eta) = (options.blood_density_g_cm3, options.blood_viscosity_poise);
+    let sqrt_alpha = alpha.sqrt();
+    let mut re_mean = Vec::with_capacity(positions.len());
+    let mut re_peak = Vec::with_capacity(positions.len());
+    let mut max_ratio = 0.0f64;
+    for (q, s) in columns_q.iter().zip(&columns_s) {
+        let re: Vec<f64> = q
+            .iter()
+            .zip(s)
+            .map(|(q, s)| 2.0 * rho * q / (eta * (std::f64::consts::PI * s).sqrt()))
+            .collect();
+        re_mean.push(re[..nt - 1].iter().sum::<f64>() / (nt - 1) as f64);
+        re_peak.push(re.iter().fold(0.0f64, |a, v| a.max(v.abs())));
+        for (q, s) in q.iter().zip(s) {
+            max_ratio = max_ratio.max(q.abs() / (sqrt_alpha * s.powf(0.75)));
+        }
+    }
+
+    let (sensitivity, floquet) = sensitivity(seg, sol);
+    let sensitivity_s = sensitivity.map(|p| idx.iter().map(|&n| p[n / 2]).collect());
+    let at = |f: &dyn Fn(&super::field::Coeffs) -> f64| -> Vec<f64> {
+        idx.iter().map(|&n| f(&seg.points[2 * n])).collect()
+    };
+    let curves = Curves {
+        riccati_a: at(&|p| p.a),
+        riccati_b: at(&|p| p.b),
+        riccati_c: at(&|p| p.c0 + alpha * p.c1),
+        t_s,
+        inlet_flow_cm3_s: inlet,
+        local_flows,
+        sensitivity_s,
+        flow_field_cm3_s: transpose(&columns_q),
+        area_field_cm2: transpose(&columns_s),
+        positions_cm: positions.clone(),
+    };
+    Outputs {
+        curves,
+        reynolds: Reynolds {
+            position_cm: positions,
+            mean: re_mean,
+            peak: re_peak,
+        },
+        max_velocity_ratio: max_ratio,
+        floquet,
+    }
+}
+
+/// The periodic solution of P' = (2 A Q + B) P + C1 on every second node
+/// (RK4 with step 2h over the nodes where Q is known), and the Floquet
+/// multiplier exp(∫ (2AQ + B) dt). P is None when the multiplier is 1.
+fn sensitivity(seg: &Sampled, sol: &Periodic) -> (Option<Vec<f64>>, f64) {
+    let steps = seg.grid.steps;
+    let h2 = 2.0 * seg.grid.h;
+    let coef = |n: usize| {
+        let p = &seg.points[2 * n];
+        (2.0 * p.a * sol.q[n] + p.b, p.c1)
+    };
+    // Homogeneous (P(0) = 1) and particular (P(0) = 0) solutions together.
+    let (mut ph, mut pr) = (1.0, 0.0);
+    let mut hom = Vec::with_capacity(steps / 2 + 1);
+    let mut par = Vec::with_capacity(steps / 2 + 1);
+    hom.push(ph);
+    par.push(pr);
+    for j in 0..steps / 2 {
+        let (a1, c1) = coef(2 * j);
+        let (a2, c2) = coef(2 * j + 1);
+        let (a3, c3) = coef(2 * j + 2);
+        let rk = |p: f64, inh: f64| {
+            let k1 = a1 * p + inh * c1;
+            let k2 = a2 * (p + 0.5 * h2 * k1) + inh * c2;
+            let k3 = a2 * (p + 0.5 * h2 * k2) + inh * c2;
+            let k4 = a3 * (p + h2 * k3) + inh * c3;
+            p + h2 / 6.0 * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
+        };
+        ph = rk(ph, 0.0);
+        pr = rk(pr, 1.0);
+        hom.push(ph);
+        par.push(pr);
+    }
+    let floquet = ph;
+    if (1.0 - floquet).abs() < 1e-6 || !floquet.is_finite() {
+        return (None, floquet);
+    }
+    let p0 = pr / (1.0 - floquet);
+    (
+        Some(par.iter().zip(&hom).map(|(r, h)| r + p0 * h).collect()),
+        floquet,
+    )
+}
+
+fn womersley(field: &AreaField, positions: &[f64], options: &AnalysisOptions) -> Womersley {
+    let omega = field.basis.omega;
+    let k = (omega * options.blood_density_g_cm3 / options.blood_viscosity_poise).sqrt();
+    Womersley {
+        position_cm: positions.to_vec(),
+        value: positions
+            .iter()
+            .map(|&x| {
+                let mean_s = field.coeffs_at(x)[0];
+                2.0 * (mean_s.max(0.0) / std::f64::consts::PI).sqrt() * k
+            })
+            .collect(),
+    }
+}

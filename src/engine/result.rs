@@ -1,0 +1,138 @@
+//! The reconstruction result: the JSON contract of design.md section 3 plus
+//! what a researcher needs to judge it.
+
+use serde::{Deserialize, Serialize};
+
+use super::options::AnalysisOptions;
+use super::periodic::Inadmissible;
+use super::search::{Piece, Scan};
+
+/// Whether the mathematics gave an answer.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Status {
+    /// alpha_opt and the flows are given.
+    Ok,
+    /// No alpha in the search range gives both blocks an admissible periodic solution.
+    NoAdmissibleSolution,
+    /// Admissible alphas exist, but none gives a mean flow within the bounds.
+    NoFeasibleAlpha,
+    /// alpha_opt was found, but the whole segment has no admissible solution at it.
+    SegmentInadmissible,
+}
+
+#[derive(Debug, Clone, Serialize)]
+pub struct LocalFlow {
+    pub position_cm: f64,
+    pub fraction: f64,
+    pub flow_cm3_s: Vec<f64>,
+}
+
+#[derive(Debug, Clone, Serialize)]
+pub struct Curves {
+    /// One cardiac cycle, t = 0 and t = T both included.
+    pub t_s: Vec<f64>,
+    /// Q(t) at x = 0.
+    pub inlet_flow_cm3_s: Vec<f64>,
+    pub local_flows: Vec<LocalFlow>,
+    /// P(t) = dQ/dalpha, s (flow per alpha: cm³/s per cm³/s²); null where the
+    /// Floquet multiplier is 1 and P is not unique.
+    pub sensitivity_s: Option<Vec<f64>>,
+    /// q(t, x) at the table's positions: `flow_field_cm3_s[k][j]` at `t_s[k]`, `positions_cm[j]`.
+    pub positions_cm: Vec<f64>,
+    pub flow_field_cm3_s: Vec<Vec<f64>>,
+    /// The fitted (smoothed, periodic) area at the same times and positions, cm².
+    pub area_field_cm2: Vec<Vec<f64>>,
+    /// Riccati coefficients of the whole segment at alpha_opt, for the phase
+    /// picture: Q' = A Q² + B Q + C.
+    pub riccati_a: Vec<f64>,
+    pub riccati_b: Vec<f64>,
+    pub riccati_c: Vec<f64>,
+}
+
+#[derive(Debug, Clone, Serialize)]
+pub struct Reynolds {
+    pub position_cm: Vec<f64>,
+    pub mean: Vec<f64>,
+    pub peak: Vec<f64>,
+}
+
+#[derive(Debug, Clone, Serialize)]
+pub struct Womersley {
+    pub position_cm: Vec<f64>,
+    pub value: Vec<f64>,
+}
+
+/// Which side of the feasible set alpha_opt sits on, if any.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Edge {
+    Low,
+    High,
+}
+
+#[derive(Debug, Clone, Serialize)]
+pub struct BlockDiagnostics {
+    pub x_start_cm: f64,
+    pub x_end_cm: f64,
+    pub discriminant: Option<f64>,
+    pub continuous_solutions: usize,
+    pub mean_flow_cm3_s: Option<f64>,
+    pub max_velocity_ratio: Option<f64>,
+    pub floquet_multiplier: Option<f64>,
+    pub kotin: Option<bool>,
+    pub inadmissible: Option<Inadmissible>,
+}
+
+#[derive(Debug, Clone, Serialize)]
+pub struct Diagnostics {
+    /// True only when alpha_opt is an interior minimum of I, the solution is
+    /// subsonic, the fit explains the data and I is curved at the optimum.
+    pub identified: bool,
+    /// alpha_opt on an edge of its piece of the feasible set: set by the
+    /// bounds (the cardiac-output prior or admissibility), not by the data.
+    pub optimum_on_edge: Option<Edge>,
+    /// max over t and x of |u| / c along the segment at alpha_opt (near 1: spurious near-sonic branch).
+    pub max_velocity_ratio: Option<f64>,
+    /// d²I / d(ln alpha)² at alpha_opt, (cm³/s)² s.
+    pub consistency_curvature: Option<f64>,
+    /// Relative change of alpha that doubles I (sqrt(2 I / I'')), a width of the minimum.
+    pub alpha_relative_width: Option<f64>,
+    /// RMS of data - trigonometric fit, cm², and as a fraction of the pulsatile RMS.
+    pub fit_residual_cm2: f64,
+    pub fit_residual_relative: f64,
+    /// exp(∫ (2AQ + B) dt) of the whole segment at alpha_opt.
+    pub floquet_multiplier: Option<f64>,
+    pub upstream_block: Option<BlockDiagnostics>,
+    pub downstream_block: Option<BlockDiagnostics>,
+    /// Fixed RK4 steps per cycle used for every ODE, and pair evaluations made.
+    pub integration_steps: usize,
+    pub evaluations: usize,
+}
+
+#[derive(Debug, Clone, Serialize)]
+pub struct Reconstruction {
+    pub status: Status,
+    /// Why there is no answer, when status is not ok.
+    pub reason: Option<String>,
+    pub alpha_min: Option<f64>,
+    pub alpha_max: Option<f64>,
+    pub alpha_opt: Option<f64>,
+    pub mse: Option<f64>,
+    pub mean_flow: Option<f64>,
+    pub kotin: Option<bool>,
+    /// Pulse-wave velocity implied by alpha_opt, c = sqrt(alpha / sqrt(mean S)), cm/s.
+    pub wave_speed_cm_s: Option<f64>,
+    pub heart_rate_bpm: f64,
+    pub period_s: f64,
+    pub segment_length_cm: f64,
+    pub curves: Option<Curves>,
+    pub reynolds: Option<Reynolds>,
+    pub womersley: Womersley,
+    pub feasible_set: Vec<Piece>,
+    pub alpha_search_range: [f64; 2],
+    pub scan: Scan,
+    pub diagnostics: Diagnostics,
+    pub warnings: Vec<String>,
+    pub options: AnalysisOptions,
+}

@@ -1,0 +1,213 @@
+//! The area table S(t, x): the contract shared by the CLI, the API, imaging
+//! and the tests (design.md section 3).
+
+use serde::{Deserialize, Serialize};
+
+use super::error::InputError;
+
+/// Cross-sectional areas of one vessel segment over one cardiac cycle.
+/// `areas_cm2[i][j]` is the area at phase `phases[i]` (fraction of the R-R
+/// interval) and position `positions_cm[j]` (x = 0 nearest the heart).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct AreaTable {
+    pub heart_rate_bpm: f64,
+    pub phases: Vec<f64>,
+    pub positions_cm: Vec<f64>,
+    pub areas_cm2: Vec<Vec<f64>>,
+}
+
+impl AreaTable {
+    /// Cardiac period in seconds.
+    pub fn period_s(&self) -> f64 {
+        60.0 / self.heart_rate_bpm
+    }
+
+    /// Segment length in cm.
+    pub fn length_cm(&self) -> f64 {
+        match (self.positions_cm.first(), self.positions_cm.last()) {
+            (Some(a), Some(b)) => b - a,
+            _ => 0.0,
+        }
+    }
+
+    /// Checks the table's shape and values; the first problem found is
+    /// returned with the path of the value at fault.
+    pub fn validate(&self) -> Result<(), InputError> {
+        let hr = self.heart_rate_bpm;
+        if !hr.is_finite() || hr <= 0.0 {
+            return Err(InputError::new(
+                "heart_rate_bpm",
+                format!("must be a positive finite number of beats per minute, got {hr}"),
+            ));
+        }
+        if !(20.0..=250.0).contains(&hr) {
+            return Err(InputError::new(
+                "heart_rate_bpm",
+                format!("{hr} bpm is outside the physiological range 20-250"),
+            ));
+        }
+        if self.phases.is_empty() {
+            return Err(InputError::new("phases", "must not be empty"));
+        }
+        for (i, &p) in self.phases.iter().enumerate() {
+            if !p.is_finite() || !(0.0..1.0).contains(&p) {
+                return Err(InputError::new(
+                    format!("phases[{i}]"),
+                    format!("must be a fraction of the R-R interval in [0, 1), got {p}"),
+                ));
+            }
+            if i > 0 && p <= self.phases[i - 1] {
+                return Err(InputError::new(
+                    format!("phases[{i}]"),
+                    format!(
+                        "phases must increase strictly, but {p} follows {}",
+                        self.phases[i - 1]
+                    ),
+                ));
+            }
+        }
+        if self.positions_cm.len() < 2 {
+            return Err(InputError::new(
+                "positions_cm",
+                format!(
+                    "needs at least 2 positions along the centerline, got {}",
+                    self.positions_cm.len()
+                ),
+            ));
+        }
+        for (j, &x) in self.positions_cm.iter().enumerate() {
+            if !x.is_finite() {
+                return Err(InputError::new(
+                    format!("positions_cm[{j}]"),
+                    format!("must be finite, got {x}"),
+                ));
+            }
+            if j > 0 && x <= self.positions_cm[j - 1] {
+                return Err(InputError::new(
+                    format!("positions_cm[{j}]"),
+                    format!(
+                        "positions must increase strictly, but {x} follows {}",
+                        self.positions_cm[j - 1]
+                    ),
+                ));
+            }
+        }
+        if self.areas_cm2.len() != self.phases.len() {
+            return Err(InputError::new(
+                "areas_cm2",
+                format!(
+                    "must have one row per phase: {} phases but {} rows",
+                    self.phases.len(),
+                    self.areas_cm2.len()
+                ),
+            ));
+        }
+        let nx = self.positions_cm.len();
+        for (i, row) in self.areas_cm2.iter().enumerate() {
+            if row.len() != nx {
+                return Err(InputError::new(
+                    format!("areas_cm2[{i}]"),
+                    format!(
+                        "must have one area per position: {nx} positions but {} values",
+                        row.len()
+                    ),
+                ));
+            }
+            for (j, &s) in row.iter().enumerate() {
+                if !s.is_finite() || s <= 0.0 {
+                    return Err(InputError::new(
+                        format!("areas_cm2[{i}][{j}]"),
+                        format!("must be a positive finite area in cm², got {s}"),
+                    ));
+                }
+            }
+        }
+        Ok(())
+    }
+
+    /// Reads `phase,position_cm,area_cm2` rows (a header line is required; rows
+    /// may come in any order but must form a complete grid).
+    pub fn from_csv(text: &str, heart_rate_bpm: f64) -> Result<Self, InputError> {
+        let mut reader = csv::ReaderBuilder::new()
+            .trim(csv::Trim::All)
+            .comment(Some(b'#'))
+            .from_reader(text.as_bytes());
+        let headers = reader
+            .headers()
+            .map_err(|e| InputError::new("csv", format!("cannot read the header line: {e}")))?
+            .clone();
+        let want = ["phase", "position_cm", "area_cm2"];
+        let col = |name: &str| headers.iter().position(|h| h == name);
+        let idx: Vec<usize> = want
+            .iter()
+            .map(|w| {
+                col(w).ok_or_else(|| {
+                    InputError::new(
+                        "csv",
+                        format!("the header must name the columns phase,position_cm,area_cm2; '{w}' is missing"),
+                    )
+                })
+            })
+            .collect::<Result<_, _>>()?;
+        let mut rows: Vec<(f64, f64, f64)> = Vec::new();
+        for (k, rec) in reader.records().enumerate() {
+            let line = k + 2;
+            let rec =
+                rec.map_err(|e| InputError::new(format!("csv line {line}"), e.to_string()))?;
+            let mut vals = [0.0; 3];
+            for (v, (&c, name)) in vals.iter_mut().zip(idx.iter().zip(want)) {
+                let cell = rec.get(c).unwrap_or("");
+                *v = cell.parse::<f64>().map_err(|_| {
+                    InputError::new(
+                        format!("csv line {line}, column {name}"),
+                        format!("expected a number, got '{cell}'"),
+                    )
+                })?;
+            }
+            rows.push((vals[0], vals[1], vals[2]));
+        }
+        if rows.is_empty() {
+            return Err(InputError::new("csv", "has no data rows"));
+        }
+        let mut phases: Vec<f64> = rows.iter().map(|r| r.0).collect();
+        let mut positions: Vec<f64> = rows.iter().map(|r| r.1).collect();
+        for v in [&mut phases, &mut positions] {
+            v.sort_by(f64::total_cmp);
+            v.dedup();
+        }
+        let (np, nx) = (phases.len(), positions.len());
+        let mut areas = vec![vec![f64::NAN; nx]; np];
+        let find = |v: &[f64], x: f64| v.binary_search_by(|p| p.total_cmp(&x)).ok();
+        for (k, &(p, x, s)) in rows.iter().enumerate() {
+            let (Some(i), Some(j)) = (find(&phases, p), find(&positions, x)) else {
+                continue;
+            };
+            if !areas[i][j].is_nan() {
+                return Err(InputError::new(
+                    format!("csv line {}", k + 2),
+                    format!("duplicate row for phase {p}, position {x} cm"),
+                ));
+            }
+            areas[i][j] = s;
+        }
+        if rows.len() != np * nx {
+            return Err(InputError::new(
+                "csv",
+                format!(
+                    "rows must form a complete grid: {np} phases x {nx} positions needs {} rows, got {}",
+                    np * nx,
+                    rows.len()
+                ),
+            ));
+        }
+        let table = AreaTable {
+            heart_rate_bpm,
+            phases,
+            positions_cm: positions,
+            areas_cm2: areas,
+        };
+        table.validate()?;
+        Ok(table)
+    }
+}
