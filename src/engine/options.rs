@@ -96,13 +96,13 @@ impl AnalysisOptions {
         if let Some(a) = self.alpha_search_max {
             positive("alpha_search_max", a)?;
         }
-        if let (Some(lo), Some(hi)) = (self.alpha_search_min, self.alpha_search_max) {
-            if lo >= hi {
-                return Err(InputError::new(
-                    "options.alpha_search_min",
-                    format!("must be below alpha_search_max, got min {lo} >= max {hi}"),
-                ));
-            }
+        if let (Some(lo), Some(hi)) = (self.alpha_search_min, self.alpha_search_max)
+            && lo >= hi
+        {
+            return Err(InputError::new(
+                "options.alpha_search_min",
+                format!("must be below alpha_search_max, got min {lo} >= max {hi}"),
+            ));
         }
         if !(2..=200).contains(&self.scan_points_per_decade) {
             return Err(InputError::new(

@@ -174,7 +174,7 @@ pub fn solve_block(s: &Sampled, alpha: f64, work: &mut Vec<Mat>) -> BlockSolve {
         let mut ok = true;
         for y in work.iter() {
             let (u, v) = (y[0] * q0 + y[1], y[2] * q0 + y[3]);
-            if !(v > 0.0) {
+            if v.is_nan() || v <= 0.0 {
                 ok = false;
                 break;
             }
@@ -187,7 +187,7 @@ pub fn solve_block(s: &Sampled, alpha: f64, work: &mut Vec<Mat>) -> BlockSolve {
         any_continuous = true;
         let steps = s.grid.steps;
         let mean = q[..steps].iter().sum::<f64>() / steps as f64;
-        if !(mean > 0.0) {
+        if mean.is_nan() || mean <= 0.0 {
             continue;
         }
         let mut ratio = 0.0f64;

@@ -213,13 +213,13 @@ pub fn reconstruct(
         &opt.downstream,
         alpha,
     ));
-    if let Some(c) = result.wave_speed_cm_s {
-        if !(200.0..=2000.0).contains(&c) {
-            warnings.push(format!(
-                "alpha_opt implies a pulse-wave velocity of {:.2} m/s, outside the 2-20 m/s of a human aorta",
-                c / 100.0
-            ));
-        }
+    if let Some(c) = result.wave_speed_cm_s
+        && !(200.0..=2000.0).contains(&c)
+    {
+        warnings.push(format!(
+            "alpha_opt implies a pulse-wave velocity of {:.2} m/s, outside the 2-20 m/s of a human aorta",
+            c / 100.0
+        ));
     }
 
     // The whole segment at alpha_opt.

@@ -78,7 +78,7 @@ pub fn fit(basis: TrigBasis, times_s: &[f64], areas: &[Vec<f64>]) -> Result<Trig
     let svd = design.clone().svd(true, true);
     let smax = svd.singular_values.max();
     let smin = svd.singular_values.min();
-    if !(smin > 1e-8 * smax) {
+    if smin.is_nan() || smin <= 1e-8 * smax {
         return Err(InputError::new(
             "phases",
             format!(
