@@ -138,10 +138,17 @@ impl Block {
                 }
             })
             .collect::<Result<Vec<_>, _>>();
+        let points = points.unwrap_or_default();
+        let steps = if points.is_empty() {
+            Vec::new()
+        } else {
+            super::periodic::step_polynomials(&points, grid)
+        };
         Sampled {
             grid: *grid,
             length: self.length(),
-            points: points.unwrap_or_default(),
+            points,
+            steps,
         }
     }
 }
@@ -191,4 +198,7 @@ pub struct Sampled {
     pub grid: TimeGrid,
     pub length: f64,
     pub points: Vec<Coeffs>,
+    /// The RK4 step matrix of every step as a polynomial in alpha
+    /// (see [`super::periodic::step_polynomials`]).
+    pub steps: Vec<super::periodic::StepPoly>,
 }

@@ -3,6 +3,7 @@
 
 pub mod error;
 pub mod field;
+pub mod forward;
 pub mod optimize;
 pub mod options;
 pub mod periodic;

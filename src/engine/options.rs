@@ -41,7 +41,7 @@ impl Default for AnalysisOptions {
             report_fractions: vec![0.1, 0.5, 0.9],
             alpha_search_min: None,
             alpha_search_max: None,
-            scan_points_per_decade: 16,
+            scan_points_per_decade: 12,
             curve_points: 101,
         }
     }
@@ -146,5 +146,91 @@ impl AnalysisOptions {
             ));
         }
         Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn bad_options_name_their_field() {
+        let d = AnalysisOptions::default();
+        assert!(d.validate().is_ok());
+        let check = |o: AnalysisOptions, field: &str| {
+            let e = o.validate_for(10, 10.0).unwrap_err();
+            assert_eq!(e.field, field, "{e}");
+        };
+        check(
+            AnalysisOptions {
+                mean_flow_min_cm3_s: 100.0,
+                ..d.clone()
+            },
+            "options.mean_flow_min_cm3_s",
+        );
+        check(
+            AnalysisOptions {
+                block_length_cm: -1.0,
+                ..d.clone()
+            },
+            "options.block_length_cm",
+        );
+        check(
+            AnalysisOptions {
+                harmonics: 0,
+                ..d.clone()
+            },
+            "options.harmonics",
+        );
+        check(
+            AnalysisOptions {
+                harmonics: 5,
+                ..d.clone()
+            },
+            "phases",
+        );
+        check(
+            AnalysisOptions {
+                block_length_cm: 6.0,
+                ..d.clone()
+            },
+            "positions_cm",
+        );
+        check(
+            AnalysisOptions {
+                alpha_search_min: Some(5.0),
+                alpha_search_max: Some(1.0),
+                ..d.clone()
+            },
+            "options.alpha_search_min",
+        );
+        check(
+            AnalysisOptions {
+                report_fractions: vec![0.5, 1.5],
+                ..d.clone()
+            },
+            "options.report_fractions[1]",
+        );
+        check(
+            AnalysisOptions {
+                blood_viscosity_poise: f64::NAN,
+                ..d.clone()
+            },
+            "options.blood_viscosity_poise",
+        );
+        assert!(
+            AnalysisOptions { harmonics: 4, ..d }
+                .validate_for(9, 2.0)
+                .is_ok()
+        );
+    }
+
+    #[test]
+    fn unknown_option_names_are_refused() {
+        let e = serde_json::from_str::<AnalysisOptions>(r#"{"harmonic": 3}"#).unwrap_err();
+        assert!(e.to_string().contains("harmonic"), "{e}");
+        let o: AnalysisOptions = serde_json::from_str(r#"{"harmonics": 8}"#).unwrap();
+        assert_eq!(o.harmonics, 8);
+        assert_eq!(o.block_length_cm, 1.0);
     }
 }

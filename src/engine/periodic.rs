@@ -9,12 +9,12 @@
 //! continuous periodic solution only if v never crosses zero. This avoids the
 //! finite-time blow-up of the paper's particular solution Q0.
 
-use super::field::Sampled;
+use super::field::{Coeffs, Sampled, TimeGrid};
 
 /// 2x2 matrix, row-major.
 type Mat = [f64; 4];
 
-#[inline]
+#[cfg(test)]
 fn apply(b: f64, c: f64, a: f64, y: &Mat) -> Mat {
     // F Y with F = [[b, c], [-a, 0]]
     [
@@ -25,7 +25,7 @@ fn apply(b: f64, c: f64, a: f64, y: &Mat) -> Mat {
     ]
 }
 
-#[inline]
+#[cfg(test)]
 fn axpy(y: &Mat, s: f64, k: &Mat) -> Mat {
     [
         y[0] + s * k[0],
@@ -35,12 +35,109 @@ fn axpy(y: &Mat, s: f64, k: &Mat) -> Mat {
     ]
 }
 
+/// One classical RK4 step of Y' = F Y, F = [[B, C0 + alpha C1], [-A, 0]],
+/// is Y <- P Y with P a polynomial of degree 4 in alpha. Its coefficients
+/// are computed once per block, so each alpha costs one 2x2 product a step:
+/// `StepPoly[5 * e + k]` is the alpha^k coefficient of entry e of P (row-major).
+pub type StepPoly = [f64; 20];
+
+/// 2x2 matrices with entries polynomial (degree <= 4) in alpha: [entry][power].
+type PolyMat = [[f64; 5]; 4];
+
+fn poly_mul(x: &PolyMat, y: &PolyMat) -> PolyMat {
+    let mut out = [[0.0; 5]; 4];
+    for r in 0..2 {
+        for c in 0..2 {
+            for k in 0..2 {
+                let (a, b) = (&x[2 * r + k], &y[2 * k + c]);
+                for i in 0..5 {
+                    for j in 0..5 - i {
+                        out[2 * r + c][i + j] += a[i] * b[j];
+                    }
+                }
+            }
+        }
+    }
+    out
+}
+
+fn poly_f(p: &Coeffs) -> PolyMat {
+    let mut f = [[0.0; 5]; 4];
+    f[0][0] = p.b;
+    f[1][0] = p.c0;
+    f[1][1] = p.c1;
+    f[2][0] = -p.a;
+    f
+}
+
+/// I + s K
+fn poly_shift(k: &PolyMat, s: f64) -> PolyMat {
+    let mut out = *k;
+    for entry in out.iter_mut() {
+        for v in entry.iter_mut() {
+            *v *= s;
+        }
+    }
+    out[0][0] += 1.0;
+    out[3][0] += 1.0;
+    out
+}
+
+/// The step polynomials of every step of `grid` from the coefficients on its half steps.
+pub fn step_polynomials(points: &[Coeffs], grid: &TimeGrid) -> Vec<StepPoly> {
+    let h = grid.h;
+    (0..grid.steps)
+        .map(|n| {
+            let f1 = poly_f(&points[2 * n]);
+            let f2 = poly_f(&points[2 * n + 1]);
+            let f3 = poly_f(&points[2 * n + 2]);
+            let k2 = poly_mul(&f2, &poly_shift(&f1, 0.5 * h));
+            let k3 = poly_mul(&f2, &poly_shift(&k2, 0.5 * h));
+            let k4 = poly_mul(&f3, &poly_shift(&k3, h));
+            let mut p = [0.0; 20];
+            for e in 0..4 {
+                for i in 0..5 {
+                    p[5 * e + i] =
+                        h / 6.0 * (f1[e][i] + 2.0 * k2[e][i] + 2.0 * k3[e][i] + k4[e][i]);
+                }
+            }
+            p[0] += 1.0;
+            p[15] += 1.0;
+            p
+        })
+        .collect()
+}
+
 /// The fundamental matrix Y(t_n), n = 0..=steps, Y(0) = I, by classical RK4
 /// on the grid of `s`. Written into `out` (reused between calls).
 pub fn fundamental(s: &Sampled, alpha: f64, out: &mut Vec<Mat>) {
-    let h = s.grid.h;
     out.clear();
     out.reserve(s.grid.steps + 1);
+    let mut y: Mat = [1.0, 0.0, 0.0, 1.0];
+    out.push(y);
+    let horner = |c: &[f64]| (((c[4] * alpha + c[3]) * alpha + c[2]) * alpha + c[1]) * alpha + c[0];
+    for p in &s.steps {
+        let m = [
+            horner(&p[0..5]),
+            horner(&p[5..10]),
+            horner(&p[10..15]),
+            horner(&p[15..20]),
+        ];
+        y = [
+            m[0] * y[0] + m[1] * y[2],
+            m[0] * y[1] + m[1] * y[3],
+            m[2] * y[0] + m[3] * y[2],
+            m[2] * y[1] + m[3] * y[3],
+        ];
+        out.push(y);
+    }
+}
+
+/// Plain RK4 on the same grid: the reference the step polynomials are tested against.
+#[cfg(test)]
+pub fn fundamental_direct(s: &Sampled, alpha: f64) -> Vec<Mat> {
+    let h = s.grid.h;
+    let mut out = Vec::with_capacity(s.grid.steps + 1);
     let mut y: Mat = [1.0, 0.0, 0.0, 1.0];
     out.push(y);
     for n in 0..s.grid.steps {
@@ -59,6 +156,7 @@ pub fn fundamental(s: &Sampled, alpha: f64, out: &mut Vec<Mat>) {
         }
         out.push(y);
     }
+    out
 }
 
 /// Why a block has no physically admissible periodic solution at some alpha.
@@ -165,7 +263,6 @@ pub fn solve_block(s: &Sampled, alpha: f64, work: &mut Vec<Mat>) -> BlockSolve {
             continuous_solutions: 0,
         };
     };
-    let sqrt_alpha = alpha.sqrt();
     let mut best: Option<Periodic> = None;
     let mut continuous = 0;
     let mut any_continuous = false;
@@ -190,13 +287,16 @@ pub fn solve_block(s: &Sampled, alpha: f64, work: &mut Vec<Mat>) -> BlockSolve {
         if mean.is_nan() || mean <= 0.0 {
             continue;
         }
-        let mut ratio = 0.0f64;
+        // (|u|/c)² = q² / (alpha S^(3/2)), without a pow per node.
+        let mut ratio2 = 0.0f64;
         for (n, &qn) in q.iter().enumerate() {
             let p = &s.points[2 * n];
-            ratio = ratio
-                .max(qn.abs() / (sqrt_alpha * p.s_in.powf(0.75)))
-                .max((qn + p.phi_out).abs() / (sqrt_alpha * p.s_out.powf(0.75)));
+            let q_out = qn + p.phi_out;
+            ratio2 = ratio2
+                .max(qn * qn / (p.s_in * p.s_in.sqrt()))
+                .max(q_out * q_out / (p.s_out * p.s_out.sqrt()));
         }
+        let ratio = (ratio2 / alpha).sqrt();
         let v_end = m[2] * q0 + m[3];
         let cand = Periodic {
             q,
@@ -332,6 +432,19 @@ mod shooting_tests {
         let sampled = b.sample(&grid);
         let mut work = Vec::new();
         let solve = solve_block(&sampled, alpha, &mut work);
+        for a in [1e3, alpha, 3e7] {
+            let direct = fundamental_direct(&sampled, a);
+            fundamental(&sampled, a, &mut work);
+            for (x, y) in direct.iter().zip(&work) {
+                let scale = x.iter().fold(1.0f64, |m, v| m.max(v.abs()));
+                for i in 0..4 {
+                    assert!(
+                        (x[i] - y[i]).abs() < 1e-11 * scale,
+                        "step polynomials differ from RK4 at alpha {a}"
+                    );
+                }
+            }
+        }
         let p = solve.solution.expect("admissible");
         assert!(
             (p.q[grid.steps] - p.q[0]).abs() < 1e-9 * p.q[0].abs(),

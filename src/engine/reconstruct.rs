@@ -6,7 +6,7 @@ use super::field::{AreaField, Block, Sampled, TimeGrid, dot};
 use super::options::AnalysisOptions;
 use super::periodic::{BlockSolve, Periodic, fundamental, solve_block};
 use super::result::*;
-use super::search::{Pair, search};
+use super::search::{Pair, polish, search};
 use super::table::AreaTable;
 use super::trig::{self, TrigBasis};
 
@@ -14,7 +14,9 @@ use super::trig::{self, TrigBasis};
 const SEARCH_WAVE_SPEED_CM_S: [f64; 2] = [10.0, 5000.0];
 /// Relative accuracy asked of the monodromy matrix (design.md: alpha moves by
 /// percents at ODE tolerances looser than ~1e-8).
-const MONODROMY_RTOL: f64 = 1e-10;
+const MONODROMY_RTOL: f64 = 1e-8;
+/// Accuracy of the scan, which only has to classify alphas.
+const SCAN_RTOL: f64 = 1e-5;
 const MAX_STEPS: usize = 1 << 17;
 
 /// Runs the paper's block method on `table`.
@@ -51,27 +53,48 @@ pub fn reconstruct(
         .into());
     }
 
+    // Scan on a grid good enough to classify alphas, then polish the
+    // optimum on one accurate where it matters (around the feasible piece).
     let intervals = options.curve_points - 1;
+    let (qmin, qmax) = (options.mean_flow_min_cm3_s, options.mean_flow_max_cm3_s);
+    let coarse = choose_grid(
+        period,
+        intervals,
+        &[&up_block, &down_block],
+        &[lo, (lo * hi).sqrt(), hi],
+        SCAN_RTOL,
+    );
+    let (up_c, down_c) = (up_block.sample(&coarse), down_block.sample(&coarse));
+    let mut coarse_pair = Pair::new(&up_c, &down_c);
+    let found = search(
+        &mut coarse_pair,
+        lo,
+        hi,
+        options.scan_points_per_decade,
+        qmin,
+        qmax,
+    );
+    let probe: Vec<f64> = match &found.optimum {
+        Some((i, e)) => vec![
+            found.pieces[*i].alpha_low,
+            e.alpha,
+            found.pieces[*i].alpha_high,
+        ],
+        None => vec![(lo * hi).sqrt()],
+    };
     let grid = choose_grid(
         period,
         intervals,
         &[&up_block, &down_block, &seg_block],
-        lo,
-        hi,
+        &probe,
+        MONODROMY_RTOL,
     );
     let up = up_block.sample(&grid);
     let down = down_block.sample(&grid);
     let seg = seg_block.sample(&grid);
-
     let mut pair = Pair::new(&up, &down);
-    let found = search(
-        &mut pair,
-        lo,
-        hi,
-        options.scan_points_per_decade,
-        options.mean_flow_min_cm3_s,
-        options.mean_flow_max_cm3_s,
-    );
+    pair.evaluations = coarse_pair.evaluations;
+    let polished = polish(&mut pair, &found, qmin, qmax);
 
     let fit_rel = fit.residual_rms_cm2 / fit.pulsatile_rms_cm2.max(f64::MIN_POSITIVE);
     let womersley = womersley(&field, &table.positions_cm, options);
@@ -121,7 +144,7 @@ pub fn reconstruct(
         options: options.clone(),
     };
 
-    let Some((piece_index, opt)) = found.optimum.clone() else {
+    let Some((piece, opt)) = polished else {
         let any_admissible = found.scan.inadmissible.iter().any(Option::is_none);
         if any_admissible {
             result.status = Status::NoFeasibleAlpha;
@@ -162,7 +185,9 @@ pub fn reconstruct(
     };
 
     let alpha = opt.alpha;
-    let piece = &found.pieces[piece_index];
+    if let Some((i, _)) = found.optimum {
+        result.feasible_set[i] = piece.clone();
+    }
     result.alpha_opt = Some(alpha);
     result.alpha_min = piece.low_bound.is_qbar_root().then_some(piece.alpha_low);
     result.alpha_max = piece.high_bound.is_qbar_root().then_some(piece.alpha_high);
@@ -280,8 +305,13 @@ pub fn reconstruct(
 
 /// The coarsest grid (a multiple of the output intervals) on which the
 /// monodromy of every block agrees with the one on twice as many steps.
-fn choose_grid(period: f64, intervals: usize, blocks: &[&Block], lo: f64, hi: f64) -> TimeGrid {
-    let alphas = [lo, (lo * hi).sqrt(), hi];
+fn choose_grid(
+    period: f64,
+    intervals: usize,
+    blocks: &[&Block],
+    alphas: &[f64],
+    rtol: f64,
+) -> TimeGrid {
     let mut per = 2usize;
     while intervals * per < 256 {
         per *= 2;
@@ -291,7 +321,7 @@ fn choose_grid(period: f64, intervals: usize, blocks: &[&Block], lo: f64, hi: f6
         let mut out = Vec::new();
         for b in blocks {
             let s = b.sample(grid);
-            for &a in &alphas {
+            for &a in alphas {
                 if s.points.is_empty() {
                     out.push(None);
                     continue;
@@ -320,7 +350,7 @@ fn choose_grid(period: f64, intervals: usize, blocks: &[&Block], lo: f64, hi: f6
                 (scale.is_finite() && diff.is_finite()).then(|| diff / scale.max(f64::MIN_POSITIVE))
             })
             .fold(0.0f64, f64::max);
-        if worst < MONODROMY_RTOL {
+        if worst < rtol {
             break;
         }
         grid = finer;
@@ -436,7 +466,7 @@ fn outputs(
         re_mean.push(re[..nt - 1].iter().sum::<f64>() / (nt - 1) as f64);
         re_peak.push(re.iter().fold(0.0f64, |a, v| a.max(v.abs())));
         for (q, s) in q.iter().zip(s) {
-            max_ratio = max_ratio.max(q.abs() / (sqrt_alpha * s.powf(0.75)));
+            max_ratio = max_ratio.max(q.abs() / (sqrt_alpha * s.sqrt() * s.sqrt().sqrt()));
         }
     }
 

@@ -145,7 +145,70 @@ pub struct Search {
 }
 
 /// Relative tolerance on alpha for edges and the optimum.
-const ALPHA_RTOL: f64 = 1e-9;
+const ALPHA_RTOL: f64 = 1e-8;
+
+/// Refines the optimum's piece edges and the optimum of a search made on a
+/// coarse time grid, on the finer grid of `pair`: the scan only classifies
+/// alphas, while the reported numbers come from the accurate integration.
+pub fn polish(pair: &mut Pair, found: &Search, qmin: f64, qmax: f64) -> Option<(Piece, PairEval)> {
+    let (index, coarse) = found.optimum.as_ref()?;
+    let mut piece = found.pieces[*index].clone();
+    let refine = |pair: &mut Pair, edge: f64, bound: EdgeBound, inward: f64| -> f64 {
+        let target = match bound {
+            EdgeBound::MeanFlowMin => qmin,
+            EdgeBound::MeanFlowMax => qmax,
+            _ => return edge,
+        };
+        let f = |pair: &mut Pair, la: f64| {
+            pair.eval(la.exp())
+                .block_mean_flow
+                .map_or(f64::NAN, |q| q - target)
+        };
+        let le = edge.ln();
+        let mut delta = 1e-4;
+        while delta < 0.2 {
+            let (li, lo) = (le + inward * delta, le - inward * delta);
+            let (fi, fo) = (f(pair, li), f(pair, lo));
+            if fi.is_finite() && fo.is_finite() && (fi > 0.0) != (fo > 0.0) {
+                let root = optimize::root_bracketed(|x| f(pair, x), li, lo, ALPHA_RTOL);
+                let mut e = root.exp();
+                if classify(&pair.eval(e), qmin, qmax) != Class::Feasible {
+                    e = (root + inward * ALPHA_RTOL).exp();
+                }
+                return e;
+            }
+            delta *= 10.0;
+        }
+        edge
+    };
+    piece.alpha_low = refine(pair, piece.alpha_low, piece.low_bound, 1.0);
+    piece.alpha_high = refine(pair, piece.alpha_high, piece.high_bound, -1.0);
+    let (llo, lhi) = (piece.alpha_low.ln(), piece.alpha_high.ln());
+    let objective = |x: f64, pair: &mut Pair| {
+        let e = pair.eval(x.exp());
+        match classify(&e, qmin, qmax) {
+            Class::Feasible => e.consistency.unwrap_or(f64::INFINITY),
+            _ => f64::INFINITY,
+        }
+    };
+    // Near the coarse optimum first; the whole piece if the minimum is at the bracket's end.
+    let lc = coarse.alpha.ln().clamp(llo, lhi);
+    let mut best: Option<PairEval> = None;
+    for delta in [0.02, f64::INFINITY] {
+        let (a, b) = ((lc - delta).max(llo), (lc + delta).min(lhi));
+        let (lx, _) = optimize::minimize(|x| objective(x, pair), a, b, ALPHA_RTOL * 10.0);
+        let e = pair.eval(lx.exp().clamp(piece.alpha_low, piece.alpha_high));
+        let at_end = (lx - a).abs() < 1e-6 && a > llo || (b - lx).abs() < 1e-6 && b < lhi;
+        let feasible = classify(&e, qmin, qmax) == Class::Feasible;
+        if feasible {
+            best = Some(e);
+        }
+        if feasible && !at_end {
+            break;
+        }
+    }
+    Some((piece, best.unwrap_or_else(|| pair.eval(coarse.alpha))))
+}
 
 pub fn search(
     pair: &mut Pair,

@@ -8,6 +8,8 @@ pub struct Spline {
     x: Vec<f64>,
     y: Vec<f64>,
     s: Vec<f64>,
+    /// ∫ from x[0] to x[k], so integrals from the first knot cost O(1).
+    cumulative: Vec<f64>,
 }
 
 /// 3-point Gauss-Legendre on [-1, 1]: exact for degree 5, so for a cubic
@@ -34,10 +36,38 @@ impl Spline {
             }
             _ => not_a_knot_slopes(x, y),
         };
+        // Exact integral of a Hermite cubic over its interval.
+        let mut cumulative = vec![0.0; n];
+        for i in 1..n {
+            let h = x[i] - x[i - 1];
+            cumulative[i] =
+                cumulative[i - 1] + h * (y[i - 1] + y[i]) / 2.0 + h * h * (s[i - 1] - s[i]) / 12.0;
+        }
         Self {
             x: x.to_vec(),
             y: y.to_vec(),
             s,
+            cumulative,
+        }
+    }
+
+    /// ∫ from the first knot to `t`.
+    fn antiderivative(&self, t: f64) -> f64 {
+        if self.x.len() < 2 {
+            return 0.0;
+        }
+        let i = self.interval(t).min(self.x.len() - 2);
+        let from = if t < self.x[0] { t } else { self.x[i] };
+        let base = if t < self.x[0] {
+            0.0
+        } else {
+            self.cumulative[i]
+        };
+        let partial = self.integral_weighted(from, t.max(from), 1.0, 0.0);
+        if t < self.x[0] {
+            -self.integral_weighted(t, self.x[0], 1.0, 0.0)
+        } else {
+            base + partial
         }
     }
 
@@ -94,7 +124,7 @@ impl Spline {
 
     /// ∫_a^b S(y) dy, exact.
     pub fn integral(&self, a: f64, b: f64) -> f64 {
-        self.integral_weighted(a, b, 1.0, 0.0)
+        self.antiderivative(b) - self.antiderivative(a)
     }
 }
 

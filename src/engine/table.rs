@@ -211,3 +211,94 @@ impl AreaTable {
         Ok(table)
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn good() -> AreaTable {
+        AreaTable {
+            heart_rate_bpm: 60.0,
+            phases: (0..10).map(|i| i as f64 / 10.0).collect(),
+            positions_cm: (0..=30).map(|j| j as f64 * 0.1).collect(),
+            areas_cm2: vec![vec![4.0; 31]; 10],
+        }
+    }
+
+    fn field_of(t: AreaTable) -> String {
+        t.validate().unwrap_err().field
+    }
+
+    #[test]
+    fn every_bad_table_names_its_field() {
+        assert!(good().validate().is_ok());
+        let mut t = good();
+        t.heart_rate_bpm = f64::NAN;
+        assert_eq!(field_of(t), "heart_rate_bpm");
+        let mut t = good();
+        t.phases.clear();
+        assert_eq!(field_of(t), "phases");
+        let mut t = good();
+        t.phases[3] = 0.15;
+        assert_eq!(field_of(t), "phases[3]");
+        let mut t = good();
+        t.phases[9] = 1.0;
+        assert_eq!(field_of(t), "phases[9]");
+        let mut t = good();
+        t.phases[0] = -0.1;
+        assert_eq!(field_of(t), "phases[0]");
+        let mut t = good();
+        t.positions_cm[5] = t.positions_cm[4];
+        assert_eq!(field_of(t), "positions_cm[5]");
+        let mut t = good();
+        t.positions_cm.truncate(1);
+        assert_eq!(field_of(t), "positions_cm");
+        let mut t = good();
+        t.areas_cm2.pop();
+        assert_eq!(field_of(t), "areas_cm2");
+        let mut t = good();
+        t.areas_cm2[2].pop();
+        assert_eq!(field_of(t), "areas_cm2[2]");
+        let mut t = good();
+        t.areas_cm2[4][7] = f64::NAN;
+        assert_eq!(field_of(t.clone()), "areas_cm2[4][7]");
+        t.areas_cm2[4][7] = f64::INFINITY;
+        assert_eq!(field_of(t.clone()), "areas_cm2[4][7]");
+        t.areas_cm2[4][7] = 0.0;
+        assert_eq!(field_of(t.clone()), "areas_cm2[4][7]");
+        t.areas_cm2[4][7] = -1.0;
+        assert_eq!(field_of(t), "areas_cm2[4][7]");
+        let mut t = good();
+        t.areas_cm2.iter_mut().for_each(Vec::clear);
+        assert_eq!(field_of(t), "areas_cm2[0]");
+    }
+
+    #[test]
+    fn csv_tables_round_trip_and_report_gaps() {
+        let t = good();
+        let mut text = String::from("phase,position_cm,area_cm2\n");
+        for (i, p) in t.phases.iter().enumerate() {
+            for (j, x) in t.positions_cm.iter().enumerate() {
+                text += &format!("{p},{x},{}\n", t.areas_cm2[i][j]);
+            }
+        }
+        assert_eq!(AreaTable::from_csv(&text, 60.0).unwrap(), t);
+        let missing: String = text
+            .lines()
+            .enumerate()
+            .filter(|(k, _)| *k != 40)
+            .map(|(_, l)| format!("{l}\n"))
+            .collect();
+        assert!(
+            AreaTable::from_csv(&missing, 60.0)
+                .unwrap_err()
+                .message
+                .contains("complete grid")
+        );
+        let bad = text.replacen("0.1,0.2,4", "0.1,0.2,four", 1);
+        let err = AreaTable::from_csv(&bad, 60.0).unwrap_err();
+        assert!(err.field.contains("column area_cm2"), "{err}");
+        let err = AreaTable::from_csv("phase,x,area_cm2\n0,0,1\n", 60.0).unwrap_err();
+        assert!(err.message.contains("position_cm"), "{err}");
+    }
+}

@@ -1,0 +1,115 @@
+//! `ctaflow analyze` on bad input: a specific message and a non-zero exit.
+
+use std::path::PathBuf;
+use std::process::{Command, Output};
+
+fn bin() -> Command {
+    Command::new(env!("CARGO_BIN_EXE_ctaflow"))
+}
+
+fn temp_file(name: &str, contents: &str) -> PathBuf {
+    let dir = std::env::temp_dir().join(format!("ctaflow-cli-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let p = dir.join(name);
+    std::fs::write(&p, contents).unwrap();
+    p
+}
+
+fn analyze(table: &str, options: Option<&str>) -> Output {
+    let t = temp_file(&format!("t{}.json", table.len()), table);
+    let mut cmd = bin();
+    cmd.arg("analyze").arg("--areas").arg(&t);
+    if let Some(o) = options {
+        cmd.arg("--options")
+            .arg(temp_file(&format!("o{}.json", o.len()), o));
+    }
+    cmd.output().unwrap()
+}
+
+fn table_json(phases: usize, positions: usize, area: impl Fn(usize, usize) -> f64) -> String {
+    let ph: Vec<f64> = (0..phases).map(|i| i as f64 / phases as f64).collect();
+    let xs: Vec<f64> = (0..positions).map(|j| j as f64 * 0.1).collect();
+    let a: Vec<Vec<f64>> = (0..phases)
+        .map(|i| (0..positions).map(|j| area(i, j)).collect())
+        .collect();
+    serde_json::json!({"heart_rate_bpm": 60.0, "phases": ph, "positions_cm": xs, "areas_cm2": a})
+        .to_string()
+}
+
+fn assert_fails(out: &Output, needle: &str) {
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(!out.status.success(), "expected failure, got success");
+    assert_eq!(out.status.code(), Some(2));
+    assert!(
+        err.contains(needle),
+        "stderr does not mention {needle:?}: {err}"
+    );
+    assert!(!err.contains("panicked"), "{err}");
+}
+
+#[test]
+fn bad_tables_and_options_are_refused_with_the_field_named() {
+    let ok = |_, _| 4.0;
+    assert_fails(&analyze("{not json", None), "not a valid area table");
+    assert_fails(
+        &analyze(r#"{"heart_rate_bpm": 60}"#, None),
+        "missing field `phases`",
+    );
+    assert_fails(
+        &analyze(
+            &table_json(10, 31, |i, j| if (i, j) == (3, 7) { -1.0 } else { 4.0 }),
+            None,
+        ),
+        "areas_cm2[3][7]",
+    );
+    let nan = table_json(10, 31, ok).replacen("4.0", "null", 1);
+    assert_fails(&analyze(&nan, None), "invalid type: null");
+    let ragged = table_json(10, 31, ok).replacen("[4.0,", "[", 1);
+    assert_fails(&analyze(&ragged, None), "areas_cm2[0]");
+    let empty = r#"{"heart_rate_bpm": 60, "phases": [], "positions_cm": [], "areas_cm2": []}"#;
+    assert_fails(&analyze(empty, None), "phases: must not be empty");
+    let unordered = table_json(10, 31, ok).replacen("0.1,", "0.35,", 1);
+    assert_fails(&analyze(&unordered, None), "phases[2]");
+    let outside = table_json(10, 31, ok).replacen("0.9]", "1.2]", 1);
+    assert_fails(&analyze(&outside, None), "phases[9]");
+    assert_fails(
+        &analyze(&table_json(6, 31, ok), None),
+        "3 harmonics need at least 7 phases",
+    );
+    assert_fails(
+        &analyze(&table_json(10, 15, ok), None),
+        "shorter than two blocks",
+    );
+    let t = table_json(10, 31, ok);
+    assert_fails(
+        &analyze(&t, Some(r#"{"mean_flow_min_cm3_s": 120}"#)),
+        "options.mean_flow_min_cm3_s",
+    );
+    assert_fails(
+        &analyze(
+            &t,
+            Some(r#"{"alpha_search_min": 1e6, "alpha_search_max": 1e3}"#),
+        ),
+        "options.alpha_search_min",
+    );
+    assert_fails(
+        &analyze(&t, Some(r#"{"harmonic": 3}"#)),
+        "unknown field `harmonic`",
+    );
+}
+
+#[test]
+fn csv_tables_need_a_heart_rate() {
+    let csv = temp_file("t.csv", "phase,position_cm,area_cm2\n0,0,4\n");
+    let out = bin()
+        .args(["analyze", "--areas"])
+        .arg(&csv)
+        .output()
+        .unwrap();
+    assert_fails(&out, "--heart-rate");
+    let missing = bin()
+        .args(["analyze", "--areas", "/nonexistent/table.json"])
+        .output()
+        .unwrap();
+    assert_fails(&missing, "cannot read /nonexistent/table.json");
+}
