@@ -8,7 +8,7 @@ use super::periodic::{BlockSolve, Periodic, fundamental, solve_block};
 use super::result::*;
 use super::search::{Pair, polish, search};
 use super::table::AreaTable;
-use super::trig::{self, TrigBasis};
+use super::trig::{self, TrigBasis, TrigFit};
 
 /// Wave speeds (cm/s) that bound the default alpha search range.
 const SEARCH_WAVE_SPEED_CM_S: [f64; 2] = [10.0, 5000.0];
@@ -19,11 +19,8 @@ const MONODROMY_RTOL: f64 = 1e-8;
 const SCAN_RTOL: f64 = 1e-5;
 const MAX_STEPS: usize = 1 << 17;
 
-/// Runs the paper's block method on `table`.
-pub fn reconstruct(
-    table: &AreaTable,
-    options: &AnalysisOptions,
-) -> Result<Reconstruction, EngineError> {
+/// The validated table, its trigonometric fit and the smooth field.
+fn prepare(table: &AreaTable, options: &AnalysisOptions) -> Result<(TrigFit, AreaField), EngineError> {
     table.validate()?;
     options.validate_for(table.phases.len(), table.length_cm())?;
     let period = table.period_s();
@@ -31,6 +28,46 @@ pub fn reconstruct(
     let times: Vec<f64> = table.phases.iter().map(|p| p * period).collect();
     let fit = trig::fit(basis, &times, &table.areas_cm2)?;
     let field = AreaField::new(&fit, &table.positions_cm);
+    Ok((fit, field))
+}
+
+/// The inlet flow Q(t) of the whole segment at a given alpha, on the output
+/// times of `options` (t = 0 to T), integrated with `steps` RK4 steps (None:
+/// chosen for 1e-8 accuracy). None when no admissible solution exists.
+pub fn segment_flow(
+    table: &AreaTable,
+    options: &AnalysisOptions,
+    alpha: f64,
+    steps: Option<usize>,
+) -> Result<Option<Vec<f64>>, EngineError> {
+    let (_, field) = prepare(table, options)?;
+    let seg_block = field.block(field.x_first, field.x_last);
+    let intervals = options.curve_points - 1;
+    let grid = match steps {
+        Some(s) if s > 0 && s.is_multiple_of(intervals) => TimeGrid::new(table.period_s(), s),
+        Some(s) => {
+            return Err(EngineError::Numerical(format!(
+                "{s} steps is not a multiple of the {intervals} output intervals"
+            )));
+        }
+        None => choose_grid(table.period_s(), intervals, &[&seg_block], &[alpha], MONODROMY_RTOL),
+    };
+    let seg = seg_block.sample(&grid);
+    let stride = grid.steps / intervals;
+    let mut work = Vec::new();
+    Ok(solve_block(&seg, alpha, &mut work)
+        .solution
+        .ok()
+        .map(|p| (0..=intervals).map(|k| p.q[k * stride]).collect()))
+}
+
+/// Runs the paper's block method on `table`.
+pub fn reconstruct(
+    table: &AreaTable,
+    options: &AnalysisOptions,
+) -> Result<Reconstruction, EngineError> {
+    let (fit, field) = prepare(table, options)?;
+    let period = table.period_s();
     let (x0, x1) = (field.x_first, field.x_last);
     let l = options.block_length_cm;
     let up_block = field.block(x1 - 2.0 * l, x1 - l);

@@ -2,3 +2,5 @@
 //! ground truth from the forward solver.
 
 mod cli;
+mod engine;
+mod phantom;
