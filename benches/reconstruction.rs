@@ -1,1 +1,55 @@
-fn main() {}
+//! The whole reconstruction (alpha search and every output) on phantom tables:
+//! 20 phases x 101 positions with 8 harmonics, and 10 phases with 3.
+
+use std::hint::black_box;
+
+use criterion::{Criterion, criterion_group, criterion_main};
+
+use ctaflow::engine::forward::{ForwardSpec, Inflow, solve};
+use ctaflow::engine::{AnalysisOptions, AreaTable, reconstruct};
+
+fn phantom(phases: usize) -> AreaTable {
+    let spec = ForwardSpec {
+        alpha: ForwardSpec::wave_speed_alpha(500.0, 4.0),
+        heart_rate_bpm: 60.0,
+        inlet_mean_area_cm2: 4.0,
+        tube_length_cm: 15.0,
+        reflection: 0.5,
+        inflow: Inflow::Harmonic {
+            mean_cm3_s: 80.0,
+            cos_sin: vec![(60.0, 20.0), (15.0, -25.0), (-8.0, 5.0)],
+        },
+        time_nodes: 64,
+        dx_cm: 0.025,
+    };
+    let sol = solve(&spec).expect("forward solve");
+    let phases: Vec<f64> = (0..phases).map(|i| i as f64 / phases as f64).collect();
+    let positions_cm: Vec<f64> = (0..=100).map(|j| j as f64 * 0.1).collect();
+    let areas_cm2 = sol.sample_areas(&phases, &positions_cm).expect("sampling");
+    AreaTable {
+        heart_rate_bpm: 60.0,
+        phases,
+        positions_cm,
+        areas_cm2,
+    }
+}
+
+fn bench(c: &mut Criterion) {
+    let cases = [(20, 8), (10, 3)];
+    for (phases, harmonics) in cases {
+        let table = phantom(phases);
+        let options = AnalysisOptions {
+            harmonics,
+            ..Default::default()
+        };
+        c.bench_function(
+            &format!("reconstruct {phases} phases x 101 positions, {harmonics} harmonics"),
+            |b| {
+                b.iter(|| reconstruct(black_box(&table), black_box(&options)).expect("reconstruct"))
+            },
+        );
+    }
+}
+
+criterion_group!(benches, bench);
+criterion_main!(benches);

@@ -1,11 +1,12 @@
 use std::path::PathBuf;
 use std::process::ExitCode;
 
-use anyhow::Result;
+use anyhow::{Context, Result};
 use clap::{Parser, Subcommand};
 
 use ctaflow::cli;
 use ctaflow::engine;
+use ctaflow::engine::phantom::{InflowShape, PhantomSpec};
 
 #[derive(Parser)]
 #[command(
@@ -35,6 +36,53 @@ enum Command {
         #[arg(long, value_name = "RESULT.json")]
         output: Option<PathBuf>,
     },
+    /// Write a phantom area table with a known answer (a reflecting elastic tube).
+    Phantom {
+        /// Pulse-wave velocity of the tube, m/s.
+        #[arg(long, default_value_t = 5.0)]
+        wave_speed: f64,
+        /// Outlet reflection coefficient, in [0, 1).
+        #[arg(long, default_value_t = 0.5)]
+        reflection: f64,
+        #[arg(long, default_value_t = 60.0, value_name = "BPM")]
+        heart_rate: f64,
+        /// Mean lumen area, cm².
+        #[arg(long, default_value_t = 4.0)]
+        area: f64,
+        /// Mean flow, cm³/s.
+        #[arg(long, default_value_t = 80.0)]
+        mean_flow: f64,
+        /// Inflow waveform.
+        #[arg(long, value_enum, default_value_t = InflowArg::Harmonic)]
+        inflow: InflowArg,
+        /// Cardiac phases sampled over the R-R interval.
+        #[arg(long, default_value_t = 20)]
+        phases: usize,
+        /// Slice spacing along the centerline, mm.
+        #[arg(long, default_value_t = 1.0)]
+        spacing_mm: f64,
+        /// Segment length, cm.
+        #[arg(long, default_value_t = 10.0)]
+        length_cm: f64,
+        /// Standard deviation of white noise on every area, cm².
+        #[arg(long, default_value_t = 0.0)]
+        noise: f64,
+        /// Seed of the noise.
+        #[arg(long, default_value_t = 1)]
+        seed: u64,
+        /// Write the area table here instead of standard output.
+        #[arg(long, value_name = "TABLE.json")]
+        output: Option<PathBuf>,
+        /// Also write the true alpha and inlet flow Q(t).
+        #[arg(long, value_name = "TRUTH.json")]
+        truth: Option<PathBuf>,
+    },
+}
+
+#[derive(Clone, Copy, clap::ValueEnum)]
+enum InflowArg {
+    Harmonic,
+    Physiological,
 }
 
 fn run(cli: Cli) -> Result<()> {
@@ -56,6 +104,43 @@ fn run(cli: Cli) -> Result<()> {
                 eprintln!("ctaflow: no answer: {reason}");
             }
             cli::write_json(&result, output.as_deref())
+        }
+        Command::Phantom {
+            wave_speed,
+            reflection,
+            heart_rate,
+            area,
+            mean_flow,
+            inflow,
+            phases,
+            spacing_mm,
+            length_cm,
+            noise,
+            seed,
+            output,
+            truth,
+        } => {
+            let spec = PhantomSpec {
+                wave_speed_cm_s: wave_speed * 100.0,
+                reflection,
+                heart_rate_bpm: heart_rate,
+                mean_area_cm2: area,
+                mean_flow_cm3_s: mean_flow,
+                inflow: match inflow {
+                    InflowArg::Harmonic => InflowShape::Harmonic,
+                    InflowArg::Physiological => InflowShape::Physiological,
+                },
+                phases,
+                spacing_cm: spacing_mm / 10.0,
+                segment_length_cm: length_cm,
+                noise_cm2: noise,
+                seed,
+            };
+            let phantom = spec.build().context("cannot build the phantom")?;
+            if let Some(p) = truth {
+                cli::write_json(&phantom.truth, Some(&p))?;
+            }
+            cli::write_json(&phantom.table, output.as_deref())
         }
     }
 }

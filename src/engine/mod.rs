@@ -7,6 +7,7 @@ pub mod forward;
 pub mod optimize;
 pub mod options;
 pub mod periodic;
+pub mod phantom;
 pub mod reconstruct;
 pub mod result;
 pub mod search;

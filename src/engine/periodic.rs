@@ -1,7 +1,9 @@
 //! Periodic solutions of the Riccati equation Q' = A Q² + B Q + C on one
 //! block, by the linearisation Q = u/v:
 //!
-//!     u' = B u + C v,   v' = -A u
+//! ```text
+//! u' = B u + C v,   v' = -A u
+//! ```
 //!
 //! The monodromy matrix M of this system over one period maps (u, v)(0) to
 //! (u, v)(T); the Poincaré map of the Riccati equation is the Möbius map of

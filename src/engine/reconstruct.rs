@@ -20,7 +20,10 @@ const SCAN_RTOL: f64 = 1e-5;
 const MAX_STEPS: usize = 1 << 17;
 
 /// The validated table, its trigonometric fit and the smooth field.
-fn prepare(table: &AreaTable, options: &AnalysisOptions) -> Result<(TrigFit, AreaField), EngineError> {
+fn prepare(
+    table: &AreaTable,
+    options: &AnalysisOptions,
+) -> Result<(TrigFit, AreaField), EngineError> {
     table.validate()?;
     options.validate_for(table.phases.len(), table.length_cm())?;
     let period = table.period_s();
@@ -50,7 +53,13 @@ pub fn segment_flow(
                 "{s} steps is not a multiple of the {intervals} output intervals"
             )));
         }
-        None => choose_grid(table.period_s(), intervals, &[&seg_block], &[alpha], MONODROMY_RTOL),
+        None => choose_grid(
+            table.period_s(),
+            intervals,
+            &[&seg_block],
+            &[alpha],
+            MONODROMY_RTOL,
+        ),
     };
     let seg = seg_block.sample(&grid);
     let stride = grid.steps / intervals;

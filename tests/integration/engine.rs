@@ -16,29 +16,46 @@ fn strict() -> AnalysisOptions {
 #[test]
 fn recovers_alpha_and_flow_from_noise_free_20_phase_phantoms() {
     for c in [200.0, 500.0, 800.0] {
-        let truth = phantom::spec(c).alpha;
+        let truth = phantom::alpha(c);
         let sol = phantom::solution(c);
         let r = reconstruct(&phantom::table(c, 20), &strict()).unwrap();
         assert_eq!(r.status, Status::Ok, "c = {c}: {:?}", r.reason);
         let alpha = r.alpha_opt.unwrap();
-        assert!((alpha / truth - 1.0).abs() < 0.01, "c = {c}: alpha_opt {alpha} vs {truth}");
+        assert!(
+            (alpha / truth - 1.0).abs() < 0.01,
+            "c = {c}: alpha_opt {alpha} vs {truth}"
+        );
         let curves = r.curves.as_ref().unwrap();
         let q_true: Vec<f64> = curves.t_s.iter().map(|&t| sol.inlet_flow(t)).collect();
         let err = rel_l2(&curves.inlet_flow_cm3_s, &q_true);
         assert!(err < 0.01, "c = {c}: inlet flow error {err}");
         for lf in &curves.local_flows {
-            let q: Vec<f64> = curves.t_s.iter().map(|&t| sol.flow(t, lf.position_cm)).collect();
+            let q: Vec<f64> = curves
+                .t_s
+                .iter()
+                .map(|&t| sol.flow(t, lf.position_cm))
+                .collect();
             let err = rel_l2(&lf.flow_cm3_s, &q);
-            assert!(err < 0.01, "c = {c}: local flow at {} cm: error {err}", lf.position_cm);
+            assert!(
+                err < 0.01,
+                "c = {c}: local flow at {} cm: error {err}",
+                lf.position_cm
+            );
         }
         let mean = r.mean_flow.unwrap();
-        assert!((mean / MEAN_FLOW - 1.0).abs() < 0.005, "c = {c}: mean flow {mean}");
+        assert!(
+            (mean / MEAN_FLOW - 1.0).abs() < 0.005,
+            "c = {c}: mean flow {mean}"
+        );
         assert!(r.diagnostics.identified, "c = {c}: {:?}", r.warnings);
         assert_eq!(r.diagnostics.optimum_on_edge, None);
         // The true alpha is inside the reported feasible interval.
         assert!(r.alpha_min.unwrap() < truth && truth < r.alpha_max.unwrap());
         let wave_speed = r.wave_speed_cm_s.unwrap();
-        assert!((wave_speed / c - 1.0).abs() < 0.02, "c = {c}: wave speed {wave_speed}");
+        assert!(
+            (wave_speed / c - 1.0).abs() < 0.02,
+            "c = {c}: wave speed {wave_speed}"
+        );
     }
 }
 
@@ -47,10 +64,17 @@ fn ten_phase_phantoms_are_flagged_not_presented_as_measurements() {
     for c in [200.0, 500.0, 800.0] {
         let r = reconstruct(&phantom::table(c, 10), &AnalysisOptions::default()).unwrap();
         let d = &r.diagnostics;
-        assert!(!d.identified, "c = {c}: a 10-phase, 3-harmonic result claims to be identified");
+        assert!(
+            !d.identified,
+            "c = {c}: a 10-phase, 3-harmonic result claims to be identified"
+        );
         let flagged = d.optimum_on_edge.is_some() || d.max_velocity_ratio.is_some_and(|m| m > 0.5);
         assert!(flagged, "c = {c}: neither edge-bound nor near-sonic: {d:?}");
-        assert!(r.warnings.iter().any(|w| w.contains("not identified")), "{:?}", r.warnings);
+        assert!(
+            r.warnings.iter().any(|w| w.contains("not identified")),
+            "{:?}",
+            r.warnings
+        );
         if d.optimum_on_edge == Some(Edge::Low) {
             assert!(r.warnings.iter().any(|w| w.contains("lower edge")));
         }
@@ -67,11 +91,24 @@ fn an_upper_bound_never_reached_leaves_alpha_max_null() {
     assert_eq!(r.status, Status::Ok);
     assert!(r.alpha_min.is_some());
     assert_eq!(r.alpha_max, None, "qbar never reaches 1e5 cm³/s");
-    let piece = r.feasible_set.iter().find(|p| p.alpha_high > r.alpha_opt.unwrap()).unwrap();
+    let piece = r
+        .feasible_set
+        .iter()
+        .find(|p| p.alpha_high > r.alpha_opt.unwrap())
+        .unwrap();
     let bound = serde_json::to_value(piece.high_bound).unwrap();
-    assert!(bound == "admissibility" || bound == "search_range", "{bound}");
+    assert!(
+        bound == "admissibility" || bound == "search_range",
+        "{bound}"
+    );
     // qbar is not monotone: it rises above 100 cm³/s and falls again.
-    let q: Vec<f64> = r.scan.block_mean_flow_cm3_s.iter().flatten().copied().collect();
+    let q: Vec<f64> = r
+        .scan
+        .block_mean_flow_cm3_s
+        .iter()
+        .flatten()
+        .copied()
+        .collect();
     let peak = q.iter().cloned().fold(f64::MIN, f64::max);
     assert!(peak > 100.0 && *q.last().unwrap() < peak);
 }
@@ -89,8 +126,14 @@ fn no_feasible_and_no_admissible_alpha_are_said_not_invented() {
     )
     .unwrap();
     assert_eq!(r.status, Status::NoFeasibleAlpha);
-    assert!(r.alpha_opt.is_none() && r.mse.is_none() && r.curves.is_none() && r.mean_flow.is_none());
-    assert!(r.reason.as_deref().unwrap().contains("[1000, 2000]"), "{:?}", r.reason);
+    assert!(
+        r.alpha_opt.is_none() && r.mse.is_none() && r.curves.is_none() && r.mean_flow.is_none()
+    );
+    assert!(
+        r.reason.as_deref().unwrap().contains("[1000, 2000]"),
+        "{:?}",
+        r.reason
+    );
     let json = serde_json::to_value(&r).unwrap();
     assert!(json["alpha_opt"].is_null() && json["alpha_min"].is_null());
 
@@ -105,7 +148,11 @@ fn no_feasible_and_no_admissible_alpha_are_said_not_invented() {
     .unwrap();
     assert_eq!(r.status, Status::NoAdmissibleSolution);
     assert!(r.alpha_opt.is_none() && r.curves.is_none());
-    assert!(r.reason.as_deref().unwrap().contains("admissible"), "{:?}", r.reason);
+    assert!(
+        r.reason.as_deref().unwrap().contains("admissible"),
+        "{:?}",
+        r.reason
+    );
 }
 
 /// d/dt of samples of a smooth periodic function (one period, no repeated end), spectrally.
@@ -137,12 +184,22 @@ fn returned_flow_satisfies_the_riccati_equation_and_is_periodic() {
     let c = r.curves.unwrap();
     let n = c.t_s.len();
     let q = &c.inlet_flow_cm3_s;
-    assert!((q[n - 1] - q[0]).abs() < 1e-7 * q[0].abs(), "Q(T) {} != Q(0) {}", q[n - 1], q[0]);
+    assert!(
+        (q[n - 1] - q[0]).abs() < 1e-7 * q[0].abs(),
+        "Q(T) {} != Q(0) {}",
+        q[n - 1],
+        q[0]
+    );
     let dq = spectral_derivative(&q[..n - 1], r.period_s);
     let scale = dq.iter().fold(0.0f64, |m, v| m.max(v.abs()));
     for k in 0..n - 1 {
         let rhs = c.riccati_a[k] * q[k] * q[k] + c.riccati_b[k] * q[k] + c.riccati_c[k];
-        assert!((dq[k] - rhs).abs() < 1e-5 * scale, "residual at t = {}: {} vs {rhs}", c.t_s[k], dq[k]);
+        assert!(
+            (dq[k] - rhs).abs() < 1e-5 * scale,
+            "residual at t = {}: {} vs {rhs}",
+            c.t_s[k],
+            dq[k]
+        );
     }
 }
 
@@ -152,12 +209,26 @@ fn sensitivity_matches_the_finite_difference_of_the_flow() {
     let options = strict();
     let r = reconstruct(&table, &options).unwrap();
     let alpha = r.alpha_opt.unwrap();
-    let p = r.curves.as_ref().unwrap().sensitivity_s.clone().expect("P is defined");
+    let p = r
+        .curves
+        .as_ref()
+        .unwrap()
+        .sensitivity_s
+        .clone()
+        .expect("P is defined");
     let steps = Some(r.diagnostics.integration_steps);
     let h = 1e-4 * alpha;
-    let plus = segment_flow(&table, &options, alpha + h, steps).unwrap().unwrap();
-    let minus = segment_flow(&table, &options, alpha - h, steps).unwrap().unwrap();
-    let fd: Vec<f64> = plus.iter().zip(&minus).map(|(a, b)| (a - b) / (2.0 * h)).collect();
+    let plus = segment_flow(&table, &options, alpha + h, steps)
+        .unwrap()
+        .unwrap();
+    let minus = segment_flow(&table, &options, alpha - h, steps)
+        .unwrap()
+        .unwrap();
+    let fd: Vec<f64> = plus
+        .iter()
+        .zip(&minus)
+        .map(|(a, b)| (a - b) / (2.0 * h))
+        .collect();
     let err = rel_l2(&p, &fd);
     assert!(err < 1e-3, "P vs finite difference: relative error {err}");
     let scale = fd.iter().fold(0.0f64, |m, v| m.max(v.abs()));
@@ -178,5 +249,8 @@ fn alpha_does_not_move_on_a_finer_integration_grid() {
     .unwrap();
     assert!(fine.diagnostics.integration_steps >= 4 * coarse.diagnostics.integration_steps);
     let (a, b) = (coarse.alpha_opt.unwrap(), fine.alpha_opt.unwrap());
-    assert!((a / b - 1.0).abs() < 1e-6, "alpha {a} vs {b} on the finer grid");
+    assert!(
+        (a / b - 1.0).abs() < 1e-6,
+        "alpha {a} vs {b} on the finer grid"
+    );
 }

@@ -4,52 +4,44 @@ use std::collections::HashMap;
 use std::sync::{Mutex, OnceLock};
 
 use ctaflow::engine::AreaTable;
-use ctaflow::engine::forward::{ForwardSolution, ForwardSpec, Inflow, solve};
+use ctaflow::engine::forward::ForwardSolution;
+use ctaflow::engine::phantom::{Phantom, PhantomSpec};
 
-pub const AREA_CM2: f64 = 4.0;
 pub const MEAN_FLOW: f64 = 80.0;
 
-pub fn spec(c_cm_s: f64) -> ForwardSpec {
-    ForwardSpec {
-        alpha: ForwardSpec::wave_speed_alpha(c_cm_s, AREA_CM2),
-        heart_rate_bpm: 60.0,
-        inlet_mean_area_cm2: AREA_CM2,
-        tube_length_cm: 15.0,
-        reflection: 0.5,
-        inflow: Inflow::Harmonic {
-            mean_cm3_s: MEAN_FLOW,
-            cos_sin: vec![(60.0, 20.0), (15.0, -25.0), (-8.0, 5.0)],
-        },
-        time_nodes: 64,
-        dx_cm: 0.025,
-    }
-}
-
-/// The forward solution for a wave speed, solved once per test binary.
-pub fn solution(c_cm_s: f64) -> &'static ForwardSolution {
-    static CACHE: OnceLock<Mutex<HashMap<u64, &'static ForwardSolution>>> = OnceLock::new();
-    let cache = CACHE.get_or_init(Default::default);
-    let key = c_cm_s.to_bits();
-    if let Some(s) = cache.lock().unwrap().get(&key) {
-        return s;
-    }
-    let s: &'static ForwardSolution = Box::leak(Box::new(solve(&spec(c_cm_s)).expect("forward solve")));
-    cache.lock().unwrap().insert(key, s);
-    s
-}
-
-/// The phantom sampled at `phases` equally spaced phases and every 1 mm over 10 cm.
-pub fn table(c_cm_s: f64, phases: usize) -> AreaTable {
-    let sol = solution(c_cm_s);
-    let phases: Vec<f64> = (0..phases).map(|i| i as f64 / phases as f64).collect();
-    let positions_cm: Vec<f64> = (0..=100).map(|j| j as f64 * 0.1).collect();
-    let areas_cm2 = sol.sample_areas(&phases, &positions_cm).expect("sampling");
-    AreaTable {
-        heart_rate_bpm: 60.0,
+pub fn spec(c_cm_s: f64, phases: usize) -> PhantomSpec {
+    PhantomSpec {
+        wave_speed_cm_s: c_cm_s,
         phases,
-        positions_cm,
-        areas_cm2,
+        mean_flow_cm3_s: MEAN_FLOW,
+        ..Default::default()
     }
+}
+
+/// The phantom for a wave speed and phase count, built once per test binary.
+pub fn phantom(c_cm_s: f64, phases: usize) -> &'static Phantom {
+    static CACHE: OnceLock<Mutex<HashMap<(u64, usize), &'static Phantom>>> = OnceLock::new();
+    let cache = CACHE.get_or_init(Default::default);
+    let key = (c_cm_s.to_bits(), phases);
+    if let Some(p) = cache.lock().unwrap().get(&key) {
+        return p;
+    }
+    let p: &'static Phantom = Box::leak(Box::new(spec(c_cm_s, phases).build().expect("phantom")));
+    cache.lock().unwrap().insert(key, p);
+    p
+}
+
+/// 10 cm at 1 mm, `phases` equally spaced phases.
+pub fn table(c_cm_s: f64, phases: usize) -> AreaTable {
+    phantom(c_cm_s, phases).table.clone()
+}
+
+pub fn solution(c_cm_s: f64) -> &'static ForwardSolution {
+    &phantom(c_cm_s, 20).solution
+}
+
+pub fn alpha(c_cm_s: f64) -> f64 {
+    phantom(c_cm_s, 20).truth.alpha
 }
 
 /// Relative L2 distance of `q` from `truth` over the samples.
