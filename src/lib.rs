@@ -1,7 +1,11 @@
 //! ctaflow: pulsatile aortic blood flow from ECG-gated (4D) CT angiography.
 //!
-//! - [`engine`]: the numerical core (area table -> flow), pure.
+//! - [`engine`]: the numerical core (area table -> flow), pure: no I/O, no async.
+//! - [`report`]: CSV (and plots) from a reconstruction.
+//! - [`service`]: the HTTP service: SQLite store, durable job queue, API.
 //! - [`cli`]: reading and writing the command line's files.
 
 pub mod cli;
 pub mod engine;
+pub mod report;
+pub mod service;

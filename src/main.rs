@@ -21,6 +21,8 @@ struct Cli {
 
 #[derive(Subcommand)]
 enum Command {
+    /// Run the HTTP analysis service.
+    Serve(ctaflow::service::config::ServeConfig),
     /// Reconstruct the flow from an area table (JSON, or CSV with --heart-rate).
     Analyze {
         /// Area table file (design.md section 3), or - for standard input.
@@ -87,6 +89,11 @@ enum InflowArg {
 
 fn run(cli: Cli) -> Result<()> {
     match cli.command {
+        Command::Serve(config) => {
+            let runtime =
+                tokio::runtime::Runtime::new().context("cannot start the async runtime")?;
+            runtime.block_on(ctaflow::service::serve(config))
+        }
         Command::Analyze {
             areas,
             heart_rate,

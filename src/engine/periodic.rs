@@ -162,7 +162,7 @@ pub fn fundamental_direct(s: &Sampled, alpha: f64) -> Vec<Mat> {
 }
 
 /// Why a block has no physically admissible periodic solution at some alpha.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
 #[serde(rename_all = "snake_case")]
 pub enum Inadmissible {
     /// The discriminant (tr M)² - 4 det M is negative: no real fixed point.

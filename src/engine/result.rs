@@ -21,14 +21,14 @@ pub enum Status {
     SegmentInadmissible,
 }
 
-#[derive(Debug, Clone, Serialize)]
+#[derive(Debug, Clone, Serialize, Deserialize)]
 pub struct LocalFlow {
     pub position_cm: f64,
     pub fraction: f64,
     pub flow_cm3_s: Vec<f64>,
 }
 
-#[derive(Debug, Clone, Serialize)]
+#[derive(Debug, Clone, Serialize, Deserialize)]
 pub struct Curves {
     /// One cardiac cycle, t = 0 and t = T both included.
     pub t_s: Vec<f64>,
@@ -50,28 +50,28 @@ pub struct Curves {
     pub riccati_c: Vec<f64>,
 }
 
-#[derive(Debug, Clone, Serialize)]
+#[derive(Debug, Clone, Serialize, Deserialize)]
 pub struct Reynolds {
     pub position_cm: Vec<f64>,
     pub mean: Vec<f64>,
     pub peak: Vec<f64>,
 }
 
-#[derive(Debug, Clone, Serialize)]
+#[derive(Debug, Clone, Serialize, Deserialize)]
 pub struct Womersley {
     pub position_cm: Vec<f64>,
     pub value: Vec<f64>,
 }
 
 /// Which side of the feasible set alpha_opt sits on, if any.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
 pub enum Edge {
     Low,
     High,
 }
 
-#[derive(Debug, Clone, Serialize)]
+#[derive(Debug, Clone, Serialize, Deserialize)]
 pub struct BlockDiagnostics {
     pub x_start_cm: f64,
     pub x_end_cm: f64,
@@ -84,7 +84,7 @@ pub struct BlockDiagnostics {
     pub inadmissible: Option<Inadmissible>,
 }
 
-#[derive(Debug, Clone, Serialize)]
+#[derive(Debug, Clone, Serialize, Deserialize)]
 pub struct Diagnostics {
     /// True only when alpha_opt is an interior minimum of I, the solution is
     /// subsonic, the fit explains the data and I is curved at the optimum.
@@ -110,7 +110,7 @@ pub struct Diagnostics {
     pub evaluations: usize,
 }
 
-#[derive(Debug, Clone, Serialize)]
+#[derive(Debug, Clone, Serialize, Deserialize)]
 pub struct Reconstruction {
     pub status: Status,
     /// Why there is no answer, when status is not ok.

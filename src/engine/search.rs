@@ -2,7 +2,7 @@
 //! distal blocks must agree on the flow through their common section, and
 //! their mean flow must lie in the physiological bounds.
 
-use serde::Serialize;
+use serde::{Deserialize, Serialize};
 
 use super::field::Sampled;
 use super::optimize;
@@ -79,7 +79,7 @@ impl<'a> Pair<'a> {
 }
 
 /// What bounds an edge of a piece of the feasible set.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
 pub enum EdgeBound {
     /// qbar(alpha) = mean_flow_min_cm3_s.
@@ -99,7 +99,7 @@ impl EdgeBound {
 }
 
 /// One interval of the feasible set.
-#[derive(Debug, Clone, Serialize)]
+#[derive(Debug, Clone, Serialize, Deserialize)]
 pub struct Piece {
     pub alpha_low: f64,
     pub alpha_high: f64,
@@ -125,7 +125,7 @@ fn classify(e: &PairEval, qmin: f64, qmax: f64) -> Class {
 }
 
 /// The scan of alpha over the search range.
-#[derive(Debug, Clone, Serialize)]
+#[derive(Debug, Clone, Serialize, Deserialize)]
 pub struct Scan {
     pub alpha: Vec<f64>,
     pub block_mean_flow_cm3_s: Vec<Option<f64>>,

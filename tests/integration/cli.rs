@@ -113,3 +113,74 @@ fn csv_tables_need_a_heart_rate() {
         .unwrap();
     assert_fails(&missing, "cannot read /nonexistent/table.json");
 }
+
+#[test]
+fn phantom_then_analyze_recovers_the_true_alpha_from_json_and_csv() {
+    let dir = std::env::temp_dir().join(format!("ctaflow-cli-rt-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let (table, truth) = (dir.join("table.json"), dir.join("truth.json"));
+    let out = bin()
+        .args(["phantom", "--wave-speed", "5", "--phases", "20", "--output"])
+        .arg(&table)
+        .arg("--truth")
+        .arg(&truth)
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let truth: serde_json::Value = serde_json::from_slice(&std::fs::read(&truth).unwrap()).unwrap();
+    let alpha_true = truth["alpha"].as_f64().unwrap();
+    let options = temp_file("h8.json", r#"{"harmonics": 8}"#);
+
+    let out = bin()
+        .args(["analyze", "--areas"])
+        .arg(&table)
+        .arg("--options")
+        .arg(&options)
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let result: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    let alpha = result["alpha_opt"].as_f64().unwrap();
+    assert!(
+        (alpha / alpha_true - 1.0).abs() < 0.01,
+        "{alpha} vs {alpha_true}"
+    );
+    assert_eq!(result["status"], "ok");
+
+    // The same table as CSV rows, with the heart rate on the command line.
+    let t: serde_json::Value = serde_json::from_slice(&std::fs::read(&table).unwrap()).unwrap();
+    let mut csv = String::from("phase,position_cm,area_cm2\n");
+    for (i, p) in t["phases"].as_array().unwrap().iter().enumerate() {
+        for (j, x) in t["positions_cm"].as_array().unwrap().iter().enumerate() {
+            csv += &format!("{p},{x},{}\n", t["areas_cm2"][i][j]);
+        }
+    }
+    let csv_path = dir.join("table.csv");
+    std::fs::write(&csv_path, csv).unwrap();
+    let result_path = dir.join("result.json");
+    let out = bin()
+        .args(["analyze", "--heart-rate", "60", "--areas"])
+        .arg(&csv_path)
+        .arg("--options")
+        .arg(&options)
+        .arg("--output")
+        .arg(&result_path)
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let from_csv: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(&result_path).unwrap()).unwrap();
+    assert_eq!(from_csv["alpha_opt"], result["alpha_opt"]);
+}

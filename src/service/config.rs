@@ -1,0 +1,87 @@
+//! `ctaflow serve` settings: every flag has an environment twin.
+
+use std::net::SocketAddr;
+use std::path::PathBuf;
+
+use clap::{Args, ValueEnum};
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
+pub enum LogFormat {
+    Text,
+    Json,
+}
+
+#[derive(Debug, Clone, Args)]
+pub struct ServeConfig {
+    /// Address to listen on; port 0 picks a free port (the bound address is logged).
+    #[arg(long, env = "CTAFLOW_LISTEN", default_value = "127.0.0.1:8080")]
+    pub listen: SocketAddr,
+    /// Where the SQLite database (and stored studies) live.
+    #[arg(long, env = "CTAFLOW_DATA_DIR", default_value = "./data")]
+    pub data_dir: PathBuf,
+    /// Analysis workers; default: the number of cores.
+    #[arg(long, env = "CTAFLOW_WORKERS")]
+    pub workers: Option<usize>,
+    /// Comma-separated bearer tokens. Without any, the server listens on loopback only.
+    #[arg(
+        long,
+        env = "CTAFLOW_API_TOKENS",
+        value_delimiter = ',',
+        hide_env_values = true
+    )]
+    pub api_tokens: Vec<String>,
+    /// A file with one bearer token per line (# comments allowed).
+    #[arg(long, env = "CTAFLOW_API_TOKENS_FILE")]
+    pub api_tokens_file: Option<PathBuf>,
+    /// Largest accepted JSON or CSV request body, bytes.
+    #[arg(long, env = "CTAFLOW_MAX_BODY_BYTES", default_value_t = 16 * 1024 * 1024)]
+    pub max_body_bytes: usize,
+    #[arg(long, env = "CTAFLOW_LOG_FORMAT", value_enum, default_value_t = LogFormat::Text)]
+    pub log_format: LogFormat,
+    /// Seconds a request may take before it is answered 408.
+    #[arg(long, env = "CTAFLOW_REQUEST_TIMEOUT_SECONDS", default_value_t = 30)]
+    pub request_timeout_seconds: u64,
+    /// Origins allowed by CORS (comma-separated); none: CORS off.
+    #[arg(long, env = "CTAFLOW_CORS_ORIGINS", value_delimiter = ',')]
+    pub cors_origins: Vec<String>,
+    /// Seconds a worker's claim on a job lasts without a heartbeat; a job
+    /// whose worker died is taken up again after this.
+    #[arg(long, env = "CTAFLOW_LEASE_SECONDS", default_value_t = 30)]
+    pub lease_seconds: u64,
+    /// Attempts before a job whose worker keeps dying is failed.
+    #[arg(long, env = "CTAFLOW_MAX_ATTEMPTS", default_value_t = 3)]
+    pub max_attempts: i64,
+    /// Seconds running jobs get to finish on SIGTERM before they are re-queued.
+    #[arg(long, env = "CTAFLOW_SHUTDOWN_GRACE_SECONDS", default_value_t = 30)]
+    pub shutdown_grace_seconds: u64,
+}
+
+impl ServeConfig {
+    pub fn workers(&self) -> usize {
+        self.workers
+            .unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |n| n.get()))
+            .max(1)
+    }
+
+    /// Tokens from the flag and the file, blanks and comments dropped.
+    pub fn tokens(&self) -> anyhow::Result<Vec<String>> {
+        let mut tokens: Vec<String> = self
+            .api_tokens
+            .iter()
+            .map(|t| t.trim().to_owned())
+            .filter(|t| !t.is_empty())
+            .collect();
+        if let Some(path) = &self.api_tokens_file {
+            let text = std::fs::read_to_string(path).map_err(|e| {
+                anyhow::anyhow!("cannot read the token file {}: {e}", path.display())
+            })?;
+            tokens.extend(
+                text.lines()
+                    .map(str::trim)
+                    .filter(|l| !l.is_empty() && !l.starts_with('#'))
+                    .map(str::to_owned),
+            );
+        }
+        Ok(tokens)
+    }
+}

@@ -1,0 +1,63 @@
+//! What a job does, by kind. Runs on a blocking thread: pure CPU work and
+//! (for studies) file reads, never the async runtime.
+
+use serde::{Deserialize, Serialize};
+
+use crate::engine::{self, AnalysisOptions, AreaTable, Reconstruction};
+
+use super::error::Problem;
+use super::store::Summary;
+
+pub const KIND_AREA_TABLE: &str = "area_table";
+
+/// The stored input of an area-table analysis.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct AreaTableInput {
+    pub areas: AreaTable,
+    #[serde(default)]
+    pub options: AnalysisOptions,
+}
+
+/// Reports progress (0..1) and a stage name; returns false when the job
+/// should stop (canceled, or its lease lost).
+pub type Progress<'a> = &'a (dyn Fn(f64, &str) -> bool + Sync);
+
+pub struct JobOutput {
+    pub summary: Summary,
+    pub result: String,
+}
+
+pub fn summary(r: &Reconstruction) -> Summary {
+    Summary {
+        result_status: serde_json::to_value(r.status)
+            .ok()
+            .and_then(|v| v.as_str().map(str::to_owned))
+            .unwrap_or_default(),
+        alpha_opt: r.alpha_opt,
+        alpha_min: r.alpha_min,
+        alpha_max: r.alpha_max,
+        mse: r.mse,
+        mean_flow: r.mean_flow,
+        kotin: r.kotin,
+    }
+}
+
+pub fn execute(kind: &str, input: &str, progress: Progress) -> Result<JobOutput, Problem> {
+    match kind {
+        KIND_AREA_TABLE => {
+            let input: AreaTableInput = serde_json::from_str(input)
+                .map_err(|e| Problem::bad_request(format!("stored input is not readable: {e}")))?;
+            progress(0.1, "flow");
+            let r = engine::reconstruct(&input.areas, &input.options)?;
+            let result = serde_json::to_string(&r).map_err(|_| Problem::internal())?;
+            Ok(JobOutput {
+                summary: summary(&r),
+                result,
+            })
+        }
+        other => Err(Problem::bad_request(format!(
+            "unknown analysis kind '{other}'"
+        ))),
+    }
+}

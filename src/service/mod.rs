@@ -1,0 +1,131 @@
+//! The HTTP service: storage, queue and API around the engine.
+
+pub mod auth;
+pub mod config;
+pub mod error;
+pub mod jobs;
+pub mod queue;
+pub mod routes;
+pub mod state;
+pub mod store;
+pub mod views;
+
+use std::sync::Arc;
+use std::time::{Duration, Instant};
+
+use anyhow::{Context, Result, bail};
+use metrics_exporter_prometheus::{Matcher, PrometheusBuilder, PrometheusHandle};
+use tokio::sync::{Notify, watch};
+
+use config::{LogFormat, ServeConfig};
+use state::AppState;
+use store::Store;
+
+pub fn init_logging(format: LogFormat) {
+    let filter = tracing_subscriber::EnvFilter::try_from_default_env()
+        .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("info,sqlx=warn"));
+    let builder = tracing_subscriber::fmt()
+        .with_env_filter(filter)
+        .with_writer(std::io::stderr);
+    let _ = match format {
+        LogFormat::Text => builder.try_init(),
+        LogFormat::Json => builder.json().flatten_event(true).try_init(),
+    };
+}
+
+fn install_metrics() -> Option<PrometheusHandle> {
+    let buckets = [
+        0.001, 0.005, 0.01, 0.025, 0.05, 0.1, 0.25, 0.5, 1.0, 2.5, 5.0, 10.0, 30.0, 60.0, 300.0,
+    ];
+    PrometheusBuilder::new()
+        .set_buckets_for_metric(Matcher::Suffix("_seconds".to_owned()), &buckets)
+        .ok()?
+        .install_recorder()
+        .map_err(|e| tracing::warn!(error = %e, "metrics recorder not installed"))
+        .ok()
+}
+
+async fn shutdown_signal() {
+    let ctrl_c = async {
+        let _ = tokio::signal::ctrl_c().await;
+    };
+    #[cfg(unix)]
+    let term = async {
+        match tokio::signal::unix::signal(tokio::signal::unix::SignalKind::terminate()) {
+            Ok(mut s) => {
+                s.recv().await;
+            }
+            Err(_) => std::future::pending::<()>().await,
+        }
+    };
+    #[cfg(not(unix))]
+    let term = std::future::pending::<()>();
+    tokio::select! {
+        _ = ctrl_c => {}
+        _ = term => {}
+    }
+}
+
+/// Runs the server until SIGTERM or Ctrl-C.
+pub async fn serve(config: ServeConfig) -> Result<()> {
+    init_logging(config.log_format);
+    let tokens = config.tokens()?;
+    if tokens.is_empty() && !config.listen.ip().is_loopback() {
+        bail!(
+            "refusing to listen on {} without API tokens: patient data must not be served unauthenticated \
+             beyond loopback; set CTAFLOW_API_TOKENS (or --api-tokens / --api-tokens-file), or listen on 127.0.0.1",
+            config.listen
+        );
+    }
+    let store = Store::open(&config.data_dir)
+        .await
+        .with_context(|| format!("cannot open the store in {}", config.data_dir.display()))?;
+    let notify = Arc::new(Notify::new());
+    let state = AppState {
+        store: store.clone(),
+        notify: notify.clone(),
+        tokens: auth::Tokens::new(&tokens),
+        metrics: install_metrics(),
+        max_body_bytes: config.max_body_bytes,
+        max_attempts: config.max_attempts.max(1),
+    };
+    let http = routes::HttpOptions {
+        request_timeout: Duration::from_secs(config.request_timeout_seconds.max(1)),
+        cors_origins: config.cors_origins.clone(),
+    };
+    let app = routes::router(state, &http);
+    let listener = tokio::net::TcpListener::bind(config.listen)
+        .await
+        .with_context(|| format!("cannot listen on {}", config.listen))?;
+    let addr = listener.local_addr()?;
+    let workers = config.workers();
+    tracing::info!(%addr, workers, data_dir = %config.data_dir.display(), auth = !tokens.is_empty(), "listening");
+
+    let (shutdown_tx, shutdown_rx) = watch::channel::<Option<Instant>>(None);
+    let mut pool = queue::start(
+        store.clone(),
+        notify,
+        queue::QueueConfig {
+            workers,
+            lease: Duration::from_secs(config.lease_seconds.max(1)),
+            grace: Duration::from_secs(config.shutdown_grace_seconds),
+        },
+        shutdown_rx,
+    );
+    let grace = Duration::from_secs(config.shutdown_grace_seconds);
+    let signal = async move {
+        shutdown_signal().await;
+        tracing::info!(
+            grace_seconds = grace.as_secs(),
+            "shutting down: no new jobs, running ones get the grace period"
+        );
+        let _ = shutdown_tx.send(Some(Instant::now() + grace));
+    };
+    axum::serve(listener, app)
+        .with_graceful_shutdown(signal)
+        .await?;
+    while pool.join_next().await.is_some() {}
+    store.close().await;
+    tracing::info!("stopped");
+    Ok(())
+}

@@ -1,0 +1,275 @@
+//! /v1/analyses: queue an area-table analysis, read it, list, cancel, CSV.
+
+use axum::Json;
+use axum::body::Bytes;
+use axum::extract::rejection::{BytesRejection, QueryRejection};
+use axum::extract::{Path, Query, State};
+use axum::http::{HeaderMap, StatusCode, header};
+use axum::response::{IntoResponse, Response};
+use serde::{Deserialize, Serialize};
+
+use crate::engine::{AnalysisOptions, AreaTable, InputError, Reconstruction};
+use crate::report::csv::curves_csv;
+use crate::service::error::{ApiResult, Problem};
+use crate::service::jobs::{AreaTableInput, KIND_AREA_TABLE};
+use crate::service::state::AppState;
+use crate::service::store::{CancelOutcome, JobStatus};
+use crate::service::views::AnalysisView;
+
+/// The body as bytes, with the body-limit rejection as a 413 problem.
+pub fn body_bytes(body: Result<Bytes, BytesRejection>, limit: usize) -> ApiResult<Bytes> {
+    body.map_err(|e| {
+        if e.status() == StatusCode::PAYLOAD_TOO_LARGE {
+            Problem::new(
+                StatusCode::PAYLOAD_TOO_LARGE,
+                format!("the request body exceeds the limit of {limit} bytes"),
+            )
+        } else {
+            Problem::bad_request(format!("cannot read the request body: {e}"))
+        }
+    })
+}
+
+/// Parses JSON, telling malformed JSON (400) from a well-formed document of
+/// the wrong shape (422, with the path of the value at fault).
+pub fn parse_json<T: serde::de::DeserializeOwned>(bytes: &[u8]) -> ApiResult<T> {
+    let de = &mut serde_json::Deserializer::from_slice(bytes);
+    serde_path_to_error::deserialize(de).map_err(|e| {
+        let path = e.path().to_string();
+        let inner = e.into_inner();
+        match inner.classify() {
+            serde_json::error::Category::Data => {
+                let p = Problem::new(StatusCode::UNPROCESSABLE_ENTITY, format!("{path}: {inner}"));
+                if path == "." { p } else { p.with_field(path) }
+            }
+            _ => Problem::bad_request(format!("malformed JSON: {inner}")),
+        }
+    })
+}
+
+fn prefix_table_field(e: InputError) -> Problem {
+    let field = if e.field.starts_with("options") {
+        e.field
+    } else {
+        format!("areas.{}", e.field)
+    };
+    Problem::invalid(&InputError::new(field, e.message))
+}
+
+#[derive(Debug, Deserialize)]
+pub struct CreateQuery {
+    /// Required with a CSV body.
+    pub heart_rate_bpm: Option<f64>,
+    /// Analysis options as JSON, with a CSV body.
+    pub options: Option<String>,
+}
+
+fn content_type(headers: &HeaderMap) -> String {
+    headers
+        .get(header::CONTENT_TYPE)
+        .and_then(|v| v.to_str().ok())
+        .map(|v| {
+            v.split(';')
+                .next()
+                .unwrap_or("")
+                .trim()
+                .to_ascii_lowercase()
+        })
+        .unwrap_or_default()
+}
+
+/// The request, validated by the engine's own rules before it is queued.
+fn parse_input(headers: &HeaderMap, query: CreateQuery, bytes: &[u8]) -> ApiResult<AreaTableInput> {
+    let ct = content_type(headers);
+    let input = match ct.as_str() {
+        "application/json" | "" => parse_json::<AreaTableInput>(bytes)?,
+        "text/csv" => {
+            let hr = query.heart_rate_bpm.ok_or_else(|| {
+                Problem::bad_request("a CSV area table needs the heart rate: add ?heart_rate_bpm=")
+                    .with_field("heart_rate_bpm")
+            })?;
+            let text = std::str::from_utf8(bytes)
+                .map_err(|_| Problem::bad_request("the CSV body is not UTF-8"))?;
+            let areas = AreaTable::from_csv(text, hr).map_err(prefix_table_field)?;
+            let options = match query.options {
+                Some(o) => parse_json::<AnalysisOptions>(o.as_bytes()).map_err(|mut p| {
+                    p.field = Some(format!("options.{}", p.field.unwrap_or_default()));
+                    p
+                })?,
+                None => AnalysisOptions::default(),
+            };
+            AreaTableInput { areas, options }
+        }
+        other => {
+            return Err(Problem::new(
+                StatusCode::UNSUPPORTED_MEDIA_TYPE,
+                format!(
+                    "content type '{other}' is not accepted: send application/json or text/csv"
+                ),
+            ));
+        }
+    };
+    input.areas.validate().map_err(prefix_table_field)?;
+    input
+        .options
+        .validate_for(input.areas.phases.len(), input.areas.length_cm())
+        .map_err(prefix_table_field)?;
+    Ok(input)
+}
+
+pub async fn create(
+    State(state): State<AppState>,
+    headers: HeaderMap,
+    query: Result<Query<CreateQuery>, QueryRejection>,
+    body: Result<Bytes, BytesRejection>,
+) -> ApiResult<Response> {
+    let Query(query) = query.map_err(|e| Problem::bad_request(e.body_text()))?;
+    let bytes = body_bytes(body, state.max_body_bytes)?;
+    let input = parse_input(&headers, query, &bytes)?;
+    let stored = serde_json::to_string(&input).map_err(|_| Problem::internal())?;
+    let row = state
+        .store
+        .insert(KIND_AREA_TABLE, &stored, state.max_attempts)
+        .await?;
+    state.notify.notify_one();
+    tracing::info!(job = %row.id, "job queued");
+    let location = format!("/v1/analyses/{}", row.id);
+    Ok((
+        StatusCode::ACCEPTED,
+        [(header::LOCATION, location)],
+        Json(AnalysisView::from_row(row, false)),
+    )
+        .into_response())
+}
+
+pub async fn get(
+    State(state): State<AppState>,
+    Path(id): Path<String>,
+) -> ApiResult<Json<AnalysisView>> {
+    let row = state
+        .store
+        .get(&id)
+        .await?
+        .ok_or_else(|| Problem::not_found(format!("no analysis with id '{id}'")))?;
+    Ok(Json(AnalysisView::from_row(row, true)))
+}
+
+#[derive(Debug, Deserialize)]
+pub struct ListQuery {
+    pub status: Option<String>,
+    pub limit: Option<i64>,
+    pub cursor: Option<String>,
+}
+
+#[derive(Debug, Serialize)]
+pub struct ListView {
+    pub items: Vec<AnalysisView>,
+    /// Pass as `cursor` for the next (older) page; null on the last page.
+    pub next_cursor: Option<String>,
+}
+
+pub async fn list(
+    State(state): State<AppState>,
+    query: Result<Query<ListQuery>, QueryRejection>,
+) -> ApiResult<Json<ListView>> {
+    let Query(q) = query.map_err(|e| Problem::bad_request(e.body_text()))?;
+    let status = q
+        .status
+        .as_deref()
+        .map(str::parse::<JobStatus>)
+        .transpose()
+        .map_err(|e| Problem::bad_request(e).with_field("status"))?;
+    let limit = q.limit.unwrap_or(50);
+    if !(1..=500).contains(&limit) {
+        return Err(
+            Problem::bad_request(format!("limit must be 1-500, got {limit}")).with_field("limit"),
+        );
+    }
+    let rows = state.store.list(status, q.cursor.as_deref(), limit).await?;
+    let next_cursor = (rows.len() as i64 == limit)
+        .then(|| rows.last().map(|r| r.id.clone()))
+        .flatten();
+    Ok(Json(ListView {
+        items: rows
+            .into_iter()
+            .map(|r| AnalysisView::from_row(r, false))
+            .collect(),
+        next_cursor,
+    }))
+}
+
+pub async fn cancel(State(state): State<AppState>, Path(id): Path<String>) -> ApiResult<Response> {
+    let outcome = state.store.cancel(&id).await?;
+    let status = match outcome {
+        CancelOutcome::NotFound => {
+            return Err(Problem::not_found(format!("no analysis with id '{id}'")));
+        }
+        CancelOutcome::AlreadyFinished(s) => {
+            return Err(Problem::new(
+                StatusCode::CONFLICT,
+                format!(
+                    "analysis '{id}' has already {}; it cannot be canceled",
+                    s.as_str()
+                ),
+            ));
+        }
+        CancelOutcome::Canceled => StatusCode::OK,
+        CancelOutcome::Requested => StatusCode::ACCEPTED,
+    };
+    tracing::info!(job = %id, ?outcome, "cancel");
+    let row = state
+        .store
+        .get(&id)
+        .await?
+        .ok_or_else(|| Problem::not_found(format!("no analysis with id '{id}'")))?;
+    Ok((status, Json(AnalysisView::from_row(row, false))).into_response())
+}
+
+/// The stored result of a succeeded analysis, or 409 saying why there is none.
+pub async fn result_of(state: &AppState, id: &str) -> ApiResult<Reconstruction> {
+    let row = state
+        .store
+        .get(id)
+        .await?
+        .ok_or_else(|| Problem::not_found(format!("no analysis with id '{id}'")))?;
+    if row.status != JobStatus::Succeeded.as_str() {
+        return Err(Problem::new(
+            StatusCode::CONFLICT,
+            format!(
+                "analysis '{id}' is {}: results exist once it has succeeded",
+                row.status
+            ),
+        ));
+    }
+    let text = row.result.ok_or_else(Problem::internal)?;
+    serde_json::from_str(&text).map_err(|e| {
+        tracing::error!(job = %id, error = %e, "stored result unreadable");
+        Problem::internal()
+    })
+}
+
+pub async fn curves(State(state): State<AppState>, Path(id): Path<String>) -> ApiResult<Response> {
+    let r = result_of(&state, &id).await?;
+    let Some(curves) = r.curves.as_ref() else {
+        return Err(Problem::new(
+            StatusCode::CONFLICT,
+            format!(
+                "analysis '{id}' has no flow curves: {}",
+                r.reason
+                    .as_deref()
+                    .unwrap_or("the reconstruction found no answer")
+            ),
+        ));
+    };
+    Ok((
+        [
+            (header::CONTENT_TYPE, "text/csv; charset=utf-8".to_owned()),
+            (
+                header::CONTENT_DISPOSITION,
+                format!("attachment; filename=\"{id}-curves.csv\""),
+            ),
+        ],
+        curves_csv(curves),
+    )
+        .into_response())
+}

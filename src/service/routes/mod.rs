@@ -1,0 +1,187 @@
+//! The router. Routes are declared through [`Routes`], which also records
+//! them, so a test can check every served route against openapi.yaml.
+
+pub mod analyses;
+pub mod health;
+
+use std::time::{Duration, Instant};
+
+use axum::Router;
+use axum::extract::{MatchedPath, Request};
+use axum::http::{HeaderValue, Method, StatusCode, header};
+use axum::middleware::{self, Next};
+use axum::response::{IntoResponse, Response};
+use axum::routing::{MethodRouter, get};
+use tower_http::catch_panic::CatchPanicLayer;
+use tower_http::cors::{AllowOrigin, CorsLayer};
+use tower_http::request_id::{MakeRequestUuid, PropagateRequestIdLayer, SetRequestIdLayer};
+use tower_http::sensitive_headers::SetSensitiveRequestHeadersLayer;
+use tower_http::timeout::TimeoutLayer;
+use tower_http::trace::{DefaultMakeSpan, DefaultOnResponse, TraceLayer};
+use tracing::Level;
+
+use super::auth;
+use super::error::Problem;
+use super::state::AppState;
+
+/// A router that remembers (method, path) of every route.
+pub struct Routes {
+    router: Router<AppState>,
+    table: Vec<(String, String)>,
+}
+
+impl Routes {
+    fn new() -> Self {
+        Self {
+            router: Router::new(),
+            table: Vec::new(),
+        }
+    }
+
+    fn add(mut self, path: &str, methods: &[Method], route: MethodRouter<AppState>) -> Self {
+        self.table.extend(
+            methods
+                .iter()
+                .map(|m| (m.as_str().to_owned(), path.to_owned())),
+        );
+        self.router = self.router.route(path, route);
+        self
+    }
+
+    fn merge(mut self, other: Routes) -> Self {
+        self.table.extend(other.table);
+        self.router = self.router.merge(other.router);
+        self
+    }
+}
+
+/// Routes anyone may call: they hold no data.
+fn public() -> Routes {
+    Routes::new()
+        .add("/healthz", &[Method::GET], get(health::healthz))
+        .add("/readyz", &[Method::GET], get(health::readyz))
+}
+
+/// Routes that need a token when tokens are configured.
+fn protected() -> Routes {
+    Routes::new()
+        .add("/metrics", &[Method::GET], get(health::metrics))
+        .add(
+            "/v1/analyses",
+            &[Method::GET, Method::POST],
+            get(analyses::list).post(analyses::create),
+        )
+        .add(
+            "/v1/analyses/{id}",
+            &[Method::GET, Method::DELETE],
+            get(analyses::get).delete(analyses::cancel),
+        )
+        .add(
+            "/v1/analyses/{id}/curves.csv",
+            &[Method::GET],
+            get(analyses::curves),
+        )
+}
+
+/// Every (method, path) the router serves, in openapi.yaml's path syntax.
+pub fn route_table() -> Vec<(String, String)> {
+    public().merge(protected()).table
+}
+
+pub struct HttpOptions {
+    pub request_timeout: Duration,
+    pub cors_origins: Vec<String>,
+}
+
+pub fn router(state: AppState, http: &HttpOptions) -> Router {
+    let protected = protected();
+    let protected = Routes {
+        router: protected.router.route_layer(middleware::from_fn_with_state(
+            state.tokens.clone(),
+            auth::require_token,
+        )),
+        table: protected.table,
+    };
+    let routes = public().merge(protected);
+    let mut app = routes
+        .router
+        .fallback(not_found)
+        .layer(axum::extract::DefaultBodyLimit::max(state.max_body_bytes))
+        .layer(middleware::from_fn(problem_for_bare_errors))
+        .layer(TimeoutLayer::with_status_code(
+            StatusCode::REQUEST_TIMEOUT,
+            http.request_timeout,
+        ))
+        .layer(middleware::from_fn(http_metrics))
+        .layer(
+            TraceLayer::new_for_http()
+                .make_span_with(DefaultMakeSpan::new().level(Level::INFO))
+                .on_response(DefaultOnResponse::new().level(Level::INFO)),
+        )
+        .layer(PropagateRequestIdLayer::x_request_id())
+        .layer(SetRequestIdLayer::x_request_id(MakeRequestUuid))
+        .layer(SetSensitiveRequestHeadersLayer::new([
+            header::AUTHORIZATION,
+        ]))
+        .layer(CatchPanicLayer::custom(|_| {
+            Problem::internal().into_response()
+        }))
+        .with_state(state);
+    if !http.cors_origins.is_empty() {
+        let origins: Vec<HeaderValue> = http
+            .cors_origins
+            .iter()
+            .filter_map(|o| HeaderValue::from_str(o).ok())
+            .collect();
+        app = app.layer(
+            CorsLayer::new()
+                .allow_origin(AllowOrigin::list(origins))
+                .allow_methods([Method::GET, Method::POST, Method::DELETE])
+                .allow_headers([header::AUTHORIZATION, header::CONTENT_TYPE]),
+        );
+    }
+    app
+}
+
+async fn not_found(req: Request) -> Problem {
+    Problem::not_found(format!("no route {} {}", req.method(), req.uri().path()))
+}
+
+/// Responses that carry an error status but no body of ours (a timeout, a
+/// method not allowed) become problem+json too.
+async fn problem_for_bare_errors(req: Request, next: Next) -> Response {
+    let res = next.run(req).await;
+    let status = res.status();
+    if (status.is_client_error() || status.is_server_error())
+        && !res.headers().contains_key(header::CONTENT_TYPE)
+    {
+        let detail = match status {
+            StatusCode::METHOD_NOT_ALLOWED => "this route does not accept that method".to_owned(),
+            StatusCode::REQUEST_TIMEOUT => "the request took too long".to_owned(),
+            s => s.canonical_reason().unwrap_or("error").to_owned(),
+        };
+        let mut p = Problem::new(status, detail).into_response();
+        if let Some(allow) = res.headers().get(header::ALLOW) {
+            p.headers_mut().insert(header::ALLOW, allow.clone());
+        }
+        return p;
+    }
+    res
+}
+
+/// Counts requests by route (the matched pattern, not the raw path) and status.
+async fn http_metrics(req: Request, next: Next) -> Response {
+    let route = req
+        .extensions()
+        .get::<MatchedPath>()
+        .map_or_else(|| "unmatched".to_owned(), |m| m.as_str().to_owned());
+    let method = req.method().as_str().to_owned();
+    let start = Instant::now();
+    let res = next.run(req).await;
+    let status = res.status().as_u16().to_string();
+    metrics::counter!("ctaflow_http_requests_total", "route" => route.clone(), "method" => method, "status" => status)
+        .increment(1);
+    metrics::histogram!("ctaflow_http_request_duration_seconds", "route" => route)
+        .record(start.elapsed().as_secs_f64());
+    res
+}

@@ -1,0 +1,20 @@
+//! Shared state of the HTTP handlers.
+
+use std::sync::Arc;
+
+use metrics_exporter_prometheus::PrometheusHandle;
+use tokio::sync::Notify;
+
+use super::auth::Tokens;
+use super::store::Store;
+
+#[derive(Clone)]
+pub struct AppState {
+    pub store: Store,
+    /// Wakes idle workers when a job is queued.
+    pub notify: Arc<Notify>,
+    pub tokens: Tokens,
+    pub metrics: Option<PrometheusHandle>,
+    pub max_body_bytes: usize,
+    pub max_attempts: i64,
+}

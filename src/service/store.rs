@@ -1,0 +1,467 @@
+//! The SQLite store: analyses (jobs and results) in one table, written with
+//! portable SQL so that a PostgreSQL pool can replace it (see README).
+
+use std::path::Path;
+use std::str::FromStr;
+use std::time::Duration;
+
+use serde::{Deserialize, Serialize};
+use sqlx::sqlite::{SqliteConnectOptions, SqliteJournalMode, SqlitePoolOptions, SqliteSynchronous};
+use sqlx::{FromRow, SqlitePool};
+
+#[derive(Debug, thiserror::Error)]
+pub enum StoreError {
+    #[error("database: {0}")]
+    Db(#[from] sqlx::Error),
+    #[error("migrations: {0}")]
+    Migrate(#[from] sqlx::migrate::MigrateError),
+    #[error("cannot create the data directory {path}: {source}")]
+    DataDir {
+        path: String,
+        source: std::io::Error,
+    },
+    #[error("stored document is not valid JSON: {0}")]
+    Json(#[from] serde_json::Error),
+}
+
+static MIGRATOR: sqlx::migrate::Migrator = sqlx::migrate!("./migrations");
+
+/// Job status, as stored and as served.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum JobStatus {
+    Queued,
+    Running,
+    Succeeded,
+    Failed,
+    Canceled,
+}
+
+impl JobStatus {
+    pub fn as_str(self) -> &'static str {
+        match self {
+            Self::Queued => "queued",
+            Self::Running => "running",
+            Self::Succeeded => "succeeded",
+            Self::Failed => "failed",
+            Self::Canceled => "canceled",
+        }
+    }
+    pub const ALL: [JobStatus; 5] = [
+        Self::Queued,
+        Self::Running,
+        Self::Succeeded,
+        Self::Failed,
+        Self::Canceled,
+    ];
+
+    pub fn is_terminal(self) -> bool {
+        matches!(self, Self::Succeeded | Self::Failed | Self::Canceled)
+    }
+}
+
+impl FromStr for JobStatus {
+    type Err = String;
+    fn from_str(s: &str) -> Result<Self, Self::Err> {
+        Self::ALL
+            .into_iter()
+            .find(|v| v.as_str() == s)
+            .ok_or_else(|| {
+                format!(
+                    "unknown status '{s}' (expected queued, running, succeeded, failed or canceled)"
+                )
+            })
+    }
+}
+
+/// One row of `analyses`.
+#[derive(Debug, Clone, FromRow)]
+pub struct AnalysisRow {
+    pub id: String,
+    pub kind: String,
+    pub status: String,
+    pub input: String,
+    pub created_ms: i64,
+    pub updated_ms: i64,
+    pub started_ms: Option<i64>,
+    pub finished_ms: Option<i64>,
+    pub attempts: i64,
+    pub max_attempts: i64,
+    pub cancel_requested: i64,
+    pub progress: f64,
+    pub stage: Option<String>,
+    pub error: Option<String>,
+    pub result_status: Option<String>,
+    pub alpha_opt: Option<f64>,
+    pub alpha_min: Option<f64>,
+    pub alpha_max: Option<f64>,
+    pub mse: Option<f64>,
+    pub mean_flow: Option<f64>,
+    pub kotin: Option<i64>,
+    pub result: Option<String>,
+}
+
+/// A job taken by a worker.
+#[derive(Debug, Clone, FromRow)]
+pub struct Claimed {
+    pub id: String,
+    pub kind: String,
+    pub input: String,
+    pub attempts: i64,
+}
+
+/// How a job ended, as the worker reports it.
+pub enum Outcome {
+    Succeeded { summary: Summary, result: String },
+    Failed { problem: String },
+}
+
+/// The queryable columns of a result.
+#[derive(Debug, Clone, Default)]
+pub struct Summary {
+    pub result_status: String,
+    pub alpha_opt: Option<f64>,
+    pub alpha_min: Option<f64>,
+    pub alpha_max: Option<f64>,
+    pub mse: Option<f64>,
+    pub mean_flow: Option<f64>,
+    pub kotin: Option<bool>,
+}
+
+/// What a cancel request did.
+#[derive(Debug, PartialEq, Eq)]
+pub enum CancelOutcome {
+    Canceled,
+    Requested,
+    AlreadyFinished(JobStatus),
+    NotFound,
+}
+
+pub fn now_ms() -> i64 {
+    let d = std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .unwrap_or_default();
+    i64::try_from(d.as_millis()).unwrap_or(i64::MAX)
+}
+
+/// The columns of [`AnalysisRow`], spliced into static SQL.
+macro_rules! columns {
+    () => {
+        "id, kind, status, input, created_ms, updated_ms, started_ms, finished_ms, attempts, max_attempts, \
+         cancel_requested, progress, stage, error, result_status, alpha_opt, alpha_min, alpha_max, mse, \
+         mean_flow, kotin, result"
+    };
+}
+
+#[derive(Clone)]
+pub struct Store {
+    pool: SqlitePool,
+}
+
+impl Store {
+    /// Opens (creating if needed) `data_dir/ctaflow.db` in WAL mode and migrates it.
+    pub async fn open(data_dir: &Path) -> Result<Self, StoreError> {
+        std::fs::create_dir_all(data_dir).map_err(|source| StoreError::DataDir {
+            path: data_dir.display().to_string(),
+            source,
+        })?;
+        let options = SqliteConnectOptions::new()
+            .filename(data_dir.join("ctaflow.db"))
+            .create_if_missing(true)
+            .journal_mode(SqliteJournalMode::Wal)
+            // FULL: an accepted job survives power loss, not only a crash.
+            .synchronous(SqliteSynchronous::Full)
+            .busy_timeout(Duration::from_secs(10))
+            .foreign_keys(true);
+        let pool = SqlitePoolOptions::new()
+            .max_connections(8)
+            .connect_with(options)
+            .await?;
+        MIGRATOR.run(&pool).await?;
+        Ok(Self { pool })
+    }
+
+    /// Database reachable and every migration applied.
+    pub async fn ready(&self) -> Result<(), StoreError> {
+        let applied: i64 =
+            sqlx::query_scalar("SELECT COUNT(*) FROM _sqlx_migrations WHERE success = 1")
+                .fetch_one(&self.pool)
+                .await?;
+        let expected = MIGRATOR.iter().count() as i64;
+        if applied < expected {
+            return Err(StoreError::Db(sqlx::Error::Protocol(format!(
+                "{applied} of {expected} migrations applied"
+            ))));
+        }
+        Ok(())
+    }
+
+    pub async fn insert(
+        &self,
+        kind: &str,
+        input: &str,
+        max_attempts: i64,
+    ) -> Result<AnalysisRow, StoreError> {
+        let id = uuid::Uuid::now_v7().to_string();
+        let now = now_ms();
+        let sql = concat!(
+            "INSERT INTO analyses (id, kind, status, input, created_ms, updated_ms, max_attempts) ",
+            "VALUES (?, ?, 'queued', ?, ?, ?, ?) RETURNING ",
+            columns!()
+        );
+        Ok(sqlx::query_as(sql)
+            .bind(&id)
+            .bind(kind)
+            .bind(input)
+            .bind(now)
+            .bind(now)
+            .bind(max_attempts)
+            .fetch_one(&self.pool)
+            .await?)
+    }
+
+    pub async fn get(&self, id: &str) -> Result<Option<AnalysisRow>, StoreError> {
+        let sql = concat!("SELECT ", columns!(), " FROM analyses WHERE id = ?");
+        Ok(sqlx::query_as(sql)
+            .bind(id)
+            .fetch_optional(&self.pool)
+            .await?)
+    }
+
+    /// Newest first; `before` is the cursor (an id from the previous page).
+    pub async fn list(
+        &self,
+        status: Option<JobStatus>,
+        before: Option<&str>,
+        limit: i64,
+    ) -> Result<Vec<AnalysisRow>, StoreError> {
+        let sql = concat!(
+            "SELECT ",
+            columns!(),
+            " FROM analyses WHERE (? IS NULL OR status = ?) AND (? IS NULL OR id < ?) ORDER BY id DESC LIMIT ?"
+        );
+        let status = status.map(JobStatus::as_str);
+        Ok(sqlx::query_as(sql)
+            .bind(status)
+            .bind(status)
+            .bind(before)
+            .bind(before)
+            .bind(limit)
+            .fetch_all(&self.pool)
+            .await?)
+    }
+
+    pub async fn counts_by_status(&self) -> Result<Vec<(String, i64)>, StoreError> {
+        Ok(
+            sqlx::query_as("SELECT status, COUNT(*) FROM analyses GROUP BY status")
+                .fetch_all(&self.pool)
+                .await?,
+        )
+    }
+
+    pub async fn cancel(&self, id: &str) -> Result<CancelOutcome, StoreError> {
+        let now = now_ms();
+        let queued = sqlx::query(
+            "UPDATE analyses SET status = 'canceled', finished_ms = ?, updated_ms = ? WHERE id = ? AND status = 'queued'",
+        )
+        .bind(now)
+        .bind(now)
+        .bind(id)
+        .execute(&self.pool)
+        .await?;
+        if queued.rows_affected() == 1 {
+            return Ok(CancelOutcome::Canceled);
+        }
+        let running = sqlx::query(
+            "UPDATE analyses SET cancel_requested = 1, updated_ms = ? WHERE id = ? AND status = 'running'",
+        )
+        .bind(now)
+        .bind(id)
+        .execute(&self.pool)
+        .await?;
+        if running.rows_affected() == 1 {
+            return Ok(CancelOutcome::Requested);
+        }
+        match self.get(id).await? {
+            None => Ok(CancelOutcome::NotFound),
+            Some(row) => Ok(CancelOutcome::AlreadyFinished(
+                row.status.parse().unwrap_or(JobStatus::Failed),
+            )),
+        }
+    }
+
+    /// Takes the oldest queued job with a lease. One statement, so two
+    /// workers never take the same job (SQLite serialises writers; on
+    /// PostgreSQL the subquery takes `FOR UPDATE SKIP LOCKED`).
+    pub async fn claim(&self, owner: &str, lease: Duration) -> Result<Option<Claimed>, StoreError> {
+        let now = now_ms();
+        let expires = now + lease.as_millis() as i64;
+        Ok(sqlx::query_as(
+            "UPDATE analyses SET status = 'running', lease_owner = ?, lease_expires_ms = ?, \
+             attempts = attempts + 1, started_ms = COALESCE(started_ms, ?), updated_ms = ?, stage = 'starting' \
+             WHERE id = (SELECT id FROM analyses WHERE status = 'queued' ORDER BY id LIMIT 1) \
+             RETURNING id, kind, input, attempts",
+        )
+        .bind(owner)
+        .bind(expires)
+        .bind(now)
+        .bind(now)
+        .fetch_optional(&self.pool)
+        .await?)
+    }
+
+    /// Extends the lease; false when the job is no longer this worker's.
+    /// Returns whether a cancel was requested too.
+    pub async fn heartbeat(
+        &self,
+        id: &str,
+        owner: &str,
+        lease: Duration,
+    ) -> Result<Option<bool>, StoreError> {
+        let now = now_ms();
+        let row: Option<(i64,)> = sqlx::query_as(
+            "UPDATE analyses SET lease_expires_ms = ?, updated_ms = ? \
+             WHERE id = ? AND lease_owner = ? AND status = 'running' RETURNING cancel_requested",
+        )
+        .bind(now + lease.as_millis() as i64)
+        .bind(now)
+        .bind(id)
+        .bind(owner)
+        .fetch_optional(&self.pool)
+        .await?;
+        Ok(row.map(|(c,)| c != 0))
+    }
+
+    pub async fn progress(
+        &self,
+        id: &str,
+        owner: &str,
+        progress: f64,
+        stage: &str,
+    ) -> Result<(), StoreError> {
+        sqlx::query(
+            "UPDATE analyses SET progress = ?, stage = ?, updated_ms = ? WHERE id = ? AND lease_owner = ? AND status = 'running'",
+        )
+        .bind(progress)
+        .bind(stage)
+        .bind(now_ms())
+        .bind(id)
+        .bind(owner)
+        .execute(&self.pool)
+        .await?;
+        Ok(())
+    }
+
+    /// Records how a job ended, only if this worker still holds it: a job
+    /// whose lease was lost and retaken elsewhere is never finished twice.
+    /// A requested cancel wins over the outcome.
+    pub async fn finish(
+        &self,
+        id: &str,
+        owner: &str,
+        outcome: Outcome,
+    ) -> Result<bool, StoreError> {
+        let now = now_ms();
+        let canceled = sqlx::query(
+            "UPDATE analyses SET status = 'canceled', finished_ms = ?, updated_ms = ?, lease_owner = NULL, \
+             lease_expires_ms = NULL WHERE id = ? AND lease_owner = ? AND status = 'running' AND cancel_requested = 1",
+        )
+        .bind(now)
+        .bind(now)
+        .bind(id)
+        .bind(owner)
+        .execute(&self.pool)
+        .await?;
+        if canceled.rows_affected() == 1 {
+            return Ok(true);
+        }
+        let done = match outcome {
+            Outcome::Succeeded { summary, result } => sqlx::query(
+                "UPDATE analyses SET status = 'succeeded', progress = 1, stage = 'done', finished_ms = ?, \
+                 updated_ms = ?, lease_owner = NULL, lease_expires_ms = NULL, result_status = ?, alpha_opt = ?, \
+                 alpha_min = ?, alpha_max = ?, mse = ?, mean_flow = ?, kotin = ?, result = ? \
+                 WHERE id = ? AND lease_owner = ? AND status = 'running'",
+            )
+            .bind(now)
+            .bind(now)
+            .bind(summary.result_status)
+            .bind(summary.alpha_opt)
+            .bind(summary.alpha_min)
+            .bind(summary.alpha_max)
+            .bind(summary.mse)
+            .bind(summary.mean_flow)
+            .bind(summary.kotin.map(i64::from))
+            .bind(result)
+            .bind(id)
+            .bind(owner)
+            .execute(&self.pool)
+            .await?,
+            Outcome::Failed { problem } => sqlx::query(
+                "UPDATE analyses SET status = 'failed', stage = 'failed', finished_ms = ?, updated_ms = ?, \
+                 lease_owner = NULL, lease_expires_ms = NULL, error = ? \
+                 WHERE id = ? AND lease_owner = ? AND status = 'running'",
+            )
+            .bind(now)
+            .bind(now)
+            .bind(problem)
+            .bind(id)
+            .bind(owner)
+            .execute(&self.pool)
+            .await?,
+        };
+        Ok(done.rows_affected() == 1)
+    }
+
+    /// Gives a job back to the queue (shutdown before it finished); the
+    /// attempt it used is not counted against it.
+    pub async fn release(&self, id: &str, owner: &str) -> Result<(), StoreError> {
+        sqlx::query(
+            "UPDATE analyses SET status = 'queued', lease_owner = NULL, lease_expires_ms = NULL, \
+             attempts = MAX(attempts - 1, 0), stage = NULL, progress = 0, updated_ms = ? \
+             WHERE id = ? AND lease_owner = ? AND status = 'running'",
+        )
+        .bind(now_ms())
+        .bind(id)
+        .bind(owner)
+        .execute(&self.pool)
+        .await?;
+        Ok(())
+    }
+
+    /// Jobs whose worker died (lease expired): back to the queue, or failed
+    /// once they have used every attempt. Returns (requeued, failed).
+    pub async fn reap_expired(&self) -> Result<(u64, u64), StoreError> {
+        let now = now_ms();
+        let problem = serde_json::json!({
+            "type": "about:blank",
+            "title": "Analysis abandoned",
+            "status": 500,
+            "detail": "the worker running this analysis stopped before it finished, on every attempt",
+        })
+        .to_string();
+        let failed = sqlx::query(
+            "UPDATE analyses SET status = 'failed', stage = 'failed', finished_ms = ?, updated_ms = ?, \
+             lease_owner = NULL, lease_expires_ms = NULL, error = ? \
+             WHERE status = 'running' AND lease_expires_ms < ? AND attempts >= max_attempts",
+        )
+        .bind(now)
+        .bind(now)
+        .bind(problem)
+        .bind(now)
+        .execute(&self.pool)
+        .await?;
+        let requeued = sqlx::query(
+            "UPDATE analyses SET status = 'queued', lease_owner = NULL, lease_expires_ms = NULL, stage = NULL, \
+             progress = 0, updated_ms = ? WHERE status = 'running' AND lease_expires_ms < ?",
+        )
+        .bind(now)
+        .bind(now)
+        .execute(&self.pool)
+        .await?;
+        Ok((requeued.rows_affected(), failed.rows_affected()))
+    }
+
+    pub async fn close(&self) {
+        self.pool.close().await;
+    }
+}

@@ -1,0 +1,97 @@
+//! The JSON the API serves for an analysis, built from a stored row.
+
+use serde::Serialize;
+use serde_json::Value;
+
+use super::store::AnalysisRow;
+
+pub fn rfc3339(ms: i64) -> String {
+    let nanos = i128::from(ms) * 1_000_000;
+    time::OffsetDateTime::from_unix_timestamp_nanos(nanos)
+        .ok()
+        .and_then(|t| {
+            t.format(&time::format_description::well_known::Rfc3339)
+                .ok()
+        })
+        .unwrap_or_default()
+}
+
+#[derive(Debug, Serialize)]
+pub struct SummaryView {
+    pub result_status: Option<String>,
+    pub alpha_opt: Option<f64>,
+    pub alpha_min: Option<f64>,
+    pub alpha_max: Option<f64>,
+    pub mse: Option<f64>,
+    pub mean_flow: Option<f64>,
+    pub kotin: Option<bool>,
+}
+
+#[derive(Debug, Serialize)]
+pub struct Links {
+    #[serde(rename = "self")]
+    pub self_: String,
+    pub curves_csv: String,
+}
+
+#[derive(Debug, Serialize)]
+pub struct AnalysisView {
+    pub id: String,
+    pub kind: String,
+    pub status: String,
+    pub progress: f64,
+    pub stage: Option<String>,
+    pub attempts: i64,
+    pub max_attempts: i64,
+    pub cancel_requested: bool,
+    pub created_at: String,
+    pub updated_at: String,
+    pub started_at: Option<String>,
+    pub finished_at: Option<String>,
+    pub error: Option<Value>,
+    pub summary: Option<SummaryView>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub result: Option<Value>,
+    pub links: Links,
+}
+
+impl AnalysisView {
+    /// `with_result`: include the engine's full result (single-analysis GET).
+    pub fn from_row(row: AnalysisRow, with_result: bool) -> Self {
+        let summary = row.result_status.clone().map(|result_status| SummaryView {
+            result_status: Some(result_status),
+            alpha_opt: row.alpha_opt,
+            alpha_min: row.alpha_min,
+            alpha_max: row.alpha_max,
+            mse: row.mse,
+            mean_flow: row.mean_flow,
+            kotin: row.kotin.map(|k| k != 0),
+        });
+        let parse = |s: &Option<String>| s.as_deref().and_then(|t| serde_json::from_str(t).ok());
+        Self {
+            links: Links {
+                self_: format!("/v1/analyses/{}", row.id),
+                curves_csv: format!("/v1/analyses/{}/curves.csv", row.id),
+            },
+            error: parse(&row.error),
+            result: if with_result {
+                parse(&row.result)
+            } else {
+                None
+            },
+            summary,
+            kind: row.kind,
+            status: row.status,
+            progress: row.progress,
+            stage: row.stage,
+            attempts: row.attempts,
+            max_attempts: row.max_attempts,
+            cancel_requested: row.cancel_requested != 0,
+            created_at: rfc3339(row.created_ms),
+            updated_at: rfc3339(row.updated_ms),
+            started_at: row.started_ms.map(rfc3339),
+            finished_at: row.finished_ms.map(rfc3339),
+            id: row.id,
+        }
+    }
+}
