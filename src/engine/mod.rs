@@ -17,6 +17,6 @@ pub mod trig;
 
 pub use error::{EngineError, InputError};
 pub use options::AnalysisOptions;
-pub use reconstruct::reconstruct;
+pub use reconstruct::{reconstruct, validate};
 pub use result::{Reconstruction, Status};
 pub use table::AreaTable;

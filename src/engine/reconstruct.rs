@@ -1,7 +1,7 @@
 //! From an area table to the flow: fit, blocks, alpha search, and every
 //! output at alpha_opt.
 
-use super::error::EngineError;
+use super::error::{EngineError, InputError};
 use super::field::{AreaField, Block, Sampled, TimeGrid, dot};
 use super::options::AnalysisOptions;
 use super::periodic::{BlockSolve, Periodic, fundamental, solve_block};
@@ -19,13 +19,42 @@ const MONODROMY_RTOL: f64 = 1e-8;
 const SCAN_RTOL: f64 = 1e-5;
 const MAX_STEPS: usize = 1 << 17;
 
+/// Every check of a table and options that can be made before the
+/// reconstruction: what the API runs before it queues a job.
+pub fn validate(table: &AreaTable, options: &AnalysisOptions) -> Result<(), InputError> {
+    table.validate()?;
+    options.validate_for(table.phases.len(), table.length_cm())?;
+    search_range(table, options).map(|_| ())
+}
+
+/// The alpha search range: the options', or wave speeds of 0.1-50 m/s at the
+/// table's mean area (alpha = c² sqrt(S)).
+fn search_range(table: &AreaTable, options: &AnalysisOptions) -> Result<(f64, f64), InputError> {
+    let n = table.areas_cm2.iter().map(Vec::len).sum::<usize>().max(1);
+    let sqrt_s = (table.areas_cm2.iter().flatten().sum::<f64>() / n as f64).sqrt();
+    let lo = options
+        .alpha_search_min
+        .unwrap_or(SEARCH_WAVE_SPEED_CM_S[0].powi(2) * sqrt_s);
+    let hi = options
+        .alpha_search_max
+        .unwrap_or(SEARCH_WAVE_SPEED_CM_S[1].powi(2) * sqrt_s);
+    if lo >= hi {
+        return Err(InputError::new(
+            "options.alpha_search_min",
+            format!(
+                "the alpha search range [{lo}, {hi}] is empty (the default bounds are wave speeds of 0.1-50 m/s)"
+            ),
+        ));
+    }
+    Ok((lo, hi))
+}
+
 /// The validated table, its trigonometric fit and the smooth field.
 fn prepare(
     table: &AreaTable,
     options: &AnalysisOptions,
 ) -> Result<(TrigFit, AreaField), EngineError> {
-    table.validate()?;
-    options.validate_for(table.phases.len(), table.length_cm())?;
+    validate(table, options)?;
     let period = table.period_s();
     let basis = TrigBasis::new(options.harmonics, period);
     let times: Vec<f64> = table.phases.iter().map(|p| p * period).collect();
@@ -85,19 +114,7 @@ pub fn reconstruct(
 
     let mean_area = fit.coeffs[0].iter().sum::<f64>() / fit.coeffs[0].len() as f64;
     let sqrt_s = mean_area.sqrt();
-    let lo = options
-        .alpha_search_min
-        .unwrap_or(SEARCH_WAVE_SPEED_CM_S[0].powi(2) * sqrt_s);
-    let hi = options
-        .alpha_search_max
-        .unwrap_or(SEARCH_WAVE_SPEED_CM_S[1].powi(2) * sqrt_s);
-    if lo >= hi {
-        return Err(super::error::InputError::new(
-            "options.alpha_search_min",
-            format!("the alpha search range [{lo}, {hi}] is empty"),
-        )
-        .into());
-    }
+    let (lo, hi) = search_range(table, options)?;
 
     // Scan on a grid good enough to classify alphas, then polish the
     // optimum on one accurate where it matters (around the feasible piece).
@@ -530,7 +547,6 @@ fn outputs(
         local_flows,
         sensitivity_s,
         flow_field_cm3_s: transpose(&columns_q),
-        area_field_cm2: transpose(&columns_s),
         positions_cm: positions.clone(),
     };
     Outputs {

@@ -41,8 +41,6 @@ pub struct Curves {
     /// q(t, x) at the table's positions: `flow_field_cm3_s[k][j]` at `t_s[k]`, `positions_cm[j]`.
     pub positions_cm: Vec<f64>,
     pub flow_field_cm3_s: Vec<Vec<f64>>,
-    /// The fitted (smoothed, periodic) area at the same times and positions, cm².
-    pub area_field_cm2: Vec<Vec<f64>>,
     /// Riccati coefficients of the whole segment at alpha_opt, for the phase
     /// picture: Q' = A Q² + B Q + C.
     pub riccati_a: Vec<f64>,

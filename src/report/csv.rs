@@ -59,7 +59,6 @@ mod tests {
             sensitivity_s: None,
             positions_cm: vec![],
             flow_field_cm3_s: vec![],
-            area_field_cm2: vec![],
             riccati_a: vec![],
             riccati_b: vec![],
             riccati_c: vec![],

@@ -19,7 +19,8 @@ pub struct ServeConfig {
     /// Where the SQLite database (and stored studies) live.
     #[arg(long, env = "CTAFLOW_DATA_DIR", default_value = "./data")]
     pub data_dir: PathBuf,
-    /// Analysis workers; default: the number of cores.
+    /// Analysis workers; default: the number of cores. 0 serves the API
+    /// only (another server's workers drain the shared queue).
     #[arg(long, env = "CTAFLOW_WORKERS")]
     pub workers: Option<usize>,
     /// Comma-separated bearer tokens. Without any, the server listens on loopback only.
@@ -60,7 +61,6 @@ impl ServeConfig {
     pub fn workers(&self) -> usize {
         self.workers
             .unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |n| n.get()))
-            .max(1)
     }
 
     /// Tokens from the flag and the file, blanks and comments dropped.

@@ -46,8 +46,10 @@ pub fn summary(r: &Reconstruction) -> Summary {
 pub fn execute(kind: &str, input: &str, progress: Progress) -> Result<JobOutput, Problem> {
     match kind {
         KIND_AREA_TABLE => {
-            let input: AreaTableInput = serde_json::from_str(input)
-                .map_err(|e| Problem::bad_request(format!("stored input is not readable: {e}")))?;
+            let input: AreaTableInput = serde_json::from_str(input).map_err(|e| {
+                tracing::error!(error = %e, "stored input unreadable");
+                Problem::internal()
+            })?;
             progress(0.1, "flow");
             let r = engine::reconstruct(&input.areas, &input.options)?;
             let result = serde_json::to_string(&r).map_err(|_| Problem::internal())?;
@@ -56,8 +58,9 @@ pub fn execute(kind: &str, input: &str, progress: Progress) -> Result<JobOutput,
                 result,
             })
         }
-        other => Err(Problem::bad_request(format!(
-            "unknown analysis kind '{other}'"
-        ))),
+        other => {
+            tracing::error!(kind = other, "unknown analysis kind");
+            Err(Problem::internal())
+        }
     }
 }

@@ -1,6 +1,9 @@
-//! One integration-test binary: the CLI and the engine's accuracy against
-//! ground truth from the forward solver.
+//! One integration-test binary: the CLI, the engine's accuracy against
+//! ground truth from the forward solver, and the HTTP service.
 
+mod app;
 mod cli;
 mod engine;
+mod openapi;
 mod phantom;
+mod service;

@@ -93,7 +93,10 @@ fn parse_input(headers: &HeaderMap, query: CreateQuery, bytes: &[u8]) -> ApiResu
             let areas = AreaTable::from_csv(text, hr).map_err(prefix_table_field)?;
             let options = match query.options {
                 Some(o) => parse_json::<AnalysisOptions>(o.as_bytes()).map_err(|mut p| {
-                    p.field = Some(format!("options.{}", p.field.unwrap_or_default()));
+                    p.field = Some(
+                        p.field
+                            .map_or("options".to_owned(), |f| format!("options.{f}")),
+                    );
                     p
                 })?,
                 None => AnalysisOptions::default(),
@@ -109,11 +112,7 @@ fn parse_input(headers: &HeaderMap, query: CreateQuery, bytes: &[u8]) -> ApiResu
             ));
         }
     };
-    input.areas.validate().map_err(prefix_table_field)?;
-    input
-        .options
-        .validate_for(input.areas.phases.len(), input.areas.length_cm())
-        .map_err(prefix_table_field)?;
+    crate::engine::validate(&input.areas, &input.options).map_err(prefix_table_field)?;
     Ok(input)
 }
 
@@ -208,7 +207,7 @@ pub async fn cancel(State(state): State<AppState>, Path(id): Path<String>) -> Ap
             return Err(Problem::new(
                 StatusCode::CONFLICT,
                 format!(
-                    "analysis '{id}' has already {}; it cannot be canceled",
+                    "analysis '{id}' is already {}; it cannot be canceled",
                     s.as_str()
                 ),
             ));

@@ -107,11 +107,11 @@ pub fn router(state: AppState, http: &HttpOptions) -> Router {
         .router
         .fallback(not_found)
         .layer(axum::extract::DefaultBodyLimit::max(state.max_body_bytes))
-        .layer(middleware::from_fn(problem_for_bare_errors))
         .layer(TimeoutLayer::with_status_code(
             StatusCode::REQUEST_TIMEOUT,
             http.request_timeout,
         ))
+        .layer(middleware::from_fn(problem_for_bare_errors))
         .layer(middleware::from_fn(http_metrics))
         .layer(
             TraceLayer::new_for_http()

@@ -1,0 +1,1195 @@
+openapi: 3.1.0
+info:
+  title: ctaflow
+  version: 0.1.0
+  description: |
+    ctaflow measures pulsatile aortic blood flow from ECG-gated (4D) CT angiography:
+    a client posts an area table, the cross-sectional area S(t, x) of a vessel segment
+    at several phases of one cardiac cycle and several positions along its centerline,
+    and the service queues an analysis that reconstructs the flow Q(t, x) with the
+    block method (two distal blocks must agree on the flow through their common section,
+    with a mean flow inside physiological bounds), identifying the wave-speed parameter
+    alpha along the way. Analyses run in the background; their status, a summary and the
+    full result (flow curves, Reynolds and Womersley numbers, the alpha scan and the
+    feasible set) are read back by id, and the flow curves are also served as CSV.
+    Results state honestly when alpha is not identified by the data: `diagnostics.identified`
+    is false and `warnings` say so when the optimum sits on an edge of the feasible set
+    (fixed by the priors rather than measured), when the consistency functional is flat,
+    when the fit leaves the data unexplained or when the solution is near-sonic; when the
+    mathematics gives no answer at all, `status` and `reason` say why instead of a number.
+
+    Every error is an RFC 9457 problem document (`application/problem+json`), a
+    request timeout (408) included. Every response carries an
+    `X-Request-Id` header (the client's own, if it sent one). A method a route does not
+    accept is answered 405 with an `Allow` header.
+servers:
+  - url: http://127.0.0.1:8080
+security:
+  - bearerAuth: []
+tags:
+  - name: analyses
+    description: Queue, read, list and cancel flow analyses.
+  - name: operations
+    description: Liveness, readiness and metrics.
+paths:
+  /healthz:
+    get:
+      tags: [operations]
+      operationId: getHealth
+      summary: Liveness probe
+      description: Always answers 200 while the process serves HTTP. Needs no token.
+      security: []
+      responses:
+        '200':
+          description: The process is alive.
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/Health'
+  /readyz:
+    get:
+      tags: [operations]
+      operationId: getReadiness
+      summary: Readiness probe
+      description: >-
+        200 when the database is reachable and every migration is applied, 503 otherwise.
+        Needs no token.
+      security: []
+      responses:
+        '200':
+          description: Ready to accept analyses.
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/Ready'
+        '408':
+          $ref: '#/components/responses/RequestTimeout'
+        '500':
+          $ref: '#/components/responses/InternalError'
+        '503':
+          description: The database is not reachable or not migrated.
+          content:
+            application/problem+json:
+              schema:
+                $ref: '#/components/schemas/Problem'
+  /metrics:
+    get:
+      tags: [operations]
+      operationId: getMetrics
+      summary: Prometheus metrics
+      description: >-
+        Prometheus text exposition format (version 0.0.4): HTTP request counts and
+        durations by route, job durations, and the gauge `ctaflow_analyses` of analyses
+        by status (refreshed on every scrape). The body is empty when the metrics
+        recorder is not installed.
+      responses:
+        '200':
+          description: Metrics in the Prometheus text exposition format.
+          content:
+            text/plain:
+              schema:
+                type: string
+              example: |
+                # TYPE ctaflow_analyses gauge
+                ctaflow_analyses{status="queued"} 0
+                ctaflow_analyses{status="succeeded"} 12
+        '401':
+          $ref: '#/components/responses/Unauthorized'
+        '408':
+          $ref: '#/components/responses/RequestTimeout'
+        '500':
+          $ref: '#/components/responses/InternalError'
+        '503':
+          $ref: '#/components/responses/StoreUnavailable'
+  /v1/analyses:
+    get:
+      tags: [analyses]
+      operationId: listAnalyses
+      summary: List analyses, newest first
+      description: >-
+        Pages through analyses in descending id order (ids are UUIDv7, so newest first).
+        Items carry no `result`; read one analysis for that. Pass `next_cursor` back as
+        `cursor` for the next (older) page.
+      parameters:
+        - name: status
+          in: query
+          required: false
+          description: Only analyses with this status.
+          schema:
+            $ref: '#/components/schemas/JobStatus'
+        - name: limit
+          in: query
+          required: false
+          description: Page size.
+          schema:
+            type: integer
+            minimum: 1
+            maximum: 500
+            default: 50
+        - name: cursor
+          in: query
+          required: false
+          description: >-
+            The `next_cursor` of the previous page (an analysis id); only analyses with a
+            smaller (older) id are listed.
+          schema:
+            type: string
+      responses:
+        '200':
+          description: One page of analyses.
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/AnalysisList'
+        '400':
+          description: >-
+            A query parameter is not valid: an unknown `status` (field `status`), a `limit`
+            outside 1-500 (field `limit`), or a value that is not of the right type.
+          content:
+            application/problem+json:
+              schema:
+                $ref: '#/components/schemas/Problem'
+        '401':
+          $ref: '#/components/responses/Unauthorized'
+        '408':
+          $ref: '#/components/responses/RequestTimeout'
+        '500':
+          $ref: '#/components/responses/InternalError'
+        '503':
+          $ref: '#/components/responses/StoreUnavailable'
+    post:
+      tags: [analyses]
+      operationId: createAnalysis
+      summary: Queue an area-table analysis
+      description: >-
+        Validates the area table and the options with the engine's own rules and queues
+        the analysis; the response is the queued analysis, with its URL in `Location`.
+        The body is either JSON (an `AreaTableInput`) or CSV (`text/csv`, with the heart
+        rate and the options in the query string). A request without `Content-Type` is
+        read as JSON. Validation errors name the value at fault in `field`
+        (e.g. `areas.areas_cm2[3][7]`, `options.harmonics`).
+      parameters:
+        - name: heart_rate_bpm
+          in: query
+          required: false
+          description: >-
+            Heart rate, beats per minute (20-250). Required with a `text/csv` body;
+            ignored with a JSON body (the table carries its own).
+          schema:
+            type: number
+          example: 72
+        - name: options
+          in: query
+          required: false
+          description: >-
+            Analysis options as a JSON object (URL-encoded), with a `text/csv` body;
+            ignored with a JSON body. Omitted: every default.
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/AnalysisOptions'
+              example:
+                harmonics: 3
+                report_fractions: [0.5]
+      requestBody:
+        required: true
+        content:
+          application/json:
+            schema:
+              $ref: '#/components/schemas/AreaTableInput'
+            examples:
+              tiny:
+                summary: Eight phases at three positions over a 2 cm segment
+                value:
+                  areas:
+                    heart_rate_bpm: 72
+                    phases: [0.0, 0.125, 0.25, 0.375, 0.5, 0.625, 0.75, 0.875]
+                    positions_cm: [0.0, 1.0, 2.0]
+                    areas_cm2:
+                      - [5.3, 4.988, 4.634]
+                      - [5.312, 5.051, 4.737]
+                      - [5.0, 4.782, 4.54]
+                      - [4.688, 4.504, 4.331]
+                      - [4.7, 4.468, 4.266]
+                      - [4.888, 4.528, 4.209]
+                      - [5.0, 4.562, 4.161]
+                      - [5.112, 4.716, 4.324]
+                  options:
+                    harmonics: 3
+                    report_fractions: [0.1, 0.5, 0.9]
+          text/csv:
+            schema:
+              type: string
+              description: >-
+                UTF-8 CSV with a header line naming the columns `phase,position_cm,area_cm2`
+                (other columns are ignored; lines starting with `#` are comments; cells are
+                trimmed). One row per (phase, position): `phase` is the fraction of the R-R
+                interval in [0, 1), `position_cm` the position along the centerline in cm
+                (x = 0 nearest the heart), `area_cm2` the cross-sectional area in cm².
+                Rows may come in any order but must form a complete grid without duplicates.
+            example: |
+              phase,position_cm,area_cm2
+              0.0,0.0,5.3
+              0.0,1.0,4.988
+              0.0,2.0,4.634
+              0.125,0.0,5.312
+              0.125,1.0,5.051
+              0.125,2.0,4.737
+              0.25,0.0,5.0
+              0.25,1.0,4.782
+              0.25,2.0,4.54
+              0.375,0.0,4.688
+              0.375,1.0,4.504
+              0.375,2.0,4.331
+              0.5,0.0,4.7
+              0.5,1.0,4.468
+              0.5,2.0,4.266
+              0.625,0.0,4.888
+              0.625,1.0,4.528
+              0.625,2.0,4.209
+              0.75,0.0,5.0
+              0.75,1.0,4.562
+              0.75,2.0,4.161
+              0.875,0.0,5.112
+              0.875,1.0,4.716
+              0.875,2.0,4.324
+      responses:
+        '202':
+          description: The analysis is queued.
+          headers:
+            Location:
+              description: The analysis' URL, `/v1/analyses/{id}`.
+              schema:
+                type: string
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/Analysis'
+        '400':
+          description: >-
+            Malformed JSON (body or `options` parameter), a query parameter of the wrong
+            type, a CSV body without `heart_rate_bpm` (field `heart_rate_bpm`), a CSV body
+            that is not UTF-8, or a body that cannot be read.
+          content:
+            application/problem+json:
+              schema:
+                $ref: '#/components/schemas/Problem'
+        '401':
+          $ref: '#/components/responses/Unauthorized'
+        '408':
+          $ref: '#/components/responses/RequestTimeout'
+        '413':
+          description: The body exceeds the configured limit (16 MiB by default).
+          content:
+            application/problem+json:
+              schema:
+                $ref: '#/components/schemas/Problem'
+        '415':
+          description: The content type is neither `application/json` nor `text/csv`.
+          content:
+            application/problem+json:
+              schema:
+                $ref: '#/components/schemas/Problem'
+        '422':
+          description: >-
+            Well-formed but not valid: a document of the wrong shape (unknown or missing
+            fields, wrong types), a table that breaks the rules (non-increasing phases or
+            positions, a ragged grid, a non-positive area, a heart rate outside 20-250 bpm,
+            too few phases for the harmonics, a segment shorter than two blocks), or options
+            out of range. `field` names the value at fault when known.
+          content:
+            application/problem+json:
+              schema:
+                $ref: '#/components/schemas/Problem'
+        '500':
+          $ref: '#/components/responses/InternalError'
+        '503':
+          $ref: '#/components/responses/StoreUnavailable'
+  /v1/analyses/{id}:
+    parameters:
+      - $ref: '#/components/parameters/AnalysisId'
+    get:
+      tags: [analyses]
+      operationId: getAnalysis
+      summary: Read one analysis
+      description: >-
+        The analysis' status and progress; once it has succeeded, also the engine's full
+        result under `result`. A failed analysis carries its problem under `error`.
+      responses:
+        '200':
+          description: The analysis.
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/Analysis'
+        '401':
+          $ref: '#/components/responses/Unauthorized'
+        '404':
+          $ref: '#/components/responses/NotFound'
+        '408':
+          $ref: '#/components/responses/RequestTimeout'
+        '500':
+          $ref: '#/components/responses/InternalError'
+        '503':
+          $ref: '#/components/responses/StoreUnavailable'
+    delete:
+      tags: [analyses]
+      operationId: cancelAnalysis
+      summary: Cancel an analysis
+      description: >-
+        A queued analysis is canceled at once (200). For a running one, cancellation is
+        requested (202): the worker stops at its next check and the analysis ends
+        `canceled` (a requested cancel wins over the outcome). An analysis that has
+        already finished (succeeded, failed or canceled) cannot be canceled (409).
+      responses:
+        '200':
+          description: Canceled; the analysis is now `canceled`.
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/Analysis'
+        '202':
+          description: The analysis is running; cancellation is requested (`cancel_requested` is true).
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/Analysis'
+        '401':
+          $ref: '#/components/responses/Unauthorized'
+        '404':
+          $ref: '#/components/responses/NotFound'
+        '408':
+          $ref: '#/components/responses/RequestTimeout'
+        '409':
+          description: The analysis has already finished.
+          content:
+            application/problem+json:
+              schema:
+                $ref: '#/components/schemas/Problem'
+        '500':
+          $ref: '#/components/responses/InternalError'
+        '503':
+          $ref: '#/components/responses/StoreUnavailable'
+  /v1/analyses/{id}/curves.csv:
+    parameters:
+      - $ref: '#/components/parameters/AnalysisId'
+    get:
+      tags: [analyses]
+      operationId: getAnalysisCurves
+      summary: Flow curves as CSV
+      description: >-
+        One row per time sample of one cardiac cycle (t = 0 and t = T both included), with
+        the columns `t_s` (s), `inlet_flow_cm3_s` (cm³/s), one `flow_cm3_s_at_<x>cm` per
+        reported position (cm³/s), and `sensitivity_s` (s; empty where P = dQ/dalpha is
+        not unique). Served as an attachment named `<id>-curves.csv`.
+      responses:
+        '200':
+          description: The flow curves.
+          headers:
+            Content-Disposition:
+              description: '`attachment; filename="<id>-curves.csv"`'
+              schema:
+                type: string
+          content:
+            text/csv:
+              schema:
+                type: string
+              example: |
+                t_s,inlet_flow_cm3_s,flow_cm3_s_at_0.2cm,flow_cm3_s_at_1cm,flow_cm3_s_at_1.8cm,sensitivity_s
+                0,412.3,405.1,377.9,352.6,0.00021
+        '401':
+          $ref: '#/components/responses/Unauthorized'
+        '404':
+          $ref: '#/components/responses/NotFound'
+        '408':
+          $ref: '#/components/responses/RequestTimeout'
+        '409':
+          description: >-
+            No curves: the analysis has not succeeded (yet), or it succeeded without an
+            answer (status other than `ok`; the detail gives the reason).
+          content:
+            application/problem+json:
+              schema:
+                $ref: '#/components/schemas/Problem'
+        '500':
+          $ref: '#/components/responses/InternalError'
+        '503':
+          $ref: '#/components/responses/StoreUnavailable'
+components:
+  securitySchemes:
+    bearerAuth:
+      type: http
+      scheme: bearer
+      description: >-
+        An API token from `--api-tokens` / `CTAFLOW_API_TOKENS` or the token file, sent as
+        `Authorization: Bearer <token>`. When the server has no tokens configured it listens
+        on loopback only and does not check them.
+  parameters:
+    AnalysisId:
+      name: id
+      in: path
+      required: true
+      description: The analysis id (a UUIDv7, as returned by POST /v1/analyses).
+      schema:
+        type: string
+      example: 0197a3c2-6d1e-7b8a-9f10-2c3d4e5f6a7b
+  responses:
+    Unauthorized:
+      description: No bearer token, or a token that is not valid.
+      headers:
+        WWW-Authenticate:
+          description: '`Bearer`'
+          schema:
+            type: string
+            const: Bearer
+      content:
+        application/problem+json:
+          schema:
+            $ref: '#/components/schemas/Problem'
+    NotFound:
+      description: No analysis with this id.
+      content:
+        application/problem+json:
+          schema:
+            $ref: '#/components/schemas/Problem'
+    StoreUnavailable:
+      description: The database is not available.
+      content:
+        application/problem+json:
+          schema:
+            $ref: '#/components/schemas/Problem'
+    InternalError:
+      description: An internal error (see the server log).
+      content:
+        application/problem+json:
+          schema:
+            $ref: '#/components/schemas/Problem'
+    RequestTimeout:
+      description: The request took longer than the configured timeout (30 s by default).
+      content:
+        application/problem+json:
+          schema:
+            $ref: '#/components/schemas/Problem'
+  schemas:
+    Problem:
+      type: object
+      description: An RFC 9457 problem details document.
+      required: [type, title, status, detail]
+      properties:
+        type:
+          type: string
+          description: Always `about:blank`.
+          examples: [about:blank]
+        title:
+          type: string
+          description: The HTTP status' reason phrase (e.g. `Unprocessable Entity`); `Analysis abandoned` in the `error` of an analysis whose worker stopped on every attempt.
+        status:
+          type: integer
+          description: The HTTP status code.
+        detail:
+          type: string
+          description: What went wrong, in words a user can act on.
+        field:
+          type: string
+          description: >-
+            Path of the value at fault, for validation errors (e.g. `areas.phases[3]`,
+            `options.harmonics`, `limit`). Absent when not applicable.
+    AreaTable:
+      type: object
+      description: >-
+        Cross-sectional areas of one vessel segment over one cardiac cycle.
+        `areas_cm2[i][j]` is the area at phase `phases[i]` and position `positions_cm[j]`.
+      additionalProperties: false
+      required: [heart_rate_bpm, phases, positions_cm, areas_cm2]
+      properties:
+        heart_rate_bpm:
+          type: number
+          minimum: 20
+          maximum: 250
+          description: Heart rate, beats per minute (the cardiac period is 60 / heart_rate_bpm s).
+        phases:
+          type: array
+          minItems: 1
+          description: >-
+            Strictly increasing fractions of the R-R interval, each in [0, 1). At least
+            2 × harmonics + 1 of them are needed (7 with the default 3 harmonics).
+          items:
+            type: number
+            minimum: 0
+            exclusiveMaximum: 1
+        positions_cm:
+          type: array
+          minItems: 2
+          description: >-
+            Strictly increasing positions along the centerline, cm (x = 0 nearest the heart).
+            The segment must be at least two blocks long (2 × block_length_cm).
+          items:
+            type: number
+        areas_cm2:
+          type: array
+          description: One row per phase, each with one positive area per position, cm².
+          items:
+            type: array
+            items:
+              type: number
+              exclusiveMinimum: 0
+    AnalysisOptions:
+      type: object
+      description: >-
+        Analysis options. Every field is optional; the defaults are the paper's. Cross-field
+        rules: mean_flow_min_cm3_s < mean_flow_max_cm3_s, and alpha_search_min <
+        alpha_search_max when both are given.
+      additionalProperties: false
+      properties:
+        block_length_cm:
+          type: number
+          exclusiveMinimum: 0
+          default: 1.0
+          description: Length of each of the two distal blocks, cm.
+        mean_flow_min_cm3_s:
+          type: number
+          exclusiveMinimum: 0
+          default: 66.7
+          description: Lower physiological bound on the mean flow, cm³/s (4 l/min).
+        mean_flow_max_cm3_s:
+          type: number
+          exclusiveMinimum: 0
+          default: 100.0
+          description: Upper physiological bound on the mean flow, cm³/s (6 l/min).
+        harmonics:
+          type: integer
+          minimum: 1
+          maximum: 32
+          default: 3
+          description: Harmonics of the heart rate in the trigonometric fit of S in time.
+        blood_density_g_cm3:
+          type: number
+          exclusiveMinimum: 0
+          default: 1.06
+          description: Blood density, g/cm³.
+        blood_viscosity_poise:
+          type: number
+          exclusiveMinimum: 0
+          default: 0.035
+          description: Blood dynamic viscosity, poise (g/(cm·s)).
+        report_fractions:
+          type: array
+          default: [0.1, 0.5, 0.9]
+          description: Where along the segment local flows are reported, as fractions of its length.
+          items:
+            type: number
+            minimum: 0
+            maximum: 1
+        alpha_search_min:
+          type: [number, 'null']
+          exclusiveMinimum: 0
+          default: null
+          description: >-
+            Lower end of the alpha search range, cm³/s². Null: from a wave speed of
+            0.1 m/s at the table's mean area (alpha = c² sqrt(S)).
+        alpha_search_max:
+          type: [number, 'null']
+          exclusiveMinimum: 0
+          default: null
+          description: >-
+            Upper end of the alpha search range, cm³/s². Null: from a wave speed of
+            50 m/s at the table's mean area (alpha = c² sqrt(S)).
+        scan_points_per_decade:
+          type: integer
+          minimum: 2
+          maximum: 200
+          default: 12
+          description: Points of the log-spaced alpha scan per decade.
+        curve_points:
+          type: integer
+          minimum: 3
+          maximum: 10000
+          default: 101
+          description: Samples of the returned curves over one cycle (t = 0 and t = T both included).
+    AreaTableInput:
+      type: object
+      description: The body of an area-table analysis.
+      additionalProperties: false
+      required: [areas]
+      properties:
+        areas:
+          $ref: '#/components/schemas/AreaTable'
+        options:
+          $ref: '#/components/schemas/AnalysisOptions'
+    JobStatus:
+      type: string
+      description: Where an analysis is in its life.
+      enum: [queued, running, succeeded, failed, canceled]
+    Links:
+      type: object
+      required: [self, curves_csv]
+      properties:
+        self:
+          type: string
+          description: This analysis, `/v1/analyses/{id}`.
+        curves_csv:
+          type: string
+          description: Its flow curves as CSV, `/v1/analyses/{id}/curves.csv` (409 until it has succeeded with curves).
+    Analysis:
+      type: object
+      description: An analysis (a job and, once done, its result).
+      required:
+        - id
+        - kind
+        - status
+        - progress
+        - stage
+        - attempts
+        - max_attempts
+        - cancel_requested
+        - created_at
+        - updated_at
+        - started_at
+        - finished_at
+        - error
+        - summary
+        - links
+      properties:
+        id:
+          type: string
+          description: UUIDv7; ids sort by creation time.
+        kind:
+          type: string
+          description: The kind of analysis; `area_table` for analyses posted to this API.
+          examples: [area_table]
+        status:
+          $ref: '#/components/schemas/JobStatus'
+        progress:
+          type: number
+          minimum: 0
+          maximum: 1
+          description: Progress, 0 to 1.
+        stage:
+          type: [string, 'null']
+          description: What the worker is doing (`starting`, `flow`, `done`, `failed`); null while queued.
+        attempts:
+          type: integer
+          description: Attempts started so far (a job whose worker died is retried).
+        max_attempts:
+          type: integer
+          description: Attempts before a job whose worker keeps dying is failed.
+        cancel_requested:
+          type: boolean
+          description: A cancel was requested while the analysis was running.
+        created_at:
+          type: string
+          format: date-time
+          description: RFC 3339, UTC.
+        updated_at:
+          type: string
+          format: date-time
+          description: RFC 3339, UTC.
+        started_at:
+          type: [string, 'null']
+          format: date-time
+          description: When a worker first took the analysis; null before.
+        finished_at:
+          type: [string, 'null']
+          format: date-time
+          description: When it reached a final status; null before.
+        error:
+          description: Why a failed analysis failed, as a problem document; null otherwise.
+          oneOf:
+            - $ref: '#/components/schemas/Problem'
+            - type: 'null'
+        summary:
+          description: The result's key numbers, once the analysis has succeeded; null before.
+          oneOf:
+            - $ref: '#/components/schemas/AnalysisSummary'
+            - type: 'null'
+        result:
+          $ref: '#/components/schemas/Reconstruction'
+          description: >-
+            The engine's full result. Present only when reading a single analysis
+            (GET /v1/analyses/{id}) that has succeeded; absent otherwise.
+        links:
+          $ref: '#/components/schemas/Links'
+    AnalysisSummary:
+      type: object
+      description: Key numbers of a succeeded analysis (the same as in its `result`).
+      required: [result_status, alpha_opt, alpha_min, alpha_max, mse, mean_flow, kotin]
+      properties:
+        result_status:
+          description: The result's `status`.
+          oneOf:
+            - $ref: '#/components/schemas/Status'
+            - type: 'null'
+        alpha_opt:
+          type: [number, 'null']
+          description: The optimal alpha, cm³/s².
+        alpha_min:
+          type: [number, 'null']
+          description: Lower end of alpha_opt's feasible interval when set by a mean-flow bound, cm³/s².
+        alpha_max:
+          type: [number, 'null']
+          description: Upper end of alpha_opt's feasible interval when set by a mean-flow bound, cm³/s².
+        mse:
+          type: [number, 'null']
+          description: RMS flow mismatch between the two blocks at alpha_opt, cm³/s.
+        mean_flow:
+          type: [number, 'null']
+          description: Mean flow over the cycle, cm³/s.
+        kotin:
+          type: [boolean, 'null']
+          description: Whether Kotin's condition holds at alpha_opt.
+    AnalysisList:
+      type: object
+      required: [items, next_cursor]
+      properties:
+        items:
+          type: array
+          description: Analyses, newest first, without `result`.
+          items:
+            $ref: '#/components/schemas/Analysis'
+        next_cursor:
+          type: [string, 'null']
+          description: Pass as `cursor` for the next (older) page; null on the last page.
+    Health:
+      type: object
+      required: [status]
+      properties:
+        status:
+          type: string
+          const: ok
+    Ready:
+      type: object
+      required: [status]
+      properties:
+        status:
+          type: string
+          const: ready
+    Status:
+      type: string
+      description: >-
+        Whether the mathematics gave an answer. `ok`: alpha_opt and the flows are given.
+        `no_admissible_solution`: no alpha in the search range gives both blocks an
+        admissible periodic solution. `no_feasible_alpha`: admissible alphas exist, but
+        none gives a mean flow within the bounds. `segment_inadmissible`: alpha_opt was
+        found, but the whole segment has no admissible solution at it.
+      enum: [ok, no_admissible_solution, no_feasible_alpha, segment_inadmissible]
+    Edge:
+      type: string
+      description: Which edge of its piece of the feasible set alpha_opt sits on.
+      enum: [low, high]
+    EdgeBound:
+      type: string
+      description: >-
+        What bounds an edge of a piece of the feasible set. `mean_flow_min`: the block mean
+        flow equals mean_flow_min_cm3_s. `mean_flow_max`: it equals mean_flow_max_cm3_s.
+        `admissibility`: beyond it a block has no admissible periodic solution.
+        `search_range`: the end of the alpha search range.
+      enum: [mean_flow_min, mean_flow_max, admissibility, search_range]
+    Inadmissible:
+      type: string
+      description: >-
+        Why a block has no physically admissible periodic solution at some alpha.
+        `no_real_solution`: the discriminant (tr M)² - 4 det M of the monodromy matrix is
+        negative, so there is no real fixed point. `discontinuous`: every periodic solution
+        blows up within the cycle. `non_positive_mean`: the continuous periodic solutions all
+        have a non-positive mean. `invalid_area`: the fitted area is not positive on the
+        block. `degenerate`: the monodromy is (numerically) the identity or the values
+        overflow.
+      enum: [no_real_solution, discontinuous, non_positive_mean, invalid_area, degenerate]
+    Piece:
+      type: object
+      description: One interval of the feasible set of alpha (both blocks admissible, mean flow within bounds).
+      required: [alpha_low, alpha_high, low_bound, high_bound]
+      properties:
+        alpha_low:
+          type: number
+          description: Lower end, cm³/s².
+        alpha_high:
+          type: number
+          description: Upper end, cm³/s².
+        low_bound:
+          $ref: '#/components/schemas/EdgeBound'
+        high_bound:
+          $ref: '#/components/schemas/EdgeBound'
+    Scan:
+      type: object
+      description: The log-spaced scan of alpha over the search range; the arrays are parallel.
+      required: [alpha, block_mean_flow_cm3_s, consistency, inadmissible]
+      properties:
+        alpha:
+          type: array
+          description: Scanned alphas, cm³/s².
+          items:
+            type: number
+        block_mean_flow_cm3_s:
+          type: array
+          description: The two blocks' mean flow at each alpha, cm³/s; null where a block is inadmissible.
+          items:
+            type: [number, 'null']
+        consistency:
+          type: array
+          description: >-
+            The consistency functional I(alpha), the squared mismatch of the two blocks' flows
+            at their common section integrated over the cycle, (cm³/s)² s; null where a block
+            is inadmissible.
+          items:
+            type: [number, 'null']
+        inadmissible:
+          type: array
+          description: Null where both blocks are admissible; otherwise why not.
+          items:
+            oneOf:
+              - $ref: '#/components/schemas/Inadmissible'
+              - type: 'null'
+    LocalFlow:
+      type: object
+      description: The flow at one reported position.
+      required: [position_cm, fraction, flow_cm3_s]
+      properties:
+        position_cm:
+          type: number
+          description: Position along the centerline, cm.
+        fraction:
+          type: number
+          description: The position as a fraction of the segment length.
+        flow_cm3_s:
+          type: array
+          description: Q(t) at this position at the times `t_s`, cm³/s.
+          items:
+            type: number
+    Curves:
+      type: object
+      description: The flow over one cardiac cycle at alpha_opt.
+      required:
+        - t_s
+        - inlet_flow_cm3_s
+        - local_flows
+        - sensitivity_s
+        - positions_cm
+        - flow_field_cm3_s
+        - riccati_a
+        - riccati_b
+        - riccati_c
+      properties:
+        t_s:
+          type: array
+          description: Sample times over one cardiac cycle, s (t = 0 and t = T both included).
+          items:
+            type: number
+        inlet_flow_cm3_s:
+          type: array
+          description: Q(t) at x = 0, cm³/s.
+          items:
+            type: number
+        local_flows:
+          type: array
+          description: Q(t) at the positions of `options.report_fractions`.
+          items:
+            $ref: '#/components/schemas/LocalFlow'
+        sensitivity_s:
+          type: [array, 'null']
+          description: >-
+            P(t) = dQ/dalpha, s (flow per alpha: cm³/s per cm³/s²); null where the Floquet
+            multiplier is 1 and P is not unique.
+          items:
+            type: number
+        positions_cm:
+          type: array
+          description: The table's positions, cm.
+          items:
+            type: number
+        flow_field_cm3_s:
+          type: array
+          description: q(t, x), cm³/s; `flow_field_cm3_s[k][j]` at `t_s[k]`, `positions_cm[j]`.
+          items:
+            type: array
+            items:
+              type: number
+        riccati_a:
+          type: array
+          description: >-
+            Riccati coefficient A(t) of the whole segment at alpha_opt, for the phase picture
+            Q' = A Q² + B Q + C; cm⁻³.
+          items:
+            type: number
+        riccati_b:
+          type: array
+          description: Riccati coefficient B(t), s⁻¹.
+          items:
+            type: number
+        riccati_c:
+          type: array
+          description: Riccati coefficient C(t) at alpha_opt, cm³/s².
+          items:
+            type: number
+    Reynolds:
+      type: object
+      description: >-
+        Reynolds number Re = rho v D / eta (v = q/S, D = 2 sqrt(S/pi)) at the table's positions;
+        dimensionless.
+      required: [position_cm, mean, peak]
+      properties:
+        position_cm:
+          type: array
+          description: Positions, cm.
+          items:
+            type: number
+        mean:
+          type: array
+          description: Cycle mean of Re at each position.
+          items:
+            type: number
+        peak:
+          type: array
+          description: Maximum of |Re| over the cycle at each position.
+          items:
+            type: number
+    Womersley:
+      type: object
+      description: >-
+        Womersley number D sqrt(omega rho / eta) (D = 2 sqrt(mean S / pi), omega the heart's
+        angular frequency) at the table's positions; dimensionless.
+      required: [position_cm, value]
+      properties:
+        position_cm:
+          type: array
+          description: Positions, cm.
+          items:
+            type: number
+        value:
+          type: array
+          items:
+            type: number
+    BlockDiagnostics:
+      type: object
+      description: One distal block's solve at alpha_opt.
+      required:
+        - x_start_cm
+        - x_end_cm
+        - discriminant
+        - continuous_solutions
+        - mean_flow_cm3_s
+        - max_velocity_ratio
+        - floquet_multiplier
+        - kotin
+        - inadmissible
+      properties:
+        x_start_cm:
+          type: number
+          description: Start of the block, cm.
+        x_end_cm:
+          type: number
+          description: End of the block, cm.
+        discriminant:
+          type: [number, 'null']
+          description: (tr M)² - 4 det M of the block's monodromy matrix M; null when not computed.
+        continuous_solutions:
+          type: integer
+          minimum: 0
+          description: How many real fixed points were continuous periodic solutions.
+        mean_flow_cm3_s:
+          type: [number, 'null']
+          description: Mean flow of the chosen periodic solution, cm³/s; null when inadmissible.
+        max_velocity_ratio:
+          type: [number, 'null']
+          description: max over t of |u|/c at the block's two ends (c² = alpha / sqrt(S)); null when inadmissible.
+        floquet_multiplier:
+          type: [number, 'null']
+          description: Derivative of the Poincaré map at the fixed point (det M / v(T)²); null when inadmissible.
+        kotin:
+          type: [boolean, 'null']
+          description: Whether Kotin's condition -A·C > 0 holds for all t on the block at alpha_opt.
+        inadmissible:
+          description: Why the block has no admissible solution; null when it has one.
+          oneOf:
+            - $ref: '#/components/schemas/Inadmissible'
+            - type: 'null'
+    Diagnostics:
+      type: object
+      description: What a researcher needs to judge the result.
+      required:
+        - identified
+        - optimum_on_edge
+        - max_velocity_ratio
+        - consistency_curvature
+        - alpha_relative_width
+        - fit_residual_cm2
+        - fit_residual_relative
+        - floquet_multiplier
+        - upstream_block
+        - downstream_block
+        - integration_steps
+        - evaluations
+      properties:
+        identified:
+          type: boolean
+          description: >-
+            True only when alpha_opt is an interior minimum of I, the solution is subsonic,
+            the fit explains the data and I is curved at the optimum. False: alpha_opt and
+            the flow are bounded by the priors, not measured.
+        optimum_on_edge:
+          description: >-
+            alpha_opt on an edge of its piece of the feasible set: set by the bounds (the
+            cardiac-output prior or admissibility), not by the data. Null: interior, or no optimum.
+          oneOf:
+            - $ref: '#/components/schemas/Edge'
+            - type: 'null'
+        max_velocity_ratio:
+          type: [number, 'null']
+          description: >-
+            max over t and x of |u| / c along the segment at alpha_opt (near 1: a spurious
+            near-sonic branch); dimensionless.
+        consistency_curvature:
+          type: [number, 'null']
+          description: d²I / d(ln alpha)² at alpha_opt, (cm³/s)² s.
+        alpha_relative_width:
+          type: [number, 'null']
+          description: >-
+            Relative change of alpha that doubles I (sqrt(2 I / I'')), a width of the minimum;
+            dimensionless. Null when I is not curved upward.
+        fit_residual_cm2:
+          type: number
+          description: RMS of data minus the trigonometric fit, cm².
+        fit_residual_relative:
+          type: number
+          description: The fit residual as a fraction of the pulsatile RMS of the area.
+        floquet_multiplier:
+          type: [number, 'null']
+          description: exp(∫ (2AQ + B) dt) of the whole segment at alpha_opt; dimensionless.
+        upstream_block:
+          description: The upstream block at alpha_opt; null without an optimum.
+          oneOf:
+            - $ref: '#/components/schemas/BlockDiagnostics'
+            - type: 'null'
+        downstream_block:
+          description: The downstream block at alpha_opt; null without an optimum.
+          oneOf:
+            - $ref: '#/components/schemas/BlockDiagnostics'
+            - type: 'null'
+        integration_steps:
+          type: integer
+          minimum: 0
+          description: Fixed RK4 steps per cycle used for every ODE.
+        evaluations:
+          type: integer
+          minimum: 0
+          description: Block-pair evaluations made.
+    Reconstruction:
+      type: object
+      description: >-
+        The engine's result. "No answer" from the mathematics is not an error: `status` and
+        `reason` say why, and the numbers are null.
+      required:
+        - status
+        - reason
+        - alpha_min
+        - alpha_max
+        - alpha_opt
+        - mse
+        - mean_flow
+        - kotin
+        - wave_speed_cm_s
+        - heart_rate_bpm
+        - period_s
+        - segment_length_cm
+        - curves
+        - reynolds
+        - womersley
+        - feasible_set
+        - alpha_search_range
+        - scan
+        - diagnostics
+        - warnings
+        - options
+      properties:
+        status:
+          $ref: '#/components/schemas/Status'
+        reason:
+          type: [string, 'null']
+          description: Why there is no answer, when status is not `ok`; null otherwise.
+        alpha_min:
+          type: [number, 'null']
+          description: >-
+            Lower end of alpha_opt's piece of the feasible set, cm³/s², when it is set by a
+            mean-flow bound; null otherwise (admissibility or the search range bounds it, or no optimum).
+        alpha_max:
+          type: [number, 'null']
+          description: >-
+            Upper end of alpha_opt's piece of the feasible set, cm³/s², when it is set by a
+            mean-flow bound; null otherwise.
+        alpha_opt:
+          type: [number, 'null']
+          description: The alpha that minimises the consistency functional I over the feasible set, cm³/s².
+        mse:
+          type: [number, 'null']
+          description: >-
+            sqrt(I(alpha_opt) / T): the RMS mismatch of the two blocks' flows at their common
+            section, cm³/s.
+        mean_flow:
+          type: [number, 'null']
+          description: Mean flow of the whole segment over the cycle at alpha_opt, cm³/s.
+        kotin:
+          type: [boolean, 'null']
+          description: Whether Kotin's condition -A·C > 0 holds for all t on the whole segment at alpha_opt.
+        wave_speed_cm_s:
+          type: [number, 'null']
+          description: Pulse-wave velocity implied by alpha_opt, c = sqrt(alpha / sqrt(mean S)), cm/s.
+        heart_rate_bpm:
+          type: number
+          description: Heart rate, beats per minute.
+        period_s:
+          type: number
+          description: Cardiac period T, s.
+        segment_length_cm:
+          type: number
+          description: Length of the segment, cm.
+        curves:
+          description: The flow curves; null unless status is `ok`.
+          oneOf:
+            - $ref: '#/components/schemas/Curves'
+            - type: 'null'
+        reynolds:
+          description: Reynolds numbers; null unless status is `ok`.
+          oneOf:
+            - $ref: '#/components/schemas/Reynolds'
+            - type: 'null'
+        womersley:
+          $ref: '#/components/schemas/Womersley'
+        feasible_set:
+          type: array
+          description: The intervals of alpha where both blocks are admissible and the mean flow is within the bounds.
+          items:
+            $ref: '#/components/schemas/Piece'
+        alpha_search_range:
+          type: array
+          description: The alpha search range [min, max], cm³/s².
+          minItems: 2
+          maxItems: 2
+          items:
+            type: number
+        scan:
+          $ref: '#/components/schemas/Scan'
+        diagnostics:
+          $ref: '#/components/schemas/Diagnostics'
+        warnings:
+          type: array
+          description: >-
+            Plain-language caveats: alpha not identified, optimum on an edge, a flat I, a poor
+            fit, a near-sonic solution, an implausible wave speed, no answer.
+          items:
+            type: string
+        options:
+          description: The options used, every default filled in.
+          allOf:
+            - $ref: '#/components/schemas/AnalysisOptions'
+          required:
+            - block_length_cm
+            - mean_flow_min_cm3_s
+            - mean_flow_max_cm3_s
+            - harmonics
+            - blood_density_g_cm3
+            - blood_viscosity_poise
+            - report_fractions
+            - alpha_search_min
+            - alpha_search_max
+            - scan_points_per_decade
+            - curve_points

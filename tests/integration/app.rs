@@ -1,0 +1,206 @@
+//! Starts the real binary on a free port with a temporary data dir, and
+//! speaks HTTP to it. Every JSON response is checked against openapi.yaml.
+
+use std::io::{BufRead, BufReader};
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, Stdio};
+use std::sync::{Arc, Mutex};
+use std::time::{Duration, Instant};
+
+use serde_json::Value;
+
+use crate::openapi;
+
+pub struct App {
+    child: Child,
+    pub base: String,
+    pub token: Option<String>,
+    pub client: reqwest::Client,
+    logs: Arc<Mutex<Vec<String>>>,
+}
+
+pub fn temp_dir(name: &str) -> PathBuf {
+    static COUNTER: std::sync::atomic::AtomicUsize = std::sync::atomic::AtomicUsize::new(0);
+    let n = COUNTER.fetch_add(1, std::sync::atomic::Ordering::SeqCst);
+    let dir = std::env::temp_dir().join(format!("ctaflow-it-{}-{name}-{n}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    std::fs::create_dir_all(&dir).unwrap();
+    dir
+}
+
+pub struct Response {
+    pub status: u16,
+    pub headers: reqwest::header::HeaderMap,
+    pub text: String,
+}
+
+impl Response {
+    pub fn json(&self) -> Value {
+        serde_json::from_str(&self.text).unwrap_or_else(|e| panic!("not JSON ({e}): {}", self.text))
+    }
+    pub fn content_type(&self) -> String {
+        self.headers
+            .get("content-type")
+            .and_then(|v| v.to_str().ok())
+            .unwrap_or("")
+            .to_owned()
+    }
+}
+
+impl App {
+    /// Starts `ctaflow serve` with `args` on `data_dir`; waits for its
+    /// "listening" line and returns once it answers.
+    pub fn start_in(data_dir: &Path, args: &[&str]) -> App {
+        let mut child = Command::new(env!("CARGO_BIN_EXE_ctaflow"))
+            .args([
+                "serve",
+                "--listen",
+                "127.0.0.1:0",
+                "--log-format",
+                "json",
+                "--data-dir",
+            ])
+            .arg(data_dir)
+            .args(args)
+            .env_remove("CTAFLOW_API_TOKENS")
+            .stdout(Stdio::null())
+            .stderr(Stdio::piped())
+            .spawn()
+            .expect("spawn ctaflow serve");
+        let stderr = child.stderr.take().unwrap();
+        let logs = Arc::new(Mutex::new(Vec::new()));
+        let (tx, rx) = std::sync::mpsc::channel();
+        let sink = logs.clone();
+        std::thread::spawn(move || {
+            for line in BufReader::new(stderr).lines().map_while(Result::ok) {
+                if let Ok(v) = serde_json::from_str::<Value>(&line)
+                    && v["message"] == "listening"
+                {
+                    let _ = tx.send(v["addr"].as_str().unwrap_or_default().to_owned());
+                }
+                sink.lock().unwrap().push(line);
+            }
+        });
+        let addr = rx
+            .recv_timeout(Duration::from_secs(30))
+            .unwrap_or_else(|_| panic!("server did not start: {:?}", logs.lock().unwrap()));
+        let token = args
+            .iter()
+            .position(|a| *a == "--api-tokens")
+            .map(|i| args[i + 1].split(',').next().unwrap().to_owned());
+        App {
+            child,
+            base: format!("http://{addr}"),
+            token,
+            client: reqwest::Client::new(),
+            logs,
+        }
+    }
+
+    pub fn start(args: &[&str]) -> App {
+        Self::start_in(&temp_dir("app"), args)
+    }
+
+    pub fn logs(&self) -> Vec<String> {
+        self.logs.lock().unwrap().clone()
+    }
+
+    pub fn kill(&mut self) {
+        let _ = self.child.kill();
+        let _ = self.child.wait();
+    }
+
+    /// Sends SIGTERM and waits for a clean exit.
+    pub fn terminate(&mut self) -> std::process::ExitStatus {
+        let pid = self.child.id().to_string();
+        let _ = Command::new("kill").args(["-TERM", &pid]).status();
+        self.child.wait().unwrap()
+    }
+
+    /// A request to `template` with `{id}` filled from `params`; the response
+    /// is checked against openapi.yaml for (method, template, status).
+    pub async fn send(
+        &self,
+        method: reqwest::Method,
+        template: &str,
+        params: &[&str],
+        query: &str,
+        body: Option<(&str, Vec<u8>)>,
+        token: Option<&str>,
+    ) -> Response {
+        let mut path = template.to_owned();
+        for p in params {
+            let start = path.find('{').unwrap();
+            let end = path.find('}').unwrap();
+            path.replace_range(start..=end, p);
+        }
+        let mut req = self
+            .client
+            .request(method.clone(), format!("{}{path}{query}", self.base));
+        if let Some(t) = token {
+            req = req.bearer_auth(t);
+        }
+        if let Some((ct, bytes)) = body {
+            req = req.header("content-type", ct).body(bytes);
+        }
+        let res = req.send().await.expect("request");
+        let status = res.status().as_u16();
+        let headers = res.headers().clone();
+        let text = res.text().await.unwrap();
+        let response = Response {
+            status,
+            headers,
+            text,
+        };
+        openapi::check_response(method.as_str(), template, &response);
+        response
+    }
+
+    pub async fn get(&self, template: &str, params: &[&str]) -> Response {
+        self.send(
+            reqwest::Method::GET,
+            template,
+            params,
+            "",
+            None,
+            self.token.as_deref(),
+        )
+        .await
+    }
+
+    pub async fn post_json(&self, value: &Value) -> Response {
+        let body = Some(("application/json", serde_json::to_vec(value).unwrap()));
+        self.send(
+            reqwest::Method::POST,
+            "/v1/analyses",
+            &[],
+            "",
+            body,
+            self.token.as_deref(),
+        )
+        .await
+    }
+
+    /// Polls an analysis until it leaves queued/running.
+    pub async fn wait_done(&self, id: &str, timeout: Duration) -> Value {
+        let start = Instant::now();
+        loop {
+            let v = self.get("/v1/analyses/{id}", &[id]).await.json();
+            let s = v["status"].as_str().unwrap_or_default();
+            if s != "queued" && s != "running" {
+                return v;
+            }
+            assert!(
+                start.elapsed() < timeout,
+                "analysis {id} still {s} after {timeout:?}"
+            );
+            tokio::time::sleep(Duration::from_millis(20)).await;
+        }
+    }
+}
+
+impl Drop for App {
+    fn drop(&mut self) {
+        self.kill();
+    }
+}

@@ -1,0 +1,508 @@
+//! `ctaflow serve` end to end: the real binary over HTTP.
+
+use std::collections::HashMap;
+use std::time::Duration;
+
+use reqwest::Method;
+use serde_json::{Value, json};
+
+use ctaflow::engine::{AnalysisOptions, reconstruct};
+
+use crate::app::{App, temp_dir};
+use crate::phantom;
+
+fn request_body(table: &ctaflow::engine::AreaTable, options: Value) -> Value {
+    json!({"areas": table, "options": options})
+}
+
+/// A small table (3 cm) so that many jobs are cheap.
+fn small_table() -> ctaflow::engine::AreaTable {
+    let mut t = phantom::table(500.0, 20);
+    t.positions_cm.truncate(31);
+    for row in &mut t.areas_cm2 {
+        row.truncate(31);
+    }
+    t
+}
+
+#[tokio::test]
+async fn round_trip_list_cancel_and_csv() {
+    let app = App::start(&["--workers", "2"]);
+    let table = phantom::table(500.0, 20);
+    let body = request_body(&table, json!({"harmonics": 8}));
+    let r = app.post_json(&body).await;
+    assert_eq!(r.status, 202, "{}", r.text);
+    let id = r.json()["id"].as_str().unwrap().to_owned();
+    let location = r
+        .headers
+        .get("location")
+        .unwrap()
+        .to_str()
+        .unwrap()
+        .to_owned();
+    assert_eq!(location, format!("/v1/analyses/{id}"));
+    let done = app.wait_done(&id, Duration::from_secs(30)).await;
+    assert_eq!(done["status"], "succeeded", "{done}");
+    assert_eq!(done["progress"], 1.0);
+    // Exactly what the CLI's engine gives for the same input.
+    let direct = reconstruct(
+        &table,
+        &AnalysisOptions {
+            harmonics: 8,
+            ..Default::default()
+        },
+    )
+    .unwrap();
+    assert_eq!(done["result"]["alpha_opt"].as_f64(), direct.alpha_opt);
+    assert_eq!(done["summary"]["alpha_opt"].as_f64(), direct.alpha_opt);
+    assert_eq!(done["summary"]["mean_flow"].as_f64(), direct.mean_flow);
+    let truth = phantom::alpha(500.0);
+    assert!((direct.alpha_opt.unwrap() / truth - 1.0).abs() < 0.01);
+
+    // CSV: a header and one row per time sample.
+    let csv = app.get("/v1/analyses/{id}/curves.csv", &[&id]).await;
+    assert_eq!(csv.status, 200);
+    assert!(csv.content_type().starts_with("text/csv"));
+    let lines: Vec<&str> = csv.text.lines().collect();
+    assert!(
+        lines[0].starts_with("t_s,inlet_flow_cm3_s,flow_cm3_s_at_1cm"),
+        "{}",
+        lines[0]
+    );
+    assert_eq!(lines.len(), 1 + direct.curves.as_ref().unwrap().t_s.len());
+    let first: Vec<f64> = lines[1]
+        .split(',')
+        .take(2)
+        .map(|v| v.parse().unwrap())
+        .collect();
+    assert_eq!(
+        first[1],
+        direct.curves.as_ref().unwrap().inlet_flow_cm3_s[0]
+    );
+
+    // Listing: newest first, filter, pagination.
+    let mut ids = vec![id.clone()];
+    for _ in 0..2 {
+        ids.push(
+            app.post_json(&body).await.json()["id"]
+                .as_str()
+                .unwrap()
+                .to_owned(),
+        );
+    }
+    for i in &ids {
+        app.wait_done(i, Duration::from_secs(30)).await;
+    }
+    let page1 = app
+        .send(
+            Method::GET,
+            "/v1/analyses",
+            &[],
+            "?limit=2&status=succeeded",
+            None,
+            None,
+        )
+        .await
+        .json();
+    let got: Vec<&str> = page1["items"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|v| v["id"].as_str().unwrap())
+        .collect();
+    assert_eq!(got, vec![ids[2].as_str(), ids[1].as_str()]);
+    let cursor = page1["next_cursor"].as_str().unwrap();
+    let page2 = app
+        .send(
+            Method::GET,
+            "/v1/analyses",
+            &[],
+            &format!("?limit=2&cursor={cursor}"),
+            None,
+            None,
+        )
+        .await
+        .json();
+    assert_eq!(page2["items"][0]["id"], ids[0].as_str());
+    assert!(page2["next_cursor"].is_null());
+    let queued = app
+        .send(
+            Method::GET,
+            "/v1/analyses",
+            &[],
+            "?status=queued",
+            None,
+            None,
+        )
+        .await
+        .json();
+    assert!(queued["items"].as_array().unwrap().is_empty());
+
+    // A finished job cannot be canceled.
+    let r = app
+        .send(Method::DELETE, "/v1/analyses/{id}", &[&id], "", None, None)
+        .await;
+    assert_eq!(r.status, 409);
+}
+
+#[tokio::test]
+async fn queued_jobs_cancel_and_no_answer_results_have_no_curves() {
+    // No workers: jobs stay queued until canceled.
+    let dir = temp_dir("cancel");
+    let app = App::start_in(&dir, &["--workers", "0"]);
+    let table = small_table();
+    let id = app.post_json(&request_body(&table, json!({}))).await.json()["id"]
+        .as_str()
+        .unwrap()
+        .to_owned();
+    assert_eq!(
+        app.get("/v1/analyses/{id}", &[&id]).await.json()["status"],
+        "queued"
+    );
+    let r = app
+        .send(Method::DELETE, "/v1/analyses/{id}", &[&id], "", None, None)
+        .await;
+    assert_eq!(r.status, 200, "{}", r.text);
+    assert_eq!(r.json()["status"], "canceled");
+    let r = app
+        .send(Method::DELETE, "/v1/analyses/{id}", &[&id], "", None, None)
+        .await;
+    assert_eq!(r.status, 409);
+    let csv = app.get("/v1/analyses/{id}/curves.csv", &[&id]).await;
+    assert_eq!(csv.status, 409);
+    drop(app);
+
+    // A job whose reconstruction has no answer succeeds, says so, and has no curves.
+    let app = App::start_in(&dir, &["--workers", "1"]);
+    let body = request_body(
+        &table,
+        json!({"harmonics": 8, "mean_flow_min_cm3_s": 1000, "mean_flow_max_cm3_s": 2000}),
+    );
+    let id = app.post_json(&body).await.json()["id"]
+        .as_str()
+        .unwrap()
+        .to_owned();
+    let done = app.wait_done(&id, Duration::from_secs(30)).await;
+    assert_eq!(done["status"], "succeeded");
+    assert_eq!(done["result"]["status"], "no_feasible_alpha");
+    assert!(done["result"]["alpha_opt"].is_null());
+    let csv = app.get("/v1/analyses/{id}/curves.csv", &[&id]).await;
+    assert_eq!(csv.status, 409);
+    assert!(
+        csv.json()["detail"]
+            .as_str()
+            .unwrap()
+            .contains("no flow curves")
+    );
+    // The canceled job from before the restart is still there.
+    let list = app
+        .send(
+            Method::GET,
+            "/v1/analyses",
+            &[],
+            "?status=canceled",
+            None,
+            None,
+        )
+        .await
+        .json();
+    assert_eq!(list["items"].as_array().unwrap().len(), 1);
+}
+
+#[tokio::test]
+async fn errors_are_problem_json_naming_the_fault() {
+    let app = App::start(&["--workers", "1", "--max-body-bytes", "200000"]);
+    let table = small_table();
+    let send = |ct: &str, body: Vec<u8>, query: &str| {
+        let q = query.to_owned();
+        let ct = ct.to_owned();
+        let app = &app;
+        async move {
+            app.send(
+                Method::POST,
+                "/v1/analyses",
+                &[],
+                &q,
+                Some((&ct, body)),
+                None,
+            )
+            .await
+        }
+    };
+    let problem = |r: &crate::app::Response, status: u16| {
+        assert_eq!(r.status, status, "{}", r.text);
+        assert_eq!(r.content_type(), "application/problem+json");
+        r.json()
+    };
+    let p = problem(
+        &send("application/json", b"{\"areas\": ".to_vec(), "").await,
+        400,
+    );
+    assert!(p["detail"].as_str().unwrap().contains("malformed JSON"));
+
+    let mut bad = request_body(&table, json!({}));
+    bad["areas"]["areas_cm2"][3][7] = json!(-2.0);
+    let p = problem(
+        &send("application/json", serde_json::to_vec(&bad).unwrap(), "").await,
+        422,
+    );
+    assert_eq!(p["field"], "areas.areas_cm2[3][7]");
+
+    let mut bad = request_body(&table, json!({}));
+    bad["areas"]["areas_cm2"][2][1] = json!("wide");
+    let p = problem(
+        &send("application/json", serde_json::to_vec(&bad).unwrap(), "").await,
+        422,
+    );
+    assert_eq!(p["field"], "areas.areas_cm2[2][1]");
+
+    let bad = request_body(&table, json!({"harmonics": 12}));
+    let p = problem(
+        &send("application/json", serde_json::to_vec(&bad).unwrap(), "").await,
+        422,
+    );
+    assert_eq!(p["field"], "areas.phases");
+
+    let bad = request_body(&table, json!({"mean_flow_min_cm3_s": 200}));
+    let p = problem(
+        &send("application/json", serde_json::to_vec(&bad).unwrap(), "").await,
+        422,
+    );
+    assert_eq!(p["field"], "options.mean_flow_min_cm3_s");
+
+    let bad = request_body(&table, json!({"colour": "red"}));
+    let p = problem(
+        &send("application/json", serde_json::to_vec(&bad).unwrap(), "").await,
+        422,
+    );
+    assert!(
+        p["detail"]
+            .as_str()
+            .unwrap()
+            .contains("unknown field `colour`"),
+        "{p}"
+    );
+
+    let huge = vec![b' '; 300_000];
+    let p = problem(&send("application/json", huge, "").await, 413);
+    assert!(p["detail"].as_str().unwrap().contains("200000"));
+
+    problem(&send("application/xml", b"<a/>".to_vec(), "").await, 415);
+
+    // CSV bodies: heart rate required, then validated like JSON.
+    let mut csv = String::from("phase,position_cm,area_cm2\n");
+    for (i, p) in table.phases.iter().enumerate() {
+        for (j, x) in table.positions_cm.iter().enumerate() {
+            csv += &format!("{p},{x},{}\n", table.areas_cm2[i][j]);
+        }
+    }
+    let p = problem(&send("text/csv", csv.clone().into_bytes(), "").await, 400);
+    assert_eq!(p["field"], "heart_rate_bpm");
+    let r = send(
+        "text/csv",
+        csv.into_bytes(),
+        "?heart_rate_bpm=60&options=%7B%22harmonics%22%3A8%7D",
+    )
+    .await;
+    assert_eq!(r.status, 202, "{}", r.text);
+    let done = app
+        .wait_done(r.json()["id"].as_str().unwrap(), Duration::from_secs(30))
+        .await;
+    assert_eq!(done["status"], "succeeded");
+    assert_eq!(done["result"]["options"]["harmonics"], 8);
+
+    let p = problem(
+        &app.get("/v1/analyses/{id}", &["01234567-no-such-id"]).await,
+        404,
+    );
+    assert!(
+        p["detail"]
+            .as_str()
+            .unwrap()
+            .contains("01234567-no-such-id")
+    );
+    let p = problem(
+        &app.send(Method::GET, "/v1/analyses", &[], "?status=done", None, None)
+            .await,
+        400,
+    );
+    assert_eq!(p["field"], "status");
+    let unknown = app
+        .client
+        .get(format!("{}/v2/nothing", app.base))
+        .send()
+        .await
+        .unwrap();
+    assert_eq!(unknown.status(), 404);
+    assert_eq!(
+        unknown.headers()["content-type"],
+        "application/problem+json"
+    );
+}
+
+#[tokio::test]
+async fn tokens_guard_every_route_but_health() {
+    let app = App::start(&["--workers", "1", "--api-tokens", "s3cret-token,second"]);
+    let r = app.send(Method::GET, "/healthz", &[], "", None, None).await;
+    assert_eq!(r.status, 200);
+    assert_eq!(
+        app.send(Method::GET, "/readyz", &[], "", None, None)
+            .await
+            .status,
+        200
+    );
+    for (template, params) in [
+        ("/v1/analyses", vec![]),
+        ("/metrics", vec![]),
+        ("/v1/analyses/{id}", vec!["x"]),
+    ] {
+        let r = app
+            .send(Method::GET, template, &params, "", None, None)
+            .await;
+        assert_eq!(r.status, 401, "{template}");
+        assert_eq!(r.headers["www-authenticate"], "Bearer");
+        let r = app
+            .send(Method::GET, template, &params, "", None, Some("wrong"))
+            .await;
+        assert_eq!(r.status, 401, "{template}");
+    }
+    let ok = app
+        .send(Method::GET, "/v1/analyses", &[], "", None, Some("second"))
+        .await;
+    assert_eq!(ok.status, 200);
+    let metrics = app
+        .send(Method::GET, "/metrics", &[], "", None, Some("s3cret-token"))
+        .await;
+    assert!(
+        metrics.text.contains("ctaflow_analyses{status=\"queued\"}"),
+        "{}",
+        metrics.text
+    );
+    assert!(metrics.text.contains("ctaflow_http_requests_total"));
+    tokio::time::sleep(Duration::from_millis(100)).await;
+    assert!(
+        app.logs()
+            .iter()
+            .all(|l| !l.contains("s3cret") && !l.contains("second")),
+        "a token was logged"
+    );
+}
+
+#[test]
+fn refuses_to_listen_beyond_loopback_without_tokens() {
+    let out = std::process::Command::new(env!("CARGO_BIN_EXE_ctaflow"))
+        .args(["serve", "--listen", "0.0.0.0:0", "--data-dir"])
+        .arg(temp_dir("refuse"))
+        .env_remove("CTAFLOW_API_TOKENS")
+        .output()
+        .unwrap();
+    assert!(!out.status.success());
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(err.contains("refusing to listen on 0.0.0.0"), "{err}");
+}
+
+#[tokio::test]
+async fn killed_server_loses_no_job_and_runs_none_twice() {
+    let dir = temp_dir("restart");
+    let mut first = App::start_in(&dir, &["--workers", "2", "--lease-seconds", "1"]);
+    let table = small_table();
+    let body = request_body(&table, json!({"harmonics": 8}));
+    let mut ids = Vec::new();
+    for _ in 0..60 {
+        let r = first.post_json(&body).await;
+        assert_eq!(r.status, 202);
+        ids.push(r.json()["id"].as_str().unwrap().to_owned());
+    }
+    // Kill it while it works through the queue.
+    loop {
+        let list = first
+            .send(
+                Method::GET,
+                "/v1/analyses",
+                &[],
+                "?status=running",
+                None,
+                None,
+            )
+            .await
+            .json();
+        if !list["items"].as_array().unwrap().is_empty() {
+            break;
+        }
+        tokio::time::sleep(Duration::from_millis(2)).await;
+    }
+    first.kill();
+    let logs_first = first.logs();
+
+    let second = App::start_in(&dir, &["--workers", "2", "--lease-seconds", "1"]);
+    let direct = reconstruct(
+        &table,
+        &AnalysisOptions {
+            harmonics: 8,
+            ..Default::default()
+        },
+    )
+    .unwrap();
+    let mut retried = 0;
+    for id in &ids {
+        let done = second.wait_done(id, Duration::from_secs(60)).await;
+        assert_eq!(done["status"], "succeeded", "{done}");
+        assert_eq!(
+            done["result"]["alpha_opt"].as_f64(),
+            direct.alpha_opt,
+            "result intact"
+        );
+        if done["attempts"].as_i64().unwrap() > 1 {
+            retried += 1;
+        }
+    }
+    assert!(
+        retried >= 1,
+        "no job was running when the server was killed"
+    );
+    // Each job finished exactly once over both lives of the server.
+    let mut finished: HashMap<String, usize> = HashMap::new();
+    for line in logs_first.iter().chain(second.logs().iter()) {
+        if let Ok(v) = serde_json::from_str::<Value>(line)
+            && v["message"] == "job finished"
+        {
+            *finished
+                .entry(v["job"].as_str().unwrap_or_default().to_owned())
+                .or_default() += 1;
+        }
+    }
+    for id in &ids {
+        assert_eq!(
+            finished.get(id),
+            Some(&1),
+            "job {id} finished {:?} times",
+            finished.get(id)
+        );
+    }
+}
+
+#[tokio::test]
+async fn sigterm_drains_and_exits_cleanly() {
+    let dir = temp_dir("sigterm");
+    let mut app = App::start_in(&dir, &["--workers", "1", "--shutdown-grace-seconds", "5"]);
+    let table = small_table();
+    let body = request_body(&table, json!({}));
+    let mut ids = Vec::new();
+    for _ in 0..5 {
+        ids.push(
+            app.post_json(&body).await.json()["id"]
+                .as_str()
+                .unwrap()
+                .to_owned(),
+        );
+    }
+    let status = app.terminate();
+    assert!(status.success(), "exit status {status:?}");
+    assert!(app.logs().iter().any(|l| l.contains("stopped")));
+    // Whatever did not finish is queued again, not lost or stuck as running.
+    let app = App::start_in(&dir, &["--workers", "1"]);
+    for id in &ids {
+        let done = app.wait_done(id, Duration::from_secs(30)).await;
+        assert_eq!(done["status"], "succeeded");
+    }
+}
