@@ -315,13 +315,29 @@ paths:
       description: >-
         The analysis' status and progress; once it has succeeded, also the engine's full
         result under `result`. A failed analysis carries its problem under `error`.
+        The response has an `ETag`; a poller that sends it back in `If-None-Match`
+        gets 304 without a body while nothing has changed.
+      parameters:
+        - name: If-None-Match
+          in: header
+          required: false
+          description: An ETag from an earlier response.
+          schema:
+            type: string
       responses:
         '200':
           description: The analysis.
+          headers:
+            ETag:
+              description: Changes whenever the analysis changes.
+              schema:
+                type: string
           content:
             application/json:
               schema:
                 $ref: '#/components/schemas/Analysis'
+        '304':
+          description: Not modified since the ETag given in If-None-Match.
         '401':
           $ref: '#/components/responses/Unauthorized'
         '404':

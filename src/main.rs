@@ -23,6 +23,15 @@ struct Cli {
 enum Command {
     /// Run the HTTP analysis service.
     Serve(ctaflow::service::config::ServeConfig),
+    /// Exit 0 when a running server answers GET /healthz (for container health checks).
+    Healthcheck {
+        #[arg(
+            long,
+            env = "CTAFLOW_HEALTHCHECK_URL",
+            default_value = "http://127.0.0.1:8080/healthz"
+        )]
+        url: String,
+    },
     /// Reconstruct the flow from an area table (JSON, or CSV with --heart-rate).
     Analyze {
         /// Area table file (design.md section 3), or - for standard input.
@@ -89,6 +98,7 @@ enum InflowArg {
 
 fn run(cli: Cli) -> Result<()> {
     match cli.command {
+        Command::Healthcheck { url } => cli::healthcheck(&url),
         Command::Serve(config) => {
             let runtime =
                 tokio::runtime::Runtime::new().context("cannot start the async runtime")?;

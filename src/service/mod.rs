@@ -2,6 +2,7 @@
 
 pub mod auth;
 pub mod config;
+pub mod cpu;
 pub mod error;
 pub mod jobs;
 pub mod queue;

@@ -9,6 +9,7 @@ use std::time::{Duration, Instant};
 use tokio::sync::{Notify, watch};
 use tokio::task::JoinSet;
 
+use super::cpu::CpuPool;
 use super::error::Problem;
 use super::jobs;
 use super::store::{Claimed, Outcome, Store};
@@ -33,10 +34,12 @@ pub fn start(
 ) -> JoinSet<()> {
     let mut set = JoinSet::new();
     let instance = uuid::Uuid::now_v7().simple().to_string();
+    let pool = CpuPool::new(config.workers);
     for n in 0..config.workers {
         let owner = format!("{instance}-{n}");
         set.spawn(worker(
             store.clone(),
+            pool.clone(),
             notify.clone(),
             config.clone(),
             shutdown.clone(),
@@ -67,6 +70,7 @@ async fn reaper(store: Store, notify: Arc<Notify>, lease: Duration, mut shutdown
 
 async fn worker(
     store: Store,
+    pool: CpuPool,
     notify: Arc<Notify>,
     config: QueueConfig,
     mut shutdown: Shutdown,
@@ -84,7 +88,7 @@ async fn worker(
             }
         };
         match claimed {
-            Some(job) => run(&store, &config, &mut shutdown, &owner, job).await,
+            Some(job) => run(&store, &pool, &config, &mut shutdown, &owner, job).await,
             None => {
                 // Poll too, so jobs queued by another server are seen.
                 tokio::select! {
@@ -99,6 +103,7 @@ async fn worker(
 
 async fn run(
     store: &Store,
+    pool: &CpuPool,
     config: &QueueConfig,
     shutdown: &mut Shutdown,
     owner: &str,
@@ -111,7 +116,7 @@ async fn run(
 
     let cpu = {
         let (kind, input, stop) = (job.kind.clone(), job.input.clone(), stop.clone());
-        tokio::task::spawn_blocking(move || {
+        pool.run(move || {
             let progress = move |p: f64, stage: &str| {
                 let _ = progress_tx.send((p, stage.to_owned()));
                 !stop.load(Ordering::Relaxed)
@@ -166,8 +171,8 @@ async fn run(
         Ok(Err(problem)) => Outcome::Failed {
             problem: serde_json::to_string(&problem).unwrap_or_default(),
         },
-        Err(join) => {
-            tracing::error!(job = %job.id, error = %join, "job panicked");
+        Err(_) => {
+            tracing::error!(job = %job.id, "job panicked");
             Outcome::Failed {
                 problem: serde_json::to_string(&Problem::internal()).unwrap_or_default(),
             }

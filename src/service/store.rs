@@ -80,7 +80,6 @@ pub struct AnalysisRow {
     pub id: String,
     pub kind: String,
     pub status: String,
-    pub input: String,
     pub created_ms: i64,
     pub updated_ms: i64,
     pub started_ms: Option<i64>,
@@ -147,7 +146,7 @@ pub fn now_ms() -> i64 {
 /// The columns of [`AnalysisRow`], spliced into static SQL.
 macro_rules! columns {
     () => {
-        "id, kind, status, input, created_ms, updated_ms, started_ms, finished_ms, attempts, max_attempts, \
+        "id, kind, status, created_ms, updated_ms, started_ms, finished_ms, attempts, max_attempts, \
          cancel_requested, progress, stage, error, result_status, alpha_opt, alpha_min, alpha_max, mse, \
          mean_flow, kotin, result"
     };
@@ -218,6 +217,16 @@ impl Store {
             .bind(max_attempts)
             .fetch_one(&self.pool)
             .await?)
+    }
+
+    /// (updated_ms, status) of an analysis: enough to answer a conditional GET.
+    pub async fn version(&self, id: &str) -> Result<Option<(i64, String)>, StoreError> {
+        Ok(
+            sqlx::query_as("SELECT updated_ms, status FROM analyses WHERE id = ?")
+                .bind(id)
+                .fetch_optional(&self.pool)
+                .await?,
+        )
     }
 
     pub async fn get(&self, id: &str) -> Result<Option<AnalysisRow>, StoreError> {

@@ -1,7 +1,7 @@
 //! The JSON the API serves for an analysis, built from a stored row.
 
 use serde::Serialize;
-use serde_json::Value;
+use serde_json::value::RawValue;
 
 use super::store::AnalysisRow;
 
@@ -48,10 +48,11 @@ pub struct AnalysisView {
     pub updated_at: String,
     pub started_at: Option<String>,
     pub finished_at: Option<String>,
-    pub error: Option<Value>,
+    pub error: Option<Box<RawValue>>,
     pub summary: Option<SummaryView>,
-    #[serde(skip_serializing_if = "Option::is_none")]
-    pub result: Option<Value>,
+    /// The engine's result, spliced in as stored (see [`AnalysisView::to_json`]).
+    #[serde(skip)]
+    pub result: Option<String>,
     pub links: Links,
 }
 
@@ -67,18 +68,14 @@ impl AnalysisView {
             mean_flow: row.mean_flow,
             kotin: row.kotin.map(|k| k != 0),
         });
-        let parse = |s: &Option<String>| s.as_deref().and_then(|t| serde_json::from_str(t).ok());
+        let raw = |s: Option<String>| s.and_then(|t| RawValue::from_string(t).ok());
         Self {
             links: Links {
                 self_: format!("/v1/analyses/{}", row.id),
                 curves_csv: format!("/v1/analyses/{}/curves.csv", row.id),
             },
-            error: parse(&row.error),
-            result: if with_result {
-                parse(&row.result)
-            } else {
-                None
-            },
+            error: raw(row.error),
+            result: if with_result { row.result } else { None },
             summary,
             kind: row.kind,
             status: row.status,
@@ -93,5 +90,21 @@ impl AnalysisView {
             finished_at: row.finished_ms.map(rfc3339),
             id: row.id,
         }
+    }
+
+    /// The view as JSON with `result` spliced in verbatim: the stored result
+    /// was written by the engine's own serializer, so it is valid JSON, and a
+    /// large result is neither parsed nor re-encoded per request.
+    pub fn to_json(&self) -> Vec<u8> {
+        let mut out = serde_json::to_vec(self).unwrap_or_else(|_| b"{}".to_vec());
+        if let Some(result) = &self.result
+            && out.last() == Some(&b'}')
+        {
+            out.pop();
+            out.extend_from_slice(b",\"result\":");
+            out.extend_from_slice(result.as_bytes());
+            out.push(b'}');
+        }
+        out
     }
 }

@@ -59,6 +59,19 @@ async fn round_trip_list_cancel_and_csv() {
     let truth = phantom::alpha(500.0);
     assert!((direct.alpha_opt.unwrap() / truth - 1.0).abs() < 0.01);
 
+    // Conditional GET: unchanged -> 304 without a body.
+    let full = app.get("/v1/analyses/{id}", &[&id]).await;
+    let tag = full.headers["etag"].to_str().unwrap().to_owned();
+    let again = app
+        .client
+        .get(format!("{}/v1/analyses/{id}", app.base))
+        .header("if-none-match", &tag)
+        .send()
+        .await
+        .unwrap();
+    assert_eq!(again.status(), 304);
+    assert!(again.text().await.unwrap().is_empty());
+
     // CSV: a header and one row per time sample.
     let csv = app.get("/v1/analyses/{id}/curves.csv", &[&id]).await;
     assert_eq!(csv.status, 200);
@@ -505,4 +518,19 @@ async fn sigterm_drains_and_exits_cleanly() {
         let done = app.wait_done(id, Duration::from_secs(30)).await;
         assert_eq!(done["status"], "succeeded");
     }
+}
+
+#[tokio::test]
+async fn healthcheck_subcommand_reports_a_live_server() {
+    let app = App::start(&["--workers", "0"]);
+    let run = |url: String| {
+        std::process::Command::new(env!("CARGO_BIN_EXE_ctaflow"))
+            .args(["healthcheck", "--url", &url])
+            .output()
+            .unwrap()
+    };
+    assert!(run(format!("{}/healthz", app.base)).status.success());
+    let missing = run(format!("{}/no-such-route", app.base));
+    assert!(!missing.status.success());
+    assert!(String::from_utf8_lossy(&missing.stderr).contains("404"));
 }

@@ -141,16 +141,38 @@ pub async fn create(
         .into_response())
 }
 
+fn etag(updated_ms: i64, status: &str) -> String {
+    format!("\"{updated_ms}-{status}\"")
+}
+
+/// One analysis, with an ETag: a poller that sends If-None-Match gets 304
+/// without the result being read or sent again.
 pub async fn get(
     State(state): State<AppState>,
     Path(id): Path<String>,
-) -> ApiResult<Json<AnalysisView>> {
-    let row = state
-        .store
-        .get(&id)
-        .await?
-        .ok_or_else(|| Problem::not_found(format!("no analysis with id '{id}'")))?;
-    Ok(Json(AnalysisView::from_row(row, true)))
+    headers: HeaderMap,
+) -> ApiResult<Response> {
+    let not_found = || Problem::not_found(format!("no analysis with id '{id}'"));
+    let (updated, status) = state.store.version(&id).await?.ok_or_else(not_found)?;
+    let tag = etag(updated, &status);
+    let matches = headers
+        .get(header::IF_NONE_MATCH)
+        .and_then(|v| v.to_str().ok())
+        .is_some_and(|v| v.split(',').any(|t| t.trim() == tag || t.trim() == "*"));
+    if matches {
+        return Ok((StatusCode::NOT_MODIFIED, [(header::ETAG, tag)]).into_response());
+    }
+    let row = state.store.get(&id).await?.ok_or_else(not_found)?;
+    let tag = etag(row.updated_ms, &row.status);
+    let body = AnalysisView::from_row(row, true).to_json();
+    Ok((
+        [
+            (header::ETAG, tag),
+            (header::CONTENT_TYPE, "application/json".to_owned()),
+        ],
+        body,
+    )
+        .into_response())
 }
 
 #[derive(Debug, Deserialize)]
