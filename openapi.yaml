@@ -31,7 +31,51 @@ tags:
     description: Queue, read, list and cancel flow analyses.
   - name: operations
     description: Liveness, readiness and metrics.
+  - name: dashboard
+    description: The web dashboard's page and assets.
 paths:
+  /:
+    get:
+      tags: [dashboard]
+      operationId: getDashboard
+      summary: The web dashboard
+      description: >-
+        Plain HTML; the page and its assets hold no data and need no token. Every data call
+        the page makes sends the token the user enters (kept in sessionStorage).
+      security: []
+      responses:
+        '200':
+          description: The dashboard page.
+          content:
+            text/html:
+              schema:
+                type: string
+  /assets/style.css:
+    get:
+      tags: [dashboard]
+      operationId: getDashboardStyle
+      summary: The dashboard's style sheet
+      security: []
+      responses:
+        '200':
+          description: CSS.
+          content:
+            text/css:
+              schema:
+                type: string
+  /assets/app.js:
+    get:
+      tags: [dashboard]
+      operationId: getDashboardScript
+      summary: The dashboard's script
+      security: []
+      responses:
+        '200':
+          description: JavaScript.
+          content:
+            text/javascript:
+              schema:
+                type: string
   /healthz:
     get:
       tags: [operations]
@@ -431,6 +475,55 @@ paths:
           $ref: '#/components/responses/InternalError'
         '503':
           $ref: '#/components/responses/StoreUnavailable'
+  /v1/analyses/{id}/plots/{name}.svg:
+    parameters:
+      - $ref: '#/components/parameters/AnalysisId'
+      - name: name
+        in: path
+        required: true
+        description: >-
+          `local_flows` (local flow rate at the report fractions over the cycle, the paper's
+          Fig. 1), `phase_picture` (Q(t) with the nullcline branches of A Q² + B Q + C = 0,
+          Fig. 2), `sensitivity` (P(t), Fig. 3), `reynolds_womersley` (Reynolds mean and
+          peak and Womersley numbers along the segment, Fig. 4), `consistency` (I(alpha)
+          over the feasible piece with alpha_opt marked), `areas` (S(t, x) as a heat map).
+        schema:
+          type: string
+          enum: [local_flows, phase_picture, sensitivity, reynolds_womersley, consistency, areas]
+    get:
+      tags: [analyses]
+      operationId: getAnalysisPlot
+      summary: A figure of the result as SVG
+      description: Drawn on request from the stored result, with axes, units and legends.
+      responses:
+        '200':
+          description: The figure.
+          content:
+            image/svg+xml:
+              schema:
+                type: string
+        '401':
+          $ref: '#/components/responses/Unauthorized'
+        '404':
+          description: No such analysis or no such plot.
+          content:
+            application/problem+json:
+              schema:
+                $ref: '#/components/schemas/Problem'
+        '408':
+          $ref: '#/components/responses/RequestTimeout'
+        '409':
+          description: >-
+            Nothing to plot: the analysis has not succeeded, or its result has no answer or
+            no sensitivity (the detail says why).
+          content:
+            application/problem+json:
+              schema:
+                $ref: '#/components/schemas/Problem'
+        '500':
+          $ref: '#/components/responses/InternalError'
+        '503':
+          $ref: '#/components/responses/StoreUnavailable'
 components:
   securitySchemes:
     bearerAuth:
@@ -638,7 +731,7 @@ components:
       enum: [queued, running, succeeded, failed, canceled]
     Links:
       type: object
-      required: [self, curves_csv]
+      required: [self, curves_csv, plots]
       properties:
         self:
           type: string
@@ -646,6 +739,13 @@ components:
         curves_csv:
           type: string
           description: Its flow curves as CSV, `/v1/analyses/{id}/curves.csv` (409 until it has succeeded with curves).
+        plots:
+          type: object
+          description: >-
+            Plot name -> URL of its SVG (`/v1/analyses/{id}/plots/{name}.svg`); empty until the
+            analysis has succeeded.
+          additionalProperties:
+            type: string
     Analysis:
       type: object
       description: An analysis (a job and, once done, its result).

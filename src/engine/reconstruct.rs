@@ -202,6 +202,7 @@ pub fn reconstruct(
         feasible_set: found.pieces.clone(),
         alpha_search_range: [lo, hi],
         scan: found.scan.clone(),
+        consistency_profile: None,
         diagnostics: diagnostics.clone(),
         warnings: Vec::new(),
         options: options.clone(),
@@ -294,6 +295,7 @@ pub fn reconstruct(
                 .to_owned(),
         );
     }
+    result.consistency_profile = Some(profile(&mut pair, piece.alpha_low, piece.alpha_high));
     diagnostics.upstream_block = Some(block_diagnostics(&up_block, &up, &opt.upstream, alpha));
     diagnostics.downstream_block = Some(block_diagnostics(
         &down_block,
@@ -616,5 +618,20 @@ fn womersley(field: &AreaField, positions: &[f64], options: &AnalysisOptions) ->
                 2.0 * (mean_s.max(0.0) / std::f64::consts::PI).sqrt() * k
             })
             .collect(),
+    }
+}
+
+/// I and qbar on 41 log-spaced alphas across [lo, hi], for the I(alpha) plot.
+fn profile(pair: &mut Pair, lo: f64, hi: f64) -> ConsistencyProfile {
+    const N: usize = 41;
+    let (llo, lhi) = (lo.ln(), hi.ln());
+    let alpha: Vec<f64> = (0..N)
+        .map(|k| (llo + (lhi - llo) * k as f64 / (N - 1) as f64).exp())
+        .collect();
+    let evals: Vec<_> = alpha.iter().map(|&a| pair.eval(a)).collect();
+    ConsistencyProfile {
+        consistency: evals.iter().map(|e| e.consistency).collect(),
+        block_mean_flow_cm3_s: evals.iter().map(|e| e.block_mean_flow).collect(),
+        alpha,
     }
 }

@@ -130,7 +130,18 @@ pub struct Reconstruction {
     pub feasible_set: Vec<Piece>,
     pub alpha_search_range: [f64; 2],
     pub scan: Scan,
+    /// I(alpha) and qbar(alpha) finely sampled over the feasible piece that
+    /// holds alpha_opt (null when there is no optimum).
+    pub consistency_profile: Option<ConsistencyProfile>,
     pub diagnostics: Diagnostics,
     pub warnings: Vec<String>,
     pub options: AnalysisOptions,
+}
+
+#[derive(Debug, Clone, Serialize, Deserialize)]
+pub struct ConsistencyProfile {
+    pub alpha: Vec<f64>,
+    /// I(alpha), (cm³/s)² s; null where a block has no admissible solution.
+    pub consistency: Vec<Option<f64>>,
+    pub block_mean_flow_cm3_s: Vec<Option<f64>>,
 }

@@ -2,3 +2,4 @@
 //! the engine's result types only.
 
 pub mod csv;
+pub mod plots;

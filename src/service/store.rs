@@ -219,6 +219,16 @@ impl Store {
             .await?)
     }
 
+    /// The stored input document of an analysis.
+    pub async fn input(&self, id: &str) -> Result<Option<String>, StoreError> {
+        Ok(
+            sqlx::query_scalar("SELECT input FROM analyses WHERE id = ?")
+                .bind(id)
+                .fetch_optional(&self.pool)
+                .await?,
+        )
+    }
+
     /// (updated_ms, status) of an analysis: enough to answer a conditional GET.
     pub async fn version(&self, id: &str) -> Result<Option<(i64, String)>, StoreError> {
         Ok(

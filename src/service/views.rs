@@ -32,6 +32,8 @@ pub struct Links {
     #[serde(rename = "self")]
     pub self_: String,
     pub curves_csv: String,
+    /// Plot name -> URL of its SVG, once the analysis has succeeded.
+    pub plots: std::collections::BTreeMap<String, String>,
 }
 
 #[derive(Debug, Serialize)]
@@ -73,6 +75,19 @@ impl AnalysisView {
             links: Links {
                 self_: format!("/v1/analyses/{}", row.id),
                 curves_csv: format!("/v1/analyses/{}/curves.csv", row.id),
+                plots: if row.status == "succeeded" {
+                    crate::report::plots::PLOTS
+                        .iter()
+                        .map(|p| {
+                            (
+                                p.to_string(),
+                                format!("/v1/analyses/{}/plots/{p}.svg", row.id),
+                            )
+                        })
+                        .collect()
+                } else {
+                    Default::default()
+                },
             },
             error: raw(row.error),
             result: if with_result { row.result } else { None },

@@ -3,6 +3,7 @@
 
 mod app;
 mod cli;
+mod dashboard;
 mod engine;
 mod openapi;
 mod phantom;

@@ -72,6 +72,26 @@ async fn round_trip_list_cancel_and_csv() {
     assert_eq!(again.status(), 304);
     assert!(again.text().await.unwrap().is_empty());
 
+    // Every listed plot is an SVG.
+    let plots = done["links"]["plots"].as_object().unwrap().clone();
+    assert_eq!(plots.len(), ctaflow::report::plots::PLOTS.len());
+    for (name, url) in &plots {
+        let r = app
+            .get("/v1/analyses/{id}/plots/{name}.svg", &[&id, name])
+            .await;
+        assert_eq!(r.status, 200, "{name}: {}", r.text);
+        assert_eq!(r.content_type(), "image/svg+xml");
+        assert!(r.text.starts_with("<svg"), "{name}");
+        assert_eq!(
+            url.as_str().unwrap(),
+            format!("/v1/analyses/{id}/plots/{name}.svg")
+        );
+    }
+    let r = app
+        .get("/v1/analyses/{id}/plots/{name}.svg", &[&id, "pie_chart"])
+        .await;
+    assert_eq!(r.status, 404);
+
     // CSV: a header and one row per time sample.
     let csv = app.get("/v1/analyses/{id}/curves.csv", &[&id]).await;
     assert_eq!(csv.status, 200);

@@ -294,3 +294,45 @@ pub async fn curves(State(state): State<AppState>, Path(id): Path<String>) -> Ap
     )
         .into_response())
 }
+
+/// GET /v1/analyses/{id}/plots/{name}.svg
+pub async fn plot(
+    State(state): State<AppState>,
+    Path((id, file)): Path<(String, String)>,
+) -> ApiResult<Response> {
+    use crate::report::plots::{self, PlotError};
+    let name = file
+        .strip_suffix(".svg")
+        .filter(|n| plots::PLOTS.contains(n))
+        .ok_or_else(|| {
+            Problem::not_found(format!(
+                "no plot '{file}'; plots are {}",
+                plots::PLOTS.map(|p| format!("{p}.svg")).join(", ")
+            ))
+        })?
+        .to_owned();
+    let result = result_of(&state, &id).await?;
+    let areas = match name.as_str() {
+        "areas" => state
+            .store
+            .input(&id)
+            .await?
+            .and_then(|text| serde_json::from_str::<AreaTableInput>(&text).ok())
+            .map(|i| i.areas),
+        _ => None,
+    };
+    let svg = tokio::task::spawn_blocking(move || plots::render(&name, &result, areas.as_ref()))
+        .await
+        .map_err(|_| Problem::internal())?
+        .map_err(|e| match e {
+            PlotError::NoData(why) => {
+                Problem::new(StatusCode::CONFLICT, format!("nothing to plot: {why}"))
+            }
+            PlotError::Unknown(n) => Problem::not_found(format!("no plot '{n}'")),
+            PlotError::Draw(m) => {
+                tracing::error!(job = %id, error = %m, "plot failed");
+                Problem::internal()
+            }
+        })?;
+    Ok(([(header::CONTENT_TYPE, "image/svg+xml")], svg).into_response())
+}

@@ -3,6 +3,7 @@
 
 pub mod analyses;
 pub mod health;
+pub mod web;
 
 use std::time::{Duration, Instant};
 
@@ -38,11 +39,23 @@ impl Routes {
         }
     }
 
-    fn add(mut self, path: &str, methods: &[Method], route: MethodRouter<AppState>) -> Self {
+    fn add(self, path: &str, methods: &[Method], route: MethodRouter<AppState>) -> Self {
+        self.add_as(path, path, methods, route)
+    }
+
+    /// A route whose documented path differs from the router's pattern
+    /// (`{name}.svg` is one path segment, captured whole by the router).
+    fn add_as(
+        mut self,
+        documented: &str,
+        path: &str,
+        methods: &[Method],
+        route: MethodRouter<AppState>,
+    ) -> Self {
         self.table.extend(
             methods
                 .iter()
-                .map(|m| (m.as_str().to_owned(), path.to_owned())),
+                .map(|m| (m.as_str().to_owned(), documented.to_owned())),
         );
         self.router = self.router.route(path, route);
         self
@@ -58,6 +71,9 @@ impl Routes {
 /// Routes anyone may call: they hold no data.
 fn public() -> Routes {
     Routes::new()
+        .add("/", &[Method::GET], get(web::index))
+        .add("/assets/style.css", &[Method::GET], get(web::style))
+        .add("/assets/app.js", &[Method::GET], get(web::app))
         .add("/healthz", &[Method::GET], get(health::healthz))
         .add("/readyz", &[Method::GET], get(health::readyz))
 }
@@ -80,6 +96,12 @@ fn protected() -> Routes {
             "/v1/analyses/{id}/curves.csv",
             &[Method::GET],
             get(analyses::curves),
+        )
+        .add_as(
+            "/v1/analyses/{id}/plots/{name}.svg",
+            "/v1/analyses/{id}/plots/{file}",
+            &[Method::GET],
+            get(analyses::plot),
         )
 }
 

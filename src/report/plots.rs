@@ -1,0 +1,576 @@
+//! The paper's figures as SVG, drawn server-side from a reconstruction:
+//! local flows (Fig. 1), the phase picture with the nullclines (Fig. 2), the
+//! sensitivity P(t) (Fig. 3), Reynolds and Womersley numbers along the
+//! segment (Fig. 4), I(alpha) around alpha_opt, and the area S(t, x).
+
+use plotters::coord::Shift;
+use plotters::prelude::*;
+use plotters::style::full_palette::{GREY_600, ORANGE_800};
+
+use crate::engine::result::Reconstruction;
+use crate::engine::table::AreaTable;
+
+/// Every plot, by the name used in `/plots/{name}.svg`.
+pub const PLOTS: [&str; 6] = [
+    "local_flows",
+    "phase_picture",
+    "sensitivity",
+    "reynolds_womersley",
+    "consistency",
+    "areas",
+];
+
+#[derive(Debug, thiserror::Error)]
+pub enum PlotError {
+    #[error(
+        "no plot named '{0}' (plots: local_flows, phase_picture, sensitivity, reynolds_womersley, consistency, areas)"
+    )]
+    Unknown(String),
+    #[error("nothing to plot: {0}")]
+    NoData(String),
+    #[error("drawing failed: {0}")]
+    Draw(String),
+}
+
+fn draw_err<E: std::fmt::Debug>(e: E) -> PlotError {
+    PlotError::Draw(format!("{e:?}"))
+}
+
+const SIZE: (u32, u32) = (800, 480);
+const FONT: &str = "sans-serif";
+const COLORS: [RGBColor; 4] = [
+    RGBColor(0, 90, 181),
+    RGBColor(220, 50, 32),
+    RGBColor(0, 130, 60),
+    ORANGE_800,
+];
+
+/// Renders plot `name`; `areas` is the analysed table (for the heat map).
+pub fn render(
+    name: &str,
+    r: &Reconstruction,
+    areas: Option<&AreaTable>,
+) -> Result<String, PlotError> {
+    let mut svg = String::new();
+    {
+        let root = SVGBackend::with_string(&mut svg, SIZE).into_drawing_area();
+        root.fill(&WHITE).map_err(draw_err)?;
+        match name {
+            "local_flows" => local_flows(&root, r)?,
+            "phase_picture" => phase_picture(&root, r)?,
+            "sensitivity" => sensitivity(&root, r)?,
+            "reynolds_womersley" => reynolds_womersley(&root, r)?,
+            "consistency" => consistency(&root, r)?,
+            "areas" => area_map(
+                &root,
+                areas.ok_or_else(|| PlotError::NoData("no area table".into()))?,
+            )?,
+            other => return Err(PlotError::Unknown(other.to_owned())),
+        }
+        root.present().map_err(draw_err)?;
+    }
+    Ok(svg)
+}
+
+fn no_curves(r: &Reconstruction) -> PlotError {
+    PlotError::NoData(
+        r.reason
+            .clone()
+            .unwrap_or_else(|| "the reconstruction has no flow curves".to_owned()),
+    )
+}
+
+/// [min, max] of the values, widened by 5 % (and made non-empty).
+fn range<'a>(values: impl IntoIterator<Item = &'a f64>) -> std::ops::Range<f64> {
+    let (lo, hi) = values
+        .into_iter()
+        .filter(|v| v.is_finite())
+        .fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), &v| {
+            (a.min(v), b.max(v))
+        });
+    if !lo.is_finite() {
+        return 0.0..1.0;
+    }
+    let pad = ((hi - lo) * 0.05).max(1e-9 * lo.abs().max(1.0));
+    (lo - pad)..(hi + pad)
+}
+
+fn percent(t: &[f64], period: f64) -> Vec<f64> {
+    t.iter().map(|t| 100.0 * t / period).collect()
+}
+
+type Area<'a> = DrawingArea<SVGBackend<'a>, Shift>;
+
+fn local_flows(root: &Area, r: &Reconstruction) -> Result<(), PlotError> {
+    let c = r.curves.as_ref().ok_or_else(|| no_curves(r))?;
+    let x = percent(&c.t_s, r.period_s);
+    let y = range(c.local_flows.iter().flat_map(|l| l.flow_cm3_s.iter()));
+    let mut chart = ChartBuilder::on(root)
+        .caption("Local flow rate over the cardiac cycle", (FONT, 22))
+        .margin(12)
+        .x_label_area_size(45)
+        .y_label_area_size(65)
+        .build_cartesian_2d(0.0..100.0, y)
+        .map_err(draw_err)?;
+    chart
+        .configure_mesh()
+        .x_desc("Cardiac cycle (% of R-R)")
+        .y_desc("Local flow rate (cm³/s)")
+        .draw()
+        .map_err(draw_err)?;
+    for (k, lf) in c.local_flows.iter().enumerate() {
+        let color = COLORS[k % COLORS.len()];
+        // The paper's styles: thick, solid, dashed.
+        let style = color.stroke_width(if k == 0 { 4 } else { 2 });
+        let points: Vec<(f64, f64)> = x
+            .iter()
+            .copied()
+            .zip(lf.flow_cm3_s.iter().copied())
+            .collect();
+        let label = format!(
+            "{:.0} % of the segment ({:.1} cm)",
+            100.0 * lf.fraction,
+            lf.position_cm
+        );
+        let series = if k == 2 {
+            chart.draw_series(DashedLineSeries::new(points, 8, 5, style))
+        } else {
+            chart.draw_series(LineSeries::new(points, style))
+        };
+        series
+            .map_err(draw_err)?
+            .label(label)
+            .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 24, y)], style));
+    }
+    chart
+        .configure_series_labels()
+        .background_style(WHITE.mix(0.85))
+        .border_style(BLACK)
+        .draw()
+        .map_err(draw_err)
+}
+
+fn phase_picture(root: &Area, r: &Reconstruction) -> Result<(), PlotError> {
+    let c = r.curves.as_ref().ok_or_else(|| no_curves(r))?;
+    let q = &c.inlet_flow_cm3_s;
+    let y = range(q);
+    let span = y.end - y.start;
+    let y = (y.start - span)..(y.end + span);
+    let mut chart = ChartBuilder::on(root)
+        .caption(
+            "Phase picture: periodic solution and nullclines",
+            (FONT, 22),
+        )
+        .margin(12)
+        .x_label_area_size(45)
+        .y_label_area_size(65)
+        .build_cartesian_2d(0.0..r.period_s, y.clone())
+        .map_err(draw_err)?;
+    chart
+        .configure_mesh()
+        .x_desc("Time (s)")
+        .y_desc("Flow rate Q (cm³/s)")
+        .draw()
+        .map_err(draw_err)?;
+    // Nullclines: A Q² + B Q + C = 0, two branches where real; drawn in
+    // pieces that stay inside the plotted range.
+    for sign in [1.0, -1.0] {
+        let mut pieces: Vec<Vec<(f64, f64)>> = vec![Vec::new()];
+        for k in 0..c.t_s.len() {
+            let (a, b, cc) = (c.riccati_a[k], c.riccati_b[k], c.riccati_c[k]);
+            let disc = b * b - 4.0 * a * cc;
+            let root = if a != 0.0 && disc >= 0.0 {
+                Some((-b + sign * disc.sqrt()) / (2.0 * a))
+            } else if a == 0.0 && b != 0.0 && sign > 0.0 {
+                Some(-cc / b)
+            } else {
+                None
+            };
+            match root.filter(|v| y.contains(v)) {
+                Some(v) => pieces.last_mut().map_or((), |p| p.push((c.t_s[k], v))),
+                None if pieces.last().is_some_and(|p| !p.is_empty()) => pieces.push(Vec::new()),
+                None => {}
+            }
+        }
+        for (i, piece) in pieces.into_iter().filter(|p| p.len() > 1).enumerate() {
+            let s = chart
+                .draw_series(LineSeries::new(piece, GREY_600.stroke_width(2)))
+                .map_err(draw_err)?;
+            if i == 0 && sign > 0.0 {
+                s.label("nullcline A Q² + B Q + C = 0").legend(|(x, y)| {
+                    PathElement::new(vec![(x, y), (x + 24, y)], GREY_600.stroke_width(2))
+                });
+            }
+        }
+    }
+    chart
+        .draw_series(LineSeries::new(
+            c.t_s.iter().copied().zip(q.iter().copied()),
+            COLORS[0].stroke_width(4),
+        ))
+        .map_err(draw_err)?
+        .label("periodic solution Q(t)")
+        .legend(|(x, y)| PathElement::new(vec![(x, y), (x + 24, y)], COLORS[0].stroke_width(4)));
+    chart
+        .configure_series_labels()
+        .background_style(WHITE.mix(0.85))
+        .border_style(BLACK)
+        .draw()
+        .map_err(draw_err)
+}
+
+fn sensitivity(root: &Area, r: &Reconstruction) -> Result<(), PlotError> {
+    let c = r.curves.as_ref().ok_or_else(|| no_curves(r))?;
+    let p = c.sensitivity_s.as_ref().ok_or_else(|| {
+        PlotError::NoData("the sensitivity is not unique (Floquet multiplier 1)".to_owned())
+    })?;
+    let x = percent(&c.t_s, r.period_s);
+    let mut chart = ChartBuilder::on(root)
+        .caption("Sensitivity coefficient P = dQ/dalpha", (FONT, 22))
+        .margin(12)
+        .x_label_area_size(45)
+        .y_label_area_size(85)
+        .build_cartesian_2d(0.0..100.0, range(p))
+        .map_err(draw_err)?;
+    chart
+        .configure_mesh()
+        .x_desc("Cardiac cycle (% of R-R)")
+        .y_desc("P (s)")
+        .y_label_formatter(&|v| format!("{v:.2e}"))
+        .draw()
+        .map_err(draw_err)?;
+    chart
+        .draw_series(LineSeries::new(
+            x.iter().copied().zip(p.iter().copied()),
+            COLORS[0].stroke_width(3),
+        ))
+        .map_err(draw_err)?;
+    Ok(())
+}
+
+fn reynolds_womersley(root: &Area, r: &Reconstruction) -> Result<(), PlotError> {
+    let re = r.reynolds.as_ref().ok_or_else(|| no_curves(r))?;
+    let wo = &r.womersley;
+    let x = range(&re.position_cm);
+    let y = range(re.mean.iter().chain(re.peak.iter()).chain([0.0].iter()));
+    let y2 = range(wo.value.iter().chain([0.0].iter()));
+    let mut chart = ChartBuilder::on(root)
+        .caption(
+            "Reynolds and Womersley numbers along the segment",
+            (FONT, 22),
+        )
+        .margin(12)
+        .x_label_area_size(45)
+        .y_label_area_size(65)
+        .right_y_label_area_size(55)
+        .build_cartesian_2d(x.clone(), y)
+        .map_err(draw_err)?
+        .set_secondary_coord(x, y2);
+    chart
+        .configure_mesh()
+        .x_desc("Distance from the start of the segment (cm)")
+        .y_desc("Reynolds number")
+        .draw()
+        .map_err(draw_err)?;
+    chart
+        .configure_secondary_axes()
+        .y_desc("Womersley number")
+        .draw()
+        .map_err(draw_err)?;
+    let series = [
+        ("Reynolds, time mean", &re.mean, COLORS[0]),
+        ("Reynolds, peak", &re.peak, COLORS[1]),
+    ];
+    for (label, values, color) in series {
+        chart
+            .draw_series(LineSeries::new(
+                re.position_cm.iter().copied().zip(values.iter().copied()),
+                color.stroke_width(3),
+            ))
+            .map_err(draw_err)?
+            .label(label)
+            .legend(move |(x, y)| {
+                PathElement::new(vec![(x, y), (x + 24, y)], color.stroke_width(3))
+            });
+    }
+    let style = COLORS[2].stroke_width(3);
+    chart
+        .draw_secondary_series(DashedLineSeries::new(
+            wo.position_cm.iter().copied().zip(wo.value.iter().copied()),
+            8,
+            5,
+            style,
+        ))
+        .map_err(draw_err)?
+        .label("Womersley (right axis)")
+        .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 24, y)], style));
+    chart
+        .configure_series_labels()
+        .background_style(WHITE.mix(0.85))
+        .border_style(BLACK)
+        .position(SeriesLabelPosition::MiddleRight)
+        .draw()
+        .map_err(draw_err)
+}
+
+fn consistency(root: &Area, r: &Reconstruction) -> Result<(), PlotError> {
+    let profile = r.consistency_profile.as_ref().ok_or_else(|| {
+        PlotError::NoData(
+            r.reason
+                .clone()
+                .unwrap_or_else(|| "no feasible alpha".to_owned()),
+        )
+    })?;
+    let points: Vec<(f64, f64)> = profile
+        .alpha
+        .iter()
+        .zip(&profile.consistency)
+        .filter_map(|(&a, i)| i.map(|i| (a.log10(), i)))
+        .collect();
+    if points.len() < 2 {
+        return Err(PlotError::NoData(
+            "I(alpha) is undefined over the feasible set".to_owned(),
+        ));
+    }
+    // x is log10(alpha) on a linear axis: ticks land inside narrow ranges too.
+    let (lo, hi) = (
+        profile.alpha[0].log10(),
+        profile.alpha[profile.alpha.len() - 1].log10(),
+    );
+    let y = range(points.iter().map(|p| &p.1).chain([0.0].iter()));
+    let mut chart = ChartBuilder::on(root)
+        .caption(
+            "Consistency functional I(alpha) over the feasible set",
+            (FONT, 22),
+        )
+        .margin(12)
+        .x_label_area_size(45)
+        .y_label_area_size(85)
+        .build_cartesian_2d(lo..hi, y.clone())
+        .map_err(draw_err)?;
+    chart
+        .configure_mesh()
+        .x_desc("alpha (cm³/s²)")
+        .y_desc("I(alpha) ((cm³/s)² s)")
+        .x_label_formatter(&|v| format!("{:.3e}", 10f64.powf(*v)))
+        .y_label_formatter(&|v| format!("{v:.2e}"))
+        .draw()
+        .map_err(draw_err)?;
+    chart
+        .draw_series(LineSeries::new(points, COLORS[0].stroke_width(3)))
+        .map_err(draw_err)?
+        .label("I(alpha)")
+        .legend(|(x, y)| PathElement::new(vec![(x, y), (x + 24, y)], COLORS[0].stroke_width(3)));
+    if let Some(a) = r.alpha_opt {
+        let style = COLORS[1].stroke_width(2);
+        chart
+            .draw_series(DashedLineSeries::new(
+                [(a.log10(), y.start), (a.log10(), y.end)],
+                6,
+                4,
+                style,
+            ))
+            .map_err(draw_err)?
+            .label(format!("alpha_opt = {a:.4e}"))
+            .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 24, y)], style));
+    }
+    chart
+        .configure_series_labels()
+        .background_style(WHITE.mix(0.85))
+        .border_style(BLACK)
+        .draw()
+        .map_err(draw_err)
+}
+
+fn area_map(root: &Area, t: &AreaTable) -> Result<(), PlotError> {
+    if t.positions_cm.len() < 2 || t.phases.is_empty() {
+        return Err(PlotError::NoData("the area table is empty".to_owned()));
+    }
+    let (main, bar) = root.split_horizontally(SIZE.0 - 110);
+    let s = range(t.areas_cm2.iter().flatten());
+    let (x0, x1) = (t.positions_cm[0], t.positions_cm[t.positions_cm.len() - 1]);
+    let mut chart = ChartBuilder::on(&main)
+        .caption("Cross-sectional area S(t, x)", (FONT, 22))
+        .margin(12)
+        .x_label_area_size(45)
+        .y_label_area_size(65)
+        .build_cartesian_2d(x0..x1, 0.0..100.0)
+        .map_err(draw_err)?;
+    chart
+        .configure_mesh()
+        .disable_mesh()
+        .x_desc("Position along the centerline (cm)")
+        .y_desc("Cardiac cycle (% of R-R)")
+        .draw()
+        .map_err(draw_err)?;
+    let nx = t.positions_cm.len();
+    let np = t.phases.len();
+    let edge = |v: &[f64], k: usize, last: f64| -> (f64, f64) {
+        let lo = if k == 0 {
+            v[0]
+        } else {
+            0.5 * (v[k - 1] + v[k])
+        };
+        let hi = if k + 1 == v.len() {
+            last
+        } else {
+            0.5 * (v[k] + v[k + 1])
+        };
+        (lo, hi)
+    };
+    let phases: Vec<f64> = t.phases.iter().map(|p| 100.0 * p).collect();
+    let cells = (0..np).flat_map(|i| (0..nx).map(move |j| (i, j)));
+    chart
+        .draw_series(cells.map(|(i, j)| {
+            let (xa, xb) = edge(&t.positions_cm, j, x1);
+            let (ya, yb) = edge(&phases, i, 100.0);
+            let color = ViridisRGB::get_color_normalized(t.areas_cm2[i][j], s.start, s.end);
+            Rectangle::new([(xa, ya), (xb, yb)], color.filled())
+        }))
+        .map_err(draw_err)?;
+    // Colour bar.
+    let mut scale = ChartBuilder::on(&bar)
+        .margin_top(50)
+        .margin_bottom(57)
+        .margin_right(10)
+        .y_label_area_size(60)
+        .caption("cm²", (FONT, 16))
+        .build_cartesian_2d(0.0..1.0, s.clone())
+        .map_err(draw_err)?;
+    scale
+        .configure_mesh()
+        .disable_mesh()
+        .disable_x_axis()
+        .y_label_style((FONT, 14))
+        .y_label_formatter(&|v| format!("{v:.2}"))
+        .draw()
+        .map_err(draw_err)?;
+    let steps = 64;
+    scale
+        .draw_series((0..steps).map(|k| {
+            let a = s.start + (s.end - s.start) * k as f64 / steps as f64;
+            let b = s.start + (s.end - s.start) * (k + 1) as f64 / steps as f64;
+            Rectangle::new(
+                [(0.0, a), (1.0, b)],
+                ViridisRGB::get_color_normalized(a, s.start, s.end).filled(),
+            )
+        }))
+        .map_err(draw_err)?;
+    Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::engine::phantom::PhantomSpec;
+    use crate::engine::{AnalysisOptions, reconstruct};
+
+    fn texts(doc: &roxmltree::Document) -> Vec<String> {
+        doc.descendants()
+            .filter(|n| n.has_tag_name("text"))
+            .map(|n| n.descendants().filter_map(|d| d.text()).collect::<String>())
+            .collect()
+    }
+
+    /// Lines drawn with at least `min_points` points: the data, not the axes.
+    fn data_lines(doc: &roxmltree::Document, min_points: usize) -> usize {
+        doc.descendants()
+            .filter(|n| n.has_tag_name("polyline"))
+            .filter(|n| {
+                n.attribute("points")
+                    .is_some_and(|p| p.split_whitespace().count() >= min_points)
+            })
+            .count()
+    }
+
+    #[test]
+    fn every_plot_is_well_formed_svg_with_axes_and_data() {
+        let phantom = PhantomSpec::default().build().unwrap();
+        let options = AnalysisOptions {
+            harmonics: 8,
+            ..Default::default()
+        };
+        let r = reconstruct(&phantom.table, &options).unwrap();
+        let expect: [(&str, &[&str], usize); 6] = [
+            (
+                "local_flows",
+                &[
+                    "Cardiac cycle (% of R-R)",
+                    "Local flow rate (cm³/s)",
+                    "10 % of the segment",
+                ],
+                2,
+            ),
+            (
+                "phase_picture",
+                &["Time (s)", "Flow rate Q (cm³/s)", "periodic solution Q(t)"],
+                1,
+            ),
+            ("sensitivity", &["Cardiac cycle (% of R-R)", "P (s)"], 1),
+            (
+                "reynolds_womersley",
+                &["Reynolds number", "Womersley number", "Reynolds, peak"],
+                2,
+            ),
+            (
+                "consistency",
+                &["alpha (cm³/s²)", "I(alpha) ((cm³/s)² s)", "alpha_opt"],
+                1,
+            ),
+            (
+                "areas",
+                &[
+                    "Position along the centerline (cm)",
+                    "Cardiac cycle (% of R-R)",
+                    "cm²",
+                ],
+                0,
+            ),
+        ];
+        for (name, labels, lines) in expect {
+            let svg = render(name, &r, Some(&phantom.table)).unwrap();
+            let doc = roxmltree::Document::parse(&svg)
+                .unwrap_or_else(|e| panic!("{name}: not well-formed: {e}"));
+            assert_eq!(doc.root_element().tag_name().name(), "svg");
+            let t = texts(&doc);
+            for l in labels {
+                assert!(
+                    t.iter().any(|s| s.contains(l)),
+                    "{name}: no text '{l}' in {t:?}"
+                );
+            }
+            assert!(
+                data_lines(&doc, 20) >= lines,
+                "{name}: fewer than {lines} data lines"
+            );
+        }
+        // The heat map has one cell per sample.
+        let svg = render("areas", &r, Some(&phantom.table)).unwrap();
+        let doc = roxmltree::Document::parse(&svg).unwrap();
+        let cells = doc.descendants().filter(|n| n.has_tag_name("rect")).count();
+        assert!(cells >= phantom.table.phases.len() * phantom.table.positions_cm.len());
+        assert!(matches!(
+            render("nope", &r, None),
+            Err(PlotError::Unknown(_))
+        ));
+        assert!(matches!(
+            render("areas", &r, None),
+            Err(PlotError::NoData(_))
+        ));
+    }
+
+    #[test]
+    fn plots_of_a_result_without_an_answer_say_why() {
+        let phantom = PhantomSpec::default().build().unwrap();
+        let options = AnalysisOptions {
+            mean_flow_min_cm3_s: 1000.0,
+            mean_flow_max_cm3_s: 2000.0,
+            ..Default::default()
+        };
+        let r = reconstruct(&phantom.table, &options).unwrap();
+        match render("local_flows", &r, None) {
+            Err(PlotError::NoData(why)) => assert!(why.contains("1000"), "{why}"),
+            other => panic!("expected NoData, got {other:?}"),
+        }
+    }
+}

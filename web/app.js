@@ -1,0 +1,216 @@
+// ctaflow dashboard: plain JavaScript over the v1 API. The page holds no
+// data; every call sends the token kept in sessionStorage.
+"use strict";
+
+const TOKEN_KEY = "ctaflow.token";
+const PLOT_TITLES = {
+  local_flows: "Local flow rate at 10/50/90 % of the segment",
+  phase_picture: "Phase picture: Q(t) and the nullclines",
+  sensitivity: "Sensitivity coefficient P(t)",
+  reynolds_womersley: "Reynolds and Womersley numbers",
+  consistency: "I(alpha) over the feasible set",
+  areas: "Cross-sectional area S(t, x)",
+};
+let selected = null;
+let selectedVersion = null;
+const blobUrls = [];
+
+const $ = (id) => document.getElementById(id);
+
+function token() { return sessionStorage.getItem(TOKEN_KEY) || ""; }
+
+function say(text, error) {
+  const s = $("status");
+  s.textContent = text;
+  s.classList.toggle("error", !!error);
+}
+
+async function api(path, init) {
+  const headers = Object.assign({}, (init && init.headers) || {});
+  if (token()) headers["Authorization"] = "Bearer " + token();
+  const res = await fetch(path, Object.assign({}, init, { headers }));
+  if (!res.ok) {
+    let detail = res.status + " " + res.statusText;
+    try { const p = await res.json(); detail = p.detail || detail; if (p.field) detail += " (" + p.field + ")"; } catch (_) {}
+    const err = new Error(detail);
+    err.status = res.status;
+    throw err;
+  }
+  return res;
+}
+
+function fmt(v, digits) {
+  if (v === null || v === undefined || Number.isNaN(v)) return "—";
+  if (Math.abs(v) >= 1e4 || (Math.abs(v) < 1e-2 && v !== 0)) return v.toExponential(digits || 3);
+  return v.toFixed(digits === undefined ? 2 : digits);
+}
+
+function cell(row, text, cls) {
+  const td = document.createElement("td");
+  td.textContent = text;
+  if (cls) td.className = cls;
+  row.appendChild(td);
+  return td;
+}
+
+async function refreshList() {
+  try {
+    const list = await (await api("/v1/analyses?limit=50")).json();
+    const body = $("analyses").querySelector("tbody");
+    body.replaceChildren();
+    for (const a of list.items) {
+      const tr = document.createElement("tr");
+      tr.dataset.id = a.id;
+      if (a.id === selected) tr.classList.add("selected");
+      const td = document.createElement("td");
+      const b = document.createElement("button");
+      b.className = "link";
+      b.textContent = a.id.slice(0, 8) + "…" + a.id.slice(-4);
+      b.setAttribute("aria-label", "Show analysis " + a.id);
+      b.addEventListener("click", () => select(a.id));
+      td.appendChild(b);
+      tr.appendChild(td);
+      cell(tr, a.status, "st-" + a.status);
+      cell(tr, new Date(a.created_at).toLocaleString());
+      cell(tr, fmt(a.summary && a.summary.alpha_opt, 4));
+      cell(tr, fmt(a.summary && a.summary.mean_flow, 1));
+      body.appendChild(tr);
+    }
+    if (selected) {
+      const item = list.items.find((a) => a.id === selected);
+      if (item && item.updated_at !== selectedVersion) await showDetail(selected);
+    }
+  } catch (e) {
+    say(e.status === 401 ? "Enter a valid API token to see analyses." : "Cannot list analyses: " + e.message, true);
+  }
+}
+
+function figure(dl, label, value, id) {
+  const div = document.createElement("div");
+  const dt = document.createElement("dt");
+  dt.textContent = label;
+  const dd = document.createElement("dd");
+  dd.textContent = value;
+  if (id) dd.id = id;
+  div.append(dt, dd);
+  dl.appendChild(div);
+}
+
+async function select(id) {
+  selected = id;
+  selectedVersion = null;
+  await showDetail(id);
+  $("detail-title").focus();
+  refreshList();
+}
+
+async function showDetail(id) {
+  const a = await (await api("/v1/analyses/" + id)).json();
+  selectedVersion = a.updated_at;
+  $("detail").hidden = false;
+  $("detail-title").textContent = "Analysis " + a.id + " — " + a.status;
+  const dl = $("figures");
+  dl.replaceChildren();
+  const w = $("warnings");
+  w.replaceChildren();
+  $("plots").replaceChildren();
+  blobUrls.splice(0).forEach((u) => URL.revokeObjectURL(u));
+  const r = a.result;
+  const verdict = $("identified");
+  if (!r) {
+    verdict.className = "verdict";
+    verdict.textContent = a.status === "failed" && a.error ? "Failed: " + a.error.detail : "Progress: " + Math.round(100 * a.progress) + " % (" + (a.stage || a.status) + ")";
+    return;
+  }
+  figure(dl, "alpha_opt (cm³/s²)", fmt(r.alpha_opt, 4), "alpha-opt");
+  figure(dl, "alpha range (cm³/s²)", fmt(r.alpha_min, 3) + " – " + fmt(r.alpha_max, 3));
+  figure(dl, "MSE (cm³/s)", fmt(r.mse, 3), "mse");
+  figure(dl, "Mean flow (cm³/s)", fmt(r.mean_flow, 1), "mean-flow");
+  const sv = r.mean_flow === null ? null : r.mean_flow * r.period_s;
+  figure(dl, "Stroke volume (ml)", fmt(sv, 1), "stroke-volume");
+  figure(dl, "Pulse-wave velocity (m/s)", fmt(r.wave_speed_cm_s === null ? null : r.wave_speed_cm_s / 100, 2));
+  figure(dl, "Kotin", r.kotin === null ? "—" : r.kotin ? "+" : "−", "kotin");
+  figure(dl, "Result", r.status);
+  const ok = r.diagnostics && r.diagnostics.identified;
+  verdict.className = "verdict " + (ok ? "yes" : "no");
+  verdict.textContent = ok
+    ? "alpha is identified by the data."
+    : "alpha is NOT identified by the data: the numbers are bounded by the priors, not measured.";
+  for (const text of r.warnings) {
+    const li = document.createElement("li");
+    li.textContent = text;
+    w.appendChild(li);
+  }
+  if (!r.warnings.length) { const li = document.createElement("li"); li.textContent = "none"; w.appendChild(li); }
+  const json = new Blob([JSON.stringify(a, null, 2)], { type: "application/json" });
+  const ju = URL.createObjectURL(json);
+  blobUrls.push(ju);
+  $("download-json").href = ju;
+  $("download-json").download = a.id + ".json";
+  const csvLink = $("download-csv");
+  csvLink.hidden = !r.curves;
+  if (r.curves) {
+    const csv = await (await api(a.links.curves_csv)).blob();
+    const cu = URL.createObjectURL(csv);
+    blobUrls.push(cu);
+    csvLink.href = cu;
+    csvLink.download = a.id + "-curves.csv";
+  }
+  for (const [name, url] of Object.entries(a.links.plots || {})) {
+    const fig = document.createElement("figure");
+    const img = document.createElement("img");
+    img.alt = PLOT_TITLES[name] || name;
+    img.dataset.plot = name;
+    const cap = document.createElement("figcaption");
+    cap.textContent = PLOT_TITLES[name] || name;
+    fig.append(img, cap);
+    $("plots").appendChild(fig);
+    api(url).then((res) => res.blob()).then((b) => {
+      const u = URL.createObjectURL(b);
+      blobUrls.push(u);
+      img.src = u;
+    }).catch((e) => { cap.textContent += " — not available: " + e.message; img.remove(); });
+  }
+}
+
+async function upload(ev) {
+  ev.preventDefault();
+  const file = $("table-file").files[0];
+  if (!file) { say("Choose an area table file first.", true); return; }
+  const text = await file.text();
+  const optionsText = $("options").value.trim();
+  let init;
+  let query = "";
+  try {
+    const options = optionsText ? JSON.parse(optionsText) : {};
+    if (text.trim().startsWith("{")) {
+      const areas = JSON.parse(text);
+      init = { method: "POST", headers: { "Content-Type": "application/json" }, body: JSON.stringify({ areas, options }) };
+    } else {
+      const hr = $("heart-rate").value;
+      query = "?heart_rate_bpm=" + encodeURIComponent(hr) + (optionsText ? "&options=" + encodeURIComponent(optionsText) : "");
+      init = { method: "POST", headers: { "Content-Type": "text/csv" }, body: text };
+    }
+  } catch (e) {
+    say("The file or the options are not valid JSON: " + e.message, true);
+    return;
+  }
+  try {
+    const a = await (await api("/v1/analyses" + query, init)).json();
+    say("Queued analysis " + a.id + ".");
+    await select(a.id);
+  } catch (e) {
+    say("Refused: " + e.message, true);
+  }
+}
+
+$("token-form").addEventListener("submit", (ev) => {
+  ev.preventDefault();
+  sessionStorage.setItem(TOKEN_KEY, $("token").value.trim());
+  say("Token set for this browser tab.");
+  refreshList();
+});
+$("upload-form").addEventListener("submit", upload);
+$("token").value = token();
+refreshList();
+setInterval(refreshList, 2000);
