@@ -926,6 +926,22 @@ components:
           $ref: '#/components/schemas/EdgeBound'
         high_bound:
           $ref: '#/components/schemas/EdgeBound'
+    ConsistencyProfile:
+      type: object
+      required: [alpha, consistency, block_mean_flow_cm3_s]
+      properties:
+        alpha:
+          type: array
+          items: {type: number}
+          description: alpha, cm³/s².
+        consistency:
+          type: array
+          items: {type: [number, 'null']}
+          description: I(alpha), (cm³/s)² s; null where a block has no admissible solution.
+        block_mean_flow_cm3_s:
+          type: array
+          items: {type: [number, 'null']}
+          description: qbar(alpha), cm³/s.
     Scan:
       type: object
       description: The log-spaced scan of alpha over the search range; the arrays are parallel.
@@ -1213,6 +1229,7 @@ components:
         - feasible_set
         - alpha_search_range
         - scan
+        - consistency_profile
         - diagnostics
         - warnings
         - options
@@ -1284,6 +1301,13 @@ components:
             type: number
         scan:
           $ref: '#/components/schemas/Scan'
+        consistency_profile:
+          oneOf:
+            - $ref: '#/components/schemas/ConsistencyProfile'
+            - type: 'null'
+          description: >-
+            I(alpha) and qbar(alpha) on 41 log-spaced alphas across the feasible piece that
+            holds alpha_opt; null when there is no optimum.
         diagnostics:
           $ref: '#/components/schemas/Diagnostics'
         warnings:

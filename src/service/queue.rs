@@ -178,18 +178,15 @@ async fn run(
             }
         }
     };
-    let label = match &outcome {
-        Outcome::Succeeded { .. } => "succeeded",
-        Outcome::Failed { .. } => "failed",
-    };
     match store.finish(&job.id, owner, outcome).await {
-        Ok(true) => {
+        Ok(Some(status)) => {
+            let label = status.as_str();
             let secs = started.elapsed().as_secs_f64();
             metrics::histogram!("ctaflow_job_duration_seconds", "kind" => job.kind.clone(), "outcome" => label)
                 .record(secs);
             tracing::info!(job = %job.id, outcome = label, seconds = secs, "job finished");
         }
-        Ok(false) => tracing::warn!(job = %job.id, "job was taken over elsewhere; result dropped"),
+        Ok(None) => tracing::warn!(job = %job.id, "job was taken over elsewhere; result dropped"),
         Err(e) => tracing::error!(job = %job.id, error = %e, "cannot record the job's end"),
     }
 }

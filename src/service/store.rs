@@ -373,13 +373,14 @@ impl Store {
 
     /// Records how a job ended, only if this worker still holds it: a job
     /// whose lease was lost and retaken elsewhere is never finished twice.
-    /// A requested cancel wins over the outcome.
+    /// A requested cancel wins over the outcome. Returns the status recorded,
+    /// None when the job was no longer this worker's.
     pub async fn finish(
         &self,
         id: &str,
         owner: &str,
         outcome: Outcome,
-    ) -> Result<bool, StoreError> {
+    ) -> Result<Option<JobStatus>, StoreError> {
         let now = now_ms();
         let canceled = sqlx::query(
             "UPDATE analyses SET status = 'canceled', finished_ms = ?, updated_ms = ?, lease_owner = NULL, \
@@ -392,8 +393,12 @@ impl Store {
         .execute(&self.pool)
         .await?;
         if canceled.rows_affected() == 1 {
-            return Ok(true);
+            return Ok(Some(JobStatus::Canceled));
         }
+        let status = match &outcome {
+            Outcome::Succeeded { .. } => JobStatus::Succeeded,
+            Outcome::Failed { .. } => JobStatus::Failed,
+        };
         let done = match outcome {
             Outcome::Succeeded { summary, result } => sqlx::query(
                 "UPDATE analyses SET status = 'succeeded', progress = 1, stage = 'done', finished_ms = ?, \
@@ -428,7 +433,7 @@ impl Store {
             .execute(&self.pool)
             .await?,
         };
-        Ok(done.rows_affected() == 1)
+        Ok((done.rows_affected() == 1).then_some(status))
     }
 
     /// Gives a job back to the queue (shutdown before it finished); the
@@ -482,5 +487,118 @@ impl Store {
 
     pub async fn close(&self) {
         self.pool.close().await;
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    async fn store() -> (Store, std::path::PathBuf) {
+        let dir = std::env::temp_dir().join(format!("ctaflow-store-{}", uuid::Uuid::now_v7()));
+        (Store::open(&dir).await.unwrap(), dir)
+    }
+
+    fn done() -> Outcome {
+        Outcome::Succeeded {
+            summary: Summary::default(),
+            result: "{}".to_owned(),
+        }
+    }
+
+    #[tokio::test]
+    async fn a_running_job_that_is_canceled_ends_canceled() {
+        let (s, dir) = store().await;
+        let row = s.insert("area_table", "{}", 3).await.unwrap();
+        let job = s
+            .claim("w1", Duration::from_secs(30))
+            .await
+            .unwrap()
+            .unwrap();
+        assert_eq!(job.id, row.id);
+        assert_eq!(s.cancel(&row.id).await.unwrap(), CancelOutcome::Requested);
+        assert_eq!(
+            s.heartbeat(&row.id, "w1", Duration::from_secs(30))
+                .await
+                .unwrap(),
+            Some(true)
+        );
+        assert_eq!(
+            s.finish(&row.id, "w1", done()).await.unwrap(),
+            Some(JobStatus::Canceled)
+        );
+        assert_eq!(s.get(&row.id).await.unwrap().unwrap().status, "canceled");
+        assert!(
+            s.claim("w1", Duration::from_secs(30))
+                .await
+                .unwrap()
+                .is_none()
+        );
+        let _ = std::fs::remove_dir_all(dir);
+    }
+
+    #[tokio::test]
+    async fn an_expired_lease_is_retaken_and_the_old_worker_cannot_finish() {
+        let (s, dir) = store().await;
+        let row = s.insert("area_table", "{}", 2).await.unwrap();
+        s.claim("dead", Duration::from_millis(1))
+            .await
+            .unwrap()
+            .unwrap();
+        tokio::time::sleep(Duration::from_millis(5)).await;
+        assert_eq!(s.reap_expired().await.unwrap(), (1, 0));
+        let again = s
+            .claim("alive", Duration::from_secs(30))
+            .await
+            .unwrap()
+            .unwrap();
+        assert_eq!((again.id.as_str(), again.attempts), (row.id.as_str(), 2));
+        // The dead worker's late result is refused; the live one's is kept.
+        assert_eq!(s.finish(&row.id, "dead", done()).await.unwrap(), None);
+        assert_eq!(
+            s.heartbeat(&row.id, "dead", Duration::from_secs(1))
+                .await
+                .unwrap(),
+            None
+        );
+        assert_eq!(
+            s.finish(&row.id, "alive", done()).await.unwrap(),
+            Some(JobStatus::Succeeded)
+        );
+        let _ = std::fs::remove_dir_all(dir);
+    }
+
+    #[tokio::test]
+    async fn a_job_that_kills_every_worker_fails_after_max_attempts() {
+        let (s, dir) = store().await;
+        let row = s.insert("area_table", "{}", 2).await.unwrap();
+        for attempt in 1..=2 {
+            let job = s
+                .claim("w", Duration::from_millis(1))
+                .await
+                .unwrap()
+                .unwrap();
+            assert_eq!(job.attempts, attempt);
+            tokio::time::sleep(Duration::from_millis(5)).await;
+            s.reap_expired().await.unwrap();
+        }
+        let row = s.get(&row.id).await.unwrap().unwrap();
+        assert_eq!(row.status, "failed");
+        assert!(row.error.unwrap().contains("stopped before it finished"));
+        let _ = std::fs::remove_dir_all(dir);
+    }
+
+    #[tokio::test]
+    async fn a_job_given_back_at_shutdown_keeps_its_attempts() {
+        let (s, dir) = store().await;
+        let row = s.insert("area_table", "{}", 3).await.unwrap();
+        s.claim("w", Duration::from_secs(30))
+            .await
+            .unwrap()
+            .unwrap();
+        s.release(&row.id, "w").await.unwrap();
+        let row = s.get(&row.id).await.unwrap().unwrap();
+        assert_eq!((row.status.as_str(), row.attempts), ("queued", 0));
+        let _ = std::fs::remove_dir_all(dir);
     }
 }
