@@ -101,6 +101,25 @@ fn percent(t: &[f64], period: f64) -> Vec<f64> {
 
 type Area<'a> = DrawingArea<SVGBackend<'a>, Shift>;
 
+/// The boxed legend every chart uses.
+fn legend<'a, CT: plotters::coord::CoordTranslate>(
+    chart: &mut ChartContext<'a, SVGBackend<'a>, CT>,
+    position: SeriesLabelPosition,
+) -> Result<(), PlotError> {
+    chart
+        .configure_series_labels()
+        .background_style(WHITE.mix(0.85))
+        .border_style(BLACK)
+        .position(position)
+        .draw()
+        .map_err(draw_err)
+}
+
+/// The short line a legend entry shows.
+fn sample(x: i32, y: i32, style: ShapeStyle) -> PathElement<(i32, i32)> {
+    PathElement::new(vec![(x, y), (x + 24, y)], style)
+}
+
 fn local_flows(root: &Area, r: &Reconstruction) -> Result<(), PlotError> {
     let c = r.curves.as_ref().ok_or_else(|| no_curves(r))?;
     let x = percent(&c.t_s, r.period_s);
@@ -140,14 +159,9 @@ fn local_flows(root: &Area, r: &Reconstruction) -> Result<(), PlotError> {
         series
             .map_err(draw_err)?
             .label(label)
-            .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 24, y)], style));
+            .legend(move |(x, y)| sample(x, y, style));
     }
-    chart
-        .configure_series_labels()
-        .background_style(WHITE.mix(0.85))
-        .border_style(BLACK)
-        .draw()
-        .map_err(draw_err)
+    legend(&mut chart, SeriesLabelPosition::UpperRight)
 }
 
 fn phase_picture(root: &Area, r: &Reconstruction) -> Result<(), PlotError> {
@@ -210,13 +224,8 @@ fn phase_picture(root: &Area, r: &Reconstruction) -> Result<(), PlotError> {
         ))
         .map_err(draw_err)?
         .label("periodic solution Q(t)")
-        .legend(|(x, y)| PathElement::new(vec![(x, y), (x + 24, y)], COLORS[0].stroke_width(4)));
-    chart
-        .configure_series_labels()
-        .background_style(WHITE.mix(0.85))
-        .border_style(BLACK)
-        .draw()
-        .map_err(draw_err)
+        .legend(move |(x, y)| sample(x, y, COLORS[0].stroke_width(4)));
+    legend(&mut chart, SeriesLabelPosition::UpperRight)
 }
 
 fn sensitivity(root: &Area, r: &Reconstruction) -> Result<(), PlotError> {
@@ -303,14 +312,8 @@ fn reynolds_womersley(root: &Area, r: &Reconstruction) -> Result<(), PlotError> 
         ))
         .map_err(draw_err)?
         .label("Womersley (right axis)")
-        .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 24, y)], style));
-    chart
-        .configure_series_labels()
-        .background_style(WHITE.mix(0.85))
-        .border_style(BLACK)
-        .position(SeriesLabelPosition::MiddleRight)
-        .draw()
-        .map_err(draw_err)
+        .legend(move |(x, y)| sample(x, y, style));
+    legend(&mut chart, SeriesLabelPosition::MiddleRight)
 }
 
 fn consistency(root: &Area, r: &Reconstruction) -> Result<(), PlotError> {
@@ -360,7 +363,7 @@ fn consistency(root: &Area, r: &Reconstruction) -> Result<(), PlotError> {
         .draw_series(LineSeries::new(points, COLORS[0].stroke_width(3)))
         .map_err(draw_err)?
         .label("I(alpha)")
-        .legend(|(x, y)| PathElement::new(vec![(x, y), (x + 24, y)], COLORS[0].stroke_width(3)));
+        .legend(move |(x, y)| sample(x, y, COLORS[0].stroke_width(3)));
     if let Some(a) = r.alpha_opt {
         let style = COLORS[1].stroke_width(2);
         chart
@@ -372,14 +375,9 @@ fn consistency(root: &Area, r: &Reconstruction) -> Result<(), PlotError> {
             ))
             .map_err(draw_err)?
             .label(format!("alpha_opt = {a:.4e}"))
-            .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 24, y)], style));
+            .legend(move |(x, y)| sample(x, y, style));
     }
-    chart
-        .configure_series_labels()
-        .background_style(WHITE.mix(0.85))
-        .border_style(BLACK)
-        .draw()
-        .map_err(draw_err)
+    legend(&mut chart, SeriesLabelPosition::UpperRight)
 }
 
 fn area_map(root: &Area, t: &AreaTable) -> Result<(), PlotError> {
