@@ -606,6 +606,78 @@ components:
           maximum: 10000
           default: 101
           description: Samples of the returned curves over one cycle (t = 0 and t = T both included).
+        method:
+          $ref: '#/components/schemas/Method'
+        cardiac_output_l_min:
+          type: [number, 'null']
+          exclusiveMinimum: 0
+          default: null
+          description: >-
+            A measured cardiac output, l/min, used as the robust method's mean flow (which the
+            areas cannot determine). Null: the middle of the mean-flow bounds.
+        wave_speed_min_cm_s:
+          type: number
+          exclusiveMinimum: 0
+          default: 100.0
+          description: >-
+            Slow end of the robust method's wave-speed grid, cm/s (raised to twice the assumed
+            mean velocity when that is higher).
+        wave_speed_max_cm_s:
+          type: number
+          exclusiveMinimum: 0
+          default: 5000.0
+          description: Fast end of the robust method's wave-speed grid, cm/s.
+        wave_speed_prior:
+          description: >-
+            A log-normal prior on the wave speed for the robust method; with it the reported wave
+            speed is the posterior median and its interval the posterior 5-95 %. Null: none (the
+            data alone). `{}` selects the defaults.
+          oneOf:
+            - $ref: '#/components/schemas/WaveSpeedPrior'
+            - type: 'null'
+          default: null
+        wave_speed_model_error:
+          type: number
+          minimum: 0
+          maximum: 1
+          default: 0.03
+          description: >-
+            Relative standard deviation of the robust wave speed's model error, added in
+            quadrature to its interval.
+        bootstrap_draws:
+          type: integer
+          minimum: 0
+          maximum: 10000
+          default: 50
+          description: Draws of the parametric bootstrap for the robust flow band (0 = no band).
+        bootstrap_seed:
+          type: integer
+          minimum: 0
+          default: 1
+          description: Seed of the bootstrap, so results are reproducible.
+    Method:
+      type: string
+      description: >-
+        Which estimator(s) to run: `paper` (the block method: the top-level fields), `robust`
+        (the estimator of design.md section 6: `robust`; the paper's fields are then null and
+        status is `not_run`), or `both`.
+      enum: [paper, robust, both]
+      default: both
+    WaveSpeedPrior:
+      type: object
+      additionalProperties: false
+      description: ln c ~ N(ln median_cm_s, sigma_log²).
+      properties:
+        median_cm_s:
+          type: number
+          exclusiveMinimum: 0
+          default: 500.0
+          description: Median of the prior, cm/s.
+        sigma_log:
+          type: number
+          exclusiveMinimum: 0
+          default: 0.5
+          description: Standard deviation of ln c.
     AreaTableInput:
       type: object
       description: The body of an area-table analysis.
@@ -770,8 +842,9 @@ components:
         `no_admissible_solution`: no alpha in the search range gives both blocks an
         admissible periodic solution. `no_feasible_alpha`: admissible alphas exist, but
         none gives a mean flow within the bounds. `segment_inadmissible`: alpha_opt was
-        found, but the whole segment has no admissible solution at it.
-      enum: [ok, no_admissible_solution, no_feasible_alpha, segment_inadmissible]
+        found, but the whole segment has no admissible solution at it. `not_run`: the
+        paper's method was not run (options.method = `robust`).
+      enum: [ok, no_admissible_solution, no_feasible_alpha, segment_inadmissible, not_run]
     Edge:
       type: string
       description: Which edge of its piece of the feasible set alpha_opt sits on.
@@ -1073,6 +1146,215 @@ components:
           type: integer
           minimum: 0
           description: Block-pair evaluations made.
+    RobustLocalFlow:
+      type: object
+      description: The robust flow at one reported position, with its band.
+      required: [position_cm, fraction, flow_cm3_s, flow_q05_cm3_s, flow_q95_cm3_s]
+      properties:
+        position_cm:
+          type: number
+          description: Position along the centerline, cm.
+        fraction:
+          type: number
+          description: The position as a fraction of the segment length.
+        flow_cm3_s:
+          type: array
+          description: q(t) at this position at the times `t_s`, cm³/s.
+          items:
+            type: number
+        flow_q05_cm3_s:
+          description: Lower end of the 5-95 % band, cm³/s; null without bootstrap draws.
+          oneOf:
+            - type: array
+              items:
+                type: number
+            - type: 'null'
+        flow_q95_cm3_s:
+          description: Upper end of the 5-95 % band, cm³/s; null without bootstrap draws.
+          oneOf:
+            - type: array
+              items:
+                type: number
+            - type: 'null'
+    RobustCurves:
+      type: object
+      description: >-
+        The robust method's flows on the same times as the paper's curves. The bands are of
+        the pulsatile part (the mean flow is a prior and has none): pointwise 5-95 % quantiles
+        of a parametric bootstrap, widened by one factor until 90 % of the bootstrap curves
+        stay inside at all but 10 % of their samples.
+      required: [t_s, inlet_flow_cm3_s, inlet_flow_q05_cm3_s, inlet_flow_q95_cm3_s, local_flows]
+      properties:
+        t_s:
+          type: array
+          description: One cardiac cycle, t = 0 and t = T both included, s.
+          items:
+            type: number
+        inlet_flow_cm3_s:
+          type: array
+          description: Q(t) at x = 0, cm³/s (its mean is `mean_flow`).
+          items:
+            type: number
+        inlet_flow_q05_cm3_s:
+          description: Lower end of the band, cm³/s; null without bootstrap draws.
+          oneOf:
+            - type: array
+              items:
+                type: number
+            - type: 'null'
+        inlet_flow_q95_cm3_s:
+          description: Upper end of the band, cm³/s; null without bootstrap draws.
+          oneOf:
+            - type: array
+              items:
+                type: number
+            - type: 'null'
+        local_flows:
+          type: array
+          items:
+            $ref: '#/components/schemas/RobustLocalFlow'
+    RobustDiagnostics:
+      type: object
+      required:
+        - harmonics
+        - wave_speed_grid_cm_s
+        - wave_speed_mle_cm_s
+        - wave_speed_profile_ci90_cm_s
+        - posterior
+        - birge_ratio
+        - unresolved_flow_rms_cm3_s
+        - windows
+        - gauss_newton_iterations
+        - bootstrap_draws
+      properties:
+        harmonics:
+          type: integer
+          minimum: 0
+          description: Harmonics of S used per slice, floor((N - 1) / 2) for N phases.
+        wave_speed_grid_cm_s:
+          type: array
+          minItems: 2
+          maxItems: 2
+          items:
+            type: number
+          description: The wave-speed grid searched, [slow, fast] ends, cm/s.
+        wave_speed_mle_cm_s:
+          type: [number, 'null']
+          description: The maximum-likelihood wave speed, cm/s; null beyond the grid's fast end.
+        wave_speed_profile_ci90_cm_s:
+          type: array
+          minItems: 2
+          maxItems: 2
+          items:
+            type: [number, 'null']
+          description: The 90 % profile-likelihood interval before the model-error term, cm/s.
+        posterior:
+          type: boolean
+          description: Whether wave_speed_cm_s is the posterior median under the prior.
+        birge_ratio:
+          type: number
+          description: >-
+            How much more the harmonics disagree about c than their noise allows (1 =
+            consistent); the interval and the band's model-error part grow with its square root.
+        unresolved_flow_rms_cm3_s:
+          type: number
+          description: >-
+            Estimated RMS of the flow harmonics the phases cannot resolve, cm³/s (in the band,
+            not in the curves).
+        windows:
+          type: integer
+          minimum: 0
+          description: Windows of the momentum balance.
+        gauss_newton_iterations:
+          type: integer
+          minimum: 0
+          description: Gauss-Newton iterations of the flow fit.
+        bootstrap_draws:
+          type: integer
+          minimum: 0
+          description: Bootstrap draws whose flow fit succeeded.
+    MeanFlowSource:
+      type: string
+      description: >-
+        Where the robust method's mean flow comes from: `prior_bounds_midpoint` (the middle of
+        the mean-flow bounds) or `cardiac_output` (options.cardiac_output_l_min). Never the areas.
+      enum: [prior_bounds_midpoint, cardiac_output]
+    Robust:
+      type: object
+      description: >-
+        The robust estimator (design.md section 6): c from the spatial shape of the area
+        harmonics with a 90 % interval, the pulsatile flow from the windowed momentum balance
+        with a 5-95 % band, the mean flow from the prior.
+      required:
+        - wave_speed_cm_s
+        - wave_speed_ci90_cm_s
+        - alpha
+        - alpha_ci90
+        - noise_cm2
+        - mean_flow
+        - mean_flow_source
+        - stroke_volume_ml
+        - cardiac_output_l_min
+        - identified
+        - curves
+        - diagnostics
+        - warnings
+      properties:
+        wave_speed_cm_s:
+          type: [number, 'null']
+          description: >-
+            Pulse-wave velocity, cm/s: maximum likelihood, or the posterior median with a prior;
+            null when the areas carry no pulsatile signal or the grid is empty.
+        wave_speed_ci90_cm_s:
+          type: array
+          minItems: 2
+          maxItems: 2
+          items:
+            type: [number, 'null']
+          description: 90 % interval [low, high] for c, cm/s, model error included; an end is null when open.
+        alpha:
+          type: [number, 'null']
+          description: alpha = c² sqrt(mean S), cm³/s².
+        alpha_ci90:
+          type: array
+          minItems: 2
+          maxItems: 2
+          items:
+            type: [number, 'null']
+          description: The interval of c through alpha = c² sqrt(mean S), cm³/s².
+        noise_cm2:
+          type: number
+          description: Estimated standard deviation of the area noise per sample, cm².
+        mean_flow:
+          type: number
+          description: The assumed mean flow, cm³/s; a prior, not a measurement.
+        mean_flow_source:
+          $ref: '#/components/schemas/MeanFlowSource'
+        stroke_volume_ml:
+          type: number
+          description: mean_flow × R-R period, ml (the same prior).
+        cardiac_output_l_min:
+          type: number
+          description: mean_flow in l/min (the same prior).
+        identified:
+          type: boolean
+          description: >-
+            Whether the data determine c: a closed interval inside the grid, at most a factor 1.6
+            wide.
+        curves:
+          description: The robust flows; null when no flow could be computed.
+          oneOf:
+            - $ref: '#/components/schemas/RobustCurves'
+            - type: 'null'
+        diagnostics:
+          $ref: '#/components/schemas/RobustDiagnostics'
+        warnings:
+          type: array
+          description: >-
+            Plain-language caveats: the mean flow is a prior, c at an edge of its grid, an open
+            interval, c not identified, harmonics that disagree, unresolved harmonics.
+          items:
+            type: string
     Reconstruction:
       type: object
       description: >-
@@ -1099,6 +1381,7 @@ components:
         - scan
         - diagnostics
         - warnings
+        - robust
         - options
       properties:
         status:
@@ -1177,6 +1460,11 @@ components:
             fit, a near-sonic solution, an implausible wave speed, no answer.
           items:
             type: string
+        robust:
+          description: The robust estimator's answer; null when options.method is `paper`.
+          oneOf:
+            - $ref: '#/components/schemas/Robust'
+            - type: 'null'
         options:
           description: The options used, every default filled in.
           allOf:
@@ -1193,3 +1481,11 @@ components:
             - alpha_search_max
             - scan_points_per_decade
             - curve_points
+            - method
+            - cardiac_output_l_min
+            - wave_speed_min_cm_s
+            - wave_speed_max_cm_s
+            - wave_speed_prior
+            - wave_speed_model_error
+            - bootstrap_draws
+            - bootstrap_seed

@@ -10,13 +10,14 @@ pub mod periodic;
 pub mod phantom;
 pub mod reconstruct;
 pub mod result;
+pub mod robust;
 pub mod search;
 pub mod spline;
 pub mod table;
 pub mod trig;
 
 pub use error::{EngineError, InputError};
-pub use options::AnalysisOptions;
+pub use options::{AnalysisOptions, Method};
 pub use reconstruct::{reconstruct, validate};
 pub use result::{Reconstruction, Status};
 pub use table::AreaTable;

@@ -5,6 +5,17 @@ use serde::{Deserialize, Serialize};
 
 use super::error::InputError;
 
+/// Where the robust method's mean flow comes from: never from the areas,
+/// which cannot determine it at realistic noise (design.md section 6).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum MeanFlowSource {
+    /// The middle of options.mean_flow_min_cm3_s and mean_flow_max_cm3_s.
+    PriorBoundsMidpoint,
+    /// options.cardiac_output_l_min.
+    CardiacOutput,
+}
+
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct AnalysisOptions {
@@ -27,6 +38,64 @@ pub struct AnalysisOptions {
     pub scan_points_per_decade: usize,
     /// Samples of the returned curves over one cycle (t = 0 and t = T both included).
     pub curve_points: usize,
+    /// Which estimator(s) to run: the paper's block method, the robust one, or both.
+    pub method: Method,
+    /// A measured cardiac output, l/min: the robust method's mean flow.
+    /// Null: the middle of the mean-flow bounds.
+    pub cardiac_output_l_min: Option<f64>,
+    /// The robust method's grid of wave speeds, cm/s.
+    pub wave_speed_min_cm_s: f64,
+    pub wave_speed_max_cm_s: f64,
+    /// Log-normal prior on the wave speed for the robust method; null: none
+    /// (the estimate and its interval come from the data alone).
+    pub wave_speed_prior: Option<WaveSpeedPrior>,
+    /// Relative standard deviation of the robust wave speed's model error
+    /// (two-wave model vs. a nonlinear tube), added to its interval.
+    pub wave_speed_model_error: f64,
+    /// Draws of the parametric bootstrap for the robust flow band (0: no band).
+    pub bootstrap_draws: usize,
+    /// Seed of the bootstrap, so results are reproducible.
+    pub bootstrap_seed: u64,
+}
+
+/// The estimators `reconstruct` can run.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Method {
+    /// The paper's block method only.
+    Paper,
+    /// The robust estimator (design.md section 6) only.
+    Robust,
+    /// Both.
+    #[default]
+    Both,
+}
+
+impl Method {
+    pub fn runs_paper(self) -> bool {
+        matches!(self, Method::Paper | Method::Both)
+    }
+
+    pub fn runs_robust(self) -> bool {
+        matches!(self, Method::Robust | Method::Both)
+    }
+}
+
+/// A log-normal prior on the pulse-wave velocity: ln c ~ N(ln median, sigma_log²).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct WaveSpeedPrior {
+    pub median_cm_s: f64,
+    pub sigma_log: f64,
+}
+
+impl Default for WaveSpeedPrior {
+    fn default() -> Self {
+        Self {
+            median_cm_s: 500.0,
+            sigma_log: 0.5,
+        }
+    }
 }
 
 impl Default for AnalysisOptions {
@@ -43,6 +112,14 @@ impl Default for AnalysisOptions {
             alpha_search_max: None,
             scan_points_per_decade: 12,
             curve_points: 101,
+            method: Method::Both,
+            cardiac_output_l_min: None,
+            wave_speed_min_cm_s: 100.0,
+            wave_speed_max_cm_s: 5000.0,
+            wave_speed_prior: None,
+            wave_speed_model_error: 0.03,
+            bootstrap_draws: 50,
+            bootstrap_seed: 1,
         }
     }
 }
@@ -119,10 +196,52 @@ impl AnalysisOptions {
                 format!("must be between 3 and 10000, got {}", self.curve_points),
             ));
         }
+        if let Some(co) = self.cardiac_output_l_min {
+            positive("cardiac_output_l_min", co)?;
+        }
+        positive("wave_speed_min_cm_s", self.wave_speed_min_cm_s)?;
+        positive("wave_speed_max_cm_s", self.wave_speed_max_cm_s)?;
+        if self.wave_speed_min_cm_s >= self.wave_speed_max_cm_s {
+            return Err(InputError::new(
+                "options.wave_speed_min_cm_s",
+                format!(
+                    "must be below wave_speed_max_cm_s, got min {} >= max {}",
+                    self.wave_speed_min_cm_s, self.wave_speed_max_cm_s
+                ),
+            ));
+        }
+        if let Some(p) = &self.wave_speed_prior {
+            positive("wave_speed_prior.median_cm_s", p.median_cm_s)?;
+            positive("wave_speed_prior.sigma_log", p.sigma_log)?;
+        }
+        let m = self.wave_speed_model_error;
+        if !m.is_finite() || !(0.0..=1.0).contains(&m) {
+            return Err(InputError::new(
+                "options.wave_speed_model_error",
+                format!("must be a relative error in [0, 1], got {m}"),
+            ));
+        }
+        if self.bootstrap_draws > 10_000 {
+            return Err(InputError::new(
+                "options.bootstrap_draws",
+                format!("must be at most 10000, got {}", self.bootstrap_draws),
+            ));
+        }
         Ok(())
     }
 
-    /// Checks that these options can be applied to a table with `phases`
+    /// The mean flow the robust method assumes, cm³/s, and where it comes from.
+    pub fn prior_mean_flow(&self) -> (f64, MeanFlowSource) {
+        match self.cardiac_output_l_min {
+            Some(co) => (co * 1000.0 / 60.0, MeanFlowSource::CardiacOutput),
+            None => (
+                0.5 * (self.mean_flow_min_cm3_s + self.mean_flow_max_cm3_s),
+                MeanFlowSource::PriorBoundsMidpoint,
+            ),
+        }
+    }
+
+    /// Checks that the paper's method can be applied to a table with `phases`
     /// phases over a segment of `length_cm`.
     pub fn validate_for(&self, phases: usize, length_cm: f64) -> Result<(), InputError> {
         self.validate()?;
@@ -223,6 +342,75 @@ mod tests {
                 .validate_for(9, 2.0)
                 .is_ok()
         );
+    }
+
+    #[test]
+    fn robust_options_name_their_field() {
+        let d = AnalysisOptions::default();
+        let check = |o: AnalysisOptions, field: &str| {
+            let e = o.validate().unwrap_err();
+            assert_eq!(e.field, field, "{e}");
+        };
+        check(
+            AnalysisOptions {
+                cardiac_output_l_min: Some(-1.0),
+                ..d.clone()
+            },
+            "options.cardiac_output_l_min",
+        );
+        check(
+            AnalysisOptions {
+                wave_speed_min_cm_s: 6000.0,
+                ..d.clone()
+            },
+            "options.wave_speed_min_cm_s",
+        );
+        check(
+            AnalysisOptions {
+                wave_speed_prior: Some(WaveSpeedPrior {
+                    sigma_log: 0.0,
+                    ..Default::default()
+                }),
+                ..d.clone()
+            },
+            "options.wave_speed_prior.sigma_log",
+        );
+        check(
+            AnalysisOptions {
+                wave_speed_model_error: 1.5,
+                ..d.clone()
+            },
+            "options.wave_speed_model_error",
+        );
+        check(
+            AnalysisOptions {
+                bootstrap_draws: 20_000,
+                ..d.clone()
+            },
+            "options.bootstrap_draws",
+        );
+        assert_eq!(
+            d.prior_mean_flow(),
+            (83.35, MeanFlowSource::PriorBoundsMidpoint)
+        );
+        let co = AnalysisOptions {
+            cardiac_output_l_min: Some(6.0),
+            ..d
+        };
+        assert_eq!(co.prior_mean_flow(), (100.0, MeanFlowSource::CardiacOutput));
+    }
+
+    #[test]
+    fn method_and_prior_read_from_json() {
+        let o: AnalysisOptions =
+            serde_json::from_str(r#"{"method": "robust", "wave_speed_prior": {}}"#).unwrap();
+        assert_eq!(o.method, Method::Robust);
+        assert_eq!(o.wave_speed_prior, Some(WaveSpeedPrior::default()));
+        assert_eq!(AnalysisOptions::default().method, Method::Both);
+        assert!(serde_json::from_str::<AnalysisOptions>(r#"{"method": "fast"}"#).is_err());
+        let e = serde_json::from_str::<AnalysisOptions>(r#"{"wave_speed_prior": {"mu": 1}}"#)
+            .unwrap_err();
+        assert!(e.to_string().contains("mu"), "{e}");
     }
 
     #[test]

@@ -16,7 +16,7 @@ use super::table::AreaTable;
 /// flow (m³/s) over one cycle of 0.955 s, mean 103 ml/s.
 const PHYSIOLOGICAL_INFLOW: &str = include_str!("../../assets/boileau2015_uta_inlet.dat");
 
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
 pub enum InflowShape {
     /// Mean plus three harmonics, a smooth textbook pulse.

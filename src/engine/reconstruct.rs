@@ -3,9 +3,10 @@
 
 use super::error::{EngineError, InputError};
 use super::field::{AreaField, Block, Sampled, TimeGrid, dot};
-use super::options::AnalysisOptions;
+use super::options::{AnalysisOptions, Method};
 use super::periodic::{BlockSolve, Periodic, fundamental, solve_block};
 use super::result::*;
+use super::robust;
 use super::search::{Pair, polish, search};
 use super::table::AreaTable;
 use super::trig::{self, TrigBasis, TrigFit};
@@ -22,6 +23,18 @@ const MAX_STEPS: usize = 1 << 17;
 /// Every check of a table and options that can be made before the
 /// reconstruction: what the API runs before it queues a job.
 pub fn validate(table: &AreaTable, options: &AnalysisOptions) -> Result<(), InputError> {
+    table.validate()?;
+    options.validate()?;
+    if options.method.runs_paper() {
+        validate_paper(table, options)?;
+    }
+    if options.method == Method::Robust {
+        robust::validate(table)?;
+    }
+    Ok(())
+}
+
+fn validate_paper(table: &AreaTable, options: &AnalysisOptions) -> Result<(), InputError> {
     table.validate()?;
     options.validate_for(table.phases.len(), table.length_cm())?;
     search_range(table, options).map(|_| ())
@@ -54,7 +67,7 @@ fn prepare(
     table: &AreaTable,
     options: &AnalysisOptions,
 ) -> Result<(TrigFit, AreaField), EngineError> {
-    validate(table, options)?;
+    validate_paper(table, options)?;
     let period = table.period_s();
     let basis = TrigBasis::new(options.harmonics, period);
     let times: Vec<f64> = table.phases.iter().map(|p| p * period).collect();
@@ -99,11 +112,87 @@ pub fn segment_flow(
         .map(|p| (0..=intervals).map(|k| p.q[k * stride]).collect()))
 }
 
-/// Runs the paper's block method on `table`.
+/// Runs the estimators options.method asks for: the paper's block method
+/// (the top-level fields) and the robust one (`robust`).
 pub fn reconstruct(
     table: &AreaTable,
     options: &AnalysisOptions,
 ) -> Result<Reconstruction, EngineError> {
+    validate(table, options)?;
+    let mut result = if options.method.runs_paper() {
+        paper(table, options)?
+    } else {
+        paper_not_run(table, options)?
+    };
+    result.robust = match options.method {
+        Method::Paper => None,
+        Method::Robust => Some(robust::estimate(table, options)?),
+        // The paper's answer stands when the robust method cannot run here.
+        Method::Both => Some(match robust::validate(table) {
+            Ok(()) => robust::estimate(table, options)?,
+            Err(e) => robust::unavailable(table, options, &e.to_string()),
+        }),
+    };
+    Ok(result)
+}
+
+/// The result's frame when only the robust method runs: the paper's fields
+/// are null or empty, status says why; the fit diagnostics and the
+/// Womersley numbers come from the (N-1)/2-harmonic fit of the robust method.
+fn paper_not_run(
+    table: &AreaTable,
+    options: &AnalysisOptions,
+) -> Result<Reconstruction, EngineError> {
+    let period = table.period_s();
+    let basis = TrigBasis::new((table.phases.len() - 1) / 2, period);
+    let times: Vec<f64> = table.phases.iter().map(|p| p * period).collect();
+    let fit = trig::fit(basis, &times, &table.areas_cm2)?;
+    let field = AreaField::new(&fit, &table.positions_cm);
+    let fit_rel = fit.residual_rms_cm2 / fit.pulsatile_rms_cm2.max(f64::MIN_POSITIVE);
+    Ok(Reconstruction {
+        status: Status::NotRun,
+        reason: Some(
+            "options.method is \"robust\": the paper's block method was not run (see `robust`)"
+                .to_owned(),
+        ),
+        alpha_min: None,
+        alpha_max: None,
+        alpha_opt: None,
+        mse: None,
+        mean_flow: None,
+        kotin: None,
+        wave_speed_cm_s: None,
+        heart_rate_bpm: table.heart_rate_bpm,
+        period_s: period,
+        segment_length_cm: table.length_cm(),
+        curves: None,
+        reynolds: None,
+        womersley: womersley(&field, &table.positions_cm, options),
+        feasible_set: Vec::new(),
+        alpha_search_range: search_range(table, options).map_or([0.0, 0.0], |(a, b)| [a, b]),
+        scan: Default::default(),
+        diagnostics: Diagnostics {
+            identified: false,
+            optimum_on_edge: None,
+            max_velocity_ratio: None,
+            consistency_curvature: None,
+            alpha_relative_width: None,
+            fit_residual_cm2: fit.residual_rms_cm2,
+            fit_residual_relative: fit_rel,
+            floquet_multiplier: None,
+            upstream_block: None,
+            downstream_block: None,
+            integration_steps: 0,
+            evaluations: 0,
+        },
+        warnings: Vec::new(),
+        robust: None,
+        options: options.clone(),
+    })
+}
+
+/// The paper's block method on `table`.
+fn paper(table: &AreaTable, options: &AnalysisOptions) -> Result<Reconstruction, EngineError> {
     let (fit, field) = prepare(table, options)?;
     let period = table.period_s();
     let (x0, x1) = (field.x_first, field.x_last);
@@ -204,6 +293,7 @@ pub fn reconstruct(
         scan: found.scan.clone(),
         diagnostics: diagnostics.clone(),
         warnings: Vec::new(),
+        robust: None,
         options: options.clone(),
     };
 

@@ -3,7 +3,7 @@
 
 use serde::{Deserialize, Serialize};
 
-use super::options::AnalysisOptions;
+use super::options::{AnalysisOptions, MeanFlowSource};
 use super::periodic::Inadmissible;
 use super::search::{Piece, Scan};
 
@@ -19,6 +19,8 @@ pub enum Status {
     NoFeasibleAlpha,
     /// alpha_opt was found, but the whole segment has no admissible solution at it.
     SegmentInadmissible,
+    /// The paper's method was not run (options.method = "robust").
+    NotRun,
 }
 
 #[derive(Debug, Clone, Serialize, Deserialize)]
@@ -132,5 +134,89 @@ pub struct Reconstruction {
     pub scan: Scan,
     pub diagnostics: Diagnostics,
     pub warnings: Vec<String>,
+    /// The robust estimator's answer (design.md section 6); null when
+    /// options.method is "paper".
+    pub robust: Option<Robust>,
     pub options: AnalysisOptions,
+}
+
+/// A local flow of the robust method with its 5-95 % band.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+pub struct RobustLocalFlow {
+    pub position_cm: f64,
+    pub fraction: f64,
+    pub flow_cm3_s: Vec<f64>,
+    pub flow_q05_cm3_s: Option<Vec<f64>>,
+    pub flow_q95_cm3_s: Option<Vec<f64>>,
+}
+
+/// The robust method's flow curves on the same times as the paper's. The
+/// bands (null without bootstrap draws) are for the pulsatile part: the mean
+/// flow is a prior and has no band.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+pub struct RobustCurves {
+    pub t_s: Vec<f64>,
+    pub inlet_flow_cm3_s: Vec<f64>,
+    pub inlet_flow_q05_cm3_s: Option<Vec<f64>>,
+    pub inlet_flow_q95_cm3_s: Option<Vec<f64>>,
+    pub local_flows: Vec<RobustLocalFlow>,
+}
+
+/// How the robust method reached its numbers.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+pub struct RobustDiagnostics {
+    /// Harmonics of S used per slice, floor((N - 1) / 2).
+    pub harmonics: usize,
+    /// The wave-speed grid actually searched, cm/s (the lower end is raised
+    /// to twice the mean velocity when needed).
+    pub wave_speed_grid_cm_s: [f64; 2],
+    /// The maximum-likelihood wave speed (equal to wave_speed_cm_s without a
+    /// prior), cm/s; null when the likelihood peaks beyond the grid's fast end.
+    pub wave_speed_mle_cm_s: Option<f64>,
+    /// The 90 % profile-likelihood interval before the model-error term, cm/s.
+    pub wave_speed_profile_ci90_cm_s: [Option<f64>; 2],
+    /// True when wave_speed_cm_s is the posterior median under options.wave_speed_prior.
+    pub posterior: bool,
+    /// How much more the harmonics disagree about the wave speed than their
+    /// noise allows (Birge ratio; 1 = consistent). The interval is widened
+    /// by its square root.
+    pub birge_ratio: f64,
+    /// Estimated RMS of the flow harmonics the phases cannot resolve, cm³/s
+    /// (extrapolated from the area spectrum; in the band, not in the curves).
+    pub unresolved_flow_rms_cm3_s: f64,
+    /// Momentum-balance windows and Gauss-Newton iterations of the flow fit.
+    pub windows: usize,
+    pub gauss_newton_iterations: usize,
+    /// Bootstrap draws whose flow fit succeeded.
+    pub bootstrap_draws: usize,
+}
+
+/// The robust estimator (design.md section 6): wave speed from the spatial
+/// shape of the area harmonics, pulsatile flow from the windowed momentum
+/// balance, mean flow from the prior.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+pub struct Robust {
+    /// Pulse-wave velocity, cm/s: the maximum-likelihood value, or the
+    /// posterior median with a prior; null when the areas carry no pulsatile signal.
+    pub wave_speed_cm_s: Option<f64>,
+    /// 90 % interval for the wave speed, model error included; an end is
+    /// null when the interval is open on that side.
+    pub wave_speed_ci90_cm_s: [Option<f64>; 2],
+    /// alpha = c² sqrt(mean S), cm³/s², and its 90 % interval.
+    pub alpha: Option<f64>,
+    pub alpha_ci90: [Option<f64>; 2],
+    /// Estimated standard deviation of the area noise per sample, cm².
+    pub noise_cm2: f64,
+    /// The assumed mean flow, cm³/s: a prior, not a measurement.
+    pub mean_flow: f64,
+    pub mean_flow_source: MeanFlowSource,
+    /// mean_flow × R-R period, ml, and mean_flow in l/min: the same prior.
+    pub stroke_volume_ml: f64,
+    pub cardiac_output_l_min: f64,
+    /// Whether the data determine the wave speed: a closed interval inside
+    /// the grid, narrow enough to mean something.
+    pub identified: bool,
+    pub curves: Option<RobustCurves>,
+    pub diagnostics: RobustDiagnostics,
+    pub warnings: Vec<String>,
 }

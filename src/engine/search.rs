@@ -125,7 +125,7 @@ fn classify(e: &PairEval, qmin: f64, qmax: f64) -> Class {
 }
 
 /// The scan of alpha over the search range.
-#[derive(Debug, Clone, Serialize, Deserialize)]
+#[derive(Debug, Clone, Default, Serialize, Deserialize)]
 pub struct Scan {
     pub alpha: Vec<f64>,
     pub block_mean_flow_cm3_s: Vec<Option<f64>>,

@@ -1,0 +1,473 @@
+//! The wave speed and its interval from the likelihood of η = 1/c², with
+//! the optional log-normal prior and the model-error term.
+
+use nalgebra::Complex;
+
+use super::super::options::{AnalysisOptions, WaveSpeedPrior};
+use super::nonlinear;
+use super::wave::{self, Harmonics, Likelihood, Residual, WaveModel};
+
+type C64 = Complex<f64>;
+
+/// A Birge ratio above which the disagreement between harmonics is reported.
+const BIRGE_WARNING: f64 = 3.0;
+/// Passes of "fit, remove the implied second-order field, refit".
+const NONLINEAR_PASSES: usize = 4;
+/// Fixed-point iterations for the two-wave amplitudes at one η.
+const NONLINEAR_INNER: usize = 3;
+/// A second-order part above this fraction of the signal means the
+/// expansion does not hold; it is then not used.
+const NONLINEAR_MAX_FRACTION: f64 = 0.5;
+
+/// The second-order field of the fitted waves: `folded` is what it adds to
+/// the measured harmonics (aliases included); `coefs` at `eta` generate it.
+#[derive(Debug, Clone)]
+pub struct Correction {
+    pub eta: f64,
+    pub coefs: Vec<[C64; 2]>,
+    pub folded: Vec<Vec<C64>>,
+    pub mean_area: f64,
+}
+
+fn subtract(a: &[Vec<C64>], b: &[Vec<C64>]) -> Vec<Vec<C64>> {
+    a.iter()
+        .zip(b)
+        .map(|(x, y)| x.iter().zip(y).map(|(p, q)| p - q).collect())
+        .collect()
+}
+
+/// The two-wave amplitudes at η that, with their own second-order field,
+/// explain the data, by fixed-point iteration.
+fn correction_at(res: &mut Residual, eta: f64, mean_area: f64) -> Option<Correction> {
+    let h = res.h;
+    let k = h.count();
+    // Products reach harmonic 2K; sampling folds those above K into the bins.
+    let m_max = 2 * k;
+    let mut folded: Vec<Vec<C64>> = vec![vec![C64::new(0.0, 0.0); h.x.len()]; k];
+    let mut coefs = Vec::new();
+    for _ in 0..NONLINEAR_INNER {
+        coefs = res.coefficients(eta, &subtract(&h.sk, &folded));
+        let nl = nonlinear::second_order(&res.model, eta, mean_area, &h.x, &coefs, m_max)?;
+        folded = nonlinear::fold(h.phases, k, &nl);
+    }
+    let size: f64 = folded.iter().flatten().map(|z| z.norm_sqr()).sum();
+    (size.is_finite() && size <= NONLINEAR_MAX_FRACTION.powi(2) * h.power()).then_some(Correction {
+        eta,
+        coefs,
+        folded,
+        mean_area,
+    })
+}
+
+/// Grid points on each side of η = 0.
+const GRID_HALF_POINTS: usize = 120;
+/// z of the 95th percentile: a 90 % interval is ±Z90 standard deviations.
+const Z90: f64 = 1.644_853_626_951_472_2;
+/// The widest interval (c_high / c_low, model error included) that still
+/// counts as identifying c. At a ratio of 2 a single estimate is off by
+/// 20 % in a quarter of cases; at 1.6 in about one in twenty.
+pub const IDENTIFIED_MAX_RATIO: f64 = 1.6;
+
+/// Where the band's draws of η come from: a split normal matching the
+/// reported 90 % interval, held inside the grid; when the interval is open,
+/// the likelihood itself on the grid (as a posterior with a flat prior in
+/// η, the model error applied on top), since a normal would invent a shape.
+#[derive(Debug, Clone)]
+pub struct EtaDraw {
+    pub center: f64,
+    pub sd_low: f64,
+    pub sd_high: f64,
+    pub floor: f64,
+    pub top: f64,
+    /// (η, cumulative probability) for the open case.
+    pub tabulated: Option<Vec<(f64, f64)>>,
+    pub model_error: f64,
+}
+
+impl EtaDraw {
+    /// η from two independent standard normal numbers and a uniform one.
+    pub fn sample(&self, z: f64, z_model: f64, u: f64) -> f64 {
+        let eta = match &self.tabulated {
+            Some(cdf) => {
+                let i = cdf.partition_point(|&(_, p)| p < u).clamp(1, cdf.len() - 1);
+                let ((e0, p0), (e1, p1)) = (cdf[i - 1], cdf[i]);
+                let f = if p1 > p0 { (u - p0) / (p1 - p0) } else { 0.5 };
+                (e0 + f * (e1 - e0)) * (1.0 + 2.0 * self.model_error * z_model)
+            }
+            None if z < 0.0 => self.center + z * self.sd_low,
+            None => self.center + z * self.sd_high,
+        };
+        eta.clamp(self.floor, self.top)
+    }
+}
+
+/// The likelihood on its grid within [floor, top] as a cumulative
+/// distribution (trapezoids); None when it has no mass there.
+fn tabulate(lik: &Likelihood, floor: f64, top: f64) -> Option<Vec<(f64, f64)>> {
+    let pts: Vec<(f64, f64)> = lik
+        .grid
+        .iter()
+        .zip(&lik.r_grid)
+        .filter(|(e, _)| **e >= floor && **e <= top)
+        .map(|(&e, &r)| (e, (-0.5 * lik.delta_chi2(r)).exp()))
+        .collect();
+    if pts.len() < 2 {
+        return None;
+    }
+    let mut cdf = vec![(pts[0].0, 0.0)];
+    for w in pts.windows(2) {
+        let last = cdf.last().map_or(0.0, |c| c.1);
+        cdf.push((w[1].0, last + 0.5 * (w[0].1 + w[1].1) * (w[1].0 - w[0].0)));
+    }
+    let total = cdf.last()?.1;
+    (total > 0.0 && total.is_finite())
+        .then(|| cdf.into_iter().map(|(e, c)| (e, c / total)).collect())
+}
+
+#[derive(Debug, Clone)]
+pub struct SpeedEstimate {
+    /// The η the flow is computed at (None: no pulsatile signal).
+    pub eta: Option<f64>,
+    pub draw: Option<EtaDraw>,
+    pub c_cm_s: Option<f64>,
+    pub ci90_cm_s: [Option<f64>; 2],
+    pub profile_ci90_cm_s: [Option<f64>; 2],
+    pub mle_cm_s: Option<f64>,
+    pub posterior: bool,
+    pub grid_cm_s: [f64; 2],
+    pub noise_cm2: f64,
+    pub identified: bool,
+    pub warnings: Vec<String>,
+    /// The second-order field removed from the data before the final fit.
+    pub correction: Option<Correction>,
+    /// Birge ratio of the harmonics' estimates of η (1: consistent).
+    pub birge_ratio: f64,
+}
+
+/// Half-widths below and above `center` of a 90 % interval, widened in
+/// quadrature by a relative model error on c (2 m on η = 1/c²).
+fn widen(center: f64, half: Option<f64>, model_error: f64) -> Option<f64> {
+    half.map(|h| h.hypot(Z90 * 2.0 * model_error * center.abs()))
+}
+
+/// [c_low, c_high] from an η interval; an end is None when open.
+fn c_interval(center: f64, low: Option<f64>, high: Option<f64>) -> [Option<f64>; 2] {
+    let c = |e: f64| (e > 0.0).then(|| 1.0 / e.sqrt());
+    [
+        high.and_then(|h| c(center + h)),
+        low.and_then(|l| c(center - l)),
+    ]
+}
+
+/// The posterior of η under a log-normal prior on c (log-normal in η too:
+/// ln η = -2 ln c), on nodes that resolve both the prior and the
+/// likelihood; returns its 5 %, 50 % and 95 % quantiles in η.
+fn posterior(
+    res: &mut Residual,
+    lik: &Likelihood,
+    prior: &WaveSpeedPrior,
+    floor: f64,
+    top: f64,
+) -> Option<[f64; 3]> {
+    let (u0, su) = (-2.0 * prior.median_cm_s.ln(), 2.0 * prior.sigma_log);
+    let n = 240;
+    let mut nodes: Vec<f64> = (0..=n)
+        .map(|i| (u0 + su * (12.0 * i as f64 / n as f64 - 6.0)).exp())
+        .collect();
+    let (lo, hi) = (
+        lik.eta_lo
+            .map_or(floor, |l| lik.eta_hat - 6.0 * (lik.eta_hat - l)),
+        lik.eta_hi
+            .map_or(top, |h| lik.eta_hat + 6.0 * (h - lik.eta_hat)),
+    );
+    nodes.extend((0..=n).map(|i| lo + (hi - lo) * i as f64 / n as f64));
+    nodes.extend(lik.grid.iter().copied());
+    nodes.extend([floor, top]);
+    nodes.retain(|&e| e >= floor && e <= top);
+    nodes.sort_by(f64::total_cmp);
+    nodes.dedup_by(|a, b| (*a - *b).abs() <= 1e-14 * b.abs());
+    if nodes.len() < 2 {
+        return None;
+    }
+    let log_w: Vec<f64> = nodes
+        .iter()
+        .map(|&e| {
+            let z = (e.ln() - u0) / su;
+            -0.5 * lik.delta_chi2(res.eval(e)) - e.ln() - 0.5 * z * z
+        })
+        .collect();
+    let top_w = log_w.iter().copied().fold(f64::NEG_INFINITY, f64::max);
+    if !top_w.is_finite() {
+        return None;
+    }
+    let w: Vec<f64> = log_w.iter().map(|v| (v - top_w).exp()).collect();
+    let mut cdf = vec![0.0; nodes.len()];
+    for i in 1..nodes.len() {
+        cdf[i] = cdf[i - 1] + 0.5 * (w[i] + w[i - 1]) * (nodes[i] - nodes[i - 1]);
+    }
+    let total = *cdf.last()?;
+    if total.is_nan() || total <= 0.0 {
+        return None;
+    }
+    let quantile = |p: f64| {
+        let target = p * total;
+        let i = cdf
+            .partition_point(|&v| v < target)
+            .clamp(1, nodes.len() - 1);
+        let (c0, c1) = (cdf[i - 1], cdf[i]);
+        let f = if c1 > c0 {
+            (target - c0) / (c1 - c0)
+        } else {
+            0.5
+        };
+        nodes[i - 1] + f * (nodes[i] - nodes[i - 1])
+    };
+    Some([quantile(0.05), quantile(0.5), quantile(0.95)])
+}
+
+fn fmt_interval(ci: [Option<f64>; 2]) -> String {
+    let end =
+        |v: Option<f64>, open: &str| v.map_or(open.to_owned(), |c| format!("{:.2}", c / 100.0));
+    format!("[{}, {}] m/s", end(ci[0], "?"), end(ci[1], "∞"))
+}
+
+pub fn estimate(
+    h: &Harmonics,
+    model: WaveModel,
+    mean_area: f64,
+    options: &AnalysisOptions,
+) -> SpeedEstimate {
+    let c_min = options.wave_speed_min_cm_s.max(2.0 * model.u.abs());
+    let c_max = options.wave_speed_max_cm_s;
+    let (top, floor) = (1.0 / (c_min * c_min), 1.0 / (c_max * c_max));
+    let mut out = SpeedEstimate {
+        eta: None,
+        draw: None,
+        c_cm_s: None,
+        ci90_cm_s: [None, None],
+        profile_ci90_cm_s: [None, None],
+        mle_cm_s: None,
+        posterior: false,
+        grid_cm_s: [c_min, c_max],
+        noise_cm2: 0.0,
+        identified: false,
+        warnings: Vec::new(),
+        correction: None,
+        birge_ratio: 1.0,
+    };
+    if c_min >= c_max {
+        out.warnings.push(format!(
+            "the assumed mean flow implies a mean velocity of {:.0} cm/s: no wave speed up to options.wave_speed_max_cm_s ({c_max:.0} cm/s) is more than twice as fast, so none is searched",
+            model.u.abs()
+        ));
+        return out;
+    }
+    let power = h.power();
+    if !power.is_finite() || power <= 0.0 {
+        out.warnings.push(
+            "the areas carry no pulsatile signal: neither the wave speed nor the flow can be estimated"
+                .to_owned(),
+        );
+        return out;
+    }
+    let mut res = Residual::new(h, model);
+    let grid = wave::eta_grid(top, GRID_HALF_POINTS);
+    let mut lik = wave::likelihood(&mut res, grid.clone());
+    // Remove the steepening the fitted waves imply and refit, while the data
+    // bound c from above (fast waves are nearly linear, and η <= 0 has no
+    // waves to expand about).
+    // Intermediate passes only move η̂ (a local minimisation); the grid and
+    // the interval are redone once, on the finally corrected data.
+    if lik.eta_lo.is_some_and(|l| l > 0.0) && lik.eta_hat > floor {
+        let mut eta = lik.eta_hat;
+        for _ in 0..NONLINEAR_PASSES {
+            let Some(corr) = correction_at(&mut res, eta, mean_area) else {
+                break;
+            };
+            res.data = subtract(&h.sk, &corr.folded);
+            out.correction = Some(corr);
+            let (lo, hi) = ((0.6 * eta).max(floor), (1.6 * eta).min(top));
+            let previous = eta;
+            eta = super::super::optimize::minimize(|e| res.eval(e), lo, hi, 1e-6 * eta).0;
+            if (eta / previous - 1.0).abs() < 1e-3 {
+                break;
+            }
+        }
+        if out.correction.is_some() {
+            // The corrected likelihood's interval lies near the linear one:
+            // search the grid points around it, the whole grid if it runs out.
+            let (w_lo, w_hi) = (
+                lik.eta_hat - lik.eta_lo.unwrap_or(floor),
+                lik.eta_hi.unwrap_or(top) - lik.eta_hat,
+            );
+            let shift = (eta - lik.eta_hat).abs();
+            let (lo, hi) = (eta - 4.0 * w_lo - shift, eta + 4.0 * w_hi + shift);
+            let first = grid.partition_point(|&g| g < lo).saturating_sub(1);
+            let last = (grid.partition_point(|&g| g <= hi) + 1).min(grid.len());
+            lik = match grid.get(first..last).filter(|l| l.len() >= 3) {
+                Some(local) => {
+                    let local_lik = wave::likelihood(&mut res, local.to_vec());
+                    let runs_out = (local_lik.eta_lo.is_none() && first > 0)
+                        || (local_lik.eta_hi.is_none() && last < grid.len());
+                    if runs_out {
+                        wave::likelihood(&mut res, grid)
+                    } else {
+                        local_lik
+                    }
+                }
+                None => wave::likelihood(&mut res, grid),
+            };
+        }
+    }
+    // Harmonics that disagree beyond their noise widen the interval (the
+    // Birge ratio as a scale factor, as in combining inconsistent measurements).
+    let phi = wave::birge_ratio(&mut res, &lik);
+    if phi > 1.0 {
+        lik.scale = phi;
+        wave::find_edges(&mut res, &mut lik);
+    }
+    out.birge_ratio = phi;
+    out.noise_cm2 = lik.sigma;
+    let fast_edge = lik.eta_hat <= floor;
+    let slow_edge = lik.grid[lik.i_min] >= top * (1.0 - 1e-12);
+    out.mle_cm_s = (!fast_edge).then(|| 1.0 / lik.eta_hat.sqrt());
+    let half_lo = lik.eta_lo.map(|l| lik.eta_hat - l);
+    let half_hi = lik.eta_hi.map(|u| u - lik.eta_hat);
+    out.profile_ci90_cm_s = c_interval(lik.eta_hat, half_lo, half_hi);
+
+    // The data's own interval with the model error: what identification means.
+    let m = options.wave_speed_model_error;
+    let data_center = lik.eta_hat.clamp(floor, top);
+    let data_ci = c_interval(
+        lik.eta_hat,
+        widen(data_center, half_lo, m),
+        widen(data_center, half_hi, m),
+    );
+    out.identified = !fast_edge
+        && !slow_edge
+        && match data_ci {
+            [Some(lo), Some(hi)] => hi / lo <= IDENTIFIED_MAX_RATIO,
+            _ => false,
+        };
+
+    let (center, lo, hi) = match options
+        .wave_speed_prior
+        .as_ref()
+        .and_then(|p| posterior(&mut res, &lik, p, floor, top))
+    {
+        Some([q05, q50, q95]) => {
+            out.posterior = true;
+            (q50, Some(q50 - q05), Some(q95 - q50))
+        }
+        None => (data_center, half_lo, half_hi),
+    };
+    let (lo, hi) = (widen(center, lo, m), widen(center, hi, m));
+    out.eta = Some(center);
+    out.c_cm_s = Some(1.0 / center.sqrt());
+    out.ci90_cm_s = if out.posterior {
+        c_interval(center, lo, hi)
+    } else {
+        data_ci
+    };
+    let open = out.ci90_cm_s.iter().any(Option::is_none);
+    out.draw = Some(EtaDraw {
+        center,
+        sd_low: lo.unwrap_or(center - floor) / Z90,
+        sd_high: hi.unwrap_or(top - center) / Z90,
+        floor,
+        top,
+        tabulated: if open {
+            tabulate(&lik, floor, top)
+        } else {
+            None
+        },
+        model_error: m,
+    });
+
+    if phi > BIRGE_WARNING {
+        out.warnings.push(format!(
+            "the harmonics disagree about the wave speed {:.1} times more than the noise allows (strong nonlinearity, or harmonics above N/2 aliased into the data): the interval is widened by that factor's square root",
+            phi
+        ));
+    }
+    if fast_edge {
+        out.warnings.push(format!(
+            "the likelihood of the wave speed peaks at or beyond the fast end of its grid ({:.0} m/s): the areas show no wave curvature along the segment",
+            c_max / 100.0
+        ));
+    }
+    if slow_edge {
+        out.warnings.push(format!(
+            "the wave speed sits at the slow end of its grid ({:.2} m/s)",
+            c_min / 100.0
+        ));
+    }
+    if data_ci[1].is_none() {
+        out.warnings.push(
+            "the data's 90 % interval for the wave speed is open above: they do not exclude arbitrarily fast waves"
+                .to_owned(),
+        );
+    }
+    if data_ci[0].is_none() {
+        out.warnings.push(format!(
+            "the data's 90 % interval for the wave speed is open below (it reaches the grid's slow end, {:.2} m/s)",
+            c_min / 100.0
+        ));
+    }
+    if !out.identified {
+        out.warnings.push(format!(
+            "the data do not identify the wave speed (90 % interval {}): treat c, alpha and the flow as set by the priors and the grid, not measured",
+            fmt_interval(data_ci)
+        ));
+    }
+    out
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::engine::phantom::PhantomSpec;
+
+    /// The second-order field, checked against the exact forward solution:
+    /// at the true η it explains most of what the linear two-wave fit
+    /// leaves, and it moves the minimum onto the true wave speed.
+    #[test]
+    fn the_second_order_field_explains_the_linear_misfit() {
+        let c = 500.0;
+        let p = PhantomSpec {
+            wave_speed_cm_s: c,
+            mean_flow_cm3_s: 80.0,
+            ..Default::default()
+        }
+        .build()
+        .unwrap();
+        let h = super::super::harmonics(&p.table).unwrap();
+        let mean_area = h.s0.iter().sum::<f64>() / h.s0.len() as f64;
+        let model = WaveModel {
+            omega: h.omega,
+            u: 80.0 / mean_area,
+        };
+        let mut res = Residual::new(&h, model);
+        let eta = 1.0 / (c * c);
+        let linear = res.eval(eta);
+        let corr = correction_at(&mut res, eta, mean_area).unwrap();
+        res.data = subtract(&h.sk, &corr.folded);
+        let corrected = res.eval(eta);
+        assert!(corrected < linear / 20.0, "{corrected:e} vs {linear:e}");
+        let argmin = |res: &mut Residual| {
+            let e = crate::engine::optimize::minimize(
+                |e| res.eval(e),
+                0.5 * eta,
+                2.0 * eta,
+                1e-9 * eta,
+            )
+            .0;
+            1.0 / e.sqrt() / c - 1.0
+        };
+        let with = argmin(&mut res);
+        res.data = h.sk.clone();
+        let without = argmin(&mut res);
+        println!("c error: linear {without:e}, corrected {with:e}");
+        assert!(with.abs() < 2e-3 && with.abs() < 0.5 * without.abs());
+    }
+}

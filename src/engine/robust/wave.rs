@@ -1,0 +1,514 @@
+//! Wave speed from the spatial shape of the area harmonics (design.md
+//! section 6, step 2). In linear theory every harmonic k of S along the
+//! segment is a forward and a backward wave,
+//! S_k(x) = a e^(-i κ₊ x) + b e^(i κ₋ x), κ± = kωp / (1 ± U p), p = 1/c.
+//! Written as e^(iδx) (A cos σx + B sin(σx)/σ) with σ = (κ₊ + κ₋)/2 and
+//! δ = (κ₋ - κ₊)/2 = kωUη / (1 - U²η), the basis depends on η = 1/c² only
+//! through δ (real) and σ² = k²ω²η / (1 - U²η)² (real, negative for η < 0),
+//! so negative η — "faster than infinitely fast", which noise can prefer —
+//! is the same formula with cosh and sinh, and the basis tends to (1, x) as
+//! η -> 0 without cancellation.
+
+use nalgebra::Complex;
+
+type C64 = Complex<f64>;
+
+/// Area harmonics per slice: S(t, x_j) ≈ s0[j] + Σ_k 2 Re(sk[k-1][j] e^(ikωt)).
+#[derive(Debug, Clone)]
+pub struct Harmonics {
+    pub omega: f64,
+    /// Phases per slice (N), which sets the noise of a coefficient: σ²/N.
+    pub phases: usize,
+    /// Positions relative to `center`, cm.
+    pub x: Vec<f64>,
+    pub center: f64,
+    pub s0: Vec<f64>,
+    pub sk: Vec<Vec<C64>>,
+}
+
+impl Harmonics {
+    pub fn count(&self) -> usize {
+        self.sk.len()
+    }
+
+    /// Σ |S_k(x_j)|² over k >= 1: the pulsatile signal, cm⁴.
+    pub fn power(&self) -> f64 {
+        self.sk.iter().flatten().map(|z| z.norm_sqr()).sum()
+    }
+}
+
+/// cos(√w) and sin(√w)/√w for real w of either sign (cosh and sinh/√-w for
+/// w < 0), by their series near 0 where the closed forms lose digits.
+fn cos_sinc(w: f64) -> (f64, f64) {
+    if w.abs() < 1e-3 {
+        (
+            1.0 - w / 2.0 + w * w / 24.0 - w * w * w / 720.0,
+            1.0 - w / 6.0 + w * w / 120.0 - w * w * w / 5040.0,
+        )
+    } else if w > 0.0 {
+        let r = w.sqrt();
+        (r.cos(), r.sin() / r)
+    } else {
+        let r = (-w).sqrt();
+        (r.cosh(), r.sinh() / r)
+    }
+}
+
+/// The two-wave basis of every harmonic at given positions for one η:
+/// `phase[k-1][j]` = e^(iδ_k x_j), `c[k-1][j]`, `s[k-1][j]` the real factors.
+#[derive(Debug, Clone, Default)]
+pub struct Basis {
+    pub phase: Vec<Vec<C64>>,
+    pub c: Vec<Vec<f64>>,
+    pub s: Vec<Vec<f64>>,
+}
+
+/// Parameters of the two-wave model shared by every η.
+#[derive(Debug, Clone, Copy)]
+pub struct WaveModel {
+    pub omega: f64,
+    /// Mean velocity Q_prior / mean S, cm/s.
+    pub u: f64,
+}
+
+impl WaveModel {
+    /// The basis at positions `x` (relative to the harmonics' center) for
+    /// harmonics 1..=k_max. cos(kθ) and sin(kθ)/sin θ follow from k - 1 and
+    /// k - 2 by the Chebyshev recurrences (also for cosh and sinh).
+    pub fn basis(&self, eta: f64, x: &[f64], k_max: usize, out: &mut Basis) {
+        let den = 1.0 - self.u * self.u * eta;
+        let delta1 = self.omega * self.u * eta / den;
+        let sigma2 = self.omega * self.omega * eta / (den * den);
+        let resize = |v: &mut Vec<Vec<f64>>| {
+            v.resize(k_max, Vec::new());
+            v.iter_mut().for_each(|r| r.resize(x.len(), 0.0));
+        };
+        out.phase.resize(k_max, Vec::new());
+        out.phase
+            .iter_mut()
+            .for_each(|r| r.resize(x.len(), C64::new(1.0, 0.0)));
+        resize(&mut out.c);
+        resize(&mut out.s);
+        for (j, &xj) in x.iter().enumerate() {
+            let (c1, sinc1) = cos_sinc(sigma2 * xj * xj);
+            let s1 = sinc1 * xj;
+            let p1 = C64::from_polar(1.0, delta1 * xj);
+            // T_k(c1) and U_(k-1)(c1) with T_0 = 1, U_(-1) = 0, U_0 = 1.
+            let (mut t_prev, mut t_cur) = (1.0, c1);
+            let (mut u_prev, mut u_cur) = (0.0, 1.0);
+            let mut p = p1;
+            for k in 1..=k_max {
+                out.phase[k - 1][j] = p;
+                out.c[k - 1][j] = t_cur;
+                out.s[k - 1][j] = u_cur * s1 / k as f64;
+                p *= p1;
+                (t_prev, t_cur) = (t_cur, 2.0 * c1 * t_cur - t_prev);
+                (u_prev, u_cur) = (u_cur, 2.0 * c1 * u_cur - u_prev);
+            }
+        }
+    }
+}
+
+/// Least-squares two-wave coefficients (A_k, B_k) of every harmonic for a
+/// basis on the harmonics' own positions, and the summed squared residual.
+pub fn fit(h: &Harmonics, basis: &Basis, data: &[Vec<C64>], coefs: &mut Vec<[C64; 2]>) -> f64 {
+    fit_per_harmonic(h, basis, data, coefs, None)
+}
+
+/// As [`fit`], also writing every harmonic's own residual into `per_k`.
+pub fn fit_per_harmonic(
+    h: &Harmonics,
+    basis: &Basis,
+    data: &[Vec<C64>],
+    coefs: &mut Vec<[C64; 2]>,
+    mut per_k: Option<&mut Vec<f64>>,
+) -> f64 {
+    coefs.clear();
+    if let Some(v) = per_k.as_deref_mut() {
+        v.clear();
+    }
+    let mut r = 0.0;
+    for (k, y) in data.iter().enumerate() {
+        let (ph, c, s) = (&basis.phase[k], &basis.c[k], &basis.s[k]);
+        let (mut g00, mut g01, mut g11) = (0.0, 0.0, 0.0);
+        let (mut b0, mut b1) = (C64::new(0.0, 0.0), C64::new(0.0, 0.0));
+        for j in 0..h.x.len() {
+            let yj = y[j] * ph[j].conj();
+            g00 += c[j] * c[j];
+            g01 += c[j] * s[j];
+            g11 += s[j] * s[j];
+            b0 += yj * c[j];
+            b1 += yj * s[j];
+        }
+        let det = g00 * g11 - g01 * g01;
+        let (a, b) = if det > 1e-300 {
+            ((b0 * g11 - b1 * g01) / det, (b1 * g00 - b0 * g01) / det)
+        } else {
+            (C64::new(0.0, 0.0), C64::new(0.0, 0.0))
+        };
+        // The residual directly, not |y|² - b^H G^-1 b: near-perfect fits
+        // of clean data would lose it to cancellation.
+        let mut rk = 0.0;
+        for j in 0..h.x.len() {
+            rk += (y[j] - ph[j] * (a * c[j] + b * s[j])).norm_sqr();
+        }
+        r += rk;
+        if let Some(v) = per_k.as_deref_mut() {
+            v.push(rk);
+        }
+        coefs.push([a, b]);
+    }
+    r
+}
+
+/// r(η) for the data (the measured harmonics, or them less a known part),
+/// with reusable work space.
+pub struct Residual<'a> {
+    pub h: &'a Harmonics,
+    pub model: WaveModel,
+    pub data: Vec<Vec<C64>>,
+    basis: Basis,
+    coefs: Vec<[C64; 2]>,
+    pub evaluations: usize,
+}
+
+impl<'a> Residual<'a> {
+    pub fn new(h: &'a Harmonics, model: WaveModel) -> Self {
+        Self {
+            h,
+            model,
+            data: h.sk.clone(),
+            basis: Basis::default(),
+            coefs: Vec::new(),
+            evaluations: 0,
+        }
+    }
+
+    pub fn eval(&mut self, eta: f64) -> f64 {
+        self.evaluations += 1;
+        self.model
+            .basis(eta, &self.h.x, self.h.count(), &mut self.basis);
+        fit(self.h, &self.basis, &self.data, &mut self.coefs)
+    }
+
+    /// Every harmonic's residual at η.
+    pub fn eval_per_harmonic(&mut self, eta: f64) -> Vec<f64> {
+        self.evaluations += 1;
+        self.model
+            .basis(eta, &self.h.x, self.h.count(), &mut self.basis);
+        let mut per_k = Vec::new();
+        fit_per_harmonic(
+            self.h,
+            &self.basis,
+            &self.data,
+            &mut self.coefs,
+            Some(&mut per_k),
+        );
+        per_k
+    }
+
+    /// The two-wave coefficients at η for other data on the same positions.
+    pub fn coefficients(&mut self, eta: f64, data: &[Vec<C64>]) -> Vec<[C64; 2]> {
+        self.model
+            .basis(eta, &self.h.x, data.len(), &mut self.basis);
+        let mut coefs = Vec::new();
+        fit(self.h, &self.basis, data, &mut coefs);
+        coefs
+    }
+}
+
+/// 90 % point of χ² with one degree of freedom.
+pub const CHI2_90: f64 = 2.705_543_454_095_404;
+
+/// The likelihood of η: its maximum, the noise it implies, and the 90 %
+/// profile-likelihood interval.
+#[derive(Debug, Clone)]
+pub struct Likelihood {
+    pub eta_hat: f64,
+    pub r_min: f64,
+    /// Noise per area sample, cm².
+    pub sigma: f64,
+    /// Real degrees of freedom of the residual, 2 K (J - 2).
+    pub dof: f64,
+    /// Profile interval in η; None where it runs off the grid.
+    pub eta_lo: Option<f64>,
+    pub eta_hi: Option<f64>,
+    /// The grid searched, η (increasing), with its r values.
+    pub grid: Vec<f64>,
+    pub r_grid: Vec<f64>,
+    /// Index of the grid minimum.
+    pub i_min: usize,
+    /// Divides χ²: the Birge ratio when the harmonics disagree (>= 1).
+    pub scale: f64,
+}
+
+impl Likelihood {
+    /// χ²(η) - χ²_min = 2N (r - r_min) / σ̂² = dof (r / r_min - 1), over `scale`.
+    pub fn delta_chi2(&self, r: f64) -> f64 {
+        self.dof * (r / self.r_min - 1.0) / self.scale
+    }
+}
+
+/// Grid in η uniform in p = sign(η) √|η| over [-p_top, p_top]: fine near
+/// η = 0 where fast waves live, coarser towards slow ones.
+pub fn eta_grid(eta_top: f64, points_each_side: usize) -> Vec<f64> {
+    let p_top = eta_top.sqrt();
+    let n = points_each_side as i64;
+    (-n..=n)
+        .map(|i| {
+            let p = p_top * i as f64 / n as f64;
+            p * p.abs()
+        })
+        .collect()
+}
+
+/// `grid`: increasing, not empty (callers pass [`eta_grid`] or a piece of it).
+pub fn likelihood(res: &mut Residual, grid: Vec<f64>) -> Likelihood {
+    let grid = if grid.is_empty() { vec![0.0] } else { grid };
+    let r_grid: Vec<f64> = grid.iter().map(|&e| res.eval(e)).collect();
+    let i_min = r_grid
+        .iter()
+        .enumerate()
+        .fold(
+            (0, f64::INFINITY),
+            |(bi, bv), (i, &v)| {
+                if v < bv { (i, v) } else { (bi, bv) }
+            },
+        )
+        .0;
+    let (lo, hi) = (
+        grid[i_min.saturating_sub(1)],
+        grid[(i_min + 1).min(grid.len() - 1)],
+    );
+    let (mut eta_hat, mut r_min) = (grid[i_min], r_grid[i_min]);
+    if hi > lo {
+        let (e, r) = super::super::optimize::minimize(|e| res.eval(e), lo, hi, 1e-9 * (hi - lo));
+        if r < r_min {
+            (eta_hat, r_min) = (e, r);
+        }
+    }
+    let h = res.h;
+    let (k, j) = (h.count() as f64, h.x.len() as f64);
+    let dof = 2.0 * k * (j - 2.0);
+    // A floor so that exact synthetic data still give a finite χ².
+    let r_min = r_min.max(1e-28 * h.power().max(f64::MIN_POSITIVE));
+    let sigma = (h.phases as f64 * r_min / (k * (j - 2.0))).sqrt();
+    let mut lik = Likelihood {
+        eta_hat,
+        r_min,
+        sigma,
+        dof,
+        eta_lo: None,
+        eta_hi: None,
+        grid,
+        r_grid,
+        i_min,
+        scale: 1.0,
+    };
+    find_edges(res, &mut lik);
+    lik
+}
+
+/// The 90 % profile-likelihood interval {Δχ² <= 2.706} of `lik`, written
+/// into its `eta_lo` and `eta_hi`.
+pub fn find_edges(res: &mut Residual, lik: &mut Likelihood) {
+    let excess = |lik: &Likelihood, r: f64| lik.delta_chi2(r) - CHI2_90;
+    // Walk out from the minimum to the first grid point above the level,
+    // then find the crossing between it and its inner neighbour.
+    let edge = |res: &mut Residual, lik: &Likelihood, step: isize| -> Option<f64> {
+        let mut i = lik.i_min as isize;
+        loop {
+            let next = i + step;
+            if next < 0 || next as usize >= lik.grid.len() {
+                return None;
+            }
+            if excess(lik, lik.r_grid[next as usize]) > 0.0 {
+                let inner = if i as usize == lik.i_min {
+                    lik.eta_hat
+                } else {
+                    lik.grid[i as usize]
+                };
+                let outer = lik.grid[next as usize];
+                let f = |e: f64| excess(lik, res.eval(e));
+                let tol = 1e-9 * (outer - inner).abs();
+                return Some(super::super::optimize::root_bracketed(f, inner, outer, tol));
+            }
+            i = next;
+        }
+    };
+    lik.eta_lo = edge(res, lik, -1);
+    lik.eta_hi = edge(res, lik, 1);
+}
+
+/// Whether the harmonics agree on η within their noise: the Birge ratio
+/// Q / (K - 1) of the per-harmonic estimates about the joint one (the PDG
+/// scale factor, squared). With D_k the part of ∂(fit_k)/∂η outside the
+/// harmonic's own basis, every harmonic's χ² has slope -(2N/σ̂²) 2 Re<res_k, D_k>
+/// and Gauss-Newton curvature (2N/σ̂²) 2 |D_k|², so
+/// Q = (2N/σ̂²) Σ_k Re<res_k, D_k>² / |D_k|², each term χ²(1) under the
+/// model (and Σ_k slope = 0 at η̂ takes one degree of freedom). Near 1 for a
+/// true model and white noise; large when the model errs differently in
+/// different harmonics (strong nonlinearity, aliased harmonics).
+pub fn birge_ratio(res: &mut Residual, lik: &Likelihood) -> f64 {
+    let h = res.h;
+    let k_max = h.count();
+    let e = lik.eta_hat;
+    let sigma2 = lik.sigma * lik.sigma;
+    if k_max < 2 || sigma2.is_nan() || sigma2 <= 0.0 {
+        return 1.0;
+    }
+    let d = 1e-4 * e.abs().max(1e-3 * lik.grid.last().copied().unwrap_or(1.0));
+    let (mut b0, mut bp, mut bm) = (Basis::default(), Basis::default(), Basis::default());
+    res.model.basis(e, &h.x, k_max, &mut b0);
+    res.model.basis(e + d, &h.x, k_max, &mut bp);
+    res.model.basis(e - d, &h.x, k_max, &mut bm);
+    let mut coefs = Vec::new();
+    fit(h, &b0, &res.data, &mut coefs);
+    let col =
+        |b: &Basis, k: usize, j: usize| (b.phase[k][j] * b.c[k][j], b.phase[k][j] * b.s[k][j]);
+    let mut q = 0.0;
+    let mut used = 0usize;
+    for (k, &[a, bb]) in coefs.iter().enumerate() {
+        let n = h.x.len();
+        let mut v = vec![C64::new(0.0, 0.0); n];
+        let mut resid = vec![C64::new(0.0, 0.0); n];
+        let (mut g00, mut g01, mut g11) = (0.0, 0.0, 0.0);
+        let (mut p0, mut p1) = (C64::new(0.0, 0.0), C64::new(0.0, 0.0));
+        for j in 0..n {
+            let (f0, f1) = col(&b0, k, j);
+            let (u0, u1) = col(&bp, k, j);
+            let (w0, w1) = col(&bm, k, j);
+            v[j] = (a * (u0 - w0) + bb * (u1 - w1)) / (2.0 * d);
+            resid[j] = res.data[k][j] - (a * f0 + bb * f1);
+            // f0, f1 share the phase, so their Gram matrix is real.
+            g00 += f0.norm_sqr();
+            g01 += (f0.conj() * f1).re;
+            g11 += f1.norm_sqr();
+            p0 += f0.conj() * v[j];
+            p1 += f1.conj() * v[j];
+        }
+        let det = g00 * g11 - g01 * g01;
+        if det.is_nan() || det <= 0.0 {
+            continue;
+        }
+        let (x0, x1) = ((p0 * g11 - p1 * g01) / det, (p1 * g00 - p0 * g01) / det);
+        let (mut num, mut den) = (0.0, 0.0);
+        for j in 0..n {
+            let (f0, f1) = col(&b0, k, j);
+            let dk = v[j] - (f0 * x0 + f1 * x1);
+            num += (resid[j].conj() * dk).re;
+            den += dk.norm_sqr();
+        }
+        if den > 0.0 && den.is_finite() {
+            q += num * num / den;
+            used += 1;
+        }
+    }
+    if used < 2 {
+        return 1.0;
+    }
+    let phi = 2.0 * h.phases as f64 * q / sigma2 / (used - 1) as f64;
+    if phi.is_finite() { phi.max(1.0) } else { 1.0 }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn harmonics_of(c: f64, u: f64, reflection: f64, k_max: usize) -> Harmonics {
+        // Exact two-wave data: forward plus a reflected wave.
+        let omega = std::f64::consts::TAU;
+        let x: Vec<f64> = (0..=50).map(|j| -5.0 + 0.2 * j as f64).collect();
+        let sk = (1..=k_max)
+            .map(|k| {
+                let (kp, km) = (k as f64 * omega / (u + c), k as f64 * omega / (c - u));
+                x.iter()
+                    .map(|&xj| {
+                        let f = C64::from_polar(0.1 / k as f64, -kp * xj);
+                        let b = C64::from_polar(0.1 * reflection / k as f64, km * xj + 0.7);
+                        f + b
+                    })
+                    .collect()
+            })
+            .collect();
+        Harmonics {
+            omega,
+            phases: 20,
+            x: x.clone(),
+            center: 5.0,
+            s0: vec![4.0; x.len()],
+            sk,
+        }
+    }
+
+    #[test]
+    fn basis_spans_the_two_waves_at_any_eta() {
+        for (c, u) in [(500.0, 20.0), (150.0, 0.0), (2000.0, 30.0)] {
+            let h = harmonics_of(c, u, 0.5, 9);
+            let mut res = Residual::new(&h, WaveModel { omega: h.omega, u });
+            let at_truth = res.eval(1.0 / (c * c));
+            assert!(at_truth < 1e-24 * h.power(), "c = {c}: r = {at_truth:e}");
+            assert!(res.eval(1.2 / (c * c)) > 1e3 * at_truth.max(1e-30));
+        }
+    }
+
+    #[test]
+    fn negative_and_zero_eta_are_the_continuation() {
+        let model = WaveModel {
+            omega: 7.0,
+            u: 25.0,
+        };
+        let x = [-4.0, -1.0, 0.5, 3.0];
+        let (mut a, mut b, mut z) = (Basis::default(), Basis::default(), Basis::default());
+        model.basis(1e-16, &x, 5, &mut a);
+        model.basis(-1e-16, &x, 5, &mut b);
+        model.basis(0.0, &x, 5, &mut z);
+        for k in 0..5 {
+            for (j, &xj) in x.iter().enumerate() {
+                assert!((a.c[k][j] - 1.0).abs() < 1e-9 && (b.c[k][j] - 1.0).abs() < 1e-9);
+                assert!((a.s[k][j] - xj).abs() < 1e-9 && (b.s[k][j] - xj).abs() < 1e-9);
+                assert_eq!((z.c[k][j], z.s[k][j]), (1.0, xj));
+            }
+        }
+        // η < 0: cosh and sinh, against the closed forms.
+        let eta: f64 = -4e-5;
+        model.basis(eta, &x, 5, &mut b);
+        let den = 1.0 - 25.0f64.powi(2) * eta;
+        for k in 1..=5 {
+            let tau = k as f64 * 7.0 * (-eta).sqrt() / den;
+            for (j, &xj) in x.iter().enumerate() {
+                assert!((b.c[k - 1][j] - (tau * xj).cosh()).abs() < 1e-12);
+                assert!((b.s[k - 1][j] - (tau * xj).sinh() / tau).abs() < 1e-12);
+            }
+        }
+    }
+
+    #[test]
+    fn profile_interval_brackets_the_maximum() {
+        let c = 500.0;
+        let mut h = harmonics_of(c, 20.0, 0.5, 9);
+        // Deterministic pseudo-noise.
+        for (k, row) in h.sk.iter_mut().enumerate() {
+            for (j, z) in row.iter_mut().enumerate() {
+                let a = ((k * 31 + j * 17) as f64).sin() * 1e-3;
+                let b = ((k * 13 + j * 29) as f64).cos() * 1e-3;
+                *z += C64::new(a, b);
+            }
+        }
+        let mut res = Residual::new(
+            &h,
+            WaveModel {
+                omega: h.omega,
+                u: 20.0,
+            },
+        );
+        let lik = likelihood(&mut res, eta_grid(1e-4, 200));
+        let (lo, hi) = (lik.eta_lo.unwrap(), lik.eta_hi.unwrap());
+        assert!(lo < lik.eta_hat && lik.eta_hat < hi);
+        assert!(lo < 1.0 / (c * c) && 1.0 / (c * c) < hi, "{lo} {hi}");
+        for e in [lo, hi] {
+            let d = lik.delta_chi2(res.eval(e));
+            assert!((d - CHI2_90).abs() < 1e-6, "{d}");
+        }
+    }
+}
