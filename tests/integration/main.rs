@@ -6,4 +6,5 @@ mod cli;
 mod engine;
 mod openapi;
 mod phantom;
+mod robust;
 mod service;

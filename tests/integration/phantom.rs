@@ -5,7 +5,7 @@ use std::sync::{Mutex, OnceLock};
 
 use ctaflow::engine::AreaTable;
 use ctaflow::engine::forward::ForwardSolution;
-use ctaflow::engine::phantom::{Phantom, PhantomSpec};
+use ctaflow::engine::phantom::{InflowShape, Phantom, PhantomSpec};
 
 pub const MEAN_FLOW: f64 = 80.0;
 
@@ -20,15 +20,30 @@ pub fn spec(c_cm_s: f64, phases: usize) -> PhantomSpec {
 
 /// The phantom for a wave speed and phase count, built once per test binary.
 pub fn phantom(c_cm_s: f64, phases: usize) -> &'static Phantom {
-    static CACHE: OnceLock<Mutex<HashMap<(u64, usize), &'static Phantom>>> = OnceLock::new();
+    phantom_with(c_cm_s, phases, InflowShape::Harmonic)
+}
+
+/// The noise-free phantom for a wave speed, phase count and inflow shape,
+/// built once per test binary (the lock is held while building, so tests
+/// running in parallel wait for one build instead of repeating it).
+pub fn phantom_with(c_cm_s: f64, phases: usize, inflow: InflowShape) -> &'static Phantom {
+    type Key = (u64, usize, InflowShape);
+    static CACHE: OnceLock<Mutex<HashMap<Key, &'static OnceLock<Phantom>>>> = OnceLock::new();
     let cache = CACHE.get_or_init(Default::default);
-    let key = (c_cm_s.to_bits(), phases);
-    if let Some(p) = cache.lock().unwrap().get(&key) {
-        return p;
-    }
-    let p: &'static Phantom = Box::leak(Box::new(spec(c_cm_s, phases).build().expect("phantom")));
-    cache.lock().unwrap().insert(key, p);
-    p
+    let key = (c_cm_s.to_bits(), phases, inflow);
+    let cell: &'static OnceLock<Phantom> = cache
+        .lock()
+        .unwrap()
+        .entry(key)
+        .or_insert_with(|| Box::leak(Box::new(OnceLock::new())));
+    cell.get_or_init(|| {
+        PhantomSpec {
+            inflow,
+            ..spec(c_cm_s, phases)
+        }
+        .build()
+        .expect("phantom")
+    })
 }
 
 /// 10 cm at 1 mm, `phases` equally spaced phases.
