@@ -1,12 +1,17 @@
 //! The whole reconstruction (alpha search and every output) on phantom tables:
-//! 20 phases x 101 positions with 8 harmonics, and 10 phases with 3.
+//! 20 phases x 101 positions with 8 harmonics, and 10 phases with 3; and the
+//! robust estimator (bootstrap band included) alone and beside the paper's
+//! method on the 20-phase table with white area noise of 0.01 cm².
 
 use std::hint::black_box;
 
 use criterion::{Criterion, criterion_group, criterion_main};
 
+use rand::SeedableRng;
+use rand_distr::{Distribution, Normal};
+
 use ctaflow::engine::forward::{ForwardSpec, Inflow, solve};
-use ctaflow::engine::{AnalysisOptions, AreaTable, reconstruct};
+use ctaflow::engine::{AnalysisOptions, AreaTable, Method, reconstruct};
 
 fn phantom(phases: usize) -> AreaTable {
     let spec = ForwardSpec {
@@ -34,12 +39,24 @@ fn phantom(phases: usize) -> AreaTable {
     }
 }
 
+fn noisy(mut table: AreaTable, sigma: f64) -> AreaTable {
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(7);
+    let normal = Normal::new(0.0, sigma).expect("sigma");
+    table
+        .areas_cm2
+        .iter_mut()
+        .flatten()
+        .for_each(|s| *s += normal.sample(&mut rng));
+    table
+}
+
 fn bench(c: &mut Criterion) {
     let cases = [(20, 8), (10, 3)];
     for (phases, harmonics) in cases {
         let table = phantom(phases);
         let options = AnalysisOptions {
             harmonics,
+            method: Method::Paper,
             ..Default::default()
         };
         c.bench_function(
@@ -51,5 +68,22 @@ fn bench(c: &mut Criterion) {
     }
 }
 
-criterion_group!(benches, bench);
+fn bench_robust(c: &mut Criterion) {
+    let table = noisy(phantom(20), 0.01);
+    for (method, name) in [(Method::Robust, "robust"), (Method::Both, "paper + robust")] {
+        let options = AnalysisOptions {
+            harmonics: 8,
+            method,
+            ..Default::default()
+        };
+        c.bench_function(
+            &format!("{name}, 20 phases x 101 positions, noise 0.01 cm², 50-draw band"),
+            |b| {
+                b.iter(|| reconstruct(black_box(&table), black_box(&options)).expect("reconstruct"))
+            },
+        );
+    }
+}
+
+criterion_group!(benches, bench, bench_robust);
 criterion_main!(benches);
