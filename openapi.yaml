@@ -1324,7 +1324,9 @@ components:
           description: The interval of c through alpha = c² sqrt(mean S), cm³/s².
         noise_cm2:
           type: number
-          description: Estimated standard deviation of the area noise per sample, cm².
+          description: >-
+            Estimated standard deviation of the area noise per sample, cm², from the two-wave
+            fit's residual (a misfit of the model counts as noise).
         mean_flow:
           type: number
           description: The assumed mean flow, cm³/s; a prior, not a measurement.

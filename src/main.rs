@@ -107,7 +107,10 @@ fn run(cli: Cli) -> Result<()> {
                 None => engine::AnalysisOptions::default(),
             };
             let result = engine::reconstruct(&table, &options)?;
-            if let Some(reason) = &result.reason {
+            // With method = "robust" the paper's method is not run: not a failure.
+            if let Some(reason) = &result.reason
+                && result.status != engine::Status::NotRun
+            {
                 eprintln!("ctaflow: no answer: {reason}");
             }
             cli::write_json(&result, output.as_deref())

@@ -19,7 +19,9 @@ pub enum Status {
     NoFeasibleAlpha,
     /// alpha_opt was found, but the whole segment has no admissible solution at it.
     SegmentInadmissible,
-    /// The paper's method was not run (options.method = "robust").
+    /// The paper's method was not run (options.method = "robust"): its fields
+    /// are null or empty; the fit residual in `diagnostics` and `womersley`
+    /// come from the robust method's (N-1)/2-harmonic fit.
     NotRun,
 }
 
@@ -205,7 +207,8 @@ pub struct Robust {
     /// alpha = c² sqrt(mean S), cm³/s², and its 90 % interval.
     pub alpha: Option<f64>,
     pub alpha_ci90: [Option<f64>; 2],
-    /// Estimated standard deviation of the area noise per sample, cm².
+    /// Estimated standard deviation of the area noise per sample, cm², from
+    /// the two-wave fit's residual (so a misfit of the model counts as noise).
     pub noise_cm2: f64,
     /// The assumed mean flow, cm³/s: a prior, not a measurement.
     pub mean_flow: f64,
@@ -213,8 +216,9 @@ pub struct Robust {
     /// mean_flow × R-R period, ml, and mean_flow in l/min: the same prior.
     pub stroke_volume_ml: f64,
     pub cardiac_output_l_min: f64,
-    /// Whether the data determine the wave speed: a closed interval inside
-    /// the grid, narrow enough to mean something.
+    /// Whether the data (not the prior) determine the wave speed: the
+    /// maximum likelihood inside the grid and its 90 % interval (model error
+    /// included) closed and at most a factor 1.6 wide.
     pub identified: bool,
     pub curves: Option<RobustCurves>,
     pub diagnostics: RobustDiagnostics,
