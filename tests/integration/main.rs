@@ -7,4 +7,5 @@ mod dashboard;
 mod engine;
 mod openapi;
 mod phantom;
+mod robust;
 mod service;
