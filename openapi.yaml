@@ -483,13 +483,14 @@ paths:
         required: true
         description: >-
           `local_flows` (local flow rate at the report fractions over the cycle, the paper's
-          Fig. 1), `phase_picture` (Q(t) with the nullcline branches of A Q² + B Q + C = 0,
+          Fig. 1), `robust_flow` (the robust inlet flow with its 5-95 % band beside the
+          paper's), `phase_picture` (Q(t) with the nullcline branches of A Q² + B Q + C = 0,
           Fig. 2), `sensitivity` (P(t), Fig. 3), `reynolds_womersley` (Reynolds mean and
           peak and Womersley numbers along the segment, Fig. 4), `consistency` (I(alpha)
           over the feasible piece with alpha_opt marked), `areas` (S(t, x) as a heat map).
         schema:
           type: string
-          enum: [local_flows, phase_picture, sensitivity, reynolds_womersley, consistency, areas]
+          enum: [local_flows, robust_flow, phase_picture, sensitivity, reynolds_womersley, consistency, areas]
     get:
       tags: [analyses]
       operationId: getAnalysisPlot

@@ -10,6 +10,7 @@ const PLOT_TITLES = {
   reynolds_womersley: "Reynolds and Womersley numbers",
   consistency: "I(alpha) over the feasible set",
   areas: "Cross-sectional area S(t, x)",
+  robust_flow: "Inlet flow: robust estimate with its band, and the paper's",
 };
 let selected = null;
 let selectedVersion = null;
@@ -136,20 +137,41 @@ async function showDetail(id) {
   verdict.textContent = ok
     ? "alpha is identified by the data."
     : "alpha is NOT identified by the data: the numbers are bounded by the priors, not measured.";
-  for (const text of r.warnings) {
+  const rdl = $("robust-figures");
+  rdl.replaceChildren();
+  const rv = $("robust-identified");
+  const rb = r.robust;
+  if (rb) {
+    const ci = (pair, scale) => "(" + fmt(pair[0] === null ? null : pair[0] / scale, 2) + " – " + fmt(pair[1] === null ? null : pair[1] / scale, 2) + ")";
+    figure(rdl, "Pulse-wave velocity (m/s), 90 % interval", fmt(rb.wave_speed_cm_s === null ? null : rb.wave_speed_cm_s / 100, 2) + " " + ci(rb.wave_speed_ci90_cm_s, 100), "robust-wave-speed");
+    figure(rdl, "alpha (cm³/s²), 90 % interval", fmt(rb.alpha, 3) + " " + ci(rb.alpha_ci90, 1));
+    figure(rdl, "Area noise (cm²)", fmt(rb.noise_cm2, 4));
+    figure(rdl, "Mean flow (cm³/s), a prior", fmt(rb.mean_flow, 1) + " (" + rb.mean_flow_source.replace(/_/g, " ") + ")");
+    figure(rdl, "Stroke volume (ml), from the prior", fmt(rb.stroke_volume_ml, 1));
+    figure(rdl, "Cardiac output (l/min), the prior", fmt(rb.cardiac_output_l_min, 2));
+    rv.className = "verdict " + (rb.identified ? "yes" : "no");
+    rv.textContent = rb.identified
+      ? "The wave speed is identified by the data; the pulsatile flow has its 5–95 % band. The mean flow is a prior."
+      : "The wave speed is NOT identified by the data (see warnings).";
+  } else {
+    rv.className = "verdict";
+    rv.textContent = "Not run (options.method = \"paper\").";
+  }
+  for (const text of r.warnings.concat(rb ? rb.warnings.map((w) => "robust: " + w) : [])) {
     const li = document.createElement("li");
     li.textContent = text;
     w.appendChild(li);
   }
-  if (!r.warnings.length) { const li = document.createElement("li"); li.textContent = "none"; w.appendChild(li); }
+  if (!w.children.length) { const li = document.createElement("li"); li.textContent = "none"; w.appendChild(li); }
   const json = new Blob([JSON.stringify(a, null, 2)], { type: "application/json" });
   const ju = URL.createObjectURL(json);
   blobUrls.push(ju);
   $("download-json").href = ju;
   $("download-json").download = a.id + ".json";
   const csvLink = $("download-csv");
-  csvLink.hidden = !r.curves;
-  if (r.curves) {
+  const hasCurves = !!(r.curves || (r.robust && r.robust.curves));
+  csvLink.hidden = !hasCurves;
+  if (hasCurves) {
     const csv = await (await api(a.links.curves_csv)).blob();
     const cu = URL.createObjectURL(csv);
     blobUrls.push(cu);

@@ -1,39 +1,7 @@
-//! The flow curves of a reconstruction as CSV: one row per time sample.
+//! The flow curves of a reconstruction as CSV: one row per time sample, the
+//! paper's method and the robust one side by side.
 
-use crate::engine::result::Curves;
-
-/// Columns: t_s, inlet_flow_cm3_s, flow_cm3_s_at_<x>cm for every local flow,
-/// sensitivity_s (empty where P is not unique).
-pub fn curves_csv(curves: &Curves) -> String {
-    let mut w = csv::Writer::from_writer(Vec::new());
-    let mut header = vec!["t_s".to_owned(), "inlet_flow_cm3_s".to_owned()];
-    header.extend(
-        curves
-            .local_flows
-            .iter()
-            .map(|lf| format!("flow_cm3_s_at_{}cm", trim(lf.position_cm))),
-    );
-    header.push("sensitivity_s".to_owned());
-    // Writing to a Vec cannot fail; a failure would only drop the row.
-    let _ = w.write_record(&header);
-    for (k, t) in curves.t_s.iter().enumerate() {
-        let mut row = vec![t.to_string(), curves.inlet_flow_cm3_s[k].to_string()];
-        row.extend(
-            curves
-                .local_flows
-                .iter()
-                .map(|lf| lf.flow_cm3_s[k].to_string()),
-        );
-        row.push(
-            curves
-                .sensitivity_s
-                .as_ref()
-                .map_or(String::new(), |p| p[k].to_string()),
-        );
-        let _ = w.write_record(&row);
-    }
-    String::from_utf8(w.into_inner().unwrap_or_default()).unwrap_or_default()
-}
+use crate::engine::result::Reconstruction;
 
 /// 1.0 -> "1", 2.5 -> "2.5": readable column names.
 fn trim(x: f64) -> String {
@@ -41,35 +9,116 @@ fn trim(x: f64) -> String {
     s.trim_end_matches('0').trim_end_matches('.').to_owned()
 }
 
+/// Columns: t_s; the paper's inlet_flow_cm3_s, flow_cm3_s_at_<x>cm and
+/// sensitivity_s (empty where P is not unique); the robust method's
+/// robust_inlet_flow_cm3_s with its q05/q95 band and its local flows. None
+/// when neither method produced curves.
+pub fn curves_csv(r: &Reconstruction) -> Option<String> {
+    let paper = r.curves.as_ref();
+    let robust = r.robust.as_ref().and_then(|rb| rb.curves.as_ref());
+    let t = paper.map(|c| &c.t_s).or(robust.map(|c| &c.t_s))?;
+    let mut columns: Vec<(String, Vec<Option<f64>>)> = Vec::new();
+    let some = |v: &Vec<f64>| v.iter().copied().map(Some).collect::<Vec<_>>();
+    let band = |v: &Option<Vec<f64>>| v.as_ref().map_or(vec![None; t.len()], some);
+    if let Some(c) = paper {
+        columns.push(("inlet_flow_cm3_s".into(), some(&c.inlet_flow_cm3_s)));
+        for lf in &c.local_flows {
+            columns.push((
+                format!("flow_cm3_s_at_{}cm", trim(lf.position_cm)),
+                some(&lf.flow_cm3_s),
+            ));
+        }
+        columns.push(("sensitivity_s".into(), band(&c.sensitivity_s)));
+    }
+    if let Some(c) = robust {
+        columns.push(("robust_inlet_flow_cm3_s".into(), some(&c.inlet_flow_cm3_s)));
+        columns.push((
+            "robust_inlet_flow_q05_cm3_s".into(),
+            band(&c.inlet_flow_q05_cm3_s),
+        ));
+        columns.push((
+            "robust_inlet_flow_q95_cm3_s".into(),
+            band(&c.inlet_flow_q95_cm3_s),
+        ));
+        for lf in &c.local_flows {
+            let x = trim(lf.position_cm);
+            columns.push((format!("robust_flow_cm3_s_at_{x}cm"), some(&lf.flow_cm3_s)));
+            columns.push((
+                format!("robust_flow_q05_cm3_s_at_{x}cm"),
+                band(&lf.flow_q05_cm3_s),
+            ));
+            columns.push((
+                format!("robust_flow_q95_cm3_s_at_{x}cm"),
+                band(&lf.flow_q95_cm3_s),
+            ));
+        }
+    }
+    let mut w = csv::Writer::from_writer(Vec::new());
+    let header: Vec<&str> = std::iter::once("t_s")
+        .chain(columns.iter().map(|(n, _)| n.as_str()))
+        .collect();
+    // Writing to a Vec cannot fail.
+    let _ = w.write_record(&header);
+    for (k, tk) in t.iter().enumerate() {
+        let row: Vec<String> = std::iter::once(tk.to_string())
+            .chain(columns.iter().map(|(_, v)| {
+                v.get(k)
+                    .copied()
+                    .flatten()
+                    .map_or(String::new(), |x| x.to_string())
+            }))
+            .collect();
+        let _ = w.write_record(&row);
+    }
+    Some(String::from_utf8(w.into_inner().unwrap_or_default()).unwrap_or_default())
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::engine::result::LocalFlow;
+    use crate::engine::phantom::PhantomSpec;
+    use crate::engine::{AnalysisOptions, reconstruct};
 
     #[test]
-    fn one_row_per_sample_with_named_columns() {
-        let curves = Curves {
-            t_s: vec![0.0, 0.5, 1.0],
-            inlet_flow_cm3_s: vec![1.0, 2.0, 1.0],
-            local_flows: vec![LocalFlow {
-                position_cm: 1.0,
-                fraction: 0.1,
-                flow_cm3_s: vec![3.0, 4.0, 3.0],
-            }],
-            sensitivity_s: None,
-            positions_cm: vec![],
-            flow_field_cm3_s: vec![],
-            riccati_a: vec![],
-            riccati_b: vec![],
-            riccati_c: vec![],
+    fn both_methods_side_by_side_one_row_per_sample() {
+        let phantom = PhantomSpec::default().build().unwrap();
+        let options = AnalysisOptions {
+            harmonics: 8,
+            ..Default::default()
         };
-        let text = curves_csv(&curves);
-        let lines: Vec<&str> = text.lines().collect();
-        assert_eq!(
-            lines[0],
-            "t_s,inlet_flow_cm3_s,flow_cm3_s_at_1cm,sensitivity_s"
-        );
-        assert_eq!(lines[2], "0.5,2,4,");
-        assert_eq!(lines.len(), 4);
+        let r = reconstruct(&phantom.table, &options).unwrap();
+        let text = curves_csv(&r).unwrap();
+        let mut reader = csv::Reader::from_reader(text.as_bytes());
+        let header: Vec<String> = reader
+            .headers()
+            .unwrap()
+            .iter()
+            .map(str::to_owned)
+            .collect();
+        for col in [
+            "t_s",
+            "inlet_flow_cm3_s",
+            "flow_cm3_s_at_1cm",
+            "sensitivity_s",
+            "robust_inlet_flow_cm3_s",
+            "robust_inlet_flow_q05_cm3_s",
+            "robust_inlet_flow_q95_cm3_s",
+            "robust_flow_cm3_s_at_9cm",
+        ] {
+            assert!(
+                header.iter().any(|h| h == col),
+                "no column {col}: {header:?}"
+            );
+        }
+        let rows: Vec<csv::StringRecord> = reader.records().map(Result::unwrap).collect();
+        let curves = r.curves.as_ref().unwrap();
+        assert_eq!(rows.len(), curves.t_s.len());
+        let k = 37;
+        let col = |name: &str| header.iter().position(|h| h == name).unwrap();
+        let value = |name: &str| rows[k][col(name)].parse::<f64>().unwrap();
+        assert_eq!(value("inlet_flow_cm3_s"), curves.inlet_flow_cm3_s[k]);
+        let rb = r.robust.as_ref().unwrap().curves.as_ref().unwrap();
+        assert_eq!(value("robust_inlet_flow_cm3_s"), rb.inlet_flow_cm3_s[k]);
+        assert!(value("robust_inlet_flow_q05_cm3_s") <= value("robust_inlet_flow_q95_cm3_s"));
     }
 }

@@ -1,7 +1,8 @@
 //! The paper's figures as SVG, drawn server-side from a reconstruction:
 //! local flows (Fig. 1), the phase picture with the nullclines (Fig. 2), the
 //! sensitivity P(t) (Fig. 3), Reynolds and Womersley numbers along the
-//! segment (Fig. 4), I(alpha) around alpha_opt, and the area S(t, x).
+//! segment (Fig. 4), I(alpha) around alpha_opt, the area S(t, x), and the
+//! robust estimate's inlet flow with its band beside the paper's.
 
 use plotters::coord::Shift;
 use plotters::prelude::*;
@@ -11,8 +12,9 @@ use crate::engine::result::Reconstruction;
 use crate::engine::table::AreaTable;
 
 /// Every plot, by the name used in `/plots/{name}.svg`.
-pub const PLOTS: [&str; 6] = [
+pub const PLOTS: [&str; 7] = [
     "local_flows",
+    "robust_flow",
     "phase_picture",
     "sensitivity",
     "reynolds_womersley",
@@ -61,6 +63,7 @@ pub fn render(
             "sensitivity" => sensitivity(&root, r)?,
             "reynolds_womersley" => reynolds_womersley(&root, r)?,
             "consistency" => consistency(&root, r)?,
+            "robust_flow" => robust_flow(&root, r)?,
             "areas" => area_map(
                 &root,
                 areas.ok_or_else(|| PlotError::NoData("no area table".into()))?,
@@ -380,6 +383,81 @@ fn consistency(root: &Area, r: &Reconstruction) -> Result<(), PlotError> {
     legend(&mut chart, SeriesLabelPosition::UpperRight)
 }
 
+fn robust_flow(root: &Area, r: &Reconstruction) -> Result<(), PlotError> {
+    let rb = r.robust.as_ref().ok_or_else(|| {
+        PlotError::NoData("the robust method was not run (options.method = \"paper\")".to_owned())
+    })?;
+    let c = rb.curves.as_ref().ok_or_else(|| {
+        PlotError::NoData("the robust method found no pulsatile signal in the areas".to_owned())
+    })?;
+    let x = percent(&c.t_s, r.period_s);
+    let paper = r.curves.as_ref().map(|p| &p.inlet_flow_cm3_s);
+    let all = c
+        .inlet_flow_cm3_s
+        .iter()
+        .chain(c.inlet_flow_q05_cm3_s.iter().flatten())
+        .chain(c.inlet_flow_q95_cm3_s.iter().flatten())
+        .chain(paper.into_iter().flatten());
+    let mut chart = ChartBuilder::on(root)
+        .caption(
+            "Inlet flow: robust estimate (5-95 % band) and the paper's method",
+            (FONT, 22),
+        )
+        .margin(12)
+        .x_label_area_size(45)
+        .y_label_area_size(65)
+        .build_cartesian_2d(0.0..100.0, range(all))
+        .map_err(draw_err)?;
+    chart
+        .configure_mesh()
+        .x_desc("Cardiac cycle (% of R-R)")
+        .y_desc("Inlet flow rate (cm³/s)")
+        .draw()
+        .map_err(draw_err)?;
+    if let (Some(lo), Some(hi)) = (&c.inlet_flow_q05_cm3_s, &c.inlet_flow_q95_cm3_s) {
+        let band_color = COLORS[0].mix(0.2);
+        let outline: Vec<(f64, f64)> = x
+            .iter()
+            .copied()
+            .zip(lo.iter().copied())
+            .chain(x.iter().copied().zip(hi.iter().copied()).rev())
+            .collect();
+        chart
+            .draw_series(std::iter::once(Polygon::new(outline, band_color.filled())))
+            .map_err(draw_err)?
+            .label("robust 5-95 % band")
+            .legend(move |(x, y)| {
+                Rectangle::new([(x, y - 5), (x + 24, y + 5)], band_color.filled())
+            });
+    }
+    let style = COLORS[0].stroke_width(3);
+    chart
+        .draw_series(LineSeries::new(
+            x.iter().copied().zip(c.inlet_flow_cm3_s.iter().copied()),
+            style,
+        ))
+        .map_err(draw_err)?
+        .label(format!(
+            "robust (mean flow {:.1} cm³/s is a prior)",
+            rb.mean_flow
+        ))
+        .legend(move |(x, y)| sample(x, y, style));
+    if let Some(p) = paper {
+        let style = COLORS[1].stroke_width(2);
+        chart
+            .draw_series(DashedLineSeries::new(
+                x.iter().copied().zip(p.iter().copied()),
+                8,
+                5,
+                style,
+            ))
+            .map_err(draw_err)?
+            .label("paper's block method")
+            .legend(move |(x, y)| sample(x, y, style));
+    }
+    legend(&mut chart, SeriesLabelPosition::UpperRight)
+}
+
 fn area_map(root: &Area, t: &AreaTable) -> Result<(), PlotError> {
     if t.positions_cm.len() < 2 || t.phases.is_empty() {
         return Err(PlotError::NoData("the area table is empty".to_owned()));
@@ -489,7 +567,16 @@ mod tests {
             ..Default::default()
         };
         let r = reconstruct(&phantom.table, &options).unwrap();
-        let expect: [(&str, &[&str], usize); 6] = [
+        let expect: [(&str, &[&str], usize); 7] = [
+            (
+                "robust_flow",
+                &[
+                    "Inlet flow rate (cm³/s)",
+                    "robust 5-95 % band",
+                    "paper's block method",
+                ],
+                1,
+            ),
             (
                 "local_flows",
                 &[
@@ -542,6 +629,13 @@ mod tests {
                 "{name}: fewer than {lines} data lines"
             );
         }
+        // The robust band is a filled polygon.
+        let svg = render("robust_flow", &r, None).unwrap();
+        let doc = roxmltree::Document::parse(&svg).unwrap();
+        assert!(
+            doc.descendants().any(|n| n.has_tag_name("polygon")),
+            "no band"
+        );
         // The heat map has one cell per sample.
         let svg = render("areas", &r, Some(&phantom.table)).unwrap();
         let doc = roxmltree::Document::parse(&svg).unwrap();

@@ -237,11 +237,18 @@ async fn dashboard_uploads_a_table_and_shows_figures_and_plots() {
     let plots = driver
         .wait_for(
             "(() => { const imgs = [...document.querySelectorAll('#plots img')]; \
-             return imgs.length === 6 && imgs.every(i => i.complete && i.naturalWidth > 0) ? imgs.length : null; })()",
-            "six rendered plots",
+             return imgs.length === 7 && imgs.every(i => i.complete && i.naturalWidth > 0) ? imgs.length : null; })()",
+            "seven rendered plots",
         )
         .await;
-    assert_eq!(plots, json!(6));
+    assert_eq!(plots, json!(7));
+    let robust = driver
+        .script("return document.getElementById('robust-wave-speed').textContent;")
+        .await;
+    assert!(
+        robust.as_str().unwrap().contains('('),
+        "robust wave speed with its interval: {robust}"
+    );
     let csv = driver
         .script("return document.getElementById('download-csv').href;")
         .await;

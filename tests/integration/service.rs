@@ -209,7 +209,7 @@ async fn queued_jobs_cancel_and_no_answer_results_have_no_curves() {
     let app = App::start_in(&dir, &["--workers", "1"]);
     let body = request_body(
         &table,
-        json!({"harmonics": 8, "mean_flow_min_cm3_s": 1000, "mean_flow_max_cm3_s": 2000}),
+        json!({"harmonics": 8, "mean_flow_min_cm3_s": 1000, "mean_flow_max_cm3_s": 2000, "method": "paper"}),
     );
     let id = app.post_json(&body).await.json()["id"]
         .as_str()
@@ -531,7 +531,16 @@ async fn sigterm_drains_and_exits_cleanly() {
     }
     let status = app.terminate();
     assert!(status.success(), "exit status {status:?}");
-    assert!(app.logs().iter().any(|l| l.contains("stopped")));
+    // The log reader may still be draining the pipe after the exit.
+    let mut stopped = false;
+    for _ in 0..100 {
+        stopped = app.logs().iter().any(|l| l.contains("\"stopped\""));
+        if stopped {
+            break;
+        }
+        tokio::time::sleep(Duration::from_millis(20)).await;
+    }
+    assert!(stopped, "no 'stopped' log line: {:?}", app.logs());
     // Whatever did not finish is queued again, not lost or stuck as running.
     let app = App::start_in(&dir, &["--workers", "1"]);
     for id in &ids {

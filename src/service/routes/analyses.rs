@@ -271,7 +271,7 @@ pub async fn result_of(state: &AppState, id: &str) -> ApiResult<Reconstruction> 
 
 pub async fn curves(State(state): State<AppState>, Path(id): Path<String>) -> ApiResult<Response> {
     let r = result_of(&state, &id).await?;
-    let Some(curves) = r.curves.as_ref() else {
+    let Some(text) = curves_csv(&r) else {
         return Err(Problem::new(
             StatusCode::CONFLICT,
             format!(
@@ -290,7 +290,7 @@ pub async fn curves(State(state): State<AppState>, Path(id): Path<String>) -> Ap
                 format!("attachment; filename=\"{id}-curves.csv\""),
             ),
         ],
-        curves_csv(curves),
+        text,
     )
         .into_response())
 }
