@@ -5,6 +5,7 @@ COPY Cargo.toml Cargo.lock ./
 COPY src src
 COPY migrations migrations
 COPY assets assets
+COPY web web
 COPY benches benches
 COPY tests tests
 COPY openapi.yaml README.md ./
