@@ -172,20 +172,7 @@ fn paper_not_run(
         alpha_search_range: search_range(table, options).map_or([0.0, 0.0], |(a, b)| [a, b]),
         scan: Default::default(),
         consistency_profile: None,
-        diagnostics: Diagnostics {
-            identified: false,
-            optimum_on_edge: None,
-            max_velocity_ratio: None,
-            consistency_curvature: None,
-            alpha_relative_width: None,
-            fit_residual_cm2: fit.residual_rms_cm2,
-            fit_residual_relative: fit_rel,
-            floquet_multiplier: None,
-            upstream_block: None,
-            downstream_block: None,
-            integration_steps: 0,
-            evaluations: 0,
-        },
+        diagnostics: Diagnostics::before_search(fit.residual_rms_cm2, fit_rel, 0),
         warnings: Vec::new(),
         robust: None,
         options: options.clone(),
@@ -259,20 +246,7 @@ fn paper(table: &AreaTable, options: &AnalysisOptions) -> Result<Reconstruction,
             100.0 * fit_rel
         ));
     }
-    let mut diagnostics = Diagnostics {
-        identified: false,
-        optimum_on_edge: None,
-        max_velocity_ratio: None,
-        consistency_curvature: None,
-        alpha_relative_width: None,
-        fit_residual_cm2: fit.residual_rms_cm2,
-        fit_residual_relative: fit_rel,
-        floquet_multiplier: None,
-        upstream_block: None,
-        downstream_block: None,
-        integration_steps: grid.steps,
-        evaluations: 0,
-    };
+    let mut diagnostics = Diagnostics::before_search(fit.residual_rms_cm2, fit_rel, grid.steps);
     let mut result = Reconstruction {
         status: Status::Ok,
         reason: None,

@@ -235,3 +235,27 @@ pub struct ConsistencyProfile {
     pub consistency: Vec<Option<f64>>,
     pub block_mean_flow_cm3_s: Vec<Option<f64>>,
 }
+
+impl Diagnostics {
+    /// Nothing known yet but the fit's misfit and the grid.
+    pub fn before_search(
+        fit_residual_cm2: f64,
+        fit_residual_relative: f64,
+        integration_steps: usize,
+    ) -> Self {
+        Self {
+            identified: false,
+            optimum_on_edge: None,
+            max_velocity_ratio: None,
+            consistency_curvature: None,
+            alpha_relative_width: None,
+            fit_residual_cm2,
+            fit_residual_relative,
+            floquet_multiplier: None,
+            upstream_block: None,
+            downstream_block: None,
+            integration_steps,
+            evaluations: 0,
+        }
+    }
+}
