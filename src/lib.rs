@@ -1,11 +1,13 @@
 //! ctaflow: pulsatile aortic blood flow from ECG-gated (4D) CT angiography.
 //!
 //! - [`engine`]: the numerical core (area table -> flow), pure: no I/O, no async.
+//! - [`imaging`]: DICOM instances -> index, phases, 4D volume (HU).
 //! - [`report`]: CSV (and plots) from a reconstruction.
 //! - [`service`]: the HTTP service: SQLite store, durable job queue, API.
 //! - [`cli`]: reading and writing the command line's files.
 
 pub mod cli;
 pub mod engine;
+pub mod imaging;
 pub mod report;
 pub mod service;

@@ -5,6 +5,7 @@ mod app;
 mod cli;
 mod dashboard;
 mod engine;
+mod imaging;
 mod openapi;
 mod phantom;
 mod robust;

@@ -1,0 +1,19 @@
+//! Imaging: DICOM instances -> an index of their geometry and cardiac phase
+//! -> a 4D volume (phase x slice x row x column, HU). No HTTP, no SQL: the
+//! service stores files and rows, this module reads and arranges them.
+//!
+//! - [`instance`]: one file's header, checked, as an [`InstanceMeta`].
+//! - [`layout`]: which instances form which phase and slice, and what is wrong.
+//! - [`volume`]: decoding pixels into HU along that layout.
+//! - [`writer`]: a synthetic multiphase CT study, written as DICOM.
+
+pub mod instance;
+pub mod layout;
+pub mod volume;
+pub mod writer;
+
+pub use writer::{PhaseTagging, StudySpec};
+
+pub use instance::{FrameMeta, ImageMeta, InstanceError, InstanceMeta, read_instance};
+pub use layout::{PhaseSource, StudyLayout};
+pub use volume::{Volume4D, VolumeError};
