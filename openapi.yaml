@@ -31,6 +31,10 @@ tags:
     description: Queue, read, list and cancel flow analyses.
   - name: operations
     description: Liveness, readiness and metrics.
+  - name: studies
+    description: Upload (zip, form), list, summarise and delete DICOM studies.
+  - name: dicomweb
+    description: DICOMweb STOW-RS and QIDO-RS for PACS tooling.
   - name: dashboard
     description: The web dashboard's page and assets.
 paths:
@@ -525,6 +529,277 @@ paths:
           $ref: '#/components/responses/InternalError'
         '503':
           $ref: '#/components/responses/StoreUnavailable'
+  /v1/studies:
+    get:
+      tags: [studies]
+      operationId: listStudies
+      summary: List stored studies
+      description: Studies, most recently changed first, with instance counts. No patient data.
+      parameters:
+        - name: limit
+          in: query
+          required: false
+          schema: {type: integer, minimum: 1, maximum: 500, default: 50}
+        - name: cursor
+          in: query
+          required: false
+          description: '`next_cursor` of the previous page.'
+          schema: {type: string}
+      responses:
+        '200':
+          description: One page of studies.
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/StudyList'
+        '400':
+          $ref: '#/components/responses/BadRequest'
+        '401':
+          $ref: '#/components/responses/Unauthorized'
+        '408':
+          $ref: '#/components/responses/RequestTimeout'
+        '500':
+          $ref: '#/components/responses/InternalError'
+        '503':
+          $ref: '#/components/responses/StoreUnavailable'
+    post:
+      tags: [studies]
+      operationId: uploadStudy
+      summary: Upload DICOM instances (zip, form or one file)
+      description: >-
+        The body is a zip of DICOM files (`application/zip`), `multipart/form-data` with one or
+        more files (each a DICOM file or a zip), or one DICOM file (`application/dicom`). The
+        body streams to disk; zips expand one entry at a time, within `--max-zip-entries` and
+        `--max-zip-uncompressed-bytes`. Every file gets a report: `stored`, `duplicate` (the same
+        SOP Instance UID with the same bytes: accepted, not stored twice), `conflict` (the same
+        UID with different bytes: the stored one is kept), `refused` (with the reason) or
+        `skipped` (directories, DICOMDIR, nested zips). Instances stored before a refusal or a
+        limit stay stored. Files are named by their SHA-256, never by a name from the request.
+      requestBody:
+        required: true
+        content:
+          application/zip:
+            schema: {type: string, format: binary}
+          multipart/form-data:
+            schema:
+              type: object
+              additionalProperties: {type: string, format: binary}
+          application/dicom:
+            schema: {type: string, format: binary}
+      responses:
+        '200':
+          description: At least one instance was stored or already held.
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/Upload'
+        '400':
+          $ref: '#/components/responses/BadRequest'
+        '401':
+          $ref: '#/components/responses/Unauthorized'
+        '408':
+          $ref: '#/components/responses/RequestTimeout'
+        '413':
+          $ref: '#/components/responses/TooLarge'
+        '415':
+          $ref: '#/components/responses/UnsupportedMediaType'
+        '422':
+          description: >-
+            Nothing was accepted: the per-file report says why (application/json); or the zip
+            cannot be opened or has too many entries (application/problem+json).
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/Upload'
+            application/problem+json:
+              schema:
+                $ref: '#/components/schemas/Problem'
+        '500':
+          $ref: '#/components/responses/InternalError'
+        '503':
+          $ref: '#/components/responses/StoreUnavailable'
+        '507':
+          description: The server cannot write the upload to disk.
+          content:
+            application/problem+json:
+              schema:
+                $ref: '#/components/schemas/Problem'
+  /v1/studies/{study_uid}:
+    parameters:
+      - $ref: '#/components/parameters/StudyUid'
+    get:
+      tags: [studies]
+      operationId: getStudy
+      summary: A study's summary
+      description: >-
+        Patient-free: the cardiac phases found and how their order was determined, slices per
+        phase, pixel and slice spacing, the slice range, the heart rate, and every problem that
+        keeps the study from forming a regular phase x slice grid (`complete` is false when one
+        of them is blocking).
+      responses:
+        '200':
+          description: The summary.
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/Study'
+        '401':
+          $ref: '#/components/responses/Unauthorized'
+        '404':
+          $ref: '#/components/responses/NotFound'
+        '408':
+          $ref: '#/components/responses/RequestTimeout'
+        '500':
+          $ref: '#/components/responses/InternalError'
+        '503':
+          $ref: '#/components/responses/StoreUnavailable'
+    delete:
+      tags: [studies]
+      operationId: deleteStudy
+      summary: Delete a study (its files and index rows)
+      responses:
+        '204':
+          description: Deleted.
+        '401':
+          $ref: '#/components/responses/Unauthorized'
+        '404':
+          $ref: '#/components/responses/NotFound'
+        '408':
+          $ref: '#/components/responses/RequestTimeout'
+        '500':
+          $ref: '#/components/responses/InternalError'
+        '503':
+          $ref: '#/components/responses/StoreUnavailable'
+  /dicomweb/studies:
+    get:
+      tags: [dicomweb]
+      operationId: searchStudies
+      summary: QIDO-RS study search
+      description: >-
+        Study-level search (PS3.18 10.6): Study Instance UID, Modalities in Study and the
+        numbers of series and instances, as application/dicom+json. Matching on
+        `StudyInstanceUID` only; 204 when nothing matches.
+      parameters:
+        - name: StudyInstanceUID
+          in: query
+          required: false
+          schema: {type: string}
+        - name: limit
+          in: query
+          required: false
+          schema: {type: integer, minimum: 1, maximum: 1000, default: 100}
+        - name: offset
+          in: query
+          required: false
+          schema: {type: integer, minimum: 0, default: 0}
+      responses:
+        '200':
+          description: Matching studies.
+          content:
+            application/dicom+json:
+              schema:
+                type: array
+                items:
+                  $ref: '#/components/schemas/DicomJsonDataset'
+        '204':
+          description: No study matches.
+        '400':
+          $ref: '#/components/responses/BadRequest'
+        '401':
+          $ref: '#/components/responses/Unauthorized'
+        '408':
+          $ref: '#/components/responses/RequestTimeout'
+        '500':
+          $ref: '#/components/responses/InternalError'
+        '503':
+          $ref: '#/components/responses/StoreUnavailable'
+    post:
+      tags: [dicomweb]
+      operationId: storeInstances
+      summary: STOW-RS store instances
+      description: >-
+        PS3.18 10.5: `multipart/related; type="application/dicom"`, one DICOM file per part,
+        streamed to disk. The response lists stored instances (and ones already held with the
+        same bytes) in the Referenced SOP Sequence (0008,1199) and refused ones in the Failed
+        SOP Sequence (0008,1198) with a Failure Reason (0008,1197): C000 cannot understand
+        (not DICOM, truncated, a required tag missing), C122 transfer syntax not supported,
+        0111 the SOP Instance UID is already stored with different content (the stored one is
+        kept), A900 the instance is not of the study in the URL, A700 out of resources. 200 when
+        every instance was stored, 202 when some failed, 409 when all failed.
+      requestBody:
+        required: true
+        content:
+          multipart/related:
+            schema: {type: string, format: binary}
+      responses:
+        '200':
+          $ref: '#/components/responses/StoreResponse'
+        '202':
+          $ref: '#/components/responses/StoreResponse'
+        '400':
+          $ref: '#/components/responses/BadRequest'
+        '401':
+          $ref: '#/components/responses/Unauthorized'
+        '408':
+          $ref: '#/components/responses/RequestTimeout'
+        '409':
+          $ref: '#/components/responses/StoreResponse'
+        '413':
+          $ref: '#/components/responses/TooLarge'
+        '415':
+          $ref: '#/components/responses/UnsupportedMediaType'
+        '500':
+          $ref: '#/components/responses/InternalError'
+        '503':
+          $ref: '#/components/responses/StoreUnavailable'
+        '507':
+          description: The server cannot write the upload to disk.
+          content:
+            application/problem+json:
+              schema:
+                $ref: '#/components/schemas/Problem'
+  /dicomweb/studies/{study_uid}:
+    parameters:
+      - $ref: '#/components/parameters/StudyUid'
+    post:
+      tags: [dicomweb]
+      operationId: storeStudyInstances
+      summary: STOW-RS store instances of one study
+      description: >-
+        As `POST /dicomweb/studies`; an instance of another study is refused with Failure
+        Reason A900.
+      requestBody:
+        required: true
+        content:
+          multipart/related:
+            schema: {type: string, format: binary}
+      responses:
+        '200':
+          $ref: '#/components/responses/StoreResponse'
+        '202':
+          $ref: '#/components/responses/StoreResponse'
+        '400':
+          $ref: '#/components/responses/BadRequest'
+        '401':
+          $ref: '#/components/responses/Unauthorized'
+        '408':
+          $ref: '#/components/responses/RequestTimeout'
+        '409':
+          $ref: '#/components/responses/StoreResponse'
+        '413':
+          $ref: '#/components/responses/TooLarge'
+        '415':
+          $ref: '#/components/responses/UnsupportedMediaType'
+        '500':
+          $ref: '#/components/responses/InternalError'
+        '503':
+          $ref: '#/components/responses/StoreUnavailable'
+        '507':
+          description: The server cannot write the upload to disk.
+          content:
+            application/problem+json:
+              schema:
+                $ref: '#/components/schemas/Problem'
 components:
   securitySchemes:
     bearerAuth:
@@ -543,7 +818,40 @@ components:
       schema:
         type: string
       example: 0197a3c2-6d1e-7b8a-9f10-2c3d4e5f6a7b
+    StudyUid:
+      name: study_uid
+      in: path
+      required: true
+      description: The Study Instance UID (0020,000D).
+      schema:
+        type: string
+        pattern: '^[0-9.]{1,64}$'
+      example: 2.25.123456789
   responses:
+    BadRequest:
+      description: A malformed request (query, body or multipart framing).
+      content:
+        application/problem+json:
+          schema:
+            $ref: '#/components/schemas/Problem'
+    TooLarge:
+      description: The upload exceeds `--max-upload-bytes`; instances read before the limit stay stored.
+      content:
+        application/problem+json:
+          schema:
+            $ref: '#/components/schemas/Problem'
+    UnsupportedMediaType:
+      description: The body's content type is not one this route takes.
+      content:
+        application/problem+json:
+          schema:
+            $ref: '#/components/schemas/Problem'
+    StoreResponse:
+      description: The Store Instances Response Module (PS3.18 table 10.5.3-2).
+      content:
+        application/dicom+json:
+          schema:
+            $ref: '#/components/schemas/StoreInstancesResponse'
     Unauthorized:
       description: No bearer token, or a token that is not valid.
       headers:
@@ -557,7 +865,7 @@ components:
           schema:
             $ref: '#/components/schemas/Problem'
     NotFound:
-      description: No analysis with this id.
+      description: No analysis (or study) with this id.
       content:
         application/problem+json:
           schema:
@@ -581,6 +889,186 @@ components:
           schema:
             $ref: '#/components/schemas/Problem'
   schemas:
+    DicomJsonDataset:
+      type: object
+      description: A data set in the DICOM JSON model (PS3.18 F.2), keyed by tag.
+      propertyNames:
+        pattern: '^[0-9A-F]{8}$'
+      additionalProperties:
+        type: object
+        required: [vr]
+        properties:
+          vr: {type: string, pattern: '^[A-Z]{2}$'}
+          Value: {type: array}
+    StoreInstancesResponse:
+      type: object
+      additionalProperties: false
+      properties:
+        '00081199':
+          type: object
+          description: Referenced SOP Sequence (stored or already held).
+          required: [vr, Value]
+          properties:
+            vr: {const: SQ}
+            Value:
+              type: array
+              items: {$ref: '#/components/schemas/DicomJsonDataset'}
+        '00081198':
+          type: object
+          description: Failed SOP Sequence, each item with a Failure Reason (0008,1197).
+          required: [vr, Value]
+          properties:
+            vr: {const: SQ}
+            Value:
+              type: array
+              items:
+                allOf:
+                  - $ref: '#/components/schemas/DicomJsonDataset'
+                  - required: ['00081197']
+    FileReport:
+      type: object
+      additionalProperties: false
+      required: [status]
+      properties:
+        name:
+          type: string
+          description: The file's name in the zip or form (a label only).
+        status:
+          type: string
+          enum: [stored, duplicate, conflict, refused, skipped]
+        sop_instance_uid: {type: string}
+        sop_class_uid: {type: string}
+        study_uid: {type: string}
+        reason:
+          type: string
+          description: Why the file was refused, skipped or is in conflict.
+    Upload:
+      type: object
+      additionalProperties: false
+      required: [stored, duplicates, conflicts, refused, skipped, studies, files]
+      properties:
+        stored: {type: integer, minimum: 0}
+        duplicates: {type: integer, minimum: 0}
+        conflicts: {type: integer, minimum: 0}
+        refused: {type: integer, minimum: 0}
+        skipped: {type: integer, minimum: 0}
+        studies:
+          type: array
+          description: Summaries of the studies the accepted instances belong to.
+          items: {$ref: '#/components/schemas/Study'}
+        files:
+          type: array
+          items: {$ref: '#/components/schemas/FileReport'}
+    StudyLinks:
+      type: object
+      additionalProperties: false
+      required: [self]
+      properties:
+        self: {type: string}
+    LayoutProblem:
+      type: object
+      additionalProperties: false
+      required: [code, detail, blocking]
+      properties:
+        code:
+          type: string
+          enum: [no_images, no_phase_order, orientation, grid, frame_of_reference, slice_positions, gap, duplicate_slice, uneven_spacing, no_heart_rate]
+        detail: {type: string}
+        blocking:
+          type: boolean
+          description: A blocking problem keeps the volume from being assembled.
+    Study:
+      type: object
+      additionalProperties: false
+      description: A stored study, summarised without patient data.
+      required: [study_uid, created_at, updated_at, instances, series, size_bytes, modalities, complete,
+        phase_source, phases, slices_per_phase, rows, columns, pixel_spacing_mm, slice_spacing_mm,
+        z_range_mm, heart_rate_bpm, heart_rate_source, problems, unused_instances, links]
+      properties:
+        study_uid: {type: string}
+        created_at: {type: string, format: date-time}
+        updated_at:
+          type: string
+          format: date-time
+          description: When an instance was last added.
+        instances: {type: integer}
+        series: {type: integer}
+        size_bytes: {type: integer}
+        modalities:
+          type: array
+          items: {type: string}
+        complete:
+          type: boolean
+          description: True when the instances form a regular phase x slice grid (no blocking problem).
+        phase_source:
+          description: >-
+            How the cardiac phases were ordered: Nominal Percentage of Cardiac Phase (0020,9241),
+            Trigger Time (0018,1060) over the R-R interval, a percentage in the Series
+            Description, or a single phase (no phase information, one stack).
+          enum: [nominal_percentage, trigger_time, series_description, single_phase, null]
+        phases:
+          type: array
+          items:
+            type: object
+            additionalProperties: false
+            required: [percent, slices]
+            properties:
+              percent:
+                type: number
+                description: Cardiac phase, percent of R-R.
+              slices: {type: integer}
+        slices_per_phase: {type: integer}
+        rows: {type: [integer, 'null']}
+        columns: {type: [integer, 'null']}
+        pixel_spacing_mm:
+          description: Between rows, between columns.
+          type: [array, 'null']
+          items: {type: number}
+        slice_spacing_mm: {type: [number, 'null']}
+        z_range_mm:
+          description: First and last slice position along the slice normal (z for axial slices).
+          type: [array, 'null']
+          items: {type: number}
+        heart_rate_bpm: {type: [number, 'null']}
+        heart_rate_source:
+          enum: [heart_rate, nominal_interval, null]
+        problems:
+          type: array
+          items: {$ref: '#/components/schemas/LayoutProblem'}
+        unused_instances:
+          type: array
+          description: Instances stored but not part of the volume (reports, scouts, colour images).
+          items:
+            type: object
+            additionalProperties: false
+            required: [sop_instance_uid, reason]
+            properties:
+              sop_instance_uid: {type: string}
+              reason: {type: string}
+        links: {$ref: '#/components/schemas/StudyLinks'}
+    StudyList:
+      type: object
+      additionalProperties: false
+      required: [items, next_cursor]
+      properties:
+        items:
+          type: array
+          items:
+            type: object
+            additionalProperties: false
+            required: [study_uid, created_at, updated_at, instances, series, size_bytes, modalities, links]
+            properties:
+              study_uid: {type: string}
+              created_at: {type: string, format: date-time}
+              updated_at: {type: string, format: date-time}
+              instances: {type: integer}
+              series: {type: integer}
+              size_bytes: {type: integer}
+              modalities:
+                type: array
+                items: {type: string}
+              links: {$ref: '#/components/schemas/StudyLinks'}
+        next_cursor: {type: [string, 'null']}
     Problem:
       type: object
       description: An RFC 9457 problem details document.

@@ -33,10 +33,7 @@ pub enum InstanceError {
     #[error("required tag {0} is missing or empty")]
     MissingTag(&'static str),
     #[error("tag {tag} has an invalid value: {message}")]
-    InvalidTag {
-        tag: &'static str,
-        message: String,
-    },
+    InvalidTag { tag: &'static str, message: String },
     #[error("transfer syntax {0} is not supported")]
     UnsupportedTransferSyntax(String),
     #[error("pixel data is truncated: {expected} bytes expected, {found} present")]
@@ -177,6 +174,25 @@ pub fn read_instance(path: &Path) -> Result<InstanceMeta, InstanceError> {
     Ok(meta)
 }
 
+/// The SOP Class and Instance UIDs of a file that was refused, where its
+/// header can be read at all (for the STOW-RS Failed SOP Sequence).
+pub fn identify(path: &Path) -> (Option<String>, Option<String>) {
+    let header = File::open(path).ok().and_then(|mut f| {
+        skip_preamble(&mut f).ok()?;
+        OpenFileOptions::new()
+            .read_until(tags::PIXEL_DATA)
+            .from_reader(BufReader::new(f))
+            .ok()
+    });
+    match header {
+        Some(h) => (
+            text(&h, tags::SOP_CLASS_UID).filter(|u| check_uid(u, "").is_ok()),
+            text(&h, tags::SOP_INSTANCE_UID).filter(|u| check_uid(u, "").is_ok()),
+        ),
+        None => (None, None),
+    }
+}
+
 /// Part 10 files start with a 128-byte preamble and "DICM"; the reader
 /// wants the bytes after the preamble.
 fn skip_preamble(file: &mut File) -> Result<(), InstanceError> {
@@ -255,7 +271,7 @@ fn check_pixels(
 
 // ---- reading values ---------------------------------------------------
 
-fn elem<'a>(obj: &'a Obj, tag: Tag) -> Option<&'a dicom_object::mem::InMemElement> {
+fn elem(obj: &Obj, tag: Tag) -> Option<&dicom_object::mem::InMemElement> {
     obj.element_opt(tag).ok().flatten()
 }
 
@@ -276,10 +292,12 @@ fn floats(obj: &Obj, tag: Tag, name: &'static str) -> Result<Option<Vec<f64>>, I
     if e.header().len.0 == 0 {
         return Ok(None);
     }
-    let v = e.to_multi_float64().map_err(|err| InstanceError::InvalidTag {
-        tag: name,
-        message: err.to_string(),
-    })?;
+    let v = e
+        .to_multi_float64()
+        .map_err(|err| InstanceError::InvalidTag {
+            tag: name,
+            message: err.to_string(),
+        })?;
     if v.iter().any(|x| !x.is_finite()) {
         return Err(InstanceError::InvalidTag {
             tag: name,
@@ -350,26 +368,27 @@ fn grouped<'a>(groups: &[Option<&'a Obj>], seq: Tag) -> Option<&'a Obj> {
 /// SOP classes whose Image Plane module is mandatory: without geometry they
 /// are broken, not merely unusable.
 const PLANE_REQUIRED: [&str; 4] = [
-    "1.2.840.10008.5.1.4.1.1.2",     // CT Image Storage
-    "1.2.840.10008.5.1.4.1.1.2.1",   // Enhanced CT Image Storage
-    "1.2.840.10008.5.1.4.1.1.4",     // MR Image Storage
-    "1.2.840.10008.5.1.4.1.1.4.1",   // Enhanced MR Image Storage
+    "1.2.840.10008.5.1.4.1.1.2",   // CT Image Storage
+    "1.2.840.10008.5.1.4.1.1.2.1", // Enhanced CT Image Storage
+    "1.2.840.10008.5.1.4.1.1.4",   // MR Image Storage
+    "1.2.840.10008.5.1.4.1.1.4.1", // Enhanced MR Image Storage
 ];
 
 fn describe(obj: &Obj, ts_uid: &str) -> Result<InstanceMeta, InstanceError> {
     let sop_class_uid = required_text(obj, tags::SOP_CLASS_UID, "(0008,0016) SOP Class UID")?;
-    let sop_instance_uid = required_text(
-        obj,
-        tags::SOP_INSTANCE_UID,
-        "(0008,0018) SOP Instance UID",
-    )?;
+    let sop_instance_uid =
+        required_text(obj, tags::SOP_INSTANCE_UID, "(0008,0018) SOP Instance UID")?;
     for (uid, name) in [
         (&sop_class_uid, "(0008,0016) SOP Class UID"),
         (&sop_instance_uid, "(0008,0018) SOP Instance UID"),
     ] {
         check_uid(uid, name)?;
     }
-    let study_uid = required_text(obj, tags::STUDY_INSTANCE_UID, "(0020,000D) Study Instance UID")?;
+    let study_uid = required_text(
+        obj,
+        tags::STUDY_INSTANCE_UID,
+        "(0020,000D) Study Instance UID",
+    )?;
     check_uid(&study_uid, "(0020,000D) Study Instance UID")?;
     let series_uid = required_text(
         obj,
@@ -444,22 +463,27 @@ fn describe_image(obj: &Obj, sop_class: &str) -> Result<ImageMeta, InstanceError
             message: format!("{bits_allocated} is not 1, 8, 16, 32 or 64"),
         });
     }
-    let bits_stored = uint(obj, tags::BITS_STORED, "(0028,0101) Bits Stored")?.unwrap_or(bits_allocated);
+    let bits_stored =
+        uint(obj, tags::BITS_STORED, "(0028,0101) Bits Stored")?.unwrap_or(bits_allocated);
     let pixel_representation = required_uint(
         obj,
         tags::PIXEL_REPRESENTATION,
         "(0028,0103) Pixel Representation",
     )?;
-    let samples_per_pixel = uint(obj, tags::SAMPLES_PER_PIXEL, "(0028,0002) Samples per Pixel")?
-        .unwrap_or(1);
+    let samples_per_pixel = uint(
+        obj,
+        tags::SAMPLES_PER_PIXEL,
+        "(0028,0002) Samples per Pixel",
+    )?
+    .unwrap_or(1);
     if !(1..=4).contains(&samples_per_pixel) {
         return Err(InstanceError::InvalidTag {
             tag: "(0028,0002) Samples per Pixel",
             message: format!("{samples_per_pixel}"),
         });
     }
-    let photometric_interpretation = text(obj, tags::PHOTOMETRIC_INTERPRETATION)
-        .unwrap_or_else(|| "MONOCHROME2".into());
+    let photometric_interpretation =
+        text(obj, tags::PHOTOMETRIC_INTERPRETATION).unwrap_or_else(|| "MONOCHROME2".into());
     let frames = uint(obj, tags::NUMBER_OF_FRAMES, "(0028,0008) Number of Frames")?.unwrap_or(1);
     if frames == 0 || frames > MAX_FRAMES {
         return Err(InstanceError::InvalidTag {
@@ -471,7 +495,9 @@ fn describe_image(obj: &Obj, sop_class: &str) -> Result<ImageMeta, InstanceError
     if PLANE_REQUIRED.contains(&sop_class) {
         let f = &frames[0];
         if f.position_mm.is_none() {
-            return Err(InstanceError::MissingTag("(0020,0032) Image Position (Patient)"));
+            return Err(InstanceError::MissingTag(
+                "(0020,0032) Image Position (Patient)",
+            ));
         }
         if f.orientation.is_none() {
             return Err(InstanceError::MissingTag(
@@ -594,10 +620,18 @@ fn frame_from(
             "(0020,0037) Image Orientation (Patient)",
         )?,
         pixel_spacing_mm: fixed::<2>(measures, tags::PIXEL_SPACING, "(0028,0030) Pixel Spacing")?,
-        slice_thickness_mm: float(measures, tags::SLICE_THICKNESS, "(0018,0050) Slice Thickness")?,
+        slice_thickness_mm: float(
+            measures,
+            tags::SLICE_THICKNESS,
+            "(0018,0050) Slice Thickness",
+        )?,
         rescale_slope: slope,
-        rescale_intercept: float(values, tags::RESCALE_INTERCEPT, "(0028,1052) Rescale Intercept")?
-            .unwrap_or(0.0),
+        rescale_intercept: float(
+            values,
+            tags::RESCALE_INTERCEPT,
+            "(0028,1052) Rescale Intercept",
+        )?
+        .unwrap_or(0.0),
         cardiac_phase_percent: float(
             cardiac,
             tags::NOMINAL_PERCENTAGE_OF_CARDIAC_PHASE,

@@ -98,7 +98,9 @@ impl StudyLayout {
     /// True when the volume can be assembled: at least one phase and no
     /// blocking problem.
     pub fn is_complete(&self) -> bool {
-        !self.phases.is_empty() && self.geometry.is_some() && !self.problems.iter().any(|p| p.blocking)
+        !self.phases.is_empty()
+            && self.geometry.is_some()
+            && !self.problems.iter().any(|p| p.blocking)
     }
 
     pub fn slices_per_phase(&self) -> usize {
@@ -229,11 +231,20 @@ impl StudyLayout {
         let offsets: Vec<f64> = layout
             .phases
             .first()
-            .map(|p| p.slices.iter().map(|s| dot(s.position_mm, normal)).collect())
+            .map(|p| {
+                p.slices
+                    .iter()
+                    .map(|s| dot(s.position_mm, normal))
+                    .collect()
+            })
             .unwrap_or_default();
         check_spacing(&offsets, &mut problems);
         for p in layout.phases.iter().skip(1) {
-            let other: Vec<f64> = p.slices.iter().map(|s| dot(s.position_mm, normal)).collect();
+            let other: Vec<f64> = p
+                .slices
+                .iter()
+                .map(|s| dot(s.position_mm, normal))
+                .collect();
             let same = other.len() == offsets.len()
                 && other
                     .iter()
@@ -294,7 +305,10 @@ struct Candidate<'a> {
     trigger_ms: Option<f64>,
 }
 
-fn candidates<'a>(instances: &'a [InstanceMeta], unused: &mut Vec<UnusedInstance>) -> Vec<Candidate<'a>> {
+fn candidates<'a>(
+    instances: &'a [InstanceMeta],
+    unused: &mut Vec<UnusedInstance>,
+) -> Vec<Candidate<'a>> {
     let mut out = Vec::new();
     for m in instances {
         let mut skip = |reason: &str| {
@@ -319,7 +333,10 @@ fn candidates<'a>(instances: &'a [InstanceMeta], unused: &mut Vec<UnusedInstance
             skip("not a greyscale image");
             continue;
         }
-        if m.image_type.iter().any(|t| t.eq_ignore_ascii_case("LOCALIZER")) {
+        if m.image_type
+            .iter()
+            .any(|t| t.eq_ignore_ascii_case("LOCALIZER"))
+        {
             skip("a localizer (scout) image");
             continue;
         }
@@ -359,10 +376,21 @@ fn phase_order(
     problems: &mut Vec<LayoutProblem>,
 ) -> Option<(PhaseSource, Vec<f64>)> {
     let wrap = |p: f64| p.rem_euclid(100.0);
-    if let Some(p) = candidates.iter().map(|c| c.percent).collect::<Option<Vec<f64>>>() {
-        return Some((PhaseSource::NominalPercentage, p.into_iter().map(wrap).collect()));
+    if let Some(p) = candidates
+        .iter()
+        .map(|c| c.percent)
+        .collect::<Option<Vec<f64>>>()
+    {
+        return Some((
+            PhaseSource::NominalPercentage,
+            p.into_iter().map(wrap).collect(),
+        ));
     }
-    if let Some(t) = candidates.iter().map(|c| c.trigger_ms).collect::<Option<Vec<f64>>>() {
+    if let Some(t) = candidates
+        .iter()
+        .map(|c| c.trigger_ms)
+        .collect::<Option<Vec<f64>>>()
+    {
         match rr_ms {
             Some(rr) => {
                 return Some((
@@ -382,15 +410,20 @@ fn phase_order(
         .map(|c| c.meta.series_description.as_deref().and_then(percent_in))
         .collect::<Option<Vec<f64>>>()
     {
-        return Some((PhaseSource::SeriesDescription, p.into_iter().map(wrap).collect()));
+        return Some((
+            PhaseSource::SeriesDescription,
+            p.into_iter().map(wrap).collect(),
+        ));
     }
     // No phase information: a single stack is a static study; more than one
     // frame at a position cannot be ordered.
     let mut d: Vec<f64> = candidates.iter().map(|c| c.position[2]).collect();
     d.sort_by(f64::total_cmp);
     let repeated = d.windows(2).any(|w| (w[1] - w[0]).abs() < POSITION_TOL_MM);
-    let series: std::collections::BTreeSet<&str> =
-        candidates.iter().map(|c| c.meta.series_uid.as_str()).collect();
+    let series: std::collections::BTreeSet<&str> = candidates
+        .iter()
+        .map(|c| c.meta.series_uid.as_str())
+        .collect();
     if !repeated {
         return Some((PhaseSource::SinglePhase, vec![0.0; candidates.len()]));
     }

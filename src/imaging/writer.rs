@@ -160,10 +160,18 @@ pub fn write_slice(
     };
     let mut obj = InMemDicomObject::from_element_iter([
         el(tags::SOP_CLASS_UID, VR::UI, uids::CT_IMAGE_STORAGE),
-        el(tags::SOP_INSTANCE_UID, VR::UI, spec.instance_uid(phase, slice)),
+        el(
+            tags::SOP_INSTANCE_UID,
+            VR::UI,
+            spec.instance_uid(phase, slice),
+        ),
         el(tags::STUDY_INSTANCE_UID, VR::UI, spec.study_uid()),
         el(tags::SERIES_INSTANCE_UID, VR::UI, spec.series_uid(phase)),
-        el(tags::FRAME_OF_REFERENCE_UID, VR::UI, uid(&spec.seed, "frame")),
+        el(
+            tags::FRAME_OF_REFERENCE_UID,
+            VR::UI,
+            uid(&spec.seed, "frame"),
+        ),
         el(tags::IMAGE_TYPE, VR::CS, "ORIGINAL\\PRIMARY\\AXIAL"),
         el(tags::MODALITY, VR::CS, "CT"),
         el(tags::PATIENT_NAME, VR::PN, "Phantom^Ctaflow"),
@@ -171,10 +179,22 @@ pub fn write_slice(
         el(tags::SERIES_DESCRIPTION, VR::LO, description),
         el(tags::SERIES_NUMBER, VR::IS, format!("{}", phase + 1)),
         el(tags::INSTANCE_NUMBER, VR::IS, format!("{}", slice + 1)),
-        el(tags::HEART_RATE, VR::IS, format!("{:.0}", spec.heart_rate_bpm)),
+        el(
+            tags::HEART_RATE,
+            VR::IS,
+            format!("{:.0}", spec.heart_rate_bpm),
+        ),
         el(tags::SLICE_THICKNESS, VR::DS, ds(&[spec.slice_spacing_mm])),
-        el(tags::IMAGE_POSITION_PATIENT, VR::DS, ds(&spec.slice_position_mm(slice))),
-        el(tags::IMAGE_ORIENTATION_PATIENT, VR::DS, ds(&spec.orientation)),
+        el(
+            tags::IMAGE_POSITION_PATIENT,
+            VR::DS,
+            ds(&spec.slice_position_mm(slice)),
+        ),
+        el(
+            tags::IMAGE_ORIENTATION_PATIENT,
+            VR::DS,
+            ds(&spec.orientation),
+        ),
         el(tags::SAMPLES_PER_PIXEL, VR::US, 1u16),
         el(tags::PHOTOMETRIC_INTERPRETATION, VR::CS, "MONOCHROME2"),
         el(tags::ROWS, VR::US, spec.rows as u16),
@@ -198,7 +218,11 @@ pub fn write_slice(
             ));
         }
         PhaseTagging::TriggerTime => {
-            obj.put(el(tags::TRIGGER_TIME, VR::DS, ds(&[percent / 100.0 * rr_ms])));
+            obj.put(el(
+                tags::TRIGGER_TIME,
+                VR::DS,
+                ds(&[percent / 100.0 * rr_ms]),
+            ));
         }
         PhaseTagging::SeriesDescription => {}
     }
@@ -214,7 +238,8 @@ pub fn write_slice(
     let file = obj
         .with_meta(FileMetaTableBuilder::new().transfer_syntax(ts))
         .map_err(|e| write_err(e.to_string()))?;
-    file.write_to_file(path).map_err(|e| write_err(e.to_string()))
+    file.write_to_file(path)
+        .map_err(|e| write_err(e.to_string()))
 }
 
 /// Writes the whole study into `dir` (one file per slice, `p{phase}_s{slice}.dcm`);

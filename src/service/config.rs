@@ -39,6 +39,18 @@ pub struct ServeConfig {
     pub max_body_bytes: usize,
     #[arg(long, env = "CTAFLOW_LOG_FORMAT", value_enum, default_value_t = LogFormat::Text)]
     pub log_format: LogFormat,
+    /// Largest accepted upload (a zip, a form, a STOW-RS request), bytes.
+    #[arg(long, env = "CTAFLOW_MAX_UPLOAD_BYTES", default_value_t = 8 << 30)]
+    pub max_upload_bytes: u64,
+    /// Most entries a zip may have.
+    #[arg(long, env = "CTAFLOW_MAX_ZIP_ENTRIES", default_value_t = 100_000)]
+    pub max_zip_entries: usize,
+    /// Most bytes a zip's entries may expand to (zip bombs stop here).
+    #[arg(long, env = "CTAFLOW_MAX_ZIP_UNCOMPRESSED_BYTES", default_value_t = 16 << 30)]
+    pub max_zip_uncompressed_bytes: u64,
+    /// Seconds an upload may take before it is answered 408.
+    #[arg(long, env = "CTAFLOW_UPLOAD_TIMEOUT_SECONDS", default_value_t = 3600)]
+    pub upload_timeout_seconds: u64,
     /// Seconds a request may take before it is answered 408.
     #[arg(long, env = "CTAFLOW_REQUEST_TIMEOUT_SECONDS", default_value_t = 30)]
     pub request_timeout_seconds: u64,

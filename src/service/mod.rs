@@ -1,5 +1,6 @@
 //! The HTTP service: storage, queue and API around the engine.
 
+pub mod archive;
 pub mod auth;
 pub mod config;
 pub mod cpu;
@@ -9,6 +10,7 @@ pub mod queue;
 pub mod routes;
 pub mod state;
 pub mod store;
+pub mod upload;
 pub mod views;
 
 use std::sync::Arc;
@@ -81,6 +83,12 @@ pub async fn serve(config: ServeConfig) -> Result<()> {
     let store = Store::open(&config.data_dir)
         .await
         .with_context(|| format!("cannot open the store in {}", config.data_dir.display()))?;
+    let archive = archive::Archive::open(&store, &config.data_dir).with_context(|| {
+        format!(
+            "cannot open the instance archive in {}",
+            config.data_dir.display()
+        )
+    })?;
     let notify = Arc::new(Notify::new());
     let state = AppState {
         store: store.clone(),
@@ -89,9 +97,16 @@ pub async fn serve(config: ServeConfig) -> Result<()> {
         metrics: install_metrics(),
         max_body_bytes: config.max_body_bytes,
         max_attempts: config.max_attempts.max(1),
+        archive,
+        upload_limits: upload::UploadLimits {
+            max_upload_bytes: config.max_upload_bytes,
+            max_zip_entries: config.max_zip_entries,
+            max_zip_uncompressed_bytes: config.max_zip_uncompressed_bytes,
+        },
     };
     let http = routes::HttpOptions {
         request_timeout: Duration::from_secs(config.request_timeout_seconds.max(1)),
+        upload_timeout: Duration::from_secs(config.upload_timeout_seconds.max(1)),
         cors_origins: config.cors_origins.clone(),
     };
     let app = routes::router(state, &http);

@@ -5,8 +5,10 @@ use std::sync::Arc;
 use metrics_exporter_prometheus::PrometheusHandle;
 use tokio::sync::Notify;
 
+use super::archive::Archive;
 use super::auth::Tokens;
 use super::store::Store;
+use super::upload::UploadLimits;
 
 #[derive(Clone)]
 pub struct AppState {
@@ -17,4 +19,7 @@ pub struct AppState {
     pub metrics: Option<PrometheusHandle>,
     pub max_body_bytes: usize,
     pub max_attempts: i64,
+    /// Stored DICOM instances.
+    pub archive: Archive,
+    pub upload_limits: UploadLimits,
 }

@@ -485,6 +485,11 @@ impl Store {
         Ok((requeued.rows_affected(), failed.rows_affected()))
     }
 
+    /// The pool, for the other tables' modules (instances).
+    pub fn pool(&self) -> &SqlitePool {
+        &self.pool
+    }
+
     pub async fn close(&self) {
         self.pool.close().await;
     }

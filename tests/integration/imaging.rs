@@ -70,7 +70,11 @@ fn assert_volume_matches(spec: &StudySpec, vol: &Volume4D) {
         for s in 0..spec.slices {
             for r in 0..vol.rows {
                 for c in 0..vol.columns {
-                    assert_eq!(vol.voxel(p, s, r, c), pattern(p, s, r, c), "voxel {p} {s} {r} {c}");
+                    assert_eq!(
+                        vol.voxel(p, s, r, c),
+                        pattern(p, s, r, c),
+                        "voxel {p} {s} {r} {c}"
+                    );
                     checked += 1;
                 }
             }
@@ -82,9 +86,24 @@ fn assert_volume_matches(spec: &StudySpec, vol: &Volume4D) {
 #[test]
 fn a_written_study_assembles_voxel_for_voxel_under_every_phase_tagging() {
     for (tagging, source, signed, implicit) in [
-        (PhaseTagging::NominalPercentage, PhaseSource::NominalPercentage, false, false),
-        (PhaseTagging::TriggerTime, PhaseSource::TriggerTime, true, false),
-        (PhaseTagging::SeriesDescription, PhaseSource::SeriesDescription, false, true),
+        (
+            PhaseTagging::NominalPercentage,
+            PhaseSource::NominalPercentage,
+            false,
+            false,
+        ),
+        (
+            PhaseTagging::TriggerTime,
+            PhaseSource::TriggerTime,
+            true,
+            false,
+        ),
+        (
+            PhaseTagging::SeriesDescription,
+            PhaseSource::SeriesDescription,
+            false,
+            true,
+        ),
     ] {
         let dir = tempfile::tempdir().expect("tempdir");
         let mut spec = small_spec(&format!("{tagging:?}"));
@@ -119,13 +138,27 @@ fn gaps_duplicates_and_mismatched_phases_are_reported() {
     m.retain(|i| i.sop_instance_uid != spec.instance_uid(3, 2));
     let layout = StudyLayout::from_instances(&m);
     assert!(!layout.is_complete());
-    assert!(layout.problems.iter().any(|p| p.code == "slice_positions" && p.detail.contains("30%")), "{:?}", layout.problems);
+    assert!(
+        layout
+            .problems
+            .iter()
+            .any(|p| p.code == "slice_positions" && p.detail.contains("30%")),
+        "{:?}",
+        layout.problems
+    );
 
     // The same slice missing in every phase: a gap.
     let mut m = metas.clone();
     m.retain(|i| !(0..10).any(|p| i.sop_instance_uid == spec.instance_uid(p, 2)));
     let layout = StudyLayout::from_instances(&m);
-    assert!(layout.problems.iter().any(|p| p.code == "gap" && p.blocking), "{:?}", layout.problems);
+    assert!(
+        layout
+            .problems
+            .iter()
+            .any(|p| p.code == "gap" && p.blocking),
+        "{:?}",
+        layout.problems
+    );
 
     // A second copy of one slice under another UID: reported, not blocking.
     let mut m = metas.clone();
@@ -133,7 +166,12 @@ fn gaps_duplicates_and_mismatched_phases_are_reported() {
     dup.sop_instance_uid.push_str(".9");
     m.push(dup);
     let layout = StudyLayout::from_instances(&m);
-    assert!(layout.problems.iter().any(|p| p.code == "duplicate_slice" && !p.blocking));
+    assert!(
+        layout
+            .problems
+            .iter()
+            .any(|p| p.code == "duplicate_slice" && !p.blocking)
+    );
     assert!(layout.is_complete());
 
     // One phase in another orientation.
@@ -144,7 +182,12 @@ fn gaps_duplicates_and_mismatched_phases_are_reported() {
         }
     }
     let layout = StudyLayout::from_instances(&m);
-    assert!(layout.problems.iter().any(|p| p.code == "orientation" && p.blocking));
+    assert!(
+        layout
+            .problems
+            .iter()
+            .any(|p| p.code == "orientation" && p.blocking)
+    );
 
     // No phase information at all: overlapping series cannot be ordered.
     let mut m = metas.clone();
@@ -174,12 +217,21 @@ fn broken_files_are_refused_with_the_reason() {
 
     let not_dicom = dir.path().join("not.dcm");
     std::fs::write(&not_dicom, b"hello, this is not DICOM at all").expect("write");
-    assert!(matches!(read_instance(&not_dicom), Err(InstanceError::NotDicom(_))));
+    assert!(matches!(
+        read_instance(&not_dicom),
+        Err(InstanceError::NotDicom(_))
+    ));
 
     let truncated = dir.path().join("truncated.dcm");
     std::fs::write(&truncated, &good[..good.len() - 100]).expect("write");
     let e = read_instance(&truncated).expect_err("truncated");
-    assert!(matches!(e, InstanceError::Truncated { .. } | InstanceError::Malformed(_)), "{e}");
+    assert!(
+        matches!(
+            e,
+            InstanceError::Truncated { .. } | InstanceError::Malformed(_)
+        ),
+        "{e}"
+    );
 
     let header_only = dir.path().join("header.dcm");
     std::fs::write(&header_only, &good[..300]).expect("write");
@@ -191,7 +243,10 @@ fn broken_files_are_refused_with_the_reason() {
     let missing = dir.path().join("missing.dcm");
     obj.write_to_file(&missing).expect("write");
     let e = read_instance(&missing).expect_err("missing tag");
-    assert_eq!(e, InstanceError::MissingTag("(0020,000D) Study Instance UID"));
+    assert_eq!(
+        e,
+        InstanceError::MissingTag("(0020,000D) Study Instance UID")
+    );
     assert!(e.to_string().contains("Study Instance UID"));
 
     let mut obj = dicom_object::open_file(&paths[0]).expect("open");
@@ -222,8 +277,13 @@ fn hu_of(name: &str) -> Vec<i16> {
     let path = real(name);
     let meta = read_instance(&path).unwrap_or_else(|e| panic!("{name}: {e}"));
     let layout = StudyLayout::from_instances(std::slice::from_ref(&meta));
-    assert_eq!(layout.phase_source, Some(PhaseSource::SinglePhase), "{name}");
-    let vol = Volume4D::load(&layout, &|_| Some(path.clone())).unwrap_or_else(|e| panic!("{name}: {e}"));
+    assert_eq!(
+        layout.phase_source,
+        Some(PhaseSource::SinglePhase),
+        "{name}"
+    );
+    let vol =
+        Volume4D::load(&layout, &|_| Some(path.clone())).unwrap_or_else(|e| panic!("{name}: {e}"));
     vol.hu
 }
 
@@ -238,7 +298,10 @@ fn files_written_by_other_software_decode_as_pydicom_decodes_them() {
     // One MR image in five encodings decodes to the same pixels.
     let mr = hu_of("MR_small.dcm");
     assert_eq!(&mr[..5], &[905, 1019, 1227, 1259, 761]);
-    assert_eq!((mr.iter().min(), mr.iter().max()), (Some(&127), Some(&2145)));
+    assert_eq!(
+        (mr.iter().min(), mr.iter().max()),
+        (Some(&127), Some(&2145))
+    );
     for other in [
         "MR_small_implicit.dcm",
         "MR_small_bigendian.dcm",
@@ -265,18 +328,38 @@ fn files_written_by_other_software_decode_as_pydicom_decodes_them() {
 #[test]
 fn broken_or_undecodable_files_from_other_software_are_refused_with_the_reason() {
     let refused = |name: &str| read_instance(&real(name)).expect_err(name);
-    assert!(matches!(refused("MR_small_jpeg_ls_lossless.dcm"), InstanceError::UnsupportedTransferSyntax(ts) if ts.contains("1.2.840.10008.1.2.4.80")));
-    assert!(matches!(refused("JPGExtended.dcm"), InstanceError::Undecodable(m) if m.contains("12")));
+    assert!(
+        matches!(refused("MR_small_jpeg_ls_lossless.dcm"), InstanceError::UnsupportedTransferSyntax(ts) if ts.contains("1.2.840.10008.1.2.4.80"))
+    );
+    assert!(
+        matches!(refused("JPGExtended.dcm"), InstanceError::Undecodable(m) if m.contains("12"))
+    );
     let e = refused("MR_truncated.dcm");
-    assert!(matches!(e, InstanceError::Malformed(ref m) if m.contains("(7FE0,0010)")), "{e}");
-    assert!(matches!(refused("rtplan_truncated.dcm"), InstanceError::Malformed(_)));
-    assert!(matches!(refused("no_meta_group_length.dcm"), InstanceError::Malformed(m) if m.contains("meta")));
-    assert!(matches!(refused("ExplVR_LitEndNoMeta.dcm"), InstanceError::NotDicom(_)));
+    assert!(
+        matches!(e, InstanceError::Malformed(ref m) if m.contains("(7FE0,0010)")),
+        "{e}"
+    );
+    assert!(matches!(
+        refused("rtplan_truncated.dcm"),
+        InstanceError::Malformed(_)
+    ));
+    assert!(
+        matches!(refused("no_meta_group_length.dcm"), InstanceError::Malformed(m) if m.contains("meta"))
+    );
+    assert!(matches!(
+        refused("ExplVR_LitEndNoMeta.dcm"),
+        InstanceError::NotDicom(_)
+    ));
     // Three per-frame items but no Number of Frames (a multi-frame object
     // must say how many frames it has).
-    assert!(matches!(refused("liver_1frame.dcm"), InstanceError::InvalidTag { tag, .. } if tag.contains("5200,9230")));
+    assert!(
+        matches!(refused("liver_1frame.dcm"), InstanceError::InvalidTag { tag, .. } if tag.contains("5200,9230"))
+    );
     for e in [refused("MR_truncated.dcm"), refused("JPGExtended.dcm")] {
         assert_eq!(e.failure_reason(), 0xC000);
     }
-    assert_eq!(refused("MR_small_jpeg_ls_lossless.dcm").failure_reason(), 0xC122);
+    assert_eq!(
+        refused("MR_small_jpeg_ls_lossless.dcm").failure_reason(),
+        0xC122
+    );
 }

@@ -10,3 +10,4 @@ mod openapi;
 mod phantom;
 mod robust;
 mod service;
+mod studies;

@@ -2,7 +2,9 @@
 //! them, so a test can check every served route against openapi.yaml.
 
 pub mod analyses;
+pub mod dicomweb;
 pub mod health;
+pub mod studies;
 pub mod web;
 
 use std::time::{Duration, Instant};
@@ -12,7 +14,7 @@ use axum::extract::{MatchedPath, Request};
 use axum::http::{HeaderValue, Method, StatusCode, header};
 use axum::middleware::{self, Next};
 use axum::response::{IntoResponse, Response};
-use axum::routing::{MethodRouter, get};
+use axum::routing::{MethodRouter, get, post};
 use tower_http::catch_panic::CatchPanicLayer;
 use tower_http::cors::{AllowOrigin, CorsLayer};
 use tower_http::request_id::{MakeRequestUuid, PropagateRequestIdLayer, SetRequestIdLayer};
@@ -105,34 +107,73 @@ fn protected() -> Routes {
         )
 }
 
+/// Routes that take uploads: they stream their bodies (no body limit of the
+/// JSON kind) and get the upload timeout. They need a token too.
+fn uploads() -> Routes {
+    Routes::new()
+        .add(
+            "/v1/studies",
+            &[Method::GET, Method::POST],
+            get(studies::list).post(studies::create),
+        )
+        .add(
+            "/dicomweb/studies",
+            &[Method::GET, Method::POST],
+            get(dicomweb::search).post(dicomweb::store),
+        )
+        .add(
+            "/dicomweb/studies/{study_uid}",
+            &[Method::POST],
+            post(dicomweb::store_in_study),
+        )
+}
+
+fn study_routes() -> Routes {
+    Routes::new().add(
+        "/v1/studies/{study_uid}",
+        &[Method::GET, Method::DELETE],
+        get(studies::get).delete(studies::delete),
+    )
+}
+
 /// Every (method, path) the router serves, in openapi.yaml's path syntax.
 pub fn route_table() -> Vec<(String, String)> {
-    public().merge(protected()).table
+    public()
+        .merge(protected())
+        .merge(study_routes())
+        .merge(uploads())
+        .table
 }
 
 pub struct HttpOptions {
     pub request_timeout: Duration,
+    pub upload_timeout: Duration,
     pub cors_origins: Vec<String>,
 }
 
+fn with_token(routes: Routes, state: &AppState) -> Router<AppState> {
+    routes.router.route_layer(middleware::from_fn_with_state(
+        state.tokens.clone(),
+        auth::require_token,
+    ))
+}
+
 pub fn router(state: AppState, http: &HttpOptions) -> Router {
-    let protected = protected();
-    let protected = Routes {
-        router: protected.router.route_layer(middleware::from_fn_with_state(
-            state.tokens.clone(),
-            auth::require_token,
-        )),
-        table: protected.table,
-    };
-    let routes = public().merge(protected);
-    let mut app = routes
+    let api = public()
         .router
-        .fallback(not_found)
+        .merge(with_token(protected().merge(study_routes()), &state))
         .layer(axum::extract::DefaultBodyLimit::max(state.max_body_bytes))
         .layer(TimeoutLayer::with_status_code(
             StatusCode::REQUEST_TIMEOUT,
             http.request_timeout,
-        ))
+        ));
+    let uploads = with_token(uploads(), &state).layer(TimeoutLayer::with_status_code(
+        StatusCode::REQUEST_TIMEOUT,
+        http.upload_timeout,
+    ));
+    let mut app = api
+        .merge(uploads)
+        .fallback(not_found)
         .layer(middleware::from_fn(problem_for_bare_errors))
         .layer(middleware::from_fn(http_metrics))
         .layer(

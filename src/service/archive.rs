@@ -1,0 +1,381 @@
+//! Stored DICOM instances: files under `<data dir>/instances`, named by the
+//! SHA-256 of their bytes (never by anything from the request), and their
+//! index rows. An instance is only reported stored once its file is synced
+//! and its row committed.
+
+use std::path::{Path, PathBuf};
+
+use serde::Serialize;
+use sqlx::SqlitePool;
+use tempfile::NamedTempFile;
+
+use crate::imaging::instance::identify;
+use crate::imaging::{InstanceError, InstanceMeta, read_instance};
+
+use super::store::{Store, StoreError, now_ms};
+
+/// An upload written to a temporary file in the data dir, with its digest.
+pub struct Spooled {
+    pub file: NamedTempFile,
+    pub len: u64,
+    pub sha256: String,
+}
+
+/// What happened to one file of a request.
+#[derive(Debug, Clone, Serialize, PartialEq)]
+#[serde(rename_all = "snake_case")]
+pub enum FileStatus {
+    /// New, now stored.
+    Stored,
+    /// Already stored with the same bytes: accepted, no second copy.
+    Duplicate,
+    /// The SOP Instance UID is stored with different bytes: the stored one is kept.
+    Conflict,
+    /// Not stored; `reason` says why.
+    Refused,
+    /// Not a DICOM instance and not meant to be one (a directory, DICOMDIR).
+    Skipped,
+}
+
+/// The per-file report of an upload.
+#[derive(Debug, Clone, Serialize)]
+pub struct FileReport {
+    /// The name the file had in the zip or form (a label only, never a path we use).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub name: Option<String>,
+    pub status: FileStatus,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub sop_instance_uid: Option<String>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub sop_class_uid: Option<String>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub study_uid: Option<String>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub reason: Option<String>,
+    /// The STOW-RS Failure Reason code for refused and conflicting files.
+    #[serde(skip)]
+    pub failure_code: Option<u16>,
+}
+
+impl FileReport {
+    pub fn refused(name: Option<String>, reason: impl Into<String>, code: u16) -> Self {
+        Self {
+            name,
+            status: FileStatus::Refused,
+            sop_instance_uid: None,
+            sop_class_uid: None,
+            study_uid: None,
+            reason: Some(reason.into()),
+            failure_code: Some(code),
+        }
+    }
+
+    pub fn skipped(name: Option<String>, reason: impl Into<String>) -> Self {
+        Self {
+            status: FileStatus::Skipped,
+            failure_code: None,
+            ..Self::refused(name, reason, 0)
+        }
+    }
+
+    /// Stored or already there: the instance is in the archive.
+    pub fn accepted(&self) -> bool {
+        matches!(self.status, FileStatus::Stored | FileStatus::Duplicate)
+    }
+}
+
+#[derive(Debug, Clone, sqlx::FromRow)]
+pub struct StudyRow {
+    pub study_uid: String,
+    pub created_ms: i64,
+    pub updated_ms: i64,
+    pub instances: i64,
+    pub series: i64,
+    pub size_bytes: i64,
+    pub modalities: Option<String>,
+}
+
+/// A study row with its instance counts.
+macro_rules! study_select {
+    () => {
+        "SELECT s.study_uid, s.created_ms, s.updated_ms, \
+         COUNT(i.sop_instance_uid) AS instances, COUNT(DISTINCT i.series_uid) AS series, \
+         COALESCE(SUM(i.size_bytes), 0) AS size_bytes, GROUP_CONCAT(DISTINCT i.modality) AS modalities \
+         FROM studies s JOIN instances i ON i.study_uid = s.study_uid"
+    };
+}
+
+#[derive(Clone)]
+pub struct Archive {
+    pool: SqlitePool,
+    root: PathBuf,
+    tmp: PathBuf,
+}
+
+impl Archive {
+    /// Creates `instances/` and `tmp/` under the data dir; leftovers of an
+    /// interrupted upload in `tmp/` are removed (they were never reported stored).
+    pub fn open(store: &Store, data_dir: &Path) -> Result<Self, StoreError> {
+        let root = data_dir.join("instances");
+        let tmp = data_dir.join("tmp");
+        for dir in [&root, &tmp] {
+            std::fs::create_dir_all(dir).map_err(|source| StoreError::DataDir {
+                path: dir.display().to_string(),
+                source,
+            })?;
+        }
+        if let Ok(entries) = std::fs::read_dir(&tmp) {
+            for e in entries.flatten() {
+                let _ = std::fs::remove_file(e.path());
+            }
+        }
+        Ok(Self {
+            pool: store.pool().clone(),
+            root,
+            tmp,
+        })
+    }
+
+    pub fn tmp_dir(&self) -> &Path {
+        &self.tmp
+    }
+
+    pub fn path_for(&self, sha256: &str) -> PathBuf {
+        self.root.join(&sha256[..2]).join(format!("{sha256}.dcm"))
+    }
+
+    /// Checks a spooled file and stores it, or says why not.
+    pub async fn ingest(
+        &self,
+        name: Option<String>,
+        spooled: Spooled,
+        study_scope: Option<&str>,
+    ) -> FileReport {
+        let path = spooled.file.path().to_owned();
+        let parsed = tokio::task::spawn_blocking(move || read_instance(&path)).await;
+        let meta = match parsed {
+            Ok(Ok(m)) => m,
+            Ok(Err(e)) => {
+                let mut report = FileReport::refused(name, e.to_string(), e.failure_reason());
+                let path = spooled.file.path().to_owned();
+                if let Ok((class, instance)) =
+                    tokio::task::spawn_blocking(move || identify(&path)).await
+                {
+                    report.sop_class_uid = class;
+                    report.sop_instance_uid = instance;
+                }
+                return report;
+            }
+            Err(_) => {
+                let e = InstanceError::Io("the checking task failed".into());
+                return FileReport::refused(name, e.to_string(), e.failure_reason());
+            }
+        };
+        let mut report = FileReport {
+            name,
+            status: FileStatus::Stored,
+            sop_instance_uid: Some(meta.sop_instance_uid.clone()),
+            sop_class_uid: Some(meta.sop_class_uid.clone()),
+            study_uid: Some(meta.study_uid.clone()),
+            reason: None,
+            failure_code: None,
+        };
+        if let Some(study) = study_scope
+            && study != meta.study_uid
+        {
+            report.status = FileStatus::Refused;
+            report.reason = Some(format!(
+                "the instance belongs to study {}, not to {study} named in the URL",
+                meta.study_uid
+            ));
+            report.failure_code = Some(0xA900);
+            return report;
+        }
+        match self.store(&meta, spooled).await {
+            Ok(status) => {
+                if status == FileStatus::Conflict {
+                    report.reason = Some(
+                        "an instance with this SOP Instance UID is already stored with different content; the stored one is kept".into(),
+                    );
+                    report.failure_code = Some(0x0111);
+                }
+                report.status = status;
+            }
+            Err(e) => {
+                tracing::error!(error = %e, "cannot store an instance");
+                report.status = FileStatus::Refused;
+                report.reason = Some("the server could not store the instance".into());
+                report.failure_code = Some(0xA700);
+            }
+        }
+        report
+    }
+
+    async fn existing_sha(&self, uid: &str) -> Result<Option<String>, StoreError> {
+        Ok(
+            sqlx::query_scalar("SELECT sha256 FROM instances WHERE sop_instance_uid = ?")
+                .bind(uid)
+                .fetch_optional(&self.pool)
+                .await?,
+        )
+    }
+
+    async fn store(&self, meta: &InstanceMeta, spooled: Spooled) -> Result<FileStatus, StoreError> {
+        let same = |sha: &str| {
+            if sha == spooled.sha256 {
+                FileStatus::Duplicate
+            } else {
+                FileStatus::Conflict
+            }
+        };
+        if let Some(sha) = self.existing_sha(&meta.sop_instance_uid).await? {
+            return Ok(same(&sha));
+        }
+        let dest = self.path_for(&spooled.sha256);
+        let sha = spooled.sha256.clone();
+        let len = spooled.len;
+        let file = spooled.file;
+        let dest2 = dest.clone();
+        tokio::task::spawn_blocking(move || -> std::io::Result<()> {
+            if let Some(dir) = dest2.parent() {
+                std::fs::create_dir_all(dir)?;
+            }
+            file.as_file().sync_all()?;
+            file.persist(&dest2).map_err(|e| e.error)?;
+            Ok(())
+        })
+        .await
+        .map_err(|e| StoreError::DataDir {
+            path: dest.display().to_string(),
+            source: std::io::Error::other(e.to_string()),
+        })?
+        .map_err(|source| StoreError::DataDir {
+            path: dest.display().to_string(),
+            source,
+        })?;
+
+        let first = meta.image.as_ref().and_then(|i| i.frames.first());
+        let now = now_ms();
+        let mut tx = self.pool.begin().await?;
+        let inserted = sqlx::query(
+            "INSERT INTO instances (sop_instance_uid, study_uid, series_uid, patient_id, sop_class_uid, \
+             transfer_syntax, modality, frames, phase_percent, trigger_time_ms, slice_position_mm, \
+             sha256, size_bytes, meta, received_ms) \
+             VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?) ON CONFLICT DO NOTHING",
+        )
+        .bind(&meta.sop_instance_uid)
+        .bind(&meta.study_uid)
+        .bind(&meta.series_uid)
+        .bind(&meta.patient_id)
+        .bind(&meta.sop_class_uid)
+        .bind(&meta.transfer_syntax)
+        .bind(&meta.modality)
+        .bind(meta.image.as_ref().map_or(0, |i| i.frames.len() as i64))
+        .bind(first.and_then(|f| f.cardiac_phase_percent))
+        .bind(first.and_then(|f| f.trigger_time_ms))
+        .bind(first.and_then(|f| f.position_mm).map(|p| p[2]))
+        .bind(&sha)
+        .bind(len as i64)
+        .bind(serde_json::to_string(meta)?)
+        .bind(now)
+        .execute(&mut *tx)
+        .await?
+        .rows_affected();
+        if inserted == 1 {
+            sqlx::query(
+                "INSERT INTO studies (study_uid, created_ms, updated_ms) VALUES (?, ?, ?) \
+                 ON CONFLICT (study_uid) DO UPDATE SET updated_ms = excluded.updated_ms",
+            )
+            .bind(&meta.study_uid)
+            .bind(now)
+            .bind(now)
+            .execute(&mut *tx)
+            .await?;
+        }
+        tx.commit().await?;
+        if inserted == 1 {
+            return Ok(FileStatus::Stored);
+        }
+        // Another request stored this UID meanwhile (or the same bytes
+        // under another UID, which the file name already holds).
+        match self.existing_sha(&meta.sop_instance_uid).await? {
+            Some(existing) => {
+                if existing != sha {
+                    let _ = tokio::fs::remove_file(&dest).await;
+                }
+                Ok(same(&existing))
+            }
+            None => Ok(FileStatus::Conflict),
+        }
+    }
+
+    /// Every instance of a study, with the file each is in.
+    pub async fn study_instances(
+        &self,
+        study_uid: &str,
+    ) -> Result<Vec<(InstanceMeta, PathBuf)>, StoreError> {
+        let rows: Vec<(String, String)> = sqlx::query_as(
+            "SELECT meta, sha256 FROM instances WHERE study_uid = ? ORDER BY series_uid, sop_instance_uid",
+        )
+        .bind(study_uid)
+        .fetch_all(&self.pool)
+        .await?;
+        rows.into_iter()
+            .map(|(meta, sha)| Ok((serde_json::from_str(&meta)?, self.path_for(&sha))))
+            .collect()
+    }
+
+    pub async fn study(&self, study_uid: &str) -> Result<Option<StudyRow>, StoreError> {
+        Ok(sqlx::query_as(concat!(
+            study_select!(),
+            " WHERE s.study_uid = ? GROUP BY s.study_uid"
+        ))
+        .bind(study_uid)
+        .fetch_optional(&self.pool)
+        .await?)
+    }
+
+    /// Studies, most recently changed first; `before` is a cursor
+    /// (updated_ms, study_uid) of the last row of the previous page.
+    pub async fn studies(
+        &self,
+        limit: i64,
+        before: Option<(i64, String)>,
+    ) -> Result<Vec<StudyRow>, StoreError> {
+        let (ms, uid) = before.unwrap_or((i64::MAX, String::new()));
+        Ok(sqlx::query_as(concat!(
+            study_select!(),
+            " WHERE s.updated_ms < ? OR (s.updated_ms = ? AND s.study_uid > ?) \
+             GROUP BY s.study_uid ORDER BY s.updated_ms DESC, s.study_uid ASC LIMIT ?"
+        ))
+        .bind(ms)
+        .bind(ms)
+        .bind(uid)
+        .bind(limit)
+        .fetch_all(&self.pool)
+        .await?)
+    }
+
+    /// Deletes a study's rows, then its files. Returns the number of instances.
+    pub async fn delete_study(&self, study_uid: &str) -> Result<u64, StoreError> {
+        let mut tx = self.pool.begin().await?;
+        let shas: Vec<String> =
+            sqlx::query_scalar("SELECT sha256 FROM instances WHERE study_uid = ?")
+                .bind(study_uid)
+                .fetch_all(&mut *tx)
+                .await?;
+        sqlx::query("DELETE FROM instances WHERE study_uid = ?")
+            .bind(study_uid)
+            .execute(&mut *tx)
+            .await?;
+        sqlx::query("DELETE FROM studies WHERE study_uid = ?")
+            .bind(study_uid)
+            .execute(&mut *tx)
+            .await?;
+        tx.commit().await?;
+        for sha in &shas {
+            let _ = tokio::fs::remove_file(self.path_for(sha)).await;
+        }
+        Ok(shas.len() as u64)
+    }
+}

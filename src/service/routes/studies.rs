@@ -1,0 +1,422 @@
+//! /v1/studies: upload a study (zip or multipart/form-data), list, summarise
+//! and delete studies. Summaries are patient-free.
+
+use axum::Json;
+use axum::body::Body;
+use axum::extract::rejection::QueryRejection;
+use axum::extract::{Path, Query, State};
+use axum::http::{HeaderMap, StatusCode, header};
+use axum::response::{IntoResponse, Response};
+use serde::{Deserialize, Serialize};
+
+use crate::imaging::StudyLayout;
+use crate::imaging::layout::{LayoutProblem, PhaseSource, UnusedInstance};
+use crate::service::archive::{Archive, FileReport, FileStatus, StudyRow};
+use crate::service::error::{ApiResult, Problem};
+use crate::service::state::AppState;
+use crate::service::upload::{self, UploadError, UploadLimits};
+use crate::service::views::rfc3339;
+
+impl From<UploadError> for Problem {
+    fn from(e: UploadError) -> Self {
+        match e {
+            UploadError::TooLarge(_) => Problem::new(StatusCode::PAYLOAD_TOO_LARGE, e.to_string()),
+            UploadError::Body(_) => Problem::bad_request(e.to_string()),
+            UploadError::Invalid(_) => {
+                Problem::new(StatusCode::UNPROCESSABLE_ENTITY, e.to_string())
+            }
+            UploadError::Io(ref io) => {
+                tracing::error!(error = %io, "cannot spool an upload");
+                Problem::new(
+                    StatusCode::INSUFFICIENT_STORAGE,
+                    "the server cannot write the upload to disk",
+                )
+            }
+        }
+    }
+}
+
+#[derive(Debug, Serialize)]
+pub struct PhaseView {
+    pub percent: f64,
+    pub slices: usize,
+}
+
+/// What `GET /v1/studies/{study_uid}` serves: no patient data.
+#[derive(Debug, Serialize)]
+pub struct StudyView {
+    pub study_uid: String,
+    pub created_at: String,
+    pub updated_at: String,
+    pub instances: i64,
+    pub series: i64,
+    pub size_bytes: i64,
+    pub modalities: Vec<String>,
+    /// True when the study forms a regular phase x slice grid.
+    pub complete: bool,
+    pub phase_source: Option<PhaseSource>,
+    pub phases: Vec<PhaseView>,
+    pub slices_per_phase: usize,
+    pub rows: Option<u32>,
+    pub columns: Option<u32>,
+    pub pixel_spacing_mm: Option<[f64; 2]>,
+    pub slice_spacing_mm: Option<f64>,
+    /// First and last slice position along the slice normal, mm.
+    pub z_range_mm: Option<[f64; 2]>,
+    pub heart_rate_bpm: Option<f64>,
+    pub heart_rate_source: Option<&'static str>,
+    pub problems: Vec<LayoutProblem>,
+    /// Instances stored but not part of the volume (reports, scouts, colour images).
+    pub unused_instances: Vec<UnusedInstance>,
+    pub links: StudyLinks,
+}
+
+#[derive(Debug, Serialize)]
+pub struct StudyLinks {
+    #[serde(rename = "self")]
+    pub self_: String,
+}
+
+pub fn study_view(row: &StudyRow, layout: &StudyLayout) -> StudyView {
+    let g = layout.geometry.as_ref();
+    StudyView {
+        study_uid: row.study_uid.clone(),
+        created_at: rfc3339(row.created_ms),
+        updated_at: rfc3339(row.updated_ms),
+        instances: row.instances,
+        series: row.series,
+        size_bytes: row.size_bytes,
+        modalities: row
+            .modalities
+            .as_deref()
+            .map(|m| m.split(',').map(str::to_owned).collect())
+            .unwrap_or_default(),
+        complete: layout.is_complete(),
+        phase_source: layout.phase_source,
+        phases: layout
+            .phases
+            .iter()
+            .map(|p| PhaseView {
+                percent: p.percent,
+                slices: p.slices.len(),
+            })
+            .collect(),
+        slices_per_phase: layout.slices_per_phase(),
+        rows: g.map(|g| g.rows),
+        columns: g.map(|g| g.columns),
+        pixel_spacing_mm: g.map(|g| g.pixel_spacing_mm),
+        slice_spacing_mm: g.and_then(|g| g.slice_spacing_mm),
+        z_range_mm: g
+            .and_then(|g| Some([*g.slice_offsets_mm.first()?, *g.slice_offsets_mm.last()?])),
+        heart_rate_bpm: layout.heart_rate_bpm,
+        heart_rate_source: layout.heart_rate_source,
+        problems: layout.problems.clone(),
+        unused_instances: layout.unused.clone(),
+        links: StudyLinks {
+            self_: format!("/v1/studies/{}", row.study_uid),
+        },
+    }
+}
+
+/// The summary of one stored study, or None when it has no instances.
+pub async fn summarise(archive: &Archive, study_uid: &str) -> ApiResult<Option<StudyView>> {
+    let Some(row) = archive.study(study_uid).await? else {
+        return Ok(None);
+    };
+    let metas: Vec<_> = archive
+        .study_instances(study_uid)
+        .await?
+        .into_iter()
+        .map(|(m, _)| m)
+        .collect();
+    let layout = tokio::task::spawn_blocking(move || StudyLayout::from_instances(&metas))
+        .await
+        .map_err(|_| Problem::internal())?;
+    Ok(Some(study_view(&row, &layout)))
+}
+
+#[derive(Debug, Serialize)]
+pub struct UploadView {
+    pub stored: usize,
+    pub duplicates: usize,
+    pub conflicts: usize,
+    pub refused: usize,
+    pub skipped: usize,
+    /// The studies the accepted instances belong to.
+    pub studies: Vec<StudyView>,
+    pub files: Vec<FileReport>,
+}
+
+pub async fn upload_view(archive: &Archive, files: Vec<FileReport>) -> ApiResult<UploadView> {
+    let count = |s: FileStatus| files.iter().filter(|f| f.status == s).count();
+    let mut uids: Vec<&str> = files
+        .iter()
+        .filter(|f| f.accepted())
+        .filter_map(|f| f.study_uid.as_deref())
+        .collect();
+    uids.sort_unstable();
+    uids.dedup();
+    let mut studies = Vec::new();
+    for uid in uids {
+        if let Some(v) = summarise(archive, uid).await? {
+            studies.push(v);
+        }
+    }
+    Ok(UploadView {
+        stored: count(FileStatus::Stored),
+        duplicates: count(FileStatus::Duplicate),
+        conflicts: count(FileStatus::Conflict),
+        refused: count(FileStatus::Refused),
+        skipped: count(FileStatus::Skipped),
+        studies,
+        files,
+    })
+}
+
+pub fn media_type(headers: &HeaderMap) -> (String, String) {
+    let full = headers
+        .get(header::CONTENT_TYPE)
+        .and_then(|v| v.to_str().ok())
+        .unwrap_or("")
+        .to_owned();
+    let main = full
+        .split(';')
+        .next()
+        .unwrap_or("")
+        .trim()
+        .to_ascii_lowercase();
+    (main, full)
+}
+
+fn limits(state: &AppState) -> UploadLimits {
+    state.upload_limits
+}
+
+/// `POST /v1/studies`: a zip, or multipart/form-data with DICOM files and/or zips.
+pub async fn create(
+    State(state): State<AppState>,
+    headers: HeaderMap,
+    body: Body,
+) -> ApiResult<Response> {
+    let limits = limits(&state);
+    let archive = &state.archive;
+    let (main, full) = media_type(&headers);
+    let mut budget = limits.max_upload_bytes;
+    let mut files = Vec::new();
+    let outcome: Result<(), UploadError> = match main.as_str() {
+        "application/zip" | "application/x-zip-compressed" => {
+            match upload::spool(
+                body.into_data_stream(),
+                archive.tmp_dir(),
+                &mut budget,
+                limits.max_upload_bytes,
+            )
+            .await
+            {
+                Ok(zip) => upload::ingest_zip(archive, zip, &limits, &mut files).await,
+                Err(e) => Err(e),
+            }
+        }
+        "multipart/form-data" => {
+            let boundary = upload::boundary(&full).ok_or_else(|| {
+                Problem::bad_request("multipart/form-data without a boundary parameter")
+            })?;
+            form_data(&state, body, boundary, &mut budget, &mut files).await
+        }
+        "application/dicom" => {
+            match upload::spool(
+                body.into_data_stream(),
+                archive.tmp_dir(),
+                &mut budget,
+                limits.max_upload_bytes,
+            )
+            .await
+            {
+                Ok(s) => {
+                    files.push(archive.ingest(None, s, None).await);
+                    Ok(())
+                }
+                Err(e) => Err(e),
+            }
+        }
+        other => {
+            return Err(Problem::new(
+                StatusCode::UNSUPPORTED_MEDIA_TYPE,
+                format!(
+                    "content type '{other}' is not accepted: send application/zip, multipart/form-data or application/dicom (DICOMweb STOW-RS is at /dicomweb/studies)"
+                ),
+            ));
+        }
+    };
+    log_upload(&files);
+    if let Err(e) = outcome {
+        let stored = files.iter().filter(|f| f.accepted()).count();
+        let mut p = Problem::from(e);
+        if stored > 0 {
+            p.detail = format!(
+                "{}; the {stored} instances read before this were stored",
+                p.detail
+            );
+        }
+        return Err(p);
+    }
+    if files.is_empty() {
+        return Err(Problem::bad_request("the upload holds no files").with_field("body"));
+    }
+    let view = upload_view(archive, files).await?;
+    let status = if view.stored + view.duplicates > 0 {
+        StatusCode::OK
+    } else {
+        StatusCode::UNPROCESSABLE_ENTITY
+    };
+    Ok((status, Json(view)).into_response())
+}
+
+async fn form_data(
+    state: &AppState,
+    body: Body,
+    boundary: String,
+    budget: &mut u64,
+    files: &mut Vec<FileReport>,
+) -> Result<(), UploadError> {
+    let limits = limits(state);
+    let archive = &state.archive;
+    let mut mp = multer::Multipart::new(body.into_data_stream(), boundary);
+    loop {
+        let field = match mp.next_field().await {
+            Ok(Some(f)) => f,
+            Ok(None) => return Ok(()),
+            Err(e) => return Err(UploadError::Body(format!("malformed multipart body: {e}"))),
+        };
+        let name = field
+            .file_name()
+            .or(field.name())
+            .map(|n| n.chars().take(256).collect::<String>());
+        let is_zip = field
+            .content_type()
+            .is_some_and(|m| m.essence_str() == "application/zip")
+            || name
+                .as_deref()
+                .is_some_and(|n| n.to_ascii_lowercase().ends_with(".zip"));
+        if field.file_name().is_none() && !is_zip {
+            // A plain form field, not a file.
+            files.push(FileReport::skipped(name, "a form field without a file"));
+            continue;
+        }
+        let spooled =
+            upload::spool(field, archive.tmp_dir(), budget, limits.max_upload_bytes).await?;
+        if is_zip {
+            upload::ingest_zip(archive, spooled, &limits, files).await?;
+        } else {
+            files.push(archive.ingest(name, spooled, None).await);
+        }
+    }
+}
+
+/// One log line per upload: counts only, no names, no patient data.
+pub fn log_upload(files: &[FileReport]) {
+    let count = |s: FileStatus| files.iter().filter(|f| f.status == s).count();
+    tracing::info!(
+        stored = count(FileStatus::Stored),
+        duplicates = count(FileStatus::Duplicate),
+        conflicts = count(FileStatus::Conflict),
+        refused = count(FileStatus::Refused),
+        skipped = count(FileStatus::Skipped),
+        "instances received"
+    );
+}
+
+#[derive(Debug, Deserialize)]
+pub struct ListQuery {
+    pub limit: Option<i64>,
+    pub cursor: Option<String>,
+}
+
+#[derive(Debug, Serialize)]
+pub struct StudyListItem {
+    pub study_uid: String,
+    pub created_at: String,
+    pub updated_at: String,
+    pub instances: i64,
+    pub series: i64,
+    pub size_bytes: i64,
+    pub modalities: Vec<String>,
+    pub links: StudyLinks,
+}
+
+#[derive(Debug, Serialize)]
+pub struct StudyList {
+    pub items: Vec<StudyListItem>,
+    pub next_cursor: Option<String>,
+}
+
+pub async fn list(
+    State(state): State<AppState>,
+    query: Result<Query<ListQuery>, QueryRejection>,
+) -> ApiResult<Json<StudyList>> {
+    let Query(q) = query.map_err(|e| Problem::bad_request(e.body_text()))?;
+    let limit = q.limit.unwrap_or(50);
+    if !(1..=500).contains(&limit) {
+        return Err(Problem::bad_request("limit must be between 1 and 500").with_field("limit"));
+    }
+    let before = match q.cursor.as_deref() {
+        None => None,
+        Some(c) => {
+            let bad =
+                || Problem::bad_request("cursor is not one this server gave").with_field("cursor");
+            let (ms, uid) = c.split_once('_').ok_or_else(bad)?;
+            Some((ms.parse::<i64>().map_err(|_| bad())?, uid.to_owned()))
+        }
+    };
+    let rows = state.archive.studies(limit + 1, before).await?;
+    let more = rows.len() as i64 > limit;
+    let rows: Vec<StudyRow> = rows.into_iter().take(limit as usize).collect();
+    let next_cursor = more
+        .then(|| {
+            rows.last()
+                .map(|r| format!("{}_{}", r.updated_ms, r.study_uid))
+        })
+        .flatten();
+    let items = rows
+        .into_iter()
+        .map(|r| StudyListItem {
+            links: StudyLinks {
+                self_: format!("/v1/studies/{}", r.study_uid),
+            },
+            modalities: r
+                .modalities
+                .as_deref()
+                .map(|m| m.split(',').map(str::to_owned).collect())
+                .unwrap_or_default(),
+            study_uid: r.study_uid,
+            created_at: rfc3339(r.created_ms),
+            updated_at: rfc3339(r.updated_ms),
+            instances: r.instances,
+            series: r.series,
+            size_bytes: r.size_bytes,
+        })
+        .collect();
+    Ok(Json(StudyList { items, next_cursor }))
+}
+
+pub async fn get(
+    State(state): State<AppState>,
+    Path(uid): Path<String>,
+) -> ApiResult<Json<StudyView>> {
+    summarise(&state.archive, &uid)
+        .await?
+        .map(Json)
+        .ok_or_else(|| Problem::not_found(format!("no study with UID '{uid}'")))
+}
+
+pub async fn delete(
+    State(state): State<AppState>,
+    Path(uid): Path<String>,
+) -> ApiResult<StatusCode> {
+    let n = state.archive.delete_study(&uid).await?;
+    if n == 0 {
+        return Err(Problem::not_found(format!("no study with UID '{uid}'")));
+    }
+    tracing::info!(instances = n, "study deleted");
+    Ok(StatusCode::NO_CONTENT)
+}

@@ -1,0 +1,262 @@
+//! Streaming uploads: request bodies and multipart parts are written to
+//! temporary files as they arrive (hashing on the way), zips are expanded
+//! one entry at a time under limits. Nothing holds a whole upload in memory.
+
+use std::fmt::Display;
+use std::io::{Read, Write};
+use std::path::{Path, PathBuf};
+
+use axum::body::Bytes;
+use futures_util::{Stream, StreamExt};
+use sha2::{Digest, Sha256};
+use tokio::io::AsyncWriteExt;
+
+use super::archive::{Archive, FileReport, Spooled};
+
+#[derive(Debug, Clone, Copy)]
+pub struct UploadLimits {
+    /// Bytes of one request body.
+    pub max_upload_bytes: u64,
+    /// Entries in one zip.
+    pub max_zip_entries: usize,
+    /// Bytes all entries of one zip may expand to.
+    pub max_zip_uncompressed_bytes: u64,
+}
+
+#[derive(Debug, thiserror::Error)]
+pub enum UploadError {
+    #[error("the upload exceeds the limit of {0} bytes")]
+    TooLarge(u64),
+    #[error("cannot read the request body: {0}")]
+    Body(String),
+    #[error("{0}")]
+    Invalid(String),
+    #[error("cannot write the upload to disk: {0}")]
+    Io(#[from] std::io::Error),
+}
+
+fn hex(digest: &[u8]) -> String {
+    hex::encode(digest)
+}
+
+/// Writes a stream of chunks to a new temporary file. `budget` is what is
+/// left of the request's size limit and is reduced by what was written.
+pub async fn spool<S, E>(
+    mut stream: S,
+    dir: &Path,
+    budget: &mut u64,
+    limit: u64,
+) -> Result<Spooled, UploadError>
+where
+    S: Stream<Item = Result<Bytes, E>> + Unpin,
+    E: Display,
+{
+    let file = tempfile::Builder::new()
+        .prefix("upload-")
+        .tempfile_in(dir)?;
+    let mut out =
+        tokio::io::BufWriter::with_capacity(1 << 20, tokio::fs::File::from_std(file.reopen()?));
+    let mut hasher = Sha256::new();
+    let mut len = 0u64;
+    while let Some(chunk) = stream.next().await {
+        let chunk = chunk.map_err(|e| classify_body_error(e.to_string(), limit))?;
+        let n = chunk.len() as u64;
+        if n > *budget {
+            return Err(UploadError::TooLarge(limit));
+        }
+        *budget -= n;
+        len += n;
+        hasher.update(&chunk);
+        out.write_all(&chunk).await?;
+    }
+    out.flush().await?;
+    Ok(Spooled {
+        file,
+        len,
+        sha256: hex(&hasher.finalize()),
+    })
+}
+
+fn classify_body_error(message: String, limit: u64) -> UploadError {
+    if message.contains("size limit") || message.contains("exceeded") {
+        UploadError::TooLarge(limit)
+    } else {
+        UploadError::Body(message)
+    }
+}
+
+/// A file written while hashing it.
+struct HashingFile {
+    out: std::io::BufWriter<std::fs::File>,
+    hasher: Sha256,
+    len: u64,
+}
+
+impl Write for HashingFile {
+    fn write(&mut self, buf: &[u8]) -> std::io::Result<usize> {
+        let n = self.out.write(buf)?;
+        self.hasher.update(&buf[..n]);
+        self.len += n as u64;
+        Ok(n)
+    }
+    fn flush(&mut self) -> std::io::Result<()> {
+        self.out.flush()
+    }
+}
+
+enum Entry {
+    File(String, Spooled),
+    Skip(String, &'static str),
+    Bad(String, String),
+    /// Expanding this entry would pass the zip's uncompressed-size limit.
+    OverBudget(String),
+}
+
+/// Expands entry `i` of a zip into a temporary file, reading at most
+/// `remaining + 1` bytes of it, whatever its header declares.
+fn extract(za: &mut zip::ZipArchive<std::fs::File>, i: usize, tmp: &Path, remaining: u64) -> Entry {
+    let mut f = match za.by_index(i) {
+        Ok(f) => f,
+        Err(e) => return Entry::Bad(format!("entry {i}"), format!("unreadable zip entry: {e}")),
+    };
+    let name: String = match f.name() {
+        Ok(n) => n.chars().take(256).collect(),
+        Err(_) => format!("entry {i}"),
+    };
+    let base = name.rsplit('/').next().unwrap_or("").to_owned();
+    if f.is_dir() {
+        return Entry::Skip(name, "a directory");
+    }
+    if name.starts_with("__MACOSX/") || base.starts_with("._") {
+        return Entry::Skip(name, "a macOS resource fork");
+    }
+    if base.eq_ignore_ascii_case("DICOMDIR") {
+        return Entry::Skip(name, "a DICOMDIR index (the instances themselves are read)");
+    }
+    if base.to_ascii_lowercase().ends_with(".zip") {
+        return Entry::Skip(name, "a nested zip archive (not expanded)");
+    }
+    if f.size() > remaining {
+        return Entry::OverBudget(name);
+    }
+    let result = (|| -> std::io::Result<Spooled> {
+        let file = tempfile::Builder::new().prefix("zip-").tempfile_in(tmp)?;
+        let mut out = HashingFile {
+            out: std::io::BufWriter::with_capacity(1 << 20, file.reopen()?),
+            hasher: Sha256::new(),
+            len: 0,
+        };
+        std::io::copy(&mut (&mut f).take(remaining.saturating_add(1)), &mut out)?;
+        out.flush()?;
+        Ok(Spooled {
+            file,
+            len: out.len,
+            sha256: hex(&out.hasher.finalize()),
+        })
+    })();
+    match result {
+        Ok(s) if s.len > remaining => Entry::OverBudget(name),
+        Ok(s) => Entry::File(name, s),
+        Err(e) => Entry::Bad(name, format!("corrupt zip entry: {e}")),
+    }
+}
+
+/// Expands a spooled zip and ingests every entry, one at a time. Fails as a
+/// whole only when the archive cannot be opened or has too many entries;
+/// otherwise every entry gets a report, and entries stored before a limit
+/// was hit stay stored.
+pub async fn ingest_zip(
+    archive: &Archive,
+    zip: Spooled,
+    limits: &UploadLimits,
+    reports: &mut Vec<FileReport>,
+) -> Result<(), UploadError> {
+    let file = zip.file.reopen()?;
+    let opened = tokio::task::spawn_blocking(move || zip::ZipArchive::new(file))
+        .await
+        .map_err(|e| UploadError::Invalid(e.to_string()))?;
+    let mut za =
+        opened.map_err(|e| UploadError::Invalid(format!("not a readable zip archive: {e}")))?;
+    if za.len() > limits.max_zip_entries {
+        return Err(UploadError::Invalid(format!(
+            "the zip has {} entries; at most {} are accepted",
+            za.len(),
+            limits.max_zip_entries
+        )));
+    }
+    let mut remaining = limits.max_zip_uncompressed_bytes;
+    let n = za.len();
+    let tmp: PathBuf = archive.tmp_dir().to_owned();
+    for i in 0..n {
+        let dir = tmp.clone();
+        let budget = remaining;
+        let (back, entry) = tokio::task::spawn_blocking(move || {
+            let e = extract(&mut za, i, &dir, budget);
+            (za, e)
+        })
+        .await
+        .map_err(|e| UploadError::Invalid(e.to_string()))?;
+        za = back;
+        match entry {
+            Entry::File(name, spooled) => {
+                remaining -= spooled.len;
+                reports.push(archive.ingest(Some(name), spooled, None).await);
+            }
+            Entry::Skip(name, why) => reports.push(FileReport::skipped(Some(name), why)),
+            Entry::Bad(name, why) => reports.push(FileReport::refused(Some(name), why, 0xC000)),
+            Entry::OverBudget(name) => {
+                reports.push(FileReport::refused(
+                    Some(name),
+                    format!(
+                        "the zip expands beyond the limit of {} bytes; this entry and the {} after it were not read",
+                        limits.max_zip_uncompressed_bytes,
+                        n - i - 1
+                    ),
+                    0xA700,
+                ));
+                break;
+            }
+        }
+    }
+    Ok(())
+}
+
+/// The `boundary` parameter of a multipart Content-Type (quoted or not).
+/// multer's own parser accepts only multipart/form-data.
+pub fn boundary(content_type: &str) -> Option<String> {
+    content_type.split(';').skip(1).find_map(|p| {
+        let (k, v) = p.split_once('=')?;
+        k.trim()
+            .eq_ignore_ascii_case("boundary")
+            .then(|| v.trim().trim_matches('"').to_owned())
+            .filter(|b| !b.is_empty() && b.len() <= 70)
+    })
+}
+
+/// A parameter of a Content-Type (e.g. `type` of multipart/related).
+pub fn parameter(content_type: &str, name: &str) -> Option<String> {
+    content_type.split(';').skip(1).find_map(|p| {
+        let (k, v) = p.split_once('=')?;
+        k.trim()
+            .eq_ignore_ascii_case(name)
+            .then(|| v.trim().trim_matches('"').to_ascii_lowercase())
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn boundaries_and_parameters() {
+        let ct = "multipart/related; type=\"application/dicom\"; boundary=\"abc 123\"";
+        assert_eq!(boundary(ct).as_deref(), Some("abc 123"));
+        assert_eq!(parameter(ct, "type").as_deref(), Some("application/dicom"));
+        assert_eq!(
+            boundary("multipart/related; boundary=xyz").as_deref(),
+            Some("xyz")
+        );
+        assert_eq!(boundary("multipart/related"), None);
+        assert_eq!(boundary("multipart/related; boundary=\"\""), None);
+    }
+}

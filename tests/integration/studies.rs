@@ -1,0 +1,539 @@
+//! DICOM ingestion end to end: STOW-RS, zip and form uploads to the real
+//! server, then the stored files assembled and compared voxel for voxel with
+//! what was written.
+
+use std::io::Write;
+use std::path::{Path, PathBuf};
+
+use reqwest::Method;
+use serde_json::Value;
+
+use ctaflow::imaging::writer::StudySpec;
+use ctaflow::imaging::{StudyLayout, Volume4D};
+use ctaflow::service::archive::Archive;
+use ctaflow::service::store::Store;
+
+use crate::app::{App, Response, temp_dir};
+use crate::imaging::{pattern, small_spec, write_pattern};
+
+const BOUNDARY: &str = "ctaflow-test-boundary-7c1e";
+
+fn related_body(parts: &[Vec<u8>]) -> Vec<u8> {
+    let mut body = Vec::new();
+    for p in parts {
+        write!(
+            body,
+            "--{BOUNDARY}\r\nContent-Type: application/dicom\r\n\r\n"
+        )
+        .unwrap();
+        body.extend_from_slice(p);
+        body.extend_from_slice(b"\r\n");
+    }
+    write!(body, "--{BOUNDARY}--\r\n").unwrap();
+    body
+}
+
+async fn stow(app: &App, parts: &[Vec<u8>]) -> Response {
+    stow_to(app, "/dicomweb/studies", &[], parts).await
+}
+
+async fn stow_to(app: &App, template: &str, params: &[&str], parts: &[Vec<u8>]) -> Response {
+    let ct = format!("multipart/related; type=\"application/dicom\"; boundary={BOUNDARY}");
+    app.send(
+        Method::POST,
+        template,
+        params,
+        "",
+        Some((&ct, related_body(parts))),
+        app.token.as_deref(),
+    )
+    .await
+}
+
+fn zip_of(entries: &[(&str, Vec<u8>)], deflate: bool) -> Vec<u8> {
+    let mut w = zip::ZipWriter::new(std::io::Cursor::new(Vec::new()));
+    let method = if deflate {
+        zip::CompressionMethod::Deflated
+    } else {
+        zip::CompressionMethod::Stored
+    };
+    let options = zip::write::SimpleFileOptions::default().compression_method(method);
+    for (name, bytes) in entries {
+        if name.ends_with('/') {
+            w.add_directory(*name, options).unwrap();
+        } else {
+            w.start_file(*name, options).unwrap();
+            w.write_all(bytes).unwrap();
+        }
+    }
+    w.finish().unwrap().into_inner()
+}
+
+async fn post_study(app: &App, ct: &str, body: Vec<u8>) -> Response {
+    app.send(
+        Method::POST,
+        "/v1/studies",
+        &[],
+        "",
+        Some((ct, body)),
+        app.token.as_deref(),
+    )
+    .await
+}
+
+fn read(paths: &[PathBuf]) -> Vec<Vec<u8>> {
+    paths.iter().map(|p| std::fs::read(p).unwrap()).collect()
+}
+
+/// Opens the stopped server's data dir and assembles the study from the
+/// files it stored.
+async fn assemble_stored(data_dir: &Path, study_uid: &str) -> Volume4D {
+    let store = Store::open(data_dir).await.unwrap();
+    let archive = Archive::open(&store, data_dir).unwrap();
+    let instances = archive.study_instances(study_uid).await.unwrap();
+    for (_, path) in &instances {
+        assert!(
+            path.starts_with(data_dir.join("instances")),
+            "{}",
+            path.display()
+        );
+    }
+    let metas: Vec<_> = instances.iter().map(|(m, _)| m.clone()).collect();
+    let files: std::collections::HashMap<String, PathBuf> = instances
+        .into_iter()
+        .map(|(m, p)| (m.sop_instance_uid, p))
+        .collect();
+    let layout = StudyLayout::from_instances(&metas);
+    let vol = Volume4D::load(&layout, &|uid| files.get(uid).cloned()).unwrap();
+    store.close().await;
+    vol
+}
+
+fn assert_pattern(spec: &StudySpec, vol: &Volume4D) {
+    assert_eq!(vol.phases_percent, spec.phases_percent);
+    assert_eq!(vol.slices, spec.slices);
+    for s in 0..spec.slices {
+        for (a, b) in vol.slice_positions_mm[s]
+            .iter()
+            .zip(spec.slice_position_mm(s))
+        {
+            assert!((a - b).abs() < 1e-5);
+        }
+    }
+    for p in 0..vol.phases_percent.len() {
+        for s in 0..vol.slices {
+            for r in 0..vol.rows {
+                for c in 0..vol.columns {
+                    assert_eq!(vol.voxel(p, s, r, c), pattern(p, s, r, c));
+                }
+            }
+        }
+    }
+}
+
+fn failed_reasons(v: &Value) -> Vec<u64> {
+    v["00081198"]["Value"]
+        .as_array()
+        .map(|a| {
+            a.iter()
+                .map(|i| i["00081197"]["Value"][0].as_u64().unwrap())
+                .collect()
+        })
+        .unwrap_or_default()
+}
+
+fn referenced(v: &Value) -> usize {
+    v["00081199"]["Value"].as_array().map_or(0, Vec::len)
+}
+
+#[tokio::test]
+async fn stow_rs_over_two_requests_stores_indexes_and_assembles_voxel_for_voxel() {
+    let data = temp_dir("stow");
+    let mut app = App::start_in(&data, &["--workers", "0"]);
+    let spec = small_spec("stow");
+    let files = read(&write_pattern(&spec, &temp_dir("stow-files")));
+    let (a, b) = files.split_at(23);
+    let r = stow(&app, a).await;
+    assert_eq!(r.status, 200, "{}", r.text);
+    assert_eq!(r.content_type(), "application/dicom+json");
+    assert_eq!(referenced(&r.json()), 23);
+    // The study is incomplete after the first request, and says why.
+    let s = app
+        .get("/v1/studies/{study_uid}", &[&spec.study_uid()])
+        .await;
+    assert_eq!(s.status, 200);
+    assert_eq!(s.json()["complete"], false);
+    let r = stow_to(
+        &app,
+        "/dicomweb/studies/{study_uid}",
+        &[&spec.study_uid()],
+        b,
+    )
+    .await;
+    assert_eq!(r.status, 200, "{}", r.text);
+
+    let s = app
+        .get("/v1/studies/{study_uid}", &[&spec.study_uid()])
+        .await
+        .json();
+    assert_eq!(s["complete"], true, "{s}");
+    assert_eq!(s["instances"], 50);
+    assert_eq!(s["series"], 10);
+    assert_eq!(s["phase_source"], "nominal_percentage");
+    assert_eq!(s["phases"].as_array().unwrap().len(), 10);
+    assert_eq!(s["phases"][3]["percent"], 30.0);
+    assert_eq!(s["slices_per_phase"], 5);
+    assert_eq!(s["pixel_spacing_mm"], serde_json::json!([0.8, 0.6]));
+    assert!((s["slice_spacing_mm"].as_f64().unwrap() - 1.25).abs() < 1e-5);
+    assert_eq!(s["heart_rate_bpm"], 60.0);
+    assert_eq!(s["problems"], serde_json::json!([]));
+    assert!(
+        !s.to_string().contains("Phantom"),
+        "no patient data in the summary"
+    );
+
+    let list = app.get("/v1/studies", &[]).await.json();
+    assert_eq!(list["items"][0]["study_uid"], spec.study_uid());
+    let q = app.get("/dicomweb/studies", &[]).await;
+    assert_eq!(q.status, 200);
+    assert_eq!(q.json()[0]["0020000D"]["Value"][0], spec.study_uid());
+    assert_eq!(q.json()[0]["00201208"]["Value"][0], 50);
+    let none = app
+        .send(
+            Method::GET,
+            "/dicomweb/studies",
+            &[],
+            "?StudyInstanceUID=1.2.3",
+            None,
+            None,
+        )
+        .await;
+    assert_eq!(none.status, 204);
+    assert!(
+        !app.logs()
+            .iter()
+            .any(|l| l.contains("Phantom") || l.contains("CTAFLOW-PHANTOM")),
+        "patient data in the log"
+    );
+    app.terminate();
+    let vol = assemble_stored(&data, &spec.study_uid()).await;
+    assert_pattern(&spec, &vol);
+}
+
+#[tokio::test]
+async fn zip_and_form_uploads_report_every_file_and_keep_the_good_ones() {
+    let data = temp_dir("zip");
+    let mut app = App::start_in(&data, &[]);
+    let spec = small_spec("zip");
+    let paths = write_pattern(&spec, &temp_dir("zip-files"));
+    let files = read(&paths);
+    let good = &files[0];
+    // The name of a zip entry must never become a path on disk.
+    let mut entries: Vec<(String, Vec<u8>)> = vec![
+        ("study/".into(), Vec::new()),
+        ("study/DICOMDIR".into(), b"index".to_vec()),
+        ("study/notes.txt".into(), b"not an image".to_vec()),
+        ("study/cut.dcm".into(), good[..good.len() - 500].to_vec()),
+        ("../../etc/evil.dcm".into(), files[1].clone()),
+    ];
+    for (i, f) in files.iter().enumerate().skip(2).take(40) {
+        entries.push((format!("study/IM{i:04}"), f.clone()));
+    }
+    let refs: Vec<(&str, Vec<u8>)> = entries
+        .iter()
+        .map(|(n, b)| (n.as_str(), b.clone()))
+        .collect();
+    let r = post_study(&app, "application/zip", zip_of(&refs, true)).await;
+    assert_eq!(r.status, 200, "{}", r.text);
+    let v = r.json();
+    assert_eq!(v["stored"], 41, "{v}");
+    assert_eq!(v["refused"], 2);
+    assert_eq!(v["skipped"], 2);
+    let by_name = |n: &str| {
+        v["files"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .find(|f| f["name"] == n)
+            .cloned()
+            .unwrap_or_else(|| panic!("no report for {n}"))
+    };
+    assert!(
+        by_name("study/notes.txt")["reason"]
+            .as_str()
+            .unwrap()
+            .contains("not a DICOM file")
+    );
+    assert!(
+        by_name("study/cut.dcm")["reason"]
+            .as_str()
+            .unwrap()
+            .contains("truncated")
+    );
+    assert_eq!(by_name("study/DICOMDIR")["status"], "skipped");
+    assert_eq!(by_name("../../etc/evil.dcm")["status"], "stored");
+    assert_eq!(v["studies"][0]["complete"], false);
+
+    // The rest as multipart/form-data: the remaining files, one inside a zip.
+    let mut form = Vec::new();
+    let b = "form-boundary-91";
+    let mut add = |name: &str, ct: &str, bytes: &[u8]| {
+        write!(
+            form,
+            "--{b}\r\nContent-Disposition: form-data; name=\"file\"; filename=\"{name}\"\r\nContent-Type: {ct}\r\n\r\n"
+        )
+        .unwrap();
+        form.extend_from_slice(bytes);
+        form.extend_from_slice(b"\r\n");
+    };
+    add("first.dcm", "application/dicom", &files[0]);
+    for (i, f) in files.iter().enumerate().skip(42).take(7) {
+        add(&format!("f{i}.dcm"), "application/octet-stream", f);
+    }
+    add(
+        "last.zip",
+        "application/zip",
+        &zip_of(&[("IM", files[49].clone())], false),
+    );
+    // Already stored: a duplicate, accepted.
+    add("again.dcm", "application/dicom", &files[5]);
+    write!(form, "--{b}--\r\n").unwrap();
+    let r = post_study(&app, &format!("multipart/form-data; boundary={b}"), form).await;
+    assert_eq!(r.status, 200, "{}", r.text);
+    let v = r.json();
+    assert_eq!(
+        (v["stored"].as_u64(), v["duplicates"].as_u64()),
+        (Some(9), Some(1)),
+        "{v}"
+    );
+    assert_eq!(v["studies"][0]["complete"], true, "{v}");
+
+    // Nothing usable at all: 422 with the report.
+    let r = post_study(
+        &app,
+        "application/zip",
+        zip_of(&[("a.txt", b"hello".to_vec())], true),
+    )
+    .await;
+    assert_eq!(r.status, 422);
+    assert_eq!(r.json()["refused"], 1);
+    let r = post_study(&app, "application/zip", b"PK not really a zip".to_vec()).await;
+    assert_eq!(r.status, 422);
+    assert!(r.json()["detail"].as_str().unwrap().contains("zip"));
+    let r = post_study(&app, "text/plain", b"x".to_vec()).await;
+    assert_eq!(r.status, 415);
+
+    app.terminate();
+    let vol = assemble_stored(&data, &spec.study_uid()).await;
+    assert_pattern(&spec, &vol);
+    // Files are named by content hash, under the data dir only.
+    assert!(!data.join("etc").exists());
+}
+
+#[tokio::test]
+async fn a_request_mixing_good_and_bad_instances_stores_the_good_and_says_why_for_the_rest() {
+    let data = temp_dir("mixed");
+    let mut app = App::start_in(&data, &["--workers", "0"]);
+    let spec = small_spec("mixed");
+    let files = read(&write_pattern(&spec, &temp_dir("mixed-files")));
+    let real = |n: &str| {
+        std::fs::read(
+            Path::new(env!("CARGO_MANIFEST_DIR"))
+                .join("tests/data/dicom")
+                .join(n),
+        )
+        .unwrap()
+    };
+    let parts = vec![
+        files[0].clone(),
+        b"definitely not DICOM".to_vec(),
+        files[1][..files[1].len() / 2].to_vec(),
+        real("MR_small_jpeg_ls_lossless.dcm"),
+        real("no_meta_group_length.dcm"),
+        files[2].clone(),
+        real("CT_small.dcm"),
+    ];
+    let r = stow(&app, &parts).await;
+    assert_eq!(r.status, 202, "{}", r.text);
+    let v = r.json();
+    assert_eq!(referenced(&v), 3);
+    let mut reasons = failed_reasons(&v);
+    reasons.sort_unstable();
+    assert_eq!(reasons, vec![0xC000, 0xC000, 0xC000, 0xC122]);
+    // The JPEG-LS instance is named in its failure item.
+    assert!(v["00081198"]["Value"].as_array().unwrap().iter().any(|i| {
+        i["00081155"]["Value"][0]
+            .as_str()
+            .is_some_and(|u| !u.is_empty())
+    }));
+
+    // Idempotent: the same instance again is accepted, not duplicated.
+    let r = stow(&app, &[files[0].clone()]).await;
+    assert_eq!(r.status, 200);
+    // Same UID, different content: a conflict, and the stored one is kept.
+    let mut altered = files[0].clone();
+    let n = altered.len();
+    altered[n - 10] ^= 0x55;
+    let r = stow(&app, &[altered]).await;
+    assert_eq!(r.status, 409, "{}", r.text);
+    assert_eq!(failed_reasons(&r.json()), vec![0x0111]);
+    // Instances of another study under a study URL are refused.
+    let r = stow_to(
+        &app,
+        "/dicomweb/studies/{study_uid}",
+        &["1.2.3.4"],
+        &[files[3].clone()],
+    )
+    .await;
+    assert_eq!(r.status, 409);
+    assert_eq!(failed_reasons(&r.json()), vec![0xA900]);
+    // Wrong framing.
+    let r = app
+        .send(
+            Method::POST,
+            "/dicomweb/studies",
+            &[],
+            "",
+            Some(("application/dicom", files[0].clone())),
+            None,
+        )
+        .await;
+    assert_eq!(r.status, 415);
+    let r = app
+        .send(
+            Method::POST,
+            "/dicomweb/studies",
+            &[],
+            "",
+            Some((
+                "multipart/related; type=\"application/dicom+xml\"; boundary=x",
+                b"--x--".to_vec(),
+            )),
+            None,
+        )
+        .await;
+    assert_eq!(r.status, 415);
+    app.terminate();
+
+    let store = Store::open(&data).await.unwrap();
+    let archive = Archive::open(&store, &data).unwrap();
+    let stored = archive.study_instances(&spec.study_uid()).await.unwrap();
+    assert_eq!(stored.len(), 2);
+    let kept = stored
+        .iter()
+        .find(|(m, _)| m.sop_instance_uid == spec.instance_uid(0, 0))
+        .unwrap();
+    assert_eq!(
+        std::fs::read(&kept.1).unwrap(),
+        files[0],
+        "the first stored copy is kept"
+    );
+    store.close().await;
+}
+
+#[tokio::test]
+async fn limits_stop_zip_bombs_and_oversized_uploads_without_losing_what_was_stored() {
+    let data = temp_dir("limits");
+    let app = App::start_in(
+        &data,
+        &[
+            "--workers",
+            "0",
+            "--max-zip-uncompressed-bytes",
+            "200000",
+            "--max-zip-entries",
+            "20",
+            "--max-upload-bytes",
+            "150000",
+            "--api-tokens",
+            "secret-token",
+        ],
+    );
+    let spec = small_spec("limits");
+    let files = read(&write_pattern(&spec, &temp_dir("limits-files")));
+    // A bomb: 50 MB of zeros compresses to ~50 kB.
+    let bomb = vec![0u8; 50 << 20];
+    let zip = zip_of(
+        &[
+            ("a.dcm", files[0].clone()),
+            ("bomb.dcm", bomb),
+            ("b.dcm", files[1].clone()),
+        ],
+        true,
+    );
+    assert!(zip.len() < 150_000);
+    let r = post_study(&app, "application/zip", zip).await;
+    assert_eq!(r.status, 200, "{}", r.text);
+    let v = r.json();
+    assert_eq!(v["stored"], 1);
+    let bomb_report = &v["files"][1];
+    assert_eq!(bomb_report["status"], "refused");
+    assert!(
+        bomb_report["reason"]
+            .as_str()
+            .unwrap()
+            .contains("limit of 200000 bytes")
+    );
+
+    let many: Vec<(String, Vec<u8>)> = (0..25).map(|i| (format!("f{i}"), vec![1u8])).collect();
+    let refs: Vec<(&str, Vec<u8>)> = many.iter().map(|(n, b)| (n.as_str(), b.clone())).collect();
+    let r = post_study(&app, "application/zip", zip_of(&refs, false)).await;
+    assert_eq!(r.status, 422);
+    assert!(r.json()["detail"].as_str().unwrap().contains("25 entries"));
+
+    // Over the body limit: the instances before the limit are stored.
+    let mut parts = files[2..10].to_vec();
+    parts.push(vec![0u8; 200_000]);
+    let r = stow(&app, &parts).await;
+    assert_eq!(r.status, 413, "{}", r.text);
+    assert!(r.json()["detail"].as_str().unwrap().contains("were stored"));
+    let s = app
+        .get("/v1/studies/{study_uid}", &[&spec.study_uid()])
+        .await
+        .json();
+    assert!(s["instances"].as_i64().unwrap() > 2, "{s}");
+
+    // A token is needed for every study route.
+    for (m, path) in [
+        (Method::POST, "/dicomweb/studies"),
+        (Method::GET, "/v1/studies"),
+        (Method::GET, "/dicomweb/studies"),
+    ] {
+        let r = app.send(m, path, &[], "", None, None).await;
+        assert_eq!(r.status, 401, "{path}");
+    }
+    // Delete removes rows and files.
+    let r = app
+        .send(
+            Method::DELETE,
+            "/v1/studies/{study_uid}",
+            &[&spec.study_uid()],
+            "",
+            None,
+            app.token.as_deref(),
+        )
+        .await;
+    assert_eq!(r.status, 204);
+    let r = app
+        .get("/v1/studies/{study_uid}", &[&spec.study_uid()])
+        .await;
+    assert_eq!(r.status, 404);
+    let left: usize = walk(&data.join("instances"));
+    assert_eq!(left, 0, "files left after delete");
+}
+
+fn walk(dir: &Path) -> usize {
+    std::fs::read_dir(dir)
+        .map(|rd| {
+            rd.flatten()
+                .map(|e| {
+                    if e.path().is_dir() {
+                        walk(&e.path())
+                    } else {
+                        1
+                    }
+                })
+                .sum()
+        })
+        .unwrap_or(0)
+}
