@@ -1,0 +1,148 @@
+//! Ingestion throughput and the server's peak memory: a 1 GB study
+//! (10 phases x 200 slices x 512 x 512, 16-bit) posted once by STOW-RS and
+//! once as a zip to a release server. Run with `cargo bench --bench ingest`
+//! (needs curl); prints seconds, MB/s and the server's VmHWM.
+
+use std::io::{BufWriter, Write};
+use std::path::{Path, PathBuf};
+use std::process::{Command, Stdio};
+use std::time::Instant;
+
+use ctaflow::imaging::writer::{StudySpec, write_slice};
+
+const BOUNDARY: &str = "ctaflow-bench-boundary";
+
+fn study(dir: &Path) -> Vec<PathBuf> {
+    let mut spec = StudySpec::axial("ingest-bench", 512, 512, 200);
+    spec.phases_percent = (0..10).map(|k| 10.0 * f64::from(k)).collect();
+    std::fs::create_dir_all(dir).expect("bench dir");
+    let mut paths = Vec::new();
+    let mut plane = vec![0i16; 512 * 512];
+    for p in 0..10 {
+        for s in 0..200 {
+            let path = dir.join(format!("p{p:02}_s{s:04}.dcm"));
+            if !path.exists() {
+                for (i, v) in plane.iter_mut().enumerate() {
+                    *v = ((i % 512 + i / 512 + s + 7 * p) % 400) as i16 - 100;
+                }
+                write_slice(&spec, p, s, &plane, &path).expect("write slice");
+            }
+            paths.push(path);
+        }
+    }
+    paths
+}
+
+fn related_body(paths: &[PathBuf], out: &Path) {
+    let mut w = BufWriter::new(std::fs::File::create(out).expect("body"));
+    for p in paths {
+        write!(w, "--{BOUNDARY}\r\nContent-Type: application/dicom\r\n\r\n").unwrap();
+        std::io::copy(&mut std::fs::File::open(p).unwrap(), &mut w).unwrap();
+        w.write_all(b"\r\n").unwrap();
+    }
+    write!(w, "--{BOUNDARY}--\r\n").unwrap();
+}
+
+fn zip_body(paths: &[PathBuf], out: &Path) {
+    let mut z = zip::ZipWriter::new(std::fs::File::create(out).expect("zip"));
+    let options = zip::write::SimpleFileOptions::default()
+        .compression_method(zip::CompressionMethod::Stored)
+        .large_file(false);
+    for p in paths {
+        z.start_file(p.file_name().unwrap().to_string_lossy(), options)
+            .unwrap();
+        std::io::copy(&mut std::fs::File::open(p).unwrap(), &mut z).unwrap();
+    }
+    z.finish().unwrap();
+}
+
+fn vm_hwm_kb(pid: u32) -> u64 {
+    let status = std::fs::read_to_string(format!("/proc/{pid}/status")).unwrap_or_default();
+    status
+        .lines()
+        .find_map(|l| l.strip_prefix("VmHWM:"))
+        .and_then(|v| v.trim().trim_end_matches("kB").trim().parse().ok())
+        .unwrap_or(0)
+}
+
+fn post(url: &str, content_type: &str, body: &Path) -> (f64, String) {
+    let start = Instant::now();
+    let out = Command::new("curl")
+        .args(["-sS", "-o", "/dev/null", "-w", "%{http_code}", "-X", "POST", "-H"])
+        .arg(format!("Content-Type: {content_type}"))
+        .arg("-T")
+        .arg(body)
+        .arg(url)
+        .output()
+        .expect("curl");
+    (
+        start.elapsed().as_secs_f64(),
+        String::from_utf8_lossy(&out.stdout).into_owned(),
+    )
+}
+
+fn main() {
+    let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("target/ingest-bench");
+    let paths = study(&root.join("study"));
+    let bytes: u64 = paths
+        .iter()
+        .map(|p| std::fs::metadata(p).map_or(0, |m| m.len()))
+        .sum();
+    let related = root.join("body.multipart");
+    let zip = root.join("study.zip");
+    if !related.exists() {
+        related_body(&paths, &related);
+    }
+    if !zip.exists() {
+        zip_body(&paths, &zip);
+    }
+    let mb = bytes as f64 / 1e6;
+    println!("study: {} files, {mb:.0} MB", paths.len());
+
+    for (name, content_type, body, route) in [
+        (
+            "STOW-RS",
+            format!("multipart/related; type=\"application/dicom\"; boundary={BOUNDARY}"),
+            &related,
+            "/dicomweb/studies",
+        ),
+        ("zip", "application/zip".to_owned(), &zip, "/v1/studies"),
+    ] {
+        let data = root.join(format!("data-{name}"));
+        let _ = std::fs::remove_dir_all(&data);
+        let port = 18_000 + (std::process::id() % 1000) as u16;
+        let mut server = Command::new(env!("CARGO_BIN_EXE_ctaflow"))
+            .args(["serve", "--workers", "0", "--listen"])
+            .arg(format!("127.0.0.1:{port}"))
+            .arg("--data-dir")
+            .arg(&data)
+            .env("RUST_LOG", "warn")
+            .stderr(Stdio::null())
+            .spawn()
+            .expect("server");
+        let base = format!("http://127.0.0.1:{port}");
+        for _ in 0..100 {
+            if Command::new("curl")
+                .args(["-sf", "-o", "/dev/null"])
+                .arg(format!("{base}/healthz"))
+                .status()
+                .is_ok_and(|s| s.success())
+            {
+                break;
+            }
+            std::thread::sleep(std::time::Duration::from_millis(100));
+        }
+        let idle = vm_hwm_kb(server.id());
+        let (secs, status) = post(&format!("{base}{route}"), &content_type, body);
+        let peak = vm_hwm_kb(server.id());
+        println!(
+            "{name:8} HTTP {status}: {secs:.1} s, {:.0} MB/s; server VmHWM {:.0} MB (idle {:.0} MB)",
+            mb / secs,
+            peak as f64 / 1024.0,
+            idle as f64 / 1024.0
+        );
+        let _ = server.kill();
+        let _ = server.wait();
+        let _ = std::fs::remove_dir_all(&data);
+    }
+}
