@@ -7,8 +7,10 @@
 //! - [`volume`]: decoding pixels into HU along that layout.
 //! - [`writer`]: a synthetic multiphase CT study, written as DICOM.
 
+pub mod filter;
 pub mod instance;
 pub mod layout;
+pub mod snake;
 pub mod volume;
 pub mod writer;
 

@@ -1,0 +1,434 @@
+//! The balloon snake (Kass-Witkin-Terzopoulos active contour with Cohen's
+//! inflation force) on one slice, solved implicitly: with internal matrix A
+//! (elasticity alpha, rigidity beta), each step solves
+//! (I + tau A) x_new = x + tau F(x); the matrix depends only on the
+//! parameters, so its inverse is computed once per parameter set.
+//!
+//! After convergence each point is moved along its normal to the sub-pixel
+//! maximum of the edge strength, and the known inward shift of a blurred
+//! curved edge's gradient maximum (sigma² / 2r) is put back, so the area is
+//! not biased by the snake's own forces.
+
+use nalgebra::DMatrix;
+
+use super::filter::{Plane, gaussian, gradient};
+
+#[derive(Debug, Clone, Copy)]
+pub struct SnakeParams {
+    pub points: usize,
+    /// Elasticity (first-derivative penalty).
+    pub alpha: f64,
+    /// Rigidity (second-derivative penalty).
+    pub beta: f64,
+    /// Time step.
+    pub tau: f64,
+    /// Inflation force, pixels per unit time, along the outward normal.
+    pub balloon: f64,
+    /// Weight of the image force (gradient of the normalised edge energy).
+    pub edge_weight: f64,
+    /// Smoothing of the image before the edge energy, pixels.
+    pub smooth_px: f64,
+    pub max_iterations: usize,
+    /// Converged when the points move across the contour less than this in
+    /// a step (RMS), pixels.
+    pub tolerance_px: f64,
+}
+
+impl Default for SnakeParams {
+    fn default() -> Self {
+        Self {
+            points: 96,
+            alpha: 0.05,
+            beta: 0.02,
+            tau: 0.5,
+            balloon: 0.4,
+            edge_weight: 2.0,
+            smooth_px: 1.0,
+            max_iterations: 600,
+            tolerance_px: 0.02,
+        }
+    }
+}
+
+/// The edge information of one image region.
+pub struct EdgeMap {
+    /// Gradient of the normalised edge energy P = |grad I_s|² / max.
+    py: Plane,
+    px: Plane,
+    /// Gradient of the lightly smoothed image, for the final edge search.
+    gy: Plane,
+    gx: Plane,
+    pub image: Plane,
+}
+
+impl EdgeMap {
+    pub fn new(image: Plane, smooth_px: f64) -> Self {
+        let s = gaussian(&image, smooth_px);
+        let (gy, gx) = gradient(&s);
+        let mut p = Plane::new(image.rows, image.cols);
+        let mut max = 0f32;
+        for (i, v) in p.data.iter_mut().enumerate() {
+            *v = gy.data[i] * gy.data[i] + gx.data[i] * gx.data[i];
+            max = max.max(*v);
+        }
+        if max > 0.0 {
+            p.data.iter_mut().for_each(|v| *v /= max);
+        }
+        let (py, px) = gradient(&p);
+        let fine = gaussian(&image, 0.7);
+        let (gy, gx) = gradient(&fine);
+        Self {
+            py,
+            px,
+            gy,
+            gx,
+            image,
+        }
+    }
+}
+
+#[derive(Debug, Clone)]
+pub struct Contour {
+    /// (row, column) in the region's pixel coordinates, counter-clockwise
+    /// in (column, row).
+    pub points: Vec<[f64; 2]>,
+    pub iterations: usize,
+    pub converged: bool,
+    /// Blur of the edge estimated from its profile, pixels.
+    pub edge_sigma_px: f64,
+}
+
+impl Contour {
+    /// Area in pixels² (shoelace).
+    pub fn area_px(&self) -> f64 {
+        polygon_area(&self.points).abs()
+    }
+
+    pub fn centroid(&self) -> [f64; 2] {
+        centroid(&self.points)
+    }
+
+    /// 4 pi A / perimeter²: 1 for a circle.
+    pub fn circularity(&self) -> f64 {
+        let n = self.points.len();
+        let perimeter: f64 = (0..n)
+            .map(|i| dist(self.points[i], self.points[(i + 1) % n]))
+            .sum();
+        4.0 * std::f64::consts::PI * self.area_px() / (perimeter * perimeter)
+    }
+}
+
+pub struct Snake {
+    params: SnakeParams,
+    inverse: DMatrix<f64>,
+}
+
+impl Snake {
+    pub fn new(params: SnakeParams) -> Self {
+        let n = params.points;
+        let (a, b, t) = (params.alpha, params.beta, params.tau);
+        // Pentadiagonal circulant: -alpha x'' + beta x''''.
+        let mut m = DMatrix::<f64>::identity(n, n);
+        for i in 0..n {
+            let at = |k: i64| ((i as i64 + k).rem_euclid(n as i64)) as usize;
+            m[(i, at(0))] += t * (2.0 * a + 6.0 * b);
+            m[(i, at(1))] += t * (-a - 4.0 * b);
+            m[(i, at(-1))] += t * (-a - 4.0 * b);
+            m[(i, at(2))] += t * b;
+            m[(i, at(-2))] += t * b;
+        }
+        let inverse = m.try_inverse().unwrap_or_else(|| DMatrix::identity(n, n));
+        Self { params, inverse }
+    }
+
+    pub fn params(&self) -> &SnakeParams {
+        &self.params
+    }
+
+    /// A circle of `radius` pixels around (row, column), as a start.
+    pub fn circle(&self, center: [f64; 2], radius: f64) -> Vec<[f64; 2]> {
+        let n = self.params.points;
+        (0..n)
+            .map(|i| {
+                let th = 2.0 * std::f64::consts::PI * i as f64 / n as f64;
+                [center[0] - radius * th.sin(), center[1] + radius * th.cos()]
+            })
+            .collect()
+    }
+
+    /// Evolves `init` to the edge, then refines to sub-pixel edge positions.
+    pub fn run(&self, edges: &EdgeMap, init: &[[f64; 2]]) -> Contour {
+        let p = &self.params;
+        let mut pts = resample(init, p.points);
+        let (rows, cols) = (edges.image.rows as f64, edges.image.cols as f64);
+        let mut converged = false;
+        let mut iterations = 0;
+        for it in 0..p.max_iterations {
+            iterations = it + 1;
+            let normals = outward_normals(&pts);
+            let n = pts.len();
+            let mut ry = vec![0.0; n];
+            let mut rx = vec![0.0; n];
+            for i in 0..n {
+                let [y, x] = pts[i];
+                let mut ey = p.edge_weight * edges.py.sample(y, x);
+                let mut ex = p.edge_weight * edges.px.sample(y, x);
+                // A sharp edge's force would overshoot it: at most half a
+                // pixel per step, so the explicit image term stays stable.
+                let e = (ey * ey + ex * ex).sqrt() * p.tau;
+                if e > 0.5 {
+                    ey *= 0.5 / e;
+                    ex *= 0.5 / e;
+                }
+                let fy = ey + p.balloon * normals[i][0];
+                let fx = ex + p.balloon * normals[i][1];
+                ry[i] = y + p.tau * fy;
+                rx[i] = x + p.tau * fx;
+            }
+            let ny = &self.inverse * nalgebra::DVector::from_vec(ry);
+            let nx = &self.inverse * nalgebra::DVector::from_vec(rx);
+            let mut moved = 0f64;
+            for i in 0..n {
+                let q = [ny[i].clamp(1.0, rows - 2.0), nx[i].clamp(1.0, cols - 2.0)];
+                // Only motion across the contour counts: points also slide
+                // along it, which resampling undoes.
+                let dn = (q[0] - pts[i][0]) * normals[i][0] + (q[1] - pts[i][1]) * normals[i][1];
+                moved += dn * dn;
+                pts[i] = q;
+            }
+            let moved = (moved / n as f64).sqrt();
+            if it % 5 == 4 {
+                pts = resample(&pts, p.points);
+            } else if moved < p.tolerance_px {
+                converged = true;
+                break;
+            }
+        }
+        let (pts, edge_sigma_px) = refine(edges, &pts);
+        Contour {
+            points: pts,
+            iterations,
+            converged,
+            edge_sigma_px,
+        }
+    }
+}
+
+/// Moves every point along its normal to the maximum of the (negative,
+/// lumen bright) directional derivative within +-4 px, parabolic sub-pixel
+/// peak; then adds back the curvature shift sigma² / (2 r).
+fn refine(edges: &EdgeMap, pts: &[[f64; 2]]) -> (Vec<[f64; 2]>, f64) {
+    const REACH: f64 = 4.0;
+    const STEP: f64 = 0.25;
+    let normals = outward_normals(pts);
+    let c = centroid(pts);
+    let steps = (2.0 * REACH / STEP) as usize;
+    let mut shifts = Vec::with_capacity(pts.len());
+    let mut sigmas = Vec::new();
+    for (p, n) in pts.iter().zip(&normals) {
+        let prof: Vec<f64> = (0..=steps)
+            .map(|k| {
+                let d = -REACH + k as f64 * STEP;
+                let (y, x) = (p[0] + d * n[0], p[1] + d * n[1]);
+                -(edges.gy.sample(y, x) * n[0] + edges.gx.sample(y, x) * n[1])
+            })
+            .collect();
+        let (k, &best) = prof
+            .iter()
+            .enumerate()
+            .max_by(|a, b| a.1.total_cmp(b.1))
+            .unwrap_or((steps / 2, &0.0));
+        if best <= 0.0 || k == 0 || k == steps {
+            shifts.push(0.0);
+            continue;
+        }
+        let (a, b, cc) = (prof[k - 1], prof[k], prof[k + 1]);
+        let denom = a - 2.0 * b + cc;
+        let off = if denom < 0.0 {
+            0.5 * (a - cc) / denom
+        } else {
+            0.0
+        };
+        let d = -REACH + (k as f64 + off.clamp(-0.5, 0.5)) * STEP;
+        // Edge width: the second moment of the derivative profile about its
+        // peak (the variance of the edge's blur, whatever its shape).
+        let (mut m0, mut m2) = (0.0, 0.0);
+        for (j, &g) in prof.iter().enumerate() {
+            let dj = -REACH + j as f64 * STEP - d;
+            if g > 0.0 {
+                m0 += g;
+                m2 += g * dj * dj;
+            }
+        }
+        if m0 > 0.0 {
+            sigmas.push((m2 / m0).sqrt());
+        }
+        shifts.push(d);
+    }
+    // Neighbouring edge points see the same edge: a light circular average
+    // of the shifts removes pixel-grid jitter (and keeps the area).
+    let m = shifts.len();
+    for _ in 0..2 {
+        shifts = (0..m)
+            .map(|i| 0.25 * shifts[(i + m - 1) % m] + 0.5 * shifts[i] + 0.25 * shifts[(i + 1) % m])
+            .collect();
+    }
+    let mut out: Vec<[f64; 2]> = pts
+        .iter()
+        .zip(&normals)
+        .zip(&shifts)
+        .map(|((p, n), d)| [p[0] + d * n[0], p[1] + d * n[1]])
+        .collect();
+    sigmas.sort_by(f64::total_cmp);
+    let sigma = sigmas.get(sigmas.len() / 2).copied().unwrap_or(0.0);
+    if sigma > 0.0 {
+        for q in &mut out {
+            let r = dist(*q, c).max(1.0);
+            let shift = sigma * sigma / (2.0 * r);
+            q[0] += shift * (q[0] - c[0]) / r;
+            q[1] += shift * (q[1] - c[1]) / r;
+        }
+    }
+    (out, sigma)
+}
+
+fn dist(a: [f64; 2], b: [f64; 2]) -> f64 {
+    ((a[0] - b[0]).powi(2) + (a[1] - b[1]).powi(2)).sqrt()
+}
+
+/// Signed area in (column, row) coordinates: positive counter-clockwise
+/// on screen (rows grow downwards).
+pub fn polygon_area(pts: &[[f64; 2]]) -> f64 {
+    let n = pts.len();
+    let mut s = 0.0;
+    for i in 0..n {
+        let (a, b) = (pts[i], pts[(i + 1) % n]);
+        s += a[1] * b[0] - b[1] * a[0];
+    }
+    -0.5 * s
+}
+
+pub fn centroid(pts: &[[f64; 2]]) -> [f64; 2] {
+    let n = pts.len();
+    let (mut cy, mut cx, mut a2) = (0.0, 0.0, 0.0);
+    for i in 0..n {
+        let (p, q) = (pts[i], pts[(i + 1) % n]);
+        let cross = p[1] * q[0] - q[1] * p[0];
+        a2 += cross;
+        cx += (p[1] + q[1]) * cross;
+        cy += (p[0] + q[0]) * cross;
+    }
+    if a2.abs() < 1e-12 {
+        let m = pts
+            .iter()
+            .fold([0.0, 0.0], |s, p| [s[0] + p[0], s[1] + p[1]]);
+        return [m[0] / n as f64, m[1] / n as f64];
+    }
+    [cy / (3.0 * a2), cx / (3.0 * a2)]
+}
+
+/// Unit normals pointing away from the enclosed region.
+fn outward_normals(pts: &[[f64; 2]]) -> Vec<[f64; 2]> {
+    let n = pts.len();
+    let orient = if polygon_area(pts) >= 0.0 { 1.0 } else { -1.0 };
+    (0..n)
+        .map(|i| {
+            let (a, b) = (pts[(i + n - 1) % n], pts[(i + 1) % n]);
+            let (ty, tx) = (b[0] - a[0], b[1] - a[1]);
+            let len = (ty * ty + tx * tx).sqrt().max(1e-12);
+            // Rotate the tangent: for a counter-clockwise curve (screen) the
+            // outward normal of tangent (ty, tx) is (-tx, ty)·orient... in (row, col).
+            [orient * tx / len, -orient * ty / len]
+        })
+        .collect()
+}
+
+/// `n` points evenly spaced by arc length along the closed polygon.
+pub fn resample(pts: &[[f64; 2]], n: usize) -> Vec<[f64; 2]> {
+    let m = pts.len();
+    let mut cum = vec![0.0; m + 1];
+    for i in 0..m {
+        cum[i + 1] = cum[i] + dist(pts[i], pts[(i + 1) % m]);
+    }
+    let total = cum[m];
+    if total <= 0.0 {
+        return vec![pts[0]; n];
+    }
+    let mut out = Vec::with_capacity(n);
+    let mut j = 0;
+    for k in 0..n {
+        let s = total * k as f64 / n as f64;
+        while j + 1 < m && cum[j + 1] < s {
+            j += 1;
+        }
+        let seg = (cum[j + 1] - cum[j]).max(1e-12);
+        let f = (s - cum[j]) / seg;
+        let (a, b) = (pts[j], pts[(j + 1) % m]);
+        out.push([a[0] + f * (b[0] - a[0]), a[1] + f * (b[1] - a[1])]);
+    }
+    out
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A disc of radius `r` px with partial-volume edges (16x16 sub-samples),
+    /// blurred by `blur` px.
+    fn disc(size: usize, center: [f64; 2], r: f64, blur: f64) -> Plane {
+        let mut p = Plane::new(size, size);
+        for y in 0..size {
+            for x in 0..size {
+                let mut inside = 0;
+                for sy in 0..16 {
+                    for sx in 0..16 {
+                        let yy = y as f64 - 0.5 + (sy as f64 + 0.5) / 16.0;
+                        let xx = x as f64 - 0.5 + (sx as f64 + 0.5) / 16.0;
+                        if (yy - center[0]).powi(2) + (xx - center[1]).powi(2) < r * r {
+                            inside += 1;
+                        }
+                    }
+                }
+                p.data[y * size + x] = 40.0 + 310.0 * inside as f32 / 256.0;
+            }
+        }
+        gaussian(&p, blur)
+    }
+
+    #[test]
+    fn a_blurred_disc_is_found_with_its_true_area() {
+        let snake = Snake::new(SnakeParams::default());
+        for (r, blur) in [(16.0, 0.9), (10.0, 1.2), (22.0, 0.6)] {
+            let c = [40.3, 41.7];
+            let img = disc(84, c, r, blur);
+            let edges = EdgeMap::new(img, 1.0);
+            let out = snake.run(&edges, &snake.circle([c[0] + 2.0, c[1] - 1.0], 4.0));
+            let truth = std::f64::consts::PI * r * r;
+            let err = out.area_px() / truth - 1.0;
+            assert!(out.converged, "r {r}: {} iterations", out.iterations);
+            assert!(err.abs() < 0.003, "r {r} blur {blur}: area error {err:.5}");
+            let cen = out.centroid();
+            assert!(dist(cen, c) < 0.05, "centroid {cen:?}");
+            assert!(
+                out.circularity() > 0.97,
+                "circularity {}",
+                out.circularity()
+            );
+        }
+    }
+
+    #[test]
+    fn resampling_keeps_a_polygon_and_orientation_gives_outward_normals() {
+        let snake = Snake::new(SnakeParams::default());
+        let c = snake.circle([10.0, 10.0], 5.0);
+        assert!(polygon_area(&c) > 0.0);
+        let n = outward_normals(&c);
+        for (p, q) in c.iter().zip(&n) {
+            let out = [p[0] - 10.0, p[1] - 10.0];
+            assert!(out[0] * q[0] + out[1] * q[1] > 0.99 * 5.0);
+        }
+        let r = resample(&c, 40);
+        assert_eq!(r.len(), 40);
+        assert!((polygon_area(&r) / polygon_area(&c) - 1.0).abs() < 0.01);
+    }
+}
