@@ -670,6 +670,65 @@ paths:
           $ref: '#/components/responses/InternalError'
         '503':
           $ref: '#/components/responses/StoreUnavailable'
+  /v1/studies/{study_uid}/analyses:
+    parameters:
+      - $ref: '#/components/parameters/StudyUid'
+    post:
+      tags: [studies]
+      operationId: analyzeStudy
+      summary: Segment a study and analyse its flow
+      description: >-
+        Queues a study analysis on the same queue as `POST /v1/analyses`: the descending aorta is
+        segmented in every phase (balloon snake, from `seed_mm` or a seed found automatically),
+        its areas are measured perpendicular to the centerline every 1 mm over the segment
+        (default 10 cm from the seed, away from the heart), and the flow is reconstructed. The
+        job reports its stage (loading, segmenting phase k/N, surface, flow); its result adds
+        `areas` and `segmentation` to the engine's result. The body is optional.
+      requestBody:
+        required: false
+        content:
+          application/json:
+            schema:
+              $ref: '#/components/schemas/StudyAnalysisRequest'
+      responses:
+        '202':
+          description: Queued.
+          headers:
+            Location:
+              description: The analysis' URL.
+              schema: {type: string}
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/Analysis'
+        '400':
+          $ref: '#/components/responses/BadRequest'
+        '401':
+          $ref: '#/components/responses/Unauthorized'
+        '404':
+          $ref: '#/components/responses/NotFound'
+        '408':
+          $ref: '#/components/responses/RequestTimeout'
+        '409':
+          description: The study is not a complete multi-phase series (yet).
+          content:
+            application/problem+json:
+              schema:
+                $ref: '#/components/schemas/Problem'
+        '413':
+          $ref: '#/components/responses/TooLarge'
+        '415':
+          $ref: '#/components/responses/UnsupportedMediaType'
+        '422':
+          description: A field of the request is invalid, or the study has no heart rate and none was given.
+          content:
+            application/problem+json:
+              schema:
+                $ref: '#/components/schemas/Problem'
+        '500':
+          $ref: '#/components/responses/InternalError'
+        '503':
+          $ref: '#/components/responses/StoreUnavailable'
   /dicomweb/studies:
     get:
       tags: [dicomweb]
@@ -1332,8 +1391,10 @@ components:
           description: UUIDv7; ids sort by creation time.
         kind:
           type: string
-          description: The kind of analysis; `area_table` for analyses posted to this API.
-          examples: [area_table]
+          description: >-
+            `area_table` for an area table posted to /v1/analyses, `study` for a study analysed
+            through /v1/studies/{study_uid}/analyses.
+          enum: [area_table, study]
         status:
           $ref: '#/components/schemas/JobStatus'
         progress:
@@ -1978,6 +2039,101 @@ components:
             interval, c not identified, harmonics that disagree, unresolved harmonics.
           items:
             type: string
+    StudyAnalysisRequest:
+      type: object
+      additionalProperties: false
+      properties:
+        seed_mm:
+          type: array
+          minItems: 3
+          maxItems: 3
+          items: {type: number}
+          description: A point inside the descending aorta, patient coordinates (mm). Found automatically when absent.
+        segment:
+          type: object
+          additionalProperties: false
+          properties:
+            start_mm:
+              type: array
+              minItems: 3
+              maxItems: 3
+              items: {type: number}
+              description: Where the segment starts (x = 0); the seed by default.
+            length_cm:
+              type: number
+              minimum: 1
+              maximum: 40
+              default: 10
+        heart_rate_bpm:
+          type: number
+          description: Overrides the heart rate recorded in the study.
+        options:
+          $ref: '#/components/schemas/AnalysisOptions'
+    Segmentation:
+      type: object
+      description: How a study analysis measured its areas (study analyses only).
+      required: [seed, quality, centerline_mm, warnings, contours]
+      properties:
+        seed:
+          type: object
+          required: [position_mm, source, detail]
+          properties:
+            position_mm:
+              type: array
+              items: {type: number}
+              description: Patient coordinates, mm.
+            source:
+              enum: [given, automatic]
+            detail: {type: string}
+        quality:
+          type: object
+          required: [contours, not_converged, leaks, min_circularity, edge_sigma_mm, tilt_deg]
+          properties:
+            contours: {type: integer}
+            not_converged: {type: integer}
+            leaks:
+              type: integer
+              description: Contours whose area differs by more than 20 % from the neighbouring slice's.
+            min_circularity: {type: number}
+            edge_sigma_mm:
+              type: number
+              description: Median blur of the lumen edge.
+            tilt_deg:
+              type: number
+              description: Mean tilt of the centerline from the slice normal.
+        centerline_mm:
+          type: array
+          description: Patient coordinates of the centerline at each position of `areas` (mean over the cycle).
+          items:
+            type: array
+            items: {type: number}
+        warnings:
+          type: array
+          items: {type: string}
+        contours:
+          type: array
+          description: Per phase, the segmented contour of every followed slice, in the slice's pixel coordinates (row, column).
+          items:
+            type: object
+            required: [phase_percent, slices]
+            properties:
+              phase_percent: {type: number}
+              slices:
+                type: array
+                items:
+                  type: object
+                  required: [slice, area_mm2, converged, points_px]
+                  properties:
+                    slice:
+                      type: integer
+                      description: Index of the slice along the slice normal (0 = lowest position).
+                    area_mm2: {type: number}
+                    converged: {type: boolean}
+                    points_px:
+                      type: array
+                      items:
+                        type: array
+                        items: {type: number}
     Reconstruction:
       type: object
       description: >-
@@ -2010,6 +2166,11 @@ components:
       properties:
         status:
           $ref: '#/components/schemas/Status'
+        areas:
+          $ref: '#/components/schemas/AreaTable'
+          description: Study analyses only - the area table the segmentation measured (x = 0 at the segment's start).
+        segmentation:
+          $ref: '#/components/schemas/Segmentation'
         reason:
           type: [string, 'null']
           description: Why there is no answer, when status is not `ok`; null otherwise.

@@ -10,6 +10,8 @@
 pub mod filter;
 pub mod instance;
 pub mod layout;
+pub mod measure;
+pub mod seed;
 pub mod snake;
 pub mod volume;
 pub mod writer;

@@ -5,8 +5,13 @@ use serde::{Deserialize, Serialize};
 
 use crate::engine::{self, AnalysisOptions, AreaTable, Reconstruction};
 
+use std::path::PathBuf;
+
+use crate::imaging::InstanceMeta;
+
 use super::error::Problem;
 use super::store::Summary;
+use super::study_job::{self, KIND_STUDY, StudyInput};
 
 pub const KIND_AREA_TABLE: &str = "area_table";
 
@@ -43,8 +48,28 @@ pub fn summary(r: &Reconstruction) -> Summary {
     }
 }
 
-pub fn execute(kind: &str, input: &str, progress: Progress) -> Result<JobOutput, Problem> {
+/// The study a job of kind `study` is for.
+pub fn study_of(kind: &str, input: &str) -> Option<String> {
+    (kind == KIND_STUDY)
+        .then(|| serde_json::from_str::<StudyInput>(input).ok())
+        .flatten()
+        .map(|i| i.study_uid)
+}
+
+pub fn execute(
+    kind: &str,
+    input: &str,
+    instances: Option<Vec<(InstanceMeta, PathBuf)>>,
+    progress: Progress,
+) -> Result<JobOutput, Problem> {
     match kind {
+        KIND_STUDY => {
+            let input: StudyInput = serde_json::from_str(input).map_err(|e| {
+                tracing::error!(error = %e, "stored input unreadable");
+                Problem::internal()
+            })?;
+            study_job::execute(&input, instances.unwrap_or_default(), progress)
+        }
         KIND_AREA_TABLE => {
             let input: AreaTableInput = serde_json::from_str(input).map_err(|e| {
                 tracing::error!(error = %e, "stored input unreadable");

@@ -10,6 +10,7 @@ pub mod queue;
 pub mod routes;
 pub mod state;
 pub mod store;
+pub mod study_job;
 pub mod upload;
 pub mod views;
 
@@ -109,6 +110,7 @@ pub async fn serve(config: ServeConfig) -> Result<()> {
         upload_timeout: Duration::from_secs(config.upload_timeout_seconds.max(1)),
         cors_origins: config.cors_origins.clone(),
     };
+    let state_archive = state.archive.clone();
     let app = routes::router(state, &http);
     let listener = tokio::net::TcpListener::bind(config.listen)
         .await
@@ -123,6 +125,7 @@ pub async fn serve(config: ServeConfig) -> Result<()> {
         notify,
         queue::QueueConfig {
             workers,
+            archive: state_archive,
             lease: Duration::from_secs(config.lease_seconds.max(1)),
             grace: Duration::from_secs(config.shutdown_grace_seconds),
         },

@@ -9,6 +9,7 @@ use std::time::{Duration, Instant};
 use tokio::sync::{Notify, watch};
 use tokio::task::JoinSet;
 
+use super::archive::Archive;
 use super::cpu::CpuPool;
 use super::error::Problem;
 use super::jobs;
@@ -17,6 +18,8 @@ use super::store::{Claimed, Outcome, Store};
 #[derive(Clone)]
 pub struct QueueConfig {
     pub workers: usize,
+    /// Where study jobs find their instances.
+    pub archive: Archive,
     pub lease: Duration,
     pub grace: Duration,
 }
@@ -114,6 +117,17 @@ async fn run(
     let stop = Arc::new(AtomicBool::new(false));
     let (progress_tx, mut progress_rx) = tokio::sync::mpsc::unbounded_channel::<(f64, String)>();
 
+    // A study job's instances are looked up here, where the database is.
+    let instances = match jobs::study_of(&job.kind, &job.input) {
+        Some(uid) => match config.archive.study_instances(&uid).await {
+            Ok(list) => Some(list),
+            Err(e) => {
+                tracing::error!(job = %job.id, error = %e, "cannot list the study's instances");
+                Some(Vec::new())
+            }
+        },
+        None => None,
+    };
     let cpu = {
         let (kind, input, stop) = (job.kind.clone(), job.input.clone(), stop.clone());
         pool.run(move || {
@@ -121,7 +135,7 @@ async fn run(
                 let _ = progress_tx.send((p, stage.to_owned()));
                 !stop.load(Ordering::Relaxed)
             };
-            jobs::execute(&kind, &input, &progress)
+            jobs::execute(&kind, &input, instances, &progress)
         })
     };
     tokio::pin!(cpu);

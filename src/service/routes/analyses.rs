@@ -313,12 +313,22 @@ pub async fn plot(
         .to_owned();
     let result = result_of(&state, &id).await?;
     let areas = match name.as_str() {
-        "areas" => state
+        "areas" => match state
             .store
             .input(&id)
             .await?
             .and_then(|text| serde_json::from_str::<AreaTableInput>(&text).ok())
-            .map(|i| i.areas),
+        {
+            Some(i) => Some(i.areas),
+            // A study analysis measured its own table; it is in the result.
+            None => state
+                .store
+                .get(&id)
+                .await?
+                .and_then(|row| row.result)
+                .and_then(|text| serde_json::from_str::<serde_json::Value>(&text).ok())
+                .and_then(|v| serde_json::from_value::<AreaTable>(v["areas"].clone()).ok()),
+        },
         _ => None,
     };
     let svg = tokio::task::spawn_blocking(move || plots::render(&name, &result, areas.as_ref()))

@@ -129,11 +129,17 @@ fn uploads() -> Routes {
 }
 
 fn study_routes() -> Routes {
-    Routes::new().add(
-        "/v1/studies/{study_uid}",
-        &[Method::GET, Method::DELETE],
-        get(studies::get).delete(studies::delete),
-    )
+    Routes::new()
+        .add(
+            "/v1/studies/{study_uid}",
+            &[Method::GET, Method::DELETE],
+            get(studies::get).delete(studies::delete),
+        )
+        .add(
+            "/v1/studies/{study_uid}/analyses",
+            &[Method::POST],
+            post(studies::analyze),
+        )
 }
 
 /// Every (method, path) the router serves, in openapi.yaml's path syntax.

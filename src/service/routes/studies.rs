@@ -11,10 +11,17 @@ use serde::{Deserialize, Serialize};
 
 use crate::imaging::StudyLayout;
 use crate::imaging::layout::{LayoutProblem, PhaseSource, UnusedInstance};
+use axum::body::Bytes;
+use axum::extract::rejection::BytesRejection;
+
+use crate::engine::InputError;
 use crate::service::archive::{Archive, FileReport, FileStatus, StudyRow};
 use crate::service::error::{ApiResult, Problem};
+use crate::service::routes::analyses::{body_bytes, parse_json};
 use crate::service::state::AppState;
+use crate::service::study_job::{KIND_STUDY, StudyInput, StudyRequest};
 use crate::service::upload::{self, UploadError, UploadLimits};
+use crate::service::views::AnalysisView;
 use crate::service::views::rfc3339;
 
 impl From<UploadError> for Problem {
@@ -419,4 +426,91 @@ pub async fn delete(
     }
     tracing::info!(instances = n, "study deleted");
     Ok(StatusCode::NO_CONTENT)
+}
+
+/// `POST /v1/studies/{study_uid}/analyses`: segment the study and analyse
+/// the flow, on the job queue.
+pub async fn analyze(
+    State(state): State<AppState>,
+    Path(uid): Path<String>,
+    headers: HeaderMap,
+    body: Result<Bytes, BytesRejection>,
+) -> ApiResult<Response> {
+    let bytes = body_bytes(body, state.max_body_bytes)?;
+    let request: StudyRequest = if bytes.iter().all(u8::is_ascii_whitespace) {
+        StudyRequest::default()
+    } else {
+        let (main, _) = media_type(&headers);
+        if !(main.is_empty() || main == "application/json") {
+            return Err(Problem::new(
+                StatusCode::UNSUPPORTED_MEDIA_TYPE,
+                format!("content type '{main}' is not accepted: send application/json"),
+            ));
+        }
+        parse_json(&bytes)?
+    };
+    request
+        .validate()
+        .map_err(|e: InputError| Problem::invalid(&e))?;
+    queue_study(&state, &uid, request).await
+}
+
+/// Checks that the study can be analysed and queues the job.
+pub async fn queue_study(
+    state: &AppState,
+    uid: &str,
+    request: StudyRequest,
+) -> ApiResult<Response> {
+    let view = summarise(&state.archive, uid)
+        .await?
+        .ok_or_else(|| Problem::not_found(format!("no study with UID '{uid}'")))?;
+    if !view.complete {
+        let why: Vec<String> = view
+            .problems
+            .iter()
+            .filter(|p| p.blocking)
+            .map(|p| p.detail.clone())
+            .collect();
+        return Err(Problem::new(
+            StatusCode::CONFLICT,
+            format!(
+                "study {uid} is not a complete 4D series yet: {}",
+                why.join("; ")
+            ),
+        ));
+    }
+    if view.phases.len() < 3 {
+        return Err(Problem::new(
+            StatusCode::CONFLICT,
+            format!(
+                "study {uid} has {} cardiac phase(s); a flow analysis needs several",
+                view.phases.len()
+            ),
+        ));
+    }
+    if request.heart_rate_bpm.is_none() && view.heart_rate_bpm.is_none() {
+        return Err(Problem::new(
+            StatusCode::UNPROCESSABLE_ENTITY,
+            "the study records no heart rate: give heart_rate_bpm",
+        )
+        .with_field("heart_rate_bpm"));
+    }
+    let input = StudyInput {
+        study_uid: uid.to_owned(),
+        request,
+    };
+    let stored = serde_json::to_string(&input).map_err(|_| Problem::internal())?;
+    let row = state
+        .store
+        .insert(KIND_STUDY, &stored, state.max_attempts)
+        .await?;
+    state.notify.notify_one();
+    tracing::info!(job = %row.id, kind = KIND_STUDY, "job queued");
+    let location = format!("/v1/analyses/{}", row.id);
+    Ok((
+        StatusCode::ACCEPTED,
+        [(header::LOCATION, location)],
+        Json(AnalysisView::from_row(row, false)),
+    )
+        .into_response())
 }
