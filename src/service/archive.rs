@@ -356,6 +356,31 @@ impl Archive {
         .await?)
     }
 
+    /// Studies unchanged since `cutoff_ms` that were not looked at since
+    /// their last change: (study_uid, updated_ms).
+    pub async fn stable_unchecked(&self, cutoff_ms: i64) -> Result<Vec<(String, i64)>, StoreError> {
+        Ok(sqlx::query_as(
+            "SELECT study_uid, updated_ms FROM studies WHERE updated_ms <= ? \
+             AND (auto_checked_ms IS NULL OR auto_checked_ms < updated_ms) ORDER BY updated_ms LIMIT 20",
+        )
+        .bind(cutoff_ms)
+        .fetch_all(&self.pool)
+        .await?)
+    }
+
+    /// Records that a study was considered at `updated_ms` (and the job it got).
+    pub async fn mark_checked(&self, study_uid: &str, updated_ms: i64, job: Option<&str>) -> Result<(), StoreError> {
+        sqlx::query(
+            "UPDATE studies SET auto_checked_ms = ?, auto_analysis_id = COALESCE(?, auto_analysis_id) WHERE study_uid = ?",
+        )
+        .bind(updated_ms)
+        .bind(job)
+        .bind(study_uid)
+        .execute(&self.pool)
+        .await?;
+        Ok(())
+    }
+
     /// Deletes a study's rows, then its files. Returns the number of instances.
     pub async fn delete_study(&self, study_uid: &str) -> Result<u64, StoreError> {
         let mut tx = self.pool.begin().await?;

@@ -51,6 +51,10 @@ pub struct ServeConfig {
     /// Seconds an upload may take before it is answered 408.
     #[arg(long, env = "CTAFLOW_UPLOAD_TIMEOUT_SECONDS", default_value_t = 3600)]
     pub upload_timeout_seconds: u64,
+    /// Analyse a study automatically once no instance has arrived for this
+    /// many seconds (0: only on request).
+    #[arg(long, env = "CTAFLOW_AUTO_ANALYZE_AFTER_SECONDS", default_value_t = 0)]
+    pub auto_analyze_after_seconds: u64,
     /// Seconds a request may take before it is answered 408.
     #[arg(long, env = "CTAFLOW_REQUEST_TIMEOUT_SECONDS", default_value_t = 30)]
     pub request_timeout_seconds: u64,

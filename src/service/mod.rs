@@ -2,6 +2,7 @@
 
 pub mod archive;
 pub mod auth;
+pub mod auto;
 pub mod config;
 pub mod cpu;
 pub mod error;
@@ -111,6 +112,7 @@ pub async fn serve(config: ServeConfig) -> Result<()> {
         cors_origins: config.cors_origins.clone(),
     };
     let state_archive = state.archive.clone();
+    let auto_state = state.clone();
     let app = routes::router(state, &http);
     let listener = tokio::net::TcpListener::bind(config.listen)
         .await
@@ -120,6 +122,7 @@ pub async fn serve(config: ServeConfig) -> Result<()> {
     tracing::info!(%addr, workers, data_dir = %config.data_dir.display(), auth = !tokens.is_empty(), "listening");
 
     let (shutdown_tx, shutdown_rx) = watch::channel::<Option<Instant>>(None);
+    let shutdown_rx_auto = shutdown_rx.clone();
     let mut pool = queue::start(
         store.clone(),
         notify,
@@ -131,6 +134,13 @@ pub async fn serve(config: ServeConfig) -> Result<()> {
         },
         shutdown_rx,
     );
+    if config.auto_analyze_after_seconds > 0 {
+        pool.spawn(auto::run(
+            auto_state,
+            Duration::from_secs(config.auto_analyze_after_seconds),
+            shutdown_rx_auto,
+        ));
+    }
     let grace = Duration::from_secs(config.shutdown_grace_seconds);
     let signal = async move {
         shutdown_signal().await;

@@ -1,0 +1,50 @@
+//! Analysing studies automatically once no instance has arrived for a while
+//! (`--auto-analyze-after-seconds`): what a PACS integration needs, since a
+//! PACS sends a study and never says it is done.
+
+use std::time::Duration;
+
+use tokio::sync::watch;
+
+use super::routes::studies::queue_study;
+use super::state::AppState;
+use super::store::now_ms;
+use super::study_job::StudyRequest;
+
+/// Watches for stable studies until shutdown.
+pub async fn run(state: AppState, stable: Duration, mut shutdown: watch::Receiver<Option<std::time::Instant>>) {
+    let period = (stable / 4).clamp(Duration::from_millis(200), Duration::from_secs(10));
+    loop {
+        if let Err(e) = sweep(&state, stable).await {
+            tracing::warn!(error = %e, "automatic analysis sweep failed");
+        }
+        tokio::select! {
+            _ = tokio::time::sleep(period) => {}
+            _ = shutdown.changed() => return,
+        }
+    }
+}
+
+async fn sweep(state: &AppState, stable: Duration) -> Result<(), super::store::StoreError> {
+    let cutoff = now_ms() - stable.as_millis() as i64;
+    for (uid, updated) in state.archive.stable_unchecked(cutoff).await? {
+        let outcome = queue_study(state, &uid, StudyRequest::default()).await;
+        let job = match &outcome {
+            Ok(res) => res
+                .headers()
+                .get(axum::http::header::LOCATION)
+                .and_then(|v| v.to_str().ok())
+                .and_then(|l| l.rsplit('/').next())
+                .map(str::to_owned),
+            Err(p) => {
+                tracing::info!(reason = %p.detail, "stable study not analysed automatically");
+                None
+            }
+        };
+        if job.is_some() {
+            tracing::info!(job = job.as_deref().unwrap_or(""), "study analysed automatically");
+        }
+        state.archive.mark_checked(&uid, updated, job.as_deref()).await?;
+    }
+    Ok(())
+}
