@@ -2,6 +2,7 @@
 //!
 //! - [`engine`]: the numerical core (area table -> flow), pure: no I/O, no async.
 //! - [`imaging`]: DICOM instances -> index, phases, 4D volume (HU).
+//! - [`pipeline`]: a study through imaging and the engine, for the CLI and the service.
 //! - [`report`]: CSV (and plots) from a reconstruction.
 //! - [`service`]: the HTTP service: SQLite store, durable job queue, API.
 //! - [`cli`]: reading and writing the command line's files.
@@ -9,5 +10,6 @@
 pub mod cli;
 pub mod engine;
 pub mod imaging;
+pub mod pipeline;
 pub mod report;
 pub mod service;

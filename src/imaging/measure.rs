@@ -157,11 +157,9 @@ impl Frame {
     }
 
     fn patient(&self, l: [f64; 3]) -> [f64; 3] {
-        let mut p = self.origin;
-        for k in 0..3 {
-            p[k] += l[0] * self.row_dir[k] + l[1] * self.col_dir[k] + l[2] * self.normal[k];
-        }
-        p
+        std::array::from_fn(|k| {
+            self.origin[k] + l[0] * self.row_dir[k] + l[1] * self.col_dir[k] + l[2] * self.normal[k]
+        })
     }
 }
 
@@ -610,7 +608,7 @@ impl Surface {
             let data: Vec<Vec<f64>> = (0..np)
                 .map(|p| values[p].iter().copied().collect())
                 .collect();
-            let f = fit(basis.clone(), &times, &data)
+            let f = fit(basis, &times, &data)
                 .map_err(|e| MeasureError::Segment(format!("periodic wall fit: {e}")))?;
             let mb = basis.len();
             let (mut v, mut d1, mut d2) = (vec![0.0; mb], vec![0.0; mb], vec![0.0; mb]);

@@ -369,7 +369,12 @@ impl Archive {
     }
 
     /// Records that a study was considered at `updated_ms` (and the job it got).
-    pub async fn mark_checked(&self, study_uid: &str, updated_ms: i64, job: Option<&str>) -> Result<(), StoreError> {
+    pub async fn mark_checked(
+        &self,
+        study_uid: &str,
+        updated_ms: i64,
+        job: Option<&str>,
+    ) -> Result<(), StoreError> {
         sqlx::query(
             "UPDATE studies SET auto_checked_ms = ?, auto_analysis_id = COALESCE(?, auto_analysis_id) WHERE study_uid = ?",
         )

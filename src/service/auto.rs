@@ -9,10 +9,14 @@ use tokio::sync::watch;
 use super::routes::studies::queue_study;
 use super::state::AppState;
 use super::store::now_ms;
-use super::study_job::StudyRequest;
+use crate::pipeline::StudyRequest;
 
 /// Watches for stable studies until shutdown.
-pub async fn run(state: AppState, stable: Duration, mut shutdown: watch::Receiver<Option<std::time::Instant>>) {
+pub async fn run(
+    state: AppState,
+    stable: Duration,
+    mut shutdown: watch::Receiver<Option<std::time::Instant>>,
+) {
     let period = (stable / 4).clamp(Duration::from_millis(200), Duration::from_secs(10));
     loop {
         if let Err(e) = sweep(&state, stable).await {
@@ -42,9 +46,15 @@ async fn sweep(state: &AppState, stable: Duration) -> Result<(), super::store::S
             }
         };
         if job.is_some() {
-            tracing::info!(job = job.as_deref().unwrap_or(""), "study analysed automatically");
+            tracing::info!(
+                job = job.as_deref().unwrap_or(""),
+                "study analysed automatically"
+            );
         }
-        state.archive.mark_checked(&uid, updated, job.as_deref()).await?;
+        state
+            .archive
+            .mark_checked(&uid, updated, job.as_deref())
+            .await?;
     }
     Ok(())
 }

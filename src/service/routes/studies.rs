@@ -15,11 +15,12 @@ use axum::body::Bytes;
 use axum::extract::rejection::BytesRejection;
 
 use crate::engine::InputError;
+use crate::pipeline::StudyRequest;
 use crate::service::archive::{Archive, FileReport, FileStatus, StudyRow};
 use crate::service::error::{ApiResult, Problem};
 use crate::service::routes::analyses::{body_bytes, parse_json};
 use crate::service::state::AppState;
-use crate::service::study_job::{KIND_STUDY, StudyInput, StudyRequest};
+use crate::service::study_job::{KIND_STUDY, StudyInput};
 use crate::service::upload::{self, UploadError, UploadLimits};
 use crate::service::views::AnalysisView;
 use crate::service::views::rfc3339;
