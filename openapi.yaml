@@ -479,6 +479,48 @@ paths:
           $ref: '#/components/responses/InternalError'
         '503':
           $ref: '#/components/responses/StoreUnavailable'
+  /v1/analyses/{id}/slice.png:
+    parameters:
+      - $ref: '#/components/parameters/AnalysisId'
+    get:
+      tags: [analyses]
+      operationId: getAnalysisSlice
+      summary: A study analysis' slice with its segmented contour (PNG)
+      parameters:
+        - name: phase
+          in: query
+          required: false
+          description: Index of the cardiac phase (default 0).
+          schema: {type: integer, minimum: 0}
+        - name: slice
+          in: query
+          required: false
+          description: Index of the slice (default the middle of the segmented ones).
+          schema: {type: integer, minimum: 0}
+      responses:
+        '200':
+          description: The slice (window -200 to 600 HU) with the contour in red.
+          content:
+            image/png:
+              schema: {type: string, format: binary}
+        '400':
+          $ref: '#/components/responses/BadRequest'
+        '401':
+          $ref: '#/components/responses/Unauthorized'
+        '404':
+          $ref: '#/components/responses/NotFound'
+        '408':
+          $ref: '#/components/responses/RequestTimeout'
+        '409':
+          description: The analysis has not succeeded, or the study's files are gone.
+          content:
+            application/problem+json:
+              schema:
+                $ref: '#/components/schemas/Problem'
+        '500':
+          $ref: '#/components/responses/InternalError'
+        '503':
+          $ref: '#/components/responses/StoreUnavailable'
   /v1/analyses/{id}/plots/{name}.svg:
     parameters:
       - $ref: '#/components/parameters/AnalysisId'
@@ -1366,6 +1408,9 @@ components:
             analysis has succeeded.
           additionalProperties:
             type: string
+        slice_png:
+          type: string
+          description: Study analyses, once succeeded - `/v1/analyses/{id}/slice.png`, a slice with its segmented contour.
     Analysis:
       type: object
       description: An analysis (a job and, once done, its result).

@@ -100,3 +100,126 @@ pub fn healthcheck(url: &str) -> Result<()> {
         bail!("{url} answered: {}", line.lines().next().unwrap_or(""))
     }
 }
+
+/// Most entries and expanded bytes of a study zip read by the CLI.
+const ZIP_MAX_ENTRIES: usize = 100_000;
+const ZIP_MAX_BYTES: u64 = 16 << 30;
+
+/// A study's instances from a directory (searched recursively) or a zip
+/// (expanded into a temporary directory, returned to keep it alive). Files
+/// that are not usable DICOM are reported on standard error and skipped;
+/// with several studies, the largest is taken.
+pub fn read_study(
+    path: &Path,
+) -> Result<(
+    Vec<(crate::imaging::InstanceMeta, std::path::PathBuf)>,
+    Option<tempfile::TempDir>,
+)> {
+    let mut files = Vec::new();
+    let mut temp = None;
+    if path.is_dir() {
+        collect_files(path, &mut files)?;
+    } else {
+        let dir = tempfile::tempdir().context("cannot create a temporary directory")?;
+        expand_zip(path, dir.path(), &mut files)?;
+        temp = Some(dir);
+    }
+    let mut by_study: std::collections::BTreeMap<String, Vec<_>> = Default::default();
+    let mut refused = 0;
+    for f in files {
+        match crate::imaging::read_instance(&f) {
+            Ok(m) => by_study
+                .entry(m.study_uid.clone())
+                .or_default()
+                .push((m, f)),
+            Err(e) => {
+                refused += 1;
+                eprintln!("ctaflow: skipped {}: {e}", f.display());
+            }
+        }
+    }
+    if by_study.is_empty() {
+        bail!(
+            "{}: no readable DICOM instances ({refused} files refused)",
+            path.display()
+        );
+    }
+    if by_study.len() > 1 {
+        eprintln!(
+            "ctaflow: {} studies in {}; analysing the one with the most instances",
+            by_study.len(),
+            path.display()
+        );
+    }
+    let (_, instances) = by_study
+        .into_iter()
+        .max_by_key(|(_, v)| v.len())
+        .context("no study")?;
+    Ok((instances, temp))
+}
+
+fn collect_files(dir: &Path, out: &mut Vec<std::path::PathBuf>) -> Result<()> {
+    let entries =
+        std::fs::read_dir(dir).with_context(|| format!("cannot read {}", dir.display()))?;
+    for e in entries {
+        let p = e
+            .with_context(|| format!("cannot read {}", dir.display()))?
+            .path();
+        if p.is_dir() {
+            collect_files(&p, out)?;
+        } else if p.file_name().is_some_and(|n| n != "DICOMDIR") {
+            out.push(p);
+        }
+    }
+    out.sort();
+    Ok(())
+}
+
+fn expand_zip(path: &Path, dir: &Path, out: &mut Vec<std::path::PathBuf>) -> Result<()> {
+    use std::io::Read;
+    let file =
+        std::fs::File::open(path).with_context(|| format!("cannot open {}", path.display()))?;
+    let mut za = zip::ZipArchive::new(file).with_context(|| {
+        format!(
+            "{} is neither a directory nor a readable zip",
+            path.display()
+        )
+    })?;
+    if za.len() > ZIP_MAX_ENTRIES {
+        bail!(
+            "{}: {} entries; at most {ZIP_MAX_ENTRIES} are read",
+            path.display(),
+            za.len()
+        );
+    }
+    let mut left = ZIP_MAX_BYTES;
+    for i in 0..za.len() {
+        let mut entry = za
+            .by_index(i)
+            .with_context(|| format!("{}: entry {i}", path.display()))?;
+        if entry.is_dir() {
+            continue;
+        }
+        let dest = dir.join(format!("{i:06}.dcm"));
+        let mut f = std::fs::File::create(&dest)
+            .with_context(|| format!("cannot write {}", dest.display()))?;
+        let n = std::io::copy(&mut (&mut entry).take(left + 1), &mut f)
+            .with_context(|| format!("{}: entry {i} is corrupt", path.display()))?;
+        if n > left {
+            bail!("{} expands beyond {ZIP_MAX_BYTES} bytes", path.display());
+        }
+        left -= n;
+        out.push(dest);
+    }
+    Ok(())
+}
+
+/// `x,y,z` in mm.
+pub fn parse_point(text: &str) -> std::result::Result<[f64; 3], String> {
+    let v: Vec<f64> = text
+        .split(',')
+        .map(|s| s.trim().parse::<f64>())
+        .collect::<std::result::Result<_, _>>()
+        .map_err(|_| format!("'{text}' is not x,y,z in mm"))?;
+    <[f64; 3]>::try_from(v.as_slice()).map_err(|_| format!("'{text}' is not three numbers x,y,z"))
+}

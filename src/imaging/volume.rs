@@ -154,3 +154,27 @@ pub fn load_phase(
     }
     Ok(out)
 }
+
+/// One slice of one phase, row x column, HU.
+pub fn load_slice(
+    layout: &StudyLayout,
+    phase: usize,
+    slice: usize,
+    locate: &dyn Fn(&str) -> Option<PathBuf>,
+) -> Result<Vec<i16>, VolumeError> {
+    let mut one = layout.clone();
+    let p = one
+        .phases
+        .get(phase)
+        .ok_or_else(|| VolumeError::Incomplete(format!("no phase {phase}")))?;
+    let s = p
+        .slices
+        .get(slice)
+        .cloned()
+        .ok_or_else(|| VolumeError::Incomplete(format!("no slice {slice}")))?;
+    one.phases = vec![super::layout::PhaseLayout {
+        percent: p.percent,
+        slices: vec![s],
+    }];
+    load_phase(&one, 0, locate)
+}

@@ -3,3 +3,4 @@
 
 pub mod csv;
 pub mod plots;
+pub mod slice;

@@ -34,6 +34,9 @@ pub struct Links {
     pub curves_csv: String,
     /// Plot name -> URL of its SVG, once the analysis has succeeded.
     pub plots: std::collections::BTreeMap<String, String>,
+    /// A study analysis' slice with its contour (PNG), once it has succeeded.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub slice_png: Option<String>,
 }
 
 #[derive(Debug, Serialize)]
@@ -88,6 +91,9 @@ impl AnalysisView {
                 } else {
                     Default::default()
                 },
+                slice_png: (row.status == "succeeded"
+                    && row.kind == crate::service::study_job::KIND_STUDY)
+                    .then(|| format!("/v1/analyses/{}/slice.png", row.id)),
             },
             error: raw(row.error),
             result: if with_result { row.result } else { None },

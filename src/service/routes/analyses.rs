@@ -346,3 +346,97 @@ pub async fn plot(
         })?;
     Ok(([(header::CONTENT_TYPE, "image/svg+xml")], svg).into_response())
 }
+
+#[derive(Debug, Deserialize)]
+pub struct SliceQuery {
+    /// Index of the phase (default 0).
+    pub phase: Option<usize>,
+    /// Index of the slice (default: the middle of the segmented ones).
+    pub slice: Option<usize>,
+}
+
+/// GET /v1/analyses/{id}/slice.png: a study analysis' slice with its
+/// segmented contour.
+pub async fn slice(
+    State(state): State<AppState>,
+    Path(id): Path<String>,
+    query: Result<Query<SliceQuery>, QueryRejection>,
+) -> ApiResult<Response> {
+    use crate::service::study_job::{KIND_STUDY, StudyInput};
+    let Query(q) = query.map_err(|e| Problem::bad_request(e.body_text()))?;
+    let row = state
+        .store
+        .get(&id)
+        .await?
+        .ok_or_else(|| Problem::not_found(format!("no analysis with id '{id}'")))?;
+    if row.kind != KIND_STUDY {
+        return Err(Problem::not_found(format!(
+            "analysis '{id}' was made from an area table; only study analyses have slices"
+        )));
+    }
+    // 409 unless it has succeeded.
+    result_of(&state, &id).await?;
+    let doc: serde_json::Value = row
+        .result
+        .as_deref()
+        .and_then(|t| serde_json::from_str(t).ok())
+        .ok_or_else(Problem::internal)?;
+    let input: StudyInput = state
+        .store
+        .input(&id)
+        .await?
+        .and_then(|t| serde_json::from_str(&t).ok())
+        .ok_or_else(Problem::internal)?;
+    let phase = q.phase.unwrap_or(0);
+    let slices = doc["segmentation"]["contours"][phase]["slices"]
+        .as_array()
+        .ok_or_else(|| {
+            Problem::not_found(format!("no phase {phase} in analysis '{id}'")).with_field("phase")
+        })?;
+    let entry = match q.slice {
+        Some(k) => slices
+            .iter()
+            .find(|s| s["slice"].as_u64() == Some(k as u64))
+            .ok_or_else(|| {
+                Problem::not_found(format!("slice {k} was not segmented")).with_field("slice")
+            })?,
+        None => slices.get(slices.len() / 2).ok_or_else(Problem::internal)?,
+    };
+    let slice_index = entry["slice"].as_u64().unwrap_or(0) as usize;
+    let contour: Vec<[f64; 2]> = entry["points_px"]
+        .as_array()
+        .map(|pts| {
+            pts.iter()
+                .filter_map(|p| Some([p[0].as_f64()?, p[1].as_f64()?]))
+                .collect()
+        })
+        .unwrap_or_default();
+    let instances = state.archive.study_instances(&input.study_uid).await?;
+    let png = tokio::task::spawn_blocking(move || -> Result<Vec<u8>, Problem> {
+        let files: std::collections::HashMap<String, std::path::PathBuf> = instances
+            .iter()
+            .map(|(m, p)| (m.sop_instance_uid.clone(), p.clone()))
+            .collect();
+        let metas: Vec<_> = instances.into_iter().map(|(m, _)| m).collect();
+        let layout = crate::imaging::StudyLayout::from_instances(&metas);
+        let g = layout.geometry.clone().ok_or_else(|| {
+            Problem::new(
+                StatusCode::CONFLICT,
+                "the study's instances are no longer complete",
+            )
+        })?;
+        let hu = crate::imaging::volume::load_slice(&layout, phase, slice_index, &|u| {
+            files.get(u).cloned()
+        })
+        .map_err(|e| Problem::new(StatusCode::CONFLICT, e.to_string()))?;
+        crate::report::slice::slice_png(&hu, g.rows as usize, g.columns as usize, &contour).map_err(
+            |e| {
+                tracing::error!(error = %e, "slice PNG");
+                Problem::internal()
+            },
+        )
+    })
+    .await
+    .map_err(|_| Problem::internal())??;
+    Ok(([(header::CONTENT_TYPE, "image/png")], png).into_response())
+}

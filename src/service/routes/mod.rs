@@ -99,6 +99,11 @@ fn protected() -> Routes {
             &[Method::GET],
             get(analyses::curves),
         )
+        .add(
+            "/v1/analyses/{id}/slice.png",
+            &[Method::GET],
+            get(analyses::slice),
+        )
         .add_as(
             "/v1/analyses/{id}/plots/{name}.svg",
             "/v1/analyses/{id}/plots/{file}",
