@@ -68,7 +68,16 @@ fn vm_hwm_kb(pid: u32) -> u64 {
 fn post(url: &str, content_type: &str, body: &Path) -> (f64, String) {
     let start = Instant::now();
     let out = Command::new("curl")
-        .args(["-sS", "-o", "/dev/null", "-w", "%{http_code}", "-X", "POST", "-H"])
+        .args([
+            "-sS",
+            "-o",
+            "/dev/null",
+            "-w",
+            "%{http_code}",
+            "-X",
+            "POST",
+            "-H",
+        ])
         .arg(format!("Content-Type: {content_type}"))
         .arg("-T")
         .arg(body)
