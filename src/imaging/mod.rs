@@ -6,9 +6,11 @@
 //! - [`layout`]: which instances form which phase and slice, and what is wrong.
 //! - [`volume`]: decoding pixels into HU along that layout.
 //! - [`writer`]: a synthetic multiphase CT study, written as DICOM.
+//! - [`render`]: a CTA phantom of known lumen S(t, x), rendered into slices.
 
 pub mod instance;
 pub mod layout;
+pub mod render;
 pub mod volume;
 pub mod writer;
 

@@ -113,6 +113,8 @@ pub enum WriteError {
     },
     #[error("cannot write {path}: {message}")]
     Write { path: String, message: String },
+    #[error("invalid study: {0}")]
+    Invalid(String),
 }
 
 fn ds(v: &[f64]) -> PrimitiveValue {

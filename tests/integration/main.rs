@@ -8,6 +8,7 @@ mod engine;
 mod imaging;
 mod openapi;
 mod phantom;
+mod render;
 mod robust;
 mod service;
 mod studies;
