@@ -6,6 +6,7 @@ use std::path::Path;
 use anyhow::{Context, Result, bail};
 
 use crate::engine::{AnalysisOptions, AreaTable};
+use crate::imaging::render::{RenderSpec, Renderer};
 
 /// Reads a file, or standard input for "-".
 pub fn read_input(path: &Path) -> Result<String> {
@@ -68,6 +69,30 @@ pub fn write_json(value: &impl serde::Serialize, path: Option<&Path>) -> Result<
             Ok(())
         }
     }
+}
+
+/// Renders the phantom table as a DICOM study into `dir` and says on
+/// standard error what was written and where the lumen is.
+pub fn write_rendered_study(spec: &RenderSpec, table: &AreaTable, dir: &Path) -> Result<()> {
+    let renderer = Renderer::new(spec, table).context("cannot render the phantom")?;
+    let paths = renderer
+        .write_study(dir)
+        .with_context(|| format!("cannot write the study into {}", dir.display()))?;
+    let [x, y, z] = renderer.seed_mm();
+    let [dx, dy, dz] = renderer.direction();
+    eprintln!(
+        "wrote {} DICOM files to {}: {} phases x {} slices of {}x{} at {} mm, {} mm apart; \
+         seed point ({x:.2}, {y:.2}, {z:.2}) mm, centerline direction ({dx:.4}, {dy:.4}, {dz:.4})",
+        paths.len(),
+        dir.display(),
+        renderer.phases(),
+        renderer.slices(),
+        spec.rows,
+        spec.columns,
+        spec.pixel_spacing_mm,
+        spec.slice_spacing_mm,
+    );
+    Ok(())
 }
 
 /// GET `url` (plain http) and succeed on a 200 answer within 5 s.

@@ -7,6 +7,7 @@ use clap::{Parser, Subcommand};
 use ctaflow::cli;
 use ctaflow::engine;
 use ctaflow::engine::phantom::{InflowShape, PhantomSpec};
+use ctaflow::imaging::render::RenderSpec;
 
 #[derive(Parser)]
 #[command(
@@ -48,6 +49,15 @@ enum Command {
         output: Option<PathBuf>,
     },
     /// Write a phantom area table with a known answer (a reflecting elastic tube).
+    ///
+    /// With --dicom DIR, also render the same phantom as a 4D CTA study: a
+    /// contrast-filled lumen of the table's cross-sections around a straight
+    /// centerline (tilted by --tilt-deg from the z axis, in the x-z plane),
+    /// a spine-like bone disc and a second vessel, with partial volume, blur
+    /// and noise; axial slices every 1 mm, 10 mm beyond both ends of the
+    /// segment, one DICOM series per phase. Standard error then gives the
+    /// seed point (the centerline at the heart end, inside the lumen) and
+    /// the centerline's direction, in patient coordinates (LPS, mm).
     Phantom {
         /// Pulse-wave velocity of the tube, m/s.
         #[arg(long, default_value_t = 5.0)]
@@ -78,7 +88,7 @@ enum Command {
         /// Standard deviation of white noise on every area, cm².
         #[arg(long, default_value_t = 0.0)]
         noise: f64,
-        /// Seed of the noise.
+        /// Seed of the noise (on the areas, and in the images with --dicom).
         #[arg(long, default_value_t = 1)]
         seed: u64,
         /// Write the area table here instead of standard output.
@@ -87,6 +97,21 @@ enum Command {
         /// Also write the true alpha and inlet flow Q(t).
         #[arg(long, value_name = "TRUTH.json")]
         truth: Option<PathBuf>,
+        /// Also render the phantom as a 4D CTA study into this directory (DICOM, one series per phase).
+        #[arg(long, value_name = "DIR")]
+        dicom: Option<PathBuf>,
+        /// Tilt of the centerline from the z axis, degrees (with --dicom).
+        #[arg(long, default_value_t = RenderSpec::default().tilt_deg, allow_negative_numbers = true)]
+        tilt_deg: f64,
+        /// Standard deviation of the image noise, HU (with --dicom).
+        #[arg(long, default_value_t = RenderSpec::default().noise_hu)]
+        noise_hu: f64,
+        /// Image rows (with --dicom; 0.7 mm pixels).
+        #[arg(long, default_value_t = RenderSpec::default().rows)]
+        rows: u32,
+        /// Image columns (with --dicom; 0.7 mm pixels).
+        #[arg(long, default_value_t = RenderSpec::default().columns)]
+        columns: u32,
     },
 }
 
@@ -139,6 +164,11 @@ fn run(cli: Cli) -> Result<()> {
             seed,
             output,
             truth,
+            dicom,
+            tilt_deg,
+            noise_hu,
+            rows,
+            columns,
         } => {
             let spec = PhantomSpec {
                 wave_speed_cm_s: wave_speed * 100.0,
@@ -156,7 +186,21 @@ fn run(cli: Cli) -> Result<()> {
                 noise_cm2: noise,
                 seed,
             };
+            let render = RenderSpec {
+                tilt_deg,
+                noise_hu,
+                rows,
+                columns,
+                seed,
+                ..RenderSpec::default()
+            };
+            if dicom.is_some() {
+                render.validate().context("cannot render the phantom")?;
+            }
             let phantom = spec.build().context("cannot build the phantom")?;
+            if let Some(dir) = dicom {
+                cli::write_rendered_study(&render, &phantom.table, &dir)?;
+            }
             if let Some(p) = truth {
                 cli::write_json(&phantom.truth, Some(&p))?;
             }

@@ -5,6 +5,7 @@
 use std::collections::HashMap;
 use std::f64::consts::PI;
 use std::path::PathBuf;
+use std::process::Command;
 use std::sync::OnceLock;
 
 use ctaflow::engine::AreaTable;
@@ -373,4 +374,44 @@ fn the_written_study_reads_back_voxel_for_voxel() {
         assert_eq!(study.phases_percent, r.study().phases_percent);
         assert!(vol.phase(phase) == hu.as_slice(), "phase {phase} differs");
     }
+}
+
+#[test]
+fn the_phantom_command_writes_the_rendered_study() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let out = Command::new(env!("CARGO_BIN_EXE_ctaflow"))
+        .args([
+            "phantom",
+            "--phases",
+            "4",
+            "--length-cm",
+            "1",
+            "--tilt-deg",
+            "-10",
+            "--noise-hu",
+            "5",
+            "--rows",
+            "128",
+            "--columns",
+            "80",
+            "--dicom",
+        ])
+        .arg(dir.path())
+        .output()
+        .expect("run");
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(out.status.success(), "{err}");
+    let table: AreaTable = serde_json::from_slice(&out.stdout).expect("table on stdout");
+    assert_eq!(table.phases.len(), 4);
+    let files = std::fs::read_dir(dir.path()).unwrap().count();
+    // 1 cm at -10°: 9.85 mm plus 2 x 10 mm margins, 1 mm apart.
+    assert_eq!(files, 4 * 31, "{err}");
+    assert!(err.contains("seed point"), "{err}");
+    let bad = Command::new(env!("CARGO_BIN_EXE_ctaflow"))
+        .args(["phantom", "--tilt-deg", "75", "--dicom"])
+        .arg(dir.path())
+        .output()
+        .expect("run");
+    assert_eq!(bad.status.code(), Some(2));
+    assert!(String::from_utf8_lossy(&bad.stderr).contains("tilt_deg"));
 }
