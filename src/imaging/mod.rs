@@ -6,11 +6,15 @@
 //! - [`layout`]: which instances form which phase and slice, and what is wrong.
 //! - [`volume`]: decoding pixels into HU along that layout.
 //! - [`writer`]: a synthetic multiphase CT study, written as DICOM.
+//! - [`render`]: a CTA phantom of known lumen S(t, x), rendered into slices.
+//! - [`filter`], [`snake`], [`seed`], [`measure`]: segmentation (balloon
+//!   snake per slice and phase) and the area table S(t, x) it measures.
 
 pub mod filter;
 pub mod instance;
 pub mod layout;
 pub mod measure;
+pub mod render;
 pub mod seed;
 pub mod snake;
 pub mod volume;
