@@ -285,13 +285,14 @@ pub fn measure(
             None => snake.circle(seed_px, 3.0 / frame.spacing[0]),
         };
         let (c0, s0) = snake_at(seed_slice, &start_init);
+        let c0 = scale(c0, seed_slice, frame.spacing);
         sigmas.push(s0);
         if seed_contour.is_none() {
             seed_contour = Some(c0.points_px.clone());
         }
         let seed_area = c0.area_mm2;
         let mut prev_seed = c0.points_px.clone();
-        by_slice[seed_slice] = Some(scale(c0, seed_slice, frame.spacing));
+        by_slice[seed_slice] = Some(c0);
         for dir in [-1i64, 1] {
             let mut prev = prev_seed.clone();
             let mut prev_area = seed_area;
@@ -489,11 +490,12 @@ fn track_slice(
     let ca = (c0 - margin).max(0.0) as usize;
     let cb = ((c1 + margin) as usize).min(cols - 1);
     let region = Plane::crop(slice, cols, ra, ca, rb - ra + 1, cb - ca + 1);
-    let edges = EdgeMap::new(region, snake.params().smooth_px);
     let local: Vec<[f64; 2]> = init
         .iter()
         .map(|p| [p[0] - ra as f64, p[1] - ca as f64])
         .collect();
+    let levels = lumen_levels(&region, &local);
+    let edges = EdgeMap::new(region, snake.params().smooth_px, levels);
     let c = snake.run(&edges, &local);
     let points_px: Vec<[f64; 2]> = c
         .points
@@ -509,6 +511,27 @@ fn track_slice(
         },
         c.edge_sigma_px,
     )
+}
+
+/// Lumen level: the median inside the start contour (it starts inside);
+/// surroundings: the region's 30th percentile (mostly tissue around a
+/// vessel that fills a small part of it). None without contrast.
+fn lumen_levels(region: &Plane, init: &[[f64; 2]]) -> Option<(f64, f64)> {
+    let s = super::filter::gaussian(region, 1.0);
+    let c = centroid(init);
+    let inner: Vec<f64> = init
+        .iter()
+        .flat_map(|p| {
+            [0.25, 0.5].map(|f| s.sample(c[0] + f * (p[0] - c[0]), c[1] + f * (p[1] - c[1])))
+        })
+        .collect();
+    let quantile = |mut v: Vec<f64>, q: f64| {
+        v.sort_by(f64::total_cmp);
+        v[((v.len() - 1) as f64 * q) as usize]
+    };
+    let inside = quantile(inner, 0.5);
+    let outside = quantile(s.data.iter().map(|&v| f64::from(v)).collect(), 0.3);
+    (inside - outside > 80.0).then_some((inside, outside))
 }
 
 fn scale(mut c: SliceContour, slice: usize, spacing: [f64; 2]) -> SliceContour {

@@ -52,6 +52,11 @@ impl Default for SnakeParams {
 
 /// The edge information of one image region.
 pub struct EdgeMap {
+    /// The smoothed image, for the pressure force.
+    smooth: Plane,
+    /// Lumen and surroundings levels: the pressure pushes out where the
+    /// image is brighter than their midpoint and in where it is darker.
+    levels: Option<(f64, f64)>,
     /// Gradient of the normalised edge energy P = |grad I_s|² / max.
     py: Plane,
     px: Plane,
@@ -62,7 +67,11 @@ pub struct EdgeMap {
 }
 
 impl EdgeMap {
-    pub fn new(image: Plane, smooth_px: f64) -> Self {
+    /// `levels`: (lumen, surroundings) intensity when known. The edge energy
+    /// is then scaled by the lumen edge's own expected strength, so a
+    /// brighter neighbour (bone) does not make the lumen's edge look weak;
+    /// otherwise by the region's strongest edge.
+    pub fn new(image: Plane, smooth_px: f64, levels: Option<(f64, f64)>) -> Self {
         let s = gaussian(&image, smooth_px);
         let (gy, gx) = gradient(&s);
         let mut p = Plane::new(image.rows, image.cols);
@@ -71,18 +80,39 @@ impl EdgeMap {
             *v = gy.data[i] * gy.data[i] + gx.data[i] * gx.data[i];
             max = max.max(*v);
         }
-        if max > 0.0 {
-            p.data.iter_mut().for_each(|v| *v /= max);
+        let scale = match levels {
+            // Peak gradient of a step of height C blurred by sigma: C / (sqrt(2 pi) sigma).
+            Some((inside, outside)) => {
+                let sigma = (smooth_px * smooth_px + 1.0).sqrt();
+                ((inside - outside) / (2.5066 * sigma)).powi(2) as f32
+            }
+            None => max,
+        };
+        if scale > 0.0 {
+            p.data.iter_mut().for_each(|v| *v = (*v / scale).min(1.5));
         }
         let (py, px) = gradient(&p);
         let fine = gaussian(&image, 0.7);
         let (gy, gx) = gradient(&fine);
         Self {
+            smooth: s,
+            levels,
             py,
             px,
             gy,
             gx,
             image,
+        }
+    }
+
+    /// The outward pressure at a point, in [-1, 1].
+    fn pressure(&self, y: f64, x: f64) -> f64 {
+        match self.levels {
+            Some((inside, outside)) => {
+                let mid = 0.5 * (inside + outside);
+                ((self.smooth.sample(y, x) - mid) / (0.25 * (inside - outside))).clamp(-1.0, 1.0)
+            }
+            None => 1.0,
         }
     }
 }
@@ -180,8 +210,9 @@ impl Snake {
                     ey *= 0.5 / e;
                     ex *= 0.5 / e;
                 }
-                let fy = ey + p.balloon * normals[i][0];
-                let fx = ex + p.balloon * normals[i][1];
+                let push = p.balloon * edges.pressure(y, x);
+                let fy = ey + push * normals[i][0];
+                let fx = ex + push * normals[i][1];
                 ry[i] = y + p.tau * fy;
                 rx[i] = x + p.tau * fx;
             }
@@ -401,7 +432,7 @@ mod tests {
         for (r, blur) in [(16.0, 0.9), (10.0, 1.2), (22.0, 0.6)] {
             let c = [40.3, 41.7];
             let img = disc(84, c, r, blur);
-            let edges = EdgeMap::new(img, 1.0);
+            let edges = EdgeMap::new(img, 1.0, Some((350.0, 40.0)));
             let out = snake.run(&edges, &snake.circle([c[0] + 2.0, c[1] - 1.0], 4.0));
             let truth = std::f64::consts::PI * r * r;
             let err = out.area_px() / truth - 1.0;

@@ -10,5 +10,6 @@ mod openapi;
 mod phantom;
 mod render;
 mod robust;
+mod segmentation;
 mod service;
 mod studies;

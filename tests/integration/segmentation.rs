@@ -89,12 +89,21 @@ fn areas_measured_on_the_phantom_match_the_truth_at_0_and_20_degrees_tilt() {
         let e = area_errors(&r, &m);
         eprintln!(
             "tilt {tilt}: bias {:.4} mean |err| {:.4} max {:.4}; tilt measured {:.2} deg; {} positions; warnings {:?}",
-            e.bias, e.mean_abs, e.max_abs, m.quality.tilt_deg, m.areas.positions_cm.len(), m.warnings
+            e.bias,
+            e.mean_abs,
+            e.max_abs,
+            m.quality.tilt_deg,
+            m.areas.positions_cm.len(),
+            m.warnings
         );
         assert!(e.bias.abs() < 0.01, "tilt {tilt}: bias {}", e.bias);
         assert!(e.mean_abs < 0.01, "tilt {tilt}: mean abs {}", e.mean_abs);
         assert!(e.max_abs < 0.04, "tilt {tilt}: max {}", e.max_abs);
-        assert!((m.quality.tilt_deg - tilt).abs() < 1.0, "tilt {}", m.quality.tilt_deg);
+        assert!(
+            (m.quality.tilt_deg - tilt).abs() < 1.0,
+            "tilt {}",
+            m.quality.tilt_deg
+        );
         assert_eq!(m.areas.positions_cm.len(), 101);
         assert_eq!(m.quality.leaks, 0);
         // The centerline follows the phantom's.
