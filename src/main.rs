@@ -33,11 +33,30 @@ enum Command {
         )]
         url: String,
     },
-    /// Reconstruct the flow from an area table (JSON, or CSV with --heart-rate).
+    /// Reconstruct the flow from an area table (JSON, or CSV with --heart-rate),
+    /// or from a 4D CT study (a directory of DICOM files, or a zip of them):
+    /// the aorta is segmented, its areas measured, then the flow analysed.
     Analyze {
         /// Area table file (design.md section 3), or - for standard input.
-        #[arg(long, value_name = "TABLE")]
-        areas: PathBuf,
+        #[arg(
+            long,
+            value_name = "TABLE",
+            required_unless_present = "study",
+            conflicts_with = "study"
+        )]
+        areas: Option<PathBuf>,
+        /// A study: a directory (searched recursively) or a zip of DICOM files.
+        #[arg(long, value_name = "DIR_OR_ZIP")]
+        study: Option<PathBuf>,
+        /// With --study: a point inside the descending aorta, patient mm (found automatically otherwise).
+        #[arg(long, value_name = "X,Y,Z", value_parser = cli::parse_point, allow_hyphen_values = true)]
+        seed: Option<[f64; 3]>,
+        /// With --study: where the segment starts, patient mm (the seed by default).
+        #[arg(long, value_name = "X,Y,Z", value_parser = cli::parse_point, allow_hyphen_values = true)]
+        segment_start: Option<[f64; 3]>,
+        /// With --study: segment length, cm.
+        #[arg(long, value_name = "CM", default_value_t = 10.0)]
+        segment_length: f64,
         /// Heart rate in beats per minute (required for CSV tables; overrides a JSON table's).
         #[arg(long, value_name = "BPM")]
         heart_rate: Option<f64>,
@@ -131,16 +150,46 @@ fn run(cli: Cli) -> Result<()> {
         }
         Command::Analyze {
             areas,
+            study,
+            seed,
+            segment_start,
+            segment_length,
             heart_rate,
             options,
             output,
         } => {
-            let source = areas.display().to_string();
-            let table = cli::parse_area_table(&cli::read_input(&areas)?, &source, heart_rate)?;
             let options = match options {
                 Some(p) => cli::parse_options(&cli::read_input(&p)?, &p.display().to_string())?,
                 None => engine::AnalysisOptions::default(),
             };
+            if let Some(dir) = study {
+                let request = ctaflow::pipeline::StudyRequest {
+                    seed_mm: seed,
+                    segment: Some(ctaflow::pipeline::SegmentSpec {
+                        start_mm: segment_start,
+                        length_cm: Some(segment_length),
+                    }),
+                    heart_rate_bpm: heart_rate,
+                    options,
+                };
+                request.validate()?;
+                let (instances, _temp) = cli::read_study(&dir)?;
+                let out = ctaflow::pipeline::analyze_study(&request, instances, &|_, stage| {
+                    eprintln!("ctaflow: {stage}");
+                    true
+                })?;
+                if let Some(reason) = &out.reconstruction.reason
+                    && out.reconstruction.status != engine::Status::NotRun
+                {
+                    eprintln!("ctaflow: no answer: {reason}");
+                }
+                return cli::write_json(&out.document, output.as_deref());
+            }
+            let Some(areas) = areas else {
+                anyhow::bail!("give --areas TABLE or --study DIR_OR_ZIP");
+            };
+            let source = areas.display().to_string();
+            let table = cli::parse_area_table(&cli::read_input(&areas)?, &source, heart_rate)?;
             let result = engine::reconstruct(&table, &options)?;
             // With method = "robust" the paper's method is not run: not a failure.
             if let Some(reason) = &result.reason

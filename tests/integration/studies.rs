@@ -537,3 +537,121 @@ fn walk(dir: &Path) -> usize {
         })
         .unwrap_or(0)
 }
+
+/// From a posted study to flow curves with no human step: the phantom's
+/// DICOM files go in by STOW-RS, the server analyses the study once it is
+/// stable, with a seed it finds itself.
+#[tokio::test]
+async fn a_phantom_study_posted_by_stow_rs_is_analysed_automatically_end_to_end() {
+    use ctaflow::imaging::render::{RenderSpec, Renderer};
+    let table = crate::segmentation::phantom_table(10);
+    let r = Renderer::new(&RenderSpec::default(), &table).unwrap();
+    let dir = temp_dir("e2e-files");
+    let files = read(&r.write_study(&dir).unwrap());
+    let app = App::start_in(
+        &temp_dir("e2e"),
+        &["--workers", "1", "--auto-analyze-after-seconds", "1"],
+    );
+    for chunk in files.chunks(300) {
+        let res = stow(&app, chunk).await;
+        assert_eq!(res.status, 200, "{}", res.text);
+    }
+    let study = r.study().study_uid();
+    let s = app.get("/v1/studies/{study_uid}", &[&study]).await.json();
+    assert_eq!(s["complete"], true, "{s}");
+    assert_eq!(s["phases"].as_array().unwrap().len(), 10);
+
+    // The automatic analysis appears on the queue and finishes.
+    let start = std::time::Instant::now();
+    let id = loop {
+        let list = app.get("/v1/analyses", &[]).await.json();
+        if let Some(a) = list["items"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .find(|a| a["kind"] == "study")
+        {
+            break a["id"].as_str().unwrap().to_owned();
+        }
+        assert!(start.elapsed().as_secs() < 30, "no automatic analysis");
+        tokio::time::sleep(std::time::Duration::from_millis(100)).await;
+    };
+    let a = app
+        .wait_done(&id, std::time::Duration::from_secs(120))
+        .await;
+    assert_eq!(a["status"], "succeeded", "{}", a["error"]);
+    let res = &a["result"];
+    assert_eq!(res["segmentation"]["seed"]["source"], "automatic");
+
+    // Its area table matches the phantom's S(t, x).
+    let areas = &res["areas"];
+    let centerline = res["segmentation"]["centerline_mm"].as_array().unwrap();
+    assert_eq!(areas["positions_cm"].as_array().unwrap().len(), 101);
+    let mut errs = Vec::new();
+    for (j, c) in centerline.iter().enumerate() {
+        let x = r.centerline_x_cm(c[2].as_f64().unwrap());
+        for p in 0..10 {
+            let m = areas["areas_cm2"][p][j].as_f64().unwrap();
+            errs.push(m / r.area_cm2(p, x) - 1.0);
+        }
+    }
+    let n = errs.len() as f64;
+    let bias = errs.iter().sum::<f64>() / n;
+    let mae = errs.iter().map(|e| e.abs()).sum::<f64>() / n;
+    let max = errs.iter().fold(0.0f64, |a, e| a.max(e.abs()));
+    eprintln!("end to end: area bias {bias:.4}, mean |err| {mae:.4}, max {max:.4}");
+    assert!(bias.abs() < 0.01 && mae < 0.01 && max < 0.04);
+
+    // Complete and honest: every part of the result is there, and it says
+    // that the data do not identify alpha at this noise.
+    for key in [
+        "alpha_opt",
+        "mean_flow",
+        "curves",
+        "reynolds",
+        "womersley",
+        "diagnostics",
+        "robust",
+    ] {
+        assert!(res.get(key).is_some(), "no {key}");
+    }
+    let identified = res["diagnostics"]["identified"].as_bool().unwrap();
+    let warnings: Vec<&str> = res["warnings"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .filter_map(|w| w.as_str())
+        .collect();
+    if !identified {
+        assert!(
+            warnings
+                .iter()
+                .any(|w| w.contains("not measured") || w.contains("bound")),
+            "{warnings:?}"
+        );
+    }
+    assert!(res["robust"]["mean_flow_source"].is_string());
+
+    // Plots and the slice with its contour.
+    assert_eq!(
+        a["links"]["slice_png"],
+        format!("/v1/analyses/{id}/slice.png")
+    );
+    let png = app.get("/v1/analyses/{id}/slice.png", &[&id]).await;
+    assert_eq!(png.status, 200);
+    assert_eq!(png.content_type(), "image/png");
+    let svg = app
+        .get("/v1/analyses/{id}/plots/{name}.svg", &[&id, "areas"])
+        .await;
+    assert_eq!(svg.status, 200, "{}", svg.text);
+    // Analysed once only, although the sweep runs again.
+    tokio::time::sleep(std::time::Duration::from_millis(1500)).await;
+    let list = app.get("/v1/analyses", &[]).await.json();
+    let studies = list["items"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .filter(|a| a["kind"] == "study")
+        .count();
+    assert_eq!(studies, 1);
+}
