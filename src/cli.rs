@@ -126,6 +126,9 @@ pub fn healthcheck(url: &str) -> Result<()> {
     }
 }
 
+/// A study's instances and the file each is in.
+pub type StudyFiles = Vec<(crate::imaging::InstanceMeta, std::path::PathBuf)>;
+
 /// Most entries and expanded bytes of a study zip read by the CLI.
 const ZIP_MAX_ENTRIES: usize = 100_000;
 const ZIP_MAX_BYTES: u64 = 16 << 30;
@@ -134,12 +137,7 @@ const ZIP_MAX_BYTES: u64 = 16 << 30;
 /// (expanded into a temporary directory, returned to keep it alive). Files
 /// that are not usable DICOM are reported on standard error and skipped;
 /// with several studies, the largest is taken.
-pub fn read_study(
-    path: &Path,
-) -> Result<(
-    Vec<(crate::imaging::InstanceMeta, std::path::PathBuf)>,
-    Option<tempfile::TempDir>,
-)> {
+pub fn read_study(path: &Path) -> Result<(StudyFiles, Option<tempfile::TempDir>)> {
     let mut files = Vec::new();
     let mut temp = None;
     if path.is_dir() {
