@@ -71,6 +71,7 @@ async function refreshList() {
       b.addEventListener("click", () => select(a.id));
       td.appendChild(b);
       tr.appendChild(td);
+      cell(tr, a.kind === "study" ? "study" : "area table");
       cell(tr, a.status, "st-" + a.status);
       cell(tr, new Date(a.created_at).toLocaleString());
       cell(tr, fmt(a.summary && a.summary.alpha_opt, 4));
@@ -132,6 +133,24 @@ async function showDetail(id) {
   figure(dl, "Pulse-wave velocity (m/s)", fmt(r.wave_speed_cm_s === null ? null : r.wave_speed_cm_s / 100, 2));
   figure(dl, "Kotin", r.kotin === null ? "—" : r.kotin ? "+" : "−", "kotin");
   figure(dl, "Result", r.status);
+  const seg = r.segmentation;
+  $("segmentation").hidden = !seg;
+  if (seg) {
+    const sdl = $("segmentation-figures");
+    sdl.replaceChildren();
+    const p = seg.seed.position_mm.map((v) => v.toFixed(1)).join(", ");
+    figure(sdl, "Seed (" + seg.seed.source + "), mm", p, "seed");
+    figure(sdl, "Segment length (cm)", fmt(r.areas.positions_cm[r.areas.positions_cm.length - 1], 1));
+    figure(sdl, "Contours (not converged, leaks)", seg.quality.contours + " (" + seg.quality.not_converged + ", " + seg.quality.leaks + ")");
+    figure(sdl, "Centerline tilt (°)", fmt(seg.quality.tilt_deg, 1));
+    if (a.links.slice_png) {
+      api(a.links.slice_png).then((res) => res.blob()).then((b) => {
+        const u = URL.createObjectURL(b);
+        blobUrls.push(u);
+        $("slice-img").src = u;
+      }).catch((e) => { $("slice-img").alt = "Slice not available: " + e.message; });
+    }
+  }
   const ok = r.diagnostics && r.diagnostics.identified;
   verdict.className = "verdict " + (ok ? "yes" : "no");
   verdict.textContent = ok
@@ -195,6 +214,71 @@ async function showDetail(id) {
   }
 }
 
+async function refreshStudies() {
+  try {
+    const list = await (await api("/v1/studies?limit=50")).json();
+    const body = $("studies").querySelector("tbody");
+    body.replaceChildren();
+    for (const s of list.items) {
+      const tr = document.createElement("tr");
+      const short = s.study_uid.length > 16 ? s.study_uid.slice(0, 8) + "…" + s.study_uid.slice(-6) : s.study_uid;
+      const uid = cell(tr, short);
+      uid.title = s.study_uid;
+      cell(tr, String(s.instances));
+      cell(tr, String(s.series));
+      cell(tr, new Date(s.updated_at).toLocaleString());
+      const td = document.createElement("td");
+      const b = document.createElement("button");
+      b.textContent = "Analyse";
+      b.className = "analyse";
+      b.setAttribute("aria-label", "Analyse study " + s.study_uid);
+      b.addEventListener("click", () => analyseStudy(s.study_uid));
+      td.appendChild(b);
+      tr.appendChild(td);
+      body.appendChild(tr);
+    }
+  } catch (e) {
+    if (e.status !== 401) say("Cannot list studies: " + e.message, true);
+  }
+}
+
+async function analyseStudy(uid) {
+  try {
+    const a = await (await api("/v1/studies/" + encodeURIComponent(uid) + "/analyses", { method: "POST" })).json();
+    say("Queued study analysis " + a.id + ".");
+    await select(a.id);
+  } catch (e) {
+    say("Cannot analyse the study: " + e.message, true);
+  }
+}
+
+async function uploadStudy(ev) {
+  ev.preventDefault();
+  const files = [...$("study-file").files];
+  if (!files.length) { say("Choose a zip or DICOM files first.", true); return; }
+  let init;
+  if (files.length === 1 && files[0].name.toLowerCase().endsWith(".zip")) {
+    init = { method: "POST", headers: { "Content-Type": "application/zip" }, body: files[0] };
+  } else {
+    const form = new FormData();
+    for (const f of files) form.append("file", f, f.name);
+    init = { method: "POST", body: form };
+  }
+  $("study-report").textContent = "Uploading…";
+  try {
+    const res = await fetch("/v1/studies", Object.assign(init, { headers: Object.assign({}, init.headers || {}, token() ? { Authorization: "Bearer " + token() } : {}) }));
+    const v = await res.json();
+    if (!res.ok && !v.files) throw new Error(v.detail || res.statusText);
+    const refused = (v.files || []).filter((f) => f.status === "refused").slice(0, 5).map((f) => (f.name || "file") + ": " + f.reason);
+    $("study-report").textContent = "Stored " + v.stored + ", already held " + v.duplicates + ", refused " + v.refused +
+      (v.studies && v.studies[0] ? "; study " + (v.studies[0].complete ? "complete" : "incomplete") + " with " + v.studies[0].phases.length + " phases" : "") +
+      (refused.length ? ". " + refused.join("; ") : "");
+    refreshStudies();
+  } catch (e) {
+    $("study-report").textContent = "Upload refused: " + e.message;
+  }
+}
+
 async function upload(ev) {
   ev.preventDefault();
   const file = $("table-file").files[0];
@@ -231,8 +315,12 @@ $("token-form").addEventListener("submit", (ev) => {
   sessionStorage.setItem(TOKEN_KEY, $("token").value.trim());
   say("Token set for this browser tab.");
   refreshList();
+  refreshStudies();
 });
 $("upload-form").addEventListener("submit", upload);
+$("study-form").addEventListener("submit", uploadStudy);
 $("token").value = token();
 refreshList();
+refreshStudies();
 setInterval(refreshList, 2000);
+setInterval(refreshStudies, 5000);

@@ -254,6 +254,58 @@ async fn dashboard_uploads_a_table_and_shows_figures_and_plots() {
         .await;
     assert!(csv.as_str().unwrap().starts_with("blob:"));
 
+    // A study: a zip of the phantom's DICOM files, uploaded and analysed
+    // from the page; the slice with its contour is shown.
+    let study_dir = dir.join("study");
+    let renderer = ctaflow::imaging::render::Renderer::new(
+        &ctaflow::imaging::render::RenderSpec::default(),
+        &crate::segmentation::phantom_table(10),
+    )
+    .unwrap();
+    let files = renderer.write_study(&study_dir).unwrap();
+    let zip_path = dir.join("study.zip");
+    {
+        let mut z = zip::ZipWriter::new(std::fs::File::create(&zip_path).unwrap());
+        let options = zip::write::SimpleFileOptions::default()
+            .compression_method(zip::CompressionMethod::Stored);
+        for f in &files {
+            z.start_file(f.file_name().unwrap().to_string_lossy(), options)
+                .unwrap();
+            std::io::copy(&mut std::fs::File::open(f).unwrap(), &mut z).unwrap();
+        }
+        z.finish().unwrap();
+    }
+    driver
+        .type_into("#study-file", zip_path.to_str().unwrap())
+        .await;
+    driver.click("#study-upload").await;
+    driver
+        .wait_for(
+            "document.getElementById('study-report').textContent.includes('complete with 10 phases')",
+            "the upload report",
+        )
+        .await;
+    driver
+        .wait_for("document.querySelector('#studies button.analyse') !== null", "the study in the list")
+        .await;
+    driver.click("#studies button.analyse").await;
+    driver
+        .wait_for(
+            "document.getElementById('detail-title').textContent.endsWith('succeeded') && document.getElementById('seed') !== null",
+            "the study analysis' detail",
+        )
+        .await;
+    let seed = driver
+        .script("return document.getElementById('seed').parentElement.textContent;")
+        .await;
+    assert!(seed.as_str().unwrap().contains("automatic"), "{seed}");
+    driver
+        .wait_for(
+            "(() => { const i = document.getElementById('slice-img'); return i.complete && i.naturalWidth === 128; })()",
+            "the slice with its contour",
+        )
+        .await;
+
     let shot = driver
         .call(reqwest::Method::GET, "/screenshot", json!(null))
         .await;
