@@ -71,12 +71,18 @@ fn main() {
     let t = Instant::now();
     let instances: Vec<_> = files
         .iter()
-        .map(|p| (ctaflow::imaging::read_instance(p).expect("instance"), p.clone()))
+        .map(|p| {
+            (
+                ctaflow::imaging::read_instance(p).expect("instance"),
+                p.clone(),
+            )
+        })
         .collect();
     let index_s = t.elapsed().as_secs_f64();
     let request = ctaflow::pipeline::StudyRequest::default();
     let t = Instant::now();
-    let out = ctaflow::pipeline::analyze_study(&request, instances, &|_, _| true).expect("pipeline");
+    let out =
+        ctaflow::pipeline::analyze_study(&request, instances, &|_, _| true).expect("pipeline");
     println!(
         "from {} DICOM files: header check {index_s:.1} s; decode + segmentation + areas + flow {:.1} s (automatic seed, status {:?})",
         files.len(),

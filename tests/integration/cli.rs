@@ -184,3 +184,80 @@ fn phantom_then_analyze_recovers_the_true_alpha_from_json_and_csv() {
         serde_json::from_slice(&std::fs::read(&result_path).unwrap()).unwrap();
     assert_eq!(from_csv["alpha_opt"], result["alpha_opt"]);
 }
+
+#[test]
+fn analyze_study_segments_a_phantom_written_by_phantom_dicom() {
+    let dir = std::env::temp_dir().join(format!("ctaflow-cli-study-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    let study = dir.join("study");
+    let out = bin()
+        .args(["phantom", "--phases", "10", "--tilt-deg", "15", "--output"])
+        .arg(dir.join("table.json"))
+        .arg("--dicom")
+        .arg(&study)
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    // "... seed point (x, y, z) mm ..."
+    let said = format!(
+        "{}{}",
+        String::from_utf8_lossy(&out.stdout),
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let seed = said
+        .split("seed point (")
+        .nth(1)
+        .and_then(|s| s.split(')').next())
+        .map(|s| s.replace(' ', ""))
+        .unwrap_or_else(|| panic!("no seed point in: {said}"));
+    let result = dir.join("result.json");
+    let out = bin()
+        .args(["analyze", "--study"])
+        .arg(&study)
+        .args(["--seed", &seed, "--segment-length", "8", "--output"])
+        .arg(&result)
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let r: serde_json::Value = serde_json::from_slice(&std::fs::read(&result).unwrap()).unwrap();
+    assert_eq!(r["segmentation"]["seed"]["source"], "given");
+    assert_eq!(r["areas"]["positions_cm"].as_array().unwrap().len(), 81);
+    let tilt = r["segmentation"]["quality"]["tilt_deg"].as_f64().unwrap();
+    assert!((tilt - 15.0).abs() < 1.0, "tilt {tilt}");
+    // The measured areas are the phantom's (4 cm² mean lumen).
+    let a0 = r["areas"]["areas_cm2"][0][0].as_f64().unwrap();
+    assert!((a0 / 4.0 - 1.0).abs() < 0.15, "{a0}");
+    assert!(r["alpha_opt"].is_number() || r["reason"].is_string());
+
+    // Bad study input: named, non-zero exit.
+    let out = bin()
+        .args(["analyze", "--study"])
+        .arg(dir.join("nope"))
+        .output()
+        .unwrap();
+    assert_fails(&out, "nope");
+    let out = bin()
+        .args(["analyze", "--study"])
+        .arg(&study)
+        .args(["--seed", "1,2"])
+        .output()
+        .unwrap();
+    assert!(!out.status.success());
+    assert!(String::from_utf8_lossy(&out.stderr).contains("x,y,z"));
+    let out = bin()
+        .args(["analyze", "--study"])
+        .arg(&study)
+        .args(["--seed", "300,300,0"])
+        .output()
+        .unwrap();
+    assert_fails(&out, "outside the imaged volume");
+    let _ = std::fs::remove_dir_all(&dir);
+}

@@ -286,7 +286,10 @@ async fn dashboard_uploads_a_table_and_shows_figures_and_plots() {
         )
         .await;
     driver
-        .wait_for("document.querySelector('#studies button.analyse') !== null", "the study in the list")
+        .wait_for(
+            "document.querySelector('#studies button.analyse') !== null",
+            "the study in the list",
+        )
         .await;
     driver.click("#studies button.analyse").await;
     driver

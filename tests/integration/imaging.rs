@@ -363,3 +363,158 @@ fn broken_or_undecodable_files_from_other_software_are_refused_with_the_reason()
         0xC122
     );
 }
+
+/// An enhanced (multi-frame) CT object written here with the functional
+/// groups a scanner writes: every frame's position and cardiac phase in the
+/// per-frame items, spacing and orientation shared.
+#[test]
+fn an_enhanced_multi_frame_ct_object_is_read_frame_by_frame() {
+    use dicom_core::{DataElement, PrimitiveValue, VR};
+    use dicom_dictionary_std::{tags, uids};
+    use dicom_object::{FileMetaTableBuilder, InMemDicomObject};
+    let (rows, cols, slices, phases) = (6usize, 8usize, 3usize, 4usize);
+    let el = |t, vr, v: PrimitiveValue| DataElement::new(t, vr, v);
+    let item =
+        |elems: Vec<DataElement<InMemDicomObject>>| InMemDicomObject::from_element_iter(elems);
+    let seq = |t, items: Vec<InMemDicomObject>| {
+        DataElement::new(t, VR::SQ, dicom_core::value::DataSetSequence::from(items))
+    };
+    let shared = item(vec![
+        seq(
+            tags::PIXEL_MEASURES_SEQUENCE,
+            vec![item(vec![
+                el(tags::PIXEL_SPACING, VR::DS, "0.5\\0.75".into()),
+                el(tags::SLICE_THICKNESS, VR::DS, "2".into()),
+            ])],
+        ),
+        seq(
+            tags::PLANE_ORIENTATION_SEQUENCE,
+            vec![item(vec![el(
+                tags::IMAGE_ORIENTATION_PATIENT,
+                VR::DS,
+                "1\\0\\0\\0\\1\\0".into(),
+            )])],
+        ),
+        seq(
+            tags::PIXEL_VALUE_TRANSFORMATION_SEQUENCE,
+            vec![item(vec![
+                el(tags::RESCALE_INTERCEPT, VR::DS, "-1024".into()),
+                el(tags::RESCALE_SLOPE, VR::DS, "1".into()),
+            ])],
+        ),
+    ]);
+    // Frames in an order that is neither by phase nor by position.
+    let mut order: Vec<(usize, usize)> = (0..phases)
+        .flat_map(|p| (0..slices).map(move |s| (p, s)))
+        .collect();
+    order.reverse();
+    order.rotate_left(5);
+    let per_frame: Vec<InMemDicomObject> = order
+        .iter()
+        .map(|&(p, s)| {
+            item(vec![
+                seq(
+                    tags::PLANE_POSITION_SEQUENCE,
+                    vec![item(vec![el(
+                        tags::IMAGE_POSITION_PATIENT,
+                        VR::DS,
+                        format!("-10\\-20\\{}", 2.0 * s as f64).into(),
+                    )])],
+                ),
+                seq(
+                    tags::CARDIAC_SYNCHRONIZATION_SEQUENCE,
+                    vec![item(vec![el(
+                        tags::NOMINAL_PERCENTAGE_OF_CARDIAC_PHASE,
+                        VR::FL,
+                        PrimitiveValue::from(25.0f32 * p as f32),
+                    )])],
+                ),
+            ])
+        })
+        .collect();
+    let mut pixels: Vec<u16> = Vec::new();
+    for &(p, s) in &order {
+        for r in 0..rows {
+            for c in 0..cols {
+                pixels.push((i32::from(pattern(p, s, r, c)) + 1024) as u16);
+            }
+        }
+    }
+    let obj = InMemDicomObject::from_element_iter([
+        el(
+            tags::SOP_CLASS_UID,
+            VR::UI,
+            uids::ENHANCED_CT_IMAGE_STORAGE.into(),
+        ),
+        el(
+            tags::SOP_INSTANCE_UID,
+            VR::UI,
+            "1.2.826.0.1.3680043.10.1.1".into(),
+        ),
+        el(
+            tags::STUDY_INSTANCE_UID,
+            VR::UI,
+            "1.2.826.0.1.3680043.10.1".into(),
+        ),
+        el(
+            tags::SERIES_INSTANCE_UID,
+            VR::UI,
+            "1.2.826.0.1.3680043.10.1.2".into(),
+        ),
+        el(tags::MODALITY, VR::CS, "CT".into()),
+        el(tags::HEART_RATE, VR::IS, "75".into()),
+        el(
+            tags::NUMBER_OF_FRAMES,
+            VR::IS,
+            format!("{}", order.len()).into(),
+        ),
+        el(tags::ROWS, VR::US, PrimitiveValue::from(rows as u16)),
+        el(tags::COLUMNS, VR::US, PrimitiveValue::from(cols as u16)),
+        el(tags::SAMPLES_PER_PIXEL, VR::US, PrimitiveValue::from(1u16)),
+        el(
+            tags::PHOTOMETRIC_INTERPRETATION,
+            VR::CS,
+            "MONOCHROME2".into(),
+        ),
+        el(tags::BITS_ALLOCATED, VR::US, PrimitiveValue::from(16u16)),
+        el(tags::BITS_STORED, VR::US, PrimitiveValue::from(16u16)),
+        el(tags::HIGH_BIT, VR::US, PrimitiveValue::from(15u16)),
+        el(
+            tags::PIXEL_REPRESENTATION,
+            VR::US,
+            PrimitiveValue::from(0u16),
+        ),
+        seq(tags::SHARED_FUNCTIONAL_GROUPS_SEQUENCE, vec![shared]),
+        seq(tags::PER_FRAME_FUNCTIONAL_GROUPS_SEQUENCE, per_frame),
+        DataElement::new(tags::PIXEL_DATA, VR::OW, PrimitiveValue::U16(pixels.into())),
+    ]);
+    let dir = tempfile::tempdir().expect("tempdir");
+    let path = dir.path().join("enhanced.dcm");
+    obj.with_meta(FileMetaTableBuilder::new().transfer_syntax(uids::EXPLICIT_VR_LITTLE_ENDIAN))
+        .expect("meta")
+        .write_to_file(&path)
+        .expect("write");
+
+    let meta = read_instance(&path).expect("read");
+    assert_eq!(
+        meta.image.as_ref().map(|i| i.frames.len()),
+        Some(phases * slices)
+    );
+    let layout = StudyLayout::from_instances(std::slice::from_ref(&meta));
+    assert_eq!(layout.phase_source, Some(PhaseSource::NominalPercentage));
+    assert!(layout.is_complete(), "{:?}", layout.problems);
+    assert_eq!(layout.heart_rate_bpm, Some(75.0));
+    let vol = Volume4D::load(&layout, &|_| Some(path.clone())).expect("volume");
+    assert_eq!(vol.phases_percent, vec![0.0, 25.0, 50.0, 75.0]);
+    assert_eq!(vol.geometry.pixel_spacing_mm, [0.5, 0.75]);
+    for p in 0..phases {
+        for s in 0..slices {
+            assert!((vol.slice_positions_mm[s][2] - 2.0 * s as f64).abs() < 1e-9);
+            for r in 0..rows {
+                for c in 0..cols {
+                    assert_eq!(vol.voxel(p, s, r, c), pattern(p, s, r, c));
+                }
+            }
+        }
+    }
+}

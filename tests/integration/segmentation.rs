@@ -128,3 +128,39 @@ fn the_seed_is_found_automatically_in_the_descending_aorta() {
     let e = area_errors(&r, &m);
     assert!(e.mean_abs < 0.01, "{}", e.mean_abs);
 }
+
+#[test]
+fn a_seed_outside_the_contrast_is_reported() {
+    let table = phantom_table(10);
+    let r = Renderer::new(&RenderSpec::default(), &table).expect("renderer");
+    let s = r.seed_mm();
+    let g = geometry(&r);
+    let positions: Vec<[f64; 3]> = (0..r.slices()).map(|k| r.slice_position_mm(k)).collect();
+    let phases: Vec<f64> = r.table().phases.iter().map(|p| p * 100.0).collect();
+    let grid = StudyGrid {
+        geometry: &g,
+        slice_positions_mm: &positions,
+        phases_percent: &phases,
+        heart_rate_bpm: Some(60.0),
+    };
+    let request = SegmentRequest {
+        seed_mm: Some([s[0] - 20.0, s[1] - 20.0, s[2]]),
+        ..SegmentRequest::default()
+    };
+    let mut load = |k: usize| Ok(r.render_phase(k));
+    match measure(&grid, &request, &mut load, &|_, _| true) {
+        Ok(m) => assert!(
+            m.warnings.iter().any(|w| w.contains("outside contrast")),
+            "{:?}",
+            m.warnings
+        ),
+        Err(e) => assert!(e.to_string().contains("segment"), "{e}"),
+    }
+    // A seed beyond the images is refused by name.
+    let request = SegmentRequest {
+        seed_mm: Some([s[0] + 500.0, s[1], s[2]]),
+        ..SegmentRequest::default()
+    };
+    let e = measure(&grid, &request, &mut load, &|_, _| true).expect_err("outside");
+    assert!(e.to_string().contains("outside the imaged volume"), "{e}");
+}
