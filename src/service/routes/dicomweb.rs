@@ -14,7 +14,7 @@ use crate::service::error::{ApiResult, Problem};
 use crate::service::state::AppState;
 use crate::service::upload::{self, UploadError};
 
-use super::studies::{log_upload, media_type};
+use super::studies::{log_upload, media_type, upload_failed};
 
 const DICOM_JSON: &str = "application/dicom+json";
 
@@ -137,15 +137,7 @@ async fn stow(
     .await;
     log_upload(&files);
     if let Err(e) = outcome {
-        let stored = files.iter().filter(|f| f.accepted()).count();
-        let mut p = Problem::from(e);
-        if stored > 0 {
-            p.detail = format!(
-                "{}; the {stored} instances read before this were stored",
-                p.detail
-            );
-        }
-        return Err(p);
+        return Err(upload_failed(&files, e));
     }
     if files.is_empty() {
         return Err(Problem::bad_request("the request holds no DICOM parts"));

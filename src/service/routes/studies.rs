@@ -50,9 +50,9 @@ pub struct PhaseView {
     pub slices: usize,
 }
 
-/// What `GET /v1/studies/{study_uid}` serves: no patient data.
+/// A stored study as listed: counts, no patient data.
 #[derive(Debug, Serialize)]
-pub struct StudyView {
+pub struct StudyRecord {
     pub study_uid: String,
     pub created_at: String,
     pub updated_at: String,
@@ -60,6 +60,35 @@ pub struct StudyView {
     pub series: i64,
     pub size_bytes: i64,
     pub modalities: Vec<String>,
+    pub links: StudyLinks,
+}
+
+impl StudyRecord {
+    pub fn from_row(row: &StudyRow) -> Self {
+        Self {
+            study_uid: row.study_uid.clone(),
+            created_at: rfc3339(row.created_ms),
+            updated_at: rfc3339(row.updated_ms),
+            instances: row.instances,
+            series: row.series,
+            size_bytes: row.size_bytes,
+            modalities: row
+                .modalities
+                .as_deref()
+                .map(|m| m.split(',').map(str::to_owned).collect())
+                .unwrap_or_default(),
+            links: StudyLinks {
+                self_: format!("/v1/studies/{}", row.study_uid),
+            },
+        }
+    }
+}
+
+/// What `GET /v1/studies/{study_uid}` serves: no patient data.
+#[derive(Debug, Serialize)]
+pub struct StudyView {
+    #[serde(flatten)]
+    pub record: StudyRecord,
     /// True when the study forms a regular phase x slice grid.
     pub complete: bool,
     pub phase_source: Option<PhaseSource>,
@@ -76,7 +105,6 @@ pub struct StudyView {
     pub problems: Vec<LayoutProblem>,
     /// Instances stored but not part of the volume (reports, scouts, colour images).
     pub unused_instances: Vec<UnusedInstance>,
-    pub links: StudyLinks,
 }
 
 #[derive(Debug, Serialize)]
@@ -88,17 +116,7 @@ pub struct StudyLinks {
 pub fn study_view(row: &StudyRow, layout: &StudyLayout) -> StudyView {
     let g = layout.geometry.as_ref();
     StudyView {
-        study_uid: row.study_uid.clone(),
-        created_at: rfc3339(row.created_ms),
-        updated_at: rfc3339(row.updated_ms),
-        instances: row.instances,
-        series: row.series,
-        size_bytes: row.size_bytes,
-        modalities: row
-            .modalities
-            .as_deref()
-            .map(|m| m.split(',').map(str::to_owned).collect())
-            .unwrap_or_default(),
+        record: StudyRecord::from_row(row),
         complete: layout.is_complete(),
         phase_source: layout.phase_source,
         phases: layout
@@ -120,9 +138,6 @@ pub fn study_view(row: &StudyRow, layout: &StudyLayout) -> StudyView {
         heart_rate_source: layout.heart_rate_source,
         problems: layout.problems.clone(),
         unused_instances: layout.unused.clone(),
-        links: StudyLinks {
-            self_: format!("/v1/studies/{}", row.study_uid),
-        },
     }
 }
 
@@ -258,15 +273,7 @@ pub async fn create(
     };
     log_upload(&files);
     if let Err(e) = outcome {
-        let stored = files.iter().filter(|f| f.accepted()).count();
-        let mut p = Problem::from(e);
-        if stored > 0 {
-            p.detail = format!(
-                "{}; the {stored} instances read before this were stored",
-                p.detail
-            );
-        }
-        return Err(p);
+        return Err(upload_failed(&files, e));
     }
     if files.is_empty() {
         return Err(Problem::bad_request("the upload holds no files").with_field("body"));
@@ -321,6 +328,19 @@ async fn form_data(
     }
 }
 
+/// An upload that stopped part way: the problem, saying what was kept.
+pub fn upload_failed(files: &[FileReport], e: UploadError) -> Problem {
+    let stored = files.iter().filter(|f| f.accepted()).count();
+    let mut p = Problem::from(e);
+    if stored > 0 {
+        p.detail = format!(
+            "{}; the {stored} instances read before this were stored",
+            p.detail
+        );
+    }
+    p
+}
+
 /// One log line per upload: counts only, no names, no patient data.
 pub fn log_upload(files: &[FileReport]) {
     let count = |s: FileStatus| files.iter().filter(|f| f.status == s).count();
@@ -341,20 +361,8 @@ pub struct ListQuery {
 }
 
 #[derive(Debug, Serialize)]
-pub struct StudyListItem {
-    pub study_uid: String,
-    pub created_at: String,
-    pub updated_at: String,
-    pub instances: i64,
-    pub series: i64,
-    pub size_bytes: i64,
-    pub modalities: Vec<String>,
-    pub links: StudyLinks,
-}
-
-#[derive(Debug, Serialize)]
 pub struct StudyList {
-    pub items: Vec<StudyListItem>,
+    pub items: Vec<StudyRecord>,
     pub next_cursor: Option<String>,
 }
 
@@ -385,25 +393,7 @@ pub async fn list(
                 .map(|r| format!("{}_{}", r.updated_ms, r.study_uid))
         })
         .flatten();
-    let items = rows
-        .into_iter()
-        .map(|r| StudyListItem {
-            links: StudyLinks {
-                self_: format!("/v1/studies/{}", r.study_uid),
-            },
-            modalities: r
-                .modalities
-                .as_deref()
-                .map(|m| m.split(',').map(str::to_owned).collect())
-                .unwrap_or_default(),
-            study_uid: r.study_uid,
-            created_at: rfc3339(r.created_ms),
-            updated_at: rfc3339(r.updated_ms),
-            instances: r.instances,
-            series: r.series,
-            size_bytes: r.size_bytes,
-        })
-        .collect();
+    let items = rows.iter().map(StudyRecord::from_row).collect();
     Ok(Json(StudyList { items, next_cursor }))
 }
 
