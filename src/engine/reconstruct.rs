@@ -396,6 +396,14 @@ fn paper(table: &AreaTable, options: &AnalysisOptions) -> Result<Reconstruction,
         }
     };
     result.mean_flow = Some(sol.mean);
+    // The feasible set holds the distal blocks' mean flow within the bounds;
+    // the whole segment's may still fall outside when the areas are noisy.
+    if !(options.mean_flow_min_cm3_s..=options.mean_flow_max_cm3_s).contains(&sol.mean) {
+        warnings.push(format!(
+            "the whole segment's mean flow at alpha_opt ({:.1} cm³/s) lies outside the bounds [{}, {}] cm³/s that the distal blocks meet: the segment and its blocks disagree (area noise); do not read it as a measured mean flow",
+            sol.mean, options.mean_flow_min_cm3_s, options.mean_flow_max_cm3_s
+        ));
+    }
     result.kotin = Some(kotin(&seg, alpha));
     let outputs = outputs(&field, &seg, &sol, alpha, table, options);
     diagnostics.max_velocity_ratio = Some(outputs.max_velocity_ratio);

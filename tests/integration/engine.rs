@@ -254,3 +254,42 @@ fn alpha_does_not_move_on_a_finer_integration_grid() {
         "alpha {a} vs {b} on the finer grid"
     );
 }
+
+/// With noisy areas the whole segment's mean flow at alpha_opt can leave
+/// the bounds its distal blocks meet; the result then says so.
+#[test]
+fn a_segment_mean_flow_outside_the_bounds_is_flagged() {
+    let mut flagged = 0;
+    for seed in 1..=3 {
+        let table = ctaflow::engine::phantom::PhantomSpec {
+            phases: 10,
+            noise_cm2: 0.003,
+            seed,
+            ..Default::default()
+        }
+        .build()
+        .unwrap()
+        .table;
+        let options = ctaflow::engine::AnalysisOptions {
+            method: ctaflow::engine::Method::Paper,
+            ..Default::default()
+        };
+        let r = ctaflow::engine::reconstruct(&table, &options).unwrap();
+        let Some(q) = r.mean_flow else { continue };
+        let outside = !(options.mean_flow_min_cm3_s..=options.mean_flow_max_cm3_s).contains(&q);
+        let warned = r
+            .warnings
+            .iter()
+            .any(|w| w.contains("whole segment's mean flow"));
+        assert_eq!(
+            outside, warned,
+            "seed {seed}: mean flow {q}, warnings {:?}",
+            r.warnings
+        );
+        flagged += usize::from(warned);
+    }
+    assert!(
+        flagged >= 1,
+        "no case left the bounds: the test checks nothing"
+    );
+}
