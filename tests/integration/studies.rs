@@ -576,10 +576,28 @@ async fn a_phantom_study_posted_by_stow_rs_is_analysed_automatically_end_to_end(
         assert!(start.elapsed().as_secs() < 30, "no automatic analysis");
         tokio::time::sleep(std::time::Duration::from_millis(100)).await;
     };
-    let a = app
-        .wait_done(&id, std::time::Duration::from_secs(120))
-        .await;
+    // Progress is reported by stage while it runs.
+    let mut stages = std::collections::BTreeSet::new();
+    let a = loop {
+        let v = app.get("/v1/analyses/{id}", &[&id]).await.json();
+        if let Some(s) = v["stage"].as_str() {
+            stages.insert(s.split(' ').take(2).collect::<Vec<_>>().join(" "));
+        }
+        if v["status"] != "queued" && v["status"] != "running" {
+            break v;
+        }
+        assert!(
+            start.elapsed().as_secs() < 150,
+            "analysis still {}",
+            v["status"]
+        );
+        tokio::time::sleep(std::time::Duration::from_millis(20)).await;
+    };
     assert_eq!(a["status"], "succeeded", "{}", a["error"]);
+    assert!(
+        stages.contains("segmenting phase"),
+        "stages seen: {stages:?}"
+    );
     let res = &a["result"];
     assert_eq!(res["segmentation"]["seed"]["source"], "automatic");
 
