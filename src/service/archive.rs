@@ -114,7 +114,9 @@ pub struct Archive {
 
 impl Archive {
     /// Creates `instances/` and `tmp/` under the data dir; leftovers of an
-    /// interrupted upload in `tmp/` are removed (they were never reported stored).
+    /// interrupted upload in `tmp/` (never reported stored) are removed once
+    /// a day old, so a second server on the same data dir keeps its own
+    /// uploads in flight.
     pub fn open(store: &Store, data_dir: &Path) -> Result<Self, StoreError> {
         let root = data_dir.join("instances");
         let tmp = data_dir.join("tmp");
@@ -124,9 +126,18 @@ impl Archive {
                 source,
             })?;
         }
+        let stale = std::time::Duration::from_secs(24 * 3600);
         if let Ok(entries) = std::fs::read_dir(&tmp) {
             for e in entries.flatten() {
-                let _ = std::fs::remove_file(e.path());
+                let old = e
+                    .metadata()
+                    .and_then(|m| m.modified())
+                    .ok()
+                    .and_then(|t| t.elapsed().ok())
+                    .is_some_and(|age| age > stale);
+                if old {
+                    let _ = std::fs::remove_file(e.path());
+                }
             }
         }
         Ok(Self {

@@ -189,6 +189,53 @@ fn gaps_duplicates_and_mismatched_phases_are_reported() {
             .any(|p| p.code == "orientation" && p.blocking)
     );
 
+    // One phase with another pixel spacing, one in another frame of reference.
+    let mut m = metas.clone();
+    for i in m.iter_mut().filter(|i| i.series_uid == spec.series_uid(2)) {
+        if let Some(img) = i.image.as_mut() {
+            img.frames[0].pixel_spacing_mm = Some([0.9, 0.9]);
+        }
+    }
+    for i in m.iter_mut().filter(|i| i.series_uid == spec.series_uid(7)) {
+        i.frame_of_reference_uid = Some("1.2.3".into());
+    }
+    let layout = StudyLayout::from_instances(&m);
+    assert!(
+        layout
+            .problems
+            .iter()
+            .any(|p| p.code == "grid" && p.blocking)
+    );
+    assert!(
+        layout
+            .problems
+            .iter()
+            .any(|p| p.code == "frame_of_reference" && p.blocking)
+    );
+    assert!(!layout.is_complete());
+
+    // Uneven spacing: one slice moved by a third of a step in every phase.
+    let mut m = metas.clone();
+    for i in m.iter_mut() {
+        if (0..10).any(|p| i.sop_instance_uid == spec.instance_uid(p, 2))
+            && let Some(img) = i.image.as_mut()
+            && let Some(pos) = img.frames[0].position_mm.as_mut()
+        {
+            for (k, v) in pos.iter_mut().enumerate() {
+                *v += 0.4 * [0.0, -0.3f64.sin(), 0.3f64.cos()][k];
+            }
+        }
+    }
+    let layout = StudyLayout::from_instances(&m);
+    assert!(
+        layout
+            .problems
+            .iter()
+            .any(|p| p.code == "uneven_spacing" && !p.blocking),
+        "{:?}",
+        layout.problems
+    );
+
     // No phase information at all: overlapping series cannot be ordered.
     let mut m = metas.clone();
     for i in m.iter_mut() {
