@@ -274,6 +274,58 @@ async fn zip_and_form_uploads_report_every_file_and_keep_the_good_ones() {
     assert_eq!(by_name("../../etc/evil.dcm")["status"], "stored");
     assert_eq!(v["studies"][0]["complete"], false);
 
+    // An incomplete study cannot be analysed yet; bad requests are named.
+    let uid = spec.study_uid();
+    let analyze = |body: Option<(&'static str, Vec<u8>)>, study: String| {
+        let app = &app;
+        async move {
+            app.send(
+                Method::POST,
+                "/v1/studies/{study_uid}/analyses",
+                &[&study],
+                "",
+                body,
+                app.token.as_deref(),
+            )
+            .await
+        }
+    };
+    let r = analyze(None, uid.clone()).await;
+    assert_eq!(r.status, 409, "{}", r.text);
+    assert!(
+        r.json()["detail"]
+            .as_str()
+            .unwrap()
+            .contains("not a complete")
+    );
+    let r = analyze(None, "1.2.3.4.5".into()).await;
+    assert_eq!(r.status, 404);
+    let r = analyze(
+        Some(("application/json", br#"{"seed_mm": [1, 2]}"#.to_vec())),
+        uid.clone(),
+    )
+    .await;
+    assert_eq!(r.status, 422, "{}", r.text);
+    assert_eq!(r.json()["field"], "seed_mm");
+    let r = analyze(
+        Some((
+            "application/json",
+            br#"{"segment": {"length_cm": 0.1}}"#.to_vec(),
+        )),
+        uid.clone(),
+    )
+    .await;
+    assert_eq!(r.status, 422);
+    assert_eq!(r.json()["field"], "segment.length_cm");
+    let r = analyze(
+        Some(("application/json", br#"{"sede_mm": [1, 2, 3]}"#.to_vec())),
+        uid.clone(),
+    )
+    .await;
+    assert_eq!(r.status, 422);
+    let r = analyze(Some(("text/plain", b"x".to_vec())), uid.clone()).await;
+    assert_eq!(r.status, 415);
+
     // The rest as multipart/form-data: the remaining files, one inside a zip.
     let mut form = Vec::new();
     let b = "form-boundary-91";
