@@ -7,8 +7,9 @@
 //! - [`volume`]: decoding pixels into HU along that layout.
 //! - [`writer`]: a synthetic multiphase CT study, written as DICOM.
 //! - [`render`]: a CTA phantom of known lumen S(t, x), rendered into slices.
-//! - [`filter`], [`snake`], [`seed`], [`measure`]: segmentation (balloon
-//!   snake per slice and phase) and the area table S(t, x) it measures.
+//! - [`filter`], [`snake`], [`seed`], [`surface`], [`measure`]: segmentation
+//!   (balloon snake per slice and phase), the smoothed wall, and the area
+//!   table S(t, x) measured perpendicular to its centerline.
 
 pub mod filter;
 pub mod instance;
@@ -17,6 +18,7 @@ pub mod measure;
 pub mod render;
 pub mod seed;
 pub mod snake;
+pub mod surface;
 pub mod volume;
 pub mod writer;
 

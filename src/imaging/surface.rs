@@ -1,0 +1,303 @@
+//! The wall of every phase as a smooth surface, and its cut perpendicular
+//! to the centerline: centre (u, v) and radius at ANGLES angles per slice,
+//! smoothed along the slices by a penalised spline (Whittaker: second
+//! differences, factorised once) and over the cycle by the engine's
+//! trigonometric fit; then splines in the slice direction, the centerline
+//! from the smoothed centres, and the area of the plane cut normal to it.
+
+use nalgebra::DMatrix;
+
+use crate::engine::spline::Spline;
+use crate::engine::trig::{TrigBasis, fit};
+
+use super::measure::{MeasureError, PhaseContours};
+use super::snake::centroid;
+
+/// Angles of the radial wall function and of the perpendicular cut.
+pub const ANGLES: usize = 64;
+/// Penalty of the wall smoother along the slices (second differences, per
+/// slice): passes wavelengths above ~2 cm at 1 mm slices.
+pub const SMOOTHING: f64 = 100.0;
+
+/// The smoothed wall of every phase: centre (u, v) and radius at ANGLES
+/// angles, as splines in w.
+pub(super) struct Surface {
+    /// [phase] -> (cu, cv, radius splines), all in w.
+    phases: Vec<(Spline, Spline, Vec<Spline>)>,
+    w_range: (f64, f64),
+}
+
+impl Surface {
+    #[allow(clippy::too_many_arguments)]
+    pub(super) fn build(
+        contours: &[PhaseContours],
+        tracked: &[usize],
+        slice_local: &[[f64; 3]],
+        spacing: [f64; 2],
+        harmonics: usize,
+        phases_percent: &[f64],
+        heart_rate: f64,
+    ) -> Result<Self, MeasureError> {
+        let n = tracked.len();
+        let np = contours.len();
+        let cols = 2 + ANGLES;
+        // values[p] is n x cols: cu, cv, r_0..r_{ANGLES-1}, mm.
+        let mut values: Vec<DMatrix<f64>> = Vec::with_capacity(np);
+        for pc in contours {
+            let mut m = DMatrix::<f64>::zeros(n, cols);
+            for (i, &k) in tracked.iter().enumerate() {
+                let c = pc.slices.iter().find(|c| c.slice == k);
+                let c =
+                    c.ok_or_else(|| MeasureError::Segment(format!("slice {k} has no contour")))?;
+                let o = slice_local[k];
+                let mm: Vec<[f64; 2]> = c
+                    .points_px
+                    .iter()
+                    .map(|p| [o[0] + p[1] * spacing[1], o[1] + p[0] * spacing[0]])
+                    .collect();
+                let (cen, radii) = radial(&mm);
+                m[(i, 0)] = cen[0];
+                m[(i, 1)] = cen[1];
+                for j in 0..ANGLES {
+                    m[(i, 2 + j)] = radii[j];
+                }
+            }
+            values.push(m);
+        }
+        // Along the slices: (I + lambda D'D) y = x, factorised once.
+        let mut d = DMatrix::<f64>::zeros(n.saturating_sub(2), n);
+        for i in 0..n.saturating_sub(2) {
+            d[(i, i)] = 1.0;
+            d[(i, i + 1)] = -2.0;
+            d[(i, i + 2)] = 1.0;
+        }
+        let a = DMatrix::<f64>::identity(n, n) + SMOOTHING * d.transpose() * &d;
+        let chol = a
+            .cholesky()
+            .ok_or_else(|| MeasureError::Segment("the wall smoother is singular".into()))?;
+        for m in &mut values {
+            *m = chol.solve(m);
+        }
+        // Over the cycle: the periodic trigonometric fit.
+        let period = 60.0 / heart_rate;
+        let times: Vec<f64> = phases_percent.iter().map(|p| p / 100.0 * period).collect();
+        let h = harmonics.min(np.saturating_sub(1) / 2);
+        if np > 1 && h > 0 {
+            let basis = TrigBasis::new(h, period);
+            let data: Vec<Vec<f64>> = (0..np)
+                .map(|p| values[p].iter().copied().collect())
+                .collect();
+            let f = fit(basis, &times, &data)
+                .map_err(|e| MeasureError::Segment(format!("periodic wall fit: {e}")))?;
+            let mb = basis.len();
+            let (mut v, mut d1, mut d2) = (vec![0.0; mb], vec![0.0; mb], vec![0.0; mb]);
+            for (p, &t) in times.iter().enumerate() {
+                basis.eval(t, &mut v, &mut d1, &mut d2);
+                let fitted: Vec<f64> = (0..n * cols)
+                    .map(|idx| (0..mb).map(|m| f.coeffs[m][idx] * v[m]).sum())
+                    .collect();
+                values[p] = DMatrix::from_column_slice(n, cols, &fitted);
+            }
+        }
+        let mut ws: Vec<f64> = tracked.iter().map(|&k| slice_local[k][2]).collect();
+        let reversed = ws.len() > 1 && ws[0] > ws[ws.len() - 1];
+        if reversed {
+            ws.reverse();
+        }
+        let phases = values
+            .iter()
+            .map(|m| {
+                let col = |j: usize| {
+                    let mut c: Vec<f64> = m.column(j).iter().copied().collect();
+                    if reversed {
+                        c.reverse();
+                    }
+                    Spline::new(&ws, &c)
+                };
+                (col(0), col(1), (0..ANGLES).map(|j| col(2 + j)).collect())
+            })
+            .collect();
+        Ok(Self {
+            phases,
+            w_range: (ws[0], ws[ws.len() - 1]),
+        })
+    }
+
+    /// Areas perpendicular to the centerline every 1 mm from `start_w`,
+    /// going in the direction `dir` (+1/-1 in w), up to `length_cm`.
+    #[allow(clippy::type_complexity)]
+    pub(super) fn cut(
+        &self,
+        start_w: f64,
+        dir: f64,
+        length_cm: f64,
+    ) -> Result<(Vec<Vec<f64>>, Vec<[f64; 3]>, Vec<f64>, f64), MeasureError> {
+        const DW: f64 = 0.05;
+        let (wa, wb) = self.w_range;
+        // Arc length per phase on a fine grid in w.
+        let mut arcs: Vec<Vec<(f64, f64)>> = Vec::new();
+        let mut reach = f64::MAX;
+        for (cu, cv, _) in &self.phases {
+            let mut s = 0.0;
+            let mut wv = start_w;
+            let mut table = vec![(0.0, wv)];
+            let deriv = |sp: &Spline, x: f64| (sp.eval(x + 1e-3) - sp.eval(x - 1e-3)) / 2e-3;
+            while (wv + dir * DW - wa) * (wv + dir * DW - wb) <= 0.0 {
+                let mid = wv + dir * DW / 2.0;
+                let (du, dv) = (deriv(cu, mid), deriv(cv, mid));
+                s += DW * (1.0 + du * du + dv * dv).sqrt();
+                wv += dir * DW;
+                table.push((s, wv));
+            }
+            reach = reach.min(s);
+            arcs.push(table);
+        }
+        // Stay clear of the last slices, where the smoother has one side only.
+        let usable_mm = (length_cm * 10.0).min(reach - 2.0);
+        if usable_mm < 10.0 {
+            return Err(MeasureError::Segment(format!(
+                "only {:.1} mm of vessel could be followed from the start",
+                reach.max(0.0)
+            )));
+        }
+        let npos = usable_mm.floor() as usize + 1;
+        let positions: Vec<f64> = (0..npos).map(|m| m as f64 / 10.0).collect();
+        let mut areas = vec![vec![0.0; npos]; self.phases.len()];
+        let mut center_sum = vec![[0.0; 3]; npos];
+        let mut cos_sum = 0.0;
+        for (p, (cu, cv, radii)) in self.phases.iter().enumerate() {
+            let table = &arcs[p];
+            let mut j = 0;
+            for m in 0..npos {
+                let s = m as f64;
+                while j + 1 < table.len() && table[j + 1].0 < s {
+                    j += 1;
+                }
+                let (s0, w0) = table[j];
+                let (s1, w1) = table[(j + 1).min(table.len() - 1)];
+                let wm = if s1 > s0 {
+                    w0 + (s - s0) / (s1 - s0) * (w1 - w0)
+                } else {
+                    w0
+                };
+                let c = [cu.eval(wm), cv.eval(wm), wm];
+                let deriv = |sp: &Spline| (sp.eval(wm + 1e-3) - sp.eval(wm - 1e-3)) / 2e-3;
+                let t = normalize([deriv(cu), deriv(cv), 1.0]);
+                cos_sum += t[2];
+                areas[p][m] = perpendicular_area(c, t, cu, cv, radii) / 100.0;
+                for k in 0..3 {
+                    center_sum[m][k] += c[k] / self.phases.len() as f64;
+                }
+            }
+        }
+        let tilt = (cos_sum / (npos * self.phases.len()) as f64)
+            .clamp(-1.0, 1.0)
+            .acos()
+            .to_degrees();
+        Ok((areas, center_sum, positions, tilt))
+    }
+}
+
+fn normalize(v: [f64; 3]) -> [f64; 3] {
+    let n = (v[0] * v[0] + v[1] * v[1] + v[2] * v[2]).sqrt();
+    [v[0] / n, v[1] / n, v[2] / n]
+}
+
+fn cross(a: [f64; 3], b: [f64; 3]) -> [f64; 3] {
+    super::layout::cross(a, b)
+}
+
+/// Radius of the wall at angle `theta` around its centre, at `w`.
+fn radius_at(radii: &[Spline], theta: f64, w: f64) -> f64 {
+    let x = theta.rem_euclid(std::f64::consts::TAU) / std::f64::consts::TAU * ANGLES as f64;
+    let j = x.floor() as usize % ANGLES;
+    let f = x - x.floor();
+    (1.0 - f) * radii[j].eval(w) + f * radii[(j + 1) % ANGLES].eval(w)
+}
+
+/// The area of the wall's cut by the plane through `c` normal to `t`: the
+/// polar integral 1/2 sum rho² dphi over ANGLES rays from c.
+fn perpendicular_area(c: [f64; 3], t: [f64; 3], cu: &Spline, cv: &Spline, radii: &[Spline]) -> f64 {
+    let a = if t[0].abs() < 0.9 {
+        [1.0, 0.0, 0.0]
+    } else {
+        [0.0, 1.0, 0.0]
+    };
+    let e1 = normalize(cross(t, a));
+    let e2 = cross(t, e1);
+    let r_guess = radius_at(radii, 0.0, c[2]);
+    let mut sum = 0.0;
+    for j in 0..ANGLES {
+        let phi = std::f64::consts::TAU * j as f64 / ANGLES as f64;
+        let dir = [
+            phi.cos() * e1[0] + phi.sin() * e2[0],
+            phi.cos() * e1[1] + phi.sin() * e2[1],
+            phi.cos() * e1[2] + phi.sin() * e2[2],
+        ];
+        let outside = |s: f64| {
+            let q = [c[0] + s * dir[0], c[1] + s * dir[1], c[2] + s * dir[2]];
+            let (du, dv) = (q[0] - cu.eval(q[2]), q[1] - cv.eval(q[2]));
+            (du * du + dv * dv).sqrt() - radius_at(radii, dv.atan2(du), q[2])
+        };
+        let (mut lo, mut hi) = (0.0, 3.0 * r_guess.max(1.0));
+        if outside(hi) < 0.0 {
+            sum += hi * hi;
+            continue;
+        }
+        for _ in 0..40 {
+            let mid = 0.5 * (lo + hi);
+            if outside(mid) < 0.0 {
+                lo = mid;
+            } else {
+                hi = mid;
+            }
+            if hi - lo < 1e-6 {
+                break;
+            }
+        }
+        let rho = 0.5 * (lo + hi);
+        sum += rho * rho;
+    }
+    0.5 * sum * std::f64::consts::TAU / ANGLES as f64
+}
+
+/// Centroid (u, v) of a contour in mm and its radius at ANGLES angles
+/// (linear in angle between the contour's points, exact for a circle).
+fn radial(pts: &[[f64; 2]]) -> ([f64; 2], Vec<f64>) {
+    let c = centroid(pts);
+    let mut polar: Vec<(f64, f64)> = pts
+        .iter()
+        .map(|p| {
+            let (du, dv) = (p[0] - c[0], p[1] - c[1]);
+            (
+                dv.atan2(du).rem_euclid(std::f64::consts::TAU),
+                (du * du + dv * dv).sqrt(),
+            )
+        })
+        .collect();
+    polar.sort_by(|a, b| a.0.total_cmp(&b.0));
+    let n = polar.len();
+    let radii = (0..ANGLES)
+        .map(|j| {
+            let th = std::f64::consts::TAU * j as f64 / ANGLES as f64;
+            let k = polar.partition_point(|p| p.0 < th);
+            let a = if k == 0 {
+                (polar[n - 1].0 - std::f64::consts::TAU, polar[n - 1].1)
+            } else {
+                polar[k - 1]
+            };
+            let b = if k == n {
+                (polar[0].0 + std::f64::consts::TAU, polar[0].1)
+            } else {
+                polar[k]
+            };
+            let f = if b.0 > a.0 {
+                (th - a.0) / (b.0 - a.0)
+            } else {
+                0.0
+            };
+            a.1 + f * (b.1 - a.1)
+        })
+        .collect();
+    (c, radii)
+}
