@@ -329,33 +329,50 @@ async fn zip_and_form_uploads_report_every_file_and_keep_the_good_ones() {
     // The rest as multipart/form-data: the remaining files, one inside a zip.
     let mut form = Vec::new();
     let b = "form-boundary-91";
-    let mut add = |name: &str, ct: &str, bytes: &[u8]| {
+    // A part: (disposition after form-data;, content type or none, bytes).
+    let mut add = |disposition: &str, ct: Option<&str>, bytes: &[u8]| {
         write!(
             form,
-            "--{b}\r\nContent-Disposition: form-data; name=\"file\"; filename=\"{name}\"\r\nContent-Type: {ct}\r\n\r\n"
+            "--{b}\r\nContent-Disposition: form-data; {disposition}\r\n"
         )
         .unwrap();
+        if let Some(ct) = ct {
+            write!(form, "Content-Type: {ct}\r\n").unwrap();
+        }
+        form.extend_from_slice(b"\r\n");
         form.extend_from_slice(bytes);
         form.extend_from_slice(b"\r\n");
     };
-    add("first.dcm", "application/dicom", &files[0]);
-    for (i, f) in files.iter().enumerate().skip(42).take(7) {
-        add(&format!("f{i}.dcm"), "application/octet-stream", f);
+    let file = |name: &str| format!("name=\"file\"; filename=\"{name}\"");
+    add(&file("first.dcm"), Some("application/dicom"), &files[0]);
+    for (i, f) in files.iter().enumerate().skip(42).take(6) {
+        add(
+            &file(&format!("f{i}.dcm")),
+            Some("application/octet-stream"),
+            f,
+        );
     }
+    // A DICOM part without a file name counts; a text field does not.
+    add("name=\"instance\"", Some("application/dicom"), &files[48]);
+    add("name=\"comment\"", None, b"hello");
     add(
-        "last.zip",
-        "application/zip",
+        &file("last.zip"),
+        Some("application/zip"),
         &zip_of(&[("IM", files[49].clone())], false),
     );
     // Already stored: a duplicate, accepted.
-    add("again.dcm", "application/dicom", &files[5]);
+    add(&file("again.dcm"), Some("application/dicom"), &files[5]);
     write!(form, "--{b}--\r\n").unwrap();
     let r = post_study(&app, &format!("multipart/form-data; boundary={b}"), form).await;
     assert_eq!(r.status, 200, "{}", r.text);
     let v = r.json();
     assert_eq!(
-        (v["stored"].as_u64(), v["duplicates"].as_u64()),
-        (Some(9), Some(1)),
+        (
+            v["stored"].as_u64(),
+            v["duplicates"].as_u64(),
+            v["skipped"].as_u64()
+        ),
+        (Some(9), Some(1), Some(1)),
         "{v}"
     );
     assert_eq!(v["studies"][0]["complete"], true, "{v}");

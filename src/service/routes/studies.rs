@@ -313,7 +313,10 @@ async fn form_data(
             || name
                 .as_deref()
                 .is_some_and(|n| n.to_ascii_lowercase().ends_with(".zip"));
-        if field.file_name().is_none() && !is_zip {
+        let is_dicom = field
+            .content_type()
+            .is_some_and(|m| m.essence_str() == "application/dicom");
+        if field.file_name().is_none() && !is_zip && !is_dicom {
             // A plain form field, not a file.
             files.push(FileReport::skipped(name, "a form field without a file"));
             continue;
