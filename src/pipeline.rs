@@ -106,6 +106,16 @@ impl StudyRequest {
     }
 }
 
+/// A study's layout, and the file of each SOP Instance UID.
+pub fn arrange(instances: Vec<(InstanceMeta, PathBuf)>) -> (StudyLayout, HashMap<String, PathBuf>) {
+    let files = instances
+        .iter()
+        .map(|(m, p)| (m.sop_instance_uid.clone(), p.clone()))
+        .collect();
+    let metas: Vec<InstanceMeta> = instances.into_iter().map(|(m, _)| m).collect();
+    (StudyLayout::from_instances(&metas), files)
+}
+
 /// Runs the pipeline over a study's instances (meta and file).
 /// `progress(fraction, stage)` returns false to stop.
 pub fn analyze_study(
@@ -118,12 +128,7 @@ pub fn analyze_study(
             "the study has no stored instances".into(),
         ));
     }
-    let files: HashMap<String, PathBuf> = instances
-        .iter()
-        .map(|(m, p)| (m.sop_instance_uid.clone(), p.clone()))
-        .collect();
-    let metas: Vec<InstanceMeta> = instances.into_iter().map(|(m, _)| m).collect();
-    let layout = StudyLayout::from_instances(&metas);
+    let (layout, files) = arrange(instances);
     if !layout.is_complete() {
         let why: Vec<String> = layout
             .problems

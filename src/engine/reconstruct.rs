@@ -155,27 +155,13 @@ fn paper_not_run(
             "options.method is \"robust\": the paper's block method was not run (see `robust`)"
                 .to_owned(),
         ),
-        alpha_min: None,
-        alpha_max: None,
-        alpha_opt: None,
-        mse: None,
-        mean_flow: None,
-        kotin: None,
-        wave_speed_cm_s: None,
-        heart_rate_bpm: table.heart_rate_bpm,
-        period_s: period,
-        segment_length_cm: table.length_cm(),
-        curves: None,
-        reynolds: None,
-        womersley: womersley(&field, &table.positions_cm, options),
-        feasible_set: Vec::new(),
         alpha_search_range: search_range(table, options).map_or([0.0, 0.0], |(a, b)| [a, b]),
-        scan: Default::default(),
-        consistency_profile: None,
-        diagnostics: Diagnostics::before_search(fit.residual_rms_cm2, fit_rel, 0),
-        warnings: Vec::new(),
-        robust: None,
-        options: options.clone(),
+        ..Reconstruction::unanswered(
+            table,
+            options,
+            womersley(&field, &table.positions_cm, options),
+            Diagnostics::before_search(fit.residual_rms_cm2, fit_rel, 0),
+        )
     })
 }
 
@@ -248,29 +234,12 @@ fn paper(table: &AreaTable, options: &AnalysisOptions) -> Result<Reconstruction,
     }
     let mut diagnostics = Diagnostics::before_search(fit.residual_rms_cm2, fit_rel, grid.steps);
     let mut result = Reconstruction {
-        status: Status::Ok,
-        reason: None,
-        alpha_min: None,
-        alpha_max: None,
-        alpha_opt: None,
-        mse: None,
-        mean_flow: None,
-        kotin: None,
-        wave_speed_cm_s: None,
-        heart_rate_bpm: table.heart_rate_bpm,
         period_s: period,
         segment_length_cm: x1 - x0,
-        curves: None,
-        reynolds: None,
-        womersley,
         feasible_set: found.pieces.clone(),
         alpha_search_range: [lo, hi],
         scan: found.scan.clone(),
-        consistency_profile: None,
-        diagnostics: diagnostics.clone(),
-        warnings: Vec::new(),
-        robust: None,
-        options: options.clone(),
+        ..Reconstruction::unanswered(table, options, womersley, diagnostics.clone())
     };
 
     let Some((piece, opt)) = polished else {

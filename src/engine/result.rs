@@ -145,6 +145,43 @@ pub struct Reconstruction {
     pub options: AnalysisOptions,
 }
 
+impl Reconstruction {
+    /// A result before (or without) an answer: status ok, every number of
+    /// the paper's method null, nothing searched yet. Callers set what they know.
+    pub fn unanswered(
+        table: &super::AreaTable,
+        options: &AnalysisOptions,
+        womersley: Womersley,
+        diagnostics: Diagnostics,
+    ) -> Self {
+        Self {
+            status: Status::Ok,
+            reason: None,
+            alpha_min: None,
+            alpha_max: None,
+            alpha_opt: None,
+            mse: None,
+            mean_flow: None,
+            kotin: None,
+            wave_speed_cm_s: None,
+            heart_rate_bpm: table.heart_rate_bpm,
+            period_s: table.period_s(),
+            segment_length_cm: table.length_cm(),
+            curves: None,
+            reynolds: None,
+            womersley,
+            feasible_set: Vec::new(),
+            alpha_search_range: [0.0, 0.0],
+            scan: Default::default(),
+            consistency_profile: None,
+            diagnostics,
+            warnings: Vec::new(),
+            robust: None,
+            options: options.clone(),
+        }
+    }
+}
+
 /// A local flow of the robust method with its 5-95 % band.
 #[derive(Debug, Clone, Serialize, Deserialize)]
 pub struct RobustLocalFlow {

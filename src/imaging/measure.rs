@@ -14,7 +14,7 @@ use crate::engine::AreaTable;
 use super::filter::Plane;
 use super::layout::{Geometry, dot};
 use super::seed::{self, CONTRAST_MIN_HU};
-use super::snake::{EdgeMap, Snake, SnakeParams, centroid, polygon_area};
+use super::snake::{EdgeMap, Snake, SnakeParams, centroid, circularity, polygon_area};
 use super::surface::Surface;
 use super::volume::VolumeError;
 
@@ -271,30 +271,27 @@ pub fn measure(
         let mut by_slice: Vec<Option<SliceContour>> = vec![None; nslices];
         let snake_at = |k: usize, init: &[[f64; 2]]| {
             let slice = &hu[k * plane..(k + 1) * plane];
-            track_slice(&snake, slice, rows, cols, init)
+            track_slice(&snake, slice, k, [rows, cols], frame.spacing, init)
         };
         let start_init = match &seed_contour {
             Some(c) => shrink(c, 0.7),
             None => snake.circle(seed_px, 3.0 / frame.spacing[0]),
         };
         let (c0, s0) = snake_at(seed_slice, &start_init);
-        let c0 = scale(c0, seed_slice, frame.spacing);
         sigmas.push(s0);
         if seed_contour.is_none() {
             seed_contour = Some(c0.points_px.clone());
         }
-        let seed_area = c0.area_mm2;
-        let mut prev_seed = c0.points_px.clone();
+        let (seed_points, seed_area) = (c0.points_px.clone(), c0.area_mm2);
         by_slice[seed_slice] = Some(c0);
         for dir in [-1i64, 1] {
-            let mut prev = prev_seed.clone();
+            let mut prev = seed_points.clone();
             let mut prev_area = seed_area;
             let mut k = seed_slice as i64 + dir;
             while k >= lo as i64 && k <= hi as i64 {
                 let ku = k as usize;
                 let (c, s) = snake_at(ku, &shrink(&prev, 0.8));
                 sigmas.push(s);
-                let c = scale(c, ku, frame.spacing);
                 if (c.area_mm2 / prev_area - 1.0).abs() > LEAK_JUMP {
                     quality.leaks += 1;
                 }
@@ -303,10 +300,6 @@ pub fn measure(
                 by_slice[ku] = Some(c);
                 k += dir;
             }
-            prev_seed = by_slice[seed_slice]
-                .as_ref()
-                .map(|c| c.points_px.clone())
-                .unwrap_or_default();
         }
         let slices: Vec<SliceContour> = by_slice.into_iter().flatten().collect();
         for c in &slices {
@@ -463,11 +456,13 @@ fn find_seed(
 }
 
 /// The snake on one slice, in a region around the start contour.
+/// The contour of slice `index` (and its edge blur, px), from `init`.
 fn track_slice(
     snake: &Snake,
     slice: &[i16],
-    rows: usize,
-    cols: usize,
+    index: usize,
+    [rows, cols]: [usize; 2],
+    spacing: [f64; 2],
     init: &[[f64; 2]],
 ) -> (SliceContour, f64) {
     let (mut r0, mut r1, mut c0, mut c1) = (f64::MAX, f64::MIN, f64::MAX, f64::MIN);
@@ -487,8 +482,10 @@ fn track_slice(
         .iter()
         .map(|p| [p[0] - ra as f64, p[1] - ca as f64])
         .collect();
-    let levels = lumen_levels(&region, &local);
-    let edges = EdgeMap::new(region, snake.params().smooth_px, levels);
+    let smooth_px = snake.params().smooth_px;
+    let smooth = super::filter::gaussian(&region, smooth_px);
+    let levels = lumen_levels(&smooth, &local);
+    let edges = EdgeMap::from_smoothed(region, smooth, smooth_px, levels);
     let c = snake.run(&edges, &local);
     let points_px: Vec<[f64; 2]> = c
         .points
@@ -497,8 +494,8 @@ fn track_slice(
         .collect();
     (
         SliceContour {
-            slice: 0,
-            area_mm2: 0.0,
+            slice: index,
+            area_mm2: polygon_area(&points_px).abs() * spacing[0] * spacing[1],
             points_px,
             converged: c.converged,
         },
@@ -508,9 +505,9 @@ fn track_slice(
 
 /// Lumen level: the median inside the start contour (it starts inside);
 /// surroundings: the region's 30th percentile (mostly tissue around a
-/// vessel that fills a small part of it). None without contrast.
-fn lumen_levels(region: &Plane, init: &[[f64; 2]]) -> Option<(f64, f64)> {
-    let s = super::filter::gaussian(region, 1.0);
+/// vessel that fills a small part of it), both of the smoothed region.
+/// None without contrast.
+fn lumen_levels(s: &Plane, init: &[[f64; 2]]) -> Option<(f64, f64)> {
     let c = centroid(init);
     let inner: Vec<f64> = init
         .iter()
@@ -527,26 +524,9 @@ fn lumen_levels(region: &Plane, init: &[[f64; 2]]) -> Option<(f64, f64)> {
     (inside - outside > 80.0).then_some((inside, outside))
 }
 
-fn scale(mut c: SliceContour, slice: usize, spacing: [f64; 2]) -> SliceContour {
-    c.slice = slice;
-    c.area_mm2 = polygon_area(&c.points_px).abs() * spacing[0] * spacing[1];
-    c
-}
-
 fn shrink(pts: &[[f64; 2]], f: f64) -> Vec<[f64; 2]> {
     let c = centroid(pts);
     pts.iter()
         .map(|p| [c[0] + f * (p[0] - c[0]), c[1] + f * (p[1] - c[1])])
         .collect()
-}
-
-fn circularity(pts: &[[f64; 2]]) -> f64 {
-    let n = pts.len();
-    let per: f64 = (0..n)
-        .map(|i| {
-            let (a, b) = (pts[i], pts[(i + 1) % n]);
-            ((a[0] - b[0]).powi(2) + (a[1] - b[1]).powi(2)).sqrt()
-        })
-        .sum();
-    4.0 * std::f64::consts::PI * polygon_area(pts).abs() / (per * per)
 }

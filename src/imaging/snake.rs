@@ -73,6 +73,16 @@ impl EdgeMap {
     /// otherwise by the region's strongest edge.
     pub fn new(image: Plane, smooth_px: f64, levels: Option<(f64, f64)>) -> Self {
         let s = gaussian(&image, smooth_px);
+        Self::from_smoothed(image, s, smooth_px, levels)
+    }
+
+    /// As [`EdgeMap::new`], with the image already smoothed by `smooth_px`.
+    pub fn from_smoothed(
+        image: Plane,
+        s: Plane,
+        smooth_px: f64,
+        levels: Option<(f64, f64)>,
+    ) -> Self {
         let (gy, gx) = gradient(&s);
         let mut p = Plane::new(image.rows, image.cols);
         let mut max = 0f32;
@@ -140,11 +150,7 @@ impl Contour {
 
     /// 4 pi A / perimeter²: 1 for a circle.
     pub fn circularity(&self) -> f64 {
-        let n = self.points.len();
-        let perimeter: f64 = (0..n)
-            .map(|i| dist(self.points[i], self.points[(i + 1) % n]))
-            .sum();
-        4.0 * std::f64::consts::PI * self.area_px() / (perimeter * perimeter)
+        circularity(&self.points)
     }
 }
 
@@ -337,6 +343,13 @@ pub fn polygon_area(pts: &[[f64; 2]]) -> f64 {
         s += a[1] * b[0] - b[1] * a[0];
     }
     -0.5 * s
+}
+
+/// 4 pi A / perimeter² of a closed polygon: 1 for a circle.
+pub fn circularity(pts: &[[f64; 2]]) -> f64 {
+    let n = pts.len();
+    let perimeter: f64 = (0..n).map(|i| dist(pts[i], pts[(i + 1) % n])).sum();
+    4.0 * std::f64::consts::PI * polygon_area(pts).abs() / (perimeter * perimeter)
 }
 
 pub fn centroid(pts: &[[f64; 2]]) -> [f64; 2] {

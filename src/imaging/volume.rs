@@ -8,7 +8,7 @@ use std::path::PathBuf;
 
 use dicom_pixeldata::{ConvertOptions, ModalityLutOption, PixelDecoder};
 
-use super::layout::{Geometry, StudyLayout, dot};
+use super::layout::{Geometry, SliceRef, StudyLayout, dot};
 
 #[derive(Debug, thiserror::Error)]
 pub enum VolumeError {
@@ -114,12 +114,21 @@ pub fn load_phase(
         .phases
         .get(k)
         .ok_or_else(|| VolumeError::Incomplete(format!("no phase {k}")))?;
+    decode(&phase.slices, &geometry, locate)
+}
+
+/// The given slices, in order, row x column each, HU.
+fn decode(
+    slices: &[SliceRef],
+    geometry: &Geometry,
+    locate: &dyn Fn(&str) -> Option<PathBuf>,
+) -> Result<Vec<i16>, VolumeError> {
     let plane = geometry.rows as usize * geometry.columns as usize;
-    let mut out = Vec::with_capacity(phase.slices.len() * plane);
+    let mut out = Vec::with_capacity(slices.len() * plane);
     let options = ConvertOptions::new().with_modality_lut(ModalityLutOption::None);
     // Frames of one multi-frame object are neighbours: keep it open.
     let mut open: Option<(String, dicom_object::DefaultDicomObject)> = None;
-    for s in &phase.slices {
+    for s in slices {
         let uid = &s.sop_instance_uid;
         let decode_err = |message: String| VolumeError::Decode {
             uid: uid.clone(),
@@ -162,19 +171,13 @@ pub fn load_slice(
     slice: usize,
     locate: &dyn Fn(&str) -> Option<PathBuf>,
 ) -> Result<Vec<i16>, VolumeError> {
-    let mut one = layout.clone();
-    let p = one
+    let geometry = complete_geometry(layout)?;
+    let s = layout
         .phases
         .get(phase)
-        .ok_or_else(|| VolumeError::Incomplete(format!("no phase {phase}")))?;
-    let s = p
+        .ok_or_else(|| VolumeError::Incomplete(format!("no phase {phase}")))?
         .slices
         .get(slice)
-        .cloned()
         .ok_or_else(|| VolumeError::Incomplete(format!("no slice {slice}")))?;
-    one.phases = vec![super::layout::PhaseLayout {
-        percent: p.percent,
-        slices: vec![s],
-    }];
-    load_phase(&one, 0, locate)
+    decode(std::slice::from_ref(s), &geometry, locate)
 }

@@ -32,25 +32,16 @@ pub async fn run(
 async fn sweep(state: &AppState, stable: Duration) -> Result<(), super::store::StoreError> {
     let cutoff = now_ms() - stable.as_millis() as i64;
     for (uid, updated) in state.archive.stable_unchecked(cutoff).await? {
-        let outcome = queue_study(state, &uid, StudyRequest::default()).await;
-        let job = match &outcome {
-            Ok(res) => res
-                .headers()
-                .get(axum::http::header::LOCATION)
-                .and_then(|v| v.to_str().ok())
-                .and_then(|l| l.rsplit('/').next())
-                .map(str::to_owned),
+        let job = match queue_study(state, &uid, StudyRequest::default()).await {
+            Ok(row) => {
+                tracing::info!(job = %row.id, "study analysed automatically");
+                Some(row.id)
+            }
             Err(p) => {
                 tracing::info!(reason = %p.detail, "stable study not analysed automatically");
                 None
             }
         };
-        if job.is_some() {
-            tracing::info!(
-                job = job.as_deref().unwrap_or(""),
-                "study analysed automatically"
-            );
-        }
         state
             .archive
             .mark_checked(&uid, updated, job.as_deref())

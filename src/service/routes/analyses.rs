@@ -13,7 +13,7 @@ use crate::report::csv::curves_csv;
 use crate::service::error::{ApiResult, Problem};
 use crate::service::jobs::{AreaTableInput, KIND_AREA_TABLE};
 use crate::service::state::AppState;
-use crate::service::store::{CancelOutcome, JobStatus};
+use crate::service::store::{AnalysisRow, CancelOutcome, JobStatus};
 use crate::service::views::AnalysisView;
 
 /// The body as bytes, with the body-limit rejection as a 413 problem.
@@ -246,13 +246,16 @@ pub async fn cancel(State(state): State<AppState>, Path(id): Path<String>) -> Ap
     Ok((status, Json(AnalysisView::from_row(row, false))).into_response())
 }
 
-/// The stored result of a succeeded analysis, or 409 saying why there is none.
-pub async fn result_of(state: &AppState, id: &str) -> ApiResult<Reconstruction> {
-    let row = state
+async fn row_of(state: &AppState, id: &str) -> ApiResult<AnalysisRow> {
+    state
         .store
         .get(id)
         .await?
-        .ok_or_else(|| Problem::not_found(format!("no analysis with id '{id}'")))?;
+        .ok_or_else(|| Problem::not_found(format!("no analysis with id '{id}'")))
+}
+
+/// A succeeded analysis' result text, or 409 saying why there is none.
+fn succeeded_result(mut row: AnalysisRow, id: &str) -> ApiResult<String> {
     if row.status != JobStatus::Succeeded.as_str() {
         return Err(Problem::new(
             StatusCode::CONFLICT,
@@ -262,8 +265,16 @@ pub async fn result_of(state: &AppState, id: &str) -> ApiResult<Reconstruction> 
             ),
         ));
     }
-    let text = row.result.ok_or_else(Problem::internal)?;
-    serde_json::from_str(&text).map_err(|e| {
+    row.result.take().ok_or_else(Problem::internal)
+}
+
+/// The stored result of a succeeded analysis, or 409 saying why there is none.
+pub async fn result_of(state: &AppState, id: &str) -> ApiResult<Reconstruction> {
+    parse_result(&succeeded_result(row_of(state, id).await?, id)?, id)
+}
+
+fn parse_result(text: &str, id: &str) -> ApiResult<Reconstruction> {
+    serde_json::from_str(text).map_err(|e| {
         tracing::error!(job = %id, error = %e, "stored result unreadable");
         Problem::internal()
     })
@@ -311,24 +322,21 @@ pub async fn plot(
             ))
         })?
         .to_owned();
-    let result = result_of(&state, &id).await?;
+    let row = row_of(&state, &id).await?;
+    let study = row.kind == crate::service::study_job::KIND_STUDY;
+    let text = succeeded_result(row, &id)?;
+    let result = parse_result(&text, &id)?;
     let areas = match name.as_str() {
-        "areas" => match state
+        // A study analysis measured its own table; it is in the result.
+        "areas" if study => serde_json::from_str::<serde_json::Value>(&text)
+            .ok()
+            .and_then(|v| serde_json::from_value::<AreaTable>(v["areas"].clone()).ok()),
+        "areas" => state
             .store
             .input(&id)
             .await?
             .and_then(|text| serde_json::from_str::<AreaTableInput>(&text).ok())
-        {
-            Some(i) => Some(i.areas),
-            // A study analysis measured its own table; it is in the result.
-            None => state
-                .store
-                .get(&id)
-                .await?
-                .and_then(|row| row.result)
-                .and_then(|text| serde_json::from_str::<serde_json::Value>(&text).ok())
-                .and_then(|v| serde_json::from_value::<AreaTable>(v["areas"].clone()).ok()),
-        },
+            .map(|i| i.areas),
         _ => None,
     };
     let svg = tokio::task::spawn_blocking(move || plots::render(&name, &result, areas.as_ref()))
@@ -364,23 +372,14 @@ pub async fn slice(
 ) -> ApiResult<Response> {
     use crate::service::study_job::{KIND_STUDY, StudyInput};
     let Query(q) = query.map_err(|e| Problem::bad_request(e.body_text()))?;
-    let row = state
-        .store
-        .get(&id)
-        .await?
-        .ok_or_else(|| Problem::not_found(format!("no analysis with id '{id}'")))?;
+    let row = row_of(&state, &id).await?;
     if row.kind != KIND_STUDY {
         return Err(Problem::not_found(format!(
             "analysis '{id}' was made from an area table; only study analyses have slices"
         )));
     }
-    // 409 unless it has succeeded.
-    result_of(&state, &id).await?;
-    let doc: serde_json::Value = row
-        .result
-        .as_deref()
-        .and_then(|t| serde_json::from_str(t).ok())
-        .ok_or_else(Problem::internal)?;
+    let text = succeeded_result(row, &id)?;
+    let doc: serde_json::Value = serde_json::from_str(&text).map_err(|_| Problem::internal())?;
     let input: StudyInput = state
         .store
         .input(&id)
@@ -413,12 +412,7 @@ pub async fn slice(
         .unwrap_or_default();
     let instances = state.archive.study_instances(&input.study_uid).await?;
     let png = tokio::task::spawn_blocking(move || -> Result<Vec<u8>, Problem> {
-        let files: std::collections::HashMap<String, std::path::PathBuf> = instances
-            .iter()
-            .map(|(m, p)| (m.sop_instance_uid.clone(), p.clone()))
-            .collect();
-        let metas: Vec<_> = instances.into_iter().map(|(m, _)| m).collect();
-        let layout = crate::imaging::StudyLayout::from_instances(&metas);
+        let (layout, files) = crate::pipeline::arrange(instances);
         let g = layout.geometry.clone().ok_or_else(|| {
             Problem::new(
                 StatusCode::CONFLICT,

@@ -20,6 +20,7 @@ use crate::service::archive::{Archive, FileReport, FileStatus, StudyRow};
 use crate::service::error::{ApiResult, Problem};
 use crate::service::routes::analyses::{body_bytes, parse_json};
 use crate::service::state::AppState;
+use crate::service::store::AnalysisRow;
 use crate::service::study_job::{KIND_STUDY, StudyInput};
 use crate::service::upload::{self, UploadError, UploadLimits};
 use crate::service::views::AnalysisView;
@@ -211,34 +212,24 @@ pub fn media_type(headers: &HeaderMap) -> (String, String) {
     (main, full)
 }
 
-fn limits(state: &AppState) -> UploadLimits {
-    state.upload_limits
-}
-
 /// `POST /v1/studies`: a zip, or multipart/form-data with DICOM files and/or zips.
 pub async fn create(
     State(state): State<AppState>,
     headers: HeaderMap,
     body: Body,
 ) -> ApiResult<Response> {
-    let limits = limits(&state);
+    let limits = state.upload_limits;
     let archive = &state.archive;
     let (main, full) = media_type(&headers);
     let mut budget = limits.max_upload_bytes;
     let mut files = Vec::new();
     let outcome: Result<(), UploadError> = match main.as_str() {
         "application/zip" | "application/x-zip-compressed" => {
-            match upload::spool(
-                body.into_data_stream(),
-                archive.tmp_dir(),
-                &mut budget,
-                limits.max_upload_bytes,
-            )
-            .await
-            {
-                Ok(zip) => upload::ingest_zip(archive, zip, &limits, &mut files).await,
-                Err(e) => Err(e),
+            async {
+                let zip = spool_body(body, archive, &mut budget, &limits).await?;
+                upload::ingest_zip(archive, zip, &limits, &mut files).await
             }
+            .await
         }
         "multipart/form-data" => {
             let boundary = upload::boundary(&full).ok_or_else(|| {
@@ -247,20 +238,12 @@ pub async fn create(
             form_data(&state, body, boundary, &mut budget, &mut files).await
         }
         "application/dicom" => {
-            match upload::spool(
-                body.into_data_stream(),
-                archive.tmp_dir(),
-                &mut budget,
-                limits.max_upload_bytes,
-            )
-            .await
-            {
-                Ok(s) => {
-                    files.push(archive.ingest(None, s, None).await);
-                    Ok(())
-                }
-                Err(e) => Err(e),
+            async {
+                let one = spool_body(body, archive, &mut budget, &limits).await?;
+                files.push(archive.ingest(None, one, None).await);
+                Ok(())
             }
+            .await
         }
         other => {
             return Err(Problem::new(
@@ -287,6 +270,22 @@ pub async fn create(
     Ok((status, Json(view)).into_response())
 }
 
+/// The whole request body into one temporary file.
+async fn spool_body(
+    body: Body,
+    archive: &Archive,
+    budget: &mut u64,
+    limits: &UploadLimits,
+) -> Result<crate::service::archive::Spooled, UploadError> {
+    upload::spool(
+        body.into_data_stream(),
+        archive.tmp_dir(),
+        budget,
+        limits.max_upload_bytes,
+    )
+    .await
+}
+
 async fn form_data(
     state: &AppState,
     body: Body,
@@ -294,7 +293,7 @@ async fn form_data(
     budget: &mut u64,
     files: &mut Vec<FileReport>,
 ) -> Result<(), UploadError> {
-    let limits = limits(state);
+    let limits = state.upload_limits;
     let archive = &state.archive;
     let mut mp = multer::Multipart::new(body.into_data_stream(), boundary);
     loop {
@@ -446,7 +445,14 @@ pub async fn analyze(
     request
         .validate()
         .map_err(|e: InputError| Problem::invalid(&e))?;
-    queue_study(&state, &uid, request).await
+    let row = queue_study(&state, &uid, request).await?;
+    let location = format!("/v1/analyses/{}", row.id);
+    Ok((
+        StatusCode::ACCEPTED,
+        [(header::LOCATION, location)],
+        Json(AnalysisView::from_row(row, false)),
+    )
+        .into_response())
 }
 
 /// Checks that the study can be analysed and queues the job.
@@ -454,7 +460,7 @@ pub async fn queue_study(
     state: &AppState,
     uid: &str,
     request: StudyRequest,
-) -> ApiResult<Response> {
+) -> ApiResult<AnalysisRow> {
     let view = summarise(&state.archive, uid)
         .await?
         .ok_or_else(|| Problem::not_found(format!("no study with UID '{uid}'")))?;
@@ -500,11 +506,5 @@ pub async fn queue_study(
         .await?;
     state.notify.notify_one();
     tracing::info!(job = %row.id, kind = KIND_STUDY, "job queued");
-    let location = format!("/v1/analyses/{}", row.id);
-    Ok((
-        StatusCode::ACCEPTED,
-        [(header::LOCATION, location)],
-        Json(AnalysisView::from_row(row, false)),
-    )
-        .into_response())
+    Ok(row)
 }
