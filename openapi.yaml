@@ -1949,6 +1949,7 @@ components:
         - wave_speed_profile_ci90_cm_s
         - posterior
         - birge_ratio
+        - aliased_harmonics
         - unresolved_flow_rms_cm3_s
         - windows
         - gauss_newton_iterations
@@ -1983,6 +1984,16 @@ components:
           description: >-
             How much more the harmonics disagree about c than their noise allows (1 =
             consistent); the interval and the band's model-error part grow with its square root.
+        aliased_harmonics:
+          type: array
+          items:
+            type: integer
+            minimum: 1
+          description: >-
+            Harmonics above `harmonics` that the data show folded into the bins and whose
+            shape along the segment tells them apart from the bins' own waves: fitted beside
+            them (for the wave speed and the flow), so they no longer read as flow. Their own
+            flow is not in the curves (it is in the band).
         unresolved_flow_rms_cm3_s:
           type: number
           description: >-

@@ -1,7 +1,8 @@
 //! The whole reconstruction (alpha search and every output) on phantom tables:
 //! 20 phases x 101 positions with 8 harmonics, and 10 phases with 3; and the
 //! robust estimator (bootstrap band included) alone and beside the paper's
-//! method on the 20-phase table with white area noise of 0.01 cm².
+//! method on the 20-phase table with white area noise of 0.01 cm², and on a
+//! physiological pulse at 2 m/s, whose short aliased waves are fitted too.
 
 use std::hint::black_box;
 
@@ -11,6 +12,7 @@ use rand::SeedableRng;
 use rand_distr::{Distribution, Normal};
 
 use ctaflow::engine::forward::{ForwardSpec, Inflow, solve};
+use ctaflow::engine::phantom::{InflowShape, PhantomSpec};
 use ctaflow::engine::{AnalysisOptions, AreaTable, Method, reconstruct};
 
 fn phantom(phases: usize) -> AreaTable {
@@ -85,5 +87,33 @@ fn bench_robust(c: &mut Criterion) {
     }
 }
 
-criterion_group!(benches, bench, bench_robust);
+fn bench_robust_aliased(c: &mut Criterion) {
+    let table = PhantomSpec {
+        wave_speed_cm_s: 200.0,
+        inflow: InflowShape::Physiological,
+        noise_cm2: 0.01,
+        seed: 7,
+        ..Default::default()
+    }
+    .build()
+    .expect("phantom")
+    .table;
+    let options = AnalysisOptions {
+        method: Method::Robust,
+        ..Default::default()
+    };
+    let r = reconstruct(&table, &options).expect("reconstruct");
+    let aliased = r
+        .robust
+        .as_ref()
+        .map(|rb| rb.diagnostics.aliased_harmonics.clone());
+    c.bench_function(
+        &format!(
+            "robust, physiological pulse at 2 m/s, 20 phases, noise 0.01 cm², aliases {aliased:?}"
+        ),
+        |b| b.iter(|| reconstruct(black_box(&table), black_box(&options)).expect("reconstruct")),
+    );
+}
+
+criterion_group!(benches, bench, bench_robust, bench_robust_aliased);
 criterion_main!(benches);

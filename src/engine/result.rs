@@ -223,6 +223,11 @@ pub struct RobustDiagnostics {
     /// noise allows (Birge ratio; 1 = consistent). The interval is widened
     /// by its square root.
     pub birge_ratio: f64,
+    /// Harmonics above `harmonics` that the data showed folded into the
+    /// bins and that the fit separates by their shape along the segment:
+    /// fitted beside the bins' own waves, so they no longer read as flow
+    /// (their own flow is not in the curves; it is in the band).
+    pub aliased_harmonics: Vec<usize>,
     /// Estimated RMS of the flow harmonics the phases cannot resolve, cm³/s
     /// (extrapolated from the area spectrum; in the band, not in the curves).
     pub unresolved_flow_rms_cm3_s: f64,

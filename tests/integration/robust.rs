@@ -265,12 +265,13 @@ fn noise_free_harmonic_phantoms_are_recovered() {
 // 20 phases and 0.01 cm²; <= 12 % and <= 20 % at 10 phases and 0.005 cm²)
 // are met per phantom where the areas carry the information: c = 2 m/s with
 // the smooth pulse, and c (not the flow) at 5 m/s with the physiological one.
-// They are not met pooled over the four phantoms: at 5 m/s the smooth
+// They are not all met pooled over the four phantoms: at 5 m/s the smooth
 // three-harmonic pulse bends the waves too little for c at this noise (an
 // efficiency bound, not a bias: its interval covers and says "not
-// identified"); the physiological pulse is strongly nonlinear at 2 m/s
-// (|u|/c up to 0.5; a 16-24 % bias the Birge ratio widens the interval for)
-// and its harmonics above N/2 alias into the data. The pooled bounds below
+// identified"); the physiological pulse's harmonics above N/2 fold into the
+// bins (see `aliasing_not_noise_limits_the_physiological_flow`), and only
+// those whose shape along the segment differs enough from the bin's own
+// (the shortest waves, at 2 m/s) can be fitted apart. The bounds below
 // record the estimator's behaviour so that a regression shows.
 
 #[test]
@@ -278,9 +279,11 @@ fn twenty_phases_at_a_hundredth_of_a_square_centimetre() {
     let (pooled, each) = survey(20, 0.01);
     assert!(each[0].c_error <= 0.10 && each[0].flow_error <= 0.15);
     assert!(each[3].c_error <= 0.10);
-    assert!(pooled.c_error <= 0.14, "pooled c error {}", pooled.c_error);
+    // The aliases fitted apart at 2 m/s (harmonics 16-19 in bins 1-4).
+    assert!(each[2].flow_error <= 0.16, "{}", each[2].flow_error);
+    assert!(pooled.c_error <= 0.125, "pooled c error {}", pooled.c_error);
     assert!(
-        pooled.flow_error <= 0.22,
+        pooled.flow_error <= 0.17,
         "pooled flow error {}",
         pooled.flow_error
     );
@@ -537,5 +540,77 @@ fn robust_survey() {
                 );
             }
         }
+    }
+}
+
+/// 64-phase data band-limited to harmonics 0..=`k_max` and resampled at
+/// `phases`: the same tube without harmonics above what the phases resolve.
+fn band_limited(
+    c: f64,
+    inflow: InflowShape,
+    phases: usize,
+    k_max: usize,
+) -> (AreaTable, &'static Phantom) {
+    let fine_phases = 64;
+    let (fine, p) = clean(c, inflow, fine_phases);
+    let tau = std::f64::consts::TAU;
+    let mut table = fine.clone();
+    table.phases = (0..phases).map(|i| i as f64 / phases as f64).collect();
+    table.areas_cm2 = table
+        .phases
+        .iter()
+        .map(|&t| {
+            (0..fine.positions_cm.len())
+                .map(|j| {
+                    (0..=k_max)
+                        .map(|k| {
+                            let (mut a, mut b) = (0.0, 0.0);
+                            for (m, row) in fine.areas_cm2.iter().enumerate() {
+                                let th = tau * (k * m) as f64 / fine_phases as f64;
+                                a += row[j] * th.cos();
+                                b += row[j] * th.sin();
+                            }
+                            let w = if k == 0 { 1.0 } else { 2.0 } / fine_phases as f64;
+                            let th = tau * k as f64 * t;
+                            w * (a * th.cos() + b * th.sin())
+                        })
+                        .sum()
+                })
+                .collect()
+        })
+        .collect();
+    (table, p)
+}
+
+/// What the physiological misses are: noise-free, the same tube sampled
+/// without the harmonics above N/2 reaches the truncation floor of its
+/// inflow (13.9 % of the pulsatile flow's L2 above harmonic 4, 5.2 % above
+/// 9), while the instantaneous samples, whose higher harmonics fold into
+/// the bins and are read as flow (N - m)/m times too steep, stay far above it.
+#[test]
+fn aliasing_not_noise_limits_the_physiological_flow() {
+    for (phases, k_max, floor) in [(20, 9, 0.052), (10, 4, 0.139)] {
+        let (table, p) = band_limited(500.0, PHYSIOLOGICAL, phases, k_max);
+        let limited = judge(
+            reconstruct(&table, &robust_only())
+                .unwrap()
+                .robust
+                .as_ref()
+                .unwrap(),
+            p,
+        );
+        let (table, p) = clean(500.0, PHYSIOLOGICAL, phases);
+        let sampled = judge(
+            reconstruct(&table, &robust_only())
+                .unwrap()
+                .robust
+                .as_ref()
+                .unwrap(),
+            p,
+        );
+        println!("{phases} phases: band-limited {limited:?}, sampled {sampled:?}");
+        assert!(limited.c_error < 0.02, "{limited:?}");
+        assert!(limited.flow_error < 1.1 * floor, "{limited:?}");
+        assert!(sampled.flow_error > 2.5 * limited.flow_error, "{sampled:?}");
     }
 }

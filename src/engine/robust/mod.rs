@@ -4,6 +4,7 @@
 //! pulsatile flow from the windowed nonlinear momentum balance at that
 //! alpha (with a bootstrap band), and the mean flow from the prior, said so.
 
+pub mod alias;
 pub mod band;
 pub mod flow;
 pub mod nonlinear;
@@ -19,7 +20,7 @@ use super::result::{Robust, RobustCurves, RobustDiagnostics, RobustLocalFlow};
 use super::table::AreaTable;
 use super::trig::{self, TrigBasis};
 use flow::{FieldScratch, FlowFit, Geometry, SecondOrder, StationField, TimeTable};
-use wave::{Basis, Harmonics, Residual, WaveModel};
+use wave::{Harmonics, Residual, WaveModel};
 
 type C64 = Complex<f64>;
 
@@ -146,7 +147,7 @@ pub(crate) fn flow_at(
     start: Option<&[f64]>,
     scratch: &mut FieldScratch,
 ) -> Result<FlowSolution, String> {
-    let coefs = res.coefficients(eta, sk);
+    let coefs = res.own_coefficients(eta, sk);
     let quad = quadratic(&res.h.x, s0);
     let mut field = StationField::default();
     flow::station_field(
@@ -169,7 +170,14 @@ pub(crate) fn flow_at(
         })?;
     // A warm start (the bootstrap's) is a few steps from its minimum.
     let max_iterations = if start.is_some() { 8 } else { 60 };
-    let fit = flow::solve_flow(&mats, &setup.balance, mean, sk.len(), start, max_iterations);
+    let fit = flow::solve_flow(
+        &mats,
+        &setup.balance,
+        mean,
+        coefs.len(),
+        start,
+        max_iterations,
+    );
     if fit.theta.iter().any(|v| !v.is_finite()) {
         return Err("the momentum-balance fit diverged".to_owned());
     }
@@ -233,6 +241,7 @@ pub fn unavailable(table: &AreaTable, options: &AnalysisOptions, why: &str) -> R
             wave_speed_profile_ci90_cm_s: [None, None],
             posterior: false,
             birge_ratio: 1.0,
+            aliased_harmonics: Vec::new(),
             unresolved_flow_rms_cm3_s: 0.0,
             windows: 0,
             gauss_newton_iterations: 0,
@@ -321,6 +330,7 @@ pub fn estimate(table: &AreaTable, options: &AnalysisOptions) -> Result<Robust, 
         wave_speed_profile_ci90_cm_s: speed.profile_ci90_cm_s,
         posterior: speed.posterior,
         birge_ratio: speed.birge_ratio,
+        aliased_harmonics: alias::modelled(&speed.aliases),
         unresolved_flow_rms_cm3_s: 0.0,
         windows: setup.geo.windows(),
         gauss_newton_iterations: 0,
@@ -348,6 +358,7 @@ pub fn estimate(table: &AreaTable, options: &AnalysisOptions) -> Result<Robust, 
     };
 
     let mut res = Residual::new(&h, model);
+    res.aliases = speed.aliases.clone();
     let mut scratch = FieldScratch::default();
     let second = speed.correction.as_ref().map(|c| SecondOrder {
         eta: c.eta,
@@ -465,25 +476,15 @@ fn rms_about_mean(q: &[f64]) -> f64 {
 }
 
 /// The model's harmonics at the table's positions (two waves at η for
-/// k >= 1, a quadratic for k = 0): what the bootstrap adds noise to.
+/// k >= 1, with the aliases fitted beside them folded in, a quadratic for
+/// k = 0): what the bootstrap adds noise to.
 pub(crate) struct Fitted {
     pub s0: Vec<f64>,
     pub sk: Vec<Vec<C64>>,
 }
 
 fn fitted_harmonics(h: &Harmonics, res: &mut Residual, eta: f64, data: &[Vec<C64>]) -> Fitted {
-    let coefs = res.coefficients(eta, data);
-    let mut basis = Basis::default();
-    res.model.basis(eta, &h.x, h.count(), &mut basis);
-    let sk = coefs
-        .iter()
-        .enumerate()
-        .map(|(k, [a, b])| {
-            (0..h.x.len())
-                .map(|j| basis.phase[k][j] * (a * basis.c[k][j] + b * basis.s[k][j]))
-                .collect()
-        })
-        .collect();
+    let sk = res.fitted_bins(eta, data);
     let q = quadratic(&h.x, &h.s0);
     Fitted {
         s0: h.x.iter().map(|&x| q[0] + x * (q[1] + x * q[2])).collect(),

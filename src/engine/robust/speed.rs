@@ -4,8 +4,9 @@
 use nalgebra::Complex;
 
 use super::super::options::{AnalysisOptions, WaveSpeedPrior};
+use super::alias::{self, Aliases};
 use super::nonlinear;
-use super::wave::{self, Harmonics, Likelihood, Residual, WaveModel};
+use super::wave::{self, Basis, Harmonics, Likelihood, Residual, WaveModel};
 
 type C64 = Complex<f64>;
 
@@ -13,6 +14,8 @@ type C64 = Complex<f64>;
 const BIRGE_WARNING: f64 = 3.0;
 /// Passes of "fit, remove the implied second-order field, refit".
 const NONLINEAR_PASSES: usize = 4;
+/// Passes of "fit, select the aliases the data demand, refit".
+const ALIAS_PASSES: usize = 3;
 /// Fixed-point iterations for the two-wave amplitudes at one η.
 const NONLINEAR_INNER: usize = 3;
 /// A second-order part above this fraction of the signal means the
@@ -41,8 +44,9 @@ fn subtract(a: &[Vec<C64>], b: &[Vec<C64>]) -> Vec<Vec<C64>> {
 fn correction_at(res: &mut Residual, eta: f64, mean_area: f64) -> Option<Correction> {
     let h = res.h;
     let k = h.count();
-    // Products reach harmonic 2K; sampling folds those above K into the bins.
-    let m_max = 2 * k;
+    // Products reach twice the highest harmonic modelled; sampling folds
+    // those above K into the bins.
+    let m_max = 2 * res.harmonics();
     let mut folded: Vec<Vec<C64>> = vec![vec![C64::new(0.0, 0.0); h.x.len()]; k];
     let mut coefs = Vec::new();
     for _ in 0..NONLINEAR_INNER {
@@ -142,6 +146,8 @@ pub struct SpeedEstimate {
     pub correction: Option<Correction>,
     /// Birge ratio of the harmonics' estimates of η (1: consistent).
     pub birge_ratio: f64,
+    /// The aliased harmonics the data demanded, per bin.
+    pub aliases: Aliases,
 }
 
 /// Half-widths below and above `center` of a 90 % interval, widened in
@@ -231,6 +237,40 @@ fn fmt_interval(ci: [Option<f64>; 2]) -> String {
     format!("[{}, {}] m/s", end(ci[0], "?"), end(ci[1], "∞"))
 }
 
+/// The likelihood of refitted data whose minimum moved to about `eta`:
+/// its interval lies near the previous one, so the grid points around it
+/// are searched, the whole grid if the interval runs out of them.
+fn near(
+    res: &mut Residual,
+    previous: &Likelihood,
+    grid: &[f64],
+    eta: f64,
+    floor: f64,
+    top: f64,
+) -> Likelihood {
+    let (w_lo, w_hi) = (
+        previous.eta_hat - previous.eta_lo.unwrap_or(floor),
+        previous.eta_hi.unwrap_or(top) - previous.eta_hat,
+    );
+    let shift = (eta - previous.eta_hat).abs();
+    let (lo, hi) = (eta - 4.0 * w_lo - shift, eta + 4.0 * w_hi + shift);
+    let first = grid.partition_point(|&g| g < lo).saturating_sub(1);
+    let last = (grid.partition_point(|&g| g <= hi) + 1).min(grid.len());
+    match grid.get(first..last).filter(|l| l.len() >= 3) {
+        Some(local) => {
+            let local_lik = wave::likelihood(res, local.to_vec());
+            let runs_out = (local_lik.eta_lo.is_none() && first > 0)
+                || (local_lik.eta_hi.is_none() && last < grid.len());
+            if runs_out {
+                wave::likelihood(res, grid.to_vec())
+            } else {
+                local_lik
+            }
+        }
+        None => wave::likelihood(res, grid.to_vec()),
+    }
+}
+
 pub fn estimate(
     h: &Harmonics,
     model: WaveModel,
@@ -254,6 +294,7 @@ pub fn estimate(
         warnings: Vec::new(),
         correction: None,
         birge_ratio: 1.0,
+        aliases: vec![Vec::new(); h.count()],
     };
     if c_min >= c_max {
         out.warnings.push(format!(
@@ -273,6 +314,28 @@ pub fn estimate(
     let mut res = Residual::new(h, model);
     let grid = wave::eta_grid(top, GRID_HALF_POINTS);
     let mut lik = wave::likelihood(&mut res, grid.clone());
+    // Aliased harmonics where the data show them and their shape tells them
+    // apart, at the wave speed the data give with them (an alias's shape
+    // depends on it), fitted beside the bins' own waves from here on.
+    // Intermediate passes only move η̂; the grid is redone once.
+    let mut eta = lik.eta_hat;
+    for _ in 0..ALIAS_PASSES {
+        if eta <= floor.max(0.0) {
+            break;
+        }
+        let mut basis = Basis::default();
+        res.model.basis(eta, &h.x, h.phases + h.count(), &mut basis);
+        let aliases = alias::select(h, &basis, &res.data);
+        if aliases == res.aliases {
+            break;
+        }
+        res.aliases = aliases;
+        let (lo, hi) = ((0.6 * eta).max(floor), (1.6 * eta).min(top));
+        eta = super::super::optimize::minimize(|e| res.eval(e), lo, hi, 1e-6 * eta).0;
+    }
+    if res.aliases.iter().any(|a| !a.is_empty()) {
+        lik = near(&mut res, &lik, &grid, eta, floor, top);
+    }
     // Remove the steepening the fitted waves imply and refit, while the data
     // bound c from above (fast waves are nearly linear, and η <= 0 has no
     // waves to expand about).
@@ -294,29 +357,7 @@ pub fn estimate(
             }
         }
         if out.correction.is_some() {
-            // The corrected likelihood's interval lies near the linear one:
-            // search the grid points around it, the whole grid if it runs out.
-            let (w_lo, w_hi) = (
-                lik.eta_hat - lik.eta_lo.unwrap_or(floor),
-                lik.eta_hi.unwrap_or(top) - lik.eta_hat,
-            );
-            let shift = (eta - lik.eta_hat).abs();
-            let (lo, hi) = (eta - 4.0 * w_lo - shift, eta + 4.0 * w_hi + shift);
-            let first = grid.partition_point(|&g| g < lo).saturating_sub(1);
-            let last = (grid.partition_point(|&g| g <= hi) + 1).min(grid.len());
-            lik = match grid.get(first..last).filter(|l| l.len() >= 3) {
-                Some(local) => {
-                    let local_lik = wave::likelihood(&mut res, local.to_vec());
-                    let runs_out = (local_lik.eta_lo.is_none() && first > 0)
-                        || (local_lik.eta_hi.is_none() && last < grid.len());
-                    if runs_out {
-                        wave::likelihood(&mut res, grid)
-                    } else {
-                        local_lik
-                    }
-                }
-                None => wave::likelihood(&mut res, grid),
-            };
+            lik = near(&mut res, &lik, &grid, eta, floor, top);
         }
     }
     // Harmonics that disagree beyond their noise widen the interval (the
@@ -363,6 +404,7 @@ pub fn estimate(
     };
     let (lo, hi) = (widen(center, lo, m), widen(center, hi, m));
     out.eta = Some(center);
+    out.aliases = res.aliases.clone();
     out.c_cm_s = Some(1.0 / center.sqrt());
     out.ci90_cm_s = if out.posterior {
         c_interval(center, lo, hi)

@@ -11,6 +11,8 @@
 
 use nalgebra::Complex;
 
+use super::alias::{self, Aliases};
+
 type C64 = Complex<f64>;
 
 /// Area harmonics per slice: S(t, x_j) ≈ s0[j] + Σ_k 2 Re(sk[k-1][j] e^(ikωt)).
@@ -109,54 +111,61 @@ impl WaveModel {
     }
 }
 
-/// Least-squares two-wave coefficients (A_k, B_k) of every harmonic for a
-/// basis on the harmonics' own positions, and the summed squared residual.
-pub fn fit(h: &Harmonics, basis: &Basis, data: &[Vec<C64>], coefs: &mut Vec<[C64; 2]>) -> f64 {
-    fit_per_harmonic(h, basis, data, coefs, None)
+/// The two-wave coefficients (A, B) of bin k (0-based) on its own basis
+/// alone, and its summed squared residual.
+fn fit_own(basis: &Basis, k: usize, y: &[C64]) -> ([C64; 2], f64) {
+    let (ph, c, s) = (&basis.phase[k], &basis.c[k], &basis.s[k]);
+    let (mut g00, mut g01, mut g11) = (0.0, 0.0, 0.0);
+    let (mut b0, mut b1) = (C64::new(0.0, 0.0), C64::new(0.0, 0.0));
+    for j in 0..y.len() {
+        let yj = y[j] * ph[j].conj();
+        g00 += c[j] * c[j];
+        g01 += c[j] * s[j];
+        g11 += s[j] * s[j];
+        b0 += yj * c[j];
+        b1 += yj * s[j];
+    }
+    let det = g00 * g11 - g01 * g01;
+    let (a, b) = if det > 1e-300 {
+        ((b0 * g11 - b1 * g01) / det, (b1 * g00 - b0 * g01) / det)
+    } else {
+        (C64::new(0.0, 0.0), C64::new(0.0, 0.0))
+    };
+    // The residual directly, not |y|² - b^H G^-1 b: near-perfect fits
+    // of clean data would lose it to cancellation.
+    let r = (0..y.len())
+        .map(|j| (y[j] - ph[j] * (a * c[j] + b * s[j])).norm_sqr())
+        .sum();
+    ([a, b], r)
 }
 
-/// As [`fit`], also writing every harmonic's own residual into `per_k`.
-pub fn fit_per_harmonic(
-    h: &Harmonics,
-    basis: &Basis,
-    data: &[Vec<C64>],
-    coefs: &mut Vec<[C64; 2]>,
-    mut per_k: Option<&mut Vec<f64>>,
-) -> f64 {
+/// Least-squares two-wave coefficients of every harmonic the model holds
+/// (the bins' own, and the aliases of `aliases`; zero for the others),
+/// written into `coefs` (indexed by k - 1), for a basis on the harmonics'
+/// own positions; returns the summed squared residual.
+pub fn fit(basis: &Basis, data: &[Vec<C64>], aliases: &Aliases, coefs: &mut Vec<[C64; 2]>) -> f64 {
+    let zero = C64::new(0.0, 0.0);
     coefs.clear();
-    if let Some(v) = per_k.as_deref_mut() {
-        v.clear();
-    }
+    coefs.resize(alias::highest(aliases, data.len()), [zero; 2]);
     let mut r = 0.0;
     for (k, y) in data.iter().enumerate() {
-        let (ph, c, s) = (&basis.phase[k], &basis.c[k], &basis.s[k]);
-        let (mut g00, mut g01, mut g11) = (0.0, 0.0, 0.0);
-        let (mut b0, mut b1) = (C64::new(0.0, 0.0), C64::new(0.0, 0.0));
-        for j in 0..h.x.len() {
-            let yj = y[j] * ph[j].conj();
-            g00 += c[j] * c[j];
-            g01 += c[j] * s[j];
-            g11 += s[j] * s[j];
-            b0 += yj * c[j];
-            b1 += yj * s[j];
+        let with = aliases.get(k).filter(|a| !a.is_empty()).and_then(|_| {
+            let comps = alias::components(aliases, k + 1);
+            alias::fit_bin(basis, &comps, y).map(|f| (comps, f))
+        });
+        match with {
+            Some((comps, f)) => {
+                for (c, ab) in comps.iter().zip(f.coefs) {
+                    coefs[c.k - 1] = ab;
+                }
+                r += f.r;
+            }
+            None => {
+                let (ab, rk) = fit_own(basis, k, y);
+                coefs[k] = ab;
+                r += rk;
+            }
         }
-        let det = g00 * g11 - g01 * g01;
-        let (a, b) = if det > 1e-300 {
-            ((b0 * g11 - b1 * g01) / det, (b1 * g00 - b0 * g01) / det)
-        } else {
-            (C64::new(0.0, 0.0), C64::new(0.0, 0.0))
-        };
-        // The residual directly, not |y|² - b^H G^-1 b: near-perfect fits
-        // of clean data would lose it to cancellation.
-        let mut rk = 0.0;
-        for j in 0..h.x.len() {
-            rk += (y[j] - ph[j] * (a * c[j] + b * s[j])).norm_sqr();
-        }
-        r += rk;
-        if let Some(v) = per_k.as_deref_mut() {
-            v.push(rk);
-        }
-        coefs.push([a, b]);
     }
     r
 }
@@ -167,6 +176,8 @@ pub struct Residual<'a> {
     pub h: &'a Harmonics,
     pub model: WaveModel,
     pub data: Vec<Vec<C64>>,
+    /// Harmonics above the bins modelled beside each bin's own (see [`alias`]).
+    pub aliases: Aliases,
     basis: Basis,
     coefs: Vec<[C64; 2]>,
     pub evaluations: usize,
@@ -178,42 +189,64 @@ impl<'a> Residual<'a> {
             h,
             model,
             data: h.sk.clone(),
+            aliases: vec![Vec::new(); h.count()],
             basis: Basis::default(),
             coefs: Vec::new(),
             evaluations: 0,
         }
     }
 
+    /// The highest harmonic the model holds.
+    pub fn harmonics(&self) -> usize {
+        alias::highest(&self.aliases, self.h.count())
+    }
+
+    /// Complex degrees of freedom of the residual: per bin, the positions
+    /// less two amplitudes per modelled harmonic.
+    pub fn complex_dof(&self) -> f64 {
+        let j = self.h.x.len() as f64;
+        (0..self.h.count())
+            .map(|k| j - 2.0 * (1 + self.aliases.get(k).map_or(0, Vec::len)) as f64)
+            .sum()
+    }
+
     pub fn eval(&mut self, eta: f64) -> f64 {
         self.evaluations += 1;
         self.model
-            .basis(eta, &self.h.x, self.h.count(), &mut self.basis);
-        fit(self.h, &self.basis, &self.data, &mut self.coefs)
+            .basis(eta, &self.h.x, self.harmonics(), &mut self.basis);
+        fit(&self.basis, &self.data, &self.aliases, &mut self.coefs)
     }
 
-    /// Every harmonic's residual at η.
-    pub fn eval_per_harmonic(&mut self, eta: f64) -> Vec<f64> {
-        self.evaluations += 1;
-        self.model
-            .basis(eta, &self.h.x, self.h.count(), &mut self.basis);
-        let mut per_k = Vec::new();
-        fit_per_harmonic(
-            self.h,
-            &self.basis,
-            &self.data,
-            &mut self.coefs,
-            Some(&mut per_k),
-        );
-        per_k
-    }
-
-    /// The two-wave coefficients at η for other data on the same positions.
+    /// The two-wave coefficients at η (indexed by k - 1, up to
+    /// [`Self::harmonics`]) for other data on the same positions.
     pub fn coefficients(&mut self, eta: f64, data: &[Vec<C64>]) -> Vec<[C64; 2]> {
         self.model
-            .basis(eta, &self.h.x, data.len(), &mut self.basis);
+            .basis(eta, &self.h.x, self.harmonics(), &mut self.basis);
         let mut coefs = Vec::new();
-        fit(self.h, &self.basis, data, &mut coefs);
+        fit(&self.basis, data, &self.aliases, &mut coefs);
         coefs
+    }
+
+    /// The bins' own coefficients at η (K of them), the aliases fitted
+    /// beside them as nuisance: what the flow is computed from.
+    pub fn own_coefficients(&mut self, eta: f64, data: &[Vec<C64>]) -> Vec<[C64; 2]> {
+        let mut coefs = self.coefficients(eta, data);
+        coefs.truncate(data.len());
+        coefs
+    }
+
+    /// What the model fitted at η to `data` predicts in every bin (aliases
+    /// folded in as the sampling folds them).
+    pub fn fitted_bins(&mut self, eta: f64, data: &[Vec<C64>]) -> Vec<Vec<C64>> {
+        let coefs = self.coefficients(eta, data);
+        (1..=data.len())
+            .map(|m| {
+                let comps = alias::components(&self.aliases, m);
+                (0..self.h.x.len())
+                    .map(|j| alias::predict(&self.basis, &comps, &coefs, j))
+                    .collect()
+            })
+            .collect()
     }
 }
 
@@ -228,7 +261,7 @@ pub struct Likelihood {
     pub r_min: f64,
     /// Noise per area sample, cm².
     pub sigma: f64,
-    /// Real degrees of freedom of the residual, 2 K (J - 2).
+    /// Real degrees of freedom of the residual: 2 K (J - 2) without aliases.
     pub dof: f64,
     /// Profile interval in η; None where it runs off the grid.
     pub eta_lo: Option<f64>,
@@ -288,11 +321,11 @@ pub fn likelihood(res: &mut Residual, grid: Vec<f64>) -> Likelihood {
         }
     }
     let h = res.h;
-    let (k, j) = (h.count() as f64, h.x.len() as f64);
-    let dof = 2.0 * k * (j - 2.0);
+    let complex_dof = res.complex_dof();
+    let dof = 2.0 * complex_dof;
     // A floor so that exact synthetic data still give a finite χ².
     let r_min = r_min.max(1e-28 * h.power().max(f64::MIN_POSITIVE));
-    let sigma = (h.phases as f64 * r_min / (k * (j - 2.0))).sqrt();
+    let sigma = (h.phases as f64 * r_min / complex_dof).sqrt();
     let mut lik = Likelihood {
         eta_hat,
         r_min,
@@ -351,56 +384,47 @@ pub fn find_edges(res: &mut Residual, lik: &mut Likelihood) {
 /// different harmonics (strong nonlinearity, aliased harmonics).
 pub fn birge_ratio(res: &mut Residual, lik: &Likelihood) -> f64 {
     let h = res.h;
-    let k_max = h.count();
+    let bins = h.count();
     let e = lik.eta_hat;
     let sigma2 = lik.sigma * lik.sigma;
-    if k_max < 2 || sigma2.is_nan() || sigma2 <= 0.0 {
+    if bins < 2 || sigma2.is_nan() || sigma2 <= 0.0 {
         return 1.0;
     }
+    let k_max = res.harmonics();
     let d = 1e-4 * e.abs().max(1e-3 * lik.grid.last().copied().unwrap_or(1.0));
     let (mut b0, mut bp, mut bm) = (Basis::default(), Basis::default(), Basis::default());
     res.model.basis(e, &h.x, k_max, &mut b0);
     res.model.basis(e + d, &h.x, k_max, &mut bp);
     res.model.basis(e - d, &h.x, k_max, &mut bm);
-    let mut coefs = Vec::new();
-    fit(h, &b0, &res.data, &mut coefs);
-    let col =
-        |b: &Basis, k: usize, j: usize| (b.phase[k][j] * b.c[k][j], b.phase[k][j] * b.s[k][j]);
     let mut q = 0.0;
     let mut used = 0usize;
-    for (k, &[a, bb]) in coefs.iter().enumerate() {
-        let n = h.x.len();
-        let mut v = vec![C64::new(0.0, 0.0); n];
-        let mut resid = vec![C64::new(0.0, 0.0); n];
-        let (mut g00, mut g01, mut g11) = (0.0, 0.0, 0.0);
-        let (mut p0, mut p1) = (C64::new(0.0, 0.0), C64::new(0.0, 0.0));
-        for j in 0..n {
-            let (f0, f1) = col(&b0, k, j);
-            let (u0, u1) = col(&bp, k, j);
-            let (w0, w1) = col(&bm, k, j);
-            v[j] = (a * (u0 - w0) + bb * (u1 - w1)) / (2.0 * d);
-            resid[j] = res.data[k][j] - (a * f0 + bb * f1);
-            // f0, f1 share the phase, so their Gram matrix is real.
-            g00 += f0.norm_sqr();
-            g01 += (f0.conj() * f1).re;
-            g11 += f1.norm_sqr();
-            p0 += f0.conj() * v[j];
-            p1 += f1.conj() * v[j];
-        }
-        let det = g00 * g11 - g01 * g01;
-        if det.is_nan() || det <= 0.0 {
+    for (m, y) in (1..=bins).zip(&res.data) {
+        let comps = alias::components(&res.aliases, m);
+        let Some(fit) = alias::fit_bin(&b0, &comps, y) else {
             continue;
+        };
+        let mut coefs = vec![[C64::new(0.0, 0.0); 2]; k_max];
+        for (c, ab) in comps.iter().zip(&fit.coefs) {
+            coefs[c.k - 1] = *ab;
         }
-        let (x0, x1) = ((p0 * g11 - p1 * g01) / det, (p1 * g00 - p0 * g01) / det);
-        let (mut num, mut den) = (0.0, 0.0);
-        for j in 0..n {
-            let (f0, f1) = col(&b0, k, j);
-            let dk = v[j] - (f0 * x0 + f1 * x1);
-            num += (resid[j].conj() * dk).re;
-            den += dk.norm_sqr();
-        }
-        if den > 0.0 && den.is_finite() {
-            q += num * num / den;
+        // ∂(fit)/∂η at fixed amplitudes, less its part inside the bin's basis.
+        let v: Vec<C64> = (0..h.x.len())
+            .map(|j| {
+                (alias::predict(&bp, &comps, &coefs, j) - alias::predict(&bm, &comps, &coefs, j))
+                    / (2.0 * d)
+            })
+            .collect();
+        let Some(dk) = alias::fit_bin(&b0, &comps, &v) else {
+            continue;
+        };
+        let num: f64 = fit
+            .residual
+            .iter()
+            .zip(&dk.residual)
+            .map(|(r, d)| (r.conj() * d).re)
+            .sum();
+        if dk.r > 0.0 && dk.r.is_finite() {
+            q += num * num / dk.r;
             used += 1;
         }
     }

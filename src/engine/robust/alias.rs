@@ -1,0 +1,354 @@
+//! Harmonics above N/2, told apart from the ones they fold onto by their
+//! shape along the segment. Sampled at N equally spaced phases, harmonic k
+//! lands in bin k mod N (or, conjugated, in N - k mod N): in bin m a forward
+//! wave of harmonic N - m looks like a backward wave of harmonic m, but with
+//! the wavenumber of N - m, and a two-wave fit of bin m alone reads its
+//! (N - m)/m times steeper gradient as flow. A steep pulse (the physiological
+//! one) carries enough of them to ruin even the first flow harmonic at 10
+//! phases. So a bin's model may hold, besides its own two waves, the two
+//! waves of each harmonic folding into it; they are kept only where the data
+//! demand them (a likelihood-ratio test against the noise of the fullest
+//! model), since an alias whose wavenumber is close to the bin's own is
+//! nearly collinear with it and only adds variance.
+
+use nalgebra::{Complex, DMatrix, DVector};
+
+use super::tail::bin_of;
+use super::wave::{Basis, Harmonics};
+
+type C64 = Complex<f64>;
+
+/// One part of a bin's model: the two waves of harmonic `k`, arriving
+/// conjugated when `conj`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Component {
+    pub k: usize,
+    pub conj: bool,
+}
+
+/// Per bin (index m - 1), the aliased harmonics its model holds besides its own.
+pub type Aliases = Vec<Vec<Component>>;
+
+/// 99.9 % point of χ² with 4 degrees of freedom (two complex amplitudes).
+const CHI2_4_999: f64 = 18.466_826_952_903_2;
+/// Noise assumed at least this fraction of the RMS pulsatile area signal.
+const NOISE_FLOOR: f64 = 1e-3;
+/// The most an alias may inflate the variance of the bin's own amplitudes:
+/// beyond it the two shapes are too alike to tell apart at this noise.
+const MAX_INFLATION: f64 = 4.0;
+
+/// The highest harmonic a model with these aliases holds.
+pub fn highest(aliases: &Aliases, bins: usize) -> usize {
+    aliases
+        .iter()
+        .flatten()
+        .map(|c| c.k)
+        .max()
+        .unwrap_or(0)
+        .max(bins)
+}
+
+/// The aliased harmonics, increasing.
+pub fn modelled(aliases: &Aliases) -> Vec<usize> {
+    let mut ks: Vec<usize> = aliases.iter().flatten().map(|c| c.k).collect();
+    ks.sort_unstable();
+    ks.dedup();
+    ks
+}
+
+/// The harmonics K < k < N, each folding conjugated into bin N - k: the
+/// lowest, and so the strongest, alias of every bin.
+pub fn candidates(phases: usize, bins: usize) -> Aliases {
+    let mut out: Aliases = vec![Vec::new(); bins];
+    for k in bins + 1..phases {
+        if let Some((bin, conj)) = bin_of(k, phases, bins) {
+            out[bin - 1].push(Component { k, conj });
+        }
+    }
+    out
+}
+
+/// The column of a component's first (`second` false) or second basis
+/// function at position j, as it appears in the bin.
+fn column(basis: &Basis, comp: Component, second: bool, j: usize) -> C64 {
+    let k = comp.k - 1;
+    let ph = if comp.conj {
+        basis.phase[k][j].conj()
+    } else {
+        basis.phase[k][j]
+    };
+    ph * if second { basis.s[k][j] } else { basis.c[k][j] }
+}
+
+/// A bin's least-squares fit on several components.
+#[derive(Debug, Clone)]
+pub struct BinFit {
+    /// (A, B) per component, in the harmonic's own convention (a conjugated
+    /// arrival undone).
+    pub coefs: Vec<[C64; 2]>,
+    pub residual: Vec<C64>,
+    pub r: f64,
+}
+
+/// A bin's columns, position-major (`cols[j * p + i]`).
+fn columns(basis: &Basis, comps: &[Component], n: usize) -> Vec<C64> {
+    let p = 2 * comps.len();
+    let mut cols = Vec::with_capacity(n * p);
+    for j in 0..n {
+        for &c in comps {
+            cols.push(column(basis, c, false, j));
+            cols.push(column(basis, c, true, j));
+        }
+    }
+    cols
+}
+
+/// The normal matrix of the columns scaled to unit norm, and the scales.
+fn gram(cols: &[C64], p: usize) -> Option<(DMatrix<C64>, Vec<f64>)> {
+    let mut g = DMatrix::<C64>::zeros(p, p);
+    for row in cols.chunks_exact(p) {
+        for i in 0..p {
+            let ci = row[i].conj();
+            for k in 0..=i {
+                g[(i, k)] += ci * row[k];
+            }
+        }
+    }
+    let scale: Vec<f64> = (0..p).map(|i| g[(i, i)].re.sqrt()).collect();
+    if scale.iter().any(|s| s.is_nan() || *s <= 0.0) {
+        return None;
+    }
+    for i in 0..p {
+        for k in 0..i {
+            let v = g[(i, k)] / (scale[i] * scale[k]);
+            g[(i, k)] = v;
+            g[(k, i)] = v.conj();
+        }
+        g[(i, i)] = C64::new(1.0 + 1e-13, 0.0);
+    }
+    Some((g, scale))
+}
+
+/// How much the other components inflate the variance of the first one's
+/// amplitudes (1: orthogonal to it; infinite when singular).
+pub fn inflation(basis: &Basis, comps: &[Component], n: usize) -> f64 {
+    let p = 2 * comps.len();
+    let Some((g, _)) = gram(&columns(basis, comps, n), p) else {
+        return f64::INFINITY;
+    };
+    let own = g.view((0, 0), (2, 2)).into_owned();
+    match (g.cholesky(), own.cholesky()) {
+        (Some(all), Some(own)) => {
+            let (gi, oi) = (all.inverse(), own.inverse());
+            (0..2)
+                .map(|i| gi[(i, i)].re / oi[(i, i)].re)
+                .fold(1.0, f64::max)
+        }
+        _ => f64::INFINITY,
+    }
+}
+
+/// Least squares of `y` on the two waves of every component of `comps`
+/// (columns scaled to unit norm, so a nearly collinear alias costs digits
+/// of its own amplitude only). None when the normal matrix is singular.
+pub fn fit_bin(basis: &Basis, comps: &[Component], y: &[C64]) -> Option<BinFit> {
+    let (n, p) = (y.len(), 2 * comps.len());
+    let cols = columns(basis, comps, n);
+    let (g, scale) = gram(&cols, p)?;
+    let mut rhs = DVector::<C64>::zeros(p);
+    for (row, yj) in cols.chunks_exact(p).zip(y) {
+        for i in 0..p {
+            rhs[i] += row[i].conj() * yj;
+        }
+    }
+    for i in 0..p {
+        rhs[i] /= scale[i];
+    }
+    let x = g.cholesky()?.solve(&rhs);
+    let x: Vec<C64> = x.iter().zip(&scale).map(|(v, s)| v / *s).collect();
+    let residual: Vec<C64> = cols
+        .chunks_exact(p)
+        .zip(y)
+        .map(|(row, yj)| yj - row.iter().zip(&x).map(|(c, v)| c * v).sum::<C64>())
+        .collect();
+    let r = residual.iter().map(|z| z.norm_sqr()).sum();
+    let coefs = comps
+        .iter()
+        .zip(x.chunks_exact(2))
+        .map(|(c, ab)| {
+            if c.conj {
+                [ab[0].conj(), ab[1].conj()]
+            } else {
+                [ab[0], ab[1]]
+            }
+        })
+        .collect();
+    Some(BinFit { coefs, residual, r })
+}
+
+/// The bin's model value at position j for harmonic coefficients `coefs`
+/// (indexed by k - 1).
+pub fn predict(basis: &Basis, comps: &[Component], coefs: &[[C64; 2]], j: usize) -> C64 {
+    comps
+        .iter()
+        .map(|&c| {
+            let [a, b] = coefs[c.k - 1];
+            let (a, b) = if c.conj { (a.conj(), b.conj()) } else { (a, b) };
+            column(basis, c, false, j) * a + column(basis, c, true, j) * b
+        })
+        .sum()
+}
+
+/// The components of bin m (1-based): its own harmonic, then its aliases.
+pub fn components(aliases: &Aliases, m: usize) -> Vec<Component> {
+    let mut comps = vec![Component { k: m, conj: false }];
+    if let Some(a) = aliases.get(m - 1) {
+        comps.extend(a.iter().copied());
+    }
+    comps
+}
+
+/// The aliases the data demand, with `basis` holding harmonics up to
+/// N + K: per bin, greedily, the candidate that lowers the residual most,
+/// while that drop is significant (p < 0.001) against the noise of the
+/// model with every candidate.
+pub fn select(h: &Harmonics, basis: &Basis, data: &[Vec<C64>]) -> Aliases {
+    let bins = data.len();
+    let cand = candidates(h.phases, bins);
+    let j = h.x.len();
+    let mut none: Aliases = vec![Vec::new(); bins];
+    // The fullest model's noise per bin sample (E|noise|² = σ²/N).
+    let (mut r_full, mut dof) = (0.0, 0.0);
+    for (m, y) in (1..=bins).zip(data) {
+        let comps = components(&cand, m);
+        if j < 3 * 2 * comps.len() {
+            return none;
+        }
+        match fit_bin(basis, &comps, y) {
+            Some(fit) => {
+                r_full += fit.r;
+                dof += (j - 2 * comps.len()) as f64;
+            }
+            None => return none,
+        }
+    }
+    // Nearly exact data leave only the model's own misfit (second-order
+    // terms), which an alias would merely spread: a floor far below any
+    // measured noise.
+    let floor = (NOISE_FLOOR * NOISE_FLOOR) * h.power() / (bins * j) as f64;
+    let v = (r_full / dof).max(floor);
+    if v.is_nan() || v <= 0.0 {
+        return none;
+    }
+    for (m, y) in (1..=bins).zip(data) {
+        let mut chosen: Vec<Component> = Vec::new();
+        let Some(mut r_now) = fit_bin(basis, &components(&none, m), y).map(|f| f.r) else {
+            continue;
+        };
+        loop {
+            let best = cand[m - 1]
+                .iter()
+                .filter(|c| !chosen.contains(c))
+                .filter_map(|&c| {
+                    let mut comps = components(&none, m);
+                    comps.extend(chosen.iter().copied());
+                    comps.push(c);
+                    (inflation(basis, &comps, j) <= MAX_INFLATION)
+                        .then(|| fit_bin(basis, &comps, y).map(|f| (c, f.r)))
+                        .flatten()
+                })
+                .min_by(|a, b| a.1.total_cmp(&b.1));
+            match best {
+                // Significant against the noise, and most of what the bin's
+                // own waves leave (not a model misfit spread thin).
+                Some((c, r)) if 2.0 * (r_now - r) / v > CHI2_4_999 => {
+                    chosen.push(c);
+                    r_now = r;
+                }
+                _ => break,
+            }
+        }
+        none[m - 1] = chosen;
+    }
+    none
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::engine::robust::wave::WaveModel;
+
+    #[test]
+    fn candidates_are_the_first_images() {
+        let c = candidates(10, 4);
+        let ks = |m: usize| c[m - 1].iter().map(|c| (c.k, c.conj)).collect::<Vec<_>>();
+        assert_eq!(ks(1), vec![(9, true)]);
+        assert_eq!(ks(4), vec![(6, true)]);
+        assert_eq!(highest(&c, 4), 9);
+        // 20 phases: 11..=19; an even count loses its Nyquist harmonic.
+        assert_eq!(highest(&candidates(20, 9), 9), 19);
+        assert!(candidates(20, 9).iter().all(|a| a.len() == 1));
+    }
+
+    /// Bin 1 of 20 phases holding harmonic 1 and a conjugated harmonic 19:
+    /// the fit with the alias recovers both exactly, and the test picks it
+    /// (at 2 m/s its shape over 10 cm is far from the bin's own); at 5 m/s
+    /// the shapes are alike and it is left out.
+    #[test]
+    fn an_alias_is_found_and_separated() {
+        let model = WaveModel {
+            omega: std::f64::consts::TAU,
+            u: 20.0,
+        };
+        let x: Vec<f64> = (0..=100).map(|j| -5.0 + 0.1 * j as f64).collect();
+        let eta = 1.0 / (200.0f64 * 200.0);
+        let mut basis = Basis::default();
+        model.basis(eta, &x, 29, &mut basis);
+        let mut coefs = vec![[C64::new(0.0, 0.0); 2]; 29];
+        coefs[0] = [C64::new(0.3, 0.1), C64::new(-0.01, 0.02)];
+        coefs[18] = [C64::new(0.01, -0.02), C64::new(0.002, 0.003)];
+        let comps = [
+            Component { k: 1, conj: false },
+            Component { k: 19, conj: true },
+        ];
+        let y: Vec<C64> = (0..x.len())
+            .map(|j| predict(&basis, &comps, &coefs, j))
+            .collect();
+        let fit = fit_bin(&basis, &comps, &y).unwrap();
+        let n = x.len();
+        assert!(inflation(&basis, &comps, n) < MAX_INFLATION);
+        for (got, want) in fit.coefs.iter().zip([coefs[0], coefs[18]]) {
+            for (g, w) in got.iter().zip(want) {
+                assert!((g - w).norm() < 1e-9, "{g} vs {w}");
+            }
+        }
+        // With small noise the selection keeps the alias in bin 1 only.
+        let noisy: Vec<Vec<C64>> = (1..=9)
+            .map(|m| {
+                (0..x.len())
+                    .map(|j| {
+                        let e = C64::new(
+                            1e-4 * ((j * 7 + m * 3) as f64).sin(),
+                            1e-4 * ((j * 5 + m * 11) as f64).cos(),
+                        );
+                        if m == 1 { y[j] + e } else { e }
+                    })
+                    .collect()
+            })
+            .collect();
+        let h = Harmonics {
+            omega: model.omega,
+            phases: 20,
+            x: x.clone(),
+            center: 5.0,
+            s0: vec![4.0; x.len()],
+            sk: noisy.clone(),
+        };
+        let sel = select(&h, &basis, &noisy);
+        assert_eq!(sel[0], vec![Component { k: 19, conj: true }]);
+        assert!(sel[1..].iter().all(Vec::is_empty), "{sel:?}");
+        // The same alias at 5 m/s: nearly collinear with the bin's waves.
+        model.basis(1.0 / (500.0f64 * 500.0), &x, 29, &mut basis);
+        assert!(inflation(&basis, &comps, n) > 10.0 * MAX_INFLATION);
+    }
+}
