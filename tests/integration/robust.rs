@@ -279,11 +279,11 @@ fn twenty_phases_at_a_hundredth_of_a_square_centimetre() {
     let (pooled, each) = survey(20, 0.01);
     assert!(each[0].c_error <= 0.10 && each[0].flow_error <= 0.15);
     assert!(each[3].c_error <= 0.10);
-    // The aliases fitted apart at 2 m/s (harmonics 16-19 in bins 1-4).
-    assert!(each[2].flow_error <= 0.16, "{}", each[2].flow_error);
-    assert!(pooled.c_error <= 0.125, "pooled c error {}", pooled.c_error);
+    // The aliases fitted apart at 2 m/s (harmonics 15-19 in bins 1-5).
+    assert!(each[2].flow_error <= 0.15, "{}", each[2].flow_error);
+    assert!(pooled.c_error <= 0.12, "pooled c error {}", pooled.c_error);
     assert!(
-        pooled.flow_error <= 0.17,
+        pooled.flow_error <= 0.165,
         "pooled flow error {}",
         pooled.flow_error
     );

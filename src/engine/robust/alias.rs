@@ -14,7 +14,7 @@
 use nalgebra::{Complex, DMatrix, DVector};
 
 use super::tail::bin_of;
-use super::wave::{Basis, Harmonics};
+use super::wave::{Basis, Harmonics, WaveModel};
 
 type C64 = Complex<f64>;
 
@@ -31,11 +31,19 @@ pub type Aliases = Vec<Vec<Component>>;
 
 /// 99.9 % point of χ² with 4 degrees of freedom (two complex amplitudes).
 const CHI2_4_999: f64 = 18.466_826_952_903_2;
+/// An alias may take at most 90 % of what the bin tells of η: one that
+/// takes more leaves the wave speed to the other bins and to the aliases,
+/// and it then drifts to where more aliases fit (on the physiological pulse
+/// at 2 m/s, admitting harmonic 13 beside 7 took c 29 % low). Unlike the
+/// variance limit below, this one sets no cliff: results hold for limits
+/// from 16 to 100 there.
+const INFO_KEPT: f64 = 0.1;
 /// Noise assumed at least this fraction of the RMS pulsatile area signal.
 const NOISE_FLOOR: f64 = 1e-3;
-/// The most an alias may inflate the variance of the bin's own amplitudes:
-/// beyond it the two shapes are too alike to tell apart at this noise.
-const MAX_INFLATION: f64 = 4.0;
+/// The most an alias may inflate the variance of the bin's own amplitudes
+/// (evaluated at the fast end of the Birge-widened interval, where the
+/// shapes are most alike): beyond it they are too alike to tell apart.
+const MAX_INFLATION: f64 = 16.0;
 
 /// The highest harmonic a model with these aliases holds.
 pub fn highest(aliases: &Aliases, bins: usize) -> usize {
@@ -186,6 +194,28 @@ pub fn fit_bin(basis: &Basis, comps: &[Component], y: &[C64]) -> Option<BinFit> 
     Some(BinFit { coefs, residual, r })
 }
 
+/// What a bin's fit tells of η: |D|², D the change of the fitted curve
+/// with η at fixed amplitudes, less its part the bin's columns can take up.
+fn eta_information(
+    at: &Basis,
+    plus: &Basis,
+    minus: &Basis,
+    d: f64,
+    comps: &[Component],
+    y: &[C64],
+) -> Option<f64> {
+    let fit = fit_bin(at, comps, y)?;
+    let k_max = comps.iter().map(|c| c.k).max()?;
+    let mut coefs = vec![[C64::new(0.0, 0.0); 2]; k_max];
+    for (c, ab) in comps.iter().zip(&fit.coefs) {
+        coefs[c.k - 1] = *ab;
+    }
+    let v: Vec<C64> = (0..y.len())
+        .map(|j| (predict(plus, comps, &coefs, j) - predict(minus, comps, &coefs, j)) / (2.0 * d))
+        .collect();
+    fit_bin(at, comps, &v).map(|f| f.r)
+}
+
 /// The bin's model value at position j for harmonic coefficients `coefs`
 /// (indexed by k - 1).
 pub fn predict(basis: &Basis, comps: &[Component], coefs: &[[C64; 2]], j: usize) -> C64 {
@@ -208,12 +238,23 @@ pub fn components(aliases: &Aliases, m: usize) -> Vec<Component> {
     comps
 }
 
-/// The aliases the data demand, with `basis` holding harmonics up to
-/// N + K: per bin, greedily, the candidate that lowers the residual most,
-/// while that drop is significant (p < 0.001) against the noise of the
-/// model with every candidate.
-pub fn select(h: &Harmonics, basis: &Basis, data: &[Vec<C64>]) -> Aliases {
+/// The aliases the data demand at η: per bin, the candidate that lowers the
+/// residual significantly (p < 0.001 against the noise of the model with
+/// every candidate), and whose shape is told apart from the bin's own
+/// waves at η = `fast` ([`MAX_INFLATION`]) without taking the bin's
+/// information on η ([`INFO_KEPT`]).
+pub fn select(h: &Harmonics, model: &WaveModel, eta: f64, fast: f64, data: &[Vec<C64>]) -> Aliases {
     let bins = data.len();
+    let top_k = h.phases + bins;
+    let d = 1e-4 * eta.abs();
+    let mut b = [(); 4].map(|_| Basis::default());
+    for (basis, e) in b.iter_mut().zip([eta, fast.min(eta), eta + d, eta - d]) {
+        model.basis(e, &h.x, top_k, basis);
+    }
+    let [basis, fastest, plus, minus] = &b;
+    let info = |comps: &[Component], y: &[C64]| {
+        eta_information(basis, plus, minus, d, comps, y).unwrap_or(0.0)
+    };
     let cand = candidates(h.phases, bins);
     let j = h.x.len();
     let mut none: Aliases = vec![Vec::new(); bins];
@@ -245,6 +286,7 @@ pub fn select(h: &Harmonics, basis: &Basis, data: &[Vec<C64>]) -> Aliases {
         let Some(mut r_now) = fit_bin(basis, &components(&none, m), y).map(|f| f.r) else {
             continue;
         };
+        let own_info = info(&components(&none, m), y);
         loop {
             let best = cand[m - 1]
                 .iter()
@@ -253,7 +295,9 @@ pub fn select(h: &Harmonics, basis: &Basis, data: &[Vec<C64>]) -> Aliases {
                     let mut comps = components(&none, m);
                     comps.extend(chosen.iter().copied());
                     comps.push(c);
-                    (inflation(basis, &comps, j) <= MAX_INFLATION)
+                    let apart = inflation(fastest, &comps, j) <= MAX_INFLATION
+                        && info(&comps, y) >= INFO_KEPT * own_info;
+                    apart
                         .then(|| fit_bin(basis, &comps, y).map(|f| (c, f.r)))
                         .flatten()
                 })
@@ -276,7 +320,6 @@ pub fn select(h: &Harmonics, basis: &Basis, data: &[Vec<C64>]) -> Aliases {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::engine::robust::wave::WaveModel;
 
     #[test]
     fn candidates_are_the_first_images() {
@@ -344,7 +387,7 @@ mod tests {
             s0: vec![4.0; x.len()],
             sk: noisy.clone(),
         };
-        let sel = select(&h, &basis, &noisy);
+        let sel = select(&h, &model, eta, eta, &noisy);
         assert_eq!(sel[0], vec![Component { k: 19, conj: true }]);
         assert!(sel[1..].iter().all(Vec::is_empty), "{sel:?}");
         // The same alias at 5 m/s: nearly collinear with the bin's waves.

@@ -6,7 +6,7 @@ use nalgebra::Complex;
 use super::super::options::{AnalysisOptions, WaveSpeedPrior};
 use super::alias::{self, Aliases};
 use super::nonlinear;
-use super::wave::{self, Basis, Harmonics, Likelihood, Residual, WaveModel};
+use super::wave::{self, Harmonics, Likelihood, Residual, WaveModel};
 
 type C64 = Complex<f64>;
 
@@ -323,9 +323,14 @@ pub fn estimate(
         if eta <= floor.max(0.0) {
             break;
         }
-        let mut basis = Basis::default();
-        res.model.basis(eta, &h.x, h.phases + h.count(), &mut basis);
-        let aliases = alias::select(h, &basis, &res.data);
+        // Told apart even at the fast end of the interval: a slower c makes
+        // the shapes differ more, and must not admit the aliases that would
+        // pull it slower still.
+        let widen = wave::birge_ratio(&mut res, &lik).sqrt();
+        let fast = lik.eta_lo.map_or(floor, |l| {
+            (lik.eta_hat - widen * (lik.eta_hat - l)).max(floor)
+        });
+        let aliases = alias::select(h, &res.model, eta, fast, &res.data);
         if aliases == res.aliases {
             break;
         }
