@@ -6,10 +6,16 @@
 //! (N - m)/m times steeper gradient as flow. A steep pulse (the physiological
 //! one) carries enough of them to ruin even the first flow harmonic at 10
 //! phases. So a bin's model may hold, besides its own two waves, the two
-//! waves of each harmonic folding into it; they are kept only where the data
-//! demand them (a likelihood-ratio test against the noise of the fullest
-//! model), since an alias whose wavenumber is close to the bin's own is
-//! nearly collinear with it and only adds variance.
+//! waves of harmonic N - m, its lowest alias. One is kept only when the
+//! data demand it (a likelihood-ratio test against the noise of the fullest
+//! model), its shape is told apart from the bin's own (variance inflation),
+//! and it leaves the bin most of what it tells of the wave speed. Over a
+//! 10 cm segment that admits the short waves of a slow tube (harmonics
+//! 15-19 at 20 phases and 2 m/s) and nothing at 5 m/s or at 10 phases, where
+//! an alias's shape is nearly the bin's own (variance inflated 4,900 times
+//! for harmonic 9 beside 1 at 5 m/s). The kept aliases enter the wave-speed
+//! likelihood and are a nuisance for the flow, which is computed from the
+//! bins' own waves.
 
 use nalgebra::{Complex, DMatrix, DVector};
 
