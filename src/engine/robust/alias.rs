@@ -17,7 +17,7 @@
 //! likelihood and are a nuisance for the flow, which is computed from the
 //! bins' own waves.
 
-use nalgebra::{Complex, DMatrix, DVector};
+use nalgebra::{Complex, DMatrix, DVector, Matrix4, Vector4};
 
 use super::tail::bin_of;
 use super::wave::{Basis, Harmonics, WaveModel};
@@ -200,6 +200,76 @@ pub fn fit_bin(basis: &Basis, comps: &[Component], y: &[C64]) -> Option<BinFit> 
     Some(BinFit { coefs, residual, r })
 }
 
+/// The fit of a bin with its own harmonic and one alias, writing the
+/// amplitudes into `coefs` (indexed by k - 1) and returning the summed
+/// squared residual: [`fit_bin`] without its allocations, for the
+/// likelihood's many evaluations. Other component counts go through it.
+pub fn fit_into(
+    basis: &Basis,
+    comps: &[Component],
+    y: &[C64],
+    coefs: &mut [[C64; 2]],
+) -> Option<f64> {
+    if comps.len() != 2 {
+        let fit = fit_bin(basis, comps, y)?;
+        for (c, ab) in comps.iter().zip(fit.coefs) {
+            coefs[c.k - 1] = ab;
+        }
+        return Some(fit.r);
+    }
+    let row = |j: usize| -> [C64; 4] {
+        [
+            column(basis, comps[0], false, j),
+            column(basis, comps[0], true, j),
+            column(basis, comps[1], false, j),
+            column(basis, comps[1], true, j),
+        ]
+    };
+    let mut g = Matrix4::<C64>::zeros();
+    let mut rhs = Vector4::<C64>::zeros();
+    for (j, yj) in y.iter().enumerate() {
+        let f = row(j);
+        for i in 0..4 {
+            let ci = f[i].conj();
+            rhs[i] += ci * yj;
+            for k in 0..=i {
+                g[(i, k)] += ci * f[k];
+            }
+        }
+    }
+    let scale: [f64; 4] = std::array::from_fn(|i| g[(i, i)].re.sqrt());
+    if scale.iter().any(|s| s.is_nan() || *s <= 0.0) {
+        return None;
+    }
+    for i in 0..4 {
+        for k in 0..i {
+            let v = g[(i, k)] / (scale[i] * scale[k]);
+            g[(i, k)] = v;
+            g[(k, i)] = v.conj();
+        }
+        g[(i, i)] = C64::new(1.0 + 1e-13, 0.0);
+        rhs[i] /= scale[i];
+    }
+    let x = g.cholesky()?.solve(&rhs);
+    let x: [C64; 4] = std::array::from_fn(|i| x[i] / scale[i]);
+    let r = y
+        .iter()
+        .enumerate()
+        .map(|(j, yj)| {
+            let f = row(j);
+            (yj - (f[0] * x[0] + f[1] * x[1] + f[2] * x[2] + f[3] * x[3])).norm_sqr()
+        })
+        .sum();
+    for (c, ab) in comps.iter().zip(x.chunks_exact(2)) {
+        coefs[c.k - 1] = if c.conj {
+            [ab[0].conj(), ab[1].conj()]
+        } else {
+            [ab[0], ab[1]]
+        };
+    }
+    Some(r)
+}
+
 /// What a bin's fit tells of η: |D|², D the change of the fitted curve
 /// with η at fixed amplitudes, less its part the bin's columns can take up.
 fn eta_information(
@@ -364,6 +434,12 @@ mod tests {
             .map(|j| predict(&basis, &comps, &coefs, j))
             .collect();
         let fit = fit_bin(&basis, &comps, &y).unwrap();
+        let mut lean = vec![[C64::new(0.0, 0.0); 2]; 29];
+        let r = fit_into(&basis, &comps, &y, &mut lean).unwrap();
+        assert!((r - fit.r).abs() <= 1e-12 * (1.0 + fit.r));
+        for (a, b) in [(lean[0], fit.coefs[0]), (lean[18], fit.coefs[1])] {
+            assert!((a[0] - b[0]).norm() + (a[1] - b[1]).norm() < 1e-12);
+        }
         let n = x.len();
         assert!(inflation(&basis, &comps, n) < MAX_INFLATION);
         for (got, want) in fit.coefs.iter().zip([coefs[0], coefs[18]]) {

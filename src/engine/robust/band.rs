@@ -153,7 +153,7 @@ pub(crate) fn bootstrap(
     speed: &SpeedEstimate,
     fitted: &Fitted,
     tail: &Tail,
-    second: Option<SecondOrder>,
+    second: Option<&SecondOrder>,
     theta: &[f64],
     centers: Centers,
     options: &AnalysisOptions,

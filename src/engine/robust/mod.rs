@@ -142,7 +142,7 @@ pub(crate) fn flow_at(
     eta: f64,
     sk: &[Vec<C64>],
     s0: &[f64],
-    second: Option<SecondOrder>,
+    second: Option<&SecondOrder>,
     mean: f64,
     start: Option<&[f64]>,
     scratch: &mut FieldScratch,
@@ -360,11 +360,11 @@ pub fn estimate(table: &AreaTable, options: &AnalysisOptions) -> Result<Robust, 
     let mut res = Residual::new(&h, model);
     res.aliases = speed.aliases.clone();
     let mut scratch = FieldScratch::default();
-    let second = speed.correction.as_ref().map(|c| SecondOrder {
-        eta: c.eta,
-        mean_area: c.mean_area,
-        coefs: &c.coefs,
-    });
+    let second = speed
+        .correction
+        .as_ref()
+        .and_then(|c| SecondOrder::new(&setup.geo, &model, c.eta, c.mean_area, &c.coefs, k_max));
+    let second = second.as_ref();
     let data: Vec<Vec<C64>> = match &speed.correction {
         Some(c) => {
             h.sk.iter()

@@ -96,13 +96,16 @@ pub fn second_order(
         }
     };
     let kk = k_max as i64;
+    // Harmonics the fit leaves out (between the bins and their aliases).
+    let zero = C64::new(0.0, 0.0);
+    let silent = |k: i64| amp(&f, k) == zero && amp(&b, k) == zero;
     let mut out = Vec::with_capacity(m_max);
     for m in 1..=m_max as i64 {
         let (mut g, mut h) = (C64::new(0.0, 0.0), C64::new(0.0, 0.0));
         let mut cross: Vec<(i64, i64, C64)> = Vec::new();
         for k1 in (m - kk).max(-kk)..=kk.min(m + kk) {
             let k2 = m - k1;
-            if k1 == 0 || k2 == 0 || k2.abs() > kk {
+            if k1 == 0 || k2 == 0 || k2.abs() > kk || silent(k1) || silent(k2) {
                 continue;
             }
             g += amp(&f, k1) * amp(&f, k2);

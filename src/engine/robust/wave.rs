@@ -151,15 +151,10 @@ pub fn fit(basis: &Basis, data: &[Vec<C64>], aliases: &Aliases, coefs: &mut Vec<
     for (k, y) in data.iter().enumerate() {
         let with = aliases.get(k).filter(|a| !a.is_empty()).and_then(|_| {
             let comps = alias::components(aliases, k + 1);
-            alias::fit_bin(basis, &comps, y).map(|f| (comps, f))
+            alias::fit_into(basis, &comps, y, coefs)
         });
         match with {
-            Some((comps, f)) => {
-                for (c, ab) in comps.iter().zip(f.coefs) {
-                    coefs[c.k - 1] = ab;
-                }
-                r += f.r;
-            }
+            Some(rk) => r += rk,
             None => {
                 let (ab, rk) = fit_own(basis, k, y);
                 coefs[k] = ab;
