@@ -543,17 +543,38 @@ fn robust_survey() {
     }
 }
 
-/// 64-phase data band-limited to harmonics 0..=`k_max` and resampled at
-/// `phases`: the same tube without harmonics above what the phases resolve.
-fn band_limited(
+/// The tube's 64-phase solution with harmonic k scaled by `gain(k)`,
+/// resampled at `phases` instantaneous phases.
+fn filtered(
     c: f64,
     inflow: InflowShape,
     phases: usize,
-    k_max: usize,
+    gain: impl Fn(usize) -> f64,
 ) -> (AreaTable, &'static Phantom) {
     let fine_phases = 64;
     let (fine, p) = clean(c, inflow, fine_phases);
     let tau = std::f64::consts::TAU;
+    // Cosine and sine coefficients of every harmonic at every position.
+    let coefs: Vec<Vec<(f64, f64)>> = (0..=fine_phases / 2)
+        .map(|k| {
+            let w = if k == 0 || 2 * k == fine_phases {
+                1.0
+            } else {
+                2.0
+            } / fine_phases as f64;
+            (0..fine.positions_cm.len())
+                .map(|j| {
+                    let (mut a, mut b) = (0.0, 0.0);
+                    for (m, row) in fine.areas_cm2.iter().enumerate() {
+                        let th = tau * (k * m) as f64 / fine_phases as f64;
+                        a += row[j] * th.cos();
+                        b += row[j] * th.sin();
+                    }
+                    (gain(k) * w * a, gain(k) * w * b)
+                })
+                .collect()
+        })
+        .collect();
     let mut table = fine.clone();
     table.phases = (0..phases).map(|i| i as f64 / phases as f64).collect();
     table.areas_cm2 = table
@@ -562,17 +583,12 @@ fn band_limited(
         .map(|&t| {
             (0..fine.positions_cm.len())
                 .map(|j| {
-                    (0..=k_max)
-                        .map(|k| {
-                            let (mut a, mut b) = (0.0, 0.0);
-                            for (m, row) in fine.areas_cm2.iter().enumerate() {
-                                let th = tau * (k * m) as f64 / fine_phases as f64;
-                                a += row[j] * th.cos();
-                                b += row[j] * th.sin();
-                            }
-                            let w = if k == 0 { 1.0 } else { 2.0 } / fine_phases as f64;
+                    coefs
+                        .iter()
+                        .enumerate()
+                        .map(|(k, ab)| {
                             let th = tau * k as f64 * t;
-                            w * (a * th.cos() + b * th.sin())
+                            ab[j].0 * th.cos() + ab[j].1 * th.sin()
                         })
                         .sum()
                 })
@@ -580,6 +596,16 @@ fn band_limited(
         })
         .collect();
     (table, p)
+}
+
+/// The same tube without the harmonics above `k_max`.
+fn band_limited(
+    c: f64,
+    inflow: InflowShape,
+    phases: usize,
+    k_max: usize,
+) -> (AreaTable, &'static Phantom) {
+    filtered(c, inflow, phases, |k| if k <= k_max { 1.0 } else { 0.0 })
 }
 
 /// What the physiological misses are: noise-free, the same tube sampled
@@ -612,5 +638,93 @@ fn aliasing_not_noise_limits_the_physiological_flow() {
         assert!(limited.c_error < 0.02, "{limited:?}");
         assert!(limited.flow_error < 1.1 * floor, "{limited:?}");
         assert!(sampled.flow_error > 2.5 * limited.flow_error, "{sampled:?}");
+    }
+}
+
+/// The table a scanner reconstructs: each phase image averages the tube
+/// over a temporal window of `window` (fraction of the cycle), which
+/// scales harmonic k by sinc(π k window) before the phases sample it.
+fn windowed(
+    c: f64,
+    inflow: InflowShape,
+    phases: usize,
+    window: f64,
+) -> (AreaTable, &'static Phantom) {
+    filtered(c, inflow, phases, |k| {
+        sinc(std::f64::consts::PI * k as f64 * window)
+    })
+}
+
+fn sinc(x: f64) -> f64 {
+    if x.abs() < 1e-12 { 1.0 } else { x.sin() / x }
+}
+
+/// Undo a known window's attenuation of the bins a table resolves, where
+/// the window leaves at least half of the bin (below that the division
+/// would mostly amplify noise).
+fn deconvolved(table: &AreaTable, window: f64) -> AreaTable {
+    let n = table.phases.len();
+    let tau = std::f64::consts::TAU;
+    let mut out = table.clone();
+    for j in 0..table.positions_cm.len() {
+        for (i, row) in out.areas_cm2.iter_mut().enumerate() {
+            let t = table.phases[i];
+            row[j] = (0..=n / 2)
+                .map(|k| {
+                    let (mut a, mut b) = (0.0, 0.0);
+                    for (m, r) in table.areas_cm2.iter().enumerate() {
+                        let th = tau * k as f64 * table.phases[m];
+                        a += r[j] * th.cos();
+                        b += r[j] * th.sin();
+                    }
+                    let w = if k == 0 || 2 * k == n { 1.0 } else { 2.0 } / n as f64;
+                    let th = tau * k as f64 * t;
+                    let g = sinc(std::f64::consts::PI * k as f64 * window);
+                    w * (a * th.cos() + b * th.sin()) / if g >= 0.5 { g } else { 1.0 }
+                })
+                .sum();
+        }
+    }
+    out
+}
+
+/// For researchers: the accuracy settings with each phase image averaged
+/// over the scanner's temporal window (a box of 0.075-0.15 of the cycle,
+/// 75-150 ms at 60 bpm), as the estimator reads it now and with the
+/// window's attenuation undone first (`cargo test --test integration
+/// windowed_survey -- --ignored --nocapture`).
+#[test]
+#[ignore]
+fn windowed_survey() {
+    for (phases, sigma) in [(20, 0.01), (10, 0.005)] {
+        for window in [0.0, 0.075, 0.1, 0.15] {
+            for deconvolve in [false, true] {
+                if window == 0.0 && deconvolve {
+                    continue;
+                }
+                let label = format!(
+                    "{phases} phases, σ {sigma} cm², window {window}, deconvolved {deconvolve}"
+                );
+                let mut all = Vec::new();
+                for (c, inflow) in phantoms() {
+                    let (table, p) = windowed(c, inflow, phases, window);
+                    let table = if deconvolve {
+                        deconvolved(&table, window)
+                    } else {
+                        table
+                    };
+                    let outs: Vec<Outcome> = (0..DRAWS)
+                        .map(|s| {
+                            let r = reconstruct(&noisy(&table, sigma, 1000 + s), &robust_only())
+                                .unwrap();
+                            judge(r.robust.as_ref().unwrap(), p)
+                        })
+                        .collect();
+                    summarize(&format!("{label}, c {c} cm/s, {inflow:?}"), &outs);
+                    all.extend(outs);
+                }
+                summarize(&format!("{label}, pooled"), &all);
+            }
+        }
     }
 }
