@@ -364,40 +364,46 @@ pub fn solve_flow(
     let mut f = objective(&theta, mean, mats, tt);
     let mut lambda = 1e-6;
     let (mut iterations, mut converged) = (0, false);
-    let (mut u, mut v) = (vec![0.0; np], vec![0.0; np]);
+    // u and v do not depend on θ: their tables are built once, and J^T M J
+    // is then two matrix products, U^T (aU + gV) + V^T (gU + bV).
+    let times = mats.len();
+    let mut ut = DMatrix::<f64>::zeros(np, times);
+    let mut vt = DMatrix::<f64>::zeros(np, times);
+    for (m, e) in tt.e.iter().enumerate().take(times) {
+        for (k, e) in e.iter().enumerate().take(harmonics) {
+            let w = (k + 1) as f64 * tt.omega;
+            let (c, s) = (e.re, e.im);
+            (ut[(2 * k, m)], vt[(2 * k, m)]) = (-w * s, c);
+            (ut[(2 * k + 1, m)], vt[(2 * k + 1, m)]) = (w * c, s);
+        }
+    }
+    let (mut pu, mut pv) = (
+        DMatrix::<f64>::zeros(times, np),
+        DMatrix::<f64>::zeros(times, np),
+    );
+    let (mut gu, mut gv) = (DVector::<f64>::zeros(times), DVector::<f64>::zeros(times));
     let mut hess = DMatrix::<f64>::zeros(np, np);
     let mut grad = DVector::<f64>::zeros(np);
     for _ in 0..max_iterations {
         iterations += 1;
-        hess.fill(0.0);
-        grad.fill(0.0);
-        for (mm, e) in mats.iter().zip(&tt.e) {
+        for (m, (mm, e)) in mats.iter().zip(&tt.e).enumerate() {
             let (q, dq) = q_and_dq(&theta, mean, e, tt.omega);
             let z = Vector4::new(dq, q * q, q, 1.0);
-            for (k, e) in e.iter().enumerate().take(harmonics) {
-                let w = (k + 1) as f64 * tt.omega;
-                let (c, s) = (e.re, e.im);
-                (u[2 * k], v[2 * k]) = (-w * s, c);
-                (u[2 * k + 1], v[2 * k + 1]) = (w * c, s);
-            }
             let a = mm[(0, 0)];
             let b = 4.0 * q * q * mm[(1, 1)] + 4.0 * q * mm[(1, 2)] + mm[(2, 2)];
             let g = 2.0 * q * mm[(0, 1)] + mm[(0, 2)];
             let mz = mm * z;
-            let (gu, gv) = (mz[0], 2.0 * q * mz[1] + mz[2]);
+            (gu[m], gv[m]) = (mz[0], 2.0 * q * mz[1] + mz[2]);
             for i in 0..np {
-                grad[i] += u[i] * gu + v[i] * gv;
-                let (ai, bi, gi_u, gi_v) = (a * u[i], b * v[i], g * v[i], g * u[i]);
-                for j in 0..=i {
-                    hess[(i, j)] += ai * u[j] + bi * v[j] + gi_u * u[j] + gi_v * v[j];
-                }
+                let (ui, vi) = (ut[(i, m)], vt[(i, m)]);
+                pu[(m, i)] = a * ui + g * vi;
+                pv[(m, i)] = g * ui + b * vi;
             }
         }
-        for i in 0..np {
-            for j in 0..i {
-                hess[(j, i)] = hess[(i, j)];
-            }
-        }
+        hess.gemm(1.0, &ut, &pu, 0.0);
+        hess.gemm(1.0, &vt, &pv, 1.0);
+        grad.gemv(1.0, &ut, &gu, 0.0);
+        grad.gemv(1.0, &vt, &gv, 1.0);
         let mut accepted = false;
         for _ in 0..30 {
             let mut damped = hess.clone();
