@@ -543,6 +543,56 @@ fn robust_survey() {
     }
 }
 
+/// Cosine and sine coefficients `[k][j]` of harmonics 0..=N/2 of a table
+/// with N equally spaced phases (the DFT, Nyquist bin included).
+fn spectrum(table: &AreaTable) -> Vec<Vec<(f64, f64)>> {
+    let n = table.phases.len();
+    let tau = std::f64::consts::TAU;
+    (0..=n / 2)
+        .map(|k| {
+            let w = if k == 0 || 2 * k == n { 1.0 } else { 2.0 } / n as f64;
+            (0..table.positions_cm.len())
+                .map(|j| {
+                    let (mut a, mut b) = (0.0, 0.0);
+                    for (row, &t) in table.areas_cm2.iter().zip(&table.phases) {
+                        let th = tau * k as f64 * t;
+                        a += row[j] * th.cos();
+                        b += row[j] * th.sin();
+                    }
+                    (w * a, w * b)
+                })
+                .collect()
+        })
+        .collect()
+}
+
+/// The areas at `phases` of a spectrum with harmonic k scaled by `gain(k)`.
+fn synthesize(
+    coefs: &[Vec<(f64, f64)>],
+    phases: &[f64],
+    gain: impl Fn(usize) -> f64,
+) -> Vec<Vec<f64>> {
+    let tau = std::f64::consts::TAU;
+    let positions = coefs.first().map_or(0, Vec::len);
+    phases
+        .iter()
+        .map(|&t| {
+            (0..positions)
+                .map(|j| {
+                    coefs
+                        .iter()
+                        .enumerate()
+                        .map(|(k, ab)| {
+                            let th = tau * k as f64 * t;
+                            gain(k) * (ab[j].0 * th.cos() + ab[j].1 * th.sin())
+                        })
+                        .sum()
+                })
+                .collect()
+        })
+        .collect()
+}
+
 /// The tube's 64-phase solution with harmonic k scaled by `gain(k)`,
 /// resampled at `phases` instantaneous phases.
 fn filtered(
@@ -551,50 +601,10 @@ fn filtered(
     phases: usize,
     gain: impl Fn(usize) -> f64,
 ) -> (AreaTable, &'static Phantom) {
-    let fine_phases = 64;
-    let (fine, p) = clean(c, inflow, fine_phases);
-    let tau = std::f64::consts::TAU;
-    // Cosine and sine coefficients of every harmonic at every position.
-    let coefs: Vec<Vec<(f64, f64)>> = (0..=fine_phases / 2)
-        .map(|k| {
-            let w = if k == 0 || 2 * k == fine_phases {
-                1.0
-            } else {
-                2.0
-            } / fine_phases as f64;
-            (0..fine.positions_cm.len())
-                .map(|j| {
-                    let (mut a, mut b) = (0.0, 0.0);
-                    for (m, row) in fine.areas_cm2.iter().enumerate() {
-                        let th = tau * (k * m) as f64 / fine_phases as f64;
-                        a += row[j] * th.cos();
-                        b += row[j] * th.sin();
-                    }
-                    (gain(k) * w * a, gain(k) * w * b)
-                })
-                .collect()
-        })
-        .collect();
+    let (fine, p) = clean(c, inflow, 64);
     let mut table = fine.clone();
     table.phases = (0..phases).map(|i| i as f64 / phases as f64).collect();
-    table.areas_cm2 = table
-        .phases
-        .iter()
-        .map(|&t| {
-            (0..fine.positions_cm.len())
-                .map(|j| {
-                    coefs
-                        .iter()
-                        .enumerate()
-                        .map(|(k, ab)| {
-                            let th = tau * k as f64 * t;
-                            ab[j].0 * th.cos() + ab[j].1 * th.sin()
-                        })
-                        .sum()
-                })
-                .collect()
-        })
-        .collect();
+    table.areas_cm2 = synthesize(&spectrum(&fine), &table.phases, gain);
     (table, p)
 }
 
@@ -663,28 +673,11 @@ fn sinc(x: f64) -> f64 {
 /// the window leaves at least half of the bin (below that the division
 /// would mostly amplify noise).
 fn deconvolved(table: &AreaTable, window: f64) -> AreaTable {
-    let n = table.phases.len();
-    let tau = std::f64::consts::TAU;
     let mut out = table.clone();
-    for j in 0..table.positions_cm.len() {
-        for (i, row) in out.areas_cm2.iter_mut().enumerate() {
-            let t = table.phases[i];
-            row[j] = (0..=n / 2)
-                .map(|k| {
-                    let (mut a, mut b) = (0.0, 0.0);
-                    for (m, r) in table.areas_cm2.iter().enumerate() {
-                        let th = tau * k as f64 * table.phases[m];
-                        a += r[j] * th.cos();
-                        b += r[j] * th.sin();
-                    }
-                    let w = if k == 0 || 2 * k == n { 1.0 } else { 2.0 } / n as f64;
-                    let th = tau * k as f64 * t;
-                    let g = sinc(std::f64::consts::PI * k as f64 * window);
-                    w * (a * th.cos() + b * th.sin()) / if g >= 0.5 { g } else { 1.0 }
-                })
-                .sum();
-        }
-    }
+    out.areas_cm2 = synthesize(&spectrum(table), &table.phases, |k| {
+        let g = sinc(std::f64::consts::PI * k as f64 * window);
+        if g >= 0.5 { 1.0 / g } else { 1.0 }
+    });
     out
 }
 

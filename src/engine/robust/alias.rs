@@ -84,7 +84,6 @@ pub fn candidates(phases: usize, bins: usize) -> Aliases {
 
 /// The column of a component's first (`second` false) or second basis
 /// function at position j, as it appears in the bin.
-#[inline]
 fn column(basis: &Basis, comp: Component, second: bool, j: usize) -> C64 {
     let k = comp.k - 1;
     let ph = if comp.conj {

@@ -364,7 +364,7 @@ pub fn solve_flow(
     let mut f = objective(&theta, mean, mats, tt);
     let mut lambda = 1e-6;
     let (mut iterations, mut converged) = (0, false);
-    // u and v do not depend on θ: their tables are built once, and J^T M J
+    // u and v do not depend on θ: their tables are built once per solve, and J^T M J
     // is then two matrix products, U^T (aU + gV) + V^T (gU + bV).
     let times = mats.len();
     let mut ut = DMatrix::<f64>::zeros(np, times);
