@@ -1232,6 +1232,15 @@ components:
             items:
               type: number
               exclusiveMinimum: 0
+        temporal_window_s:
+          type: [number, 'null']
+          minimum: 0
+          maximum: 0.5
+          description: >-
+            The scanner's temporal window the phase images were reconstructed over, s (its full
+            width at half maximum; 0 = instantaneous samples), when the table's maker knows it;
+            less than half the cardiac period. `ctaflow phantom` states it; a study analysis
+            carries the study's.
     AnalysisOptions:
       type: object
       description: >-
@@ -1354,6 +1363,17 @@ components:
           minimum: 0
           default: 1
           description: Seed of the bootstrap, so results are reproducible.
+        temporal_window_s:
+          type: [number, 'null']
+          minimum: 0
+          maximum: 0.5
+          default: null
+          description: >-
+            The scanner's temporal window, s: its full width at half maximum (0 = the phases are
+            instantaneous samples); less than half the cardiac period. Both methods undo its
+            attenuation of each harmonic and leave out the harmonics it all but removes. Null:
+            the study's acquisition timing (DICOM) or the area table's own temporal_window_s,
+            else 0.125 s with a warning (and the robust band spans 75-175 ms).
     Method:
       type: string
       description: >-
@@ -1944,6 +1964,9 @@ components:
       type: object
       required:
         - harmonics
+        - wave_speed_harmonics
+        - window_gains
+        - window_dropped_harmonics
         - wave_speed_grid_cm_s
         - wave_speed_mle_cm_s
         - wave_speed_profile_ci90_cm_s
@@ -1958,7 +1981,32 @@ components:
         harmonics:
           type: integer
           minimum: 0
-          description: Harmonics of S used per slice, floor((N - 1) / 2) for N phases.
+          description: >-
+            Harmonics of S used per slice: of the floor((N - 1) / 2) that N phases resolve, those
+            the temporal window leaves at >= 0.3 of their amplitude for every window shape.
+        wave_speed_harmonics:
+          type: integer
+          minimum: 0
+          description: >-
+            The harmonics (1 to this) the wave speed is fitted on: the bins below the first
+            whose aliases (harmonic N - m folded into bin m, seen through the window) would carry
+            a twentieth of its signal, estimated from the area spectrum; the flow uses all.
+        window_gains:
+          type: array
+          items:
+            type: number
+          description: >-
+            The window's nominal gain at each used harmonic (1, 2, ...): the mean transfer of
+            window profiles from a box to a Hann of the window's width. The flow's harmonics are
+            the fitted waves divided by it; the band spans the shapes.
+        window_dropped_harmonics:
+          type: array
+          items:
+            type: integer
+            minimum: 1
+          description: >-
+            Harmonics the phases resolve but the window all but removes: left out of the fit and
+            the curves (their flow is in the band).
         wave_speed_grid_cm_s:
           type: array
           minItems: 2
@@ -2011,6 +2059,18 @@ components:
           type: integer
           minimum: 0
           description: Bootstrap draws whose flow fit succeeded.
+    CurvesBasis:
+      type: string
+      description: What a method's flow curves rest on.
+      enum: [data, prior]
+    WindowSource:
+      type: string
+      description: >-
+        Where an analysis' temporal window came from: `options` (options.temporal_window_s),
+        `dicom` (the study's Temporal Resolution (0020,0110), or Revolution Time (0018,9305) ×
+        Reconstruction Angle (0018,9319) / 360), `table` (the area table's temporal_window_s) or
+        `default` (0.125 s, with a warning).
+      enum: [options, dicom, table, default]
     MeanFlowSource:
       type: string
       description: >-
@@ -2035,6 +2095,8 @@ components:
         - cardiac_output_l_min
         - identified
         - curves
+        - curves_basis
+        - curves_withheld
         - diagnostics
         - warnings
       properties:
@@ -2079,13 +2141,25 @@ components:
         identified:
           type: boolean
           description: >-
-            Whether the data determine c: a closed interval inside the grid, at most a factor 1.6
-            wide.
+            Whether the data determine c: a closed interval inside the grid whose 99 % version
+            is at most a factor 1.45 wide. Without it the curves are withheld (unless a prior is given).
         curves:
-          description: The robust flows; null when no flow could be computed.
+          description: >-
+            The robust flows; null when they are withheld (`curves_withheld` says why): a flow at
+            a wave speed the data do not determine, without a prior, is not a measurement.
           oneOf:
             - $ref: '#/components/schemas/RobustCurves'
             - type: 'null'
+        curves_basis:
+          description: >-
+            What the curves rest on: `data` (the data identify c) or `prior` (only
+            options.wave_speed_prior does); null without curves.
+          oneOf:
+            - $ref: '#/components/schemas/CurvesBasis'
+            - type: 'null'
+        curves_withheld:
+          type: [string, 'null']
+          description: Why there are no curves; null when there are.
         diagnostics:
           $ref: '#/components/schemas/RobustDiagnostics'
         warnings:
@@ -2209,6 +2283,7 @@ components:
         - period_s
         - segment_length_cm
         - curves
+        - curves_withheld
         - reynolds
         - womersley
         - feasible_set
@@ -2218,10 +2293,20 @@ components:
         - diagnostics
         - warnings
         - robust
+        - temporal_window_s
+        - temporal_window_source
         - options
       properties:
         status:
           $ref: '#/components/schemas/Status'
+        temporal_window_s:
+          type: number
+          minimum: 0
+          description: >-
+            The scanner's temporal window both methods corrected for, s (full width at half
+            maximum; 0 = instantaneous phases).
+        temporal_window_source:
+          $ref: '#/components/schemas/WindowSource'
         areas:
           $ref: '#/components/schemas/AreaTable'
           description: Study analyses only - the area table the segmentation measured (x = 0 at the segment's start).
@@ -2267,12 +2352,17 @@ components:
           type: number
           description: Length of the segment, cm.
         curves:
-          description: The flow curves; null unless status is `ok`.
+          description: >-
+            The flow curves; null unless status is `ok` and the data identify alpha
+            (diagnostics.identified): otherwise they are withheld and `curves_withheld` says why.
           oneOf:
             - $ref: '#/components/schemas/Curves'
             - type: 'null'
+        curves_withheld:
+          type: [string, 'null']
+          description: Why an answer's flow curves are withheld; null otherwise.
         reynolds:
-          description: Reynolds numbers; null unless status is `ok`.
+          description: Reynolds numbers; null unless `curves` are given.
           oneOf:
             - $ref: '#/components/schemas/Reynolds'
             - type: 'null'
@@ -2337,3 +2427,4 @@ components:
             - wave_speed_model_error
             - bootstrap_draws
             - bootstrap_seed
+            - temporal_window_s

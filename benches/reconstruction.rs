@@ -2,7 +2,8 @@
 //! 20 phases x 101 positions with 8 harmonics, and 10 phases with 3; and the
 //! robust estimator (bootstrap band included) alone and beside the paper's
 //! method on the 20-phase table with white area noise of 0.01 cm², and on a
-//! physiological pulse at 2 m/s, whose short aliased waves are fitted too.
+//! physiological pulse at 2 m/s, whose short aliased waves are fitted too;
+//! and both methods on windowed 10-phase tables of 10, 25 and 40 cm.
 
 use std::hint::black_box;
 
@@ -38,6 +39,7 @@ fn phantom(phases: usize) -> AreaTable {
         phases,
         positions_cm,
         areas_cm2,
+        temporal_window_s: Some(0.0),
     }
 }
 
@@ -115,5 +117,38 @@ fn bench_robust_aliased(c: &mut Criterion) {
     );
 }
 
-criterion_group!(benches, bench, bench_robust, bench_robust_aliased);
+/// The case: a 25 cm segment (10 phases x 251 positions) seen
+/// through a 0.15 s window, both methods with the bootstrap band; and how
+/// the time grows with the segment's length (10, 25, 40 cm).
+fn bench_long_segment(c: &mut Criterion) {
+    for length in [10.0, 25.0, 40.0] {
+        let table = PhantomSpec {
+            wave_speed_cm_s: 500.0,
+            inflow: InflowShape::Physiological,
+            phases: 10,
+            segment_length_cm: length,
+            noise_cm2: 0.003,
+            seed: 7,
+            temporal_window_s: 0.15,
+            ..Default::default()
+        }
+        .build()
+        .expect("phantom")
+        .table;
+        let options = AnalysisOptions::default();
+        let n = table.positions_cm.len();
+        c.bench_function(
+            &format!("paper + robust, {length} cm: 10 phases x {n} positions, 0.15 s window, 50-draw band"),
+            |b| b.iter(|| reconstruct(black_box(&table), black_box(&options)).expect("reconstruct")),
+        );
+    }
+}
+
+criterion_group!(
+    benches,
+    bench,
+    bench_robust,
+    bench_robust_aliased,
+    bench_long_segment
+);
 criterion_main!(benches);

@@ -7,6 +7,7 @@ use clap::{Parser, Subcommand};
 use ctaflow::cli;
 use ctaflow::engine;
 use ctaflow::engine::phantom::{InflowShape, PhantomSpec};
+use ctaflow::engine::window::WindowShape;
 use ctaflow::imaging::render::RenderSpec;
 
 #[derive(Parser)]
@@ -110,6 +111,14 @@ enum Command {
         /// Seed of the noise (on the areas, and in the images with --dicom).
         #[arg(long, default_value_t = 1)]
         seed: u64,
+        /// The scanner's temporal window each phase is seen through, seconds
+        /// (full width at half maximum; 0: instantaneous samples). With
+        /// --dicom the study records it in its acquisition timing.
+        #[arg(long, default_value_t = 0.0, value_name = "SECONDS")]
+        temporal_window_s: f64,
+        /// The window's profile: box, or a smooth (Hann) one of the same width.
+        #[arg(long, value_enum, default_value_t = ShapeArg::Box)]
+        window_shape: ShapeArg,
         /// Write the area table here instead of standard output.
         #[arg(long, value_name = "TABLE.json")]
         output: Option<PathBuf>,
@@ -138,6 +147,12 @@ enum Command {
 enum InflowArg {
     Harmonic,
     Physiological,
+}
+
+#[derive(Clone, Copy, clap::ValueEnum)]
+enum ShapeArg {
+    Box,
+    Hann,
 }
 
 fn run(cli: Cli) -> Result<()> {
@@ -211,6 +226,8 @@ fn run(cli: Cli) -> Result<()> {
             length_cm,
             noise,
             seed,
+            temporal_window_s,
+            window_shape,
             output,
             truth,
             dicom,
@@ -234,6 +251,11 @@ fn run(cli: Cli) -> Result<()> {
                 segment_length_cm: length_cm,
                 noise_cm2: noise,
                 seed,
+                temporal_window_s,
+                window_shape: match window_shape {
+                    ShapeArg::Box => WindowShape::Box,
+                    ShapeArg::Hann => WindowShape::Hann,
+                },
             };
             let render = RenderSpec {
                 tilt_deg,

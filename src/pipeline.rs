@@ -9,6 +9,7 @@ use std::path::PathBuf;
 use serde::{Deserialize, Serialize};
 use serde_json::Value;
 
+use crate::engine::window::WindowSource;
 use crate::engine::{self, AnalysisOptions, EngineError, InputError, Reconstruction};
 use crate::imaging::measure::{MeasureError, Measurement, SegmentRequest, StudyGrid, measure};
 use crate::imaging::volume::load_phase;
@@ -161,7 +162,9 @@ pub fn analyze_study(
     if !progress(0.9, "flow") {
         return Err(MeasureError::Canceled.into());
     }
-    let mut r = engine::reconstruct(&m.areas, &request.options)?;
+    let mut areas = m.areas.clone();
+    areas.temporal_window_s = layout.temporal_window_s;
+    let mut r = engine::reconstruct::reconstruct_in(&areas, &request.options, WindowSource::Dicom)?;
     r.warnings
         .extend(m.warnings.iter().map(|w| format!("segmentation: {w}")));
     let mut document =
@@ -169,7 +172,7 @@ pub fn analyze_study(
     if let Value::Object(map) = &mut document {
         map.insert(
             "areas".into(),
-            serde_json::to_value(&m.areas).map_err(|e| EngineError::Numerical(e.to_string()))?,
+            serde_json::to_value(&areas).map_err(|e| EngineError::Numerical(e.to_string()))?,
         );
         map.insert("segmentation".into(), segmentation_json(&m));
     }

@@ -133,6 +133,8 @@ async function showDetail(id) {
   figure(dl, "Pulse-wave velocity (m/s)", fmt(r.wave_speed_cm_s === null ? null : r.wave_speed_cm_s / 100, 2));
   figure(dl, "Kotin", r.kotin === null ? "—" : r.kotin ? "+" : "−", "kotin");
   figure(dl, "Result", r.status);
+  const windowSource = { options: "from the options", dicom: "from the study's DICOM", table: "from the area table", default: "assumed (default)" };
+  figure(dl, "Temporal window (ms)", fmt(1000 * r.temporal_window_s, 0) + " — " + (windowSource[r.temporal_window_source] || r.temporal_window_source), "temporal-window");
   const seg = r.segmentation;
   $("segmentation").hidden = !seg;
   if (seg) {

@@ -574,6 +574,39 @@ impl ForwardSolution {
             .collect()
     }
 
+    /// S at `phases` seen through a temporal window: per phase the weighted
+    /// mean of S(t, x) over `nodes` (offsets from the phase in fractions of
+    /// the cycle, weights summing to 1), `[i][j]` as in [`Self::sample_areas`].
+    pub fn sample_areas_through(
+        &self,
+        phases: &[f64],
+        positions_cm: &[f64],
+        nodes: &[(f64, f64)],
+    ) -> Result<Vec<Vec<f64>>, ForwardError> {
+        if let Some(&p) = phases.iter().find(|p| !(0.0..1.0).contains(*p)) {
+            return Err(E::InvalidPhase(p));
+        }
+        if let Some(&x) = positions_cm.iter().find(|&&x| self.cell(x).is_none()) {
+            return Err(E::PositionOutsideTube(x));
+        }
+        let period = self.sh.period;
+        phases
+            .iter()
+            .map(|&p| {
+                let mut row = vec![0.0; positions_cm.len()];
+                for &(offset, weight) in nodes {
+                    let w = self
+                        .weights((p + offset) * period)
+                        .ok_or(E::InvalidPhase(p))?;
+                    for (v, &x) in row.iter_mut().zip(positions_cm) {
+                        *v += weight * self.eval(&w, x, 0);
+                    }
+                }
+                Ok(row)
+            })
+            .collect()
+    }
+
     pub fn newton_iterations(&self) -> usize {
         self.iterations
     }

@@ -15,6 +15,7 @@ pub mod search;
 pub mod spline;
 pub mod table;
 pub mod trig;
+pub mod window;
 
 pub use error::{EngineError, InputError};
 pub use options::{AnalysisOptions, Method};

@@ -56,6 +56,10 @@ pub struct AnalysisOptions {
     pub bootstrap_draws: usize,
     /// Seed of the bootstrap, so results are reproducible.
     pub bootstrap_seed: u64,
+    /// The scanner's temporal window, seconds (full width at half maximum;
+    /// 0: the phases are instantaneous samples). Null: the study's
+    /// acquisition timing or the table's own, else a default (said so).
+    pub temporal_window_s: Option<f64>,
 }
 
 /// The estimators `reconstruct` can run.
@@ -120,6 +124,7 @@ impl Default for AnalysisOptions {
             wave_speed_model_error: 0.03,
             bootstrap_draws: 50,
             bootstrap_seed: 1,
+            temporal_window_s: None,
         }
     }
 }
@@ -220,6 +225,9 @@ impl AnalysisOptions {
                 "options.wave_speed_model_error",
                 format!("must be a relative error in [0, 1], got {m}"),
             ));
+        }
+        if let Some(w) = self.temporal_window_s {
+            crate::engine::window::check_width("options.temporal_window_s", w, f64::INFINITY)?;
         }
         if self.bootstrap_draws > 10_000 {
             return Err(InputError::new(

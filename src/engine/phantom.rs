@@ -10,6 +10,7 @@ use serde::{Deserialize, Serialize};
 use super::error::InputError;
 use super::forward::{ForwardSolution, ForwardSpec, Inflow, solve};
 use super::table::AreaTable;
+use super::window::{self, WindowShape};
 
 /// A published physiological inflow (upper thoracic aorta, Boileau et al.
 /// 2015 benchmark, as distributed with openBF, Apache-2.0): time (s) and
@@ -40,6 +41,10 @@ pub struct PhantomSpec {
     /// Standard deviation of white noise added to every area sample, cm².
     pub noise_cm2: f64,
     pub seed: u64,
+    /// The scanner's temporal window each phase is seen through, seconds
+    /// (full width at half maximum; 0: instantaneous samples).
+    pub temporal_window_s: f64,
+    pub window_shape: WindowShape,
 }
 
 impl Default for PhantomSpec {
@@ -56,6 +61,8 @@ impl Default for PhantomSpec {
             segment_length_cm: 10.0,
             noise_cm2: 0.0,
             seed: 1,
+            temporal_window_s: 0.0,
+            window_shape: WindowShape::Box,
         }
     }
 }
@@ -135,7 +142,24 @@ impl PhantomSpec {
             self.noise_cm2.is_finite() && self.noise_cm2 >= 0.0,
             "noise_cm2",
             format!("must be non-negative, got {}", self.noise_cm2),
+        )?;
+        window::check_width(
+            "temporal_window_s",
+            self.temporal_window_s,
+            60.0 / self.heart_rate_bpm,
         )
+    }
+
+    /// Quadrature of the window over one phase, offsets in cycles.
+    fn window_nodes(&self) -> Vec<(f64, f64)> {
+        if self.temporal_window_s <= 0.0 {
+            return vec![(0.0, 1.0)];
+        }
+        let fraction = self.temporal_window_s * self.heart_rate_bpm / 60.0;
+        window::quadrature(self.window_shape, 24)
+            .into_iter()
+            .map(|(s, w)| (s * fraction, w))
+            .collect()
     }
 
     fn inflow(&self) -> Inflow {
@@ -193,7 +217,7 @@ impl PhantomSpec {
         let n = (self.segment_length_cm / self.spacing_cm).round() as usize;
         let positions_cm: Vec<f64> = (0..=n).map(|j| j as f64 * self.spacing_cm).collect();
         let mut areas_cm2 = solution
-            .sample_areas(&phases, &positions_cm)
+            .sample_areas_through(&phases, &positions_cm, &self.window_nodes())
             .map_err(|e| InputError::new("phantom", e.to_string()))?;
         if self.noise_cm2 > 0.0 {
             let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(self.seed);
@@ -218,6 +242,7 @@ impl PhantomSpec {
             phases,
             positions_cm,
             areas_cm2,
+            temporal_window_s: Some(self.temporal_window_s),
         };
         table.validate()?;
         Ok(Phantom {

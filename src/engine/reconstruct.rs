@@ -10,6 +10,7 @@ use super::robust;
 use super::search::{Pair, polish, search};
 use super::table::AreaTable;
 use super::trig::{self, TrigBasis, TrigFit};
+use super::window::{self, TemporalWindow, WindowSource};
 
 /// Wave speeds (cm/s) that bound the default alpha search range.
 const SEARCH_WAVE_SPEED_CM_S: [f64; 2] = [10.0, 5000.0];
@@ -19,12 +20,18 @@ const MONODROMY_RTOL: f64 = 1e-8;
 /// Accuracy of the scan, which only has to classify alphas.
 const SCAN_RTOL: f64 = 1e-5;
 const MAX_STEPS: usize = 1 << 17;
+/// The pulse-wave velocities of a human aorta, cm/s: an alpha_opt outside
+/// them is warned about.
+const PLAUSIBLE_WAVE_SPEED_CM_S: [f64; 2] = [200.0, 2000.0];
 
 /// Every check of a table and options that can be made before the
 /// reconstruction: what the API runs before it queues a job.
 pub fn validate(table: &AreaTable, options: &AnalysisOptions) -> Result<(), InputError> {
     table.validate()?;
     options.validate()?;
+    if let Some(w) = options.temporal_window_s {
+        window::check_width("options.temporal_window_s", w, table.period_s())?;
+    }
     if options.method.runs_paper() {
         validate_paper(table, options)?;
     }
@@ -62,18 +69,40 @@ fn search_range(table: &AreaTable, options: &AnalysisOptions) -> Result<(f64, f6
     Ok((lo, hi))
 }
 
-/// The validated table, its trigonometric fit and the smooth field.
+/// The validated table, its trigonometric fit (the window's attenuation of
+/// each harmonic undone, the harmonics it all but removes left out: those
+/// are returned) and the smooth field.
 fn prepare(
     table: &AreaTable,
     options: &AnalysisOptions,
-) -> Result<(TrigFit, AreaField), EngineError> {
+    window: TemporalWindow,
+) -> Result<(TrigFit, AreaField, Vec<usize>), EngineError> {
     validate_paper(table, options)?;
     let period = table.period_s();
     let basis = TrigBasis::new(options.harmonics, period);
     let times: Vec<f64> = table.phases.iter().map(|p| p * period).collect();
-    let fit = trig::fit(basis, &times, &table.areas_cm2)?;
+    let mut fit = trig::fit(basis, &times, &table.areas_cm2)?;
+    let dropped = undo_window(&mut fit, window);
     let field = AreaField::new(&fit, &table.positions_cm);
-    Ok((fit, field))
+    Ok((fit, field, dropped))
+}
+
+/// Divides each fitted harmonic by the window's nominal gain, or zeroes it
+/// where the window leaves too little of it; returns the zeroed ones.
+fn undo_window(fit: &mut TrigFit, window: TemporalWindow) -> Vec<usize> {
+    let mut dropped = Vec::new();
+    for k in 1..=fit.basis.harmonics {
+        let scale = if window.resolves(k) {
+            1.0 / window.nominal_gain(k)
+        } else {
+            dropped.push(k);
+            0.0
+        };
+        for m in [2 * k - 1, 2 * k] {
+            fit.coeffs[m].iter_mut().for_each(|c| *c *= scale);
+        }
+    }
+    dropped
 }
 
 /// The inlet flow Q(t) of the whole segment at a given alpha, on the output
@@ -85,7 +114,13 @@ pub fn segment_flow(
     alpha: f64,
     steps: Option<usize>,
 ) -> Result<Option<Vec<f64>>, EngineError> {
-    let (_, field) = prepare(table, options)?;
+    let window = window::resolve(
+        options.temporal_window_s,
+        table.temporal_window_s,
+        WindowSource::Table,
+        table.period_s(),
+    );
+    let (_, field, _) = prepare(table, options, window)?;
     let seg_block = field.block(field.x_first, field.x_last);
     let intervals = options.curve_points - 1;
     let grid = match steps {
@@ -118,21 +153,42 @@ pub fn reconstruct(
     table: &AreaTable,
     options: &AnalysisOptions,
 ) -> Result<Reconstruction, EngineError> {
+    reconstruct_in(table, options, WindowSource::Table)
+}
+
+/// [`reconstruct`], with `table_window` naming where the table's own
+/// temporal_window_s came from (the table itself, or a study's DICOM).
+pub fn reconstruct_in(
+    table: &AreaTable,
+    options: &AnalysisOptions,
+    table_window: WindowSource,
+) -> Result<Reconstruction, EngineError> {
     validate(table, options)?;
+    let window = window::resolve(
+        options.temporal_window_s,
+        table.temporal_window_s,
+        table_window,
+        table.period_s(),
+    );
     let mut result = if options.method.runs_paper() {
-        paper(table, options)?
+        paper(table, options, window)?
     } else {
         paper_not_run(table, options)?
     };
     result.robust = match options.method {
         Method::Paper => None,
-        Method::Robust => Some(robust::estimate(table, options)?),
+        Method::Robust => Some(robust::estimate(table, options, window)?),
         // The paper's answer stands when the robust method cannot run here.
         Method::Both => Some(match robust::validate(table) {
-            Ok(()) => robust::estimate(table, options)?,
+            Ok(()) => robust::estimate(table, options, window)?,
             Err(e) => robust::unavailable(table, options, &e.to_string()),
         }),
     };
+    result.temporal_window_s = window.width_s;
+    result.temporal_window_source = window.source;
+    if let Some(w) = window.warning() {
+        result.warnings.insert(0, w);
+    }
     Ok(result)
 }
 
@@ -166,8 +222,12 @@ fn paper_not_run(
 }
 
 /// The paper's block method on `table`.
-fn paper(table: &AreaTable, options: &AnalysisOptions) -> Result<Reconstruction, EngineError> {
-    let (fit, field) = prepare(table, options)?;
+fn paper(
+    table: &AreaTable,
+    options: &AnalysisOptions,
+    window: TemporalWindow,
+) -> Result<Reconstruction, EngineError> {
+    let (fit, field, dropped) = prepare(table, options, window)?;
     let period = table.period_s();
     let (x0, x1) = (field.x_first, field.x_last);
     let l = options.block_length_cm;
@@ -230,6 +290,14 @@ fn paper(table: &AreaTable, options: &AnalysisOptions) -> Result<Reconstruction,
             "the {}-harmonic fit leaves {:.1} % of the pulsatile area signal unexplained (noise, or more harmonics in the data than fitted): the flow is not reliable",
             options.harmonics,
             100.0 * fit_rel
+        ));
+    }
+    if !dropped.is_empty() {
+        warnings.push(format!(
+            "the temporal window ({:.0} ms) leaves less than {:.0} % of harmonics {dropped:?} of the {} fitted: they are left out of the paper's fit",
+            1e3 * window.width_s,
+            100.0 * window::MIN_GAIN,
+            options.harmonics
         ));
     }
     let mut diagnostics = Diagnostics::before_search(fit.residual_rms_cm2, fit_rel, grid.steps);
@@ -338,7 +406,7 @@ fn paper(table: &AreaTable, options: &AnalysisOptions) -> Result<Reconstruction,
         alpha,
     ));
     if let Some(c) = result.wave_speed_cm_s
-        && !(200.0..=2000.0).contains(&c)
+        && !(PLAUSIBLE_WAVE_SPEED_CM_S[0]..=PLAUSIBLE_WAVE_SPEED_CM_S[1]).contains(&c)
     {
         warnings.push(format!(
             "alpha_opt implies a pulse-wave velocity of {:.2} m/s, outside the 2-20 m/s of a human aorta",
@@ -392,18 +460,29 @@ fn paper(table: &AreaTable, options: &AnalysisOptions) -> Result<Reconstruction,
     if result.kotin == Some(false) {
         warnings.push("Kotin's condition -A·C > 0 does not hold for all t at alpha_opt".to_owned());
     }
+    // The same wave speeds the robust method searches.
+    let plausible = result
+        .wave_speed_cm_s
+        .is_some_and(|c| (options.wave_speed_min_cm_s..=options.wave_speed_max_cm_s).contains(&c));
     diagnostics.identified = diagnostics.optimum_on_edge.is_none()
         && outputs.max_velocity_ratio <= 0.5
         && fit_rel <= 0.05
+        && plausible
         && diagnostics.alpha_relative_width.is_some_and(|w| w <= 0.1);
-    if !diagnostics.identified {
+    if diagnostics.identified {
+        result.curves = Some(outputs.curves);
+        result.reynolds = Some(outputs.reynolds);
+    } else {
         warnings.push(
-            "alpha is not identified by the data (see diagnostics): treat alpha_opt and the flow as bounded by the priors, not measured"
+            "alpha is not identified by the data (see diagnostics): treat alpha_opt and the mean flow as bounded by the priors, not measured"
                 .to_owned(),
         );
+        // A flow on a spurious branch or at a bound's alpha is a diagnosis
+        // of failure, not a number to plot.
+        result.curves_withheld = Some(
+            "alpha is not identified by the data (an optimum on an edge of the feasible set, a near-sonic or implausible solution, a poor fit or a flat consistency functional): the flow curves of the paper's method are not measurements".to_owned(),
+        );
     }
-    result.curves = Some(outputs.curves);
-    result.reynolds = Some(outputs.reynolds);
     diagnostics.evaluations = pair.evaluations;
     result.diagnostics = diagnostics;
     result.warnings = warnings;

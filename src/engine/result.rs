@@ -6,6 +6,7 @@ use serde::{Deserialize, Serialize};
 use super::options::{AnalysisOptions, MeanFlowSource};
 use super::periodic::Inadmissible;
 use super::search::{Piece, Scan};
+use super::window::WindowSource;
 
 /// Whether the mathematics gave an answer.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
@@ -128,7 +129,10 @@ pub struct Reconstruction {
     pub heart_rate_bpm: f64,
     pub period_s: f64,
     pub segment_length_cm: f64,
+    /// The paper's flow curves; null without an answer, and withheld
+    /// (`curves_withheld` says why) when the data do not identify alpha.
     pub curves: Option<Curves>,
+    pub curves_withheld: Option<String>,
     pub reynolds: Option<Reynolds>,
     pub womersley: Womersley,
     pub feasible_set: Vec<Piece>,
@@ -142,6 +146,11 @@ pub struct Reconstruction {
     /// The robust estimator's answer (design.md section 6); null when
     /// options.method is "paper".
     pub robust: Option<Robust>,
+    /// The scanner's temporal window both methods corrected for, seconds
+    /// (full width at half maximum; 0: instantaneous phases), and where it
+    /// came from.
+    pub temporal_window_s: f64,
+    pub temporal_window_source: WindowSource,
     pub options: AnalysisOptions,
 }
 
@@ -168,6 +177,7 @@ impl Reconstruction {
             period_s: table.period_s(),
             segment_length_cm: table.length_cm(),
             curves: None,
+            curves_withheld: None,
             reynolds: None,
             womersley,
             feasible_set: Vec::new(),
@@ -177,9 +187,21 @@ impl Reconstruction {
             diagnostics,
             warnings: Vec::new(),
             robust: None,
+            temporal_window_s: 0.0,
+            temporal_window_source: WindowSource::Table,
             options: options.clone(),
         }
     }
+}
+
+/// What a method's flow curves rest on.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum CurvesBasis {
+    /// The data identify the wave speed.
+    Data,
+    /// The wave speed comes from the prior (options.wave_speed_prior).
+    Prior,
 }
 
 /// A local flow of the robust method with its 5-95 % band.
@@ -207,8 +229,19 @@ pub struct RobustCurves {
 /// How the robust method reached its numbers.
 #[derive(Debug, Clone, Serialize, Deserialize)]
 pub struct RobustDiagnostics {
-    /// Harmonics of S used per slice, floor((N - 1) / 2).
+    /// Harmonics of S used per slice: those of the floor((N - 1) / 2) the
+    /// phases resolve that the temporal window leaves.
     pub harmonics: usize,
+    /// The harmonics (1..=this) the wave speed is fitted on: those below the
+    /// first whose aliases would carry a twentieth of its signal.
+    pub wave_speed_harmonics: usize,
+    /// The window's nominal gain at each used harmonic (1, 2, ...): what the
+    /// flow's harmonics were divided by.
+    pub window_gains: Vec<f64>,
+    /// Harmonics the phases resolve but the window all but removes (gain
+    /// below 0.3 for some window shape): left out of the fit and the
+    /// curves, their flow is in the band.
+    pub window_dropped_harmonics: Vec<usize>,
     /// The wave-speed grid actually searched, cm/s (the lower end is raised
     /// to twice the mean velocity when needed).
     pub wave_speed_grid_cm_s: [f64; 2],
@@ -263,9 +296,16 @@ pub struct Robust {
     pub cardiac_output_l_min: f64,
     /// Whether the data (not the prior) determine the wave speed: the
     /// maximum likelihood inside the grid and its 90 % interval (model error
-    /// included) closed and at most a factor 1.6 wide.
+    /// included) closed and its 99 % interval at most a factor 1.45 wide.
     pub identified: bool,
+    /// The flow curves with their band; null when they are withheld.
     pub curves: Option<RobustCurves>,
+    /// What the curves rest on: `data` when the data identify the wave
+    /// speed, `prior` when only options.wave_speed_prior does.
+    pub curves_basis: Option<CurvesBasis>,
+    /// Why there are no curves: a flow at a wave speed the data do not
+    /// determine (and no prior) is not a measurement.
+    pub curves_withheld: Option<String>,
     pub diagnostics: RobustDiagnostics,
     pub warnings: Vec<String>,
 }

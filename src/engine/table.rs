@@ -15,6 +15,12 @@ pub struct AreaTable {
     pub phases: Vec<f64>,
     pub positions_cm: Vec<f64>,
     pub areas_cm2: Vec<Vec<f64>>,
+    /// The scanner's temporal window the phase images were reconstructed
+    /// over, seconds (its full width at half maximum; 0: instantaneous
+    /// samples), when the table's maker knows it. A phantom table states it;
+    /// a measured one carries the study's.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub temporal_window_s: Option<f64>,
 }
 
 impl AreaTable {
@@ -92,6 +98,9 @@ impl AreaTable {
                     ),
                 ));
             }
+        }
+        if let Some(w) = self.temporal_window_s {
+            crate::engine::window::check_width("temporal_window_s", w, self.period_s())?;
         }
         if self.areas_cm2.len() != self.phases.len() {
             return Err(InputError::new(
@@ -206,6 +215,7 @@ impl AreaTable {
             phases,
             positions_cm: positions,
             areas_cm2: areas,
+            temporal_window_s: None,
         };
         table.validate()?;
         Ok(table)
@@ -222,6 +232,7 @@ mod tests {
             phases: (0..10).map(|i| i as f64 / 10.0).collect(),
             positions_cm: (0..=30).map(|j| j as f64 * 0.1).collect(),
             areas_cm2: vec![vec![4.0; 31]; 10],
+            temporal_window_s: None,
         }
     }
 

@@ -77,6 +77,10 @@ pub struct InstanceMeta {
     pub heart_rate_bpm: Option<f64>,
     /// Nominal Interval (0018,1062): the R-R interval, ms.
     pub rr_interval_ms: Option<f64>,
+    /// The scanner's temporal window, ms: Temporal Resolution (0020,0110),
+    /// else Revolution Time (0018,9305) × Reconstruction Angle (0018,9319) / 360°.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub temporal_window_ms: Option<f64>,
     /// None for objects without pixel data (reports, presentation states).
     pub image: Option<ImageMeta>,
 }
@@ -363,6 +367,43 @@ fn grouped<'a>(groups: &[Option<&'a Obj>], seq: Tag) -> Option<&'a Obj> {
     groups.iter().flatten().find_map(|g| item(g, seq))
 }
 
+/// The acquisition's temporal window, ms, where the object records it: its
+/// Temporal Resolution, else the share of a rotation reconstructed (top
+/// level, or in the CT Acquisition Details / CT Reconstruction macros of the
+/// shared or first per-frame functional group).
+fn temporal_window_ms(obj: &Obj) -> Result<Option<f64>, InstanceError> {
+    let sane = |v: f64| v.is_finite() && v > 0.0;
+    if let Some(ms) = float(
+        obj,
+        tags::TEMPORAL_RESOLUTION,
+        "(0020,0110) Temporal Resolution",
+    )?
+    .filter(|&v| sane(v))
+    {
+        return Ok(Some(ms));
+    }
+    let groups = [
+        item(obj, tags::SHARED_FUNCTIONAL_GROUPS_SEQUENCE),
+        item(obj, tags::PER_FRAME_FUNCTIONAL_GROUPS_SEQUENCE),
+    ];
+    let acquisition = grouped(&groups, tags::CT_ACQUISITION_DETAILS_SEQUENCE).unwrap_or(obj);
+    let reconstruction = grouped(&groups, tags::CT_RECONSTRUCTION_SEQUENCE).unwrap_or(obj);
+    let revolution = float(
+        acquisition,
+        tags::REVOLUTION_TIME,
+        "(0018,9305) Revolution Time",
+    )?;
+    let angle = float(
+        reconstruction,
+        tags::RECONSTRUCTION_ANGLE,
+        "(0018,9319) Reconstruction Angle",
+    )?;
+    Ok(match (revolution, angle) {
+        (Some(t), Some(a)) if sane(t) && sane(a) => Some(1e3 * t * a / 360.0),
+        _ => None,
+    })
+}
+
 // ---- the instance -----------------------------------------------------
 
 /// SOP classes whose Image Plane module is mandatory: without geometry they
@@ -423,6 +464,7 @@ fn describe(obj: &Obj, ts_uid: &str) -> Result<InstanceMeta, InstanceError> {
             .filter(|&h| h > 0.0),
         rr_interval_ms: float(obj, tags::NOMINAL_INTERVAL, "(0018,1062) Nominal Interval")?
             .filter(|&r| r > 0.0),
+        temporal_window_ms: temporal_window_ms(obj)?,
         image,
     })
 }

@@ -90,6 +90,9 @@ pub struct StudyLayout {
     pub heart_rate_bpm: Option<f64>,
     /// `heart_rate` (0018,1088) or `nominal_interval` (0018,1062).
     pub heart_rate_source: Option<&'static str>,
+    /// The scanner's temporal window, seconds: the median the instances
+    /// record (see [`InstanceMeta::temporal_window_ms`]).
+    pub temporal_window_s: Option<f64>,
     pub problems: Vec<LayoutProblem>,
     pub unused: Vec<UnusedInstance>,
 }
@@ -119,6 +122,13 @@ impl StudyLayout {
             geometry: None,
             heart_rate_bpm,
             heart_rate_source,
+            temporal_window_s: median(
+                instances
+                    .iter()
+                    .filter_map(|m| m.temporal_window_ms)
+                    .collect(),
+            )
+            .map(|ms| ms / 1e3),
             problems: Vec::new(),
             unused,
         };
@@ -459,11 +469,12 @@ fn percent_key(p: f64) -> i64 {
     (p * 100.0).round() as i64
 }
 
+fn median(mut v: Vec<f64>) -> Option<f64> {
+    v.sort_by(f64::total_cmp);
+    (!v.is_empty()).then(|| v[v.len() / 2])
+}
+
 fn heart_rate(instances: &[InstanceMeta]) -> (Option<f64>, Option<&'static str>) {
-    let median = |mut v: Vec<f64>| {
-        v.sort_by(f64::total_cmp);
-        (!v.is_empty()).then(|| v[v.len() / 2])
-    };
     if let Some(h) = median(instances.iter().filter_map(|m| m.heart_rate_bpm).collect()) {
         return (Some(h), Some("heart_rate"));
     }

@@ -366,6 +366,7 @@ pub fn measure(
         phases: grid.phases_percent.iter().map(|p| p / 100.0).collect(),
         positions_cm: positions,
         areas_cm2,
+        temporal_window_s: None,
     };
     Ok(Measurement {
         areas,

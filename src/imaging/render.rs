@@ -391,6 +391,10 @@ impl Renderer {
             tagging: PhaseTagging::NominalPercentage,
             signed: true,
             implicit_vr: false,
+            temporal_window_ms: table
+                .temporal_window_s
+                .filter(|&w| w > 0.0)
+                .map(|w| 1e3 * w),
         };
         let mut r = Self {
             spec: spec.clone(),
@@ -888,6 +892,7 @@ mod tests {
                 .map(|i| positions_cm.iter().map(|&x| area(i, x)).collect())
                 .collect(),
             positions_cm,
+            temporal_window_s: None,
         }
     }
 

@@ -43,7 +43,13 @@ pub struct StudySpec {
     /// Two's-complement pixels with intercept 0, or unsigned with -1024.
     pub signed: bool,
     pub implicit_vr: bool,
+    /// The scanner's temporal window, ms: written as a rotation of
+    /// [`REVOLUTION_TIME_S`] and the Reconstruction Angle that spans it.
+    pub temporal_window_ms: Option<f64>,
 }
+
+/// The gantry rotation time the writer records, seconds.
+pub const REVOLUTION_TIME_S: f64 = 0.28;
 
 impl StudySpec {
     /// An axial stack at the given size, 10 phases 0, 10, ..., 90 %.
@@ -62,6 +68,7 @@ impl StudySpec {
             tagging: PhaseTagging::NominalPercentage,
             signed: false,
             implicit_vr: false,
+            temporal_window_ms: None,
         }
     }
 
@@ -227,6 +234,14 @@ pub fn write_slice(
             ));
         }
         PhaseTagging::SeriesDescription => {}
+    }
+    if let Some(ms) = spec.temporal_window_ms {
+        obj.put(el(tags::REVOLUTION_TIME, VR::FD, REVOLUTION_TIME_S));
+        obj.put(el(
+            tags::RECONSTRUCTION_ANGLE,
+            VR::FD,
+            360.0 * ms / 1e3 / REVOLUTION_TIME_S,
+        ));
     }
     let ts = if spec.implicit_vr {
         uids::IMPLICIT_VR_LITTLE_ENDIAN

@@ -11,8 +11,9 @@ fn trim(x: f64) -> String {
 
 /// Columns: t_s; the paper's inlet_flow_cm3_s, flow_cm3_s_at_<x>cm and
 /// sensitivity_s (empty where P is not unique); the robust method's
-/// robust_inlet_flow_cm3_s with its q05/q95 band and its local flows. None
-/// when neither method produced curves.
+/// robust_inlet_flow_cm3_s with its q05/q95 band and its local flows; the
+/// temporal window corrected for and its source, on every row. None when
+/// neither method produced curves.
 pub fn curves_csv(r: &Reconstruction) -> Option<String> {
     let paper = r.curves.as_ref();
     let robust = r.robust.as_ref().and_then(|rb| rb.curves.as_ref());
@@ -56,7 +57,12 @@ pub fn curves_csv(r: &Reconstruction) -> Option<String> {
     let mut w = csv::Writer::from_writer(Vec::new());
     let header: Vec<&str> = std::iter::once("t_s")
         .chain(columns.iter().map(|(n, _)| n.as_str()))
+        .chain(["temporal_window_s", "temporal_window_source"])
         .collect();
+    let source = serde_json::to_value(r.temporal_window_source)
+        .ok()
+        .and_then(|v| v.as_str().map(str::to_owned))
+        .unwrap_or_default();
     // Writing to a Vec cannot fail.
     let _ = w.write_record(&header);
     for (k, tk) in t.iter().enumerate() {
@@ -67,6 +73,7 @@ pub fn curves_csv(r: &Reconstruction) -> Option<String> {
                     .flatten()
                     .map_or(String::new(), |x| x.to_string())
             }))
+            .chain([r.temporal_window_s.to_string(), source.clone()])
             .collect();
         let _ = w.write_record(&row);
     }
@@ -104,6 +111,8 @@ mod tests {
             "robust_inlet_flow_q05_cm3_s",
             "robust_inlet_flow_q95_cm3_s",
             "robust_flow_cm3_s_at_9cm",
+            "temporal_window_s",
+            "temporal_window_source",
         ] {
             assert!(
                 header.iter().any(|h| h == col),
@@ -120,5 +129,7 @@ mod tests {
         let rb = r.robust.as_ref().unwrap().curves.as_ref().unwrap();
         assert_eq!(value("robust_inlet_flow_cm3_s"), rb.inlet_flow_cm3_s[k]);
         assert!(value("robust_inlet_flow_q05_cm3_s") <= value("robust_inlet_flow_q95_cm3_s"));
+        assert_eq!(value("temporal_window_s"), 0.0);
+        assert_eq!(&rows[k][col("temporal_window_source")], "table");
     }
 }

@@ -134,6 +134,7 @@ fn phantom_then_analyze_recovers_the_true_alpha_from_json_and_csv() {
     let truth: serde_json::Value = serde_json::from_slice(&std::fs::read(&truth).unwrap()).unwrap();
     let alpha_true = truth["alpha"].as_f64().unwrap();
     let options = temp_file("h8.json", r#"{"harmonics": 8}"#);
+    let options_instant = temp_file("h8w0.json", r#"{"harmonics": 8, "temporal_window_s": 0}"#);
 
     let out = bin()
         .args(["analyze", "--areas"])
@@ -154,6 +155,9 @@ fn phantom_then_analyze_recovers_the_true_alpha_from_json_and_csv() {
         "{alpha} vs {alpha_true}"
     );
     assert_eq!(result["status"], "ok");
+    // The phantom's table says its phases are instantaneous samples.
+    assert_eq!(result["temporal_window_s"], 0.0);
+    assert_eq!(result["temporal_window_source"], "table");
 
     // The same table as CSV rows, with the heart rate on the command line.
     let t: serde_json::Value = serde_json::from_slice(&std::fs::read(&table).unwrap()).unwrap();
@@ -170,7 +174,7 @@ fn phantom_then_analyze_recovers_the_true_alpha_from_json_and_csv() {
         .args(["analyze", "--heart-rate", "60", "--areas"])
         .arg(&csv_path)
         .arg("--options")
-        .arg(&options)
+        .arg(&options_instant)
         .arg("--output")
         .arg(&result_path)
         .output()
@@ -182,7 +186,25 @@ fn phantom_then_analyze_recovers_the_true_alpha_from_json_and_csv() {
     );
     let from_csv: serde_json::Value =
         serde_json::from_slice(&std::fs::read(&result_path).unwrap()).unwrap();
+    // A CSV table does not say how its phases were sampled: the options do.
+    assert_eq!(from_csv["temporal_window_source"], "options");
     assert_eq!(from_csv["alpha_opt"], result["alpha_opt"]);
+    // Without either, the default window is assumed, and said so.
+    let out = bin()
+        .args(["analyze", "--heart-rate", "60", "--areas"])
+        .arg(&csv_path)
+        .output()
+        .unwrap();
+    assert!(out.status.success());
+    let r: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    assert_eq!(r["temporal_window_source"], "default");
+    assert_eq!(r["temporal_window_s"], 0.125);
+    assert!(
+        r["warnings"][0]
+            .as_str()
+            .unwrap()
+            .contains("temporal window is not known")
+    );
 }
 
 #[test]
@@ -191,7 +213,8 @@ fn analyze_study_segments_a_phantom_written_by_phantom_dicom() {
     let _ = std::fs::remove_dir_all(&dir);
     let study = dir.join("study");
     let out = bin()
-        .args(["phantom", "--phases", "10", "--tilt-deg", "15", "--output"])
+        .args(["phantom", "--phases", "10", "--tilt-deg", "15"])
+        .args(["--temporal-window-s", "0.14", "--output"])
         .arg(dir.join("table.json"))
         .arg("--dicom")
         .arg(&study)
@@ -236,6 +259,15 @@ fn analyze_study_segments_a_phantom_written_by_phantom_dicom() {
     let a0 = r["areas"]["areas_cm2"][0][0].as_f64().unwrap();
     assert!((a0 / 4.0 - 1.0).abs() < 0.15, "{a0}");
     assert!(r["alpha_opt"].is_number() || r["reason"].is_string());
+    // The window the phantom was seen through, read back from the study's
+    // Revolution Time and Reconstruction Angle.
+    assert_eq!(r["temporal_window_source"], "dicom");
+    let w = r["temporal_window_s"].as_f64().unwrap();
+    assert!((w - 0.14).abs() < 1e-9, "{w}");
+    assert_eq!(r["areas"]["temporal_window_s"], r["temporal_window_s"]);
+    let t: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(dir.join("table.json")).unwrap()).unwrap();
+    assert_eq!(t["temporal_window_s"], 0.14);
 
     // Bad study input: named, non-zero exit.
     let out = bin()

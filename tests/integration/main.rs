@@ -13,3 +13,4 @@ mod robust;
 mod segmentation;
 mod service;
 mod studies;
+mod windowed;

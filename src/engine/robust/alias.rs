@@ -468,6 +468,8 @@ mod tests {
             center: 5.0,
             s0: vec![4.0; x.len()],
             sk: noisy.clone(),
+            window: crate::engine::window::TemporalWindow::instant(1.0),
+            phase_bins: noisy.len(),
         };
         let sel = select(&h, &model, eta, eta, &noisy);
         assert_eq!(sel[0], vec![Component { k: 19, conj: true }]);

@@ -5,11 +5,13 @@
 //!   the bins as the sampling folds them (sized by [`super::tail`]),
 //!
 //! and refits the flow at an η drawn from the wave speed's reported
-//! (model-error-widened) interval and a mean flow drawn from its prior; the
-//! missing flow harmonics are added to the curve. So the band carries the
-//! area noise, the uncertainty of c (which dominates it when the data
-//! identify c), the mean-flow prior's effect on the pulsatile shape,
-//! aliasing and truncation. The band is of the pulsatile part: every draw
+//! (model-error-widened) interval, a mean flow drawn from its prior, and a
+//! temporal window's shape drawn from box to Hann (and, for a default
+//! window, its width from the range it stands for); the missing flow
+//! harmonics are added to the curve. So the band carries the area noise,
+//! the uncertainty of c (which dominates it when the data identify c), the
+//! mean-flow prior's effect on the pulsatile shape, the window's unknown
+//! shape, aliasing and truncation. The band is of the pulsatile part: every draw
 //! is recentred on the reported mean flow.
 
 use nalgebra::Complex;
@@ -138,7 +140,8 @@ fn alias_waves(res: &Residual, eta: f64, tail: &Tail, inflate: f64) -> Vec<Alias
             Some(AliasWave {
                 bin,
                 conj,
-                area: inflate * area,
+                // As the bins see it: through the window.
+                area: inflate * area * h.gain(m).abs(),
                 forward: h.x.iter().map(|&x| C64::from_polar(1.0, -kp * x)).collect(),
                 backward: h.x.iter().map(|&x| C64::from_polar(1.0, km * x)).collect(),
             })
@@ -198,7 +201,23 @@ pub(crate) fn bootstrap(
     let mut gauss = || -> f64 { StandardNormal.sample(&mut rng) };
     // Uniform draws for the mean flow, from their own stream.
     let mut uniform_rng = ChaCha8Rng::seed_from_u64(options.bootstrap_seed ^ 0x9e37_79b9_7f4a_7c15);
+    // The window's shape (box to Hann) and, for a default, its width: drawn
+    // from a stream of their own.
+    let mut window_rng = ChaCha8Rng::seed_from_u64(options.bootstrap_seed ^ 0x5851_f42d_4c95_7f2d);
+    let window = h.window;
+    let [scale_lo, scale_hi] = window.width_scale_range();
+    let mut gains = setup.gains.clone();
     for _ in 0..options.bootstrap_draws {
+        if !window.is_instant() {
+            let (u1, u2): (f64, f64) = (
+                StandardUniform.sample(&mut window_rng),
+                StandardUniform.sample(&mut window_rng),
+            );
+            let scale = scale_lo + (scale_hi - scale_lo) * u2;
+            for (k, g) in gains.iter_mut().enumerate() {
+                *g = window.gain_scaled(k + 1, scale, u1);
+            }
+        }
         let (z, z_model) = (gauss(), gauss());
         let u: f64 = StandardUniform.sample(&mut uniform_rng);
         let eta = draw.sample(z, z_model, u);
@@ -246,6 +265,7 @@ pub(crate) fn bootstrap(
             second,
             mean,
             Some(theta),
+            &gains,
             scratch,
         ) {
             Ok(sol) => {

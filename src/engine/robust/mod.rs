@@ -6,6 +6,7 @@
 
 pub mod alias;
 pub mod band;
+pub mod contamination;
 pub mod flow;
 pub mod nonlinear;
 pub mod speed;
@@ -16,9 +17,10 @@ use nalgebra::{Complex, Matrix3, Vector3};
 
 use super::error::{EngineError, InputError};
 use super::options::{AnalysisOptions, MeanFlowSource};
-use super::result::{Robust, RobustCurves, RobustDiagnostics, RobustLocalFlow};
+use super::result::{CurvesBasis, Robust, RobustCurves, RobustDiagnostics, RobustLocalFlow};
 use super::table::AreaTable;
 use super::trig::{self, TrigBasis};
+use super::window::TemporalWindow;
 use flow::{FieldScratch, FlowFit, Geometry, SecondOrder, StationField, TimeTable};
 use wave::{Harmonics, Residual, WaveModel};
 
@@ -55,12 +57,24 @@ pub fn validate(table: &AreaTable) -> Result<(), InputError> {
 }
 
 /// Harmonics 1..=floor((N-1)/2) of S per slice by least squares (the DFT
-/// when the phases are equally spaced).
-pub fn harmonics(table: &AreaTable) -> Result<Harmonics, InputError> {
+/// when the phases are equally spaced), less those the window all but
+/// removes: as measured, each still scaled by the window's gain.
+pub fn harmonics(table: &AreaTable, window: TemporalWindow) -> Result<Harmonics, InputError> {
     let n = table.phases.len();
-    let k_max = (n - 1) / 2;
+    let phase_bins = (n - 1) / 2;
+    let k_max = window.highest_resolved(phase_bins);
+    if k_max == 0 {
+        return Err(InputError::new(
+            "temporal_window_s",
+            format!(
+                "a temporal window of {} s leaves less than {:.0} % of the first harmonic: the phases show no pulsation to measure",
+                window.width_s,
+                100.0 * super::window::MIN_GAIN
+            ),
+        ));
+    }
     let period = table.period_s();
-    let basis = TrigBasis::new(k_max, period);
+    let basis = TrigBasis::new(phase_bins, period);
     let times: Vec<f64> = table.phases.iter().map(|p| p * period).collect();
     let fit = trig::fit(basis, &times, &table.areas_cm2)?;
     let x = &table.positions_cm;
@@ -82,6 +96,8 @@ pub fn harmonics(table: &AreaTable) -> Result<Harmonics, InputError> {
         center,
         s0: fit.coeffs[0].clone(),
         sk,
+        window,
+        phase_bins,
     })
 }
 
@@ -114,6 +130,9 @@ pub(crate) struct FlowSetup {
     /// normal about a given cardiac output.
     pub mean_flow_draw: MeanFlowDraw,
     pub sqrt_mean_area: f64,
+    /// The window's nominal gain per bin: the flow's harmonics are the
+    /// fitted waves over it.
+    pub gains: Vec<f64>,
 }
 
 #[derive(Debug, Clone, Copy)]
@@ -145,9 +164,14 @@ pub(crate) fn flow_at(
     second: Option<&SecondOrder>,
     mean: f64,
     start: Option<&[f64]>,
+    gains: &[f64],
     scratch: &mut FieldScratch,
 ) -> Result<FlowSolution, String> {
-    let coefs = res.own_coefficients(eta, sk);
+    let mut coefs = res.own_coefficients(eta, sk);
+    for (c, g) in coefs.iter_mut().zip(gains) {
+        c[0] /= g;
+        c[1] /= g;
+    }
     let quad = quadratic(&res.h.x, s0);
     let mut field = StationField::default();
     flow::station_field(
@@ -234,8 +258,13 @@ pub fn unavailable(table: &AreaTable, options: &AnalysisOptions, why: &str) -> R
         cardiac_output_l_min: mean_flow * 60.0 / 1000.0,
         identified: false,
         curves: None,
+        curves_basis: None,
+        curves_withheld: Some(format!("the robust method cannot run on this table: {why}")),
         diagnostics: RobustDiagnostics {
             harmonics: 0,
+            wave_speed_harmonics: 0,
+            window_gains: Vec::new(),
+            window_dropped_harmonics: Vec::new(),
             wave_speed_grid_cm_s: [options.wave_speed_min_cm_s, options.wave_speed_max_cm_s],
             wave_speed_mle_cm_s: None,
             wave_speed_profile_ci90_cm_s: [None, None],
@@ -252,9 +281,13 @@ pub fn unavailable(table: &AreaTable, options: &AnalysisOptions, why: &str) -> R
 }
 
 /// Runs the robust estimator on a validated table.
-pub fn estimate(table: &AreaTable, options: &AnalysisOptions) -> Result<Robust, EngineError> {
+pub fn estimate(
+    table: &AreaTable,
+    options: &AnalysisOptions,
+    window: TemporalWindow,
+) -> Result<Robust, EngineError> {
     validate(table)?;
-    let h = harmonics(table)?;
+    let h = harmonics(table, window)?;
     let period = table.period_s();
     let (mean_flow, mean_flow_source) = options.prior_mean_flow();
     let mean_area = h.s0.iter().sum::<f64>() / h.s0.len() as f64;
@@ -274,6 +307,15 @@ pub fn estimate(table: &AreaTable, options: &AnalysisOptions) -> Result<Robust, 
             MeanFlowSource::PriorBoundsMidpoint => "the middle of the mean-flow bounds",
         }
     )];
+    if h.count() < h.phase_bins {
+        warnings.push(format!(
+            "the temporal window ({:.0} ms) leaves less than {:.0} % of harmonics {}-{} for some window shape: they are left out of the fit and the curves, and their flow is in the band",
+            1e3 * window.width_s,
+            100.0 * super::window::MIN_GAIN,
+            h.count() + 1,
+            h.phase_bins
+        ));
+    }
     let spacing = 1.0 / h.phases as f64;
     if table
         .phases
@@ -286,7 +328,27 @@ pub fn estimate(table: &AreaTable, options: &AnalysisOptions) -> Result<Robust, 
                 .to_owned(),
         );
     }
-    let speed = speed::estimate(&h, model, mean_area, options);
+    let mut speed = speed::estimate(&h, model, mean_area, options);
+    // Instantaneous samples keep every alias at full strength: there the
+    // alias fit (see `alias`) is what separates them, and leaving bins out
+    // was measured to lose more than it gains.
+    let k_speed = if window.is_instant() {
+        h.count()
+    } else {
+        contamination::clean_bins(&h, &tail::estimate(&h, speed.noise_cm2, &[], 2 * h.phases))
+    };
+    if k_speed < h.count() {
+        let mut s = speed::estimate(&h.truncated(k_speed), model, mean_area, options);
+        s.extend_to(&h, model, mean_area);
+        warnings.push(format!(
+            "harmonics {}-{} are left out of the wave-speed fit: the harmonics the {} phases fold into them carry an estimated {:.0} % or more of their signal (aliasing), which would bias c; the flow still uses them",
+            k_speed + 1,
+            h.count(),
+            h.phases,
+            100.0 * contamination::MAX_ALIAS_SHARE
+        ));
+        speed = s;
+    }
     warnings.extend(speed.warnings.iter().cloned());
 
     let intervals = options.curve_points - 1;
@@ -322,9 +384,13 @@ pub fn estimate(table: &AreaTable, options: &AnalysisOptions) -> Result<Robust, 
             }
         },
         sqrt_mean_area: mean_area.sqrt(),
+        gains: (1..=k_max).map(|k| h.gain(k)).collect(),
     };
     let mut diagnostics = RobustDiagnostics {
         harmonics: k_max,
+        wave_speed_harmonics: k_speed,
+        window_gains: setup.gains.clone(),
+        window_dropped_harmonics: (k_max + 1..=h.phase_bins).collect(),
         wave_speed_grid_cm_s: speed.grid_cm_s,
         wave_speed_mle_cm_s: speed.mle_cm_s,
         wave_speed_profile_ci90_cm_s: speed.profile_ci90_cm_s,
@@ -349,13 +415,31 @@ pub fn estimate(table: &AreaTable, options: &AnalysisOptions) -> Result<Robust, 
         cardiac_output_l_min: mean_flow * 60.0 / 1000.0,
         identified: speed.identified,
         curves: None,
+        curves_basis: None,
+        curves_withheld: None,
         diagnostics: diagnostics.clone(),
         warnings: Vec::new(),
     };
     let Some(eta) = speed.eta else {
+        result.curves_withheld = Some("the areas carry no pulsatile signal".to_owned());
         result.warnings = warnings;
         return Ok(result);
     };
+    // A flow at a wave speed the data do not determine is the grid's or the
+    // prior's, not a measurement: without a prior it is not computed.
+    if !speed.identified && !speed.posterior {
+        result.curves_withheld = Some(format!(
+            "the data do not identify the wave speed (90 % interval {}), so the pulsatile flow, which scales with it, is not measured",
+            speed::fmt_interval(speed.ci90_cm_s)
+        ));
+        result.warnings = warnings;
+        return Ok(result);
+    }
+    result.curves_basis = Some(if speed.identified {
+        CurvesBasis::Data
+    } else {
+        CurvesBasis::Prior
+    });
 
     let mut res = Residual::new(&h, model);
     res.aliases = speed.aliases.clone();
@@ -383,6 +467,7 @@ pub fn estimate(table: &AreaTable, options: &AnalysisOptions) -> Result<Robust, 
         second,
         mean_flow,
         None,
+        &setup.gains,
         &mut scratch,
     ) {
         Err(why) => warnings.push(format!("no robust flow: {why}")),

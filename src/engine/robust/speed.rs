@@ -23,7 +23,8 @@ const NONLINEAR_INNER: usize = 3;
 const NONLINEAR_MAX_FRACTION: f64 = 0.5;
 
 /// The second-order field of the fitted waves: `folded` is what it adds to
-/// the measured harmonics (aliases included); `coefs` at `eta` generate it.
+/// the measured harmonics (aliases included, seen through the window);
+/// `coefs` at `eta`, the tube's own waves (the window undone), generate it.
 #[derive(Debug, Clone)]
 pub struct Correction {
     pub eta: f64,
@@ -41,7 +42,7 @@ fn subtract(a: &[Vec<C64>], b: &[Vec<C64>]) -> Vec<Vec<C64>> {
 
 /// The two-wave amplitudes at η that, with their own second-order field,
 /// explain the data, by fixed-point iteration.
-fn correction_at(res: &mut Residual, eta: f64, mean_area: f64) -> Option<Correction> {
+pub(crate) fn correction_at(res: &mut Residual, eta: f64, mean_area: f64) -> Option<Correction> {
     let h = res.h;
     let k = h.count();
     // Products reach twice the highest harmonic modelled; sampling folds
@@ -50,8 +51,19 @@ fn correction_at(res: &mut Residual, eta: f64, mean_area: f64) -> Option<Correct
     let mut folded: Vec<Vec<C64>> = vec![vec![C64::new(0.0, 0.0); h.x.len()]; k];
     let mut coefs = Vec::new();
     for _ in 0..NONLINEAR_INNER {
+        // The tube's own waves are the measured ones over the window's gain;
+        // their products are seen through the window in turn.
         coefs = res.coefficients(eta, &subtract(&h.sk, &folded));
-        let nl = nonlinear::second_order(&res.model, eta, mean_area, &h.x, &coefs, m_max)?;
+        for (i, c) in coefs.iter_mut().enumerate() {
+            let g = h.gain(i + 1);
+            c[0] /= g;
+            c[1] /= g;
+        }
+        let mut nl = nonlinear::second_order(&res.model, eta, mean_area, &h.x, &coefs, m_max)?;
+        for (i, row) in nl.iter_mut().enumerate() {
+            let g = h.gain(i + 1);
+            row.iter_mut().for_each(|z| *z *= g);
+        }
         folded = nonlinear::fold(h.phases, k, &nl);
     }
     let size: f64 = folded.iter().flatten().map(|z| z.norm_sqr()).sum();
@@ -67,10 +79,13 @@ fn correction_at(res: &mut Residual, eta: f64, mean_area: f64) -> Option<Correct
 const GRID_HALF_POINTS: usize = 120;
 /// z of the 95th percentile: a 90 % interval is ±Z90 standard deviations.
 const Z90: f64 = 1.644_853_626_951_472_2;
-/// The widest interval (c_high / c_low, model error included) that still
-/// counts as identifying c. At a ratio of 2 a single estimate is off by
-/// 20 % in a quarter of cases; at 1.6 in about one in twenty.
-pub const IDENTIFIED_MAX_RATIO: f64 = 1.6;
+/// z of the 99.5th percentile (a 99 % interval).
+const Z99: f64 = 2.575_829_303_548_900_4;
+/// The widest 99 % interval (c_high / c_low, model error included) that
+/// still counts as identifying c: an estimate inside an interval this wide
+/// that holds the truth is within about 20 % of it (with the 90 % interval
+/// at 1.6, 10 cm tubes gave identified answers 23-31 % off).
+pub const IDENTIFIED_MAX_RATIO: f64 = 1.45;
 
 /// Where the band's draws of η come from: a split normal matching the
 /// reported 90 % interval, held inside the grid; when the interval is open,
@@ -148,6 +163,23 @@ pub struct SpeedEstimate {
     pub birge_ratio: f64,
     /// The aliased harmonics the data demanded, per bin.
     pub aliases: Aliases,
+}
+
+impl SpeedEstimate {
+    /// An estimate made on the lower bins of `h`, extended to all of them for
+    /// the flow: no aliases in the others, and the second-order field of
+    /// every bin's waves at the estimate's η.
+    pub(crate) fn extend_to(&mut self, h: &Harmonics, model: WaveModel, mean_area: f64) {
+        self.aliases.resize(h.count(), Vec::new());
+        self.correction = match (&self.correction, self.eta) {
+            (Some(_), Some(eta)) => {
+                let mut res = Residual::new(h, model);
+                res.aliases = self.aliases.clone();
+                correction_at(&mut res, eta, mean_area)
+            }
+            _ => None,
+        };
+    }
 }
 
 /// Half-widths below and above `center` of a 90 % interval, widened in
@@ -231,7 +263,7 @@ fn posterior(
     Some([quantile(0.05), quantile(0.5), quantile(0.95)])
 }
 
-fn fmt_interval(ci: [Option<f64>; 2]) -> String {
+pub(crate) fn fmt_interval(ci: [Option<f64>; 2]) -> String {
     let end =
         |v: Option<f64>, open: &str| v.map_or(open.to_owned(), |c| format!("{:.2}", c / 100.0));
     format!("[{}, {}] m/s", end(ci[0], "?"), end(ci[1], "∞"))
@@ -389,9 +421,15 @@ pub fn estimate(
         widen(data_center, half_lo, m),
         widen(data_center, half_hi, m),
     );
+    // Identified: even the 99 % interval (the 90 % one scaled as a
+    // parabolic likelihood's) is closed and at most IDENTIFIED_MAX_RATIO
+    // wide, so an identified answer is rarely more than 20 % off.
+    let wide = |h: Option<f64>| widen(data_center, h.map(|h| h * Z99 / Z90), m);
+    let ci99 = c_interval(lik.eta_hat, wide(half_lo), wide(half_hi));
     out.identified = !fast_edge
         && !slow_edge
-        && match data_ci {
+        && data_ci.iter().all(Option::is_some)
+        && match ci99 {
             [Some(lo), Some(hi)] => hi / lo <= IDENTIFIED_MAX_RATIO,
             _ => false,
         };
@@ -488,7 +526,11 @@ mod tests {
         }
         .build()
         .unwrap();
-        let h = super::super::harmonics(&p.table).unwrap();
+        let h = super::super::harmonics(
+            &p.table,
+            crate::engine::window::TemporalWindow::instant(p.table.period_s()),
+        )
+        .unwrap();
         let mean_area = h.s0.iter().sum::<f64>() / h.s0.len() as f64;
         let model = WaveModel {
             omega: h.omega,

@@ -17,7 +17,8 @@ const P_MAX: f64 = 2.0;
 /// Default exponent when too few upper bins rise above the noise.
 const P_DEFAULT: f64 = 4.0;
 
-/// Real amplitudes (of cos/sin) of the unresolved harmonics m = K+1..=m_max.
+/// Real amplitudes (of cos/sin) of the unresolved harmonics m = K+1..=m_max,
+/// in the tube (before the temporal window).
 #[derive(Debug, Clone)]
 pub struct Tail {
     pub first: usize,
@@ -56,6 +57,13 @@ pub fn estimate(h: &Harmonics, sigma: f64, theta: &[f64], m_max: usize) -> Tail 
         .map(|p| 2.0 * (p - noise).max(0.0).sqrt())
         .collect();
     let significant = |k: usize| power[k - 1] > 3.0 * noise && amp[k - 1] > 0.0;
+    // The tube's own amplitudes: the window's gain undone (the spectrum is
+    // extrapolated, and compared with the flow's, before the window).
+    let amp: Vec<f64> = amp
+        .iter()
+        .enumerate()
+        .map(|(i, a)| a / h.gain(i + 1))
+        .collect();
     let upper: Vec<usize> = (k_max.div_ceil(2).max(2)..=k_max)
         .filter(|&k| significant(k))
         .collect();

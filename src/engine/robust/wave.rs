@@ -11,6 +11,7 @@
 
 use nalgebra::Complex;
 
+use super::super::window::TemporalWindow;
 use super::alias::{self, Aliases};
 
 type C64 = Complex<f64>;
@@ -26,11 +27,29 @@ pub struct Harmonics {
     pub center: f64,
     pub s0: Vec<f64>,
     pub sk: Vec<Vec<C64>>,
+    /// The temporal window each phase was seen through: it scales harmonic
+    /// m of the tube by its gain before the phases sample it.
+    pub window: TemporalWindow,
+    /// The bins the phases resolve, ⌊(N-1)/2⌋; `sk` keeps those the window
+    /// leaves (see [`TemporalWindow::resolves`]).
+    pub phase_bins: usize,
 }
 
 impl Harmonics {
     pub fn count(&self) -> usize {
         self.sk.len()
+    }
+
+    /// The same harmonics with only the lowest `bins` bins.
+    pub fn truncated(&self, bins: usize) -> Self {
+        let mut h = self.clone();
+        h.sk.truncate(bins.max(1));
+        h
+    }
+
+    /// The window's nominal gain at harmonic m (any m, aliases included).
+    pub fn gain(&self, m: usize) -> f64 {
+        self.window.nominal_gain(m)
     }
 
     /// Σ |S_k(x_j)|² over k >= 1: the pulsatile signal, cm⁴.
@@ -457,6 +476,8 @@ mod tests {
             center: 5.0,
             s0: vec![4.0; x.len()],
             sk,
+            window: TemporalWindow::instant(1.0),
+            phase_bins: k_max,
         }
     }
 
