@@ -22,6 +22,17 @@ impl InputError {
     }
 }
 
+/// A number as a message shows it: plainly where that is short, otherwise
+/// in scientific notation (1e300 is not printed with 301 digits).
+pub fn num(v: f64) -> String {
+    let a = v.abs();
+    if !v.is_finite() || a == 0.0 || (1e-6..1e15).contains(&a) {
+        format!("{v}")
+    } else {
+        format!("{v:e}")
+    }
+}
+
 /// Errors of the engine. "No answer" from the mathematics (no feasible alpha,
 /// no admissible solution) is not an error: the result says so.
 #[derive(Debug, thiserror::Error)]
@@ -30,4 +41,7 @@ pub enum EngineError {
     Input(#[from] InputError),
     #[error("numerical failure: {0}")]
     Numerical(String),
+    /// Stopped from outside before the end: canceled or out of time.
+    #[error("stopped: {0}")]
+    Stopped(#[from] super::control::Stopped),
 }

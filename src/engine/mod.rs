@@ -1,6 +1,8 @@
 //! The numerical engine: pure functions from an area table to the flow. No
 //! I/O, no async; it knows nothing of HTTP, SQL or DICOM.
 
+pub mod budget;
+pub mod control;
 pub mod error;
 pub mod field;
 pub mod forward;

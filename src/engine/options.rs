@@ -3,7 +3,7 @@
 
 use serde::{Deserialize, Serialize};
 
-use super::error::InputError;
+use super::error::{InputError, num};
 
 /// Where the robust method's mean flow comes from: never from the areas,
 /// which cannot determine it at realistic noise (design.md section 6).
@@ -124,13 +124,69 @@ impl Default for AnalysisOptions {
     }
 }
 
-fn positive(field: &str, v: f64) -> Result<(), InputError> {
-    if v.is_finite() && v > 0.0 {
+/// The largest values a request may give (each bounds the work or memory a
+/// job takes; openapi.yaml and the README state the same).
+pub mod limits {
+    pub const HARMONICS: usize = 32;
+    pub const REPORT_FRACTIONS: usize = 20;
+    pub const SCAN_POINTS_PER_DECADE: usize = 100;
+    pub const CURVE_POINTS: usize = 2001;
+    pub const BOOTSTRAP_DRAWS: usize = 1000;
+    /// Decades the alpha search range may span.
+    pub const ALPHA_SEARCH_DECADES: f64 = 12.0;
+    pub const BLOCK_LENGTH_CM: f64 = 100.0;
+    pub const MEAN_FLOW_CM3_S: f64 = 10_000.0;
+    pub const BLOOD_DENSITY_G_CM3: f64 = 10.0;
+    pub const BLOOD_VISCOSITY_POISE: f64 = 10.0;
+    pub const CARDIAC_OUTPUT_L_MIN: f64 = 100.0;
+    pub const WAVE_SPEED_CM_S: f64 = 100_000.0;
+    pub const PRIOR_SIGMA_LOG: f64 = 10.0;
+    /// alpha (cm³/s²) beyond which no search is meaningful.
+    pub const ALPHA: f64 = 1e15;
+}
+
+/// `v` finite and in (0, max].
+fn positive_at_most(field: &str, v: f64, max: f64) -> Result<(), InputError> {
+    if v.is_finite() && v > 0.0 && v <= max {
         Ok(())
     } else {
         Err(InputError::new(
             format!("options.{field}"),
-            format!("must be a positive finite number, got {v}"),
+            format!(
+                "must be a positive finite number of at most {}, got {}",
+                num(max),
+                num(v)
+            ),
+        ))
+    }
+}
+
+fn count_in(field: &str, v: usize, lo: usize, hi: usize) -> Result<(), InputError> {
+    if (lo..=hi).contains(&v) {
+        Ok(())
+    } else {
+        Err(InputError::new(
+            format!("options.{field}"),
+            format!("must be between {lo} and {hi}, got {v}"),
+        ))
+    }
+}
+
+/// The alpha scan's length grows with the decades of its range.
+pub fn check_decades(lo: f64, hi: f64) -> Result<(), InputError> {
+    let decades = (hi / lo).log10();
+    if decades.is_finite() && decades <= limits::ALPHA_SEARCH_DECADES {
+        Ok(())
+    } else {
+        Err(InputError::new(
+            "options.alpha_search_max",
+            format!(
+                "the alpha search range [{}, {}] spans {} decades; at most {} are scanned",
+                num(lo),
+                num(hi),
+                num((decades * 10.0).round() / 10.0),
+                limits::ALPHA_SEARCH_DECADES
+            ),
         ))
     }
 }
@@ -139,92 +195,139 @@ impl AnalysisOptions {
     /// Checks the options on their own; checks against a table (enough
     /// phases, long enough segment) are in [`AnalysisOptions::validate_for`].
     pub fn validate(&self) -> Result<(), InputError> {
-        positive("block_length_cm", self.block_length_cm)?;
-        positive("mean_flow_min_cm3_s", self.mean_flow_min_cm3_s)?;
-        positive("mean_flow_max_cm3_s", self.mean_flow_max_cm3_s)?;
+        positive_at_most(
+            "block_length_cm",
+            self.block_length_cm,
+            limits::BLOCK_LENGTH_CM,
+        )?;
+        positive_at_most(
+            "mean_flow_min_cm3_s",
+            self.mean_flow_min_cm3_s,
+            limits::MEAN_FLOW_CM3_S,
+        )?;
+        positive_at_most(
+            "mean_flow_max_cm3_s",
+            self.mean_flow_max_cm3_s,
+            limits::MEAN_FLOW_CM3_S,
+        )?;
         if self.mean_flow_min_cm3_s >= self.mean_flow_max_cm3_s {
             return Err(InputError::new(
                 "options.mean_flow_min_cm3_s",
                 format!(
                     "must be below mean_flow_max_cm3_s, got min {} >= max {}",
-                    self.mean_flow_min_cm3_s, self.mean_flow_max_cm3_s
+                    num(self.mean_flow_min_cm3_s),
+                    num(self.mean_flow_max_cm3_s)
                 ),
             ));
         }
-        if self.harmonics == 0 || self.harmonics > 32 {
+        count_in("harmonics", self.harmonics, 1, limits::HARMONICS)?;
+        positive_at_most(
+            "blood_density_g_cm3",
+            self.blood_density_g_cm3,
+            limits::BLOOD_DENSITY_G_CM3,
+        )?;
+        positive_at_most(
+            "blood_viscosity_poise",
+            self.blood_viscosity_poise,
+            limits::BLOOD_VISCOSITY_POISE,
+        )?;
+        if self.report_fractions.len() > limits::REPORT_FRACTIONS {
             return Err(InputError::new(
-                "options.harmonics",
-                format!("must be between 1 and 32, got {}", self.harmonics),
+                "options.report_fractions",
+                format!(
+                    "at most {} positions can be reported, got {}",
+                    limits::REPORT_FRACTIONS,
+                    self.report_fractions.len()
+                ),
             ));
         }
-        positive("blood_density_g_cm3", self.blood_density_g_cm3)?;
-        positive("blood_viscosity_poise", self.blood_viscosity_poise)?;
         for (i, &f) in self.report_fractions.iter().enumerate() {
             if !f.is_finite() || !(0.0..=1.0).contains(&f) {
                 return Err(InputError::new(
                     format!("options.report_fractions[{i}]"),
-                    format!("must be a fraction of the segment length in [0, 1], got {f}"),
+                    format!(
+                        "must be a fraction of the segment length in [0, 1], got {}",
+                        num(f)
+                    ),
                 ));
             }
         }
         if let Some(a) = self.alpha_search_min {
-            positive("alpha_search_min", a)?;
+            positive_at_most("alpha_search_min", a, limits::ALPHA)?;
         }
         if let Some(a) = self.alpha_search_max {
-            positive("alpha_search_max", a)?;
+            positive_at_most("alpha_search_max", a, limits::ALPHA)?;
         }
-        if let (Some(lo), Some(hi)) = (self.alpha_search_min, self.alpha_search_max)
-            && lo >= hi
-        {
-            return Err(InputError::new(
-                "options.alpha_search_min",
-                format!("must be below alpha_search_max, got min {lo} >= max {hi}"),
-            ));
+        if let (Some(lo), Some(hi)) = (self.alpha_search_min, self.alpha_search_max) {
+            if lo >= hi {
+                return Err(InputError::new(
+                    "options.alpha_search_min",
+                    format!(
+                        "must be below alpha_search_max, got min {} >= max {}",
+                        num(lo),
+                        num(hi)
+                    ),
+                ));
+            }
+            check_decades(lo, hi)?;
         }
-        if !(2..=200).contains(&self.scan_points_per_decade) {
-            return Err(InputError::new(
-                "options.scan_points_per_decade",
-                format!(
-                    "must be between 2 and 200, got {}",
-                    self.scan_points_per_decade
-                ),
-            ));
-        }
-        if !(3..=10_000).contains(&self.curve_points) {
-            return Err(InputError::new(
-                "options.curve_points",
-                format!("must be between 3 and 10000, got {}", self.curve_points),
-            ));
-        }
+        count_in(
+            "scan_points_per_decade",
+            self.scan_points_per_decade,
+            2,
+            limits::SCAN_POINTS_PER_DECADE,
+        )?;
+        count_in("curve_points", self.curve_points, 3, limits::CURVE_POINTS)?;
         if let Some(co) = self.cardiac_output_l_min {
-            positive("cardiac_output_l_min", co)?;
+            positive_at_most("cardiac_output_l_min", co, limits::CARDIAC_OUTPUT_L_MIN)?;
         }
-        positive("wave_speed_min_cm_s", self.wave_speed_min_cm_s)?;
-        positive("wave_speed_max_cm_s", self.wave_speed_max_cm_s)?;
+        positive_at_most(
+            "wave_speed_min_cm_s",
+            self.wave_speed_min_cm_s,
+            limits::WAVE_SPEED_CM_S,
+        )?;
+        positive_at_most(
+            "wave_speed_max_cm_s",
+            self.wave_speed_max_cm_s,
+            limits::WAVE_SPEED_CM_S,
+        )?;
         if self.wave_speed_min_cm_s >= self.wave_speed_max_cm_s {
             return Err(InputError::new(
                 "options.wave_speed_min_cm_s",
                 format!(
                     "must be below wave_speed_max_cm_s, got min {} >= max {}",
-                    self.wave_speed_min_cm_s, self.wave_speed_max_cm_s
+                    num(self.wave_speed_min_cm_s),
+                    num(self.wave_speed_max_cm_s)
                 ),
             ));
         }
         if let Some(p) = &self.wave_speed_prior {
-            positive("wave_speed_prior.median_cm_s", p.median_cm_s)?;
-            positive("wave_speed_prior.sigma_log", p.sigma_log)?;
+            positive_at_most(
+                "wave_speed_prior.median_cm_s",
+                p.median_cm_s,
+                limits::WAVE_SPEED_CM_S,
+            )?;
+            positive_at_most(
+                "wave_speed_prior.sigma_log",
+                p.sigma_log,
+                limits::PRIOR_SIGMA_LOG,
+            )?;
         }
         let m = self.wave_speed_model_error;
         if !m.is_finite() || !(0.0..=1.0).contains(&m) {
             return Err(InputError::new(
                 "options.wave_speed_model_error",
-                format!("must be a relative error in [0, 1], got {m}"),
+                format!("must be a relative error in [0, 1], got {}", num(m)),
             ));
         }
-        if self.bootstrap_draws > 10_000 {
+        if self.bootstrap_draws > limits::BOOTSTRAP_DRAWS {
             return Err(InputError::new(
                 "options.bootstrap_draws",
-                format!("must be at most 10000, got {}", self.bootstrap_draws),
+                format!(
+                    "must be at most {}, got {}",
+                    limits::BOOTSTRAP_DRAWS,
+                    self.bootstrap_draws
+                ),
             ));
         }
         Ok(())
@@ -259,8 +362,9 @@ impl AnalysisOptions {
             return Err(InputError::new(
                 "positions_cm",
                 format!(
-                    "the segment ({length_cm} cm) is shorter than two blocks of {} cm",
-                    self.block_length_cm
+                    "the segment ({} cm) is shorter than two blocks of {} cm",
+                    num(length_cm),
+                    num(self.block_length_cm)
                 ),
             ));
         }
@@ -398,6 +502,52 @@ mod tests {
             ..d
         };
         assert_eq!(co.prior_mean_flow(), (100.0, MeanFlowSource::CardiacOutput));
+    }
+
+    #[test]
+    fn sizes_and_ranges_have_limits() {
+        let d = AnalysisOptions::default();
+        let check = |o: AnalysisOptions, field: &str| {
+            let e = o.validate().unwrap_err();
+            assert_eq!(e.field, field, "{e}");
+            assert!(e.message.len() < 200, "{e}");
+        };
+        check(
+            AnalysisOptions {
+                report_fractions: vec![0.5; 100_000],
+                ..d.clone()
+            },
+            "options.report_fractions",
+        );
+        check(
+            AnalysisOptions {
+                curve_points: 10_000,
+                ..d.clone()
+            },
+            "options.curve_points",
+        );
+        check(
+            AnalysisOptions {
+                bootstrap_draws: 1001,
+                ..d.clone()
+            },
+            "options.bootstrap_draws",
+        );
+        check(
+            AnalysisOptions {
+                mean_flow_max_cm3_s: 1e300,
+                ..d.clone()
+            },
+            "options.mean_flow_max_cm3_s",
+        );
+        check(
+            AnalysisOptions {
+                alpha_search_min: Some(1.0),
+                alpha_search_max: Some(1e14),
+                ..d
+            },
+            "options.alpha_search_max",
+        );
     }
 
     #[test]

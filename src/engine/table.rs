@@ -3,7 +3,26 @@
 
 use serde::{Deserialize, Serialize};
 
-use super::error::InputError;
+use super::error::{InputError, num};
+
+/// The largest tables accepted (openapi.yaml and the README state the same):
+/// a 4D CTA gives 10-40 phases and a position per millimetre over 10-50 cm.
+pub mod limits {
+    pub const PHASES: usize = 100;
+    pub const POSITIONS: usize = 2000;
+    /// phases x positions.
+    pub const CELLS: usize = 100_000;
+    /// |position| and the segment's length, cm.
+    pub const POSITION_CM: f64 = 1000.0;
+    pub const SEGMENT_CM: f64 = 100.0;
+    /// The smallest spacing of adjacent positions, cm.
+    pub const SPACING_CM: f64 = 1e-3;
+    /// Areas, cm².
+    pub const AREA_MIN_CM2: f64 = 1e-4;
+    pub const AREA_MAX_CM2: f64 = 1000.0;
+    /// CSV rows (one per cell).
+    pub const CSV_ROWS: usize = CELLS;
+}
 
 /// Cross-sectional areas of one vessel segment over one cardiac cycle.
 /// `areas_cm2[i][j]` is the area at phase `phases[i]` (fraction of the R-R
@@ -38,31 +57,48 @@ impl AreaTable {
         if !hr.is_finite() || hr <= 0.0 {
             return Err(InputError::new(
                 "heart_rate_bpm",
-                format!("must be a positive finite number of beats per minute, got {hr}"),
+                format!(
+                    "must be a positive finite number of beats per minute, got {}",
+                    num(hr)
+                ),
             ));
         }
         if !(20.0..=250.0).contains(&hr) {
             return Err(InputError::new(
                 "heart_rate_bpm",
-                format!("{hr} bpm is outside the physiological range 20-250"),
+                format!("{} bpm is outside the physiological range 20-250", num(hr)),
             ));
         }
         if self.phases.is_empty() {
             return Err(InputError::new("phases", "must not be empty"));
         }
+        if self.phases.len() > limits::PHASES {
+            return Err(InputError::new(
+                "phases",
+                format!(
+                    "at most {} phases are accepted, got {}",
+                    limits::PHASES,
+                    self.phases.len()
+                ),
+            ));
+        }
         for (i, &p) in self.phases.iter().enumerate() {
             if !p.is_finite() || !(0.0..1.0).contains(&p) {
                 return Err(InputError::new(
                     format!("phases[{i}]"),
-                    format!("must be a fraction of the R-R interval in [0, 1), got {p}"),
+                    format!(
+                        "must be a fraction of the R-R interval in [0, 1), got {}",
+                        num(p)
+                    ),
                 ));
             }
             if i > 0 && p <= self.phases[i - 1] {
                 return Err(InputError::new(
                     format!("phases[{i}]"),
                     format!(
-                        "phases must increase strictly, but {p} follows {}",
-                        self.phases[i - 1]
+                        "phases must increase strictly, but {} follows {}",
+                        num(p),
+                        num(self.phases[i - 1])
                     ),
                 ));
             }
@@ -76,22 +112,18 @@ impl AreaTable {
                 ),
             ));
         }
-        for (j, &x) in self.positions_cm.iter().enumerate() {
-            if !x.is_finite() {
-                return Err(InputError::new(
-                    format!("positions_cm[{j}]"),
-                    format!("must be finite, got {x}"),
-                ));
-            }
-            if j > 0 && x <= self.positions_cm[j - 1] {
-                return Err(InputError::new(
-                    format!("positions_cm[{j}]"),
-                    format!(
-                        "positions must increase strictly, but {x} follows {}",
-                        self.positions_cm[j - 1]
-                    ),
-                ));
-            }
+        self.validate_positions()?;
+        let cells = self.phases.len() * self.positions_cm.len();
+        if cells > limits::CELLS {
+            return Err(InputError::new(
+                "areas_cm2",
+                format!(
+                    "{} phases x {} positions is {cells} areas; at most {} are accepted",
+                    self.phases.len(),
+                    self.positions_cm.len(),
+                    limits::CELLS
+                ),
+            ));
         }
         if self.areas_cm2.len() != self.phases.len() {
             return Err(InputError::new(
@@ -118,10 +150,84 @@ impl AreaTable {
                 if !s.is_finite() || s <= 0.0 {
                     return Err(InputError::new(
                         format!("areas_cm2[{i}][{j}]"),
-                        format!("must be a positive finite area in cm², got {s}"),
+                        format!("must be a positive finite area in cm², got {}", num(s)),
+                    ));
+                }
+                if !(limits::AREA_MIN_CM2..=limits::AREA_MAX_CM2).contains(&s) {
+                    return Err(InputError::new(
+                        format!("areas_cm2[{i}][{j}]"),
+                        format!(
+                            "must be an area between {} and {} cm², got {}",
+                            num(limits::AREA_MIN_CM2),
+                            num(limits::AREA_MAX_CM2),
+                            num(s)
+                        ),
                     ));
                 }
             }
+        }
+        Ok(())
+    }
+
+    /// Positions: at most [`limits::POSITIONS`], finite, within
+    /// [`limits::POSITION_CM`], increasing by at least [`limits::SPACING_CM`],
+    /// over at most [`limits::SEGMENT_CM`] (the work of both methods grows
+    /// with the segment's length over its spacing).
+    fn validate_positions(&self) -> Result<(), InputError> {
+        let x = &self.positions_cm;
+        if x.len() > limits::POSITIONS {
+            return Err(InputError::new(
+                "positions_cm",
+                format!(
+                    "at most {} positions are accepted, got {}",
+                    limits::POSITIONS,
+                    x.len()
+                ),
+            ));
+        }
+        for (j, &v) in x.iter().enumerate() {
+            if !v.is_finite() || v.abs() > limits::POSITION_CM {
+                return Err(InputError::new(
+                    format!("positions_cm[{j}]"),
+                    format!(
+                        "must be a finite position within ±{} cm, got {}",
+                        num(limits::POSITION_CM),
+                        num(v)
+                    ),
+                ));
+            }
+            if j > 0 && v <= x[j - 1] {
+                return Err(InputError::new(
+                    format!("positions_cm[{j}]"),
+                    format!(
+                        "positions must increase strictly, but {} follows {}",
+                        num(v),
+                        num(x[j - 1])
+                    ),
+                ));
+            }
+            if j > 0 && v - x[j - 1] < limits::SPACING_CM {
+                return Err(InputError::new(
+                    format!("positions_cm[{j}]"),
+                    format!(
+                        "positions must be at least {} cm apart, but {} follows {}",
+                        num(limits::SPACING_CM),
+                        num(v),
+                        num(x[j - 1])
+                    ),
+                ));
+            }
+        }
+        let length = self.length_cm();
+        if length > limits::SEGMENT_CM {
+            return Err(InputError::new(
+                "positions_cm",
+                format!(
+                    "the segment is {} cm long; at most {} cm is accepted",
+                    num(length),
+                    num(limits::SEGMENT_CM)
+                ),
+            ));
         }
         Ok(())
     }
@@ -153,6 +259,12 @@ impl AreaTable {
         let mut rows: Vec<(f64, f64, f64)> = Vec::new();
         for (k, rec) in reader.records().enumerate() {
             let line = k + 2;
+            if k >= limits::CSV_ROWS {
+                return Err(InputError::new(
+                    "csv",
+                    format!("at most {} data rows are accepted", limits::CSV_ROWS),
+                ));
+            }
             let rec =
                 rec.map_err(|e| InputError::new(format!("csv line {line}"), e.to_string()))?;
             let mut vals = [0.0; 3];
@@ -177,6 +289,17 @@ impl AreaTable {
             v.dedup();
         }
         let (np, nx) = (phases.len(), positions.len());
+        // Before the grid is allocated: scattered rows would ask for np x nx cells.
+        if np.checked_mul(nx) != Some(rows.len()) {
+            return Err(InputError::new(
+                "csv",
+                format!(
+                    "rows must form a complete grid: {np} phases x {nx} positions needs {} rows, got {}",
+                    np.saturating_mul(nx),
+                    rows.len()
+                ),
+            ));
+        }
         let mut areas = vec![vec![f64::NAN; nx]; np];
         let find = |v: &[f64], x: f64| v.binary_search_by(|p| p.total_cmp(&x)).ok();
         for (k, &(p, x, s)) in rows.iter().enumerate() {
@@ -186,20 +309,10 @@ impl AreaTable {
             if !areas[i][j].is_nan() {
                 return Err(InputError::new(
                     format!("csv line {}", k + 2),
-                    format!("duplicate row for phase {p}, position {x} cm"),
+                    format!("duplicate row for phase {}, position {} cm", num(p), num(x)),
                 ));
             }
             areas[i][j] = s;
-        }
-        if rows.len() != np * nx {
-            return Err(InputError::new(
-                "csv",
-                format!(
-                    "rows must form a complete grid: {np} phases x {nx} positions needs {} rows, got {}",
-                    np * nx,
-                    rows.len()
-                ),
-            ));
         }
         let table = AreaTable {
             heart_rate_bpm,
@@ -271,6 +384,41 @@ mod tests {
         let mut t = good();
         t.areas_cm2.iter_mut().for_each(Vec::clear);
         assert_eq!(field_of(t), "areas_cm2[0]");
+    }
+
+    #[test]
+    fn tables_beyond_the_limits_are_refused_with_short_numbers() {
+        let mut t = good();
+        t.positions_cm.iter_mut().for_each(|x| *x *= 1e300);
+        let e = t.validate().unwrap_err();
+        assert_eq!(e.field, "positions_cm[1]");
+        assert!(e.message.contains("1e299"), "{e}");
+        let mut t = good();
+        t.positions_cm[30] = 200.0;
+        assert_eq!(field_of(t), "positions_cm");
+        let mut t = good();
+        t.positions_cm[1] = t.positions_cm[0] + 1e-5;
+        assert_eq!(field_of(t), "positions_cm[1]");
+        let mut t = good();
+        t.phases = (0..101).map(|i| i as f64 / 101.0).collect();
+        assert_eq!(field_of(t), "phases");
+        let mut t = good();
+        t.areas_cm2[0][0] = 1e6;
+        assert_eq!(field_of(t), "areas_cm2[0][0]");
+        let t = AreaTable {
+            heart_rate_bpm: 60.0,
+            phases: (0..100).map(|i| i as f64 / 100.0).collect(),
+            positions_cm: (0..1001).map(|j| j as f64 * 0.01).collect(),
+            areas_cm2: vec![vec![4.0; 1001]; 100],
+        };
+        assert_eq!(field_of(t), "areas_cm2");
+        // Scattered rows: refused before a 40,000 x 40,000 grid is allocated.
+        let mut text = String::from("phase,position_cm,area_cm2\n");
+        for k in 0..40_000 {
+            text += &format!("{},{},4\n", k as f64 / 40_000.0, k as f64 * 0.001);
+        }
+        let e = AreaTable::from_csv(&text, 60.0).unwrap_err();
+        assert!(e.message.contains("complete grid"), "{e}");
     }
 
     #[test]

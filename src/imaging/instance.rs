@@ -135,6 +135,7 @@ pub fn read_instance(path: &Path) -> Result<InstanceMeta, InstanceError> {
         .map_err(|e| InstanceError::Io(e.kind().to_string()))?
         .len();
     skip_preamble(&mut file)?;
+    check_structure(&mut file, len)?;
     let header = OpenFileOptions::new()
         .read_until(tags::PIXEL_DATA)
         .from_reader(BufReader::new(&mut file))
@@ -178,7 +179,9 @@ pub fn read_instance(path: &Path) -> Result<InstanceMeta, InstanceError> {
 /// header can be read at all (for the STOW-RS Failed SOP Sequence).
 pub fn identify(path: &Path) -> (Option<String>, Option<String>) {
     let header = File::open(path).ok().and_then(|mut f| {
+        let len = f.metadata().ok()?.len();
         skip_preamble(&mut f).ok()?;
+        check_structure(&mut f, len).ok()?;
         OpenFileOptions::new()
             .read_until(tags::PIXEL_DATA)
             .from_reader(BufReader::new(f))
@@ -191,6 +194,20 @@ pub fn identify(path: &Path) -> (Option<String>, Option<String>) {
         ),
         None => (None, None),
     }
+}
+
+/// Every declared length checked against the file (so no parser allocates
+/// more than the file holds); the file is left where it was.
+fn check_structure(file: &mut File, len: u64) -> Result<(), InstanceError> {
+    let io = |e: std::io::Error| InstanceError::Io(e.kind().to_string());
+    let start = file.stream_position().map_err(io)?;
+    super::structure::check(
+        BufReader::with_capacity(1 << 16, &mut *file),
+        Some(len.saturating_sub(start)),
+    )
+    .map_err(|e| InstanceError::Malformed(e.0))?;
+    file.seek(SeekFrom::Start(start)).map_err(io)?;
+    Ok(())
 }
 
 /// Part 10 files start with a 128-byte preamble and "DICM"; the reader

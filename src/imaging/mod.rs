@@ -3,6 +3,7 @@
 //! service stores files and rows, this module reads and arranges them.
 //!
 //! - [`instance`]: one file's header, checked, as an [`InstanceMeta`].
+//! - [`structure`]: every declared length checked against the file first.
 //! - [`layout`]: which instances form which phase and slice, and what is wrong.
 //! - [`volume`]: decoding pixels into HU along that layout.
 //! - [`writer`]: a synthetic multiphase CT study, written as DICOM.
@@ -18,6 +19,7 @@ pub mod measure;
 pub mod render;
 pub mod seed;
 pub mod snake;
+pub mod structure;
 pub mod surface;
 pub mod volume;
 pub mod writer;

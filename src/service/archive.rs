@@ -110,40 +110,93 @@ pub struct Archive {
     pool: SqlitePool,
     root: PathBuf,
     tmp: PathBuf,
+    /// Held open (and so locked) while the server runs.
+    _tmp_lock: std::sync::Arc<std::fs::File>,
+}
+
+/// An exclusive, non-blocking advisory lock (released by the kernel when
+/// the process ends, however it ends).
+#[cfg(unix)]
+fn try_lock(file: &std::fs::File) -> bool {
+    use std::os::fd::AsRawFd;
+    // SAFETY: flock on a descriptor we own; no memory is involved.
+    unsafe { libc::flock(file.as_raw_fd(), libc::LOCK_EX | libc::LOCK_NB) == 0 }
+}
+
+#[cfg(not(unix))]
+fn try_lock(_file: &std::fs::File) -> bool {
+    true
+}
+
+/// Removes the temporary directories of servers that are gone and loose
+/// upload files a day old; returns how many entries were removed.
+fn remove_stale_tmp(tmp_root: &Path) -> usize {
+    let stale = std::time::Duration::from_secs(24 * 3600);
+    let mut removed = 0;
+    let Ok(entries) = std::fs::read_dir(tmp_root) else {
+        return 0;
+    };
+    for e in entries.flatten() {
+        let path = e.path();
+        let name = e.file_name().to_string_lossy().into_owned();
+        let Ok(kind) = e.file_type() else { continue };
+        if kind.is_dir() {
+            // Only directories of our own naming, with their lock free.
+            let ours = uuid::Uuid::try_parse(&name).is_ok();
+            let free = std::fs::File::open(path.join(".lock")).is_ok_and(|f| try_lock(&f));
+            if ours && free && std::fs::remove_dir_all(&path).is_ok() {
+                removed += 1;
+            }
+        } else if kind.is_file() && (name.starts_with("upload-") || name.starts_with("zip-")) {
+            let old = e
+                .metadata()
+                .and_then(|m| m.modified())
+                .ok()
+                .and_then(|t| t.elapsed().ok())
+                .is_some_and(|age| age > stale);
+            if old && std::fs::remove_file(&path).is_ok() {
+                removed += 1;
+            }
+        }
+    }
+    removed
 }
 
 impl Archive {
-    /// Creates `instances/` and `tmp/` under the data dir; leftovers of an
-    /// interrupted upload in `tmp/` (never reported stored) are removed once
-    /// a day old, so a second server on the same data dir keeps its own
-    /// uploads in flight.
+    /// Creates `instances/` and this server's own temporary directory
+    /// `tmp/<id>/` under the data dir, held by a lock on `tmp/<id>/.lock`
+    /// for as long as the server runs. What a killed server left is removed
+    /// here: directories under `tmp/` whose lock nobody holds (a second
+    /// server on the same data dir holds its own), and loose files of the
+    /// older layout once a day old. Nothing there was ever reported stored.
     pub fn open(store: &Store, data_dir: &Path) -> Result<Self, StoreError> {
         let root = data_dir.join("instances");
-        let tmp = data_dir.join("tmp");
-        for dir in [&root, &tmp] {
-            std::fs::create_dir_all(dir).map_err(|source| StoreError::DataDir {
-                path: dir.display().to_string(),
-                source,
-            })?;
+        let tmp_root = data_dir.join("tmp");
+        let fail = |path: &Path| {
+            let path = path.display().to_string();
+            move |source| StoreError::DataDir { path, source }
+        };
+        for dir in [&root, &tmp_root] {
+            std::fs::create_dir_all(dir).map_err(fail(dir))?;
         }
-        let stale = std::time::Duration::from_secs(24 * 3600);
-        if let Ok(entries) = std::fs::read_dir(&tmp) {
-            for e in entries.flatten() {
-                let old = e
-                    .metadata()
-                    .and_then(|m| m.modified())
-                    .ok()
-                    .and_then(|t| t.elapsed().ok())
-                    .is_some_and(|age| age > stale);
-                if old {
-                    let _ = std::fs::remove_file(e.path());
-                }
-            }
+        let removed = remove_stale_tmp(&tmp_root);
+        if removed > 0 {
+            tracing::info!(removed, "removed what interrupted uploads left");
+        }
+        let tmp = tmp_root.join(uuid::Uuid::now_v7().simple().to_string());
+        std::fs::create_dir_all(&tmp).map_err(fail(&tmp))?;
+        let lock = tmp.join(".lock");
+        let file = std::fs::File::create(&lock).map_err(fail(&lock))?;
+        if !try_lock(&file) {
+            return Err(fail(&lock)(std::io::Error::other(
+                "cannot lock this server's temporary directory",
+            )));
         }
         Ok(Self {
             pool: store.pool().clone(),
             root,
             tmp,
+            _tmp_lock: std::sync::Arc::new(file),
         })
     }
 
@@ -267,7 +320,7 @@ impl Archive {
 
         let first = meta.image.as_ref().and_then(|i| i.frames.first());
         let now = now_ms();
-        let mut tx = self.pool.begin().await?;
+        let mut tx = self.pool.begin_with("BEGIN IMMEDIATE").await?;
         let inserted = sqlx::query(
             "INSERT INTO instances (sop_instance_uid, study_uid, series_uid, patient_id, sop_class_uid, \
              transfer_syntax, modality, frames, phase_percent, trigger_time_ms, slice_position_mm, \
@@ -398,8 +451,11 @@ impl Archive {
     }
 
     /// Deletes a study's rows, then its files. Returns the number of instances.
+    /// The transaction reads before it writes, so it takes the write lock
+    /// first (IMMEDIATE): a deferred one would fail with SQLITE_BUSY, without
+    /// waiting, whenever another write committed after its read.
     pub async fn delete_study(&self, study_uid: &str) -> Result<u64, StoreError> {
-        let mut tx = self.pool.begin().await?;
+        let mut tx = self.pool.begin_with("BEGIN IMMEDIATE").await?;
         let shas: Vec<String> =
             sqlx::query_scalar("SELECT sha256 FROM instances WHERE study_uid = ?")
                 .bind(study_uid)
@@ -418,5 +474,36 @@ impl Archive {
             let _ = tokio::fs::remove_file(self.path_for(sha)).await;
         }
         Ok(shas.len() as u64)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn only_unlocked_temporary_directories_of_ours_are_removed() {
+        let root = std::env::temp_dir().join(format!("ctaflow-tmp-{}", uuid::Uuid::now_v7()));
+        let dir = |name: &str| {
+            let d = root.join(name);
+            std::fs::create_dir_all(&d).unwrap();
+            std::fs::write(d.join("upload-abc"), b"partial").unwrap();
+            std::fs::File::create(d.join(".lock")).unwrap();
+            d
+        };
+        let dead = dir(&uuid::Uuid::now_v7().simple().to_string());
+        let live = dir(&uuid::Uuid::now_v7().simple().to_string());
+        let held = std::fs::File::open(live.join(".lock")).unwrap();
+        assert!(try_lock(&held));
+        let foreign = dir("not-ours");
+        std::fs::write(root.join("upload-fresh"), b"x").unwrap();
+        assert_eq!(remove_stale_tmp(&root), 1);
+        assert!(!dead.exists());
+        assert!(live.join("upload-abc").exists() && foreign.exists());
+        assert!(root.join("upload-fresh").exists());
+        drop(held);
+        assert_eq!(remove_stale_tmp(&root), 1);
+        assert!(!live.exists());
+        let _ = std::fs::remove_dir_all(root);
     }
 }

@@ -39,6 +39,13 @@ impl Tokens {
     }
 }
 
+/// The token of an `Authorization: Bearer <token>` value; the scheme is
+/// case-insensitive (RFC 9110 section 11.1).
+fn bearer(value: &str) -> Option<&str> {
+    let (scheme, token) = value.split_once(' ')?;
+    scheme.eq_ignore_ascii_case("bearer").then(|| token.trim())
+}
+
 /// Middleware for every protected route: 401 problem+json without a valid token.
 pub async fn require_token(State(tokens): State<Tokens>, req: Request, next: Next) -> Response {
     if tokens.is_empty() {
@@ -48,11 +55,7 @@ pub async fn require_token(State(tokens): State<Tokens>, req: Request, next: Nex
         .headers()
         .get(header::AUTHORIZATION)
         .and_then(|v| v.to_str().ok())
-        .and_then(|v| {
-            v.strip_prefix("Bearer ")
-                .or_else(|| v.strip_prefix("bearer "))
-        })
-        .map(str::trim);
+        .and_then(bearer);
     match presented {
         Some(t) if tokens.accepts(t) => next.run(req).await,
         Some(_) => {
@@ -75,5 +78,14 @@ mod tests {
         let t = Tokens::new(&["alpha-token".to_owned(), "beta".to_owned()]);
         assert!(t.accepts("alpha-token") && t.accepts("beta"));
         assert!(!t.accepts("alpha-toke") && !t.accepts("") && !t.accepts("beta "));
+    }
+
+    #[test]
+    fn the_scheme_is_case_insensitive() {
+        for v in ["Bearer abc", "bearer abc", "BEARER abc", "bEaReR  abc "] {
+            assert_eq!(bearer(v), Some("abc"), "{v}");
+        }
+        assert_eq!(bearer("Basic abc"), None);
+        assert_eq!(bearer("Bearerabc"), None);
     }
 }

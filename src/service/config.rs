@@ -48,6 +48,10 @@ pub struct ServeConfig {
     /// Most bytes a zip's entries may expand to (zip bombs stop here).
     #[arg(long, env = "CTAFLOW_MAX_ZIP_UNCOMPRESSED_BYTES", default_value_t = 16 << 30)]
     pub max_zip_uncompressed_bytes: u64,
+    /// Most a zip entry larger than 1 MiB may expand over its compressed
+    /// size; a more compressed entry is refused as a zip bomb.
+    #[arg(long, env = "CTAFLOW_MAX_ZIP_RATIO", default_value_t = 200)]
+    pub max_zip_ratio: u64,
     /// Seconds an upload may take before it is answered 408.
     #[arg(long, env = "CTAFLOW_UPLOAD_TIMEOUT_SECONDS", default_value_t = 3600)]
     pub upload_timeout_seconds: u64,
@@ -68,6 +72,35 @@ pub struct ServeConfig {
     /// Attempts before a job whose worker keeps dying is failed.
     #[arg(long, env = "CTAFLOW_MAX_ATTEMPTS", default_value_t = 3)]
     pub max_attempts: i64,
+    /// Open connections at most; more are answered 503 and closed at once.
+    #[arg(long, env = "CTAFLOW_MAX_CONNECTIONS", default_value_t = 1024)]
+    pub max_connections: usize,
+    /// Open connections from one client address at most.
+    #[arg(long, env = "CTAFLOW_MAX_CONNECTIONS_PER_IP", default_value_t = 256)]
+    pub max_connections_per_ip: usize,
+    /// Seconds a connection has to deliver a complete request header, from
+    /// its opening or its previous response (also the keep-alive idle time).
+    #[arg(
+        long,
+        env = "CTAFLOW_HEADER_READ_TIMEOUT_SECONDS",
+        default_value_t = 10
+    )]
+    pub header_read_timeout_seconds: u64,
+    /// Slowest accepted upload, bytes per second averaged over 10 s
+    /// windows; a slower one is cut with 408 (0: no minimum).
+    #[arg(
+        long,
+        env = "CTAFLOW_MIN_UPLOAD_BYTES_PER_SECOND",
+        default_value_t = 1024
+    )]
+    pub min_upload_bytes_per_second: u64,
+    /// Estimated seconds of computation a queued analysis may need; requests
+    /// estimated above it are refused with 422 before they are queued.
+    #[arg(long, env = "CTAFLOW_JOB_BUDGET_SECONDS", default_value_t = 60.0)]
+    pub job_budget_seconds: f64,
+    /// Seconds a job may run; then it is stopped and fails saying so.
+    #[arg(long, env = "CTAFLOW_JOB_TIMEOUT_SECONDS", default_value_t = 600)]
+    pub job_timeout_seconds: u64,
     /// Seconds running jobs get to finish on SIGTERM before they are re-queued.
     #[arg(long, env = "CTAFLOW_SHUTDOWN_GRACE_SECONDS", default_value_t = 30)]
     pub shutdown_grace_seconds: u64,

@@ -4,6 +4,7 @@ use axum::http::{HeaderValue, StatusCode, header};
 use axum::response::{IntoResponse, Response};
 use serde::Serialize;
 
+use crate::engine::control::Stopped;
 use crate::engine::{EngineError, InputError};
 
 use super::store::StoreError;
@@ -94,6 +95,11 @@ impl From<EngineError> for Problem {
         match e {
             EngineError::Input(i) => Self::invalid(&i),
             EngineError::Numerical(m) => Self::new(StatusCode::UNPROCESSABLE_ENTITY, m),
+            EngineError::Stopped(Stopped::Canceled) => Self::new(StatusCode::CONFLICT, "canceled"),
+            EngineError::Stopped(Stopped::TimeLimit) => Self::new(
+                StatusCode::UNPROCESSABLE_ENTITY,
+                "the analysis was stopped at this server's time limit per job",
+            ),
         }
     }
 }

@@ -3,7 +3,8 @@
 
 use serde::{Deserialize, Serialize};
 
-use crate::engine::{self, AnalysisOptions, AreaTable, Reconstruction};
+use crate::engine::control::{self, Control};
+use crate::engine::{AnalysisOptions, AreaTable, Reconstruction};
 
 use std::path::PathBuf;
 
@@ -56,11 +57,14 @@ pub fn study_of(kind: &str, input: &str) -> Option<String> {
         .map(|i| i.study_uid)
 }
 
+/// Runs a job under `control`: its cancel flag and deadline stop the
+/// engine's loops (and, through `progress`, the segmentation's).
 pub fn execute(
     kind: &str,
     input: &str,
     instances: Option<Vec<(InstanceMeta, PathBuf)>>,
     progress: Progress,
+    control: &Control,
 ) -> Result<JobOutput, Problem> {
     match kind {
         KIND_STUDY => {
@@ -68,7 +72,10 @@ pub fn execute(
                 tracing::error!(error = %e, "stored input unreadable");
                 Problem::internal()
             })?;
-            study_job::execute(&input, instances.unwrap_or_default(), progress)
+            control::run(control, || {
+                study_job::execute(&input, instances.unwrap_or_default(), progress)
+            })
+            .map_err(|s| Problem::from(crate::engine::EngineError::from(s)))?
         }
         KIND_AREA_TABLE => {
             let input: AreaTableInput = serde_json::from_str(input).map_err(|e| {
@@ -76,7 +83,7 @@ pub fn execute(
                 Problem::internal()
             })?;
             progress(0.1, "flow");
-            let r = engine::reconstruct(&input.areas, &input.options)?;
+            let r = control::reconstruct_within(&input.areas, &input.options, control)?;
             let result = serde_json::to_string(&r).map_err(|_| Problem::internal())?;
             Ok(JobOutput {
                 summary: summary(&r),

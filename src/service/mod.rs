@@ -7,6 +7,7 @@ pub mod config;
 pub mod cpu;
 pub mod error;
 pub mod jobs;
+pub mod listen;
 pub mod queue;
 pub mod routes;
 pub mod state;
@@ -104,12 +105,15 @@ pub async fn serve(config: ServeConfig) -> Result<()> {
             max_upload_bytes: config.max_upload_bytes,
             max_zip_entries: config.max_zip_entries,
             max_zip_uncompressed_bytes: config.max_zip_uncompressed_bytes,
+            max_zip_ratio: config.max_zip_ratio,
         },
+        job_budget_seconds: config.job_budget_seconds,
     };
     let http = routes::HttpOptions {
         request_timeout: Duration::from_secs(config.request_timeout_seconds.max(1)),
         upload_timeout: Duration::from_secs(config.upload_timeout_seconds.max(1)),
         cors_origins: config.cors_origins.clone(),
+        min_upload_bytes_per_second: config.min_upload_bytes_per_second,
     };
     let state_archive = state.archive.clone();
     let auto_state = state.clone();
@@ -131,6 +135,7 @@ pub async fn serve(config: ServeConfig) -> Result<()> {
             archive: state_archive,
             lease: Duration::from_secs(config.lease_seconds.max(1)),
             grace: Duration::from_secs(config.shutdown_grace_seconds),
+            job_timeout: Duration::from_secs(config.job_timeout_seconds.max(1)),
         },
         shutdown_rx,
     );
@@ -150,9 +155,12 @@ pub async fn serve(config: ServeConfig) -> Result<()> {
         );
         let _ = shutdown_tx.send(Some(Instant::now() + grace));
     };
-    axum::serve(listener, app)
-        .with_graceful_shutdown(signal)
-        .await?;
+    let limits = listen::ConnectionLimits {
+        max_connections: config.max_connections.max(1),
+        max_connections_per_ip: config.max_connections_per_ip.max(1),
+        header_read_timeout: Duration::from_secs(config.header_read_timeout_seconds.max(1)),
+    };
+    listen::serve(listener, app, limits, signal).await;
     while pool.join_next().await.is_some() {}
     store.close().await;
     tracing::info!("stopped");

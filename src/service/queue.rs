@@ -14,6 +14,18 @@ use super::cpu::CpuPool;
 use super::error::Problem;
 use super::jobs;
 use super::store::{Claimed, Outcome, Store};
+use crate::engine::control::{Control, Stopped};
+
+/// The problem of a job stopped at its time limit.
+fn timed_out(limit: Duration) -> Problem {
+    Problem::new(
+        axum::http::StatusCode::UNPROCESSABLE_ENTITY,
+        format!(
+            "the analysis was stopped at the time limit of {} s per job (--job-timeout-seconds)",
+            limit.as_secs()
+        ),
+    )
+}
 
 #[derive(Clone)]
 pub struct QueueConfig {
@@ -22,7 +34,12 @@ pub struct QueueConfig {
     pub archive: Archive,
     pub lease: Duration,
     pub grace: Duration,
+    /// The time limit of one job (--job-timeout-seconds).
+    pub job_timeout: Duration,
 }
+
+/// How often a running job's row is read for a requested cancel.
+const CANCEL_POLL: Duration = Duration::from_millis(250);
 
 /// Shutdown state: None while running, the deadline for running jobs once
 /// shutdown has begun.
@@ -128,19 +145,25 @@ async fn run(
         },
         None => None,
     };
+    let control = Control {
+        cancel: Some(stop.clone()),
+        deadline: Some(Instant::now() + config.job_timeout),
+    };
     let cpu = {
-        let (kind, input, stop) = (job.kind.clone(), job.input.clone(), stop.clone());
+        let (kind, input, control) = (job.kind.clone(), job.input.clone(), control.clone());
         pool.run(move || {
-            let progress = move |p: f64, stage: &str| {
+            let progress = |p: f64, stage: &str| {
                 let _ = progress_tx.send((p, stage.to_owned()));
-                !stop.load(Ordering::Relaxed)
+                control.stopped().is_none()
             };
-            jobs::execute(&kind, &input, instances, &progress)
+            jobs::execute(&kind, &input, instances, &progress, &control)
         })
     };
     tokio::pin!(cpu);
     let mut beat = tokio::time::interval((config.lease / 3).max(Duration::from_millis(100)));
     beat.tick().await;
+    let mut cancel_poll = tokio::time::interval(CANCEL_POLL);
+    cancel_poll.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Delay);
     let output = loop {
         let deadline = *shutdown.borrow();
         let grace_over = async move {
@@ -164,6 +187,12 @@ async fn run(
                 }
                 Err(e) => tracing::warn!(job = %job.id, error = %e, "heartbeat failed"),
             },
+            _ = cancel_poll.tick() => match store.cancel_requested(&job.id, owner).await {
+                Ok(Some(false)) => {}
+                // Canceled, or no longer ours: stop computing either way.
+                Ok(_) => stop.store(true, Ordering::Relaxed),
+                Err(e) => tracing::warn!(job = %job.id, error = %e, "cannot read the cancel flag"),
+            },
             _ = shutdown.changed() => {}
             _ = grace_over => break None,
         }
@@ -182,9 +211,16 @@ async fn run(
             summary: o.summary,
             result: o.result,
         },
-        Ok(Err(problem)) => Outcome::Failed {
-            problem: serde_json::to_string(&problem).unwrap_or_default(),
-        },
+        Ok(Err(problem)) => {
+            let problem = if control.stopped() == Some(Stopped::TimeLimit) {
+                timed_out(config.job_timeout)
+            } else {
+                problem
+            };
+            Outcome::Failed {
+                problem: serde_json::to_string(&problem).unwrap_or_default(),
+            }
+        }
         Err(_) => {
             tracing::error!(job = %job.id, "job panicked");
             Outcome::Failed {

@@ -22,4 +22,6 @@ pub struct AppState {
     /// Stored DICOM instances.
     pub archive: Archive,
     pub upload_limits: UploadLimits,
+    /// Estimated seconds of work a job may take (--job-budget-seconds).
+    pub job_budget_seconds: f64,
 }

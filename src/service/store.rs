@@ -437,19 +437,48 @@ impl Store {
     }
 
     /// Gives a job back to the queue (shutdown before it finished); the
-    /// attempt it used is not counted against it.
+    /// attempt it used is not counted against it. A job whose cancel was
+    /// requested ends canceled instead: a restart never undoes a cancel.
     pub async fn release(&self, id: &str, owner: &str) -> Result<(), StoreError> {
+        let now = now_ms();
+        sqlx::query(
+            "UPDATE analyses SET status = 'canceled', finished_ms = ?, updated_ms = ?, lease_owner = NULL, \
+             lease_expires_ms = NULL WHERE id = ? AND lease_owner = ? AND status = 'running' AND cancel_requested = 1",
+        )
+        .bind(now)
+        .bind(now)
+        .bind(id)
+        .bind(owner)
+        .execute(&self.pool)
+        .await?;
         sqlx::query(
             "UPDATE analyses SET status = 'queued', lease_owner = NULL, lease_expires_ms = NULL, \
              attempts = MAX(attempts - 1, 0), stage = NULL, progress = 0, updated_ms = ? \
              WHERE id = ? AND lease_owner = ? AND status = 'running'",
         )
-        .bind(now_ms())
+        .bind(now)
         .bind(id)
         .bind(owner)
         .execute(&self.pool)
         .await?;
         Ok(())
+    }
+
+    /// Whether a cancel was requested for a job this worker holds (None:
+    /// the job is no longer this worker's).
+    pub async fn cancel_requested(
+        &self,
+        id: &str,
+        owner: &str,
+    ) -> Result<Option<bool>, StoreError> {
+        let row: Option<(i64,)> = sqlx::query_as(
+            "SELECT cancel_requested FROM analyses WHERE id = ? AND lease_owner = ? AND status = 'running'",
+        )
+        .bind(id)
+        .bind(owner)
+        .fetch_optional(&self.pool)
+        .await?;
+        Ok(row.map(|(c,)| c != 0))
     }
 
     /// Jobs whose worker died (lease expired): back to the queue, or failed
@@ -463,6 +492,16 @@ impl Store {
             "detail": "the worker running this analysis stopped before it finished, on every attempt",
         })
         .to_string();
+        // A cancel requested before the worker died is honoured, not retried.
+        sqlx::query(
+            "UPDATE analyses SET status = 'canceled', finished_ms = ?, updated_ms = ?, lease_owner = NULL, \
+             lease_expires_ms = NULL WHERE status = 'running' AND lease_expires_ms < ? AND cancel_requested = 1",
+        )
+        .bind(now)
+        .bind(now)
+        .bind(now)
+        .execute(&self.pool)
+        .await?;
         let failed = sqlx::query(
             "UPDATE analyses SET status = 'failed', stage = 'failed', finished_ms = ?, updated_ms = ?, \
              lease_owner = NULL, lease_expires_ms = NULL, error = ? \
@@ -590,6 +629,39 @@ mod tests {
         let row = s.get(&row.id).await.unwrap().unwrap();
         assert_eq!(row.status, "failed");
         assert!(row.error.unwrap().contains("stopped before it finished"));
+        let _ = std::fs::remove_dir_all(dir);
+    }
+
+    #[tokio::test]
+    async fn a_requested_cancel_survives_shutdown_and_a_dead_worker() {
+        let (s, dir) = store().await;
+        // Given back at shutdown: canceled, not queued again.
+        let a = s.insert("area_table", "{}", 3).await.unwrap();
+        s.claim("w", Duration::from_secs(30))
+            .await
+            .unwrap()
+            .unwrap();
+        assert_eq!(s.cancel(&a.id).await.unwrap(), CancelOutcome::Requested);
+        assert_eq!(s.cancel_requested(&a.id, "w").await.unwrap(), Some(true));
+        assert_eq!(s.cancel_requested(&a.id, "other").await.unwrap(), None);
+        s.release(&a.id, "w").await.unwrap();
+        assert_eq!(s.get(&a.id).await.unwrap().unwrap().status, "canceled");
+        // Its worker died: the reaper cancels it, it does not re-queue it.
+        let b = s.insert("area_table", "{}", 3).await.unwrap();
+        s.claim("dead", Duration::from_millis(1))
+            .await
+            .unwrap()
+            .unwrap();
+        s.cancel(&b.id).await.unwrap();
+        tokio::time::sleep(Duration::from_millis(5)).await;
+        s.reap_expired().await.unwrap();
+        assert_eq!(s.get(&b.id).await.unwrap().unwrap().status, "canceled");
+        assert!(
+            s.claim("w", Duration::from_secs(30))
+                .await
+                .unwrap()
+                .is_none()
+        );
         let _ = std::fs::remove_dir_all(dir);
     }
 

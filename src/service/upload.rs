@@ -21,7 +21,13 @@ pub struct UploadLimits {
     pub max_zip_entries: usize,
     /// Bytes all entries of one zip may expand to.
     pub max_zip_uncompressed_bytes: u64,
+    /// Most an entry may expand over its compressed size (entries up to
+    /// [`RATIO_FREE_BYTES`] excepted).
+    pub max_zip_ratio: u64,
 }
+
+/// Entries this small may compress as well as they like.
+pub const RATIO_FREE_BYTES: u64 = 1 << 20;
 
 #[derive(Debug, thiserror::Error)]
 pub enum UploadError {
@@ -114,7 +120,13 @@ enum Entry {
 
 /// Expands entry `i` of a zip into a temporary file, reading at most
 /// `remaining + 1` bytes of it, whatever its header declares.
-fn extract(za: &mut zip::ZipArchive<std::fs::File>, i: usize, tmp: &Path, remaining: u64) -> Entry {
+fn extract(
+    za: &mut zip::ZipArchive<std::fs::File>,
+    i: usize,
+    tmp: &Path,
+    remaining: u64,
+    max_ratio: u64,
+) -> Entry {
     let mut f = match za.by_index(i) {
         Ok(f) => f,
         Err(e) => return Entry::Bad(format!("entry {i}"), format!("unreadable zip entry: {e}")),
@@ -136,9 +148,26 @@ fn extract(za: &mut zip::ZipArchive<std::fs::File>, i: usize, tmp: &Path, remain
     if base.to_ascii_lowercase().ends_with(".zip") {
         return Entry::Skip(name, "a nested zip archive (not expanded)");
     }
+    // What the entry may expand to by its ratio, checked on its declared
+    // size first and then on what it really expands to.
+    let ratio_cap = f
+        .compressed_size()
+        .saturating_mul(max_ratio)
+        .max(RATIO_FREE_BYTES);
+    let too_compressed = |size: u64| {
+        format!(
+            "the entry expands to more than {max_ratio} times its compressed size of {} bytes ({size} bytes or more); refused as a zip bomb",
+            f.compressed_size()
+        )
+    };
+    if f.size() > ratio_cap {
+        return Entry::Bad(name, too_compressed(f.size()));
+    }
     if f.size() > remaining {
         return Entry::OverBudget(name);
     }
+    let compressed = f.compressed_size();
+    let read_at_most = remaining.min(ratio_cap);
     let result = (|| -> std::io::Result<Spooled> {
         let file = tempfile::Builder::new().prefix("zip-").tempfile_in(tmp)?;
         let mut out = HashingFile {
@@ -146,7 +175,7 @@ fn extract(za: &mut zip::ZipArchive<std::fs::File>, i: usize, tmp: &Path, remain
             hasher: Sha256::new(),
             len: 0,
         };
-        std::io::copy(&mut (&mut f).take(remaining.saturating_add(1)), &mut out)?;
+        std::io::copy(&mut (&mut f).take(read_at_most.saturating_add(1)), &mut out)?;
         out.flush()?;
         Ok(Spooled {
             file,
@@ -155,6 +184,12 @@ fn extract(za: &mut zip::ZipArchive<std::fs::File>, i: usize, tmp: &Path, remain
         })
     })();
     match result {
+        Ok(s) if s.len > ratio_cap => Entry::Bad(
+            name,
+            format!(
+                "the entry expands to more than {max_ratio} times its compressed size of {compressed} bytes; refused as a zip bomb"
+            ),
+        ),
         Ok(s) if s.len > remaining => Entry::OverBudget(name),
         Ok(s) => Entry::File(name, s),
         Err(e) => Entry::Bad(name, format!("corrupt zip entry: {e}")),
@@ -190,8 +225,9 @@ pub async fn ingest_zip(
     for i in 0..n {
         let dir = tmp.clone();
         let budget = remaining;
+        let ratio = limits.max_zip_ratio.max(1);
         let (back, entry) = tokio::task::spawn_blocking(move || {
-            let e = extract(&mut za, i, &dir, budget);
+            let e = extract(&mut za, i, &dir, budget, ratio);
             (za, e)
         })
         .await

@@ -199,6 +199,7 @@ pub(crate) fn bootstrap(
     // Uniform draws for the mean flow, from their own stream.
     let mut uniform_rng = ChaCha8Rng::seed_from_u64(options.bootstrap_seed ^ 0x9e37_79b9_7f4a_7c15);
     for _ in 0..options.bootstrap_draws {
+        crate::engine::control::checkpoint();
         let (z, z_model) = (gauss(), gauss());
         let u: f64 = StandardUniform.sample(&mut uniform_rng);
         let eta = draw.sample(z, z_model, u);

@@ -206,6 +206,7 @@ impl<'a> Residual<'a> {
     }
 
     pub fn eval(&mut self, eta: f64) -> f64 {
+        crate::engine::control::checkpoint();
         self.evaluations += 1;
         self.model
             .basis(eta, &self.h.x, self.harmonics(), &mut self.basis);

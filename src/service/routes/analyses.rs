@@ -56,7 +56,7 @@ fn prefix_table_field(e: InputError) -> Problem {
     Problem::invalid(&InputError::new(field, e.message))
 }
 
-#[derive(Debug, Deserialize)]
+#[derive(Debug, Default, Deserialize)]
 pub struct CreateQuery {
     /// Required with a CSV body.
     pub heart_rate_bpm: Option<f64>,
@@ -78,11 +78,44 @@ fn content_type(headers: &HeaderMap) -> String {
         .unwrap_or_default()
 }
 
+/// Query options beside a JSON body: merged under the body's own (a field
+/// in both takes the body's value), so that none is silently dropped.
+fn with_query_options(bytes: &[u8], query: &str) -> ApiResult<AreaTableInput> {
+    let in_query = |p: Problem| {
+        let mut p = p;
+        p.field = Some(
+            p.field
+                .map_or("options".to_owned(), |f| format!("options.{f}")),
+        );
+        p
+    };
+    let serde_json::Value::Object(mut merged) =
+        parse_json::<serde_json::Value>(query.as_bytes()).map_err(in_query)?
+    else {
+        return Err(
+            Problem::bad_request("the query parameter 'options' must be a JSON object")
+                .with_field("options"),
+        );
+    };
+    let mut body = parse_json::<serde_json::Value>(bytes)?;
+    if let Some(serde_json::Value::Object(own)) = body.get("options") {
+        merged.extend(own.clone());
+    }
+    if let serde_json::Value::Object(map) = &mut body {
+        map.insert("options".to_owned(), serde_json::Value::Object(merged));
+    }
+    let text = serde_json::to_vec(&body).map_err(|_| Problem::internal())?;
+    parse_json::<AreaTableInput>(&text)
+}
+
 /// The request, validated by the engine's own rules before it is queued.
 fn parse_input(headers: &HeaderMap, query: CreateQuery, bytes: &[u8]) -> ApiResult<AreaTableInput> {
     let ct = content_type(headers);
     let input = match ct.as_str() {
-        "application/json" | "" => parse_json::<AreaTableInput>(bytes)?,
+        "application/json" | "" => match query.options {
+            None => parse_json::<AreaTableInput>(bytes)?,
+            Some(q) => with_query_options(bytes, &q)?,
+        },
         "text/csv" => {
             let hr = query.heart_rate_bpm.ok_or_else(|| {
                 Problem::bad_request("a CSV area table needs the heart rate: add ?heart_rate_bpm=")
@@ -125,6 +158,8 @@ pub async fn create(
     let Query(query) = query.map_err(|e| Problem::bad_request(e.body_text()))?;
     let bytes = body_bytes(body, state.max_body_bytes)?;
     let input = parse_input(&headers, query, &bytes)?;
+    crate::engine::budget::check(&input.areas, &input.options, state.job_budget_seconds)
+        .map_err(prefix_table_field)?;
     let stored = serde_json::to_string(&input).map_err(|_| Problem::internal())?;
     let row = state
         .store
@@ -205,6 +240,13 @@ pub async fn list(
         return Err(
             Problem::bad_request(format!("limit must be 1-500, got {limit}")).with_field("limit"),
         );
+    }
+    // A cursor is an analysis id this server gave; anything else would
+    // silently page from somewhere.
+    if let Some(c) = q.cursor.as_deref()
+        && uuid::Uuid::try_parse(c).is_err()
+    {
+        return Err(Problem::bad_request("cursor is not one this server gave").with_field("cursor"));
     }
     let rows = state.store.list(status, q.cursor.as_deref(), limit).await?;
     let next_cursor = (rows.len() as i64 == limit)
@@ -433,4 +475,37 @@ pub async fn slice(
     .await
     .map_err(|_| Problem::internal())??;
     Ok(([(header::CONTENT_TYPE, "image/png")], png).into_response())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn query_options_merge_under_a_json_body_options() {
+        let mut headers = HeaderMap::new();
+        headers.insert(header::CONTENT_TYPE, "application/json".parse().unwrap());
+        let table = AreaTable {
+            heart_rate_bpm: 60.0,
+            phases: (0..20).map(|i| f64::from(i) / 20.0).collect(),
+            positions_cm: (0..=10).map(|j| f64::from(j) * 0.2).collect(),
+            areas_cm2: (0..20)
+                .map(|i| vec![4.0 + 0.1 * (f64::from(i) * 0.3).sin(); 11])
+                .collect(),
+        };
+        let body = serde_json::json!({"areas": table, "options": {"harmonics": 4}}).to_string();
+        let query = CreateQuery {
+            options: Some(r#"{"harmonics": 8, "curve_points": 51}"#.to_owned()),
+            ..Default::default()
+        };
+        let input = parse_input(&headers, query, body.as_bytes()).unwrap();
+        assert_eq!(input.options.harmonics, 4);
+        assert_eq!(input.options.curve_points, 51);
+        let query = CreateQuery {
+            options: Some(r#"{"harmonic": 8}"#.to_owned()),
+            ..Default::default()
+        };
+        let e = parse_input(&headers, query, body.as_bytes()).unwrap_err();
+        assert_eq!(e.status, 422);
+    }
 }

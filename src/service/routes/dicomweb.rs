@@ -174,8 +174,19 @@ pub async fn search(
     query: Result<Query<QidoQuery>, QueryRejection>,
 ) -> ApiResult<Response> {
     let Query(q) = query.map_err(|e| Problem::bad_request(e.body_text()))?;
-    let limit = q.limit.unwrap_or(100).clamp(1, 1000);
-    let offset = q.offset.unwrap_or(0).max(0);
+    let limit = q.limit.unwrap_or(100);
+    if !(1..=1000).contains(&limit) {
+        return Err(
+            Problem::bad_request(format!("limit must be 1-1000, got {limit}")).with_field("limit"),
+        );
+    }
+    let offset = q.offset.unwrap_or(0);
+    if !(0..=1_000_000).contains(&offset) {
+        return Err(
+            Problem::bad_request(format!("offset must be 0-1000000, got {offset}"))
+                .with_field("offset"),
+        );
+    }
     let rows = match &q.study_instance_uid {
         Some(uid) => state.archive.study(uid).await?.into_iter().collect(),
         None => state.archive.studies(limit + offset, None).await?,

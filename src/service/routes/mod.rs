@@ -4,6 +4,7 @@
 pub mod analyses;
 pub mod dicomweb;
 pub mod health;
+pub mod limits;
 pub mod studies;
 pub mod web;
 
@@ -160,6 +161,8 @@ pub struct HttpOptions {
     pub request_timeout: Duration,
     pub upload_timeout: Duration,
     pub cors_origins: Vec<String>,
+    /// 0: no minimum.
+    pub min_upload_bytes_per_second: u64,
 }
 
 fn with_token(routes: Routes, state: &AppState) -> Router<AppState> {
@@ -177,11 +180,24 @@ pub fn router(state: AppState, http: &HttpOptions) -> Router {
         .layer(TimeoutLayer::with_status_code(
             StatusCode::REQUEST_TIMEOUT,
             http.request_timeout,
+        ))
+        .layer(middleware::from_fn_with_state(
+            state.max_body_bytes as u64,
+            limits::refuse_declared_oversize,
         ));
-    let uploads = with_token(uploads(), &state).layer(TimeoutLayer::with_status_code(
-        StatusCode::REQUEST_TIMEOUT,
-        http.upload_timeout,
-    ));
+    let uploads = with_token(uploads(), &state)
+        .layer(middleware::from_fn_with_state(
+            http.min_upload_bytes_per_second,
+            limits::minimum_upload_rate,
+        ))
+        .layer(TimeoutLayer::with_status_code(
+            StatusCode::REQUEST_TIMEOUT,
+            http.upload_timeout,
+        ))
+        .layer(middleware::from_fn_with_state(
+            state.upload_limits.max_upload_bytes,
+            limits::refuse_declared_oversize,
+        ));
     let mut app = api
         .merge(uploads)
         .fallback(not_found)

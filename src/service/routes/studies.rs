@@ -332,12 +332,25 @@ async fn form_data(
 
 /// An upload that stopped part way: the problem, saying what was kept.
 pub fn upload_failed(files: &[FileReport], e: UploadError) -> Problem {
-    let stored = files.iter().filter(|f| f.accepted()).count();
+    const NAMED: usize = 50;
+    let kept: Vec<&str> = files
+        .iter()
+        .filter(|f| f.accepted())
+        .filter_map(|f| f.sop_instance_uid.as_deref())
+        .collect();
     let mut p = Problem::from(e);
-    if stored > 0 {
+    if !kept.is_empty() {
+        let more = kept.len().saturating_sub(NAMED);
         p.detail = format!(
-            "{}; the {stored} instances read before this were stored",
-            p.detail
+            "{}; the {} instances read before this were stored (SOP Instance UIDs {}{})",
+            p.detail,
+            kept.len(),
+            kept[..kept.len().min(NAMED)].join(", "),
+            if more > 0 {
+                format!(" and {more} more")
+            } else {
+                String::new()
+            }
         );
     }
     p
