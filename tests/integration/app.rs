@@ -101,6 +101,10 @@ impl App {
         Self::start_in(&temp_dir("app"), args)
     }
 
+    pub fn pid(&self) -> u32 {
+        self.child.id()
+    }
+
     pub fn logs(&self) -> Vec<String> {
         self.logs.lock().unwrap().clone()
     }

@@ -5,6 +5,7 @@ mod app;
 mod cli;
 mod dashboard;
 mod engine;
+mod hardening;
 mod imaging;
 mod openapi;
 mod phantom;

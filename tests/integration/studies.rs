@@ -514,6 +514,8 @@ async fn limits_stop_zip_bombs_and_oversized_uploads_without_losing_what_was_sto
             "20",
             "--max-upload-bytes",
             "150000",
+            "--max-zip-ratio",
+            "100000",
             "--api-tokens",
             "secret-token",
         ],
@@ -550,12 +552,32 @@ async fn limits_stop_zip_bombs_and_oversized_uploads_without_losing_what_was_sto
     assert_eq!(r.status, 422);
     assert!(r.json()["detail"].as_str().unwrap().contains("25 entries"));
 
-    // Over the body limit: the instances before the limit are stored.
+    // Over the body limit, declared: refused before anything is read.
     let mut parts = files[2..10].to_vec();
     parts.push(vec![0u8; 200_000]);
     let r = stow(&app, &parts).await;
     assert_eq!(r.status, 413, "{}", r.text);
-    assert!(r.json()["detail"].as_str().unwrap().contains("were stored"));
+    assert!(r.json()["detail"].as_str().unwrap().contains("declares"));
+    // Streamed without a length: the instances before the limit are stored.
+    let ct = format!("multipart/related; type=\"application/dicom\"; boundary={BOUNDARY}");
+    let body = related_body(&parts);
+    let chunks: Vec<Result<Vec<u8>, std::io::Error>> =
+        body.chunks(8192).map(|c| Ok(c.to_vec())).collect();
+    // Its own client: the server closes a connection whose body it did not
+    // read to the end, and the shared client's pool would try to reuse it.
+    let res = reqwest::Client::new()
+        .post(format!("{}/dicomweb/studies", app.base))
+        .bearer_auth("secret-token")
+        .header("content-type", ct)
+        .body(reqwest::Body::wrap_stream(futures_util::stream::iter(
+            chunks,
+        )))
+        .send()
+        .await
+        .unwrap();
+    assert_eq!(res.status(), 413);
+    let detail = res.json::<Value>().await.unwrap()["detail"].clone();
+    assert!(detail.as_str().unwrap().contains("were stored"), "{detail}");
     let s = app
         .get("/v1/studies/{study_uid}", &[&spec.study_uid()])
         .await
