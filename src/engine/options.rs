@@ -135,7 +135,7 @@ pub mod limits {
     /// Decades the alpha search range may span.
     pub const ALPHA_SEARCH_DECADES: f64 = 12.0;
     pub const BLOCK_LENGTH_CM: f64 = 100.0;
-    pub const MEAN_FLOW_CM3_S: f64 = 10_000.0;
+    pub const MEAN_FLOW_CM3_S: f64 = 1e6;
     pub const BLOOD_DENSITY_G_CM3: f64 = 10.0;
     pub const BLOOD_VISCOSITY_POISE: f64 = 10.0;
     pub const CARDIAC_OUTPUT_L_MIN: f64 = 100.0;
