@@ -179,9 +179,11 @@ paths:
           required: false
           description: >-
             The `next_cursor` of the previous page (an analysis id); only analyses with a
-            smaller (older) id are listed.
+            smaller (older) id are listed. Anything but an analysis id is refused (400,
+            field `cursor`).
           schema:
             type: string
+            format: uuid
       responses:
         '200':
           description: One page of analyses.
@@ -192,7 +194,8 @@ paths:
         '400':
           description: >-
             A query parameter is not valid: an unknown `status` (field `status`), a `limit`
-            outside 1-500 (field `limit`), or a value that is not of the right type.
+            outside 1-500 (field `limit`), a `cursor` that is not an analysis id (field
+            `cursor`), or a value that is not of the right type.
           content:
             application/problem+json:
               schema:
@@ -221,17 +224,20 @@ paths:
           in: query
           required: false
           description: >-
-            Heart rate, beats per minute (20-250). Required with a `text/csv` body;
-            ignored with a JSON body (the table carries its own).
+            Heart rate, beats per minute (20-250). Required with a `text/csv` body; ignored
+            with a JSON body (the table carries its own).
           schema:
             type: number
+            minimum: 20
+            maximum: 250
           example: 72
         - name: options
           in: query
           required: false
           description: >-
-            Analysis options as a JSON object (URL-encoded), with a `text/csv` body;
-            ignored with a JSON body. Omitted: every default.
+            Analysis options as a JSON object (URL-encoded). With a `text/csv` body they are
+            the options; with a JSON body they are merged under the body's `options` (a field
+            given in both takes the body's value). Omitted: every default.
           content:
             application/json:
               schema:
@@ -274,7 +280,8 @@ paths:
                 trimmed). One row per (phase, position): `phase` is the fraction of the R-R
                 interval in [0, 1), `position_cm` the position along the centerline in cm
                 (x = 0 nearest the heart), `area_cm2` the cross-sectional area in cm².
-                Rows may come in any order but must form a complete grid without duplicates.
+                Rows may come in any order but must form a complete grid without duplicates;
+                at most 100,000 rows (the table's limits apply).
             example: |
               phase,position_cm,area_cm2
               0.0,0.0,5.3
@@ -327,7 +334,9 @@ paths:
         '408':
           $ref: '#/components/responses/RequestTimeout'
         '413':
-          description: The body exceeds the configured limit (16 MiB by default).
+          description: >-
+            The body exceeds the configured limit (`--max-body-bytes`, 16 MiB by default);
+            a declared `Content-Length` over it is refused at once, before the body is read.
           content:
             application/problem+json:
               schema:
@@ -491,12 +500,12 @@ paths:
           in: query
           required: false
           description: Index of the cardiac phase (default 0).
-          schema: {type: integer, minimum: 0}
+          schema: {type: integer, minimum: 0, maximum: 18446744073709551615}
         - name: slice
           in: query
           required: false
           description: Index of the slice (default the middle of the segmented ones).
-          schema: {type: integer, minimum: 0}
+          schema: {type: integer, minimum: 0, maximum: 18446744073709551615}
       responses:
         '200':
           description: The slice (window -200 to 600 HU) with the contour in red.
@@ -585,8 +594,10 @@ paths:
         - name: cursor
           in: query
           required: false
-          description: '`next_cursor` of the previous page.'
-          schema: {type: string}
+          description: >-
+            `next_cursor` of the previous page; anything else is refused (400, field
+            `cursor`).
+          schema: {type: string, pattern: '^[0-9]{1,18}_.+$'}
       responses:
         '200':
           description: One page of studies.
@@ -611,8 +622,12 @@ paths:
       description: >-
         The body is a zip of DICOM files (`application/zip`), `multipart/form-data` with one or
         more files (each a DICOM file or a zip), or one DICOM file (`application/dicom`). The
-        body streams to disk; zips expand one entry at a time, within `--max-zip-entries` and
-        `--max-zip-uncompressed-bytes`. Every file gets a report: `stored`, `duplicate` (the same
+        body streams to disk; zips expand one entry at a time, within `--max-zip-entries`,
+        `--max-zip-uncompressed-bytes` and `--max-zip-ratio` (an entry over 1 MiB expanding more
+        than 200 times its compressed size is refused unread). Each file's declared element
+        lengths are checked against the file before it is parsed. An upload slower than
+        `--min-upload-bytes-per-second` (1024) over 10 s is cut with 408; a declared
+        `Content-Length` over `--max-upload-bytes` is refused with 413 at once. Every file gets a report: `stored`, `duplicate` (the same
         SOP Instance UID with the same bytes: accepted, not stored twice), `conflict` (the same
         UID with different bytes: the stored one is kept), `refused` (with the reason) or
         `skipped` (directories, DICOMDIR, nested zips). Instances stored before a refusal or a
@@ -792,7 +807,7 @@ paths:
         - name: offset
           in: query
           required: false
-          schema: {type: integer, minimum: 0, default: 0}
+          schema: {type: integer, minimum: 0, maximum: 1000000, default: 0}
       responses:
         '200':
           description: Matching studies.
@@ -936,7 +951,10 @@ components:
           schema:
             $ref: '#/components/schemas/Problem'
     TooLarge:
-      description: The upload exceeds `--max-upload-bytes`; instances read before the limit stay stored.
+      description: >-
+        The upload exceeds `--max-upload-bytes` (8 GiB by default): at once when its
+        `Content-Length` declares more, otherwise when the limit is reached, with the instances
+        read before it stored.
       content:
         application/problem+json:
           schema:
@@ -984,7 +1002,9 @@ components:
           schema:
             $ref: '#/components/schemas/Problem'
     RequestTimeout:
-      description: The request took longer than the configured timeout (30 s by default).
+      description: >-
+        The request took longer than the configured timeout (30 s by default; uploads 3600 s),
+        or an upload arrived slower than `--min-upload-bytes-per-second` over 10 s.
       content:
         application/problem+json:
           schema:
@@ -1198,6 +1218,9 @@ components:
       description: >-
         Cross-sectional areas of one vessel segment over one cardiac cycle.
         `areas_cm2[i][j]` is the area at phase `phases[i]` and position `positions_cm[j]`.
+        Limits: at most 100 phases, 2000 positions and 100,000 areas (phases × positions);
+        positions within ±1000 cm, at least 0.001 cm apart, over a segment of at most 100 cm.
+        The robust method needs at least 3 phases, 5 positions and a 1 cm segment.
       additionalProperties: false
       required: [heart_rate_bpm, phases, positions_cm, areas_cm2]
       properties:
@@ -1209,6 +1232,8 @@ components:
         phases:
           type: array
           minItems: 1
+          maxItems: 100
+          uniqueItems: true
           description: >-
             Strictly increasing fractions of the R-R interval, each in [0, 1). At least
             2 × harmonics + 1 of them are needed (7 with the default 3 harmonics).
@@ -1219,40 +1244,58 @@ components:
         positions_cm:
           type: array
           minItems: 2
+          maxItems: 2000
+          uniqueItems: true
           description: >-
-            Strictly increasing positions along the centerline, cm (x = 0 nearest the heart).
-            The segment must be at least two blocks long (2 × block_length_cm).
+            Strictly increasing positions along the centerline, cm (x = 0 nearest the heart),
+            at least 0.001 cm apart, the last at most 100 cm beyond the first. The segment must
+            be at least two blocks long (2 × block_length_cm).
           items:
             type: number
+            minimum: -1000
+            maximum: 1000
         areas_cm2:
           type: array
-          description: One row per phase, each with one positive area per position, cm².
+          description: One row per phase, each with one area per position, cm² (0.0001-1000).
+          maxItems: 100
           items:
             type: array
+            maxItems: 2000
             items:
               type: number
-              exclusiveMinimum: 0
+              minimum: 0.0001
+              maximum: 1000
     AnalysisOptions:
       type: object
       description: >-
         Analysis options. Every field is optional; the defaults are the paper's. Cross-field
-        rules: mean_flow_min_cm3_s < mean_flow_max_cm3_s, and alpha_search_min <
-        alpha_search_max when both are given.
+        rules: mean_flow_min_cm3_s < mean_flow_max_cm3_s, wave_speed_min_cm_s <
+        wave_speed_max_cm_s, alpha_search_min < alpha_search_max when both are given and the
+        search range (given or default) spanning at most 12 decades; with the paper's method,
+        at least 2 × harmonics + 1 phases and a segment of at least 2 × block_length_cm.
+        A request is also refused (422, naming the field that contributes most) when its
+        estimated work exceeds the server's budget per job (`--job-budget-seconds`, 60 s by
+        default; the work grows with phases × positions, harmonics, curve_points,
+        scan_points_per_decade, bootstrap_draws and the segment's length) or its result
+        would hold more than 2,000,000 values (curve_points × positions per method).
       additionalProperties: false
       properties:
         block_length_cm:
           type: number
           exclusiveMinimum: 0
+          maximum: 100
           default: 1.0
           description: Length of each of the two distal blocks, cm.
         mean_flow_min_cm3_s:
           type: number
           exclusiveMinimum: 0
+          maximum: 1000000
           default: 66.7
           description: Lower physiological bound on the mean flow, cm³/s (4 l/min).
         mean_flow_max_cm3_s:
           type: number
           exclusiveMinimum: 0
+          maximum: 1000000
           default: 100.0
           description: Upper physiological bound on the mean flow, cm³/s (6 l/min).
         harmonics:
@@ -1264,15 +1307,18 @@ components:
         blood_density_g_cm3:
           type: number
           exclusiveMinimum: 0
+          maximum: 10
           default: 1.06
           description: Blood density, g/cm³.
         blood_viscosity_poise:
           type: number
           exclusiveMinimum: 0
+          maximum: 10
           default: 0.035
           description: Blood dynamic viscosity, poise (g/(cm·s)).
         report_fractions:
           type: array
+          maxItems: 20
           default: [0.1, 0.5, 0.9]
           description: Where along the segment local flows are reported, as fractions of its length.
           items:
@@ -1282,6 +1328,7 @@ components:
         alpha_search_min:
           type: [number, 'null']
           exclusiveMinimum: 0
+          maximum: 1.0e+15
           default: null
           description: >-
             Lower end of the alpha search range, cm³/s². Null: from a wave speed of
@@ -1289,6 +1336,7 @@ components:
         alpha_search_max:
           type: [number, 'null']
           exclusiveMinimum: 0
+          maximum: 1.0e+15
           default: null
           description: >-
             Upper end of the alpha search range, cm³/s². Null: from a wave speed of
@@ -1296,13 +1344,13 @@ components:
         scan_points_per_decade:
           type: integer
           minimum: 2
-          maximum: 200
+          maximum: 100
           default: 12
           description: Points of the log-spaced alpha scan per decade.
         curve_points:
           type: integer
           minimum: 3
-          maximum: 10000
+          maximum: 2001
           default: 101
           description: Samples of the returned curves over one cycle (t = 0 and t = T both included).
         method:
@@ -1310,6 +1358,7 @@ components:
         cardiac_output_l_min:
           type: [number, 'null']
           exclusiveMinimum: 0
+          maximum: 100
           default: null
           description: >-
             A measured cardiac output, l/min, used as the robust method's mean flow (which the
@@ -1317,6 +1366,7 @@ components:
         wave_speed_min_cm_s:
           type: number
           exclusiveMinimum: 0
+          maximum: 100000
           default: 100.0
           description: >-
             Slow end of the robust method's wave-speed grid, cm/s (raised to twice the assumed
@@ -1324,6 +1374,7 @@ components:
         wave_speed_max_cm_s:
           type: number
           exclusiveMinimum: 0
+          maximum: 100000
           default: 5000.0
           description: Fast end of the robust method's wave-speed grid, cm/s.
         wave_speed_prior:
@@ -1346,7 +1397,7 @@ components:
         bootstrap_draws:
           type: integer
           minimum: 0
-          maximum: 10000
+          maximum: 1000
           default: 50
           description: Draws of the parametric bootstrap for the robust flow band (0 = no band).
         bootstrap_seed:
@@ -1370,11 +1421,13 @@ components:
         median_cm_s:
           type: number
           exclusiveMinimum: 0
+          maximum: 100000
           default: 500.0
           description: Median of the prior, cm/s.
         sigma_log:
           type: number
           exclusiveMinimum: 0
+          maximum: 10
           default: 0.5
           description: Standard deviation of ln c.
     AreaTableInput:
@@ -2122,6 +2175,8 @@ components:
               default: 10
         heart_rate_bpm:
           type: number
+          minimum: 20
+          maximum: 250
           description: Overrides the heart rate recorded in the study.
         options:
           $ref: '#/components/schemas/AnalysisOptions'
