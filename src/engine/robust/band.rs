@@ -208,6 +208,7 @@ pub(crate) fn bootstrap(
     let [scale_lo, scale_hi] = window.width_scale_range();
     let mut gains = setup.gains.clone();
     for _ in 0..options.bootstrap_draws {
+        crate::engine::control::checkpoint();
         if !window.is_instant() {
             let (u1, u2): (f64, f64) = (
                 StandardUniform.sample(&mut window_rng),
