@@ -12,6 +12,42 @@ use sha2::{Digest, Sha256};
 use tokio::io::AsyncWriteExt;
 
 use super::archive::{Archive, FileReport, Spooled};
+use super::multipart::MultipartError;
+
+/// A body stream that hands out one chunk per poll and then yields to the
+/// runtime: a reader that buffers whatever is ready (multer does) then
+/// buffers one chunk, not everything a fast client has already sent.
+pub struct Paced<S> {
+    inner: S,
+    yielded: bool,
+}
+
+impl<S> Paced<S> {
+    pub fn new(inner: S) -> Self {
+        Self {
+            inner,
+            yielded: false,
+        }
+    }
+}
+
+impl<S: Stream + Unpin> Stream for Paced<S> {
+    type Item = S::Item;
+
+    fn poll_next(
+        mut self: std::pin::Pin<&mut Self>,
+        cx: &mut std::task::Context<'_>,
+    ) -> std::task::Poll<Option<S::Item>> {
+        if self.yielded {
+            self.yielded = false;
+            cx.waker().wake_by_ref();
+            return std::task::Poll::Pending;
+        }
+        let r = std::pin::Pin::new(&mut self.inner).poll_next(cx);
+        self.yielded = r.is_ready();
+        r
+    }
+}
 
 #[derive(Debug, Clone, Copy)]
 pub struct UploadLimits {
@@ -31,6 +67,9 @@ pub enum UploadError {
     Body(String),
     #[error("{0}")]
     Invalid(String),
+    /// The framing of a multipart body is broken (the message says where).
+    #[error("malformed multipart body: {0}")]
+    Malformed(String),
     #[error("cannot write the upload to disk: {0}")]
     Io(#[from] std::io::Error),
 }
@@ -42,7 +81,7 @@ fn hex(digest: &[u8]) -> String {
 /// Writes a stream of chunks to a new temporary file. `budget` is what is
 /// left of the request's size limit and is reduced by what was written.
 pub async fn spool<S, E>(
-    mut stream: S,
+    stream: S,
     dir: &Path,
     budget: &mut u64,
     limit: u64,
@@ -50,6 +89,30 @@ pub async fn spool<S, E>(
 where
     S: Stream<Item = Result<Bytes, E>> + Unpin,
     E: Display,
+{
+    let classified = stream.map(|c| c.map_err(|e| classify_body_error(e.to_string(), limit)));
+    spool_chunks(classified, dir, budget, limit).await
+}
+
+impl From<MultipartError> for UploadError {
+    fn from(e: MultipartError) -> Self {
+        match e {
+            MultipartError::TooLarge(limit) => Self::TooLarge(limit),
+            MultipartError::Body(m) => Self::Body(m),
+            other => Self::Malformed(other.to_string()),
+        }
+    }
+}
+
+/// [`spool`] of a stream whose errors are already upload errors.
+pub async fn spool_chunks<S>(
+    mut stream: S,
+    dir: &Path,
+    budget: &mut u64,
+    limit: u64,
+) -> Result<Spooled, UploadError>
+where
+    S: Stream<Item = Result<Bytes, UploadError>> + Unpin,
 {
     let file = tempfile::Builder::new()
         .prefix("upload-")
@@ -59,7 +122,7 @@ where
     let mut hasher = Sha256::new();
     let mut len = 0u64;
     while let Some(chunk) = stream.next().await {
-        let chunk = chunk.map_err(|e| classify_body_error(e.to_string(), limit))?;
+        let chunk = chunk?;
         let n = chunk.len() as u64;
         if n > *budget {
             return Err(UploadError::TooLarge(limit));
@@ -219,44 +282,4 @@ pub async fn ingest_zip(
         }
     }
     Ok(())
-}
-
-/// The `boundary` parameter of a multipart Content-Type (quoted or not).
-/// multer's own parser accepts only multipart/form-data.
-pub fn boundary(content_type: &str) -> Option<String> {
-    content_type.split(';').skip(1).find_map(|p| {
-        let (k, v) = p.split_once('=')?;
-        k.trim()
-            .eq_ignore_ascii_case("boundary")
-            .then(|| v.trim().trim_matches('"').to_owned())
-            .filter(|b| !b.is_empty() && b.len() <= 70)
-    })
-}
-
-/// A parameter of a Content-Type (e.g. `type` of multipart/related).
-pub fn parameter(content_type: &str, name: &str) -> Option<String> {
-    content_type.split(';').skip(1).find_map(|p| {
-        let (k, v) = p.split_once('=')?;
-        k.trim()
-            .eq_ignore_ascii_case(name)
-            .then(|| v.trim().trim_matches('"').to_ascii_lowercase())
-    })
-}
-
-#[cfg(test)]
-mod tests {
-    use super::*;
-
-    #[test]
-    fn boundaries_and_parameters() {
-        let ct = "multipart/related; type=\"application/dicom\"; boundary=\"abc 123\"";
-        assert_eq!(boundary(ct).as_deref(), Some("abc 123"));
-        assert_eq!(parameter(ct, "type").as_deref(), Some("application/dicom"));
-        assert_eq!(
-            boundary("multipart/related; boundary=xyz").as_deref(),
-            Some("xyz")
-        );
-        assert_eq!(boundary("multipart/related"), None);
-        assert_eq!(boundary("multipart/related; boundary=\"\""), None);
-    }
 }

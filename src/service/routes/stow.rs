@@ -1,0 +1,214 @@
+//! STOW-RS (PS3.18 section 10.5): a multipart/related body of DICOM
+//! instances, read part by part from the stream ([`multipart::Reader`]),
+//! each part spooled to disk and stored through the archive. The response
+//! is the Store Instances Response Module in DICOM JSON, with Retrieve URLs.
+
+use axum::body::Body;
+use axum::extract::{Path, State};
+use axum::http::{HeaderMap, HeaderValue, StatusCode};
+use axum::response::Response;
+use futures_util::StreamExt;
+use serde_json::{Map, Value, json};
+
+use crate::service::archive::{FileReport, FileStatus};
+use crate::service::error::{ApiResult, Problem};
+use crate::service::multipart::{self, PartHeaders, Reader};
+use crate::service::state::AppState;
+use crate::service::upload::{self, UploadError};
+
+use super::dicomweb::{attr, base_url, dicom_json, instance_url, require_dicom_json, study_url};
+use super::studies::{log_upload, media_type, upload_failed};
+
+/// The private block that carries a refusal's reason in a Failed SOP
+/// Sequence item: (0009,0010) names the creator, (0009,1001) LT the text.
+const REASON_CREATOR_KEY: &str = "00090010";
+const REASON_CREATOR: &str = "CTAFLOW";
+const REASON_KEY: &str = "00091001";
+
+/// The Store Instances Response Module (PS3.18 table 10.5.3-2).
+fn stow_response(files: &[FileReport], base: &str) -> Value {
+    let mut referenced = Vec::new();
+    let mut failed = Vec::new();
+    let mut studies: Vec<&str> = Vec::new();
+    for f in files {
+        let mut item = Map::new();
+        if let Some(c) = &f.sop_class_uid {
+            item.insert("00081150".into(), attr("UI", json!(c)));
+        }
+        if let Some(i) = &f.sop_instance_uid {
+            item.insert("00081155".into(), attr("UI", json!(i)));
+        }
+        if f.accepted() {
+            if let (Some(st), Some(se), Some(i)) =
+                (&f.study_uid, &f.series_uid, &f.sop_instance_uid)
+            {
+                item.insert(
+                    "00081190".into(),
+                    attr("UR", json!(instance_url(base, st, se, i))),
+                );
+                if !studies.contains(&st.as_str()) {
+                    studies.push(st);
+                }
+            }
+            referenced.push(Value::Object(item));
+        } else if let Some(code) = f.failure_code {
+            item.insert("00081197".into(), attr("US", json!(code)));
+            if let Some(reason) = &f.reason {
+                item.insert(REASON_CREATOR_KEY.into(), attr("LO", json!(REASON_CREATOR)));
+                item.insert(REASON_KEY.into(), attr("LT", json!(reason)));
+            }
+            failed.push(Value::Object(item));
+        }
+    }
+    let mut body = Map::new();
+    // The study's Retrieve URL when the instances stored belong to one study.
+    if let [one] = studies.as_slice() {
+        body.insert("00081190".into(), attr("UR", json!(study_url(base, one))));
+    }
+    if !referenced.is_empty() {
+        body.insert(
+            "00081199".into(),
+            json!({ "vr": "SQ", "Value": referenced }),
+        );
+    }
+    if !failed.is_empty() {
+        body.insert("00081198".into(), json!({ "vr": "SQ", "Value": failed }));
+    }
+    Value::Object(body)
+}
+
+pub async fn store(state: State<AppState>, headers: HeaderMap, body: Body) -> ApiResult<Response> {
+    stow(state, None, headers, body).await
+}
+
+pub async fn store_in_study(
+    state: State<AppState>,
+    Path(study): Path<String>,
+    headers: HeaderMap,
+    body: Body,
+) -> ApiResult<Response> {
+    stow(state, Some(study), headers, body).await
+}
+
+/// Checks the request's framing: multipart/related of application/dicom.
+fn boundary_of(headers: &HeaderMap) -> ApiResult<String> {
+    let (main, full) = media_type(headers);
+    if main != "multipart/related" {
+        return Err(Problem::new(
+            StatusCode::UNSUPPORTED_MEDIA_TYPE,
+            format!("STOW-RS takes multipart/related; type=\"application/dicom\", not '{main}'"),
+        ));
+    }
+    if let Some(t) = multipart::content_type_param(&full, "type")
+        && !t.eq_ignore_ascii_case("application/dicom")
+    {
+        return Err(Problem::new(
+            StatusCode::UNSUPPORTED_MEDIA_TYPE,
+            format!(
+                "only type=\"application/dicom\" parts are accepted, not '{t}' (no metadata + bulk data)"
+            ),
+        ));
+    }
+    multipart::boundary(&full).map_err(|e| Problem::bad_request(e.to_string()))
+}
+
+async fn stow(
+    State(state): State<AppState>,
+    study: Option<String>,
+    headers: HeaderMap,
+    body: Body,
+) -> ApiResult<Response> {
+    require_dicom_json(&headers)?;
+    let boundary = boundary_of(&headers)?;
+    let limits = state.upload_limits;
+    let mut files: Vec<FileReport> = Vec::new();
+    let mut reader = Reader::new(body.into_data_stream(), &boundary, limits.max_upload_bytes);
+    let outcome: Result<(), UploadError> = async {
+        let mut budget = limits.max_upload_bytes;
+        while let Some(part) = reader.next_part().await? {
+            let report = match part.media_type().as_deref() {
+                Some("application/dicom") | Some("application/octet-stream") | None => {
+                    let chunks = reader.part_body().map(|c| c.map_err(UploadError::from));
+                    let chunks = std::pin::pin!(chunks);
+                    let spooled = upload::spool_chunks(
+                        chunks,
+                        state.archive.tmp_dir(),
+                        &mut budget,
+                        limits.max_upload_bytes,
+                    )
+                    .await?;
+                    let report = state.archive.ingest(None, spooled, study.as_deref()).await;
+                    explain_untyped(&part, report)
+                }
+                Some(other) => FileReport::refused(
+                    None,
+                    format!(
+                        "part {} is {other}: only application/dicom parts (or application/octet-stream or untyped parts holding a DICOM Part 10 file) are stored",
+                        part.index
+                    ),
+                    0xC000,
+                ),
+            };
+            files.push(report);
+        }
+        Ok(())
+    }
+    .await;
+    log_upload(&files);
+    if let Err(e) = outcome {
+        return Err(upload_failed(&files, e));
+    }
+    if files.is_empty() {
+        return Err(Problem::bad_request(
+            "the multipart/related body holds no parts (only a closing boundary)",
+        ));
+    }
+    let accepted = files.iter().filter(|f| f.accepted()).count();
+    let status = if accepted == files.len() {
+        StatusCode::OK
+    } else if accepted > 0 {
+        StatusCode::ACCEPTED
+    } else {
+        StatusCode::CONFLICT
+    };
+    for f in files.iter().filter(|f| f.status == FileStatus::Refused) {
+        tracing::info!(
+            reason = f.reason.as_deref().unwrap_or(""),
+            "instance refused"
+        );
+    }
+    let mut res = dicom_json(status, &stow_response(&files, &base_url(&headers)));
+    // PS3.18 8.4.4: a Warning header for responses with failures.
+    if let Some(first) = files
+        .iter()
+        .find(|f| !f.accepted())
+        .and_then(|f| f.reason.as_deref())
+    {
+        let text: String = first
+            .chars()
+            .filter(|c| c.is_ascii() && !c.is_ascii_control() && *c != '"' && *c != '\\')
+            .take(200)
+            .collect();
+        if let Ok(v) = HeaderValue::from_str(&format!("299 ctaflow \"{text}\"")) {
+            res.headers_mut().insert("warning", v);
+        }
+    }
+    Ok(res)
+}
+
+/// A part without the application/dicom type that turned out not to be
+/// DICOM says so.
+fn explain_untyped(part: &PartHeaders, mut report: FileReport) -> FileReport {
+    let declared = match part.media_type() {
+        Some(m) if m == "application/dicom" => return report,
+        Some(m) => format!("declared {m}"),
+        None => "without a Content-Type".to_owned(),
+    };
+    if report.status == FileStatus::Refused
+        && let Some(r) = &report.reason
+        && r.starts_with("not a DICOM file")
+    {
+        report.reason = Some(format!("part {} ({declared}) is {r}", part.index));
+    }
+    report
+}
