@@ -34,7 +34,7 @@ tags:
   - name: studies
     description: Upload (zip, form), list, summarise and delete DICOM studies.
   - name: dicomweb
-    description: DICOMweb STOW-RS and QIDO-RS for PACS tooling.
+    description: DICOMweb (PS3.18) STOW-RS, QIDO-RS and WADO-RS for PACS and viewers.
   - name: dashboard
     description: The web dashboard's page and assets.
 paths:
@@ -777,25 +777,34 @@ paths:
       operationId: searchStudies
       summary: QIDO-RS study search
       description: >-
-        Study-level search (PS3.18 10.6): Study Instance UID, Modalities in Study and the
-        numbers of series and instances, as application/dicom+json. Matching on
-        `StudyInstanceUID` only; 204 when nothing matches.
+        Study-level search (PS3.18 10.6). Every result carries the required study attributes
+        (PS3.18 table 10.6.3-3; empty ones as `{"vr": ...}`): Study Date, Study Time, Accession
+        Number, Instance Availability, Modalities in Study, Referring Physician's Name, Retrieve
+        URL, Patient's Name, Patient ID, Patient's Birth Date, Patient's Sex, Study Instance UID,
+        Study ID, Number of Study Related Series and Instances; Study Description and Timezone
+        Offset when present. Match keys, by keyword or tag (`PatientID` or `00100020`):
+        StudyInstanceUID (a comma-separated list), PatientID, PatientName, PatientBirthDate,
+        PatientSex, AccessionNumber, StudyDate, StudyTime, StudyID, StudyDescription,
+        ReferringPhysicianName, ModalitiesInStudy (a list; a study matches when any series has
+        one). Text values match exactly and case-sensitively, with `*` and `?` wildcards; dates
+        and times also as ranges (`20240101-20241231`, `-20241231`, `20240101-`); an empty
+        value matches everything and returns the attribute. Any other parameter, a key of a
+        lower level, a sequence path or a malformed value is refused 400 naming it. Newest
+        study date first; 204 when nothing matches; a `Warning: 299` header when more results
+        than `limit` exist, with the offset to ask for.
       parameters:
-        - name: StudyInstanceUID
-          in: query
-          required: false
-          schema: {type: string}
-        - name: limit
-          in: query
-          required: false
-          schema: {type: integer, minimum: 1, maximum: 1000, default: 100}
-        - name: offset
-          in: query
-          required: false
-          schema: {type: integer, minimum: 0, default: 0}
-      responses:
+        - $ref: '#/components/parameters/QidoMatch'
+        - $ref: '#/components/parameters/IncludeField'
+        - $ref: '#/components/parameters/FuzzyMatching'
+        - $ref: '#/components/parameters/Limit'
+        - $ref: '#/components/parameters/Offset'
+      responses: &qido_responses
         '200':
-          description: Matching studies.
+          description: Matching resources, in the DICOM JSON model.
+          headers:
+            Warning:
+              description: '`299 ctaflow "..."` when more results exist beyond `limit`.'
+              schema: {type: string}
           content:
             application/dicom+json:
               schema:
@@ -803,11 +812,13 @@ paths:
                 items:
                   $ref: '#/components/schemas/DicomJsonDataset'
         '204':
-          description: No study matches.
+          description: Nothing matches.
         '400':
           $ref: '#/components/responses/BadRequest'
         '401':
           $ref: '#/components/responses/Unauthorized'
+        '406':
+          $ref: '#/components/responses/NotAcceptable'
         '408':
           $ref: '#/components/responses/RequestTimeout'
         '500':
@@ -819,20 +830,30 @@ paths:
       operationId: storeInstances
       summary: STOW-RS store instances
       description: >-
-        PS3.18 10.5: `multipart/related; type="application/dicom"`, one DICOM file per part,
-        streamed to disk. The response lists stored instances (and ones already held with the
-        same bytes) in the Referenced SOP Sequence (0008,1199) and refused ones in the Failed
-        SOP Sequence (0008,1198) with a Failure Reason (0008,1197): C000 cannot understand
-        (not DICOM, truncated, a required tag missing), C122 transfer syntax not supported,
-        0111 the SOP Instance UID is already stored with different content (the stored one is
-        kept), A900 the instance is not of the study in the URL, A700 out of resources. 200 when
-        every instance was stored, 202 when some failed, 409 when all failed.
+        PS3.18 10.5: `multipart/related; type="application/dicom"` (the `type` parameter may be
+        left out), one DICOM file per part, read part by part from the stream and spooled to
+        disk (memory does not grow with the request, whatever its framing). Boundaries of up to
+        256 characters are accepted (RFC 2046 allows 70; Orthanc sends 73). A part declared
+        `application/dicom`, `application/octet-stream` or without a Content-Type is stored
+        when it is a DICOM Part 10 file; a part of another type is refused. The response lists
+        stored instances (and ones already held with the same bytes) in the Referenced SOP
+        Sequence (0008,1199), each with its Retrieve URL (0008,1190), and the study's Retrieve
+        URL when all belong to one study; refused ones go in the Failed SOP Sequence
+        (0008,1198) with a Failure Reason (0008,1197): C000 cannot understand (not DICOM,
+        truncated, a required tag missing, a part of another type), C122 transfer syntax not
+        supported, 0111 the SOP Instance UID is already stored with different content (the
+        stored one is kept), A900 the instance is not of the study in the URL, A700 out of
+        resources. Each failed item also carries the reason as text in the private attribute
+        (0009,1001) LT of creator (0009,0010) `CTAFLOW`, and the first reason is repeated in a
+        `Warning: 299` header. 200 when every instance was stored, 202 when some failed, 409
+        when all failed. A body whose framing is broken is answered 400 naming what is wrong and
+        in which part (the instances before it stay stored).
       requestBody:
         required: true
         content:
           multipart/related:
             schema: {type: string, format: binary}
-      responses:
+      responses: &stow_responses
         '200':
           $ref: '#/components/responses/StoreResponse'
         '202':
@@ -841,6 +862,8 @@ paths:
           $ref: '#/components/responses/BadRequest'
         '401':
           $ref: '#/components/responses/Unauthorized'
+        '406':
+          $ref: '#/components/responses/NotAcceptable'
         '408':
           $ref: '#/components/responses/RequestTimeout'
         '409':
@@ -862,6 +885,35 @@ paths:
   /dicomweb/studies/{study_uid}:
     parameters:
       - $ref: '#/components/parameters/StudyUid'
+    get:
+      tags: [dicomweb]
+      operationId: retrieveStudy
+      summary: WADO-RS retrieve a study
+      description: &retrieve_description >-
+        PS3.18 10.4: the instances as `multipart/related; type="application/dicom"`, each part
+        the stored file streamed as it was received (nothing is held in memory), with its
+        `transfer-syntax` and `Content-Location` (the instance's URL). `Accept` may be absent,
+        `*/*`, or `multipart/related; type="application/dicom"` with `transfer-syntax=*` or the
+        stored transfer syntax; no transcoding is done, so another transfer syntax, or another
+        media type (bulk data, zip, rendered), is answered 406 saying what is stored.
+      responses: &retrieve_responses
+        '200':
+          description: The instances, one per part.
+          content:
+            multipart/related:
+              schema: {type: string, format: binary}
+        '401':
+          $ref: '#/components/responses/Unauthorized'
+        '404':
+          $ref: '#/components/responses/NotFound'
+        '406':
+          $ref: '#/components/responses/NotAcceptable'
+        '408':
+          $ref: '#/components/responses/RequestTimeout'
+        '500':
+          $ref: '#/components/responses/InternalError'
+        '503':
+          $ref: '#/components/responses/StoreUnavailable'
     post:
       tags: [dicomweb]
       operationId: storeStudyInstances
@@ -874,33 +926,170 @@ paths:
         content:
           multipart/related:
             schema: {type: string, format: binary}
-      responses:
+      responses: *stow_responses
+  /dicomweb/studies/{study_uid}/metadata:
+    parameters:
+      - $ref: '#/components/parameters/StudyUid'
+    get:
+      tags: [dicomweb]
+      operationId: retrieveStudyMetadata
+      summary: WADO-RS metadata of a study
+      description: &metadata_description >-
+        PS3.18 10.4: an array with each instance's header in the DICOM JSON model, without bulk
+        data: Pixel Data is left out, as are other binary values over 4 KiB; smaller binary
+        values are inline (`InlineBinary`). Served as application/dicom+json only (406 for
+        XML).
+      responses: &metadata_responses
         '200':
-          $ref: '#/components/responses/StoreResponse'
-        '202':
-          $ref: '#/components/responses/StoreResponse'
-        '400':
-          $ref: '#/components/responses/BadRequest'
+          description: One data set per instance.
+          content:
+            application/dicom+json:
+              schema:
+                type: array
+                items:
+                  $ref: '#/components/schemas/DicomJsonDataset'
         '401':
           $ref: '#/components/responses/Unauthorized'
+        '404':
+          $ref: '#/components/responses/NotFound'
+        '406':
+          $ref: '#/components/responses/NotAcceptable'
         '408':
           $ref: '#/components/responses/RequestTimeout'
-        '409':
-          $ref: '#/components/responses/StoreResponse'
-        '413':
-          $ref: '#/components/responses/TooLarge'
-        '415':
-          $ref: '#/components/responses/UnsupportedMediaType'
         '500':
           $ref: '#/components/responses/InternalError'
         '503':
           $ref: '#/components/responses/StoreUnavailable'
-        '507':
-          description: The server cannot write the upload to disk.
-          content:
-            application/problem+json:
-              schema:
-                $ref: '#/components/schemas/Problem'
+  /dicomweb/studies/{study_uid}/series:
+    parameters:
+      - $ref: '#/components/parameters/StudyUid'
+    get:
+      tags: [dicomweb]
+      operationId: searchStudySeries
+      summary: QIDO-RS series of a study
+      description: &series_description >-
+        Series-level search (PS3.18 10.6). Every result carries the required series attributes
+        (PS3.18 table 10.6.3-4): Modality, Series Description, Retrieve URL, Series Instance
+        UID, Series Number, Number of Series Related Instances, Performed Procedure Step Start
+        Date and Time (Request Attribute Sequence and Timezone Offset when present), and the
+        Study Instance UID; across studies (`/dicomweb/series`) also the study attributes.
+        Match keys: the study-level ones (see `GET /dicomweb/studies`; ModalitiesInStudy too)
+        and SeriesInstanceUID (a list), Modality (a list), SeriesNumber, SeriesDescription.
+        Ordered by study, then Series Number.
+      parameters:
+        - $ref: '#/components/parameters/QidoMatch'
+        - $ref: '#/components/parameters/IncludeField'
+        - $ref: '#/components/parameters/FuzzyMatching'
+        - $ref: '#/components/parameters/Limit'
+        - $ref: '#/components/parameters/Offset'
+      responses: *qido_responses
+  /dicomweb/series:
+    get:
+      tags: [dicomweb]
+      operationId: searchSeries
+      summary: QIDO-RS series search across studies
+      description: *series_description
+      parameters:
+        - $ref: '#/components/parameters/QidoMatch'
+        - $ref: '#/components/parameters/IncludeField'
+        - $ref: '#/components/parameters/FuzzyMatching'
+        - $ref: '#/components/parameters/Limit'
+        - $ref: '#/components/parameters/Offset'
+      responses: *qido_responses
+  /dicomweb/studies/{study_uid}/instances:
+    parameters:
+      - $ref: '#/components/parameters/StudyUid'
+    get:
+      tags: [dicomweb]
+      operationId: searchStudyInstances
+      summary: QIDO-RS instances of a study
+      description: &instances_description >-
+        Instance-level search (PS3.18 10.6). Every result carries the required instance
+        attributes (PS3.18 table 10.6.3-5): SOP Class UID, SOP Instance UID, Instance
+        Availability, Retrieve URL, Instance Number, Rows, Columns, Bits Allocated, Number of
+        Frames (Timezone Offset when present), with the Study and Series Instance UIDs; the
+        series attributes when the URL names no series, the study attributes when it names no
+        study. Match keys: those of the study and series levels and SOPInstanceUID (a list),
+        SOPClassUID (a list), InstanceNumber. `includefield=all` returns each instance's
+        whole header (without bulk data).
+      parameters:
+        - $ref: '#/components/parameters/QidoMatch'
+        - $ref: '#/components/parameters/IncludeField'
+        - $ref: '#/components/parameters/FuzzyMatching'
+        - $ref: '#/components/parameters/Limit'
+        - $ref: '#/components/parameters/Offset'
+      responses: *qido_responses
+  /dicomweb/instances:
+    get:
+      tags: [dicomweb]
+      operationId: searchInstances
+      summary: QIDO-RS instance search across studies
+      description: *instances_description
+      parameters:
+        - $ref: '#/components/parameters/QidoMatch'
+        - $ref: '#/components/parameters/IncludeField'
+        - $ref: '#/components/parameters/FuzzyMatching'
+        - $ref: '#/components/parameters/Limit'
+        - $ref: '#/components/parameters/Offset'
+      responses: *qido_responses
+  /dicomweb/studies/{study_uid}/series/{series_uid}:
+    parameters:
+      - $ref: '#/components/parameters/StudyUid'
+      - $ref: '#/components/parameters/SeriesUid'
+    get:
+      tags: [dicomweb]
+      operationId: retrieveSeries
+      summary: WADO-RS retrieve a series
+      description: *retrieve_description
+      responses: *retrieve_responses
+  /dicomweb/studies/{study_uid}/series/{series_uid}/metadata:
+    parameters:
+      - $ref: '#/components/parameters/StudyUid'
+      - $ref: '#/components/parameters/SeriesUid'
+    get:
+      tags: [dicomweb]
+      operationId: retrieveSeriesMetadata
+      summary: WADO-RS metadata of a series
+      description: *metadata_description
+      responses: *metadata_responses
+  /dicomweb/studies/{study_uid}/series/{series_uid}/instances:
+    parameters:
+      - $ref: '#/components/parameters/StudyUid'
+      - $ref: '#/components/parameters/SeriesUid'
+    get:
+      tags: [dicomweb]
+      operationId: searchSeriesInstances
+      summary: QIDO-RS instances of a series
+      description: *instances_description
+      parameters:
+        - $ref: '#/components/parameters/QidoMatch'
+        - $ref: '#/components/parameters/IncludeField'
+        - $ref: '#/components/parameters/FuzzyMatching'
+        - $ref: '#/components/parameters/Limit'
+        - $ref: '#/components/parameters/Offset'
+      responses: *qido_responses
+  /dicomweb/studies/{study_uid}/series/{series_uid}/instances/{sop_instance_uid}:
+    parameters:
+      - $ref: '#/components/parameters/StudyUid'
+      - $ref: '#/components/parameters/SeriesUid'
+      - $ref: '#/components/parameters/SopInstanceUid'
+    get:
+      tags: [dicomweb]
+      operationId: retrieveInstance
+      summary: WADO-RS retrieve an instance
+      description: *retrieve_description
+      responses: *retrieve_responses
+  /dicomweb/studies/{study_uid}/series/{series_uid}/instances/{sop_instance_uid}/metadata:
+    parameters:
+      - $ref: '#/components/parameters/StudyUid'
+      - $ref: '#/components/parameters/SeriesUid'
+      - $ref: '#/components/parameters/SopInstanceUid'
+    get:
+      tags: [dicomweb]
+      operationId: retrieveInstanceMetadata
+      summary: WADO-RS metadata of an instance
+      description: *metadata_description
+      responses: *metadata_responses
 components:
   securitySchemes:
     bearerAuth:
@@ -928,7 +1117,71 @@ components:
         type: string
         pattern: '^[0-9.]{1,64}$'
       example: 2.25.123456789
+    SeriesUid:
+      name: series_uid
+      in: path
+      required: true
+      description: The Series Instance UID (0020,000E).
+      schema:
+        type: string
+        pattern: '^[0-9.]{1,64}$'
+    SopInstanceUid:
+      name: sop_instance_uid
+      in: path
+      required: true
+      description: The SOP Instance UID (0008,0018).
+      schema:
+        type: string
+        pattern: '^[0-9.]{1,64}$'
+    QidoMatch:
+      name: match keys
+      in: query
+      required: false
+      description: >-
+        Attribute matching, `{keyword or tag}={value}`, e.g. `PatientID=123`,
+        `00100010=Doe*`, `StudyDate=20240101-20241231`, `ModalitiesInStudy=CT,MR`. The keys
+        each level supports are listed in its description; any other is refused 400 naming it.
+      style: form
+      explode: true
+      schema:
+        type: object
+        additionalProperties: {type: string}
+    IncludeField:
+      name: includefield
+      in: query
+      required: false
+      description: >-
+        More attributes to return, by keyword or tag, comma-separated or repeated, taken from
+        the stored header when it has them; `all` returns every supported attribute of the
+        level (at the instance level, the whole header without bulk data).
+      schema: {type: string}
+    FuzzyMatching:
+      name: fuzzymatching
+      in: query
+      required: false
+      description: >-
+        `true`: person names (PatientName, ReferringPhysicianName) match case-insensitively
+        at the start of any name component (`jane` matches `Doe^Jane`). Default `false`.
+      schema: {type: boolean, default: false}
+    Limit:
+      name: limit
+      in: query
+      required: false
+      description: At most this many results (1 to 1000; outside that range 400).
+      schema: {type: integer, minimum: 1, maximum: 1000, default: 100}
+    Offset:
+      name: offset
+      in: query
+      required: false
+      description: Skip this many results.
+      schema: {type: integer, minimum: 0, default: 0}
   responses:
+    NotAcceptable:
+      description: The server cannot produce a representation the Accept header allows.
+      content:
+        application/problem+json:
+          schema:
+            $ref: '#/components/schemas/Problem'
     BadRequest:
       description: A malformed request (query, body or multipart framing).
       content:
@@ -1005,6 +1258,15 @@ components:
       type: object
       additionalProperties: false
       properties:
+        '00081190':
+          type: object
+          description: Retrieve URL of the study, when every stored instance belongs to one study.
+          required: [vr, Value]
+          properties:
+            vr: {const: UR}
+            Value:
+              type: array
+              items: {type: string, format: uri}
         '00081199':
           type: object
           description: Referenced SOP Sequence (stored or already held).
@@ -1036,7 +1298,7 @@ components:
           description: The file's name in the zip or form (a label only).
         status:
           type: string
-          enum: [stored, duplicate, conflict, refused, skipped]
+          enum: [stored, duplicate, conflict, replaced, refused, skipped]
         sop_instance_uid: {type: string}
         sop_class_uid: {type: string}
         study_uid: {type: string}
@@ -1083,7 +1345,7 @@ components:
       additionalProperties: false
       description: A stored study, summarised without patient data.
       required: [study_uid, created_at, updated_at, instances, series, size_bytes, modalities, complete,
-        phase_source, phases, slices_per_phase, rows, columns, pixel_spacing_mm, slice_spacing_mm,
+        completeness, phase_source, phases, slices_per_phase, rows, columns, pixel_spacing_mm, slice_spacing_mm,
         z_range_mm, heart_rate_bpm, heart_rate_source, problems, unused_instances, links]
       properties:
         study_uid: {type: string}
@@ -1100,7 +1362,32 @@ components:
           items: {type: string}
         complete:
           type: boolean
-          description: True when the instances form a regular phase x slice grid (no blocking problem).
+          description: >-
+            True when the instances form a regular phase x slice grid (no blocking problem) and
+            the counts the files declare are met (`completeness.state` is not `incomplete`).
+        completeness:
+          type: object
+          additionalProperties: false
+          required: [state, expected_instances, received, source]
+          description: Whether every instance the files announce has arrived.
+          properties:
+            state:
+              enum: [complete, incomplete, undeclared]
+              description: >-
+                `complete`: the declared counts are met; `incomplete`: not (yet), so the study is
+                not analysed; `undeclared`: the files declare no count, so only the grid and the
+                quiet period before an automatic analysis tell (which then logs a warning).
+            expected_instances:
+              type: [integer, 'null']
+              description: Declared phases x the most slices any phase has.
+            received:
+              type: integer
+              description: Instances of the volume (phases x slices) received.
+            source:
+              enum: [number_of_temporal_positions, cardiac_number_of_images, null]
+              description: >-
+                The attribute that declared the number of phases: Number of Temporal Positions
+                (0020,0105), else Cardiac Number of Images (0018,1090).
         phase_source:
           description: >-
             How the cardiac phases were ordered: Nominal Percentage of Cardiac Phase (0020,9241),
@@ -1429,6 +1716,7 @@ components:
         - finished_at
         - error
         - summary
+        - stale
         - links
       properties:
         id:
@@ -1456,6 +1744,16 @@ components:
         max_attempts:
           type: integer
           description: Attempts before a job whose worker keeps dying is failed.
+        stale:
+          type: [object, 'null']
+          additionalProperties: false
+          required: [since, reason]
+          description: >-
+            Null, unless an instance of the analysed study was replaced afterwards
+            (`--overwrite-instances`): the result no longer describes the stored study.
+          properties:
+            since: {type: string, format: date-time}
+            reason: {type: string}
         cancel_requested:
           type: boolean
           description: A cancel was requested while the analysis was running.

@@ -1,7 +1,9 @@
 //! Ingestion throughput and the server's peak memory: a 1 GB study
-//! (10 phases x 200 slices x 512 x 512, 16-bit) posted once by STOW-RS and
-//! once as a zip to a release server. Run with `cargo bench --bench ingest`
+//! (10 phases x 200 slices x 512 x 512, 16-bit) posted by STOW-RS as one
+//! request with a Content-Length, the same request chunked, and as a zip,
+//! each to a fresh release server. Run with `cargo bench --bench ingest`
 //! (needs curl); prints seconds, MB/s and the server's VmHWM.
+//! `CTAFLOW_BENCH_SLICES=40` makes a 200 MB study instead, for quick runs.
 
 use std::io::{BufWriter, Write};
 use std::path::{Path, PathBuf};
@@ -10,16 +12,17 @@ use std::time::Instant;
 
 use ctaflow::imaging::writer::{StudySpec, write_slice};
 
-const BOUNDARY: &str = "ctaflow-bench-boundary";
+/// 73 characters, as Orthanc sends.
+const BOUNDARY: &str = "ctaflow-bench-boundary-0123456789abcdef0123456789abcdef0123456789abcdef01";
 
-fn study(dir: &Path) -> Vec<PathBuf> {
-    let mut spec = StudySpec::axial("ingest-bench", 512, 512, 200);
+fn study(dir: &Path, slices: usize) -> Vec<PathBuf> {
+    let mut spec = StudySpec::axial("ingest-bench", 512, 512, slices);
     spec.phases_percent = (0..10).map(|k| 10.0 * f64::from(k)).collect();
     std::fs::create_dir_all(dir).expect("bench dir");
     let mut paths = Vec::new();
     let mut plane = vec![0i16; 512 * 512];
     for p in 0..10 {
-        for s in 0..200 {
+        for s in 0..slices {
             let path = dir.join(format!("p{p:02}_s{s:04}.dcm"));
             if !path.exists() {
                 for (i, v) in plane.iter_mut().enumerate() {
@@ -65,7 +68,12 @@ fn vm_hwm_kb(pid: u32) -> u64 {
         .unwrap_or(0)
 }
 
-fn post(url: &str, content_type: &str, body: &Path) -> (f64, String) {
+fn post(url: &str, content_type: &str, body: &Path, chunked: bool) -> (f64, String) {
+    let framing: &[&str] = if chunked {
+        &["-H", "Transfer-Encoding: chunked"]
+    } else {
+        &[]
+    };
     let start = Instant::now();
     let out = Command::new("curl")
         .args([
@@ -79,6 +87,7 @@ fn post(url: &str, content_type: &str, body: &Path) -> (f64, String) {
             "-H",
         ])
         .arg(format!("Content-Type: {content_type}"))
+        .args(framing)
         .arg("-T")
         .arg(body)
         .arg(url)
@@ -91,8 +100,14 @@ fn post(url: &str, content_type: &str, body: &Path) -> (f64, String) {
 }
 
 fn main() {
-    let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("target/ingest-bench");
-    let paths = study(&root.join("study"));
+    let slices: usize = std::env::var("CTAFLOW_BENCH_SLICES")
+        .ok()
+        .and_then(|s| s.parse().ok())
+        .unwrap_or(200);
+    let root = Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("target/ingest-bench")
+        .join(format!("slices-{slices}"));
+    let paths = study(&root.join("study"), slices);
     let bytes: u64 = paths
         .iter()
         .map(|p| std::fs::metadata(p).map_or(0, |m| m.len()))
@@ -108,16 +123,25 @@ fn main() {
     let mb = bytes as f64 / 1e6;
     println!("study: {} files, {mb:.0} MB", paths.len());
 
-    for (name, content_type, body, route) in [
+    let stow = format!("multipart/related; type=\"application/dicom\"; boundary={BOUNDARY}");
+    for (name, content_type, body, route, chunked) in [
         (
             "STOW-RS",
-            format!("multipart/related; type=\"application/dicom\"; boundary={BOUNDARY}"),
+            stow.clone(),
             &related,
             "/dicomweb/studies",
+            false,
         ),
-        ("zip", "application/zip".to_owned(), &zip, "/v1/studies"),
+        ("STOW-RS chunked", stow, &related, "/dicomweb/studies", true),
+        (
+            "zip",
+            "application/zip".to_owned(),
+            &zip,
+            "/v1/studies",
+            false,
+        ),
     ] {
-        let data = root.join(format!("data-{name}"));
+        let data = root.join(format!("data-{}", name.replace(' ', "-")));
         let _ = std::fs::remove_dir_all(&data);
         let port = 18_000 + (std::process::id() % 1000) as u16;
         let mut server = Command::new(env!("CARGO_BIN_EXE_ctaflow"))
@@ -142,10 +166,10 @@ fn main() {
             std::thread::sleep(std::time::Duration::from_millis(100));
         }
         let idle = vm_hwm_kb(server.id());
-        let (secs, status) = post(&format!("{base}{route}"), &content_type, body);
+        let (secs, status) = post(&format!("{base}{route}"), &content_type, body, chunked);
         let peak = vm_hwm_kb(server.id());
         println!(
-            "{name:8} HTTP {status}: {secs:.1} s, {:.0} MB/s; server VmHWM {:.0} MB (idle {:.0} MB)",
+            "{name:16} HTTP {status}: {secs:.1} s, {:.0} MB/s; server VmHWM {:.0} MB (idle {:.0} MB)",
             mb / secs,
             peak as f64 / 1024.0,
             idle as f64 / 1024.0

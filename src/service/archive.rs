@@ -5,13 +5,16 @@
 
 use std::path::{Path, PathBuf};
 
+use dicom_dictionary_std::tags;
 use serde::Serialize;
+use serde_json::{Map, Value};
 use sqlx::SqlitePool;
 use tempfile::NamedTempFile;
 
 use crate::imaging::instance::identify;
 use crate::imaging::{InstanceError, InstanceMeta, read_instance};
 
+use super::dicom_json;
 use super::store::{Store, StoreError, now_ms};
 
 /// An upload written to a temporary file in the data dir, with its digest.
@@ -31,6 +34,9 @@ pub enum FileStatus {
     Duplicate,
     /// The SOP Instance UID is stored with different bytes: the stored one is kept.
     Conflict,
+    /// The SOP Instance UID was stored with different bytes, and this
+    /// correction took its place (`--overwrite-instances`).
+    Replaced,
     /// Not stored; `reason` says why.
     Refused,
     /// Not a DICOM instance and not meant to be one (a directory, DICOMDIR).
@@ -50,6 +56,9 @@ pub struct FileReport {
     pub sop_class_uid: Option<String>,
     #[serde(skip_serializing_if = "Option::is_none")]
     pub study_uid: Option<String>,
+    /// For the STOW-RS Retrieve URL of the instance.
+    #[serde(skip)]
+    pub series_uid: Option<String>,
     #[serde(skip_serializing_if = "Option::is_none")]
     pub reason: Option<String>,
     /// The STOW-RS Failure Reason code for refused and conflicting files.
@@ -65,6 +74,7 @@ impl FileReport {
             sop_instance_uid: None,
             sop_class_uid: None,
             study_uid: None,
+            series_uid: None,
             reason: Some(reason.into()),
             failure_code: Some(code),
         }
@@ -80,8 +90,22 @@ impl FileReport {
 
     /// Stored or already there: the instance is in the archive.
     pub fn accepted(&self) -> bool {
-        matches!(self.status, FileStatus::Stored | FileStatus::Duplicate)
+        matches!(
+            self.status,
+            FileStatus::Stored | FileStatus::Duplicate | FileStatus::Replaced
+        )
     }
+}
+
+/// One stored instance as WADO-RS serves it.
+#[derive(Debug, Clone, sqlx::FromRow)]
+pub struct StoredInstance {
+    pub sop_instance_uid: String,
+    pub series_uid: String,
+    pub transfer_syntax: String,
+    pub sha256: String,
+    /// The header in the DICOM JSON model (None for rows indexed before it was kept).
+    pub header: Option<String>,
 }
 
 #[derive(Debug, Clone, sqlx::FromRow)]
@@ -105,11 +129,23 @@ macro_rules! study_select {
     };
 }
 
+/// The corrections policy: what a stored SOP Instance UID sent again with
+/// other bytes does.
+#[derive(Debug, Clone, Copy, Default)]
+pub struct Corrections {
+    /// Replace the stored instance (else: a conflict, the stored one kept).
+    pub overwrite: bool,
+    /// Keep the replaced file under `<data dir>/replaced/` (else remove it).
+    pub keep_replaced: bool,
+}
+
 #[derive(Clone)]
 pub struct Archive {
     pool: SqlitePool,
     root: PathBuf,
     tmp: PathBuf,
+    replaced: PathBuf,
+    corrections: Corrections,
 }
 
 impl Archive {
@@ -120,7 +156,8 @@ impl Archive {
     pub fn open(store: &Store, data_dir: &Path) -> Result<Self, StoreError> {
         let root = data_dir.join("instances");
         let tmp = data_dir.join("tmp");
-        for dir in [&root, &tmp] {
+        let replaced = data_dir.join("replaced");
+        for dir in [&root, &tmp, &replaced] {
             std::fs::create_dir_all(dir).map_err(|source| StoreError::DataDir {
                 path: dir.display().to_string(),
                 source,
@@ -144,7 +181,42 @@ impl Archive {
             pool: store.pool().clone(),
             root,
             tmp,
+            replaced,
+            corrections: Corrections::default(),
         })
+    }
+
+    pub fn with_corrections(mut self, corrections: Corrections) -> Self {
+        self.corrections = corrections;
+        self
+    }
+
+    /// The index, for DICOMweb queries.
+    pub fn pool(&self) -> &SqlitePool {
+        &self.pool
+    }
+
+    /// The stored instances of a study, or of one series or one instance
+    /// in it, in series then instance order, for WADO-RS.
+    pub async fn stored_instances(
+        &self,
+        study_uid: &str,
+        series_uid: Option<&str>,
+        sop_instance_uid: Option<&str>,
+    ) -> Result<Vec<StoredInstance>, StoreError> {
+        let rows: Vec<StoredInstance> = sqlx::query_as(
+            "SELECT sop_instance_uid, series_uid, transfer_syntax, sha256, header FROM instances \
+             WHERE study_uid = ? AND (? IS NULL OR series_uid = ?) AND (? IS NULL OR sop_instance_uid = ?) \
+             ORDER BY series_number, series_uid, instance_number, sop_instance_uid",
+        )
+        .bind(study_uid)
+        .bind(series_uid)
+        .bind(series_uid)
+        .bind(sop_instance_uid)
+        .bind(sop_instance_uid)
+        .fetch_all(&self.pool)
+        .await?;
+        Ok(rows)
     }
 
     pub fn tmp_dir(&self) -> &Path {
@@ -163,8 +235,11 @@ impl Archive {
         study_scope: Option<&str>,
     ) -> FileReport {
         let path = spooled.file.path().to_owned();
-        let parsed = tokio::task::spawn_blocking(move || read_instance(&path)).await;
-        let meta = match parsed {
+        let parsed = tokio::task::spawn_blocking(move || {
+            read_instance(&path).map(|m| (m, dicom_json::read_header(&path).ok()))
+        })
+        .await;
+        let (meta, header) = match parsed {
             Ok(Ok(m)) => m,
             Ok(Err(e)) => {
                 let mut report = FileReport::refused(name, e.to_string(), e.failure_reason());
@@ -188,6 +263,7 @@ impl Archive {
             sop_instance_uid: Some(meta.sop_instance_uid.clone()),
             sop_class_uid: Some(meta.sop_class_uid.clone()),
             study_uid: Some(meta.study_uid.clone()),
+            series_uid: Some(meta.series_uid.clone()),
             reason: None,
             failure_code: None,
         };
@@ -202,13 +278,18 @@ impl Archive {
             report.failure_code = Some(0xA900);
             return report;
         }
-        match self.store(&meta, spooled).await {
+        match self.store(&meta, header.as_ref(), spooled).await {
             Ok(status) => {
                 if status == FileStatus::Conflict {
                     report.reason = Some(
-                        "an instance with this SOP Instance UID is already stored with different content; the stored one is kept".into(),
+                        "an instance with this SOP Instance UID is already stored with different content; the stored one is kept (see --overwrite-instances)".into(),
                     );
                     report.failure_code = Some(0x0111);
+                }
+                if status == FileStatus::Replaced {
+                    report.reason = Some(
+                        "replaced the stored instance of this SOP Instance UID, which had other content".into(),
+                    );
                 }
                 report.status = status;
             }
@@ -231,77 +312,34 @@ impl Archive {
         )
     }
 
-    async fn store(&self, meta: &InstanceMeta, spooled: Spooled) -> Result<FileStatus, StoreError> {
+    async fn store(
+        &self,
+        meta: &InstanceMeta,
+        header: Option<&Map<String, Value>>,
+        spooled: Spooled,
+    ) -> Result<FileStatus, StoreError> {
+        let new_sha = spooled.sha256.clone();
         let same = |sha: &str| {
-            if sha == spooled.sha256 {
+            if sha == new_sha {
                 FileStatus::Duplicate
             } else {
                 FileStatus::Conflict
             }
         };
         if let Some(sha) = self.existing_sha(&meta.sop_instance_uid).await? {
+            if sha != new_sha && self.corrections.overwrite {
+                return self.replace(meta, header, spooled, &sha).await;
+            }
             return Ok(same(&sha));
         }
-        let dest = self.path_for(&spooled.sha256);
         let sha = spooled.sha256.clone();
         let len = spooled.len;
-        let file = spooled.file;
-        let dest2 = dest.clone();
-        tokio::task::spawn_blocking(move || -> std::io::Result<()> {
-            if let Some(dir) = dest2.parent() {
-                std::fs::create_dir_all(dir)?;
-            }
-            file.as_file().sync_all()?;
-            file.persist(&dest2).map_err(|e| e.error)?;
-            Ok(())
-        })
-        .await
-        .map_err(|e| StoreError::DataDir {
-            path: dest.display().to_string(),
-            source: std::io::Error::other(e.to_string()),
-        })?
-        .map_err(|source| StoreError::DataDir {
-            path: dest.display().to_string(),
-            source,
-        })?;
-
-        let first = meta.image.as_ref().and_then(|i| i.frames.first());
+        let dest = self.persist(spooled).await?;
         let now = now_ms();
         let mut tx = self.pool.begin().await?;
-        let inserted = sqlx::query(
-            "INSERT INTO instances (sop_instance_uid, study_uid, series_uid, patient_id, sop_class_uid, \
-             transfer_syntax, modality, frames, phase_percent, trigger_time_ms, slice_position_mm, \
-             sha256, size_bytes, meta, received_ms) \
-             VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?) ON CONFLICT DO NOTHING",
-        )
-        .bind(&meta.sop_instance_uid)
-        .bind(&meta.study_uid)
-        .bind(&meta.series_uid)
-        .bind(&meta.patient_id)
-        .bind(&meta.sop_class_uid)
-        .bind(&meta.transfer_syntax)
-        .bind(&meta.modality)
-        .bind(meta.image.as_ref().map_or(0, |i| i.frames.len() as i64))
-        .bind(first.and_then(|f| f.cardiac_phase_percent))
-        .bind(first.and_then(|f| f.trigger_time_ms))
-        .bind(first.and_then(|f| f.position_mm).map(|p| p[2]))
-        .bind(&sha)
-        .bind(len as i64)
-        .bind(serde_json::to_string(meta)?)
-        .bind(now)
-        .execute(&mut *tx)
-        .await?
-        .rows_affected();
+        let inserted = insert_row(&mut tx, meta, header, &sha, len, now).await?;
         if inserted == 1 {
-            sqlx::query(
-                "INSERT INTO studies (study_uid, created_ms, updated_ms) VALUES (?, ?, ?) \
-                 ON CONFLICT (study_uid) DO UPDATE SET updated_ms = excluded.updated_ms",
-            )
-            .bind(&meta.study_uid)
-            .bind(now)
-            .bind(now)
-            .execute(&mut *tx)
-            .await?;
+            touch_study(&mut tx, &meta.study_uid, now).await?;
         }
         tx.commit().await?;
         if inserted == 1 {
@@ -320,6 +358,84 @@ impl Archive {
         }
     }
 
+    /// Syncs a spooled file and moves it to its place under `instances/`.
+    async fn persist(&self, spooled: Spooled) -> Result<PathBuf, StoreError> {
+        let dest = self.path_for(&spooled.sha256);
+        let file = spooled.file;
+        let dest2 = dest.clone();
+        let io = |source| StoreError::DataDir {
+            path: dest.display().to_string(),
+            source,
+        };
+        tokio::task::spawn_blocking(move || -> std::io::Result<()> {
+            if let Some(dir) = dest2.parent() {
+                std::fs::create_dir_all(dir)?;
+            }
+            file.as_file().sync_all()?;
+            file.persist(&dest2).map_err(|e| e.error)?;
+            Ok(())
+        })
+        .await
+        .map_err(|e| io(std::io::Error::other(e.to_string())))?
+        .map_err(io)?;
+        Ok(dest)
+    }
+
+    /// A correction (`--overwrite-instances`): the new file takes the
+    /// instance's row, analyses of its study are marked stale, and the old
+    /// file is kept under `replaced/` or removed.
+    async fn replace(
+        &self,
+        meta: &InstanceMeta,
+        header: Option<&Map<String, Value>>,
+        spooled: Spooled,
+        old_sha: &str,
+    ) -> Result<FileStatus, StoreError> {
+        let sha = spooled.sha256.clone();
+        let len = spooled.len;
+        let dest = self.persist(spooled).await?;
+        let now = now_ms();
+        let mut tx = self.pool.begin().await?;
+        let deleted =
+            sqlx::query("DELETE FROM instances WHERE sop_instance_uid = ? AND sha256 = ?")
+                .bind(&meta.sop_instance_uid)
+                .bind(old_sha)
+                .execute(&mut *tx)
+                .await?
+                .rows_affected();
+        if deleted != 1 || insert_row(&mut tx, meta, header, &sha, len, now).await? != 1 {
+            // Changed by another request meanwhile: keep what is there.
+            tx.rollback().await?;
+            let _ = tokio::fs::remove_file(&dest).await;
+            return Ok(FileStatus::Conflict);
+        }
+        touch_study(&mut tx, &meta.study_uid, now).await?;
+        sqlx::query(
+            "UPDATE analyses SET stale_ms = ?, stale_reason = ? \
+             WHERE kind = 'study' AND stale_ms IS NULL AND input LIKE ?",
+        )
+        .bind(now)
+        .bind(format!(
+            "instance {} of the study was replaced by a corrected one after this analysis was queued",
+            meta.sop_instance_uid
+        ))
+        .bind(format!("%\"study_uid\":\"{}\"%", meta.study_uid))
+        .execute(&mut *tx)
+        .await?;
+        tx.commit().await?;
+        let old = self.path_for(old_sha);
+        if self.corrections.keep_replaced {
+            let kept = self.replaced.join(format!("{old_sha}.dcm"));
+            if let Err(e) = tokio::fs::rename(&old, &kept).await {
+                tracing::warn!(error = %e, "a replaced instance file could not be kept");
+            }
+        } else if let Err(e) = tokio::fs::remove_file(&old).await {
+            tracing::warn!(error = %e, "a replaced instance file could not be removed");
+        }
+        tracing::info!("an instance was replaced by a corrected one");
+        Ok(FileStatus::Replaced)
+    }
+
     /// Every instance of a study, with the file each is in.
     pub async fn study_instances(
         &self,
@@ -334,6 +450,20 @@ impl Archive {
         rows.into_iter()
             .map(|(meta, sha)| Ok((serde_json::from_str(&meta)?, self.path_for(&sha))))
             .collect()
+    }
+
+    /// The largest phase counts the study's files declare.
+    pub async fn declared_counts(
+        &self,
+        study_uid: &str,
+    ) -> Result<crate::service::routes::studies::DeclaredCounts, StoreError> {
+        Ok(sqlx::query_as(
+            "SELECT MAX(temporal_positions) AS temporal_positions, MAX(cardiac_images) AS cardiac_images \
+             FROM instances WHERE study_uid = ?",
+        )
+        .bind(study_uid)
+        .fetch_one(&self.pool)
+        .await?)
     }
 
     pub async fn study(&self, study_uid: &str) -> Result<Option<StudyRow>, StoreError> {
@@ -419,4 +549,79 @@ impl Archive {
         }
         Ok(shas.len() as u64)
     }
+}
+
+/// The index row of an instance; 0 when the UID (or the file) is already there.
+async fn insert_row(
+    tx: &mut sqlx::Transaction<'_, sqlx::Sqlite>,
+    meta: &InstanceMeta,
+    header: Option<&Map<String, Value>>,
+    sha: &str,
+    len: u64,
+    now: i64,
+) -> Result<u64, StoreError> {
+    let first = meta.image.as_ref().and_then(|i| i.frames.first());
+    let text = |t| header.and_then(|h| dicom_json::first_text(h, t));
+    let int = |t| header.and_then(|h| dicom_json::first_int(h, t));
+    Ok(sqlx::query(
+        "INSERT INTO instances (sop_instance_uid, study_uid, series_uid, patient_id, sop_class_uid, \
+         transfer_syntax, modality, frames, phase_percent, trigger_time_ms, slice_position_mm, \
+         sha256, size_bytes, meta, received_ms, patient_name, patient_birth_date, patient_sex, \
+         study_date, study_time, accession_number, study_id, study_description, \
+         referring_physician_name, series_number, series_description, instance_number, \
+         temporal_positions, cardiac_images, header) \
+         VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?) \
+         ON CONFLICT DO NOTHING",
+    )
+    .bind(&meta.sop_instance_uid)
+    .bind(&meta.study_uid)
+    .bind(&meta.series_uid)
+    .bind(&meta.patient_id)
+    .bind(&meta.sop_class_uid)
+    .bind(&meta.transfer_syntax)
+    .bind(&meta.modality)
+    .bind(meta.image.as_ref().map_or(0, |i| i.frames.len() as i64))
+    .bind(first.and_then(|f| f.cardiac_phase_percent))
+    .bind(first.and_then(|f| f.trigger_time_ms))
+    .bind(first.and_then(|f| f.position_mm).map(|p| p[2]))
+    .bind(sha)
+    .bind(len as i64)
+    .bind(serde_json::to_string(meta)?)
+    .bind(now)
+    .bind(text(tags::PATIENT_NAME))
+    .bind(text(tags::PATIENT_BIRTH_DATE))
+    .bind(text(tags::PATIENT_SEX))
+    .bind(text(tags::STUDY_DATE))
+    .bind(text(tags::STUDY_TIME))
+    .bind(text(tags::ACCESSION_NUMBER))
+    .bind(text(tags::STUDY_ID))
+    .bind(text(tags::STUDY_DESCRIPTION))
+    .bind(text(tags::REFERRING_PHYSICIAN_NAME))
+    .bind(meta.series_number)
+    .bind(&meta.series_description)
+    .bind(meta.instance_number)
+    .bind(int(tags::NUMBER_OF_TEMPORAL_POSITIONS))
+    .bind(int(tags::CARDIAC_NUMBER_OF_IMAGES))
+    .bind(header.map(|h| Value::Object(h.clone()).to_string()))
+    .execute(&mut **tx)
+    .await?
+    .rows_affected())
+}
+
+/// Records that a study changed now (for "analyse once stable").
+async fn touch_study(
+    tx: &mut sqlx::Transaction<'_, sqlx::Sqlite>,
+    study_uid: &str,
+    now: i64,
+) -> Result<(), StoreError> {
+    sqlx::query(
+        "INSERT INTO studies (study_uid, created_ms, updated_ms) VALUES (?, ?, ?) \
+         ON CONFLICT (study_uid) DO UPDATE SET updated_ms = excluded.updated_ms",
+    )
+    .bind(study_uid)
+    .bind(now)
+    .bind(now)
+    .execute(&mut **tx)
+    .await?;
+    Ok(())
 }

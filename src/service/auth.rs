@@ -44,6 +44,14 @@ pub async fn require_token(State(tokens): State<Tokens>, req: Request, next: Nex
     if tokens.is_empty() {
         return next.run(req).await;
     }
+    // Which of two credentials counts is for no intermediary to decide.
+    if req.headers().get_all(header::AUTHORIZATION).iter().count() > 1 {
+        return Problem::bad_request(
+            "the request carries more than one Authorization header; send exactly one",
+        )
+        .with_field("Authorization")
+        .into_response();
+    }
     let presented = req
         .headers()
         .get(header::AUTHORIZATION)

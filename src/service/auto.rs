@@ -6,7 +6,7 @@ use std::time::Duration;
 
 use tokio::sync::watch;
 
-use super::routes::studies::queue_study;
+use super::routes::studies::{DeclaredCounts, queue_study};
 use super::state::AppState;
 use super::store::now_ms;
 use crate::pipeline::StudyRequest;
@@ -34,7 +34,17 @@ async fn sweep(state: &AppState, stable: Duration) -> Result<(), super::store::S
     for (uid, updated) in state.archive.stable_unchecked(cutoff).await? {
         let job = match queue_study(state, &uid, StudyRequest::default()).await {
             Ok(row) => {
-                tracing::info!(job = %row.id, "study analysed automatically");
+                let declared = state.archive.declared_counts(&uid).await?;
+                if declared == DeclaredCounts::default() {
+                    tracing::warn!(
+                        job = %row.id,
+                        quiet_seconds = stable.as_secs(),
+                        "study analysed automatically after the quiet period: its files declare no count \
+                         (Number of Temporal Positions, Cardiac Number of Images) to tell it is complete"
+                    );
+                } else {
+                    tracing::info!(job = %row.id, "study analysed automatically: the declared counts are met");
+                }
                 Some(row.id)
             }
             Err(p) => {

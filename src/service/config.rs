@@ -11,6 +11,12 @@ pub enum LogFormat {
     Json,
 }
 
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
+pub enum ReplacedInstances {
+    Keep,
+    Remove,
+}
+
 #[derive(Debug, Clone, Args)]
 pub struct ServeConfig {
     /// Address to listen on; port 0 picks a free port (the bound address is logged).
@@ -55,6 +61,15 @@ pub struct ServeConfig {
     /// many seconds (0: only on request).
     #[arg(long, env = "CTAFLOW_AUTO_ANALYZE_AFTER_SECONDS", default_value_t = 0)]
     pub auto_analyze_after_seconds: u64,
+    /// A corrected instance (a stored SOP Instance UID with other bytes)
+    /// replaces the stored one, and analyses of its study are marked stale;
+    /// off: it is refused as a conflict (STOW-RS Failure Reason 0111).
+    #[arg(long, env = "CTAFLOW_OVERWRITE_INSTANCES", default_value_t = false)]
+    pub overwrite_instances: bool,
+    /// What becomes of a replaced instance's file: `keep` moves it under
+    /// `<data dir>/replaced/`, `remove` deletes it.
+    #[arg(long, env = "CTAFLOW_REPLACED_INSTANCES", value_enum, default_value_t = ReplacedInstances::Keep)]
+    pub replaced_instances: ReplacedInstances,
     /// Seconds a request may take before it is answered 408.
     #[arg(long, env = "CTAFLOW_REQUEST_TIMEOUT_SECONDS", default_value_t = 30)]
     pub request_timeout_seconds: u64,

@@ -5,8 +5,10 @@ pub mod auth;
 pub mod auto;
 pub mod config;
 pub mod cpu;
+pub mod dicom_json;
 pub mod error;
 pub mod jobs;
+pub mod multipart;
 pub mod queue;
 pub mod routes;
 pub mod state;
@@ -85,12 +87,17 @@ pub async fn serve(config: ServeConfig) -> Result<()> {
     let store = Store::open(&config.data_dir)
         .await
         .with_context(|| format!("cannot open the store in {}", config.data_dir.display()))?;
-    let archive = archive::Archive::open(&store, &config.data_dir).with_context(|| {
-        format!(
-            "cannot open the instance archive in {}",
-            config.data_dir.display()
-        )
-    })?;
+    let archive = archive::Archive::open(&store, &config.data_dir)
+        .with_context(|| {
+            format!(
+                "cannot open the instance archive in {}",
+                config.data_dir.display()
+            )
+        })?
+        .with_corrections(archive::Corrections {
+            overwrite: config.overwrite_instances,
+            keep_replaced: config.replaced_instances == config::ReplacedInstances::Keep,
+        });
     let notify = Arc::new(Notify::new());
     let state = AppState {
         store: store.clone(),

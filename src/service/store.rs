@@ -98,6 +98,9 @@ pub struct AnalysisRow {
     pub mean_flow: Option<f64>,
     pub kotin: Option<i64>,
     pub result: Option<String>,
+    /// Set when an instance of the analysed study was replaced afterwards.
+    pub stale_ms: Option<i64>,
+    pub stale_reason: Option<String>,
 }
 
 /// A job taken by a worker.
@@ -148,7 +151,7 @@ macro_rules! columns {
     () => {
         "id, kind, status, created_ms, updated_ms, started_ms, finished_ms, attempts, max_attempts, \
          cancel_requested, progress, stage, error, result_status, alpha_opt, alpha_min, alpha_max, mse, \
-         mean_flow, kotin, result"
+         mean_flow, kotin, result, stale_ms, stale_reason"
     };
 }
 

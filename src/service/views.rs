@@ -39,6 +39,13 @@ pub struct Links {
     pub slice_png: Option<String>,
 }
 
+/// An analysis whose study changed after it was queued.
+#[derive(Debug, Serialize)]
+pub struct StaleView {
+    pub since: String,
+    pub reason: String,
+}
+
 #[derive(Debug, Serialize)]
 pub struct AnalysisView {
     pub id: String,
@@ -55,6 +62,8 @@ pub struct AnalysisView {
     pub finished_at: Option<String>,
     pub error: Option<Box<RawValue>>,
     pub summary: Option<SummaryView>,
+    /// Null unless an instance of the analysed study was replaced afterwards.
+    pub stale: Option<StaleView>,
     /// The engine's result, spliced in as stored (see [`AnalysisView::to_json`]).
     #[serde(skip)]
     pub result: Option<String>,
@@ -96,6 +105,10 @@ impl AnalysisView {
                     .then(|| format!("/v1/analyses/{}/slice.png", row.id)),
             },
             error: raw(row.error),
+            stale: row.stale_ms.map(|ms| StaleView {
+                since: rfc3339(ms),
+                reason: row.stale_reason.clone().unwrap_or_default(),
+            }),
             result: if with_result { row.result } else { None },
             summary,
             kind: row.kind,

@@ -4,9 +4,12 @@
 mod app;
 mod cli;
 mod dashboard;
+mod dicomweb;
+mod dicomweb_peers;
 mod engine;
 mod imaging;
 mod openapi;
+mod peers;
 mod phantom;
 mod render;
 mod robust;

@@ -1,208 +1,184 @@
-//! DICOMweb (PS3.18): STOW-RS store and a minimal QIDO-RS study search, for
-//! PACS tooling. Responses are application/dicom+json.
+//! What the DICOMweb rooms (PS3.18: [`super::stow`], [`super::qido`],
+//! [`super::wado`]) share: DICOM JSON responses, the URLs of stored
+//! resources, and content negotiation.
 
-use axum::body::Body;
-use axum::extract::rejection::QueryRejection;
-use axum::extract::{Path, Query, State};
 use axum::http::{HeaderMap, HeaderValue, StatusCode, header};
 use axum::response::{IntoResponse, Response};
-use serde::Deserialize;
-use serde_json::{Map, Value, json};
+use serde_json::{Value, json};
 
-use crate::service::archive::{FileReport, FileStatus};
-use crate::service::error::{ApiResult, Problem};
-use crate::service::state::AppState;
-use crate::service::upload::{self, UploadError};
+use crate::service::error::Problem;
+use crate::service::multipart::content_type_params;
 
-use super::studies::{log_upload, media_type, upload_failed};
+pub const DICOM_JSON: &str = "application/dicom+json";
+/// Where the DICOMweb routes are mounted.
+pub const ROOT: &str = "/dicomweb";
 
-const DICOM_JSON: &str = "application/dicom+json";
-
-fn attr(vr: &str, value: Value) -> Value {
+pub fn attr(vr: &str, value: Value) -> Value {
     json!({ "vr": vr, "Value": [value] })
 }
 
-fn dicom_json(status: StatusCode, body: Value) -> Response {
+pub fn dicom_json(status: StatusCode, body: &Value) -> Response {
     let mut res = (status, body.to_string()).into_response();
     res.headers_mut()
         .insert(header::CONTENT_TYPE, HeaderValue::from_static(DICOM_JSON));
     res
 }
 
-/// The Store Instances Response Module (PS3.18 table 10.5.3-2).
-fn stow_response(files: &[FileReport]) -> Value {
-    let mut referenced = Vec::new();
-    let mut failed = Vec::new();
-    for f in files {
-        let mut item = Map::new();
-        if let Some(c) = &f.sop_class_uid {
-            item.insert("00081150".into(), attr("UI", json!(c)));
-        }
-        if let Some(i) = &f.sop_instance_uid {
-            item.insert("00081155".into(), attr("UI", json!(i)));
-        }
-        if f.accepted() {
-            referenced.push(Value::Object(item));
-        } else if let Some(code) = f.failure_code {
-            item.insert("00081197".into(), attr("US", json!(code)));
-            failed.push(Value::Object(item));
-        }
-    }
-    let mut body = Map::new();
-    if !referenced.is_empty() {
-        body.insert(
-            "00081199".into(),
-            json!({ "vr": "SQ", "Value": referenced }),
-        );
-    }
-    if !failed.is_empty() {
-        body.insert("00081198".into(), json!({ "vr": "SQ", "Value": failed }));
-    }
-    Value::Object(body)
-}
-
-pub async fn store(state: State<AppState>, headers: HeaderMap, body: Body) -> ApiResult<Response> {
-    stow(state, None, headers, body).await
-}
-
-pub async fn store_in_study(
-    state: State<AppState>,
-    Path(study): Path<String>,
-    headers: HeaderMap,
-    body: Body,
-) -> ApiResult<Response> {
-    stow(state, Some(study), headers, body).await
-}
-
-async fn stow(
-    State(state): State<AppState>,
-    study: Option<String>,
-    headers: HeaderMap,
-    body: Body,
-) -> ApiResult<Response> {
-    let (main, full) = media_type(&headers);
-    if main != "multipart/related" {
-        return Err(Problem::new(
-            StatusCode::UNSUPPORTED_MEDIA_TYPE,
-            format!("STOW-RS takes multipart/related; type=\"application/dicom\", not '{main}'"),
-        ));
-    }
-    if let Some(t) = upload::parameter(&full, "type")
-        && t != "application/dicom"
+/// `scheme://host` of the request, for Retrieve URLs (0008,1190): the Host
+/// header (checked to be a plain authority) and X-Forwarded-Proto when a
+/// TLS proxy in front sets it.
+pub fn base_url(headers: &HeaderMap) -> String {
+    let host = headers
+        .get(header::HOST)
+        .and_then(|v| v.to_str().ok())
+        .filter(|h| {
+            !h.is_empty()
+                && h.len() <= 255
+                && h.chars()
+                    .all(|c| c.is_ascii_alphanumeric() || "-._:[]".contains(c))
+        })
+        .unwrap_or("localhost");
+    let scheme = match headers
+        .get("x-forwarded-proto")
+        .and_then(|v| v.to_str().ok())
     {
-        return Err(Problem::new(
-            StatusCode::UNSUPPORTED_MEDIA_TYPE,
-            format!(
-                "only type=\"application/dicom\" parts are accepted, not '{t}' (no metadata + bulk data)"
-            ),
-        ));
+        Some(p) if p.eq_ignore_ascii_case("https") => "https",
+        _ => "http",
+    };
+    format!("{scheme}://{host}")
+}
+
+pub fn study_url(base: &str, study: &str) -> String {
+    format!("{base}{ROOT}/studies/{study}")
+}
+
+pub fn series_url(base: &str, study: &str, series: &str) -> String {
+    format!("{}/series/{series}", study_url(base, study))
+}
+
+pub fn instance_url(base: &str, study: &str, series: &str, instance: &str) -> String {
+    format!("{}/instances/{instance}", series_url(base, study, series))
+}
+
+/// One media range of an Accept header.
+#[derive(Debug, Clone, PartialEq)]
+pub struct MediaRange {
+    /// Lower-cased type/subtype, e.g. `multipart/related`.
+    pub essence: String,
+    /// Parameters other than q, names lower-cased.
+    pub params: Vec<(String, String)>,
+    pub q: f32,
+}
+
+impl MediaRange {
+    pub fn param(&self, name: &str) -> Option<&str> {
+        self.params
+            .iter()
+            .find(|(k, _)| k == name)
+            .map(|(_, v)| v.as_str())
     }
-    let boundary = upload::boundary(&full)
-        .ok_or_else(|| Problem::bad_request("multipart/related without a boundary parameter"))?;
-    let limits = state.upload_limits;
-    let mut budget = limits.max_upload_bytes;
-    let mut files: Vec<FileReport> = Vec::new();
-    let mut mp = multer::Multipart::new(body.into_data_stream(), boundary);
-    let outcome: Result<(), UploadError> = async {
-        while let Some(part) = mp
-            .next_field()
-            .await
-            .map_err(|e| UploadError::Body(format!("malformed multipart body: {e}")))?
-        {
-            let ct = part
-                .content_type()
-                .map(|m| m.essence_str().to_ascii_lowercase());
-            if ct.as_deref().is_some_and(|c| c != "application/dicom") {
-                files.push(FileReport::refused(
-                    None,
-                    format!(
-                        "a part of type {} (only application/dicom is stored)",
-                        ct.unwrap_or_default()
-                    ),
-                    0xC000,
-                ));
+}
+
+/// The media ranges of every Accept header, best first; empty without one.
+/// Commas inside quoted parameters are kept.
+pub fn accept(headers: &HeaderMap) -> Vec<MediaRange> {
+    let mut out = Vec::new();
+    for v in headers.get_all(header::ACCEPT) {
+        let Ok(v) = v.to_str() else { continue };
+        for range in split_outside_quotes(v, ',') {
+            let essence = range
+                .split(';')
+                .next()
+                .unwrap_or("")
+                .trim()
+                .to_ascii_lowercase();
+            if essence.is_empty() {
                 continue;
             }
-            let spooled = upload::spool(
-                part,
-                state.archive.tmp_dir(),
-                &mut budget,
-                limits.max_upload_bytes,
-            )
-            .await?;
-            files.push(state.archive.ingest(None, spooled, study.as_deref()).await);
+            let mut q = 1.0;
+            let mut params = Vec::new();
+            for (k, v) in content_type_params(&range) {
+                if k == "q" {
+                    q = v.parse().unwrap_or(0.0);
+                } else {
+                    params.push((k, v));
+                }
+            }
+            if q > 0.0 {
+                out.push(MediaRange { essence, params, q });
+            }
         }
-        Ok(())
     }
-    .await;
-    log_upload(&files);
-    if let Err(e) = outcome {
-        return Err(upload_failed(&files, e));
-    }
-    if files.is_empty() {
-        return Err(Problem::bad_request("the request holds no DICOM parts"));
-    }
-    let accepted = files.iter().filter(|f| f.accepted()).count();
-    let status = if accepted == files.len() {
-        StatusCode::OK
-    } else if accepted > 0 {
-        StatusCode::ACCEPTED
-    } else {
-        StatusCode::CONFLICT
-    };
-    for f in files.iter().filter(|f| f.status == FileStatus::Refused) {
-        tracing::info!(
-            reason = f.reason.as_deref().unwrap_or(""),
-            "instance refused"
-        );
-    }
-    Ok(dicom_json(status, stow_response(&files)))
+    out.sort_by(|a, b| b.q.total_cmp(&a.q));
+    out
 }
 
-#[derive(Debug, Deserialize)]
-pub struct QidoQuery {
-    #[serde(rename = "StudyInstanceUID")]
-    pub study_instance_uid: Option<String>,
-    pub limit: Option<i64>,
-    pub offset: Option<i64>,
+fn split_outside_quotes(s: &str, sep: char) -> Vec<String> {
+    let mut out = Vec::new();
+    let mut current = String::new();
+    let mut quoted = false;
+    for c in s.chars() {
+        if c == '"' {
+            quoted = !quoted;
+        }
+        if c == sep && !quoted {
+            out.push(std::mem::take(&mut current));
+        } else {
+            current.push(c);
+        }
+    }
+    out.push(current);
+    out
 }
 
-/// `GET /dicomweb/studies`: the studies held, with their counts (QIDO-RS
-/// study level; matching on StudyInstanceUID only).
-pub async fn search(
-    State(state): State<AppState>,
-    query: Result<Query<QidoQuery>, QueryRejection>,
-) -> ApiResult<Response> {
-    let Query(q) = query.map_err(|e| Problem::bad_request(e.body_text()))?;
-    let limit = q.limit.unwrap_or(100).clamp(1, 1000);
-    let offset = q.offset.unwrap_or(0).max(0);
-    let rows = match &q.study_instance_uid {
-        Some(uid) => state.archive.study(uid).await?.into_iter().collect(),
-        None => state.archive.studies(limit + offset, None).await?,
-    };
-    let items: Vec<Value> = rows
-        .iter()
-        .skip(offset as usize)
-        .take(limit as usize)
-        .map(|r| {
-            let mods: Vec<Value> = r
-                .modalities
-                .as_deref()
-                .unwrap_or("")
-                .split(',')
-                .filter(|m| !m.is_empty())
-                .map(|m| json!(m))
-                .collect();
-            json!({
-                "0020000D": attr("UI", json!(r.study_uid)),
-                "00080061": { "vr": "CS", "Value": mods },
-                "00201206": attr("IS", json!(r.series)),
-                "00201208": attr("IS", json!(r.instances)),
-            })
+/// 406 unless the client accepts application/dicom+json (the only
+/// representation of QIDO-RS results, metadata and STOW-RS responses here).
+pub fn require_dicom_json(headers: &HeaderMap) -> Result<(), Problem> {
+    let ranges = accept(headers);
+    if ranges.is_empty()
+        || ranges.iter().any(|r| {
+            matches!(
+                r.essence.as_str(),
+                DICOM_JSON | "application/json" | "application/*" | "*/*"
+            )
         })
-        .collect();
-    if items.is_empty() {
-        return Ok(StatusCode::NO_CONTENT.into_response());
+    {
+        return Ok(());
     }
-    Ok(dicom_json(StatusCode::OK, Value::Array(items)))
+    let asked: Vec<&str> = ranges.iter().map(|r| r.essence.as_str()).collect();
+    Err(Problem::new(
+        StatusCode::NOT_ACCEPTABLE,
+        format!(
+            "this resource is served as application/dicom+json only, not {} (no DICOM XML)",
+            asked.join(", ")
+        ),
+    ))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn accept_ranges_keep_quoted_commas_and_order_by_q() {
+        let mut h = HeaderMap::new();
+        h.append(
+            header::ACCEPT,
+            HeaderValue::from_static(
+                "application/dicom+xml; q=0.5, multipart/related; type=\"application/dicom\"; transfer-syntax=*",
+            ),
+        );
+        let r = accept(&h);
+        assert_eq!(r.len(), 2);
+        assert_eq!(r[0].essence, "multipart/related");
+        assert_eq!(r[0].param("type"), Some("application/dicom"));
+        assert_eq!(r[0].param("transfer-syntax"), Some("*"));
+        assert_eq!(r[1].essence, "application/dicom+xml");
+        assert!(require_dicom_json(&h).is_err());
+        h.append(
+            header::ACCEPT,
+            HeaderValue::from_static("application/dicom+json"),
+        );
+        assert!(require_dicom_json(&h).is_ok());
+    }
 }

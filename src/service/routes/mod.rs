@@ -4,7 +4,10 @@
 pub mod analyses;
 pub mod dicomweb;
 pub mod health;
+pub mod qido;
+pub mod stow;
 pub mod studies;
+pub mod wado;
 pub mod web;
 
 use std::time::{Duration, Instant};
@@ -20,7 +23,7 @@ use tower_http::cors::{AllowOrigin, CorsLayer};
 use tower_http::request_id::{MakeRequestUuid, PropagateRequestIdLayer, SetRequestIdLayer};
 use tower_http::sensitive_headers::SetSensitiveRequestHeadersLayer;
 use tower_http::timeout::TimeoutLayer;
-use tower_http::trace::{DefaultMakeSpan, DefaultOnResponse, TraceLayer};
+use tower_http::trace::{DefaultOnResponse, TraceLayer};
 use tracing::Level;
 
 use super::auth;
@@ -121,16 +124,60 @@ fn uploads() -> Routes {
             &[Method::GET, Method::POST],
             get(studies::list).post(studies::create),
         )
+        .merge(dicomweb_routes())
+}
+
+/// DICOMweb (PS3.18): STOW-RS, QIDO-RS and WADO-RS. Stores and retrievals
+/// of whole studies are long transfers, so they live with the uploads.
+fn dicomweb_routes() -> Routes {
+    let study = "/dicomweb/studies/{study_uid}";
+    let series = "/dicomweb/studies/{study_uid}/series/{series_uid}";
+    let instance = "/dicomweb/studies/{study_uid}/series/{series_uid}/instances/{sop_instance_uid}";
+    Routes::new()
         .add(
             "/dicomweb/studies",
             &[Method::GET, Method::POST],
-            get(dicomweb::search).post(dicomweb::store),
+            get(qido::studies).post(stow::store),
         )
         .add(
-            "/dicomweb/studies/{study_uid}",
-            &[Method::POST],
-            post(dicomweb::store_in_study),
+            study,
+            &[Method::GET, Method::POST],
+            get(wado::study).post(stow::store_in_study),
         )
+        .add(
+            &format!("{study}/metadata"),
+            &[Method::GET],
+            get(wado::study_metadata),
+        )
+        .add(
+            &format!("{study}/series"),
+            &[Method::GET],
+            get(qido::study_series),
+        )
+        .add(
+            &format!("{study}/instances"),
+            &[Method::GET],
+            get(qido::study_instances),
+        )
+        .add(series, &[Method::GET], get(wado::series))
+        .add(
+            &format!("{series}/metadata"),
+            &[Method::GET],
+            get(wado::series_metadata),
+        )
+        .add(
+            &format!("{series}/instances"),
+            &[Method::GET],
+            get(qido::series_instances),
+        )
+        .add(instance, &[Method::GET], get(wado::instance))
+        .add(
+            &format!("{instance}/metadata"),
+            &[Method::GET],
+            get(wado::instance_metadata),
+        )
+        .add("/dicomweb/series", &[Method::GET], get(qido::series))
+        .add("/dicomweb/instances", &[Method::GET], get(qido::instances))
 }
 
 fn study_routes() -> Routes {
@@ -189,7 +236,15 @@ pub fn router(state: AppState, http: &HttpOptions) -> Router {
         .layer(middleware::from_fn(http_metrics))
         .layer(
             TraceLayer::new_for_http()
-                .make_span_with(DefaultMakeSpan::new().level(Level::INFO))
+                // The path only: a QIDO-RS query string carries patient IDs and names.
+                .make_span_with(|req: &Request| {
+                    tracing::info_span!(
+                        "request",
+                        method = %req.method(),
+                        path = %req.uri().path(),
+                        version = ?req.version(),
+                    )
+                })
                 .on_response(DefaultOnResponse::new().level(Level::INFO)),
         )
         .layer(PropagateRequestIdLayer::x_request_id())

@@ -30,7 +30,7 @@ impl From<UploadError> for Problem {
     fn from(e: UploadError) -> Self {
         match e {
             UploadError::TooLarge(_) => Problem::new(StatusCode::PAYLOAD_TOO_LARGE, e.to_string()),
-            UploadError::Body(_) => Problem::bad_request(e.to_string()),
+            UploadError::Body(_) | UploadError::Malformed(_) => Problem::bad_request(e.to_string()),
             UploadError::Invalid(_) => {
                 Problem::new(StatusCode::UNPROCESSABLE_ENTITY, e.to_string())
             }
@@ -90,8 +90,10 @@ impl StudyRecord {
 pub struct StudyView {
     #[serde(flatten)]
     pub record: StudyRecord,
-    /// True when the study forms a regular phase x slice grid.
+    /// True when the study forms a regular phase x slice grid and the
+    /// counts its files declare are met.
     pub complete: bool,
+    pub completeness: Completeness,
     pub phase_source: Option<PhaseSource>,
     pub phases: Vec<PhaseView>,
     pub slices_per_phase: usize,
@@ -108,17 +110,114 @@ pub struct StudyView {
     pub unused_instances: Vec<UnusedInstance>,
 }
 
+/// Whether every instance the files announce has arrived.
+#[derive(Debug, Clone, Serialize, PartialEq)]
+pub struct Completeness {
+    /// `complete`: the declared counts are met; `incomplete`: not (yet);
+    /// `undeclared`: the files declare no count, so only the phase x slice
+    /// grid and the quiet period before an automatic analysis tell.
+    pub state: CompletenessState,
+    /// Declared phases x the most slices any phase has.
+    pub expected_instances: Option<usize>,
+    /// Instances of the volume (phases x slices) received.
+    pub received: usize,
+    /// The attribute that declared the number of phases.
+    pub source: Option<CountSource>,
+}
+
+#[derive(Debug, Clone, Copy, Serialize, PartialEq, Eq)]
+#[serde(rename_all = "snake_case")]
+pub enum CompletenessState {
+    Complete,
+    Incomplete,
+    Undeclared,
+}
+
+#[derive(Debug, Clone, Copy, Serialize, PartialEq, Eq)]
+#[serde(rename_all = "snake_case")]
+pub enum CountSource {
+    /// Number of Temporal Positions (0020,0105).
+    NumberOfTemporalPositions,
+    /// Cardiac Number of Images (0018,1090).
+    CardiacNumberOfImages,
+}
+
+impl Completeness {
+    /// From the layout and the largest counts the study's files declare.
+    pub fn judge(layout: &StudyLayout, declared: DeclaredCounts) -> Self {
+        let received: usize = layout.phases.iter().map(|p| p.slices.len()).sum();
+        let slices = layout
+            .phases
+            .iter()
+            .map(|p| p.slices.len())
+            .max()
+            .unwrap_or(0);
+        let (phases, source) = match declared {
+            DeclaredCounts {
+                temporal_positions: Some(n),
+                ..
+            } if n > 0 => (
+                Some(n as usize),
+                Some(CountSource::NumberOfTemporalPositions),
+            ),
+            DeclaredCounts {
+                cardiac_images: Some(n),
+                ..
+            } if n > 0 => (Some(n as usize), Some(CountSource::CardiacNumberOfImages)),
+            _ => (None, None),
+        };
+        let expected = phases.map(|p| p * slices);
+        let state = match (phases, expected) {
+            (Some(p), Some(e)) if layout.phases.len() >= p && received >= e => {
+                CompletenessState::Complete
+            }
+            (Some(_), _) => CompletenessState::Incomplete,
+            _ => CompletenessState::Undeclared,
+        };
+        Self {
+            state,
+            expected_instances: expected,
+            received,
+            source,
+        }
+    }
+
+    /// Why a study is not complete by its declared counts, if it is not.
+    pub fn shortfall(&self, phases: usize) -> Option<String> {
+        if self.state != CompletenessState::Incomplete {
+            return None;
+        }
+        let what = match self.source {
+            Some(CountSource::CardiacNumberOfImages) => "Cardiac Number of Images (0018,1090)",
+            _ => "Number of Temporal Positions (0020,0105)",
+        };
+        Some(format!(
+            "{} of {} instances received ({phases} phases present; the files declare {what})",
+            self.received,
+            self.expected_instances.unwrap_or(0)
+        ))
+    }
+}
+
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, sqlx::FromRow)]
+pub struct DeclaredCounts {
+    pub temporal_positions: Option<i64>,
+    pub cardiac_images: Option<i64>,
+}
+
 #[derive(Debug, Serialize)]
 pub struct StudyLinks {
     #[serde(rename = "self")]
     pub self_: String,
 }
 
-pub fn study_view(row: &StudyRow, layout: &StudyLayout) -> StudyView {
+pub fn study_view(row: &StudyRow, layout: &StudyLayout, declared: DeclaredCounts) -> StudyView {
     let g = layout.geometry.as_ref();
+    let completeness = Completeness::judge(layout, declared);
     StudyView {
         record: StudyRecord::from_row(row),
-        complete: layout.is_complete(),
+        complete: layout.is_complete() && completeness.state != CompletenessState::Incomplete,
+        completeness,
         phase_source: layout.phase_source,
         phases: layout
             .phases
@@ -153,10 +252,11 @@ pub async fn summarise(archive: &Archive, study_uid: &str) -> ApiResult<Option<S
         .into_iter()
         .map(|(m, _)| m)
         .collect();
+    let declared = archive.declared_counts(study_uid).await?;
     let layout = tokio::task::spawn_blocking(move || StudyLayout::from_instances(&metas))
         .await
         .map_err(|_| Problem::internal())?;
-    Ok(Some(study_view(&row, &layout)))
+    Ok(Some(study_view(&row, &layout, declared)))
 }
 
 #[derive(Debug, Serialize)]
@@ -187,7 +287,7 @@ pub async fn upload_view(archive: &Archive, files: Vec<FileReport>) -> ApiResult
         }
     }
     Ok(UploadView {
-        stored: count(FileStatus::Stored),
+        stored: count(FileStatus::Stored) + count(FileStatus::Replaced),
         duplicates: count(FileStatus::Duplicate),
         conflicts: count(FileStatus::Conflict),
         refused: count(FileStatus::Refused),
@@ -232,9 +332,8 @@ pub async fn create(
             .await
         }
         "multipart/form-data" => {
-            let boundary = upload::boundary(&full).ok_or_else(|| {
-                Problem::bad_request("multipart/form-data without a boundary parameter")
-            })?;
+            let boundary = crate::service::multipart::boundary(&full)
+                .map_err(|e| Problem::bad_request(e.to_string()))?;
             form_data(&state, body, boundary, &mut budget, &mut files).await
         }
         "application/dicom" => {
@@ -295,7 +394,7 @@ async fn form_data(
 ) -> Result<(), UploadError> {
     let limits = state.upload_limits;
     let archive = &state.archive;
-    let mut mp = multer::Multipart::new(body.into_data_stream(), boundary);
+    let mut mp = multer::Multipart::new(upload::Paced::new(body.into_data_stream()), boundary);
     loop {
         let field = match mp.next_field().await {
             Ok(Some(f)) => f,
@@ -465,12 +564,13 @@ pub async fn queue_study(
         .await?
         .ok_or_else(|| Problem::not_found(format!("no study with UID '{uid}'")))?;
     if !view.complete {
-        let why: Vec<String> = view
+        let mut why: Vec<String> = view
             .problems
             .iter()
             .filter(|p| p.blocking)
             .map(|p| p.detail.clone())
             .collect();
+        why.extend(view.completeness.shortfall(view.phases.len()));
         return Err(Problem::new(
             StatusCode::CONFLICT,
             format!(

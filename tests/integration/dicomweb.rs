@@ -1,0 +1,923 @@
+//! DICOMweb against the real server: STOW-RS framing (long boundaries,
+//! untyped parts, errors that say what is wrong), QIDO-RS at the three
+//! levels, WADO-RS retrieve (byte for byte) and metadata, 406s, and the
+//! small rules (one Authorization header, limit range).
+
+use std::io::Write;
+use std::path::{Path, PathBuf};
+
+use dicom_core::{DataElement, PrimitiveValue, VR};
+use dicom_dictionary_std::tags;
+use serde_json::Value;
+
+use ctaflow::imaging::writer::StudySpec;
+
+use crate::app::{App, Response, temp_dir};
+use crate::imaging::write_pattern;
+use crate::openapi;
+
+/// A request with extra headers; the response is checked against openapi.yaml.
+pub async fn request(
+    app: &App,
+    method: reqwest::Method,
+    template: &str,
+    path: &str,
+    headers: &[(&str, &str)],
+    body: Option<Vec<u8>>,
+) -> Response {
+    let mut req = app
+        .client
+        .request(method.clone(), format!("{}{path}", app.base));
+    if let Some(t) = &app.token {
+        req = req.bearer_auth(t);
+    }
+    for (k, v) in headers {
+        req = req.header(*k, *v);
+    }
+    if let Some(b) = body {
+        req = req.body(b);
+    }
+    let res = req.send().await.expect("request");
+    let status = res.status().as_u16();
+    let headers = res.headers().clone();
+    let text = res.text().await.unwrap_or_default();
+    let r = Response {
+        status,
+        headers,
+        text,
+    };
+    openapi::check_response(method.as_str(), template, &r);
+    r
+}
+
+pub fn related(boundary: &str, parts: &[(Option<&str>, &[u8])]) -> Vec<u8> {
+    let mut body = Vec::new();
+    for (ct, p) in parts {
+        write!(body, "--{boundary}\r\n").unwrap();
+        if let Some(ct) = ct {
+            write!(body, "Content-Type: {ct}\r\n").unwrap();
+        }
+        body.extend_from_slice(b"\r\n");
+        body.extend_from_slice(p);
+        body.extend_from_slice(b"\r\n");
+    }
+    write!(body, "--{boundary}--\r\n").unwrap();
+    body
+}
+
+async fn stow(app: &App, boundary: &str, parts: &[(Option<&str>, &[u8])]) -> Response {
+    let ct = format!("multipart/related; type=\"application/dicom\"; boundary=\"{boundary}\"");
+    request(
+        app,
+        reqwest::Method::POST,
+        "/dicomweb/studies",
+        "/dicomweb/studies",
+        &[("content-type", &ct)],
+        Some(related(boundary, parts)),
+    )
+    .await
+}
+
+/// Rewrites attributes of a written file (what a real scanner would set).
+fn retag(path: &Path, values: &[(dicom_core::Tag, VR, &str)]) {
+    let mut obj = dicom_object::open_file(path).unwrap();
+    for (tag, vr, v) in values {
+        obj.put(DataElement::new(*tag, *vr, PrimitiveValue::from(*v)));
+    }
+    obj.write_to_file(path).unwrap();
+}
+
+/// Two small studies of two patients, with the attributes QIDO-RS matches on.
+pub fn two_studies(seed: &str) -> (StudySpec, Vec<PathBuf>, StudySpec, Vec<PathBuf>) {
+    let mut a = StudySpec::axial(&format!("{seed}-a"), 8, 8, 2);
+    a.phases_percent = vec![0.0, 40.0, 80.0];
+    let pa = write_pattern(&a, &temp_dir(&format!("{seed}-a")));
+    for p in &pa {
+        retag(
+            p,
+            &[
+                (tags::PATIENT_NAME, VR::PN, "Doe^Jane"),
+                (tags::PATIENT_ID, VR::LO, "PID-A"),
+                (tags::STUDY_DATE, VR::DA, "20240115"),
+                (tags::STUDY_TIME, VR::TM, "101500"),
+                (tags::ACCESSION_NUMBER, VR::SH, "ACC-1"),
+                (tags::STUDY_ID, VR::SH, "S1"),
+                (tags::REFERRING_PHYSICIAN_NAME, VR::PN, "House^Gregory"),
+                (tags::STUDY_DESCRIPTION, VR::LO, "CTA 4D"),
+            ],
+        );
+    }
+    let mut b = StudySpec::axial(&format!("{seed}-b"), 8, 8, 2);
+    b.phases_percent = vec![0.0];
+    let pb = write_pattern(&b, &temp_dir(&format!("{seed}-b")));
+    for p in &pb {
+        retag(
+            p,
+            &[
+                (tags::PATIENT_NAME, VR::PN, "Roe^Richard"),
+                (tags::PATIENT_ID, VR::LO, "PID-B"),
+                (tags::STUDY_DATE, VR::DA, "20250301"),
+                (tags::STUDY_TIME, VR::TM, "0800"),
+                (tags::ACCESSION_NUMBER, VR::SH, "ACC-2"),
+                (tags::MODALITY, VR::CS, "MR"),
+            ],
+        );
+    }
+    (a, pa, b, pb)
+}
+
+fn uids(r: &Response, tag: &str) -> Vec<String> {
+    if r.status == 204 {
+        return Vec::new();
+    }
+    r.json()
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|i| i[tag]["Value"][0].as_str().unwrap_or_default().to_owned())
+        .collect()
+}
+
+fn failed_items(v: &Value) -> Vec<Value> {
+    v["00081198"]["Value"]
+        .as_array()
+        .cloned()
+        .unwrap_or_default()
+}
+
+#[tokio::test]
+async fn stow_takes_long_boundaries_and_untyped_dicom_and_names_what_is_wrong() {
+    let app = App::start(&["--workers", "0"]);
+    let (spec, paths, _, _) = two_studies("stow-framing");
+    let files: Vec<Vec<u8>> = paths.iter().map(|p| std::fs::read(p).unwrap()).collect();
+    // Orthanc's 73-character boundary, and one of 200.
+    for (len, i) in [(73usize, 0usize), (200, 1)] {
+        let boundary: String = "OrthancBoundary-"
+            .chars()
+            .chain(std::iter::repeat('x'))
+            .take(len)
+            .collect();
+        let r = stow(&app, &boundary, &[(Some("application/dicom"), &files[i])]).await;
+        assert_eq!(r.status, 200, "boundary of {len}: {}", r.text);
+    }
+    let r = stow(
+        &app,
+        &"y".repeat(300),
+        &[(Some("application/dicom"), &files[0])],
+    )
+    .await;
+    assert_eq!(r.status, 400);
+    assert!(
+        r.json()["detail"]
+            .as_str()
+            .unwrap()
+            .contains("300 characters"),
+        "{}",
+        r.text
+    );
+
+    // DICOM declared as octet-stream, or without a type: stored; a
+    // non-DICOM octet-stream part and a JPEG part: refused, saying why.
+    let r = stow(
+        &app,
+        "b1",
+        &[
+            (Some("application/octet-stream"), &files[2]),
+            (None, &files[3]),
+            (Some("application/octet-stream"), b"plain text, not DICOM"),
+            (Some("image/jpeg"), b"\xff\xd8\xff"),
+        ],
+    )
+    .await;
+    assert_eq!(r.status, 202, "{}", r.text);
+    let v = r.json();
+    assert_eq!(v["00081199"]["Value"].as_array().unwrap().len(), 2);
+    let failed = failed_items(&v);
+    assert_eq!(failed.len(), 2);
+    let reason = |i: usize| {
+        failed[i]["00091001"]["Value"][0]
+            .as_str()
+            .unwrap()
+            .to_owned()
+    };
+    assert_eq!(failed[0]["00081197"]["Value"][0], 0xC000);
+    assert!(
+        reason(0).contains("part 3 (declared application/octet-stream) is not a DICOM file"),
+        "{}",
+        reason(0)
+    );
+    assert!(reason(1).contains("part 4 is image/jpeg"), "{}", reason(1));
+    assert_eq!(failed[0]["00090010"]["Value"][0], "CTAFLOW");
+    let warning = r.headers["warning"].to_str().unwrap();
+    assert!(warning.starts_with("299 ctaflow \"part 3"), "{warning}");
+    // Retrieve URLs: the study's, and each instance's.
+    let study_url = v["00081190"]["Value"][0].as_str().unwrap();
+    assert_eq!(
+        study_url,
+        format!("{}/dicomweb/studies/{}", app.base, spec.study_uid())
+    );
+    let url = v["00081199"]["Value"][0]["00081190"]["Value"][0]
+        .as_str()
+        .unwrap();
+    assert!(
+        url.starts_with(&format!(
+            "{study_url}/series/{}/instances/",
+            spec.series_uid(1)
+        )),
+        "{url}"
+    );
+
+    // Broken framing: each error says what and where.
+    let ct = "multipart/related; type=\"application/dicom\"; boundary=mine";
+    let cases: Vec<(Vec<u8>, &str)> = vec![
+        (
+            related("other", &[(None, &files[0])]),
+            "first line is '--other'",
+        ),
+        (
+            {
+                let mut b = related("mine", &[(None, &files[0])]);
+                b.truncate(b.len() - 200);
+                b
+            },
+            "ended inside part 1",
+        ),
+        (
+            b"--mine\r\nContent-Type application/dicom\r\n\r\nx\r\n--mine--".to_vec(),
+            "part 1: the header line",
+        ),
+        (Vec::new(), "the body is empty"),
+    ];
+    for (body, needle) in cases {
+        let r = request(
+            &app,
+            reqwest::Method::POST,
+            "/dicomweb/studies",
+            "/dicomweb/studies",
+            &[("content-type", ct)],
+            Some(body),
+        )
+        .await;
+        assert_eq!(r.status, 400, "{needle}: {}", r.text);
+        let d = r.json()["detail"].as_str().unwrap().to_owned();
+        assert!(d.contains(needle), "{needle}: {d}");
+    }
+    let r = request(
+        &app,
+        reqwest::Method::POST,
+        "/dicomweb/studies",
+        "/dicomweb/studies",
+        &[(
+            "content-type",
+            "multipart/related; type=\"application/dicom\"",
+        )],
+        Some(Vec::new()),
+    )
+    .await;
+    assert_eq!(r.status, 400);
+    assert!(
+        r.json()["detail"]
+            .as_str()
+            .unwrap()
+            .contains("without a boundary parameter")
+    );
+    // A STOW-RS response in XML cannot be produced.
+    let r = request(
+        &app,
+        reqwest::Method::POST,
+        "/dicomweb/studies",
+        "/dicomweb/studies",
+        &[("content-type", ct), ("accept", "application/dicom+xml")],
+        Some(related("mine", &[(None, &files[0])])),
+    )
+    .await;
+    assert_eq!(r.status, 406);
+}
+
+async fn get(app: &App, template: &str, path: &str, accept: Option<&str>) -> Response {
+    let h: Vec<(&str, &str)> = accept.map(|a| ("accept", a)).into_iter().collect();
+    request(app, reqwest::Method::GET, template, path, &h, None).await
+}
+
+#[tokio::test]
+async fn qido_searches_studies_series_and_instances_with_match_keys() {
+    let app = App::start(&["--workers", "0"]);
+    let (a, pa, b, pb) = two_studies("qido");
+    let all: Vec<Vec<u8>> = pa
+        .iter()
+        .chain(&pb)
+        .map(|p| std::fs::read(p).unwrap())
+        .collect();
+    let parts: Vec<(Option<&str>, &[u8])> = all
+        .iter()
+        .map(|f| (Some("application/dicom"), f.as_slice()))
+        .collect();
+    assert_eq!(stow(&app, "qido-b", &parts).await.status, 200);
+    let (ua, ub) = (a.study_uid(), b.study_uid());
+    let studies = |q: &str| {
+        let q = q.to_owned();
+        let app = &app;
+        async move {
+            get(
+                app,
+                "/dicomweb/studies",
+                &format!("/dicomweb/studies{q}"),
+                None,
+            )
+            .await
+        }
+    };
+    let st = "0020000D";
+    // Every required study attribute, patient ones included.
+    let r = studies("").await;
+    assert_eq!(r.status, 200);
+    assert_eq!(r.content_type(), "application/dicom+json");
+    assert_eq!(
+        uids(&r, st),
+        vec![ub.clone(), ua.clone()],
+        "newest study date first"
+    );
+    let sa = &r.json()[1];
+    for tag in [
+        "00080020", "00080030", "00080050", "00080056", "00080061", "00080090", "00081190",
+        "00100010", "00100020", "00100030", "00100040", "0020000D", "00200010", "00201206",
+        "00201208",
+    ] {
+        assert!(sa.get(tag).is_some(), "study attribute {tag} missing: {sa}");
+    }
+    assert_eq!(sa["00100010"]["Value"][0]["Alphabetic"], "Doe^Jane");
+    assert_eq!(sa["00201206"]["Value"][0], 3);
+    assert_eq!(sa["00201208"]["Value"][0], 6);
+    assert_eq!(sa["00080061"]["Value"], serde_json::json!(["CT"]));
+    assert_eq!(
+        sa["00081190"]["Value"][0],
+        format!("{}/dicomweb/studies/{ua}", app.base)
+    );
+    assert!(
+        sa.get("00081030").is_some(),
+        "StudyDescription is returned when present"
+    );
+
+    for (q, expect) in [
+        ("?PatientID=PID-A", vec![ua.clone()]),
+        ("?00100020=PID-B", vec![ub.clone()]),
+        ("?PatientName=Doe*", vec![ua.clone()]),
+        ("?PatientName=doe*", vec![]),
+        ("?PatientName=jane&fuzzymatching=true", vec![ua.clone()]),
+        ("?PatientName=R?e^Richard", vec![ub.clone()]),
+        ("?StudyDate=20240101-20241231", vec![ua.clone()]),
+        ("?StudyDate=20250101-", vec![ub.clone()]),
+        ("?StudyDate=-20240115", vec![ua.clone()]),
+        ("?StudyTime=0700-0900", vec![ub.clone()]),
+        ("?AccessionNumber=ACC-2", vec![ub.clone()]),
+        ("?ModalitiesInStudy=MR", vec![ub.clone()]),
+        ("?ModalitiesInStudy=CT,MR", vec![ub.clone(), ua.clone()]),
+        (
+            &format!("?StudyInstanceUID={ua},{ub}"),
+            vec![ub.clone(), ua.clone()],
+        ),
+        ("?PatientID=PID-A&AccessionNumber=ACC-2", vec![]),
+        ("?limit=1&offset=1", vec![ua.clone()]),
+        ("?PatientID=", vec![ub.clone(), ua.clone()]),
+    ] {
+        assert_eq!(uids(&studies(q).await, st), expect, "{q}");
+    }
+    let r = studies("?limit=1").await;
+    assert!(r.headers["warning"].to_str().unwrap().contains("offset=1"));
+    let r = studies(&format!(
+        "?StudyInstanceUID={ua}&includefield=PatientAge,00081030"
+    ))
+    .await;
+    assert_eq!(r.json()[0]["00081030"]["Value"][0], "CTA 4D");
+    // Refused, never ignored.
+    for (q, needle) in [
+        ("?limit=0", "1 to 1000"),
+        ("?limit=5000", "1 to 1000"),
+        (
+            "?PatientWeight=70",
+            "PatientWeight (00101030) is not supported",
+        ),
+        ("?Modality=CT", "ModalitiesInStudy"),
+        ("?StudyDate=yesterday", "YYYYMMDD"),
+    ] {
+        let r = studies(q).await;
+        assert_eq!(r.status, 400, "{q}");
+        assert!(
+            r.json()["detail"].as_str().unwrap().contains(needle),
+            "{q}: {}",
+            r.text
+        );
+    }
+    let r = get(
+        &app,
+        "/dicomweb/studies",
+        "/dicomweb/studies",
+        Some("application/dicom+xml"),
+    )
+    .await;
+    assert_eq!(r.status, 406);
+
+    // Series level, in a study and across studies.
+    let r = get(
+        &app,
+        "/dicomweb/studies/{study_uid}/series",
+        &format!("/dicomweb/studies/{ua}/series"),
+        None,
+    )
+    .await;
+    assert_eq!(
+        uids(&r, "0020000E"),
+        (0..3).map(|p| a.series_uid(p)).collect::<Vec<_>>()
+    );
+    let s0 = &r.json()[0];
+    for tag in [
+        "00080060", "0008103E", "00081190", "0020000E", "00200011", "00201209",
+    ] {
+        assert!(
+            s0.get(tag).is_some(),
+            "series attribute {tag} missing: {s0}"
+        );
+    }
+    assert_eq!(s0["00201209"]["Value"][0], 2);
+    let series = |q: &str| {
+        let q = q.to_owned();
+        let app = &app;
+        async move {
+            get(
+                app,
+                "/dicomweb/series",
+                &format!("/dicomweb/series{q}"),
+                None,
+            )
+            .await
+        }
+    };
+    assert_eq!(
+        uids(&series("?Modality=MR").await, "0020000E"),
+        vec![b.series_uid(0)]
+    );
+    assert_eq!(
+        uids(&series("?SeriesNumber=2&PatientID=PID-A").await, "0020000E"),
+        vec![a.series_uid(1)]
+    );
+    let r = series("?Modality=MR").await;
+    assert_eq!(
+        r.json()[0]["00100020"]["Value"][0],
+        "PID-B",
+        "study attributes across studies"
+    );
+    assert_eq!(series("?SOPInstanceUID=1.2").await.status, 400);
+
+    // Instance level: in a series, in a study, anywhere.
+    let r = get(
+        &app,
+        "/dicomweb/studies/{study_uid}/series/{series_uid}/instances",
+        &format!(
+            "/dicomweb/studies/{ua}/series/{}/instances",
+            a.series_uid(2)
+        ),
+        None,
+    )
+    .await;
+    assert_eq!(
+        uids(&r, "00080018"),
+        vec![a.instance_uid(2, 0), a.instance_uid(2, 1)]
+    );
+    let i0 = &r.json()[0];
+    for tag in [
+        "00080016", "00080018", "00080056", "00081190", "00200013", "00280010", "00280011",
+        "00280100",
+    ] {
+        assert!(
+            i0.get(tag).is_some(),
+            "instance attribute {tag} missing: {i0}"
+        );
+    }
+    assert_eq!(i0["00280010"]["Value"][0], 8);
+    let r = get(
+        &app,
+        "/dicomweb/studies/{study_uid}/instances",
+        &format!("/dicomweb/studies/{ua}/instances?InstanceNumber=2&SeriesNumber=3"),
+        None,
+    )
+    .await;
+    assert_eq!(uids(&r, "00080018"), vec![a.instance_uid(2, 1)]);
+    let r = get(
+        &app,
+        "/dicomweb/instances",
+        &format!(
+            "/dicomweb/instances?SOPInstanceUID={}&includefield=all",
+            b.instance_uid(0, 1)
+        ),
+        None,
+    )
+    .await;
+    let one = &r.json()[0];
+    assert_eq!(one["00100010"]["Value"][0]["Alphabetic"], "Roe^Richard");
+    assert!(
+        one.get("00200032").is_some(),
+        "includefield=all: the whole header"
+    );
+    assert!(one.get("7FE00010").is_none(), "no bulk data");
+    let r = get(
+        &app,
+        "/dicomweb/instances",
+        "/dicomweb/instances?SOPClassUID=1.2.840.10008.5.1.4.1.1.2&limit=3",
+        None,
+    )
+    .await;
+    assert_eq!(r.json().as_array().unwrap().len(), 3);
+    let r = get(
+        &app,
+        "/dicomweb/instances",
+        "/dicomweb/instances?PatientID=nobody",
+        None,
+    )
+    .await;
+    assert_eq!(r.status, 204);
+    assert!(
+        !app.logs()
+            .iter()
+            .any(|l| l.contains("Doe^Jane") || l.contains("Roe^Richard") || l.contains("PID-A")),
+        "patient data in the log"
+    );
+}
+
+/// The parts of a multipart/related response, split at its boundary.
+pub fn parts_of(r: &reqwest::header::HeaderMap, body: &[u8]) -> Vec<(String, Vec<u8>)> {
+    let ct = r["content-type"].to_str().unwrap();
+    assert!(
+        ct.starts_with("multipart/related; type=\"application/dicom\""),
+        "{ct}"
+    );
+    let boundary = ct.split("boundary=").nth(1).unwrap().trim_matches('"');
+    let delim = format!("\r\n--{boundary}");
+    let mut text = b"\r\n".to_vec();
+    text.extend_from_slice(body);
+    let mut out = Vec::new();
+    let find = |hay: &[u8], from: usize| {
+        hay[from..]
+            .windows(delim.len())
+            .position(|w| w == delim.as_bytes())
+            .map(|i| i + from)
+    };
+    let mut at = find(&text, 0).expect("first boundary");
+    loop {
+        let start = at + delim.len();
+        if text[start..].starts_with(b"--") {
+            return out;
+        }
+        let next = find(&text, start).expect("closing boundary");
+        let part = &text[start + 2..next];
+        let split = part.windows(4).position(|w| w == b"\r\n\r\n").unwrap();
+        out.push((
+            String::from_utf8_lossy(&part[..split]).into_owned(),
+            part[split + 4..].to_vec(),
+        ));
+        at = next;
+    }
+}
+
+async fn get_bytes(
+    app: &App,
+    template: &str,
+    path: &str,
+    accept: &str,
+) -> (u16, reqwest::header::HeaderMap, Vec<u8>) {
+    let mut req = app
+        .client
+        .get(format!("{}{path}", app.base))
+        .header("accept", accept);
+    if let Some(t) = &app.token {
+        req = req.bearer_auth(t);
+    }
+    let res = req.send().await.unwrap();
+    let status = res.status().as_u16();
+    let headers = res.headers().clone();
+    let body = res.bytes().await.unwrap().to_vec();
+    if status >= 400 {
+        let r = Response {
+            status,
+            headers: headers.clone(),
+            text: String::from_utf8_lossy(&body).into_owned(),
+        };
+        openapi::check_response("GET", template, &r);
+    }
+    (status, headers, body)
+}
+
+#[tokio::test]
+async fn wado_retrieves_stored_bytes_and_metadata_and_refuses_what_it_cannot_produce() {
+    let app = App::start(&["--workers", "0", "--api-tokens", "wado-token"]);
+    let (a, pa, _, _) = two_studies("wado");
+    let files: Vec<Vec<u8>> = pa.iter().map(|p| std::fs::read(p).unwrap()).collect();
+    let parts: Vec<(Option<&str>, &[u8])> = files
+        .iter()
+        .map(|f| (Some("application/dicom"), f.as_slice()))
+        .collect();
+    let r = stow(&app, "wado-b", &parts).await;
+    assert_eq!(r.status, 200, "{}", r.text);
+    let study_url = r.json()["00081190"]["Value"][0]
+        .as_str()
+        .unwrap()
+        .to_owned();
+    let study_path = study_url.strip_prefix(&app.base).unwrap().to_owned();
+    let dicom = "multipart/related; type=\"application/dicom\"";
+
+    // The study: every instance, byte for byte, as stored.
+    let (status, h, body) = get_bytes(
+        &app,
+        "/dicomweb/studies/{study_uid}",
+        &study_path,
+        &format!("{dicom}; transfer-syntax=*"),
+    )
+    .await;
+    assert_eq!(status, 200);
+    let got = parts_of(&h, &body);
+    assert_eq!(got.len(), files.len());
+    let mut sent = files.clone();
+    let mut received: Vec<Vec<u8>> = got.iter().map(|(_, b)| b.clone()).collect();
+    sent.sort();
+    received.sort();
+    assert!(
+        sent == received,
+        "retrieved instances differ from those stored"
+    );
+    assert!(
+        got[0].0.contains("transfer-syntax=1.2.840.10008.1.2.1"),
+        "{}",
+        got[0].0
+    );
+    // A series, an instance (no Accept: the default).
+    let series_path = format!("{study_path}/series/{}", a.series_uid(1));
+    let (status, h, body) = get_bytes(
+        &app,
+        "/dicomweb/studies/{study_uid}/series/{series_uid}",
+        &series_path,
+        "*/*",
+    )
+    .await;
+    assert_eq!(status, 200);
+    assert_eq!(parts_of(&h, &body).len(), 2);
+    let inst_path = format!("{series_path}/instances/{}", a.instance_uid(1, 1));
+    let (status, h, body) = get_bytes(
+        &app,
+        "/dicomweb/studies/{study_uid}/series/{series_uid}/instances/{sop_instance_uid}",
+        &inst_path,
+        dicom,
+    )
+    .await;
+    assert_eq!(status, 200);
+    let one = parts_of(&h, &body);
+    assert_eq!(one.len(), 1);
+    assert!(one[0].1 == files[3], "instance (phase 1, slice 1) differs");
+
+    // What it cannot produce: 406 with the reason.
+    for (accept, needle) in [
+        (
+            format!("{dicom}; transfer-syntax=1.2.840.10008.1.2.4.50"),
+            "stored in (1.2.840.10008.1.2.1); transcoding to 1.2.840.10008.1.2.4.50 is not supported",
+        ),
+        ("application/zip".to_owned(), "not application/zip"),
+        (
+            "multipart/related; type=\"application/octet-stream\"".to_owned(),
+            "not multipart/related; type=application/octet-stream",
+        ),
+    ] {
+        let (status, _, body) =
+            get_bytes(&app, "/dicomweb/studies/{study_uid}", &study_path, &accept).await;
+        assert_eq!(status, 406, "{accept}");
+        let text = String::from_utf8_lossy(&body);
+        assert!(text.contains(needle), "{accept}: {text}");
+    }
+    let (status, _, _) = get_bytes(
+        &app,
+        "/dicomweb/studies/{study_uid}",
+        "/dicomweb/studies/1.2.3",
+        dicom,
+    )
+    .await;
+    assert_eq!(status, 404);
+
+    // Metadata: the headers as DICOM JSON, without pixel data.
+    let r = get(
+        &app,
+        "/dicomweb/studies/{study_uid}/metadata",
+        &format!("{study_path}/metadata"),
+        None,
+    )
+    .await;
+    assert_eq!(r.status, 200, "{}", r.text);
+    let m = r.json();
+    assert_eq!(m.as_array().unwrap().len(), 6);
+    for i in m.as_array().unwrap() {
+        assert!(i.get("7FE00010").is_none());
+        assert_eq!(i["00280010"]["Value"][0], 8);
+        assert_eq!(i["00100010"]["Value"][0]["Alphabetic"], "Doe^Jane");
+    }
+    let r = get(
+        &app,
+        "/dicomweb/studies/{study_uid}/series/{series_uid}/instances/{sop_instance_uid}/metadata",
+        &format!("{inst_path}/metadata"),
+        None,
+    )
+    .await;
+    assert_eq!(r.json()[0]["00080018"]["Value"][0], a.instance_uid(1, 1));
+    let r = get(
+        &app,
+        "/dicomweb/studies/{study_uid}/series/{series_uid}/metadata",
+        &format!("{series_path}/metadata"),
+        Some("application/dicom+xml"),
+    )
+    .await;
+    assert_eq!(r.status, 406);
+
+    // Two Authorization headers: refused, not "the first wins".
+    let res = app
+        .client
+        .get(format!("{}/dicomweb/studies", app.base))
+        .header("authorization", "Bearer wado-token")
+        .header("authorization", "Bearer other")
+        .send()
+        .await
+        .unwrap();
+    let r = Response {
+        status: res.status().as_u16(),
+        headers: res.headers().clone(),
+        text: res.text().await.unwrap(),
+    };
+    openapi::check_response("GET", "/dicomweb/studies", &r);
+    assert_eq!(r.status, 400, "{}", r.text);
+    assert!(
+        r.json()["detail"]
+            .as_str()
+            .unwrap()
+            .contains("more than one Authorization header")
+    );
+}
+
+#[tokio::test]
+async fn a_study_is_complete_only_when_the_counts_its_files_declare_are_met() {
+    let app = App::start(&["--workers", "0", "--auto-analyze-after-seconds", "1"]);
+    let spec = StudySpec::axial("declared", 8, 8, 3);
+    let paths = write_pattern(&spec, &temp_dir("declared"));
+    for p in &paths {
+        retag(p, &[(tags::NUMBER_OF_TEMPORAL_POSITIONS, VR::IS, "10")]);
+    }
+    let files: Vec<Vec<u8>> = paths.iter().map(|p| std::fs::read(p).unwrap()).collect();
+    let parts = |r: std::ops::Range<usize>| -> Vec<(Option<&str>, &[u8])> {
+        files[r]
+            .iter()
+            .map(|f| (Some("application/dicom"), f.as_slice()))
+            .collect()
+    };
+    // Five of the ten declared phases: a regular grid, but not complete.
+    assert_eq!(stow(&app, "half", &parts(0..15)).await.status, 200);
+    let s = app
+        .get("/v1/studies/{study_uid}", &[&spec.study_uid()])
+        .await
+        .json();
+    assert_eq!(s["complete"], false, "{s}");
+    assert_eq!(
+        s["completeness"],
+        serde_json::json!({"state": "incomplete", "expected_instances": 30, "received": 15,
+                           "source": "number_of_temporal_positions"})
+    );
+    let r = app
+        .send(
+            reqwest::Method::POST,
+            "/v1/studies/{study_uid}/analyses",
+            &[&spec.study_uid()],
+            "",
+            None,
+            None,
+        )
+        .await;
+    assert_eq!(r.status, 409);
+    assert!(
+        r.json()["detail"]
+            .as_str()
+            .unwrap()
+            .contains("15 of 30 instances"),
+        "{}",
+        r.text
+    );
+    // Past the quiet period, the half study is not analysed.
+    tokio::time::sleep(std::time::Duration::from_millis(2500)).await;
+    let list = app.get("/v1/analyses", &[]).await.json();
+    assert_eq!(list["items"].as_array().unwrap().len(), 0, "{list}");
+
+    assert_eq!(stow(&app, "rest", &parts(15..30)).await.status, 200);
+    let s = app
+        .get("/v1/studies/{study_uid}", &[&spec.study_uid()])
+        .await
+        .json();
+    assert_eq!(s["complete"], true, "{s}");
+    assert_eq!(s["completeness"]["state"], "complete");
+    // A study whose files declare nothing: analysed after the quiet period, with a warning.
+    let (a, pa, _, _) = two_studies("undeclared");
+    let fa: Vec<Vec<u8>> = pa.iter().map(|p| std::fs::read(p).unwrap()).collect();
+    let pa: Vec<(Option<&str>, &[u8])> = fa
+        .iter()
+        .map(|f| (Some("application/dicom"), f.as_slice()))
+        .collect();
+    assert_eq!(stow(&app, "undeclared", &pa).await.status, 200);
+    let s = app
+        .get("/v1/studies/{study_uid}", &[&a.study_uid()])
+        .await
+        .json();
+    assert_eq!(s["completeness"]["state"], "undeclared", "{s}");
+    assert_eq!(s["complete"], true);
+    let start = std::time::Instant::now();
+    loop {
+        let list = app.get("/v1/analyses", &[]).await.json();
+        if list["items"].as_array().unwrap().len() == 2 {
+            break;
+        }
+        assert!(
+            start.elapsed().as_secs() < 20,
+            "not analysed automatically: {list}"
+        );
+        tokio::time::sleep(std::time::Duration::from_millis(200)).await;
+    }
+    assert!(
+        app.logs().iter().any(|l| l.contains("declare no count")),
+        "no warning for the undeclared study"
+    );
+}
+
+#[tokio::test]
+async fn with_overwrite_a_corrected_instance_replaces_the_stored_one_and_stales_its_analyses() {
+    let data = temp_dir("corrections");
+    let app = App::start_in(&data, &["--workers", "0", "--overwrite-instances"]);
+    let (a, pa, _, _) = two_studies("corrections");
+    let files: Vec<Vec<u8>> = pa.iter().map(|p| std::fs::read(p).unwrap()).collect();
+    let parts: Vec<(Option<&str>, &[u8])> = files
+        .iter()
+        .map(|f| (Some("application/dicom"), f.as_slice()))
+        .collect();
+    assert_eq!(stow(&app, "c1", &parts).await.status, 200);
+    let r = app
+        .send(
+            reqwest::Method::POST,
+            "/v1/studies/{study_uid}/analyses",
+            &[&a.study_uid()],
+            "",
+            None,
+            None,
+        )
+        .await;
+    assert_eq!(r.status, 202, "{}", r.text);
+    let id = r.json()["id"].as_str().unwrap().to_owned();
+    assert_eq!(
+        app.get("/v1/analyses/{id}", &[&id]).await.json()["stale"],
+        Value::Null
+    );
+
+    // The same SOP Instance UID with other bytes: a correction.
+    retag(&pa[0], &[(tags::SERIES_DESCRIPTION, VR::LO, "corrected")]);
+    let corrected = std::fs::read(&pa[0]).unwrap();
+    assert_ne!(corrected, files[0]);
+    let r = stow(&app, "c2", &[(Some("application/dicom"), &corrected)]).await;
+    assert_eq!(r.status, 200, "{}", r.text);
+    let inst = format!(
+        "/dicomweb/studies/{}/series/{}/instances/{}",
+        a.study_uid(),
+        a.series_uid(0),
+        a.instance_uid(0, 0)
+    );
+    let (status, h, body) = get_bytes(
+        &app,
+        "/dicomweb/studies/{study_uid}/series/{series_uid}/instances/{sop_instance_uid}",
+        &inst,
+        "*/*",
+    )
+    .await;
+    assert_eq!(status, 200);
+    assert!(
+        parts_of(&h, &body)[0].1 == corrected,
+        "the corrected instance is served"
+    );
+    let stale = &app.get("/v1/analyses/{id}", &[&id]).await.json()["stale"];
+    assert!(
+        stale["reason"]
+            .as_str()
+            .unwrap()
+            .contains(&a.instance_uid(0, 0)),
+        "{stale}"
+    );
+    // The replaced file is kept under the data dir, not among the instances.
+    let kept: Vec<Vec<u8>> = std::fs::read_dir(data.join("replaced"))
+        .unwrap()
+        .map(|e| std::fs::read(e.unwrap().path()).unwrap())
+        .collect();
+    assert!(
+        kept.len() == 1 && kept[0] == files[0],
+        "the replaced file is kept"
+    );
+    let s = app
+        .get("/v1/studies/{study_uid}", &[&a.study_uid()])
+        .await
+        .json();
+    assert_eq!(s["instances"], 6);
+}
