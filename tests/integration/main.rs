@@ -4,10 +4,13 @@
 mod app;
 mod cli;
 mod dashboard;
+mod dicomweb;
+mod dicomweb_peers;
 mod engine;
 mod hardening;
 mod imaging;
 mod openapi;
+mod peers;
 mod phantom;
 mod render;
 mod robust;
