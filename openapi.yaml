@@ -1546,6 +1546,19 @@ components:
         status:
           type: string
           const: ready
+        dicom:
+          type: object
+          description: The DIMSE (C-ECHO / C-STORE) listener, present when `--dicom-listen` is set.
+          required: [listen, ae_title, active_associations]
+          properties:
+            listen:
+              type: string
+              description: The bound address.
+            ae_title:
+              type: string
+            active_associations:
+              type: integer
+              minimum: 0
     Status:
       type: string
       description: >-

@@ -1,7 +1,9 @@
 //! Ingestion throughput and the server's peak memory: a 1 GB study
-//! (10 phases x 200 slices x 512 x 512, 16-bit) posted once by STOW-RS and
-//! once as a zip to a release server. Run with `cargo bench --bench ingest`
-//! (needs curl); prints seconds, MB/s and the server's VmHWM.
+//! (10 phases x 200 slices x 512 x 512, 16-bit) posted once by STOW-RS,
+//! once as a zip, and sent once by DCMTK's `storescu` over DIMSE to a
+//! release server. Run with `cargo bench --bench ingest` (needs curl and
+//! storescu); `INGEST_BENCH=dimse` runs the DIMSE case only. Prints
+//! seconds, MB/s and the server's VmHWM.
 
 use std::io::{BufWriter, Write};
 use std::path::{Path, PathBuf};
@@ -108,6 +110,13 @@ fn main() {
     let mb = bytes as f64 / 1e6;
     println!("study: {} files, {mb:.0} MB", paths.len());
 
+    let only = std::env::var("INGEST_BENCH").unwrap_or_default();
+    if only.is_empty() || only == "dimse" {
+        dimse(&root, &root.join("study"), mb);
+    }
+    if only == "dimse" {
+        return;
+    }
     for (name, content_type, body, route) in [
         (
             "STOW-RS",
@@ -154,4 +163,49 @@ fn main() {
         let _ = server.wait();
         let _ = std::fs::remove_dir_all(&data);
     }
+}
+
+/// The study sent by `storescu` (one association, every file) to the DIMSE
+/// listener.
+fn dimse(root: &Path, study: &Path, mb: f64) {
+    let data = root.join("data-dimse");
+    let _ = std::fs::remove_dir_all(&data);
+    let port = 19_000 + (std::process::id() % 1000) as u16;
+    let mut server = Command::new(env!("CARGO_BIN_EXE_ctaflow"))
+        .args(["serve", "--workers", "0", "--listen", "127.0.0.1:0"])
+        .arg("--dicom-listen")
+        .arg(format!("127.0.0.1:{port}"))
+        .arg("--data-dir")
+        .arg(&data)
+        .env("RUST_LOG", "warn")
+        .stderr(Stdio::null())
+        .spawn()
+        .expect("server");
+    for _ in 0..100 {
+        if std::net::TcpStream::connect(("127.0.0.1", port)).is_ok() {
+            break;
+        }
+        std::thread::sleep(std::time::Duration::from_millis(100));
+    }
+    let idle = vm_hwm_kb(server.id());
+    let start = Instant::now();
+    let out = Command::new("storescu")
+        .args(["-aet", "BENCH", "-aec", "CTAFLOW", "+sd"])
+        .arg("127.0.0.1")
+        .arg(port.to_string())
+        .arg(study)
+        .output()
+        .expect("storescu");
+    let secs = start.elapsed().as_secs_f64();
+    let peak = vm_hwm_kb(server.id());
+    println!(
+        "DIMSE    storescu {}: {secs:.1} s, {:.0} MB/s; server VmHWM {:.0} MB (idle {:.0} MB)",
+        if out.status.success() { "ok" } else { "FAILED" },
+        mb / secs,
+        peak as f64 / 1024.0,
+        idle as f64 / 1024.0
+    );
+    let _ = server.kill();
+    let _ = server.wait();
+    let _ = std::fs::remove_dir_all(&data);
 }

@@ -5,6 +5,7 @@
 //! - [`instance`]: one file's header, checked, as an [`InstanceMeta`].
 //! - [`layout`]: which instances form which phase and slice, and what is wrong.
 //! - [`volume`]: decoding pixels into HU along that layout.
+//! - [`part10`]: where a Part 10 file's meta header ends and its data set begins.
 //! - [`writer`]: a synthetic multiphase CT study, written as DICOM.
 //! - [`render`]: a CTA phantom of known lumen S(t, x), rendered into slices.
 //! - [`filter`], [`snake`], [`seed`], [`surface`], [`measure`]: segmentation
@@ -15,6 +16,7 @@ pub mod filter;
 pub mod instance;
 pub mod layout;
 pub mod measure;
+pub mod part10;
 pub mod render;
 pub mod seed;
 pub mod snake;

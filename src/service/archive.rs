@@ -10,6 +10,7 @@ use sqlx::SqlitePool;
 use tempfile::NamedTempFile;
 
 use crate::imaging::instance::identify;
+use crate::imaging::part10::dataset_offset;
 use crate::imaging::{InstanceError, InstanceMeta, read_instance};
 
 use super::store::{Store, StoreError, now_ms};
@@ -231,16 +232,26 @@ impl Archive {
         )
     }
 
+    /// Duplicate when the stored file has the same bytes, or the same data
+    /// set under another meta header (a DIMSE peer's copy of a file sent by
+    /// STOW-RS, or one written by another receiver); conflict otherwise.
+    async fn compare(&self, stored_sha: &str, new: &Path, new_sha: &str) -> FileStatus {
+        if stored_sha == new_sha {
+            return FileStatus::Duplicate;
+        }
+        let stored = self.path_for(stored_sha);
+        let new = new.to_owned();
+        match tokio::task::spawn_blocking(move || same_dataset(&stored, &new)).await {
+            Ok(Ok(true)) => FileStatus::Duplicate,
+            _ => FileStatus::Conflict,
+        }
+    }
+
     async fn store(&self, meta: &InstanceMeta, spooled: Spooled) -> Result<FileStatus, StoreError> {
-        let same = |sha: &str| {
-            if sha == spooled.sha256 {
-                FileStatus::Duplicate
-            } else {
-                FileStatus::Conflict
-            }
-        };
         if let Some(sha) = self.existing_sha(&meta.sop_instance_uid).await? {
-            return Ok(same(&sha));
+            return Ok(self
+                .compare(&sha, spooled.file.path(), &spooled.sha256)
+                .await);
         }
         let dest = self.path_for(&spooled.sha256);
         let sha = spooled.sha256.clone();
@@ -311,10 +322,11 @@ impl Archive {
         // under another UID, which the file name already holds).
         match self.existing_sha(&meta.sop_instance_uid).await? {
             Some(existing) => {
+                let status = self.compare(&existing, &dest, &sha).await;
                 if existing != sha {
                     let _ = tokio::fs::remove_file(&dest).await;
                 }
-                Ok(same(&existing))
+                Ok(status)
             }
             None => Ok(FileStatus::Conflict),
         }
@@ -419,4 +431,36 @@ impl Archive {
         }
         Ok(shas.len() as u64)
     }
+}
+
+/// Whether two Part 10 files hold byte-identical data sets, read in chunks.
+fn same_dataset(a: &Path, b: &Path) -> std::io::Result<bool> {
+    use std::io::{BufReader, Read, Seek, SeekFrom};
+    let open = |p: &Path| -> std::io::Result<Option<(BufReader<std::fs::File>, u64)>> {
+        let mut f = std::fs::File::open(p)?;
+        let len = f.metadata()?.len();
+        let Some(off) = dataset_offset(BufReader::new(&mut f))? else {
+            return Ok(None);
+        };
+        f.seek(SeekFrom::Start(off))?;
+        Ok(Some((BufReader::new(f), len.saturating_sub(off))))
+    };
+    let (Some((mut ra, la)), Some((mut rb, lb))) = (open(a)?, open(b)?) else {
+        return Ok(false);
+    };
+    if la != lb {
+        return Ok(false);
+    }
+    let (mut ba, mut bb) = (vec![0u8; 64 * 1024], vec![0u8; 64 * 1024]);
+    let mut left = la;
+    while left > 0 {
+        let n = left.min(ba.len() as u64) as usize;
+        ra.read_exact(&mut ba[..n])?;
+        rb.read_exact(&mut bb[..n])?;
+        if ba[..n] != bb[..n] {
+            return Ok(false);
+        }
+        left -= n as u64;
+    }
+    Ok(true)
 }

@@ -71,6 +71,37 @@ pub struct ServeConfig {
     /// Seconds running jobs get to finish on SIGTERM before they are re-queued.
     #[arg(long, env = "CTAFLOW_SHUTDOWN_GRACE_SECONDS", default_value_t = 30)]
     pub shutdown_grace_seconds: u64,
+    /// Address of the DICOM (DIMSE) C-ECHO / C-STORE listener, e.g.
+    /// 0.0.0.0:11112; off when not set. Port 0 picks a free port (logged).
+    #[arg(long, env = "CTAFLOW_DICOM_LISTEN")]
+    pub dicom_listen: Option<SocketAddr>,
+    /// Our AE title: associations calling another one are refused.
+    #[arg(long, env = "CTAFLOW_AE_TITLE", default_value = "CTAFLOW")]
+    pub ae_title: String,
+    /// Calling AE titles and hosts allowed to associate, as AE_TITLE@host
+    /// (comma-separated); when not set, loopback callers only.
+    #[arg(long, env = "CTAFLOW_DICOM_ALLOW", value_delimiter = ',')]
+    pub dicom_allow: Vec<String>,
+    /// Associations served at once; more are refused (local limit exceeded).
+    #[arg(long, env = "CTAFLOW_DICOM_MAX_ASSOCIATIONS", default_value_t = 16)]
+    pub dicom_max_associations: usize,
+    /// Largest PDU accepted from a DICOM peer, bytes (4096 to 16 MiB).
+    #[arg(long, env = "CTAFLOW_DICOM_MAX_PDU_BYTES", default_value_t = 262_144,
+          value_parser = clap::value_parser!(u32).range(4096..=16 * 1024 * 1024))]
+    pub dicom_max_pdu_bytes: u32,
+    /// Largest object one C-STORE may carry, bytes.
+    #[arg(long, env = "CTAFLOW_DICOM_MAX_OBJECT_BYTES", default_value_t = 2 << 30)]
+    pub dicom_max_object_bytes: u64,
+    /// Seconds a DICOM association may stay silent before it is aborted.
+    #[arg(long, env = "CTAFLOW_DICOM_IDLE_TIMEOUT_SECONDS", default_value_t = 60)]
+    pub dicom_idle_timeout_seconds: u64,
+    /// Seconds a DICOM association may last at most.
+    #[arg(
+        long,
+        env = "CTAFLOW_DICOM_ASSOCIATION_TIMEOUT_SECONDS",
+        default_value_t = 3600
+    )]
+    pub dicom_association_timeout_seconds: u64,
 }
 
 impl ServeConfig {

@@ -5,6 +5,7 @@ pub mod auth;
 pub mod auto;
 pub mod config;
 pub mod cpu;
+pub mod dimse;
 pub mod error;
 pub mod jobs;
 pub mod queue;
@@ -71,6 +72,33 @@ async fn shutdown_signal() {
     }
 }
 
+/// Binds the DIMSE listener (before the HTTP one, so that its address is
+/// logged first).
+async fn bind_dicom(
+    config: &ServeConfig,
+    addr: std::net::SocketAddr,
+    archive: archive::Archive,
+) -> Result<dimse::ScpListener> {
+    let ae_title = dimse::check_ae_title(&config.ae_title)?;
+    let allow = dimse::AllowList::resolve(&config.dicom_allow).await?;
+    let scp = dimse::ScpConfig {
+        ae_title: ae_title.clone(),
+        allow: Arc::new(allow),
+        max_associations: config.dicom_max_associations.max(1),
+        max_pdu_bytes: config.dicom_max_pdu_bytes,
+        max_object_bytes: config.dicom_max_object_bytes,
+        idle_timeout: Duration::from_secs(config.dicom_idle_timeout_seconds.max(1)),
+        association_timeout: Duration::from_secs(config.dicom_association_timeout_seconds.max(1)),
+    };
+    let allowed = scp.allow.describe();
+    let listener = dimse::ScpListener::bind(addr, scp, archive)
+        .await
+        .with_context(|| format!("cannot listen for DICOM on {addr}"))?;
+    let bound = listener.status()?.addr;
+    tracing::info!(addr = %bound, ae_title, allowed, "dicom listening");
+    Ok(listener)
+}
+
 /// Runs the server until SIGTERM or Ctrl-C.
 pub async fn serve(config: ServeConfig) -> Result<()> {
     init_logging(config.log_format);
@@ -91,8 +119,13 @@ pub async fn serve(config: ServeConfig) -> Result<()> {
             config.data_dir.display()
         )
     })?;
+    let dicom = match config.dicom_listen {
+        Some(addr) => Some(bind_dicom(&config, addr, archive.clone()).await?),
+        None => None,
+    };
     let notify = Arc::new(Notify::new());
     let state = AppState {
+        dicom: dicom.as_ref().map(|l| l.status()).transpose()?,
         store: store.clone(),
         notify: notify.clone(),
         tokens: auth::Tokens::new(&tokens),
@@ -123,6 +156,7 @@ pub async fn serve(config: ServeConfig) -> Result<()> {
 
     let (shutdown_tx, shutdown_rx) = watch::channel::<Option<Instant>>(None);
     let shutdown_rx_auto = shutdown_rx.clone();
+    let shutdown_rx_dicom = shutdown_rx.clone();
     let mut pool = queue::start(
         store.clone(),
         notify,
@@ -141,12 +175,15 @@ pub async fn serve(config: ServeConfig) -> Result<()> {
             shutdown_rx_auto,
         ));
     }
+    if let Some(listener) = dicom {
+        pool.spawn(listener.run(shutdown_rx_dicom));
+    }
     let grace = Duration::from_secs(config.shutdown_grace_seconds);
     let signal = async move {
         shutdown_signal().await;
         tracing::info!(
             grace_seconds = grace.as_secs(),
-            "shutting down: no new jobs, running ones get the grace period"
+            "shutting down: no new jobs or associations, running ones get the grace period"
         );
         let _ = shutdown_tx.send(Some(Instant::now() + grace));
     };

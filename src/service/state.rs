@@ -7,6 +7,7 @@ use tokio::sync::Notify;
 
 use super::archive::Archive;
 use super::auth::Tokens;
+use super::dimse::scp::ScpStatus;
 use super::store::Store;
 use super::upload::UploadLimits;
 
@@ -22,4 +23,6 @@ pub struct AppState {
     /// Stored DICOM instances.
     pub archive: Archive,
     pub upload_limits: UploadLimits,
+    /// The DIMSE listener, when `--dicom-listen` is set.
+    pub dicom: Option<ScpStatus>,
 }

@@ -14,6 +14,8 @@ use crate::openapi;
 pub struct App {
     child: Child,
     pub base: String,
+    /// The DIMSE listener's address, with `--dicom-listen`.
+    pub dicom: Option<std::net::SocketAddr>,
     pub token: Option<String>,
     pub client: reqwest::Client,
     logs: Arc<Mutex<Vec<String>>>,
@@ -84,6 +86,11 @@ impl App {
         let addr = rx
             .recv_timeout(Duration::from_secs(30))
             .unwrap_or_else(|_| panic!("server did not start: {:?}", logs.lock().unwrap()));
+        // Logged before "listening", so already collected.
+        let dicom = logs.lock().unwrap().iter().find_map(|l| {
+            let v: Value = serde_json::from_str(l).ok()?;
+            (v["message"] == "dicom listening").then(|| v["addr"].as_str()?.parse().ok())?
+        });
         let token = args
             .iter()
             .position(|a| *a == "--api-tokens")
@@ -91,6 +98,7 @@ impl App {
         App {
             child,
             base: format!("http://{addr}"),
+            dicom,
             token,
             client: reqwest::Client::new(),
             logs,
@@ -108,6 +116,17 @@ impl App {
     pub fn kill(&mut self) {
         let _ = self.child.kill();
         let _ = self.child.wait();
+    }
+
+    /// Sends SIGTERM without waiting.
+    pub fn signal_term(&self) {
+        let pid = self.child.id().to_string();
+        let _ = Command::new("kill").args(["-TERM", &pid]).status();
+    }
+
+    /// Waits for the process to exit.
+    pub fn wait(&mut self) -> std::process::ExitStatus {
+        self.child.wait().unwrap()
     }
 
     /// Sends SIGTERM and waits for a clean exit.

@@ -4,9 +4,11 @@
 mod app;
 mod cli;
 mod dashboard;
+mod dimse;
 mod engine;
 mod imaging;
 mod openapi;
+mod peers;
 mod phantom;
 mod render;
 mod robust;

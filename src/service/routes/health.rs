@@ -22,7 +22,15 @@ pub async fn readyz(State(state): State<AppState>) -> ApiResult<Json<serde_json:
             "the database is not reachable or not migrated",
         )
     })?;
-    Ok(Json(json!({"status": "ready"})))
+    let mut body = json!({"status": "ready"});
+    if let Some(d) = &state.dicom {
+        body["dicom"] = json!({
+            "listen": d.addr.to_string(),
+            "ae_title": d.ae_title(),
+            "active_associations": d.active_associations(),
+        });
+    }
+    Ok(Json(body))
 }
 
 pub async fn metrics(State(state): State<AppState>) -> ApiResult<Response> {

@@ -1,0 +1,687 @@
+//! The C-ECHO and C-STORE SCP. Each association runs in its own task; a
+//! C-STORE data set is written to a temporary file in the archive's `tmp/`
+//! as its P-DATA arrives (so an association holds one PDU in memory, not an
+//! object), then handed to [`Archive::ingest`] exactly as a STOW-RS part
+//! is: same checks, same idempotency, same auto-analysis.
+
+use std::net::SocketAddr;
+use std::sync::Arc;
+use std::sync::atomic::{AtomicUsize, Ordering};
+use std::time::{Duration, Instant};
+
+use dicom_object::FileMetaTableBuilder;
+use dicom_ul::Pdu;
+use dicom_ul::association::server::{AcceptAny, DefaultNegotiation, ServerAssociationOptions};
+use dicom_ul::association::{AsyncServerAssociation, Error as UlError};
+use dicom_ul::pdu::{
+    AbortRQServiceProviderReason, AbortRQSource, AssociationRJ, AssociationRJResult,
+    AssociationRJServiceProviderPresentationReason, AssociationRJSource, PDataValue,
+    PDataValueType, PresentationContextResultReason,
+};
+use dicom_ul::prelude::*;
+use sha2::{Digest, Sha256};
+use tokio::io::AsyncWriteExt;
+use tokio::net::{TcpListener, TcpStream};
+use tokio::sync::{Semaphore, watch};
+use tokio::task::JoinSet;
+
+use super::access::{AllowList, PeerCheck};
+use super::command::{self, Request, status};
+use crate::imaging::instance::identify;
+use crate::service::archive::{Archive, FileReport, FileStatus, Spooled};
+
+/// Settings of the SCP (`--dicom-*` flags).
+#[derive(Debug, Clone)]
+pub struct ScpConfig {
+    pub ae_title: String,
+    pub allow: Arc<AllowList>,
+    /// Associations served at once; more are refused (local limit exceeded).
+    pub max_associations: usize,
+    /// Largest PDU we accept (and announce).
+    pub max_pdu_bytes: u32,
+    /// Largest data set of one C-STORE.
+    pub max_object_bytes: u64,
+    /// Longest wait for the next PDU.
+    pub idle_timeout: Duration,
+    /// Longest an association may last.
+    pub association_timeout: Duration,
+}
+
+type Options = ServerAssociationOptions<'static, AcceptAny, DefaultNegotiation>;
+type Association = AsyncServerAssociation<TcpStream>;
+
+struct Shared {
+    config: ScpConfig,
+    archive: Archive,
+    options: Options,
+    active: AtomicUsize,
+}
+
+/// A bound SCP, ready to [`run`](ScpListener::run).
+pub struct ScpListener {
+    listener: TcpListener,
+    shared: Arc<Shared>,
+}
+
+/// A handle on a running SCP for readiness: associations now open.
+#[derive(Clone)]
+pub struct ScpStatus {
+    shared: Arc<Shared>,
+    pub addr: SocketAddr,
+}
+
+impl ScpStatus {
+    pub fn ae_title(&self) -> &str {
+        &self.shared.config.ae_title
+    }
+    pub fn active_associations(&self) -> usize {
+        self.shared.active.load(Ordering::Relaxed)
+    }
+}
+
+fn options(config: &ScpConfig) -> Options {
+    let mut o = ServerAssociationOptions::new()
+        .ae_title(config.ae_title.clone())
+        .strict(true)
+        .max_pdu_length(config.max_pdu_bytes)
+        .read_timeout(config.idle_timeout)
+        .write_timeout(config.idle_timeout)
+        .with_abstract_syntax(dicom_dictionary_std::uids::VERIFICATION);
+    for class in super::STORAGE_CLASSES {
+        o = o.with_abstract_syntax(*class);
+    }
+    for ts in super::transfer_syntaxes() {
+        o = o.with_transfer_syntax(ts);
+    }
+    o
+}
+
+impl ScpListener {
+    pub async fn bind(
+        addr: SocketAddr,
+        config: ScpConfig,
+        archive: Archive,
+    ) -> std::io::Result<Self> {
+        let listener = TcpListener::bind(addr).await?;
+        let shared = Arc::new(Shared {
+            options: options(&config),
+            config,
+            archive,
+            active: AtomicUsize::new(0),
+        });
+        Ok(Self { listener, shared })
+    }
+
+    pub fn status(&self) -> std::io::Result<ScpStatus> {
+        Ok(ScpStatus {
+            shared: self.shared.clone(),
+            addr: self.listener.local_addr()?,
+        })
+    }
+
+    /// Accepts associations until `shutdown` carries a deadline, then lets
+    /// the open ones finish until it and aborts what is left.
+    pub async fn run(self, mut shutdown: watch::Receiver<Option<Instant>>) {
+        let max = self.shared.config.max_associations.max(1);
+        let permits = Arc::new(Semaphore::new(max));
+        // Refusing a caller takes a read of its request: bounded too.
+        let refusals = Arc::new(Semaphore::new(max));
+        let mut tasks = JoinSet::new();
+        loop {
+            tokio::select! {
+                accepted = self.listener.accept() => match accepted {
+                    Ok((socket, peer)) => {
+                        if let Ok(permit) = permits.clone().try_acquire_owned() {
+                            let shared = self.shared.clone();
+                            tasks.spawn(async move {
+                                serve(socket, peer, shared).await;
+                                drop(permit);
+                            });
+                        } else if let Ok(permit) = refusals.clone().try_acquire_owned() {
+                            let max_pdu = self.shared.config.max_pdu_bytes;
+                            tasks.spawn(async move {
+                                refuse_busy(socket, peer, max_pdu, max).await;
+                                drop(permit);
+                            });
+                        } else {
+                            tracing::warn!(host = %peer.ip(), "DICOM connection dropped: too many at once");
+                        }
+                    }
+                    Err(e) => {
+                        // Out of file descriptors and the like: do not spin.
+                        tracing::warn!(error = %e, "cannot accept a DICOM connection");
+                        tokio::time::sleep(Duration::from_millis(100)).await;
+                    }
+                },
+                Some(_) = tasks.join_next(), if !tasks.is_empty() => {}
+                _ = shutdown.changed() => break,
+            }
+        }
+        drop(self.listener);
+        let deadline = shutdown.borrow().unwrap_or_else(Instant::now);
+        if !tasks.is_empty() {
+            tracing::info!(
+                associations = tasks.len(),
+                "DICOM listener closed; open associations get the grace period"
+            );
+        }
+        let drained = tokio::time::timeout_at(deadline.into(), async {
+            while tasks.join_next().await.is_some() {}
+        })
+        .await;
+        if drained.is_err() {
+            tracing::warn!(
+                associations = tasks.len(),
+                "associations still open at the end of the grace period are aborted"
+            );
+            tasks.shutdown().await;
+        }
+        tracing::info!("DICOM listener stopped");
+    }
+}
+
+/// Reads the caller's A-ASSOCIATE-RQ and answers A-ASSOCIATE-RJ, transient,
+/// local limit exceeded (PS3.8 9.3.4).
+async fn refuse_busy(mut socket: TcpStream, peer: SocketAddr, max_pdu: u32, max: usize) {
+    let mut buf = bytes::BytesMut::with_capacity(4096);
+    let read = tokio::time::timeout(
+        Duration::from_secs(5),
+        dicom_ul::association::read_pdu_from_wire_async(&mut socket, &mut buf, max_pdu, true),
+    )
+    .await;
+    if !matches!(read, Ok(Ok(Pdu::AssociationRQ(_)))) {
+        return;
+    }
+    let rj = Pdu::AssociationRJ(AssociationRJ {
+        result: AssociationRJResult::Transient,
+        source: AssociationRJSource::ServiceProviderPresentation(
+            AssociationRJServiceProviderPresentationReason::LocalLimitExceeded,
+        ),
+    });
+    let mut out = Vec::new();
+    if dicom_ul::write_pdu(&mut out, &rj).is_ok() {
+        let _ = tokio::time::timeout(Duration::from_secs(5), socket.write_all(&out)).await;
+    }
+    tracing::warn!(host = %peer.ip(), max_associations = max, "association refused: too many open associations");
+}
+
+/// What one association did, for its log line.
+#[derive(Debug, Default)]
+struct Counts {
+    echoes: u32,
+    stored: u32,
+    duplicates: u32,
+    failed: u32,
+    bytes: u64,
+}
+
+async fn serve(socket: TcpStream, peer: SocketAddr, shared: Arc<Shared>) {
+    let started = Instant::now();
+    let options = shared.options.clone().ae_access_control(PeerCheck {
+        allow: shared.config.allow.clone(),
+        ip: peer.ip(),
+    });
+    let association = match options.establish_async(socket).await {
+        Ok(a) => a,
+        Err(UlError::Rejected { .. }) => return, // logged by the check
+        Err(e) => {
+            tracing::info!(host = %peer.ip(), error = %e, "association not established");
+            return;
+        }
+    };
+    let calling_ae = association.peer_ae_title().to_owned();
+    let contexts = association
+        .presentation_contexts()
+        .iter()
+        .filter(|pc| pc.reason == PresentationContextResultReason::Acceptance)
+        .count();
+    tracing::info!(calling_ae, host = %peer.ip(), accepted_contexts = contexts, "association accepted");
+    shared.active.fetch_add(1, Ordering::Relaxed);
+    let mut counts = Counts::default();
+    let mut session = Session {
+        association,
+        shared: &shared,
+        counts: &mut counts,
+        command: Vec::new(),
+        incoming: None,
+    };
+    let outcome =
+        tokio::time::timeout(shared.config.association_timeout, session.run(&calling_ae)).await;
+    shared.active.fetch_sub(1, Ordering::Relaxed);
+    let end = outcome.unwrap_or("aborted: the association time limit was reached");
+    tracing::info!(
+        calling_ae,
+        host = %peer.ip(),
+        echoes = counts.echoes,
+        stored = counts.stored,
+        duplicates = counts.duplicates,
+        failed = counts.failed,
+        bytes = counts.bytes,
+        seconds = started.elapsed().as_secs_f64(),
+        end,
+        "association closed"
+    );
+}
+
+/// Which request a data set answers.
+#[derive(Debug, Clone)]
+struct Ids {
+    context_id: u8,
+    message_id: u16,
+    sop_class_uid: String,
+    sop_instance_uid: String,
+}
+
+/// A C-STORE data set on its way to disk.
+struct Incoming {
+    ids: Ids,
+    file: tempfile::NamedTempFile,
+    out: tokio::fs::File,
+    hasher: Sha256,
+    len: u64,
+    /// Data set bytes beyond the limit: the rest is read and dropped.
+    over_limit: bool,
+    /// Why the object will be refused whatever it holds.
+    refusal: Option<(u16, String)>,
+}
+
+struct Session<'a> {
+    association: Association,
+    shared: &'a Shared,
+    counts: &'a mut Counts,
+    command: Vec<u8>,
+    incoming: Option<Incoming>,
+}
+
+/// A protocol error: the association is aborted with this reason.
+struct Abort(&'static str, String);
+
+impl Session<'_> {
+    /// Serves PDUs until release or abort; says how it ended.
+    async fn run(&mut self, calling_ae: &str) -> &'static str {
+        loop {
+            let pdu = match self.association.receive().await {
+                Ok(p) => p,
+                Err(e) => {
+                    let end = match e {
+                        UlError::Timeout { .. } => "aborted: idle timeout",
+                        UlError::ConnectionClosed { .. } => "connection closed by the peer",
+                        _ => "aborted: unreadable PDU",
+                    };
+                    if !matches!(e, UlError::ConnectionClosed { .. }) {
+                        tracing::info!(calling_ae, error = %e, "DICOM PDU not received");
+                        self.abort().await;
+                    }
+                    return end;
+                }
+            };
+            match pdu {
+                Pdu::PData { data } => {
+                    for pdv in data {
+                        if let Err(Abort(end, detail)) = self.on_pdv(pdv).await {
+                            tracing::info!(calling_ae, detail, "association aborted");
+                            self.abort().await;
+                            return end;
+                        }
+                    }
+                }
+                Pdu::ReleaseRQ => {
+                    let _ = self.association.send(&Pdu::ReleaseRP).await;
+                    return "released";
+                }
+                Pdu::AbortRQ { .. } => return "aborted by the peer",
+                _ => {
+                    self.abort().await;
+                    return "aborted: unexpected PDU";
+                }
+            }
+        }
+    }
+
+    async fn abort(&mut self) {
+        let pdu = Pdu::AbortRQ {
+            source: AbortRQSource::ServiceProvider(
+                AbortRQServiceProviderReason::ReasonNotSpecified,
+            ),
+        };
+        let _ = self.association.send(&pdu).await;
+    }
+
+    async fn on_pdv(&mut self, pdv: PDataValue) -> Result<(), Abort> {
+        match pdv.value_type {
+            PDataValueType::Command => {
+                if self.incoming.is_some() {
+                    return Err(Abort(
+                        "aborted: protocol error",
+                        "a command arrived inside a data set".into(),
+                    ));
+                }
+                if self.command.len() + pdv.data.len() > command::MAX_COMMAND_BYTES {
+                    return Err(Abort(
+                        "aborted: protocol error",
+                        "command set too large".into(),
+                    ));
+                }
+                self.command.extend_from_slice(&pdv.data);
+                if pdv.is_last {
+                    let bytes = std::mem::take(&mut self.command);
+                    let request = command::parse_request(&bytes)
+                        .map_err(|e| Abort("aborted: protocol error", e))?;
+                    self.on_request(pdv.presentation_context_id, request)
+                        .await?;
+                }
+                Ok(())
+            }
+            PDataValueType::Data => {
+                let Some(inc) = self.incoming.as_mut() else {
+                    return Err(Abort(
+                        "aborted: protocol error",
+                        "a data set arrived without a C-STORE request".into(),
+                    ));
+                };
+                if inc.ids.context_id != pdv.presentation_context_id {
+                    return Err(Abort(
+                        "aborted: protocol error",
+                        "a data set fragment on another presentation context".into(),
+                    ));
+                }
+                self.counts.bytes += pdv.data.len() as u64;
+                write_fragment(inc, &pdv.data, self.shared.config.max_object_bytes)
+                    .await
+                    .map_err(|e| Abort("aborted: local I/O error", e.to_string()))?;
+                if pdv.is_last
+                    && let Some(inc) = self.incoming.take()
+                {
+                    self.finish(inc).await?;
+                }
+                Ok(())
+            }
+        }
+    }
+
+    fn context(&self, id: u8) -> Option<&dicom_ul::pdu::PresentationContextNegotiated> {
+        self.association
+            .presentation_contexts()
+            .iter()
+            .find(|pc| pc.id == id && pc.reason == PresentationContextResultReason::Acceptance)
+    }
+
+    async fn on_request(&mut self, context_id: u8, request: Request) -> Result<(), Abort> {
+        let Some(pc) = self.context(context_id).cloned() else {
+            return Err(Abort(
+                "aborted: protocol error",
+                format!("a request on presentation context {context_id}, which was not accepted"),
+            ));
+        };
+        match request {
+            Request::Echo { message_id } => {
+                self.counts.echoes += 1;
+                self.reply(context_id, command::echo_response(message_id))
+                    .await
+            }
+            Request::Store {
+                message_id,
+                sop_class_uid,
+                sop_instance_uid,
+                has_data_set,
+            } => {
+                if !has_data_set {
+                    self.counts.failed += 1;
+                    let rsp = command::store_response(
+                        message_id,
+                        &sop_class_uid,
+                        &sop_instance_uid,
+                        status::CANNOT_UNDERSTAND,
+                        Some("a C-STORE request without a data set"),
+                    );
+                    return self.reply(context_id, rsp).await;
+                }
+                let refusal =
+                    (pc.abstract_syntax.trim_end_matches('\0') != sop_class_uid).then(|| {
+                        (
+                            status::DATA_SET_DOES_NOT_MATCH_SOP_CLASS,
+                            format!(
+                                "SOP Class {sop_class_uid} sent on a {} context",
+                                pc.abstract_syntax
+                            ),
+                        )
+                    });
+                let ids = Ids {
+                    context_id,
+                    message_id,
+                    sop_class_uid,
+                    sop_instance_uid,
+                };
+                let inc = self
+                    .start_incoming(ids, &pc.transfer_syntax, refusal)
+                    .await
+                    .map_err(|e| Abort("aborted: local I/O error", e.to_string()))?;
+                self.incoming = Some(inc);
+                Ok(())
+            }
+            Request::Other { command_field } => Err(Abort(
+                "aborted: unsupported operation",
+                format!("command field {command_field:#06x} is not served here"),
+            )),
+        }
+    }
+
+    async fn start_incoming(
+        &self,
+        ids: Ids,
+        transfer_syntax: &str,
+        refusal: Option<(u16, String)>,
+    ) -> std::io::Result<Incoming> {
+        let file = tempfile::Builder::new()
+            .prefix("dimse-")
+            .tempfile_in(self.shared.archive.tmp_dir())?;
+        let out = tokio::fs::File::from_std(file.reopen()?);
+        let header = part10_header(
+            &ids.sop_class_uid,
+            &ids.sop_instance_uid,
+            transfer_syntax.trim_end_matches('\0'),
+        )?;
+        let mut inc = Incoming {
+            ids,
+            file,
+            out,
+            hasher: Sha256::new(),
+            len: 0,
+            over_limit: false,
+            refusal,
+        };
+        inc.hasher.update(&header);
+        inc.out.write_all(&header).await?;
+        inc.len = header.len() as u64;
+        Ok(inc)
+    }
+
+    async fn reply(&mut self, context_id: u8, data: Vec<u8>) -> Result<(), Abort> {
+        let pdu = Pdu::PData {
+            data: vec![PDataValue {
+                presentation_context_id: context_id,
+                value_type: PDataValueType::Command,
+                is_last: true,
+                data,
+            }],
+        };
+        self.association
+            .send(&pdu)
+            .await
+            .map_err(|e| Abort("aborted: cannot send a response", e.to_string()))
+    }
+
+    /// The whole data set is in: store it and answer.
+    async fn finish(&mut self, inc: Incoming) -> Result<(), Abort> {
+        let ids = inc.ids.clone();
+        let (code, comment) = match self.store(inc).await {
+            Ok(report) => outcome(&report),
+            Err(refusal) => (refusal.0, Some(refusal.1)),
+        };
+        match code {
+            status::SUCCESS if comment.is_some() => self.counts.duplicates += 1,
+            status::SUCCESS => self.counts.stored += 1,
+            _ => {
+                self.counts.failed += 1;
+                tracing::info!(
+                    status = format!("{code:04X}"),
+                    reason = comment.as_deref().unwrap_or(""),
+                    "C-STORE refused"
+                );
+            }
+        }
+        let comment = comment.filter(|_| code != status::SUCCESS);
+        let rsp = command::store_response(
+            ids.message_id,
+            &ids.sop_class_uid,
+            &ids.sop_instance_uid,
+            code,
+            comment.as_deref(),
+        );
+        self.reply(ids.context_id, rsp).await
+    }
+
+    async fn store(&self, mut inc: Incoming) -> Result<FileReport, (u16, String)> {
+        if let Some(r) = inc.refusal.take() {
+            return Err(r);
+        }
+        if inc.over_limit {
+            return Err((
+                status::OUT_OF_RESOURCES,
+                format!(
+                    "the object exceeds the limit of {} bytes",
+                    self.shared.config.max_object_bytes
+                ),
+            ));
+        }
+        let io = |e: std::io::Error| {
+            tracing::error!(error = %e, "cannot write a received object");
+            (
+                status::OUT_OF_RESOURCES,
+                "the server could not write the object".to_owned(),
+            )
+        };
+        inc.out.flush().await.map_err(io)?;
+        let path = inc.file.path().to_owned();
+        let (class, instance) = tokio::task::spawn_blocking(move || identify(&path))
+            .await
+            .unwrap_or((None, None));
+        if let Some(class) = class.filter(|c| *c != inc.ids.sop_class_uid) {
+            return Err((
+                status::DATA_SET_DOES_NOT_MATCH_SOP_CLASS,
+                format!(
+                    "the data set is a {class}, the command says {}",
+                    inc.ids.sop_class_uid
+                ),
+            ));
+        }
+        if instance.is_some_and(|i| i != inc.ids.sop_instance_uid) {
+            return Err((
+                status::DATA_SET_DOES_NOT_MATCH_SOP_CLASS,
+                "the data set's SOP Instance UID is not the command's".to_owned(),
+            ));
+        }
+        drop(inc.out);
+        let spooled = Spooled {
+            file: inc.file,
+            len: inc.len,
+            sha256: hex::encode(inc.hasher.finalize()),
+        };
+        Ok(self.shared.archive.ingest(None, spooled, None).await)
+    }
+}
+
+/// Appends a data set fragment, unless the object is already over the limit.
+async fn write_fragment(inc: &mut Incoming, data: &[u8], max: u64) -> std::io::Result<()> {
+    if inc.over_limit || inc.refusal.is_some() {
+        return Ok(());
+    }
+    if inc.len + data.len() as u64 > max {
+        inc.over_limit = true;
+        // Give the space back now; the rest of the object is dropped.
+        inc.out.set_len(0).await?;
+        return Ok(());
+    }
+    inc.hasher.update(data);
+    inc.out.write_all(data).await?;
+    inc.len += data.len() as u64;
+    Ok(())
+}
+
+/// The archive's outcome as a C-STORE status and comment. A duplicate is a
+/// success (with a comment kept for the counts only).
+fn outcome(report: &FileReport) -> (u16, Option<String>) {
+    let reason = report.reason.clone();
+    match report.status {
+        FileStatus::Stored => (status::SUCCESS, None),
+        FileStatus::Duplicate => (status::SUCCESS, Some("duplicate".into())),
+        // The archive's reason is longer than an Error Comment's 64 characters.
+        FileStatus::Conflict => (
+            status::CANNOT_UNDERSTAND,
+            Some("SOP Instance UID already stored with other content; kept".into()),
+        ),
+        FileStatus::Refused | FileStatus::Skipped => {
+            let code = match report.failure_code {
+                Some(status::OUT_OF_RESOURCES) => status::OUT_OF_RESOURCES,
+                Some(status::DATA_SET_DOES_NOT_MATCH_SOP_CLASS) => {
+                    status::DATA_SET_DOES_NOT_MATCH_SOP_CLASS
+                }
+                Some(status::PROCESSING_FAILURE) => status::PROCESSING_FAILURE,
+                _ => status::CANNOT_UNDERSTAND,
+            };
+            (code, reason)
+        }
+    }
+}
+
+/// Preamble, "DICM" and the file meta group of a received object. It is the
+/// same for every copy of an instance received in one transfer syntax (no
+/// sender AE title in it), so a re-send is recognised as a duplicate.
+pub fn part10_header(
+    sop_class_uid: &str,
+    sop_instance_uid: &str,
+    transfer_syntax: &str,
+) -> std::io::Result<Vec<u8>> {
+    let meta = FileMetaTableBuilder::new()
+        .media_storage_sop_class_uid(sop_class_uid)
+        .media_storage_sop_instance_uid(sop_instance_uid)
+        .transfer_syntax(transfer_syntax)
+        .build()
+        .map_err(std::io::Error::other)?;
+    let mut out = vec![0u8; 128];
+    out.extend_from_slice(b"DICM");
+    meta.write(&mut out).map_err(std::io::Error::other)?;
+    Ok(out)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_header_is_part10_and_ends_where_the_data_set_starts() {
+        let h = part10_header("1.2.840.10008.5.1.4.1.1.2", "1.2.3", "1.2.840.10008.1.2").unwrap();
+        assert_eq!(&h[128..132], b"DICM");
+        let off = crate::imaging::part10::dataset_offset(&h[..]).unwrap();
+        assert_eq!(off, Some(h.len() as u64));
+        let meta = dicom_object::meta::FileMetaTable::from_reader(&h[128..]).unwrap();
+        assert_eq!(meta.transfer_syntax(), "1.2.840.10008.1.2");
+        assert_eq!(meta.media_storage_sop_instance_uid(), "1.2.3");
+    }
+
+    #[test]
+    fn archive_outcomes_map_to_c_store_statuses() {
+        let mut r = FileReport::refused(None, "x", 0xC122);
+        assert_eq!(outcome(&r).0, status::CANNOT_UNDERSTAND);
+        r.failure_code = Some(0xA700);
+        assert_eq!(outcome(&r).0, status::OUT_OF_RESOURCES);
+        r.failure_code = Some(0xA900);
+        assert_eq!(outcome(&r).0, status::DATA_SET_DOES_NOT_MATCH_SOP_CLASS);
+        r.status = FileStatus::Conflict;
+        let (code, comment) = outcome(&r);
+        assert_eq!(code, status::CANNOT_UNDERSTAND);
+        assert!(comment.unwrap().len() <= 64);
+        r.status = FileStatus::Duplicate;
+        assert_eq!(outcome(&r).0, status::SUCCESS);
+    }
+}

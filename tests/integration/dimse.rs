@@ -1,0 +1,520 @@
+//! DIMSE against real peers: DCMTK's echoscu, storescu and storescp, and
+//! Orthanc pushing a study by C-STORE. What was stored is compared with
+//! what was sent, data set byte for byte.
+
+use std::collections::HashMap;
+use std::net::SocketAddr;
+use std::path::{Path, PathBuf};
+use std::time::Duration;
+
+use dicom_dictionary_std::tags;
+use serde_json::json;
+
+use ctaflow::imaging::writer::write_slice;
+use ctaflow::service::dimse::{Peer, send};
+
+use crate::app::{App, temp_dir};
+use crate::imaging::{small_spec, write_pattern};
+use crate::peers::{Orthanc, have, run, storescp};
+
+fn host_port(addr: SocketAddr) -> (String, String) {
+    (addr.ip().to_string(), addr.port().to_string())
+}
+
+fn echo(addr: SocketAddr, calling: &str, called: &str) -> crate::peers::Run {
+    let (h, p) = host_port(addr);
+    run("echoscu", &["-aet", calling, "-aec", called, &h, &p])
+}
+
+/// `storescu -v`, or `-d` (which shows the responses' elements) with `debug`.
+fn storescu(addr: SocketAddr, calling: &str, files: &[&Path]) -> crate::peers::Run {
+    storescu_with(addr, calling, files, "-v")
+}
+
+fn storescu_with(
+    addr: SocketAddr,
+    calling: &str,
+    files: &[&Path],
+    verbosity: &str,
+) -> crate::peers::Run {
+    let (h, p) = host_port(addr);
+    let mut args: Vec<String> = vec![verbosity.into(), "-aet".into(), calling.into()];
+    args.extend(["-aec".into(), "CTAFLOW".into(), h, p]);
+    args.extend(files.iter().map(|f| f.display().to_string()));
+    let args: Vec<&str> = args.iter().map(String::as_str).collect();
+    run("storescu", &args)
+}
+
+/// The data set of a Part 10 file: what follows the meta group, whose
+/// length its first element (0002,0000) gives.
+fn dataset_bytes(path: &Path) -> Vec<u8> {
+    let b = std::fs::read(path).unwrap();
+    assert_eq!(&b[128..132], b"DICM", "{}", path.display());
+    assert_eq!(
+        &b[132..138],
+        &[2, 0, 0, 0, b'U', b'L'],
+        "{}",
+        path.display()
+    );
+    let group = u32::from_le_bytes(b[140..144].try_into().unwrap()) as usize;
+    b[144 + group..].to_vec()
+}
+
+fn instance_uid(path: &Path) -> String {
+    let obj = dicom_object::open_file(path).unwrap();
+    obj.element(tags::SOP_INSTANCE_UID)
+        .unwrap()
+        .to_str()
+        .unwrap()
+        .trim_end_matches('\0')
+        .to_owned()
+}
+
+fn transfer_syntax(path: &Path) -> String {
+    let obj = dicom_object::open_file(path).unwrap();
+    obj.meta().transfer_syntax().to_owned()
+}
+
+fn files_under(dir: &Path) -> Vec<PathBuf> {
+    let mut out = Vec::new();
+    for e in std::fs::read_dir(dir).into_iter().flatten().flatten() {
+        let p = e.path();
+        if p.is_dir() {
+            out.extend(files_under(&p));
+        } else {
+            out.push(p);
+        }
+    }
+    out
+}
+
+/// The server's stored files by SOP Instance UID.
+fn stored(data_dir: &Path) -> HashMap<String, PathBuf> {
+    files_under(&data_dir.join("instances"))
+        .into_iter()
+        .map(|p| (instance_uid(&p), p))
+        .collect()
+}
+
+/// Every sent file is stored once, with the same data set: byte for byte
+/// when the transfer syntax was kept, element for element otherwise.
+fn assert_same_instances(sent: &[PathBuf], stored: &HashMap<String, PathBuf>) {
+    for f in sent {
+        let uid = instance_uid(f);
+        let s = stored
+            .get(&uid)
+            .unwrap_or_else(|| panic!("{} not stored", f.display()));
+        if transfer_syntax(f) == transfer_syntax(s) {
+            assert!(
+                dataset_bytes(f) == dataset_bytes(s),
+                "{} stored with other bytes",
+                f.display()
+            );
+        } else {
+            let a = dicom_object::open_file(f).unwrap().into_inner();
+            let b = dicom_object::open_file(s).unwrap().into_inner();
+            assert!(a == b, "{} stored with another data set", f.display());
+        }
+    }
+}
+
+fn dicom_app(data: &Path, extra: &[&str]) -> App {
+    let mut args = vec!["--workers", "0", "--dicom-listen", "127.0.0.1:0"];
+    args.extend_from_slice(extra);
+    App::start_in(data, &args)
+}
+
+/// The server's log lines with this message, once there are `n` of them
+/// (the log is read by another thread; give it a moment).
+fn logged(app: &App, message: &str, n: usize) -> Vec<serde_json::Value> {
+    let deadline = std::time::Instant::now() + Duration::from_secs(5);
+    loop {
+        let lines: Vec<serde_json::Value> = app
+            .logs()
+            .iter()
+            .filter_map(|l| serde_json::from_str::<serde_json::Value>(l).ok())
+            .filter(|v| v["message"] == message)
+            .collect();
+        if lines.len() >= n || std::time::Instant::now() > deadline {
+            return lines;
+        }
+        std::thread::sleep(Duration::from_millis(20));
+    }
+}
+
+#[tokio::test]
+async fn echoscu_is_answered_and_others_are_refused_with_the_reason() {
+    if !have("echoscu") {
+        return;
+    }
+    let app = dicom_app(&temp_dir("dimse-echo"), &[]);
+    let addr = app.dicom.expect("the DICOM address is logged");
+    let ok = echo(addr, "ECHOER", "CTAFLOW");
+    assert!(ok.ok, "{}", ok.out);
+    let wrong = echo(addr, "ECHOER", "SOMEONE");
+    assert!(!wrong.ok);
+    assert!(
+        wrong.out.contains("Called AE Title Not Recognized"),
+        "{}",
+        wrong.out
+    );
+    let ready = app.get("/readyz", &[]).await.json();
+    assert_eq!(ready["dicom"]["ae_title"], "CTAFLOW");
+    assert_eq!(ready["dicom"]["listen"], addr.to_string());
+    let closed = logged(&app, "association closed", 1);
+    assert!(
+        closed
+            .iter()
+            .any(|v| v["echoes"] == 1 && v["calling_ae"] == "ECHOER")
+    );
+
+    // With an allow list, only its AE title/host pairs get in.
+    let app = dicom_app(
+        &temp_dir("dimse-allow"),
+        &[
+            "--ae-title",
+            "FLOWSCP",
+            "--dicom-allow",
+            "MODALITY@127.0.0.1,REMOTE@192.0.2.7",
+        ],
+    );
+    let addr = app.dicom.unwrap();
+    let ok = echo(addr, "MODALITY", "FLOWSCP");
+    assert!(ok.ok, "{}", ok.out);
+    for calling in ["ECHOER", "REMOTE"] {
+        let r = echo(addr, calling, "FLOWSCP");
+        assert!(!r.ok, "{calling} was let in");
+        assert!(
+            r.out.contains("Calling AE Title Not Recognized"),
+            "{calling}: {}",
+            r.out
+        );
+    }
+    assert_eq!(
+        logged(
+            &app,
+            "association refused: calling AE title and host not allowed",
+            2
+        )
+        .len(),
+        2
+    );
+    assert!(!echo(addr, "MODALITY", "CTAFLOW").ok);
+}
+
+#[tokio::test]
+async fn storescu_stores_a_whole_study_and_resends_are_duplicates_or_conflicts() {
+    if !have("storescu") {
+        return;
+    }
+    let data = temp_dir("dimse-store");
+    let app = dicom_app(&data, &[]);
+    let addr = app.dicom.unwrap();
+    let spec = small_spec("dimse-store");
+    let files = write_pattern(&spec, &temp_dir("dimse-store-files"));
+    let paths: Vec<&Path> = files.iter().map(PathBuf::as_path).collect();
+    let r = storescu(addr, "MODALITY", &paths);
+    assert!(r.ok, "{}", r.out);
+    let s = app
+        .get("/v1/studies/{study_uid}", &[&spec.study_uid()])
+        .await
+        .json();
+    assert_eq!(s["instances"], 50, "{s}");
+    assert_eq!(s["complete"], true, "{s}");
+    let held = stored(&data);
+    assert_eq!(held.len(), 50);
+    assert_same_instances(&files, &held);
+    let closed = logged(&app, "association closed", 1);
+    assert_eq!(closed[0]["stored"], 50, "{closed:?}");
+    assert_eq!(closed[0]["calling_ae"], "MODALITY");
+
+    // The same files again: success, nothing new.
+    let r = storescu(addr, "MODALITY", &paths[..3]);
+    assert!(r.ok, "{}", r.out);
+    assert!(!r.out.contains("Failure"), "{}", r.out);
+    assert_eq!(stored(&data).len(), 50);
+    assert_eq!(logged(&app, "association closed", 2)[1]["duplicates"], 3);
+
+    // Other content under a stored SOP Instance UID: refused, the stored one kept.
+    let changed = temp_dir("dimse-store-conflict").join("changed.dcm");
+    let hu = vec![7i16; (spec.rows * spec.columns) as usize];
+    write_slice(&spec, 0, 0, &hu, &changed).unwrap();
+    let r = storescu_with(addr, "MODALITY", &[&changed], "-d");
+    assert!(r.out.contains("0xc000"), "{}", r.out);
+    assert!(r.out.contains("already stored"), "{}", r.out);
+    let held = stored(&data);
+    assert_eq!(held.len(), 50);
+    assert_same_instances(&files[..1], &held);
+}
+
+/// A file with a valid meta header for `uid` and `dataset` after it.
+fn crafted(dir: &Path, name: &str, class: &str, uid: &str, dataset: &[u8]) -> PathBuf {
+    let mut bytes =
+        ctaflow::service::dimse::scp::part10_header(class, uid, "1.2.840.10008.1.2.1").unwrap();
+    bytes.extend_from_slice(dataset);
+    let p = dir.join(name);
+    std::fs::write(&p, bytes).unwrap();
+    p
+}
+
+#[tokio::test]
+async fn broken_data_sets_and_limits_fail_cleanly_and_the_server_stays_healthy() {
+    if !have("echoscu") || !have("storescu") {
+        return;
+    }
+    let data = temp_dir("dimse-bad");
+    let app = dicom_app(&data, &["--dicom-max-object-bytes", "20000"]);
+    let addr = app.dicom.unwrap();
+    let spec = small_spec("dimse-bad");
+    let files = write_pattern(&spec, &temp_dir("dimse-bad-files"));
+    let dir = temp_dir("dimse-bad-crafted");
+    let ct = "1.2.840.10008.5.1.4.1.1.2";
+    let good_ds = dataset_bytes(&files[0]);
+    let uid0 = instance_uid(&files[0]);
+    let garbage = crafted(
+        &dir,
+        "garbage.dcm",
+        ct,
+        "1.2.3.4",
+        b"this is not a data set, only text.",
+    );
+    let truncated = crafted(
+        &dir,
+        "truncated.dcm",
+        ct,
+        &uid0,
+        &good_ds[..good_ds.len() - 100],
+    );
+    // A CT data set announced as MR.
+    let mr = "1.2.840.10008.5.1.4.1.1.4";
+    let mislabelled = crafted(&dir, "mislabelled.dcm", mr, &uid0, &good_ds);
+    // Over the object limit (20000 bytes).
+    let big_spec = {
+        let mut s = small_spec("dimse-big");
+        s.rows = 128;
+        s.columns = 128;
+        s
+    };
+    let big = temp_dir("dimse-bad-big").join("big.dcm");
+    write_slice(&big_spec, 0, 0, &vec![0i16; 128 * 128], &big).unwrap();
+
+    let mut peer = Peer::new("127.0.0.1", addr.port(), "CTAFLOW");
+    peer.calling_ae_title = "TESTER".into();
+    peer.timeout = Duration::from_secs(20);
+    let sent = [garbage, truncated, mislabelled, big, files[0].clone()];
+    let out = send(&peer, &sent).await.expect("one association");
+    let statuses: Vec<Option<u16>> = out.iter().map(|o| o.status).collect();
+    assert_eq!(
+        statuses,
+        [
+            Some(0xC000),
+            Some(0xC000),
+            Some(0xA900),
+            Some(0xA700),
+            Some(0x0000)
+        ],
+        "{out:?}"
+    );
+    assert!(
+        out[..4]
+            .iter()
+            .all(|o| o.error_comment.as_deref().is_some_and(|c| !c.is_empty())),
+        "every failure says why: {out:?}"
+    );
+    assert!(
+        out[3]
+            .error_comment
+            .as_deref()
+            .unwrap_or("")
+            .contains("20000"),
+        "{out:?}"
+    );
+    let held = stored(&data);
+    assert_eq!(held.len(), 1, "only the good file is stored");
+    assert_same_instances(&files[..1], &held);
+    // Nothing left behind in tmp/, and the server still answers.
+    assert!(
+        files_under(&data.join("tmp")).is_empty(),
+        "{:?}",
+        files_under(&data.join("tmp"))
+    );
+    assert!(echo(addr, "ECHOER", "CTAFLOW").ok);
+    assert_eq!(app.get("/healthz", &[]).await.status, 200);
+    // storescu itself says what the server answered for an oversized object.
+    let r = storescu(addr, "MODALITY", &[&sent[3]]);
+    assert!(r.out.contains("Refused: OutOfResources"), "{}", r.out);
+}
+
+#[tokio::test]
+async fn associations_over_the_limit_are_refused_as_local_limit_exceeded() {
+    if !have("echoscu") {
+        return;
+    }
+    let app = dicom_app(&temp_dir("dimse-busy"), &["--dicom-max-associations", "1"]);
+    let addr = app.dicom.unwrap();
+    // Hold one association open.
+    let held = dicom_ul::ClientAssociationOptions::new()
+        .calling_ae_title("HOLDER")
+        .called_ae_title("CTAFLOW")
+        .with_abstract_syntax("1.2.840.10008.1.1")
+        .establish(addr)
+        .expect("the first association");
+    let r = echo(addr, "ECHOER", "CTAFLOW");
+    assert!(!r.ok);
+    assert!(r.out.contains("Local Limit Exceeded"), "{}", r.out);
+    held.release().expect("release");
+    // Once it is released, the next one gets in.
+    let deadline = std::time::Instant::now() + Duration::from_secs(5);
+    while !echo(addr, "ECHOER", "CTAFLOW").ok {
+        assert!(
+            std::time::Instant::now() < deadline,
+            "the slot was not freed"
+        );
+        std::thread::sleep(Duration::from_millis(50));
+    }
+}
+
+#[tokio::test]
+async fn the_scu_sends_stored_files_to_storescp() {
+    if !have("storescp") {
+        return;
+    }
+    let out_dir = temp_dir("dimse-scu-out");
+    let peer_scp = storescp("RECEIVER", &out_dir);
+    let spec = small_spec("dimse-scu");
+    let files = write_pattern(&spec, &temp_dir("dimse-scu-files"));
+    let sent = &files[..4];
+    let mut peer = Peer::new("127.0.0.1", peer_scp.port, "RECEIVER");
+    peer.timeout = Duration::from_secs(20);
+    let out = send(&peer, sent).await.expect("sent");
+    assert_eq!(out.len(), 4);
+    assert!(out.iter().all(|o| o.stored()), "{out:?}");
+    let received: HashMap<String, PathBuf> = files_under(&out_dir)
+        .into_iter()
+        .map(|p| (instance_uid(&p), p))
+        .collect();
+    assert_eq!(received.len(), 4);
+    assert_same_instances(sent, &received);
+
+    // Nobody listening: an error, not a hang.
+    let closed = crate::peers::free_port();
+    let mut nobody = Peer::new("127.0.0.1", closed, "NOBODY");
+    nobody.timeout = Duration::from_secs(3);
+    assert!(send(&nobody, sent).await.is_err());
+}
+
+#[tokio::test]
+async fn orthanc_pushes_a_study_by_c_store() {
+    if !have("Orthanc") {
+        return;
+    }
+    let data = temp_dir("dimse-orthanc");
+    let app = dicom_app(&data, &["--dicom-allow", "ORTHANC@127.0.0.1"]);
+    let addr = app.dicom.unwrap();
+    let odir = temp_dir("dimse-orthanc-peer");
+    let orthanc = Orthanc::start(
+        &odir,
+        "ORTHANC",
+        json!({ "ctaflow": { "AET": "CTAFLOW", "Host": "127.0.0.1", "Port": addr.port() } }),
+    )
+    .await;
+    let spec = small_spec("dimse-orthanc");
+    let files = write_pattern(&spec, &temp_dir("dimse-orthanc-files"));
+    let mut study = String::new();
+    for f in &files {
+        let r = orthanc.post("/instances", std::fs::read(f).unwrap()).await;
+        study = r["ParentStudy"].as_str().unwrap().to_owned();
+    }
+    let echo = orthanc
+        .post("/modalities/ctaflow/echo", b"{}".to_vec())
+        .await;
+    assert!(echo.is_object(), "{echo}");
+    let body = json!({ "Resources": [study], "Synchronous": true });
+    let r = orthanc
+        .post(
+            "/modalities/ctaflow/store",
+            serde_json::to_vec(&body).unwrap(),
+        )
+        .await;
+    assert_eq!(r["InstancesCount"], 50, "{r}");
+    assert_eq!(r["FailedInstancesCount"], 0, "{r}");
+    let s = app
+        .get("/v1/studies/{study_uid}", &[&spec.study_uid()])
+        .await
+        .json();
+    assert_eq!(s["instances"], 50, "{s}");
+    let held = stored(&data);
+    assert_eq!(held.len(), 50);
+    assert_same_instances(&files, &held);
+    let closed = logged(&app, "association closed", 1);
+    assert!(
+        closed
+            .iter()
+            .any(|v| v["calling_ae"] == "ORTHANC" && v["stored"] == 50),
+        "{closed:?}"
+    );
+}
+
+fn hold_association(addr: SocketAddr) -> dicom_ul::ClientAssociation<std::net::TcpStream> {
+    dicom_ul::ClientAssociationOptions::new()
+        .calling_ae_title("HOLDER")
+        .called_ae_title("CTAFLOW")
+        .with_abstract_syntax("1.2.840.10008.1.1")
+        .establish(addr)
+        .expect("an association")
+}
+
+#[tokio::test]
+async fn sigterm_stops_accepting_and_open_associations_get_the_grace_period() {
+    if !have("echoscu") {
+        return;
+    }
+    // Released within the grace period: served to the end, then a prompt exit.
+    let mut app = dicom_app(&temp_dir("dimse-term"), &["--shutdown-grace-seconds", "30"]);
+    let addr = app.dicom.unwrap();
+    let held = hold_association(addr);
+    app.signal_term();
+    let deadline = std::time::Instant::now() + Duration::from_secs(10);
+    while echo(addr, "ECHOER", "CTAFLOW").ok {
+        assert!(std::time::Instant::now() < deadline, "still accepting");
+        std::thread::sleep(Duration::from_millis(50));
+    }
+    if let Err(e) = held.release() {
+        panic!(
+            "the open association was not served to its release: {e}\n{:#?}",
+            app.logs()
+        );
+    }
+    let start = std::time::Instant::now();
+    assert!(app.terminate().success());
+    assert!(
+        start.elapsed() < Duration::from_secs(10),
+        "{:?}",
+        start.elapsed()
+    );
+
+    // Still open at the end of the grace period: aborted, clean exit.
+    let mut app = dicom_app(
+        &temp_dir("dimse-term-grace"),
+        &["--shutdown-grace-seconds", "2"],
+    );
+    let _held = hold_association(app.dicom.unwrap());
+    let start = std::time::Instant::now();
+    app.signal_term();
+    let status = app.wait();
+    assert!(status.success(), "{status}: {:#?}", app.logs());
+    let took = start.elapsed();
+    assert!(
+        took >= Duration::from_millis(1500) && took < Duration::from_secs(10),
+        "{took:?}"
+    );
+    assert!(
+        logged(
+            &app,
+            "associations still open at the end of the grace period are aborted",
+            1
+        )
+        .len()
+            == 1
+    );
+}
