@@ -213,8 +213,29 @@ async fn storescu_stores_a_whole_study_and_resends_are_duplicates_or_conflicts()
     let spec = small_spec("dimse-store");
     let files = write_pattern(&spec, &temp_dir("dimse-store-files"));
     let paths: Vec<&Path> = files.iter().map(PathBuf::as_path).collect();
+    // One instance is already there, from STOW-RS with its own meta header.
+    let mut body = b"--b7\r\nContent-Type: application/dicom\r\n\r\n".to_vec();
+    body.extend(std::fs::read(&files[0]).unwrap());
+    body.extend(b"\r\n--b7--\r\n");
+    let ct = "multipart/related; type=\"application/dicom\"; boundary=b7";
+    let r = app
+        .send(
+            reqwest::Method::POST,
+            "/dicomweb/studies",
+            &[],
+            "",
+            Some((ct, body)),
+            None,
+        )
+        .await;
+    assert_eq!(r.status, 200, "{}", r.text);
     let r = storescu(addr, "MODALITY", &paths);
     assert!(r.ok, "{}", r.out);
+    assert!(
+        !r.out.contains("Error") && !r.out.contains("Refused"),
+        "{}",
+        r.out
+    );
     let s = app
         .get("/v1/studies/{study_uid}", &[&spec.study_uid()])
         .await
@@ -225,7 +246,17 @@ async fn storescu_stores_a_whole_study_and_resends_are_duplicates_or_conflicts()
     assert_eq!(held.len(), 50);
     assert_same_instances(&files, &held);
     let closed = logged(&app, "association closed", 1);
-    assert_eq!(closed[0]["stored"], 50, "{closed:?}");
+    assert_eq!(closed[0]["stored"], 49, "{closed:?}");
+    assert_eq!(
+        closed[0]["duplicates"], 1,
+        "the STOW-RS copy is the same instance"
+    );
+    let uid0 = instance_uid(&files[0]);
+    assert_eq!(
+        std::fs::read(&held[&uid0]).unwrap(),
+        std::fs::read(&files[0]).unwrap(),
+        "the STOW-RS copy is kept as it came"
+    );
     assert_eq!(closed[0]["calling_ae"], "MODALITY");
 
     // The same files again: success, nothing new.
