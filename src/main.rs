@@ -24,7 +24,7 @@ struct Cli {
 #[derive(Subcommand)]
 enum Command {
     /// Run the HTTP analysis service.
-    Serve(ctaflow::service::config::ServeConfig),
+    Serve(Box<ctaflow::service::config::ServeConfig>),
     /// Exit 0 when a running server answers GET /healthz (for container health checks).
     Healthcheck {
         #[arg(
@@ -161,7 +161,7 @@ fn run(cli: Cli) -> Result<()> {
         Command::Serve(config) => {
             let runtime =
                 tokio::runtime::Runtime::new().context("cannot start the async runtime")?;
-            runtime.block_on(ctaflow::service::serve(config))
+            runtime.block_on(ctaflow::service::serve(*config))
         }
         Command::Analyze {
             areas,

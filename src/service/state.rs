@@ -7,6 +7,7 @@ use tokio::sync::Notify;
 
 use super::archive::Archive;
 use super::auth::Tokens;
+use super::dimse::scp::ScpStatus;
 use super::store::Store;
 use super::upload::UploadLimits;
 
@@ -24,4 +25,6 @@ pub struct AppState {
     pub upload_limits: UploadLimits,
     /// Estimated seconds of work a job may take (--job-budget-seconds).
     pub job_budget_seconds: f64,
+    /// The DIMSE listener, when `--dicom-listen` is set.
+    pub dicom: Option<ScpStatus>,
 }

@@ -6,6 +6,8 @@ mod cli;
 mod dashboard;
 mod dicomweb;
 mod dicomweb_peers;
+mod dimse;
+mod dimse_peers;
 mod engine;
 mod hardening;
 mod imaging;
