@@ -35,6 +35,10 @@ tags:
     description: Upload (zip, form), list, summarise and delete DICOM studies.
   - name: dicomweb
     description: DICOMweb STOW-RS and QIDO-RS for PACS tooling.
+  - name: reports
+    description: >-
+      What goes back to the PACS: the PDF report, the DICOM Comprehensive SR and Encapsulated
+      PDF of a finished study analysis, and their deliveries to the configured destinations.
   - name: dashboard
     description: The web dashboard's page and assets.
 paths:
@@ -475,6 +479,153 @@ paths:
             application/problem+json:
               schema:
                 $ref: '#/components/schemas/Problem'
+        '500':
+          $ref: '#/components/responses/InternalError'
+        '503':
+          $ref: '#/components/responses/StoreUnavailable'
+  /v1/analyses/{id}/report.pdf:
+    parameters:
+      - $ref: '#/components/parameters/AnalysisId'
+    get:
+      tags: [reports]
+      operationId: getAnalysisReportPdf
+      summary: The PDF report of a succeeded analysis
+      description: >-
+        One A4 page (more if the warnings need it): the verdict and its headline, the key
+        numbers of each method (pulse wave velocity m/s, alpha cm3/s2, stroke volume ml,
+        cardiac output l/min, mean and peak flow ml/s), each marked measured, from prior
+        or not identified; the inlet flow plot with its 5-95 % band; the segment; the
+        warnings. It names no patient. Any succeeded analysis has one (an area-table
+        analysis too). Served as an attachment named `<id>-report.pdf`.
+      responses:
+        '200':
+          description: The PDF report.
+          headers:
+            Content-Disposition:
+              description: '`attachment; filename="<id>-report.pdf"`'
+              schema:
+                type: string
+          content:
+            application/pdf:
+              schema: {type: string, format: binary}
+        '401':
+          $ref: '#/components/responses/Unauthorized'
+        '404':
+          $ref: '#/components/responses/NotFound'
+        '408':
+          $ref: '#/components/responses/RequestTimeout'
+        '409':
+          description: The analysis has not succeeded (yet), or a study analysis' study is no longer stored.
+          content:
+            application/problem+json:
+              schema:
+                $ref: '#/components/schemas/Problem'
+        '500':
+          $ref: '#/components/responses/InternalError'
+        '503':
+          $ref: '#/components/responses/StoreUnavailable'
+  /v1/analyses/{id}/report.dcm:
+    parameters:
+      - $ref: '#/components/parameters/AnalysisId'
+    get:
+      tags: [reports]
+      operationId: getAnalysisReportSr
+      summary: The DICOM Comprehensive SR of a succeeded study analysis
+      description: >-
+        A Comprehensive SR (1.2.840.10008.5.1.4.1.1.88.33, Part 10, explicit VR little
+        endian) in the source study (its Study Instance UID, patient and study attributes
+        copied from a stored instance) as a new series (number 9901): a measurement report
+        in the spirit of TID 1500 (root 126000 DCM "Imaging Measurement Report"; device
+        observer; image library of the source images; one measurement group per method with
+        NUM items in UCUM units, each with a "Value source" qualifier measured / from prior /
+        not identified; the verdict and headline). Its UIDs derive from the analysis id
+        (2.25 UUID-derived), so it is the same instance every time. Area-table analyses
+        have no source study and answer 404.
+      responses:
+        '200':
+          description: The SR.
+          headers:
+            Content-Disposition:
+              description: '`attachment; filename="<id>-report.dcm"`'
+              schema:
+                type: string
+          content:
+            application/dicom:
+              schema: {type: string, format: binary}
+        '401':
+          $ref: '#/components/responses/Unauthorized'
+        '404':
+          $ref: '#/components/responses/NotFound'
+        '408':
+          $ref: '#/components/responses/RequestTimeout'
+        '409':
+          description: The analysis has not succeeded (yet), or its study is no longer stored.
+          content:
+            application/problem+json:
+              schema:
+                $ref: '#/components/schemas/Problem'
+        '500':
+          $ref: '#/components/responses/InternalError'
+        '503':
+          $ref: '#/components/responses/StoreUnavailable'
+  /v1/analyses/{id}/report-pdf.dcm:
+    parameters:
+      - $ref: '#/components/parameters/AnalysisId'
+    get:
+      tags: [reports]
+      operationId: getAnalysisReportEncapsulatedPdf
+      summary: The PDF report as a DICOM Encapsulated PDF of a succeeded study analysis
+      description: >-
+        Encapsulated PDF Storage (1.2.840.10008.5.1.4.1.1.104.1, modality DOC) in the source
+        study as a new series (number 9902), with the same PDF as report.pdf. Area-table
+        analyses answer 404.
+      responses:
+        '200':
+          description: The Encapsulated PDF.
+          headers:
+            Content-Disposition:
+              description: '`attachment; filename="<id>-report-pdf.dcm"`'
+              schema:
+                type: string
+          content:
+            application/dicom:
+              schema: {type: string, format: binary}
+        '401':
+          $ref: '#/components/responses/Unauthorized'
+        '404':
+          $ref: '#/components/responses/NotFound'
+        '408':
+          $ref: '#/components/responses/RequestTimeout'
+        '409':
+          description: The analysis has not succeeded (yet), or its study is no longer stored.
+          content:
+            application/problem+json:
+              schema:
+                $ref: '#/components/schemas/Problem'
+        '500':
+          $ref: '#/components/responses/InternalError'
+        '503':
+          $ref: '#/components/responses/StoreUnavailable'
+  /v1/analyses/{id}/deliveries:
+    parameters:
+      - $ref: '#/components/parameters/AnalysisId'
+    get:
+      tags: [reports]
+      operationId: listAnalysisDeliveries
+      summary: The deliveries of an analysis' reports to the configured destinations
+      responses:
+        '200':
+          description: One delivery per destination (none for area-table analyses or without destinations).
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/DeliveryList'
+        '401':
+          $ref: '#/components/responses/Unauthorized'
+        '404':
+          $ref: '#/components/responses/NotFound'
+        '408':
+          $ref: '#/components/responses/RequestTimeout'
         '500':
           $ref: '#/components/responses/InternalError'
         '503':
@@ -1393,7 +1544,7 @@ components:
       enum: [queued, running, succeeded, failed, canceled]
     Links:
       type: object
-      required: [self, curves_csv, plots]
+      required: [self, curves_csv, plots, deliveries]
       properties:
         self:
           type: string
@@ -1411,6 +1562,18 @@ components:
         slice_png:
           type: string
           description: Study analyses, once succeeded - `/v1/analyses/{id}/slice.png`, a slice with its segmented contour.
+        report_pdf:
+          type: string
+          description: Once succeeded - `/v1/analyses/{id}/report.pdf`, the PDF report.
+        report_dcm:
+          type: string
+          description: Study analyses, once succeeded - `/v1/analyses/{id}/report.dcm`, the Comprehensive SR.
+        report_pdf_dcm:
+          type: string
+          description: Study analyses, once succeeded - `/v1/analyses/{id}/report-pdf.dcm`, the Encapsulated PDF.
+        deliveries:
+          type: string
+          description: '`/v1/analyses/{id}/deliveries`, the report deliveries.'
     Analysis:
       type: object
       description: An analysis (a job and, once done, its result).
@@ -1490,8 +1653,62 @@ components:
           description: >-
             The engine's full result. Present only when reading a single analysis
             (GET /v1/analyses/{id}) that has succeeded; absent otherwise.
+        deliveries:
+          type: array
+          description: >-
+            The report deliveries to the configured destinations (single-analysis GET only;
+            a succeeded study analysis gets one per destination).
+          items:
+            $ref: '#/components/schemas/Delivery'
         links:
           $ref: '#/components/schemas/Links'
+    Delivery:
+      type: object
+      description: >-
+        One report delivery (the SR and the Encapsulated PDF, in one STOW-RS request) to one
+        configured destination, worked by the durable outbox.
+      additionalProperties: false
+      required: [destination, state, attempts, max_attempts, next_attempt_at, last_error, delivered_at, created_at, updated_at]
+      properties:
+        destination:
+          type: string
+          description: The destination's configured name.
+        state:
+          type: string
+          description: >-
+            `pending` (due at next_attempt_at), `sending` (an attempt in flight; taken back
+            when its sender died), `delivered`, or `failed` (every attempt spent).
+          enum: [pending, sending, delivered, failed]
+        attempts:
+          type: integer
+          description: Attempts started so far.
+        max_attempts:
+          type: integer
+        next_attempt_at:
+          type: [string, 'null']
+          format: date-time
+          description: When the next attempt is due (pending only).
+        last_error:
+          type: [string, 'null']
+          description: Why the last attempt failed; null once delivered.
+        delivered_at:
+          type: [string, 'null']
+          format: date-time
+        created_at:
+          type: string
+          format: date-time
+        updated_at:
+          type: string
+          format: date-time
+    DeliveryList:
+      type: object
+      additionalProperties: false
+      required: [items]
+      properties:
+        items:
+          type: array
+          items:
+            $ref: '#/components/schemas/Delivery'
     AnalysisSummary:
       type: object
       description: Key numbers of a succeeded analysis (the same as in its `result`).

@@ -197,6 +197,25 @@ async function showDetail(id) {
     csvLink.href = cu;
     csvLink.download = a.id + "-curves.csv";
   }
+  // The PDF report is made on request: fetched with the token when clicked.
+  const reportLink = $("download-report");
+  reportLink.hidden = !a.links.report_pdf;
+  reportLink.onclick = async (ev) => {
+    if (reportLink.dataset.ready === a.id) return;
+    ev.preventDefault();
+    try {
+      const pdf = await (await api(a.links.report_pdf)).blob();
+      const pu = URL.createObjectURL(pdf);
+      blobUrls.push(pu);
+      reportLink.href = pu;
+      reportLink.download = a.id + "-report.pdf";
+      reportLink.dataset.ready = a.id;
+      reportLink.click();
+    } catch (e) {
+      reportLink.textContent = "Report (PDF) not available: " + e.message;
+    }
+  };
+  reportLink.textContent = "Download report (PDF)";
   for (const [name, url] of Object.entries(a.links.plots || {})) {
     const fig = document.createElement("figure");
     const img = document.createElement("img");

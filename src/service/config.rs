@@ -71,6 +71,25 @@ pub struct ServeConfig {
     /// Seconds running jobs get to finish on SIGTERM before they are re-queued.
     #[arg(long, env = "CTAFLOW_SHUTDOWN_GRACE_SECONDS", default_value_t = 30)]
     pub shutdown_grace_seconds: u64,
+    /// Where each finished study analysis' reports (SR and Encapsulated
+    /// PDF) are sent: `[NAME=]URL` of a STOW-RS studies endpoint (http), or
+    /// `[NAME=]AET@host:port` of a DIMSE peer. Repeatable.
+    #[arg(long, env = "CTAFLOW_REPORT_DESTINATIONS", value_delimiter = ',')]
+    pub report_destination: Vec<String>,
+    /// A JSON file of destinations with headers, e.g.
+    /// `[{"name": "pacs", "stow_rs": "http://pacs/dicom-web/studies", "headers": {"Authorization": "Basic ..."}}]`.
+    #[arg(long, env = "CTAFLOW_REPORT_DESTINATIONS_FILE")]
+    pub report_destinations_file: Option<PathBuf>,
+    /// Attempts per report delivery before it is marked failed.
+    #[arg(long, env = "CTAFLOW_REPORT_MAX_ATTEMPTS", default_value_t = 10)]
+    pub report_max_attempts: i64,
+    /// Seconds before the first retry of a failed delivery; doubled after
+    /// each failure, at most an hour.
+    #[arg(long, env = "CTAFLOW_REPORT_RETRY_SECONDS", default_value_t = 30)]
+    pub report_retry_seconds: u64,
+    /// Seconds one delivery request may take.
+    #[arg(long, env = "CTAFLOW_REPORT_TIMEOUT_SECONDS", default_value_t = 60)]
+    pub report_timeout_seconds: u64,
 }
 
 impl ServeConfig {

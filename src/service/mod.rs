@@ -5,9 +5,12 @@ pub mod auth;
 pub mod auto;
 pub mod config;
 pub mod cpu;
+pub mod delivery;
 pub mod error;
 pub mod jobs;
+pub mod outbox;
 pub mod queue;
+pub mod reports;
 pub mod routes;
 pub mod state;
 pub mod store;
@@ -82,9 +85,17 @@ pub async fn serve(config: ServeConfig) -> Result<()> {
             config.listen
         );
     }
+    let destinations = delivery::parse_all(
+        &config.report_destination,
+        config.report_destinations_file.as_deref(),
+    )?;
     let store = Store::open(&config.data_dir)
         .await
-        .with_context(|| format!("cannot open the store in {}", config.data_dir.display()))?;
+        .with_context(|| format!("cannot open the store in {}", config.data_dir.display()))?
+        .with_deliveries(store::DeliveryPlan {
+            destinations: destinations.iter().map(|d| d.name().to_owned()).collect(),
+            max_attempts: config.report_max_attempts.max(1),
+        });
     let archive = archive::Archive::open(&store, &config.data_dir).with_context(|| {
         format!(
             "cannot open the instance archive in {}",
@@ -112,6 +123,7 @@ pub async fn serve(config: ServeConfig) -> Result<()> {
         cors_origins: config.cors_origins.clone(),
     };
     let state_archive = state.archive.clone();
+    let outbox_archive = state.archive.clone();
     let auto_state = state.clone();
     let app = routes::router(state, &http);
     let listener = tokio::net::TcpListener::bind(config.listen)
@@ -123,6 +135,7 @@ pub async fn serve(config: ServeConfig) -> Result<()> {
 
     let (shutdown_tx, shutdown_rx) = watch::channel::<Option<Instant>>(None);
     let shutdown_rx_auto = shutdown_rx.clone();
+    let shutdown_rx_outbox = shutdown_rx.clone();
     let mut pool = queue::start(
         store.clone(),
         notify,
@@ -141,6 +154,20 @@ pub async fn serve(config: ServeConfig) -> Result<()> {
             shutdown_rx_auto,
         ));
     }
+    // The outbox runs even without destinations now: rows of a former
+    // configuration are worked (and fail, naming the missing destination).
+    pool.spawn(outbox::run(
+        store.clone(),
+        outbox_archive,
+        destinations,
+        outbox::OutboxConfig {
+            timeout: Duration::from_secs(config.report_timeout_seconds.max(1)),
+            retry_base: Duration::from_secs(config.report_retry_seconds.max(1)),
+            max_backoff: Duration::from_secs(3600),
+            poll: Duration::from_millis(500),
+        },
+        shutdown_rx_outbox,
+    ));
     let grace = Duration::from_secs(config.shutdown_grace_seconds);
     let signal = async move {
         shutdown_signal().await;

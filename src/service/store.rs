@@ -155,6 +155,15 @@ macro_rules! columns {
 #[derive(Clone)]
 pub struct Store {
     pool: SqlitePool,
+    deliveries: std::sync::Arc<DeliveryPlan>,
+}
+
+/// The report deliveries a study analysis gets when it succeeds: one per
+/// configured destination (by name), recorded with its success.
+#[derive(Debug, Clone, Default)]
+pub struct DeliveryPlan {
+    pub destinations: Vec<String>,
+    pub max_attempts: i64,
 }
 
 impl Store {
@@ -177,7 +186,16 @@ impl Store {
             .connect_with(options)
             .await?;
         MIGRATOR.run(&pool).await?;
-        Ok(Self { pool })
+        Ok(Self {
+            pool,
+            deliveries: Default::default(),
+        })
+    }
+
+    /// The deliveries each succeeded study analysis gets from now on.
+    pub fn with_deliveries(mut self, plan: DeliveryPlan) -> Self {
+        self.deliveries = std::sync::Arc::new(plan);
+        self
     }
 
     /// Database reachable and every migration applied.
@@ -229,14 +247,17 @@ impl Store {
         )
     }
 
-    /// (updated_ms, status) of an analysis: enough to answer a conditional GET.
+    /// (updated_ms, status) of an analysis, its updated_ms the latest
+    /// change of the analysis or of its report deliveries: enough to answer
+    /// a conditional GET.
     pub async fn version(&self, id: &str) -> Result<Option<(i64, String)>, StoreError> {
-        Ok(
-            sqlx::query_as("SELECT updated_ms, status FROM analyses WHERE id = ?")
-                .bind(id)
-                .fetch_optional(&self.pool)
-                .await?,
+        Ok(sqlx::query_as(
+            "SELECT MAX(a.updated_ms, COALESCE((SELECT MAX(d.updated_ms) FROM report_deliveries d \
+             WHERE d.analysis_id = a.id), 0)), a.status FROM analyses a WHERE a.id = ?",
         )
+        .bind(id)
+        .fetch_optional(&self.pool)
+        .await?)
     }
 
     pub async fn get(&self, id: &str) -> Result<Option<AnalysisRow>, StoreError> {
@@ -382,6 +403,7 @@ impl Store {
         outcome: Outcome,
     ) -> Result<Option<JobStatus>, StoreError> {
         let now = now_ms();
+        let mut tx = self.pool.begin().await?;
         let canceled = sqlx::query(
             "UPDATE analyses SET status = 'canceled', finished_ms = ?, updated_ms = ?, lease_owner = NULL, \
              lease_expires_ms = NULL WHERE id = ? AND lease_owner = ? AND status = 'running' AND cancel_requested = 1",
@@ -390,9 +412,10 @@ impl Store {
         .bind(now)
         .bind(id)
         .bind(owner)
-        .execute(&self.pool)
+        .execute(&mut *tx)
         .await?;
         if canceled.rows_affected() == 1 {
+            tx.commit().await?;
             return Ok(Some(JobStatus::Canceled));
         }
         let status = match &outcome {
@@ -418,7 +441,7 @@ impl Store {
             .bind(result)
             .bind(id)
             .bind(owner)
-            .execute(&self.pool)
+            .execute(&mut *tx)
             .await?,
             Outcome::Failed { problem } => sqlx::query(
                 "UPDATE analyses SET status = 'failed', stage = 'failed', finished_ms = ?, updated_ms = ?, \
@@ -430,10 +453,43 @@ impl Store {
             .bind(problem)
             .bind(id)
             .bind(owner)
-            .execute(&self.pool)
+            .execute(&mut *tx)
             .await?,
         };
-        Ok((done.rows_affected() == 1).then_some(status))
+        let finished = done.rows_affected() == 1;
+        if finished && status == JobStatus::Succeeded {
+            self.plan_deliveries(&mut tx, id, now).await?;
+        }
+        tx.commit().await?;
+        Ok(finished.then_some(status))
+    }
+
+    /// One pending delivery per configured destination for a study
+    /// analysis, in the transaction that records its success.
+    async fn plan_deliveries(
+        &self,
+        tx: &mut sqlx::Transaction<'_, sqlx::Sqlite>,
+        id: &str,
+        now: i64,
+    ) -> Result<(), StoreError> {
+        for destination in &self.deliveries.destinations {
+            sqlx::query(
+                "INSERT INTO report_deliveries (id, analysis_id, destination, state, max_attempts, \
+                 next_attempt_ms, created_ms, updated_ms) \
+                 SELECT ?, id, ?, 'pending', ?, ?, ?, ? FROM analyses WHERE id = ? AND kind = 'study' \
+                 ON CONFLICT (analysis_id, destination) DO NOTHING",
+            )
+            .bind(uuid::Uuid::now_v7().to_string())
+            .bind(destination)
+            .bind(self.deliveries.max_attempts.max(1))
+            .bind(now)
+            .bind(now)
+            .bind(now)
+            .bind(id)
+            .execute(&mut **tx)
+            .await?;
+        }
+        Ok(())
     }
 
     /// Gives a job back to the queue (shutdown before it finished); the

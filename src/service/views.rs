@@ -37,6 +37,17 @@ pub struct Links {
     /// A study analysis' slice with its contour (PNG), once it has succeeded.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub slice_png: Option<String>,
+    /// The PDF report, once succeeded.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub report_pdf: Option<String>,
+    /// Study analyses, once succeeded: the Comprehensive SR and the
+    /// Encapsulated PDF (DICOM Part 10).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub report_dcm: Option<String>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub report_pdf_dcm: Option<String>,
+    /// The report deliveries to the configured destinations.
+    pub deliveries: String,
 }
 
 #[derive(Debug, Serialize)]
@@ -55,6 +66,9 @@ pub struct AnalysisView {
     pub finished_at: Option<String>,
     pub error: Option<Box<RawValue>>,
     pub summary: Option<SummaryView>,
+    /// The report deliveries (single-analysis GET only).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub deliveries: Option<Vec<super::outbox::DeliveryView>>,
     /// The engine's result, spliced in as stored (see [`AnalysisView::to_json`]).
     #[serde(skip)]
     pub result: Option<String>,
@@ -74,6 +88,8 @@ impl AnalysisView {
             kotin: row.kotin.map(|k| k != 0),
         });
         let raw = |s: Option<String>| s.and_then(|t| RawValue::from_string(t).ok());
+        let study_done =
+            row.status == "succeeded" && row.kind == crate::service::study_job::KIND_STUDY;
         Self {
             links: Links {
                 self_: format!("/v1/analyses/{}", row.id),
@@ -91,10 +107,15 @@ impl AnalysisView {
                 } else {
                     Default::default()
                 },
-                slice_png: (row.status == "succeeded"
-                    && row.kind == crate::service::study_job::KIND_STUDY)
-                    .then(|| format!("/v1/analyses/{}/slice.png", row.id)),
+                slice_png: study_done.then(|| format!("/v1/analyses/{}/slice.png", row.id)),
+                report_pdf: (row.status == "succeeded")
+                    .then(|| format!("/v1/analyses/{}/report.pdf", row.id)),
+                report_dcm: study_done.then(|| format!("/v1/analyses/{}/report.dcm", row.id)),
+                report_pdf_dcm: study_done
+                    .then(|| format!("/v1/analyses/{}/report-pdf.dcm", row.id)),
+                deliveries: format!("/v1/analyses/{}/deliveries", row.id),
             },
+            deliveries: None,
             error: raw(row.error),
             result: if with_result { row.result } else { None },
             summary,

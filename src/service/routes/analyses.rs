@@ -163,8 +163,10 @@ pub async fn get(
         return Ok((StatusCode::NOT_MODIFIED, [(header::ETAG, tag)]).into_response());
     }
     let row = state.store.get(&id).await?.ok_or_else(not_found)?;
-    let tag = etag(row.updated_ms, &row.status);
-    let body = AnalysisView::from_row(row, true).to_json();
+    let deliveries = crate::service::outbox::list(&state.store, &id).await?;
+    let mut view = AnalysisView::from_row(row, true);
+    view.deliveries = Some(deliveries);
+    let body = view.to_json();
     Ok((
         [
             (header::ETAG, tag),

@@ -4,6 +4,7 @@
 pub mod analyses;
 pub mod dicomweb;
 pub mod health;
+pub mod reports;
 pub mod studies;
 pub mod web;
 
@@ -103,6 +104,26 @@ fn protected() -> Routes {
             "/v1/analyses/{id}/slice.png",
             &[Method::GET],
             get(analyses::slice),
+        )
+        .add(
+            "/v1/analyses/{id}/report.pdf",
+            &[Method::GET],
+            get(reports::pdf),
+        )
+        .add(
+            "/v1/analyses/{id}/report.dcm",
+            &[Method::GET],
+            get(reports::sr),
+        )
+        .add(
+            "/v1/analyses/{id}/report-pdf.dcm",
+            &[Method::GET],
+            get(reports::pdf_dcm),
+        )
+        .add(
+            "/v1/analyses/{id}/deliveries",
+            &[Method::GET],
+            get(reports::deliveries),
         )
         .add_as(
             "/v1/analyses/{id}/plots/{name}.svg",

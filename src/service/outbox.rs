@@ -1,0 +1,315 @@
+//! The reports outbox: the `report_deliveries` rows that each succeeded
+//! study analysis gets (one per destination, written with its success, see
+//! `Store::finish`) and the sender that works them. A due row is claimed
+//! with a lease (state `sending`); success makes it `delivered`; a failure
+//! makes it `pending` again after an exponential backoff, or `failed` once
+//! its attempts are spent. A row whose sender died (server killed mid
+//! delivery) is taken back when its lease expires, so it is retried.
+
+use std::collections::HashMap;
+use std::time::Duration;
+
+use serde::Serialize;
+use sqlx::FromRow;
+
+use super::archive::Archive;
+use super::delivery::{self, Destination, Sender};
+use super::queue::Shutdown;
+use super::store::{Store, StoreError, now_ms};
+use super::views::rfc3339;
+
+/// How the outbox works.
+#[derive(Debug, Clone)]
+pub struct OutboxConfig {
+    /// Per request; the lease of a claimed row is this plus a margin.
+    pub timeout: Duration,
+    /// Backoff after the first failure; doubled each time, at most `max_backoff`.
+    pub retry_base: Duration,
+    pub max_backoff: Duration,
+    /// How often due rows are looked for.
+    pub poll: Duration,
+}
+
+impl OutboxConfig {
+    fn lease(&self) -> Duration {
+        self.timeout + Duration::from_secs(5)
+    }
+
+    /// The wait after the `attempt`-th failure (1-based).
+    pub fn backoff(&self, attempt: i64) -> Duration {
+        let exp = u32::try_from(attempt.saturating_sub(1).clamp(0, 30)).unwrap_or(30);
+        self.retry_base
+            .checked_mul(1u32 << exp)
+            .unwrap_or(self.max_backoff)
+            .min(self.max_backoff)
+    }
+}
+
+/// One delivery as the API shows it.
+#[derive(Debug, Clone, Serialize)]
+pub struct DeliveryView {
+    pub destination: String,
+    /// `pending`, `sending`, `delivered` or `failed`.
+    pub state: String,
+    pub attempts: i64,
+    pub max_attempts: i64,
+    /// When the next attempt is due (pending only).
+    pub next_attempt_at: Option<String>,
+    pub last_error: Option<String>,
+    pub delivered_at: Option<String>,
+    pub created_at: String,
+    pub updated_at: String,
+}
+
+#[derive(Debug, FromRow)]
+struct Row {
+    destination: String,
+    state: String,
+    attempts: i64,
+    max_attempts: i64,
+    next_attempt_ms: i64,
+    last_error: Option<String>,
+    delivered_ms: Option<i64>,
+    created_ms: i64,
+    updated_ms: i64,
+}
+
+/// The deliveries of an analysis, by destination name.
+pub async fn list(store: &Store, analysis_id: &str) -> Result<Vec<DeliveryView>, StoreError> {
+    let rows: Vec<Row> = sqlx::query_as(
+        "SELECT destination, state, attempts, max_attempts, next_attempt_ms, last_error, delivered_ms, \
+         created_ms, updated_ms FROM report_deliveries WHERE analysis_id = ? ORDER BY destination",
+    )
+    .bind(analysis_id)
+    .fetch_all(store.pool())
+    .await?;
+    Ok(rows
+        .into_iter()
+        .map(|r| DeliveryView {
+            next_attempt_at: (r.state == "pending").then(|| rfc3339(r.next_attempt_ms)),
+            delivered_at: r.delivered_ms.map(rfc3339),
+            created_at: rfc3339(r.created_ms),
+            updated_at: rfc3339(r.updated_ms),
+            destination: r.destination,
+            state: r.state,
+            attempts: r.attempts,
+            max_attempts: r.max_attempts,
+            last_error: r.last_error,
+        })
+        .collect())
+}
+
+#[derive(Debug, FromRow)]
+struct Claimed {
+    id: String,
+    analysis_id: String,
+    destination: String,
+    attempts: i64,
+    max_attempts: i64,
+}
+
+/// Rows whose sender died: back to pending (the attempt counts), or failed
+/// when it was the last.
+async fn reap(store: &Store) -> Result<u64, StoreError> {
+    let now = now_ms();
+    let r = sqlx::query(
+        "UPDATE report_deliveries SET \
+         state = CASE WHEN attempts >= max_attempts THEN 'failed' ELSE 'pending' END, \
+         last_error = 'the server stopped during the attempt', next_attempt_ms = ?, \
+         lease_owner = NULL, lease_expires_ms = NULL, updated_ms = ? \
+         WHERE state = 'sending' AND lease_expires_ms < ?",
+    )
+    .bind(now)
+    .bind(now)
+    .bind(now)
+    .execute(store.pool())
+    .await?;
+    Ok(r.rows_affected())
+}
+
+async fn claim(store: &Store, owner: &str, lease: Duration) -> Result<Option<Claimed>, StoreError> {
+    let now = now_ms();
+    Ok(sqlx::query_as(
+        "UPDATE report_deliveries SET state = 'sending', attempts = attempts + 1, lease_owner = ?, \
+         lease_expires_ms = ?, updated_ms = ? \
+         WHERE id = (SELECT id FROM report_deliveries WHERE state = 'pending' AND next_attempt_ms <= ? \
+         ORDER BY next_attempt_ms, id LIMIT 1) \
+         RETURNING id, analysis_id, destination, attempts, max_attempts",
+    )
+    .bind(owner)
+    .bind(now + lease.as_millis() as i64)
+    .bind(now)
+    .bind(now)
+    .fetch_optional(store.pool())
+    .await?)
+}
+
+async fn delivered(store: &Store, id: &str, owner: &str) -> Result<(), StoreError> {
+    let now = now_ms();
+    sqlx::query(
+        "UPDATE report_deliveries SET state = 'delivered', delivered_ms = ?, updated_ms = ?, last_error = NULL, \
+         lease_owner = NULL, lease_expires_ms = NULL WHERE id = ? AND lease_owner = ? AND state = 'sending'",
+    )
+    .bind(now)
+    .bind(now)
+    .bind(id)
+    .bind(owner)
+    .execute(store.pool())
+    .await?;
+    Ok(())
+}
+
+async fn failed(
+    store: &Store,
+    job: &Claimed,
+    owner: &str,
+    error: &str,
+    retry_in: Duration,
+) -> Result<(), StoreError> {
+    let now = now_ms();
+    let state = if job.attempts >= job.max_attempts {
+        "failed"
+    } else {
+        "pending"
+    };
+    sqlx::query(
+        "UPDATE report_deliveries SET state = ?, last_error = ?, next_attempt_ms = ?, updated_ms = ?, \
+         lease_owner = NULL, lease_expires_ms = NULL WHERE id = ? AND lease_owner = ? AND state = 'sending'",
+    )
+    .bind(state)
+    .bind(error)
+    .bind(now + retry_in.as_millis() as i64)
+    .bind(now)
+    .bind(&job.id)
+    .bind(owner)
+    .execute(store.pool())
+    .await?;
+    Ok(())
+}
+
+/// Gives a claimed row back without counting the attempt (shutdown).
+async fn release(store: &Store, id: &str, owner: &str) -> Result<(), StoreError> {
+    sqlx::query(
+        "UPDATE report_deliveries SET state = 'pending', attempts = MAX(attempts - 1, 0), updated_ms = ?, \
+         lease_owner = NULL, lease_expires_ms = NULL WHERE id = ? AND lease_owner = ? AND state = 'sending'",
+    )
+    .bind(now_ms())
+    .bind(id)
+    .bind(owner)
+    .execute(store.pool())
+    .await?;
+    Ok(())
+}
+
+/// Works the outbox until shutdown.
+pub async fn run(
+    store: Store,
+    archive: Archive,
+    destinations: Vec<Destination>,
+    config: OutboxConfig,
+    mut shutdown: Shutdown,
+) {
+    let owner = format!("outbox-{}", uuid::Uuid::now_v7().simple());
+    let senders: HashMap<String, Box<dyn Sender>> = destinations
+        .iter()
+        .map(|d| (d.name().to_owned(), delivery::sender(d, config.timeout)))
+        .collect();
+    loop {
+        if shutdown.borrow().is_some() {
+            return;
+        }
+        match reap(&store).await {
+            Ok(n) if n > 0 => tracing::warn!(deliveries = n, "took back report deliveries whose sender stopped"),
+            Ok(_) => {}
+            Err(e) => tracing::error!(error = %e, "outbox reaper"),
+        }
+        let job = match claim(&store, &owner, config.lease()).await {
+            Ok(j) => j,
+            Err(e) => {
+                tracing::error!(error = %e, "cannot claim a report delivery");
+                None
+            }
+        };
+        let Some(job) = job else {
+            tokio::select! {
+                _ = tokio::time::sleep(config.poll) => {}
+                _ = shutdown.changed() => {}
+            }
+            continue;
+        };
+        let attempt = attempt(&store, &archive, &senders, &job);
+        tokio::select! {
+            outcome = attempt => record(&store, &job, &owner, &config, outcome).await,
+            _ = shutdown.changed() => {
+                if let Err(e) = release(&store, &job.id, &owner).await {
+                    tracing::error!(error = %e, "cannot give back a report delivery");
+                }
+                return;
+            }
+        }
+    }
+}
+
+/// Builds the report objects and sends them; the error text is what the
+/// delivery shows.
+async fn attempt(
+    store: &Store,
+    archive: &Archive,
+    senders: &HashMap<String, Box<dyn Sender>>,
+    job: &Claimed,
+) -> Result<(), String> {
+    let sender = senders.get(&job.destination).ok_or_else(|| {
+        format!(
+            "no destination named '{}' is configured now",
+            job.destination
+        )
+    })?;
+    let (study_uid, objects) = super::reports::objects(store, archive, &job.analysis_id)
+        .await
+        .map_err(|p| format!("the report cannot be made: {}", p.detail))?;
+    sender
+        .send(&study_uid, &objects)
+        .await
+        .map_err(|e| e.to_string())
+}
+
+async fn record(
+    store: &Store,
+    job: &Claimed,
+    owner: &str,
+    config: &OutboxConfig,
+    outcome: Result<(), String>,
+) {
+    let written = match &outcome {
+        Ok(()) => {
+            tracing::info!(job = %job.analysis_id, destination = %job.destination, attempt = job.attempts, "report delivered");
+            delivered(store, &job.id, owner).await
+        }
+        Err(e) => {
+            tracing::warn!(job = %job.analysis_id, destination = %job.destination, attempt = job.attempts,
+                error = %e, "report delivery failed");
+            failed(store, job, owner, e, config.backoff(job.attempts)).await
+        }
+    };
+    if let Err(e) = written {
+        tracing::error!(error = %e, "cannot record a report delivery");
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn backoff_doubles_up_to_its_cap() {
+        let c = OutboxConfig {
+            timeout: Duration::from_secs(1),
+            retry_base: Duration::from_secs(10),
+            max_backoff: Duration::from_secs(300),
+            poll: Duration::from_secs(1),
+        };
+        let waits: Vec<u64> = (1..=7).map(|a| c.backoff(a).as_secs()).collect();
+        assert_eq!(waits, [10, 20, 40, 80, 160, 300, 300]);
+        assert_eq!(c.backoff(1000).as_secs(), 300);
+    }
+}

@@ -1,0 +1,541 @@
+//! Results back to the PACS: a finished study analysis' Comprehensive SR
+//! read by DCMTK's dsrdump and checked by dicom3tools' dciodvfy, its PDF
+//! read by poppler, its Encapsulated PDF checked and unwrapped by DCMTK,
+//! and the outbox delivering both objects to a real Orthanc by STOW-RS,
+//! retrying a dead destination and surviving a kill mid-delivery.
+
+use std::path::{Path, PathBuf};
+use std::time::{Duration, Instant};
+
+use serde_json::Value;
+
+use ctaflow::engine::phantom::PhantomSpec;
+use ctaflow::imaging::render::{RenderSpec, Renderer};
+
+use crate::app::{App, temp_dir};
+use crate::peers::{Orthanc, free_port, tool};
+
+const BOUNDARY: &str = "ctaflow-report-test-boundary";
+
+/// A small rendered phantom study: 10 phases, a 4 cm segment.
+fn phantom_study() -> (Renderer, Vec<Vec<u8>>) {
+    let table = PhantomSpec {
+        phases: 10,
+        segment_length_cm: 4.0,
+        ..PhantomSpec::default()
+    }
+    .build()
+    .expect("phantom")
+    .table;
+    let spec = RenderSpec {
+        margin_mm: 4.0,
+        ..RenderSpec::default()
+    };
+    let r = Renderer::new(&spec, &table).expect("renderer");
+    let dir = temp_dir("report-study");
+    let files = r
+        .write_study(&dir)
+        .expect("write the study")
+        .iter()
+        .map(|p| std::fs::read(p).unwrap())
+        .collect();
+    (r, files)
+}
+
+fn related_body(parts: &[Vec<u8>]) -> Vec<u8> {
+    let mut body = Vec::new();
+    for p in parts {
+        body.extend_from_slice(
+            format!("--{BOUNDARY}\r\nContent-Type: application/dicom\r\n\r\n").as_bytes(),
+        );
+        body.extend_from_slice(p);
+        body.extend_from_slice(b"\r\n");
+    }
+    body.extend_from_slice(format!("--{BOUNDARY}--\r\n").as_bytes());
+    body
+}
+
+/// Posts the phantom study and analyses it; returns (id, study_uid, analysis JSON).
+async fn finished_study_analysis(app: &App) -> (String, String, Value) {
+    let (r, files) = phantom_study();
+    let ct = format!("multipart/related; type=\"application/dicom\"; boundary={BOUNDARY}");
+    for chunk in files.chunks(200) {
+        let res = app
+            .send(
+                reqwest::Method::POST,
+                "/dicomweb/studies",
+                &[],
+                "",
+                Some((&ct, related_body(chunk))),
+                None,
+            )
+            .await;
+        assert_eq!(res.status, 200, "{}", res.text);
+    }
+    let study = r.study().study_uid();
+    let body = serde_json::json!({"seed_mm": r.seed_mm(), "segment": {"length_cm": 3.5}});
+    let res = app
+        .send(
+            reqwest::Method::POST,
+            "/v1/studies/{study_uid}/analyses",
+            &[&study],
+            "",
+            Some(("application/json", serde_json::to_vec(&body).unwrap())),
+            None,
+        )
+        .await;
+    assert_eq!(res.status, 202, "{}", res.text);
+    let id = res.json()["id"].as_str().unwrap().to_owned();
+    let a = app.wait_done(&id, Duration::from_secs(180)).await;
+    assert_eq!(a["status"], "succeeded", "{}", a["error"]);
+    (id, study, a)
+}
+
+async fn bytes(app: &App, path: &str) -> (u16, String, Vec<u8>) {
+    let r = app
+        .client
+        .get(format!("{}{path}", app.base))
+        .send()
+        .await
+        .expect("request");
+    let status = r.status().as_u16();
+    let ct = r
+        .headers()
+        .get("content-type")
+        .and_then(|v| v.to_str().ok())
+        .unwrap_or("")
+        .to_owned();
+    (status, ct, r.bytes().await.unwrap().to_vec())
+}
+
+fn out_dir() -> PathBuf {
+    let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("target/reports");
+    std::fs::create_dir_all(&dir).unwrap();
+    dir
+}
+
+/// The NUM items dsrdump prints: (concept meaning, value, unit code) with
+/// the measurement group (tracking identifier) they are in.
+fn dsr_nums(dump: &str) -> Vec<(String, String, f64, String)> {
+    let mut group = String::new();
+    let mut out = Vec::new();
+    for line in dump.lines() {
+        if line.contains("\"Tracking Identifier\")=") {
+            group = line
+                .rsplit("=\"")
+                .next()
+                .unwrap_or("")
+                .trim_end_matches(['"', '>'])
+                .to_owned();
+        }
+        if let Some(i) = line.find("NUM:(") {
+            let rest = &line[i..];
+            let meaning = rest.split('"').nth(1).unwrap_or("").to_owned();
+            let value: f64 = rest
+                .split(")=\"")
+                .nth(1)
+                .and_then(|v| v.split('"').next())
+                .and_then(|v| v.trim().parse().ok())
+                .unwrap_or(f64::NAN);
+            let unit = rest
+                .rsplit('(')
+                .next()
+                .and_then(|u| u.split(',').next())
+                .unwrap_or("")
+                .to_owned();
+            out.push((group.clone(), meaning, value, unit));
+        }
+    }
+    out
+}
+
+fn close(a: f64, b: f64) -> bool {
+    (a - b).abs() <= 1e-6 * b.abs().max(1e-9)
+}
+
+fn max(values: &Value) -> f64 {
+    values
+        .as_array()
+        .unwrap()
+        .iter()
+        .filter_map(Value::as_f64)
+        .fold(f64::NEG_INFINITY, f64::max)
+}
+
+/// dciodvfy's findings: (errors, warnings).
+fn dciodvfy(path: &Path) -> (Vec<String>, Vec<String>) {
+    let out = tool("dciodvfy", &[path.to_str().unwrap()], "dicom3tools");
+    let text = format!(
+        "{}{}",
+        String::from_utf8_lossy(&out.stdout),
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let errors = text
+        .lines()
+        .filter(|l| l.starts_with("Error"))
+        .map(str::to_owned)
+        .collect();
+    let warnings = text
+        .lines()
+        .filter(|l| l.starts_with("Warning"))
+        .map(str::to_owned)
+        .collect();
+    (errors, warnings)
+}
+
+fn pdftotext(path: &Path) -> String {
+    let out = tool(
+        "pdftotext",
+        &["-layout", path.to_str().unwrap(), "-"],
+        "poppler-utils",
+    );
+    assert!(out.status.success(), "pdftotext: {}", String::from_utf8_lossy(&out.stderr));
+    String::from_utf8_lossy(&out.stdout).into_owned()
+}
+
+/// Checks the SR against the result: every number dsrdump reads back.
+fn check_sr(path: &Path, result: &Value) {
+    let out = tool("dsrdump", &["+Pc", "+Pl", path.to_str().unwrap()], "dcmtk");
+    let dump = String::from_utf8_lossy(&out.stdout).into_owned();
+    let errors = String::from_utf8_lossy(&out.stderr).into_owned();
+    std::fs::write(out_dir().join("report.dsrdump.txt"), &dump).unwrap();
+    assert!(out.status.success(), "dsrdump failed: {errors}\n{dump}");
+    assert!(
+        !errors.lines().any(|l| l.starts_with("E:") || l.starts_with("W:")),
+        "dsrdump complained: {errors}"
+    );
+    for needle in [
+        "Comprehensive SR",
+        "Imaging Measurement Report",
+        "Image Library",
+        "Measurement Group",
+        "Block method (Riccati consistency)",
+        "Robust method",
+        "Value source",
+        "Verdict",
+        "Descending thoracic aorta",
+    ] {
+        assert!(dump.contains(needle), "dsrdump output lacks '{needle}':\n{dump}");
+    }
+    let nums = dsr_nums(&dump);
+    let rb = &result["robust"];
+    let period = result["period_s"].as_f64().unwrap();
+    let mut expect = vec![
+        ("Robust", "Pulse wave velocity", rb["wave_speed_cm_s"].as_f64().unwrap() / 100.0, "m/s"),
+        ("Robust", "Wall stiffness alpha", rb["alpha"].as_f64().unwrap(), "cm3/s2"),
+        ("Robust", "Mean flow", rb["mean_flow"].as_f64().unwrap(), "ml/s"),
+        ("Robust", "Stroke volume", rb["stroke_volume_ml"].as_f64().unwrap(), "ml"),
+        ("Robust", "Cardiac output", rb["cardiac_output_l_min"].as_f64().unwrap(), "l/min"),
+        ("Robust", "Peak flow", max(&rb["curves"]["inlet_flow_cm3_s"]), "ml/s"),
+        ("Analysis", "Heart rate", result["heart_rate_bpm"].as_f64().unwrap(), "{H.B.}/min"),
+    ];
+    if result["status"] == "ok" {
+        let q = result["mean_flow"].as_f64().unwrap();
+        expect.extend([
+            ("Block", "Pulse wave velocity", result["wave_speed_cm_s"].as_f64().unwrap() / 100.0, "m/s"),
+            ("Block", "Wall stiffness alpha", result["alpha_opt"].as_f64().unwrap(), "cm3/s2"),
+            ("Block", "Mean flow", q, "ml/s"),
+            ("Block", "Stroke volume", q * period, "ml"),
+            ("Block", "Cardiac output", q * 0.06, "l/min"),
+            ("Block", "Peak flow", max(&result["curves"]["inlet_flow_cm3_s"]), "ml/s"),
+        ]);
+    }
+    for (group, meaning, value, unit) in &expect {
+        let found = nums
+            .iter()
+            .find(|(g, m, _, _)| g.starts_with(group) && m == meaning)
+            .unwrap_or_else(|| panic!("no NUM '{meaning}' in group '{group}': {nums:?}"));
+        // DS keeps at most 16 characters: 1e-6 relative is well inside.
+        assert!(
+            close(found.2, *value),
+            "{group} {meaning}: SR {} vs result {value}",
+            found.2
+        );
+        assert_eq!(&found.3, unit, "{group} {meaning}");
+    }
+    // The robust mean flow is never a measurement.
+    let robust_mean = dump
+        .lines()
+        .skip_while(|l| !(l.contains("Robust method") && l.contains("Tracking Identifier")))
+        .skip_while(|l| !l.contains("\"Mean flow\""))
+        .nth(1)
+        .unwrap_or("");
+    assert!(robust_mean.contains("From prior"), "{robust_mean}");
+}
+
+#[tokio::test]
+async fn a_finished_study_analysis_reports_as_sr_and_pdf_read_by_dcmtk_poppler_and_orthanc() {
+    let orthanc = Orthanc::start().await;
+    let dest = format!("pacs={}", orthanc.stow_url());
+    let app = App::start(&["--workers", "1", "--report-destination", &dest]);
+    let (id, study, a) = finished_study_analysis(&app).await;
+    let result = &a["result"];
+    let dir = out_dir();
+
+    // Links to the report, and the delivery on the analysis.
+    assert_eq!(a["links"]["report_pdf"], format!("/v1/analyses/{id}/report.pdf"));
+    assert_eq!(a["links"]["report_dcm"], format!("/v1/analyses/{id}/report.dcm"));
+    assert_eq!(a["deliveries"][0]["destination"], "pacs");
+
+    // The SR: DCMTK reads it, dicom3tools finds no error.
+    let (status, ct, sr) = bytes(&app, &format!("/v1/analyses/{id}/report.dcm")).await;
+    assert_eq!((status, ct.as_str()), (200, "application/dicom"));
+    let sr_path = dir.join("report.dcm");
+    std::fs::write(&sr_path, &sr).unwrap();
+    check_sr(&sr_path, result);
+    let (errors, warnings) = dciodvfy(&sr_path);
+    eprintln!("dciodvfy SR warnings: {warnings:#?}");
+    assert!(errors.is_empty(), "dciodvfy SR errors: {errors:#?}");
+    // Served twice, the same object (same UIDs).
+    let (_, _, again) = bytes(&app, &format!("/v1/analyses/{id}/report.dcm")).await;
+    assert_eq!(again, sr);
+
+    // The PDF: poppler reads the verdict and the numbers.
+    let (status, ct, pdf) = bytes(&app, &format!("/v1/analyses/{id}/report.pdf")).await;
+    assert_eq!((status, ct.as_str()), (200, "application/pdf"));
+    let pdf_path = dir.join("report.pdf");
+    std::fs::write(&pdf_path, &pdf).unwrap();
+    let info = tool("pdfinfo", &[pdf_path.to_str().unwrap()], "poppler-utils");
+    assert!(info.status.success(), "pdfinfo: {}", String::from_utf8_lossy(&info.stderr));
+    let text = pdftotext(&pdf_path);
+    let rb = &result["robust"];
+    for needle in [
+        "Aortic flow report".to_owned(),
+        "Verdict:".to_owned(),
+        "from prior".to_owned(),
+        "Inlet flow".to_owned(),
+        "Segment".to_owned(),
+        format!("{:.2} m/s", rb["wave_speed_cm_s"].as_f64().unwrap() / 100.0),
+        format!("{:.1} ml/s", rb["mean_flow"].as_f64().unwrap()),
+        format!("{:.1} ml", rb["stroke_volume_ml"].as_f64().unwrap()),
+        format!("{:.2} l/min", rb["cardiac_output_l_min"].as_f64().unwrap()),
+        // The plot's own text, drawn from the SVG.
+        "Cardiac cycle (% of R-R)".to_owned(),
+    ] {
+        assert!(text.contains(&needle), "the PDF text lacks '{needle}':\n{text}");
+    }
+    let verdict = result["verdict"].as_str().map_or_else(
+        || {
+            if result["diagnostics"]["identified"] == true {
+                "Measured"
+            } else if result["robust"]["identified"] == true || result["alpha_opt"].is_number() {
+                "Bounded by priors"
+            } else {
+                "Not measurable"
+            }
+        },
+        |v| match v {
+            "measured" => "Measured",
+            "bounded_by_priors" => "Bounded by priors",
+            _ => "Not measurable",
+        },
+    );
+    assert!(text.contains(&format!("Verdict: {verdict}")), "{text}");
+    let png = tool(
+        "pdftoppm",
+        &["-png", "-r", "80", pdf_path.to_str().unwrap(), dir.join("report").to_str().unwrap()],
+        "poppler-utils",
+    );
+    assert!(png.status.success());
+
+    // The Encapsulated PDF: no dciodvfy error, and DCMTK unwraps the same PDF.
+    let (status, _, enc) = bytes(&app, &format!("/v1/analyses/{id}/report-pdf.dcm")).await;
+    assert_eq!(status, 200);
+    let enc_path = dir.join("report-pdf.dcm");
+    std::fs::write(&enc_path, &enc).unwrap();
+    let (errors, warnings) = dciodvfy(&enc_path);
+    eprintln!("dciodvfy Encapsulated PDF warnings: {warnings:#?}");
+    assert!(errors.is_empty(), "dciodvfy Encapsulated PDF errors: {errors:#?}");
+    let unwrapped = dir.join("unwrapped.pdf");
+    let out = tool(
+        "dcm2pdf",
+        &[enc_path.to_str().unwrap(), unwrapped.to_str().unwrap()],
+        "dcmtk",
+    );
+    assert!(out.status.success(), "dcm2pdf: {}", String::from_utf8_lossy(&out.stderr));
+    assert!(pdftotext(&unwrapped).contains(&format!("Verdict: {verdict}")));
+
+    // The outbox delivered both to Orthanc, into the source study.
+    let start = Instant::now();
+    let delivery = loop {
+        let v = app.get("/v1/analyses/{id}/deliveries", &[&id]).await.json();
+        let d = v["items"][0].clone();
+        if d["state"] == "delivered" || d["state"] == "failed" {
+            break d;
+        }
+        assert!(start.elapsed() < Duration::from_secs(60), "delivery still {d}");
+        tokio::time::sleep(Duration::from_millis(200)).await;
+    };
+    assert_eq!(delivery["state"], "delivered", "{delivery}");
+    assert_eq!(delivery["attempts"], 1);
+    let series = orthanc.find("Series", &study).await;
+    let modalities: Vec<&str> = series
+        .iter()
+        .filter_map(|s| s["MainDicomTags"]["Modality"].as_str())
+        .collect();
+    assert!(
+        modalities.contains(&"SR") && modalities.contains(&"DOC"),
+        "Orthanc's series of the study: {modalities:?}"
+    );
+    let instances = orthanc.find("Instance", &study).await;
+    let uids: Vec<&str> = instances
+        .iter()
+        .filter_map(|i| i["MainDicomTags"]["SOPInstanceUID"].as_str())
+        .collect();
+    let sr_uid = dicom_uid(&sr_path);
+    assert!(uids.contains(&sr_uid.as_str()), "{uids:?} lacks the SR {sr_uid}");
+    assert_eq!(uids.len(), 2, "only the two report objects were sent: {uids:?}");
+}
+
+/// The SOP Instance UID of a Part 10 file, read by DCMTK.
+fn dicom_uid(path: &Path) -> String {
+    let out = tool(
+        "dcmdump",
+        &["+P", "0008,0018", path.to_str().unwrap()],
+        "dcmtk",
+    );
+    let text = String::from_utf8_lossy(&out.stdout);
+    text.split('[')
+        .nth(1)
+        .and_then(|s| s.split(']').next())
+        .unwrap_or_default()
+        .to_owned()
+}
+
+#[tokio::test]
+async fn report_of_an_area_table_unknown_or_unfinished_analysis() {
+    // A queued analysis (no workers) has no report yet: 409.
+    let idle = App::start(&["--workers", "0"]);
+    let table = serde_json::to_value(crate::segmentation::phantom_table(20)).unwrap();
+    let res = idle.post_json(&serde_json::json!({"areas": table})).await;
+    let queued = res.json()["id"].as_str().unwrap().to_owned();
+    for route in [
+        "/v1/analyses/{id}/report.pdf",
+        "/v1/analyses/{id}/report.dcm",
+        "/v1/analyses/{id}/report-pdf.dcm",
+    ] {
+        let r = idle.get(route, &[&queued]).await;
+        assert_eq!(r.status, 409, "{route}: {}", r.text);
+        assert!(r.text.contains("queued"), "{}", r.text);
+        let r = idle.get(route, &["no-such-id"]).await;
+        assert_eq!(r.status, 404, "{route}");
+    }
+    let r = idle.get("/v1/analyses/{id}/deliveries", &["no-such-id"]).await;
+    assert_eq!(r.status, 404);
+
+    // A finished area-table analysis: a PDF, but no DICOM report (no study).
+    let app = App::start(&["--workers", "1"]);
+    let res = app.post_json(&serde_json::json!({"areas": table})).await;
+    let id = res.json()["id"].as_str().unwrap().to_owned();
+    let a = app.wait_done(&id, Duration::from_secs(60)).await;
+    assert_eq!(a["status"], "succeeded");
+    assert!(a["links"].get("report_dcm").is_none());
+    let (status, _, pdf) = bytes(&app, &format!("/v1/analyses/{id}/report.pdf")).await;
+    assert_eq!(status, 200);
+    let path = temp_dir("area-pdf").join("report.pdf");
+    std::fs::write(&path, pdf).unwrap();
+    let text = pdftotext(&path);
+    assert!(text.contains("area table") && text.contains("Verdict:"), "{text}");
+    for route in ["/v1/analyses/{id}/report.dcm", "/v1/analyses/{id}/report-pdf.dcm"] {
+        let r = app.get(route, &[&id]).await;
+        assert_eq!(r.status, 404, "{}", r.text);
+        assert!(r.text.contains("area table"), "{}", r.text);
+    }
+    let d = app.get("/v1/analyses/{id}/deliveries", &[&id]).await.json();
+    assert_eq!(d["items"], serde_json::json!([]));
+}
+
+async fn deliveries(app: &App, id: &str) -> Vec<Value> {
+    app.get("/v1/analyses/{id}/deliveries", &[id]).await.json()["items"]
+        .as_array()
+        .unwrap()
+        .clone()
+}
+
+fn of<'a>(items: &'a [Value], name: &str) -> &'a Value {
+    items
+        .iter()
+        .find(|d| d["destination"] == name)
+        .unwrap_or_else(|| panic!("no delivery to {name}: {items:?}"))
+}
+
+/// A destination that accepts connections and never answers: a delivery
+/// to it stays `sending` until its request times out.
+fn black_hole() -> (std::net::TcpListener, u16) {
+    let l = std::net::TcpListener::bind("127.0.0.1:0").unwrap();
+    let port = l.local_addr().unwrap().port();
+    (l, port)
+}
+
+#[tokio::test]
+async fn deliveries_retry_a_dead_destination_and_survive_a_kill_mid_delivery() {
+    let dead = format!("dead=http://127.0.0.1:{}/dicom-web/studies", free_port());
+    let (hole, hole_port) = black_hole();
+    let stuck = format!("pacs=http://127.0.0.1:{hole_port}/dicom-web/studies");
+    let common = [
+        "--workers",
+        "1",
+        "--report-retry-seconds",
+        "1",
+        "--report-max-attempts",
+        "3",
+        "--report-timeout-seconds",
+        "3",
+    ];
+    let data = temp_dir("outbox");
+    let mut args: Vec<&str> = common.to_vec();
+    args.extend(["--report-destination", &dead, "--report-destination", &stuck]);
+    let mut app = App::start_in(&data, &args);
+    let (id, study, _) = finished_study_analysis(&app).await;
+
+    // The delivery to the black hole is in flight: kill the server now.
+    let start = Instant::now();
+    loop {
+        let items = deliveries(&app, &id).await;
+        if of(&items, "pacs")["state"] == "sending" {
+            break;
+        }
+        assert!(start.elapsed() < Duration::from_secs(20), "never sending: {items:?}");
+        tokio::time::sleep(Duration::from_millis(20)).await;
+    }
+    app.kill();
+    drop(hole);
+
+    // Restarted with the same destination name now pointing at Orthanc:
+    // the interrupted delivery is taken back and delivered.
+    let orthanc = Orthanc::start().await;
+    let pacs = format!("pacs={}", orthanc.stow_url());
+    let mut args: Vec<&str> = common.to_vec();
+    args.extend(["--report-destination", &dead, "--report-destination", &pacs]);
+    let app = App::start_in(&data, &args);
+    let start = Instant::now();
+    let items = loop {
+        let items = deliveries(&app, &id).await;
+        let done = |n| matches!(of(&items, n)["state"].as_str(), Some("delivered" | "failed"));
+        if done("pacs") && done("dead") {
+            break items;
+        }
+        // While it retries, the dead destination says why.
+        let d = of(&items, "dead");
+        if d["attempts"].as_i64().unwrap_or(0) >= 1 && d["state"] == "pending" {
+            let e = d["last_error"].as_str().unwrap_or("");
+            assert!(e.contains("failed") || e.contains("stopped"), "{d}");
+            assert!(d["next_attempt_at"].is_string(), "{d}");
+        }
+        assert!(start.elapsed() < Duration::from_secs(60), "{items:?}");
+        tokio::time::sleep(Duration::from_millis(100)).await;
+    };
+    let pacs = of(&items, "pacs");
+    assert_eq!(pacs["state"], "delivered", "{pacs}");
+    assert!(pacs["attempts"].as_i64().unwrap() >= 2, "{pacs}");
+    assert!(pacs["delivered_at"].is_string());
+    let dead = of(&items, "dead");
+    assert_eq!(dead["state"], "failed", "{dead}");
+    assert_eq!(dead["attempts"], 3, "{dead}");
+    assert!(dead["last_error"].as_str().unwrap().contains("127.0.0.1"), "{dead}");
+    // The analysis shows both deliveries too.
+    let a = app.get("/v1/analyses/{id}", &[&id]).await.json();
+    assert_eq!(a["deliveries"].as_array().unwrap().len(), 2);
+    let series = orthanc.find("Series", &study).await;
+    assert_eq!(series.len(), 2, "SR and PDF series in Orthanc: {series:?}");
+}
