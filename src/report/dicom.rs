@@ -188,11 +188,7 @@ pub fn header(source: &SourceStudy, h: &Header) -> InMemDicomObject {
         el(tags::CONTENT_TIME, VR::TM, time.as_str()),
         el(tags::MANUFACTURER, VR::LO, MANUFACTURER),
         el(tags::MANUFACTURER_MODEL_NAME, VR::LO, "ctaflow"),
-        el(
-            tags::SOFTWARE_VERSIONS,
-            VR::LO,
-            env!("CARGO_PKG_VERSION"),
-        ),
+        el(tags::SOFTWARE_VERSIONS, VR::LO, env!("CARGO_PKG_VERSION")),
     ] {
         obj.put(e);
     }
@@ -266,7 +262,10 @@ mod tests {
     fn stable_uids_are_valid_2_25_uids_and_differ_by_role() {
         let (s1, i1) = report_uids("0193-abc", ReportObject::Sr);
         let (s2, i2) = report_uids("0193-abc", ReportObject::Pdf);
-        assert_eq!(report_uids("0193-abc", ReportObject::Sr), (s1.clone(), i1.clone()));
+        assert_eq!(
+            report_uids("0193-abc", ReportObject::Sr),
+            (s1.clone(), i1.clone())
+        );
         let all = [&s1, &i1, &s2, &i2];
         for (k, u) in all.iter().enumerate() {
             assert!(u.starts_with("2.25.") && u.len() <= 64, "{u}");
@@ -275,7 +274,10 @@ mod tests {
             assert!(all[k + 1..].iter().all(|o| o != u));
         }
         // The implementation UID is itself a name-derived 2.25 UID.
-        assert_eq!(stable_uid("ctaflow-implementation"), IMPLEMENTATION_CLASS_UID);
+        assert_eq!(
+            stable_uid("ctaflow-implementation"),
+            IMPLEMENTATION_CLASS_UID
+        );
     }
 
     #[test]

@@ -177,7 +177,11 @@ pub struct Findings {
 
 fn point(v: &Value) -> Option<[f64; 3]> {
     let a = v.as_array()?;
-    Some([a.first()?.as_f64()?, a.get(1)?.as_f64()?, a.get(2)?.as_f64()?])
+    Some([
+        a.first()?.as_f64()?,
+        a.get(1)?.as_f64()?,
+        a.get(2)?.as_f64()?,
+    ])
 }
 
 fn finite(v: Option<f64>) -> Option<f64> {
@@ -210,11 +214,7 @@ fn paper(r: &Reconstruction) -> MethodFindings {
     let note = match r.status {
         Status::Ok => None,
         Status::NotRun => Some("not run (options.method = \"robust\")".to_owned()),
-        _ => Some(
-            r.reason
-                .clone()
-                .unwrap_or_else(|| "no answer".to_owned()),
-        ),
+        _ => Some(r.reason.clone().unwrap_or_else(|| "no answer".to_owned())),
     };
     if r.status == Status::Ok {
         // Not identified: the optimum sits on the cardiac-output bounds or
@@ -291,7 +291,12 @@ fn robust(r: &Reconstruction) -> Option<MethodFindings> {
         Some(rb.cardiac_output_l_min),
         Source::Prior,
     );
-    push(&mut m, Quantity::MeanFlow, Some(rb.mean_flow), Source::Prior);
+    push(
+        &mut m,
+        Quantity::MeanFlow,
+        Some(rb.mean_flow),
+        Source::Prior,
+    );
     push(
         &mut m,
         Quantity::PeakFlow,
@@ -354,7 +359,9 @@ fn derived_verdict(r: &Reconstruction, methods: &[MethodFindings]) -> Verdict {
             "not_measurable",
             format!(
                 "Flow not measurable: {}.",
-                r.reason.as_deref().unwrap_or("the reconstruction found no answer")
+                r.reason
+                    .as_deref()
+                    .unwrap_or("the reconstruction found no answer")
             ),
         )
     };

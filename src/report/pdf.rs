@@ -261,7 +261,13 @@ fn numbers(l: &mut Layout, f: &Findings) {
             l.need(15.0);
             let unit = x.quantity.unit().ucum;
             let value = format!("{} {unit}", format_value(x.quantity, x.value));
-            l.text_at(MARGIN + 10.0, 10.5, Face::Regular, BLACK, x.quantity.label());
+            l.text_at(
+                MARGIN + 10.0,
+                10.5,
+                Face::Regular,
+                BLACK,
+                x.quantity.label(),
+            );
             let vx = MARGIN + 300.0 - text_width(&value, 10.5, Face::Bold);
             l.text_at(vx, 10.5, Face::Bold, BLACK, &value);
             l.text_at(
@@ -444,9 +450,7 @@ pub fn render(f: &Findings, plot_svg: Option<&str>, ctx: &Context) -> Result<Vec
         Font::new(REGULAR_TTF.into(), 0).ok_or(PdfError::Font)?,
         Font::new(BOLD_TTF.into(), 0).ok_or(PdfError::Font)?,
     );
-    let plot = tree
-        .as_ref()
-        .map(|t| (t.size().width(), t.size().height()));
+    let plot = tree.as_ref().map(|t| (t.size().width(), t.size().height()));
     let laid = layout(f, plot, ctx);
     let mut doc = Document::new();
     doc.set_metadata(

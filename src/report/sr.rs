@@ -60,7 +60,11 @@ const TRACKING_UID: Concept = ("112040", "DCM", "Tracking Unique Identifier");
 const MEASUREMENT_METHOD: Concept = ("370129005", "SCT", "Measurement Method");
 const FINDING_SITE: Concept = ("363698007", "SCT", "Finding Site");
 const DESCENDING_AORTA: Concept = ("32672002", "SCT", "Descending thoracic aorta");
-const IDENTIFIED: Concept = ("PWV-IDENTIFIED", SCHEME, "Wave speed identified by the data");
+const IDENTIFIED: Concept = (
+    "PWV-IDENTIFIED",
+    SCHEME,
+    "Wave speed identified by the data",
+);
 const YES: Concept = ("373066001", "SCT", "Yes");
 const NO: Concept = ("373067005", "SCT", "No");
 const VALUE_SOURCE: Concept = ("VALUE-SOURCE", SCHEME, "Value source");
@@ -77,7 +81,11 @@ fn concept(c: Concept) -> InMemDicomObject {
 
 fn method_concept(m: Method) -> Concept {
     match m {
-        Method::Paper => ("BLOCK-RICCATI", SCHEME, "Block method (Riccati consistency)"),
+        Method::Paper => (
+            "BLOCK-RICCATI",
+            SCHEME,
+            "Block method (Riccati consistency)",
+        ),
         Method::Robust => (
             "ROBUST-WAVE-FIT",
             SCHEME,
@@ -173,7 +181,12 @@ fn num(name: Concept, value: f64, ucum: &str, meaning: &str) -> InMemDicomObject
 
 fn measurement(m: &Measurement) -> InMemDicomObject {
     let unit = m.quantity.unit();
-    let mut n = num(quantity_concept(m.quantity), m.value, unit.ucum, unit.meaning);
+    let mut n = num(
+        quantity_concept(m.quantity),
+        m.value,
+        unit.ucum,
+        unit.meaning,
+    );
     n.put(seq(
         tags::CONTENT_SEQUENCE,
         vec![coded(
@@ -256,12 +269,7 @@ fn parameters_group(analysis_id: &str, f: &Findings) -> InMemDicomObject {
         "{H.B.}/min",
         "heart beats per minute",
     ));
-    children.push(num(
-        SEGMENT_LENGTH,
-        f.segment.length_cm,
-        "cm",
-        "centimeter",
-    ));
+    children.push(num(SEGMENT_LENGTH, f.segment.length_cm, "cm", "centimeter"));
     container(Rel::Contains, MEASUREMENT_GROUP, children)
 }
 
@@ -336,7 +344,10 @@ pub fn build(
             tags::CURRENT_REQUESTED_PROCEDURE_EVIDENCE_SEQUENCE,
             vec![dicom::evidence(source)],
         ),
-        seq(tags::CODING_SCHEME_IDENTIFICATION_SEQUENCE, coding_schemes()),
+        seq(
+            tags::CODING_SCHEME_IDENTIFICATION_SEQUENCE,
+            coding_schemes(),
+        ),
         seq(tags::CONTENT_SEQUENCE, content),
     ] {
         obj.put(e);

@@ -6,7 +6,6 @@
 //! its attempts are spent. A row whose sender died (server killed mid
 //! delivery) is taken back when its lease expires, so it is retried.
 
-use std::collections::HashMap;
 use std::time::Duration;
 
 use serde::Serialize;
@@ -127,21 +126,45 @@ async fn reap(store: &Store) -> Result<u64, StoreError> {
     Ok(r.rows_affected())
 }
 
-async fn claim(store: &Store, owner: &str, lease: Duration) -> Result<Option<Claimed>, StoreError> {
+async fn claim(
+    store: &Store,
+    destination: &str,
+    owner: &str,
+    lease: Duration,
+) -> Result<Option<Claimed>, StoreError> {
     let now = now_ms();
     Ok(sqlx::query_as(
         "UPDATE report_deliveries SET state = 'sending', attempts = attempts + 1, lease_owner = ?, \
          lease_expires_ms = ?, updated_ms = ? \
-         WHERE id = (SELECT id FROM report_deliveries WHERE state = 'pending' AND next_attempt_ms <= ? \
-         ORDER BY next_attempt_ms, id LIMIT 1) \
+         WHERE id = (SELECT id FROM report_deliveries WHERE state = 'pending' AND destination = ? \
+         AND next_attempt_ms <= ? ORDER BY next_attempt_ms, id LIMIT 1) \
          RETURNING id, analysis_id, destination, attempts, max_attempts",
     )
     .bind(owner)
     .bind(now + lease.as_millis() as i64)
     .bind(now)
+    .bind(destination)
     .bind(now)
     .fetch_optional(store.pool())
     .await?)
+}
+
+/// Pending deliveries to destinations no longer configured cannot be
+/// made: they fail, saying so.
+async fn orphans(store: &Store, names: &[String]) -> Result<u64, StoreError> {
+    let now = now_ms();
+    let marks = vec!["?"; names.len()].join(", ");
+    let sql = format!(
+        "UPDATE report_deliveries SET state = 'failed', updated_ms = ?, \
+         last_error = 'no destination named ' || destination || ' is configured' \
+         WHERE state = 'pending' AND destination NOT IN ({marks})"
+    );
+    // Only placeholders are spliced in; the names are bound.
+    let mut q = sqlx::query(sqlx::AssertSqlSafe(sql)).bind(now);
+    for n in names {
+        q = q.bind(n);
+    }
+    Ok(q.execute(store.pool()).await?.rows_affected())
 }
 
 async fn delivered(store: &Store, id: &str, owner: &str) -> Result<(), StoreError> {
@@ -201,29 +224,60 @@ async fn release(store: &Store, id: &str, owner: &str) -> Result<(), StoreError>
     Ok(())
 }
 
-/// Works the outbox until shutdown.
+/// Works the outbox until shutdown: one sender per destination, so a slow
+/// destination does not hold up the others.
 pub async fn run(
     store: Store,
     archive: Archive,
     destinations: Vec<Destination>,
     config: OutboxConfig,
+    shutdown: Shutdown,
+) {
+    let names: Vec<String> = destinations.iter().map(|d| d.name().to_owned()).collect();
+    match orphans(&store, &names).await {
+        Ok(n) if n > 0 => tracing::warn!(
+            deliveries = n,
+            "report deliveries to destinations no longer configured failed"
+        ),
+        Ok(_) => {}
+        Err(e) => tracing::error!(error = %e, "outbox"),
+    }
+    let mut set = tokio::task::JoinSet::new();
+    for d in destinations {
+        set.spawn(work(
+            store.clone(),
+            archive.clone(),
+            d,
+            config.clone(),
+            shutdown.clone(),
+        ));
+    }
+    while set.join_next().await.is_some() {}
+}
+
+async fn work(
+    store: Store,
+    archive: Archive,
+    destination: Destination,
+    config: OutboxConfig,
     mut shutdown: Shutdown,
 ) {
     let owner = format!("outbox-{}", uuid::Uuid::now_v7().simple());
-    let senders: HashMap<String, Box<dyn Sender>> = destinations
-        .iter()
-        .map(|d| (d.name().to_owned(), delivery::sender(d, config.timeout)))
-        .collect();
+    let sender = delivery::sender(&destination, config.timeout);
+    let name = destination.name().to_owned();
     loop {
         if shutdown.borrow().is_some() {
             return;
         }
         match reap(&store).await {
-            Ok(n) if n > 0 => tracing::warn!(deliveries = n, "took back report deliveries whose sender stopped"),
+            Ok(n) if n > 0 => tracing::warn!(
+                deliveries = n,
+                "took back report deliveries whose sender stopped"
+            ),
             Ok(_) => {}
             Err(e) => tracing::error!(error = %e, "outbox reaper"),
         }
-        let job = match claim(&store, &owner, config.lease()).await {
+        let job = match claim(&store, &name, &owner, config.lease()).await {
             Ok(j) => j,
             Err(e) => {
                 tracing::error!(error = %e, "cannot claim a report delivery");
@@ -237,7 +291,7 @@ pub async fn run(
             }
             continue;
         };
-        let attempt = attempt(&store, &archive, &senders, &job);
+        let attempt = attempt(&store, &archive, sender.as_ref(), &job);
         tokio::select! {
             outcome = attempt => record(&store, &job, &owner, &config, outcome).await,
             _ = shutdown.changed() => {
@@ -255,15 +309,9 @@ pub async fn run(
 async fn attempt(
     store: &Store,
     archive: &Archive,
-    senders: &HashMap<String, Box<dyn Sender>>,
+    sender: &dyn Sender,
     job: &Claimed,
 ) -> Result<(), String> {
-    let sender = senders.get(&job.destination).ok_or_else(|| {
-        format!(
-            "no destination named '{}' is configured now",
-            job.destination
-        )
-    })?;
     let (study_uid, objects) = super::reports::objects(store, archive, &job.analysis_id)
         .await
         .map_err(|p| format!("the report cannot be made: {}", p.detail))?;

@@ -186,7 +186,11 @@ pub async fn pdf_object(f: &Finished, source: &SourceStudy, pdf: Vec<u8>) -> Api
 
 /// What the outbox sends for an analysis: the SR and the Encapsulated PDF,
 /// and the study they belong to.
-pub async fn objects(store: &Store, archive: &Archive, id: &str) -> ApiResult<(String, Vec<Vec<u8>>)> {
+pub async fn objects(
+    store: &Store,
+    archive: &Archive,
+    id: &str,
+) -> ApiResult<(String, Vec<Vec<u8>>)> {
     let f = finished(store, id).await?;
     let source = source_study(archive, &f).await?;
     let sr = sr_object(&f, &source).await?;

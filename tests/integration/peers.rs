@@ -25,7 +25,9 @@ pub fn tool(program: &str, args: &[&str], package: &str) -> Output {
         .args(args)
         .output()
         .unwrap_or_else(|e| {
-            panic!("cannot run {program} ({e}): install the Debian package {package} (.ci/run does)")
+            panic!(
+                "cannot run {program} ({e}): install the Debian package {package} (.ci/run does)"
+            )
         })
 }
 
@@ -66,7 +68,9 @@ impl Orthanc {
             .stdout(Stdio::null())
             .stderr(log)
             .spawn()
-            .unwrap_or_else(|e| panic!("cannot start Orthanc ({e}): install orthanc (.ci/run does)"));
+            .unwrap_or_else(|e| {
+                panic!("cannot start Orthanc ({e}): install orthanc (.ci/run does)")
+            });
         let o = Orthanc {
             child,
             http: format!("http://127.0.0.1:{http}"),
@@ -108,7 +112,11 @@ impl Orthanc {
             .send()
             .await
             .expect("Orthanc /tools/find");
-        assert!(r.status().is_success(), "Orthanc /tools/find: {}", r.status());
+        assert!(
+            r.status().is_success(),
+            "Orthanc /tools/find: {}",
+            r.status()
+        );
         r.json::<Vec<Value>>().await.expect("Orthanc JSON")
     }
 }

@@ -189,7 +189,11 @@ fn pdftotext(path: &Path) -> String {
         &["-layout", path.to_str().unwrap(), "-"],
         "poppler-utils",
     );
-    assert!(out.status.success(), "pdftotext: {}", String::from_utf8_lossy(&out.stderr));
+    assert!(
+        out.status.success(),
+        "pdftotext: {}",
+        String::from_utf8_lossy(&out.stderr)
+    );
     String::from_utf8_lossy(&out.stdout).into_owned()
 }
 
@@ -201,7 +205,9 @@ fn check_sr(path: &Path, result: &Value) {
     std::fs::write(out_dir().join("report.dsrdump.txt"), &dump).unwrap();
     assert!(out.status.success(), "dsrdump failed: {errors}\n{dump}");
     assert!(
-        !errors.lines().any(|l| l.starts_with("E:") || l.starts_with("W:")),
+        !errors
+            .lines()
+            .any(|l| l.starts_with("E:") || l.starts_with("W:")),
         "dsrdump complained: {errors}"
     );
     for needle in [
@@ -215,29 +221,82 @@ fn check_sr(path: &Path, result: &Value) {
         "Verdict",
         "Descending thoracic aorta",
     ] {
-        assert!(dump.contains(needle), "dsrdump output lacks '{needle}':\n{dump}");
+        assert!(
+            dump.contains(needle),
+            "dsrdump output lacks '{needle}':\n{dump}"
+        );
     }
     let nums = dsr_nums(&dump);
     let rb = &result["robust"];
     let period = result["period_s"].as_f64().unwrap();
     let mut expect = vec![
-        ("Robust", "Pulse wave velocity", rb["wave_speed_cm_s"].as_f64().unwrap() / 100.0, "m/s"),
-        ("Robust", "Wall stiffness alpha", rb["alpha"].as_f64().unwrap(), "cm3/s2"),
-        ("Robust", "Mean flow", rb["mean_flow"].as_f64().unwrap(), "ml/s"),
-        ("Robust", "Stroke volume", rb["stroke_volume_ml"].as_f64().unwrap(), "ml"),
-        ("Robust", "Cardiac output", rb["cardiac_output_l_min"].as_f64().unwrap(), "l/min"),
-        ("Robust", "Peak flow", max(&rb["curves"]["inlet_flow_cm3_s"]), "ml/s"),
-        ("Analysis", "Heart rate", result["heart_rate_bpm"].as_f64().unwrap(), "{H.B.}/min"),
+        (
+            "Robust",
+            "Pulse wave velocity",
+            rb["wave_speed_cm_s"].as_f64().unwrap() / 100.0,
+            "m/s",
+        ),
+        (
+            "Robust",
+            "Wall stiffness alpha",
+            rb["alpha"].as_f64().unwrap(),
+            "cm3/s2",
+        ),
+        (
+            "Robust",
+            "Mean flow",
+            rb["mean_flow"].as_f64().unwrap(),
+            "ml/s",
+        ),
+        (
+            "Robust",
+            "Stroke volume",
+            rb["stroke_volume_ml"].as_f64().unwrap(),
+            "ml",
+        ),
+        (
+            "Robust",
+            "Cardiac output",
+            rb["cardiac_output_l_min"].as_f64().unwrap(),
+            "l/min",
+        ),
+        (
+            "Robust",
+            "Peak flow",
+            max(&rb["curves"]["inlet_flow_cm3_s"]),
+            "ml/s",
+        ),
+        (
+            "Analysis",
+            "Heart rate",
+            result["heart_rate_bpm"].as_f64().unwrap(),
+            "{H.B.}/min",
+        ),
     ];
     if result["status"] == "ok" {
         let q = result["mean_flow"].as_f64().unwrap();
         expect.extend([
-            ("Block", "Pulse wave velocity", result["wave_speed_cm_s"].as_f64().unwrap() / 100.0, "m/s"),
-            ("Block", "Wall stiffness alpha", result["alpha_opt"].as_f64().unwrap(), "cm3/s2"),
+            (
+                "Block",
+                "Pulse wave velocity",
+                result["wave_speed_cm_s"].as_f64().unwrap() / 100.0,
+                "m/s",
+            ),
+            (
+                "Block",
+                "Wall stiffness alpha",
+                result["alpha_opt"].as_f64().unwrap(),
+                "cm3/s2",
+            ),
             ("Block", "Mean flow", q, "ml/s"),
             ("Block", "Stroke volume", q * period, "ml"),
             ("Block", "Cardiac output", q * 0.06, "l/min"),
-            ("Block", "Peak flow", max(&result["curves"]["inlet_flow_cm3_s"]), "ml/s"),
+            (
+                "Block",
+                "Peak flow",
+                max(&result["curves"]["inlet_flow_cm3_s"]),
+                "ml/s",
+            ),
         ]);
     }
     for (group, meaning, value, unit) in &expect {
@@ -273,8 +332,14 @@ async fn a_finished_study_analysis_reports_as_sr_and_pdf_read_by_dcmtk_poppler_a
     let dir = out_dir();
 
     // Links to the report, and the delivery on the analysis.
-    assert_eq!(a["links"]["report_pdf"], format!("/v1/analyses/{id}/report.pdf"));
-    assert_eq!(a["links"]["report_dcm"], format!("/v1/analyses/{id}/report.dcm"));
+    assert_eq!(
+        a["links"]["report_pdf"],
+        format!("/v1/analyses/{id}/report.pdf")
+    );
+    assert_eq!(
+        a["links"]["report_dcm"],
+        format!("/v1/analyses/{id}/report.dcm")
+    );
     assert_eq!(a["deliveries"][0]["destination"], "pacs");
 
     // The SR: DCMTK reads it, dicom3tools finds no error.
@@ -296,7 +361,11 @@ async fn a_finished_study_analysis_reports_as_sr_and_pdf_read_by_dcmtk_poppler_a
     let pdf_path = dir.join("report.pdf");
     std::fs::write(&pdf_path, &pdf).unwrap();
     let info = tool("pdfinfo", &[pdf_path.to_str().unwrap()], "poppler-utils");
-    assert!(info.status.success(), "pdfinfo: {}", String::from_utf8_lossy(&info.stderr));
+    assert!(
+        info.status.success(),
+        "pdfinfo: {}",
+        String::from_utf8_lossy(&info.stderr)
+    );
     let text = pdftotext(&pdf_path);
     let rb = &result["robust"];
     for needle in [
@@ -312,7 +381,10 @@ async fn a_finished_study_analysis_reports_as_sr_and_pdf_read_by_dcmtk_poppler_a
         // The plot's own text, drawn from the SVG.
         "Cardiac cycle (% of R-R)".to_owned(),
     ] {
-        assert!(text.contains(&needle), "the PDF text lacks '{needle}':\n{text}");
+        assert!(
+            text.contains(&needle),
+            "the PDF text lacks '{needle}':\n{text}"
+        );
     }
     let verdict = result["verdict"].as_str().map_or_else(
         || {
@@ -333,7 +405,13 @@ async fn a_finished_study_analysis_reports_as_sr_and_pdf_read_by_dcmtk_poppler_a
     assert!(text.contains(&format!("Verdict: {verdict}")), "{text}");
     let png = tool(
         "pdftoppm",
-        &["-png", "-r", "80", pdf_path.to_str().unwrap(), dir.join("report").to_str().unwrap()],
+        &[
+            "-png",
+            "-r",
+            "80",
+            pdf_path.to_str().unwrap(),
+            dir.join("report").to_str().unwrap(),
+        ],
         "poppler-utils",
     );
     assert!(png.status.success());
@@ -345,14 +423,21 @@ async fn a_finished_study_analysis_reports_as_sr_and_pdf_read_by_dcmtk_poppler_a
     std::fs::write(&enc_path, &enc).unwrap();
     let (errors, warnings) = dciodvfy(&enc_path);
     eprintln!("dciodvfy Encapsulated PDF warnings: {warnings:#?}");
-    assert!(errors.is_empty(), "dciodvfy Encapsulated PDF errors: {errors:#?}");
+    assert!(
+        errors.is_empty(),
+        "dciodvfy Encapsulated PDF errors: {errors:#?}"
+    );
     let unwrapped = dir.join("unwrapped.pdf");
     let out = tool(
         "dcm2pdf",
         &[enc_path.to_str().unwrap(), unwrapped.to_str().unwrap()],
         "dcmtk",
     );
-    assert!(out.status.success(), "dcm2pdf: {}", String::from_utf8_lossy(&out.stderr));
+    assert!(
+        out.status.success(),
+        "dcm2pdf: {}",
+        String::from_utf8_lossy(&out.stderr)
+    );
     assert!(pdftotext(&unwrapped).contains(&format!("Verdict: {verdict}")));
 
     // The outbox delivered both to Orthanc, into the source study.
@@ -363,7 +448,10 @@ async fn a_finished_study_analysis_reports_as_sr_and_pdf_read_by_dcmtk_poppler_a
         if d["state"] == "delivered" || d["state"] == "failed" {
             break d;
         }
-        assert!(start.elapsed() < Duration::from_secs(60), "delivery still {d}");
+        assert!(
+            start.elapsed() < Duration::from_secs(60),
+            "delivery still {d}"
+        );
         tokio::time::sleep(Duration::from_millis(200)).await;
     };
     assert_eq!(delivery["state"], "delivered", "{delivery}");
@@ -383,8 +471,15 @@ async fn a_finished_study_analysis_reports_as_sr_and_pdf_read_by_dcmtk_poppler_a
         .filter_map(|i| i["MainDicomTags"]["SOPInstanceUID"].as_str())
         .collect();
     let sr_uid = dicom_uid(&sr_path);
-    assert!(uids.contains(&sr_uid.as_str()), "{uids:?} lacks the SR {sr_uid}");
-    assert_eq!(uids.len(), 2, "only the two report objects were sent: {uids:?}");
+    assert!(
+        uids.contains(&sr_uid.as_str()),
+        "{uids:?} lacks the SR {sr_uid}"
+    );
+    assert_eq!(
+        uids.len(),
+        2,
+        "only the two report objects were sent: {uids:?}"
+    );
 }
 
 /// The SOP Instance UID of a Part 10 file, read by DCMTK.
@@ -420,7 +515,9 @@ async fn report_of_an_area_table_unknown_or_unfinished_analysis() {
         let r = idle.get(route, &["no-such-id"]).await;
         assert_eq!(r.status, 404, "{route}");
     }
-    let r = idle.get("/v1/analyses/{id}/deliveries", &["no-such-id"]).await;
+    let r = idle
+        .get("/v1/analyses/{id}/deliveries", &["no-such-id"])
+        .await;
     assert_eq!(r.status, 404);
 
     // A finished area-table analysis: a PDF, but no DICOM report (no study).
@@ -435,8 +532,14 @@ async fn report_of_an_area_table_unknown_or_unfinished_analysis() {
     let path = temp_dir("area-pdf").join("report.pdf");
     std::fs::write(&path, pdf).unwrap();
     let text = pdftotext(&path);
-    assert!(text.contains("area table") && text.contains("Verdict:"), "{text}");
-    for route in ["/v1/analyses/{id}/report.dcm", "/v1/analyses/{id}/report-pdf.dcm"] {
+    assert!(
+        text.contains("area table") && text.contains("Verdict:"),
+        "{text}"
+    );
+    for route in [
+        "/v1/analyses/{id}/report.dcm",
+        "/v1/analyses/{id}/report-pdf.dcm",
+    ] {
         let r = app.get(route, &[&id]).await;
         assert_eq!(r.status, 404, "{}", r.text);
         assert!(r.text.contains("area table"), "{}", r.text);
@@ -484,7 +587,12 @@ async fn deliveries_retry_a_dead_destination_and_survive_a_kill_mid_delivery() {
     ];
     let data = temp_dir("outbox");
     let mut args: Vec<&str> = common.to_vec();
-    args.extend(["--report-destination", &dead, "--report-destination", &stuck]);
+    args.extend([
+        "--report-destination",
+        &dead,
+        "--report-destination",
+        &stuck,
+    ]);
     let mut app = App::start_in(&data, &args);
     let (id, study, _) = finished_study_analysis(&app).await;
 
@@ -495,7 +603,10 @@ async fn deliveries_retry_a_dead_destination_and_survive_a_kill_mid_delivery() {
         if of(&items, "pacs")["state"] == "sending" {
             break;
         }
-        assert!(start.elapsed() < Duration::from_secs(20), "never sending: {items:?}");
+        assert!(
+            start.elapsed() < Duration::from_secs(20),
+            "never sending: {items:?}"
+        );
         tokio::time::sleep(Duration::from_millis(20)).await;
     }
     app.kill();
@@ -511,7 +622,12 @@ async fn deliveries_retry_a_dead_destination_and_survive_a_kill_mid_delivery() {
     let start = Instant::now();
     let items = loop {
         let items = deliveries(&app, &id).await;
-        let done = |n| matches!(of(&items, n)["state"].as_str(), Some("delivered" | "failed"));
+        let done = |n| {
+            matches!(
+                of(&items, n)["state"].as_str(),
+                Some("delivered" | "failed")
+            )
+        };
         if done("pacs") && done("dead") {
             break items;
         }
@@ -532,7 +648,10 @@ async fn deliveries_retry_a_dead_destination_and_survive_a_kill_mid_delivery() {
     let dead = of(&items, "dead");
     assert_eq!(dead["state"], "failed", "{dead}");
     assert_eq!(dead["attempts"], 3, "{dead}");
-    assert!(dead["last_error"].as_str().unwrap().contains("127.0.0.1"), "{dead}");
+    assert!(
+        dead["last_error"].as_str().unwrap().contains("127.0.0.1"),
+        "{dead}"
+    );
     // The analysis shows both deliveries too.
     let a = app.get("/v1/analyses/{id}", &[&id]).await.json();
     assert_eq!(a["deliveries"].as_array().unwrap().len(), 2);

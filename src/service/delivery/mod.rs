@@ -104,7 +104,10 @@ fn parse_dimse(name: &str, spec: &str) -> Result<Destination, ConfigError> {
         .parse()
         .map_err(|_| bad("the port must be a number 1-65535"))?;
     let aet = aet.trim();
-    if aet.is_empty() || aet.len() > 16 || !aet.bytes().all(|b| (0x20..0x7f).contains(&b) && b != b'\\') {
+    if aet.is_empty()
+        || aet.len() > 16
+        || !aet.bytes().all(|b| (0x20..0x7f).contains(&b) && b != b'\\')
+    {
         return Err(bad("the AE title must be 1-16 printable ASCII characters"));
     }
     if host.is_empty() || port == 0 {
@@ -118,7 +121,11 @@ fn parse_dimse(name: &str, spec: &str) -> Result<Destination, ConfigError> {
     })
 }
 
-fn parse_url(name: &str, url: &str, headers: Vec<(String, String)>) -> Result<Destination, ConfigError> {
+fn parse_url(
+    name: &str,
+    url: &str,
+    headers: Vec<(String, String)>,
+) -> Result<Destination, ConfigError> {
     let bad = |why: String| ConfigError::Invalid(name.to_owned(), why);
     let url = reqwest::Url::parse(url).map_err(|e| bad(format!("not a URL: {e}")))?;
     if url.scheme() != "http" {
@@ -145,7 +152,9 @@ fn parse_url(name: &str, url: &str, headers: Vec<(String, String)>) -> Result<De
 pub fn parse_flag(value: &str) -> Result<Destination, ConfigError> {
     let value = value.trim();
     let (name, spec) = match value.split_once('=') {
-        Some((n, s)) if !n.contains(':') && !n.contains('/') && !n.contains('@') => (n.trim(), s.trim()),
+        Some((n, s)) if !n.contains(':') && !n.contains('/') && !n.contains('@') => {
+            (n.trim(), s.trim())
+        }
         _ => (value, value),
     };
     if name.is_empty() {
@@ -176,7 +185,8 @@ struct FileEntry {
 pub fn parse_file(path: &Path) -> Result<Vec<Destination>, ConfigError> {
     let file_err = |e: String| ConfigError::File(path.display().to_string(), e);
     let text = std::fs::read_to_string(path).map_err(|e| file_err(e.to_string()))?;
-    let entries: Vec<FileEntry> = serde_json::from_str(&text).map_err(|e| file_err(e.to_string()))?;
+    let entries: Vec<FileEntry> =
+        serde_json::from_str(&text).map_err(|e| file_err(e.to_string()))?;
     entries
         .into_iter()
         .map(|e| match (e.stow_rs, e.dimse) {
@@ -193,7 +203,10 @@ pub fn parse_file(path: &Path) -> Result<Vec<Destination>, ConfigError> {
 /// Every configured destination: the flags', then the file's; names unique;
 /// DIMSE peers refused while this build has no C-STORE SCU.
 pub fn parse_all(flags: &[String], file: Option<&Path>) -> Result<Vec<Destination>, ConfigError> {
-    let mut all: Vec<Destination> = flags.iter().map(|f| parse_flag(f)).collect::<Result<_, _>>()?;
+    let mut all: Vec<Destination> = flags
+        .iter()
+        .map(|f| parse_flag(f))
+        .collect::<Result<_, _>>()?;
     if let Some(path) = file {
         all.extend(parse_file(path)?);
     }
@@ -203,7 +216,10 @@ pub fn parse_all(flags: &[String], file: Option<&Path>) -> Result<Vec<Destinatio
             return Err(ConfigError::Duplicate(d.name().to_owned()));
         }
         if let Destination::Dimse { .. } = d {
-            return Err(ConfigError::Invalid(d.name().to_owned(), DIMSE_UNAVAILABLE.to_owned()));
+            return Err(ConfigError::Invalid(
+                d.name().to_owned(),
+                DIMSE_UNAVAILABLE.to_owned(),
+            ));
         }
     }
     Ok(all)
@@ -221,8 +237,18 @@ mod tests {
         let d = parse_flag("http://h/dicom-web/studies").unwrap();
         assert_eq!(d.name(), "http://h/dicom-web/studies");
         let d = parse_flag("ORTHANC@10.0.0.5:4242").unwrap();
-        assert!(matches!(d, Destination::Dimse { ref ae_title, port: 4242, .. } if ae_title == "ORTHANC"));
-        for bad in ["", "x=", "pacs=ftp://h/x", "A@h", "A@h:0", "@h:104", "TOO-LONG-AE-TITLE-X@h:104"] {
+        assert!(
+            matches!(d, Destination::Dimse { ref ae_title, port: 4242, .. } if ae_title == "ORTHANC")
+        );
+        for bad in [
+            "",
+            "x=",
+            "pacs=ftp://h/x",
+            "A@h",
+            "A@h:0",
+            "@h:104",
+            "TOO-LONG-AE-TITLE-X@h:104",
+        ] {
             assert!(parse_flag(bad).is_err(), "{bad}");
         }
     }
@@ -242,8 +268,15 @@ mod tests {
         );
         let dup = parse_all(&["pacs=http://other/x".to_owned()], Some(&path));
         assert!(matches!(dup, Err(ConfigError::Duplicate(n)) if n == "pacs"));
-        std::fs::write(&path, r#"[{"name": "p", "stow_rs": "http://h/", "dimse": "A@h:1"}]"#).unwrap();
+        std::fs::write(
+            &path,
+            r#"[{"name": "p", "stow_rs": "http://h/", "dimse": "A@h:1"}]"#,
+        )
+        .unwrap();
         assert!(parse_all(&[], Some(&path)).is_err());
-        assert!(parse_all(&["A@h:104".to_owned()], None).is_err(), "DIMSE refused in this build");
+        assert!(
+            parse_all(&["A@h:104".to_owned()], None).is_err(),
+            "DIMSE refused in this build"
+        );
     }
 }

@@ -47,7 +47,9 @@ pub fn multipart(objects: &[Vec<u8>]) -> (String, Vec<u8>) {
     let b = boundary(objects);
     let mut body = Vec::with_capacity(objects.iter().map(Vec::len).sum::<usize>() + 256);
     for o in objects {
-        body.extend_from_slice(format!("--{b}\r\nContent-Type: application/dicom\r\n\r\n").as_bytes());
+        body.extend_from_slice(
+            format!("--{b}\r\nContent-Type: application/dicom\r\n\r\n").as_bytes(),
+        );
         body.extend_from_slice(o);
         body.extend_from_slice(b"\r\n");
     }

@@ -55,10 +55,7 @@ pub async fn sr(State(state): State<AppState>, Path(id): Path<String>) -> ApiRes
 }
 
 /// GET /v1/analyses/{id}/report-pdf.dcm: the PDF as Encapsulated PDF.
-pub async fn pdf_dcm(
-    State(state): State<AppState>,
-    Path(id): Path<String>,
-) -> ApiResult<Response> {
+pub async fn pdf_dcm(State(state): State<AppState>, Path(id): Path<String>) -> ApiResult<Response> {
     let f = reports::finished(&state.store, &id).await?;
     let source = reports::source_study(&state.archive, &f).await?;
     let pdf = reports::pdf(&f, Some(&source)).await?;
