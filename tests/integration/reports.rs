@@ -204,12 +204,16 @@ fn check_sr(path: &Path, result: &Value) {
     let errors = String::from_utf8_lossy(&out.stderr).into_owned();
     std::fs::write(out_dir().join("report.dsrdump.txt"), &dump).unwrap();
     assert!(out.status.success(), "dsrdump failed: {errors}\n{dump}");
-    assert!(
-        !errors
-            .lines()
-            .any(|l| l.starts_with("E:") || l.starts_with("W:")),
-        "dsrdump complained: {errors}"
-    );
+    // DCMTK 3.6.7's VR checker skips UTF-8 text and says so; that notice
+    // is the only one allowed.
+    let complaints: Vec<&str> = errors
+        .lines()
+        .filter(|l| l.starts_with("E:") || l.starts_with("W:"))
+        .filter(|l| {
+            !l.contains("VR checker does not support this Specific Character Set: ISO_IR 192")
+        })
+        .collect();
+    assert!(complaints.is_empty(), "dsrdump complained: {errors}");
     for needle in [
         "Comprehensive SR",
         "Imaging Measurement Report",
