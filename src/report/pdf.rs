@@ -195,7 +195,8 @@ impl Layout {
     fn heading(&mut self, text: &str) {
         self.need(40.0);
         self.gap(8.0);
-        self.line(12.5, Face::Bold, BLACK, text);
+        self.paragraph(12.5, Face::Bold, BLACK, text, 0.0);
+        self.gap(3.0);
     }
 }
 
