@@ -15,6 +15,8 @@ mod openapi;
 mod peers;
 mod phantom;
 mod render;
+mod report_peers;
+mod reports;
 mod robust;
 mod segmentation;
 mod service;

@@ -6,6 +6,7 @@ pub mod dicomweb;
 pub mod health;
 pub mod limits;
 pub mod qido;
+pub mod reports;
 pub mod stow;
 pub mod studies;
 pub mod wado;
@@ -107,6 +108,26 @@ fn protected() -> Routes {
             "/v1/analyses/{id}/slice.png",
             &[Method::GET],
             get(analyses::slice),
+        )
+        .add(
+            "/v1/analyses/{id}/report.pdf",
+            &[Method::GET],
+            get(reports::pdf),
+        )
+        .add(
+            "/v1/analyses/{id}/report.dcm",
+            &[Method::GET],
+            get(reports::sr),
+        )
+        .add(
+            "/v1/analyses/{id}/report-pdf.dcm",
+            &[Method::GET],
+            get(reports::pdf_dcm),
+        )
+        .add(
+            "/v1/analyses/{id}/deliveries",
+            &[Method::GET],
+            get(reports::deliveries),
         )
         .add_as(
             "/v1/analyses/{id}/plots/{name}.svg",
