@@ -303,10 +303,11 @@ fn robust(r: &Reconstruction) -> Option<MethodFindings> {
         peak(rb.curves.as_ref().map(|c| &c.inlet_flow_cm3_s)),
         Source::Prior,
     );
-    let note = rb
-        .curves
-        .is_none()
-        .then(|| "no pulsatile signal in the areas".to_owned());
+    let note = rb.curves.is_none().then(|| {
+        rb.curves_withheld
+            .clone()
+            .unwrap_or_else(|| "no pulsatile signal in the areas".to_owned())
+    });
     Some(MethodFindings {
         method: Method::Robust,
         identified: rb.identified,

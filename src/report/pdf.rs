@@ -351,7 +351,7 @@ fn layout(f: &Findings, plot: Option<(f32, f32)>, ctx: &Context) -> Layout {
             10.0,
             Face::Regular,
             GREY,
-            "No flow curve to plot: the robust method found no pulsatile signal or was not run.",
+            "No flow curve to plot: neither method measured the flow (see why above).",
             0.0,
         ),
     }

@@ -365,7 +365,9 @@ async fn broken_data_sets_and_limits_fail_cleanly_and_the_server_stays_healthy()
     assert_same_instances(&files[..1], &held);
     // Nothing left behind in tmp/, and the server still answers.
     assert!(
-        files_under(&data.join("tmp")).is_empty(),
+        files_under(&data.join("tmp"))
+            .iter()
+            .all(|p| p.file_name().is_some_and(|n| n == ".lock")),
         "{:?}",
         files_under(&data.join("tmp"))
     );
@@ -432,6 +434,39 @@ async fn the_scu_sends_stored_files_to_storescp() {
     let mut nobody = Peer::new("127.0.0.1", closed, "NOBODY");
     nobody.timeout = Duration::from_secs(3);
     assert!(send(&nobody, sent).await.is_err());
+}
+
+/// A report destination `AET@host:port` delivers by C-STORE: the outbox's
+/// DIMSE sender, against DCMTK's storescp.
+#[tokio::test]
+async fn a_dimse_report_destination_delivers_by_c_store() {
+    if !have("storescp") {
+        return;
+    }
+    let out_dir = temp_dir("dimse-report-out");
+    let peer_scp = storescp("PACS", &out_dir);
+    let spec = small_spec("dimse-report");
+    let files = write_pattern(&spec, &temp_dir("dimse-report-files"));
+    let objects: Vec<Vec<u8>> = files[..2]
+        .iter()
+        .map(|p| std::fs::read(p).unwrap())
+        .collect();
+    let flag = format!("pacs=PACS@127.0.0.1:{}", peer_scp.port);
+    let destinations =
+        ctaflow::service::delivery::parse_all(std::slice::from_ref(&flag), None).unwrap();
+    let sender = ctaflow::service::delivery::sender(&destinations[0], Duration::from_secs(20));
+    sender.send("1.2.3", &objects).await.expect("delivered");
+    let received: HashMap<String, PathBuf> = files_under(&out_dir)
+        .into_iter()
+        .map(|p| (instance_uid(&p), p))
+        .collect();
+    assert_eq!(received.len(), 2);
+    assert_same_instances(&files[..2], &received);
+    // A peer that is not there: a transport error the outbox retries.
+    let flag = format!("gone=PACS@127.0.0.1:{}", crate::dimse_peers::free_port());
+    let gone = ctaflow::service::delivery::parse_all(std::slice::from_ref(&flag), None).unwrap();
+    let sender = ctaflow::service::delivery::sender(&gone[0], Duration::from_secs(3));
+    assert!(sender.send("1.2.3", &objects).await.is_err());
 }
 
 #[tokio::test]

@@ -243,8 +243,16 @@ async fn the_bearer_scheme_is_case_insensitive() {
 }
 
 /// A table whose analysis takes seconds (within the default budget).
+/// About 4 s of work on one core: 40 phases over 25 cm, 1000 draws.
 fn slow_job() -> Value {
-    let t = phantom::table(500.0, 40);
+    let t = ctaflow::engine::phantom::PhantomSpec {
+        phases: 40,
+        segment_length_cm: 25.0,
+        ..Default::default()
+    }
+    .build()
+    .expect("phantom")
+    .table;
     json!({"areas": t, "options": {"method": "robust", "bootstrap_draws": 1000, "curve_points": 1001}})
 }
 
@@ -271,7 +279,7 @@ async fn cancel_stops_a_running_job_within_a_second_and_the_time_limit_fails_one
     assert_eq!(r.status, 202, "{}", r.text);
     let id = r.json()["id"].as_str().unwrap().to_owned();
     wait_status(&app, &id, "running", Duration::from_secs(10)).await;
-    tokio::time::sleep(Duration::from_millis(300)).await;
+    tokio::time::sleep(Duration::from_millis(100)).await;
     let r = app
         .send(Method::DELETE, "/v1/analyses/{id}", &[&id], "", None, None)
         .await;

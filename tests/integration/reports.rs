@@ -265,12 +265,6 @@ fn check_sr(path: &Path, result: &Value) {
             "l/min",
         ),
         (
-            "Robust",
-            "Peak flow",
-            max(&rb["curves"]["inlet_flow_cm3_s"]),
-            "ml/s",
-        ),
-        (
             "Analysis",
             "Heart rate",
             result["heart_rate_bpm"].as_f64().unwrap(),
@@ -295,13 +289,25 @@ fn check_sr(path: &Path, result: &Value) {
             ("Block", "Mean flow", q, "ml/s"),
             ("Block", "Stroke volume", q * period, "ml"),
             ("Block", "Cardiac output", q * 0.06, "l/min"),
-            (
-                "Block",
-                "Peak flow",
-                max(&result["curves"]["inlet_flow_cm3_s"]),
-                "ml/s",
-            ),
         ]);
+    }
+    // A peak flow only where the method gives its curves (they are withheld
+    // when c or alpha is not identified).
+    if rb["curves"].is_object() {
+        expect.push((
+            "Robust",
+            "Peak flow",
+            max(&rb["curves"]["inlet_flow_cm3_s"]),
+            "ml/s",
+        ));
+    }
+    if result["curves"].is_object() {
+        expect.push((
+            "Block",
+            "Peak flow",
+            max(&result["curves"]["inlet_flow_cm3_s"]),
+            "ml/s",
+        ));
     }
     for (group, meaning, value, unit) in &expect {
         let found = nums
@@ -382,8 +388,12 @@ async fn a_finished_study_analysis_reports_as_sr_and_pdf_read_by_dcmtk_poppler_a
         format!("{:.1} ml/s", rb["mean_flow"].as_f64().unwrap()),
         format!("{:.1} ml", rb["stroke_volume_ml"].as_f64().unwrap()),
         format!("{:.2} l/min", rb["cardiac_output_l_min"].as_f64().unwrap()),
-        // The plot's own text, drawn from the SVG.
-        "Cardiac cycle (% of R-R)".to_owned(),
+        // The plot's own text, drawn from the SVG, or why there is none.
+        if rb["curves"].is_object() || result["curves"].is_object() {
+            "Cardiac cycle (% of R-R)".to_owned()
+        } else {
+            "No flow curve to plot".to_owned()
+        },
     ] {
         assert!(
             text.contains(&needle),

@@ -3,6 +3,7 @@
 //! (C-STORE) is a [`Destination::Dimse`] whose sender comes from the DIMSE
 //! module's SCU.
 
+pub mod dimse;
 pub mod stow;
 
 use std::future::Future;
@@ -56,8 +57,6 @@ pub enum DeliveryError {
     Transport(String),
     #[error("the destination answered {status}: {detail}")]
     Refused { status: u16, detail: String },
-    #[error("{0}")]
-    Unsupported(String),
 }
 
 pub type SendFuture<'a> = Pin<Box<dyn Future<Output = Result<(), DeliveryError>> + Send + 'a>>;
@@ -67,27 +66,18 @@ pub trait Sender: Send + Sync {
     fn send<'a>(&'a self, study_uid: &'a str, objects: &'a [Vec<u8>]) -> SendFuture<'a>;
 }
 
-/// A DIMSE destination: C-STORE needs the DIMSE module's SCU, which this
-/// build does not have; the configuration is refused at start (see
-/// [`parse_all`]) rather than accepted and never delivered.
-const DIMSE_UNAVAILABLE: &str =
-    "DIMSE (C-STORE) destinations need the C-STORE SCU, which this build does not include";
-
 /// The sender for a destination.
 pub fn sender(dest: &Destination, timeout: std::time::Duration) -> Box<dyn Sender> {
     match dest {
         Destination::StowRs { url, headers, .. } => {
             Box::new(stow::StowSender::new(url.clone(), headers.clone(), timeout))
         }
-        Destination::Dimse { .. } => Box::new(Unavailable),
-    }
-}
-
-struct Unavailable;
-
-impl Sender for Unavailable {
-    fn send<'a>(&'a self, _: &'a str, _: &'a [Vec<u8>]) -> SendFuture<'a> {
-        Box::pin(async { Err(DeliveryError::Unsupported(DIMSE_UNAVAILABLE.to_owned())) })
+        Destination::Dimse {
+            ae_title,
+            host,
+            port,
+            ..
+        } => Box::new(dimse::DimseSender::new(ae_title, host, *port, timeout)),
     }
 }
 
@@ -200,8 +190,7 @@ pub fn parse_file(path: &Path) -> Result<Vec<Destination>, ConfigError> {
         .collect()
 }
 
-/// Every configured destination: the flags', then the file's; names unique;
-/// DIMSE peers refused while this build has no C-STORE SCU.
+/// Every configured destination: the flags', then the file's; names unique.
 pub fn parse_all(flags: &[String], file: Option<&Path>) -> Result<Vec<Destination>, ConfigError> {
     let mut all: Vec<Destination> = flags
         .iter()
@@ -214,12 +203,6 @@ pub fn parse_all(flags: &[String], file: Option<&Path>) -> Result<Vec<Destinatio
     for d in &all {
         if !seen.insert(d.name().to_owned()) {
             return Err(ConfigError::Duplicate(d.name().to_owned()));
-        }
-        if let Destination::Dimse { .. } = d {
-            return Err(ConfigError::Invalid(
-                d.name().to_owned(),
-                DIMSE_UNAVAILABLE.to_owned(),
-            ));
         }
     }
     Ok(all)
@@ -274,9 +257,6 @@ mod tests {
         )
         .unwrap();
         assert!(parse_all(&[], Some(&path)).is_err());
-        assert!(
-            parse_all(&["A@h:104".to_owned()], None).is_err(),
-            "DIMSE refused in this build"
-        );
+        assert!(parse_all(&["A@h:104".to_owned()], None).is_ok());
     }
 }
