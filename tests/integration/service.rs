@@ -316,9 +316,23 @@ async fn errors_are_problem_json_naming_the_fault() {
         "{p}"
     );
 
-    let huge = vec![b' '; 300_000];
-    let p = problem(&send("application/json", huge, "").await, 413);
-    assert!(p["detail"].as_str().unwrap().contains("200000"));
+    // A declared body over the limit is refused before it is read, and the
+    // connection closed: sent by hand, so that the refusal is read rather
+    // than a client's broken pipe while it still writes the body.
+    {
+        use tokio::io::{AsyncReadExt, AsyncWriteExt};
+        let host = app.base.trim_start_matches("http://").to_owned();
+        let mut s = tokio::net::TcpStream::connect(&host).await.unwrap();
+        let head = format!(
+            "POST /v1/analyses HTTP/1.1\r\nHost: {host}\r\nContent-Type: application/json\r\nContent-Length: 300000\r\n\r\n"
+        );
+        s.write_all(head.as_bytes()).await.unwrap();
+        let mut answer = Vec::new();
+        let _ = tokio::time::timeout(Duration::from_secs(5), s.read_to_end(&mut answer)).await;
+        let answer = String::from_utf8_lossy(&answer);
+        assert!(answer.starts_with("HTTP/1.1 413"), "{answer}");
+        assert!(answer.contains("200000"), "{answer}");
+    }
 
     problem(&send("application/xml", b"<a/>".to_vec(), "").await, 415);
 
