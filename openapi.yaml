@@ -327,8 +327,8 @@ paths:
         '400':
           description: >-
             Malformed JSON (body or `options` parameter), a query parameter of the wrong
-            type, a CSV body without `heart_rate_bpm` (field `heart_rate_bpm`), a CSV body
-            that is not UTF-8, or a body that cannot be read.
+            type or outside its range (`heart_rate_bpm` outside 20-250 is refused with either
+            body), a CSV body that is not UTF-8, or a body that cannot be read.
           content:
             application/problem+json:
               schema:
@@ -354,10 +354,14 @@ paths:
         '422':
           description: >-
             Well-formed but not valid: a document of the wrong shape (unknown or missing
-            fields, wrong types), a table that breaks the rules (non-increasing phases or
+            fields, wrong types), a CSV body without `heart_rate_bpm` (field
+            `heart_rate_bpm`), a table that breaks the rules (non-increasing phases or
             positions, a ragged grid, a non-positive area, a heart rate outside 20-250 bpm,
-            too few phases for the harmonics, a segment shorter than two blocks), or options
-            out of range. `field` names the value at fault when known.
+            too few phases for the harmonics, a segment shorter than two blocks), options out
+            of range, or a rule across fields the schema cannot state (one row of
+            `areas_cm2` per phase and one value per position, `wave_speed_min_cm_s` below
+            `wave_speed_max_cm_s`, `mean_flow_min_cm3_s` below `mean_flow_max_cm3_s`, the
+            work budget). `field` names the value at fault when known.
           content:
             application/problem+json:
               schema:
@@ -791,6 +795,13 @@ paths:
           multipart/form-data:
             schema:
               type: object
+              description: >-
+                Files under any field name (the dashboard sends `file`); a part without a file
+                name that is neither `application/dicom` nor `application/zip` is a plain field
+                and skipped. Field names are printable ASCII without quotes or backslashes.
+              propertyNames:
+                pattern: '^[ !#-\[\]-~]{1,128}$'
+              minProperties: 1
               additionalProperties: {type: string, format: binary}
           application/dicom:
             schema: {type: string, format: binary}
@@ -959,7 +970,7 @@ paths:
         study date first; 204 when nothing matches; a `Warning: 299` header when more results
         than `limit` exist, with the offset to ask for.
       parameters:
-        - $ref: '#/components/parameters/QidoMatch'
+        - $ref: '#/components/parameters/QidoStudyMatch'
         - $ref: '#/components/parameters/IncludeField'
         - $ref: '#/components/parameters/FuzzyMatching'
         - $ref: '#/components/parameters/Limit'
@@ -969,7 +980,9 @@ paths:
           description: Matching resources, in the DICOM JSON model.
           headers:
             Warning:
-              description: '`299 ctaflow "..."` when more results exist beyond `limit`.'
+              description: >-
+                `299 ctaflow "..."` when more results exist beyond `limit`, and one per
+                ignored `includefield` name.
               schema: {type: string}
           content:
             application/dicom+json:
@@ -979,6 +992,10 @@ paths:
                   $ref: '#/components/schemas/DicomJsonDataset'
         '204':
           description: Nothing matches.
+          headers:
+            Warning:
+              description: '`299 ctaflow "..."` per ignored `includefield` name.'
+              schema: {type: string}
         '400':
           $ref: '#/components/responses/BadRequest'
         '401':
@@ -1143,7 +1160,7 @@ paths:
         and SeriesInstanceUID (a list), Modality (a list), SeriesNumber, SeriesDescription.
         Ordered by study, then Series Number.
       parameters:
-        - $ref: '#/components/parameters/QidoMatch'
+        - $ref: '#/components/parameters/QidoSeriesMatch'
         - $ref: '#/components/parameters/IncludeField'
         - $ref: '#/components/parameters/FuzzyMatching'
         - $ref: '#/components/parameters/Limit'
@@ -1156,7 +1173,7 @@ paths:
       summary: QIDO-RS series search across studies
       description: *series_description
       parameters:
-        - $ref: '#/components/parameters/QidoMatch'
+        - $ref: '#/components/parameters/QidoSeriesMatch'
         - $ref: '#/components/parameters/IncludeField'
         - $ref: '#/components/parameters/FuzzyMatching'
         - $ref: '#/components/parameters/Limit'
@@ -1179,7 +1196,7 @@ paths:
         SOPClassUID (a list), InstanceNumber. `includefield=all` returns each instance's
         whole header (without bulk data).
       parameters:
-        - $ref: '#/components/parameters/QidoMatch'
+        - $ref: '#/components/parameters/QidoInstanceMatch'
         - $ref: '#/components/parameters/IncludeField'
         - $ref: '#/components/parameters/FuzzyMatching'
         - $ref: '#/components/parameters/Limit'
@@ -1192,7 +1209,7 @@ paths:
       summary: QIDO-RS instance search across studies
       description: *instances_description
       parameters:
-        - $ref: '#/components/parameters/QidoMatch'
+        - $ref: '#/components/parameters/QidoInstanceMatch'
         - $ref: '#/components/parameters/IncludeField'
         - $ref: '#/components/parameters/FuzzyMatching'
         - $ref: '#/components/parameters/Limit'
@@ -1228,7 +1245,7 @@ paths:
       summary: QIDO-RS instances of a series
       description: *instances_description
       parameters:
-        - $ref: '#/components/parameters/QidoMatch'
+        - $ref: '#/components/parameters/QidoInstanceMatch'
         - $ref: '#/components/parameters/IncludeField'
         - $ref: '#/components/parameters/FuzzyMatching'
         - $ref: '#/components/parameters/Limit'
@@ -1299,19 +1316,48 @@ components:
       schema:
         type: string
         pattern: '^[0-9.]{1,64}$'
-    QidoMatch:
+    QidoStudyMatch:
       name: match keys
       in: query
       required: false
       description: >-
-        Attribute matching, `{keyword or tag}={value}`, e.g. `PatientID=123`,
-        `00100010=Doe*`, `StudyDate=20240101-20241231`, `ModalitiesInStudy=CT,MR`. The keys
-        each level supports are listed in its description; any other is refused 400 naming it.
+        Attribute matching, `{keyword}={value}`, e.g. `PatientID=123`, `PatientName=Doe*`,
+        `StudyDate=20240101-20241231`, `ModalitiesInStudy=CT,MR`: the keys a study-level search
+        supports, each at most once (a key may also be given by its tag, `ggggeeee`). An empty
+        value returns the attribute without filtering. Any other key, or a value outside its
+        pattern, is refused 400 naming it.
       style: form
       explode: true
       schema:
-        type: object
-        additionalProperties: {type: string}
+        $ref: '#/components/schemas/QidoStudyKeys'
+    QidoSeriesMatch:
+      name: match keys
+      in: query
+      required: false
+      description: >-
+        Attribute matching, `{keyword}={value}`, e.g. `PatientID=123`, `PatientName=Doe*`,
+        `StudyDate=20240101-20241231`, `ModalitiesInStudy=CT,MR`: the keys a series-level search
+        supports, each at most once (a key may also be given by its tag, `ggggeeee`). An empty
+        value returns the attribute without filtering. Any other key, or a value outside its
+        pattern, is refused 400 naming it.
+      style: form
+      explode: true
+      schema:
+        $ref: '#/components/schemas/QidoSeriesKeys'
+    QidoInstanceMatch:
+      name: match keys
+      in: query
+      required: false
+      description: >-
+        Attribute matching, `{keyword}={value}`, e.g. `PatientID=123`, `PatientName=Doe*`,
+        `StudyDate=20240101-20241231`, `ModalitiesInStudy=CT,MR`: the keys a instance-level search
+        supports, each at most once (a key may also be given by its tag, `ggggeeee`). An empty
+        value returns the attribute without filtering. Any other key, or a value outside its
+        pattern, is refused 400 naming it.
+      style: form
+      explode: true
+      schema:
+        $ref: '#/components/schemas/QidoInstanceKeys'
     IncludeField:
       name: includefield
       in: query
@@ -1319,7 +1365,9 @@ components:
       description: >-
         More attributes to return, by keyword or tag, comma-separated or repeated, taken from
         the stored header when it has them; `all` returns every supported attribute of the
-        level (at the instance level, the whole header without bulk data).
+        level (at the instance level, the whole header without bulk data). A name that is
+        not a DICOM attribute, or one inside a sequence (`a.b`), is ignored and named in a
+        `Warning: 299` header.
       schema: {type: string}
     FuzzyMatching:
       name: fuzzymatching
@@ -1339,8 +1387,8 @@ components:
       name: offset
       in: query
       required: false
-      description: Skip this many results.
-      schema: {type: integer, minimum: 0, default: 0}
+      description: Skip this many results (0 to 2147483647; outside that range 400).
+      schema: {type: integer, minimum: 0, maximum: 2147483647, default: 0}
   responses:
     NotAcceptable:
       description: The server cannot produce a representation the Accept header allows.
@@ -1414,6 +1462,89 @@ components:
           schema:
             $ref: '#/components/schemas/Problem'
   schemas:
+    QidoUidValue:
+      type: string
+      description: A UID or a list of UIDs separated by `,` or `\` (no wildcards).
+      pattern: '^([0-9.]{1,64}([,\\][0-9.]{1,64})*)?$'
+    QidoTextValue:
+      type: string
+      description: A value, with `*` and `?` as wildcards; at most 256 characters.
+      maxLength: 256
+    QidoDateValue:
+      type: string
+      description: A date `YYYYMMDD`, or a range `YYYYMMDD-YYYYMMDD`, `-YYYYMMDD`, `YYYYMMDD-`.
+      pattern: '^([0-9]{8}|[0-9]{8}-|-[0-9]{8}|[0-9]{8}-[0-9]{8})?$'
+    QidoTimeValue:
+      type: string
+      description: A time `HH`, `HHMM`, `HHMMSS` or `HHMMSS.FFFFFF`, or a range of two (either end may be left open).
+      pattern: '^(([0-9]{2}|[0-9]{4}|[0-9]{6}(\.[0-9]{1,6})?)|([0-9]{2}|[0-9]{4}|[0-9]{6}(\.[0-9]{1,6})?)-|-([0-9]{2}|[0-9]{4}|[0-9]{6}(\.[0-9]{1,6})?)|([0-9]{2}|[0-9]{4}|[0-9]{6}(\.[0-9]{1,6})?)-([0-9]{2}|[0-9]{4}|[0-9]{6}(\.[0-9]{1,6})?))?$'
+    QidoIntValue:
+      type: string
+      description: An integer (IS), at most 12 characters.
+      pattern: '^([+-]?[0-9]{1,11})?$'
+    QidoCodeValue:
+      type: string
+      description: A code or a list of codes separated by `,` or `\`.
+      pattern: '^([^,\\]+([,\\][^,\\]+)*)?$'
+    QidoStudyKeys:
+      type: object
+      additionalProperties: false
+      properties:
+        StudyInstanceUID: {$ref: '#/components/schemas/QidoUidValue'}
+        PatientID: {$ref: '#/components/schemas/QidoTextValue'}
+        PatientName: {$ref: '#/components/schemas/QidoTextValue'}
+        PatientBirthDate: {$ref: '#/components/schemas/QidoDateValue'}
+        PatientSex: {$ref: '#/components/schemas/QidoCodeValue'}
+        AccessionNumber: {$ref: '#/components/schemas/QidoTextValue'}
+        StudyDate: {$ref: '#/components/schemas/QidoDateValue'}
+        StudyTime: {$ref: '#/components/schemas/QidoTimeValue'}
+        StudyID: {$ref: '#/components/schemas/QidoTextValue'}
+        StudyDescription: {$ref: '#/components/schemas/QidoTextValue'}
+        ReferringPhysicianName: {$ref: '#/components/schemas/QidoTextValue'}
+        ModalitiesInStudy: {$ref: '#/components/schemas/QidoCodeValue'}
+    QidoSeriesKeys:
+      type: object
+      additionalProperties: false
+      properties:
+        StudyInstanceUID: {$ref: '#/components/schemas/QidoUidValue'}
+        PatientID: {$ref: '#/components/schemas/QidoTextValue'}
+        PatientName: {$ref: '#/components/schemas/QidoTextValue'}
+        PatientBirthDate: {$ref: '#/components/schemas/QidoDateValue'}
+        PatientSex: {$ref: '#/components/schemas/QidoCodeValue'}
+        AccessionNumber: {$ref: '#/components/schemas/QidoTextValue'}
+        StudyDate: {$ref: '#/components/schemas/QidoDateValue'}
+        StudyTime: {$ref: '#/components/schemas/QidoTimeValue'}
+        StudyID: {$ref: '#/components/schemas/QidoTextValue'}
+        StudyDescription: {$ref: '#/components/schemas/QidoTextValue'}
+        ReferringPhysicianName: {$ref: '#/components/schemas/QidoTextValue'}
+        ModalitiesInStudy: {$ref: '#/components/schemas/QidoCodeValue'}
+        SeriesInstanceUID: {$ref: '#/components/schemas/QidoUidValue'}
+        Modality: {$ref: '#/components/schemas/QidoCodeValue'}
+        SeriesNumber: {$ref: '#/components/schemas/QidoIntValue'}
+        SeriesDescription: {$ref: '#/components/schemas/QidoTextValue'}
+    QidoInstanceKeys:
+      type: object
+      additionalProperties: false
+      properties:
+        StudyInstanceUID: {$ref: '#/components/schemas/QidoUidValue'}
+        PatientID: {$ref: '#/components/schemas/QidoTextValue'}
+        PatientName: {$ref: '#/components/schemas/QidoTextValue'}
+        PatientBirthDate: {$ref: '#/components/schemas/QidoDateValue'}
+        PatientSex: {$ref: '#/components/schemas/QidoCodeValue'}
+        AccessionNumber: {$ref: '#/components/schemas/QidoTextValue'}
+        StudyDate: {$ref: '#/components/schemas/QidoDateValue'}
+        StudyTime: {$ref: '#/components/schemas/QidoTimeValue'}
+        StudyID: {$ref: '#/components/schemas/QidoTextValue'}
+        StudyDescription: {$ref: '#/components/schemas/QidoTextValue'}
+        ReferringPhysicianName: {$ref: '#/components/schemas/QidoTextValue'}
+        ModalitiesInStudy: {$ref: '#/components/schemas/QidoCodeValue'}
+        SeriesInstanceUID: {$ref: '#/components/schemas/QidoUidValue'}
+        Modality: {$ref: '#/components/schemas/QidoCodeValue'}
+        SeriesNumber: {$ref: '#/components/schemas/QidoIntValue'}
+        SeriesDescription: {$ref: '#/components/schemas/QidoTextValue'}
+        SOPInstanceUID: {$ref: '#/components/schemas/QidoUidValue'}
+        SOPClassUID: {$ref: '#/components/schemas/QidoUidValue'}
+        InstanceNumber: {$ref: '#/components/schemas/QidoIntValue'}
     DicomJsonDataset:
       type: object
       description: A data set in the DICOM JSON model (PS3.18 F.2), keyed by tag.

@@ -6,9 +6,11 @@
 //! - [`report`]: CSV (and plots) from a reconstruction.
 //! - [`service`]: the HTTP service: SQLite store, durable job queue, API.
 //! - [`cli`]: reading and writing the command line's files.
+//! - [`fuzz`]: the fuzz targets' entry points (arbitrary bytes through the request paths).
 
 pub mod cli;
 pub mod engine;
+pub mod fuzz;
 pub mod imaging;
 pub mod pipeline;
 pub mod report;

@@ -173,7 +173,8 @@ impl Write for HashingFile {
     }
 }
 
-enum Entry {
+/// What became of one zip entry.
+pub enum Entry {
     File(String, Spooled),
     Skip(String, &'static str),
     Bad(String, String),
@@ -183,8 +184,8 @@ enum Entry {
 
 /// Expands entry `i` of a zip into a temporary file, reading at most
 /// `remaining + 1` bytes of it, whatever its header declares.
-fn extract(
-    za: &mut zip::ZipArchive<std::fs::File>,
+pub fn extract<R: std::io::Read + std::io::Seek>(
+    za: &mut zip::ZipArchive<R>,
     i: usize,
     tmp: &Path,
     remaining: u64,

@@ -60,7 +60,7 @@ fn dataset_bytes(path: &Path) -> Vec<u8> {
     b[144 + group..].to_vec()
 }
 
-fn instance_uid(path: &Path) -> String {
+pub fn instance_uid(path: &Path) -> String {
     let obj = dicom_object::open_file(path).unwrap();
     obj.element(tags::SOP_INSTANCE_UID)
         .unwrap()
@@ -75,7 +75,7 @@ fn transfer_syntax(path: &Path) -> String {
     obj.meta().transfer_syntax().to_owned()
 }
 
-fn files_under(dir: &Path) -> Vec<PathBuf> {
+pub fn files_under(dir: &Path) -> Vec<PathBuf> {
     let mut out = Vec::new();
     for e in std::fs::read_dir(dir).into_iter().flatten().flatten() {
         let p = e.path();
@@ -89,7 +89,7 @@ fn files_under(dir: &Path) -> Vec<PathBuf> {
 }
 
 /// The server's stored files by SOP Instance UID.
-fn stored(data_dir: &Path) -> HashMap<String, PathBuf> {
+pub fn stored(data_dir: &Path) -> HashMap<String, PathBuf> {
     files_under(&data_dir.join("instances"))
         .into_iter()
         .map(|p| (instance_uid(&p), p))
@@ -98,7 +98,7 @@ fn stored(data_dir: &Path) -> HashMap<String, PathBuf> {
 
 /// Every sent file is stored once, with the same data set: byte for byte
 /// when the transfer syntax was kept, element for element otherwise.
-fn assert_same_instances(sent: &[PathBuf], stored: &HashMap<String, PathBuf>) {
+pub fn assert_same_instances(sent: &[PathBuf], stored: &HashMap<String, PathBuf>) {
     for f in sent {
         let uid = instance_uid(f);
         let s = stored

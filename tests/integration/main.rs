@@ -2,6 +2,7 @@
 //! ground truth from the forward solver, and the HTTP service.
 
 mod app;
+mod chaos;
 mod cli;
 mod dashboard;
 mod dicomweb;
@@ -9,6 +10,7 @@ mod dicomweb_peers;
 mod dimse;
 mod dimse_peers;
 mod engine;
+mod fuzz;
 mod hardening;
 mod imaging;
 mod openapi;
@@ -18,6 +20,7 @@ mod render;
 mod report_peers;
 mod reports;
 mod robust;
+mod schemathesis;
 mod segmentation;
 mod service;
 mod studies;

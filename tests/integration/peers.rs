@@ -23,6 +23,7 @@ const PYTHON_PACKAGES: &[&str] = &[
     "charset-normalizer==3.5.3",
     "idna==3.22",
     "numpy==2.4.6",
+    "schemathesis==4.32.5",
     "pillow==13.0.0",
     "retrying==1.4.2",
 ];

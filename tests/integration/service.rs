@@ -343,7 +343,13 @@ async fn errors_are_problem_json_naming_the_fault() {
             csv += &format!("{p},{x},{}\n", table.areas_cm2[i][j]);
         }
     }
-    let p = problem(&send("text/csv", csv.clone().into_bytes(), "").await, 400);
+    let p = problem(&send("text/csv", csv.clone().into_bytes(), "").await, 422);
+    assert_eq!(p["field"], "heart_rate_bpm");
+    // Out of range beside either body: refused before the body is read.
+    let p = problem(
+        &send("text/csv", csv.clone().into_bytes(), "?heart_rate_bpm=251").await,
+        400,
+    );
     assert_eq!(p["field"], "heart_rate_bpm");
     let r = send(
         "text/csv",

@@ -98,8 +98,11 @@ fn with_query_options(bytes: &[u8], query: &str) -> ApiResult<AreaTableInput> {
         );
     };
     let mut body = parse_json::<serde_json::Value>(bytes)?;
-    if let Some(serde_json::Value::Object(own)) = body.get("options") {
-        merged.extend(own.clone());
+    match body.get("options") {
+        Some(serde_json::Value::Object(own)) => merged.extend(own.clone()),
+        // Not an object: left as it is, for the parser to name the fault.
+        Some(_) => return parse_json::<AreaTableInput>(bytes),
+        None => {}
     }
     if let serde_json::Value::Object(map) = &mut body {
         map.insert("options".to_owned(), serde_json::Value::Object(merged));
@@ -108,18 +111,43 @@ fn with_query_options(bytes: &[u8], query: &str) -> ApiResult<AreaTableInput> {
     parse_json::<AreaTableInput>(&text)
 }
 
-/// The request, validated by the engine's own rules before it is queued.
-fn parse_input(headers: &HeaderMap, query: CreateQuery, bytes: &[u8]) -> ApiResult<AreaTableInput> {
-    let ct = content_type(headers);
-    let input = match ct.as_str() {
+/// The request, validated by the engine's own rules and its work budget
+/// before it is queued. `ct` is the media type, lower-cased, without
+/// parameters.
+pub fn accept_input(
+    ct: &str,
+    query: CreateQuery,
+    bytes: &[u8],
+    budget_seconds: f64,
+) -> ApiResult<AreaTableInput> {
+    let input = parse_input(ct, query, bytes)?;
+    crate::engine::budget::check(&input.areas, &input.options, budget_seconds)
+        .map_err(prefix_table_field)?;
+    Ok(input)
+}
+
+fn parse_input(ct: &str, query: CreateQuery, bytes: &[u8]) -> ApiResult<AreaTableInput> {
+    if let Some(hr) = query.heart_rate_bpm
+        && !(20.0..=250.0).contains(&hr)
+    {
+        return Err(Problem::bad_request(format!(
+            "heart_rate_bpm: {} bpm is outside the physiological range 20-250",
+            crate::engine::error::num(hr)
+        ))
+        .with_field("heart_rate_bpm"));
+    }
+    let input = match ct {
         "application/json" | "" => match query.options {
             None => parse_json::<AreaTableInput>(bytes)?,
             Some(q) => with_query_options(bytes, &q)?,
         },
         "text/csv" => {
             let hr = query.heart_rate_bpm.ok_or_else(|| {
-                Problem::bad_request("a CSV area table needs the heart rate: add ?heart_rate_bpm=")
-                    .with_field("heart_rate_bpm")
+                Problem::new(
+                    StatusCode::UNPROCESSABLE_ENTITY,
+                    "a CSV area table needs the heart rate: add ?heart_rate_bpm=",
+                )
+                .with_field("heart_rate_bpm")
             })?;
             let text = std::str::from_utf8(bytes)
                 .map_err(|_| Problem::bad_request("the CSV body is not UTF-8"))?;
@@ -157,9 +185,12 @@ pub async fn create(
 ) -> ApiResult<Response> {
     let Query(query) = query.map_err(|e| Problem::bad_request(e.body_text()))?;
     let bytes = body_bytes(body, state.max_body_bytes)?;
-    let input = parse_input(&headers, query, &bytes)?;
-    crate::engine::budget::check(&input.areas, &input.options, state.job_budget_seconds)
-        .map_err(prefix_table_field)?;
+    let input = accept_input(
+        &content_type(&headers),
+        query,
+        &bytes,
+        state.job_budget_seconds,
+    )?;
     let stored = serde_json::to_string(&input).map_err(|_| Problem::internal())?;
     let row = state
         .store
@@ -485,8 +516,6 @@ mod tests {
 
     #[test]
     fn query_options_merge_under_a_json_body_options() {
-        let mut headers = HeaderMap::new();
-        headers.insert(header::CONTENT_TYPE, "application/json".parse().unwrap());
         let table = AreaTable {
             heart_rate_bpm: 60.0,
             phases: (0..20).map(|i| f64::from(i) / 20.0).collect(),
@@ -501,14 +530,14 @@ mod tests {
             options: Some(r#"{"harmonics": 8, "curve_points": 51}"#.to_owned()),
             ..Default::default()
         };
-        let input = parse_input(&headers, query, body.as_bytes()).unwrap();
+        let input = parse_input("application/json", query, body.as_bytes()).unwrap();
         assert_eq!(input.options.harmonics, 4);
         assert_eq!(input.options.curve_points, 51);
         let query = CreateQuery {
             options: Some(r#"{"harmonic": 8}"#.to_owned()),
             ..Default::default()
         };
-        let e = parse_input(&headers, query, body.as_bytes()).unwrap_err();
+        let e = parse_input("application/json", query, body.as_bytes()).unwrap_err();
         assert_eq!(e.status, 422);
     }
 }

@@ -25,6 +25,7 @@ use super::dicomweb::{
 
 pub const MAX_LIMIT: i64 = 1000;
 pub const DEFAULT_LIMIT: i64 = 100;
+pub const MAX_OFFSET: i64 = i32::MAX as i64;
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord)]
 pub enum Level {
@@ -281,6 +282,8 @@ pub struct Query {
     offset: i64,
     /// True when `limit` was not given (the server's default applies).
     default_limit: bool,
+    /// What was ignored, for the response's Warning headers.
+    ignored: Vec<String>,
 }
 
 fn bad(detail: impl Into<String>, field: &str) -> Problem {
@@ -301,6 +304,15 @@ fn keyword_of(tag: Tag) -> String {
     StandardDataDictionary
         .by_tag(tag)
         .map_or_else(|| tag_key(tag), |e| e.alias().to_owned())
+}
+
+/// The keywords a search at `level` matches on, in the order of [`KEYS`]
+/// (openapi.yaml lists the same).
+pub fn match_keywords(level: Level) -> Vec<&'static str> {
+    KEYS.iter()
+        .filter(|k| k.level <= level)
+        .map(|k| k.keyword)
+        .collect()
 }
 
 fn supported(level: Level) -> String {
@@ -338,12 +350,18 @@ impl Query {
                     q.default_limit = false;
                 }
                 "offset" => {
-                    q.offset = value.parse().ok().filter(|o| *o >= 0).ok_or_else(|| {
-                        bad(
-                            format!("offset must be an integer >= 0, not '{value}'"),
-                            "offset",
-                        )
-                    })?;
+                    q.offset = value
+                        .parse()
+                        .ok()
+                        .filter(|o| (0..=MAX_OFFSET).contains(o))
+                        .ok_or_else(|| {
+                            bad(
+                                format!(
+                                    "offset must be an integer from 0 to {MAX_OFFSET}, not '{value}'"
+                                ),
+                                "offset",
+                            )
+                        })?;
                 }
                 "fuzzymatching" => {
                     q.fuzzy = match value.as_str() {
@@ -357,34 +375,37 @@ impl Query {
                         }
                     }
                 }
-                "includefield" => {
-                    for f in value.split(',').map(str::trim).filter(|f| !f.is_empty()) {
-                        if f == "all" {
-                            q.include_all = true;
-                        } else if f.contains('.') {
-                            return Err(bad(
-                                format!(
-                                    "includefield '{f}': attributes inside sequences are not supported"
-                                ),
-                                "includefield",
-                            ));
-                        } else {
-                            let tag = parse_attribute(f).ok_or_else(|| {
-                                bad(
-                                    format!(
-                                        "includefield '{f}' is not a DICOM attribute keyword or tag"
-                                    ),
-                                    "includefield",
-                                )
-                            })?;
-                            q.include.push(tag);
-                        }
-                    }
-                }
+                "includefield" => q.push_include(&value),
                 other => q.push_match(other, value, level)?,
             }
         }
         Ok(q)
+    }
+
+    /// `includefield` names: an attribute the server cannot return (not a
+    /// keyword or tag, or inside a sequence) is ignored and named in a
+    /// Warning header, as PS3.18 8.3.4 lets an origin server do.
+    fn push_include(&mut self, value: &str) {
+        for f in value.split(',').map(str::trim).filter(|f| !f.is_empty()) {
+            if f == "all" {
+                self.include_all = true;
+            } else if f.contains('.') {
+                self.ignored.push(format!(
+                    "includefield '{f}': attributes inside sequences are not returned"
+                ));
+            } else if let Some(tag) = parse_attribute(f) {
+                self.include.push(tag);
+            } else {
+                self.ignored.push(format!(
+                    "includefield '{f}' is not a DICOM attribute keyword or tag; ignored"
+                ));
+            }
+        }
+    }
+
+    /// Warnings about parameters that were ignored.
+    pub fn ignored(&self) -> &[String] {
+        &self.ignored
     }
 
     fn push_match(&mut self, name: &str, value: String, level: Level) -> ApiResult<()> {
@@ -444,23 +465,35 @@ fn is_date(s: &str) -> bool {
     s.len() == 8 && s.bytes().all(|b| b.is_ascii_digit())
 }
 
+/// `HH`, `HHMM`, `HHMMSS` or `HHMMSS.F` to `HHMMSS.FFFFFF`.
 fn is_time(s: &str) -> bool {
-    let (hms, frac) = s.split_once('.').unwrap_or((s, ""));
-    matches!(hms.len(), 2 | 4 | 6)
-        && hms.bytes().all(|b| b.is_ascii_digit())
-        && frac.len() <= 6
-        && frac.bytes().all(|b| b.is_ascii_digit())
-        && (frac.is_empty() || hms.len() == 6)
+    let digits = |t: &str| t.bytes().all(|b| b.is_ascii_digit());
+    match s.split_once('.') {
+        None => matches!(s.len(), 2 | 4 | 6) && digits(s),
+        Some((hms, frac)) => {
+            hms.len() == 6 && digits(hms) && (1..=6).contains(&frac.len()) && digits(frac)
+        }
+    }
+}
+
+/// A UID: digits and dots, 1 to 64 of them.
+fn is_uid(s: &str) -> bool {
+    (1..=64).contains(&s.len()) && s.bytes().all(|b| b.is_ascii_digit() || b == b'.')
+}
+
+/// An Integer String as a match value: an optional sign and 1 to 11 digits.
+fn is_integer(s: &str) -> bool {
+    let d = s.strip_prefix(['+', '-']).unwrap_or(s);
+    (1..=11).contains(&d.len()) && d.bytes().all(|b| b.is_ascii_digit())
 }
 
 fn check_value(k: &Key, v: &str) -> ApiResult<()> {
     if v.is_empty() {
         return Ok(());
     }
-    let wild = v.contains(['*', '?']);
     let ok = match k.kind {
-        Uid => !wild && v.split([',', '\\']).all(|u| !u.is_empty() && u.len() <= 64),
-        Int => v.parse::<i64>().is_ok(),
+        Uid => v.split([',', '\\']).all(is_uid),
+        Int => is_integer(v),
         Date | Time => {
             let check = if k.kind == Date { is_date } else { is_time };
             match v.split_once('-') {
@@ -473,14 +506,16 @@ fn check_value(k: &Key, v: &str) -> ApiResult<()> {
             }
         }
         Codes | Modalities => v.split([',', '\\']).all(|c| !c.is_empty()),
-        Text | Name => v.len() <= 256,
+        Text | Name => v.chars().count() <= 256,
     };
     if ok {
         return Ok(());
     }
     let expected = match k.kind {
-        Uid => "a UID or a comma-separated list of UIDs (no wildcards)",
-        Int => "an integer",
+        Uid => {
+            "a UID (digits and dots, at most 64) or a comma-separated list of UIDs (no wildcards)"
+        }
+        Int => "an integer of at most 11 digits",
         Date => "a date YYYYMMDD or a range YYYYMMDD-YYYYMMDD, -YYYYMMDD, YYYYMMDD-",
         Time => "a time HHMMSS[.FFFFFF] (or HH, HHMM) or a range of them",
         Codes | Modalities => "a code or a comma-separated list of codes",
@@ -767,12 +802,24 @@ async fn search(
     headers: &HeaderMap,
 ) -> ApiResult<Response> {
     require_dicom_json(headers)?;
+    for (uid, field) in [(&scope.study, "study_uid"), (&scope.series, "series_uid")] {
+        if let Some(uid) = uid
+            && !is_uid(uid)
+        {
+            return Err(bad(
+                format!("{field} must be a UID (digits and dots, at most 64)"),
+                field,
+            ));
+        }
+    }
     let q = Query::parse(raw.as_deref(), level)?;
     let mut hits = run(state, level, &scope, &q).await?;
     let more = hits.len() as i64 > q.limit;
     hits.truncate(q.limit as usize);
     if hits.is_empty() {
-        return Ok(StatusCode::NO_CONTENT.into_response());
+        let mut res = StatusCode::NO_CONTENT.into_response();
+        warn_ignored(&mut res, &q);
+        return Ok(res);
     }
     let base = base_url(headers);
     let items: Vec<Value> = hits
@@ -792,10 +839,26 @@ async fn search(
             format!("299 ctaflow \"More results are available; request them with offset={next}\"")
         };
         if let Ok(v) = HeaderValue::from_str(&text) {
-            res.headers_mut().insert("warning", v);
+            res.headers_mut().append("warning", v);
         }
     }
+    warn_ignored(&mut res, &q);
     Ok(res)
+}
+
+/// One `Warning: 299` header per ignored parameter, its text made ASCII.
+fn warn_ignored(res: &mut Response, q: &Query) {
+    for w in q.ignored() {
+        let text: String = w
+            .chars()
+            .flat_map(char::escape_default)
+            .filter(|c| *c != '"')
+            .take(512)
+            .collect();
+        if let Ok(v) = HeaderValue::from_str(&format!("299 ctaflow \"{text}\"")) {
+            res.headers_mut().append("warning", v);
+        }
+    }
 }
 
 pub async fn studies(
@@ -887,7 +950,6 @@ mod tests {
             ("NoSuchKey=1", "neither a QIDO-RS parameter"),
             ("StudyDate=2020-01-01", "YYYYMMDD"),
             ("StudyInstanceUID=1.2.*", "no wildcards"),
-            ("includefield=Nope", "not a DICOM attribute"),
             ("fuzzymatching=yes", "true or false"),
             ("PatientID=a&PatientID=b", "given twice"),
         ] {
@@ -898,6 +960,26 @@ mod tests {
         assert!(Query::parse(Some("Modality=CT,MR&SeriesNumber=3"), Series).is_ok());
         assert!(Query::parse(Some("StudyTime=0800-1230.5"), Study).is_err());
         assert!(Query::parse(Some("StudyTime=0800-123000.5"), Study).is_ok());
+        let q = Query::parse(Some("includefield=Nope,a.b,PatientAge"), Study).unwrap();
+        assert_eq!(q.include, vec![tags::PATIENT_AGE]);
+        assert_eq!(q.ignored().len(), 2, "{:?}", q.ignored());
+        assert!(q.ignored()[0].contains("'Nope' is not a DICOM attribute"));
+        for refused in [
+            "StudyTime=12.",
+            "StudyTime=1230.5",
+            "StudyTime=123000.1234567",
+            "SeriesNumber=123456789012",
+            "SeriesNumber=1e3",
+            "StudyInstanceUID=1.2.x",
+            "StudyInstanceUID=1.2,,3",
+        ] {
+            assert!(Query::parse(Some(refused), Series).is_err(), "{refused}");
+        }
+        let long_name = format!("PatientName={}", "\u{e9}".repeat(256));
+        assert!(Query::parse(Some(&long_name), Study).is_ok());
+        let too_long = format!("PatientName={}", "e".repeat(257));
+        assert!(Query::parse(Some(&too_long), Study).is_err());
+        assert!(Query::parse(Some("SeriesNumber=-12345678901&StudyTime=-12"), Series).is_ok());
     }
 
     #[test]
