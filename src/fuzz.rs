@@ -23,6 +23,9 @@ use crate::service::upload::{Entry, RATIO_FREE_BYTES, extract};
 /// What the server would make of one input.
 pub type Outcome = Result<String, String>;
 
+/// One fuzz target's entry point.
+pub type Target = fn(&[u8]) -> Outcome;
+
 /// The work budget of a job as the server's default sets it, seconds.
 const BUDGET_SECONDS: f64 = 60.0;
 /// Most bytes a fuzzed zip may expand to: far below the server's default,
@@ -30,6 +33,8 @@ const BUDGET_SECONDS: f64 = 60.0;
 const ZIP_BUDGET_BYTES: u64 = 64 << 20;
 const ZIP_MAX_ENTRIES: usize = 1000;
 const ZIP_MAX_RATIO: u64 = 200;
+// An entry below the ratio check's threshold must fit the budget.
+const _: () = assert!(RATIO_FREE_BYTES <= ZIP_BUDGET_BYTES);
 
 /// A scratch directory of this process for the checks that read files.
 fn scratch() -> Result<PathBuf, String> {
@@ -128,7 +133,6 @@ pub fn zip_archive(data: &[u8]) -> Outcome {
             }
         }
     }
-    debug_assert!(RATIO_FREE_BYTES <= ZIP_BUDGET_BYTES);
     Ok(report.join("; "))
 }
 
@@ -219,7 +223,7 @@ fn summarise(
 
 /// The fuzz targets by name, as `tests/fuzz/fuzz_targets` and the corpus
 /// folders name them.
-pub const TARGETS: &[(&str, fn(&[u8]) -> Outcome)] = &[
+pub const TARGETS: &[(&str, Target)] = &[
     ("dicom_instance", dicom_instance),
     ("stow_multipart", stow_multipart),
     ("zip_archive", zip_archive),
