@@ -127,6 +127,37 @@ fn long_vr(vr: [u8; 2]) -> bool {
     )
 }
 
+/// The value representations of PS3.5 table 6.2-1. A parser reads any
+/// other pair of bytes in a VR's place by rules of its own (a 4-byte
+/// length, say, where this walk would read 2), so a file with one is
+/// refused rather than walked differently from how it will be parsed.
+fn known_vr(vr: [u8; 2]) -> bool {
+    matches!(
+        &vr,
+        b"AE"
+            | b"AS"
+            | b"AT"
+            | b"CS"
+            | b"DA"
+            | b"DS"
+            | b"DT"
+            | b"FD"
+            | b"FL"
+            | b"IS"
+            | b"LO"
+            | b"LT"
+            | b"PN"
+            | b"SH"
+            | b"SL"
+            | b"SS"
+            | b"ST"
+            | b"TM"
+            | b"UI"
+            | b"UL"
+            | b"US"
+    ) || long_vr(vr)
+}
+
 fn is_sequence_tag(tag: Tag) -> bool {
     StandardDataDictionary
         .by_tag(tag)
@@ -184,6 +215,12 @@ fn meta<R: BufRead>(r: &mut Counted<R>, len: Option<u64>) -> Result<String, Stru
         }
         let (_, element) = (r.u16(le)?, r.u16(le)?);
         let vr = r.bytes::<2>()?;
+        if !known_vr(vr) {
+            return Err(err(format!(
+                "meta element {} has no valid value representation",
+                tag_name(Tag(0x0002, element))
+            )));
+        }
         let n = if long_vr(vr) {
             r.bytes::<2>()?;
             r.u32(le)?
@@ -245,6 +282,14 @@ fn walk<R: BufRead>(
         }
         let (vr, n) = if e.explicit {
             let vr = r.bytes::<2>()?;
+            if !known_vr(vr) {
+                return Err(err(format!(
+                    "element {} at byte {} has no valid value representation ({:?})",
+                    tag_name(tag),
+                    r.pos - 6,
+                    String::from_utf8_lossy(&vr)
+                )));
+            }
             if long_vr(vr) {
                 r.bytes::<2>()?;
                 (Some(vr), r.u32(e)?)
@@ -416,5 +461,14 @@ mod tests {
         }
         let e = run(&file(&nested)).unwrap_err();
         assert!(e.0.contains("nested deeper"), "{e}");
+    }
+
+    #[test]
+    fn an_unknown_value_representation_is_refused() {
+        // "C\"": a parser may read a 4-byte length here, this walk a 2-byte one.
+        let mut body = explicit((0x0010, 0x0020), b"LO", b"ID", None);
+        body.extend(explicit((0x0010, 0x0022), b"C\"", &[0; 4], None));
+        let e = run(&file(&body)).unwrap_err();
+        assert!(e.0.contains("(0010,0022)") && e.0.contains("value representation"), "{e}");
     }
 }
