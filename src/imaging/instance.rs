@@ -271,9 +271,14 @@ fn check_pixels(
         return Err(InstanceError::MissingTag("(7FE0,0010) Pixel Data"));
     };
     if encapsulated {
-        let decoded = obj
-            .decode_pixel_data()
-            .map_err(|e| InstanceError::Undecodable(chain(&e)))?;
+        // A decoder may panic on crafted data (dicom-rs' RLE decoder indexes
+        // out of bounds on some segment tables): that is a refusal too.
+        let decoded =
+            std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| obj.decode_pixel_data()))
+                .map_err(|_| {
+                    InstanceError::Undecodable("the pixel data decoder failed on this data".into())
+                })?
+                .map_err(|e| InstanceError::Undecodable(chain(&e)))?;
         let frames = decoded.number_of_frames() as usize;
         if frames != image.frames.len() {
             return Err(InstanceError::Undecodable(format!(

@@ -469,6 +469,9 @@ mod tests {
         let mut body = explicit((0x0010, 0x0020), b"LO", b"ID", None);
         body.extend(explicit((0x0010, 0x0022), b"C\"", &[0; 4], None));
         let e = run(&file(&body)).unwrap_err();
-        assert!(e.0.contains("(0010,0022)") && e.0.contains("value representation"), "{e}");
+        assert!(
+            e.0.contains("(0010,0022)") && e.0.contains("value representation"),
+            "{e}"
+        );
     }
 }
