@@ -76,6 +76,8 @@ async fn post_analyses(base: String, accepted: Arc<Mutex<Accepted>>) {
         else {
             return;
         };
+        // Paced: the queue must drain in the last life, not grow without end.
+        tokio::time::sleep(Duration::from_millis(100)).await;
         if r.status() != 202 {
             continue;
         }
