@@ -415,13 +415,45 @@ paths:
           $ref: '#/components/responses/StoreUnavailable'
     delete:
       tags: [analyses]
+      operationId: deleteAnalysis
+      summary: Delete an analysis
+      description: >-
+        Removes the analysis with its result and its report deliveries (pending ones are not
+        sent); afterwards it is 404. A queued analysis is removed before any worker takes it.
+        A running one cannot be deleted (409): cancel it (`POST /v1/analyses/{id}/cancel`)
+        and delete it once it has stopped. Reports already delivered to a PACS stay there.
+      responses:
+        '204':
+          description: Deleted.
+        '401':
+          $ref: '#/components/responses/Unauthorized'
+        '404':
+          $ref: '#/components/responses/NotFound'
+        '408':
+          $ref: '#/components/responses/RequestTimeout'
+        '409':
+          description: The analysis is running; cancel it first.
+          content:
+            application/problem+json:
+              schema:
+                $ref: '#/components/schemas/Problem'
+        '500':
+          $ref: '#/components/responses/InternalError'
+        '503':
+          $ref: '#/components/responses/StoreUnavailable'
+  /v1/analyses/{id}/cancel:
+    parameters:
+      - $ref: '#/components/parameters/AnalysisId'
+    post:
+      tags: [analyses]
       operationId: cancelAnalysis
       summary: Cancel an analysis
       description: >-
         A queued analysis is canceled at once (200). For a running one, cancellation is
         requested (202): the worker stops at its next check and the analysis ends
         `canceled` (a requested cancel wins over the outcome). An analysis that has
-        already finished (succeeded, failed or canceled) cannot be canceled (409).
+        already finished (succeeded, failed or canceled) cannot be canceled (409). The
+        analysis stays readable; `DELETE /v1/analyses/{id}` removes it.
       responses:
         '200':
           description: Canceled; the analysis is now `canceled`.

@@ -139,6 +139,14 @@ pub enum CancelOutcome {
     NotFound,
 }
 
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum DeleteOutcome {
+    Deleted,
+    /// A worker holds it: it must be canceled and stop first.
+    Running,
+    NotFound,
+}
+
 pub fn now_ms() -> i64 {
     let d = std::time::SystemTime::now()
         .duration_since(std::time::UNIX_EPOCH)
@@ -331,6 +339,23 @@ impl Store {
                 row.status.parse().unwrap_or(JobStatus::Failed),
             )),
         }
+    }
+
+    /// Removes an analysis that no worker holds, with its result and its
+    /// report deliveries (by the foreign key's cascade). One statement, so
+    /// a worker cannot claim it half way.
+    pub async fn delete(&self, id: &str) -> Result<DeleteOutcome, StoreError> {
+        let done = sqlx::query("DELETE FROM analyses WHERE id = ? AND status != 'running'")
+            .bind(id)
+            .execute(&self.pool)
+            .await?;
+        if done.rows_affected() == 1 {
+            return Ok(DeleteOutcome::Deleted);
+        }
+        Ok(match self.get(id).await? {
+            None => DeleteOutcome::NotFound,
+            Some(_) => DeleteOutcome::Running,
+        })
     }
 
     /// Takes the oldest queued job with a lease. One statement, so two

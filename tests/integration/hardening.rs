@@ -280,8 +280,13 @@ async fn cancel_stops_a_running_job_within_a_second_and_the_time_limit_fails_one
     let id = r.json()["id"].as_str().unwrap().to_owned();
     wait_status(&app, &id, "running", Duration::from_secs(10)).await;
     tokio::time::sleep(Duration::from_millis(100)).await;
+    // A running analysis cannot be deleted, only canceled.
     let r = app
         .send(Method::DELETE, "/v1/analyses/{id}", &[&id], "", None, None)
+        .await;
+    assert_eq!(r.status, 409, "{}", r.text);
+    let r = app
+        .send(Method::POST, "/v1/analyses/{id}/cancel", &[&id], "", None, None)
         .await;
     assert_eq!(r.status, 202, "{}", r.text);
     let (_, took) = wait_status(&app, &id, "canceled", Duration::from_secs(5)).await;

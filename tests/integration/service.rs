@@ -171,11 +171,20 @@ async fn round_trip_list_cancel_and_csv() {
         .json();
     assert!(queued["items"].as_array().unwrap().is_empty());
 
-    // A finished job cannot be canceled.
+    // A finished job cannot be canceled; it can be deleted, and then it is gone.
+    let r = app
+        .send(Method::POST, "/v1/analyses/{id}/cancel", &[&id], "", None, None)
+        .await;
+    assert_eq!(r.status, 409);
     let r = app
         .send(Method::DELETE, "/v1/analyses/{id}", &[&id], "", None, None)
         .await;
-    assert_eq!(r.status, 409);
+    assert_eq!(r.status, 204, "{}", r.text);
+    assert_eq!(app.get("/v1/analyses/{id}", &[&id]).await.status, 404);
+    let r = app
+        .send(Method::DELETE, "/v1/analyses/{id}", &[&id], "", None, None)
+        .await;
+    assert_eq!(r.status, 404);
 }
 
 #[tokio::test]
@@ -193,12 +202,12 @@ async fn queued_jobs_cancel_and_no_answer_results_have_no_curves() {
         "queued"
     );
     let r = app
-        .send(Method::DELETE, "/v1/analyses/{id}", &[&id], "", None, None)
+        .send(Method::POST, "/v1/analyses/{id}/cancel", &[&id], "", None, None)
         .await;
     assert_eq!(r.status, 200, "{}", r.text);
     assert_eq!(r.json()["status"], "canceled");
     let r = app
-        .send(Method::DELETE, "/v1/analyses/{id}", &[&id], "", None, None)
+        .send(Method::POST, "/v1/analyses/{id}/cancel", &[&id], "", None, None)
         .await;
     assert_eq!(r.status, 409);
     let csv = app.get("/v1/analyses/{id}/curves.csv", &[&id]).await;

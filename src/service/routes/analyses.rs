@@ -13,7 +13,7 @@ use crate::report::csv::curves_csv;
 use crate::service::error::{ApiResult, Problem};
 use crate::service::jobs::{AreaTableInput, KIND_AREA_TABLE};
 use crate::service::state::AppState;
-use crate::service::store::{AnalysisRow, CancelOutcome, JobStatus};
+use crate::service::store::{AnalysisRow, CancelOutcome, DeleteOutcome, JobStatus};
 use crate::service::views::AnalysisView;
 
 /// The body as bytes, with the body-limit rejection as a 413 problem.
@@ -319,6 +319,24 @@ pub async fn cancel(State(state): State<AppState>, Path(id): Path<String>) -> Ap
         .await?
         .ok_or_else(|| Problem::not_found(format!("no analysis with id '{id}'")))?;
     Ok((status, Json(AnalysisView::from_row(row, false))).into_response())
+}
+
+/// `DELETE /v1/analyses/{id}`: the analysis is gone (204), unless a
+/// worker runs it (409: cancel it first).
+pub async fn remove(State(state): State<AppState>, Path(id): Path<String>) -> ApiResult<Response> {
+    match state.store.delete(&id).await? {
+        DeleteOutcome::Deleted => {
+            tracing::info!(job = %id, "analysis deleted");
+            Ok(StatusCode::NO_CONTENT.into_response())
+        }
+        DeleteOutcome::Running => Err(Problem::new(
+            StatusCode::CONFLICT,
+            format!(
+                "analysis '{id}' is running: cancel it first (POST /v1/analyses/{id}/cancel), then delete it once it has stopped"
+            ),
+        )),
+        DeleteOutcome::NotFound => Err(Problem::not_found(format!("no analysis with id '{id}'"))),
+    }
 }
 
 async fn row_of(state: &AppState, id: &str) -> ApiResult<AnalysisRow> {

@@ -97,7 +97,12 @@ fn protected() -> Routes {
         .add(
             "/v1/analyses/{id}",
             &[Method::GET, Method::DELETE],
-            get(analyses::get).delete(analyses::cancel),
+            get(analyses::get).delete(analyses::remove),
+        )
+        .add(
+            "/v1/analyses/{id}/cancel",
+            &[Method::POST],
+            post(analyses::cancel),
         )
         .add(
             "/v1/analyses/{id}/curves.csv",
