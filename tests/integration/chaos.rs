@@ -140,7 +140,8 @@ fn store_scu(addr: std::net::SocketAddr, tag: String, accepted: Arc<Mutex<Accept
     }
 }
 
-fn count_by_job(logs: &[String], message: &str) -> HashMap<String, usize> {
+/// How many times each job logged `message`.
+pub fn count_by_job(logs: &[String], message: &str) -> HashMap<String, usize> {
     let mut count: HashMap<String, usize> = HashMap::new();
     for line in logs {
         if let Ok(v) = serde_json::from_str::<Value>(line)

@@ -286,7 +286,14 @@ async fn cancel_stops_a_running_job_within_a_second_and_the_time_limit_fails_one
         .await;
     assert_eq!(r.status, 409, "{}", r.text);
     let r = app
-        .send(Method::POST, "/v1/analyses/{id}/cancel", &[&id], "", None, None)
+        .send(
+            Method::POST,
+            "/v1/analyses/{id}/cancel",
+            &[&id],
+            "",
+            None,
+            None,
+        )
         .await;
     assert_eq!(r.status, 202, "{}", r.text);
     let (_, took) = wait_status(&app, &id, "canceled", Duration::from_secs(5)).await;

@@ -1,6 +1,5 @@
 //! `ctaflow serve` end to end: the real binary over HTTP.
 
-use std::collections::HashMap;
 use std::time::Duration;
 
 use reqwest::Method;
@@ -173,7 +172,14 @@ async fn round_trip_list_cancel_and_csv() {
 
     // A finished job cannot be canceled; it can be deleted, and then it is gone.
     let r = app
-        .send(Method::POST, "/v1/analyses/{id}/cancel", &[&id], "", None, None)
+        .send(
+            Method::POST,
+            "/v1/analyses/{id}/cancel",
+            &[&id],
+            "",
+            None,
+            None,
+        )
         .await;
     assert_eq!(r.status, 409);
     let r = app
@@ -202,12 +208,26 @@ async fn queued_jobs_cancel_and_no_answer_results_have_no_curves() {
         "queued"
     );
     let r = app
-        .send(Method::POST, "/v1/analyses/{id}/cancel", &[&id], "", None, None)
+        .send(
+            Method::POST,
+            "/v1/analyses/{id}/cancel",
+            &[&id],
+            "",
+            None,
+            None,
+        )
         .await;
     assert_eq!(r.status, 200, "{}", r.text);
     assert_eq!(r.json()["status"], "canceled");
     let r = app
-        .send(Method::POST, "/v1/analyses/{id}/cancel", &[&id], "", None, None)
+        .send(
+            Method::POST,
+            "/v1/analyses/{id}/cancel",
+            &[&id],
+            "",
+            None,
+            None,
+        )
         .await;
     assert_eq!(r.status, 409);
     let csv = app.get("/v1/analyses/{id}/curves.csv", &[&id]).await;
@@ -526,19 +546,7 @@ async fn killed_server_loses_no_job_and_runs_none_twice() {
     // line follows the commit, so a kill between the two loses the line of
     // a job the first server did finish: such a job was running there and
     // never ran in the second.
-    let events = |logs: &[String], message: &str| -> HashMap<String, usize> {
-        let mut count: HashMap<String, usize> = HashMap::new();
-        for line in logs {
-            if let Ok(v) = serde_json::from_str::<Value>(line)
-                && v["message"] == message
-            {
-                *count
-                    .entry(v["job"].as_str().unwrap_or_default().to_owned())
-                    .or_default() += 1;
-            }
-        }
-        count
-    };
+    let events = crate::chaos::count_by_job;
     let logs_second = second.logs();
     let (finished_first, finished_second) = (
         events(&logs_first, "job finished"),
