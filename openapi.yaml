@@ -3010,6 +3010,75 @@ components:
                       items:
                         type: array
                         items: {type: number}
+    Verdict:
+      type: object
+      additionalProperties: false
+      required: [verdict, headline, headline_method, figures, reasons]
+      properties:
+        verdict:
+          type: string
+          enum: [measured, bounded_by_priors, not_measurable]
+          description: >-
+            `measured`: the data identify the wave speed and the pulsatile flow within the
+            stated intervals. `bounded_by_priors`: numbers exist, but the priors or bounds set
+            them, not the data. `not_measurable`: neither method measured anything.
+        headline:
+          type: string
+          description: One sentence for a clinician.
+        headline_method:
+          description: Whose numbers the headline and `figures` quote; null when nobody's.
+          oneOf:
+            - type: string
+              enum: [robust, paper]
+            - type: 'null'
+        figures:
+          type: object
+          additionalProperties: false
+          required: [wave_speed_m_s, stroke_volume_ml, cardiac_output_l_min]
+          properties:
+            wave_speed_m_s:
+              oneOf: [{$ref: '#/components/schemas/VerdictFigure'}, {type: 'null'}]
+            stroke_volume_ml:
+              oneOf: [{$ref: '#/components/schemas/VerdictFigure'}, {type: 'null'}]
+            cardiac_output_l_min:
+              oneOf: [{$ref: '#/components/schemas/VerdictFigure'}, {type: 'null'}]
+        reasons:
+          type: array
+          items:
+            type: object
+            additionalProperties: false
+            required: [code, message]
+            properties:
+              code:
+                type: string
+                enum:
+                  - wave_speed_identified
+                  - paper_identified
+                  - segment_too_short
+                  - wave_speed_not_identified
+                  - wave_speed_from_prior
+                  - paper_not_identified
+                  - mean_flow_is_prior
+                  - temporal_window_assumed
+              message: {type: string}
+    VerdictFigure:
+      type: object
+      additionalProperties: false
+      required: [value, ci90, basis]
+      properties:
+        value: {type: number}
+        ci90:
+          description: The 90 % interval where the method gives one (an end null when open).
+          oneOf:
+            - type: array
+              minItems: 2
+              maxItems: 2
+              items: {type: [number, 'null']}
+            - type: 'null'
+        basis:
+          type: string
+          enum: [measured, prior]
+          description: '`prior`: set by the priors (the mean flow always is), not measured.'
     Reconstruction:
       type: object
       description: >-
@@ -3041,6 +3110,7 @@ components:
         - robust
         - temporal_window_s
         - temporal_window_source
+        - verdict
         - options
       properties:
         status:
@@ -3148,6 +3218,14 @@ components:
           description: The robust estimator's answer; null when options.method is `paper`.
           oneOf:
             - $ref: '#/components/schemas/Robust'
+            - type: 'null'
+        verdict:
+          description: >-
+            One answer over both methods (null only in results stored before verdicts
+            existed): whether the data measured the flow, whose numbers are the headline,
+            and why.
+          oneOf:
+            - $ref: '#/components/schemas/Verdict'
             - type: 'null'
         options:
           description: The options used, every default filled in.

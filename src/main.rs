@@ -155,13 +155,26 @@ enum ShapeArg {
     Hann,
 }
 
-fn run(cli: Cli) -> Result<()> {
+/// Exit codes of `analyze` by verdict (README, "Exit codes"); 2 is an error.
+const EXIT_BOUNDED_BY_PRIORS: u8 = 3;
+const EXIT_NOT_MEASURABLE: u8 = 4;
+
+/// What a finished command leaves to say.
+enum Done {
+    Quiet,
+    /// An analysis and its verdict.
+    Analysed(Option<engine::verdict::Verdict>),
+}
+
+fn run(cli: Cli) -> Result<Done> {
     match cli.command {
-        Command::Healthcheck { url } => cli::healthcheck(&url),
+        Command::Healthcheck { url } => cli::healthcheck(&url).map(|()| Done::Quiet),
         Command::Serve(config) => {
             let runtime =
                 tokio::runtime::Runtime::new().context("cannot start the async runtime")?;
-            runtime.block_on(ctaflow::service::serve(*config))
+            runtime
+                .block_on(ctaflow::service::serve(*config))
+                .map(|()| Done::Quiet)
         }
         Command::Analyze {
             areas,
@@ -198,7 +211,8 @@ fn run(cli: Cli) -> Result<()> {
                 {
                     eprintln!("ctaflow: no answer: {reason}");
                 }
-                return cli::write_json(&out.document, output.as_deref());
+                cli::write_json(&out.document, output.as_deref())?;
+                return Ok(Done::Analysed(out.reconstruction.verdict.clone()));
             }
             let Some(areas) = areas else {
                 anyhow::bail!("give --areas TABLE or --study DIR_OR_ZIP");
@@ -212,7 +226,8 @@ fn run(cli: Cli) -> Result<()> {
             {
                 eprintln!("ctaflow: no answer: {reason}");
             }
-            cli::write_json(&result, output.as_deref())
+            cli::write_json(&result, output.as_deref())?;
+            Ok(Done::Analysed(result.verdict))
         }
         Command::Phantom {
             wave_speed,
@@ -275,7 +290,7 @@ fn run(cli: Cli) -> Result<()> {
             if let Some(p) = truth {
                 cli::write_json(&phantom.truth, Some(&p))?;
             }
-            cli::write_json(&phantom.table, output.as_deref())
+            cli::write_json(&phantom.table, output.as_deref()).map(|()| Done::Quiet)
         }
     }
 }
@@ -283,7 +298,18 @@ fn run(cli: Cli) -> Result<()> {
 fn main() -> ExitCode {
     let cli = Cli::parse();
     match run(cli) {
-        Ok(()) => ExitCode::SUCCESS,
+        Ok(Done::Quiet | Done::Analysed(None)) => ExitCode::SUCCESS,
+        Ok(Done::Analysed(Some(v))) => {
+            // After the JSON: one line for whoever watches the terminal.
+            eprintln!("ctaflow: {}", v.headline);
+            match v.verdict {
+                engine::verdict::VerdictKind::Measured => ExitCode::SUCCESS,
+                engine::verdict::VerdictKind::BoundedByPriors => {
+                    ExitCode::from(EXIT_BOUNDED_BY_PRIORS)
+                }
+                engine::verdict::VerdictKind::NotMeasurable => ExitCode::from(EXIT_NOT_MEASURABLE),
+            }
+        }
         Err(e) => {
             eprintln!("error: {e:#}");
             ExitCode::from(2)

@@ -17,6 +17,7 @@ pub mod search;
 pub mod spline;
 pub mod table;
 pub mod trig;
+pub mod verdict;
 pub mod window;
 
 pub use error::{EngineError, InputError};

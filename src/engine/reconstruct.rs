@@ -10,6 +10,7 @@ use super::robust;
 use super::search::{Pair, polish, search};
 use super::table::AreaTable;
 use super::trig::{self, TrigBasis, TrigFit};
+use super::verdict;
 use super::window::{self, TemporalWindow, WindowSource};
 
 /// Wave speeds (cm/s) that bound the default alpha search range.
@@ -189,6 +190,7 @@ pub fn reconstruct_in(
     if let Some(w) = window.warning() {
         result.warnings.insert(0, w);
     }
+    result.verdict = Some(verdict::judge(&result));
     Ok(result)
 }
 

@@ -151,6 +151,11 @@ pub struct Reconstruction {
     /// came from.
     pub temporal_window_s: f64,
     pub temporal_window_source: WindowSource,
+    /// One answer over both methods: measured, bounded by priors or not
+    /// measurable, with a headline and the reasons (null only in results
+    /// stored before verdicts existed).
+    #[serde(default)]
+    pub verdict: Option<super::verdict::Verdict>,
     pub options: AnalysisOptions,
 }
 
@@ -189,6 +194,7 @@ impl Reconstruction {
             robust: None,
             temporal_window_s: 0.0,
             temporal_window_source: WindowSource::Table,
+            verdict: None,
             options: options.clone(),
         }
     }

@@ -36,6 +36,25 @@ fn table_json(phases: usize, positions: usize, area: impl Fn(usize, usize) -> f6
         .to_string()
 }
 
+/// The exit code says the verdict (0 measured, 3 bounded by priors, 4 not
+/// measurable), and standard error ends with its headline.
+fn assert_verdict_exit(out: &Output, result: &serde_json::Value) {
+    let verdict = &result["verdict"];
+    let want = match verdict["verdict"].as_str() {
+        Some("measured") => 0,
+        Some("bounded_by_priors") => 3,
+        Some("not_measurable") => 4,
+        other => panic!("no verdict: {other:?}"),
+    };
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(want), "{err}");
+    let last = err.lines().last().unwrap_or_default();
+    assert_eq!(
+        last,
+        format!("ctaflow: {}", verdict["headline"].as_str().unwrap())
+    );
+}
+
 fn assert_fails(out: &Output, needle: &str) {
     let err = String::from_utf8_lossy(&out.stderr);
     assert!(!out.status.success(), "expected failure, got success");
@@ -143,12 +162,9 @@ fn phantom_then_analyze_recovers_the_true_alpha_from_json_and_csv() {
         .arg(&options)
         .output()
         .unwrap();
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
     let result: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    assert_verdict_exit(&out, &result);
+    println!("phantom table: {}", result["verdict"]["headline"]);
     let alpha = result["alpha_opt"].as_f64().unwrap();
     assert!(
         (alpha / alpha_true - 1.0).abs() < 0.01,
@@ -179,13 +195,9 @@ fn phantom_then_analyze_recovers_the_true_alpha_from_json_and_csv() {
         .arg(&result_path)
         .output()
         .unwrap();
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
     let from_csv: serde_json::Value =
         serde_json::from_slice(&std::fs::read(&result_path).unwrap()).unwrap();
+    assert_verdict_exit(&out, &from_csv);
     // A CSV table does not say how its phases were sampled: the options do.
     assert_eq!(from_csv["temporal_window_source"], "options");
     assert_eq!(from_csv["alpha_opt"], result["alpha_opt"]);
@@ -195,8 +207,8 @@ fn phantom_then_analyze_recovers_the_true_alpha_from_json_and_csv() {
         .arg(&csv_path)
         .output()
         .unwrap();
-    assert!(out.status.success());
     let r: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    assert_verdict_exit(&out, &r);
     assert_eq!(r["temporal_window_source"], "default");
     assert_eq!(r["temporal_window_s"], 0.125);
     assert!(
@@ -245,12 +257,23 @@ fn analyze_study_segments_a_phantom_written_by_phantom_dicom() {
         .arg(&result)
         .output()
         .unwrap();
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
     let r: serde_json::Value = serde_json::from_slice(&std::fs::read(&result).unwrap()).unwrap();
+    // 8 cm at 5 m/s and 60 bpm: the wave speed needs 19 cm.
+    assert_verdict_exit(&out, &r);
+    assert_eq!(
+        r["verdict"]["verdict"], "not_measurable",
+        "{}",
+        r["verdict"]
+    );
+    assert!(
+        r["verdict"]["reasons"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .any(|x| x["code"] == "segment_too_short"),
+        "{}",
+        r["verdict"]
+    );
     assert_eq!(r["segmentation"]["seed"]["source"], "given");
     assert_eq!(r["areas"]["positions_cm"].as_array().unwrap().len(), 81);
     let tilt = r["segmentation"]["quality"]["tilt_deg"].as_f64().unwrap();

@@ -15,6 +15,7 @@ use std::sync::{Arc, Mutex, OnceLock};
 use ctaflow::engine::options::{MeanFlowSource, WaveSpeedPrior};
 use ctaflow::engine::phantom::{InflowShape, Phantom};
 use ctaflow::engine::result::Robust;
+use ctaflow::engine::verdict::VerdictKind;
 use ctaflow::engine::{AnalysisOptions, AreaTable, Method, Status, reconstruct};
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
@@ -102,6 +103,10 @@ pub struct Outcome {
     /// Mean half-width of the band over the RMS of the true pulsatile flow.
     pub band_width: f64,
     pub birge: f64,
+    /// The result's verdict and whether it calls the segment too short
+    /// (set where the whole result is at hand).
+    pub verdict: Option<VerdictKind>,
+    pub too_short: bool,
 }
 
 /// Whether `truth` (pulsatile) stays inside the band (recentred on the
@@ -130,6 +135,8 @@ pub fn judge(rb: &Robust, p: &Phantom) -> Outcome {
             identified: rb.identified,
             band_width: f64::NAN,
             birge: rb.diagnostics.birge_ratio,
+            verdict: None,
+            too_short: false,
         };
     };
     let n = curves.t_s.len() - 1;
@@ -167,6 +174,8 @@ pub fn judge(rb: &Robust, p: &Phantom) -> Outcome {
         band_width: (0..n).map(|k| 0.5 * (q95[k] - q05[k])).sum::<f64>()
             / n as f64
             / (qt.iter().map(|v| v * v).sum::<f64>() / n as f64).sqrt(),
+        verdict: None,
+        too_short: false,
     }
 }
 

@@ -11,7 +11,9 @@ use std::collections::HashMap;
 use std::f64::consts::TAU;
 use std::sync::{Arc, Mutex, OnceLock};
 
+use ctaflow::engine::options::WaveSpeedPrior;
 use ctaflow::engine::phantom::{InflowShape, Phantom, PhantomSpec};
+use ctaflow::engine::verdict::{Basis, HeadlineMethod, ReasonCode, VerdictKind};
 use ctaflow::engine::window::{self, WindowShape};
 use ctaflow::engine::{AnalysisOptions, AreaTable, Method, reconstruct};
 
@@ -166,7 +168,14 @@ pub fn outcomes(case: Case) -> Arc<Vec<Outcome>> {
             (0..DRAWS)
                 .map(|s| {
                     let r = reconstruct(&noisy(&table, case.sigma, 2000 + s), &options).unwrap();
-                    judge(r.robust.as_ref().unwrap(), p)
+                    let mut o = judge(r.robust.as_ref().unwrap(), p);
+                    let v = r.verdict.as_ref().expect("a verdict");
+                    o.verdict = Some(v.verdict);
+                    o.too_short = v
+                        .reasons
+                        .iter()
+                        .any(|x| x.code == ReasonCode::SegmentTooShort);
+                    o
                 })
                 .collect(),
         )
@@ -334,6 +343,57 @@ fn a_short_segment_is_flagged_when_it_cannot_tell() {
             assert!(o.c_error <= 0.2 || !o.identified, "{case:?}: {o:?}");
         }
     }
+}
+
+/// The verdict follows the draws: an identified one is `measured` by the
+/// robust method, an unidentified one (no prior) `not_measurable`; at 10 cm
+/// an adult's unidentified draw is told the segment is too short.
+#[test]
+fn the_verdict_says_what_each_draw_measured() {
+    let mut cases = short_cases();
+    cases.extend(long_cases(10, 0.003));
+    let (mut measured, mut short) = (0, 0);
+    for case in cases {
+        for o in outcomes(case).iter() {
+            let want = if o.identified {
+                VerdictKind::Measured
+            } else {
+                VerdictKind::NotMeasurable
+            };
+            assert_eq!(o.verdict, Some(want), "{case:?}: {o:?}");
+            if !o.identified && case.length_cm <= 10.0 {
+                assert!(o.too_short, "{case:?}: 10 cm not called too short: {o:?}");
+                short += 1;
+            }
+            measured += usize::from(o.identified);
+        }
+    }
+    assert!(
+        measured >= 100 && short >= 20,
+        "{measured} measured, {short} too short"
+    );
+
+    // With a wave-speed prior the 10 cm case has curves, set by the prior.
+    let case = short_cases()[0];
+    let table = windowed_table(case.phantom(), case.phases, case.width_s, case.shape);
+    let options = AnalysisOptions {
+        wave_speed_prior: Some(WaveSpeedPrior {
+            median_cm_s: 500.0,
+            sigma_log: 0.2,
+        }),
+        ..case.options()
+    };
+    let r = reconstruct(&noisy(&table, case.sigma, 2000), &options).unwrap();
+    let v = r.verdict.expect("a verdict");
+    assert_eq!(v.verdict, VerdictKind::BoundedByPriors, "{v:?}");
+    assert_eq!(v.headline_method, Some(HeadlineMethod::Robust));
+    let pwv = v.figures.wave_speed_m_s.expect("the prior's wave speed");
+    assert_eq!(pwv.basis, Basis::Prior);
+    assert_eq!(
+        v.figures.stroke_volume_ml.map(|f| f.basis),
+        Some(Basis::Prior)
+    );
+    assert!(v.headline.contains("prior"), "{}", v.headline);
 }
 
 fn short_cases() -> Vec<Case> {

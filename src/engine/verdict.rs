@@ -1,0 +1,320 @@
+//! One answer per analysis: whether the data measured the flow, which
+//! method's numbers are the headline, and why, in words a clinician reads
+//! and codes a script reads.
+//!
+//! What the data can determine (design.md sections 2, 6 and 7): the wave
+//! speed, from how the area harmonics change along the segment, and with
+//! it the pulsatile flow; never the mean flow, which is a prior in the
+//! robust method and set by the cardiac-output bounds in the paper's. So a
+//! stroke volume or cardiac output is always marked as the prior it is.
+
+use serde::{Deserialize, Serialize};
+
+use super::result::{CurvesBasis, Reconstruction, Status};
+use super::window::WindowSource;
+
+/// The phase change of the fundamental across the segment, 2 pi f L / c,
+/// below which the wave speed is not identified (10 phases, sigma 0.003 cm^2;
+/// design.md section 7).
+pub const MIN_PHASE_CHANGE_RAD: f64 = 0.24;
+/// The adult wave speed a needed length is quoted at when the data give
+/// none, cm/s.
+const TYPICAL_WAVE_SPEED_CM_S: f64 = 500.0;
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum VerdictKind {
+    /// The data identify the wave speed and the pulsatile flow, within the
+    /// stated intervals.
+    Measured,
+    /// Numbers exist, but the priors or bounds set them, not the data.
+    BoundedByPriors,
+    /// Neither method measured anything.
+    NotMeasurable,
+}
+
+/// Which method's numbers the headline quotes.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum HeadlineMethod {
+    Robust,
+    Paper,
+}
+
+/// Where a headline figure comes from.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Basis {
+    Measured,
+    Prior,
+}
+
+/// A headline figure in a clinician's units, marked measured or prior.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Figure {
+    pub value: f64,
+    /// The 90 % interval where the method gives one.
+    pub ci90: Option<[Option<f64>; 2]>,
+    pub basis: Basis,
+}
+
+/// The figures a list of analyses shows.
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+pub struct Figures {
+    pub wave_speed_m_s: Option<Figure>,
+    pub stroke_volume_ml: Option<Figure>,
+    pub cardiac_output_l_min: Option<Figure>,
+}
+
+/// One reason behind a verdict.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Reason {
+    pub code: ReasonCode,
+    pub message: String,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum ReasonCode {
+    /// The robust method identifies the wave speed.
+    WaveSpeedIdentified,
+    /// The paper's method identifies alpha (an interior, curved minimum).
+    PaperIdentified,
+    /// Too short for the fundamental's phase to change measurably.
+    SegmentTooShort,
+    /// The robust method does not identify the wave speed.
+    WaveSpeedNotIdentified,
+    /// The robust curves rest on options.wave_speed_prior.
+    WaveSpeedFromPrior,
+    /// The paper's method gives no answer or an unidentified one.
+    PaperNotIdentified,
+    /// The mean flow (stroke volume, cardiac output) is a prior.
+    MeanFlowIsPrior,
+    /// The scanner's temporal window is assumed, not known.
+    TemporalWindowAssumed,
+}
+
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Verdict {
+    pub verdict: VerdictKind,
+    /// One sentence for a clinician.
+    pub headline: String,
+    /// Whose numbers the headline and `figures` quote (null: nobody's).
+    pub headline_method: Option<HeadlineMethod>,
+    pub figures: Figures,
+    pub reasons: Vec<Reason>,
+}
+
+fn reason(code: ReasonCode, message: impl Into<String>) -> Reason {
+    Reason {
+        code,
+        message: message.into(),
+    }
+}
+
+fn m_s(cm_s: f64) -> String {
+    format!("{:.1}", cm_s / 100.0)
+}
+
+/// The segment length the wave speed needs at `c_cm_s`, cm.
+pub fn needed_length_cm(c_cm_s: f64, period_s: f64) -> f64 {
+    MIN_PHASE_CHANGE_RAD * c_cm_s * period_s / (2.0 * std::f64::consts::PI)
+}
+
+/// The verdict on a finished reconstruction.
+pub fn judge(r: &Reconstruction) -> Verdict {
+    let mut reasons = Vec::new();
+    let robust = r.robust.as_ref();
+    let robust_measured = robust.is_some_and(|x| x.identified && x.curves.is_some());
+    let robust_prior = robust.is_some_and(|x| x.curves_basis == Some(CurvesBasis::Prior));
+    let paper_measured = r.status == Status::Ok && r.diagnostics.identified && r.curves.is_some();
+    if let Some(x) = robust {
+        if x.identified {
+            reasons.push(reason(
+                ReasonCode::WaveSpeedIdentified,
+                "the area waves along the segment determine the wave speed",
+            ));
+        } else {
+            reasons.push(reason(
+                ReasonCode::WaveSpeedNotIdentified,
+                x.curves_withheld
+                    .clone()
+                    .unwrap_or_else(|| "the data do not determine the wave speed".into()),
+            ));
+            if let Some(short) = too_short(r, x.wave_speed_cm_s) {
+                reasons.push(short);
+            }
+            if robust_prior {
+                reasons.push(reason(
+                    ReasonCode::WaveSpeedFromPrior,
+                    "the flow curves rest on the wave-speed prior given in the options",
+                ));
+            }
+        }
+    }
+    if r.status != Status::NotRun {
+        if paper_measured {
+            reasons.push(reason(
+                ReasonCode::PaperIdentified,
+                "the paper's method finds an interior, curved consistency minimum",
+            ));
+        } else {
+            reasons.push(reason(
+                ReasonCode::PaperNotIdentified,
+                r.curves_withheld
+                    .clone()
+                    .or_else(|| r.reason.clone())
+                    .unwrap_or_else(|| "the paper's method does not identify alpha".into()),
+            ));
+        }
+    }
+    if r.temporal_window_source == WindowSource::Default {
+        reasons.push(reason(
+            ReasonCode::TemporalWindowAssumed,
+            format!(
+                "the scanner's temporal window is not known; {:.0} ms is assumed",
+                r.temporal_window_s * 1000.0
+            ),
+        ));
+    }
+    let (verdict, method) = if robust_measured {
+        (VerdictKind::Measured, Some(HeadlineMethod::Robust))
+    } else if paper_measured {
+        (VerdictKind::Measured, Some(HeadlineMethod::Paper))
+    } else if robust_prior {
+        (VerdictKind::BoundedByPriors, Some(HeadlineMethod::Robust))
+    } else {
+        (VerdictKind::NotMeasurable, None)
+    };
+    let figures = figures(r, method);
+    if figures.stroke_volume_ml.is_some() {
+        reasons.push(reason(
+            ReasonCode::MeanFlowIsPrior,
+            "the mean flow (stroke volume, cardiac output) is not measurable from areas: it is the prior",
+        ));
+    }
+    let headline = headline(r, verdict, method, &figures, &reasons);
+    Verdict {
+        verdict,
+        headline,
+        headline_method: method,
+        figures,
+        reasons,
+    }
+}
+
+/// The segment-length reason, when the segment is shorter than the wave
+/// speed (the data's estimate, or a typical adult one) needs.
+fn too_short(r: &Reconstruction, c_cm_s: Option<f64>) -> Option<Reason> {
+    let c = c_cm_s
+        .unwrap_or(TYPICAL_WAVE_SPEED_CM_S)
+        .max(TYPICAL_WAVE_SPEED_CM_S);
+    let needed = needed_length_cm(c, r.period_s);
+    (r.segment_length_cm < needed).then(|| {
+        reason(
+            ReasonCode::SegmentTooShort,
+            format!(
+                "{:.0} cm of aorta is too short to tell the wave speed: at {} m/s and {:.0} bpm it needs at least {:.0} cm",
+                r.segment_length_cm,
+                m_s(c),
+                r.heart_rate_bpm,
+                needed.ceil()
+            ),
+        )
+    })
+}
+
+fn figures(r: &Reconstruction, method: Option<HeadlineMethod>) -> Figures {
+    match method {
+        Some(HeadlineMethod::Robust) => {
+            let Some(x) = r.robust.as_ref() else {
+                return Figures::default();
+            };
+            let basis = if x.identified {
+                Basis::Measured
+            } else {
+                Basis::Prior
+            };
+            Figures {
+                wave_speed_m_s: x.wave_speed_cm_s.map(|c| Figure {
+                    value: c / 100.0,
+                    ci90: Some(x.wave_speed_ci90_cm_s.map(|e| e.map(|c| c / 100.0))),
+                    basis,
+                }),
+                stroke_volume_ml: Some(prior(x.stroke_volume_ml)),
+                cardiac_output_l_min: Some(prior(x.cardiac_output_l_min)),
+            }
+        }
+        Some(HeadlineMethod::Paper) => Figures {
+            wave_speed_m_s: r.wave_speed_cm_s.map(|c| Figure {
+                value: c / 100.0,
+                ci90: None,
+                basis: Basis::Measured,
+            }),
+            stroke_volume_ml: r.mean_flow.map(|q| prior(q * r.period_s)),
+            cardiac_output_l_min: r.mean_flow.map(|q| prior(q * 0.06)),
+        },
+        None => Figures::default(),
+    }
+}
+
+fn prior(value: f64) -> Figure {
+    Figure {
+        value,
+        ci90: None,
+        basis: Basis::Prior,
+    }
+}
+
+fn headline(
+    r: &Reconstruction,
+    verdict: VerdictKind,
+    method: Option<HeadlineMethod>,
+    f: &Figures,
+    reasons: &[Reason],
+) -> String {
+    let pwv = f.wave_speed_m_s.as_ref().map(|w| {
+        let ci = match w.ci90 {
+            Some([Some(lo), Some(hi)]) => format!(" (90 %: {lo:.1}-{hi:.1})"),
+            _ => String::new(),
+        };
+        format!("pulse-wave velocity {:.1} m/s{ci}", w.value)
+    });
+    let by = match method {
+        Some(HeadlineMethod::Robust) => "robust method",
+        Some(HeadlineMethod::Paper) => "paper's method",
+        None => "",
+    };
+    match verdict {
+        VerdictKind::Measured => format!(
+            "Flow measured ({by}): {}; pulsatile flow from the data, mean flow assumed.",
+            pwv.unwrap_or_else(|| "wave speed identified".into())
+        ),
+        VerdictKind::BoundedByPriors => format!(
+            "Flow not measured: the curves rest on the wave-speed prior{}, not on the data.",
+            pwv.map(|p| format!(" ({p})")).unwrap_or_default()
+        ),
+        VerdictKind::NotMeasurable => {
+            let why = reasons
+                .iter()
+                .find(|x| x.code == ReasonCode::SegmentTooShort)
+                .map(|x| {
+                    let needed = needed_length_cm(
+                        r.robust
+                            .as_ref()
+                            .and_then(|x| x.wave_speed_cm_s)
+                            .unwrap_or(TYPICAL_WAVE_SPEED_CM_S)
+                            .max(TYPICAL_WAVE_SPEED_CM_S),
+                        r.period_s,
+                    );
+                    format!(
+                        "{}; analyse at least {:.0} cm",
+                        x.message.split(':').next().unwrap_or(&x.message),
+                        needed.ceil()
+                    )
+                })
+                .unwrap_or_else(|| "the data determine neither the wave speed nor alpha".into());
+            format!("Flow not measurable: {why}.")
+        }
+    }
+}
