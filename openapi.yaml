@@ -2246,8 +2246,15 @@ components:
     AnalysisSummary:
       type: object
       description: Key numbers of a succeeded analysis (the same as in its `result`).
-      required: [result_status, alpha_opt, alpha_min, alpha_max, mse, mean_flow, kotin]
+      required: [result_status, alpha_opt, alpha_min, alpha_max, mse, mean_flow, kotin, verdict]
       properties:
+        verdict:
+          description: >-
+            The result's verdict, what a list shows first (null for analyses stored before
+            verdicts): job status and verdict are separate things.
+          oneOf:
+            - $ref: '#/components/schemas/Verdict'
+            - type: 'null'
         result_status:
           description: The result's `status`.
           oneOf:
@@ -2267,7 +2274,7 @@ components:
           description: RMS flow mismatch between the two blocks at alpha_opt, cm³/s.
         mean_flow:
           type: [number, 'null']
-          description: Mean flow over the cycle, cm³/s.
+          description: The paper's mean flow over the cycle, cm³/s (set by its bounds unless identified).
         kotin:
           type: [boolean, 'null']
           description: Whether Kotin's condition holds at alpha_opt.

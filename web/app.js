@@ -72,10 +72,15 @@ async function refreshList() {
       td.appendChild(b);
       tr.appendChild(td);
       cell(tr, a.kind === "study" ? "study" : "area table");
-      cell(tr, a.status, "st-" + a.status);
+      cell(tr, a.status, "job-" + a.status);
+      const v = a.summary && a.summary.verdict;
+      cell(tr, v ? VERDICT_LABEL[v.verdict] : "–", v ? "vd-" + v.verdict : "");
       cell(tr, new Date(a.created_at).toLocaleString());
-      cell(tr, fmt(a.summary && a.summary.alpha_opt, 4));
-      cell(tr, fmt(a.summary && a.summary.mean_flow, 1));
+      const f = v ? v.figures : {};
+      cell(tr, headlineFigure(f.wave_speed_m_s, 1));
+      cell(tr, headlineFigure(f.stroke_volume_ml, 0));
+      cell(tr, headlineFigure(f.cardiac_output_l_min, 1));
+      if (v) tr.title = v.headline;
       body.appendChild(tr);
     }
     if (selected) {
@@ -85,6 +90,36 @@ async function refreshList() {
   } catch (e) {
     say(e.status === 401 ? "Enter a valid API token to see analyses." : "Cannot list analyses: " + e.message, true);
   }
+}
+
+/** The verdict's headline and reasons at the top of the detail view. */
+function showVerdict(v) {
+  const box = $("verdict");
+  const list = $("verdict-reasons");
+  list.replaceChildren();
+  box.hidden = !v;
+  if (!v) return;
+  const tone = { measured: "yes", bounded_by_priors: "prior", not_measurable: "no" };
+  box.className = "verdict " + tone[v.verdict];
+  box.textContent = v.headline;
+  for (const x of v.reasons) {
+    const li = document.createElement("li");
+    li.textContent = x.message;
+    li.dataset.code = x.code;
+    list.appendChild(li);
+  }
+}
+
+const VERDICT_LABEL = {
+  measured: "measured",
+  bounded_by_priors: "set by priors",
+  not_measurable: "not measurable",
+};
+
+/** A verdict figure with its basis: "5.1 (measured)", "62 (prior)". */
+function headlineFigure(f, digits) {
+  if (!f) return "–";
+  return fmt(f.value, digits) + " (" + f.basis + ")";
 }
 
 function figure(dl, label, value, id) {
@@ -118,6 +153,7 @@ async function showDetail(id) {
   $("plots").replaceChildren();
   blobUrls.splice(0).forEach((u) => URL.revokeObjectURL(u));
   const r = a.result;
+  showVerdict(r && r.verdict);
   const verdict = $("identified");
   if (!r) {
     verdict.className = "verdict";

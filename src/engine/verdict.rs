@@ -17,9 +17,10 @@ use super::window::WindowSource;
 /// below which the wave speed is not identified (10 phases, sigma 0.003 cm^2;
 /// design.md section 7).
 pub const MIN_PHASE_CHANGE_RAD: f64 = 0.24;
-/// The adult wave speed a needed length is quoted at when the data give
-/// none, cm/s.
-const TYPICAL_WAVE_SPEED_CM_S: f64 = 500.0;
+/// The adult wave speeds a needed length is quoted within, cm/s: the lower
+/// end of the data's 90 % interval, held to a young adult's 5 m/s and an
+/// older adult's 10 m/s (an unidentified estimate can sit anywhere).
+const ADULT_WAVE_SPEED_CM_S: [f64; 2] = [500.0, 1000.0];
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
@@ -141,7 +142,7 @@ pub fn judge(r: &Reconstruction) -> Verdict {
                     .clone()
                     .unwrap_or_else(|| "the data do not determine the wave speed".into()),
             ));
-            if let Some(short) = too_short(r, x.wave_speed_cm_s) {
+            if let Some(short) = too_short(r) {
                 reasons.push(short);
             }
             if robust_prior {
@@ -203,12 +204,17 @@ pub fn judge(r: &Reconstruction) -> Verdict {
     }
 }
 
+/// The wave speed a needed length is quoted at, cm/s.
+fn reference_speed(r: &Reconstruction) -> f64 {
+    let lower = r.robust.as_ref().and_then(|x| x.wave_speed_ci90_cm_s[0]);
+    let [lo, hi] = ADULT_WAVE_SPEED_CM_S;
+    lower.unwrap_or(lo).clamp(lo, hi)
+}
+
 /// The segment-length reason, when the segment is shorter than the wave
-/// speed (the data's estimate, or a typical adult one) needs.
-fn too_short(r: &Reconstruction, c_cm_s: Option<f64>) -> Option<Reason> {
-    let c = c_cm_s
-        .unwrap_or(TYPICAL_WAVE_SPEED_CM_S)
-        .max(TYPICAL_WAVE_SPEED_CM_S);
+/// speed needs.
+fn too_short(r: &Reconstruction) -> Option<Reason> {
+    let c = reference_speed(r);
     let needed = needed_length_cm(c, r.period_s);
     (r.segment_length_cm < needed).then(|| {
         reason(
@@ -299,14 +305,7 @@ fn headline(
                 .iter()
                 .find(|x| x.code == ReasonCode::SegmentTooShort)
                 .map(|x| {
-                    let needed = needed_length_cm(
-                        r.robust
-                            .as_ref()
-                            .and_then(|x| x.wave_speed_cm_s)
-                            .unwrap_or(TYPICAL_WAVE_SPEED_CM_S)
-                            .max(TYPICAL_WAVE_SPEED_CM_S),
-                        r.period_s,
-                    );
+                    let needed = needed_length_cm(reference_speed(r), r.period_s);
                     format!(
                         "{}; analyse at least {:.0} cm",
                         x.message.split(':').next().unwrap_or(&x.message),
@@ -316,5 +315,19 @@ fn headline(
                 .unwrap_or_else(|| "the data determine neither the wave speed nor alpha".into());
             format!("Flow not measurable: {why}.")
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_needed_length_is_design_mds() {
+        // design.md section 7: about 19 cm at 5 m/s and 30 cm at 8 m/s (60 bpm).
+        assert!((needed_length_cm(500.0, 1.0) - 19.1).abs() < 0.05);
+        assert!((needed_length_cm(800.0, 1.0) - 30.6).abs() < 0.05);
+        // A faster heart shortens it in proportion to the period.
+        assert!((needed_length_cm(500.0, 0.5) - 9.55).abs() < 0.05);
     }
 }

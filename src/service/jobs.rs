@@ -46,6 +46,10 @@ pub fn summary(r: &Reconstruction) -> Summary {
         mse: r.mse,
         mean_flow: r.mean_flow,
         kotin: r.kotin,
+        verdict: r
+            .verdict
+            .as_ref()
+            .and_then(|v| serde_json::to_string(v).ok()),
     }
 }
 

@@ -101,6 +101,7 @@ pub struct AnalysisRow {
     /// Set when an instance of the analysed study was replaced afterwards.
     pub stale_ms: Option<i64>,
     pub stale_reason: Option<String>,
+    pub verdict: Option<String>,
 }
 
 /// A job taken by a worker.
@@ -128,6 +129,8 @@ pub struct Summary {
     pub mse: Option<f64>,
     pub mean_flow: Option<f64>,
     pub kotin: Option<bool>,
+    /// The result's verdict as JSON.
+    pub verdict: Option<String>,
 }
 
 /// What a cancel request did.
@@ -159,7 +162,7 @@ macro_rules! columns {
     () => {
         "id, kind, status, created_ms, updated_ms, started_ms, finished_ms, attempts, max_attempts, \
          cancel_requested, progress, stage, error, result_status, alpha_opt, alpha_min, alpha_max, mse, \
-         mean_flow, kotin, result, stale_ms, stale_reason"
+         mean_flow, kotin, result, stale_ms, stale_reason, verdict"
     };
 }
 
@@ -454,7 +457,7 @@ impl Store {
             Outcome::Succeeded { summary, result } => sqlx::query(
                 "UPDATE analyses SET status = 'succeeded', progress = 1, stage = 'done', finished_ms = ?, \
                  updated_ms = ?, lease_owner = NULL, lease_expires_ms = NULL, result_status = ?, alpha_opt = ?, \
-                 alpha_min = ?, alpha_max = ?, mse = ?, mean_flow = ?, kotin = ?, result = ? \
+                 alpha_min = ?, alpha_max = ?, mse = ?, mean_flow = ?, kotin = ?, result = ?, verdict = ? \
                  WHERE id = ? AND lease_owner = ? AND status = 'running'",
             )
             .bind(now)
@@ -467,6 +470,7 @@ impl Store {
             .bind(summary.mean_flow)
             .bind(summary.kotin.map(i64::from))
             .bind(result)
+            .bind(summary.verdict)
             .bind(id)
             .bind(owner)
             .execute(&mut *tx)

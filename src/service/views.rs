@@ -25,6 +25,8 @@ pub struct SummaryView {
     pub mse: Option<f64>,
     pub mean_flow: Option<f64>,
     pub kotin: Option<bool>,
+    /// The result's verdict (null for analyses stored before verdicts).
+    pub verdict: Option<Box<RawValue>>,
 }
 
 #[derive(Debug, Serialize)]
@@ -95,6 +97,10 @@ impl AnalysisView {
             mse: row.mse,
             mean_flow: row.mean_flow,
             kotin: row.kotin.map(|k| k != 0),
+            verdict: row
+                .verdict
+                .clone()
+                .and_then(|t| RawValue::from_string(t).ok()),
         });
         let raw = |s: Option<String>| s.and_then(|t| RawValue::from_string(t).ok());
         let study_done =

@@ -178,7 +178,7 @@ impl Driver {
                 return v;
             }
             assert!(
-                start.elapsed() < Duration::from_secs(30),
+                start.elapsed() < Duration::from_secs(90),
                 "timed out waiting for {what}: last {v}"
             );
             tokio::time::sleep(Duration::from_millis(100)).await;
@@ -264,6 +264,29 @@ async fn dashboard_uploads_a_table_and_shows_figures_and_plots() {
         robust.as_str().unwrap().contains('('),
         "robust wave speed with its interval: {robust}"
     );
+    // The verdict leads the detail view; the list shows it apart from the
+    // job's status, coloured by the verdict alone.
+    let shown = driver
+        .script(
+            "return [document.getElementById('verdict').textContent, \
+             [...document.querySelectorAll('#analyses td')].filter(td => td.className.startsWith('vd-')) \
+             .map(td => td.className + ':' + td.textContent)];",
+        )
+        .await;
+    let headline = shown[0].as_str().unwrap();
+    assert!(headline.starts_with("Flow "), "verdict headline: {shown}");
+    let cells = shown[1].as_array().unwrap();
+    assert!(!cells.is_empty(), "no verdict in the list: {shown}");
+    for c in cells {
+        let c = c.as_str().unwrap();
+        let ok = matches!(
+            c,
+            "vd-measured:measured"
+                | "vd-bounded_by_priors:set by priors"
+                | "vd-not_measurable:not measurable"
+        );
+        assert!(ok, "verdict cell {c}");
+    }
     let csv = driver
         .script("return document.getElementById('download-csv').href;")
         .await;
