@@ -158,6 +158,18 @@ fn known_vr(vr: [u8; 2]) -> bool {
     ) || long_vr(vr)
 }
 
+/// The size of one value of a binary VR: its length must be a multiple
+/// (PS3.5 6.2). A parser that reads whole values would otherwise step past
+/// the element's end and read what follows as a header.
+fn value_size(vr: [u8; 2]) -> u32 {
+    match &vr {
+        b"SS" | b"US" | b"OW" => 2,
+        b"SL" | b"UL" | b"FL" | b"AT" | b"OL" | b"OF" => 4,
+        b"FD" | b"SV" | b"UV" | b"OD" | b"OV" => 8,
+        _ => 1,
+    }
+}
+
 fn is_sequence_tag(tag: Tag) -> bool {
     StandardDataDictionary
         .by_tag(tag)
@@ -303,6 +315,17 @@ fn walk<R: BufRead>(
             Some(vr) => &vr == b"SQ",
             None => is_sequence_tag(tag),
         };
+        if let Some(v) = vr
+            && n != UNDEFINED
+            && n % value_size(v) != 0
+        {
+            return Err(err(format!(
+                "element {} ({}) is {n} bytes long, not a multiple of its value size {}",
+                tag_name(tag),
+                String::from_utf8_lossy(&v),
+                value_size(v)
+            )));
+        }
         if n == UNDEFINED {
             if tag == Tag(0x7FE0, 0x0010) {
                 fragments(r, e, end)?;
@@ -461,6 +484,15 @@ mod tests {
         }
         let e = run(&file(&nested)).unwrap_err();
         assert!(e.0.contains("nested deeper"), "{e}");
+    }
+
+    #[test]
+    fn a_binary_value_of_a_broken_length_is_refused() {
+        let ok = file(&explicit((0x0028, 0x0010), b"US", &[0, 1], None));
+        assert_eq!(run(&ok), Ok(()));
+        let bad = file(&explicit((0x0018, 0x0085), b"SL", &[0, 1], None));
+        let e = run(&bad).unwrap_err();
+        assert!(e.0.contains("(0018,0085) (SL) is 2 bytes"), "{e}");
     }
 
     #[test]
