@@ -217,12 +217,23 @@ fn meta<R: BufRead>(r: &mut Counted<R>, len: Option<u64>) -> Result<String, Stru
         big_endian: false,
     };
     let mut ts = EXPLICIT_LE.to_owned();
+    // Where (0002,0000) File Meta Information Group Length says the group
+    // ends: a parser starts the data set there, so the walk must too.
+    let mut group_end: Option<u64> = None;
     loop {
         let peek = r
             .inner
             .fill_buf()
             .map_err(|e| err(format!("cannot read the file: {e}")))?;
         if peek.len() < 2 || u16::from_le_bytes([peek[0], peek[1]]) != 0x0002 {
+            if let Some(end) = group_end
+                && end != r.pos
+            {
+                return Err(err(format!(
+                    "(0002,0000) File Meta Information Group Length says the meta group ends at byte {end}, its elements end at byte {}",
+                    r.pos
+                )));
+            }
             return Ok(ts);
         }
         let (_, element) = (r.u16(le)?, r.u16(le)?);
@@ -241,6 +252,9 @@ fn meta<R: BufRead>(r: &mut Counted<R>, len: Option<u64>) -> Result<String, Stru
         };
         if element == 0x0010 {
             ts = r.text(n)?;
+        } else if element == 0x0000 && n == 4 && group_end.is_none() {
+            let length = r.u32(le)?;
+            group_end = Some(r.pos + u64::from(length));
         } else {
             fits(r.pos, n, len, Tag(0x0002, element))?;
             r.skip(u64::from(n), &tag_name(Tag(0x0002, element)))?;
@@ -493,6 +507,21 @@ mod tests {
         let bad = file(&explicit((0x0018, 0x0085), b"SL", &[0, 1], None));
         let e = run(&bad).unwrap_err();
         assert!(e.0.contains("(0018,0085) (SL) is 2 bytes"), "{e}");
+    }
+
+    #[test]
+    fn the_meta_group_ends_where_its_length_says() {
+        let ts = explicit((2, 0x10), b"UI", b"1.2.840.10008.1.2.1\0", None);
+        let with_length = |n: u32| {
+            let mut f = b"DICM".to_vec();
+            f.extend(explicit((2, 0), b"UL", &n.to_le_bytes(), None));
+            f.extend(&ts);
+            f.extend(explicit((0x0010, 0x0020), b"LO", b"ID", None));
+            f
+        };
+        assert_eq!(run(&with_length(ts.len() as u32)), Ok(()));
+        let e = run(&with_length(ts.len() as u32 + 8)).unwrap_err();
+        assert!(e.0.contains("Group Length"), "{e}");
     }
 
     #[test]
