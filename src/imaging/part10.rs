@@ -5,28 +5,10 @@
 
 use std::io::{self, Read};
 
+use super::structure::long_vr;
+
 /// The largest meta element accepted; real ones are a UID or a short name.
 const MAX_META_ELEMENT: u32 = 64 * 1024;
-
-/// VRs with a reserved pair of bytes and a 4-byte length in explicit VR.
-fn long_vr(vr: [u8; 2]) -> bool {
-    matches!(
-        &vr,
-        b"OB"
-            | b"OD"
-            | b"OF"
-            | b"OL"
-            | b"OV"
-            | b"OW"
-            | b"SQ"
-            | b"SV"
-            | b"UC"
-            | b"UN"
-            | b"UR"
-            | b"UT"
-            | b"UV"
-    )
-}
 
 /// The byte offset of the data set in a Part 10 file (after the preamble,
 /// "DICM" and every group 0002 element), or None when `r` does not start

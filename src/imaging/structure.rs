@@ -108,7 +108,7 @@ impl<R: BufRead> Counted<R> {
 }
 
 /// VRs whose explicit header has a 4-byte length.
-fn long_vr(vr: [u8; 2]) -> bool {
+pub(crate) fn long_vr(vr: [u8; 2]) -> bool {
     matches!(
         &vr,
         b"OB"
