@@ -57,24 +57,34 @@ fn install_metrics() -> Option<PrometheusHandle> {
         .ok()
 }
 
-async fn shutdown_signal() {
-    let ctrl_c = async {
-        let _ = tokio::signal::ctrl_c().await;
-    };
+/// Installs the SIGINT/SIGTERM handlers now and returns the future that
+/// resolves on either. Installing them before "listening" is logged closes
+/// the window in which a supervisor's SIGTERM would kill the process
+/// outright instead of starting the graceful shutdown.
+fn shutdown_signal() -> impl std::future::Future<Output = ()> {
     #[cfg(unix)]
-    let term = async {
-        match tokio::signal::unix::signal(tokio::signal::unix::SignalKind::terminate()) {
-            Ok(mut s) => {
-                s.recv().await;
+    let term = tokio::signal::unix::signal(tokio::signal::unix::SignalKind::terminate())
+        .map_err(|e| tracing::warn!(error = %e, "SIGTERM handler not installed"))
+        .ok();
+    async move {
+        let ctrl_c = async {
+            let _ = tokio::signal::ctrl_c().await;
+        };
+        #[cfg(unix)]
+        let term = async move {
+            match term {
+                Some(mut s) => {
+                    s.recv().await;
+                }
+                None => std::future::pending::<()>().await,
             }
-            Err(_) => std::future::pending::<()>().await,
+        };
+        #[cfg(not(unix))]
+        let term = std::future::pending::<()>();
+        tokio::select! {
+            _ = ctrl_c => {}
+            _ = term => {}
         }
-    };
-    #[cfg(not(unix))]
-    let term = std::future::pending::<()>();
-    tokio::select! {
-        _ = ctrl_c => {}
-        _ = term => {}
     }
 }
 
@@ -174,6 +184,7 @@ pub async fn serve(config: ServeConfig) -> Result<()> {
         .await
         .with_context(|| format!("cannot listen on {}", config.listen))?;
     let addr = listener.local_addr()?;
+    let stop = shutdown_signal();
     let workers = config.workers();
     tracing::info!(%addr, workers, data_dir = %config.data_dir.display(), auth = !tokens.is_empty(), "listening");
 
@@ -219,7 +230,7 @@ pub async fn serve(config: ServeConfig) -> Result<()> {
     ));
     let grace = Duration::from_secs(config.shutdown_grace_seconds);
     let signal = async move {
-        shutdown_signal().await;
+        stop.await;
         tracing::info!(
             grace_seconds = grace.as_secs(),
             "shutting down: no new jobs or associations, running ones get the grace period"

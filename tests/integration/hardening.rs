@@ -244,16 +244,28 @@ async fn the_bearer_scheme_is_case_insensitive() {
 
 /// A table whose analysis takes seconds (within the default budget).
 /// About 4 s of work on one core: 40 phases over 25 cm, 1000 draws.
+/// A job that runs for seconds (3.5 s at the test profile on an idle core;
+/// the former 40-phase, 25 cm job took 1.2 s and sometimes beat the 1 s
+/// limit): both methods, the densest alpha scan, the most bootstrap draws,
+/// on a long finely sampled table within the server's budget. The time
+/// limit below must cut it, not race it.
 fn slow_job() -> Value {
     let t = ctaflow::engine::phantom::PhantomSpec {
-        phases: 40,
-        segment_length_cm: 25.0,
+        phases: 64,
+        segment_length_cm: 40.0,
         ..Default::default()
     }
     .build()
     .expect("phantom")
     .table;
-    json!({"areas": t, "options": {"method": "robust", "bootstrap_draws": 1000, "curve_points": 1001}})
+    json!({"areas": t, "options": {
+        "method": "both",
+        "bootstrap_draws": 1000,
+        "curve_points": 1001,
+        "scan_points_per_decade": 100,
+        "alpha_search_min": 1e2,
+        "alpha_search_max": 1e14
+    }})
 }
 
 async fn wait_status(app: &App, id: &str, want: &str, within: Duration) -> (Value, Duration) {
