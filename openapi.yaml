@@ -1837,7 +1837,7 @@ components:
           uniqueItems: true
           description: >-
             Strictly increasing fractions of the R-R interval, each in [0, 1). At least
-            2 × harmonics + 1 of them are needed (7 with the default 3 harmonics).
+            2 × harmonics + 1 of them are needed for options.harmonics, 3 at the least.
           items:
             type: number
             minimum: 0
@@ -1909,11 +1909,15 @@ components:
           default: 100.0
           description: Upper physiological bound on the mean flow, cm³/s (6 l/min).
         harmonics:
-          type: integer
+          type: [integer, 'null']
           minimum: 1
           maximum: 32
-          default: 3
-          description: Harmonics of the heart rate in the trigonometric fit of S in time.
+          default: null
+          description: >-
+            Harmonics of the heart rate in the paper method's trigonometric fit of S in
+            time. Null (the default): chosen from the data, and the result's
+            diagnostics.harmonics and harmonics_source say which (a fixed 3 gave a mean
+            flow of 105.8 cm³/s for a true 80 on a noise-free 20-phase table).
         blood_density_g_cm3:
           type: number
           exclusiveMinimum: 0
@@ -2590,6 +2594,9 @@ components:
         - downstream_block
         - integration_steps
         - evaluations
+        - harmonics
+        - harmonics_source
+        - harmonic_snr
       properties:
         identified:
           type: boolean
@@ -2644,6 +2651,34 @@ components:
           type: integer
           minimum: 0
           description: Block-pair evaluations made.
+        harmonics:
+          type: integer
+          minimum: 1
+          maximum: 32
+          description: >-
+            Harmonics of the heart rate in the trigonometric fit of S in time (with
+            options.method "robust": every harmonic the phases resolve, for the fit
+            diagnostics).
+        harmonics_source:
+          type: string
+          enum: [options, data]
+          description: >-
+            `options`: options.harmonics gave them. `data`: options.harmonics was null and
+            the data chose them: the highest harmonic whose signal, averaged along the
+            segment, is at least the noise of its estimate (measured from second
+            differences of its coefficients between neighbouring positions), up to
+            floor((N - 1) / 2) for N phases.
+        harmonic_snr:
+          type: array
+          items:
+            type: number
+            minimum: 0
+          description: >-
+            With harmonics chosen from the data, each resolved harmonic's (1, 2, ...)
+            signal-to-noise power ratio; the choice is the highest at or above 1 (a harmonic
+            below a millionth of the strongest one's amplitude counts 0). Empty when the
+            options gave the harmonics or the table has fewer than 5 positions (then every
+            resolved harmonic is used).
     RobustLocalFlow:
       type: object
       description: The robust flow at one reported position, with its band.

@@ -59,7 +59,7 @@ fn bench(c: &mut Criterion) {
     for (phases, harmonics) in cases {
         let table = phantom(phases);
         let options = AnalysisOptions {
-            harmonics,
+            harmonics: Some(harmonics),
             method: Method::Paper,
             ..Default::default()
         };
@@ -76,7 +76,7 @@ fn bench_robust(c: &mut Criterion) {
     let table = noisy(phantom(20), 0.01);
     for (method, name) in [(Method::Robust, "robust"), (Method::Both, "paper + robust")] {
         let options = AnalysisOptions {
-            harmonics: 8,
+            harmonics: Some(8),
             method,
             ..Default::default()
         };

@@ -6,9 +6,10 @@
 //! --ignored --nocapture` prints estimate against measurement).
 
 use super::error::{InputError, num};
-use super::options::{AnalysisOptions, check_decades};
+use super::options::{AnalysisOptions, check_decades, limits};
 use super::robust::flow::{MIN_WINDOW_CM, NODE_SPACING_CM};
 use super::table::AreaTable;
+use super::trig;
 
 /// Values a result may hold (curves over time at every position, for
 /// each method): its JSON is stored and served whole.
@@ -46,7 +47,10 @@ fn sizes(table: &AreaTable, options: &AnalysisOptions, scan_points: f64) -> Size
     Sizes {
         phases: table.phases.len() as f64,
         positions: table.positions_cm.len() as f64,
-        harmonics: options.harmonics as f64,
+        harmonics: options
+            .harmonics
+            .unwrap_or_else(|| trig::max_harmonics(table.phases.len(), limits::HARMONICS))
+            as f64,
         robust_harmonics: (table.phases.len().saturating_sub(1) / 2) as f64,
         curve_points: options.curve_points as f64,
         reports: options.report_fractions.len() as f64,
@@ -245,8 +249,18 @@ mod tests {
     #[test]
     fn the_estimate_grows_with_every_size_and_names_the_largest() {
         let t = table(20, 101, 10.0);
-        let d = AnalysisOptions::default();
+        let d = AnalysisOptions {
+            harmonics: Some(3),
+            ..Default::default()
+        };
         let base = estimate(&t, &d).unwrap().seconds();
+        // Harmonics left to the data are costed at the most the phases resolve.
+        let chosen = estimate(&t, &AnalysisOptions::default()).unwrap().seconds();
+        let nine = AnalysisOptions {
+            harmonics: Some(9),
+            ..d.clone()
+        };
+        assert_eq!(chosen, estimate(&t, &nine).unwrap().seconds());
         for o in [
             AnalysisOptions {
                 bootstrap_draws: 1000,
@@ -261,7 +275,7 @@ mod tests {
                 ..d.clone()
             },
             AnalysisOptions {
-                harmonics: 9,
+                harmonics: Some(9),
                 ..d.clone()
             },
         ] {
@@ -317,7 +331,7 @@ mod tests {
                 "paper H8 cp2001",
                 table(20, 101, 10.0),
                 paper(AnalysisOptions {
-                    harmonics: 8,
+                    harmonics: Some(8),
                     curve_points: 2001,
                     ..d.clone()
                 }),

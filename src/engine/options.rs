@@ -24,8 +24,10 @@ pub struct AnalysisOptions {
     /// Physiological bounds on the mean flow, cm³/s (cardiac output 4-6 l/min).
     pub mean_flow_min_cm3_s: f64,
     pub mean_flow_max_cm3_s: f64,
-    /// Harmonics of the heart rate in the trigonometric fit of S in time.
-    pub harmonics: usize,
+    /// Harmonics of the heart rate in the paper method's trigonometric fit
+    /// of S in time. Null: chosen from the data ([`super::trig::choose_harmonics`]),
+    /// and the result says which.
+    pub harmonics: Option<usize>,
     pub blood_density_g_cm3: f64,
     pub blood_viscosity_poise: f64,
     /// Where along the segment local flows are reported (fractions of its length).
@@ -108,7 +110,7 @@ impl Default for AnalysisOptions {
             block_length_cm: 1.0,
             mean_flow_min_cm3_s: 66.7,
             mean_flow_max_cm3_s: 100.0,
-            harmonics: 3,
+            harmonics: None,
             blood_density_g_cm3: 1.06,
             blood_viscosity_poise: 0.035,
             report_fractions: vec![0.1, 0.5, 0.9],
@@ -225,7 +227,9 @@ impl AnalysisOptions {
                 ),
             ));
         }
-        count_in("harmonics", self.harmonics, 1, limits::HARMONICS)?;
+        if let Some(h) = self.harmonics {
+            count_in("harmonics", h, 1, limits::HARMONICS)?;
+        }
         positive_at_most(
             "blood_density_g_cm3",
             self.blood_density_g_cm3,
@@ -356,13 +360,13 @@ impl AnalysisOptions {
     /// phases over a segment of `length_cm`.
     pub fn validate_for(&self, phases: usize, length_cm: f64) -> Result<(), InputError> {
         self.validate()?;
-        let need = 2 * self.harmonics + 1;
+        let harmonics = self.harmonics.unwrap_or(1);
+        let need = 2 * harmonics + 1;
         if phases < need {
             return Err(InputError::new(
                 "phases",
                 format!(
-                    "{} harmonics need at least {need} phases, the table has {phases}",
-                    self.harmonics
+                    "{harmonics} harmonics need at least {need} phases, the table has {phases}"
                 ),
             ));
         }
@@ -408,14 +412,14 @@ mod tests {
         );
         check(
             AnalysisOptions {
-                harmonics: 0,
+                harmonics: Some(0),
                 ..d.clone()
             },
             "options.harmonics",
         );
         check(
             AnalysisOptions {
-                harmonics: 5,
+                harmonics: Some(5),
                 ..d.clone()
             },
             "phases",
@@ -450,9 +454,12 @@ mod tests {
             "options.blood_viscosity_poise",
         );
         assert!(
-            AnalysisOptions { harmonics: 4, ..d }
-                .validate_for(9, 2.0)
-                .is_ok()
+            AnalysisOptions {
+                harmonics: Some(4),
+                ..d
+            }
+            .validate_for(9, 2.0)
+            .is_ok()
         );
     }
 
@@ -576,7 +583,7 @@ mod tests {
         let e = serde_json::from_str::<AnalysisOptions>(r#"{"harmonic": 3}"#).unwrap_err();
         assert!(e.to_string().contains("harmonic"), "{e}");
         let o: AnalysisOptions = serde_json::from_str(r#"{"harmonics": 8}"#).unwrap();
-        assert_eq!(o.harmonics, 8);
+        assert_eq!(o.harmonics, Some(8));
         assert_eq!(o.block_length_cm, 1.0);
     }
 }

@@ -3,13 +3,13 @@
 
 use super::error::{EngineError, InputError};
 use super::field::{AreaField, Block, Sampled, TimeGrid, dot};
-use super::options::{AnalysisOptions, Method};
+use super::options::{AnalysisOptions, Method, limits};
 use super::periodic::{BlockSolve, Periodic, fundamental, solve_block};
 use super::result::*;
 use super::robust;
 use super::search::{Pair, polish, search};
 use super::table::AreaTable;
-use super::trig::{self, TrigBasis, TrigFit};
+use super::trig::{self, HarmonicsSource, TrigBasis, TrigFit};
 use super::verdict;
 use super::window::{self, TemporalWindow, WindowSource};
 
@@ -72,20 +72,51 @@ fn search_range(table: &AreaTable, options: &AnalysisOptions) -> Result<(f64, f6
 
 /// The validated table, its trigonometric fit (the window's attenuation of
 /// each harmonic undone, the harmonics it all but removes left out: those
-/// are returned) and the smooth field.
+/// are returned), the smooth field and the harmonics used.
 fn prepare(
     table: &AreaTable,
     options: &AnalysisOptions,
     window: TemporalWindow,
-) -> Result<(TrigFit, AreaField, Vec<usize>), EngineError> {
+) -> Result<(TrigFit, AreaField, Vec<usize>, Harmonics), EngineError> {
     validate_paper(table, options)?;
     let period = table.period_s();
-    let basis = TrigBasis::new(options.harmonics, period);
     let times: Vec<f64> = table.phases.iter().map(|p| p * period).collect();
+    let harmonics = paper_harmonics(table, options, &times)?;
+    let basis = TrigBasis::new(harmonics.count, period);
     let mut fit = trig::fit(basis, &times, &table.areas_cm2)?;
     let dropped = undo_window(&mut fit, window);
     let field = AreaField::new(&fit, &table.positions_cm);
-    Ok((fit, field, dropped))
+    Ok((fit, field, dropped, harmonics))
+}
+
+/// options.harmonics, or the data's choice when it is null (with 20
+/// noise-free phases the former default of 3 gave a mean flow of 105.8
+/// cm³/s against a truth of 80; every harmonic the data hold gives 80.0).
+fn paper_harmonics(
+    table: &AreaTable,
+    options: &AnalysisOptions,
+    times: &[f64],
+) -> Result<Harmonics, EngineError> {
+    Ok(match options.harmonics {
+        Some(count) => Harmonics {
+            count,
+            source: HarmonicsSource::Options,
+            snr: Vec::new(),
+        },
+        None => {
+            let c = trig::choose_harmonics(
+                times,
+                table.period_s(),
+                &table.areas_cm2,
+                limits::HARMONICS,
+            )?;
+            Harmonics {
+                count: c.harmonics,
+                source: HarmonicsSource::Data,
+                snr: c.snr,
+            }
+        }
+    })
 }
 
 /// Divides each fitted harmonic by the window's nominal gain, or zeroes it
@@ -121,7 +152,7 @@ pub fn segment_flow(
         WindowSource::Table,
         table.period_s(),
     );
-    let (_, field, _) = prepare(table, options, window)?;
+    let (_, field, _, _) = prepare(table, options, window)?;
     let seg_block = field.block(field.x_first, field.x_last);
     let intervals = options.curve_points - 1;
     let grid = match steps {
@@ -202,7 +233,12 @@ fn paper_not_run(
     options: &AnalysisOptions,
 ) -> Result<Reconstruction, EngineError> {
     let period = table.period_s();
-    let basis = TrigBasis::new((table.phases.len() - 1) / 2, period);
+    let harmonics = Harmonics {
+        count: (table.phases.len() - 1) / 2,
+        source: HarmonicsSource::Data,
+        snr: Vec::new(),
+    };
+    let basis = TrigBasis::new(harmonics.count, period);
     let times: Vec<f64> = table.phases.iter().map(|p| p * period).collect();
     let fit = trig::fit(basis, &times, &table.areas_cm2)?;
     let field = AreaField::new(&fit, &table.positions_cm);
@@ -218,7 +254,7 @@ fn paper_not_run(
             table,
             options,
             womersley(&field, &table.positions_cm, options),
-            Diagnostics::before_search(fit.residual_rms_cm2, fit_rel, 0),
+            Diagnostics::before_search(fit.residual_rms_cm2, fit_rel, 0, &harmonics),
         )
     })
 }
@@ -229,7 +265,7 @@ fn paper(
     options: &AnalysisOptions,
     window: TemporalWindow,
 ) -> Result<Reconstruction, EngineError> {
-    let (fit, field, dropped) = prepare(table, options, window)?;
+    let (fit, field, dropped, harmonics) = prepare(table, options, window)?;
     let period = table.period_s();
     let (x0, x1) = (field.x_first, field.x_last);
     let l = options.block_length_cm;
@@ -290,7 +326,7 @@ fn paper(
     if fit_rel > 0.05 {
         warnings.push(format!(
             "the {}-harmonic fit leaves {:.1} % of the pulsatile area signal unexplained (noise, or more harmonics in the data than fitted): the flow is not reliable",
-            options.harmonics,
+            harmonics.count,
             100.0 * fit_rel
         ));
     }
@@ -299,10 +335,11 @@ fn paper(
             "the temporal window ({:.0} ms) leaves less than {:.0} % of harmonics {dropped:?} of the {} fitted: they are left out of the paper's fit",
             1e3 * window.width_s,
             100.0 * window::MIN_GAIN,
-            options.harmonics
+            harmonics.count
         ));
     }
-    let mut diagnostics = Diagnostics::before_search(fit.residual_rms_cm2, fit_rel, grid.steps);
+    let mut diagnostics =
+        Diagnostics::before_search(fit.residual_rms_cm2, fit_rel, grid.steps, &harmonics);
     let mut result = Reconstruction {
         period_s: period,
         segment_length_cm: x1 - x0,

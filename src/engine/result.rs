@@ -6,6 +6,7 @@ use serde::{Deserialize, Serialize};
 use super::options::{AnalysisOptions, MeanFlowSource};
 use super::periodic::Inadmissible;
 use super::search::{Piece, Scan};
+use super::trig::HarmonicsSource;
 use super::window::WindowSource;
 
 /// Whether the mathematics gave an answer.
@@ -111,6 +112,23 @@ pub struct Diagnostics {
     /// Fixed RK4 steps per cycle used for every ODE, and pair evaluations made.
     pub integration_steps: usize,
     pub evaluations: usize,
+    /// Harmonics of the fit of S in time, and whether the options gave
+    /// them or the data chose them.
+    #[serde(default = "default_harmonics")]
+    pub harmonics: usize,
+    #[serde(default)]
+    pub harmonics_source: HarmonicsSource,
+    /// With harmonics chosen from the data: each resolved harmonic's
+    /// signal-to-noise power ratio (1, 2, ...); the choice is the highest
+    /// at or above 1. Empty when the options gave them, or when the table
+    /// has too few positions to measure the noise (then every resolved one).
+    #[serde(default)]
+    pub harmonic_snr: Vec<f64>,
+}
+
+/// What results stored before the choice used: the former default.
+fn default_harmonics() -> usize {
+    3
 }
 
 #[derive(Debug, Clone, Serialize, Deserialize)]
@@ -330,6 +348,7 @@ impl Diagnostics {
         fit_residual_cm2: f64,
         fit_residual_relative: f64,
         integration_steps: usize,
+        harmonics: &Harmonics,
     ) -> Self {
         Self {
             identified: false,
@@ -344,6 +363,17 @@ impl Diagnostics {
             downstream_block: None,
             integration_steps,
             evaluations: 0,
+            harmonics: harmonics.count,
+            harmonics_source: harmonics.source,
+            harmonic_snr: harmonics.snr.clone(),
         }
     }
+}
+
+/// The harmonics a fit used and where their number came from.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Harmonics {
+    pub count: usize,
+    pub source: HarmonicsSource,
+    pub snr: Vec<f64>,
 }

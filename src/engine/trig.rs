@@ -2,6 +2,7 @@
 //! heart rate: S, S_t and S_tt become analytic and periodic.
 
 use nalgebra::DMatrix;
+use serde::{Deserialize, Serialize};
 
 use super::error::InputError;
 
@@ -106,6 +107,105 @@ pub fn fit(basis: TrigBasis, times_s: &[f64], areas: &[Vec<f64>]) -> Result<Trig
     })
 }
 
+/// The harmonics a table supports when the request does not say: the
+/// highest harmonic whose signal, averaged over the positions, carries at
+/// least twice the noise of its own estimate (including it then lowers the
+/// error more than its noise adds), up to the most the phases resolve.
+#[derive(Debug, Clone, PartialEq)]
+pub struct HarmonicChoice {
+    pub harmonics: usize,
+    /// Signal-to-noise power ratio of each resolved harmonic (1, 2, ...);
+    /// empty when the positions are too few to measure the noise.
+    pub snr: Vec<f64>,
+}
+
+/// Where the paper method's number of harmonics came from.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum HarmonicsSource {
+    /// options.harmonics.
+    #[default]
+    Options,
+    /// [`choose_harmonics`], options.harmonics being null.
+    Data,
+}
+
+/// Below this signal-to-noise power ratio a harmonic is left out.
+pub const MIN_HARMONIC_SNR: f64 = 1.0;
+/// Power, relative to the strongest harmonic's, below which a harmonic is nil.
+const MIN_RELATIVE_POWER: f64 = 1e-12;
+/// Positions needed to measure the noise from second differences.
+const MIN_NOISE_POSITIONS: usize = 5;
+
+/// The most harmonics `phases` phases resolve (the Nyquist term left out).
+pub fn max_harmonics(phases: usize, cap: usize) -> usize {
+    (phases.saturating_sub(1) / 2).min(cap)
+}
+
+/// Chooses the harmonics of the fit from the data. Each harmonic's
+/// coefficients are fitted at every position; their second differences
+/// along the segment remove the signal (a wave changes little over a few
+/// millimetres) and leave the noise, 6 times its variance per component for
+/// noise independent between positions. A harmonic's signal power is its
+/// mean squared coefficient less that noise; the highest harmonic with
+/// signal at least `MIN_HARMONIC_SNR` times its estimate's noise is the
+/// choice (the ones below it are kept even if weak: their estimates are
+/// unbiased). Too few positions to measure the noise: every resolved one.
+pub fn choose_harmonics(
+    times_s: &[f64],
+    period_s: f64,
+    areas: &[Vec<f64>],
+    cap: usize,
+) -> Result<HarmonicChoice, InputError> {
+    let top = max_harmonics(times_s.len(), cap);
+    let positions = areas.first().map_or(0, Vec::len);
+    if top == 0 || positions < MIN_NOISE_POSITIONS {
+        return Ok(HarmonicChoice {
+            harmonics: top.max(1),
+            snr: Vec::new(),
+        });
+    }
+    let f = fit(TrigBasis::new(top, period_s), times_s, areas)?;
+    let parts: Vec<(f64, f64)> = (1..=top)
+        .map(|k| harmonic_snr(&f.coeffs[2 * k - 1], &f.coeffs[2 * k]))
+        .collect();
+    // Below a millionth of the strongest harmonic's amplitude is round-off,
+    // not signal, whatever its ratio to a round-off noise.
+    let floor = MIN_RELATIVE_POWER * parts.iter().map(|p| p.0).fold(0.0, f64::max);
+    let snr: Vec<f64> = parts
+        .iter()
+        .map(|&(signal, r)| if signal > floor { r } else { 0.0 })
+        .collect();
+    let harmonics = snr
+        .iter()
+        .rposition(|&r| r >= MIN_HARMONIC_SNR)
+        .map_or(1, |i| i + 1);
+    Ok(HarmonicChoice { harmonics, snr })
+}
+
+/// Signal power and signal-to-noise power ratio of one harmonic from its
+/// cosine and sine coefficients along the segment.
+fn harmonic_snr(a: &[f64], b: &[f64]) -> (f64, f64) {
+    let n = a.len();
+    let power = (0..n).map(|i| a[i] * a[i] + b[i] * b[i]).sum::<f64>() / n as f64;
+    let second = |c: &[f64], i: usize| c[i + 2] - 2.0 * c[i + 1] + c[i];
+    let rough = (0..n - 2)
+        .map(|i| second(a, i).powi(2) + second(b, i).powi(2))
+        .sum::<f64>()
+        / (n - 2) as f64;
+    // Per component: E[d^2] = 6 v; the power holds 2 v of noise.
+    let noise = 2.0 * rough / 12.0;
+    let signal = (power - noise).max(0.0);
+    let ratio = if noise > 0.0 {
+        signal / noise
+    } else if signal > 0.0 {
+        f64::INFINITY
+    } else {
+        0.0
+    };
+    (signal, ratio)
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -145,5 +245,79 @@ mod tests {
         let areas = vec![vec![1.0]; 7];
         let err = fit(basis, &times, &areas).unwrap_err();
         assert_eq!(err.field, "phases");
+    }
+
+    /// A travelling wave of harmonics 1-5 (amplitudes 0.3 down to 0.05 cm²)
+    /// and a weak sixth (0.002 cm²), with white noise of 0.01 cm² on 20
+    /// phases: an estimate's noise power is 4 sigma^2 / N = 2e-5 cm^4, so
+    /// harmonic 5 stands 125 times above it and 6 at a fifth of it.
+    fn wave_table(sigma: f64, positions: usize) -> (Vec<f64>, Vec<Vec<f64>>) {
+        use rand::SeedableRng;
+        use rand_distr::{Distribution, Normal};
+        let (n, period, c) = (20, 1.0, 500.0);
+        let w = 2.0 * std::f64::consts::PI / period;
+        let amp = [0.3, 0.2, 0.12, 0.08, 0.05, 0.002];
+        let times: Vec<f64> = (0..n).map(|i| i as f64 * period / n as f64).collect();
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(7);
+        let noise = Normal::new(0.0, sigma.max(1e-300)).unwrap();
+        let areas = times
+            .iter()
+            .map(|&t| {
+                (0..positions)
+                    .map(|j| {
+                        let x = j as f64 * 0.1;
+                        let s: f64 = amp
+                            .iter()
+                            .enumerate()
+                            .map(|(k, a)| {
+                                let kw = (k + 1) as f64 * w;
+                                a * (kw * (t - x / c)).cos()
+                            })
+                            .sum();
+                        4.0 + s
+                            + if sigma > 0.0 {
+                                noise.sample(&mut rng)
+                            } else {
+                                0.0
+                            }
+                    })
+                    .collect()
+            })
+            .collect();
+        (times, areas)
+    }
+
+    #[test]
+    fn the_harmonics_chosen_are_those_above_the_noise() {
+        let (times, areas) = wave_table(0.01, 101);
+        let c = choose_harmonics(&times, 1.0, &areas, 32).unwrap();
+        assert_eq!(c.harmonics, 5, "{:?}", c.snr);
+        assert_eq!(c.snr.len(), 9);
+        // The strong harmonics' ratios are near their true values
+        // (A^2 / 2e-5: 4500, 2000, 720, 320, 125), the rest near zero.
+        for (k, truth) in [4500.0, 2000.0, 720.0, 320.0, 125.0].iter().enumerate() {
+            let r = c.snr[k] / truth;
+            assert!((0.7..1.4).contains(&r), "harmonic {}: {:?}", k + 1, c.snr);
+        }
+        assert!(
+            c.snr[6..].iter().all(|&r| r < MIN_HARMONIC_SNR),
+            "{:?}",
+            c.snr
+        );
+    }
+
+    #[test]
+    fn noise_free_tables_keep_every_resolved_harmonic_and_few_positions_too() {
+        let (times, areas) = wave_table(0.0, 101);
+        let c = choose_harmonics(&times, 1.0, &areas, 32).unwrap();
+        // Harmonics 7-9 are absent, but so is the noise: 6 (0.002 cm²) is
+        // the last one with signal.
+        assert_eq!(c.harmonics, 6, "{:?}", c.snr);
+        let (times, areas) = wave_table(0.01, 4);
+        let c = choose_harmonics(&times, 1.0, &areas, 32).unwrap();
+        assert_eq!((c.harmonics, c.snr.len()), (9, 0));
+        assert_eq!(max_harmonics(20, 32), 9);
+        assert_eq!(max_harmonics(21, 32), 10);
+        assert_eq!(max_harmonics(100, 32), 32);
     }
 }

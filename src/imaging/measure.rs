@@ -30,8 +30,9 @@ pub struct SegmentRequest {
     /// Where the segment starts (x = 0); the seed when absent.
     pub start_mm: Option<[f64; 3]>,
     pub length_cm: f64,
-    /// Harmonics of the wall's periodic fit over the cycle.
-    pub harmonics: usize,
+    /// Harmonics of the wall's periodic fit over the cycle. Null: every
+    /// harmonic the phases resolve (the analysis chooses from the table).
+    pub harmonics: Option<usize>,
 }
 
 impl Default for SegmentRequest {
@@ -40,7 +41,7 @@ impl Default for SegmentRequest {
             seed_mm: None,
             start_mm: None,
             length_cm: 10.0,
-            harmonics: 3,
+            harmonics: None,
         }
     }
 }

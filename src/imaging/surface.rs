@@ -34,7 +34,7 @@ impl Surface {
         tracked: &[usize],
         slice_local: &[[f64; 3]],
         spacing: [f64; 2],
-        harmonics: usize,
+        harmonics: Option<usize>,
         phases_percent: &[f64],
         heart_rate: f64,
     ) -> Result<Self, MeasureError> {
@@ -81,7 +81,9 @@ impl Surface {
         // Over the cycle: the periodic trigonometric fit.
         let period = 60.0 / heart_rate;
         let times: Vec<f64> = phases_percent.iter().map(|p| p / 100.0 * period).collect();
-        let h = harmonics.min(np.saturating_sub(1) / 2);
+        let h = harmonics
+            .unwrap_or(usize::MAX)
+            .min(np.saturating_sub(1) / 2);
         if np > 1 && h > 0 {
             let basis = TrigBasis::new(h, period);
             let data: Vec<Vec<f64>> = (0..np)

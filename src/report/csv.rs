@@ -90,7 +90,7 @@ mod tests {
     fn both_methods_side_by_side_one_row_per_sample() {
         let phantom = PhantomSpec::default().build().unwrap();
         let options = AnalysisOptions {
-            harmonics: 8,
+            harmonics: Some(8),
             ..Default::default()
         };
         let r = reconstruct(&phantom.table, &options).unwrap();

@@ -563,7 +563,7 @@ mod tests {
     fn every_plot_is_well_formed_svg_with_axes_and_data() {
         let phantom = PhantomSpec::default().build().unwrap();
         let options = AnalysisOptions {
-            harmonics: 8,
+            harmonics: Some(8),
             ..Default::default()
         };
         let r = reconstruct(&phantom.table, &options).unwrap();

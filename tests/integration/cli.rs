@@ -92,8 +92,13 @@ fn bad_tables_and_options_are_refused_with_the_field_named() {
     let outside = table_json(10, 31, ok).replacen("0.9]", "1.2]", 1);
     assert_fails(&analyze(&outside, None), "phases[9]");
     assert_fails(
-        &analyze(&table_json(6, 31, ok), None),
+        &analyze(&table_json(6, 31, ok), Some(r#"{"harmonics": 3}"#)),
         "3 harmonics need at least 7 phases",
+    );
+    // Left to the data, the harmonics are at most what the phases resolve.
+    assert_fails(
+        &analyze(&table_json(2, 31, ok), None),
+        "1 harmonics need at least 3 phases",
     );
     assert_fails(
         &analyze(&table_json(10, 15, ok), None),

@@ -2,23 +2,47 @@
 
 use ctaflow::engine::reconstruct::segment_flow;
 use ctaflow::engine::result::Edge;
+use ctaflow::engine::trig::HarmonicsSource;
 use ctaflow::engine::{AnalysisOptions, Status, reconstruct};
 
 use crate::phantom::{self, MEAN_FLOW, rel_l2};
 
 fn strict() -> AnalysisOptions {
     AnalysisOptions {
-        harmonics: 8,
+        harmonics: Some(8),
         ..Default::default()
     }
 }
 
 #[test]
 fn recovers_alpha_and_flow_from_noise_free_20_phase_phantoms() {
+    recovers_noise_free_phantoms(&strict());
+}
+
+/// Without options.harmonics the data choose them: on noise-free tables
+/// every harmonic the 20 phases resolve (9), and the answers are as good
+/// as with 8 pinned (the former default of 3 gave 105.8 cm³/s for 80).
+#[test]
+fn harmonics_chosen_from_the_data_recover_the_noise_free_phantoms() {
+    let r = reconstruct(&phantom::table(500.0, 20), &AnalysisOptions::default()).unwrap();
+    // Harmonic 9 of this phantom is below a millionth of the first's
+    // amplitude: nil, so 8 or 9 are both every harmonic the data hold.
+    let d = &r.diagnostics;
+    assert!((8..=9).contains(&d.harmonics), "{d:?}");
+    assert_eq!(d.harmonics_source, HarmonicsSource::Data);
+    assert_eq!(d.harmonic_snr.len(), 9);
+    assert!(d.harmonic_snr[..8].iter().all(|&r| r > 1e6), "{d:?}");
+    recovers_noise_free_phantoms(&AnalysisOptions::default());
+    let r = reconstruct(&phantom::table(500.0, 20), &strict()).unwrap();
+    assert_eq!(r.diagnostics.harmonics, 8);
+    assert_eq!(r.diagnostics.harmonics_source, HarmonicsSource::Options);
+}
+
+fn recovers_noise_free_phantoms(options: &AnalysisOptions) {
     for c in [200.0, 500.0, 800.0] {
         let truth = phantom::alpha(c);
         let sol = phantom::solution(c);
-        let r = reconstruct(&phantom::table(c, 20), &strict()).unwrap();
+        let r = reconstruct(&phantom::table(c, 20), options).unwrap();
         assert_eq!(r.status, Status::Ok, "c = {c}: {:?}", r.reason);
         let alpha = r.alpha_opt.unwrap();
         assert!(
@@ -66,8 +90,14 @@ fn ten_phase_phantoms_are_flagged_not_presented_as_measurements() {
         let d = &r.diagnostics;
         assert!(
             !d.identified,
-            "c = {c}: a 10-phase, 3-harmonic result claims to be identified"
+            "c = {c}: a 10-phase result claims to be identified"
         );
+        if r.status != Status::Ok {
+            // No answer at all (c = 800 with the 4 harmonics the data
+            // choose: no alpha meets the mean-flow bounds): said, not shown.
+            assert!(r.reason.is_some() && r.curves.is_none(), "c = {c}: {r:?}");
+            continue;
+        }
         let flagged = d.optimum_on_edge.is_some() || d.max_velocity_ratio.is_some_and(|m| m > 0.5);
         assert!(flagged, "c = {c}: neither edge-bound nor near-sonic: {d:?}");
         assert!(

@@ -260,6 +260,7 @@ fn slow_job() -> Value {
     .table;
     json!({"areas": t, "options": {
         "method": "both",
+        "harmonics": 3,
         "bootstrap_draws": 1000,
         "curve_points": 1001,
         "scan_points_per_decade": 100,

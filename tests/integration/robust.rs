@@ -496,7 +496,7 @@ fn methods_select_what_runs() {
         &table,
         &AnalysisOptions {
             method: Method::Paper,
-            harmonics: 8,
+            harmonics: Some(8),
             ..Default::default()
         },
     )
@@ -505,7 +505,7 @@ fn methods_select_what_runs() {
     let both = reconstruct(
         &table,
         &AnalysisOptions {
-            harmonics: 8,
+            harmonics: Some(8),
             ..Default::default()
         },
     )
@@ -533,12 +533,16 @@ fn methods_select_what_runs() {
     assert_eq!(json["status"], "not_run");
     assert!(json["robust"]["wave_speed_ci90_cm_s"].is_array());
     // Only the robust method's needs are checked when only it runs: 5 phases
-    // are too few for the paper's 3 harmonics but enough for 2 here.
+    // are too few for 3 harmonics of the paper's fit but enough for 2 here.
     let mut short = table.clone();
     short.phases = (0..5).map(|i| i as f64 / 5.0).collect();
     short.areas_cm2 = short.areas_cm2[..5].to_vec();
     assert!(reconstruct(&short, &robust_only()).is_ok());
-    assert!(reconstruct(&short, &AnalysisOptions::default()).is_err());
+    let three = AnalysisOptions {
+        harmonics: Some(3),
+        ..Default::default()
+    };
+    assert!(reconstruct(&short, &three).is_err());
     // And with both, a table only the paper's method can take keeps its
     // answer; the robust part says why it has none.
     let mut sparse = table.clone();

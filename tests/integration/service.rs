@@ -47,7 +47,7 @@ async fn round_trip_list_cancel_and_csv() {
     let direct = reconstruct(
         &table,
         &AnalysisOptions {
-            harmonics: 8,
+            harmonics: Some(8),
             ..Default::default()
         },
     )
@@ -520,7 +520,7 @@ async fn killed_server_loses_no_job_and_runs_none_twice() {
     let direct = reconstruct(
         &table,
         &AnalysisOptions {
-            harmonics: 8,
+            harmonics: Some(8),
             ..Default::default()
         },
     )

@@ -566,7 +566,7 @@ fn the_paper_method_takes_the_window() {
     let r = reconstruct(
         &table,
         &AnalysisOptions {
-            harmonics: 8,
+            harmonics: Some(8),
             method: Method::Paper,
             temporal_window_s: Some(0.15),
             ..Default::default()

@@ -549,7 +549,7 @@ mod tests {
             ..Default::default()
         };
         let input = parse_input("application/json", query, body.as_bytes()).unwrap();
-        assert_eq!(input.options.harmonics, 4);
+        assert_eq!(input.options.harmonics, Some(4));
         assert_eq!(input.options.curve_points, 51);
         let query = CreateQuery {
             options: Some(r#"{"harmonic": 8}"#.to_owned()),
