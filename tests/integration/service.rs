@@ -624,3 +624,96 @@ async fn healthcheck_subcommand_reports_a_live_server() {
     assert!(!missing.status.success());
     assert!(String::from_utf8_lossy(&missing.stderr).contains("404"));
 }
+
+/// A result (a study's is about 1 MB of JSON) goes gzip- or br-compressed
+/// to a client that accepts it, and as it is to one that does not.
+#[tokio::test]
+async fn results_are_compressed_for_clients_that_accept_it() {
+    use std::io::Read;
+    let app = App::start(&["--workers", "1"]);
+    let r = app
+        .post_json(&request_body(&small_table(), json!({})))
+        .await;
+    let id = r.json()["id"].as_str().unwrap().to_owned();
+    app.wait_done(&id, Duration::from_secs(30)).await;
+    let url = format!("{}/v1/analyses/{id}", app.base);
+    let client = reqwest::Client::new();
+    let get = |encoding: Option<&'static str>| {
+        let mut req = client.get(&url);
+        if let Some(e) = encoding {
+            req = req.header("accept-encoding", e);
+        }
+        async move {
+            let res = req.send().await.unwrap();
+            let enc = res
+                .headers()
+                .get("content-encoding")
+                .map(|v| v.to_str().unwrap().to_owned());
+            (enc, res.bytes().await.unwrap().to_vec())
+        }
+    };
+    let (enc, plain) = get(None).await;
+    assert_eq!(enc, None);
+    let plain: Value = serde_json::from_slice(&plain).unwrap();
+    let (enc, gz) = get(Some("gzip")).await;
+    assert_eq!(enc.as_deref(), Some("gzip"));
+    let mut text = Vec::new();
+    flate2::read::GzDecoder::new(&gz[..])
+        .read_to_end(&mut text)
+        .unwrap();
+    assert_eq!(serde_json::from_slice::<Value>(&text).unwrap(), plain);
+    let (enc, br) = get(Some("br;q=1.0, gzip;q=0.5")).await;
+    assert_eq!(enc.as_deref(), Some("br"));
+    let mut text = Vec::new();
+    brotli_decompressor::Decompressor::new(&br[..], 4096)
+        .read_to_end(&mut text)
+        .unwrap();
+    assert_eq!(serde_json::from_slice::<Value>(&text).unwrap(), plain);
+    assert!(br.len() * 2 < text.len(), "{} of {}", br.len(), text.len());
+    // The dashboard's script is text too; a tiny answer is not worth it.
+    for (path, compressed) in [("/assets/app.js", true), ("/healthz", false)] {
+        let res = client
+            .get(format!("{}{path}", app.base))
+            .header("accept-encoding", "gzip")
+            .send()
+            .await
+            .unwrap();
+        assert_eq!(res.status(), 200);
+        assert_eq!(
+            res.headers().contains_key("content-encoding"),
+            compressed,
+            "{path}"
+        );
+    }
+}
+
+/// Text logs carry no colour codes when standard error is not a terminal
+/// (a journal, a file, a pipe).
+#[test]
+fn text_logs_to_a_pipe_have_no_colour_codes() {
+    use std::io::BufRead;
+    let mut child = std::process::Command::new(env!("CARGO_BIN_EXE_ctaflow"))
+        .args(["serve", "--listen", "127.0.0.1:0", "--log-format", "text"])
+        .arg("--data-dir")
+        .arg(temp_dir("text-logs"))
+        .env_remove("CTAFLOW_API_TOKENS")
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .unwrap();
+    let stderr = child.stderr.take().unwrap();
+    let mut lines = Vec::new();
+    for line in std::io::BufReader::new(stderr)
+        .lines()
+        .map_while(Result::ok)
+    {
+        let done = line.contains("listening") && !line.contains("dicom");
+        lines.push(line);
+        if done || lines.len() > 50 {
+            break;
+        }
+    }
+    let _ = child.kill();
+    let _ = child.wait();
+    assert!(lines.iter().any(|l| l.contains("listening")), "{lines:?}");
+    assert!(lines.iter().all(|l| !l.contains('\u{1b}')), "{lines:?}");
+}

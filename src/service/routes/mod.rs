@@ -21,6 +21,8 @@ use axum::middleware::{self, Next};
 use axum::response::{IntoResponse, Response};
 use axum::routing::{MethodRouter, get, post};
 use tower_http::catch_panic::CatchPanicLayer;
+use tower_http::compression::CompressionLayer;
+use tower_http::compression::predicate::{Predicate, SizeAbove};
 use tower_http::cors::{AllowOrigin, CorsLayer};
 use tower_http::request_id::{MakeRequestUuid, PropagateRequestIdLayer, SetRequestIdLayer};
 use tower_http::sensitive_headers::SetSensitiveRequestHeadersLayer;
@@ -257,7 +259,8 @@ pub fn router(state: AppState, http: &HttpOptions) -> Router {
         .layer(middleware::from_fn_with_state(
             state.max_body_bytes as u64,
             limits::refuse_declared_oversize,
-        ));
+        ))
+        .layer(CompressionLayer::new().compress_when(SizeAbove::new(1024).and(compressible)));
     let uploads = with_token(uploads(), &state)
         .layer(middleware::from_fn_with_state(
             http.min_upload_bytes_per_second,
@@ -312,6 +315,31 @@ pub fn router(state: AppState, http: &HttpOptions) -> Router {
         );
     }
     app
+}
+
+/// Responses worth compressing for a client that accepts gzip or br: the
+/// text ones (a study's result JSON is about 1 MB, its DICOM JSON metadata
+/// more; the layer leaves out bodies under a kilobyte). DICOM and images are compressed already or
+/// streamed large; they go as they are.
+fn compressible(
+    _status: StatusCode,
+    _version: axum::http::Version,
+    headers: &axum::http::HeaderMap,
+    _extensions: &axum::http::Extensions,
+) -> bool {
+    const TYPES: [&str; 7] = [
+        "application/json",
+        "application/problem+json",
+        "application/dicom+json",
+        "text/",
+        "image/svg+xml",
+        "application/javascript",
+        "application/yaml",
+    ];
+    headers
+        .get(header::CONTENT_TYPE)
+        .and_then(|v| v.to_str().ok())
+        .is_some_and(|ct| TYPES.iter().any(|t| ct.starts_with(t)))
 }
 
 async fn not_found(req: Request) -> Problem {
