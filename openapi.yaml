@@ -218,12 +218,14 @@ paths:
       summary: Queue an area-table analysis
       description: >-
         Validates the area table and the options with the engine's own rules and queues
-        the analysis; the response is the queued analysis, with its URL in `Location`.
+        the analysis; the response is the queued analysis, with its URL in `Location`
+        (or, when an identical analysis is queued or running, that one with 200).
         The body is either JSON (an `AreaTableInput`) or CSV (`text/csv`, with the heart
         rate and the options in the query string). A request without `Content-Type` is
         read as JSON. Validation errors name the value at fault in `field`
         (e.g. `areas.areas_cm2[3][7]`, `options.harmonics`).
       parameters:
+        - $ref: '#/components/parameters/AllowDuplicate'
         - name: heart_rate_bpm
           in: query
           required: false
@@ -313,6 +315,19 @@ paths:
               0.875,1.0,4.716
               0.875,2.0,4.324
       responses:
+        '200':
+          description: >-
+            An identical analysis is already queued or running (and `allow_duplicate` is not
+            true): that one, with its URL in `Location`; nothing new is queued.
+          headers:
+            Location:
+              description: The analysis' URL, `/v1/analyses/{id}`.
+              schema:
+                type: string
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/Analysis'
         '202':
           description: The analysis is queued.
           headers:
@@ -941,7 +956,22 @@ paths:
           application/json:
             schema:
               $ref: '#/components/schemas/StudyAnalysisRequest'
+      parameters:
+        - $ref: '#/components/parameters/AllowDuplicate'
       responses:
+        '200':
+          description: >-
+            An identical analysis is already queued or running (and `allow_duplicate` is not
+            true): that one, with its URL in `Location`; nothing new is queued.
+          headers:
+            Location:
+              description: The analysis' URL, `/v1/analyses/{id}`.
+              schema:
+                type: string
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/Analysis'
         '202':
           description: Queued.
           headers:
@@ -1323,6 +1353,17 @@ components:
       schema:
         type: string
       example: 0197a3c2-6d1e-7b8a-9f10-2c3d4e5f6a7b
+    AllowDuplicate:
+      name: allow_duplicate
+      in: query
+      required: false
+      description: >-
+        Queue a new analysis even when an identical one (same kind and the same input
+        after defaults are filled in) is queued or running. False (the default): that one
+        is returned with 200 instead.
+      schema:
+        type: boolean
+        default: false
     StudyUid:
       name: study_uid
       in: path

@@ -141,8 +141,8 @@ pub fn zip_archive(data: &[u8]) -> Outcome {
 pub fn area_table_json(data: &[u8]) -> Outcome {
     let (options, body) = split_at_nul(data);
     let query = CreateQuery {
-        heart_rate_bpm: None,
         options,
+        ..Default::default()
     };
     summarise(accept_input(
         "application/json",
@@ -161,7 +161,7 @@ pub fn area_table_csv(data: &[u8]) -> Outcome {
         .and_then(|s| s.trim().parse().ok());
     let query = CreateQuery {
         heart_rate_bpm,
-        options: None,
+        ..Default::default()
     };
     summarise(accept_input("text/csv", query, body, BUDGET_SECONDS))
 }

@@ -32,7 +32,10 @@ pub async fn run(
 async fn sweep(state: &AppState, stable: Duration) -> Result<(), super::store::StoreError> {
     let cutoff = now_ms() - stable.as_millis() as i64;
     for (uid, updated) in state.archive.stable_unchecked(cutoff).await? {
-        let job = match queue_study(state, &uid, StudyRequest::default()).await {
+        let job = match queue_study(state, &uid, StudyRequest::default(), true)
+            .await
+            .map(|q| q.row)
+        {
             Ok(row) => {
                 let declared = state.archive.declared_counts(&uid).await?;
                 if declared == DeclaredCounts::default() {

@@ -150,6 +150,16 @@ pub enum DeleteOutcome {
     NotFound,
 }
 
+/// SHA-256 of an analysis's kind and stored input, hex.
+fn input_digest(kind: &str, input: &str) -> String {
+    use sha2::Digest;
+    let mut h = sha2::Sha256::new();
+    h.update(kind.as_bytes());
+    h.update([0u8]);
+    h.update(input.as_bytes());
+    h.finalize().iter().map(|b| format!("{b:02x}")).collect()
+}
+
 pub fn now_ms() -> i64 {
     let d = std::time::SystemTime::now()
         .duration_since(std::time::UNIX_EPOCH)
@@ -236,8 +246,8 @@ impl Store {
         let id = uuid::Uuid::now_v7().to_string();
         let now = now_ms();
         let sql = concat!(
-            "INSERT INTO analyses (id, kind, status, input, created_ms, updated_ms, max_attempts) ",
-            "VALUES (?, ?, 'queued', ?, ?, ?, ?) RETURNING ",
+            "INSERT INTO analyses (id, kind, status, input, created_ms, updated_ms, max_attempts, input_digest) ",
+            "VALUES (?, ?, 'queued', ?, ?, ?, ?, ?) RETURNING ",
             columns!()
         );
         Ok(sqlx::query_as(sql)
@@ -247,8 +257,58 @@ impl Store {
             .bind(now)
             .bind(now)
             .bind(max_attempts)
+            .bind(input_digest(kind, input))
             .fetch_one(&self.pool)
             .await?)
+    }
+
+    /// Queues an analysis unless one of the same kind and input is queued
+    /// or running: then returns that one, and true. One statement, so two
+    /// identical posts at once queue one job.
+    pub async fn insert_unless_active(
+        &self,
+        kind: &str,
+        input: &str,
+        max_attempts: i64,
+    ) -> Result<(AnalysisRow, bool), StoreError> {
+        let id = uuid::Uuid::now_v7().to_string();
+        let now = now_ms();
+        let digest = input_digest(kind, input);
+        let sql = concat!(
+            "INSERT INTO analyses (id, kind, status, input, created_ms, updated_ms, max_attempts, input_digest) ",
+            "SELECT ?, ?, 'queued', ?, ?, ?, ?, ? WHERE NOT EXISTS (SELECT 1 FROM analyses ",
+            "WHERE input_digest = ? AND status IN ('queued', 'running')) RETURNING ",
+            columns!()
+        );
+        let inserted: Option<AnalysisRow> = sqlx::query_as(sql)
+            .bind(&id)
+            .bind(kind)
+            .bind(input)
+            .bind(now)
+            .bind(now)
+            .bind(max_attempts)
+            .bind(&digest)
+            .bind(&digest)
+            .fetch_optional(&self.pool)
+            .await?;
+        if let Some(row) = inserted {
+            return Ok((row, false));
+        }
+        let sql = concat!(
+            "SELECT ",
+            columns!(),
+            " FROM analyses WHERE input_digest = ? AND status IN ('queued', 'running') ",
+            "ORDER BY created_ms LIMIT 1"
+        );
+        let active: Option<AnalysisRow> = sqlx::query_as(sql)
+            .bind(&digest)
+            .fetch_optional(&self.pool)
+            .await?;
+        match active {
+            Some(row) => Ok((row, true)),
+            // Finished between the two statements: queue a new one.
+            None => Ok((self.insert(kind, input, max_attempts).await?, false)),
+        }
     }
 
     /// The stored input document of an analysis.

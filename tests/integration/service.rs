@@ -717,3 +717,54 @@ fn text_logs_to_a_pipe_have_no_colour_codes() {
     assert!(lines.iter().any(|l| l.contains("listening")), "{lines:?}");
     assert!(lines.iter().all(|l| !l.contains('\u{1b}')), "{lines:?}");
 }
+
+/// Posting the same analysis while it is queued or running returns that
+/// one (200, its Location); a different one, `allow_duplicate=true` or the
+/// same after the first has finished queue a new one (202).
+#[tokio::test]
+async fn the_same_analysis_posted_twice_is_queued_once() {
+    let data = temp_dir("duplicates");
+    let mut app = App::start_in(&data, &["--workers", "0"]);
+    let body = request_body(&small_table(), json!({"harmonics": 4}));
+    let first = app.post_json(&body).await;
+    assert_eq!(first.status, 202, "{}", first.text);
+    let id = first.json()["id"].as_str().unwrap().to_owned();
+    let again = app.post_json(&body).await;
+    assert_eq!(again.status, 200, "{}", again.text);
+    assert_eq!(again.json()["id"], id.as_str());
+    assert_eq!(again.json()["status"], "queued");
+    assert_eq!(again.headers["location"], format!("/v1/analyses/{id}"));
+    let other = app
+        .post_json(&request_body(&small_table(), json!({"harmonics": 5})))
+        .await;
+    assert_eq!(other.status, 202);
+    let forced = app
+        .send(
+            Method::POST,
+            "/v1/analyses",
+            &[],
+            "?allow_duplicate=true",
+            Some(("application/json", serde_json::to_vec(&body).unwrap())),
+            None,
+        )
+        .await;
+    assert_eq!(forced.status, 202, "{}", forced.text);
+    assert_ne!(forced.json()["id"], id.as_str());
+    // Eight identical posts at once: still the one job.
+    let posts: Vec<_> = (0..8).map(|_| app.post_json(&body)).collect();
+    for r in futures_util::future::join_all(posts).await {
+        assert_eq!((r.status, r.json()["id"].clone()), (200, json!(id)));
+    }
+    // Once the first has finished, the same request is a new analysis.
+    app.terminate();
+    let app = App::start_in(&data, &["--workers", "1"]);
+    app.wait_done(&id, Duration::from_secs(60)).await;
+    app.wait_done(
+        forced.json()["id"].as_str().unwrap(),
+        Duration::from_secs(60),
+    )
+    .await;
+    let later = app.post_json(&body).await;
+    assert_eq!(later.status, 202, "{}", later.text);
+    assert_ne!(later.json()["id"], id.as_str());
+}

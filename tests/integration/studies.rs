@@ -192,6 +192,38 @@ async fn stow_rs_over_two_requests_stores_indexes_and_assembles_voxel_for_voxel(
         "no patient data in the summary"
     );
 
+    // Analysed (no workers here, so it stays queued): the same request
+    // again returns that one; a different one or, asked for, the same one
+    // again are new analyses.
+    let uid = spec.study_uid();
+    let analyze = |query: &'static str, body: &'static [u8]| {
+        let (app, uid) = (&app, uid.clone());
+        async move {
+            app.send(
+                Method::POST,
+                "/v1/studies/{study_uid}/analyses",
+                &[&uid],
+                query,
+                Some(("application/json", body.to_vec())),
+                None,
+            )
+            .await
+        }
+    };
+    let first = analyze("", b"").await;
+    assert_eq!(first.status, 202, "{}", first.text);
+    let id = first.json()["id"].as_str().unwrap().to_owned();
+    let again = analyze("", b"{}").await;
+    assert_eq!(again.status, 200, "{}", again.text);
+    assert_eq!(again.json()["id"], id.as_str());
+    assert_eq!(again.headers["location"], format!("/v1/analyses/{id}"));
+    let other = analyze("", br#"{"segment": {"length_cm": 8}}"#).await;
+    assert_eq!(other.status, 202, "{}", other.text);
+    assert_ne!(other.json()["id"], id.as_str());
+    let forced = analyze("?allow_duplicate=true", b"").await;
+    assert_eq!(forced.status, 202, "{}", forced.text);
+    assert_ne!(forced.json()["id"], id.as_str());
+
     let list = app.get("/v1/studies", &[]).await.json();
     assert_eq!(list["items"][0]["study_uid"], spec.study_uid());
     let q = app.get("/dicomweb/studies", &[]).await;

@@ -62,6 +62,9 @@ pub struct CreateQuery {
     pub heart_rate_bpm: Option<f64>,
     /// Analysis options as JSON, with a CSV body.
     pub options: Option<String>,
+    /// Queue a new analysis even when the same one is queued or running.
+    #[serde(default)]
+    pub allow_duplicate: bool,
 }
 
 fn content_type(headers: &HeaderMap) -> String {
@@ -184,6 +187,7 @@ pub async fn create(
     body: Result<Bytes, BytesRejection>,
 ) -> ApiResult<Response> {
     let Query(query) = query.map_err(|e| Problem::bad_request(e.body_text()))?;
+    let allow_duplicate = query.allow_duplicate;
     let bytes = body_bytes(body, state.max_body_bytes)?;
     let input = accept_input(
         &content_type(&headers),
@@ -192,19 +196,61 @@ pub async fn create(
         state.job_budget_seconds,
     )?;
     let stored = serde_json::to_string(&input).map_err(|_| Problem::internal())?;
-    let row = state
-        .store
-        .insert(KIND_AREA_TABLE, &stored, state.max_attempts)
-        .await?;
-    state.notify.notify_one();
-    tracing::info!(job = %row.id, "job queued");
-    let location = format!("/v1/analyses/{}", row.id);
-    Ok((
-        StatusCode::ACCEPTED,
-        [(header::LOCATION, location)],
-        Json(AnalysisView::from_row(row, false)),
-    )
-        .into_response())
+    let queued = queue(&state, KIND_AREA_TABLE, &stored, allow_duplicate).await?;
+    Ok(queued.into_response())
+}
+
+/// A queued analysis, or the identical one already queued or running.
+pub struct Queued {
+    pub row: AnalysisRow,
+    pub existing: bool,
+}
+
+impl IntoResponse for Queued {
+    /// 202 and the new analysis, or 200 and the one already there; its URL
+    /// in Location either way.
+    fn into_response(self) -> Response {
+        let location = format!("/v1/analyses/{}", self.row.id);
+        let status = if self.existing {
+            StatusCode::OK
+        } else {
+            StatusCode::ACCEPTED
+        };
+        (
+            status,
+            [(header::LOCATION, location)],
+            Json(AnalysisView::from_row(self.row, false)),
+        )
+            .into_response()
+    }
+}
+
+/// Queues `input` of `kind`; unless `allow_duplicate`, an identical
+/// analysis already queued or running is returned instead.
+pub async fn queue(
+    state: &AppState,
+    kind: &str,
+    input: &str,
+    allow_duplicate: bool,
+) -> ApiResult<Queued> {
+    let (row, existing) = if allow_duplicate {
+        (
+            state.store.insert(kind, input, state.max_attempts).await?,
+            false,
+        )
+    } else {
+        state
+            .store
+            .insert_unless_active(kind, input, state.max_attempts)
+            .await?
+    };
+    if existing {
+        tracing::info!(job = %row.id, kind, "identical analysis already queued or running");
+    } else {
+        state.notify.notify_one();
+        tracing::info!(job = %row.id, kind, "job queued");
+    }
+    Ok(Queued { row, existing })
 }
 
 fn etag(updated_ms: i64, status: &str) -> String {

@@ -18,12 +18,11 @@ use crate::engine::InputError;
 use crate::pipeline::StudyRequest;
 use crate::service::archive::{Archive, FileReport, FileStatus, StudyRow};
 use crate::service::error::{ApiResult, Problem};
+use crate::service::routes::analyses::{Queued, queue};
 use crate::service::routes::analyses::{body_bytes, parse_json};
 use crate::service::state::AppState;
-use crate::service::store::AnalysisRow;
 use crate::service::study_job::{KIND_STUDY, StudyInput};
 use crate::service::upload::{self, UploadError, UploadLimits};
-use crate::service::views::AnalysisView;
 use crate::service::views::rfc3339;
 
 impl From<UploadError> for Problem {
@@ -533,14 +532,24 @@ pub async fn delete(
     Ok(StatusCode::NO_CONTENT)
 }
 
+#[derive(Debug, Default, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct AnalyzeQuery {
+    /// Queue a new analysis even when the same one is queued or running.
+    #[serde(default)]
+    pub allow_duplicate: bool,
+}
+
 /// `POST /v1/studies/{study_uid}/analyses`: segment the study and analyse
 /// the flow, on the job queue.
 pub async fn analyze(
     State(state): State<AppState>,
     Path(uid): Path<String>,
+    query: Result<Query<AnalyzeQuery>, QueryRejection>,
     headers: HeaderMap,
     body: Result<Bytes, BytesRejection>,
 ) -> ApiResult<Response> {
+    let Query(query) = query.map_err(|e| Problem::bad_request(e.body_text()))?;
     let bytes = body_bytes(body, state.max_body_bytes)?;
     let request: StudyRequest = if bytes.iter().all(u8::is_ascii_whitespace) {
         StudyRequest::default()
@@ -557,22 +566,19 @@ pub async fn analyze(
     request
         .validate()
         .map_err(|e: InputError| Problem::invalid(&e))?;
-    let row = queue_study(&state, &uid, request).await?;
-    let location = format!("/v1/analyses/{}", row.id);
-    Ok((
-        StatusCode::ACCEPTED,
-        [(header::LOCATION, location)],
-        Json(AnalysisView::from_row(row, false)),
-    )
+    Ok(queue_study(&state, &uid, request, query.allow_duplicate)
+        .await?
         .into_response())
 }
 
-/// Checks that the study can be analysed and queues the job.
+/// Checks that the study can be analysed and queues the job (or, unless
+/// `allow_duplicate`, returns the identical one already queued or running).
 pub async fn queue_study(
     state: &AppState,
     uid: &str,
     request: StudyRequest,
-) -> ApiResult<AnalysisRow> {
+    allow_duplicate: bool,
+) -> ApiResult<Queued> {
     let view = summarise(&state.archive, uid)
         .await?
         .ok_or_else(|| Problem::not_found(format!("no study with UID '{uid}'")))?;
@@ -613,11 +619,5 @@ pub async fn queue_study(
         request,
     };
     let stored = serde_json::to_string(&input).map_err(|_| Problem::internal())?;
-    let row = state
-        .store
-        .insert(KIND_STUDY, &stored, state.max_attempts)
-        .await?;
-    state.notify.notify_one();
-    tracing::info!(job = %row.id, kind = KIND_STUDY, "job queued");
-    Ok(row)
+    queue(state, KIND_STUDY, &stored, allow_duplicate).await
 }
