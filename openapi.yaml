@@ -1719,8 +1719,8 @@ components:
       type: object
       additionalProperties: false
       description: A stored study, summarised without patient data.
-      required: [study_uid, created_at, updated_at, instances, series, size_bytes, modalities, complete,
-        completeness, phase_source, phases, slices_per_phase, rows, columns, pixel_spacing_mm, slice_spacing_mm,
+      required: [study_uid, created_at, updated_at, instances, series, size_bytes, modalities, description,
+        study_date, complete, completeness, phase_source, phases, slices_per_phase, rows, columns, pixel_spacing_mm, slice_spacing_mm,
         z_range_mm, heart_rate_bpm, heart_rate_source, problems, unused_instances, links]
       properties:
         study_uid: {type: string}
@@ -1735,6 +1735,13 @@ components:
         modalities:
           type: array
           items: {type: string}
+        description:
+          type: [string, 'null']
+          description: The Study Description (0008,1030) of its instances.
+        study_date:
+          type: [string, 'null']
+          format: date
+          description: The Study Date (0008,0020) of its instances.
         complete:
           type: boolean
           description: >-
@@ -1819,7 +1826,8 @@ components:
           items:
             type: object
             additionalProperties: false
-            required: [study_uid, created_at, updated_at, instances, series, size_bytes, modalities, links]
+            required: [study_uid, created_at, updated_at, instances, series, size_bytes, modalities,
+              description, study_date, links]
             properties:
               study_uid: {type: string}
               created_at: {type: string, format: date-time}
@@ -1830,6 +1838,13 @@ components:
               modalities:
                 type: array
                 items: {type: string}
+              description:
+                type: [string, 'null']
+                description: The Study Description (0008,1030) of its instances.
+              study_date:
+                type: [string, 'null']
+                format: date
+                description: The Study Date (0008,0020) of its instances.
               links: {$ref: '#/components/schemas/StudyLinks'}
         next_cursor: {type: [string, 'null']}
     Problem:
@@ -2075,7 +2090,7 @@ components:
       type: string
       description: >-
         Which estimator(s) to run: `paper` (the block method: the top-level fields), `robust`
-        (the estimator of design.md section 6: `robust`; the paper's fields are then null and
+        (the estimator of docs/method.md section 6: `robust`; the paper's fields are then null and
         status is `not_run`), or `both`.
       enum: [paper, robust, both]
       default: both
@@ -2142,6 +2157,9 @@ components:
         deliveries:
           type: string
           description: '`/v1/analyses/{id}/deliveries`, the report deliveries.'
+        study:
+          type: string
+          description: Study analyses - `/v1/studies/{study_uid}`, the analysed study.
     Analysis:
       type: object
       description: An analysis (a job and, once done, its result).
@@ -2159,10 +2177,14 @@ components:
         - started_at
         - finished_at
         - error
+        - study_uid
         - summary
         - stale
         - links
       properties:
+        study_uid:
+          type: [string, 'null']
+          description: The analysed study's Study Instance UID; null for an area-table analysis.
         id:
           type: string
           description: UUIDv7; ids sort by creation time.
@@ -2907,7 +2929,7 @@ components:
     Robust:
       type: object
       description: >-
-        The robust estimator (design.md section 6): c from the spatial shape of the area
+        The robust estimator (docs/method.md section 6): c from the spatial shape of the area
         harmonics with a 90 % interval, the pulsatile flow from the windowed momentum balance
         with a 5-95 % band, the mean flow from the prior.
       required:
@@ -3031,8 +3053,29 @@ components:
     Segmentation:
       type: object
       description: How a study analysis measured its areas (study analyses only).
-      required: [seed, quality, centerline_mm, warnings, contours]
+      required: [seed, quality, centerline_mm, warnings, contours, image]
       properties:
+        image:
+          type: object
+          description: The axial slices the contours are drawn on (what `slice.png` shows).
+          required: [rows, columns, pixel_spacing_mm, orientation]
+          properties:
+            rows: {type: integer, minimum: 1}
+            columns: {type: integer, minimum: 1}
+            pixel_spacing_mm:
+              type: array
+              minItems: 2
+              maxItems: 2
+              items: {type: number}
+              description: Between rows, then between columns, mm (Pixel Spacing).
+            orientation:
+              type: array
+              minItems: 6
+              maxItems: 6
+              items: {type: number}
+              description: >-
+                Image Orientation (Patient): the direction of a row, then of a column, in
+                patient coordinates (LPS).
         seed:
           type: object
           required: [position_mm, source, detail]

@@ -20,7 +20,7 @@ pub fn read_input(path: &Path) -> Result<String> {
     }
 }
 
-/// An area table from JSON (design.md section 3) or CSV rows
+/// An area table from JSON (docs/method.md section 3) or CSV rows
 /// `phase,position_cm,area_cm2` (then the heart rate must be given).
 pub fn parse_area_table(
     text: &str,

@@ -38,7 +38,7 @@ enum Command {
     /// or from a 4D CT study (a directory of DICOM files, or a zip of them):
     /// the aorta is segmented, its areas measured, then the flow analysed.
     Analyze {
-        /// Area table file (design.md section 3), or - for standard input.
+        /// Area table file (docs/method.md section 3), or - for standard input.
         #[arg(
             long,
             value_name = "TABLE",

@@ -11,6 +11,7 @@ use serde_json::Value;
 
 use crate::engine::window::WindowSource;
 use crate::engine::{self, AnalysisOptions, EngineError, InputError, Reconstruction};
+use crate::imaging::layout::Geometry;
 use crate::imaging::measure::{MeasureError, Measurement, SegmentRequest, StudyGrid, measure};
 use crate::imaging::volume::load_phase;
 use crate::imaging::{InstanceMeta, StudyLayout};
@@ -21,9 +22,9 @@ pub enum PipelineError {
     Empty(String),
     #[error("the study is not a complete 4D series: {0}")]
     Incomplete(String),
-    #[error("{0}")]
+    #[error(transparent)]
     Measure(#[from] MeasureError),
-    #[error("{0}")]
+    #[error(transparent)]
     Engine(#[from] EngineError),
 }
 
@@ -174,7 +175,7 @@ pub fn analyze_study(
             "areas".into(),
             serde_json::to_value(&areas).map_err(|e| EngineError::Numerical(e.to_string()))?,
         );
-        map.insert("segmentation".into(), segmentation_json(&m));
+        map.insert("segmentation".into(), segmentation_json(&m, &geometry));
     }
     Ok(StudyResult {
         reconstruction: r,
@@ -184,7 +185,7 @@ pub fn analyze_study(
 
 /// The segmentation part of a study result: seed, quality, centerline and
 /// the contours (thinned, rounded) for viewers.
-fn segmentation_json(m: &Measurement) -> Value {
+fn segmentation_json(m: &Measurement, g: &Geometry) -> Value {
     let round = |v: f64| (v * 100.0).round() / 100.0;
     let contours: Vec<Value> = m
         .contours
@@ -218,5 +219,12 @@ fn segmentation_json(m: &Measurement) -> Value {
         "centerline_mm": m.centerline_mm.iter().map(|p| p.map(round)).collect::<Vec<_>>(),
         "warnings": m.warnings,
         "contours": contours,
+        // What a slice viewer needs for a scale bar and orientation labels.
+        "image": {
+            "rows": g.rows,
+            "columns": g.columns,
+            "pixel_spacing_mm": g.pixel_spacing_mm,
+            "orientation": g.orientation,
+        },
     })
 }

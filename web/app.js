@@ -1,50 +1,130 @@
 // ctaflow dashboard: plain JavaScript over the v1 API. The page holds no
-// data; every call sends the token kept in sessionStorage.
+// data of its own; every call sends the token kept in sessionStorage.
 "use strict";
 
 const TOKEN_KEY = "ctaflow.token";
 const PLOT_TITLES = {
+  robust_flow: "Inlet flow: robust estimate with its band, and the paper's",
   local_flows: "Local flow rate at 10/50/90 % of the segment",
   phase_picture: "Phase picture: Q(t) and the nullclines",
-  sensitivity: "Sensitivity coefficient P(t)",
+  sensitivity: "Sensitivity coefficient P(t) = dQ/dalpha",
   reynolds_womersley: "Reynolds and Womersley numbers",
   consistency: "I(alpha) over the feasible set",
   areas: "Cross-sectional area S(t, x)",
-  robust_flow: "Inlet flow: robust estimate with its band, and the paper's",
 };
+const VERDICT_LABEL = {
+  measured: "measured",
+  bounded_by_priors: "set by priors",
+  not_measurable: "not measurable",
+};
+const FINAL = ["succeeded", "failed", "canceled"];
+
 let selected = null;
 let selectedVersion = null;
 const blobUrls = [];
+const studyViews = new Map(); // uid -> { updated_at, view }
+const compare = new Set();
+const compareResults = new Map(); // id -> { updated_at, analysis }
 
 const $ = (id) => document.getElementById(id);
 
 function token() { return sessionStorage.getItem(TOKEN_KEY) || ""; }
 
+/** The status line: it always says what the latest action did. */
 function say(text, error) {
   const s = $("status");
   s.textContent = text;
   s.classList.toggle("error", !!error);
 }
 
+/** An error beside the control that caused it (empty text clears it). */
+function fieldError(id, text) {
+  const p = $(id);
+  if (!p) return;
+  p.textContent = text || "";
+  const control = document.querySelector("[aria-describedby~='" + id + "']");
+  if (control) control.setAttribute("aria-invalid", text ? "true" : "false");
+}
+
+function authHeaders() {
+  return token() ? { Authorization: "Bearer " + token() } : {};
+}
+
+class ApiError extends Error {
+  constructor(status, detail, field) {
+    super(detail);
+    this.status = status;
+    this.field = field || null;
+  }
+}
+
+async function problemOf(res) {
+  let detail = res.status + " " + res.statusText;
+  let field = null;
+  try { const p = await res.json(); detail = p.detail || detail; field = p.field || null; } catch (_) { /* not JSON */ }
+  return new ApiError(res.status, detail, field);
+}
+
 async function api(path, init) {
-  const headers = Object.assign({}, (init && init.headers) || {});
-  if (token()) headers["Authorization"] = "Bearer " + token();
+  const headers = Object.assign({}, (init && init.headers) || {}, authHeaders());
   const res = await fetch(path, Object.assign({}, init, { headers }));
   if (!res.ok) {
-    let detail = res.status + " " + res.statusText;
-    try { const p = await res.json(); detail = p.detail || detail; if (p.field) detail += " (" + p.field + ")"; } catch (_) {}
-    const err = new Error(detail);
-    err.status = res.status;
+    const err = await problemOf(res);
+    if (res.status === 401) tokenProblem();
     throw err;
   }
   return res;
 }
 
+/** A missing token and a refused one are different mistakes: say which. */
+function tokenProblem() {
+  fieldError("token-error", token()
+    ? "The server refused this token: check it, or ask for a new one."
+    : "This server needs an API token: enter it here.");
+}
+
+/**
+ * Sends a body with XMLHttpRequest so that the upload's progress can be
+ * shown; resolves to { status, body } with the parsed JSON (or null).
+ */
+function sendWithProgress(method, url, headers, body, onProgress) {
+  return new Promise((resolve, reject) => {
+    const xhr = new XMLHttpRequest();
+    xhr.open(method, url);
+    for (const [k, v] of Object.entries(Object.assign({}, headers, authHeaders()))) xhr.setRequestHeader(k, v);
+    xhr.upload.onprogress = (ev) => { if (ev.lengthComputable) onProgress(ev.loaded / ev.total); };
+    xhr.onload = () => {
+      let parsed = null;
+      try { parsed = JSON.parse(xhr.responseText); } catch (_) { /* not JSON */ }
+      resolve({ status: xhr.status, body: parsed });
+    };
+    xhr.onerror = () => reject(new Error("the connection failed"));
+    xhr.send(body);
+  });
+}
+
+/** One number format everywhere: fixed decimals, or a power of ten for the very large and small. */
 function fmt(v, digits) {
   if (v === null || v === undefined || Number.isNaN(v)) return "—";
-  if (Math.abs(v) >= 1e4 || (Math.abs(v) < 1e-2 && v !== 0)) return v.toExponential(digits || 3);
-  return v.toFixed(digits === undefined ? 2 : digits);
+  const d = digits === undefined ? 2 : digits;
+  const a = Math.abs(v);
+  if (a !== 0 && (a >= 1e5 || a < 1e-3)) {
+    const e = Math.floor(Math.log10(a));
+    const m = v / Math.pow(10, e);
+    return m.toFixed(Math.max(d, 2)) + " × 10" + superscript(e);
+  }
+  return v.toFixed(d);
 }
+
+function superscript(n) {
+  const map = { "-": "⁻", 0: "⁰", 1: "¹", 2: "²", 3: "³", 4: "⁴", 5: "⁵", 6: "⁶", 7: "⁷", 8: "⁸", 9: "⁹" };
+  return String(n).split("").map((c) => map[c]).join("");
+}
+
+function pct(p) { return Math.round(100 * p) + " %"; }
+
+const WHEN = new Intl.DateTimeFormat(undefined, { dateStyle: "short", timeStyle: "short" });
+function when(iso) { return WHEN.format(new Date(iso)); }
 
 function cell(row, text, cls) {
   const td = document.createElement("td");
@@ -54,42 +134,330 @@ function cell(row, text, cls) {
   return td;
 }
 
+function shortId(id) { return id.slice(0, 8) + "…" + id.slice(-4); }
+
+/** What a person recognises a study by: description and date, else its UID. */
+function studyLabel(uid) {
+  const v = studyViews.get(uid);
+  const s = v && v.view;
+  const short = uid.length > 16 ? uid.slice(0, 8) + "…" + uid.slice(-6) : uid;
+  if (!s) return "Study " + short;
+  const parts = [s.description || "Study " + short];
+  if (s.study_date) parts.push(s.study_date);
+  return parts.join(", ");
+}
+
+/** The job's state with what it is doing: "running: segmenting phase 3/10, 42 %". */
+function jobText(a) {
+  if (a.status === "running") return "running: " + (a.stage || "starting") + ", " + pct(a.progress);
+  if (a.status === "queued") return "queued";
+  if (a.status === "succeeded") return "done";
+  return a.status;
+}
+
+/** A verdict figure with its basis: "5.1 (measured)", "62 (prior)". */
+function headlineFigure(f, digits) {
+  if (!f) return "—";
+  return fmt(f.value, digits) + " (" + f.basis + ")";
+}
+
+// ---------------------------------------------------------------- routing
+
+function analysisFromHash() {
+  const m = location.hash.match(/^#\/analyses\/([0-9a-fA-F-]{8,})$/);
+  return m ? m[1] : null;
+}
+
+function select(id) {
+  const target = "#/analyses/" + id;
+  if (location.hash === target) openAnalysis(id);
+  else location.hash = target; // hashchange opens it
+}
+
+async function openAnalysis(id) {
+  selected = id;
+  selectedVersion = null;
+  try {
+    await showDetail(id);
+    $("detail-title").focus();
+  } catch (e) {
+    $("detail").hidden = true;
+    say(e.status === 404 ? "No analysis " + id + " here (deleted?)." : "Cannot show analysis " + id + ": " + e.message, true);
+  }
+  refreshList();
+}
+
+window.addEventListener("hashchange", () => {
+  const id = analysisFromHash();
+  if (id) openAnalysis(id);
+  else { selected = null; $("detail").hidden = true; }
+});
+
+// ---------------------------------------------------------------- lists
+
 async function refreshList() {
   try {
     const list = await (await api("/v1/analyses?limit=50")).json();
-    const body = $("analyses").querySelector("tbody");
-    body.replaceChildren();
-    for (const a of list.items) {
-      const tr = document.createElement("tr");
-      tr.dataset.id = a.id;
-      if (a.id === selected) tr.classList.add("selected");
-      const td = document.createElement("td");
-      const b = document.createElement("button");
-      b.className = "link";
-      b.textContent = a.id.slice(0, 8) + "…" + a.id.slice(-4);
-      b.setAttribute("aria-label", "Show analysis " + a.id);
-      b.addEventListener("click", () => select(a.id));
-      td.appendChild(b);
-      tr.appendChild(td);
-      cell(tr, a.kind === "study" ? "study" : "area table");
-      cell(tr, a.status, "job-" + a.status);
-      const v = a.summary && a.summary.verdict;
-      cell(tr, v ? VERDICT_LABEL[v.verdict] : "–", v ? "vd-" + v.verdict : "");
-      cell(tr, new Date(a.created_at).toLocaleString());
-      const f = v ? v.figures : {};
-      cell(tr, headlineFigure(f.wave_speed_m_s, 1));
-      cell(tr, headlineFigure(f.stroke_volume_ml, 0));
-      cell(tr, headlineFigure(f.cardiac_output_l_min, 1));
-      if (v) tr.title = v.headline;
-      body.appendChild(tr);
-    }
+    fieldError("token-error", "");
+    reconcile($("analyses").querySelector("tbody"), list.items.map((a) => [a.id, analysisKey(a), () => analysisRow(a)]));
     if (selected) {
       const item = list.items.find((a) => a.id === selected);
       if (item && item.updated_at !== selectedVersion) await showDetail(selected);
     }
   } catch (e) {
-    say(e.status === 401 ? "Enter a valid API token to see analyses." : "Cannot list analyses: " + e.message, true);
+    if (e.status !== 401) say("Cannot list analyses: " + e.message, true);
   }
+}
+
+/**
+ * Brings a table body to `rows` ([key, signature, make]) keeping the rows
+ * whose signature is unchanged: a refresh then leaves focus, a checkbox
+ * being clicked and the reader's place alone.
+ */
+function reconcile(body, rows) {
+  const old = new Map([...body.children].map((tr) => [tr.dataset.key, tr]));
+  const keep = new Set();
+  rows.forEach(([key, signature, make], i) => {
+    let tr = old.get(key);
+    if (!tr || tr.dataset.signature !== signature) {
+      const fresh = make();
+      fresh.dataset.key = key;
+      fresh.dataset.signature = signature;
+      if (tr) tr.replaceWith(fresh);
+      tr = fresh;
+    }
+    keep.add(tr);
+    const here = body.children[i];
+    if (here !== tr) body.insertBefore(tr, here || null);
+  });
+  for (const tr of [...body.children]) if (!keep.has(tr)) tr.remove();
+}
+
+function analysisKey(a) {
+  return [a.updated_at, a.status, a.progress, a.stage, a.id === selected, compare.has(a.id),
+    a.study_uid ? studyLabel(a.study_uid) : ""].join("|");
+}
+
+function analysisRow(a) {
+  const tr = document.createElement("tr");
+  tr.dataset.id = a.id;
+  if (a.id === selected) tr.classList.add("selected");
+  const pick = document.createElement("td");
+  const box = document.createElement("input");
+  box.type = "checkbox";
+  box.className = "compare-box";
+  box.checked = compare.has(a.id);
+  box.disabled = a.status !== "succeeded";
+  box.setAttribute("aria-label", "Compare the inlet flow of analysis " + a.id);
+  box.addEventListener("change", () => { if (box.checked) compare.add(a.id); else compare.delete(a.id); drawCompare(); });
+  pick.appendChild(box);
+  tr.appendChild(pick);
+  const td = document.createElement("td");
+  const link = document.createElement("a");
+  link.href = "#/analyses/" + a.id;
+  link.textContent = shortId(a.id);
+  link.setAttribute("aria-label", "Show analysis " + a.id);
+  td.appendChild(link);
+  tr.appendChild(td);
+  cell(tr, a.study_uid ? studyLabel(a.study_uid) : "area table", "wrap");
+  const job = cell(tr, jobText(a), "job-" + a.status);
+  if (a.status === "running") {
+    const bar = document.createElement("progress");
+    bar.max = 1;
+    bar.value = a.progress;
+    bar.setAttribute("aria-label", "progress of analysis " + a.id);
+    job.appendChild(bar);
+  }
+  const v = a.summary && a.summary.verdict;
+  cell(tr, v ? VERDICT_LABEL[v.verdict] : "—", v ? "vd-" + v.verdict : "");
+  cell(tr, when(a.created_at));
+  const f = v ? v.figures : {};
+  cell(tr, headlineFigure(f.wave_speed_m_s, 1));
+  cell(tr, headlineFigure(f.stroke_volume_ml, 0));
+  cell(tr, headlineFigure(f.cardiac_output_l_min, 1));
+  if (v) tr.title = v.headline;
+  return tr;
+}
+
+async function studyView(s) {
+  const cached = studyViews.get(s.study_uid);
+  if (cached && cached.updated_at === s.updated_at) return cached.view;
+  const view = await (await api(s.links.self)).json();
+  studyViews.set(s.study_uid, { updated_at: s.updated_at, view });
+  return view;
+}
+
+/** Why a study cannot be analysed yet, in a line; "" when it can. */
+function notReady(v) {
+  if (v.complete && v.phases.length >= 3) return "";
+  if (v.complete) return "only " + v.phases.length + " cardiac phase(s)";
+  const blocking = v.problems.filter((p) => p.blocking).map((p) => p.detail);
+  const c = v.completeness;
+  if (c && c.expected_instances) blocking.push(c.received + " of " + c.expected_instances + " instances received");
+  return blocking.length ? blocking.join("; ") : "incomplete";
+}
+
+async function refreshStudies() {
+  try {
+    const list = await (await api("/v1/studies?limit=50")).json();
+    const rows = [];
+    for (const s of list.items) {
+      const v = await studyView(s);
+      rows.push([s.study_uid, s.updated_at, () => studyRow(s, v)]);
+    }
+    reconcile($("studies").querySelector("tbody"), rows);
+  } catch (e) {
+    if (e.status !== 401) say("Cannot list studies: " + e.message, true);
+  }
+}
+
+function studyRow(s, v) {
+  const tr = document.createElement("tr");
+  tr.dataset.uid = s.study_uid;
+  const label = cell(tr, studyLabel(s.study_uid), "wrap");
+  label.title = s.study_uid;
+  cell(tr, s.study_date || "—");
+  cell(tr, String(s.series));
+  cell(tr, String(v.phases.length));
+  cell(tr, v.heart_rate_bpm === null ? "—" : fmt(v.heart_rate_bpm, 0));
+  const why = notReady(v);
+  const state = cell(tr, why ? "not ready: " + why : "complete, " + v.slices_per_phase + " slices per phase", why ? "wrap not-ready" : "wrap");
+  state.id = "study-state-" + s.study_uid.replace(/[^0-9A-Za-z]/g, "-");
+  const td = document.createElement("td");
+  const b = document.createElement("button");
+  b.textContent = "Analyse";
+  b.className = "analyse";
+  b.type = "button";
+  b.disabled = !!why;
+  b.setAttribute("aria-label", "Analyse study " + studyLabel(s.study_uid));
+  b.setAttribute("aria-describedby", state.id);
+  if (why) b.title = "Not yet: " + why;
+  b.addEventListener("click", () => analyseStudy(s.study_uid));
+  td.appendChild(b);
+  tr.appendChild(td);
+  return tr;
+}
+
+async function analyseStudy(uid) {
+  say("Queueing an analysis of " + studyLabel(uid) + "…");
+  try {
+    const res = await api("/v1/studies/" + encodeURIComponent(uid) + "/analyses", { method: "POST" });
+    const a = await res.json();
+    say(res.status === 200
+      ? "This study is already being analysed: analysis " + shortId(a.id) + " is " + a.status + "."
+      : "Queued study analysis " + shortId(a.id) + ".");
+    select(a.id);
+  } catch (e) {
+    say("Cannot analyse the study: " + e.message, true);
+  }
+}
+
+// ---------------------------------------------------------------- uploads
+
+async function uploadStudy(ev) {
+  ev.preventDefault();
+  fieldError("study-file-error", "");
+  const files = [...$("study-file").files];
+  if (!files.length) { fieldError("study-file-error", "Choose a zip or DICOM files first."); return; }
+  let headers = {};
+  let body;
+  if (files.length === 1 && files[0].name.toLowerCase().endsWith(".zip")) {
+    headers = { "Content-Type": "application/zip" };
+    body = files[0];
+  } else {
+    body = new FormData();
+    for (const f of files) body.append("file", f, f.name);
+  }
+  const bar = $("study-progress");
+  const text = $("study-progress-text");
+  bar.hidden = false;
+  const show = (p) => { bar.value = Math.round(100 * p); text.textContent = "Uploading: " + pct(p); say("Uploading the study: " + pct(p)); };
+  show(0);
+  try {
+    const res = await sendWithProgress("POST", "/v1/studies", headers, body, show);
+    const v = res.body || {};
+    if (res.status === 401) { tokenProblem(); throw new Error("the token was refused"); }
+    if ((res.status < 200 || res.status >= 300) && !v.files) throw new Error(v.detail || "status " + res.status);
+    show(1);
+    text.textContent = "Uploaded: 100 %";
+    const refused = (v.files || []).filter((f) => f.status === "refused").slice(0, 5).map((f) => (f.name || "file") + ": " + f.reason);
+    const st = v.studies && v.studies[0];
+    $("study-report").textContent = "Stored " + v.stored + ", already held " + v.duplicates + ", refused " + v.refused +
+      (st ? "; study " + (st.complete ? "complete" : "incomplete") + " with " + st.phases.length + " phases" : "") +
+      (refused.length ? ". " + refused.join("; ") : "");
+    say("Study uploaded: " + v.stored + " instance(s) stored.");
+    refreshStudies();
+  } catch (e) {
+    fieldError("study-file-error", "Upload refused: " + e.message);
+    say("The study upload was refused.", true);
+  }
+}
+
+/** Puts a refusal beside the control its `field` names. */
+function showRefusal(e) {
+  const f = e.field || "";
+  const target = f === "heart_rate_bpm" || f.endsWith(".heart_rate_bpm") ? "heart-rate-error"
+    : f.startsWith("options") ? "options-error" : "table-file-error";
+  fieldError(target, e.message + (f ? " (" + f + ")" : ""));
+}
+
+async function upload(ev) {
+  ev.preventDefault();
+  for (const id of ["table-file-error", "heart-rate-error", "options-error"]) fieldError(id, "");
+  const file = $("table-file").files[0];
+  if (!file) { fieldError("table-file-error", "Choose an area table file first."); return; }
+  const text = await file.text();
+  const optionsText = $("options").value.trim();
+  let options = {};
+  try { options = optionsText ? JSON.parse(optionsText) : {}; } catch (e) {
+    fieldError("options-error", "Not valid JSON: " + e.message);
+    return;
+  }
+  let headers;
+  let body;
+  let query = "";
+  if (text.trim().startsWith("{")) {
+    let areas;
+    try { areas = JSON.parse(text); } catch (e) { fieldError("table-file-error", "The file is not valid JSON: " + e.message); return; }
+    headers = { "Content-Type": "application/json" };
+    body = JSON.stringify({ areas, options });
+  } else {
+    const hr = $("heart-rate").value.trim();
+    if (!hr) { fieldError("heart-rate-error", "A CSV table needs the heart rate (bpm)."); return; }
+    query = "?heart_rate_bpm=" + encodeURIComponent(hr) + (optionsText ? "&options=" + encodeURIComponent(optionsText) : "");
+    headers = { "Content-Type": "text/csv" };
+    body = text;
+  }
+  const bar = $("upload-progress");
+  bar.hidden = false;
+  const show = (p) => { bar.value = Math.round(100 * p); say("Sending the table: " + pct(p)); };
+  try {
+    const res = await sendWithProgress("POST", "/v1/analyses" + query, headers, body, show);
+    const a = res.body || {};
+    if (res.status === 401) { tokenProblem(); throw new ApiError(401, "the token was refused"); }
+    if (res.status !== 200 && res.status !== 202) throw new ApiError(res.status, a.detail || "status " + res.status, a.field);
+    show(1);
+    say(res.status === 200
+      ? "The same analysis is already " + a.status + ": showing it."
+      : "Queued analysis " + shortId(a.id) + ".");
+    select(a.id);
+  } catch (e) {
+    showRefusal(e);
+    say("The table was refused: see the message beside the field.", true);
+  }
+}
+
+// ---------------------------------------------------------------- detail
+
+function figure(dl, label, value, id) {
+  const div = document.createElement("div");
+  const dt = document.createElement("dt");
+  dt.textContent = label;
+  const dd = document.createElement("dd");
+  dd.textContent = value;
+  if (id) dd.id = id;
+  div.append(dt, dd);
+  dl.appendChild(div);
 }
 
 /** The verdict's headline and reasons at the top of the detail view. */
@@ -110,116 +478,106 @@ function showVerdict(v) {
   }
 }
 
-const VERDICT_LABEL = {
-  measured: "measured",
-  bounded_by_priors: "set by priors",
-  not_measurable: "not measurable",
-};
-
-/** A verdict figure with its basis: "5.1 (measured)", "62 (prior)". */
-function headlineFigure(f, digits) {
-  if (!f) return "–";
-  return fmt(f.value, digits) + " (" + f.basis + ")";
+function showActions(a) {
+  $("permalink").href = "#/analyses/" + a.id;
+  const study = $("study-link");
+  study.hidden = !a.study_uid;
+  if (a.study_uid) {
+    study.textContent = "Study: " + studyLabel(a.study_uid);
+    study.onclick = () => {
+      const row = document.querySelector("#studies tr[data-uid='" + CSS.escape(a.study_uid) + "']");
+      if (row) { row.scrollIntoView({ block: "center" }); row.classList.add("selected"); setTimeout(() => row.classList.remove("selected"), 2000); }
+    };
+  }
+  const cancel = $("cancel");
+  cancel.hidden = FINAL.includes(a.status);
+  cancel.onclick = async () => {
+    try { await api("/v1/analyses/" + a.id + "/cancel", { method: "POST" }); say("Cancel requested for analysis " + shortId(a.id) + "."); refreshList(); } catch (e) { say("Cannot cancel: " + e.message, true); }
+  };
+  const del = $("delete");
+  del.hidden = !FINAL.includes(a.status);
+  del.onclick = async () => {
+    if (!window.confirm("Delete analysis " + a.id + " and its result?")) return;
+    try {
+      await api("/v1/analyses/" + a.id, { method: "DELETE" });
+      compare.delete(a.id);
+      say("Deleted analysis " + shortId(a.id) + ".");
+      selected = null;
+      $("detail").hidden = true;
+      history.replaceState(null, "", location.pathname);
+      refreshList();
+    } catch (e) { say("Cannot delete: " + e.message, true); }
+  };
 }
 
-function figure(dl, label, value, id) {
-  const div = document.createElement("div");
-  const dt = document.createElement("dt");
-  dt.textContent = label;
-  const dd = document.createElement("dd");
-  dd.textContent = value;
-  if (id) dd.id = id;
-  div.append(dt, dd);
-  dl.appendChild(div);
+function kotinText(k) {
+  if (k === null || k === undefined) return "not evaluated (no answer)";
+  return k ? "holds (−A·C > 0 for all t)" : "does not hold";
 }
 
-async function select(id) {
-  selected = id;
-  selectedVersion = null;
-  await showDetail(id);
-  $("detail-title").focus();
-  refreshList();
-}
-
-async function showDetail(id) {
-  const a = await (await api("/v1/analyses/" + id)).json();
-  selectedVersion = a.updated_at;
-  $("detail").hidden = false;
-  $("detail-title").textContent = "Analysis " + a.id + " — " + a.status;
+function paperFigures(r) {
   const dl = $("figures");
   dl.replaceChildren();
-  const w = $("warnings");
-  w.replaceChildren();
-  $("plots").replaceChildren();
-  blobUrls.splice(0).forEach((u) => URL.revokeObjectURL(u));
-  const r = a.result;
-  showVerdict(r && r.verdict);
-  const verdict = $("identified");
-  if (!r) {
-    verdict.className = "verdict";
-    verdict.textContent = a.status === "failed" && a.error ? "Failed: " + a.error.detail : "Progress: " + Math.round(100 * a.progress) + " % (" + (a.stage || a.status) + ")";
-    return;
-  }
-  figure(dl, "alpha_opt (cm³/s²)", fmt(r.alpha_opt, 4), "alpha-opt");
+  figure(dl, "alpha_opt (cm³/s²)", fmt(r.alpha_opt, 3), "alpha-opt");
   figure(dl, "alpha range (cm³/s²)", fmt(r.alpha_min, 3) + " – " + fmt(r.alpha_max, 3));
-  figure(dl, "MSE (cm³/s)", fmt(r.mse, 3), "mse");
+  figure(dl, "Block mismatch, RMS (cm³/s)", fmt(r.mse, 3), "mse");
   figure(dl, "Mean flow (cm³/s)", fmt(r.mean_flow, 1), "mean-flow");
   const sv = r.mean_flow === null ? null : r.mean_flow * r.period_s;
   figure(dl, "Stroke volume (ml)", fmt(sv, 1), "stroke-volume");
   figure(dl, "Pulse-wave velocity (m/s)", fmt(r.wave_speed_cm_s === null ? null : r.wave_speed_cm_s / 100, 2));
-  figure(dl, "Kotin", r.kotin === null ? "—" : r.kotin ? "+" : "−", "kotin");
-  figure(dl, "Result", r.status);
+  figure(dl, "Kotin's condition", kotinText(r.kotin), "kotin");
+  figure(dl, "Result", r.status.replace(/_/g, " "));
+  const d = r.diagnostics || {};
+  if (d.harmonics) figure(dl, "Harmonics of the fit", d.harmonics + (d.harmonics_source === "data" ? " (chosen from the data)" : " (from the options)"), "harmonics");
   const windowSource = { options: "from the options", dicom: "from the study's DICOM", table: "from the area table", default: "assumed (default)" };
   figure(dl, "Temporal window (ms)", fmt(1000 * r.temporal_window_s, 0) + " — " + (windowSource[r.temporal_window_source] || r.temporal_window_source), "temporal-window");
-  const seg = r.segmentation;
-  $("segmentation").hidden = !seg;
-  if (seg) {
-    const sdl = $("segmentation-figures");
-    sdl.replaceChildren();
-    const p = seg.seed.position_mm.map((v) => v.toFixed(1)).join(", ");
-    figure(sdl, "Seed (" + seg.seed.source + "), mm", p, "seed");
-    figure(sdl, "Segment length (cm)", fmt(r.areas.positions_cm[r.areas.positions_cm.length - 1], 1));
-    figure(sdl, "Contours (not converged, leaks)", seg.quality.contours + " (" + seg.quality.not_converged + ", " + seg.quality.leaks + ")");
-    figure(sdl, "Centerline tilt (°)", fmt(seg.quality.tilt_deg, 1));
-    if (a.links.slice_png) {
-      api(a.links.slice_png).then((res) => res.blob()).then((b) => {
-        const u = URL.createObjectURL(b);
-        blobUrls.push(u);
-        $("slice-img").src = u;
-      }).catch((e) => { $("slice-img").alt = "Slice not available: " + e.message; });
-    }
-  }
-  const ok = r.diagnostics && r.diagnostics.identified;
+  const verdict = $("identified");
+  const ok = d.identified;
   verdict.className = "verdict " + (ok ? "yes" : "no");
   verdict.textContent = ok
     ? "alpha is identified by the data."
-    : "alpha is NOT identified by the data: the numbers are bounded by the priors, not measured.";
+    : "alpha is NOT identified by the data: these numbers are bounded by the priors, not measured.";
+  // Numbers that mean nothing are greyed, with the reason above them.
+  dl.classList.toggle("unidentified", !ok);
+}
+
+function robustFigures(r) {
   const rdl = $("robust-figures");
   rdl.replaceChildren();
   const rv = $("robust-identified");
   const rb = r.robust;
-  if (rb) {
-    const ci = (pair, scale) => "(" + fmt(pair[0] === null ? null : pair[0] / scale, 2) + " – " + fmt(pair[1] === null ? null : pair[1] / scale, 2) + ")";
-    figure(rdl, "Pulse-wave velocity (m/s), 90 % interval", fmt(rb.wave_speed_cm_s === null ? null : rb.wave_speed_cm_s / 100, 2) + " " + ci(rb.wave_speed_ci90_cm_s, 100), "robust-wave-speed");
-    figure(rdl, "alpha (cm³/s²), 90 % interval", fmt(rb.alpha, 3) + " " + ci(rb.alpha_ci90, 1));
-    figure(rdl, "Area noise (cm²)", fmt(rb.noise_cm2, 4));
-    figure(rdl, "Mean flow (cm³/s), a prior", fmt(rb.mean_flow, 1) + " (" + rb.mean_flow_source.replace(/_/g, " ") + ")");
-    figure(rdl, "Stroke volume (ml), from the prior", fmt(rb.stroke_volume_ml, 1));
-    figure(rdl, "Cardiac output (l/min), the prior", fmt(rb.cardiac_output_l_min, 2));
-    rv.className = "verdict " + (rb.identified ? "yes" : "no");
-    rv.textContent = rb.identified
-      ? "The wave speed is identified by the data; the pulsatile flow has its 5–95 % band. The mean flow is a prior."
-      : "The wave speed is NOT identified by the data (see warnings).";
-  } else {
+  if (!rb) {
     rv.className = "verdict";
     rv.textContent = "Not run (options.method = \"paper\").";
+    return;
   }
-  for (const text of r.warnings.concat(rb ? rb.warnings.map((w) => "robust: " + w) : [])) {
+  const ci = (pair, scale) => "(" + fmt(pair[0] === null ? null : pair[0] / scale, 2) + " – " + fmt(pair[1] === null ? null : pair[1] / scale, 2) + ")";
+  figure(rdl, "Pulse-wave velocity (m/s), 90 % interval", fmt(rb.wave_speed_cm_s === null ? null : rb.wave_speed_cm_s / 100, 2) + " " + ci(rb.wave_speed_ci90_cm_s, 100), "robust-wave-speed");
+  figure(rdl, "alpha (cm³/s²), 90 % interval", fmt(rb.alpha, 3) + " " + ci(rb.alpha_ci90, 1));
+  figure(rdl, "Area noise (cm²)", fmt(rb.noise_cm2, 4));
+  figure(rdl, "Mean flow (cm³/s), a prior", fmt(rb.mean_flow, 1) + " (" + rb.mean_flow_source.replace(/_/g, " ") + ")");
+  figure(rdl, "Stroke volume (ml), from the prior", fmt(rb.stroke_volume_ml, 1));
+  figure(rdl, "Cardiac output (l/min), the prior", fmt(rb.cardiac_output_l_min, 2));
+  rv.className = "verdict " + (rb.identified ? "yes" : "no");
+  rv.textContent = rb.identified
+    ? "The wave speed is identified by the data; the pulsatile flow has its 5–95 % band. The mean flow is a prior."
+    : "The wave speed is NOT identified by the data: " + (rb.curves_withheld || "see the warnings") + ".";
+  rdl.classList.toggle("unidentified", !rb.identified);
+}
+
+function showWarnings(r) {
+  const w = $("warnings");
+  w.replaceChildren();
+  const rb = r.robust;
+  for (const text of r.warnings.concat(rb ? rb.warnings.map((x) => "robust: " + x) : [])) {
     const li = document.createElement("li");
     li.textContent = text;
     w.appendChild(li);
   }
   if (!w.children.length) { const li = document.createElement("li"); li.textContent = "none"; w.appendChild(li); }
+}
+
+async function showDownloads(a, r) {
   const json = new Blob([JSON.stringify(a, null, 2)], { type: "application/json" });
   const ju = URL.createObjectURL(json);
   blobUrls.push(ju);
@@ -238,9 +596,12 @@ async function showDetail(id) {
   // The PDF report is made on request: fetched with the token when clicked.
   const reportLink = $("download-report");
   reportLink.hidden = !a.links.report_pdf;
+  reportLink.dataset.ready = "";
+  reportLink.textContent = "Download report (PDF)";
   reportLink.onclick = async (ev) => {
     if (reportLink.dataset.ready === a.id) return;
     ev.preventDefault();
+    say("Making the PDF report…");
     try {
       const pdf = await (await api(a.links.report_pdf)).blob();
       const pu = URL.createObjectURL(pdf);
@@ -248,128 +609,264 @@ async function showDetail(id) {
       reportLink.href = pu;
       reportLink.download = a.id + "-report.pdf";
       reportLink.dataset.ready = a.id;
+      say("PDF report ready.");
       reportLink.click();
     } catch (e) {
       reportLink.textContent = "Report (PDF) not available: " + e.message;
     }
   };
-  reportLink.textContent = "Download report (PDF)";
-  for (const [name, url] of Object.entries(a.links.plots || {})) {
+}
+
+/** Each plot inline (its text is then measurable), a button to enlarge it,
+ *  or one line saying why it cannot be drawn. */
+function showPlots(a) {
+  const box = $("plots");
+  box.replaceChildren();
+  const order = Object.keys(PLOT_TITLES);
+  const rank = (n) => (order.indexOf(n) + order.length + 1) % (order.length + 1);
+  const plots = Object.entries(a.links.plots || {}).sort((x, y) => rank(x[0]) - rank(y[0]));
+  for (const [name, url] of plots) {
+    const title = PLOT_TITLES[name] || name;
     const fig = document.createElement("figure");
-    const img = document.createElement("img");
-    img.alt = PLOT_TITLES[name] || name;
-    img.dataset.plot = name;
+    fig.dataset.plot = name;
+    const button = document.createElement("button");
+    button.type = "button";
+    button.className = "plot-button";
+    button.setAttribute("aria-label", "Enlarge: " + title);
     const cap = document.createElement("figcaption");
-    cap.textContent = PLOT_TITLES[name] || name;
-    fig.append(img, cap);
-    $("plots").appendChild(fig);
-    api(url).then((res) => res.blob()).then((b) => {
-      const u = URL.createObjectURL(b);
-      blobUrls.push(u);
-      img.src = u;
-    }).catch((e) => { cap.textContent += " — not available: " + e.message; img.remove(); });
+    cap.textContent = title;
+    fig.append(button, cap);
+    box.appendChild(fig);
+    api(url).then((res) => res.text()).then((svg) => {
+      button.innerHTML = svg;
+      const el = button.querySelector("svg");
+      if (el) { el.setAttribute("role", "img"); el.setAttribute("aria-label", title); }
+      button.onclick = () => enlarge(title, svg);
+    }).catch((e) => {
+      const p = document.createElement("p");
+      p.className = "no-plot";
+      p.textContent = "Not drawn: " + e.message.replace(/^nothing to plot: /, "") + ".";
+      button.replaceWith(p);
+    });
   }
 }
 
-async function refreshStudies() {
-  try {
-    const list = await (await api("/v1/studies?limit=50")).json();
-    const body = $("studies").querySelector("tbody");
-    body.replaceChildren();
-    for (const s of list.items) {
-      const tr = document.createElement("tr");
-      const short = s.study_uid.length > 16 ? s.study_uid.slice(0, 8) + "…" + s.study_uid.slice(-6) : s.study_uid;
-      const uid = cell(tr, short);
-      uid.title = s.study_uid;
-      cell(tr, String(s.instances));
-      cell(tr, String(s.series));
-      cell(tr, new Date(s.updated_at).toLocaleString());
-      const td = document.createElement("td");
-      const b = document.createElement("button");
-      b.textContent = "Analyse";
-      b.className = "analyse";
-      b.setAttribute("aria-label", "Analyse study " + s.study_uid);
-      b.addEventListener("click", () => analyseStudy(s.study_uid));
-      td.appendChild(b);
-      tr.appendChild(td);
-      body.appendChild(tr);
-    }
-  } catch (e) {
-    if (e.status !== 401) say("Cannot list studies: " + e.message, true);
-  }
+function enlarge(title, svg) {
+  $("plot-dialog-title").textContent = title;
+  $("plot-dialog-body").innerHTML = svg;
+  $("plot-dialog").showModal();
 }
 
-async function analyseStudy(uid) {
-  try {
-    const a = await (await api("/v1/studies/" + encodeURIComponent(uid) + "/analyses", { method: "POST" })).json();
-    say("Queued study analysis " + a.id + ".");
-    await select(a.id);
-  } catch (e) {
-    say("Cannot analyse the study: " + e.message, true);
-  }
-}
-
-async function uploadStudy(ev) {
-  ev.preventDefault();
-  const files = [...$("study-file").files];
-  if (!files.length) { say("Choose a zip or DICOM files first.", true); return; }
-  let init;
-  if (files.length === 1 && files[0].name.toLowerCase().endsWith(".zip")) {
-    init = { method: "POST", headers: { "Content-Type": "application/zip" }, body: files[0] };
-  } else {
-    const form = new FormData();
-    for (const f of files) form.append("file", f, f.name);
-    init = { method: "POST", body: form };
-  }
-  $("study-report").textContent = "Uploading…";
-  try {
-    const res = await fetch("/v1/studies", Object.assign(init, { headers: Object.assign({}, init.headers || {}, token() ? { Authorization: "Bearer " + token() } : {}) }));
-    const v = await res.json();
-    if (!res.ok && !v.files) throw new Error(v.detail || res.statusText);
-    const refused = (v.files || []).filter((f) => f.status === "refused").slice(0, 5).map((f) => (f.name || "file") + ": " + f.reason);
-    $("study-report").textContent = "Stored " + v.stored + ", already held " + v.duplicates + ", refused " + v.refused +
-      (v.studies && v.studies[0] ? "; study " + (v.studies[0].complete ? "complete" : "incomplete") + " with " + v.studies[0].phases.length + " phases" : "") +
-      (refused.length ? ". " + refused.join("; ") : "");
-    refreshStudies();
-  } catch (e) {
-    $("study-report").textContent = "Upload refused: " + e.message;
-  }
-}
-
-async function upload(ev) {
-  ev.preventDefault();
-  const file = $("table-file").files[0];
-  if (!file) { say("Choose an area table file first.", true); return; }
-  const text = await file.text();
-  const optionsText = $("options").value.trim();
-  let init;
-  let query = "";
-  try {
-    const options = optionsText ? JSON.parse(optionsText) : {};
-    if (text.trim().startsWith("{")) {
-      const areas = JSON.parse(text);
-      init = { method: "POST", headers: { "Content-Type": "application/json" }, body: JSON.stringify({ areas, options }) };
-    } else {
-      const hr = $("heart-rate").value;
-      query = "?heart_rate_bpm=" + encodeURIComponent(hr) + (optionsText ? "&options=" + encodeURIComponent(optionsText) : "");
-      init = { method: "POST", headers: { "Content-Type": "text/csv" }, body: text };
-    }
-  } catch (e) {
-    say("The file or the options are not valid JSON: " + e.message, true);
+async function showDetail(id) {
+  const a = await (await api("/v1/analyses/" + id)).json();
+  selectedVersion = a.updated_at;
+  $("detail").hidden = false;
+  $("detail-title").textContent = "Analysis " + shortId(a.id) + " — " + jobText(a);
+  showActions(a);
+  blobUrls.splice(0).forEach((u) => URL.revokeObjectURL(u));
+  $("plots").replaceChildren();
+  const r = a.result;
+  showVerdict(r && r.verdict);
+  if (!r) {
+    $("figures").replaceChildren();
+    $("robust-figures").replaceChildren();
+    $("robust-identified").textContent = "";
+    $("warnings").replaceChildren();
+    $("segmentation").hidden = true;
+    const v = $("identified");
+    v.className = "verdict";
+    v.textContent = a.status === "failed" && a.error ? "Failed: " + a.error.detail : "Progress: " + pct(a.progress) + " (" + (a.stage || a.status) + ")";
     return;
   }
-  try {
-    const a = await (await api("/v1/analyses" + query, init)).json();
-    say("Queued analysis " + a.id + ".");
-    await select(a.id);
-  } catch (e) {
-    say("Refused: " + e.message, true);
-  }
+  paperFigures(r);
+  robustFigures(r);
+  showSegmentation(a, r);
+  showWarnings(r);
+  showPlots(a);
+  await showDownloads(a, r);
 }
+
+// ---------------------------------------------------------------- slices
+
+const slices = { analysis: null, seg: null, request: 0 };
+
+function showSegmentation(a, r) {
+  const seg = r.segmentation;
+  $("segmentation").hidden = !seg;
+  if (!seg) return;
+  const sdl = $("segmentation-figures");
+  sdl.replaceChildren();
+  const p = seg.seed.position_mm.map((v) => v.toFixed(1)).join(", ");
+  figure(sdl, "Seed (" + seg.seed.source + "), mm", p, "seed");
+  figure(sdl, "Segment length (cm)", fmt(r.areas.positions_cm[r.areas.positions_cm.length - 1], 1));
+  figure(sdl, "Contours (not converged, leaks)", seg.quality.contours + " (" + seg.quality.not_converged + ", " + seg.quality.leaks + ")");
+  figure(sdl, "Centerline tilt (°)", fmt(seg.quality.tilt_deg, 1));
+  const same = slices.analysis === a.id;
+  slices.analysis = a.id;
+  slices.seg = seg;
+  slices.url = a.links.slice_png;
+  const phase = $("phase-range");
+  phase.max = String(seg.contours.length - 1);
+  if (!same) phase.value = "0";
+  setSliceRange(!same);
+  loadSlice();
+}
+
+function setSliceRange(middle) {
+  const list = slices.seg.contours[Number($("phase-range").value)].slices;
+  const range = $("slice-range");
+  range.max = String(Math.max(0, list.length - 1));
+  if (middle || Number(range.value) > list.length - 1) range.value = String(Math.floor(list.length / 2));
+}
+
+/** The patient direction a vector points to, as a film label. */
+function direction(v) {
+  const names = [["R", "L"], ["A", "P"], ["I", "S"]];
+  let best = 0;
+  for (let i = 1; i < 3; i++) if (Math.abs(v[i]) > Math.abs(v[best])) best = i;
+  return names[best][v[best] > 0 ? 1 : 0];
+}
+
+function opposite(l) { return { R: "L", L: "R", A: "P", P: "A", I: "S", S: "I" }[l]; }
+
+function loadSlice() {
+  if (!slices.seg || !slices.url) return;
+  const p = Number($("phase-range").value);
+  const entries = slices.seg.contours[p].slices;
+  const k = Number($("slice-range").value);
+  const entry = entries[k];
+  $("phase-value").textContent = fmt(slices.seg.contours[p].phase_percent, 0) + " % of R-R (" + (p + 1) + " of " + slices.seg.contours.length + ")";
+  $("slice-value").textContent = entry ? entry.slice + " (" + (k + 1) + " of " + entries.length + ")" : "—";
+  if (!entry) return;
+  const request = ++slices.request;
+  api(slices.url + "?phase=" + p + "&slice=" + entry.slice).then((res) => res.blob()).then((b) => {
+    if (request !== slices.request) return;
+    const u = URL.createObjectURL(b);
+    blobUrls.push(u);
+    const img = $("slice-img");
+    img.onload = placeOverlay;
+    img.src = u;
+    $("slice-caption").textContent = "Phase " + fmt(slices.seg.contours[p].phase_percent, 0) + " %, slice " + entry.slice +
+      ": lumen contour in red, area " + fmt(entry.area_mm2 / 100, 2) + " cm²" + (entry.converged ? "" : " (contour not converged)");
+  }).catch((e) => { $("slice-caption").textContent = "Slice not available: " + e.message; });
+}
+
+/** The scale bar and the orientation labels over the slice as shown. */
+function placeOverlay() {
+  const img = $("slice-img");
+  const im = slices.seg && slices.seg.image;
+  if (!im || !img.naturalWidth) return;
+  const o = im.orientation;
+  const rowDir = [o[0], o[1], o[2]];
+  const colDir = [o[3], o[4], o[5]];
+  $("orient-right").textContent = direction(rowDir);
+  $("orient-left").textContent = opposite(direction(rowDir));
+  $("orient-bottom").textContent = direction(colDir);
+  $("orient-top").textContent = opposite(direction(colDir));
+  const mmPerPx = im.pixel_spacing_mm[1] * im.columns / img.clientWidth;
+  const mm = [5, 10, 20, 50].find((m) => m / mmPerPx >= 60) || 50;
+  $("scale-bar").style.width = (mm / mmPerPx).toFixed(1) + "px";
+  $("scale-label").textContent = mm + " mm";
+}
+
+$("phase-range").addEventListener("input", () => { setSliceRange(false); loadSlice(); });
+$("slice-range").addEventListener("input", loadSlice);
+new ResizeObserver(placeOverlay).observe($("slice-img"));
+
+// ---------------------------------------------------------------- compare
+
+const SVG_NS = "http://www.w3.org/2000/svg";
+const COMPARE_COLORS = ["#005ab5", "#dc3220", "#00823c", "#a05a00", "#6a3d9a", "#333333"];
+
+function svgEl(name, attrs, text) {
+  const e = document.createElementNS(SVG_NS, name);
+  for (const [k, v] of Object.entries(attrs)) e.setAttribute(k, v);
+  if (text !== undefined) e.textContent = text;
+  return e;
+}
+
+/** The curve an analysis is compared by: the robust inlet flow when it has one, else the paper's. */
+function inletCurve(r) {
+  const c = r.robust && r.robust.curves ? r.robust.curves : r.curves;
+  if (!c) return null;
+  return { method: c === r.curves ? "paper's method" : "robust", x: c.t_s.map((t) => 100 * t / r.period_s), y: c.inlet_flow_cm3_s };
+}
+
+let compareGeneration = 0;
+
+async function drawCompare() {
+  const generation = ++compareGeneration;
+  const section = $("compare");
+  section.hidden = compare.size === 0;
+  if (!compare.size) return;
+  const series = [];
+  const items = [];
+  for (const id of [...compare]) {
+    let a;
+    try { a = await (await api("/v1/analyses/" + id)).json(); } catch (e) { compare.delete(id); continue; }
+    const r = a.result;
+    const curve = r && inletCurve(r);
+    const color = COMPARE_COLORS[items.length % COMPARE_COLORS.length];
+    const li = document.createElement("li");
+    const swatch = document.createElement("span");
+    swatch.className = "swatch";
+    swatch.style.background = curve ? color : "transparent";
+    const v = r && r.verdict;
+    const why = (r && r.robust && r.robust.curves_withheld) || (r && r.curves_withheld) || "none";
+    li.append(swatch, document.createTextNode(shortId(id) + (a.study_uid ? " (" + studyLabel(a.study_uid) + ")" : "") + ": " +
+      (curve ? curve.method + ", " + (v ? VERDICT_LABEL[v.verdict] : "") : "no flow curve (" + why + ")")));
+    items.push(li);
+    if (curve) series.push({ curve, color });
+  }
+  // A later change redraws; only the latest draw is shown.
+  if (generation !== compareGeneration) return;
+  $("compare-legend").replaceChildren(...items);
+  $("compare-plot").replaceChildren(compareSvg(series));
+  say("Comparing the inlet flow of " + items.length + " analys" + (items.length === 1 ? "is" : "es") + ".");
+}
+
+function ticks(lo, hi, n) {
+  const step = Math.pow(10, Math.floor(Math.log10((hi - lo) / n)));
+  const s = [1, 2, 5, 10].map((m) => m * step).find((m) => (hi - lo) / m <= n) || step * 10;
+  const out = [];
+  for (let v = Math.ceil(lo / s) * s; v <= hi + 1e-9; v += s) out.push(Number(v.toFixed(10)));
+  return out;
+}
+
+function compareSvg(series) {
+  const W = 800, H = 420, L = 90, R = 20, T = 20, B = 60;
+  const svg = svgEl("svg", { viewBox: "0 0 " + W + " " + H, role: "img", "aria-label": "Inlet flow rate of the compared analyses over the cardiac cycle" });
+  const ys = series.flatMap((s) => s.curve.y);
+  let lo = Math.min(0, ...ys);
+  let hi = Math.max(1, ...ys);
+  const pad = 0.05 * (hi - lo);
+  lo -= pad; hi += pad;
+  const px = (x) => L + (W - L - R) * x / 100;
+  const py = (y) => H - B - (H - T - B) * (y - lo) / (hi - lo);
+  svg.appendChild(svgEl("rect", { x: L, y: T, width: W - L - R, height: H - T - B, fill: "#fff", stroke: "#888" }));
+  for (const x of ticks(0, 100, 10)) {
+    svg.appendChild(svgEl("line", { x1: px(x), x2: px(x), y1: H - B, y2: H - B + 6, stroke: "#333" }));
+    svg.appendChild(svgEl("text", { x: px(x), y: H - B + 24, "text-anchor": "middle", "font-size": 16 }, String(x)));
+  }
+  for (const y of ticks(lo, hi, 8)) {
+    svg.appendChild(svgEl("line", { x1: L - 6, x2: W - R, y1: py(y), y2: py(y), stroke: "#ddd" }));
+    svg.appendChild(svgEl("text", { x: L - 10, y: py(y) + 5, "text-anchor": "end", "font-size": 16 }, String(y)));
+  }
+  svg.appendChild(svgEl("text", { x: (L + W - R) / 2, y: H - 12, "text-anchor": "middle", "font-size": 18 }, "Cardiac cycle (% of R-R)"));
+  svg.appendChild(svgEl("text", { x: 22, y: (T + H - B) / 2, "text-anchor": "middle", "font-size": 18, transform: "rotate(-90 22 " + (T + H - B) / 2 + ")" }, "Inlet flow rate (cm³/s)"));
+  for (const s of series) {
+    const pts = s.curve.x.map((x, i) => px(x).toFixed(1) + "," + py(s.curve.y[i]).toFixed(1)).join(" ");
+    svg.appendChild(svgEl("polyline", { points: pts, fill: "none", stroke: s.color, "stroke-width": 3 }));
+  }
+  return svg;
+}
+
+// ---------------------------------------------------------------- start
 
 $("token-form").addEventListener("submit", (ev) => {
   ev.preventDefault();
   sessionStorage.setItem(TOKEN_KEY, $("token").value.trim());
+  fieldError("token-error", "");
   say("Token set for this browser tab.");
   refreshList();
   refreshStudies();
@@ -377,7 +874,6 @@ $("token-form").addEventListener("submit", (ev) => {
 $("upload-form").addEventListener("submit", upload);
 $("study-form").addEventListener("submit", uploadStudy);
 $("token").value = token();
-refreshList();
-refreshStudies();
+refreshStudies().then(refreshList).then(() => { const id = analysisFromHash(); if (id) openAnalysis(id); });
 setInterval(refreshList, 2000);
 setInterval(refreshStudies, 5000);

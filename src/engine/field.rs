@@ -104,7 +104,7 @@ impl Block {
         self.x1 - self.x0
     }
 
-    /// The coefficients at time t (design.md section 1, with the corrected sign
+    /// The coefficients at time t (docs/method.md section 1, with the corrected sign
     /// of the alpha term).
     pub fn at(&self, t: f64, scratch: &mut Scratch) -> Coeffs {
         let Scratch { v, d1, d2 } = scratch;

@@ -1,4 +1,4 @@
-//! Analysis options (design.md section 3). Every field is optional in JSON;
+//! Analysis options (docs/method.md section 3). Every field is optional in JSON;
 //! the defaults are the paper's.
 
 use serde::{Deserialize, Serialize};
@@ -6,7 +6,7 @@ use serde::{Deserialize, Serialize};
 use super::error::{InputError, num};
 
 /// Where the robust method's mean flow comes from: never from the areas,
-/// which cannot determine it at realistic noise (design.md section 6).
+/// which cannot determine it at realistic noise (docs/method.md section 6).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
 pub enum MeanFlowSource {
@@ -70,7 +70,7 @@ pub struct AnalysisOptions {
 pub enum Method {
     /// The paper's block method only.
     Paper,
-    /// The robust estimator (design.md section 6) only.
+    /// The robust estimator (docs/method.md section 6) only.
     Robust,
     /// Both.
     #[default]

@@ -15,7 +15,7 @@ use super::window::{self, TemporalWindow, WindowSource};
 
 /// Wave speeds (cm/s) that bound the default alpha search range.
 const SEARCH_WAVE_SPEED_CM_S: [f64; 2] = [10.0, 5000.0];
-/// Relative accuracy asked of the monodromy matrix (design.md: alpha moves by
+/// Relative accuracy asked of the monodromy matrix (docs/method.md section 1: alpha moves by
 /// percents at ODE tolerances looser than ~1e-8).
 const MONODROMY_RTOL: f64 = 1e-8;
 /// Accuracy of the scan, which only has to classify alphas.

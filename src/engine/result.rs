@@ -1,4 +1,4 @@
-//! The reconstruction result: the JSON contract of design.md section 3 plus
+//! The reconstruction result: the JSON contract of docs/method.md section 3 plus
 //! what a researcher needs to judge it.
 
 use serde::{Deserialize, Serialize};
@@ -161,7 +161,7 @@ pub struct Reconstruction {
     pub consistency_profile: Option<ConsistencyProfile>,
     pub diagnostics: Diagnostics,
     pub warnings: Vec<String>,
-    /// The robust estimator's answer (design.md section 6); null when
+    /// The robust estimator's answer (docs/method.md section 6); null when
     /// options.method is "paper".
     pub robust: Option<Robust>,
     /// The scanner's temporal window both methods corrected for, seconds
@@ -295,7 +295,7 @@ pub struct RobustDiagnostics {
     pub bootstrap_draws: usize,
 }
 
-/// The robust estimator (design.md section 6): wave speed from the spatial
+/// The robust estimator (docs/method.md section 6): wave speed from the spatial
 /// shape of the area harmonics, pulsatile flow from the windowed momentum
 /// balance, mean flow from the prior.
 #[derive(Debug, Clone, Serialize, Deserialize)]

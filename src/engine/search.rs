@@ -1,4 +1,4 @@
-//! The block-based search for alpha (design.md section 1): two adjacent
+//! The block-based search for alpha (docs/method.md section 1): two adjacent
 //! distal blocks must agree on the flow through their common section, and
 //! their mean flow must lie in the physiological bounds.
 

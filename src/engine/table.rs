@@ -1,5 +1,5 @@
 //! The area table S(t, x): the contract shared by the CLI, the API, imaging
-//! and the tests (design.md section 3).
+//! and the tests (docs/method.md section 3).
 
 use serde::{Deserialize, Serialize};
 

@@ -2,7 +2,7 @@
 //! method's numbers are the headline, and why, in words a clinician reads
 //! and codes a script reads.
 //!
-//! What the data can determine (design.md sections 2, 6 and 7): the wave
+//! What the data can determine (docs/method.md sections 2, 6 and 7): the wave
 //! speed, from how the area harmonics change along the segment, and with
 //! it the pulsatile flow; never the mean flow, which is a prior in the
 //! robust method and set by the cardiac-output bounds in the paper's. So a
@@ -15,7 +15,7 @@ use super::window::WindowSource;
 
 /// The phase change of the fundamental across the segment, 2 pi f L / c,
 /// below which the wave speed is not identified (10 phases, sigma 0.003 cm^2;
-/// design.md section 7).
+/// docs/method.md section 7).
 pub const MIN_PHASE_CHANGE_RAD: f64 = 0.24;
 /// The adult wave speeds a needed length is quoted within, cm/s: the lower
 /// end of the data's 90 % interval, held to a young adult's 5 m/s and an
@@ -323,8 +323,8 @@ mod tests {
     use super::*;
 
     #[test]
-    fn the_needed_length_is_design_mds() {
-        // design.md section 7: about 19 cm at 5 m/s and 30 cm at 8 m/s (60 bpm).
+    fn the_needed_length_is_the_methods() {
+        // docs/method.md section 7: about 19 cm at 5 m/s and 30 cm at 8 m/s (60 bpm).
         assert!((needed_length_cm(500.0, 1.0) - 19.1).abs() < 0.05);
         assert!((needed_length_cm(800.0, 1.0) - 30.6).abs() < 0.05);
         // A faster heart shortens it in proportion to the period.

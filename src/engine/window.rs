@@ -1,4 +1,4 @@
-//! A CT phase is a temporal window, not an instant (design.md section 7):
+//! A CT phase is a temporal window, not an instant (docs/method.md section 7):
 //! each phase image is reconstructed from projections spread over the
 //! scanner's temporal window, so it shows the tube averaged over that
 //! window. In time that is a convolution, which multiplies harmonic m of

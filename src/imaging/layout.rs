@@ -8,7 +8,7 @@ use serde::Serialize;
 
 use super::instance::InstanceMeta;
 
-/// How the cardiac phase of each frame was found (design.md section 2).
+/// How the cardiac phase of each frame was found (docs/method.md section 2).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
 #[serde(rename_all = "snake_case")]
 pub enum PhaseSource {

@@ -48,7 +48,7 @@ impl Default for SegmentRequest {
 
 #[derive(Debug, thiserror::Error)]
 pub enum MeasureError {
-    #[error("{0}")]
+    #[error(transparent)]
     Volume(#[from] VolumeError),
     #[error("no seed: {0}")]
     Seed(String),

@@ -1,4 +1,4 @@
-//! Finding the descending aorta without help (design.md section 2): on
+//! Finding the descending aorta without help (docs/method.md section 2): on
 //! axial slices near the top of the stack, the bright (contrast-filled),
 //! round structure 1.5-3.5 cm across, that is also there 5 mm further down.
 //! Bone is brighter than contrast blood and its rim is a ring, not a disc;

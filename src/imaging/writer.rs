@@ -185,6 +185,14 @@ pub fn write_slice(
         el(tags::MODALITY, VR::CS, "CT"),
         el(tags::PATIENT_NAME, VR::PN, "Phantom^Ctaflow"),
         el(tags::PATIENT_ID, VR::LO, "CTAFLOW-PHANTOM"),
+        // A fixed date and time keep the written files reproducible.
+        el(tags::STUDY_DATE, VR::DA, "20260101"),
+        el(tags::STUDY_TIME, VR::TM, "120000"),
+        el(
+            tags::STUDY_DESCRIPTION,
+            VR::LO,
+            "4D CTA aorta, synthetic tube",
+        ),
         el(tags::SERIES_DESCRIPTION, VR::LO, description),
         el(tags::SERIES_NUMBER, VR::IS, format!("{}", phase + 1)),
         el(tags::INSTANCE_NUMBER, VR::IS, format!("{}", slice + 1)),

@@ -40,6 +40,18 @@ fn draw_err<E: std::fmt::Debug>(e: E) -> PlotError {
 
 const SIZE: (u32, u32) = (800, 480);
 const FONT: &str = "sans-serif";
+// Text sizes as plotters takes them; its SVG says 1/1.24 of that in px
+// (20: 16.1 px). The dashboard shows a plot 600-800 px wide (85 % of its
+// size on a 768 px tablet), so ticks and legends stay at 12 px or more as
+// displayed.
+const CAPTION: u32 = 26;
+const TICKS: u32 = 20;
+const AXIS: u32 = 22;
+/// The smallest text in the SVG, px.
+#[cfg(test)]
+const MIN_TEXT_PX: f64 = 16.0;
+const X_LABELS: u32 = 60;
+const Y_LABELS: u32 = 90;
 const COLORS: [RGBColor; 4] = [
     RGBColor(0, 90, 181),
     RGBColor(220, 50, 32),
@@ -104,7 +116,8 @@ fn percent(t: &[f64], period: f64) -> Vec<f64> {
 
 type Area<'a> = DrawingArea<SVGBackend<'a>, Shift>;
 
-/// The boxed legend every chart uses.
+/// The boxed legend every chart uses, in the band [`with_legend_room`]
+/// keeps free at the top of the plot.
 fn legend<'a, CT: plotters::coord::CoordTranslate>(
     chart: &mut ChartContext<'a, SVGBackend<'a>, CT>,
     position: SeriesLabelPosition,
@@ -113,9 +126,28 @@ fn legend<'a, CT: plotters::coord::CoordTranslate>(
         .configure_series_labels()
         .background_style(WHITE.mix(0.85))
         .border_style(BLACK)
+        .label_font((FONT, TICKS))
         .position(position)
         .draw()
         .map_err(draw_err)
+}
+
+/// `y` raised at the top so that a legend of `entries` lines fits above
+/// the data instead of over it (a line is about 24 px of the ~360 px the
+/// plotting area has).
+fn with_legend_room(y: std::ops::Range<f64>, entries: usize) -> std::ops::Range<f64> {
+    let share = ((entries as f64 * 24.0 + 24.0) / 360.0).min(0.6);
+    y.start..(y.start + (y.end - y.start) / (1.0 - share))
+}
+
+/// A chart with the common caption, margins and label areas.
+fn chart_on<'a, 'b>(root: &'a Area<'b>, caption: &str) -> ChartBuilder<'a, 'b, SVGBackend<'b>> {
+    let mut b = ChartBuilder::on(root);
+    b.caption(caption, (FONT, CAPTION))
+        .margin(12)
+        .x_label_area_size(X_LABELS)
+        .y_label_area_size(Y_LABELS);
+    b
 }
 
 /// The short line a legend entry shows.
@@ -127,15 +159,14 @@ fn local_flows(root: &Area, r: &Reconstruction) -> Result<(), PlotError> {
     let c = r.curves.as_ref().ok_or_else(|| no_curves(r))?;
     let x = percent(&c.t_s, r.period_s);
     let y = range(c.local_flows.iter().flat_map(|l| l.flow_cm3_s.iter()));
-    let mut chart = ChartBuilder::on(root)
-        .caption("Local flow rate over the cardiac cycle", (FONT, 22))
-        .margin(12)
-        .x_label_area_size(45)
-        .y_label_area_size(65)
+    let y = with_legend_room(y, c.local_flows.len());
+    let mut chart = chart_on(root, "Local flow rate over the cardiac cycle")
         .build_cartesian_2d(0.0..100.0, y)
         .map_err(draw_err)?;
     chart
         .configure_mesh()
+        .label_style((FONT, TICKS))
+        .axis_desc_style((FONT, AXIS))
         .x_desc("Cardiac cycle (% of R-R)")
         .y_desc("Local flow rate (cm³/s)")
         .draw()
@@ -173,19 +204,15 @@ fn phase_picture(root: &Area, r: &Reconstruction) -> Result<(), PlotError> {
     let y = range(q);
     let span = y.end - y.start;
     let y = (y.start - span)..(y.end + span);
-    let mut chart = ChartBuilder::on(root)
-        .caption(
-            "Phase picture: periodic solution and nullclines",
-            (FONT, 22),
-        )
-        .margin(12)
-        .x_label_area_size(45)
-        .y_label_area_size(65)
-        .build_cartesian_2d(0.0..r.period_s, y.clone())
+    let x = percent(&c.t_s, r.period_s);
+    let mut chart = chart_on(root, "Phase picture: periodic solution and nullclines")
+        .build_cartesian_2d(0.0..100.0, with_legend_room(y.clone(), 2))
         .map_err(draw_err)?;
     chart
         .configure_mesh()
-        .x_desc("Time (s)")
+        .label_style((FONT, TICKS))
+        .axis_desc_style((FONT, AXIS))
+        .x_desc("Cardiac cycle (% of R-R)")
         .y_desc("Flow rate Q (cm³/s)")
         .draw()
         .map_err(draw_err)?;
@@ -193,7 +220,7 @@ fn phase_picture(root: &Area, r: &Reconstruction) -> Result<(), PlotError> {
     // pieces that stay inside the plotted range.
     for sign in [1.0, -1.0] {
         let mut pieces: Vec<Vec<(f64, f64)>> = vec![Vec::new()];
-        for k in 0..c.t_s.len() {
+        for (k, &xk) in x.iter().enumerate() {
             let (a, b, cc) = (c.riccati_a[k], c.riccati_b[k], c.riccati_c[k]);
             let disc = b * b - 4.0 * a * cc;
             let root = if a != 0.0 && disc >= 0.0 {
@@ -204,7 +231,7 @@ fn phase_picture(root: &Area, r: &Reconstruction) -> Result<(), PlotError> {
                 None
             };
             match root.filter(|v| y.contains(v)) {
-                Some(v) => pieces.last_mut().map_or((), |p| p.push((c.t_s[k], v))),
+                Some(v) => pieces.last_mut().map_or((), |p| p.push((xk, v))),
                 None if pieces.last().is_some_and(|p| !p.is_empty()) => pieces.push(Vec::new()),
                 None => {}
             }
@@ -222,7 +249,7 @@ fn phase_picture(root: &Area, r: &Reconstruction) -> Result<(), PlotError> {
     }
     chart
         .draw_series(LineSeries::new(
-            c.t_s.iter().copied().zip(q.iter().copied()),
+            x.iter().copied().zip(q.iter().copied()),
             COLORS[0].stroke_width(4),
         ))
         .map_err(draw_err)?
@@ -237,17 +264,15 @@ fn sensitivity(root: &Area, r: &Reconstruction) -> Result<(), PlotError> {
         PlotError::NoData("the sensitivity is not unique (Floquet multiplier 1)".to_owned())
     })?;
     let x = percent(&c.t_s, r.period_s);
-    let mut chart = ChartBuilder::on(root)
-        .caption("Sensitivity coefficient P = dQ/dalpha", (FONT, 22))
-        .margin(12)
-        .x_label_area_size(45)
-        .y_label_area_size(85)
+    let mut chart = chart_on(root, "Sensitivity coefficient P = dQ/dalpha")
         .build_cartesian_2d(0.0..100.0, range(p))
         .map_err(draw_err)?;
     chart
         .configure_mesh()
+        .label_style((FONT, TICKS))
+        .axis_desc_style((FONT, AXIS))
         .x_desc("Cardiac cycle (% of R-R)")
-        .y_desc("P (s)")
+        .y_desc("P = dQ/dalpha (s)")
         .y_label_formatter(&|v| format!("{v:.2e}"))
         .draw()
         .map_err(draw_err)?;
@@ -264,29 +289,29 @@ fn reynolds_womersley(root: &Area, r: &Reconstruction) -> Result<(), PlotError> 
     let re = r.reynolds.as_ref().ok_or_else(|| no_curves(r))?;
     let wo = &r.womersley;
     let x = range(&re.position_cm);
-    let y = range(re.mean.iter().chain(re.peak.iter()).chain([0.0].iter()));
-    let y2 = range(wo.value.iter().chain([0.0].iter()));
-    let mut chart = ChartBuilder::on(root)
-        .caption(
-            "Reynolds and Womersley numbers along the segment",
-            (FONT, 22),
-        )
-        .margin(12)
-        .x_label_area_size(45)
-        .y_label_area_size(65)
-        .right_y_label_area_size(55)
+    let y = with_legend_room(
+        range(re.mean.iter().chain(re.peak.iter()).chain([0.0].iter())),
+        3,
+    );
+    let y2 = with_legend_room(range(wo.value.iter().chain([0.0].iter())), 3);
+    let mut chart = chart_on(root, "Reynolds and Womersley numbers along the segment")
+        .right_y_label_area_size(Y_LABELS)
         .build_cartesian_2d(x.clone(), y)
         .map_err(draw_err)?
         .set_secondary_coord(x, y2);
     chart
         .configure_mesh()
+        .label_style((FONT, TICKS))
+        .axis_desc_style((FONT, AXIS))
         .x_desc("Distance from the start of the segment (cm)")
-        .y_desc("Reynolds number")
+        .y_desc("Reynolds number (dimensionless)")
         .draw()
         .map_err(draw_err)?;
     chart
         .configure_secondary_axes()
-        .y_desc("Womersley number")
+        .label_style((FONT, TICKS))
+        .axis_desc_style((FONT, AXIS))
+        .y_desc("Womersley number (dimensionless)")
         .draw()
         .map_err(draw_err)?;
     let series = [
@@ -316,7 +341,7 @@ fn reynolds_womersley(root: &Area, r: &Reconstruction) -> Result<(), PlotError> 
         .map_err(draw_err)?
         .label("Womersley (right axis)")
         .legend(move |(x, y)| sample(x, y, style));
-    legend(&mut chart, SeriesLabelPosition::MiddleRight)
+    legend(&mut chart, SeriesLabelPosition::UpperRight)
 }
 
 fn consistency(root: &Area, r: &Reconstruction) -> Result<(), PlotError> {
@@ -343,19 +368,17 @@ fn consistency(root: &Area, r: &Reconstruction) -> Result<(), PlotError> {
         profile.alpha[0].log10(),
         profile.alpha[profile.alpha.len() - 1].log10(),
     );
-    let y = range(points.iter().map(|p| &p.1).chain([0.0].iter()));
-    let mut chart = ChartBuilder::on(root)
-        .caption(
-            "Consistency functional I(alpha) over the feasible set",
-            (FONT, 22),
-        )
-        .margin(12)
-        .x_label_area_size(45)
-        .y_label_area_size(85)
-        .build_cartesian_2d(lo..hi, y.clone())
-        .map_err(draw_err)?;
+    let y = with_legend_room(range(points.iter().map(|p| &p.1).chain([0.0].iter())), 2);
+    let mut chart = chart_on(
+        root,
+        "Consistency functional I(alpha) over the feasible set",
+    )
+    .build_cartesian_2d(lo..hi, y.clone())
+    .map_err(draw_err)?;
     chart
         .configure_mesh()
+        .label_style((FONT, TICKS))
+        .axis_desc_style((FONT, AXIS))
         .x_desc("alpha (cm³/s²)")
         .y_desc("I(alpha) ((cm³/s)² s)")
         .x_label_formatter(&|v| format!("{:.3e}", 10f64.powf(*v)))
@@ -398,18 +421,17 @@ fn robust_flow(root: &Area, r: &Reconstruction) -> Result<(), PlotError> {
         .chain(c.inlet_flow_q05_cm3_s.iter().flatten())
         .chain(c.inlet_flow_q95_cm3_s.iter().flatten())
         .chain(paper.into_iter().flatten());
-    let mut chart = ChartBuilder::on(root)
-        .caption(
-            "Inlet flow: robust estimate (5-95 % band) and the paper's method",
-            (FONT, 22),
-        )
-        .margin(12)
-        .x_label_area_size(45)
-        .y_label_area_size(65)
-        .build_cartesian_2d(0.0..100.0, range(all))
-        .map_err(draw_err)?;
+    let entries = 2 + usize::from(paper.is_some());
+    let mut chart = chart_on(
+        root,
+        "Inlet flow: robust estimate (5-95 % band) and the paper's method",
+    )
+    .build_cartesian_2d(0.0..100.0, with_legend_room(range(all), entries))
+    .map_err(draw_err)?;
     chart
         .configure_mesh()
+        .label_style((FONT, TICKS))
+        .axis_desc_style((FONT, AXIS))
         .x_desc("Cardiac cycle (% of R-R)")
         .y_desc("Inlet flow rate (cm³/s)")
         .draw()
@@ -465,15 +487,13 @@ fn area_map(root: &Area, t: &AreaTable) -> Result<(), PlotError> {
     let (main, bar) = root.split_horizontally(SIZE.0 - 110);
     let s = range(t.areas_cm2.iter().flatten());
     let (x0, x1) = (t.positions_cm[0], t.positions_cm[t.positions_cm.len() - 1]);
-    let mut chart = ChartBuilder::on(&main)
-        .caption("Cross-sectional area S(t, x)", (FONT, 22))
-        .margin(12)
-        .x_label_area_size(45)
-        .y_label_area_size(65)
+    let mut chart = chart_on(&main, "Cross-sectional area S(t, x)")
         .build_cartesian_2d(x0..x1, 0.0..100.0)
         .map_err(draw_err)?;
     chart
         .configure_mesh()
+        .label_style((FONT, TICKS))
+        .axis_desc_style((FONT, AXIS))
         .disable_mesh()
         .x_desc("Position along the centerline (cm)")
         .y_desc("Cardiac cycle (% of R-R)")
@@ -507,17 +527,19 @@ fn area_map(root: &Area, t: &AreaTable) -> Result<(), PlotError> {
     // Colour bar.
     let mut scale = ChartBuilder::on(&bar)
         .margin_top(50)
-        .margin_bottom(57)
+        .margin_bottom(72)
         .margin_right(10)
         .y_label_area_size(60)
-        .caption("cm²", (FONT, 16))
+        .caption("S (cm²)", (FONT, TICKS))
         .build_cartesian_2d(0.0..1.0, s.clone())
         .map_err(draw_err)?;
     scale
         .configure_mesh()
+        .label_style((FONT, TICKS))
+        .axis_desc_style((FONT, AXIS))
         .disable_mesh()
         .disable_x_axis()
-        .y_label_style((FONT, 14))
+        .y_label_style((FONT, TICKS))
         .y_label_formatter(&|v| format!("{v:.2}"))
         .draw()
         .map_err(draw_err)?;
@@ -588,13 +610,25 @@ mod tests {
             ),
             (
                 "phase_picture",
-                &["Time (s)", "Flow rate Q (cm³/s)", "periodic solution Q(t)"],
+                &[
+                    "Cardiac cycle (% of R-R)",
+                    "Flow rate Q (cm³/s)",
+                    "periodic solution Q(t)",
+                ],
                 1,
             ),
-            ("sensitivity", &["Cardiac cycle (% of R-R)", "P (s)"], 1),
+            (
+                "sensitivity",
+                &["Cardiac cycle (% of R-R)", "P = dQ/dalpha (s)"],
+                1,
+            ),
             (
                 "reynolds_womersley",
-                &["Reynolds number", "Womersley number", "Reynolds, peak"],
+                &[
+                    "Reynolds number (dimensionless)",
+                    "Womersley number (dimensionless)",
+                    "Reynolds, peak",
+                ],
                 2,
             ),
             (
@@ -607,7 +641,7 @@ mod tests {
                 &[
                     "Position along the centerline (cm)",
                     "Cardiac cycle (% of R-R)",
-                    "cm²",
+                    "S (cm²)",
                 ],
                 0,
             ),
@@ -628,6 +662,17 @@ mod tests {
                 data_lines(&doc, 20) >= lines,
                 "{name}: fewer than {lines} data lines"
             );
+            // Every text at least the tick size: 12 px or more as the
+            // dashboard shows it (the browser test measures that).
+            for n in doc.descendants().filter(|n| n.has_tag_name("text")) {
+                let size: f64 = n
+                    .attribute("font-size")
+                    .and_then(|v| v.trim_end_matches("px").parse().ok())
+                    .unwrap_or_else(|| panic!("{name}: a text without a size"));
+                assert!(size >= MIN_TEXT_PX, "{name}: {size} px {:?}", n.text());
+            }
+            // One time axis: the cardiac cycle in % of R-R, never seconds.
+            assert!(!t.iter().any(|s| s.contains("Time (s)")), "{name}");
         }
         // The robust band is a filled polygon.
         let svg = render("robust_flow", &r, None).unwrap();

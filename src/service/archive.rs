@@ -118,6 +118,10 @@ pub struct StudyRow {
     pub series: i64,
     pub size_bytes: i64,
     pub modalities: Option<String>,
+    /// Study Description (0008,1030) and Study Date (0008,0020, YYYYMMDD)
+    /// of its instances.
+    pub description: Option<String>,
+    pub study_date: Option<String>,
 }
 
 /// A study row with its instance counts.
@@ -125,7 +129,8 @@ macro_rules! study_select {
     () => {
         "SELECT s.study_uid, s.created_ms, s.updated_ms, \
          COUNT(i.sop_instance_uid) AS instances, COUNT(DISTINCT i.series_uid) AS series, \
-         COALESCE(SUM(i.size_bytes), 0) AS size_bytes, GROUP_CONCAT(DISTINCT i.modality) AS modalities \
+         COALESCE(SUM(i.size_bytes), 0) AS size_bytes, GROUP_CONCAT(DISTINCT i.modality) AS modalities, \
+         MAX(i.study_description) AS description, MAX(i.study_date) AS study_date \
          FROM studies s JOIN instances i ON i.study_uid = s.study_uid"
     };
 }

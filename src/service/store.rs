@@ -102,6 +102,8 @@ pub struct AnalysisRow {
     pub stale_ms: Option<i64>,
     pub stale_reason: Option<String>,
     pub verdict: Option<String>,
+    /// The analysed study's UID (study analyses), from the stored input.
+    pub study_uid: Option<String>,
 }
 
 /// A job taken by a worker.
@@ -172,7 +174,8 @@ macro_rules! columns {
     () => {
         "id, kind, status, created_ms, updated_ms, started_ms, finished_ms, attempts, max_attempts, \
          cancel_requested, progress, stage, error, result_status, alpha_opt, alpha_min, alpha_max, mse, \
-         mean_flow, kotin, result, stale_ms, stale_reason, verdict"
+         mean_flow, kotin, result, stale_ms, stale_reason, verdict, \
+         json_extract(input, '$.study_uid') AS study_uid"
     };
 }
 

@@ -50,6 +50,9 @@ pub struct Links {
     pub report_pdf_dcm: Option<String>,
     /// The report deliveries to the configured destinations.
     pub deliveries: String,
+    /// The analysed study, for study analyses.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub study: Option<String>,
 }
 
 /// An analysis whose study changed after it was queued.
@@ -74,6 +77,8 @@ pub struct AnalysisView {
     pub started_at: Option<String>,
     pub finished_at: Option<String>,
     pub error: Option<Box<RawValue>>,
+    /// The analysed study (study analyses; null for area tables).
+    pub study_uid: Option<String>,
     pub summary: Option<SummaryView>,
     /// Null unless an instance of the analysed study was replaced afterwards.
     pub stale: Option<StaleView>,
@@ -129,8 +134,10 @@ impl AnalysisView {
                 report_pdf_dcm: study_done
                     .then(|| format!("/v1/analyses/{}/report-pdf.dcm", row.id)),
                 deliveries: format!("/v1/analyses/{}/deliveries", row.id),
+                study: row.study_uid.as_ref().map(|u| format!("/v1/studies/{u}")),
             },
             deliveries: None,
+            study_uid: row.study_uid.clone(),
             error: raw(row.error),
             stale: row.stale_ms.map(|ms| StaleView {
                 since: rfc3339(ms),

@@ -191,6 +191,21 @@ impl App {
         .await
     }
 
+    /// Posts an analysis with `allow_duplicate=true`: a new job even when
+    /// the same one is queued or running.
+    pub async fn post_json_again(&self, value: &Value) -> Response {
+        let body = Some(("application/json", serde_json::to_vec(value).unwrap()));
+        self.send(
+            reqwest::Method::POST,
+            "/v1/analyses",
+            &[],
+            "?allow_duplicate=true",
+            body,
+            self.token.as_deref(),
+        )
+        .await
+    }
+
     pub async fn post_json(&self, value: &Value) -> Response {
         let body = Some(("application/json", serde_json::to_vec(value).unwrap()));
         self.send(

@@ -68,7 +68,7 @@ async fn post_analyses(base: String, accepted: Arc<Mutex<Accepted>>) {
     let body = small_table_body();
     loop {
         let Ok(r) = client
-            .post(format!("{base}/v1/analyses"))
+            .post(format!("{base}/v1/analyses?allow_duplicate=true"))
             .json(&body)
             .timeout(Duration::from_secs(5))
             .send()

@@ -148,14 +148,24 @@ impl Driver {
         .await;
     }
 
+    /// Clicks `css`, finding it again when the page replaced it between
+    /// the find and the click (a WebDriver error, not a click).
     async fn click(&self, css: &str) {
-        let e = self.find(css).await;
-        self.call(
-            reqwest::Method::POST,
-            &format!("/element/{e}/click"),
-            json!({}),
-        )
-        .await;
+        for _ in 0..20 {
+            let e = self.find(css).await;
+            let v = self
+                .call(
+                    reqwest::Method::POST,
+                    &format!("/element/{e}/click"),
+                    json!({}),
+                )
+                .await;
+            if v.get("error").is_none() {
+                return;
+            }
+            tokio::time::sleep(Duration::from_millis(100)).await;
+        }
+        panic!("cannot click {css}");
     }
 
     async fn script(&self, js: &str) -> Value {
@@ -186,6 +196,87 @@ impl Driver {
     }
 }
 
+/// Parses a number as the dashboard shows it: "1.23", "4.99 × 10⁵".
+fn shown_number(s: &str) -> f64 {
+    let Some((m, e)) = s.split_once(" × 10") else {
+        return s
+            .trim()
+            .parse()
+            .unwrap_or_else(|_| panic!("not a number: {s}"));
+    };
+    let digits: String = e
+        .chars()
+        .map(|c| match c {
+            '⁻' => '-',
+            c => "⁰¹²³⁴⁵⁶⁷⁸⁹"
+                .chars()
+                .position(|d| d == c)
+                .map_or(c, |d| char::from(b'0' + d as u8)),
+        })
+        .collect();
+    m.trim().parse::<f64>().unwrap() * 10f64.powi(digits.parse().unwrap())
+}
+
+/// The smallest text of the detail view's plots as displayed, in CSS px.
+const SMALLEST_PLOT_TEXT: &str = "(() => { const svgs = [...document.querySelectorAll('#plots svg')]; \
+     if (svgs.length < 7) return null; let min = 1e9; for (const s of svgs) { \
+     const k = s.getBoundingClientRect().width / s.viewBox.baseVal.width; \
+     for (const t of s.querySelectorAll('text')) min = Math.min(min, parseFloat(t.getAttribute('font-size')) * k); } \
+     return min; })()";
+
+impl Driver {
+    async fn window_width(&self, width: u32) {
+        self.call(
+            reqwest::Method::POST,
+            "/window/rect",
+            json!({"width": width, "height": 1800}),
+        )
+        .await;
+    }
+
+    async fn text(&self, id: &str) -> String {
+        self.script(&format!(
+            "return document.getElementById('{id}').textContent;"
+        ))
+        .await
+        .as_str()
+        .unwrap_or_default()
+        .to_owned()
+    }
+
+    async fn element_screenshot(&self, css: &str, name: &str) {
+        let e = self.find(css).await;
+        self.save_png(
+            &self
+                .call(
+                    reqwest::Method::GET,
+                    &format!("/element/{e}/screenshot"),
+                    json!(null),
+                )
+                .await,
+            name,
+        );
+    }
+
+    async fn screenshot(&self, name: &str) {
+        let shot = self
+            .call(reqwest::Method::GET, "/screenshot", json!(null))
+            .await;
+        self.save_png(&shot, name);
+    }
+
+    fn save_png(&self, shot: &Value, name: &str) {
+        let png = base64_decode(
+            shot.as_str()
+                .unwrap_or_else(|| panic!("no screenshot: {shot}")),
+        );
+        assert_eq!(&png[1..4], b"PNG");
+        let out = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("target/e2e");
+        std::fs::create_dir_all(&out).unwrap();
+        std::fs::write(out.join(name), png).unwrap();
+    }
+}
+
 #[tokio::test]
 async fn dashboard_uploads_a_table_and_shows_figures_and_plots() {
     let Some(driver) = Driver::start().await else {
@@ -207,61 +298,148 @@ async fn dashboard_uploads_a_table_and_shows_figures_and_plots() {
         serde_json::to_vec(&phantom::table(500.0, 20)).unwrap(),
     )
     .unwrap();
+    let csv = dir.join("table.csv");
+    std::fs::write(&csv, "phase,position_cm,area_cm2\n0,0,4\n").unwrap();
 
+    // No token, then a wrong one: each said beside the token field.
     driver.goto(&format!("{}/", app.base)).await;
     driver
         .wait_for(
-            "document.querySelector('label[for=token]').textContent === 'API token'",
-            "the token field",
+            "document.getElementById('token-error').textContent.includes('needs an API token')",
+            "the missing-token message",
         )
+        .await;
+    driver.type_into("#token", "wrong-token").await;
+    driver.click("#token-form button").await;
+    driver
+        .wait_for(
+            "document.getElementById('token-error').textContent.includes('refused this token')",
+            "the wrong-token message",
+        )
+        .await;
+    driver
+        .script("document.getElementById('token').value = '';")
         .await;
     driver.type_into("#token", "dash-token").await;
     driver.click("#token-form button").await;
     driver
+        .wait_for(
+            "document.getElementById('token-error').textContent === ''",
+            "the token accepted",
+        )
+        .await;
+
+    // A CSV without its heart rate, and an option the server refuses: the
+    // errors stand beside the fields at fault.
+    driver.type_into("#table-file", csv.to_str().unwrap()).await;
+    driver.click("#upload").await;
+    driver
+        .wait_for(
+            "document.getElementById('heart-rate-error').textContent.includes('heart rate')",
+            "the heart-rate error beside its field",
+        )
+        .await;
+    driver
         .type_into("#table-file", table.to_str().unwrap())
+        .await;
+    driver.type_into("#options", r#"{"harmonics": 99}"#).await;
+    driver.click("#upload").await;
+    driver
+        .wait_for(
+            "document.getElementById('options-error').textContent.includes('options.harmonics')",
+            "the options error beside its field",
+        )
+        .await;
+    driver
+        .script("document.getElementById('options').value = '';")
         .await;
     driver.type_into("#options", r#"{"harmonics": 8}"#).await;
     driver.click("#upload").await;
 
     driver
-        .wait_for("[...document.querySelectorAll('#analyses td')].some(td => td.textContent === 'succeeded')", "a succeeded analysis in the list")
+        .wait_for(
+            "[...document.querySelectorAll('#analyses td')].some(td => td.textContent === 'done')",
+            "a finished analysis in the list",
+        )
         .await;
     driver
         .wait_for("document.getElementById('alpha-opt') && document.getElementById('alpha-opt').textContent.length > 1", "alpha_opt in the detail view")
         .await;
-    let alpha: String = driver
-        .script("return document.getElementById('alpha-opt').textContent;")
-        .await
-        .as_str()
-        .unwrap()
-        .to_owned();
-    let alpha: f64 = alpha.parse().unwrap();
+    let alpha = shown_number(&driver.text("alpha-opt").await);
     assert!(
         (alpha / phantom::alpha(500.0) - 1.0).abs() < 0.01,
         "dashboard shows alpha_opt {alpha}"
     );
-    let stroke = driver
-        .script("return document.getElementById('stroke-volume').textContent;")
-        .await;
-    let stroke: f64 = stroke.as_str().unwrap().parse().unwrap();
+    let stroke = shown_number(&driver.text("stroke-volume").await);
     assert!(
         (stroke - 80.0).abs() < 1.0,
         "stroke volume {stroke} ml (mean flow x R-R = 80 ml)"
     );
-    // Every plot loaded as an image with a real size.
-    let plots = driver
-        .wait_for(
-            "(() => { const imgs = [...document.querySelectorAll('#plots img')]; \
-             return imgs.length === 7 && imgs.every(i => i.complete && i.naturalWidth > 0) ? imgs.length : null; })()",
-            "seven rendered plots",
-        )
-        .await;
-    assert_eq!(plots, json!(7));
-    let robust = driver
-        .script("return document.getElementById('robust-wave-speed').textContent;")
+    let table_id = driver
+        .script("return location.hash.split('/').pop();")
+        .await
+        .as_str()
+        .unwrap()
+        .to_owned();
+    // Kotin's condition in words, never a bare sign (null is "not evaluated").
+    let kotin = app.get("/v1/analyses/{id}", &[&table_id]).await.json()["result"]["kotin"].clone();
+    let want = match kotin.as_bool() {
+        Some(true) => "holds (−A·C > 0 for all t)",
+        Some(false) => "does not hold",
+        None => "not evaluated (no answer)",
+    };
+    assert_eq!(driver.text("kotin").await, want);
+
+    // Every plot inline, its smallest text at least 12 px as displayed on
+    // a laptop and on a tablet.
+    let laptop = driver
+        .wait_for(SMALLEST_PLOT_TEXT, "seven inline plots")
         .await;
     assert!(
-        robust.as_str().unwrap().contains('('),
+        laptop.as_f64().unwrap() >= 12.0,
+        "smallest plot text {laptop} px at 1280 px"
+    );
+    driver.window_width(768).await;
+    let tablet = driver
+        .wait_for(SMALLEST_PLOT_TEXT, "the plots at tablet width")
+        .await;
+    let geometry = driver
+        .script(
+            "return [window.innerWidth, document.querySelector('#plots svg').getBoundingClientRect().width, \
+             document.getElementById('detail').getBoundingClientRect().width];",
+        )
+        .await;
+    assert!(
+        tablet.as_f64().unwrap() >= 12.0,
+        "smallest plot text {tablet} px at 768 px: {geometry}"
+    );
+    driver.screenshot("dashboard-tablet.png").await;
+    driver.window_width(1280).await;
+    // Selecting a plot enlarges it.
+    driver.click("#plots .plot-button").await;
+    let sizes = driver
+        .wait_for(
+            "document.getElementById('plot-dialog').open && \
+             [document.querySelector('#plot-dialog-body svg').getBoundingClientRect().width, \
+              document.querySelector('#plots svg').getBoundingClientRect().width]",
+            "the enlarged plot",
+        )
+        .await;
+    assert!(
+        sizes[0].as_f64().unwrap() > 1.3 * sizes[1].as_f64().unwrap(),
+        "enlarged {sizes}"
+    );
+    driver.screenshot("dashboard-plot.png").await;
+    driver.click("#plot-dialog-close").await;
+    driver
+        .wait_for(
+            "!document.getElementById('plot-dialog').open",
+            "the dialog closed",
+        )
+        .await;
+    let robust = driver.text("robust-wave-speed").await;
+    assert!(
+        robust.contains('('),
         "robust wave speed with its interval: {robust}"
     );
     // The verdict leads the detail view; the list shows it apart from the
@@ -292,8 +470,42 @@ async fn dashboard_uploads_a_table_and_shows_figures_and_plots() {
         .await;
     assert!(csv.as_str().unwrap().starts_with("blob:"));
 
-    // A study: a zip of the phantom's DICOM files, uploaded and analysed
-    // from the page; the slice with its contour is shown.
+    // A running job shows its stage and progress in the list, and is
+    // canceled from its detail view.
+    let slow = app.post_json(&slow_job()).await;
+    assert_eq!(slow.status, 202, "{}", slow.text);
+    let slow_id = slow.json()["id"].as_str().unwrap().to_owned();
+    let running = driver
+        .wait_for(
+            &format!("(() => {{ const r = document.querySelector(\"#analyses tr[data-id='{slow_id}']\"); \
+             return r && r.querySelector('progress') ? r.children[3].textContent : null; }})()"),
+            "the running job's stage and progress",
+        )
+        .await;
+    assert!(
+        running.as_str().unwrap().starts_with("running: "),
+        "{running}"
+    );
+    driver
+        .goto(&format!("{}/#/analyses/{slow_id}", app.base))
+        .await;
+    driver
+        .wait_for(
+            "!document.getElementById('cancel').hidden",
+            "the cancel button",
+        )
+        .await;
+    driver.click("#cancel").await;
+    driver
+        .wait_for(
+            &format!("(() => {{ const r = document.querySelector(\"#analyses tr[data-id='{slow_id}']\"); \
+             return r && r.children[3].textContent === 'canceled'; }})()"),
+            "the job canceled",
+        )
+        .await;
+
+    // A study: first one file of it (incomplete, so Analyse is disabled
+    // and says why), then the zip of all, with the upload's percentage.
     let study_dir = dir.join("study");
     let renderer = ctaflow::imaging::render::Renderer::new(
         &ctaflow::imaging::render::RenderSpec::default(),
@@ -314,6 +526,29 @@ async fn dashboard_uploads_a_table_and_shows_figures_and_plots() {
         z.finish().unwrap();
     }
     driver
+        .type_into("#study-file", files[0].to_str().unwrap())
+        .await;
+    driver.click("#study-upload").await;
+    let disabled = driver
+        .wait_for(
+            "(() => { const b = document.querySelector('#studies button.analyse'); \
+             return b && b.disabled ? b.title : null; })()",
+            "Analyse disabled for the incomplete study",
+        )
+        .await;
+    assert!(
+        disabled.as_str().unwrap().starts_with("Not yet: "),
+        "{disabled}"
+    );
+    driver
+        .script(
+            "window.progressSeen = []; new MutationObserver(() => \
+             window.progressSeen.push(document.getElementById('study-progress').value)) \
+             .observe(document.getElementById('study-progress'), {attributes: true}); \
+             document.getElementById('study-file').value = '';",
+        )
+        .await;
+    driver
         .type_into("#study-file", zip_path.to_str().unwrap())
         .await;
     driver.click("#study-upload").await;
@@ -323,16 +558,36 @@ async fn dashboard_uploads_a_table_and_shows_figures_and_plots() {
             "the upload report",
         )
         .await;
-    driver
+    let seen = driver.script("return window.progressSeen;").await;
+    let seen: Vec<f64> = seen
+        .as_array()
+        .unwrap()
+        .iter()
+        .filter_map(Value::as_f64)
+        .collect();
+    assert_eq!(seen.last().copied(), Some(100.0), "{seen:?}");
+    assert!(seen.windows(2).all(|w| w[0] <= w[1]), "{seen:?}");
+    assert_eq!(driver.text("study-progress-text").await, "Uploaded: 100 %");
+    // Labelled by what a person recognises, and now ready.
+    let row = driver
         .wait_for(
-            "document.querySelector('#studies button.analyse') !== null",
-            "the study in the list",
+            "(() => { const r = document.querySelector('#studies tbody tr'); \
+             const b = r && r.querySelector('button.analyse'); \
+             return b && !b.disabled ? [...r.children].map(c => c.textContent) : null; })()",
+            "the complete study in the list",
         )
         .await;
+    assert_eq!(row[0], "4D CTA aorta, synthetic tube, 2026-01-01", "{row}");
+    assert_eq!(row[1], "2026-01-01", "{row}");
+    assert_eq!(
+        (row[2].as_str(), row[3].as_str(), row[4].as_str()),
+        (Some("10"), Some("10"), Some("60")),
+        "{row}"
+    );
     driver.click("#studies button.analyse").await;
     driver
         .wait_for(
-            "document.getElementById('detail-title').textContent.endsWith('succeeded') && document.getElementById('seed') !== null",
+            "document.getElementById('detail-title').textContent.endsWith('done') && document.getElementById('seed') !== null",
             "the study analysis' detail",
         )
         .await;
@@ -340,21 +595,154 @@ async fn dashboard_uploads_a_table_and_shows_figures_and_plots() {
         .script("return document.getElementById('seed').parentElement.textContent;")
         .await;
     assert!(seed.as_str().unwrap().contains("automatic"), "{seed}");
+    assert_eq!(
+        driver.text("study-link").await,
+        "Study: 4D CTA aorta, synthetic tube, 2026-01-01"
+    );
+    // The slice browser: the contour on the slice, a scale bar and the
+    // patient directions (axial: anterior up, the patient's left on the right).
     driver
         .wait_for(
             "(() => { const i = document.getElementById('slice-img'); return i.complete && i.naturalWidth === 128; })()",
             "the slice with its contour",
         )
         .await;
-
-    let shot = driver
-        .call(reqwest::Method::GET, "/screenshot", json!(null))
+    let overlay = driver
+        .wait_for(
+            "document.getElementById('scale-label').textContent && \
+             ['orient-top', 'orient-right', 'orient-bottom', 'orient-left', 'scale-label'] \
+             .map(id => document.getElementById(id).textContent)",
+            "the orientation labels and the scale bar",
+        )
         .await;
-    let png = base64_decode(shot.as_str().unwrap());
-    assert_eq!(&png[1..4], b"PNG");
-    let out = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("target/e2e");
-    std::fs::create_dir_all(&out).unwrap();
-    std::fs::write(out.join("dashboard.png"), png).unwrap();
+    assert_eq!(
+        overlay.as_array().unwrap()[..4],
+        [json!("A"), json!("L"), json!("P"), json!("R")],
+        "{overlay}"
+    );
+    assert!(overlay[4].as_str().unwrap().ends_with(" mm"), "{overlay}");
+    // The scale bar is as long as its label says, at the slice's spacing.
+    let bar = driver
+        .script(
+            "return [document.getElementById('scale-bar').getBoundingClientRect().width, \
+             document.getElementById('slice-img').getBoundingClientRect().width];",
+        )
+        .await;
+    let mm: f64 = overlay[4]
+        .as_str()
+        .unwrap()
+        .trim_end_matches(" mm")
+        .parse()
+        .unwrap();
+    let (bar_px, img_px) = (bar[0].as_f64().unwrap(), bar[1].as_f64().unwrap());
+    let spacing = ctaflow::imaging::render::RenderSpec::default().pixel_spacing_mm;
+    let want = mm / (spacing * 128.0) * img_px;
+    assert!(
+        (bar_px / want - 1.0).abs() < 0.02,
+        "scale bar {bar_px} px, want {want}"
+    );
+    let before = driver
+        .script("return [document.getElementById('slice-img').src, document.getElementById('phase-value').textContent];")
+        .await;
+    driver
+        .script(
+            "const r = document.getElementById('phase-range'); r.value = '5'; \
+             r.dispatchEvent(new Event('input'));",
+        )
+        .await;
+    let after = driver
+        .wait_for(
+            &format!(
+                "(() => {{ const i = document.getElementById('slice-img'); \
+                 return i.src !== {} && i.complete ? document.getElementById('phase-value').textContent : null; }})()",
+                before[0]
+            ),
+            "another phase in the slice browser",
+        )
+        .await;
+    assert!(
+        after.as_str().unwrap().starts_with("50 % of R-R"),
+        "{after} (was {})",
+        before[1]
+    );
+    let status = driver.text("status").await;
+    assert!(!status.starts_with("Cannot"), "the status line: {status}");
+    driver.screenshot("dashboard.png").await;
+    driver
+        .element_screenshot("#segmentation", "dashboard-slices.png")
+        .await;
+    let study_id = driver
+        .script("return location.hash.split('/').pop();")
+        .await
+        .as_str()
+        .unwrap()
+        .to_owned();
+
+    // The URL opens the analysis after a reload.
+    driver
+        .goto(&format!("{}/#/analyses/{table_id}", app.base))
+        .await;
+    driver
+        .wait_for(
+            &format!(
+                "document.getElementById('detail-title').textContent.includes('{}')",
+                &table_id[..8]
+            ),
+            "the analysis opened from its URL",
+        )
+        .await;
+
+    // The inlet flows of two analyses, overlaid.
+    for id in [&table_id, &study_id] {
+        driver
+            .click(&format!("#analyses tr[data-id='{id}'] .compare-box"))
+            .await;
+    }
+    let compared = driver
+        .wait_for(
+            "document.getElementById('compare-legend').children.length === 2 && \
+             [document.querySelectorAll('#compare-plot polyline').length, \
+              [...document.getElementById('compare-legend').children].map(li => li.textContent)]",
+            "the comparison",
+        )
+        .await;
+    assert!(compared[0].as_u64().unwrap() >= 1, "{compared}");
+    assert!(
+        compared[1].to_string().contains(&table_id[..8]),
+        "{compared}"
+    );
+    driver.screenshot("dashboard-compare.png").await;
+    let status = driver.text("status").await;
+    assert!(!status.starts_with("Cannot"), "the status line: {status}");
+
+    // A finished analysis is deleted from its detail view.
+    driver.script("window.confirm = () => true;").await;
+    driver.click("#delete").await;
+    driver
+        .wait_for(
+            &format!("document.querySelector(\"#analyses tr[data-id='{table_id}']\") === null"),
+            "the deleted analysis gone from the list",
+        )
+        .await;
+    let gone = app.get("/v1/analyses/{id}", &[&table_id]).await;
+    assert_eq!(gone.status, 404);
+}
+
+/// A job that runs for seconds (both methods, the densest scan, the most
+/// bootstrap draws on a long table).
+fn slow_job() -> Value {
+    let t = ctaflow::engine::phantom::PhantomSpec {
+        phases: 64,
+        segment_length_cm: 40.0,
+        ..Default::default()
+    }
+    .build()
+    .expect("phantom")
+    .table;
+    json!({"areas": t, "options": {
+        "method": "both", "harmonics": 3, "bootstrap_draws": 1000, "curve_points": 1001,
+        "scan_points_per_decade": 100, "alpha_search_min": 1e2, "alpha_search_max": 1e14
+    }})
 }
 
 /// Standard base64 (the screenshot), without a dependency for one call.

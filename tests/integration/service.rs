@@ -116,7 +116,7 @@ async fn round_trip_list_cancel_and_csv() {
     let mut ids = vec![id.clone()];
     for _ in 0..2 {
         ids.push(
-            app.post_json(&body).await.json()["id"]
+            app.post_json_again(&body).await.json()["id"]
                 .as_str()
                 .unwrap()
                 .to_owned(),
@@ -491,7 +491,7 @@ async fn killed_server_loses_no_job_and_runs_none_twice() {
     let body = request_body(&table, json!({"harmonics": 8}));
     let mut ids = Vec::new();
     for _ in 0..60 {
-        let r = first.post_json(&body).await;
+        let r = first.post_json_again(&body).await;
         assert_eq!(r.status, 202);
         ids.push(r.json()["id"].as_str().unwrap().to_owned());
     }

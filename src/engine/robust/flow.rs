@@ -1,5 +1,5 @@
 //! Pulsatile flow from the nonlinear momentum balance at a given alpha
-//! (design.md section 6, step 3). Integrating q_t + (q²/S + 2α√S)_x = 0 over a
+//! (docs/method.md section 6, step 3). Integrating q_t + (q²/S + 2α√S)_x = 0 over a
 //! window [a, b] with q = Q(t) + Φ(t, x), Φ = -∫_0^x S_t dy, gives
 //!
 //!   (b - a) Q' + Q² [1/S] + 2Q [Φ/S] + [Φ²/S] + [P] + 2α [√S] = 0,

@@ -1,4 +1,4 @@
-//! The robust estimator of design.md section 6, beside the paper's block
+//! The robust estimator of docs/method.md section 6, beside the paper's block
 //! method: the wave speed from the spatial shape of the area harmonics (with
 //! a profile-likelihood interval and, optionally, a log-normal prior), the
 //! pulsatile flow from the windowed nonlinear momentum balance at that

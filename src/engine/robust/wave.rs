@@ -1,4 +1,4 @@
-//! Wave speed from the spatial shape of the area harmonics (design.md
+//! Wave speed from the spatial shape of the area harmonics (docs/method.md
 //! section 6, step 2). In linear theory every harmonic k of S along the
 //! segment is a forward and a backward wave,
 //! S_k(x) = a e^(-i κ₊ x) + b e^(i κ₋ x), κ± = kωp / (1 ± U p), p = 1/c.

@@ -60,6 +60,10 @@ pub struct StudyRecord {
     pub series: i64,
     pub size_bytes: i64,
     pub modalities: Vec<String>,
+    /// What a person recognises the study by: its Study Description and
+    /// Study Date (YYYY-MM-DD), when the instances give them.
+    pub description: Option<String>,
+    pub study_date: Option<String>,
     pub links: StudyLinks,
 }
 
@@ -77,11 +81,25 @@ impl StudyRecord {
                 .as_deref()
                 .map(|m| m.split(',').map(str::to_owned).collect())
                 .unwrap_or_default(),
+            description: row
+                .description
+                .as_deref()
+                .map(str::trim)
+                .filter(|d| !d.is_empty())
+                .map(str::to_owned),
+            study_date: row.study_date.as_deref().and_then(iso_date),
             links: StudyLinks {
                 self_: format!("/v1/studies/{}", row.study_uid),
             },
         }
     }
+}
+
+/// A DICOM date (YYYYMMDD) as YYYY-MM-DD; None unless it is one.
+fn iso_date(da: &str) -> Option<String> {
+    let d = da.trim();
+    (d.len() == 8 && d.bytes().all(|b| b.is_ascii_digit()))
+        .then(|| format!("{}-{}-{}", &d[..4], &d[4..6], &d[6..]))
 }
 
 /// What `GET /v1/studies/{study_uid}` serves: no patient data.
