@@ -141,6 +141,8 @@ pub struct Verdict {
     pub code: String,
     /// One sentence a clinician can read.
     pub headline: String,
+    /// Why, in sentences (the result's verdict reasons; empty when derived).
+    pub reasons: Vec<String>,
     pub origin: VerdictOrigin,
 }
 
@@ -369,16 +371,31 @@ fn derived_verdict(r: &Reconstruction, methods: &[MethodFindings]) -> Verdict {
     Verdict {
         code: code.to_owned(),
         headline,
+        reasons: Vec::new(),
         origin: VerdictOrigin::Derived,
     }
 }
 
-/// The result's own verdict, if it carries one (`verdict` as a string or
-/// as an object with `code`/`value`, and `headline`).
-fn stated_verdict(doc: &Value) -> Option<Verdict> {
+/// The result's own verdict (the engine's `verdict`), if it carries one:
+/// the report quotes it, so the PDF, the SR, the API and the dashboard say
+/// the same. A document stored with the verdict as a bare string or an
+/// object of `code`/`value` and `headline` is read too.
+fn stated_verdict(r: &Reconstruction, doc: &Value) -> Option<Verdict> {
+    if let Some(v) = &r.verdict {
+        let code = serde_json::to_value(v.verdict)
+            .ok()
+            .and_then(|c| c.as_str().map(str::to_owned))?;
+        return Some(Verdict {
+            code,
+            headline: v.headline.clone(),
+            reasons: v.reasons.iter().map(|x| x.message.clone()).collect(),
+            origin: VerdictOrigin::Result,
+        });
+    }
     let v = doc.get("verdict")?;
     let code = v
         .as_str()
+        .or_else(|| v.get("verdict").and_then(Value::as_str))
         .or_else(|| v.get("code").and_then(Value::as_str))
         .or_else(|| v.get("value").and_then(Value::as_str))?;
     let headline = doc
@@ -389,6 +406,7 @@ fn stated_verdict(doc: &Value) -> Option<Verdict> {
     Some(Verdict {
         code: code.to_owned(),
         headline: headline.to_owned(),
+        reasons: Vec::new(),
         origin: VerdictOrigin::Result,
     })
 }
@@ -411,7 +429,7 @@ impl Findings {
     pub fn from_result(r: &Reconstruction, doc: &Value) -> Self {
         let mut methods = vec![paper(r)];
         methods.extend(robust(r));
-        let mut verdict = stated_verdict(doc).unwrap_or_else(|| derived_verdict(r, &methods));
+        let mut verdict = stated_verdict(r, doc).unwrap_or_else(|| derived_verdict(r, &methods));
         if verdict.headline.is_empty() {
             verdict.headline = derived_verdict(r, &methods).headline;
         }

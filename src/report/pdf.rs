@@ -226,7 +226,16 @@ fn source_color(s: Source) -> Rgb {
 }
 
 fn verdict_box(l: &mut Layout, f: &Findings) {
-    let lines = wrap(&f.verdict.headline, 11.0, Face::Regular, WIDTH - 20.0);
+    let mut lines = wrap(&f.verdict.headline, 11.0, Face::Regular, WIDTH - 20.0);
+    // The reasons, one bullet each, under the headline.
+    for r in &f.verdict.reasons {
+        for (i, line) in wrap(r, 11.0, Face::Regular, WIDTH - 34.0)
+            .into_iter()
+            .enumerate()
+        {
+            lines.push(format!("{} {line}", if i == 0 { "-" } else { " " }));
+        }
+    }
     let h = 34.0 + lines.len() as f32 * 15.0;
     l.need(h + 10.0);
     let (bg, fg) = verdict_color(&f.verdict.code);
@@ -319,8 +328,13 @@ fn segment(l: &mut Layout, f: &Findings) {
 fn layout(f: &Findings, plot: Option<(f32, f32)>, ctx: &Context) -> Layout {
     let mut l = Layout::new();
     l.line(20.0, Face::Bold, BLACK, "Aortic flow report");
+    let article = if ctx.source.starts_with(['a', 'e', 'i', 'o', 'u']) {
+        "an"
+    } else {
+        "a"
+    };
     let mut about = format!(
-        "Analysis {} of a {}, finished {} UTC.",
+        "Analysis {} of {article} {}, finished {} UTC.",
         ctx.analysis_id, ctx.source, ctx.finished
     );
     if let Some(d) = ctx.study_description.filter(|d| !d.is_empty()) {

@@ -71,6 +71,7 @@ const VALUE_SOURCE: Concept = ("VALUE-SOURCE", SCHEME, "Value source");
 const COMMENT: Concept = ("121106", "DCM", "Comment");
 const VERDICT: Concept = ("VERDICT", SCHEME, "Verdict");
 const HEADLINE: Concept = ("HEADLINE", SCHEME, "Headline");
+const REASON: Concept = ("VERDICT-REASON", SCHEME, "Reason for the verdict");
 const WARNING: Concept = ("WARNING", SCHEME, "Warning");
 const HEART_RATE: Concept = ("8867-4", "LN", "Heart rate");
 const SEGMENT_LENGTH: Concept = ("SEGMENT-LENGTH", SCHEME, "Analysed segment length");
@@ -317,8 +318,15 @@ pub fn build(
             verdict_concept(&findings.verdict.code, findings.verdict.label()),
         ),
         text(Rel::Contains, HEADLINE, &findings.verdict.headline),
-        image_library(source),
     ];
+    content.extend(
+        findings
+            .verdict
+            .reasons
+            .iter()
+            .map(|r| text(Rel::Contains, REASON, r)),
+    );
+    content.push(image_library(source));
     let mut groups: Vec<InMemDicomObject> = findings
         .methods
         .iter()

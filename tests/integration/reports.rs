@@ -230,6 +230,12 @@ fn check_sr(path: &Path, result: &Value) {
             "dsrdump output lacks '{needle}':\n{dump}"
         );
     }
+    let v = &result["verdict"];
+    assert!(dump.contains(v["headline"].as_str().unwrap()), "{dump}");
+    for r in v["reasons"].as_array().unwrap() {
+        let m = r["message"].as_str().unwrap();
+        assert!(dump.contains(m), "the SR lacks the reason '{m}'");
+    }
     let nums = dsr_nums(&dump);
     let rb = &result["robust"];
     let period = result["period_s"].as_f64().unwrap();
@@ -400,22 +406,24 @@ async fn a_finished_study_analysis_reports_as_sr_and_pdf_read_by_dcmtk_poppler_a
             "the PDF text lacks '{needle}':\n{text}"
         );
     }
-    let verdict = result["verdict"].as_str().map_or_else(
-        || {
-            if result["diagnostics"]["identified"] == true {
-                "Measured"
-            } else if result["robust"]["identified"] == true || result["alpha_opt"].is_number() {
-                "Bounded by priors"
-            } else {
-                "Not measurable"
-            }
-        },
-        |v| match v {
-            "measured" => "Measured",
-            "bounded_by_priors" => "Bounded by priors",
-            _ => "Not measurable",
-        },
+    // The report quotes the result's own verdict: its kind, headline and
+    // reasons (pdftotext breaks lines where the PDF wraps them).
+    let v = &result["verdict"];
+    let verdict = match v["verdict"].as_str().unwrap() {
+        "measured" => "Measured",
+        "bounded_by_priors" => "Bounded by priors",
+        _ => "Not measurable",
+    };
+    let flat = text.split_whitespace().collect::<Vec<_>>().join(" ");
+    let words = |s: &str| s.split_whitespace().collect::<Vec<_>>().join(" ");
+    assert!(
+        flat.contains(&words(v["headline"].as_str().unwrap())),
+        "{text}"
     );
+    for r in v["reasons"].as_array().unwrap() {
+        let m = words(r["message"].as_str().unwrap());
+        assert!(flat.contains(&m), "the PDF lacks the reason '{m}':\n{text}");
+    }
     assert!(text.contains(&format!("Verdict: {verdict}")), "{text}");
     let png = tool(
         "pdftoppm",
