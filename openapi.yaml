@@ -936,6 +936,54 @@ paths:
           $ref: '#/components/responses/InternalError'
         '503':
           $ref: '#/components/responses/StoreUnavailable'
+  /v1/studies/{study_uid}/slice.png:
+    parameters:
+      - $ref: '#/components/parameters/StudyUid'
+    get:
+      tags: [studies]
+      operationId: getStudySlice
+      summary: One slice of a stored study (PNG), to review it and place a seed
+      description: >-
+        The slice as `GET /v1/analyses/{id}/slice.png` shows it, without a contour. With the
+        study's `orientation`, `pixel_spacing_mm` and `slice_positions_mm`, a pixel (row r,
+        column c) of slice k lies at slice_positions_mm[k] + c × pixel_spacing_mm[1] × row
+        direction + r × pixel_spacing_mm[0] × column direction (patient coordinates, mm):
+        what `seed_mm` of an analysis takes.
+      parameters:
+        - name: phase
+          in: query
+          required: false
+          description: Index of the cardiac phase (default 0).
+          schema: {type: integer, minimum: 0, maximum: 18446744073709551615}
+        - name: slice
+          in: query
+          required: false
+          description: Index of the slice in the phase (default the middle one).
+          schema: {type: integer, minimum: 0, maximum: 18446744073709551615}
+      responses:
+        '200':
+          description: The slice (window -200 to 600 HU).
+          content:
+            image/png:
+              schema: {type: string, format: binary}
+        '400':
+          $ref: '#/components/responses/BadRequest'
+        '401':
+          $ref: '#/components/responses/Unauthorized'
+        '404':
+          $ref: '#/components/responses/NotFound'
+        '408':
+          $ref: '#/components/responses/RequestTimeout'
+        '409':
+          description: The study's instances do not form a complete volume.
+          content:
+            application/problem+json:
+              schema:
+                $ref: '#/components/schemas/Problem'
+        '500':
+          $ref: '#/components/responses/InternalError'
+        '503':
+          $ref: '#/components/responses/StoreUnavailable'
   /v1/studies/{study_uid}/analyses:
     parameters:
       - $ref: '#/components/parameters/StudyUid'
@@ -1720,8 +1768,8 @@ components:
       additionalProperties: false
       description: A stored study, summarised without patient data.
       required: [study_uid, created_at, updated_at, instances, series, size_bytes, modalities, description,
-        study_date, complete, completeness, phase_source, phases, slices_per_phase, rows, columns, pixel_spacing_mm, slice_spacing_mm,
-        z_range_mm, heart_rate_bpm, heart_rate_source, problems, unused_instances, links]
+        study_date, complete, completeness, phase_source, phases, slices_per_phase, rows, columns, pixel_spacing_mm, orientation,
+        slice_positions_mm, slice_spacing_mm, z_range_mm, heart_rate_bpm, heart_rate_source, problems, unused_instances, links]
       properties:
         study_uid: {type: string}
         created_at: {type: string, format: date-time}
@@ -1794,6 +1842,24 @@ components:
           description: Between rows, between columns.
           type: [array, 'null']
           items: {type: number}
+        orientation:
+          description: >-
+            Image Orientation (Patient): the direction of a row, then of a column (patient
+            coordinates, LPS).
+          type: [array, 'null']
+          minItems: 6
+          maxItems: 6
+          items: {type: number}
+        slice_positions_mm:
+          description: >-
+            Image Position (Patient) of each slice of the first phase, mm, in the order
+            `slice.png` numbers them (empty without a volume).
+          type: array
+          items:
+            type: array
+            minItems: 3
+            maxItems: 3
+            items: {type: number}
         slice_spacing_mm: {type: [number, 'null']}
         z_range_mm:
           description: First and last slice position along the slice normal (z for axial slices).

@@ -333,7 +333,14 @@ function studyRow(s, v) {
   b.setAttribute("aria-describedby", state.id);
   if (why) b.title = "Not yet: " + why;
   b.addEventListener("click", () => analyseStudy(s.study_uid));
-  td.appendChild(b);
+  const r = document.createElement("button");
+  r.textContent = "Review";
+  r.className = "review";
+  r.type = "button";
+  r.disabled = !v.rows || !v.slice_positions_mm.length;
+  r.setAttribute("aria-label", "Review study " + studyLabel(s.study_uid) + " and place the seed");
+  r.addEventListener("click", () => openStudyViewer(s.study_uid));
+  td.append(b, " ", r);
   tr.appendChild(td);
   return tr;
 }
@@ -688,7 +695,95 @@ async function showDetail(id) {
 
 // ---------------------------------------------------------------- slices
 
-const slices = { analysis: null, seg: null, request: 0 };
+/** The patient direction a vector points to, as a film label. */
+function direction(v) {
+  const names = [["R", "L"], ["A", "P"], ["I", "S"]];
+  let best = 0;
+  for (let i = 1; i < 3; i++) if (Math.abs(v[i]) > Math.abs(v[best])) best = i;
+  return names[best][v[best] > 0 ? 1 : 0];
+}
+
+function opposite(l) { return { R: "L", L: "R", A: "P", P: "A", I: "S", S: "I" }[l]; }
+
+/**
+ * A slice viewer: phase and slice sliders over an image, with a scale bar
+ * and the patient directions. `prefix` names its elements ("" or "sv-");
+ * `source` gives, per phase, its label and its slices ({ index, label,
+ * caption }), the image geometry and a slice's URL.
+ */
+class Viewer {
+  constructor(prefix, ids) {
+    this.id = (name) => $(prefix + (ids[name] || name));
+    this.source = null;
+    this.request = 0;
+    this.id("phase-range").addEventListener("input", () => { this.setSliceRange(false); this.load(); });
+    this.id("slice-range").addEventListener("input", () => this.load());
+    this.img = this.id("img");
+    new ResizeObserver(() => this.overlay()).observe(this.img);
+  }
+
+  show(source, keep) {
+    this.source = source;
+    const phase = this.id("phase-range");
+    phase.max = String(source.phases.length - 1);
+    if (!keep) phase.value = "0";
+    this.setSliceRange(!keep);
+    this.load();
+  }
+
+  phase() { return Number(this.id("phase-range").value); }
+
+  entry() { return this.source.phases[this.phase()].slices[Number(this.id("slice-range").value)]; }
+
+  setSliceRange(middle) {
+    const list = this.source.phases[this.phase()].slices;
+    const range = this.id("slice-range");
+    range.max = String(Math.max(0, list.length - 1));
+    if (middle || Number(range.value) > list.length - 1) range.value = String(Math.floor(list.length / 2));
+  }
+
+  load() {
+    if (!this.source) return;
+    const p = this.phase();
+    const phase = this.source.phases[p];
+    const k = Number(this.id("slice-range").value);
+    const entry = phase.slices[k];
+    this.id("phase-value").textContent = phase.label + " (" + (p + 1) + " of " + this.source.phases.length + ")";
+    this.id("slice-value").textContent = entry ? entry.label + " (" + (k + 1) + " of " + phase.slices.length + ")" : "—";
+    if (!entry) return;
+    const request = ++this.request;
+    api(this.source.url(p, entry.index)).then((res) => res.blob()).then((b) => {
+      if (request !== this.request) return;
+      const u = URL.createObjectURL(b);
+      blobUrls.push(u);
+      this.img.onload = () => this.overlay();
+      this.img.src = u;
+      this.id("caption").textContent = entry.caption;
+      if (this.source.loaded) this.source.loaded(p, entry);
+    }).catch((e) => { this.id("caption").textContent = "Slice not available: " + e.message; });
+  }
+
+  /** The scale bar and the orientation labels over the slice as shown. */
+  overlay() {
+    const im = this.source && this.source.image;
+    if (!im || !this.img.naturalWidth) return;
+    const o = im.orientation;
+    const rowDir = [o[0], o[1], o[2]];
+    const colDir = [o[3], o[4], o[5]];
+    this.id("orient-right").textContent = direction(rowDir);
+    this.id("orient-left").textContent = opposite(direction(rowDir));
+    this.id("orient-bottom").textContent = direction(colDir);
+    this.id("orient-top").textContent = opposite(direction(colDir));
+    const mmPerPx = im.pixel_spacing_mm[1] * im.columns / this.img.clientWidth;
+    const mm = [5, 10, 20, 50].find((m) => m / mmPerPx >= 60) || 50;
+    this.id("scale-bar").style.width = (mm / mmPerPx).toFixed(1) + "px";
+    this.id("scale-label").textContent = mm + " mm";
+    if (this.source.placed) this.source.placed();
+  }
+}
+
+const analysisViewer = new Viewer("", { img: "slice-img", caption: "slice-caption" });
+const studyViewer = new Viewer("sv-", {});
 
 function showSegmentation(a, r) {
   const seg = r.segmentation;
@@ -701,77 +796,120 @@ function showSegmentation(a, r) {
   figure(sdl, "Segment length (cm)", fmt(r.areas.positions_cm[r.areas.positions_cm.length - 1], 1));
   figure(sdl, "Contours (not converged, leaks)", seg.quality.contours + " (" + seg.quality.not_converged + ", " + seg.quality.leaks + ")");
   figure(sdl, "Centerline tilt (°)", fmt(seg.quality.tilt_deg, 1));
-  const same = slices.analysis === a.id;
-  slices.analysis = a.id;
-  slices.seg = seg;
-  slices.url = a.links.slice_png;
-  const phase = $("phase-range");
-  phase.max = String(seg.contours.length - 1);
-  if (!same) phase.value = "0";
-  setSliceRange(!same);
-  loadSlice();
+  if (!a.links.slice_png) return;
+  const keep = analysisViewer.source && analysisViewer.source.analysis === a.id;
+  analysisViewer.show({
+    analysis: a.id,
+    image: seg.image,
+    url: (p, slice) => a.links.slice_png + "?phase=" + p + "&slice=" + slice,
+    phases: seg.contours.map((c) => ({
+      label: fmt(c.phase_percent, 0) + " % of R-R",
+      slices: c.slices.map((e) => ({
+        index: e.slice,
+        label: String(e.slice),
+        caption: "Phase " + fmt(c.phase_percent, 0) + " %, slice " + e.slice + ": lumen contour in red, area " +
+          fmt(e.area_mm2 / 100, 2) + " cm²" + (e.converged ? "" : " (contour not converged)"),
+      })),
+    })),
+  }, keep);
 }
 
-function setSliceRange(middle) {
-  const list = slices.seg.contours[Number($("phase-range").value)].slices;
-  const range = $("slice-range");
-  range.max = String(Math.max(0, list.length - 1));
-  if (middle || Number(range.value) > list.length - 1) range.value = String(Math.floor(list.length / 2));
+// The study viewer: review a study and place the seed before analysing it.
+const review = { uid: null, view: null, seed: null, pixel: null };
+
+async function openStudyViewer(uid) {
+  let v;
+  try { v = await (await api("/v1/studies/" + encodeURIComponent(uid))).json(); } catch (e) { say("Cannot open the study: " + e.message, true); return; }
+  review.uid = uid;
+  review.view = v;
+  clearSeed();
+  $("study-viewer").hidden = false;
+  $("sv-title").textContent = "Review " + studyLabel(uid);
+  studyViewer.show({
+    image: { orientation: v.orientation, pixel_spacing_mm: v.pixel_spacing_mm, rows: v.rows, columns: v.columns },
+    url: (p, k) => "/v1/studies/" + encodeURIComponent(uid) + "/slice.png?phase=" + p + "&slice=" + k,
+    phases: v.phases.map((ph) => ({
+      label: fmt(ph.percent, 0) + " % of R-R",
+      slices: Array.from({ length: ph.slices }, (_, k) => ({
+        index: k,
+        label: String(k),
+        caption: "Phase " + fmt(ph.percent, 0) + " %, slice " + k + " at " + v.slice_positions_mm[k].map((x) => x.toFixed(1)).join(", ") + " mm",
+      })),
+    })),
+    placed: placeMarker,
+    loaded: placeMarker,
+  });
+  $("sv-title").focus();
+  say("Reviewing " + studyLabel(uid) + ": select the aorta to place the seed.");
 }
 
-/** The patient direction a vector points to, as a film label. */
-function direction(v) {
-  const names = [["R", "L"], ["A", "P"], ["I", "S"]];
-  let best = 0;
-  for (let i = 1; i < 3; i++) if (Math.abs(v[i]) > Math.abs(v[best])) best = i;
-  return names[best][v[best] > 0 ? 1 : 0];
+/** Patient coordinates (mm) of a point of slice k given in pixels (row, column). */
+function patientPoint(v, k, row, col) {
+  const o = v.orientation;
+  const ps = v.pixel_spacing_mm;
+  const p0 = v.slice_positions_mm[k];
+  return [0, 1, 2].map((i) => p0[i] + col * ps[1] * o[i] + row * ps[0] * o[3 + i]);
 }
 
-function opposite(l) { return { R: "L", L: "R", A: "P", P: "A", I: "S", S: "I" }[l]; }
-
-function loadSlice() {
-  if (!slices.seg || !slices.url) return;
-  const p = Number($("phase-range").value);
-  const entries = slices.seg.contours[p].slices;
-  const k = Number($("slice-range").value);
-  const entry = entries[k];
-  $("phase-value").textContent = fmt(slices.seg.contours[p].phase_percent, 0) + " % of R-R (" + (p + 1) + " of " + slices.seg.contours.length + ")";
-  $("slice-value").textContent = entry ? entry.slice + " (" + (k + 1) + " of " + entries.length + ")" : "—";
-  if (!entry) return;
-  const request = ++slices.request;
-  api(slices.url + "?phase=" + p + "&slice=" + entry.slice).then((res) => res.blob()).then((b) => {
-    if (request !== slices.request) return;
-    const u = URL.createObjectURL(b);
-    blobUrls.push(u);
-    const img = $("slice-img");
-    img.onload = placeOverlay;
-    img.src = u;
-    $("slice-caption").textContent = "Phase " + fmt(slices.seg.contours[p].phase_percent, 0) + " %, slice " + entry.slice +
-      ": lumen contour in red, area " + fmt(entry.area_mm2 / 100, 2) + " cm²" + (entry.converged ? "" : " (contour not converged)");
-  }).catch((e) => { $("slice-caption").textContent = "Slice not available: " + e.message; });
+function pickSeed(ev) {
+  const v = review.view;
+  if (!v) return;
+  const img = $("sv-img");
+  const box = img.getBoundingClientRect();
+  // Pixel centres sit at whole indices: the first pixel's centre is Image Position.
+  const col = (ev.clientX - box.left) / box.width * v.columns - 0.5;
+  const row = (ev.clientY - box.top) / box.height * v.rows - 0.5;
+  const k = studyViewer.entry().index;
+  review.seed = patientPoint(v, k, row, col);
+  review.pixel = { slice: k, row, col };
+  $("sv-seed").textContent = review.seed.map((x) => x.toFixed(1)).join(", ") + " (slice " + k + ")";
+  fieldError("sv-seed-error", "");
+  placeMarker();
+  say("Seed placed at " + $("sv-seed").textContent + " mm.");
 }
 
-/** The scale bar and the orientation labels over the slice as shown. */
-function placeOverlay() {
-  const img = $("slice-img");
-  const im = slices.seg && slices.seg.image;
-  if (!im || !img.naturalWidth) return;
-  const o = im.orientation;
-  const rowDir = [o[0], o[1], o[2]];
-  const colDir = [o[3], o[4], o[5]];
-  $("orient-right").textContent = direction(rowDir);
-  $("orient-left").textContent = opposite(direction(rowDir));
-  $("orient-bottom").textContent = direction(colDir);
-  $("orient-top").textContent = opposite(direction(colDir));
-  const mmPerPx = im.pixel_spacing_mm[1] * im.columns / img.clientWidth;
-  const mm = [5, 10, 20, 50].find((m) => m / mmPerPx >= 60) || 50;
-  $("scale-bar").style.width = (mm / mmPerPx).toFixed(1) + "px";
-  $("scale-label").textContent = mm + " mm";
+function placeMarker() {
+  const m = $("sv-marker");
+  const p = review.pixel;
+  const v = review.view;
+  const entry = studyViewer.source && studyViewer.entry();
+  m.hidden = !(p && v && entry && entry.index === p.slice);
+  if (m.hidden) return;
+  const img = $("sv-img");
+  m.style.left = ((p.col + 0.5) / v.columns * img.clientWidth) + "px";
+  m.style.top = ((p.row + 0.5) / v.rows * img.clientHeight) + "px";
 }
 
-$("phase-range").addEventListener("input", () => { setSliceRange(false); loadSlice(); });
-$("slice-range").addEventListener("input", loadSlice);
-new ResizeObserver(placeOverlay).observe($("slice-img"));
+function clearSeed() {
+  review.seed = null;
+  review.pixel = null;
+  $("sv-seed").textContent = "found automatically";
+  $("sv-marker").hidden = true;
+}
+
+async function analyseReviewed() {
+  fieldError("sv-length-error", "");
+  fieldError("sv-seed-error", "");
+  const length = Number($("sv-length").value);
+  const body = { segment: { length_cm: length } };
+  if (review.seed) body.seed_mm = review.seed;
+  try {
+    const res = await api("/v1/studies/" + encodeURIComponent(review.uid) + "/analyses", {
+      method: "POST", headers: { "Content-Type": "application/json" }, body: JSON.stringify(body),
+    });
+    const a = await res.json();
+    say(res.status === 200 ? "The same analysis is already " + a.status + ": showing it." : "Queued study analysis " + shortId(a.id) + ".");
+    select(a.id);
+  } catch (e) {
+    const f = e.field || "";
+    fieldError(f.startsWith("seed") ? "sv-seed-error" : "sv-length-error", e.message + (f ? " (" + f + ")" : ""));
+    say("The study analysis was refused: see the message beside the field.", true);
+  }
+}
+
+$("sv-img").addEventListener("click", pickSeed);
+$("sv-analyse").addEventListener("click", analyseReviewed);
+$("sv-clear").addEventListener("click", () => { clearSeed(); say("Seed cleared: it will be found automatically."); });
 
 // ---------------------------------------------------------------- compare
 

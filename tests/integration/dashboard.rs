@@ -715,7 +715,93 @@ async fn dashboard_uploads_a_table_and_shows_figures_and_plots() {
     let status = driver.text("status").await;
     assert!(!status.starts_with("Cannot"), "the status line: {status}");
 
+    // Review the study, place the seed on the aorta where the phantom has
+    // it, and analyse 8 cm from there: the analysis starts at that seed.
+    let seed = renderer.seed_mm();
+    driver.click("#studies button.review").await;
+    driver
+        .wait_for(
+            "(() => { const i = document.getElementById('sv-img'); return !document.getElementById('study-viewer').hidden && i.complete && i.naturalWidth === 128; })()",
+            "the study viewer",
+        )
+        .await;
+    driver
+        .script(&format!(
+            "const v = review.view; const seed = {seed:?}; let best = 0; \
+             v.slice_positions_mm.forEach((p, k) => {{ if (Math.abs(p[2] - seed[2]) < Math.abs(v.slice_positions_mm[best][2] - seed[2])) best = k; }}); \
+             const r = document.getElementById('sv-slice-range'); r.value = String(best); r.dispatchEvent(new Event('input')); \
+             window.seedSlice = best;"
+        ))
+        .await;
+    driver
+        .wait_for(
+            "document.getElementById('sv-caption').textContent.startsWith('Phase 0 %, slice ' + window.seedSlice + ' ')",
+            "the seed's slice",
+        )
+        .await;
+    let placed = driver
+        .script(&format!(
+            "const v = review.view; const seed = {seed:?}; const k = window.seedSlice; \
+             const o = v.orientation, ps = v.pixel_spacing_mm, p0 = v.slice_positions_mm[k]; \
+             const d = [0, 1, 2].map(i => seed[i] - p0[i]); \
+             const col = (d[0] * o[0] + d[1] * o[1] + d[2] * o[2]) / ps[1]; \
+             const row = (d[0] * o[3] + d[1] * o[4] + d[2] * o[5]) / ps[0]; \
+             const img = document.getElementById('sv-img'); const b = img.getBoundingClientRect(); \
+             img.dispatchEvent(new MouseEvent('click', {{bubbles: true, clientX: b.left + (col + 0.5) / v.columns * b.width, clientY: b.top + (row + 0.5) / v.rows * b.height}})); \
+             return [review.seed, !document.getElementById('sv-marker').hidden, document.getElementById('sv-seed').textContent];"
+        ))
+        .await;
+    let picked: Vec<f64> = placed[0]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|v| v.as_f64().unwrap())
+        .collect();
+    let slice_gap = (picked[2] - seed[2]).abs();
+    assert!(
+        (picked[0] - seed[0]).abs() < 0.5 && (picked[1] - seed[1]).abs() < 0.5 && slice_gap <= 0.5,
+        "seed placed at {placed}, the phantom's is {seed:?}"
+    );
+    assert_eq!(placed[1], json!(true), "the seed marker: {placed}");
+    driver.screenshot("dashboard-review.png").await;
+    driver
+        .script("document.getElementById('sv-length').value = '8';")
+        .await;
+    driver.click("#sv-analyse").await;
+    let given = driver
+        .wait_for(
+            "document.getElementById('detail-title').textContent.endsWith('done') && \
+             document.getElementById('seed') && document.getElementById('seed').parentElement.textContent.includes('given') \
+             ? document.getElementById('seed').textContent : null",
+            "the analysis from the placed seed",
+        )
+        .await;
+    let used: Vec<f64> = given
+        .as_str()
+        .unwrap()
+        .split(", ")
+        .map(|v| v.parse().unwrap())
+        .collect();
+    for i in 0..3 {
+        assert!(
+            (used[i] - picked[i]).abs() < 0.06,
+            "analysed from {given}, placed {picked:?}"
+        );
+    }
+
     // A finished analysis is deleted from its detail view.
+    driver
+        .goto(&format!("{}/#/analyses/{table_id}", app.base))
+        .await;
+    driver
+        .wait_for(
+            &format!(
+                "document.getElementById('detail-title').textContent.includes('{}') && !document.getElementById('delete').hidden",
+                &table_id[..8]
+            ),
+            "the analysis to delete",
+        )
+        .await;
     driver.script("window.confirm = () => true;").await;
     driver.click("#delete").await;
     driver

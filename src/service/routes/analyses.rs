@@ -549,19 +549,30 @@ pub async fn slice(
                 .collect()
         })
         .unwrap_or_default();
-    let instances = state.archive.study_instances(&input.study_uid).await?;
+    slice_png(&state, &input.study_uid, phase, slice_index, contour).await
+}
+
+/// A stored study's slice (phase and slice indices of its layout) as a
+/// PNG, with `contour` (pixel row, column) drawn on it when not empty.
+pub async fn slice_png(
+    state: &AppState,
+    study_uid: &str,
+    phase: usize,
+    slice: usize,
+    contour: Vec<[f64; 2]>,
+) -> ApiResult<Response> {
+    let instances = state.archive.study_instances(study_uid).await?;
     let png = tokio::task::spawn_blocking(move || -> Result<Vec<u8>, Problem> {
         let (layout, files) = crate::pipeline::arrange(instances);
         let g = layout.geometry.clone().ok_or_else(|| {
             Problem::new(
                 StatusCode::CONFLICT,
-                "the study's instances are no longer complete",
+                "the study's instances do not form a complete volume",
             )
         })?;
-        let hu = crate::imaging::volume::load_slice(&layout, phase, slice_index, &|u| {
-            files.get(u).cloned()
-        })
-        .map_err(|e| Problem::new(StatusCode::CONFLICT, e.to_string()))?;
+        let hu =
+            crate::imaging::volume::load_slice(&layout, phase, slice, &|u| files.get(u).cloned())
+                .map_err(|e| Problem::new(StatusCode::CONFLICT, e.to_string()))?;
         crate::report::slice::slice_png(&hu, g.rows as usize, g.columns as usize, &contour).map_err(
             |e| {
                 tracing::error!(error = %e, "slice PNG");

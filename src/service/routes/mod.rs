@@ -221,6 +221,11 @@ fn study_routes() -> Routes {
             &[Method::POST],
             post(studies::analyze),
         )
+        .add(
+            "/v1/studies/{study_uid}/slice.png",
+            &[Method::GET],
+            get(studies::slice),
+        )
 }
 
 /// Every (method, path) the router serves, in openapi.yaml's path syntax.

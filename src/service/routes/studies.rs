@@ -117,6 +117,12 @@ pub struct StudyView {
     pub rows: Option<u32>,
     pub columns: Option<u32>,
     pub pixel_spacing_mm: Option<[f64; 2]>,
+    /// Image Orientation (Patient): a row's direction, then a column's.
+    pub orientation: Option<[f64; 6]>,
+    /// Image Position (Patient) of each slice of the first phase, mm, in
+    /// the order `slice.png` numbers them: with the orientation and the
+    /// spacing, a pixel's patient coordinates (to place a seed).
+    pub slice_positions_mm: Vec<[f64; 3]>,
     pub slice_spacing_mm: Option<f64>,
     /// First and last slice position along the slice normal, mm.
     pub z_range_mm: Option<[f64; 2]>,
@@ -248,6 +254,12 @@ pub fn study_view(row: &StudyRow, layout: &StudyLayout, declared: DeclaredCounts
         rows: g.map(|g| g.rows),
         columns: g.map(|g| g.columns),
         pixel_spacing_mm: g.map(|g| g.pixel_spacing_mm),
+        orientation: g.map(|g| g.orientation),
+        slice_positions_mm: layout
+            .phases
+            .first()
+            .map(|p| p.slices.iter().map(|s| s.position_mm).collect())
+            .unwrap_or_default(),
         slice_spacing_mm: g.and_then(|g| g.slice_spacing_mm),
         z_range_mm: g
             .and_then(|g| Some([*g.slice_offsets_mm.first()?, *g.slice_offsets_mm.last()?])),
@@ -548,6 +560,51 @@ pub async fn delete(
     }
     tracing::info!(instances = n, "study deleted");
     Ok(StatusCode::NO_CONTENT)
+}
+
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct StudySliceQuery {
+    /// Index of the phase (default 0).
+    pub phase: Option<usize>,
+    /// Index of the slice in the phase (default: the middle one).
+    pub slice: Option<usize>,
+}
+
+/// `GET /v1/studies/{study_uid}/slice.png`: one slice of a complete study,
+/// to review it and place a seed before an analysis.
+pub async fn slice(
+    State(state): State<AppState>,
+    Path(uid): Path<String>,
+    query: Result<Query<StudySliceQuery>, QueryRejection>,
+) -> ApiResult<Response> {
+    let Query(q) = query.map_err(|e| Problem::bad_request(e.body_text()))?;
+    let view = summarise(&state.archive, &uid)
+        .await?
+        .ok_or_else(|| Problem::not_found(format!("no study with UID '{uid}'")))?;
+    if view.phases.is_empty() || view.slices_per_phase == 0 || view.rows.is_none() {
+        return Err(Problem::new(
+            StatusCode::CONFLICT,
+            format!("study {uid} has no complete volume to show"),
+        ));
+    }
+    let phase = q.phase.unwrap_or(0);
+    if phase >= view.phases.len() {
+        return Err(Problem::not_found(format!(
+            "no phase {phase}: the study has {}",
+            view.phases.len()
+        ))
+        .with_field("phase"));
+    }
+    let slices = view.phases[phase].slices;
+    let slice = q.slice.unwrap_or(slices / 2);
+    if slice >= slices {
+        return Err(
+            Problem::not_found(format!("no slice {slice}: phase {phase} has {slices}"))
+                .with_field("slice"),
+        );
+    }
+    super::analyses::slice_png(&state, &uid, phase, slice, Vec::new()).await
 }
 
 #[derive(Debug, Default, Deserialize)]
