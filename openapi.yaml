@@ -732,6 +732,49 @@ paths:
           $ref: '#/components/responses/InternalError'
         '503':
           $ref: '#/components/responses/StoreUnavailable'
+  /v1/analyses/{id}/straightened.png:
+    parameters:
+      - $ref: '#/components/parameters/AnalysisId'
+    get:
+      tags: [analyses]
+      operationId: getAnalysisStraightened
+      summary: A study analysis' segment straightened along its centerline, with the measured wall (PNG)
+      description: >-
+        One phase of the study resampled along the segment's centerline (rows, 0.5 mm apart,
+        from the start of the segment) and across it (81 columns, 0.5 mm apart, along the
+        image's row direction made perpendicular to the centerline; the centerline in the
+        middle column), window -200 to 600 HU. In red on both sides, the wall the measured
+        area implies: the centerline ± sqrt(S / pi) at that phase and position.
+      parameters:
+        - name: phase
+          in: query
+          required: false
+          description: Index of the cardiac phase (default 0).
+          schema: {type: integer, minimum: 0, maximum: 18446744073709551615}
+      responses:
+        '200':
+          description: The straightened segment.
+          content:
+            image/png:
+              schema: {type: string, format: binary}
+        '400':
+          $ref: '#/components/responses/BadRequest'
+        '401':
+          $ref: '#/components/responses/Unauthorized'
+        '404':
+          $ref: '#/components/responses/NotFound'
+        '408':
+          $ref: '#/components/responses/RequestTimeout'
+        '409':
+          description: The analysis has not succeeded, or the study's files are gone.
+          content:
+            application/problem+json:
+              schema:
+                $ref: '#/components/schemas/Problem'
+        '500':
+          $ref: '#/components/responses/InternalError'
+        '503':
+          $ref: '#/components/responses/StoreUnavailable'
   /v1/analyses/{id}/plots/{name}.svg:
     parameters:
       - $ref: '#/components/parameters/AnalysisId'
@@ -2211,6 +2254,11 @@ components:
         slice_png:
           type: string
           description: Study analyses, once succeeded - `/v1/analyses/{id}/slice.png`, a slice with its segmented contour.
+        straightened_png:
+          type: string
+          description: >-
+            Study analyses, once succeeded - `/v1/analyses/{id}/straightened.png`, the segment
+            straightened with its measured wall.
         report_pdf:
           type: string
           description: Once succeeded - `/v1/analyses/{id}/report.pdf`, the PDF report.

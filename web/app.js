@@ -798,9 +798,22 @@ function showSegmentation(a, r) {
   figure(sdl, "Centerline tilt (°)", fmt(seg.quality.tilt_deg, 1));
   if (!a.links.slice_png) return;
   const keep = analysisViewer.source && analysisViewer.source.analysis === a.id;
+  let straightPhase = null;
+  const straight = (p) => {
+    if (!a.links.straightened_png || p === straightPhase) return;
+    straightPhase = p;
+    api(a.links.straightened_png + "?phase=" + p).then((res) => res.blob()).then((b) => {
+      const u = URL.createObjectURL(b);
+      blobUrls.push(u);
+      $("straight-img").src = u;
+      $("straight-caption").textContent = "Phase " + fmt(seg.contours[p].phase_percent, 0) +
+        " %: the segment straightened along its centerline (top: its start), 40 mm across; the wall the measured area implies in red";
+    }).catch((e) => { $("straight-caption").textContent = "Straightened view not available: " + e.message; });
+  };
   analysisViewer.show({
     analysis: a.id,
     image: seg.image,
+    loaded: (p) => straight(p),
     url: (p, slice) => a.links.slice_png + "?phase=" + p + "&slice=" + slice,
     phases: seg.contours.map((c) => ({
       label: fmt(c.phase_percent, 0) + " % of R-R",

@@ -21,6 +21,7 @@ pub mod part10;
 pub mod render;
 pub mod seed;
 pub mod snake;
+pub mod straighten;
 pub mod structure;
 pub mod surface;
 pub mod volume;

@@ -39,6 +39,9 @@ pub struct Links {
     /// A study analysis' slice with its contour (PNG), once it has succeeded.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub slice_png: Option<String>,
+    /// A study analysis' segment straightened with its measured wall (PNG).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub straightened_png: Option<String>,
     /// The PDF report, once succeeded.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub report_pdf: Option<String>,
@@ -128,6 +131,8 @@ impl AnalysisView {
                     Default::default()
                 },
                 slice_png: study_done.then(|| format!("/v1/analyses/{}/slice.png", row.id)),
+                straightened_png: study_done
+                    .then(|| format!("/v1/analyses/{}/straightened.png", row.id)),
                 report_pdf: (row.status == "succeeded")
                     .then(|| format!("/v1/analyses/{}/report.pdf", row.id)),
                 report_dcm: study_done.then(|| format!("/v1/analyses/{}/report.dcm", row.id)),

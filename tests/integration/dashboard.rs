@@ -660,6 +660,13 @@ async fn dashboard_uploads_a_table_and_shows_figures_and_plots() {
             "another phase in the slice browser",
         )
         .await;
+    driver
+        .wait_for(
+            "(() => { const i = document.getElementById('straight-img'); return i.complete && i.naturalWidth === 81 && \
+             document.getElementById('straight-caption').textContent.startsWith('Phase 50 %'); })()",
+            "the straightened view of that phase",
+        )
+        .await;
     assert!(
         after.as_str().unwrap().starts_with("50 % of R-R"),
         "{after} (was {})",

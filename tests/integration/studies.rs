@@ -785,6 +785,7 @@ async fn a_phantom_study_posted_by_stow_rs_is_analysed_automatically_end_to_end(
         .get("/v1/analyses/{id}/plots/{name}.svg", &[&id, "areas"])
         .await;
     assert_eq!(svg.status, 200, "{}", svg.text);
+    assert_straightened_view_holds_the_lumen(&app, &id, &a).await;
     // Analysed once only, although the sweep runs again.
     tokio::time::sleep(std::time::Duration::from_millis(1500)).await;
     let list = app.get("/v1/analyses", &[]).await.json();
@@ -795,4 +796,62 @@ async fn a_phantom_study_posted_by_stow_rs_is_analysed_automatically_end_to_end(
         .filter(|a| a["kind"] == "study")
         .count();
     assert_eq!(studies, 1);
+}
+
+/// The straightened view of a phase: at every row, the red wall the
+/// measured area implies stands at the rendered lumen's edge (350 HU on
+/// 40 HU tissue: windowed grey 175 inside, 76 outside).
+async fn assert_straightened_view_holds_the_lumen(app: &App, id: &str, a: &serde_json::Value) {
+    assert_eq!(
+        a["links"]["straightened_png"],
+        format!("/v1/analyses/{id}/straightened.png")
+    );
+    let mut req = reqwest::Client::new().get(format!(
+        "{}/v1/analyses/{id}/straightened.png?phase=3",
+        app.base
+    ));
+    if let Some(t) = &app.token {
+        req = req.bearer_auth(t);
+    }
+    let res = req.send().await.unwrap();
+    assert_eq!(res.status(), 200);
+    let bytes = res.bytes().await.unwrap();
+    let mut dec = png::Decoder::new(std::io::Cursor::new(bytes.to_vec()))
+        .read_info()
+        .unwrap();
+    let mut buf = vec![0; dec.output_buffer_size().unwrap()];
+    let info = dec.next_frame(&mut buf).unwrap();
+    let (w, h) = (info.width as usize, info.height as usize);
+    // 20 mm each side at 0.5 mm; a row every 0.5 mm of the segment.
+    assert_eq!(w, 81);
+    assert!(h > 100, "{h} rows");
+    let px = |r: usize, c: usize| &buf[(r * w + c) * 3..(r * w + c) * 3 + 3];
+    let red = |p: &[u8]| p[0] > 200 && p[1] < 100;
+    let grey = |r: usize, c: usize| f64::from(px(r, c)[1]);
+    for r in 4..h - 4 {
+        let walls: Vec<usize> = (0..w).filter(|&c| red(px(r, c))).collect();
+        assert!(
+            walls.len() >= 2 && walls[0] < 40 && walls[walls.len() - 1] > 40,
+            "row {r}: wall columns {walls:?}"
+        );
+        let (left, right) = (walls[0], walls[walls.len() - 1]);
+        let inside =
+            (left + 3..=right - 3).map(|c| grey(r, c)).sum::<f64>() / (right - left - 5) as f64;
+        let outside = [
+            left - 6,
+            left - 5,
+            left - 4,
+            right + 4,
+            right + 5,
+            right + 6,
+        ]
+        .iter()
+        .map(|&c| grey(r, c))
+        .sum::<f64>()
+            / 6.0;
+        assert!(
+            inside > 150.0 && outside < 110.0,
+            "row {r}: inside {inside}, outside {outside}"
+        );
+    }
 }

@@ -552,6 +552,129 @@ pub async fn slice(
     slice_png(&state, &input.study_uid, phase, slice_index, contour).await
 }
 
+#[derive(Debug, Deserialize)]
+pub struct StraightenedQuery {
+    /// Index of the phase (default 0).
+    pub phase: Option<usize>,
+}
+
+/// Half the width of the straightened view, and its pixel, mm.
+const STRAIGHT_HALF_WIDTH_MM: f64 = 20.0;
+const STRAIGHT_STEP_MM: f64 = 0.5;
+
+/// GET /v1/analyses/{id}/straightened.png: the segment of one phase
+/// straightened along its centerline, with the wall the areas imply
+/// (radius sqrt(S / pi)) in red on both sides.
+pub async fn straightened(
+    State(state): State<AppState>,
+    Path(id): Path<String>,
+    query: Result<Query<StraightenedQuery>, QueryRejection>,
+) -> ApiResult<Response> {
+    use crate::service::study_job::{KIND_STUDY, StudyInput};
+    let Query(q) = query.map_err(|e| Problem::bad_request(e.body_text()))?;
+    let row = row_of(&state, &id).await?;
+    if row.kind != KIND_STUDY {
+        return Err(Problem::not_found(format!(
+            "analysis '{id}' was made from an area table; only study analyses have images"
+        )));
+    }
+    let doc: serde_json::Value =
+        serde_json::from_str(&succeeded_result(row, &id)?).map_err(|_| Problem::internal())?;
+    let input: StudyInput = state
+        .store
+        .input(&id)
+        .await?
+        .and_then(|t| serde_json::from_str(&t).ok())
+        .ok_or_else(Problem::internal)?;
+    let phase = q.phase.unwrap_or(0);
+    let areas: Vec<f64> = doc["areas"]["areas_cm2"][phase]
+        .as_array()
+        .ok_or_else(|| {
+            Problem::not_found(format!("no phase {phase} in analysis '{id}'")).with_field("phase")
+        })?
+        .iter()
+        .filter_map(serde_json::Value::as_f64)
+        .collect();
+    let positions: Vec<f64> = doc["areas"]["positions_cm"]
+        .as_array()
+        .map(|a| a.iter().filter_map(serde_json::Value::as_f64).collect())
+        .unwrap_or_default();
+    let centerline: Vec<[f64; 3]> = doc["segmentation"]["centerline_mm"]
+        .as_array()
+        .map(|pts| {
+            pts.iter()
+                .filter_map(|p| Some([p[0].as_f64()?, p[1].as_f64()?, p[2].as_f64()?]))
+                .collect()
+        })
+        .unwrap_or_default();
+    let instances = state.archive.study_instances(&input.study_uid).await?;
+    let png =
+        tokio::task::spawn_blocking(move || -> Result<Vec<u8>, Problem> {
+            let (layout, files) = crate::pipeline::arrange(instances);
+            let gone = |e: String| Problem::new(StatusCode::CONFLICT, e);
+            let g = layout.geometry.clone().ok_or_else(|| {
+                gone("the study's instances do not form a complete volume".into())
+            })?;
+            let hu = crate::imaging::volume::load_phase(&layout, phase, &|u| files.get(u).cloned())
+                .map_err(|e| gone(e.to_string()))?;
+            let slice_positions: Vec<[f64; 3]> = layout.phases[phase]
+                .slices
+                .iter()
+                .map(|s| s.position_mm)
+                .collect();
+            let volume = crate::imaging::straighten::PhaseVolume {
+                geometry: &g,
+                slice_positions_mm: &slice_positions,
+                hu: &hu,
+            };
+            let view = crate::imaging::straighten::straighten(
+                &volume,
+                &centerline,
+                STRAIGHT_HALF_WIDTH_MM,
+                STRAIGHT_STEP_MM,
+            );
+            let walls = wall_columns(&view, &positions, &areas);
+            crate::report::slice::straightened_png(&view.hu, view.rows, view.columns, &walls)
+                .map_err(|e| {
+                    tracing::error!(error = %e, "straightened PNG");
+                    Problem::internal()
+                })
+        })
+        .await
+        .map_err(|_| Problem::internal())??;
+    Ok(([(header::CONTENT_TYPE, "image/png")], png).into_response())
+}
+
+/// The two columns of each row of `view` where the wall of the measured
+/// area lies: the centre column ± sqrt(S / pi), S interpolated at the row's
+/// distance along the segment (the table's positions are that distance).
+fn wall_columns(
+    view: &crate::imaging::straighten::Straightened,
+    positions_cm: &[f64],
+    areas_cm2: &[f64],
+) -> Vec<[f64; 2]> {
+    let centre = (view.columns / 2) as f64;
+    view.arc_mm
+        .iter()
+        .map(|&s| {
+            let x = s / 10.0;
+            let k = positions_cm
+                .windows(2)
+                .position(|w| x <= w[1])
+                .unwrap_or(positions_cm.len().saturating_sub(2));
+            let area = match (positions_cm.get(k..k + 2), areas_cm2.get(k..k + 2)) {
+                (Some(p), Some(a)) if p[1] > p[0] => {
+                    let f = ((x - p[0]) / (p[1] - p[0])).clamp(0.0, 1.0);
+                    a[0] + f * (a[1] - a[0])
+                }
+                _ => areas_cm2.first().copied().unwrap_or(0.0),
+            };
+            let r_px = 10.0 * (area.max(0.0) / std::f64::consts::PI).sqrt() / view.step_mm;
+            [centre - r_px, centre + r_px]
+        })
+        .collect()
+}
+
 /// A stored study's slice (phase and slice indices of its layout) as a
 /// PNG, with `contour` (pixel row, column) drawn on it when not empty.
 pub async fn slice_png(

@@ -117,6 +117,11 @@ fn protected() -> Routes {
             get(analyses::slice),
         )
         .add(
+            "/v1/analyses/{id}/straightened.png",
+            &[Method::GET],
+            get(analyses::straightened),
+        )
+        .add(
             "/v1/analyses/{id}/report.pdf",
             &[Method::GET],
             get(reports::pdf),
