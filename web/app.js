@@ -20,6 +20,7 @@ const VERDICT_LABEL = {
 const FINAL = ["succeeded", "failed", "canceled"];
 
 let selected = null;
+let latestAnalyses = [];
 let selectedVersion = null;
 const blobUrls = [];
 const studyViews = new Map(); // uid -> { updated_at, view }
@@ -198,6 +199,7 @@ window.addEventListener("hashchange", () => {
 async function refreshList() {
   try {
     const list = await (await api("/v1/analyses?limit=50")).json();
+    latestAnalyses = list.items;
     fieldError("token-error", "");
     reconcile($("analyses").querySelector("tbody"), list.items.map((a) => [a.id, analysisKey(a), () => analysisRow(a)]));
     if (selected) {
@@ -303,7 +305,8 @@ async function refreshStudies() {
     const rows = [];
     for (const s of list.items) {
       const v = await studyView(s);
-      rows.push([s.study_uid, s.updated_at, () => studyRow(s, v)]);
+      const last = latestAnalyses.find((a) => a.study_uid === s.study_uid);
+      rows.push([s.study_uid, s.updated_at + "|" + (last ? last.id + last.status : ""), () => studyRow(s, v, last)]);
     }
     reconcile($("studies").querySelector("tbody"), rows);
   } catch (e) {
@@ -311,7 +314,7 @@ async function refreshStudies() {
   }
 }
 
-function studyRow(s, v) {
+function studyRow(s, v, last) {
   const tr = document.createElement("tr");
   tr.dataset.uid = s.study_uid;
   const label = cell(tr, studyLabel(s.study_uid), "wrap");
@@ -341,6 +344,14 @@ function studyRow(s, v) {
   r.setAttribute("aria-label", "Review study " + studyLabel(s.study_uid) + " and place the seed");
   r.addEventListener("click", () => openStudyViewer(s.study_uid));
   td.append(b, " ", r);
+  if (last) {
+    const link = document.createElement("a");
+    link.href = "#/analyses/" + last.id;
+    link.className = "latest";
+    link.textContent = "latest: " + jobText(last);
+    link.setAttribute("aria-label", "The study's latest analysis, " + last.id);
+    td.append(" ", link);
+  }
   tr.appendChild(td);
   return tr;
 }

@@ -319,5 +319,8 @@ fn analyze_study_segments_a_phantom_written_by_phantom_dicom() {
         .output()
         .unwrap();
     assert_fails(&out, "outside the imaged volume");
+    // Said once, not repeated by every layer it passed through.
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(err.matches("outside the imaged volume").count(), 1, "{err}");
     let _ = std::fs::remove_dir_all(&dir);
 }

@@ -599,6 +599,16 @@ async fn dashboard_uploads_a_table_and_shows_figures_and_plots() {
         driver.text("study-link").await,
         "Study: 4D CTA aorta, synthetic tube, 2026-01-01"
     );
+    // And back: the study's row links to its latest analysis.
+    let here = driver.script("return location.hash;").await;
+    driver
+        .wait_for(
+            &format!(
+                "(() => {{ const l = document.querySelector('#studies a.latest'); return l && l.getAttribute('href') === {here}; }})()"
+            ),
+            "the study's link to its analysis",
+        )
+        .await;
     // The slice browser: the contour on the slice, a scale bar and the
     // patient directions (axial: anterior up, the patient's left on the right).
     driver
