@@ -100,7 +100,13 @@ impl App {
             base: format!("http://{addr}"),
             dicom,
             token,
-            client: reqwest::Client::new(),
+            // Idle connections are dropped before the server's 10 s header
+            // timeout closes them: a POST sent on a connection the server
+            // is closing fails (IncompleteMessage) and is not retried.
+            client: reqwest::Client::builder()
+                .pool_idle_timeout(Duration::from_secs(5))
+                .build()
+                .expect("an HTTP client"),
             logs,
         }
     }

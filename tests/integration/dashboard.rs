@@ -472,7 +472,7 @@ async fn dashboard_uploads_a_table_and_shows_figures_and_plots() {
 
     // A running job shows its stage and progress in the list, and is
     // canceled from its detail view.
-    let slow = app.post_json(&slow_job()).await;
+    let slow = app.post_json(&crate::phantom::slow_job()).await;
     assert_eq!(slow.status, 202, "{}", slow.text);
     let slow_id = slow.json()["id"].as_str().unwrap().to_owned();
     let running = driver
@@ -829,23 +829,6 @@ async fn dashboard_uploads_a_table_and_shows_figures_and_plots() {
         .await;
     let gone = app.get("/v1/analyses/{id}", &[&table_id]).await;
     assert_eq!(gone.status, 404);
-}
-
-/// A job that runs for seconds (both methods, the densest scan, the most
-/// bootstrap draws on a long table).
-fn slow_job() -> Value {
-    let t = ctaflow::engine::phantom::PhantomSpec {
-        phases: 64,
-        segment_length_cm: 40.0,
-        ..Default::default()
-    }
-    .build()
-    .expect("phantom")
-    .table;
-    json!({"areas": t, "options": {
-        "method": "both", "harmonics": 3, "bootstrap_draws": 1000, "curve_points": 1001,
-        "scan_points_per_decade": 100, "alpha_search_min": 1e2, "alpha_search_max": 1e14
-    }})
 }
 
 /// Standard base64 (the screenshot), without a dependency for one call.

@@ -242,33 +242,6 @@ async fn the_bearer_scheme_is_case_insensitive() {
     }
 }
 
-/// A table whose analysis takes seconds (within the default budget).
-/// About 4 s of work on one core: 40 phases over 25 cm, 1000 draws.
-/// A job that runs for seconds (3.5 s at the test profile on an idle core;
-/// the former 40-phase, 25 cm job took 1.2 s and sometimes beat the 1 s
-/// limit): both methods, the densest alpha scan, the most bootstrap draws,
-/// on a long finely sampled table within the server's budget. The time
-/// limit below must cut it, not race it.
-fn slow_job() -> Value {
-    let t = ctaflow::engine::phantom::PhantomSpec {
-        phases: 64,
-        segment_length_cm: 40.0,
-        ..Default::default()
-    }
-    .build()
-    .expect("phantom")
-    .table;
-    json!({"areas": t, "options": {
-        "method": "both",
-        "harmonics": 3,
-        "bootstrap_draws": 1000,
-        "curve_points": 1001,
-        "scan_points_per_decade": 100,
-        "alpha_search_min": 1e2,
-        "alpha_search_max": 1e14
-    }})
-}
-
 async fn wait_status(app: &App, id: &str, want: &str, within: Duration) -> (Value, Duration) {
     let t = Instant::now();
     loop {
@@ -288,7 +261,7 @@ async fn wait_status(app: &App, id: &str, want: &str, within: Duration) -> (Valu
 #[tokio::test]
 async fn cancel_stops_a_running_job_within_a_second_and_the_time_limit_fails_one() {
     let app = App::start(&["--workers", "1"]);
-    let r = app.post_json(&slow_job()).await;
+    let r = app.post_json(&crate::phantom::slow_job()).await;
     assert_eq!(r.status, 202, "{}", r.text);
     let id = r.json()["id"].as_str().unwrap().to_owned();
     wait_status(&app, &id, "running", Duration::from_secs(10)).await;
@@ -319,7 +292,7 @@ async fn cancel_stops_a_running_job_within_a_second_and_the_time_limit_fails_one
     wait_status(&app, &id2, "succeeded", Duration::from_secs(10)).await;
 
     let app = App::start(&["--workers", "1", "--job-timeout-seconds", "1"]);
-    let id = app.post_json(&slow_job()).await.json()["id"]
+    let id = app.post_json(&crate::phantom::slow_job()).await.json()["id"]
         .as_str()
         .unwrap()
         .to_owned();

@@ -494,6 +494,28 @@ pub async fn plot(
     Ok(([(header::CONTENT_TYPE, "image/svg+xml")], svg).into_response())
 }
 
+/// A succeeded study analysis' result document and its input; 404 for an
+/// area-table analysis, which has no images.
+async fn study_result(
+    state: &AppState,
+    id: &str,
+) -> ApiResult<(serde_json::Value, crate::service::study_job::StudyInput)> {
+    let row = row_of(state, id).await?;
+    if row.kind != crate::service::study_job::KIND_STUDY {
+        return Err(Problem::not_found(format!(
+            "analysis '{id}' was made from an area table; only study analyses have images"
+        )));
+    }
+    let doc = serde_json::from_str(&succeeded_result(row, id)?).map_err(|_| Problem::internal())?;
+    let input = state
+        .store
+        .input(id)
+        .await?
+        .and_then(|t| serde_json::from_str(&t).ok())
+        .ok_or_else(Problem::internal)?;
+    Ok((doc, input))
+}
+
 #[derive(Debug, Deserialize)]
 pub struct SliceQuery {
     /// Index of the phase (default 0).
@@ -509,22 +531,8 @@ pub async fn slice(
     Path(id): Path<String>,
     query: Result<Query<SliceQuery>, QueryRejection>,
 ) -> ApiResult<Response> {
-    use crate::service::study_job::{KIND_STUDY, StudyInput};
     let Query(q) = query.map_err(|e| Problem::bad_request(e.body_text()))?;
-    let row = row_of(&state, &id).await?;
-    if row.kind != KIND_STUDY {
-        return Err(Problem::not_found(format!(
-            "analysis '{id}' was made from an area table; only study analyses have slices"
-        )));
-    }
-    let text = succeeded_result(row, &id)?;
-    let doc: serde_json::Value = serde_json::from_str(&text).map_err(|_| Problem::internal())?;
-    let input: StudyInput = state
-        .store
-        .input(&id)
-        .await?
-        .and_then(|t| serde_json::from_str(&t).ok())
-        .ok_or_else(Problem::internal)?;
+    let (doc, input) = study_result(&state, &id).await?;
     let phase = q.phase.unwrap_or(0);
     let slices = doc["segmentation"]["contours"][phase]["slices"]
         .as_array()
@@ -570,22 +578,8 @@ pub async fn straightened(
     Path(id): Path<String>,
     query: Result<Query<StraightenedQuery>, QueryRejection>,
 ) -> ApiResult<Response> {
-    use crate::service::study_job::{KIND_STUDY, StudyInput};
     let Query(q) = query.map_err(|e| Problem::bad_request(e.body_text()))?;
-    let row = row_of(&state, &id).await?;
-    if row.kind != KIND_STUDY {
-        return Err(Problem::not_found(format!(
-            "analysis '{id}' was made from an area table; only study analyses have images"
-        )));
-    }
-    let doc: serde_json::Value =
-        serde_json::from_str(&succeeded_result(row, &id)?).map_err(|_| Problem::internal())?;
-    let input: StudyInput = state
-        .store
-        .input(&id)
-        .await?
-        .and_then(|t| serde_json::from_str(&t).ok())
-        .ok_or_else(Problem::internal)?;
+    let (doc, input) = study_result(&state, &id).await?;
     let phase = q.phase.unwrap_or(0);
     let areas: Vec<f64> = doc["areas"]["areas_cm2"][phase]
         .as_array()
