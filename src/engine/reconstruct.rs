@@ -9,7 +9,7 @@ use super::result::*;
 use super::robust;
 use super::search::{Pair, polish, search};
 use super::table::AreaTable;
-use super::trig::{self, HarmonicsSource, TrigBasis, TrigFit};
+use super::trig::{self, Harmonics, HarmonicsSource, TrigBasis, TrigFit};
 use super::verdict;
 use super::window::{self, TemporalWindow, WindowSource};
 
@@ -104,17 +104,7 @@ fn paper_harmonics(
             snr: Vec::new(),
         },
         None => {
-            let c = trig::choose_harmonics(
-                times,
-                table.period_s(),
-                &table.areas_cm2,
-                limits::HARMONICS,
-            )?;
-            Harmonics {
-                count: c.harmonics,
-                source: HarmonicsSource::Data,
-                snr: c.snr,
-            }
+            trig::choose_harmonics(times, table.period_s(), &table.areas_cm2, limits::HARMONICS)?
         }
     })
 }

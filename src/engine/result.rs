@@ -6,7 +6,7 @@ use serde::{Deserialize, Serialize};
 use super::options::{AnalysisOptions, MeanFlowSource};
 use super::periodic::Inadmissible;
 use super::search::{Piece, Scan};
-use super::trig::HarmonicsSource;
+use super::trig::{Harmonics, HarmonicsSource};
 use super::window::WindowSource;
 
 /// Whether the mathematics gave an answer.
@@ -368,12 +368,4 @@ impl Diagnostics {
             harmonic_snr: harmonics.snr.clone(),
         }
     }
-}
-
-/// The harmonics a fit used and where their number came from.
-#[derive(Debug, Clone, PartialEq)]
-pub struct Harmonics {
-    pub count: usize,
-    pub source: HarmonicsSource,
-    pub snr: Vec<f64>,
 }

@@ -107,18 +107,6 @@ pub fn fit(basis: TrigBasis, times_s: &[f64], areas: &[Vec<f64>]) -> Result<Trig
     })
 }
 
-/// The harmonics a table supports when the request does not say: the
-/// highest harmonic whose signal, averaged over the positions, carries at
-/// least twice the noise of its own estimate (including it then lowers the
-/// error more than its noise adds), up to the most the phases resolve.
-#[derive(Debug, Clone, PartialEq)]
-pub struct HarmonicChoice {
-    pub harmonics: usize,
-    /// Signal-to-noise power ratio of each resolved harmonic (1, 2, ...);
-    /// empty when the positions are too few to measure the noise.
-    pub snr: Vec<f64>,
-}
-
 /// Where the paper method's number of harmonics came from.
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
@@ -128,6 +116,21 @@ pub enum HarmonicsSource {
     Options,
     /// [`choose_harmonics`], options.harmonics being null.
     Data,
+}
+
+/// The harmonics a fit uses and where their number came from. Chosen from
+/// the data ([`choose_harmonics`]): the highest harmonic whose signal,
+/// averaged over the positions, carries at least the noise of its own
+/// estimate (including it then lowers the error more than its noise adds),
+/// up to the most the phases resolve.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Harmonics {
+    pub count: usize,
+    pub source: HarmonicsSource,
+    /// Signal-to-noise power ratio of each resolved harmonic (1, 2, ...);
+    /// empty when the options gave them or the positions are too few to
+    /// measure the noise.
+    pub snr: Vec<f64>,
 }
 
 /// Below this signal-to-noise power ratio a harmonic is left out.
@@ -156,12 +159,13 @@ pub fn choose_harmonics(
     period_s: f64,
     areas: &[Vec<f64>],
     cap: usize,
-) -> Result<HarmonicChoice, InputError> {
+) -> Result<Harmonics, InputError> {
     let top = max_harmonics(times_s.len(), cap);
     let positions = areas.first().map_or(0, Vec::len);
     if top == 0 || positions < MIN_NOISE_POSITIONS {
-        return Ok(HarmonicChoice {
-            harmonics: top.max(1),
+        return Ok(Harmonics {
+            count: top.max(1),
+            source: HarmonicsSource::Data,
             snr: Vec::new(),
         });
     }
@@ -176,11 +180,15 @@ pub fn choose_harmonics(
         .iter()
         .map(|&(signal, r)| if signal > floor { r } else { 0.0 })
         .collect();
-    let harmonics = snr
+    let count = snr
         .iter()
         .rposition(|&r| r >= MIN_HARMONIC_SNR)
         .map_or(1, |i| i + 1);
-    Ok(HarmonicChoice { harmonics, snr })
+    Ok(Harmonics {
+        count,
+        source: HarmonicsSource::Data,
+        snr,
+    })
 }
 
 /// Signal power and signal-to-noise power ratio of one harmonic from its
@@ -291,7 +299,7 @@ mod tests {
     fn the_harmonics_chosen_are_those_above_the_noise() {
         let (times, areas) = wave_table(0.01, 101);
         let c = choose_harmonics(&times, 1.0, &areas, 32).unwrap();
-        assert_eq!(c.harmonics, 5, "{:?}", c.snr);
+        assert_eq!(c.count, 5, "{:?}", c.snr);
         assert_eq!(c.snr.len(), 9);
         // The strong harmonics' ratios are near their true values
         // (A^2 / 2e-5: 4500, 2000, 720, 320, 125), the rest near zero.
@@ -312,10 +320,10 @@ mod tests {
         let c = choose_harmonics(&times, 1.0, &areas, 32).unwrap();
         // Harmonics 7-9 are absent, but so is the noise: 6 (0.002 cm²) is
         // the last one with signal.
-        assert_eq!(c.harmonics, 6, "{:?}", c.snr);
+        assert_eq!(c.count, 6, "{:?}", c.snr);
         let (times, areas) = wave_table(0.01, 4);
         let c = choose_harmonics(&times, 1.0, &areas, 32).unwrap();
-        assert_eq!((c.harmonics, c.snr.len()), (9, 0));
+        assert_eq!((c.count, c.snr.len()), (9, 0));
         assert_eq!(max_harmonics(20, 32), 9);
         assert_eq!(max_harmonics(21, 32), 10);
         assert_eq!(max_harmonics(100, 32), 32);

@@ -557,7 +557,7 @@ pub async fn slice(
                 .collect()
         })
         .unwrap_or_default();
-    slice_png(&state, &input.study_uid, phase, slice_index, contour).await
+    slice_png(&state, &input.study_uid, phase, Some(slice_index), contour).await
 }
 
 #[derive(Debug, Deserialize)]
@@ -669,13 +669,14 @@ fn wall_columns(
         .collect()
 }
 
-/// A stored study's slice (phase and slice indices of its layout) as a
-/// PNG, with `contour` (pixel row, column) drawn on it when not empty.
+/// A stored study's slice (phase and slice indices of its layout; the
+/// middle slice when `slice` is None) as a PNG, with `contour` (pixel row,
+/// column) drawn on it when not empty. Indices beyond the layout are 404.
 pub async fn slice_png(
     state: &AppState,
     study_uid: &str,
     phase: usize,
-    slice: usize,
+    slice: Option<usize>,
     contour: Vec<[f64; 2]>,
 ) -> ApiResult<Response> {
     let instances = state.archive.study_instances(study_uid).await?;
@@ -687,6 +688,25 @@ pub async fn slice_png(
                 "the study's instances do not form a complete volume",
             )
         })?;
+        let slices = layout
+            .phases
+            .get(phase)
+            .ok_or_else(|| {
+                Problem::not_found(format!(
+                    "no phase {phase}: the study has {}",
+                    layout.phases.len()
+                ))
+                .with_field("phase")
+            })?
+            .slices
+            .len();
+        let slice = slice.unwrap_or(slices / 2);
+        if slice >= slices {
+            return Err(Problem::not_found(format!(
+                "no slice {slice}: phase {phase} has {slices}"
+            ))
+            .with_field("slice"));
+        }
         let hu =
             crate::imaging::volume::load_slice(&layout, phase, slice, &|u| files.get(u).cloned())
                 .map_err(|e| Problem::new(StatusCode::CONFLICT, e.to_string()))?;

@@ -579,32 +579,10 @@ pub async fn slice(
     query: Result<Query<StudySliceQuery>, QueryRejection>,
 ) -> ApiResult<Response> {
     let Query(q) = query.map_err(|e| Problem::bad_request(e.body_text()))?;
-    let view = summarise(&state.archive, &uid)
-        .await?
-        .ok_or_else(|| Problem::not_found(format!("no study with UID '{uid}'")))?;
-    if view.phases.is_empty() || view.slices_per_phase == 0 || view.rows.is_none() {
-        return Err(Problem::new(
-            StatusCode::CONFLICT,
-            format!("study {uid} has no complete volume to show"),
-        ));
+    if state.archive.study(&uid).await?.is_none() {
+        return Err(Problem::not_found(format!("no study with UID '{uid}'")));
     }
-    let phase = q.phase.unwrap_or(0);
-    if phase >= view.phases.len() {
-        return Err(Problem::not_found(format!(
-            "no phase {phase}: the study has {}",
-            view.phases.len()
-        ))
-        .with_field("phase"));
-    }
-    let slices = view.phases[phase].slices;
-    let slice = q.slice.unwrap_or(slices / 2);
-    if slice >= slices {
-        return Err(
-            Problem::not_found(format!("no slice {slice}: phase {phase} has {slices}"))
-                .with_field("slice"),
-        );
-    }
-    super::analyses::slice_png(&state, &uid, phase, slice, Vec::new()).await
+    super::analyses::slice_png(&state, &uid, q.phase.unwrap_or(0), q.slice, Vec::new()).await
 }
 
 #[derive(Debug, Default, Deserialize)]
