@@ -2,6 +2,7 @@
 //!
 //! - [`engine`]: the numerical core (area table -> flow), pure: no I/O, no async.
 //! - [`imaging`]: DICOM instances -> index, phases, 4D volume (HU).
+//! - [`phantom`]: ground-truth phantoms for checking imaging against a known answer.
 //! - [`pipeline`]: a study through imaging and the engine, for the CLI and the service.
 //! - [`report`]: CSV (and plots) from a reconstruction.
 //! - [`service`]: the HTTP service: SQLite store, durable job queue, API.
@@ -12,6 +13,7 @@ pub mod cli;
 pub mod engine;
 pub mod fuzz;
 pub mod imaging;
+pub mod phantom;
 pub mod pipeline;
 pub mod report;
 pub mod service;

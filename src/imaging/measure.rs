@@ -21,6 +21,12 @@ use super::volume::VolumeError;
 /// Area change between neighbouring slices that counts as a leak.
 const LEAK_JUMP: f64 = 0.2;
 const MIN_CIRCULARITY: f64 = 0.8;
+/// Edge blur (sigma, as measured: the scanner's point spread with the
+/// edge search's own smoothing) beyond which the aortic wall's outer edge,
+/// about 2 mm out, merges with the lumen's and areas come out too large.
+/// Measured on anatomical phantoms (`appearance::survey`): within 0.6 % up
+/// to 0.93 mm, +1.1 % at 1.04 mm, +6 % at 1.19 mm.
+const MAX_EDGE_SIGMA_MM: f64 = 1.0;
 
 #[derive(Debug, Clone, Serialize, PartialEq)]
 pub struct SegmentRequest {
@@ -329,6 +335,12 @@ pub fn measure(
         warnings.push(format!(
             "{} contours did not converge",
             quality.not_converged
+        ));
+    }
+    if quality.edge_sigma_mm > MAX_EDGE_SIGMA_MM {
+        warnings.push(format!(
+            "the lumen's edge is blurred over {:.2} mm (sigma, above {MAX_EDGE_SIGMA_MM} mm): the aortic wall's outer edge merges with it and the areas are likely too large (by 1-6 %); a sharper reconstruction kernel avoids it",
+            quality.edge_sigma_mm
         ));
     }
     if quality.min_circularity < MIN_CIRCULARITY {

@@ -839,7 +839,7 @@ impl Coverage {
 
 /// Separable Gaussian blur of a rows x columns image, sigma in pixels;
 /// the kernel is normalised and the image edges are clamped.
-fn blur(img: &mut [f64], rows: usize, cols: usize, sigma_px: f64) {
+pub(crate) fn blur(img: &mut [f64], rows: usize, cols: usize, sigma_px: f64) {
     let radius = (4.0 * sigma_px).ceil() as usize;
     if radius == 0 {
         return;

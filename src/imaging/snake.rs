@@ -5,7 +5,8 @@
 //! parameters, so its inverse is computed once per parameter set.
 //!
 //! After convergence each point is moved along its normal to the sub-pixel
-//! maximum of the edge strength, and the known inward shift of a blurred
+//! maximum of the edge strength (with the lobe of a nearby edge, such as the
+//! aortic wall's outer edge 2 mm out, separated from the lumen's), and the known inward shift of a blurred
 //! curved edge's gradient maximum (sigma² / 2r) is put back, so the area is
 //! not biased by the snake's own forces.
 
@@ -251,57 +252,53 @@ impl Snake {
     }
 }
 
-/// Moves every point along its normal to the maximum of the (negative,
-/// lumen bright) directional derivative within +-4 px, parabolic sub-pixel
-/// peak; then adds back the curvature shift sigma² / (2 r).
+/// Moves every point along its normal to the lumen's edge: the maximum of
+/// the (negative, lumen bright) directional derivative within +-4 px, with
+/// the lobes of nearby edges taken out first (see [`separate_edge`]); then
+/// adds back the curvature shift sigma² / (2 r).
 fn refine(edges: &EdgeMap, pts: &[[f64; 2]]) -> (Vec<[f64; 2]>, f64) {
-    const REACH: f64 = 4.0;
-    const STEP: f64 = 0.25;
     let normals = outward_normals(pts);
     let c = centroid(pts);
-    let steps = (2.0 * REACH / STEP) as usize;
-    let mut shifts = Vec::with_capacity(pts.len());
-    let mut sigmas = Vec::new();
-    for (p, n) in pts.iter().zip(&normals) {
-        let prof: Vec<f64> = (0..=steps)
-            .map(|k| {
-                let d = -REACH + k as f64 * STEP;
-                let (y, x) = (p[0] + d * n[0], p[1] + d * n[1]);
-                -(edges.gy.sample(y, x) * n[0] + edges.gx.sample(y, x) * n[1])
-            })
-            .collect();
-        let (k, &best) = prof
+    let profiles: Vec<Vec<f64>> = pts
+        .iter()
+        .zip(&normals)
+        .map(|(p, n)| {
+            (0..=PROFILE_STEPS)
+                .map(|k| {
+                    let d = -PROFILE_REACH + k as f64 * PROFILE_STEP;
+                    let (y, x) = (p[0] + d * n[0], p[1] + d * n[1]);
+                    -(edges.gy.sample(y, x) * n[0] + edges.gx.sample(y, x) * n[1])
+                })
+                .collect()
+        })
+        .collect();
+    let peaks: Vec<Option<usize>> = profiles.iter().map(|p| peak_index(p)).collect();
+    let mut sigmas: Vec<f64> = profiles
+        .iter()
+        .zip(&peaks)
+        .filter_map(|(p, k)| k.and_then(|k| lobe_sigma(p, k, PROFILE_STEP)))
+        .collect();
+    sigmas.sort_by(f64::total_cmp);
+    let sigma = sigmas.get(sigmas.len() / 2).copied().unwrap_or(0.0);
+    // The lobe's curvature gives the blur to separate the lobes with; the
+    // separated main lobe's second moment gives the blur of the curvature
+    // shift (the curvature alone reads a bilinear interpolant's peak as too
+    // sharp).
+    let separate = |sigma: f64| -> (Vec<Option<Separated>>, f64) {
+        let separated: Vec<Option<Separated>> = profiles
             .iter()
-            .enumerate()
-            .max_by(|a, b| a.1.total_cmp(b.1))
-            .unwrap_or((steps / 2, &0.0));
-        if best <= 0.0 || k == 0 || k == steps {
-            shifts.push(0.0);
-            continue;
-        }
-        let (a, b, cc) = (prof[k - 1], prof[k], prof[k + 1]);
-        let denom = a - 2.0 * b + cc;
-        let off = if denom < 0.0 {
-            0.5 * (a - cc) / denom
-        } else {
-            0.0
-        };
-        let d = -REACH + (k as f64 + off.clamp(-0.5, 0.5)) * STEP;
-        // Edge width: the second moment of the derivative profile about its
-        // peak (the variance of the edge's blur, whatever its shape).
-        let (mut m0, mut m2) = (0.0, 0.0);
-        for (j, &g) in prof.iter().enumerate() {
-            let dj = -REACH + j as f64 * STEP - d;
-            if g > 0.0 {
-                m0 += g;
-                m2 += g * dj * dj;
-            }
-        }
-        if m0 > 0.0 {
-            sigmas.push((m2 / m0).sqrt());
-        }
-        shifts.push(d);
-    }
+            .zip(&peaks)
+            .map(|(p, k)| k.map(|k| separate_edge(p, k, sigma / PROFILE_STEP)))
+            .collect();
+        let mut moments: Vec<f64> = separated.iter().flatten().filter_map(|e| e.1).collect();
+        moments.sort_by(f64::total_cmp);
+        let sigma = moments.get(moments.len() / 2).copied().unwrap_or(0.0);
+        (separated, sigma)
+    };
+    // Twice: the second time with the lobes as wide as the first found them.
+    let (_, sigma) = separate(sigma);
+    let (separated, sigma) = separate(sigma);
+    let mut shifts: Vec<f64> = separated.iter().map(|e| e.map_or(0.0, |e| e.0)).collect();
     // Neighbouring edge points see the same edge: a light circular average
     // of the shifts removes pixel-grid jitter (and keeps the area).
     let m = shifts.len();
@@ -316,8 +313,6 @@ fn refine(edges: &EdgeMap, pts: &[[f64; 2]]) -> (Vec<[f64; 2]>, f64) {
         .zip(&shifts)
         .map(|((p, n), d)| [p[0] + d * n[0], p[1] + d * n[1]])
         .collect();
-    sigmas.sort_by(f64::total_cmp);
-    let sigma = sigmas.get(sigmas.len() / 2).copied().unwrap_or(0.0);
     if sigma > 0.0 {
         for q in &mut out {
             let r = dist(*q, c).max(1.0);
@@ -327,6 +322,134 @@ fn refine(edges: &EdgeMap, pts: &[[f64; 2]]) -> (Vec<[f64; 2]>, f64) {
         }
     }
     (out, sigma)
+}
+
+/// An edge's offset along its profile (px) and its main lobe's blur (px).
+type Separated = (f64, Option<f64>);
+
+const PROFILE_REACH: f64 = 4.0;
+const PROFILE_STEP: f64 = 0.25;
+const PROFILE_STEPS: usize = 32;
+
+/// The sample of a profile's largest positive value, inside the profile.
+fn peak_index(prof: &[f64]) -> Option<usize> {
+    let (k, &best) = prof.iter().enumerate().max_by(|a, b| a.1.total_cmp(b.1))?;
+    (best > 0.0 && k > 0 && k + 1 < prof.len()).then_some(k)
+}
+
+/// Sub-sample position of the maximum near `k` (parabola through three samples).
+fn sub_sample_peak(prof: &[f64], k: usize) -> f64 {
+    let (a, b, c) = (prof[k - 1], prof[k], prof[k + 1]);
+    let denom = a - 2.0 * b + c;
+    let off = if denom < 0.0 {
+        0.5 * (a - c) / denom
+    } else {
+        0.0
+    };
+    k as f64 + off.clamp(-0.5, 0.5)
+}
+
+/// The lumen edge's offset (px) along a derivative profile whose largest
+/// lobe is at sample `k`, every lobe of blur `sigma` (samples).
+///
+/// The aortic wall is thin (about 2 mm): its outer edge to the fat, a
+/// plaque or a neighbour puts a second lobe a few pixels away, and the tail
+/// of that lobe moves the maximum towards it (by 0.1 mm, 2 % of the area,
+/// for a 2 mm wall at 0.9 mm blur). So the profile is split in two
+/// Gaussian lobes of the measured blur: the main lobe is taken out, the
+/// largest lobe left at least 1.5 sigma away is found and taken out of the
+/// original profile, and the main lobe's peak is found again; three rounds.
+fn separate_edge(prof: &[f64], k: usize, sigma: f64) -> Separated {
+    let at = |x: f64| -PROFILE_REACH + x * PROFILE_STEP;
+    let mut e1 = sub_sample_peak(prof, k);
+    if sigma.is_nan() || sigma <= 0.5 {
+        return (at(e1), lobe_moment(prof, e1));
+    }
+    let lobe = |centre: f64, height: f64, j: usize| {
+        let d = (j as f64 - centre) / sigma;
+        height * (-0.5 * d * d).exp()
+    };
+    let height_at = |p: &[f64], x: f64| {
+        let j = (x.round() as usize).min(p.len() - 1);
+        p[j]
+    };
+    let mut a1 = height_at(prof, e1);
+    let n = prof.len();
+    let mut rest = vec![0.0; n];
+    let mut main = prof.to_vec();
+    for _ in 0..3 {
+        for j in 0..n {
+            rest[j] = prof[j] - lobe(e1, a1, j);
+        }
+        // A lobe of another edge is on one side; a misfit of the main
+        // lobe's width leaves the same shoulder on both, which the mirror
+        // image takes out.
+        let excess = |j: usize| {
+            let mirror = 2.0 * e1 - j as f64;
+            let m = if mirror >= 0.0 && mirror <= (n - 1) as f64 {
+                rest[mirror.round() as usize]
+            } else {
+                0.0
+            };
+            rest[j] - m.max(0.0)
+        };
+        let second = (0..n)
+            .filter(|&j| (j as f64 - e1).abs() >= 1.5 * sigma)
+            .max_by(|&a, &b| excess(a).total_cmp(&excess(b)));
+        let Some(j2) = second.filter(|&j| excess(j) > 0.1 * a1) else {
+            break;
+        };
+        let e2 = if j2 > 0 && j2 + 1 < n {
+            sub_sample_peak(&rest, j2)
+        } else {
+            j2 as f64
+        };
+        let a2 = height_at(&rest, e2);
+        main = (0..n).map(|j| prof[j] - lobe(e2, a2, j)).collect();
+        let lo = (e1 - sigma).floor().max(1.0) as usize;
+        let hi = ((e1 + sigma).ceil() as usize).min(n - 2);
+        let Some(k1) = (lo..=hi).max_by(|&a, &b| main[a].total_cmp(&main[b])) else {
+            break;
+        };
+        e1 = sub_sample_peak(&main, k1);
+        a1 = height_at(&main, e1);
+    }
+    (at(e1), lobe_moment(&main, e1))
+}
+
+/// Edge width (px): the second moment of the derivative profile's positive
+/// part about its peak at `centre` (samples), the variance of the edge's
+/// blur whatever its shape.
+fn lobe_moment(prof: &[f64], centre: f64) -> Option<f64> {
+    let (mut m0, mut m2) = (0.0, 0.0);
+    for (j, &g) in prof.iter().enumerate() {
+        let d = (j as f64 - centre) * PROFILE_STEP;
+        if g > 0.0 {
+            m0 += g;
+            m2 += g * d * d;
+        }
+    }
+    (m0 > 0.0).then(|| (m2 / m0).sqrt())
+}
+
+/// The blur of the edge whose derivative peaks at sample `k`, from the
+/// peak's own curvature: for a Gaussian lobe ln g is a parabola of second
+/// derivative -1 / sigma², taken over +-2 samples. Only the main lobe
+/// counts, so the wall's outer edge or a neighbour a few pixels away (whose
+/// lobes a second moment over the whole profile would add) does not widen
+/// it.
+fn lobe_sigma(prof: &[f64], k: usize, step: f64) -> Option<f64> {
+    const H: usize = 2;
+    if k < H || k + H >= prof.len() {
+        return None;
+    }
+    let (a, b, c) = (prof[k - H], prof[k], prof[k + H]);
+    if a <= 0.0 || c <= 0.0 {
+        return None;
+    }
+    let curvature = a.ln() - 2.0 * b.ln() + c.ln();
+    let h = H as f64 * step;
+    (curvature < 0.0).then(|| (-h * h / curvature).sqrt())
 }
 
 fn dist(a: [f64; 2], b: [f64; 2]) -> f64 {

@@ -21,13 +21,38 @@ pub struct App {
     logs: Arc<Mutex<Vec<String>>>,
 }
 
+/// A fresh directory under `$TMPDIR/ctaflow-it/<pid>/`. Servers outlive the
+/// expressions that name their directories, so nothing is removed on drop;
+/// instead the first call of a run removes the directories of earlier runs
+/// whose process has ended (they held up to 80 MB each).
 pub fn temp_dir(name: &str) -> PathBuf {
     static COUNTER: std::sync::atomic::AtomicUsize = std::sync::atomic::AtomicUsize::new(0);
+    static SWEEP: std::sync::Once = std::sync::Once::new();
+    let root = std::env::temp_dir().join("ctaflow-it");
+    SWEEP.call_once(|| sweep_ended_runs(&root));
     let n = COUNTER.fetch_add(1, std::sync::atomic::Ordering::SeqCst);
-    let dir = std::env::temp_dir().join(format!("ctaflow-it-{}-{name}-{n}", std::process::id()));
+    let dir = root
+        .join(std::process::id().to_string())
+        .join(format!("{name}-{n}"));
     let _ = std::fs::remove_dir_all(&dir);
     std::fs::create_dir_all(&dir).unwrap();
     dir
+}
+
+fn sweep_ended_runs(root: &Path) {
+    let Ok(entries) = std::fs::read_dir(root) else {
+        return;
+    };
+    for entry in entries.flatten() {
+        let name = entry.file_name();
+        let alive = name
+            .to_str()
+            .and_then(|pid| pid.parse::<u32>().ok())
+            .is_some_and(|pid| Path::new("/proc").join(pid.to_string()).exists());
+        if !alive {
+            let _ = std::fs::remove_dir_all(entry.path());
+        }
+    }
 }
 
 pub struct Response {

@@ -8,9 +8,7 @@ fn bin() -> Command {
 }
 
 fn temp_file(name: &str, contents: &str) -> PathBuf {
-    let dir = std::env::temp_dir().join(format!("ctaflow-cli-{}", std::process::id()));
-    std::fs::create_dir_all(&dir).unwrap();
-    let p = dir.join(name);
+    let p = crate::app::temp_dir("cli").join(name);
     std::fs::write(&p, contents).unwrap();
     p
 }
@@ -140,8 +138,7 @@ fn csv_tables_need_a_heart_rate() {
 
 #[test]
 fn phantom_then_analyze_recovers_the_true_alpha_from_json_and_csv() {
-    let dir = std::env::temp_dir().join(format!("ctaflow-cli-rt-{}", std::process::id()));
-    std::fs::create_dir_all(&dir).unwrap();
+    let dir = crate::app::temp_dir("cli-round-trip");
     let (table, truth) = (dir.join("table.json"), dir.join("truth.json"));
     let out = bin()
         .args(["phantom", "--wave-speed", "5", "--phases", "20", "--output"])
@@ -226,8 +223,7 @@ fn phantom_then_analyze_recovers_the_true_alpha_from_json_and_csv() {
 
 #[test]
 fn analyze_study_segments_a_phantom_written_by_phantom_dicom() {
-    let dir = std::env::temp_dir().join(format!("ctaflow-cli-study-{}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&dir);
+    let dir = crate::app::temp_dir("cli-study");
     let study = dir.join("study");
     let out = bin()
         .args(["phantom", "--phases", "10", "--tilt-deg", "15"])

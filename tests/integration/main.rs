@@ -2,6 +2,7 @@
 //! ground truth from the forward solver, and the HTTP service.
 
 mod app;
+mod appearance;
 mod chaos;
 mod cli;
 mod dashboard;

@@ -1,0 +1,818 @@
+//! An anatomical CTA phantom for checking segmentation against what real
+//! studies show and the tube of [`crate::imaging::render`] lacks: the aortic
+//! wall and periaortic fat around the lumen, lung beside it, the spine,
+//! correlated noise, a wide point spread, an elliptical lumen, calcified
+//! plaques on the wall, small branches, in-plane motion between phases and a
+//! curved, tilted centerline. Every factor can be switched off.
+//!
+//! It is rendered by a different method from the tube's exact chords, on
+//! purpose: every voxel is the mean of `sub_px`² x `sub_planes` point
+//! samples, each classified by the structure it falls in (calcium, branch,
+//! lumen, wall, fat, bone, lung, tissue, air, in that precedence), so the
+//! two renderers share no code that could hide a common bias.
+//!
+//! Geometry (patient LPS, mm). The centerline lies in a vertical plane whose
+//! horizontal direction is e = (cos beta, sin beta, 0) (beta =
+//! `plane_deg`), starts at P0 (arc length 0, the table's first position)
+//! heading down at `tilt_deg` from -z, and bends with curvature 1 /
+//! `curve_radius_mm` in that plane (0: straight), so its tilt at arc length
+//! s is tilt + s / R. The lumen's section perpendicular to the centerline at
+//! arc length s is an ellipse of area S(t, s) (the table, linear between its
+//! positions, held beyond its ends) and axis ratio `axis_ratio`; the wall
+//! and fat are bands of constant thickness outside it. Motion moves every
+//! structure of the aorta in-plane by `motion_mm`/2 (cos 2 pi t, 0.6 sin
+//! 2 pi t) at phase t; lung, spine and body stay.
+
+use rand::SeedableRng;
+use rand_chacha::ChaCha8Rng;
+use rand_distr::{Distribution, StandardNormal, StandardUniform};
+use serde::{Deserialize, Serialize};
+
+use crate::engine::{AreaTable, InputError};
+use crate::imaging::render::blur;
+
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct AnatomySpec {
+    pub rows: u32,
+    pub columns: u32,
+    pub pixel_spacing_mm: f64,
+    /// Between slices, mm; also the slice thickness.
+    pub slice_spacing_mm: f64,
+    /// The centerline's angle from -z at the segment's start, degrees.
+    pub tilt_deg: f64,
+    /// Radius of the centerline's bend, mm (positive: the tilt grows going
+    /// down); 0 for a straight centerline.
+    pub curve_radius_mm: f64,
+    /// Direction of the centerline's plane from the x axis, degrees.
+    pub plane_deg: f64,
+    pub lumen_hu: f64,
+    pub tissue_hu: f64,
+    /// Thickness of the aortic wall, mm (0: none) and its value.
+    pub wall_mm: f64,
+    pub wall_hu: f64,
+    /// Thickness of the periaortic fat outside the wall, mm (0: none).
+    pub fat_mm: f64,
+    pub fat_hu: f64,
+    /// Lung lateral (+x) of the aorta, this far beyond its fat, mm; negative
+    /// for no lung.
+    pub lung_gap_mm: f64,
+    pub lung_hu: f64,
+    /// A vertebral body posterior (+y) of the aorta, diameter mm (0: none).
+    pub spine_diameter_mm: f64,
+    pub spine_hu: f64,
+    /// Larger over smaller semi-axis of the lumen's section, and the larger
+    /// one's angle from the section's in-plane normal, degrees.
+    pub axis_ratio: f64,
+    pub axis_deg: f64,
+    /// Calcified plaques on the wall, outside the lumen: how many, radius
+    /// mm, value HU.
+    pub calcifications: usize,
+    pub calcium_radius_mm: f64,
+    pub calcium_hu: f64,
+    /// Small contrast-filled branches leaving the aorta perpendicular to
+    /// its centerline: how many, radius mm.
+    pub branches: usize,
+    pub branch_radius_mm: f64,
+    /// Peak-to-peak in-plane motion of the aorta over the cycle, mm.
+    pub motion_mm: f64,
+    /// Point spread function (Gaussian sigma), mm.
+    pub psf_sigma_mm: f64,
+    /// Noise standard deviation, HU, and its correlation length (sigma of
+    /// the Gaussian that colours white noise), mm; 0 for white noise.
+    pub noise_hu: f64,
+    pub noise_correlation_mm: f64,
+    /// Slices beyond both ends of the segment, mm.
+    pub margin_mm: f64,
+    /// Point samples per pixel along each in-plane axis, and per slice.
+    pub sub_px: usize,
+    pub sub_planes: usize,
+    pub seed: u64,
+}
+
+impl Default for AnatomySpec {
+    fn default() -> Self {
+        Self {
+            rows: 128,
+            columns: 128,
+            pixel_spacing_mm: 0.7,
+            slice_spacing_mm: 1.0,
+            tilt_deg: 0.0,
+            curve_radius_mm: 0.0,
+            plane_deg: 0.0,
+            lumen_hu: 350.0,
+            tissue_hu: 40.0,
+            wall_mm: 2.0,
+            wall_hu: 45.0,
+            fat_mm: 4.0,
+            fat_hu: -100.0,
+            lung_gap_mm: 3.0,
+            lung_hu: -850.0,
+            spine_diameter_mm: 0.0,
+            spine_hu: 600.0,
+            axis_ratio: 1.0,
+            axis_deg: 0.0,
+            calcifications: 0,
+            calcium_radius_mm: 1.2,
+            calcium_hu: 1000.0,
+            branches: 0,
+            branch_radius_mm: 1.2,
+            motion_mm: 0.0,
+            psf_sigma_mm: 0.6,
+            noise_hu: 15.0,
+            noise_correlation_mm: 0.0,
+            margin_mm: 10.0,
+            sub_px: 4,
+            sub_planes: 2,
+            seed: 1,
+        }
+    }
+}
+
+fn check(ok: bool, field: &str, message: impl std::fmt::Display) -> Result<(), InputError> {
+    if ok {
+        Ok(())
+    } else {
+        Err(InputError::new(field, message))
+    }
+}
+
+impl AnatomySpec {
+    pub fn validate(&self) -> Result<(), InputError> {
+        for (field, v) in [("rows", self.rows), ("columns", self.columns)] {
+            check(
+                (16..=1024).contains(&v),
+                field,
+                format!("must be 16-1024, got {v}"),
+            )?;
+        }
+        let positive = [
+            ("pixel_spacing_mm", self.pixel_spacing_mm),
+            ("slice_spacing_mm", self.slice_spacing_mm),
+            ("axis_ratio", self.axis_ratio),
+        ];
+        for (field, v) in positive {
+            check(
+                v.is_finite() && v > 0.0,
+                field,
+                format!("must be positive, got {v}"),
+            )?;
+        }
+        check(
+            (1.0..=1.5).contains(&self.axis_ratio),
+            "axis_ratio",
+            format!("must be 1-1.5, got {}", self.axis_ratio),
+        )?;
+        let non_negative = [
+            ("wall_mm", self.wall_mm),
+            ("fat_mm", self.fat_mm),
+            ("spine_diameter_mm", self.spine_diameter_mm),
+            ("calcium_radius_mm", self.calcium_radius_mm),
+            ("branch_radius_mm", self.branch_radius_mm),
+            ("motion_mm", self.motion_mm),
+            ("psf_sigma_mm", self.psf_sigma_mm),
+            ("noise_hu", self.noise_hu),
+            ("noise_correlation_mm", self.noise_correlation_mm),
+            ("margin_mm", self.margin_mm),
+            ("curve_radius_mm", self.curve_radius_mm.abs()),
+        ];
+        for (field, v) in non_negative {
+            check(
+                v.is_finite() && v >= 0.0,
+                field,
+                format!("must be non-negative, got {v}"),
+            )?;
+        }
+        check(
+            self.curve_radius_mm == 0.0 || self.curve_radius_mm.abs() >= 50.0,
+            "curve_radius_mm",
+            "must be 0 (straight) or at least 50 mm",
+        )?;
+        check(
+            self.tilt_deg.is_finite() && self.tilt_deg.abs() <= 60.0,
+            "tilt_deg",
+            format!("must lie in [-60, 60], got {}", self.tilt_deg),
+        )?;
+        for (field, v) in [("sub_px", self.sub_px), ("sub_planes", self.sub_planes)] {
+            check(
+                (1..=16).contains(&v),
+                field,
+                format!("must be 1-16, got {v}"),
+            )?;
+        }
+        Ok(())
+    }
+}
+
+/// A ball (a calcified plaque) in the aorta's own coordinates.
+#[derive(Debug, Clone, Copy)]
+struct Ball {
+    centre: [f64; 3],
+    radius: f64,
+}
+
+/// A branch: a cylinder from `start` along `dir` for `length` mm.
+#[derive(Debug, Clone, Copy)]
+struct Branch {
+    start: [f64; 3],
+    dir: [f64; 3],
+    length: f64,
+    radius: f64,
+}
+
+/// The centerline: a circular arc (or a line) in the plane spanned by e and z.
+#[derive(Debug, Clone, Copy)]
+struct Arc {
+    p0: [f64; 3],
+    e: [f64; 2],
+    tilt: f64,
+    kappa: f64,
+}
+
+/// Where a point lies relative to the centerline: arc length s of its foot,
+/// and its offsets in the normal plane along the in-plane normal (u) and the
+/// plane's normal (v).
+#[derive(Debug, Clone, Copy)]
+struct Local {
+    s: f64,
+    u: f64,
+    v: f64,
+}
+
+impl Arc {
+    /// (q, z) in the centerline's plane at arc length s, relative to P0.
+    fn qz(&self, s: f64) -> [f64; 2] {
+        let t = self.tilt;
+        if self.kappa == 0.0 {
+            [s * t.sin(), -s * t.cos()]
+        } else {
+            let phi = t + self.kappa * s;
+            [
+                (t.cos() - phi.cos()) / self.kappa,
+                -(phi.sin() - t.sin()) / self.kappa,
+            ]
+        }
+    }
+
+    fn point(&self, s: f64) -> [f64; 3] {
+        let [q, z] = self.qz(s);
+        [
+            self.p0[0] + q * self.e[0],
+            self.p0[1] + q * self.e[1],
+            self.p0[2] + z,
+        ]
+    }
+
+    /// Unit tangent (towards the feet) and in-plane normal at s, patient.
+    fn frame(&self, s: f64) -> ([f64; 3], [f64; 3]) {
+        let phi = self.tilt + self.kappa * s;
+        let (sn, cs) = phi.sin_cos();
+        (
+            [sn * self.e[0], sn * self.e[1], -cs],
+            [cs * self.e[0], cs * self.e[1], sn],
+        )
+    }
+
+    fn binormal(&self) -> [f64; 3] {
+        [-self.e[1], self.e[0], 0.0]
+    }
+
+    fn local(&self, p: [f64; 3]) -> Local {
+        let d = [p[0] - self.p0[0], p[1] - self.p0[1], p[2] - self.p0[2]];
+        let q = d[0] * self.e[0] + d[1] * self.e[1];
+        let v = -d[0] * self.e[1] + d[1] * self.e[0];
+        let z = d[2];
+        let t = self.tilt;
+        if self.kappa == 0.0 {
+            let s = q * t.sin() - z * t.cos();
+            let u = q * t.cos() + z * t.sin();
+            return Local { s, u, v };
+        }
+        // The arc's centre, and the point's angle about it.
+        let (cq, cz) = (t.cos() / self.kappa, t.sin() / self.kappa);
+        let (dq, dz) = (q - cq, z - cz);
+        let rho = (dq * dq + dz * dz).sqrt();
+        let sign = self.kappa.signum();
+        let phi = (-sign * dz).atan2(-sign * dq);
+        let mut dphi = phi - t;
+        dphi -= (dphi / std::f64::consts::TAU).round() * std::f64::consts::TAU;
+        let s = dphi / self.kappa;
+        // u along (cos phi, sin phi): towards the centre for kappa > 0.
+        let u = sign * (1.0 / self.kappa.abs() - rho);
+        Local { s, u, v }
+    }
+}
+
+/// A phantom ready to render.
+#[derive(Debug, Clone)]
+pub struct Anatomy {
+    spec: AnatomySpec,
+    table: AreaTable,
+    arc: Arc,
+    /// Arc length of each table position from P0, mm.
+    knots_mm: Vec<f64>,
+    r_max: f64,
+    origin: [f64; 3],
+    slices: usize,
+    balls: Vec<Ball>,
+    branches: Vec<Branch>,
+    /// Semi-axis factors of the ellipse: a = r k_a, b = r / k_a.
+    k_a: f64,
+    axis: (f64, f64),
+}
+
+fn add(a: [f64; 3], b: [f64; 3], f: f64) -> [f64; 3] {
+    [a[0] + f * b[0], a[1] + f * b[1], a[2] + f * b[2]]
+}
+
+fn dot(a: [f64; 3], b: [f64; 3]) -> f64 {
+    a[0] * b[0] + a[1] * b[1] + a[2] * b[2]
+}
+
+impl Anatomy {
+    pub fn new(spec: &AnatomySpec, table: &AreaTable) -> Result<Self, InputError> {
+        spec.validate()?;
+        table.validate()?;
+        let x0 = table.positions_cm[0];
+        let knots_mm: Vec<f64> = table.positions_cm.iter().map(|x| 10.0 * (x - x0)).collect();
+        let s_max = table
+            .areas_cm2
+            .iter()
+            .flatten()
+            .fold(0.0f64, |m, &v| m.max(v));
+        let r_max = (100.0 * s_max / std::f64::consts::PI).sqrt();
+        let length = *knots_mm.last().unwrap_or(&0.0);
+        let kappa = if spec.curve_radius_mm == 0.0 {
+            0.0
+        } else {
+            1.0 / spec.curve_radius_mm
+        };
+        let beta = spec.plane_deg.to_radians();
+        let mut arc = Arc {
+            p0: [0.0; 3],
+            e: [beta.cos(), beta.sin()],
+            tilt: spec.tilt_deg.to_radians(),
+            kappa,
+        };
+        let end_tilt = (arc.tilt + kappa * (length + spec.margin_mm)).to_degrees();
+        check(
+            end_tilt.abs() <= 60.0,
+            "curve_radius_mm",
+            format!(
+                "the centerline would tilt {end_tilt:.0} degrees at the segment's end (at most 60)"
+            ),
+        )?;
+        // The stack covers the centerline from margin above P0 to margin
+        // below the end; the field of view is centred on its sweep.
+        let (a, b) = (
+            arc.point(-spec.margin_mm),
+            arc.point(length + spec.margin_mm),
+        );
+        let dz = spec.slice_spacing_mm;
+        let (z_lo, z_hi) = (b[2].min(a[2]), b[2].max(a[2]));
+        let slices = ((z_hi - z_lo) / dz).ceil() as usize + 1;
+        check(
+            slices <= 2000,
+            "slice_spacing_mm",
+            format!("{slices} slices are too many"),
+        )?;
+        let reach = r_max * spec.axis_ratio.sqrt() + spec.wall_mm + spec.fat_mm + spec.motion_mm;
+        let (xs, ys): (Vec<f64>, Vec<f64>) = (0..=40)
+            .map(|i| arc.point(-spec.margin_mm + (length + 2.0 * spec.margin_mm) * i as f64 / 40.0))
+            .map(|p| (p[0], p[1]))
+            .unzip();
+        let span = |v: &[f64]| {
+            v.iter()
+                .fold((f64::MAX, f64::MIN), |(l, h), &x| (l.min(x), h.max(x)))
+        };
+        let (xl, xh) = span(&xs);
+        let (yl, yh) = span(&ys);
+        let px = spec.pixel_spacing_mm;
+        let (w, h) = (f64::from(spec.columns) * px, f64::from(spec.rows) * px);
+        let cos_max = (arc.tilt.abs().max((end_tilt.to_radians()).abs())).cos();
+        check(
+            xh - xl + 2.0 * reach / cos_max + 6.0 <= w
+                && yh - yl + 2.0 * reach / cos_max + 6.0 <= h,
+            "columns",
+            format!("the aorta does not fit the {w:.0} x {h:.0} mm field of view"),
+        )?;
+        arc.p0 = [-(xl + xh) / 2.0, -(yl + yh) / 2.0, 0.0];
+        let origin = [
+            (px - w) / 2.0,
+            (px - h) / 2.0,
+            z_lo - (slices as f64 * dz - (z_hi - z_lo)) / 2.0,
+        ];
+        let k_a = spec.axis_ratio.sqrt();
+        let axis = spec.axis_deg.to_radians().sin_cos();
+        let mut me = Self {
+            spec: spec.clone(),
+            table: table.clone(),
+            arc,
+            knots_mm,
+            r_max,
+            origin,
+            slices,
+            balls: Vec::new(),
+            branches: Vec::new(),
+            k_a,
+            axis,
+        };
+        me.place_details(length);
+        Ok(me)
+    }
+
+    /// Plaques and branches at fixed, seeded places along the segment.
+    fn place_details(&mut self, length: f64) {
+        let mut rng = ChaCha8Rng::seed_from_u64(self.spec.seed ^ 0x5eed);
+        let mut uniform = |lo: f64, hi: f64| {
+            let u: f64 = StandardUniform.sample(&mut rng);
+            lo + (hi - lo) * u
+        };
+        let n = self.spec.calcifications;
+        for i in 0..n {
+            let s = length * (i as f64 + 0.5) / n as f64;
+            let theta = uniform(0.0, std::f64::consts::TAU);
+            let r = self.radius_along(s, theta) + self.spec.calcium_radius_mm + 0.2;
+            let centre = self.offset_point(s, theta, r + 0.3 * self.spec.wall_mm);
+            self.balls.push(Ball {
+                centre,
+                radius: self.spec.calcium_radius_mm,
+            });
+        }
+        let m = self.spec.branches;
+        for i in 0..m {
+            let s = length * (i as f64 + 0.3) / m as f64;
+            let theta = uniform(0.0, std::f64::consts::TAU);
+            let (_, nrm) = self.arc.frame(s);
+            let b = self.arc.binormal();
+            let (st, ct) = theta.sin_cos();
+            let dir = [
+                ct * nrm[0] + st * b[0],
+                ct * nrm[1] + st * b[1],
+                ct * nrm[2] + st * b[2],
+            ];
+            self.branches.push(Branch {
+                start: self.arc.point(s),
+                dir,
+                length: self.r_max * 1.5 + self.spec.wall_mm + self.spec.fat_mm + 8.0,
+                radius: self.spec.branch_radius_mm,
+            });
+        }
+    }
+
+    /// The largest lumen radius over the cycle at s in direction theta of the
+    /// normal plane, mm.
+    fn radius_along(&self, s: f64, theta: f64) -> f64 {
+        (0..self.table.phases.len())
+            .map(|p| {
+                let r = self.radius(p, s);
+                let (u, v) = (theta.cos(), theta.sin());
+                let (a, b) = self.rotate(u, v);
+                r / ((a / self.k_a).powi(2) + (b * self.k_a).powi(2)).sqrt()
+            })
+            .fold(0.0, f64::max)
+    }
+
+    fn offset_point(&self, s: f64, theta: f64, r: f64) -> [f64; 3] {
+        let (_, nrm) = self.arc.frame(s);
+        let p = add(self.arc.point(s), nrm, r * theta.cos());
+        add(p, self.arc.binormal(), r * theta.sin())
+    }
+
+    fn rotate(&self, u: f64, v: f64) -> (f64, f64) {
+        let (sn, cs) = self.axis;
+        (u * cs + v * sn, -u * sn + v * cs)
+    }
+
+    /// The lumen's equivalent radius sqrt(S / pi) at phase p, arc length s, mm.
+    fn radius(&self, p: usize, s: f64) -> f64 {
+        (100.0 * self.area_at(p, s) / std::f64::consts::PI).sqrt()
+    }
+
+    fn area_at(&self, p: usize, s: f64) -> f64 {
+        let k = &self.knots_mm;
+        let row = &self.table.areas_cm2[p];
+        if s <= k[0] {
+            return row[0];
+        }
+        if s >= k[k.len() - 1] {
+            return row[row.len() - 1];
+        }
+        let j = k.partition_point(|&x| x <= s).clamp(1, k.len() - 1);
+        let f = (s - k[j - 1]) / (k[j] - k[j - 1]);
+        row[j - 1] + f * (row[j] - row[j - 1])
+    }
+
+    fn motion(&self, p: usize) -> [f64; 3] {
+        let t = std::f64::consts::TAU * self.table.phases[p];
+        let a = self.spec.motion_mm / 2.0;
+        [a * t.cos(), 0.6 * a * t.sin(), 0.0]
+    }
+
+    /// The value at one point of phase p (HU).
+    fn sample(&self, p: usize, x: [f64; 3], shift: [f64; 3]) -> f64 {
+        let sp = &self.spec;
+        let q = [x[0] - shift[0], x[1] - shift[1], x[2]];
+        if self.balls.iter().any(|b| {
+            let d = [q[0] - b.centre[0], q[1] - b.centre[1], q[2] - b.centre[2]];
+            dot(d, d) < b.radius * b.radius
+        }) {
+            return sp.calcium_hu;
+        }
+        if self.branches.iter().any(|b| {
+            let d = [q[0] - b.start[0], q[1] - b.start[1], q[2] - b.start[2]];
+            let t = dot(d, b.dir);
+            (0.0..b.length).contains(&t) && dot(d, d) - t * t < b.radius * b.radius
+        }) {
+            return sp.lumen_hu;
+        }
+        let l = self.arc.local(q);
+        let r = self.radius(p, l.s);
+        let (a, b) = self.rotate(l.u, l.v);
+        let rho = ((a / (r * self.k_a)).powi(2) + (b * self.k_a / r).powi(2)).sqrt();
+        if rho < 1.0 {
+            return sp.lumen_hu;
+        }
+        // Beyond the lumen's edge along the ray from the centre, mm.
+        let out = (a * a + b * b).sqrt() * (1.0 - 1.0 / rho);
+        if out < sp.wall_mm {
+            return sp.wall_hu;
+        }
+        if out < sp.wall_mm + sp.fat_mm {
+            return sp.fat_hu;
+        }
+        self.surroundings(x, l.s)
+    }
+
+    /// Spine, lung or tissue at a point outside the aorta.
+    fn surroundings(&self, x: [f64; 3], s: f64) -> f64 {
+        let sp = &self.spec;
+        let c = self.arc.point(s);
+        let reach = self.r_max * self.k_a + sp.wall_mm + sp.fat_mm;
+        if sp.spine_diameter_mm > 0.0 {
+            let rs = sp.spine_diameter_mm / 2.0;
+            let centre = [c[0] - 0.4 * rs, c[1] + reach + sp.motion_mm + 3.0 + rs];
+            if (x[0] - centre[0]).powi(2) + (x[1] - centre[1]).powi(2) < rs * rs {
+                return sp.spine_hu;
+            }
+        }
+        if sp.lung_gap_mm >= 0.0 && x[0] > c[0] + reach + sp.motion_mm + sp.lung_gap_mm {
+            return sp.lung_hu;
+        }
+        sp.tissue_hu
+    }
+
+    pub fn spec(&self) -> &AnatomySpec {
+        &self.spec
+    }
+
+    pub fn table(&self) -> &AreaTable {
+        &self.table
+    }
+
+    pub fn slices(&self) -> usize {
+        self.slices
+    }
+
+    /// The first pixel's centre of slice k (slice 0 the lowest), mm.
+    pub fn slice_position_mm(&self, k: usize) -> [f64; 3] {
+        [
+            self.origin[0],
+            self.origin[1],
+            self.origin[2] + k as f64 * self.spec.slice_spacing_mm,
+        ]
+    }
+
+    /// A point on the centerline at the segment's start, mm.
+    pub fn seed_mm(&self) -> [f64; 3] {
+        self.arc.point(0.0)
+    }
+
+    /// The centerline at arc length s (mm from the table's first position),
+    /// at the cycle's mean position.
+    pub fn centerline_mm(&self, s_mm: f64) -> [f64; 3] {
+        self.arc.point(s_mm)
+    }
+
+    /// The table position (cm) of the centerline point nearest `p`.
+    pub fn position_cm(&self, p: [f64; 3]) -> f64 {
+        self.table.positions_cm[0] + self.arc.local(p).s / 10.0
+    }
+
+    /// The true section perpendicular to the centerline at table position
+    /// `x_cm`, cm².
+    pub fn area_cm2(&self, phase: usize, x_cm: f64) -> f64 {
+        self.area_at(phase, 10.0 * (x_cm - self.table.positions_cm[0]))
+    }
+
+    /// Arc lengths (mm) of the branches' origins.
+    pub fn branch_positions_mm(&self) -> Vec<f64> {
+        self.branches
+            .iter()
+            .map(|b| self.arc.local(b.start).s)
+            .collect()
+    }
+
+    /// One slice of phase p, rows x columns HU.
+    pub fn render_slice(&self, p: usize, k: usize) -> Vec<i16> {
+        let sp = &self.spec;
+        let (rows, cols) = (sp.rows as usize, sp.columns as usize);
+        let px = sp.pixel_spacing_mm;
+        let o = self.slice_position_mm(k);
+        let shift = self.motion(p);
+        let window = self.aorta_window(o[2], shift, rows, cols);
+        let (n, m) = (sp.sub_px, sp.sub_planes);
+        let mut img = vec![0.0; rows * cols];
+        for r in 0..rows {
+            for c in 0..cols {
+                let centre = [o[0] + c as f64 * px, o[1] + r as f64 * px, o[2]];
+                let near = window.is_some_and(|[r0, r1, c0, c1]| {
+                    (r0..=r1).contains(&r) && (c0..=c1).contains(&c)
+                });
+                img[r * cols + c] = if near {
+                    let mut acc = 0.0;
+                    for i in 0..n {
+                        for j in 0..n {
+                            for l in 0..m {
+                                let f = |q: usize, nq: usize| (q as f64 + 0.5) / nq as f64 - 0.5;
+                                let x = [
+                                    centre[0] + f(j, n) * px,
+                                    centre[1] + f(i, n) * px,
+                                    centre[2] + f(l, m) * sp.slice_spacing_mm,
+                                ];
+                                acc += self.sample(p, x, shift);
+                            }
+                        }
+                    }
+                    acc / (n * n * m) as f64
+                } else {
+                    self.sample(p, centre, shift)
+                };
+            }
+        }
+        if sp.psf_sigma_mm > 0.0 {
+            blur(&mut img, rows, cols, sp.psf_sigma_mm / px);
+        }
+        self.add_noise(&mut img, p, k, rows, cols);
+        img.iter()
+            .map(|&v| v.round().clamp(-1024.0, 3071.0) as i16)
+            .collect()
+    }
+
+    /// Rows and columns (inclusive) around the aorta in a slice at height z,
+    /// where voxels are sampled finely.
+    fn aorta_window(
+        &self,
+        z: f64,
+        shift: [f64; 3],
+        rows: usize,
+        cols: usize,
+    ) -> Option<[usize; 4]> {
+        let sp = &self.spec;
+        let length = *self.knots_mm.last().unwrap_or(&0.0);
+        let (mut lo, mut hi) = (
+            -3.0 * sp.margin_mm - 50.0,
+            length + 3.0 * sp.margin_mm + 50.0,
+        );
+        // The centerline descends monotonically (tilt below 90 degrees).
+        for _ in 0..60 {
+            let mid = 0.5 * (lo + hi);
+            if self.arc.point(mid)[2] > z {
+                lo = mid;
+            } else {
+                hi = mid;
+            }
+        }
+        let c = self.arc.point(0.5 * (lo + hi));
+        let tilt = (self.arc.tilt + self.arc.kappa * lo).cos().abs().max(0.3);
+        let reach = (self.r_max * self.k_a + sp.wall_mm + sp.fat_mm) / tilt
+            + 2.0 * self.r_max
+            + sp.calcium_radius_mm
+            + 12.0;
+        let px = sp.pixel_spacing_mm;
+        let o = self.origin;
+        let to_px =
+            |v: f64, origin: f64, n: usize| ((v - origin) / px).clamp(0.0, (n - 1) as f64) as usize;
+        Some([
+            to_px(c[1] + shift[1] - reach, o[1], rows),
+            to_px(c[1] + shift[1] + reach, o[1], rows),
+            to_px(c[0] + shift[0] - reach, o[0], cols),
+            to_px(c[0] + shift[0] + reach, o[0], cols),
+        ])
+    }
+
+    fn add_noise(&self, img: &mut [f64], p: usize, k: usize, rows: usize, cols: usize) {
+        let sp = &self.spec;
+        if sp.noise_hu <= 0.0 {
+            return;
+        }
+        let mut rng = ChaCha8Rng::seed_from_u64(
+            sp.seed.wrapping_mul(0x9e37_79b9_7f4a_7c15) ^ ((p as u64) << 32) ^ k as u64,
+        );
+        let mut noise: Vec<f64> = (0..img.len())
+            .map(|_| StandardNormal.sample(&mut rng))
+            .collect();
+        let mut gain = 1.0;
+        if sp.noise_correlation_mm > 0.0 {
+            let sigma = sp.noise_correlation_mm / sp.pixel_spacing_mm;
+            blur(&mut noise, rows, cols, sigma);
+            // A normalised kernel k leaves white noise a variance of sum k²
+            // (per axis; the blur is separable).
+            let radius = (4.0 * sigma).ceil() as i64;
+            let w: Vec<f64> = (-radius..=radius)
+                .map(|d| (-0.5 * (d * d) as f64 / (sigma * sigma)).exp())
+                .collect();
+            let total: f64 = w.iter().sum();
+            let sum2: f64 = w.iter().map(|v| (v / total).powi(2)).sum();
+            gain = 1.0 / sum2;
+        }
+        for (v, n) in img.iter_mut().zip(&noise) {
+            *v += sp.noise_hu * gain * n;
+        }
+    }
+
+    /// One phase, slices x rows x columns.
+    pub fn render_phase(&self, p: usize) -> Vec<i16> {
+        (0..self.slices)
+            .flat_map(|k| self.render_slice(p, k))
+            .collect()
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn table(s0: f64) -> AreaTable {
+        AreaTable {
+            heart_rate_bpm: 60.0,
+            phases: vec![0.0, 0.5],
+            positions_cm: (0..31).map(|j| j as f64 / 10.0).collect(),
+            areas_cm2: vec![vec![s0; 31], vec![1.2 * s0; 31]],
+            temporal_window_s: None,
+        }
+    }
+
+    /// Lumen alone at 1000 HU on 0 HU, no blur or noise: the voxel sum of a
+    /// slice is the axial section, S / cos(tilt) for a straight centerline
+    /// (an ellipse cut obliquely), S / (cos tilt) with the axis ratio too.
+    #[test]
+    fn a_slice_holds_the_axial_section_of_the_lumen() {
+        for (tilt, ratio, axis) in [(0.0, 1.0, 0.0), (30.0, 1.0, 0.0), (20.0, 1.15, 40.0)] {
+            let spec = AnatomySpec {
+                tilt_deg: tilt,
+                axis_ratio: ratio,
+                axis_deg: axis,
+                lumen_hu: 1000.0,
+                tissue_hu: 0.0,
+                wall_mm: 0.0,
+                fat_mm: 0.0,
+                lung_gap_mm: -1.0,
+                psf_sigma_mm: 0.0,
+                noise_hu: 0.0,
+                sub_px: 8,
+                sub_planes: 4,
+                ..AnatomySpec::default()
+            };
+            let a = Anatomy::new(&spec, &table(4.0)).expect("anatomy");
+            let k = a.slices() / 2;
+            for p in 0..2 {
+                let img = a.render_slice(p, k);
+                let sum: f64 = img.iter().map(|&v| f64::from(v)).sum();
+                let area_mm2 = sum / 1000.0 * 0.49;
+                let truth = 400.0 * [1.0, 1.2][p] / tilt.to_radians().cos();
+                assert!(
+                    (area_mm2 / truth - 1.0).abs() < 0.003,
+                    "tilt {tilt} ratio {ratio}: {area_mm2} mm² against {truth}"
+                );
+            }
+        }
+    }
+
+    /// On a curved centerline the foot of a point found from the arc is the
+    /// nearest centerline point: its offset is perpendicular to the tangent.
+    #[test]
+    fn the_foot_of_a_point_is_perpendicular_on_a_curved_centerline() {
+        for radius in [300.0, -250.0] {
+            let spec = AnatomySpec {
+                curve_radius_mm: radius,
+                tilt_deg: 10.0,
+                plane_deg: 35.0,
+                rows: 200,
+                columns: 200,
+                ..AnatomySpec::default()
+            };
+            let a = Anatomy::new(&spec, &table(4.0)).expect("anatomy");
+            for (s, u, v) in [(5.0, 8.0, -3.0), (22.0, -11.0, 6.0)] {
+                let (t, n) = a.arc.frame(s);
+                let p = add(add(a.arc.point(s), n, u), a.arc.binormal(), v);
+                let l = a.arc.local(p);
+                assert!(
+                    (l.s - s).abs() < 1e-9 && (l.u - u).abs() < 1e-9 && (l.v - v).abs() < 1e-9,
+                    "{l:?}"
+                );
+                assert!(dot(t, n).abs() < 1e-12);
+            }
+        }
+    }
+}
