@@ -5,10 +5,11 @@
 //! parameters, so its inverse is computed once per parameter set.
 //!
 //! After convergence each point is moved along its normal to the sub-pixel
-//! maximum of the edge strength (with the lobe of a nearby edge, such as the
-//! aortic wall's outer edge 2 mm out, separated from the lumen's), and the known inward shift of a blurred
-//! curved edge's gradient maximum (sigma² / 2r) is put back, so the area is
-//! not biased by the snake's own forces.
+//! maximum of the edge strength, with the lobe of a nearby edge (the aortic
+//! wall's outer edge, 2 mm out) separated from the lumen's first, and the
+//! known inward shift of a blurred curved edge's gradient maximum
+//! (sigma² / 2r) is put back, so the area is not biased by the snake's own
+//! forces or the wall.
 
 use nalgebra::DMatrix;
 
