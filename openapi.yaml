@@ -3151,12 +3151,16 @@ components:
               minItems: 3
               maxItems: 3
               items: {type: number}
-              description: Where the segment starts (x = 0); the seed by default.
+              description: >-
+                Where the segment starts (x = 0). By default 1 cm below where the aorta
+                followed upwards from the seed stops (the arch), or below the top of the stack.
             length_cm:
               type: number
               minimum: 1
               maximum: 40
-              default: 10
+              description: >-
+                The longest segment. By default as far as the aorta can be followed down
+                (to the first large branch or the end of the stack), at most 40 cm.
         heart_rate_bpm:
           type: number
           minimum: 20
@@ -3200,6 +3204,42 @@ components:
               description: Patient coordinates, mm.
             source:
               enum: [given, automatic]
+            detail: {type: string}
+        extent:
+          type: object
+          description: >-
+            Where the measured segment lies and why it starts and ends there. By default the
+            aorta is followed from the seed up and down until the contour stops being a round
+            lumen or jumps in area (the arch above, a large branch such as the coeliac trunk
+            below: the model assumes a segment without branches) or the stack ends; the segment
+            starts 1 cm below the upper end and runs to the lower end (at most 40 cm).
+            `segment.start_mm` and `segment.length_cm` limit it. (Results stored before the
+            extent was reported lack it.)
+          required: [start_mm, end_mm, length_cm, start_reason, end_reason, detail]
+          properties:
+            start_mm:
+              type: array
+              minItems: 3
+              maxItems: 3
+              items: {type: number}
+              description: The centerline at the segment's start (x = 0), patient coordinates, mm.
+            end_mm:
+              type: array
+              minItems: 3
+              maxItems: 3
+              items: {type: number}
+            length_cm: {type: number, minimum: 0}
+            start_reason:
+              enum: [requested, below_arch, stack_top]
+              description: >-
+                `requested`: segment.start_mm; `below_arch`: 1 cm below where the lumen
+                followed upwards stops being round; `stack_top`: 1 cm below the top of the stack.
+            end_reason:
+              enum: [length, branch, lumen_lost, stack_end]
+              description: >-
+                `length`: segment.length_cm or the 40 cm cap; `branch`: the area jumps between
+                neighbouring slices (a large branch, or a leak); `lumen_lost`: the contour stops
+                being a round lumen; `stack_end`: the last slice.
             detail: {type: string}
         quality:
           type: object

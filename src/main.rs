@@ -52,12 +52,12 @@ enum Command {
         /// With --study: a point inside the descending aorta, patient mm (found automatically otherwise).
         #[arg(long, value_name = "X,Y,Z", value_parser = cli::parse_point, allow_hyphen_values = true)]
         seed: Option<[f64; 3]>,
-        /// With --study: where the segment starts, patient mm (the seed by default).
+        /// With --study: where the segment starts, patient mm (by default 1 cm below where the aorta followed upwards stops).
         #[arg(long, value_name = "X,Y,Z", value_parser = cli::parse_point, allow_hyphen_values = true)]
         segment_start: Option<[f64; 3]>,
-        /// With --study: segment length, cm.
-        #[arg(long, value_name = "CM", default_value_t = 10.0)]
-        segment_length: f64,
+        /// With --study: the longest segment, cm (by default as far as the aorta can be followed, at most 40).
+        #[arg(long, value_name = "CM")]
+        segment_length: Option<f64>,
         /// Heart rate in beats per minute (required for CSV tables; overrides a JSON table's).
         #[arg(long, value_name = "BPM")]
         heart_rate: Option<f64>,
@@ -195,7 +195,7 @@ fn run(cli: Cli) -> Result<Done> {
                     seed_mm: seed,
                     segment: Some(ctaflow::pipeline::SegmentSpec {
                         start_mm: segment_start,
-                        length_cm: Some(segment_length),
+                        length_cm: segment_length,
                     }),
                     heart_rate_bpm: heart_rate,
                     options,

@@ -41,9 +41,10 @@ const CONTOUR_POINTS: usize = 32;
 #[derive(Debug, Clone, Default, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct SegmentSpec {
-    /// Patient coordinates (mm) of the segment's start; the seed by default.
+    /// Patient coordinates (mm) of the segment's start; by default 1 cm
+    /// below where the aorta followed upwards stops (the arch).
     pub start_mm: Option<[f64; 3]>,
-    /// Default 10 cm.
+    /// By default as far as the aorta can be followed (at most 40 cm).
     pub length_cm: Option<f64>,
 }
 
@@ -102,7 +103,7 @@ impl StudyRequest {
         SegmentRequest {
             seed_mm: self.seed_mm,
             start_mm: seg.start_mm,
-            length_cm: seg.length_cm.unwrap_or(10.0),
+            length_cm: seg.length_cm,
             harmonics: self.options.harmonics,
         }
     }
@@ -215,6 +216,7 @@ fn segmentation_json(m: &Measurement, g: &Geometry) -> Value {
         .collect();
     serde_json::json!({
         "seed": m.seed,
+        "extent": m.extent,
         "quality": m.quality,
         "centerline_mm": m.centerline_mm.iter().map(|p| p.map(round)).collect::<Vec<_>>(),
         "warnings": m.warnings,

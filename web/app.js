@@ -805,6 +805,8 @@ function showSegmentation(a, r) {
   const p = seg.seed.position_mm.map((v) => v.toFixed(1)).join(", ");
   figure(sdl, "Seed (" + seg.seed.source + "), mm", p, "seed");
   figure(sdl, "Segment length (cm)", fmt(r.areas.positions_cm[r.areas.positions_cm.length - 1], 1));
+  // Results stored before the extent was reported lack it.
+  if (seg.extent) figure(sdl, "Segment extent", seg.extent.detail, "extent");
   figure(sdl, "Contours (not converged, leaks)", seg.quality.contours + " (" + seg.quality.not_converged + ", " + seg.quality.leaks + ")");
   figure(sdl, "Centerline tilt (°)", fmt(seg.quality.tilt_deg, 1));
   if (!a.links.slice_png) return;
@@ -914,8 +916,8 @@ function clearSeed() {
 async function analyseReviewed() {
   fieldError("sv-length-error", "");
   fieldError("sv-seed-error", "");
-  const length = Number($("sv-length").value);
-  const body = { segment: { length_cm: length } };
+  const raw = $("sv-length").value.trim();
+  const body = raw === "" ? {} : { segment: { length_cm: Number(raw) } };
   if (review.seed) body.seed_mm = review.seed;
   try {
     const res = await api("/v1/studies/" + encodeURIComponent(review.uid) + "/analyses", {

@@ -21,6 +21,11 @@ use super::volume::VolumeError;
 /// Area change between neighbouring slices that counts as a leak.
 const LEAK_JUMP: f64 = 0.2;
 const MIN_CIRCULARITY: f64 = 0.8;
+/// The longest segment measured.
+pub const MAX_SEGMENT_CM: f64 = 40.0;
+/// The default segment starts this far below the upper end of the lumen
+/// followed (the arch), mm.
+const BELOW_ARCH_MM: f64 = 10.0;
 /// Edge blur (sigma, as measured: the scanner's point spread with the
 /// edge search's own smoothing) beyond which the aortic wall's outer edge,
 /// about 2 mm out, merges with the lumen's and areas come out too large.
@@ -33,9 +38,12 @@ pub struct SegmentRequest {
     /// A point inside the aorta (patient coordinates, mm); found
     /// automatically when absent.
     pub seed_mm: Option<[f64; 3]>,
-    /// Where the segment starts (x = 0); the seed when absent.
+    /// Where the segment starts (x = 0); when absent, 1 cm below where the
+    /// lumen followed upwards stops (the arch) or the stack ends.
     pub start_mm: Option<[f64; 3]>,
-    pub length_cm: f64,
+    /// At most this long; when absent, as far as the aorta can be followed
+    /// (at most [`MAX_SEGMENT_CM`]).
+    pub length_cm: Option<f64>,
     /// Harmonics of the wall's periodic fit over the cycle. Null: every
     /// harmonic the phases resolve (the analysis chooses from the table).
     pub harmonics: Option<usize>,
@@ -46,7 +54,7 @@ impl Default for SegmentRequest {
         Self {
             seed_mm: None,
             start_mm: None,
-            length_cm: 10.0,
+            length_cm: None,
             harmonics: None,
         }
     }
@@ -103,9 +111,45 @@ pub struct Quality {
     pub tilt_deg: f64,
 }
 
+/// Where the measured segment lies and why it starts and ends there.
+#[derive(Debug, Clone, Serialize)]
+pub struct Extent {
+    /// The centerline at the segment's start and end (phase mean), mm.
+    pub start_mm: [f64; 3],
+    pub end_mm: [f64; 3],
+    pub length_cm: f64,
+    /// `requested` (segment.start_mm), `below_arch` (1 cm below where the
+    /// lumen followed upwards stops being a round vessel), `stack_top`
+    /// (1 cm below the top of the stack).
+    pub start_reason: &'static str,
+    /// `length` (segment.length_cm, or the 40 cm cap), `branch` (the area
+    /// jumps: a large branch, such as the coeliac trunk, or a leak),
+    /// `lumen_lost` (the contour stops being a round lumen), `stack_end`.
+    pub end_reason: &'static str,
+    /// The same in words.
+    pub detail: String,
+}
+
+/// Why following the lumen from one slice to the next stopped.
+#[derive(Debug, Clone, Copy, PartialEq)]
+enum Stop {
+    Branch,
+    LumenLost,
+}
+
+impl Stop {
+    fn code(self) -> &'static str {
+        match self {
+            Stop::Branch => "branch",
+            Stop::LumenLost => "lumen_lost",
+        }
+    }
+}
+
 #[derive(Debug, Clone, Serialize)]
 pub struct Measurement {
     pub areas: AreaTable,
+    pub extent: Extent,
     pub seed: SeedReport,
     /// Patient coordinates (mm) of the centerline at each position, phase-mean.
     pub centerline_mm: Vec<[f64; 3]>,
@@ -233,8 +277,9 @@ pub fn measure(
         Ok((k, px))
     };
     let (seed_slice, seed_px) = locate(seed.position_mm)?;
-    let start = request.start_mm.unwrap_or(seed.position_mm);
-    let (start_slice, _) = locate(start)?;
+    if let Some(start) = request.start_mm {
+        locate(start)?;
+    }
     let seed_hu = first
         [seed_slice * plane + seed_px[0].round() as usize * cols + seed_px[1].round() as usize];
     if f32::from(seed_hu) < CONTRAST_MIN_HU {
@@ -243,28 +288,14 @@ pub fn measure(
         ));
     }
 
-    // The slices to follow: from a little above the start to well past the
-    // segment's end (the tilt is not known yet), within the stack.
-    let spacing = (w[1] - w[0]).abs();
-    let need = (request.length_cm * 10.0 / spacing * 1.5).ceil() as i64 + 4;
-    let clamp = |k: i64| k.clamp(0, nslices as i64 - 1) as usize;
-    let a = clamp(start_slice as i64 - 3 * step);
-    let b = clamp(start_slice as i64 + need * step);
-    let (lo, hi) = (a.min(b).min(seed_slice), a.max(b).max(seed_slice));
-    let tracked: Vec<usize> = (lo..=hi).collect();
-
+    // Every slice is followed from the seed, up and down, until the lumen
+    // is lost (the arch above, a large branch below) or the stack ends.
     let snake = Snake::new(SnakeParams::default());
     let mut contours: Vec<PhaseContours> = Vec::with_capacity(nphases);
     let mut seed_contour: Option<Vec<[f64; 2]>> = None;
-    let mut quality = Quality {
-        contours: 0,
-        not_converged: 0,
-        leaks: 0,
-        min_circularity: 1.0,
-        edge_sigma_mm: 0.0,
-        tilt_deg: 0.0,
-    };
     let mut sigmas = Vec::new();
+    // The first slice, each way, where some phase lost the lumen.
+    let mut stops: [Option<(usize, Stop)>; 2] = [None, None];
     let mut data = Some(first);
     for p in 0..nphases {
         let label = format!("segmenting phase {}/{nphases}", p + 1);
@@ -275,7 +306,6 @@ pub fn measure(
             Some(d) => d,
             None => load_phase(p)?,
         };
-        let mut by_slice: Vec<Option<SliceContour>> = vec![None; nslices];
         let snake_at = |k: usize, init: &[[f64; 2]]| {
             let slice = &hu[k * plane..(k + 1) * plane];
             track_slice(&snake, slice, k, [rows, cols], frame.spacing, init)
@@ -289,66 +319,41 @@ pub fn measure(
         if seed_contour.is_none() {
             seed_contour = Some(c0.points_px.clone());
         }
-        let (seed_points, seed_area) = (c0.points_px.clone(), c0.area_mm2);
-        by_slice[seed_slice] = Some(c0);
-        for dir in [-1i64, 1] {
-            let mut prev = seed_points.clone();
-            let mut prev_area = seed_area;
-            let mut k = seed_slice as i64 + dir;
-            while k >= lo as i64 && k <= hi as i64 {
-                let ku = k as usize;
-                let (c, s) = snake_at(ku, &shrink(&prev, 0.8));
+        let mut slices = vec![c0.clone()];
+        for (d, dir) in [-1i64, 1].into_iter().enumerate() {
+            let (run, stop) = follow(&c0, seed_slice, dir, nslices, &stops[d], &mut |k, init| {
+                let (c, s) = snake_at(k, init);
                 sigmas.push(s);
-                if (c.area_mm2 / prev_area - 1.0).abs() > LEAK_JUMP {
-                    quality.leaks += 1;
+                c
+            });
+            if let Some((k, why)) = stop {
+                let nearer = stops[d].is_none_or(|(j, _)| (k as i64 - j as i64) * dir < 0);
+                if nearer {
+                    stops[d] = Some((k, why));
                 }
-                prev_area = c.area_mm2;
-                prev = c.points_px.clone();
-                by_slice[ku] = Some(c);
-                k += dir;
             }
+            slices.extend(run);
         }
-        let slices: Vec<SliceContour> = by_slice.into_iter().flatten().collect();
-        for c in &slices {
-            quality.contours += 1;
-            if !c.converged {
-                quality.not_converged += 1;
-            }
-            let circ = circularity(&c.points_px);
-            quality.min_circularity = quality.min_circularity.min(circ);
-        }
+        slices.sort_by_key(|c| c.slice);
         contours.push(PhaseContours {
             phase_percent: grid.phases_percent[p],
             slices,
         });
     }
-    sigmas.sort_by(f64::total_cmp);
-    quality.edge_sigma_mm = sigmas.get(sigmas.len() / 2).copied().unwrap_or(0.0) * frame.spacing[0];
-    if quality.leaks > 0 {
-        warnings.push(format!(
-            "{} contours differ in area by more than {:.0} % from the neighbouring slice (a leak or a branch)",
-            quality.leaks,
-            LEAK_JUMP * 100.0
-        ));
+    // The slices every phase followed.
+    let lo = stops[0].map_or(0, |(k, _)| k + 1);
+    let hi = stops[1].map_or(nslices - 1, |(k, _)| k - 1);
+    for pc in &mut contours {
+        pc.slices.retain(|c| (lo..=hi).contains(&c.slice));
     }
-    if quality.not_converged > 0 {
-        warnings.push(format!(
-            "{} contours did not converge",
-            quality.not_converged
-        ));
+    if hi < lo + 4 {
+        return Err(MeasureError::Segment(format!(
+            "the lumen could be followed over {} slices from the seed only",
+            (hi + 1).saturating_sub(lo)
+        )));
     }
-    if quality.edge_sigma_mm > MAX_EDGE_SIGMA_MM {
-        warnings.push(format!(
-            "the lumen's edge is blurred over {:.2} mm (sigma, above {MAX_EDGE_SIGMA_MM} mm): the aortic wall's outer edge merges with it and the areas are likely too large (by 1-6 %); a sharper reconstruction kernel avoids it",
-            quality.edge_sigma_mm
-        ));
-    }
-    if quality.min_circularity < MIN_CIRCULARITY {
-        warnings.push(format!(
-            "a contour has circularity {:.2} (below {MIN_CIRCULARITY}): the lumen is not round there, or the contour left it",
-            quality.min_circularity
-        ));
-    }
+    let tracked: Vec<usize> = (lo..=hi).collect();
+    let quality = assess(&contours, &sigmas, frame.spacing[0], &mut warnings);
 
     if !progress(0.85, "surface") {
         return Err(MeasureError::Canceled);
@@ -362,18 +367,48 @@ pub fn measure(
         grid.phases_percent,
         heart_rate,
     )?;
-    let start_w = frame.local(start)[2];
-    let (areas_cm2, centerline, positions, tilt) =
-        surface.cut(start_w, step as f64 * w_sign(&w), request.length_cm)?;
+    // Down is away from the heart; `up` indexes `stops` for the heart end.
+    let down_w = step as f64 * w_sign(&w);
+    let (up, down) = if step < 0 { (1, 0) } else { (0, 1) };
+    let top = if step < 0 { hi } else { lo };
+    let (start_w, start_reason) = match request.start_mm {
+        Some(p) => (frame.local(p)[2], "requested"),
+        None => (
+            w[top] + down_w * BELOW_ARCH_MM,
+            if stops[up].is_some() {
+                "below_arch"
+            } else {
+                "stack_top"
+            },
+        ),
+    };
+    let limit_cm = request
+        .length_cm
+        .unwrap_or(MAX_SEGMENT_CM)
+        .min(MAX_SEGMENT_CM);
+    let (areas_cm2, centerline, positions, tilt) = surface.cut(start_w, down_w, limit_cm)?;
+    let mut quality = quality;
     quality.tilt_deg = tilt;
-    if (positions.last().copied().unwrap_or(0.0) - request.length_cm).abs() > 0.05 {
+    let length_cm = positions.last().copied().unwrap_or(0.0);
+    let end_reason = if (length_cm - limit_cm).abs() <= 0.05 {
+        "length"
+    } else {
+        stops[down].map_or("stack_end", |(_, why)| why.code())
+    };
+    if request.length_cm.is_some() && end_reason != "length" {
         warnings.push(format!(
-            "the stack ends {:.1} cm along the segment; the table is shorter than the {:.1} cm asked for",
-            positions.last().copied().unwrap_or(0.0),
-            request.length_cm
+            "the segment ends {length_cm:.1} cm along ({end_reason}); the table is shorter than the {limit_cm:.1} cm asked for"
         ));
     }
-    let centerline_mm = centerline.into_iter().map(|l| frame.patient(l)).collect();
+    let centerline_mm: Vec<[f64; 3]> = centerline.into_iter().map(|l| frame.patient(l)).collect();
+    let extent = Extent {
+        start_mm: centerline_mm.first().copied().unwrap_or_default(),
+        end_mm: centerline_mm.last().copied().unwrap_or_default(),
+        length_cm,
+        start_reason,
+        end_reason,
+        detail: describe_extent(length_cm, start_reason, end_reason),
+    };
     let areas = AreaTable {
         heart_rate_bpm: heart_rate,
         phases: grid.phases_percent.iter().map(|p| p / 100.0).collect(),
@@ -383,12 +418,125 @@ pub fn measure(
     };
     Ok(Measurement {
         areas,
+        extent,
         seed,
         centerline_mm,
         contours,
         quality,
         warnings,
     })
+}
+
+/// Follows the lumen from the seed's contour `c0` slice by slice in `dir`,
+/// until a contour is not a round lumen or jumps in area (the slice and why
+/// are returned), the stack ends, or it reaches `known`, where another
+/// phase already stopped.
+fn follow(
+    c0: &SliceContour,
+    seed_slice: usize,
+    dir: i64,
+    nslices: usize,
+    known: &Option<(usize, Stop)>,
+    snake_at: &mut dyn FnMut(usize, &[[f64; 2]]) -> SliceContour,
+) -> (Vec<SliceContour>, Option<(usize, Stop)>) {
+    let mut run = Vec::new();
+    let (mut prev, mut prev_area) = (c0.points_px.clone(), c0.area_mm2);
+    let mut k = seed_slice as i64 + dir;
+    while k >= 0 && k < nslices as i64 {
+        let ku = k as usize;
+        if known.is_some_and(|(j, _)| j == ku) {
+            return (run, None);
+        }
+        let c = snake_at(ku, &shrink(&prev, 0.8));
+        if (c.area_mm2 / prev_area - 1.0).abs() > LEAK_JUMP {
+            return (run, Some((ku, Stop::Branch)));
+        }
+        if !c.converged || circularity(&c.points_px) < MIN_CIRCULARITY {
+            return (run, Some((ku, Stop::LumenLost)));
+        }
+        prev_area = c.area_mm2;
+        prev = c.points_px.clone();
+        run.push(c);
+        k += dir;
+    }
+    (run, None)
+}
+
+fn describe_extent(length_cm: f64, start: &str, end: &str) -> String {
+    let from = match start {
+        "requested" => "from the requested start",
+        "below_arch" => {
+            "from 1 cm below where the lumen followed upwards stops being round (the arch)"
+        }
+        _ => "from 1 cm below the top of the stack",
+    };
+    let to = match end {
+        "length" => "to the length asked for (or the 40 cm limit)",
+        "branch" => {
+            "to where the area jumps between slices (a large branch such as the coeliac trunk, or a leak)"
+        }
+        "lumen_lost" => "to where the contour stops being a round lumen",
+        _ => "to the end of the stack",
+    };
+    format!("{length_cm:.1} cm of aorta, {from}, {to}")
+}
+
+/// Counts over the kept contours, and their warnings.
+fn assess(
+    contours: &[PhaseContours],
+    sigmas: &[f64],
+    pixel_mm: f64,
+    warnings: &mut Vec<String>,
+) -> Quality {
+    let mut quality = Quality {
+        contours: 0,
+        not_converged: 0,
+        leaks: 0,
+        min_circularity: 1.0,
+        edge_sigma_mm: 0.0,
+        tilt_deg: 0.0,
+    };
+    for pc in contours {
+        for (i, c) in pc.slices.iter().enumerate() {
+            quality.contours += 1;
+            if !c.converged {
+                quality.not_converged += 1;
+            }
+            if i > 0 && (c.area_mm2 / pc.slices[i - 1].area_mm2 - 1.0).abs() > LEAK_JUMP {
+                quality.leaks += 1;
+            }
+            quality.min_circularity = quality.min_circularity.min(circularity(&c.points_px));
+        }
+    }
+    let mut sigmas = sigmas.to_vec();
+    sigmas.sort_by(f64::total_cmp);
+    quality.edge_sigma_mm = sigmas.get(sigmas.len() / 2).copied().unwrap_or(0.0) * pixel_mm;
+    if quality.leaks > 0 {
+        warnings.push(format!(
+            "{} contours differ in area by more than {:.0} % from the neighbouring slice (a leak or a branch)",
+            quality.leaks,
+            LEAK_JUMP * 100.0
+        ));
+    }
+    if quality.not_converged > 0 {
+        warnings.push(format!(
+            "{} contours did not converge",
+            quality.not_converged
+        ));
+    }
+    if quality.min_circularity < MIN_CIRCULARITY {
+        warnings.push(format!(
+            "a contour has circularity {:.2} (below {MIN_CIRCULARITY}): the lumen is not round there, or the contour left it",
+            quality.min_circularity
+        ));
+    }
+    if quality.edge_sigma_mm > MAX_EDGE_SIGMA_MM {
+        warnings.push(format!(
+            "the lumen's edge is blurred over {:.2} mm (sigma, above {MAX_EDGE_SIGMA_MM} mm): the aortic wall's outer edge merges with it and the areas are likely too large (by 1-6 %); a sharper reconstruction kernel avoids it",
+            quality.edge_sigma_mm
+        ));
+    }
+    quality
 }
 
 /// +1 when the slice offsets increase with the index.

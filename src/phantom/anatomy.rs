@@ -74,6 +74,9 @@ pub struct AnatomySpec {
     /// its centerline: how many, radius mm.
     pub branches: usize,
     pub branch_radius_mm: f64,
+    /// A large branch (the coeliac trunk, radius 3.5 mm) leaving anteriorly
+    /// this far along the segment, mm; negative for none.
+    pub coeliac_mm: f64,
     /// Peak-to-peak in-plane motion of the aorta over the cycle, mm.
     pub motion_mm: f64,
     /// Point spread function (Gaussian sigma), mm.
@@ -117,6 +120,7 @@ impl Default for AnatomySpec {
             calcium_hu: 1000.0,
             branches: 0,
             branch_radius_mm: 1.2,
+            coeliac_mm: -1.0,
             motion_mm: 0.0,
             psf_sigma_mm: 0.6,
             noise_hu: 15.0,
@@ -418,6 +422,7 @@ impl Anatomy {
             axis,
         };
         me.place_details(length);
+        me.place_coeliac();
         Ok(me)
     }
 
@@ -458,6 +463,26 @@ impl Anatomy {
                 radius: self.spec.branch_radius_mm,
             });
         }
+    }
+
+    /// The coeliac trunk, anterior (-y): the in-plane direction closest to it.
+    fn place_coeliac(&mut self) {
+        let s = self.spec.coeliac_mm;
+        if s < 0.0 {
+            return;
+        }
+        let (t, _) = self.arc.frame(s);
+        // -y made perpendicular to the tangent.
+        let a = [0.0, -1.0, 0.0];
+        let along = dot(a, t);
+        let d = add(a, t, -along);
+        let norm = dot(d, d).sqrt();
+        self.branches.push(Branch {
+            start: self.arc.point(s),
+            dir: [d[0] / norm, d[1] / norm, d[2] / norm],
+            length: self.r_max * 1.5 + self.spec.wall_mm + self.spec.fat_mm + 15.0,
+            radius: 3.5,
+        });
     }
 
     /// The largest lumen radius over the cycle at s in direction theta of the

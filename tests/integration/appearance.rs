@@ -227,7 +227,7 @@ fn check(name: &str, spec: &AnatomySpec) {
     let a = Anatomy::new(spec, &table).expect("anatomy");
     let request = SegmentRequest {
         seed_mm: Some(a.seed_mm()),
-        length_cm: 2.0,
+        length_cm: Some(2.0),
         ..SegmentRequest::default()
     };
     let m = measure_anatomy(&a, &request);
@@ -274,7 +274,7 @@ fn survey() {
         let a = Anatomy::new(&spec, &table).expect("anatomy");
         let request = SegmentRequest {
             seed_mm: Some(a.seed_mm()),
-            length_cm: 2.0,
+            length_cm: Some(2.0),
             ..SegmentRequest::default()
         };
         let m = measure_anatomy(&a, &request);
@@ -289,4 +289,43 @@ fn survey() {
             m.warnings
         );
     }
+}
+
+/// With the default segment the aorta is followed down to the first large
+/// branch (the model assumes none): the segment ends before the coeliac
+/// trunk, says so, and its areas are right up to there.
+#[test]
+fn the_default_segment_ends_before_the_coeliac_trunk() {
+    let table = wave_table(3, 6.0, 4.5);
+    let spec = AnatomySpec {
+        sub_px: 3,
+        coeliac_mm: 45.0,
+        ..AnatomySpec::default()
+    };
+    let a = Anatomy::new(&spec, &table).expect("anatomy");
+    let request = SegmentRequest {
+        seed_mm: Some(a.seed_mm()),
+        ..SegmentRequest::default()
+    };
+    let m = measure_anatomy(&a, &request);
+    let x = &m.extent;
+    eprintln!("{x:?}");
+    assert_eq!(
+        (x.start_reason, x.end_reason),
+        ("stack_top", "branch"),
+        "{x:?}"
+    );
+    // The trunk (radius 3.5 mm) joins the lumen 3.5 mm above its axis.
+    let end = a.position_cm(x.end_mm) * 10.0;
+    assert!(
+        (36.0..=41.5).contains(&end),
+        "the segment ends {end:.1} mm along, the trunk leaves at 45 mm"
+    );
+    let e = errors(&a, &m);
+    assert!(e.bias.abs() <= 0.01 && e.max_abs <= 0.04, "{e:?}");
+    assert!(
+        m.warnings.iter().all(|w| !w.contains("shorter")),
+        "{:?}",
+        m.warnings
+    );
 }

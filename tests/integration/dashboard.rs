@@ -805,6 +805,15 @@ async fn dashboard_uploads_a_table_and_shows_figures_and_plots() {
             "analysed from {given}, placed {picked:?}"
         );
     }
+    // The segment's extent and why it ends: at the 8 cm asked for.
+    let extent = driver
+        .script("return document.getElementById('extent') && document.getElementById('extent').textContent;")
+        .await;
+    let extent = extent.as_str().unwrap_or_default().to_owned();
+    assert!(
+        extent.starts_with("8.0 cm of aorta") && extent.contains("to the length asked for"),
+        "extent shown: {extent:?}"
+    );
 
     // A finished analysis is deleted from its detail view.
     driver

@@ -104,7 +104,21 @@ fn areas_measured_on_the_phantom_match_the_truth_at_0_and_20_degrees_tilt() {
             "tilt {}",
             m.quality.tilt_deg
         );
-        assert_eq!(m.areas.positions_cm.len(), 101);
+        // By default the whole tube: from 1 cm below the stack's top (P0,
+        // the table's start, with the renderer's 1 cm margin) to 2 mm short
+        // of the stack's end (where the wall smoother has one side only).
+        let x = &m.extent;
+        assert_eq!((x.start_reason, x.end_reason), ("stack_top", "stack_end"));
+        let d0 = (0..3)
+            .map(|k| (x.start_mm[k] - r.seed_mm()[k]).powi(2))
+            .sum::<f64>()
+            .sqrt();
+        assert!(d0 < 1.0, "the segment starts {d0} mm from P0");
+        assert!((10.7..=10.9).contains(&x.length_cm), "{x:?}");
+        assert_eq!(
+            m.areas.positions_cm.len(),
+            (x.length_cm * 10.0).round() as usize + 1
+        );
         assert_eq!(m.quality.leaks, 0);
         // The centerline follows the phantom's.
         for (j, c) in m.centerline_mm.iter().enumerate().step_by(10) {

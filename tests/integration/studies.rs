@@ -727,7 +727,13 @@ async fn a_phantom_study_posted_by_stow_rs_is_analysed_automatically_end_to_end(
     // Its area table matches the phantom's S(t, x).
     let areas = &res["areas"];
     let centerline = res["segmentation"]["centerline_mm"].as_array().unwrap();
-    assert_eq!(areas["positions_cm"].as_array().unwrap().len(), 101);
+    // The default segment: all of the tube, from 1 cm below the stack's
+    // top to its end (the 10 cm table and 1 cm of margin, less the 2 mm
+    // the wall smoother keeps clear of the last slice).
+    let extent = &res["segmentation"]["extent"];
+    assert_eq!(extent["start_reason"], "stack_top", "{extent}");
+    assert_eq!(extent["end_reason"], "stack_end", "{extent}");
+    assert_eq!(areas["positions_cm"].as_array().unwrap().len(), 109, "{extent}");
     let mut errs = Vec::new();
     for (j, c) in centerline.iter().enumerate() {
         let x = r.centerline_x_cm(c[2].as_f64().unwrap());
