@@ -33,7 +33,7 @@ const BELOW_ARCH_MM: f64 = 10.0;
 /// to 0.93 mm, +1.1 % at 1.04 mm, +6 % at 1.19 mm.
 const MAX_EDGE_SIGMA_MM: f64 = 1.0;
 
-#[derive(Debug, Clone, Serialize, PartialEq)]
+#[derive(Debug, Clone, Default, Serialize, PartialEq)]
 pub struct SegmentRequest {
     /// A point inside the aorta (patient coordinates, mm); found
     /// automatically when absent.
@@ -47,17 +47,6 @@ pub struct SegmentRequest {
     /// Harmonics of the wall's periodic fit over the cycle. Null: every
     /// harmonic the phases resolve (the analysis chooses from the table).
     pub harmonics: Option<usize>,
-}
-
-impl Default for SegmentRequest {
-    fn default() -> Self {
-        Self {
-            seed_mm: None,
-            start_mm: None,
-            length_cm: None,
-            harmonics: None,
-        }
-    }
 }
 
 #[derive(Debug, thiserror::Error)]

@@ -733,7 +733,11 @@ async fn a_phantom_study_posted_by_stow_rs_is_analysed_automatically_end_to_end(
     let extent = &res["segmentation"]["extent"];
     assert_eq!(extent["start_reason"], "stack_top", "{extent}");
     assert_eq!(extent["end_reason"], "stack_end", "{extent}");
-    assert_eq!(areas["positions_cm"].as_array().unwrap().len(), 109, "{extent}");
+    assert_eq!(
+        areas["positions_cm"].as_array().unwrap().len(),
+        109,
+        "{extent}"
+    );
     let mut errs = Vec::new();
     for (j, c) in centerline.iter().enumerate() {
         let x = r.centerline_x_cm(c[2].as_f64().unwrap());
