@@ -521,7 +521,7 @@ fn assess(
     }
     if quality.edge_sigma_mm > MAX_EDGE_SIGMA_MM {
         warnings.push(format!(
-            "the lumen's edge is blurred over {:.2} mm (sigma, above {MAX_EDGE_SIGMA_MM} mm): the aortic wall's outer edge merges with it and the areas are likely too large (by 1-6 %); a sharper reconstruction kernel avoids it",
+            "the lumen's edge is blurred over {:.2} mm (sigma, above {MAX_EDGE_SIGMA_MM} mm): the aortic wall's outer edge merges with it and the areas may be too large (by up to 6 %); a sharper reconstruction kernel avoids it",
             quality.edge_sigma_mm
         ));
     }

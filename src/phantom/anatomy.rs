@@ -28,8 +28,11 @@ use rand_chacha::ChaCha8Rng;
 use rand_distr::{Distribution, StandardNormal, StandardUniform};
 use serde::{Deserialize, Serialize};
 
+use std::path::{Path, PathBuf};
+
 use crate::engine::{AreaTable, InputError};
 use crate::imaging::render::blur;
+use crate::imaging::writer::{self, PhaseTagging, StudySpec, WriteError};
 
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
@@ -85,8 +88,11 @@ pub struct AnatomySpec {
     /// the Gaussian that colours white noise), mm; 0 for white noise.
     pub noise_hu: f64,
     pub noise_correlation_mm: f64,
-    /// Slices beyond both ends of the segment, mm.
+    /// Slices above the segment's start, and below its end, mm; a negative
+    /// margin below ends the stack inside the table (so the images hold a
+    /// part of a longer tube, with no held areas beyond its end).
     pub margin_mm: f64,
+    pub margin_below_mm: f64,
     /// Point samples per pixel along each in-plane axis, and per slice.
     pub sub_px: usize,
     pub sub_planes: usize,
@@ -126,6 +132,7 @@ impl Default for AnatomySpec {
             noise_hu: 15.0,
             noise_correlation_mm: 0.0,
             margin_mm: 10.0,
+            margin_below_mm: 10.0,
             sub_px: 4,
             sub_planes: 2,
             seed: 1,
@@ -358,7 +365,15 @@ impl Anatomy {
             tilt: spec.tilt_deg.to_radians(),
             kappa,
         };
-        let end_tilt = (arc.tilt + kappa * (length + spec.margin_mm)).to_degrees();
+        check(
+            spec.margin_below_mm.is_finite() && spec.margin_below_mm > -0.5 * length,
+            "margin_below_mm",
+            format!(
+                "must be above minus half the segment ({:.0} mm)",
+                -0.5 * length
+            ),
+        )?;
+        let end_tilt = (arc.tilt + kappa * (length + spec.margin_below_mm)).to_degrees();
         check(
             end_tilt.abs() <= 60.0,
             "curve_radius_mm",
@@ -370,7 +385,7 @@ impl Anatomy {
         // below the end; the field of view is centred on its sweep.
         let (a, b) = (
             arc.point(-spec.margin_mm),
-            arc.point(length + spec.margin_mm),
+            arc.point(length + spec.margin_below_mm),
         );
         let dz = spec.slice_spacing_mm;
         let (z_lo, z_hi) = (b[2].min(a[2]), b[2].max(a[2]));
@@ -382,7 +397,10 @@ impl Anatomy {
         )?;
         let reach = r_max * spec.axis_ratio.sqrt() + spec.wall_mm + spec.fat_mm + spec.motion_mm;
         let (xs, ys): (Vec<f64>, Vec<f64>) = (0..=40)
-            .map(|i| arc.point(-spec.margin_mm + (length + 2.0 * spec.margin_mm) * i as f64 / 40.0))
+            .map(|i| {
+                let span = length + spec.margin_mm + spec.margin_below_mm;
+                arc.point(-spec.margin_mm + span * i as f64 / 40.0)
+            })
             .map(|p| (p[0], p[1]))
             .unzip();
         let span = |v: &[f64]| {
@@ -710,10 +728,12 @@ impl Anatomy {
         }
         let c = self.arc.point(0.5 * (lo + hi));
         let tilt = (self.arc.tilt + self.arc.kappa * lo).cos().abs().max(0.3);
+        let branch = self.branches.iter().map(|b| b.length).fold(0.0, f64::max);
         let reach = (self.r_max * self.k_a + sp.wall_mm + sp.fat_mm) / tilt
-            + 2.0 * self.r_max
             + sp.calcium_radius_mm
-            + 12.0;
+            + sp.motion_mm
+            + branch
+            + 4.0;
         let px = sp.pixel_spacing_mm;
         let o = self.origin;
         let to_px =
@@ -754,6 +774,42 @@ impl Anatomy {
         for (v, n) in img.iter_mut().zip(&noise) {
             *v += sp.noise_hu * gain * n;
         }
+    }
+
+    /// The DICOM study this phantom is written as: one series per phase,
+    /// axial slices, the table's heart rate and temporal window.
+    pub fn study(&self) -> StudySpec {
+        let px = self.spec.pixel_spacing_mm;
+        let digest = serde_json::to_string(&(&self.spec, &self.table)).unwrap_or_default();
+        let mut h: u64 = 0xcbf2_9ce4_8422_2325;
+        for b in digest.bytes() {
+            h = (h ^ u64::from(b)).wrapping_mul(0x100_0000_01b3);
+        }
+        StudySpec {
+            seed: format!("ctaflow-anatomy/{h:016x}"),
+            rows: self.spec.rows,
+            columns: self.spec.columns,
+            pixel_spacing_mm: [px, px],
+            orientation: [1.0, 0.0, 0.0, 0.0, 1.0, 0.0],
+            origin_mm: self.origin,
+            slice_spacing_mm: self.spec.slice_spacing_mm,
+            slices: self.slices,
+            phases_percent: self.table.phases.iter().map(|p| 100.0 * p).collect(),
+            heart_rate_bpm: self.table.heart_rate_bpm,
+            tagging: PhaseTagging::NominalPercentage,
+            signed: true,
+            implicit_vr: false,
+            temporal_window_ms: self
+                .table
+                .temporal_window_s
+                .filter(|&w| w > 0.0)
+                .map(|w| 1e3 * w),
+        }
+    }
+
+    /// Writes every phase into `dir`, one slice in memory at a time.
+    pub fn write_study(&self, dir: &Path) -> Result<Vec<PathBuf>, WriteError> {
+        writer::write_study(&self.study(), dir, |p, k| self.render_slice(p, k))
     }
 
     /// One phase, slices x rows x columns.

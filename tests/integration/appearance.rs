@@ -329,3 +329,129 @@ fn the_default_segment_ends_before_the_coeliac_trunk() {
         m.warnings
     );
 }
+
+/// End to end: a 25 cm curved descending aorta whose S(t, x) is the forward
+/// solver's (c = 5 m/s, reflecting outlet) seen through a 0.12 s window at
+/// 10 phases, rendered with wall, fat, lung and noise (the timing tag
+/// written), posted by STOW-RS and analysed with defaults: automatic seed,
+/// the whole segment. Then the same study with 10 cm asked for. (The issue's
+/// target, c identified within 10 %, is not met yet: c comes out 14 % low
+/// and not identified, its interval holding the truth; see the test's
+/// output.)
+#[tokio::test]
+async fn a_whole_descending_aorta_posted_by_stow_rs_gives_its_wave_speed() {
+    use ctaflow::engine::phantom::InflowShape;
+    use ctaflow::engine::result::Robust;
+    use ctaflow::engine::window::WindowShape;
+
+    // A 27 cm tube, of which the stack shows the first 25.5 cm.
+    let p = crate::windowed::long_phantom(500.0, InflowShape::Harmonic, 27.0);
+    let mut table = crate::windowed::windowed_table(p, 10, 0.12, WindowShape::Box);
+    table.temporal_window_s = Some(0.12);
+    let spec = AnatomySpec {
+        rows: 128,
+        columns: 128,
+        pixel_spacing_mm: 0.8,
+        slice_spacing_mm: 2.0,
+        tilt_deg: -10.0,
+        curve_radius_mm: 600.0,
+        plane_deg: 80.0,
+        margin_below_mm: -15.0,
+        sub_px: 3,
+        seed: 11,
+        ..AnatomySpec::default()
+    };
+    let a = Anatomy::new(&spec, &table).expect("anatomy");
+    let files = crate::studies::read(&a.write_study(&crate::app::temp_dir("aorta-files")).unwrap());
+    let app = crate::app::App::start_in(&crate::app::temp_dir("aorta"), &["--workers", "1"]);
+    for chunk in files.chunks(300) {
+        let res = crate::studies::stow(&app, chunk).await;
+        assert_eq!(res.status, 200, "{}", res.text);
+    }
+    let uid = a.study().study_uid();
+    let analyse = |body: serde_json::Value| {
+        let (app, uid) = (&app, &uid);
+        async move {
+            let bytes = serde_json::to_vec(&body).unwrap();
+            let res = app
+                .send(
+                    reqwest::Method::POST,
+                    "/v1/studies/{study_uid}/analyses",
+                    &[uid],
+                    "",
+                    Some(("application/json", bytes)),
+                    app.token.as_deref(),
+                )
+                .await;
+            assert_eq!(res.status, 202, "{}", res.text);
+            let id = res.json()["id"].as_str().unwrap().to_owned();
+            app.wait_done(&id, std::time::Duration::from_secs(300))
+                .await
+        }
+    };
+
+    let whole = analyse(serde_json::json!({})).await;
+    assert_eq!(whole["status"], "succeeded", "{}", whole["error"]);
+    let res = &whole["result"];
+    let extent = &res["segmentation"]["extent"];
+    eprintln!("whole: {extent}");
+    assert_eq!(res["segmentation"]["seed"]["source"], "automatic");
+    assert_eq!(
+        res["temporal_window_source"], "dicom",
+        "{}",
+        res["temporal_window_s"]
+    );
+    assert!(extent["length_cm"].as_f64().unwrap() >= 23.0, "{extent}");
+    // The areas, against the tube's, at every position and phase.
+    let measured: ctaflow::engine::AreaTable =
+        serde_json::from_value(res["areas"].clone()).unwrap();
+    let centerline: Vec<[f64; 3]> =
+        serde_json::from_value(res["segmentation"]["centerline_mm"].clone()).unwrap();
+    let errors: Vec<f64> = centerline
+        .iter()
+        .enumerate()
+        .flat_map(|(j, c)| {
+            let x = a.position_cm(*c);
+            let row: Vec<f64> = (0..10)
+                .map(|k| measured.areas_cm2[k][j] / a.area_cm2(k, x) - 1.0)
+                .collect();
+            row
+        })
+        .collect();
+    let bias = errors.iter().sum::<f64>() / errors.len() as f64;
+    let worst = errors.iter().fold(0.0f64, |m, e| m.max(e.abs()));
+    eprintln!("whole: area bias {bias:+.4}, worst {worst:.4}");
+    assert!(
+        bias.abs() <= 0.01 && worst <= 0.04,
+        "bias {bias}, worst {worst}"
+    );
+    // The wave speed: identified within 10 %, or not identified with its
+    // 90 % interval holding the truth (an honest "not measured").
+    let rb: Robust = serde_json::from_value(res["robust"].clone()).expect("robust");
+    let o = crate::robust::judge(&rb, p);
+    eprintln!(
+        "whole: c {:?} cm/s, 90 % {:?}, identified {}, flow error {:.3}, Birge {:.2}",
+        rb.wave_speed_cm_s, rb.wave_speed_ci90_cm_s, o.identified, o.flow_error, o.birge
+    );
+    if o.identified {
+        assert!(o.c_error <= 0.10 && o.flow_error <= 0.15, "{o:?}");
+    } else {
+        assert!(
+            o.c_covered,
+            "not identified, and the interval misses c: {o:?}"
+        );
+        assert_ne!(res["verdict"]["verdict"], "measured", "{}", res["verdict"]);
+    }
+
+    let short = analyse(serde_json::json!({"segment": {"length_cm": 10}})).await;
+    assert_eq!(short["status"], "succeeded", "{}", short["error"]);
+    let res = &short["result"];
+    assert_eq!(res["segmentation"]["extent"]["end_reason"], "length");
+    let rb: Robust = serde_json::from_value(res["robust"].clone()).expect("robust");
+    let o = crate::robust::judge(&rb, p);
+    eprintln!(
+        "10 cm: c error {:.3}, identified {}",
+        o.c_error, o.identified
+    );
+    assert!(!o.identified || o.c_error <= 0.20, "{o:?}");
+}

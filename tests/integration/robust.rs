@@ -55,13 +55,13 @@ pub fn noisy(table: &AreaTable, sigma: f64, seed: u64) -> AreaTable {
 }
 
 /// The curve minus its mean over one cycle (the last sample repeats t = 0).
-fn pulsatile(q: &[f64]) -> Vec<f64> {
+pub fn pulsatile(q: &[f64]) -> Vec<f64> {
     let n = q.len() - 1;
     let mean = q[..n].iter().sum::<f64>() / n as f64;
     q[..n].iter().map(|v| v - mean).collect()
 }
 
-fn rel_l2(q: &[f64], truth: &[f64]) -> f64 {
+pub fn rel_l2(q: &[f64], truth: &[f64]) -> f64 {
     let e: f64 = q.iter().zip(truth).map(|(a, b)| (a - b).powi(2)).sum();
     let n: f64 = truth.iter().map(|b| b * b).sum();
     (e / n).sqrt()

@@ -33,7 +33,7 @@ fn related_body(parts: &[Vec<u8>]) -> Vec<u8> {
     body
 }
 
-async fn stow(app: &App, parts: &[Vec<u8>]) -> Response {
+pub(crate) async fn stow(app: &App, parts: &[Vec<u8>]) -> Response {
     stow_to(app, "/dicomweb/studies", &[], parts).await
 }
 
@@ -81,7 +81,7 @@ async fn post_study(app: &App, ct: &str, body: Vec<u8>) -> Response {
     .await
 }
 
-fn read(paths: &[PathBuf]) -> Vec<Vec<u8>> {
+pub(crate) fn read(paths: &[PathBuf]) -> Vec<Vec<u8>> {
     paths.iter().map(|p| std::fs::read(p).unwrap()).collect()
 }
 
