@@ -1038,7 +1038,9 @@ paths:
         Queues a study analysis on the same queue as `POST /v1/analyses`: the descending aorta is
         segmented in every phase (balloon snake, from `seed_mm` or a seed found automatically),
         its areas are measured perpendicular to the centerline every 1 mm over the segment
-        (default 10 cm from the seed, away from the heart), and the flow is reconstructed. The
+        (by default all of the descending aorta the images show, from 1 cm below the arch to
+        the first large branch or the end of the stack, at most 40 cm; `segmentation.extent`
+        says where and why), and the flow is reconstructed. The
         job reports its stage (loading, segmenting phase k/N, surface, flow); its result adds
         `areas` and `segmentation` to the engine's result. The body is optional.
       requestBody:
