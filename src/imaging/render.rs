@@ -133,7 +133,12 @@ const BODY_SEMI_AXES_MM: [f64; 2] = [170.0, 125.0];
 /// Tissue kept between the structures and the body outline, mm.
 const BODY_CLEARANCE_MM: f64 = 15.0;
 
-fn check(ok: bool, field: &str, message: impl std::fmt::Display) -> Result<(), InputError> {
+/// `Ok` when `ok`, else an input error naming `field`.
+pub(crate) fn check(
+    ok: bool,
+    field: &str,
+    message: impl std::fmt::Display,
+) -> Result<(), InputError> {
     if ok {
         Ok(())
     } else {

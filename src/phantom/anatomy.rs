@@ -27,11 +27,12 @@ use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use rand_distr::{Distribution, StandardNormal, StandardUniform};
 use serde::{Deserialize, Serialize};
+use sha2::{Digest, Sha256};
 
 use std::path::{Path, PathBuf};
 
 use crate::engine::{AreaTable, InputError};
-use crate::imaging::render::blur;
+use crate::imaging::render::{blur, check};
 use crate::imaging::writer::{self, PhaseTagging, StudySpec, WriteError};
 
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -137,14 +138,6 @@ impl Default for AnatomySpec {
             sub_planes: 2,
             seed: 1,
         }
-    }
-}
-
-fn check(ok: bool, field: &str, message: impl std::fmt::Display) -> Result<(), InputError> {
-    if ok {
-        Ok(())
-    } else {
-        Err(InputError::new(field, message))
     }
 }
 
@@ -780,13 +773,11 @@ impl Anatomy {
     /// axial slices, the table's heart rate and temporal window.
     pub fn study(&self) -> StudySpec {
         let px = self.spec.pixel_spacing_mm;
-        let digest = serde_json::to_string(&(&self.spec, &self.table)).unwrap_or_default();
-        let mut h: u64 = 0xcbf2_9ce4_8422_2325;
-        for b in digest.bytes() {
-            h = (h ^ u64::from(b)).wrapping_mul(0x100_0000_01b3);
-        }
+        // The same spec and table always write the same UIDs.
+        let digest =
+            Sha256::digest(serde_json::to_vec(&(&self.spec, &self.table)).unwrap_or_default());
         StudySpec {
-            seed: format!("ctaflow-anatomy/{h:016x}"),
+            seed: format!("ctaflow-anatomy/{}", hex::encode(&digest[..12])),
             rows: self.spec.rows,
             columns: self.spec.columns,
             pixel_spacing_mm: [px, px],
