@@ -566,18 +566,32 @@ impl Anatomy {
         let r = self.radius(p, l.s);
         let (a, b) = self.rotate(l.u, l.v);
         let rho = ((a / (r * self.k_a)).powi(2) + (b * self.k_a / r).powi(2)).sqrt();
-        if rho < 1.0 {
-            return sp.lumen_hu;
+        // Beyond the lumen's edge along the ray from the centre, mm
+        // (negative inside).
+        let out = (a * a + b * b).sqrt() * (1.0 - 1.0 / rho.max(1e-12));
+        self.layers(out, x, l.s)
+    }
+
+    /// Lumen, wall, fat and surroundings at `out` mm beyond the lumen's
+    /// edge. Each boundary is a linear ramp one sample wide rather than a
+    /// step: a sample then counts the share of its cell inside, and the
+    /// voxel sums follow the area smoothly as the lumen pulsates and moves
+    /// over the grid (a step leaves a lattice error of about 0.07 % of the
+    /// area that changes with every radius and centre: more than the
+    /// pulsation's signal of the wave speed).
+    fn layers(&self, out: f64, x: [f64; 3], s: f64) -> f64 {
+        let sp = &self.spec;
+        let w = sp.pixel_spacing_mm / sp.sub_px.max(1) as f64;
+        let ramp = |d: f64| (0.5 + (out - d) / w).clamp(0.0, 1.0);
+        let outer = sp.wall_mm + sp.fat_mm;
+        let mut v = sp.lumen_hu
+            + (sp.wall_hu - sp.lumen_hu) * ramp(0.0)
+            + (sp.fat_hu - sp.wall_hu) * ramp(sp.wall_mm);
+        let beyond = ramp(outer);
+        if beyond > 0.0 {
+            v += (self.surroundings(x, s) - sp.fat_hu) * beyond;
         }
-        // Beyond the lumen's edge along the ray from the centre, mm.
-        let out = (a * a + b * b).sqrt() * (1.0 - 1.0 / rho);
-        if out < sp.wall_mm {
-            return sp.wall_hu;
-        }
-        if out < sp.wall_mm + sp.fat_mm {
-            return sp.fat_hu;
-        }
-        self.surroundings(x, l.s)
+        v
     }
 
     /// Spine, lung or tissue at a point outside the aorta.
@@ -827,10 +841,16 @@ mod tests {
 
     /// Lumen alone at 1000 HU on 0 HU, no blur or noise: the voxel sum of a
     /// slice is the axial section, S / cos(tilt) for a straight centerline
-    /// (an ellipse cut obliquely), S / (cos tilt) with the axis ratio too.
+    /// (an ellipse cut obliquely), S / (cos tilt) with the axis ratio too,
+    /// to 0.05 % at every slice (the lattice error of point sampling,
+    /// about 0.07 % at 3 x 3 samples, would fail it).
     #[test]
     fn a_slice_holds_the_axial_section_of_the_lumen() {
-        for (tilt, ratio, axis) in [(0.0, 1.0, 0.0), (30.0, 1.0, 0.0), (20.0, 1.15, 40.0)] {
+        for (tilt, ratio, axis, sub) in [
+            (0.0, 1.0, 0.0, 3),
+            (30.0, 1.0, 0.0, 3),
+            (20.0, 1.15, 40.0, 4),
+        ] {
             let spec = AnatomySpec {
                 tilt_deg: tilt,
                 axis_ratio: ratio,
@@ -842,20 +862,19 @@ mod tests {
                 lung_gap_mm: -1.0,
                 psf_sigma_mm: 0.0,
                 noise_hu: 0.0,
-                sub_px: 8,
+                sub_px: sub,
                 sub_planes: 4,
                 ..AnatomySpec::default()
             };
             let a = Anatomy::new(&spec, &table(4.0)).expect("anatomy");
-            let k = a.slices() / 2;
-            for p in 0..2 {
+            for (k, p) in (a.slices() / 4..a.slices() * 3 / 4).flat_map(|k| [(k, 0), (k, 1)]) {
                 let img = a.render_slice(p, k);
                 let sum: f64 = img.iter().map(|&v| f64::from(v)).sum();
                 let area_mm2 = sum / 1000.0 * 0.49;
                 let truth = 400.0 * [1.0, 1.2][p] / tilt.to_radians().cos();
                 assert!(
-                    (area_mm2 / truth - 1.0).abs() < 0.003,
-                    "tilt {tilt} ratio {ratio}: {area_mm2} mm² against {truth}"
+                    (area_mm2 / truth - 1.0).abs() < 0.0005,
+                    "tilt {tilt} ratio {ratio} slice {k}: {area_mm2} mm² against {truth}"
                 );
             }
         }
