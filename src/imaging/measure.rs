@@ -29,9 +29,9 @@ const BELOW_ARCH_MM: f64 = 10.0;
 /// Edge blur (sigma, as measured: the scanner's point spread with the
 /// edge search's own smoothing) beyond which the aortic wall's outer edge,
 /// about 2 mm out, merges with the lumen's and areas come out too large.
-/// Measured on anatomical phantoms (`appearance::survey`): within 0.6 % up
-/// to 0.93 mm, +1.1 % at 1.04 mm, +6 % at 1.19 mm.
-const MAX_EDGE_SIGMA_MM: f64 = 1.0;
+/// Measured on anatomical phantoms (`appearance::` matrix, 0.7 mm pixels):
+/// +0.1 % at 0.84 mm, +0.9 % at 0.97 mm, +6 % at 1.12 mm.
+const MAX_EDGE_SIGMA_MM: f64 = 0.95;
 
 #[derive(Debug, Clone, Default, Serialize, PartialEq)]
 pub struct SegmentRequest {

@@ -62,9 +62,6 @@ pub struct EdgeMap {
     /// Gradient of the normalised edge energy P = |grad I_s|² / max.
     py: Plane,
     px: Plane,
-    /// Gradient of the lightly smoothed image, for the final edge search.
-    gy: Plane,
-    gx: Plane,
     pub image: Plane,
 }
 
@@ -104,15 +101,11 @@ impl EdgeMap {
             p.data.iter_mut().for_each(|v| *v = (*v / scale).min(1.5));
         }
         let (py, px) = gradient(&p);
-        let fine = gaussian(&image, 0.7);
-        let (gy, gx) = gradient(&fine);
         Self {
             smooth: s,
             levels,
             py,
             px,
-            gy,
-            gx,
             image,
         }
     }
@@ -268,7 +261,8 @@ fn refine(edges: &EdgeMap, pts: &[[f64; 2]]) -> (Vec<[f64; 2]>, f64) {
                 .map(|k| {
                     let d = -PROFILE_REACH + k as f64 * PROFILE_STEP;
                     let (y, x) = (p[0] + d * n[0], p[1] + d * n[1]);
-                    -(edges.gy.sample(y, x) * n[0] + edges.gx.sample(y, x) * n[1])
+                    let [gy, gx] = edges.image.gaussian_gradient_at(y, x, FINE_SIGMA_PX);
+                    -(gy * n[0] + gx * n[1])
                 })
                 .collect()
         })
@@ -328,6 +322,8 @@ fn refine(edges: &EdgeMap, pts: &[[f64; 2]]) -> (Vec<[f64; 2]>, f64) {
 /// An edge's offset along its profile (px) and its main lobe's blur (px).
 type Separated = (f64, Option<f64>);
 
+/// Smoothing of the image for the final edge search, pixels.
+const FINE_SIGMA_PX: f64 = 0.7;
 const PROFILE_REACH: f64 = 4.0;
 const PROFILE_STEP: f64 = 0.25;
 const PROFILE_STEPS: usize = 32;
@@ -364,7 +360,7 @@ fn separate_edge(prof: &[f64], k: usize, sigma: f64) -> Separated {
     let at = |x: f64| -PROFILE_REACH + x * PROFILE_STEP;
     let mut e1 = sub_sample_peak(prof, k);
     if sigma.is_nan() || sigma <= 0.5 {
-        return (at(e1), lobe_moment(prof, e1));
+        return (at(smoothed_peak(prof, e1)), lobe_moment(prof, e1));
     }
     let lobe = |centre: f64, height: f64, j: usize| {
         let d = (j as f64 - centre) / sigma;
@@ -415,7 +411,43 @@ fn separate_edge(prof: &[f64], k: usize, sigma: f64) -> Separated {
         e1 = sub_sample_peak(&main, k1);
         a1 = height_at(&main, e1);
     }
-    (at(e1), lobe_moment(&main, e1))
+    (at(smoothed_peak(&main, e1)), lobe_moment(&main, e1))
+}
+
+/// Smoothing of a lobe along its profile before its peak is placed, px.
+const PEAK_SMOOTHING_PX: f64 = 1.0;
+
+/// The peak near `e` (samples) of the profile smoothed along itself by
+/// PEAK_SMOOTHING_PX. An image sampled at its pixels holds a little of the
+/// edge's content beyond the sampling limit, which folds back as a ripple
+/// of one pixel's period on the derivative profile; that moves a peak by up
+/// to 0.1 px, by a different amount at every point and as the lumen moves
+/// over the grid. Smoothing along the profile removes the ripple and keeps
+/// a symmetric lobe's centre (and the curved edge's shift sigma² / 2r: a
+/// Gaussian smoothing of G_s(u) (1 - u / 2r) peaks at the same place).
+fn smoothed_peak(prof: &[f64], e: f64) -> f64 {
+    let s = PEAK_SMOOTHING_PX / PROFILE_STEP;
+    let reach = (3.0 * s).ceil() as i64;
+    let n = prof.len() as i64;
+    let smooth: Vec<f64> = (0..n)
+        .map(|j| {
+            let (mut acc, mut w_sum) = (0.0, 0.0);
+            for d in -reach..=reach {
+                let i = j + d;
+                if (0..n).contains(&i) {
+                    let w = (-0.5 * (d * d) as f64 / (s * s)).exp();
+                    acc += w * prof[i as usize];
+                    w_sum += w;
+                }
+            }
+            acc / w_sum
+        })
+        .collect();
+    let lo = (e - s).floor().max(1.0) as usize;
+    let hi = ((e + s).ceil() as usize).min(prof.len() - 2);
+    (lo..=hi)
+        .max_by(|&a, &b| smooth[a].total_cmp(&smooth[b]))
+        .map_or(e, |k| sub_sample_peak(&smooth, k))
 }
 
 /// Edge width (px): the second moment of the derivative profile's positive
@@ -541,20 +573,20 @@ pub fn resample(pts: &[[f64; 2]], n: usize) -> Vec<[f64; 2]> {
 mod tests {
     use super::*;
 
-    /// A disc of radius `r` px with partial-volume edges (16x16 sub-samples),
+    /// A disc of radius `r` px with partial-volume edges (16x16 sub-samples,
+    /// each the share of its cell inside),
     /// blurred by `blur` px.
     fn disc(size: usize, center: [f64; 2], r: f64, blur: f64) -> Plane {
         let mut p = Plane::new(size, size);
         for y in 0..size {
             for x in 0..size {
-                let mut inside = 0;
+                let mut inside = 0.0;
                 for sy in 0..16 {
                     for sx in 0..16 {
                         let yy = y as f64 - 0.5 + (sy as f64 + 0.5) / 16.0;
                         let xx = x as f64 - 0.5 + (sx as f64 + 0.5) / 16.0;
-                        if (yy - center[0]).powi(2) + (xx - center[1]).powi(2) < r * r {
-                            inside += 1;
-                        }
+                        let d = r - ((yy - center[0]).powi(2) + (xx - center[1]).powi(2)).sqrt();
+                        inside += (0.5 + 16.0 * d).clamp(0.0, 1.0);
                     }
                 }
                 p.data[y * size + x] = 40.0 + 310.0 * inside as f32 / 256.0;
@@ -598,5 +630,36 @@ mod tests {
         let r = resample(&c, 40);
         assert_eq!(r.len(), 40);
         assert!((polygon_area(&r) / polygon_area(&c) - 1.0).abs() < 0.01);
+    }
+
+    /// The area of a disc does not depend on where it sits on the pixel
+    /// grid or on a fraction of a pixel more or less radius: 16 sub-pixel
+    /// centres x 6 radii (14 to 14.25 px, a pulsation's range), the spread
+    /// of the area error under 0.03 % of the area. A peak found on a
+    /// bilinearly interpolated gradient spreads 0.22 %, on the exact
+    /// gradient without smoothing along the profile 0.06 %; the pulsatile
+    /// area, a few per cent of the area, would carry that as a gain error
+    /// that changes from slice to slice as the lumen crosses the grid.
+    #[test]
+    fn the_area_does_not_lock_to_the_pixel_grid() {
+        let snake = Snake::new(SnakeParams::default());
+        let r0 = 14.0;
+        for blur in [0.8, 1.1] {
+            let mut errors = Vec::new();
+            for (oy, ox) in (0..4).flat_map(|i| (0..4).map(move |j| (i, j))) {
+                let c = [40.03 + oy as f64 * 0.25, 41.11 + ox as f64 * 0.25];
+                for kr in 0..6 {
+                    let r = r0 + kr as f64 * 0.05;
+                    let edges = EdgeMap::new(disc(84, c, r, blur), 1.0, Some((350.0, 40.0)));
+                    let out = snake.run(&edges, &snake.circle([c[0] + 1.0, c[1] - 1.0], 6.0));
+                    errors.push(out.area_px() / (std::f64::consts::PI * r * r) - 1.0);
+                }
+            }
+            let n = errors.len() as f64;
+            let mean = errors.iter().sum::<f64>() / n;
+            let sd = (errors.iter().map(|v| (v - mean).powi(2)).sum::<f64>() / n).sqrt();
+            assert!(mean.abs() < 0.002, "blur {blur}: mean error {mean:.5}");
+            assert!(sd < 0.0003, "blur {blur}: the area error spreads {sd:.5}");
+        }
     }
 }
