@@ -2937,6 +2937,7 @@ components:
         - wave_speed_profile_ci90_cm_s
         - posterior
         - birge_ratio
+        - noise_correlation_samples
         - aliased_harmonics
         - unresolved_flow_rms_cm3_s
         - windows
@@ -2997,6 +2998,14 @@ components:
           description: >-
             How much more the harmonics disagree about c than their noise allows (1 =
             consistent); the interval and the band's model-error part grow with its square root.
+        noise_correlation_samples:
+          type: number
+          minimum: 1
+          description: >-
+            How many neighbouring positions share an area error: the residual's integrated
+            correlation time along the segment (1 = independent errors, as on a table with white
+            noise; a segmentation's errors are correlated over about a centimetre). The interval
+            is widened by the square root of the larger of this and birge_ratio.
         aliased_harmonics:
           type: array
           items:

@@ -280,6 +280,11 @@ pub struct RobustDiagnostics {
     /// noise allows (Birge ratio; 1 = consistent). The interval is widened
     /// by its square root.
     pub birge_ratio: f64,
+    /// How many neighbouring positions share an area error (the residual's
+    /// integrated correlation time along the segment; 1 = independent
+    /// errors). The interval is widened by the square root of the larger
+    /// of this and birge_ratio.
+    pub noise_correlation_samples: f64,
     /// Harmonics above `harmonics` that the data showed folded into the
     /// bins and that the fit separates by their shape along the segment:
     /// fitted beside the bins' own waves, so they no longer read as flow

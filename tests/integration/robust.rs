@@ -374,18 +374,25 @@ fn intervals_and_bands_are_calibrated() {
 #[test]
 fn the_model_error_term_makes_low_noise_intervals_honest() {
     // Noise-free data: the statistical interval reflects only the model's
-    // misfit, and a bias of a fraction of a percent falls outside it.
+    // misfit. That misfit is smooth along the segment, so it reads as
+    // errors shared by many neighbouring positions and widens the interval
+    // (without that, a bias of a fraction of a percent fell outside it);
+    // the model-error term covers the truth whatever the misfit's shape.
     let (table, p) = clean(800.0, HARMONIC, 10);
     let bare = AnalysisOptions {
         wave_speed_model_error: 0.0,
         ..robust_only()
     };
-    let covered = |o: &AnalysisOptions| {
+    let run = |o: &AnalysisOptions| {
         let r = reconstruct(&table, o).unwrap();
-        judge(r.robust.as_ref().unwrap(), p).c_covered
+        let rb = r.robust.unwrap();
+        (judge(&rb, p), rb.diagnostics.noise_correlation_samples)
     };
-    assert!(!covered(&bare), "the bare interval was expected to miss");
-    assert!(covered(&robust_only()));
+    let (o, tau) = run(&bare);
+    println!("noise-free, no model error: {o:?}, correlated over {tau:.1} positions");
+    assert!(tau > 5.0, "the misfit is correlated over {tau} positions");
+    assert!(o.c_covered, "{o:?}");
+    assert!(run(&robust_only()).0.c_covered);
     // A strongly nonlinear pulse (|u|/c up to 0.5 at 2 m/s): the harmonics
     // disagree about c, which widens the interval instead of hiding the bias.
     let (table, p) = clean(200.0, PHYSIOLOGICAL, 10);

@@ -161,6 +161,9 @@ pub struct SpeedEstimate {
     pub correction: Option<Correction>,
     /// Birge ratio of the harmonics' estimates of η (1: consistent).
     pub birge_ratio: f64,
+    /// Integrated correlation time of the residual along the segment,
+    /// samples (1: white).
+    pub correlation_samples: f64,
     /// The aliased harmonics the data demanded, per bin.
     pub aliases: Aliases,
 }
@@ -326,6 +329,7 @@ pub fn estimate(
         warnings: Vec::new(),
         correction: None,
         birge_ratio: 1.0,
+        correlation_samples: 1.0,
         aliases: vec![Vec::new(); h.count()],
     };
     if c_min >= c_max {
@@ -399,12 +403,17 @@ pub fn estimate(
     }
     // Harmonics that disagree beyond their noise widen the interval (the
     // Birge ratio as a scale factor, as in combining inconsistent measurements).
+    // Errors correlated along the segment widen it as much (the larger of
+    // the two: both measure how far χ² overcounts, and harmonics whose
+    // errors are correlated also disagree by that much).
     let phi = wave::birge_ratio(&mut res, &lik);
-    if phi > 1.0 {
-        lik.scale = phi;
+    let tau = wave::correlation_time(&mut res, &lik);
+    if phi.max(tau) > 1.0 {
+        lik.scale = phi.max(tau);
         wave::find_edges(&mut res, &mut lik);
     }
     out.birge_ratio = phi;
+    out.correlation_samples = tau;
     out.noise_cm2 = lik.sigma;
     let fast_edge = lik.eta_hat <= floor;
     let slow_edge = lik.grid[lik.i_min] >= top * (1.0 - 1e-12);

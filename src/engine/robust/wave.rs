@@ -450,6 +450,52 @@ pub fn birge_ratio(res: &mut Residual, lik: &Likelihood) -> f64 {
     if phi.is_finite() { phi.max(1.0) } else { 1.0 }
 }
 
+/// The residual's integrated correlation time along the segment, in
+/// samples (1 for white noise): how many neighbouring area samples carry
+/// the same error. A segmentation smooths the wall along the slices, and
+/// slices coarser than the table's 1 mm are interpolated, so its area
+/// errors are correlated over a centimetre or more; χ² over positions then
+/// counts each error that many times and an interval on white noise would
+/// be that much too narrow. From the residuals at η̂, pooled over the bins,
+/// with Sokal's window (the sum of the autocorrelation up to the first lag
+/// W >= 5 τ), at most a quarter of the positions.
+pub fn correlation_time(res: &mut Residual, lik: &Likelihood) -> f64 {
+    let h = res.h;
+    let k_max = res.harmonics();
+    let mut basis = Basis::default();
+    res.model.basis(lik.eta_hat, &h.x, k_max, &mut basis);
+    let residuals: Vec<Vec<C64>> = (1..=h.count())
+        .zip(&res.data)
+        .filter_map(|(m, y)| {
+            let comps = alias::components(&res.aliases, m);
+            alias::fit_bin(&basis, &comps, y).map(|f| f.residual)
+        })
+        .collect();
+    let n = h.x.len();
+    let covariance = |lag: usize| -> f64 {
+        residuals
+            .iter()
+            .map(|r| {
+                (0..n - lag)
+                    .map(|j| (r[j] * r[j + lag].conj()).re)
+                    .sum::<f64>()
+            })
+            .sum()
+    };
+    let c0 = covariance(0);
+    if c0.is_nan() || c0 <= 0.0 || n < 8 {
+        return 1.0;
+    }
+    let mut tau = 1.0;
+    for lag in 1..n / 4 {
+        tau += 2.0 * covariance(lag) / c0;
+        if lag as f64 >= 5.0 * tau {
+            break;
+        }
+    }
+    if tau.is_finite() { tau.max(1.0) } else { 1.0 }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -550,6 +596,56 @@ mod tests {
         for e in [lo, hi] {
             let d = lik.delta_chi2(res.eval(e));
             assert!((d - CHI2_90).abs() < 1e-6, "{d}");
+        }
+    }
+
+    /// White area errors are independent (1 sample); errors averaged over
+    /// 5 neighbouring positions are shared by 5 (the integrated
+    /// correlation time of a 5-point moving average is 5).
+    #[test]
+    fn the_correlation_time_counts_the_positions_sharing_an_error() {
+        use rand::SeedableRng;
+        use rand_distr::{Distribution, StandardNormal};
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(7);
+        for (width, lo, hi) in [(1usize, 1.0, 1.3), (5, 4.0, 6.0)] {
+            let mut h = harmonics_of(500.0, 20.0, 0.5, 4);
+            let n = 401;
+            h.x = (0..n).map(|j| -20.0 + 0.1 * j as f64).collect();
+            h.s0 = vec![4.0; n];
+            let mut taus = Vec::new();
+            for _ in 0..5 {
+                h.sk = (1..=4)
+                    .map(|k| {
+                        let white: Vec<C64> = (0..n + width)
+                            .map(|_| {
+                                let (a, b): (f64, f64) = (
+                                    StandardNormal.sample(&mut rng),
+                                    StandardNormal.sample(&mut rng),
+                                );
+                                C64::new(a, b) * 1e-3
+                            })
+                            .collect();
+                        h.x.iter()
+                            .enumerate()
+                            .map(|(j, &x)| {
+                                C64::from_polar(0.1 / k as f64, -(k as f64) * h.omega * x / 520.0)
+                                    + white[j..j + width].iter().sum::<C64>() / width as f64
+                            })
+                            .collect()
+                    })
+                    .collect();
+                let mut res = Residual::new(
+                    &h,
+                    WaveModel {
+                        omega: h.omega,
+                        u: 20.0,
+                    },
+                );
+                let lik = likelihood(&mut res, eta_grid(1e-4, 200));
+                taus.push(correlation_time(&mut res, &lik));
+            }
+            let mean = taus.iter().sum::<f64>() / taus.len() as f64;
+            assert!((lo..=hi).contains(&mean), "width {width}: {taus:?}");
         }
     }
 }
