@@ -1,12 +1,13 @@
-//! Segmentation and area measurement of a 10-phase x 150-slice x 512 x 512
-//! study (requirement: under 15 s on 2 cores), and the memory it adds on
-//! top of the volume. Run with `cargo bench --bench segmentation`.
+//! A whole-aorta study from stored files to the finished result: 10 phases
+//! x 300 slices of 512 x 512 (3,000 files, 1.5 GB of pixels), automatic
+//! seed, default segment (requirement: under 10 s on this 2-core machine,
+//! memory above one phase under 150 MB). Prints each stage's time and the
+//! peak memory above the baseline. Run with `cargo bench --bench segmentation`.
 
+use std::sync::Mutex;
 use std::time::Instant;
 
 use ctaflow::engine::phantom::PhantomSpec;
-use ctaflow::imaging::layout::Geometry;
-use ctaflow::imaging::measure::{SegmentRequest, StudyGrid, measure};
 use ctaflow::imaging::render::{RenderSpec, Renderer};
 
 fn vm_kb(field: &str) -> u64 {
@@ -18,9 +19,15 @@ fn vm_kb(field: &str) -> u64 {
         .unwrap_or(0)
 }
 
+/// Resets the peak resident size (VmHWM) to the current one.
+fn reset_peak() {
+    let _ = std::fs::write("/proc/self/clear_refs", b"5");
+}
+
 fn main() {
     let table = PhantomSpec {
         phases: 10,
+        segment_length_cm: 25.9,
         ..PhantomSpec::default()
     }
     .build()
@@ -34,33 +41,19 @@ fn main() {
         ..RenderSpec::default()
     };
     let r = Renderer::new(&spec, &table).expect("renderer");
-    let t = Instant::now();
-    let volume: Vec<Vec<i16>> = (0..r.phases()).map(|p| r.render_phase(p)).collect();
-    println!(
-        "rendered {} phases x {} slices x 512 x 512 in {:.1} s ({} MB as i16)",
-        r.phases(),
-        r.slices(),
-        t.elapsed().as_secs_f64(),
-        volume.iter().map(Vec::len).sum::<usize>() * 2 / 1_000_000
-    );
-    let positions: Vec<[f64; 3]> = (0..r.slices()).map(|s| r.slice_position_mm(s)).collect();
-    let geometry = Geometry {
-        rows: 512,
-        columns: 512,
-        pixel_spacing_mm: [spec.pixel_spacing_mm; 2],
-        orientation: [1.0, 0.0, 0.0, 0.0, 1.0, 0.0],
-        normal: [0.0, 0.0, 1.0],
-        slice_offsets_mm: positions.iter().map(|p| p[2]).collect(),
-        slice_spacing_mm: Some(spec.slice_spacing_mm),
-        frame_of_reference_uid: None,
-    };
-    let phases: Vec<f64> = table.phases.iter().map(|p| p * 100.0).collect();
-    // From DICOM files: the same study written once, read back phase by phase.
     let dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("target/segmentation-bench");
-    if !dir.join("done").exists() {
+    let marker = dir.join(format!("done-{}", r.slices()));
+    if !marker.exists() {
         let _ = std::fs::remove_dir_all(&dir);
+        let t = Instant::now();
         r.write_study(&dir).expect("write the study");
-        std::fs::write(dir.join("done"), b"").expect("marker");
+        std::fs::write(&marker, b"").expect("marker");
+        println!(
+            "wrote {} phases x {} slices x 512 x 512 in {:.1} s",
+            r.phases(),
+            r.slices(),
+            t.elapsed().as_secs_f64()
+        );
     }
     let mut files = Vec::new();
     for e in std::fs::read_dir(&dir).expect("dir").flatten() {
@@ -68,6 +61,8 @@ fn main() {
             files.push(e.path());
         }
     }
+    let phase_mb = (r.slices() * 512 * 512 * 2) as f64 / 1e6;
+
     let t = Instant::now();
     let instances: Vec<_> = files
         .iter()
@@ -79,41 +74,61 @@ fn main() {
         })
         .collect();
     let index_s = t.elapsed().as_secs_f64();
+
     let request = ctaflow::pipeline::StudyRequest::default();
+    let stages: Mutex<Vec<(Instant, String)>> = Mutex::new(Vec::new());
+    let before = vm_kb("VmRSS:");
+    reset_peak();
     let t = Instant::now();
-    let out =
-        ctaflow::pipeline::analyze_study(&request, instances, &|_, _| true).expect("pipeline");
-    println!(
-        "from {} DICOM files: header check {index_s:.1} s; decode + segmentation + areas + flow {:.1} s (automatic seed, status {:?})",
-        files.len(),
-        t.elapsed().as_secs_f64(),
-        out.reconstruction.status
-    );
-    for (label, seed) in [("given seed", Some(r.seed_mm())), ("automatic seed", None)] {
-        let grid = StudyGrid {
-            geometry: &geometry,
-            slice_positions_mm: &positions,
-            phases_percent: &phases,
-            heart_rate_bpm: Some(table.heart_rate_bpm),
-        };
-        let request = SegmentRequest {
-            seed_mm: seed,
-            ..SegmentRequest::default()
-        };
-        let before = vm_kb("VmRSS:");
-        let t = Instant::now();
-        // The loader hands out one phase at a time, as the DICOM loader does.
-        let mut load = |k: usize| Ok(volume[k].clone());
-        let m = measure(&grid, &request, &mut load, &|_, _| true).expect("measure");
-        let secs = t.elapsed().as_secs_f64();
-        let peak = vm_kb("VmHWM:");
-        println!(
-            "{label}: {secs:.2} s for {} contours ({:.2} ms each); {} positions; peak RSS {} MB, {} MB above the volume",
-            m.quality.contours,
-            1000.0 * secs / m.quality.contours as f64,
-            m.areas.positions_cm.len(),
-            peak / 1024,
-            peak.saturating_sub(before) / 1024
-        );
+    let out = ctaflow::pipeline::analyze_study(&request, instances.clone(), &|_, stage| {
+        let mut s = stages.lock().expect("stages");
+        if s.last().is_none_or(|(_, last)| last != stage) {
+            s.push((Instant::now(), stage.to_owned()));
+        }
+        true
+    })
+    .expect("pipeline");
+    let total_s = t.elapsed().as_secs_f64();
+    let end = Instant::now();
+    let peak = vm_kb("VmHWM:");
+    // Decoding alone, phase by phase (what the pipeline's stages include).
+    let (layout, by_uid) = ctaflow::pipeline::arrange(instances);
+    let locate = |uid: &str| by_uid.get(uid).cloned();
+    let t = Instant::now();
+    for k in 0..layout.phases.len() {
+        let hu = ctaflow::imaging::volume::load_phase(&layout, k, &locate).expect("decode");
+        std::hint::black_box(hu);
     }
+    let decode_s = t.elapsed().as_secs_f64();
+
+    let stages = stages.into_inner().expect("stages");
+    println!(
+        "{} files: headers read in {index_s:.2} s; all pixels decoded alone in {decode_s:.2} s",
+        files.len()
+    );
+    println!(
+        "stored files to result: {total_s:.2} s (automatic seed, {} cm segment; robust c {} cm/s, identified {})",
+        out.document["segmentation"]["extent"]["length_cm"],
+        out.document["robust"]["wave_speed_cm_s"],
+        out.document["robust"]["identified"]
+    );
+    let mut phases_s = 0.0;
+    for (i, (at, name)) in stages.iter().enumerate() {
+        let next = stages.get(i + 1).map_or(end, |s| s.0);
+        let secs = (next - *at).as_secs_f64();
+        if name.starts_with("segmenting") {
+            phases_s += secs;
+        } else {
+            println!("  {name}: {secs:.2} s");
+        }
+    }
+    println!(
+        "  segmenting {} phases (decode included): {phases_s:.2} s",
+        layout.phases.len()
+    );
+    println!(
+        "peak memory {} MB above the baseline; one phase is {phase_mb:.0} MB, so {:.0} MB above one phase",
+        peak.saturating_sub(before) / 1024,
+        (peak.saturating_sub(before) as f64 / 1024.0 - phase_mb).max(0.0)
+    );
 }

@@ -309,12 +309,25 @@ pub fn measure(
             seed_contour = Some(c0.points_px.clone());
         }
         let mut slices = vec![c0.clone()];
-        for (d, dir) in [-1i64, 1].into_iter().enumerate() {
+        // Up and down are independent: one thread each.
+        let follow_dir = |d: usize, dir: i64| {
+            let mut edge_sigmas = Vec::new();
             let (run, stop) = follow(&c0, seed_slice, dir, nslices, &stops[d], &mut |k, init| {
                 let (c, s) = snake_at(k, init);
-                sigmas.push(s);
+                edge_sigmas.push(s);
                 c
             });
+            (run, stop, edge_sigmas)
+        };
+        let both = std::thread::scope(|scope| {
+            let down = scope.spawn(|| follow_dir(0, -1));
+            let up = follow_dir(1, 1);
+            down.join().map(|down| [down, up])
+        })
+        .map_err(|_| MeasureError::Segment("the segmentation of a phase failed".into()))?;
+        for (d, (run, stop, edge_sigmas)) in both.into_iter().enumerate() {
+            let dir = [-1i64, 1][d];
+            sigmas.extend(edge_sigmas);
             if let Some((k, why)) = stop {
                 let nearer = stops[d].is_none_or(|(j, _)| (k as i64 - j as i64) * dir < 0);
                 if nearer {

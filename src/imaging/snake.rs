@@ -427,27 +427,39 @@ const PEAK_SMOOTHING_PX: f64 = 1.0;
 /// Gaussian smoothing of G_s(u) (1 - u / 2r) peaks at the same place).
 fn smoothed_peak(prof: &[f64], e: f64) -> f64 {
     let s = PEAK_SMOOTHING_PX / PROFILE_STEP;
-    let reach = (3.0 * s).ceil() as i64;
+    let kernel = peak_kernel();
+    let reach = (kernel.len() / 2) as i64;
     let n = prof.len() as i64;
-    let smooth: Vec<f64> = (0..n)
-        .map(|j| {
-            let (mut acc, mut w_sum) = (0.0, 0.0);
-            for d in -reach..=reach {
-                let i = j + d;
-                if (0..n).contains(&i) {
-                    let w = (-0.5 * (d * d) as f64 / (s * s)).exp();
-                    acc += w * prof[i as usize];
-                    w_sum += w;
-                }
-            }
-            acc / w_sum
-        })
-        .collect();
+    // Only around the peak: the samples searched and their neighbours.
     let lo = (e - s).floor().max(1.0) as usize;
     let hi = ((e + s).ceil() as usize).min(prof.len() - 2);
+    let mut smooth = vec![0.0; prof.len()];
+    for (j, v) in smooth.iter_mut().enumerate().take(hi + 2).skip(lo - 1) {
+        let (mut acc, mut w_sum) = (0.0, 0.0);
+        for (d, w) in (-reach..=reach).zip(kernel) {
+            let i = j as i64 + d;
+            if (0..n).contains(&i) {
+                acc += w * prof[i as usize];
+                w_sum += w;
+            }
+        }
+        *v = acc / w_sum;
+    }
     (lo..=hi)
         .max_by(|&a, &b| smooth[a].total_cmp(&smooth[b]))
         .map_or(e, |k| sub_sample_peak(&smooth, k))
+}
+
+/// The Gaussian of PEAK_SMOOTHING_PX over +-3 sigma, in profile samples.
+fn peak_kernel() -> &'static [f64] {
+    static KERNEL: std::sync::OnceLock<Vec<f64>> = std::sync::OnceLock::new();
+    KERNEL.get_or_init(|| {
+        let s = PEAK_SMOOTHING_PX / PROFILE_STEP;
+        let reach = (3.0 * s).ceil() as i64;
+        (-reach..=reach)
+            .map(|d| (-0.5 * (d * d) as f64 / (s * s)).exp())
+            .collect()
+    })
 }
 
 /// Edge width (px): the second moment of the derivative profile's positive

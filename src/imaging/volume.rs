@@ -36,10 +36,7 @@ pub struct Volume4D {
 
 impl Volume4D {
     /// Loads every phase. `locate` maps a SOP Instance UID to its file.
-    pub fn load(
-        layout: &StudyLayout,
-        locate: &dyn Fn(&str) -> Option<PathBuf>,
-    ) -> Result<Self, VolumeError> {
+    pub fn load(layout: &StudyLayout, locate: &Locate<'_>) -> Result<Self, VolumeError> {
         let geometry = complete_geometry(layout)?;
         let (slices, rows, columns) = (
             layout.slices_per_phase(),
@@ -107,7 +104,7 @@ fn complete_geometry(layout: &StudyLayout) -> Result<Geometry, VolumeError> {
 pub fn load_phase(
     layout: &StudyLayout,
     k: usize,
-    locate: &dyn Fn(&str) -> Option<PathBuf>,
+    locate: &Locate<'_>,
 ) -> Result<Vec<i16>, VolumeError> {
     let geometry = complete_geometry(layout)?;
     let phase = layout
@@ -117,18 +114,54 @@ pub fn load_phase(
     decode(&phase.slices, &geometry, locate)
 }
 
-/// The given slices, in order, row x column each, HU.
+/// Maps a SOP Instance UID to its file (shared by the decoding threads).
+pub type Locate<'a> = dyn Fn(&str) -> Option<PathBuf> + Sync + 'a;
+
+/// The given slices, in order, row x column each, HU: decoded by up to
+/// DECODE_THREADS threads, each filling its own run of slices of the one
+/// output (so the phase is held once).
 fn decode(
     slices: &[SliceRef],
     geometry: &Geometry,
-    locate: &dyn Fn(&str) -> Option<PathBuf>,
+    locate: &Locate<'_>,
 ) -> Result<Vec<i16>, VolumeError> {
     let plane = geometry.rows as usize * geometry.columns as usize;
-    let mut out = Vec::with_capacity(slices.len() * plane);
+    let mut out = vec![0i16; slices.len() * plane];
+    if plane == 0 || slices.is_empty() {
+        return Ok(out);
+    }
+    let threads = std::thread::available_parallelism()
+        .map_or(1, |n| n.get())
+        .clamp(1, DECODE_THREADS);
+    let per = slices.len().div_ceil(threads);
+    std::thread::scope(|scope| {
+        let jobs: Vec<_> = slices
+            .chunks(per)
+            .zip(out.chunks_mut(per * plane))
+            .map(|(run, dst)| scope.spawn(move || decode_into(run, plane, dst, locate)))
+            .collect();
+        jobs.into_iter().try_for_each(|j| {
+            j.join()
+                .unwrap_or_else(|_| Err(VolumeError::Incomplete("a decoding thread failed".into())))
+        })
+    })?;
+    Ok(out)
+}
+
+/// Threads that decode one phase.
+const DECODE_THREADS: usize = 4;
+
+/// Decodes `slices` into `out` (slices x plane).
+fn decode_into(
+    slices: &[SliceRef],
+    plane: usize,
+    out: &mut [i16],
+    locate: &Locate<'_>,
+) -> Result<(), VolumeError> {
     let options = ConvertOptions::new().with_modality_lut(ModalityLutOption::None);
     // Frames of one multi-frame object are neighbours: keep it open.
     let mut open: Option<(String, dicom_object::DefaultDicomObject)> = None;
-    for s in slices {
+    for (s, dst) in slices.iter().zip(out.chunks_mut(plane)) {
         let uid = &s.sop_instance_uid;
         let decode_err = |message: String| VolumeError::Decode {
             uid: uid.clone(),
@@ -155,13 +188,13 @@ fn decode(
                 raw.len()
             )));
         }
-        out.extend(raw.iter().map(|&v| {
-            (v * s.rescale_slope + s.rescale_intercept)
+        for (o, &v) in dst.iter_mut().zip(&raw) {
+            *o = (v * s.rescale_slope + s.rescale_intercept)
                 .round()
-                .clamp(f64::from(i16::MIN), f64::from(i16::MAX)) as i16
-        }));
+                .clamp(f64::from(i16::MIN), f64::from(i16::MAX)) as i16;
+        }
     }
-    Ok(out)
+    Ok(())
 }
 
 /// One slice of one phase, row x column, HU.
@@ -169,7 +202,7 @@ pub fn load_slice(
     layout: &StudyLayout,
     phase: usize,
     slice: usize,
-    locate: &dyn Fn(&str) -> Option<PathBuf>,
+    locate: &Locate<'_>,
 ) -> Result<Vec<i16>, VolumeError> {
     let geometry = complete_geometry(layout)?;
     let s = layout
