@@ -4,6 +4,8 @@
 //! sampling independently of the tube renderer, against their known S(t, x).
 
 use ctaflow::engine::AreaTable;
+use ctaflow::engine::phantom::{InflowShape, Phantom};
+use ctaflow::engine::window::WindowShape;
 use ctaflow::imaging::layout::Geometry;
 use ctaflow::imaging::measure::{Measurement, SegmentRequest, StudyGrid, measure};
 use ctaflow::phantom::anatomy::{Anatomy, AnatomySpec};
@@ -330,6 +332,31 @@ fn the_default_segment_ends_before_the_coeliac_trunk() {
     );
 }
 
+/// The end-to-end aorta: a 27 cm tube (c = 5 m/s, reflecting outlet, the
+/// forward solver's S(t, x)) seen through a 0.12 s box window at 10 phases
+/// (the timing tag written), rendered curved and tilted with wall, fat and
+/// lung; the stack shows its first 25.5 cm.
+fn whole_aorta(noise_hu: f64, slice_mm: f64, seed: u64) -> (&'static Phantom, Anatomy) {
+    let p = crate::windowed::long_phantom(500.0, InflowShape::Harmonic, 27.0);
+    let mut table = crate::windowed::windowed_table(p, 10, 0.12, WindowShape::Box);
+    table.temporal_window_s = Some(0.12);
+    let spec = AnatomySpec {
+        rows: 128,
+        columns: 128,
+        pixel_spacing_mm: 0.8,
+        slice_spacing_mm: slice_mm,
+        tilt_deg: -10.0,
+        curve_radius_mm: 600.0,
+        plane_deg: 80.0,
+        margin_below_mm: -15.0,
+        sub_px: 3,
+        noise_hu,
+        seed,
+        ..AnatomySpec::default()
+    };
+    (p, Anatomy::new(&spec, &table).expect("anatomy"))
+}
+
 /// End to end: a 25 cm curved descending aorta whose S(t, x) is the forward
 /// solver's (c = 5 m/s, reflecting outlet) seen through a 0.12 s window at
 /// 10 phases, rendered with wall, fat, lung and noise (the timing tag
@@ -341,28 +368,9 @@ fn the_default_segment_ends_before_the_coeliac_trunk() {
 /// holds the truth, and an identified one must be within 10 %.
 #[tokio::test]
 async fn a_whole_descending_aorta_posted_by_stow_rs_gives_its_wave_speed() {
-    use ctaflow::engine::phantom::InflowShape;
     use ctaflow::engine::result::Robust;
-    use ctaflow::engine::window::WindowShape;
 
-    // A 27 cm tube, of which the stack shows the first 25.5 cm.
-    let p = crate::windowed::long_phantom(500.0, InflowShape::Harmonic, 27.0);
-    let mut table = crate::windowed::windowed_table(p, 10, 0.12, WindowShape::Box);
-    table.temporal_window_s = Some(0.12);
-    let spec = AnatomySpec {
-        rows: 128,
-        columns: 128,
-        pixel_spacing_mm: 0.8,
-        slice_spacing_mm: 2.0,
-        tilt_deg: -10.0,
-        curve_radius_mm: 600.0,
-        plane_deg: 80.0,
-        margin_below_mm: -15.0,
-        sub_px: 3,
-        seed: 11,
-        ..AnatomySpec::default()
-    };
-    let a = Anatomy::new(&spec, &table).expect("anatomy");
+    let (p, a) = whole_aorta(15.0, 2.0, 11);
     let files = crate::studies::read(&a.write_study(&crate::app::temp_dir("aorta-files")).unwrap());
     let app = crate::app::App::start_in(&crate::app::temp_dir("aorta"), &["--workers", "1"]);
     for chunk in files.chunks(300) {
@@ -472,35 +480,19 @@ fn sources_of_the_wave_speed_error() {
             .and_then(|v| v.parse().ok())
             .unwrap_or(d)
     };
-    use ctaflow::engine::phantom::InflowShape;
-    use ctaflow::engine::window::WindowShape;
     use ctaflow::engine::{AnalysisOptions, Method, reconstruct};
-    let p = crate::windowed::long_phantom(500.0, InflowShape::Harmonic, 27.0);
-    let mut table = crate::windowed::windowed_table(p, 10, 0.12, WindowShape::Box);
-    table.temporal_window_s = Some(0.12);
-    let spec = AnatomySpec {
-        rows: 128,
-        columns: 128,
-        pixel_spacing_mm: 0.8,
-        tilt_deg: -10.0,
-        curve_radius_mm: 600.0,
-        plane_deg: 80.0,
-        margin_below_mm: -15.0,
-        sub_px: 3,
-        seed: env("SEED", 11.0) as u64,
-        noise_hu: env("NOISE", 15.0),
-        slice_spacing_mm: env("SLICE", 2.0),
-        ..AnatomySpec::default()
-    };
-    let a = Anatomy::new(&spec, &table).expect("anatomy");
-    let t0 = std::time::Instant::now();
-    for k in 0..10 {
-        std::hint::black_box(a.render_phase(k));
-    }
-    eprintln!("rendered in {:?}", t0.elapsed());
+    let (p, a) = whole_aorta(
+        env("NOISE", 15.0),
+        env("SLICE", 2.0),
+        env("SEED", 11.0) as u64,
+    );
     let t0 = std::time::Instant::now();
     let m = measure_anatomy(&a, &SegmentRequest::default());
-    eprintln!("measured in {:?}: {:?}", t0.elapsed(), m.extent);
+    eprintln!(
+        "rendered and measured in {:?}: {:?}",
+        t0.elapsed(),
+        m.extent
+    );
     let measured = m.areas.clone();
     let xs: Vec<f64> = m.centerline_mm.iter().map(|c| a.position_cm(*c)).collect();
     eprintln!(
