@@ -531,6 +531,34 @@ fn sources_of_the_wave_speed_error() {
         sd(&|_, j| static_r[j]),
         sd(&|k, j| resid[k][j] - static_r[j])
     );
+    // Per harmonic along the segment: the measured harmonic against the
+    // true one (gain − 1 and phase), which tells a gain error from a shift.
+    let harmonic = |v: &dyn Fn(usize) -> f64, m: usize| {
+        let (mut re, mut im) = (0.0, 0.0);
+        for k in 0..10 {
+            let th = std::f64::consts::TAU * (m * k) as f64 / 10.0;
+            re += v(k) * th.cos();
+            im -= v(k) * th.sin();
+        }
+        (re, im)
+    };
+    for m in 1..=3 {
+        let line: Vec<String> = (0..n)
+            .step_by(25)
+            .map(|j| {
+                let (mr, mi) = harmonic(&|k| measured.areas_cm2[k][j], m);
+                let (tr, ti) = harmonic(&|k| truth[k][j], m);
+                let t2 = tr * tr + ti * ti;
+                let (gr, gi) = ((mr * tr + mi * ti) / t2, (mi * tr - mr * ti) / t2);
+                format!(
+                    "{:+.2}%/{:+.1}mrad",
+                    100.0 * ((gr * gr + gi * gi).sqrt() - 1.0),
+                    1000.0 * gi.atan2(gr)
+                )
+            })
+            .collect();
+        eprintln!("harmonic {m} every 2.5 cm: {}", line.join(" "));
+    }
     let options = AnalysisOptions {
         method: Method::Robust,
         temporal_window_s: Some(0.12),

@@ -596,3 +596,92 @@ fn the_paper_method_takes_the_window() {
         );
     }
 }
+
+/// Area errors shared by neighbouring positions, as a segmentation's wall
+/// smoother and resampling make them: white noise averaged over 5 mm
+/// (5 positions) and rescaled to σ, at 20 phases on 25 cm. The result must
+/// see the correlation (5 positions), and identified answers must hold the
+/// truth: c in its interval in >= 90 % of the identified draws of every
+/// setting (with white-noise intervals the smooth pulse at σ 0.004 was
+/// identified in 10 of 60 draws and held c in 6), the band the true curve
+/// in >= 80 % of them all.
+#[test]
+fn correlated_area_errors_keep_intervals_and_bands_honest() {
+    let mut all = Vec::new();
+    let mut taus = Vec::new();
+    let mut failures = Vec::new();
+    for (inflow, sigma) in [(HARMONIC, 0.003), (HARMONIC, 0.004), (PHYSIOLOGICAL, 0.004)] {
+        let case = Case {
+            c: 500.0,
+            inflow,
+            phases: 20,
+            sigma,
+            width_s: 0.15,
+            shape: WindowShape::Hann,
+            length_cm: 25.0,
+        };
+        let p = case.phantom();
+        let table = windowed_table(p, case.phases, case.width_s, case.shape);
+        let mut outs = Vec::new();
+        for s in 0..60 {
+            let t = correlated(&table, case.sigma, 5, 3000 + s);
+            let r = reconstruct(&t, &case.options()).unwrap();
+            let rb = r.robust.as_ref().unwrap();
+            taus.push(rb.diagnostics.noise_correlation_samples);
+            outs.push(judge(rb, p));
+        }
+        let ident: Vec<&Outcome> = outs.iter().filter(|o| o.identified).collect();
+        let held = ident.iter().filter(|o| o.c_covered).count();
+        println!(
+            "{inflow:?}, σ {sigma} over 5 positions: {} of 60 identified, c held by {held}, the flow by {}",
+            ident.len(),
+            ident.iter().filter(|o| o.band_covered).count()
+        );
+        if ident.len() >= 5 && (held as f64) < 0.9 * ident.len() as f64 {
+            failures.push(format!(
+                "{inflow:?} σ {sigma}: c held by {held} of {}",
+                ident.len()
+            ));
+        }
+        if let Some(o) = ident.iter().find(|o| o.c_error > 0.2) {
+            failures.push(format!("{inflow:?} σ {sigma}: identified {o:?}"));
+        }
+        all.extend(outs);
+    }
+    let ident: Vec<&Outcome> = all.iter().filter(|o| o.identified).collect();
+    let band_cov =
+        ident.iter().filter(|o| o.band_covered).count() as f64 / ident.len().max(1) as f64;
+    let tau = median(taus);
+    println!(
+        "{} of {} identified, the band holds the flow in {:.1} %, correlation seen {tau:.1}",
+        ident.len(),
+        all.len(),
+        100.0 * band_cov
+    );
+    assert!(failures.is_empty(), "{}", failures.join("\n"));
+    assert!((4.0..6.0).contains(&tau), "correlation time {tau}");
+    assert!(ident.len() >= 40, "{} identified", ident.len());
+    assert!(band_cov >= 0.8, "band coverage {band_cov}");
+}
+
+/// `table` plus noise of SD `sigma` correlated along the segment: white
+/// noise averaged over `width` neighbouring positions, rescaled.
+fn correlated(table: &AreaTable, sigma: f64, width: usize, seed: u64) -> AreaTable {
+    let white = noisy(table, 1.0, seed);
+    let mut t = table.clone();
+    let scale = sigma / (width as f64).sqrt().recip() / width as f64;
+    for (row, (w, truth)) in t
+        .areas_cm2
+        .iter_mut()
+        .zip(white.areas_cm2.iter().zip(&table.areas_cm2))
+    {
+        let e: Vec<f64> = w.iter().zip(truth).map(|(a, b)| a - b).collect();
+        for (j, v) in row.iter_mut().enumerate() {
+            let lo = j.saturating_sub(width / 2);
+            let hi = (lo + width).min(e.len());
+            let lo = hi.saturating_sub(width);
+            *v += scale * e[lo..hi].iter().sum::<f64>();
+        }
+    }
+    t
+}

@@ -143,6 +143,28 @@ fn gram(cols: &[C64], p: usize) -> Option<(DMatrix<C64>, Vec<f64>)> {
     Some((g, scale))
 }
 
+/// An orthonormal basis of the space a bin's fit spans (modified
+/// Gram-Schmidt; a column nearly inside the others' span is dropped).
+pub fn orthonormal_columns(basis: &Basis, comps: &[Component], n: usize) -> Vec<Vec<C64>> {
+    let p = 2 * comps.len();
+    let cols = columns(basis, comps, n);
+    let mut out: Vec<Vec<C64>> = Vec::with_capacity(p);
+    for i in 0..p {
+        let mut v: Vec<C64> = cols.chunks_exact(p).map(|row| row[i]).collect();
+        let norm0 = v.iter().map(|z| z.norm_sqr()).sum::<f64>().sqrt();
+        for u in &out {
+            let dot: C64 = u.iter().zip(&v).map(|(a, b)| a.conj() * b).sum();
+            v.iter_mut().zip(u).for_each(|(b, a)| *b -= dot * a);
+        }
+        let norm = v.iter().map(|z| z.norm_sqr()).sum::<f64>().sqrt();
+        if norm > 1e-8 * norm0 && norm > 0.0 {
+            v.iter_mut().for_each(|z| *z /= norm);
+            out.push(v);
+        }
+    }
+    out
+}
+
 /// How much the other components inflate the variance of the first one's
 /// amplitudes (1: orthogonal to it; infinite when singular).
 pub fn inflation(basis: &Basis, comps: &[Component], n: usize) -> f64 {

@@ -1,6 +1,9 @@
 //! The 5-95 % band of the robust flow: a parametric bootstrap. Every draw
 //! takes the fitted model's area harmonics and adds
-//! - white noise of the estimated size,
+//! - noise of the estimated size, correlated along the segment over the
+//!   residual's correlation time (errors neighbouring positions share, from
+//!   the wall smoother and the resampling, move the flow fit more than
+//!   white noise of the same size),
 //! - random waves at the harmonics the phases cannot resolve, folded into
 //!   the bins as the sampling folds them (sized by [`super::tail`]),
 //!
@@ -118,6 +121,36 @@ fn bands(samples: &[Vec<f64>], center: &[f64]) -> (Vec<f64>, Vec<f64>) {
     )
 }
 
+/// Unit-variance noise along the segment whose integrated correlation
+/// time is `tau` samples: an AR(1) sequence, (1 + ρ)/(1 − ρ) = τ.
+#[derive(Debug, Clone, Copy)]
+struct AlongSegment {
+    rho: f64,
+    innovation: f64,
+}
+
+impl AlongSegment {
+    fn new(tau: f64) -> Self {
+        let tau = if tau.is_finite() { tau.max(1.0) } else { 1.0 };
+        let rho = (tau - 1.0) / (tau + 1.0);
+        Self {
+            rho,
+            innovation: (1.0 - rho * rho).sqrt(),
+        }
+    }
+
+    /// Overwrites `out` with one draw, scaled by `sd`.
+    fn draw(&self, sd: f64, out: &mut [f64], gauss: &mut impl FnMut() -> f64) {
+        let mut e = gauss();
+        for (i, v) in out.iter_mut().enumerate() {
+            if i > 0 {
+                e = self.rho * e + self.innovation * gauss();
+            }
+            *v = sd * e;
+        }
+    }
+}
+
 /// An unresolved harmonic: its bin, whether it arrives conjugated, its
 /// amplitude, and its forward and backward waves e^(-iκ₊ m x), e^(iκ₋ m x)
 /// at the table's positions.
@@ -207,6 +240,8 @@ pub(crate) fn bootstrap(
     let window = h.window;
     let [scale_lo, scale_hi] = window.width_scale_range();
     let mut gains = setup.gains.clone();
+    let along = AlongSegment::new(speed.correlation_samples);
+    let (mut re, mut im) = (vec![0.0; h.x.len()], vec![0.0; h.x.len()]);
     for _ in 0..options.bootstrap_draws {
         crate::engine::control::checkpoint();
         if !window.is_instant() {
@@ -230,12 +265,15 @@ pub(crate) fn bootstrap(
             MeanFlowDraw::Normal(m, sd) => m + sd * gauss(),
         };
         for (row, fit_row) in sk.iter_mut().zip(&fitted.sk) {
-            for (v, f) in row.iter_mut().zip(fit_row) {
-                *v = f + C64::new(sd_k * gauss(), sd_k * gauss());
+            along.draw(sd_k, &mut re, &mut gauss);
+            along.draw(sd_k, &mut im, &mut gauss);
+            for ((v, f), (a, b)) in row.iter_mut().zip(fit_row).zip(re.iter().zip(&im)) {
+                *v = f + C64::new(*a, *b);
             }
         }
-        for (v, f) in s0.iter_mut().zip(&fitted.s0) {
-            *v = f + sd_0 * gauss();
+        along.draw(sd_0, &mut re, &mut gauss);
+        for ((v, f), e) in s0.iter_mut().zip(&fitted.s0).zip(&re) {
+            *v = f + e;
         }
         // Unresolved waves: each of the two carries half the harmonic's power.
         for w in &waves {
@@ -298,4 +336,36 @@ pub(crate) fn bootstrap(
         draws,
         failed,
     })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The drawn noise has unit variance and the integrated correlation
+    /// time asked for: the variance of a long block's mean is τ/n.
+    #[test]
+    fn noise_along_the_segment_has_the_correlation_time_asked_for() {
+        let mut rng = ChaCha8Rng::seed_from_u64(7);
+        let mut gauss = || -> f64 { StandardNormal.sample(&mut rng) };
+        for tau in [1.0, 4.0, 9.0] {
+            let along = AlongSegment::new(tau);
+            let (n, draws) = (400, 2000);
+            let mut out = vec![0.0; n];
+            let (mut var, mut var_mean) = (0.0, 0.0);
+            for _ in 0..draws {
+                along.draw(2.0, &mut out, &mut gauss);
+                var += out.iter().map(|v| v * v / 4.0).sum::<f64>() / n as f64;
+                let m = out.iter().sum::<f64>() / (2.0 * n as f64);
+                var_mean += m * m;
+            }
+            let (var, tau_seen) = (var / draws as f64, var_mean / draws as f64 * n as f64);
+            assert!((var - 1.0).abs() < 0.03, "τ {tau}: variance {var}");
+            // Block of 400 at τ 9: the edge shortens the sum by about 2τ/n.
+            assert!(
+                (tau_seen / tau - 1.0).abs() < 0.1,
+                "τ {tau}: seen {tau_seen}"
+            );
+        }
+    }
 }

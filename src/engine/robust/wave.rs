@@ -459,40 +459,61 @@ pub fn birge_ratio(res: &mut Residual, lik: &Likelihood) -> f64 {
 /// be that much too narrow. From the residuals at η̂, pooled over the bins,
 /// with Sokal's window (the sum of the autocorrelation up to the first lag
 /// W >= 5 τ), at most a quarter of the positions.
+///
+/// The fit takes out of the residual the part of the noise that looks like
+/// its waves, which are smooth along the segment: just the slow part τ
+/// measures. To first order the window's sum loses τσ² uᴴBu per fitted
+/// direction u (B the band of ones |lag| <= W) and the variance τσ², so
+/// τ_seen = τ (N − L) / (N − P τ) with N the samples, P the directions and
+/// L = Σ uᴴBu; that is solved for τ.
 pub fn correlation_time(res: &mut Residual, lik: &Likelihood) -> f64 {
     let h = res.h;
     let k_max = res.harmonics();
     let mut basis = Basis::default();
     res.model.basis(lik.eta_hat, &h.x, k_max, &mut basis);
-    let residuals: Vec<Vec<C64>> = (1..=h.count())
+    let n = h.x.len();
+    let (residuals, directions): (Vec<Vec<C64>>, Vec<Vec<Vec<C64>>>) = (1..=h.count())
         .zip(&res.data)
         .filter_map(|(m, y)| {
             let comps = alias::components(&res.aliases, m);
-            alias::fit_bin(&basis, &comps, y).map(|f| f.residual)
+            let fit = alias::fit_bin(&basis, &comps, y)?;
+            Some((fit.residual, alias::orthonormal_columns(&basis, &comps, n)))
         })
-        .collect();
-    let n = h.x.len();
-    let covariance = |lag: usize| -> f64 {
-        residuals
-            .iter()
-            .map(|r| {
-                (0..n - lag)
-                    .map(|j| (r[j] * r[j + lag].conj()).re)
-                    .sum::<f64>()
-            })
-            .sum()
+        .unzip();
+    let lagged = |a: &[C64], b: &[C64], lag: usize| -> f64 {
+        (0..n - lag).map(|j| (a[j] * b[j + lag].conj()).re).sum()
     };
+    let covariance = |lag: usize| -> f64 { residuals.iter().map(|r| lagged(r, r, lag)).sum() };
     let c0 = covariance(0);
     if c0.is_nan() || c0 <= 0.0 || n < 8 {
         return 1.0;
     }
-    let mut tau = 1.0;
+    let (mut seen, mut window) = (1.0, 0);
     for lag in 1..n / 4 {
-        tau += 2.0 * covariance(lag) / c0;
-        if lag as f64 >= 5.0 * tau {
+        seen += 2.0 * covariance(lag) / c0;
+        window = lag;
+        if lag as f64 >= 5.0 * seen {
             break;
         }
     }
+    if !seen.is_finite() {
+        return 1.0;
+    }
+    let seen = seen.max(1.0);
+    let us = directions.iter().flatten();
+    let big_p = us.clone().count() as f64;
+    let big_l: f64 = us
+        .map(|u| lagged(u, u, 0) + 2.0 * (1..=window).map(|l| lagged(u, u, l)).sum::<f64>())
+        .sum();
+    let big_n = (n * residuals.len()) as f64;
+    let denom = big_n - big_l + big_p * seen;
+    // First order only: a fit that takes most of the window's sum leaves
+    // too little to correct, and then the seen value is kept.
+    let tau = if denom > 0.5 * big_n {
+        seen * big_n / denom
+    } else {
+        seen
+    };
     if tau.is_finite() { tau.max(1.0) } else { 1.0 }
 }
 
