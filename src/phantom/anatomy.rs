@@ -35,6 +35,38 @@ use crate::engine::{AreaTable, InputError};
 use crate::imaging::render::{blur, check};
 use crate::imaging::writer::{self, PhaseTagging, StudySpec, WriteError};
 
+/// Sub-pixel samples of a block of pixels, row-major.
+struct Fine {
+    values: Vec<f64>,
+    rows: usize,
+    cols: usize,
+}
+
+impl Fine {
+    /// The mean of pixel (r, c)'s n x n samples.
+    fn pixel_mean(&self, r: usize, c: usize, n: usize) -> f64 {
+        let mut acc = 0.0;
+        for a in r * n..(r + 1) * n {
+            acc += self.values[a * self.cols + c * n..a * self.cols + (c + 1) * n]
+                .iter()
+                .sum::<f64>();
+        }
+        acc / (n * n) as f64
+    }
+
+    /// The value at pixel (r, c)'s centre: its middle sample (n odd), or
+    /// the mean of the four around the centre (n even).
+    fn pixel_centre(&self, r: usize, c: usize, n: usize) -> f64 {
+        let at = |a: usize, b: usize| self.values[a * self.cols + b];
+        let (a, b) = (r * n + n / 2, c * n + n / 2);
+        if n % 2 == 1 {
+            at(a, b)
+        } else {
+            0.25 * (at(a - 1, b - 1) + at(a - 1, b) + at(a, b - 1) + at(a, b))
+        }
+    }
+}
+
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct AnatomySpec {
@@ -97,7 +129,30 @@ pub struct AnatomySpec {
     /// Point samples per pixel along each in-plane axis, and per slice.
     pub sub_px: usize,
     pub sub_planes: usize,
+    /// How a pixel's value forms from the blurred scene (see [`PixelModel`]).
+    pub pixel_model: PixelModel,
     pub seed: u64,
+}
+
+/// How a pixel's value forms from the scene.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum PixelModel {
+    /// The scene's mean over the pixel's square, then blurred on the pixel
+    /// grid, as simple renderers do. The pixel's square is a box filter
+    /// whose sampled edge keeps content beyond the sampling limit, which a
+    /// blur on the pixel grid cannot take out: an edge's apparent position
+    /// then depends slightly on where it falls between pixels (by up to
+    /// 0.004 px on average around a 14 px disc, enough to turn a lumen's
+    /// pulsation into a gain error of 1-2 % where the vessel stays put on
+    /// the grid).
+    #[default]
+    Box,
+    /// The scene blurred by the point spread, evaluated at the pixel's
+    /// centre: what a CT reconstruction computes. Rendered on the
+    /// sub-sample grid around the aorta, blurred there and read at the
+    /// centres. Without a point spread, the pixel's mean.
+    Point,
 }
 
 impl Default for AnatomySpec {
@@ -136,6 +191,7 @@ impl Default for AnatomySpec {
             margin_below_mm: 10.0,
             sub_px: 4,
             sub_planes: 2,
+            pixel_model: PixelModel::Box,
             seed: 1,
         }
     }
@@ -670,43 +726,85 @@ impl Anatomy {
         let px = sp.pixel_spacing_mm;
         let o = self.slice_position_mm(k);
         let shift = self.motion(p);
+        let n = sp.sub_px.max(1);
+        let sigma_px = sp.psf_sigma_mm / px;
         let window = self.aorta_window(o[2], shift, rows, cols);
-        let (n, m) = (sp.sub_px, sp.sub_planes);
+        let point = sp.pixel_model == PixelModel::Point && sigma_px > 0.0;
+        // Finely sampled: the window, and for point pixels a margin that the
+        // fine blur reaches across.
+        let margin = if point {
+            (4.0 * sigma_px).ceil() as usize + 1
+        } else {
+            0
+        };
+        let region = window.map(|[r0, r1, c0, c1]| {
+            [
+                r0.saturating_sub(margin),
+                (r1 + margin).min(rows - 1),
+                c0.saturating_sub(margin),
+                (c1 + margin).min(cols - 1),
+            ]
+        });
+        let fine = region.map(|r| self.fine_samples(p, o, shift, r));
         let mut img = vec![0.0; rows * cols];
         for r in 0..rows {
             for c in 0..cols {
                 let centre = [o[0] + c as f64 * px, o[1] + r as f64 * px, o[2]];
-                let near = window.is_some_and(|[r0, r1, c0, c1]| {
-                    (r0..=r1).contains(&r) && (c0..=c1).contains(&c)
-                });
-                img[r * cols + c] = if near {
-                    let mut acc = 0.0;
-                    for i in 0..n {
-                        for j in 0..n {
-                            for l in 0..m {
-                                let f = |q: usize, nq: usize| (q as f64 + 0.5) / nq as f64 - 0.5;
-                                let x = [
-                                    centre[0] + f(j, n) * px,
-                                    centre[1] + f(i, n) * px,
-                                    centre[2] + f(l, m) * sp.slice_spacing_mm,
-                                ];
-                                acc += self.sample(p, x, shift);
-                            }
-                        }
+                img[r * cols + c] = match (&fine, region) {
+                    (Some(f), Some([r0, r1, c0, c1]))
+                        if (r0..=r1).contains(&r) && (c0..=c1).contains(&c) =>
+                    {
+                        f.pixel_mean(r - r0, c - c0, n)
                     }
-                    acc / (n * n * m) as f64
-                } else {
-                    self.sample(p, centre, shift)
+                    _ => self.sample(p, centre, shift),
                 };
             }
         }
-        if sp.psf_sigma_mm > 0.0 {
-            blur(&mut img, rows, cols, sp.psf_sigma_mm / px);
+        if sigma_px > 0.0 {
+            blur(&mut img, rows, cols, sigma_px);
+        }
+        if let (true, Some(mut f), Some(reg), Some([r0, r1, c0, c1])) =
+            (point, fine, region, window)
+        {
+            blur(&mut f.values, f.rows, f.cols, sigma_px * n as f64);
+            for r in r0..=r1 {
+                for c in c0..=c1 {
+                    img[r * cols + c] = f.pixel_centre(r - reg[0], c - reg[2], n);
+                }
+            }
         }
         self.add_noise(&mut img, p, k, rows, cols);
         img.iter()
             .map(|&v| v.round().clamp(-1024.0, 3071.0) as i16)
             .collect()
+    }
+
+    /// The scene at `sub_px`² points per pixel of `region` (rows and
+    /// columns, inclusive), each the mean over `sub_planes` planes of the
+    /// slice.
+    fn fine_samples(&self, p: usize, o: [f64; 3], shift: [f64; 3], region: [usize; 4]) -> Fine {
+        let sp = &self.spec;
+        let (n, m) = (sp.sub_px.max(1), sp.sub_planes.max(1));
+        let px = sp.pixel_spacing_mm;
+        let [r0, r1, c0, c1] = region;
+        let (frows, fcols) = ((r1 - r0 + 1) * n, (c1 - c0 + 1) * n);
+        let f = |q: usize, nq: usize| (q as f64 + 0.5) / nq as f64 - 0.5;
+        let mut values = vec![0.0; frows * fcols];
+        for a in 0..frows {
+            let y = o[1] + ((r0 + a / n) as f64 + f(a % n, n)) * px;
+            for b in 0..fcols {
+                let x = o[0] + ((c0 + b / n) as f64 + f(b % n, n)) * px;
+                let acc: f64 = (0..m)
+                    .map(|l| self.sample(p, [x, y, o[2] + f(l, m) * sp.slice_spacing_mm], shift))
+                    .sum();
+                values[a * fcols + b] = acc / m as f64;
+            }
+        }
+        Fine {
+            values,
+            rows: frows,
+            cols: fcols,
+        }
     }
 
     /// Rows and columns (inclusive) around the aorta in a slice at height z,

@@ -8,7 +8,7 @@ use ctaflow::engine::phantom::{InflowShape, Phantom};
 use ctaflow::engine::window::WindowShape;
 use ctaflow::imaging::layout::Geometry;
 use ctaflow::imaging::measure::{Measurement, SegmentRequest, StudyGrid, measure};
-use ctaflow::phantom::anatomy::{Anatomy, AnatomySpec};
+use ctaflow::phantom::anatomy::{Anatomy, AnatomySpec, PixelModel};
 
 /// A travelling wave: S = S0 (1 + 0.08 cos 2 pi (t - x / c)), c = 5 m/s,
 /// over `length_cm` every mm, at `phases` phases.
@@ -101,6 +101,21 @@ fn matrix() -> Vec<(&'static str, AnatomySpec)> {
             },
         ),
         ("wall, fat, lung (default)", d()),
+        (
+            "pixels as point samples of the blurred scene",
+            AnatomySpec {
+                pixel_model: PixelModel::Point,
+                ..d()
+            },
+        ),
+        (
+            "point samples, small branches",
+            AnatomySpec {
+                pixel_model: PixelModel::Point,
+                branches: 3,
+                ..d()
+            },
+        ),
         (
             "correlated noise 0.5 mm, 25 HU",
             AnatomySpec {
@@ -272,7 +287,17 @@ fn areas_are_right_across_image_appearance_second_half() {
 fn survey() {
     let table = wave_table(4, 2.0, 4.5);
     let only = std::env::var("SURVEY").unwrap_or_default();
-    for (name, spec) in matrix().into_iter().filter(|(n, _)| n.contains(&only)) {
+    for (name, mut spec) in matrix().into_iter().filter(|(n, _)| n.contains(&only)) {
+        if let Ok(v) = std::env::var("SURVEY_SET") {
+            // SURVEY_SET='{"pixel_model":"box"}': fields over the rendering's.
+            let mut j = serde_json::to_value(&spec).unwrap();
+            for (k, x) in
+                serde_json::from_str::<serde_json::Map<String, serde_json::Value>>(&v).unwrap()
+            {
+                j[k] = x;
+            }
+            spec = serde_json::from_value(j).unwrap();
+        }
         let a = Anatomy::new(&spec, &table).expect("anatomy");
         let request = SegmentRequest {
             seed_mm: Some(a.seed_mm()),
@@ -337,10 +362,18 @@ fn the_default_segment_ends_before_the_coeliac_trunk() {
 /// (the timing tag written), rendered curved and tilted with wall, fat and
 /// lung; the stack shows its first 25.5 cm.
 fn whole_aorta(noise_hu: f64, slice_mm: f64, seed: u64) -> (&'static Phantom, Anatomy) {
+    whole_aorta_as(whole_aorta_spec(noise_hu, slice_mm, seed))
+}
+
+fn whole_aorta_as(spec: AnatomySpec) -> (&'static Phantom, Anatomy) {
     let p = crate::windowed::long_phantom(500.0, InflowShape::Harmonic, 27.0);
     let mut table = crate::windowed::windowed_table(p, 10, 0.12, WindowShape::Box);
     table.temporal_window_s = Some(0.12);
-    let spec = AnatomySpec {
+    (p, Anatomy::new(&spec, &table).expect("anatomy"))
+}
+
+fn whole_aorta_spec(noise_hu: f64, slice_mm: f64, seed: u64) -> AnatomySpec {
+    AnatomySpec {
         rows: 128,
         columns: 128,
         pixel_spacing_mm: 0.8,
@@ -352,20 +385,21 @@ fn whole_aorta(noise_hu: f64, slice_mm: f64, seed: u64) -> (&'static Phantom, An
         sub_px: 3,
         noise_hu,
         seed,
+        pixel_model: PixelModel::Point,
         ..AnatomySpec::default()
-    };
-    (p, Anatomy::new(&spec, &table).expect("anatomy"))
+    }
 }
 
 /// End to end: a 25 cm curved descending aorta whose S(t, x) is the forward
 /// solver's (c = 5 m/s, reflecting outlet) seen through a 0.12 s window at
-/// 10 phases, rendered with wall, fat, lung and noise (the timing tag
-/// written), posted by STOW-RS and analysed with defaults: automatic seed,
-/// the whole segment. Then the same study with 10 cm asked for. At 15 HU
-/// noise on 2 mm slices the areas hold too little of the wave speed to
-/// identify it reliably (seeds 11-14: c 396-499 cm/s, not identified, intervals about
-/// +-15 %): the answer must then be "not identified" with an interval that
-/// holds the truth, and an identified one must be within 10 %.
+/// 10 phases, rendered with wall, fat, lung and noise (pixels as point
+/// samples of the blurred scene, the timing tag written), posted by STOW-RS
+/// and analysed with defaults: automatic seed, the whole segment. Then the
+/// same study with 10 cm asked for. Noise-free, c comes out 501 cm/s
+/// (477-529, identified). At 15 HU noise on 2 mm slices the areas hold too
+/// little of the wave speed to identify it (seeds 11-13: 474, 405, 479
+/// cm/s, none identified): the answer must then be "not identified" with an
+/// interval that holds the truth, and an identified one must be within 10 %.
 #[tokio::test]
 async fn a_whole_descending_aorta_posted_by_stow_rs_gives_its_wave_speed() {
     use ctaflow::engine::result::Robust;
@@ -481,11 +515,21 @@ fn sources_of_the_wave_speed_error() {
             .unwrap_or(d)
     };
     use ctaflow::engine::{AnalysisOptions, Method, reconstruct};
-    let (p, a) = whole_aorta(
+    let mut spec = whole_aorta_spec(
         env("NOISE", 15.0),
         env("SLICE", 2.0),
         env("SEED", 11.0) as u64,
     );
+    // PLAIN=1: no wall, fat or lung; STRAIGHT=1: no curve or tilt; SUB=n
+    // samples per pixel side.
+    if env("PLAIN", 0.0) > 0.0 {
+        (spec.wall_mm, spec.fat_mm, spec.lung_gap_mm) = (0.0, 0.0, -1.0);
+    }
+    if env("STRAIGHT", 0.0) > 0.0 {
+        (spec.tilt_deg, spec.curve_radius_mm) = (0.0, 0.0);
+    }
+    spec.sub_px = env("SUB", spec.sub_px as f64) as usize;
+    let (p, a) = whole_aorta_as(spec);
     let t0 = std::time::Instant::now();
     let m = measure_anatomy(&a, &SegmentRequest::default());
     eprintln!(
@@ -531,6 +575,20 @@ fn sources_of_the_wave_speed_error() {
         sd(&|_, j| static_r[j]),
         sd(&|k, j| resid[k][j] - static_r[j])
     );
+    let worst = (0..n)
+        .flat_map(|j| (0..10).map(move |k| (k, j)))
+        .max_by(|a, b| {
+            let e = |(k, j): (usize, usize)| (resid[k][j] - static_r[j]).abs();
+            e(*a).total_cmp(&e(*b))
+        });
+    if let Some((k, j)) = worst {
+        eprintln!(
+            "worst pulsatile error {:+.4} cm² at phase {k}, {:.1} cm (static there {:+.4})",
+            resid[k][j] - static_r[j],
+            measured.positions_cm[j],
+            static_r[j]
+        );
+    }
     // Per harmonic along the segment: the measured harmonic against the
     // true one (gain − 1 and phase), which tells a gain error from a shift.
     let harmonic = |v: &dyn Fn(usize) -> f64, m: usize| {
