@@ -978,6 +978,58 @@ mod tests {
         }
     }
 
+    /// Point pixels are the blurred scene at the pixel centre: around a
+    /// disc of radius R blurred by a Gaussian of sigma, Phi((R - sigma²/2R
+    /// - r) / sigma) to within 3 HU of a 1000 HU contrast at every pixel
+    /// near the edge. Box pixels differ from it by the pixel's own blur
+    /// (more than 10 HU), which this test tells apart.
+    #[test]
+    fn point_pixels_are_the_blurred_scene_at_the_pixel_centre() {
+        // The normal distribution function by the midpoint rule.
+        let phi = |x: f64| {
+            let h = x / 400.0;
+            let sum: f64 = (0..400)
+                .map(|i| (-0.5 * ((i as f64 + 0.5) * h).powi(2)).exp())
+                .sum();
+            0.5 + sum * h / std::f64::consts::TAU.sqrt()
+        };
+        let worst = |model: PixelModel| {
+            let spec = AnatomySpec {
+                lumen_hu: 1000.0,
+                tissue_hu: 0.0,
+                wall_mm: 0.0,
+                fat_mm: 0.0,
+                lung_gap_mm: -1.0,
+                psf_sigma_mm: 0.6,
+                noise_hu: 0.0,
+                sub_px: 5,
+                pixel_model: model,
+                ..AnatomySpec::default()
+            };
+            let a = Anatomy::new(&spec, &table(4.0)).expect("anatomy");
+            let k = a.slices() / 2;
+            let img = a.render_slice(0, k);
+            let o = a.slice_position_mm(k);
+            let c = a.arc.point(0.0);
+            let (r_mm, sigma) = ((400.0 / std::f64::consts::PI).sqrt(), 0.6);
+            let px = spec.pixel_spacing_mm;
+            let mut worst: f64 = 0.0;
+            for (i, &v) in img.iter().enumerate() {
+                let (row, col) = (i / spec.columns as usize, i % spec.columns as usize);
+                let (x, y) = (o[0] + col as f64 * px - c[0], o[1] + row as f64 * px - c[1]);
+                let r = x.hypot(y);
+                if (r - r_mm).abs() < 2.0 {
+                    let want = 1000.0 * phi((r_mm - sigma * sigma / (2.0 * r_mm) - r) / sigma);
+                    worst = worst.max((f64::from(v) - want).abs());
+                }
+            }
+            worst
+        };
+        let (point, boxed) = (worst(PixelModel::Point), worst(PixelModel::Box));
+        assert!(point < 3.0, "point pixels off by {point} HU");
+        assert!(boxed > 10.0, "box pixels within {boxed} HU");
+    }
+
     /// On a curved centerline the foot of a point found from the arc is the
     /// nearest centerline point: its offset is perpendicular to the tangent.
     #[test]
