@@ -12,7 +12,7 @@ use std::path::{Path, PathBuf};
 use std::process::{Command, Stdio};
 use std::time::Instant;
 
-use ctaflow::imaging::writer::{StudySpec, write_slice};
+use ctaflow::phantom::writer::{StudySpec, write_slice};
 
 /// 73 characters, as Orthanc sends.
 const BOUNDARY: &str = "ctaflow-bench-boundary-0123456789abcdef0123456789abcdef0123456789abcdef01";

@@ -12,9 +12,9 @@ use criterion::{Criterion, criterion_group, criterion_main};
 use rand::SeedableRng;
 use rand_distr::{Distribution, Normal};
 
-use ctaflow::engine::forward::{ForwardSpec, Inflow, solve};
-use ctaflow::engine::phantom::{InflowShape, PhantomSpec};
 use ctaflow::engine::{AnalysisOptions, AreaTable, Method, reconstruct};
+use ctaflow::phantom::forward::{ForwardSpec, Inflow, solve};
+use ctaflow::phantom::tube::{InflowShape, PhantomSpec};
 
 fn phantom(phases: usize) -> AreaTable {
     let spec = ForwardSpec {

@@ -7,8 +7,8 @@
 use std::sync::Mutex;
 use std::time::Instant;
 
-use ctaflow::engine::phantom::PhantomSpec;
-use ctaflow::imaging::render::{RenderSpec, Renderer};
+use ctaflow::phantom::render::{RenderSpec, Renderer};
+use ctaflow::phantom::tube::PhantomSpec;
 
 fn vm_kb(field: &str) -> u64 {
     std::fs::read_to_string("/proc/self/status")

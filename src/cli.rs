@@ -6,7 +6,7 @@ use std::path::Path;
 use anyhow::{Context, Result, bail};
 
 use crate::engine::{AnalysisOptions, AreaTable};
-use crate::imaging::render::{RenderSpec, Renderer};
+use crate::phantom::render::{RenderSpec, Renderer};
 
 /// Reads a file, or standard input for "-".
 pub fn read_input(path: &Path) -> Result<String> {

@@ -6,9 +6,9 @@ use clap::{Parser, Subcommand};
 
 use ctaflow::cli;
 use ctaflow::engine;
-use ctaflow::engine::phantom::{InflowShape, PhantomSpec};
 use ctaflow::engine::window::WindowShape;
-use ctaflow::imaging::render::RenderSpec;
+use ctaflow::phantom::render::RenderSpec;
+use ctaflow::phantom::tube::{InflowShape, PhantomSpec};
 
 #[derive(Parser)]
 #[command(

@@ -7,8 +7,6 @@
 //! - [`layout`]: which instances form which phase and slice, and what is wrong.
 //! - [`volume`]: decoding pixels into HU along that layout.
 //! - [`part10`]: where a Part 10 file's meta header ends and its data set begins.
-//! - [`writer`]: a synthetic multiphase CT study, written as DICOM.
-//! - [`render`]: a CTA phantom of known lumen S(t, x), rendered into slices.
 //! - [`filter`], [`snake`], [`seed`], [`surface`], [`measure`]: segmentation
 //!   (balloon snake per slice and phase), the smoothed wall, and the area
 //!   table S(t, x) measured perpendicular to its centerline.
@@ -18,16 +16,12 @@ pub mod instance;
 pub mod layout;
 pub mod measure;
 pub mod part10;
-pub mod render;
 pub mod seed;
 pub mod snake;
 pub mod straighten;
 pub mod structure;
 pub mod surface;
 pub mod volume;
-pub mod writer;
-
-pub use writer::{PhaseTagging, StudySpec};
 
 pub use instance::{FrameMeta, ImageMeta, InstanceError, InstanceMeta, read_instance};
 pub use layout::{PhaseSource, StudyLayout};

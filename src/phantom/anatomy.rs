@@ -1,5 +1,5 @@
 //! An anatomical CTA phantom for checking segmentation against what real
-//! studies show and the tube of [`crate::imaging::render`] lacks: the aortic
+//! studies show and the tube of [`crate::phantom::render`] lacks: the aortic
 //! wall and periaortic fat around the lumen, lung beside it, the spine,
 //! correlated noise, a wide point spread, an elliptical lumen, calcified
 //! plaques on the wall, small branches, in-plane motion between phases and a
@@ -32,8 +32,8 @@ use sha2::{Digest, Sha256};
 use std::path::{Path, PathBuf};
 
 use crate::engine::{AreaTable, InputError};
-use crate::imaging::render::{blur, check};
-use crate::imaging::writer::{self, PhaseTagging, StudySpec, WriteError};
+use crate::phantom::render::{blur, check};
+use crate::phantom::writer::{self, PhaseTagging, StudySpec, WriteError};
 
 /// Sub-pixel samples of a block of pixels, row-major.
 struct Fine {
@@ -979,10 +979,10 @@ mod tests {
     }
 
     /// Point pixels are the blurred scene at the pixel centre: around a
-    /// disc of radius R blurred by a Gaussian of sigma, Phi((R - sigma²/2R
-    /// - r) / sigma) to within 3 HU of a 1000 HU contrast at every pixel
-    /// near the edge. Box pixels differ from it by the pixel's own blur
-    /// (more than 10 HU), which this test tells apart.
+    /// disc of radius R blurred by a Gaussian of sigma, the value at radius
+    /// r is Phi((R − sigma²/2R − r) / sigma), to within 3 HU of a 1000 HU
+    /// contrast at every pixel near the edge. Box pixels differ from it by
+    /// the pixel's own blur (more than 10 HU), which this test tells apart.
     #[test]
     fn point_pixels_are_the_blurred_scene_at_the_pixel_centre() {
         // The normal distribution function by the midpoint rule.

@@ -83,8 +83,8 @@ pub fn curves_csv(r: &Reconstruction) -> Option<String> {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::engine::phantom::PhantomSpec;
     use crate::engine::{AnalysisOptions, reconstruct};
+    use crate::phantom::tube::PhantomSpec;
 
     #[test]
     fn both_methods_side_by_side_one_row_per_sample() {

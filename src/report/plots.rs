@@ -560,8 +560,8 @@ fn area_map(root: &Area, t: &AreaTable) -> Result<(), PlotError> {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::engine::phantom::PhantomSpec;
     use crate::engine::{AnalysisOptions, reconstruct};
+    use crate::phantom::tube::PhantomSpec;
 
     fn texts(doc: &roxmltree::Document) -> Vec<String> {
         doc.descendants()

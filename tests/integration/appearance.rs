@@ -4,11 +4,11 @@
 //! sampling independently of the tube renderer, against their known S(t, x).
 
 use ctaflow::engine::AreaTable;
-use ctaflow::engine::phantom::{InflowShape, Phantom};
 use ctaflow::engine::window::WindowShape;
 use ctaflow::imaging::layout::Geometry;
 use ctaflow::imaging::measure::{Measurement, SegmentRequest, StudyGrid, measure};
 use ctaflow::phantom::anatomy::{Anatomy, AnatomySpec, PixelModel};
+use ctaflow::phantom::tube::{InflowShape, Phantom};
 
 /// A travelling wave: S = S0 (1 + 0.08 cos 2 pi (t - x / c)), c = 5 m/s,
 /// over `length_cm` every mm, at `phases` phases.

@@ -16,7 +16,7 @@ use std::time::{Duration, Instant};
 
 use serde_json::{Value, json};
 
-use ctaflow::imaging::StudySpec;
+use ctaflow::phantom::StudySpec;
 
 use crate::app::{App, temp_dir};
 use crate::dimse::{assert_same_instances, files_under, instance_uid, stored};

@@ -507,8 +507,8 @@ async fn dashboard_uploads_a_table_and_shows_figures_and_plots() {
     // A study: first one file of it (incomplete, so Analyse is disabled
     // and says why), then the zip of all, with the upload's percentage.
     let study_dir = dir.join("study");
-    let renderer = ctaflow::imaging::render::Renderer::new(
-        &ctaflow::imaging::render::RenderSpec::default(),
+    let renderer = ctaflow::phantom::render::Renderer::new(
+        &ctaflow::phantom::render::RenderSpec::default(),
         &crate::segmentation::phantom_table(10),
     )
     .unwrap();
@@ -645,7 +645,7 @@ async fn dashboard_uploads_a_table_and_shows_figures_and_plots() {
         .parse()
         .unwrap();
     let (bar_px, img_px) = (bar[0].as_f64().unwrap(), bar[1].as_f64().unwrap());
-    let spacing = ctaflow::imaging::render::RenderSpec::default().pixel_spacing_mm;
+    let spacing = ctaflow::phantom::render::RenderSpec::default().pixel_spacing_mm;
     let want = mm / (spacing * 128.0) * img_px;
     assert!(
         (bar_px / want - 1.0).abs() < 0.02,

@@ -10,7 +10,7 @@ use dicom_core::{DataElement, PrimitiveValue, VR};
 use dicom_dictionary_std::tags;
 use serde_json::Value;
 
-use ctaflow::imaging::writer::StudySpec;
+use ctaflow::phantom::writer::StudySpec;
 
 use crate::app::{App, Response, temp_dir};
 use crate::imaging::write_pattern;

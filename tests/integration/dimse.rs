@@ -10,7 +10,7 @@ use std::time::Duration;
 use dicom_dictionary_std::tags;
 use serde_json::json;
 
-use ctaflow::imaging::writer::write_slice;
+use ctaflow::phantom::writer::write_slice;
 use ctaflow::service::dimse::{Peer, send};
 
 use crate::app::{App, temp_dir};

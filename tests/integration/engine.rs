@@ -291,7 +291,7 @@ fn alpha_does_not_move_on_a_finer_integration_grid() {
 fn a_segment_mean_flow_outside_the_bounds_is_flagged() {
     let mut flagged = 0;
     for seed in 1..=3 {
-        let table = ctaflow::engine::phantom::PhantomSpec {
+        let table = ctaflow::phantom::tube::PhantomSpec {
             phases: 10,
             noise_cm2: 0.003,
             seed,

@@ -10,7 +10,7 @@ use serde_json::{Value, json};
 use tokio::io::{AsyncReadExt, AsyncWriteExt};
 use tokio::net::{TcpSocket, TcpStream};
 
-use ctaflow::imaging::writer::StudySpec;
+use ctaflow::phantom::writer::StudySpec;
 
 use crate::app::{App, Response, temp_dir};
 use crate::imaging::write_pattern;

@@ -6,8 +6,8 @@ use std::collections::HashMap;
 use std::path::{Path, PathBuf};
 
 use ctaflow::imaging::layout::{PhaseSource, StudyLayout};
-use ctaflow::imaging::writer::{PhaseTagging, StudySpec, write_study};
 use ctaflow::imaging::{InstanceError, InstanceMeta, Volume4D, read_instance};
+use ctaflow::phantom::writer::{PhaseTagging, StudySpec, write_study};
 
 /// A voxel value that differs with every index, negative values included.
 pub fn pattern(phase: usize, slice: usize, row: usize, column: usize) -> i16 {

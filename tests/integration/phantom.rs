@@ -4,8 +4,8 @@ use std::collections::HashMap;
 use std::sync::{Mutex, OnceLock};
 
 use ctaflow::engine::AreaTable;
-use ctaflow::engine::forward::ForwardSolution;
-use ctaflow::engine::phantom::{InflowShape, Phantom, PhantomSpec};
+use ctaflow::phantom::forward::ForwardSolution;
+use ctaflow::phantom::tube::{InflowShape, Phantom, PhantomSpec};
 
 pub const MEAN_FLOW: f64 = 80.0;
 

@@ -9,9 +9,9 @@ use std::process::Command;
 use std::sync::OnceLock;
 
 use ctaflow::engine::AreaTable;
-use ctaflow::engine::phantom::PhantomSpec;
-use ctaflow::imaging::render::{self, RenderSpec, Renderer};
 use ctaflow::imaging::{StudyLayout, Volume4D, read_instance};
+use ctaflow::phantom::render::{self, RenderSpec, Renderer};
+use ctaflow::phantom::tube::PhantomSpec;
 
 /// 10 phases of a 2 cm segment at 1 mm: the forward solver's tube.
 fn table() -> &'static AreaTable {

@@ -9,8 +9,8 @@ use std::time::{Duration, Instant};
 
 use serde_json::Value;
 
-use ctaflow::engine::phantom::PhantomSpec;
-use ctaflow::imaging::render::{RenderSpec, Renderer};
+use ctaflow::phantom::render::{RenderSpec, Renderer};
+use ctaflow::phantom::tube::PhantomSpec;
 
 use crate::app::{App, temp_dir};
 use crate::report_peers::{Orthanc, free_port, tool};

@@ -13,10 +13,10 @@ use std::collections::HashMap;
 use std::sync::{Arc, Mutex, OnceLock};
 
 use ctaflow::engine::options::{MeanFlowSource, WaveSpeedPrior};
-use ctaflow::engine::phantom::{InflowShape, Phantom};
 use ctaflow::engine::result::Robust;
 use ctaflow::engine::verdict::VerdictKind;
 use ctaflow::engine::{AnalysisOptions, AreaTable, Method, Status, reconstruct};
+use ctaflow::phantom::tube::{InflowShape, Phantom};
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use rand_distr::{Distribution, Normal};

@@ -3,10 +3,10 @@
 //! the perpendicular cut measure are compared with the truth.
 
 use ctaflow::engine::AreaTable;
-use ctaflow::engine::phantom::PhantomSpec;
 use ctaflow::imaging::layout::Geometry;
 use ctaflow::imaging::measure::{Measurement, SegmentRequest, StudyGrid, measure};
-use ctaflow::imaging::render::{RenderSpec, Renderer};
+use ctaflow::phantom::render::{RenderSpec, Renderer};
+use ctaflow::phantom::tube::PhantomSpec;
 
 pub fn phantom_table(phases: usize) -> AreaTable {
     PhantomSpec {

@@ -8,8 +8,8 @@ use std::path::{Path, PathBuf};
 use reqwest::Method;
 use serde_json::Value;
 
-use ctaflow::imaging::writer::StudySpec;
 use ctaflow::imaging::{StudyLayout, Volume4D};
+use ctaflow::phantom::writer::StudySpec;
 use ctaflow::service::archive::Archive;
 use ctaflow::service::store::Store;
 
@@ -666,7 +666,7 @@ fn walk(dir: &Path) -> usize {
 /// stable, with a seed it finds itself.
 #[tokio::test]
 async fn a_phantom_study_posted_by_stow_rs_is_analysed_automatically_end_to_end() {
-    use ctaflow::imaging::render::{RenderSpec, Renderer};
+    use ctaflow::phantom::render::{RenderSpec, Renderer};
     let table = crate::segmentation::phantom_table(10);
     let r = Renderer::new(&RenderSpec::default(), &table).unwrap();
     let dir = temp_dir("e2e-files");

@@ -12,10 +12,10 @@ use std::f64::consts::TAU;
 use std::sync::{Arc, Mutex, OnceLock};
 
 use ctaflow::engine::options::WaveSpeedPrior;
-use ctaflow::engine::phantom::{InflowShape, Phantom, PhantomSpec};
 use ctaflow::engine::verdict::{Basis, HeadlineMethod, ReasonCode, VerdictKind};
 use ctaflow::engine::window::{self, WindowShape};
 use ctaflow::engine::{AnalysisOptions, AreaTable, Method, reconstruct};
+use ctaflow::phantom::tube::{InflowShape, Phantom, PhantomSpec};
 
 use crate::robust::{Outcome, judge, median, noisy};
 

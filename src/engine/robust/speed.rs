@@ -520,7 +520,7 @@ pub fn estimate(
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::engine::phantom::PhantomSpec;
+    use crate::phantom::tube::PhantomSpec;
 
     /// The second-order field, checked against the exact forward solution:
     /// at the true η it explains most of what the linear two-wave fit

@@ -7,10 +7,10 @@ use rand::SeedableRng;
 use rand_distr::{Distribution, Normal};
 use serde::{Deserialize, Serialize};
 
-use super::error::InputError;
 use super::forward::{ForwardSolution, ForwardSpec, Inflow, solve};
-use super::table::AreaTable;
-use super::window::{self, WindowShape};
+use crate::engine::error::InputError;
+use crate::engine::table::AreaTable;
+use crate::engine::window::{self, WindowShape};
 
 /// A published physiological inflow (upper thoracic aorta, Boileau et al.
 /// 2015 benchmark, as distributed with openBF, Apache-2.0): time (s) and

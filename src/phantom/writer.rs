@@ -10,7 +10,7 @@ use dicom_dictionary_std::{tags, uids};
 use dicom_object::{FileMetaTableBuilder, InMemDicomObject};
 use sha2::{Digest, Sha256};
 
-use super::layout::cross;
+use crate::imaging::layout::cross;
 
 /// How the writer records each series' cardiac phase.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
