@@ -6,6 +6,7 @@ use std::path::Path;
 use anyhow::{Context, Result, bail};
 
 use crate::engine::{AnalysisOptions, AreaTable};
+use crate::phantom::anatomy::{Anatomy, AnatomySpec};
 use crate::phantom::render::{RenderSpec, Renderer};
 
 /// Reads a file, or standard input for "-".
@@ -91,6 +92,46 @@ pub fn write_rendered_study(spec: &RenderSpec, table: &AreaTable, dir: &Path) ->
         spec.columns,
         spec.pixel_spacing_mm,
         spec.slice_spacing_mm,
+    );
+    Ok(())
+}
+
+/// The anatomical phantom's settings from a JSON file; an unknown field or
+/// a bad value is named, and the values are checked before any rendering.
+pub fn read_anatomy_spec(path: &Path) -> Result<AnatomySpec> {
+    let text = read_input(path)?;
+    let spec: AnatomySpec = serde_json::from_str(&text)
+        .with_context(|| format!("{}: not an anatomy phantom's settings", path.display()))?;
+    spec.validate()
+        .with_context(|| format!("{}: cannot render this anatomy", path.display()))?;
+    Ok(spec)
+}
+
+/// Renders `table` as the anatomical phantom into `dir` and says where the
+/// seed point is, as [`write_rendered_study`] does.
+pub fn write_anatomy_study(spec: &AnatomySpec, table: &AreaTable, dir: &Path) -> Result<()> {
+    let anatomy = Anatomy::new(spec, table).context("cannot render the anatomy phantom")?;
+    let paths = anatomy
+        .write_study(dir)
+        .with_context(|| format!("cannot write the study into {}", dir.display()))?;
+    let [x, y, z] = anatomy.seed_mm();
+    let (a, b) = (anatomy.centerline_mm(0.0), anatomy.centerline_mm(1.0));
+    let d: Vec<f64> = (0..3).map(|i| b[i] - a[i]).collect();
+    let n = d.iter().map(|v| v * v).sum::<f64>().sqrt();
+    eprintln!(
+        "wrote {} DICOM files to {}: {} phases x {} slices of {}x{} at {} mm, {} mm apart; \
+         seed point ({x:.2}, {y:.2}, {z:.2}) mm, centerline direction at the start ({:.4}, {:.4}, {:.4})",
+        paths.len(),
+        dir.display(),
+        table.phases.len(),
+        anatomy.slices(),
+        spec.rows,
+        spec.columns,
+        spec.pixel_spacing_mm,
+        spec.slice_spacing_mm,
+        d[0] / n,
+        d[1] / n,
+        d[2] / n,
     );
     Ok(())
 }

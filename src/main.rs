@@ -140,6 +140,14 @@ enum Command {
         /// Image columns (with --dicom; 0.7 mm pixels).
         #[arg(long, default_value_t = RenderSpec::default().columns)]
         columns: u32,
+        /// With --dicom, render the anatomical phantom instead (aortic wall,
+        /// fat, lung, spine, plaques, branches, motion, a curved and tilted
+        /// centerline, pixel model): a JSON object of its settings, each
+        /// optional (README, "Phantoms"). Its own fields replace --tilt-deg,
+        /// --noise-hu, --rows, --columns and the image seed.
+        #[arg(long, value_name = "SPEC.json", requires = "dicom",
+              conflicts_with_all = ["tilt_deg", "noise_hu", "rows", "columns"])]
+        anatomy: Option<PathBuf>,
     },
 }
 
@@ -250,6 +258,7 @@ fn run(cli: Cli) -> Result<Done> {
             noise_hu,
             rows,
             columns,
+            anatomy,
         } => {
             let spec = PhantomSpec {
                 wave_speed_cm_s: wave_speed * 100.0,
@@ -280,12 +289,15 @@ fn run(cli: Cli) -> Result<Done> {
                 seed,
                 ..RenderSpec::default()
             };
-            if dicom.is_some() {
+            let anatomy = anatomy.map(|p| cli::read_anatomy_spec(&p)).transpose()?;
+            if dicom.is_some() && anatomy.is_none() {
                 render.validate().context("cannot render the phantom")?;
             }
             let phantom = spec.build().context("cannot build the phantom")?;
-            if let Some(dir) = dicom {
-                cli::write_rendered_study(&render, &phantom.table, &dir)?;
+            match (dicom, anatomy) {
+                (Some(dir), Some(a)) => cli::write_anatomy_study(&a, &phantom.table, &dir)?,
+                (Some(dir), None) => cli::write_rendered_study(&render, &phantom.table, &dir)?,
+                _ => {}
             }
             if let Some(p) = truth {
                 cli::write_json(&phantom.truth, Some(&p))?;

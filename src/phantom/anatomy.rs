@@ -254,10 +254,41 @@ impl AnatomySpec {
             format!("must lie in [-60, 60], got {}", self.tilt_deg),
         )?;
         for (field, v) in [("sub_px", self.sub_px), ("sub_planes", self.sub_planes)] {
+            check((1..=8).contains(&v), field, format!("must be 1-8, got {v}"))?;
+        }
+        // Sizes that set the work (kernels, windows, samples): bounded.
+        let at_most = [
+            ("pixel_spacing_mm", self.pixel_spacing_mm, 5.0),
+            ("slice_spacing_mm", self.slice_spacing_mm, 10.0),
+            ("wall_mm", self.wall_mm, 10.0),
+            ("fat_mm", self.fat_mm, 30.0),
+            ("spine_diameter_mm", self.spine_diameter_mm, 100.0),
+            ("calcium_radius_mm", self.calcium_radius_mm, 5.0),
+            ("branch_radius_mm", self.branch_radius_mm, 5.0),
+            ("motion_mm", self.motion_mm, 20.0),
+            ("psf_sigma_mm", self.psf_sigma_mm, 5.0),
+            ("noise_correlation_mm", self.noise_correlation_mm, 5.0),
+            ("margin_mm", self.margin_mm, 200.0),
+            ("margin_below_mm", self.margin_below_mm, 200.0),
+            ("calcifications", self.calcifications as f64, 50.0),
+            ("branches", self.branches as f64, 50.0),
+        ];
+        for (field, v, max) in at_most {
+            check(v <= max, field, format!("must be at most {max}, got {v}"))?;
+        }
+        for (field, v) in [
+            ("lumen_hu", self.lumen_hu),
+            ("tissue_hu", self.tissue_hu),
+            ("wall_hu", self.wall_hu),
+            ("fat_hu", self.fat_hu),
+            ("lung_hu", self.lung_hu),
+            ("spine_hu", self.spine_hu),
+            ("calcium_hu", self.calcium_hu),
+        ] {
             check(
-                (1..=16).contains(&v),
+                (-1024.0..=3071.0).contains(&v),
                 field,
-                format!("must be 1-16, got {v}"),
+                format!("must be -1024 to 3071 HU, got {v}"),
             )?;
         }
         Ok(())
@@ -443,6 +474,17 @@ impl Anatomy {
             slices <= 2000,
             "slice_spacing_mm",
             format!("{slices} slices are too many"),
+        )?;
+        let voxels = slices as f64 * f64::from(spec.rows) * f64::from(spec.columns);
+        check(
+            voxels * table.phases.len() as f64 <= 1.5e9,
+            "rows",
+            format!(
+                "{} phases x {slices} slices of {}x{} are more than 1.5e9 voxels",
+                table.phases.len(),
+                spec.rows,
+                spec.columns
+            ),
         )?;
         let reach = r_max * spec.axis_ratio.sqrt() + spec.wall_mm + spec.fat_mm + spec.motion_mm;
         let (xs, ys): (Vec<f64>, Vec<f64>) = (0..=40)

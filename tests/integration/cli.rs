@@ -320,3 +320,86 @@ fn analyze_study_segments_a_phantom_written_by_phantom_dicom() {
     assert_eq!(err.matches("outside the imaged volume").count(), 1, "{err}");
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+/// `phantom --anatomy` renders the anatomical phantom (wall, fat, lung,
+/// point pixels, a curved centerline) from a JSON file of its settings;
+/// `analyze --study` measures it at the seed it prints, and its areas are
+/// the table's. A misspelt field or a bad value is refused with its name.
+#[test]
+fn phantom_anatomy_renders_a_study_that_analyze_measures() {
+    let dir = crate::app::temp_dir("cli-anatomy");
+    let (study, spec) = (dir.join("study"), dir.join("anatomy.json"));
+    std::fs::write(
+        &spec,
+        r#"{"rows": 96, "columns": 96, "pixel_spacing_mm": 0.8, "curve_radius_mm": 400,
+            "tilt_deg": 8, "pixel_model": "point", "sub_px": 3, "noise_hu": 10}"#,
+    )
+    .unwrap();
+    let out = bin()
+        .args(["phantom", "--phases", "4", "--length-cm", "3", "--output"])
+        .arg(dir.join("table.json"))
+        .arg("--dicom")
+        .arg(&study)
+        .arg("--anatomy")
+        .arg(&spec)
+        .output()
+        .unwrap();
+    let said = String::from_utf8_lossy(&out.stderr).into_owned();
+    assert!(out.status.success(), "{said}");
+    let seed = said
+        .split("seed point (")
+        .nth(1)
+        .and_then(|s| s.split(')').next())
+        .map(|s| s.replace(' ', ""))
+        .unwrap_or_else(|| panic!("no seed point in: {said}"));
+    let result = dir.join("result.json");
+    let out = bin()
+        .args(["analyze", "--study"])
+        .arg(&study)
+        .args(["--seed", &seed, "--segment-length", "2", "--output"])
+        .arg(&result)
+        .output()
+        .unwrap();
+    assert!(result.exists(), "{}", String::from_utf8_lossy(&out.stderr));
+    let r: serde_json::Value = serde_json::from_slice(&std::fs::read(&result).unwrap()).unwrap();
+    let t: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(dir.join("table.json")).unwrap()).unwrap();
+    let mean = |v: &serde_json::Value| {
+        let all: Vec<f64> = v
+            .as_array()
+            .unwrap()
+            .iter()
+            .flat_map(|row| row.as_array().unwrap().iter().map(|x| x.as_f64().unwrap()))
+            .collect();
+        all.iter().sum::<f64>() / all.len() as f64
+    };
+    let (measured, truth) = (mean(&r["areas"]["areas_cm2"]), mean(&t["areas_cm2"]));
+    assert!(
+        (measured / truth - 1.0).abs() < 0.01,
+        "measured {measured} cm² against {truth}"
+    );
+    assert_eq!(r["segmentation"]["seed"]["source"], "given");
+
+    for (bad, named) in [
+        (r#"{"wal_mm": 2}"#, "wal_mm"),
+        (r#"{"pixel_model": "smooth"}"#, "smooth"),
+        (r#"{"psf_sigma_mm": -1}"#, "psf_sigma_mm"),
+        (r#"{"psf_sigma_mm": 1e9}"#, "psf_sigma_mm"),
+        (
+            r#"{"rows": 1024, "columns": 1024, "slice_spacing_mm": 0.1}"#,
+            "1.5e9 voxels",
+        ),
+    ] {
+        std::fs::write(&spec, bad).unwrap();
+        let out = bin()
+            .args(["phantom", "--phases", "4", "--length-cm", "3", "--dicom"])
+            .arg(dir.join("bad"))
+            .arg("--anatomy")
+            .arg(&spec)
+            .output()
+            .unwrap();
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert!(!out.status.success(), "{bad} accepted");
+        assert!(err.contains(named), "{bad}: {err}");
+    }
+}
