@@ -2482,11 +2482,24 @@ components:
           const: ok
     Ready:
       type: object
-      required: [status]
+      required: [status, database]
       properties:
         status:
           type: string
           const: ready
+        database:
+          type: object
+          description: >-
+            The store this server sees: the embedded SQLite under its data directory, or the
+            PostgreSQL database of `--database-url` that several servers may share.
+          required: [backend, migration]
+          properties:
+            backend:
+              type: string
+              enum: [sqlite, postgres]
+            migration:
+              type: integer
+              description: The version of the latest migration applied.
         dicom:
           type: object
           description: The DIMSE (C-ECHO / C-STORE) listener, present when `--dicom-listen` is set.

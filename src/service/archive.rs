@@ -8,7 +8,7 @@ use std::path::{Path, PathBuf};
 use dicom_dictionary_std::tags;
 use serde::Serialize;
 use serde_json::{Map, Value};
-use sqlx::SqlitePool;
+use sqlx::AnyPool;
 use tempfile::NamedTempFile;
 
 use crate::imaging::instance::identify;
@@ -16,7 +16,7 @@ use crate::imaging::part10::dataset_offset;
 use crate::imaging::{InstanceError, InstanceMeta, read_instance};
 
 use super::dicom_json;
-use super::store::{Store, StoreError, now_ms};
+use super::store::{Backend, Store, StoreError, now_ms};
 
 /// An upload written to a temporary file in the data dir, with its digest.
 pub struct Spooled {
@@ -124,15 +124,16 @@ pub struct StudyRow {
     pub study_date: Option<String>,
 }
 
-/// A study row with its instance counts.
-macro_rules! study_select {
-    () => {
+/// A study row with its instance counts, then `rest`.
+fn study_select(backend: Backend, rest: &str) -> sqlx::AssertSqlSafe<String> {
+    sqlx::AssertSqlSafe(format!(
         "SELECT s.study_uid, s.created_ms, s.updated_ms, \
          COUNT(i.sop_instance_uid) AS instances, COUNT(DISTINCT i.series_uid) AS series, \
-         COALESCE(SUM(i.size_bytes), 0) AS size_bytes, GROUP_CONCAT(DISTINCT i.modality) AS modalities, \
+         CAST(COALESCE(SUM(i.size_bytes), 0) AS BIGINT) AS size_bytes, {} AS modalities, \
          MAX(i.study_description) AS description, MAX(i.study_date) AS study_date \
-         FROM studies s JOIN instances i ON i.study_uid = s.study_uid"
-    };
+         FROM studies s JOIN instances i ON i.study_uid = s.study_uid{rest}",
+        backend.concat_distinct("i.modality")
+    ))
 }
 
 /// The corrections policy: what a stored SOP Instance UID sent again with
@@ -147,7 +148,8 @@ pub struct Corrections {
 
 #[derive(Clone)]
 pub struct Archive {
-    pool: SqlitePool,
+    pool: AnyPool,
+    backend: Backend,
     root: PathBuf,
     tmp: PathBuf,
     replaced: PathBuf,
@@ -237,6 +239,7 @@ impl Archive {
         }
         Ok(Self {
             pool: store.pool().clone(),
+            backend: store.backend(),
             root,
             tmp,
             _tmp_lock: std::sync::Arc::new(file),
@@ -251,8 +254,12 @@ impl Archive {
     }
 
     /// The index, for DICOMweb queries.
-    pub fn pool(&self) -> &SqlitePool {
+    pub fn pool(&self) -> &AnyPool {
         &self.pool
+    }
+
+    pub fn backend(&self) -> Backend {
+        self.backend
     }
 
     /// The stored instances of a study, or of one series or one instance
@@ -265,7 +272,7 @@ impl Archive {
     ) -> Result<Vec<StoredInstance>, StoreError> {
         let rows: Vec<StoredInstance> = sqlx::query_as(
             "SELECT sop_instance_uid, series_uid, transfer_syntax, sha256, header FROM instances \
-             WHERE study_uid = ? AND (? IS NULL OR series_uid = ?) AND (? IS NULL OR sop_instance_uid = ?) \
+             WHERE study_uid = $1 AND ($2 IS NULL OR series_uid = $3) AND ($4 IS NULL OR sop_instance_uid = $5) \
              ORDER BY series_number, series_uid, instance_number, sop_instance_uid",
         )
         .bind(study_uid)
@@ -364,7 +371,7 @@ impl Archive {
 
     async fn existing_sha(&self, uid: &str) -> Result<Option<String>, StoreError> {
         Ok(
-            sqlx::query_scalar("SELECT sha256 FROM instances WHERE sop_instance_uid = ?")
+            sqlx::query_scalar("SELECT sha256 FROM instances WHERE sop_instance_uid = $1")
                 .bind(uid)
                 .fetch_optional(&self.pool)
                 .await?,
@@ -405,7 +412,7 @@ impl Archive {
         let len = spooled.len;
         let dest = self.persist(spooled).await?;
         let now = now_ms();
-        let mut tx = self.pool.begin_with("BEGIN IMMEDIATE").await?;
+        let mut tx = self.pool.begin_with(self.backend.begin_write()).await?;
         let inserted = insert_row(&mut tx, meta, header, &sha, len, now).await?;
         if inserted == 1 {
             touch_study(&mut tx, &meta.study_uid, now).await?;
@@ -465,9 +472,9 @@ impl Archive {
         let len = spooled.len;
         let dest = self.persist(spooled).await?;
         let now = now_ms();
-        let mut tx = self.pool.begin_with("BEGIN IMMEDIATE").await?;
+        let mut tx = self.pool.begin_with(self.backend.begin_write()).await?;
         let deleted =
-            sqlx::query("DELETE FROM instances WHERE sop_instance_uid = ? AND sha256 = ?")
+            sqlx::query("DELETE FROM instances WHERE sop_instance_uid = $1 AND sha256 = $2")
                 .bind(&meta.sop_instance_uid)
                 .bind(old_sha)
                 .execute(&mut *tx)
@@ -481,15 +488,15 @@ impl Archive {
         }
         touch_study(&mut tx, &meta.study_uid, now).await?;
         sqlx::query(
-            "UPDATE analyses SET stale_ms = ?, stale_reason = ? \
-             WHERE kind = 'study' AND stale_ms IS NULL AND input LIKE ?",
+            "UPDATE analyses SET stale_ms = $1, stale_reason = $2 \
+             WHERE kind = 'study' AND stale_ms IS NULL AND study_uid = $3",
         )
         .bind(now)
         .bind(format!(
             "instance {} of the study was replaced by a corrected one after this analysis was queued",
             meta.sop_instance_uid
         ))
-        .bind(format!("%\"study_uid\":\"{}\"%", meta.study_uid))
+        .bind(&meta.study_uid)
         .execute(&mut *tx)
         .await?;
         tx.commit().await?;
@@ -512,7 +519,7 @@ impl Archive {
         study_uid: &str,
     ) -> Result<Vec<(InstanceMeta, PathBuf)>, StoreError> {
         let rows: Vec<(String, String)> = sqlx::query_as(
-            "SELECT meta, sha256 FROM instances WHERE study_uid = ? ORDER BY series_uid, sop_instance_uid",
+            "SELECT meta, sha256 FROM instances WHERE study_uid = $1 ORDER BY series_uid, sop_instance_uid",
         )
         .bind(study_uid)
         .fetch_all(&self.pool)
@@ -529,7 +536,7 @@ impl Archive {
     ) -> Result<crate::service::routes::studies::DeclaredCounts, StoreError> {
         Ok(sqlx::query_as(
             "SELECT MAX(temporal_positions) AS temporal_positions, MAX(cardiac_images) AS cardiac_images \
-             FROM instances WHERE study_uid = ?",
+             FROM instances WHERE study_uid = $1",
         )
         .bind(study_uid)
         .fetch_one(&self.pool)
@@ -537,9 +544,9 @@ impl Archive {
     }
 
     pub async fn study(&self, study_uid: &str) -> Result<Option<StudyRow>, StoreError> {
-        Ok(sqlx::query_as(concat!(
-            study_select!(),
-            " WHERE s.study_uid = ? GROUP BY s.study_uid"
+        Ok(sqlx::query_as(study_select(
+            self.backend,
+            " WHERE s.study_uid = $1 GROUP BY s.study_uid",
         ))
         .bind(study_uid)
         .fetch_optional(&self.pool)
@@ -554,10 +561,10 @@ impl Archive {
         before: Option<(i64, String)>,
     ) -> Result<Vec<StudyRow>, StoreError> {
         let (ms, uid) = before.unwrap_or((i64::MAX, String::new()));
-        Ok(sqlx::query_as(concat!(
-            study_select!(),
-            " WHERE s.updated_ms < ? OR (s.updated_ms = ? AND s.study_uid > ?) \
-             GROUP BY s.study_uid ORDER BY s.updated_ms DESC, s.study_uid ASC LIMIT ?"
+        Ok(sqlx::query_as(study_select(
+            self.backend,
+            " WHERE s.updated_ms < $1 OR (s.updated_ms = $2 AND s.study_uid > $3) \
+             GROUP BY s.study_uid ORDER BY s.updated_ms DESC, s.study_uid ASC LIMIT $4",
         ))
         .bind(ms)
         .bind(ms)
@@ -571,7 +578,7 @@ impl Archive {
     /// their last change: (study_uid, updated_ms).
     pub async fn stable_unchecked(&self, cutoff_ms: i64) -> Result<Vec<(String, i64)>, StoreError> {
         Ok(sqlx::query_as(
-            "SELECT study_uid, updated_ms FROM studies WHERE updated_ms <= ? \
+            "SELECT study_uid, updated_ms FROM studies WHERE updated_ms <= $1 \
              AND (auto_checked_ms IS NULL OR auto_checked_ms < updated_ms) ORDER BY updated_ms LIMIT 20",
         )
         .bind(cutoff_ms)
@@ -579,21 +586,28 @@ impl Archive {
         .await?)
     }
 
-    /// Records that a study was considered at `updated_ms` (and the job it got).
-    pub async fn mark_checked(
-        &self,
-        study_uid: &str,
-        updated_ms: i64,
-        job: Option<&str>,
-    ) -> Result<(), StoreError> {
-        sqlx::query(
-            "UPDATE studies SET auto_checked_ms = ?, auto_analysis_id = COALESCE(?, auto_analysis_id) WHERE study_uid = ?",
+    /// Takes the automatic check of a study at its `updated_ms`: true for
+    /// the one caller (of every server sharing the database) that gets it.
+    pub async fn claim_check(&self, study_uid: &str, updated_ms: i64) -> Result<bool, StoreError> {
+        let done = sqlx::query(
+            "UPDATE studies SET auto_checked_ms = $1 WHERE study_uid = $2 \
+             AND (auto_checked_ms IS NULL OR auto_checked_ms < $3)",
         )
         .bind(updated_ms)
-        .bind(job)
         .bind(study_uid)
+        .bind(updated_ms)
         .execute(&self.pool)
         .await?;
+        Ok(done.rows_affected() == 1)
+    }
+
+    /// Records the job a study's automatic check queued.
+    pub async fn mark_analysed(&self, study_uid: &str, job: &str) -> Result<(), StoreError> {
+        sqlx::query("UPDATE studies SET auto_analysis_id = $1 WHERE study_uid = $2")
+            .bind(job)
+            .bind(study_uid)
+            .execute(&self.pool)
+            .await?;
         Ok(())
     }
 
@@ -602,17 +616,17 @@ impl Archive {
     /// first (IMMEDIATE): a deferred one would fail with SQLITE_BUSY, without
     /// waiting, whenever another write committed after its read.
     pub async fn delete_study(&self, study_uid: &str) -> Result<u64, StoreError> {
-        let mut tx = self.pool.begin_with("BEGIN IMMEDIATE").await?;
+        let mut tx = self.pool.begin_with(self.backend.begin_write()).await?;
         let shas: Vec<String> =
-            sqlx::query_scalar("SELECT sha256 FROM instances WHERE study_uid = ?")
+            sqlx::query_scalar("SELECT sha256 FROM instances WHERE study_uid = $1")
                 .bind(study_uid)
                 .fetch_all(&mut *tx)
                 .await?;
-        sqlx::query("DELETE FROM instances WHERE study_uid = ?")
+        sqlx::query("DELETE FROM instances WHERE study_uid = $1")
             .bind(study_uid)
             .execute(&mut *tx)
             .await?;
-        sqlx::query("DELETE FROM studies WHERE study_uid = ?")
+        sqlx::query("DELETE FROM studies WHERE study_uid = $1")
             .bind(study_uid)
             .execute(&mut *tx)
             .await?;
@@ -658,7 +672,7 @@ fn same_dataset(a: &Path, b: &Path) -> std::io::Result<bool> {
 
 /// The index row of an instance; 0 when the UID (or the file) is already there.
 async fn insert_row(
-    tx: &mut sqlx::Transaction<'_, sqlx::Sqlite>,
+    tx: &mut sqlx::Transaction<'_, sqlx::Any>,
     meta: &InstanceMeta,
     header: Option<&Map<String, Value>>,
     sha: &str,
@@ -675,7 +689,7 @@ async fn insert_row(
          study_date, study_time, accession_number, study_id, study_description, \
          referring_physician_name, series_number, series_description, instance_number, \
          temporal_positions, cardiac_images, header) \
-         VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?) \
+         VALUES ($1, $2, $3, $4, $5, $6, $7, $8, $9, $10, $11, $12, $13, $14, $15, $16, $17, $18, $19, $20, $21, $22, $23, $24, $25, $26, $27, $28, $29, $30) \
          ON CONFLICT DO NOTHING",
     )
     .bind(&meta.sop_instance_uid)
@@ -715,12 +729,12 @@ async fn insert_row(
 
 /// Records that a study changed now (for "analyse once stable").
 async fn touch_study(
-    tx: &mut sqlx::Transaction<'_, sqlx::Sqlite>,
+    tx: &mut sqlx::Transaction<'_, sqlx::Any>,
     study_uid: &str,
     now: i64,
 ) -> Result<(), StoreError> {
     sqlx::query(
-        "INSERT INTO studies (study_uid, created_ms, updated_ms) VALUES (?, ?, ?) \
+        "INSERT INTO studies (study_uid, created_ms, updated_ms) VALUES ($1, $2, $3) \
          ON CONFLICT (study_uid) DO UPDATE SET updated_ms = excluded.updated_ms",
     )
     .bind(study_uid)

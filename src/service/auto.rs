@@ -32,6 +32,10 @@ pub async fn run(
 async fn sweep(state: &AppState, stable: Duration) -> Result<(), super::store::StoreError> {
     let cutoff = now_ms() - stable.as_millis() as i64;
     for (uid, updated) in state.archive.stable_unchecked(cutoff).await? {
+        // Another server (or sweep) took it: it is analysed once.
+        if !state.archive.claim_check(&uid, updated).await? {
+            continue;
+        }
         let job = match queue_study(state, &uid, StudyRequest::default(), true)
             .await
             .map(|q| q.row)
@@ -55,10 +59,9 @@ async fn sweep(state: &AppState, stable: Duration) -> Result<(), super::store::S
                 None
             }
         };
-        state
-            .archive
-            .mark_checked(&uid, updated, job.as_deref())
-            .await?;
+        if let Some(job) = job {
+            state.archive.mark_analysed(&uid, &job).await?;
+        }
     }
     Ok(())
 }

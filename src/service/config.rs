@@ -22,9 +22,15 @@ pub struct ServeConfig {
     /// Address to listen on; port 0 picks a free port (the bound address is logged).
     #[arg(long, env = "CTAFLOW_LISTEN", default_value = "127.0.0.1:8080")]
     pub listen: SocketAddr,
-    /// Where the SQLite database (and stored studies) live.
+    /// Where the stored studies (and the SQLite database, the default
+    /// store) live; servers sharing one PostgreSQL share this directory.
     #[arg(long, env = "CTAFLOW_DATA_DIR", default_value = "./data")]
     pub data_dir: PathBuf,
+    /// A `postgres://` URL: the index, the queue and the results in that
+    /// PostgreSQL database, which several servers may share (with one
+    /// data directory). Default: SQLite under the data directory.
+    #[arg(long, env = "CTAFLOW_DATABASE_URL", hide_env_values = true)]
+    pub database_url: Option<String>,
     /// Analysis workers; default: the number of cores. 0 serves the API
     /// only (another server's workers drain the shared queue).
     #[arg(long, env = "CTAFLOW_WORKERS")]

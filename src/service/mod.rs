@@ -133,9 +133,12 @@ pub async fn serve(config: ServeConfig) -> Result<()> {
         &config.report_destination,
         config.report_destinations_file.as_deref(),
     )?;
-    let store = Store::open(&config.data_dir)
+    let store = Store::connect(&config.data_dir, config.database_url.as_deref())
         .await
-        .with_context(|| format!("cannot open the store in {}", config.data_dir.display()))?
+        .with_context(|| match &config.database_url {
+            None => format!("cannot open the store in {}", config.data_dir.display()),
+            Some(_) => "cannot open the store in the PostgreSQL database of --database-url".into(),
+        })?
         .with_deliveries(store::DeliveryPlan {
             destinations: destinations.iter().map(|d| d.name().to_owned()).collect(),
             max_attempts: config.report_max_attempts.max(1),

@@ -77,7 +77,7 @@ struct Row {
 pub async fn list(store: &Store, analysis_id: &str) -> Result<Vec<DeliveryView>, StoreError> {
     let rows: Vec<Row> = sqlx::query_as(
         "SELECT destination, state, attempts, max_attempts, next_attempt_ms, last_error, delivered_ms, \
-         created_ms, updated_ms FROM report_deliveries WHERE analysis_id = ? ORDER BY destination",
+         created_ms, updated_ms FROM report_deliveries WHERE analysis_id = $1 ORDER BY destination",
     )
     .bind(analysis_id)
     .fetch_all(store.pool())
@@ -114,9 +114,9 @@ async fn reap(store: &Store) -> Result<u64, StoreError> {
     let r = sqlx::query(
         "UPDATE report_deliveries SET \
          state = CASE WHEN attempts >= max_attempts THEN 'failed' ELSE 'pending' END, \
-         last_error = 'the server stopped during the attempt', next_attempt_ms = ?, \
-         lease_owner = NULL, lease_expires_ms = NULL, updated_ms = ? \
-         WHERE state = 'sending' AND lease_expires_ms < ?",
+         last_error = 'the server stopped during the attempt', next_attempt_ms = $1, \
+         lease_owner = NULL, lease_expires_ms = NULL, updated_ms = $2 \
+         WHERE state = 'sending' AND lease_expires_ms < $3",
     )
     .bind(now)
     .bind(now)
@@ -133,31 +133,38 @@ async fn claim(
     lease: Duration,
 ) -> Result<Option<Claimed>, StoreError> {
     let now = now_ms();
-    Ok(sqlx::query_as(
-        "UPDATE report_deliveries SET state = 'sending', attempts = attempts + 1, lease_owner = ?, \
-         lease_expires_ms = ?, updated_ms = ? \
-         WHERE id = (SELECT id FROM report_deliveries WHERE state = 'pending' AND destination = ? \
-         AND next_attempt_ms <= ? ORDER BY next_attempt_ms, id LIMIT 1) \
+    let sql = format!(
+        "UPDATE report_deliveries SET state = 'sending', attempts = attempts + 1, lease_owner = $1, \
+         lease_expires_ms = $2, updated_ms = $3 \
+         WHERE state = 'pending' AND id = (SELECT id FROM report_deliveries WHERE state = 'pending' AND destination = $4 \
+         AND next_attempt_ms <= $5 ORDER BY next_attempt_ms, id LIMIT 1{}) \
          RETURNING id, analysis_id, destination, attempts, max_attempts",
-    )
-    .bind(owner)
-    .bind(now + lease.as_millis() as i64)
-    .bind(now)
-    .bind(destination)
-    .bind(now)
-    .fetch_optional(store.pool())
-    .await?)
+        store.backend().skip_locked()
+    );
+    Ok(sqlx::query_as(sqlx::AssertSqlSafe(sql))
+        .bind(owner)
+        .bind(now + lease.as_millis() as i64)
+        .bind(now)
+        .bind(destination)
+        .bind(now)
+        .fetch_optional(store.pool())
+        .await?)
 }
 
 /// Pending deliveries to destinations no longer configured cannot be
 /// made: they fail, saying so.
 async fn orphans(store: &Store, names: &[String]) -> Result<u64, StoreError> {
     let now = now_ms();
-    let marks = vec!["?"; names.len()].join(", ");
+    let marks: Vec<String> = (2..names.len() + 2).map(|i| format!("${i}")).collect();
+    // An empty list is no SQL in PostgreSQL: then every pending one.
+    let kept = match marks.is_empty() {
+        true => String::new(),
+        false => format!(" AND destination NOT IN ({})", marks.join(", ")),
+    };
     let sql = format!(
-        "UPDATE report_deliveries SET state = 'failed', updated_ms = ?, \
+        "UPDATE report_deliveries SET state = 'failed', updated_ms = $1, \
          last_error = 'no destination named ' || destination || ' is configured' \
-         WHERE state = 'pending' AND destination NOT IN ({marks})"
+         WHERE state = 'pending'{kept}"
     );
     // Only placeholders are spliced in; the names are bound.
     let mut q = sqlx::query(sqlx::AssertSqlSafe(sql)).bind(now);
@@ -170,8 +177,8 @@ async fn orphans(store: &Store, names: &[String]) -> Result<u64, StoreError> {
 async fn delivered(store: &Store, id: &str, owner: &str) -> Result<(), StoreError> {
     let now = now_ms();
     sqlx::query(
-        "UPDATE report_deliveries SET state = 'delivered', delivered_ms = ?, updated_ms = ?, last_error = NULL, \
-         lease_owner = NULL, lease_expires_ms = NULL WHERE id = ? AND lease_owner = ? AND state = 'sending'",
+        "UPDATE report_deliveries SET state = 'delivered', delivered_ms = $1, updated_ms = $2, last_error = NULL, \
+         lease_owner = NULL, lease_expires_ms = NULL WHERE id = $3 AND lease_owner = $4 AND state = 'sending'",
     )
     .bind(now)
     .bind(now)
@@ -196,8 +203,8 @@ async fn failed(
         "pending"
     };
     sqlx::query(
-        "UPDATE report_deliveries SET state = ?, last_error = ?, next_attempt_ms = ?, updated_ms = ?, \
-         lease_owner = NULL, lease_expires_ms = NULL WHERE id = ? AND lease_owner = ? AND state = 'sending'",
+        "UPDATE report_deliveries SET state = $1, last_error = $2, next_attempt_ms = $3, updated_ms = $4, \
+         lease_owner = NULL, lease_expires_ms = NULL WHERE id = $5 AND lease_owner = $6 AND state = 'sending'",
     )
     .bind(state)
     .bind(error)
@@ -213,8 +220,8 @@ async fn failed(
 /// Gives a claimed row back without counting the attempt (shutdown).
 async fn release(store: &Store, id: &str, owner: &str) -> Result<(), StoreError> {
     sqlx::query(
-        "UPDATE report_deliveries SET state = 'pending', attempts = MAX(attempts - 1, 0), updated_ms = ?, \
-         lease_owner = NULL, lease_expires_ms = NULL WHERE id = ? AND lease_owner = ? AND state = 'sending'",
+        "UPDATE report_deliveries SET state = 'pending', attempts = CASE WHEN attempts > 0 THEN attempts - 1 ELSE 0 END, updated_ms = $1, \
+         lease_owner = NULL, lease_expires_ms = NULL WHERE id = $2 AND lease_owner = $3 AND state = 'sending'",
     )
     .bind(now_ms())
     .bind(id)

@@ -1,13 +1,16 @@
-//! The SQLite store: analyses (jobs and results) in one table, written with
-//! portable SQL so that a PostgreSQL pool can replace it (see README).
+//! The store: analyses (jobs and results) in one table, in SQLite under the
+//! data directory (the default) or in PostgreSQL (`--database-url`), with
+//! one set of queries written in the SQL both speak; [`Backend`] spells
+//! the little they say differently.
 
 use std::path::Path;
 use std::str::FromStr;
 use std::time::Duration;
 
 use serde::{Deserialize, Serialize};
-use sqlx::sqlite::{SqliteConnectOptions, SqliteJournalMode, SqlitePoolOptions, SqliteSynchronous};
-use sqlx::{FromRow, SqlitePool};
+use sqlx::any::{AnyConnectOptions, AnyPoolOptions};
+use sqlx::sqlite::SqliteConnectOptions;
+use sqlx::{AnyPool, ConnectOptions, Executor, FromRow};
 
 #[derive(Debug, thiserror::Error)]
 pub enum StoreError {
@@ -22,9 +25,72 @@ pub enum StoreError {
     },
     #[error("stored document is not valid JSON: {0}")]
     Json(#[from] serde_json::Error),
+    #[error("--database-url: {0}")]
+    Url(String),
 }
 
-static MIGRATOR: sqlx::migrate::Migrator = sqlx::migrate!("./migrations");
+static SQLITE_MIGRATOR: sqlx::migrate::Migrator = sqlx::migrate!("./migrations/sqlite");
+static POSTGRES_MIGRATOR: sqlx::migrate::Migrator = sqlx::migrate!("./migrations/postgres");
+
+/// Where the index, the queue and the results are kept.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Backend {
+    /// `<data dir>/ctaflow.db`, one server.
+    Sqlite,
+    /// A PostgreSQL database that several servers share.
+    Postgres,
+}
+
+impl Backend {
+    pub fn as_str(self) -> &'static str {
+        match self {
+            Self::Sqlite => "sqlite",
+            Self::Postgres => "postgres",
+        }
+    }
+
+    fn migrator(self) -> &'static sqlx::migrate::Migrator {
+        match self {
+            Self::Sqlite => &SQLITE_MIGRATOR,
+            Self::Postgres => &POSTGRES_MIGRATOR,
+        }
+    }
+
+    /// Locks the row a claim's subquery picks and passes over rows other
+    /// servers hold (PostgreSQL); SQLite serialises writers instead.
+    pub fn skip_locked(self) -> &'static str {
+        match self {
+            Self::Sqlite => "",
+            Self::Postgres => " FOR UPDATE SKIP LOCKED",
+        }
+    }
+
+    /// The distinct values of `col` in a group, joined by commas.
+    pub fn concat_distinct(self, col: &str) -> String {
+        match self {
+            Self::Sqlite => format!("GROUP_CONCAT(DISTINCT {col})"),
+            Self::Postgres => format!("STRING_AGG(DISTINCT {col}, ',')"),
+        }
+    }
+
+    /// Case-insensitive LIKE (SQLite's LIKE is, for ASCII).
+    pub fn ilike(self) -> &'static str {
+        match self {
+            Self::Sqlite => "LIKE",
+            Self::Postgres => "ILIKE",
+        }
+    }
+
+    /// The statement that opens a transaction which reads, then writes:
+    /// SQLite must take its write lock first, or fail busy at the write.
+    pub fn begin_write(self) -> &'static str {
+        match self {
+            Self::Sqlite => "BEGIN IMMEDIATE",
+            Self::Postgres => "BEGIN",
+        }
+    }
+}
 
 /// Job status, as stored and as served.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
@@ -174,15 +240,54 @@ macro_rules! columns {
     () => {
         "id, kind, status, created_ms, updated_ms, started_ms, finished_ms, attempts, max_attempts, \
          cancel_requested, progress, stage, error, result_status, alpha_opt, alpha_min, alpha_max, mse, \
-         mean_flow, kotin, result, stale_ms, stale_reason, verdict, \
-         json_extract(input, '$.study_uid') AS study_uid"
+         mean_flow, kotin, result, stale_ms, stale_reason, verdict, study_uid"
     };
 }
 
 #[derive(Clone)]
 pub struct Store {
-    pool: SqlitePool,
+    pool: AnyPool,
+    backend: Backend,
     deliveries: std::sync::Arc<DeliveryPlan>,
+}
+
+/// What `/readyz` says of the store a server sees.
+#[derive(Debug, Clone, Copy, Serialize)]
+pub struct Readiness {
+    pub backend: Backend,
+    /// The version of the latest migration applied.
+    pub migration: i64,
+}
+
+fn sqlite_options(data_dir: &Path) -> Result<AnyConnectOptions, StoreError> {
+    std::fs::create_dir_all(data_dir).map_err(|source| StoreError::DataDir {
+        path: data_dir.display().to_string(),
+        source,
+    })?;
+    let url = SqliteConnectOptions::new()
+        .filename(data_dir.join("ctaflow.db"))
+        .create_if_missing(true)
+        .to_url_lossy();
+    Ok(AnyConnectOptions::from_str(url.as_str())?)
+}
+
+fn postgres_options(url: &str) -> Result<AnyConnectOptions, StoreError> {
+    if !(url.starts_with("postgres://") || url.starts_with("postgresql://")) {
+        return Err(StoreError::Url(
+            "only postgres:// URLs are understood (SQLite is the default, under --data-dir)".into(),
+        ));
+    }
+    AnyConnectOptions::from_str(url)
+        .map_err(|e| StoreError::Url(format!("not a usable PostgreSQL URL: {e}")))
+}
+
+/// The analysed study of a study analysis's input document.
+fn study_of(kind: &str, input: &str) -> Option<String> {
+    if kind != "study" {
+        return None;
+    }
+    let v: serde_json::Value = serde_json::from_str(input).ok()?;
+    v.get("study_uid")?.as_str().map(str::to_owned)
 }
 
 /// The report deliveries a study analysis gets when it succeeds: one per
@@ -196,25 +301,40 @@ pub struct DeliveryPlan {
 impl Store {
     /// Opens (creating if needed) `data_dir/ctaflow.db` in WAL mode and migrates it.
     pub async fn open(data_dir: &Path) -> Result<Self, StoreError> {
-        std::fs::create_dir_all(data_dir).map_err(|source| StoreError::DataDir {
-            path: data_dir.display().to_string(),
-            source,
-        })?;
-        let options = SqliteConnectOptions::new()
-            .filename(data_dir.join("ctaflow.db"))
-            .create_if_missing(true)
-            .journal_mode(SqliteJournalMode::Wal)
-            // FULL: an accepted job survives power loss, not only a crash.
-            .synchronous(SqliteSynchronous::Full)
-            .busy_timeout(Duration::from_secs(10))
-            .foreign_keys(true);
-        let pool = SqlitePoolOptions::new()
+        Self::connect(data_dir, None).await
+    }
+
+    /// The SQLite store under `data_dir`, or the PostgreSQL database at
+    /// `database_url` (`postgres://…`), migrated. Several servers may
+    /// share one PostgreSQL database: its migrations take a lock.
+    pub async fn connect(data_dir: &Path, database_url: Option<&str>) -> Result<Self, StoreError> {
+        sqlx::any::install_default_drivers();
+        let (backend, options) = match database_url {
+            None => (Backend::Sqlite, sqlite_options(data_dir)?),
+            Some(url) => (Backend::Postgres, postgres_options(url)?),
+        };
+        let pool = AnyPoolOptions::new()
             .max_connections(8)
+            .after_connect(move |conn, _| {
+                Box::pin(async move {
+                    if backend == Backend::Sqlite {
+                        // WAL; FULL: an accepted job survives power loss,
+                        // not only a crash.
+                        conn.execute(
+                            "PRAGMA journal_mode = WAL; PRAGMA synchronous = FULL; \
+                             PRAGMA busy_timeout = 10000; PRAGMA foreign_keys = ON;",
+                        )
+                        .await?;
+                    }
+                    Ok(())
+                })
+            })
             .connect_with(options)
             .await?;
-        MIGRATOR.run(&pool).await?;
+        backend.migrator().run(&pool).await?;
         Ok(Self {
             pool,
+            backend,
             deliveries: Default::default(),
         })
     }
@@ -225,19 +345,27 @@ impl Store {
         self
     }
 
-    /// Database reachable and every migration applied.
-    pub async fn ready(&self) -> Result<(), StoreError> {
-        let applied: i64 =
-            sqlx::query_scalar("SELECT COUNT(*) FROM _sqlx_migrations WHERE success = 1")
+    pub fn backend(&self) -> Backend {
+        self.backend
+    }
+
+    /// Database reachable and every migration applied: the backend and the
+    /// latest migration applied, or why not ready.
+    pub async fn ready(&self) -> Result<Readiness, StoreError> {
+        let (applied, latest): (i64, Option<i64>) =
+            sqlx::query_as("SELECT COUNT(*), MAX(version) FROM _sqlx_migrations WHERE success")
                 .fetch_one(&self.pool)
                 .await?;
-        let expected = MIGRATOR.iter().count() as i64;
+        let expected = self.backend.migrator().iter().count() as i64;
         if applied < expected {
             return Err(StoreError::Db(sqlx::Error::Protocol(format!(
                 "{applied} of {expected} migrations applied"
             ))));
         }
-        Ok(())
+        Ok(Readiness {
+            backend: self.backend,
+            migration: latest.unwrap_or_default(),
+        })
     }
 
     pub async fn insert(
@@ -249,8 +377,8 @@ impl Store {
         let id = uuid::Uuid::now_v7().to_string();
         let now = now_ms();
         let sql = concat!(
-            "INSERT INTO analyses (id, kind, status, input, created_ms, updated_ms, max_attempts, input_digest) ",
-            "VALUES (?, ?, 'queued', ?, ?, ?, ?, ?) RETURNING ",
+            "INSERT INTO analyses (id, kind, status, input, created_ms, updated_ms, max_attempts, input_digest, study_uid) ",
+            "VALUES ($1, $2, 'queued', $3, $4, $5, $6, $7, $8) RETURNING ",
             columns!()
         );
         Ok(sqlx::query_as(sql)
@@ -261,63 +389,85 @@ impl Store {
             .bind(now)
             .bind(max_attempts)
             .bind(input_digest(kind, input))
+            .bind(study_of(kind, input))
             .fetch_one(&self.pool)
             .await?)
     }
 
     /// Queues an analysis unless one of the same kind and input is queued
     /// or running: then returns that one, and true. One statement, so two
-    /// identical posts at once queue one job.
+    /// identical posts at once queue one job (on PostgreSQL, where two
+    /// servers' statements can run side by side, a unique index on the
+    /// active ones' `dedupe_key` turns the second into nothing inserted;
+    /// [`Store::insert`], for `allow_duplicate`, leaves the key empty).
     pub async fn insert_unless_active(
         &self,
         kind: &str,
         input: &str,
         max_attempts: i64,
     ) -> Result<(AnalysisRow, bool), StoreError> {
-        let id = uuid::Uuid::now_v7().to_string();
-        let now = now_ms();
         let digest = input_digest(kind, input);
+        // An active one that finishes between the two statements leaves
+        // nothing to return: try again, a few times.
+        for _ in 0..3 {
+            if let Some(row) = self
+                .insert_if_none_active(kind, input, max_attempts, &digest)
+                .await?
+            {
+                return Ok((row, false));
+            }
+            if let Some(row) = self.active_with_digest(&digest).await? {
+                return Ok((row, true));
+            }
+        }
+        Ok((self.insert(kind, input, max_attempts).await?, false))
+    }
+
+    async fn insert_if_none_active(
+        &self,
+        kind: &str,
+        input: &str,
+        max_attempts: i64,
+        digest: &str,
+    ) -> Result<Option<AnalysisRow>, StoreError> {
+        let now = now_ms();
         let sql = concat!(
-            "INSERT INTO analyses (id, kind, status, input, created_ms, updated_ms, max_attempts, input_digest) ",
-            "SELECT ?, ?, 'queued', ?, ?, ?, ?, ? WHERE NOT EXISTS (SELECT 1 FROM analyses ",
-            "WHERE input_digest = ? AND status IN ('queued', 'running')) RETURNING ",
+            "INSERT INTO analyses (id, kind, status, input, created_ms, updated_ms, max_attempts, input_digest, ",
+            "dedupe_key, study_uid) SELECT $1, $2, 'queued', $3, $4, $5, $6, $7, $7, $8 WHERE NOT EXISTS (SELECT 1 FROM analyses ",
+            "WHERE input_digest = $9 AND status IN ('queued', 'running')) ON CONFLICT DO NOTHING RETURNING ",
             columns!()
         );
-        let inserted: Option<AnalysisRow> = sqlx::query_as(sql)
-            .bind(&id)
+        Ok(sqlx::query_as(sql)
+            .bind(uuid::Uuid::now_v7().to_string())
             .bind(kind)
             .bind(input)
             .bind(now)
             .bind(now)
             .bind(max_attempts)
-            .bind(&digest)
-            .bind(&digest)
+            .bind(digest)
+            .bind(study_of(kind, input))
+            .bind(digest)
             .fetch_optional(&self.pool)
-            .await?;
-        if let Some(row) = inserted {
-            return Ok((row, false));
-        }
+            .await?)
+    }
+
+    async fn active_with_digest(&self, digest: &str) -> Result<Option<AnalysisRow>, StoreError> {
         let sql = concat!(
             "SELECT ",
             columns!(),
-            " FROM analyses WHERE input_digest = ? AND status IN ('queued', 'running') ",
+            " FROM analyses WHERE input_digest = $1 AND status IN ('queued', 'running') ",
             "ORDER BY created_ms LIMIT 1"
         );
-        let active: Option<AnalysisRow> = sqlx::query_as(sql)
-            .bind(&digest)
+        Ok(sqlx::query_as(sql)
+            .bind(digest)
             .fetch_optional(&self.pool)
-            .await?;
-        match active {
-            Some(row) => Ok((row, true)),
-            // Finished between the two statements: queue a new one.
-            None => Ok((self.insert(kind, input, max_attempts).await?, false)),
-        }
+            .await?)
     }
 
     /// The stored input document of an analysis.
     pub async fn input(&self, id: &str) -> Result<Option<String>, StoreError> {
         Ok(
-            sqlx::query_scalar("SELECT input FROM analyses WHERE id = ?")
+            sqlx::query_scalar("SELECT input FROM analyses WHERE id = $1")
                 .bind(id)
                 .fetch_optional(&self.pool)
                 .await?,
@@ -329,16 +479,18 @@ impl Store {
     /// a conditional GET.
     pub async fn version(&self, id: &str) -> Result<Option<(i64, String)>, StoreError> {
         Ok(sqlx::query_as(
-            "SELECT MAX(a.updated_ms, COALESCE((SELECT MAX(d.updated_ms) FROM report_deliveries d \
-             WHERE d.analysis_id = a.id), 0)), a.status FROM analyses a WHERE a.id = ?",
+            "SELECT CASE WHEN a.updated_ms > d.latest THEN a.updated_ms ELSE d.latest END, a.status \
+             FROM analyses a, (SELECT COALESCE(MAX(updated_ms), 0) AS latest FROM report_deliveries \
+             WHERE analysis_id = $1) d WHERE a.id = $2",
         )
+        .bind(id)
         .bind(id)
         .fetch_optional(&self.pool)
         .await?)
     }
 
     pub async fn get(&self, id: &str) -> Result<Option<AnalysisRow>, StoreError> {
-        let sql = concat!("SELECT ", columns!(), " FROM analyses WHERE id = ?");
+        let sql = concat!("SELECT ", columns!(), " FROM analyses WHERE id = $1");
         Ok(sqlx::query_as(sql)
             .bind(id)
             .fetch_optional(&self.pool)
@@ -355,7 +507,7 @@ impl Store {
         let sql = concat!(
             "SELECT ",
             columns!(),
-            " FROM analyses WHERE (? IS NULL OR status = ?) AND (? IS NULL OR id < ?) ORDER BY id DESC LIMIT ?"
+            " FROM analyses WHERE ($1 IS NULL OR status = $2) AND ($3 IS NULL OR id < $4) ORDER BY id DESC LIMIT $5"
         );
         let status = status.map(JobStatus::as_str);
         Ok(sqlx::query_as(sql)
@@ -379,7 +531,7 @@ impl Store {
     pub async fn cancel(&self, id: &str) -> Result<CancelOutcome, StoreError> {
         let now = now_ms();
         let queued = sqlx::query(
-            "UPDATE analyses SET status = 'canceled', finished_ms = ?, updated_ms = ? WHERE id = ? AND status = 'queued'",
+            "UPDATE analyses SET status = 'canceled', finished_ms = $1, updated_ms = $2 WHERE id = $3 AND status = 'queued'",
         )
         .bind(now)
         .bind(now)
@@ -390,7 +542,7 @@ impl Store {
             return Ok(CancelOutcome::Canceled);
         }
         let running = sqlx::query(
-            "UPDATE analyses SET cancel_requested = 1, updated_ms = ? WHERE id = ? AND status = 'running'",
+            "UPDATE analyses SET cancel_requested = 1, updated_ms = $1 WHERE id = $2 AND status = 'running'",
         )
         .bind(now)
         .bind(id)
@@ -411,7 +563,7 @@ impl Store {
     /// report deliveries (by the foreign key's cascade). One statement, so
     /// a worker cannot claim it half way.
     pub async fn delete(&self, id: &str) -> Result<DeleteOutcome, StoreError> {
-        let done = sqlx::query("DELETE FROM analyses WHERE id = ? AND status != 'running'")
+        let done = sqlx::query("DELETE FROM analyses WHERE id = $1 AND status != 'running'")
             .bind(id)
             .execute(&self.pool)
             .await?;
@@ -426,22 +578,25 @@ impl Store {
 
     /// Takes the oldest queued job with a lease. One statement, so two
     /// workers never take the same job (SQLite serialises writers; on
-    /// PostgreSQL the subquery takes `FOR UPDATE SKIP LOCKED`).
+    /// PostgreSQL the subquery locks its row and skips those other
+    /// servers' claims hold).
     pub async fn claim(&self, owner: &str, lease: Duration) -> Result<Option<Claimed>, StoreError> {
         let now = now_ms();
         let expires = now + lease.as_millis() as i64;
-        Ok(sqlx::query_as(
-            "UPDATE analyses SET status = 'running', lease_owner = ?, lease_expires_ms = ?, \
-             attempts = attempts + 1, started_ms = COALESCE(started_ms, ?), updated_ms = ?, stage = 'starting' \
-             WHERE id = (SELECT id FROM analyses WHERE status = 'queued' ORDER BY id LIMIT 1) \
+        let sql = format!(
+            "UPDATE analyses SET status = 'running', lease_owner = $1, lease_expires_ms = $2, \
+             attempts = attempts + 1, started_ms = COALESCE(started_ms, $3), updated_ms = $4, stage = 'starting' \
+             WHERE status = 'queued' AND id = (SELECT id FROM analyses WHERE status = 'queued' ORDER BY id LIMIT 1{}) \
              RETURNING id, kind, input, attempts",
-        )
-        .bind(owner)
-        .bind(expires)
-        .bind(now)
-        .bind(now)
-        .fetch_optional(&self.pool)
-        .await?)
+            self.backend.skip_locked()
+        );
+        Ok(sqlx::query_as(sqlx::AssertSqlSafe(sql))
+            .bind(owner)
+            .bind(expires)
+            .bind(now)
+            .bind(now)
+            .fetch_optional(&self.pool)
+            .await?)
     }
 
     /// Extends the lease; false when the job is no longer this worker's.
@@ -454,8 +609,8 @@ impl Store {
     ) -> Result<Option<bool>, StoreError> {
         let now = now_ms();
         let row: Option<(i64,)> = sqlx::query_as(
-            "UPDATE analyses SET lease_expires_ms = ?, updated_ms = ? \
-             WHERE id = ? AND lease_owner = ? AND status = 'running' RETURNING cancel_requested",
+            "UPDATE analyses SET lease_expires_ms = $1, updated_ms = $2 \
+             WHERE id = $3 AND lease_owner = $4 AND status = 'running' RETURNING cancel_requested",
         )
         .bind(now + lease.as_millis() as i64)
         .bind(now)
@@ -474,7 +629,7 @@ impl Store {
         stage: &str,
     ) -> Result<(), StoreError> {
         sqlx::query(
-            "UPDATE analyses SET progress = ?, stage = ?, updated_ms = ? WHERE id = ? AND lease_owner = ? AND status = 'running'",
+            "UPDATE analyses SET progress = $1, stage = $2, updated_ms = $3 WHERE id = $4 AND lease_owner = $5 AND status = 'running'",
         )
         .bind(progress)
         .bind(stage)
@@ -499,8 +654,8 @@ impl Store {
         let now = now_ms();
         let mut tx = self.pool.begin().await?;
         let canceled = sqlx::query(
-            "UPDATE analyses SET status = 'canceled', finished_ms = ?, updated_ms = ?, lease_owner = NULL, \
-             lease_expires_ms = NULL WHERE id = ? AND lease_owner = ? AND status = 'running' AND cancel_requested = 1",
+            "UPDATE analyses SET status = 'canceled', finished_ms = $1, updated_ms = $2, lease_owner = NULL, \
+             lease_expires_ms = NULL WHERE id = $3 AND lease_owner = $4 AND status = 'running' AND cancel_requested = 1",
         )
         .bind(now)
         .bind(now)
@@ -518,10 +673,10 @@ impl Store {
         };
         let done = match outcome {
             Outcome::Succeeded { summary, result } => sqlx::query(
-                "UPDATE analyses SET status = 'succeeded', progress = 1, stage = 'done', finished_ms = ?, \
-                 updated_ms = ?, lease_owner = NULL, lease_expires_ms = NULL, result_status = ?, alpha_opt = ?, \
-                 alpha_min = ?, alpha_max = ?, mse = ?, mean_flow = ?, kotin = ?, result = ?, verdict = ? \
-                 WHERE id = ? AND lease_owner = ? AND status = 'running'",
+                "UPDATE analyses SET status = 'succeeded', progress = 1, stage = 'done', finished_ms = $1, \
+                 updated_ms = $2, lease_owner = NULL, lease_expires_ms = NULL, result_status = $3, alpha_opt = $4, \
+                 alpha_min = $5, alpha_max = $6, mse = $7, mean_flow = $8, kotin = $9, result = $10, verdict = $11 \
+                 WHERE id = $12 AND lease_owner = $13 AND status = 'running'",
             )
             .bind(now)
             .bind(now)
@@ -539,9 +694,9 @@ impl Store {
             .execute(&mut *tx)
             .await?,
             Outcome::Failed { problem } => sqlx::query(
-                "UPDATE analyses SET status = 'failed', stage = 'failed', finished_ms = ?, updated_ms = ?, \
-                 lease_owner = NULL, lease_expires_ms = NULL, error = ? \
-                 WHERE id = ? AND lease_owner = ? AND status = 'running'",
+                "UPDATE analyses SET status = 'failed', stage = 'failed', finished_ms = $1, updated_ms = $2, \
+                 lease_owner = NULL, lease_expires_ms = NULL, error = $3 \
+                 WHERE id = $4 AND lease_owner = $5 AND status = 'running'",
             )
             .bind(now)
             .bind(now)
@@ -563,7 +718,7 @@ impl Store {
     /// analysis, in the transaction that records its success.
     async fn plan_deliveries(
         &self,
-        tx: &mut sqlx::Transaction<'_, sqlx::Sqlite>,
+        tx: &mut sqlx::Transaction<'_, sqlx::Any>,
         id: &str,
         now: i64,
     ) -> Result<(), StoreError> {
@@ -571,7 +726,7 @@ impl Store {
             sqlx::query(
                 "INSERT INTO report_deliveries (id, analysis_id, destination, state, max_attempts, \
                  next_attempt_ms, created_ms, updated_ms) \
-                 SELECT ?, id, ?, 'pending', ?, ?, ?, ? FROM analyses WHERE id = ? AND kind = 'study' \
+                 SELECT $1, id, $2, 'pending', $3, $4, $5, $6 FROM analyses WHERE id = $7 AND kind = 'study' \
                  ON CONFLICT (analysis_id, destination) DO NOTHING",
             )
             .bind(uuid::Uuid::now_v7().to_string())
@@ -593,8 +748,8 @@ impl Store {
     pub async fn release(&self, id: &str, owner: &str) -> Result<(), StoreError> {
         let now = now_ms();
         sqlx::query(
-            "UPDATE analyses SET status = 'canceled', finished_ms = ?, updated_ms = ?, lease_owner = NULL, \
-             lease_expires_ms = NULL WHERE id = ? AND lease_owner = ? AND status = 'running' AND cancel_requested = 1",
+            "UPDATE analyses SET status = 'canceled', finished_ms = $1, updated_ms = $2, lease_owner = NULL, \
+             lease_expires_ms = NULL WHERE id = $3 AND lease_owner = $4 AND status = 'running' AND cancel_requested = 1",
         )
         .bind(now)
         .bind(now)
@@ -604,8 +759,8 @@ impl Store {
         .await?;
         sqlx::query(
             "UPDATE analyses SET status = 'queued', lease_owner = NULL, lease_expires_ms = NULL, \
-             attempts = MAX(attempts - 1, 0), stage = NULL, progress = 0, updated_ms = ? \
-             WHERE id = ? AND lease_owner = ? AND status = 'running'",
+             attempts = CASE WHEN attempts > 0 THEN attempts - 1 ELSE 0 END, stage = NULL, progress = 0, updated_ms = $1 \
+             WHERE id = $2 AND lease_owner = $3 AND status = 'running'",
         )
         .bind(now)
         .bind(id)
@@ -623,7 +778,7 @@ impl Store {
         owner: &str,
     ) -> Result<Option<bool>, StoreError> {
         let row: Option<(i64,)> = sqlx::query_as(
-            "SELECT cancel_requested FROM analyses WHERE id = ? AND lease_owner = ? AND status = 'running'",
+            "SELECT cancel_requested FROM analyses WHERE id = $1 AND lease_owner = $2 AND status = 'running'",
         )
         .bind(id)
         .bind(owner)
@@ -645,8 +800,8 @@ impl Store {
         .to_string();
         // A cancel requested before the worker died is honoured, not retried.
         sqlx::query(
-            "UPDATE analyses SET status = 'canceled', finished_ms = ?, updated_ms = ?, lease_owner = NULL, \
-             lease_expires_ms = NULL WHERE status = 'running' AND lease_expires_ms < ? AND cancel_requested = 1",
+            "UPDATE analyses SET status = 'canceled', finished_ms = $1, updated_ms = $2, lease_owner = NULL, \
+             lease_expires_ms = NULL WHERE status = 'running' AND lease_expires_ms < $3 AND cancel_requested = 1",
         )
         .bind(now)
         .bind(now)
@@ -654,9 +809,9 @@ impl Store {
         .execute(&self.pool)
         .await?;
         let failed = sqlx::query(
-            "UPDATE analyses SET status = 'failed', stage = 'failed', finished_ms = ?, updated_ms = ?, \
-             lease_owner = NULL, lease_expires_ms = NULL, error = ? \
-             WHERE status = 'running' AND lease_expires_ms < ? AND attempts >= max_attempts",
+            "UPDATE analyses SET status = 'failed', stage = 'failed', finished_ms = $1, updated_ms = $2, \
+             lease_owner = NULL, lease_expires_ms = NULL, error = $3 \
+             WHERE status = 'running' AND lease_expires_ms < $4 AND attempts >= max_attempts",
         )
         .bind(now)
         .bind(now)
@@ -666,7 +821,7 @@ impl Store {
         .await?;
         let requeued = sqlx::query(
             "UPDATE analyses SET status = 'queued', lease_owner = NULL, lease_expires_ms = NULL, stage = NULL, \
-             progress = 0, updated_ms = ? WHERE status = 'running' AND lease_expires_ms < ?",
+             progress = 0, updated_ms = $1 WHERE status = 'running' AND lease_expires_ms < $2",
         )
         .bind(now)
         .bind(now)
@@ -676,7 +831,7 @@ impl Store {
     }
 
     /// The pool, for the other tables' modules (instances).
-    pub fn pool(&self) -> &SqlitePool {
+    pub fn pool(&self) -> &AnyPool {
         &self.pool
     }
 

@@ -140,6 +140,16 @@ impl App {
         Self::start_in(&temp_dir("app"), args)
     }
 
+    /// [`App::start_in`] with its store in the PostgreSQL database `db`,
+    /// or in SQLite under `data_dir` when None: the tests that run on both.
+    pub fn start_on(db: Option<&str>, data_dir: &Path, args: &[&str]) -> App {
+        let mut all = args.to_vec();
+        if let Some(url) = db {
+            all.extend(["--database-url", url]);
+        }
+        Self::start_in(data_dir, &all)
+    }
+
     pub fn pid(&self) -> u32 {
         self.child.id()
     }

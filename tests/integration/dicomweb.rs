@@ -301,7 +301,12 @@ async fn get(app: &App, template: &str, path: &str, accept: Option<&str>) -> Res
 
 #[tokio::test]
 async fn qido_searches_studies_series_and_instances_with_match_keys() {
-    let app = App::start(&["--workers", "0"]);
+    qido_searches_on(None).await;
+}
+
+/// QIDO-RS on the store in `db` (PostgreSQL) or SQLite.
+pub async fn qido_searches_on(db: Option<&str>) {
+    let app = App::start_on(db, &temp_dir("qido"), &["--workers", "0"]);
     let (a, pa, b, pb) = two_studies("qido");
     let all: Vec<Vec<u8>> = pa
         .iter()
@@ -608,7 +613,13 @@ async fn get_bytes(
 
 #[tokio::test]
 async fn wado_retrieves_stored_bytes_and_metadata_and_refuses_what_it_cannot_produce() {
-    let app = App::start(&["--workers", "0", "--api-tokens", "wado-token"]);
+    wado_retrieves_on(None).await;
+}
+
+/// WADO-RS on the store in `db` (PostgreSQL) or SQLite.
+pub async fn wado_retrieves_on(db: Option<&str>) {
+    let args = ["--workers", "0", "--api-tokens", "wado-token"];
+    let app = App::start_on(db, &temp_dir("wado"), &args);
     let (a, pa, _, _) = two_studies("wado");
     let files: Vec<Vec<u8>> = pa.iter().map(|p| std::fs::read(p).unwrap()).collect();
     let parts: Vec<(Option<&str>, &[u8])> = files
@@ -848,8 +859,13 @@ async fn a_study_is_complete_only_when_the_counts_its_files_declare_are_met() {
 
 #[tokio::test]
 async fn with_overwrite_a_corrected_instance_replaces_the_stored_one_and_stales_its_analyses() {
+    corrections_on(None).await;
+}
+
+/// Corrections on the store in `db` (PostgreSQL) or SQLite.
+pub async fn corrections_on(db: Option<&str>) {
     let data = temp_dir("corrections");
-    let app = App::start_in(&data, &["--workers", "0", "--overwrite-instances"]);
+    let app = App::start_on(db, &data, &["--workers", "0", "--overwrite-instances"]);
     let (a, pa, _, _) = two_studies("corrections");
     let files: Vec<Vec<u8>> = pa.iter().map(|p| std::fs::read(p).unwrap()).collect();
     let parts: Vec<(Option<&str>, &[u8])> = files

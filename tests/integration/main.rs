@@ -5,6 +5,7 @@ mod app;
 mod appearance;
 mod chaos;
 mod cli;
+mod cluster;
 mod dashboard;
 mod dicomweb;
 mod dicomweb_peers;

@@ -26,7 +26,13 @@ fn small_table() -> ctaflow::engine::AreaTable {
 
 #[tokio::test]
 async fn round_trip_list_cancel_and_csv() {
-    let app = App::start(&["--workers", "2"]);
+    round_trip_on(None).await;
+}
+
+/// Analyses posted, listed, canceled and read back, on the store in `db`
+/// (PostgreSQL) or SQLite.
+pub async fn round_trip_on(db: Option<&str>) {
+    let app = App::start_on(db, &crate::app::temp_dir("round-trip"), &["--workers", "2"]);
     let table = phantom::table(500.0, 20);
     let body = request_body(&table, json!({"harmonics": 8}));
     let r = app.post_json(&body).await;
@@ -723,8 +729,13 @@ fn text_logs_to_a_pipe_have_no_colour_codes() {
 /// same after the first has finished queue a new one (202).
 #[tokio::test]
 async fn the_same_analysis_posted_twice_is_queued_once() {
+    posted_twice_on(None).await;
+}
+
+/// Duplicate posts, on the store in `db` (PostgreSQL) or SQLite.
+pub async fn posted_twice_on(db: Option<&str>) {
     let data = temp_dir("duplicates");
-    let mut app = App::start_in(&data, &["--workers", "0"]);
+    let mut app = App::start_on(db, &data, &["--workers", "0"]);
     let body = request_body(&small_table(), json!({"harmonics": 4}));
     let first = app.post_json(&body).await;
     assert_eq!(first.status, 202, "{}", first.text);
@@ -757,7 +768,7 @@ async fn the_same_analysis_posted_twice_is_queued_once() {
     }
     // Once the first has finished, the same request is a new analysis.
     app.terminate();
-    let app = App::start_in(&data, &["--workers", "1"]);
+    let app = App::start_on(db, &data, &["--workers", "1"]);
     app.wait_done(&id, Duration::from_secs(60)).await;
     app.wait_done(
         forced.json()["id"].as_str().unwrap(),

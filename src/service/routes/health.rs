@@ -15,14 +15,17 @@ pub async fn healthz() -> Json<serde_json::Value> {
 }
 
 pub async fn readyz(State(state): State<AppState>) -> ApiResult<Json<serde_json::Value>> {
-    state.store.ready().await.map_err(|e| {
+    let store = state.store.ready().await.map_err(|e| {
         tracing::warn!(error = %e, "not ready");
         Problem::new(
             StatusCode::SERVICE_UNAVAILABLE,
             "the database is not reachable or not migrated",
         )
     })?;
-    let mut body = json!({"status": "ready"});
+    let mut body = json!({
+        "status": "ready",
+        "database": {"backend": store.backend, "migration": store.migration},
+    });
     if let Some(d) = &state.dicom {
         body["dicom"] = json!({
             "listen": d.addr.to_string(),

@@ -13,11 +13,13 @@ use dicom_core::Tag;
 use dicom_core::dictionary::{DataDictionary, DataDictionaryEntry};
 use dicom_dictionary_std::{StandardDataDictionary, tags};
 use serde_json::{Map, Value, json};
-use sqlx::{QueryBuilder, Sqlite};
+use sqlx::Arguments;
+use sqlx::any::{Any, AnyArguments};
 
 use crate::service::dicom_json::tag_key;
 use crate::service::error::{ApiResult, Problem};
 use crate::service::state::AppState;
+use crate::service::store::Backend;
 
 use super::dicomweb::{
     attr, base_url, dicom_json, instance_url, require_dicom_json, series_url, study_url,
@@ -550,16 +552,53 @@ fn like(v: &str) -> String {
     out
 }
 
-fn push_list(qb: &mut QueryBuilder<Sqlite>, values: &str) {
-    let mut sep = qb.separated(", ");
-    for v in values.split([',', '\\']) {
-        sep.push_bind(v);
+/// A statement with numbered placeholders (`$1`, …: both backends read
+/// them) and the values bound to them.
+struct Sql {
+    text: String,
+    args: AnyArguments,
+    backend: Backend,
+    /// A value that could not be encoded (none of the types used can fail).
+    error: Option<String>,
+}
+
+impl Sql {
+    fn new(backend: Backend) -> Self {
+        Self {
+            text: String::new(),
+            args: AnyArguments::default(),
+            backend,
+            error: None,
+        }
+    }
+
+    fn push(&mut self, sql: impl AsRef<str>) {
+        self.text.push_str(sql.as_ref());
+    }
+
+    fn bind<T>(&mut self, value: T)
+    where
+        T: for<'t> sqlx::Encode<'t, Any> + sqlx::Type<Any>,
+    {
+        if let Err(e) = self.args.add(value) {
+            self.error.get_or_insert(e.to_string());
+        }
+        self.text.push_str(&format!("${}", self.args.len()));
+    }
+}
+
+fn push_list(qb: &mut Sql, values: &str) {
+    for (i, v) in values.split([',', '\\']).enumerate() {
+        if i > 0 {
+            qb.push(", ");
+        }
+        qb.bind(v.to_owned());
     }
     qb.push(")");
 }
 
 /// One match key as a condition on the instances table aliased `i`.
-fn push_condition(qb: &mut QueryBuilder<Sqlite>, k: &Key, v: &str, fuzzy: bool) {
+fn push_condition(qb: &mut Sql, k: &Key, v: &str, fuzzy: bool) {
     if v.is_empty() {
         return; // universal matching: the attribute is returned, nothing is filtered
     }
@@ -577,38 +616,45 @@ fn push_condition(qb: &mut QueryBuilder<Sqlite>, k: &Key, v: &str, fuzzy: bool) 
         }
         Int => {
             qb.push(format!("{col} = "));
-            qb.push_bind(v.parse::<i64>().unwrap_or_default());
+            qb.bind(v.parse::<i64>().unwrap_or_default());
         }
         Date | Time => {
             let (a, b) = v.split_once('-').unwrap_or((v, v));
             qb.push("(1 = 1");
             if !a.is_empty() {
                 qb.push(format!(" AND {col} >= "));
-                qb.push_bind(a);
+                qb.bind(a.to_owned());
             }
             if !b.is_empty() {
                 // A time range's end holds every time that starts with it.
                 qb.push(format!(" AND substr({col}, 1, {}) <= ", b.len()));
-                qb.push_bind(b);
+                qb.bind(b.to_owned());
             }
             qb.push(")");
         }
         Name if fuzzy => {
             // Case-insensitive, and at the start of any name component.
             let p = format!("{}%", like(v).trim_end_matches('%'));
-            qb.push(format!("({col} LIKE "));
-            qb.push_bind(p.clone());
-            qb.push(format!(" ESCAPE '\\' OR {col} LIKE "));
-            qb.push_bind(format!("%^{p}"));
+            let ilike = qb.backend.ilike();
+            qb.push(format!("({col} {ilike} "));
+            qb.bind(p.clone());
+            qb.push(format!(" ESCAPE '\\' OR {col} {ilike} "));
+            qb.bind(format!("%^{p}"));
             qb.push(" ESCAPE '\\')");
         }
         Text | Name => {
-            if v.contains(['*', '?']) {
+            // Wildcards match case-sensitively: GLOB in SQLite (whose LIKE
+            // ignores case), LIKE in PostgreSQL.
+            if v.contains(['*', '?']) && qb.backend == Backend::Sqlite {
                 qb.push(format!("{col} GLOB "));
-                qb.push_bind(glob(v));
+                qb.bind(glob(v));
+            } else if v.contains(['*', '?']) {
+                qb.push(format!("{col} LIKE "));
+                qb.bind(like(v));
+                qb.push(" ESCAPE '\\'");
             } else {
                 qb.push(format!("{col} = "));
-                qb.push_bind(v);
+                qb.bind(v.to_owned());
             }
         }
     }
@@ -633,20 +679,21 @@ struct Scope {
 }
 
 async fn run(state: &AppState, level: Level, scope: &Scope, q: &Query) -> ApiResult<Vec<Hit>> {
-    let mut qb: QueryBuilder<Sqlite> = QueryBuilder::new("");
+    let mut qb = Sql::new(state.archive.backend());
+    let modalities = qb.backend.concat_distinct("s.modality");
     match level {
-        Study => qb.push(
+        Study => qb.push(format!(
             "SELECT s.study_uid, NULL AS series_uid, NULL AS sop_instance_uid, COUNT(*) AS instances, \
-             COUNT(DISTINCT s.series_uid) AS series, GROUP_CONCAT(DISTINCT s.modality) AS modalities, \
+             COUNT(DISTINCT s.series_uid) AS series, {modalities} AS modalities, \
              (SELECT h.header FROM instances h WHERE h.study_uid = s.study_uid AND h.header IS NOT NULL LIMIT 1) AS header \
              FROM instances s WHERE s.study_uid IN (SELECT i.study_uid FROM instances i WHERE 1 = 1",
-        ),
-        Series => qb.push(
+        )),
+        Series => qb.push(format!(
             "SELECT MIN(s.study_uid) AS study_uid, s.series_uid, NULL AS sop_instance_uid, COUNT(*) AS instances, \
-             1 AS series, GROUP_CONCAT(DISTINCT s.modality) AS modalities, \
+             1 AS series, {modalities} AS modalities, \
              (SELECT h.header FROM instances h WHERE h.series_uid = s.series_uid AND h.header IS NOT NULL LIMIT 1) AS header \
              FROM instances s WHERE s.series_uid IN (SELECT i.series_uid FROM instances i WHERE 1 = 1",
-        ),
+        )),
         Instance => qb.push(
             "SELECT i.study_uid, i.series_uid, i.sop_instance_uid, 1 AS instances, 1 AS series, \
              i.modality AS modalities, i.header FROM instances i WHERE 1 = 1",
@@ -654,33 +701,38 @@ async fn run(state: &AppState, level: Level, scope: &Scope, q: &Query) -> ApiRes
     };
     if let Some(s) = &scope.study {
         qb.push(" AND i.study_uid = ");
-        qb.push_bind(s.as_str());
+        qb.bind(s.clone());
     }
     if let Some(s) = &scope.series {
         qb.push(" AND i.series_uid = ");
-        qb.push_bind(s.as_str());
+        qb.bind(s.clone());
     }
     for (i, v) in &q.matches {
         push_condition(&mut qb, &KEYS[*i], v, q.fuzzy);
     }
     match level {
         Study => qb.push(
-            ") GROUP BY s.study_uid ORDER BY MAX(s.study_date) DESC, MAX(s.study_time) DESC, s.study_uid",
+            ") GROUP BY s.study_uid \
+             ORDER BY MAX(s.study_date) DESC NULLS LAST, MAX(s.study_time) DESC NULLS LAST, s.study_uid",
         ),
         Series => qb.push(
-            ") GROUP BY s.series_uid ORDER BY MIN(s.study_uid), MIN(s.series_number), s.series_uid",
+            ") GROUP BY s.series_uid \
+             ORDER BY MIN(s.study_uid), MIN(s.series_number) NULLS FIRST, s.series_uid",
         ),
         Instance => qb.push(
-            " ORDER BY i.study_uid, i.series_uid, i.instance_number, i.sop_instance_uid",
+            " ORDER BY i.study_uid, i.series_uid, i.instance_number NULLS FIRST, i.sop_instance_uid",
         ),
     };
     // One more than asked tells whether there are more.
     qb.push(" LIMIT ");
-    qb.push_bind(q.limit + 1);
+    qb.bind(q.limit + 1);
     qb.push(" OFFSET ");
-    qb.push_bind(q.offset);
-    let rows = qb
-        .build_query_as::<Hit>()
+    qb.bind(q.offset);
+    if let Some(e) = qb.error {
+        tracing::error!(error = %e, "cannot bind a query value");
+        return Err(Problem::internal());
+    }
+    let rows = sqlx::query_as_with::<Any, Hit, _>(sqlx::AssertSqlSafe(qb.text), qb.args)
         .fetch_all(state.archive.pool())
         .await
         .map_err(crate::service::store::StoreError::from)?;

@@ -1,0 +1,618 @@
+//! Beyond one machine: the store on PostgreSQL, and several servers on one
+//! PostgreSQL database and one shared data directory. Each test starts its
+//! own PostgreSQL cluster (Debian's `postgresql` package: `initdb` and
+//! `pg_ctl` in a temporary directory, on a free port) and stops it after.
+
+use std::collections::{HashMap, HashSet};
+use std::os::unix::fs::MetadataExt;
+use std::os::unix::process::CommandExt;
+use std::path::{Path, PathBuf};
+use std::process::{Command, Stdio};
+use std::sync::Arc;
+use std::time::{Duration, Instant};
+
+use serde_json::{Value, json};
+
+use ctaflow::phantom::StudySpec;
+use ctaflow::service::store::{Backend, Outcome, Store, Summary};
+
+use crate::app::{App, temp_dir};
+use crate::chaos::count_by_job;
+use crate::dimse::{assert_same_instances, files_under, stored};
+use crate::imaging::write_pattern;
+
+/// A PostgreSQL server of its own, stopped (and removed) on drop.
+pub struct Postgres {
+    bin: PathBuf,
+    data: PathBuf,
+    pub url: String,
+}
+
+/// The directory of `initdb` and `pg_ctl`: Debian keeps them under
+/// /usr/lib/postgresql/<major>/bin, off the PATH. The newest major wins.
+fn pg_bin() -> PathBuf {
+    let mut found: Vec<(u32, PathBuf)> = std::fs::read_dir("/usr/lib/postgresql")
+        .into_iter()
+        .flatten()
+        .flatten()
+        .filter_map(|e| {
+            let major = e.file_name().to_str()?.parse().ok()?;
+            let bin = e.path().join("bin");
+            bin.join("initdb").exists().then_some((major, bin))
+        })
+        .collect();
+    found.sort();
+    if let Some((_, bin)) = found.pop() {
+        return bin;
+    }
+    let on_path = std::env::var_os("PATH")
+        .map(|p| std::env::split_paths(&p).collect::<Vec<_>>())
+        .unwrap_or_default()
+        .into_iter()
+        .find(|d| d.join("initdb").exists() && d.join("pg_ctl").exists());
+    on_path.unwrap_or_else(|| {
+        panic!(
+            "PostgreSQL is not installed: the cluster tests need its initdb and pg_ctl \
+             (Debian: apt-get install postgresql; .ci/run installs it)"
+        )
+    })
+}
+
+/// (uid, gid) of the `postgres` user: initdb refuses to run as root.
+fn postgres_user() -> Option<(u32, u32)> {
+    let passwd = std::fs::read_to_string("/etc/passwd").ok()?;
+    let line = passwd.lines().find(|l| l.starts_with("postgres:"))?;
+    let f: Vec<&str> = line.split(':').collect();
+    Some((f.get(2)?.parse().ok()?, f.get(3)?.parse().ok()?))
+}
+
+fn free_port() -> u16 {
+    std::net::TcpListener::bind("127.0.0.1:0")
+        .and_then(|l| l.local_addr())
+        .map(|a| a.port())
+        .expect("a free port")
+}
+
+impl Postgres {
+    pub fn start(name: &str) -> Postgres {
+        let bin = pg_bin();
+        let data = temp_dir(name).join("pg");
+        std::fs::create_dir_all(&data).unwrap();
+        let root = std::fs::metadata("/proc/self").map(|m| m.uid() == 0);
+        let user = match root {
+            Ok(true) => {
+                let (uid, gid) = postgres_user().expect("a postgres user to run PostgreSQL as");
+                std::os::unix::fs::chown(&data, Some(uid), Some(gid)).unwrap();
+                Some((uid, gid))
+            }
+            _ => None,
+        };
+        let run = |program: &str, args: &[&str]| {
+            let mut cmd = Command::new(bin.join(program));
+            cmd.args(args).stdout(Stdio::null()).stderr(Stdio::piped());
+            if let Some((uid, gid)) = user {
+                cmd.uid(uid).gid(gid);
+            }
+            let out = cmd.output().unwrap_or_else(|e| panic!("{program}: {e}"));
+            assert!(
+                out.status.success(),
+                "{program} {args:?}: {}",
+                String::from_utf8_lossy(&out.stderr)
+            );
+        };
+        let d = data.to_str().unwrap();
+        run(
+            "initdb",
+            &[
+                "-D",
+                d,
+                "-A",
+                "trust",
+                "-U",
+                "ctaflow",
+                "-E",
+                "UTF8",
+                "--locale=C",
+            ],
+        );
+        let port = free_port();
+        // Durability is PostgreSQL's own, tested by its authors: off here
+        // for speed. The socket goes in the data directory.
+        let options = format!(
+            "-p {port} -c listen_addresses=127.0.0.1 -c unix_socket_directories={d} \
+             -c fsync=off -c synchronous_commit=off -c full_page_writes=off"
+        );
+        let log = data.join("server.log");
+        run(
+            "pg_ctl",
+            &[
+                "-D",
+                d,
+                "-l",
+                log.to_str().unwrap(),
+                "-w",
+                "-t",
+                "60",
+                "-o",
+                &options,
+                "start",
+            ],
+        );
+        Postgres {
+            bin,
+            data,
+            url: format!("postgres://ctaflow@127.0.0.1:{port}/postgres"),
+        }
+    }
+
+    /// A connection for checks made behind the servers' backs.
+    pub async fn pool(&self) -> sqlx::PgPool {
+        sqlx::PgPool::connect(&self.url)
+            .await
+            .expect("connect to the test PostgreSQL")
+    }
+}
+
+impl Drop for Postgres {
+    fn drop(&mut self) {
+        let mut cmd = Command::new(self.bin.join("pg_ctl"));
+        cmd.args([
+            "-D",
+            self.data.to_str().unwrap_or_default(),
+            "-m",
+            "immediate",
+            "stop",
+        ])
+        .stdout(Stdio::null())
+        .stderr(Stdio::null());
+        if let Ok(m) = std::fs::metadata(&self.data) {
+            cmd.uid(m.uid()).gid(m.gid());
+        }
+        let _ = cmd.status();
+        let _ = std::fs::remove_dir_all(&self.data);
+    }
+}
+
+fn done(verdict: &str) -> Outcome {
+    Outcome::Succeeded {
+        summary: Summary {
+            result_status: "ok".into(),
+            verdict: Some(json!({ "verdict": verdict }).to_string()),
+            ..Summary::default()
+        },
+        result: "{}".into(),
+    }
+}
+
+/// The queue's contract, the same on either backend: deduplicated posts,
+/// claims by concurrent workers each taken once, leases, cancel, release,
+/// reaping, delete, conditional versions.
+async fn queue_contract(s: &Store) {
+    let name = s.backend().as_str();
+    // Twenty identical posts at once queue one job.
+    let posts: Vec<_> = (0..20)
+        .map(|_| {
+            let s = s.clone();
+            tokio::spawn(async move {
+                s.insert_unless_active("area_table", r#"{"same":true}"#, 3)
+                    .await
+                    .unwrap()
+            })
+        })
+        .collect();
+    let mut ids = HashSet::new();
+    let mut fresh = 0;
+    for p in posts {
+        let (row, existing) = p.await.unwrap();
+        ids.insert(row.id);
+        fresh += usize::from(!existing);
+    }
+    assert_eq!(
+        (ids.len(), fresh),
+        (1, 1),
+        "{name}: identical posts queued {ids:?}"
+    );
+
+    // Forty jobs, eight workers claiming at once: each job taken once.
+    for i in 0..40 {
+        s.insert("area_table", &format!(r#"{{"n":{i}}}"#), 3)
+            .await
+            .unwrap();
+    }
+    let workers: Vec<_> = (0..8)
+        .map(|w| {
+            let s = s.clone();
+            tokio::spawn(async move {
+                let owner = format!("worker-{w}");
+                let mut mine = Vec::new();
+                while let Some(job) = s.claim(&owner, Duration::from_secs(30)).await.unwrap() {
+                    assert_eq!(
+                        s.finish(&job.id, &owner, done("measured"))
+                            .await
+                            .unwrap()
+                            .map(|st| st.as_str()),
+                        Some("succeeded")
+                    );
+                    mine.push(job.id);
+                }
+                mine
+            })
+        })
+        .collect();
+    let mut taken = Vec::new();
+    for w in workers {
+        taken.extend(w.await.unwrap());
+    }
+    let unique: HashSet<&String> = taken.iter().collect();
+    assert_eq!(
+        (taken.len(), unique.len()),
+        (41, 41),
+        "{name}: a job was claimed twice or lost"
+    );
+    let counts: HashMap<String, i64> = s.counts_by_status().await.unwrap().into_iter().collect();
+    assert_eq!(counts.get("succeeded"), Some(&41), "{name}: {counts:?}");
+
+    // A lost lease: the job goes back, the old worker cannot finish it.
+    let row = s.insert("area_table", "{}", 2).await.unwrap();
+    let job = s
+        .claim("old", Duration::from_millis(1))
+        .await
+        .unwrap()
+        .unwrap();
+    assert_eq!(job.id, row.id);
+    tokio::time::sleep(Duration::from_millis(20)).await;
+    assert_eq!(s.reap_expired().await.unwrap(), (1, 0), "{name}");
+    assert_eq!(
+        s.heartbeat(&row.id, "old", Duration::from_secs(5))
+            .await
+            .unwrap(),
+        None
+    );
+    let again = s
+        .claim("new", Duration::from_secs(30))
+        .await
+        .unwrap()
+        .unwrap();
+    assert_eq!((again.id.as_str(), again.attempts), (row.id.as_str(), 2));
+    assert_eq!(
+        s.finish(&row.id, "old", done("measured")).await.unwrap(),
+        None,
+        "{name}"
+    );
+    // A cancel requested while it runs wins over the outcome.
+    assert_eq!(
+        s.heartbeat(&row.id, "new", Duration::from_secs(5))
+            .await
+            .unwrap(),
+        Some(false)
+    );
+    s.cancel(&row.id).await.unwrap();
+    assert_eq!(
+        s.cancel_requested(&row.id, "new").await.unwrap(),
+        Some(true)
+    );
+    let end = s.finish(&row.id, "new", done("measured")).await.unwrap();
+    assert_eq!(end.map(|st| st.as_str()), Some("canceled"), "{name}");
+
+    // Given back at shutdown: queued again, the attempt not counted.
+    let row = s.insert("area_table", r#"{"back":1}"#, 3).await.unwrap();
+    s.claim("w", Duration::from_secs(30))
+        .await
+        .unwrap()
+        .unwrap();
+    s.progress(&row.id, "w", 0.5, "segmenting").await.unwrap();
+    s.release(&row.id, "w").await.unwrap();
+    let back = s.get(&row.id).await.unwrap().unwrap();
+    assert_eq!(
+        (back.status.as_str(), back.attempts, back.progress),
+        ("queued", 0, 0.0)
+    );
+    let (v, status) = s.version(&row.id).await.unwrap().unwrap();
+    assert_eq!((v, status.as_str()), (back.updated_ms, "queued"), "{name}");
+
+    // Newest first, paged by cursor, filtered by status.
+    let page = s.list(None, None, 2).await.unwrap();
+    assert_eq!(page[0].id, row.id, "{name}");
+    let next = s.list(None, Some(&page[1].id), 1000).await.unwrap();
+    assert_eq!(page.len() + next.len(), 43, "{name}");
+    let queued = s
+        .list(Some(ctaflow::service::store::JobStatus::Queued), None, 10)
+        .await
+        .unwrap();
+    assert_eq!(queued.len(), 1, "{name}");
+    assert_eq!(
+        s.delete(&row.id).await.unwrap(),
+        ctaflow::service::store::DeleteOutcome::Deleted
+    );
+    assert!(s.get(&row.id).await.unwrap().is_none());
+
+    // A study analysis knows its study.
+    let study = s
+        .insert("study", r#"{"study_uid":"1.2.3.4","options":{}}"#, 3)
+        .await
+        .unwrap();
+    assert_eq!(study.study_uid.as_deref(), Some("1.2.3.4"), "{name}");
+    let ready = s.ready().await.unwrap();
+    assert_eq!(ready.backend, s.backend());
+    assert!(ready.migration >= 1, "{name}");
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 4)]
+async fn the_queue_keeps_its_contract_on_sqlite_and_on_postgresql() {
+    let sqlite = Store::open(&temp_dir("contract-sqlite")).await.unwrap();
+    assert_eq!(sqlite.backend(), Backend::Sqlite);
+    queue_contract(&sqlite).await;
+
+    let pg = Postgres::start("contract-pg");
+    let store = Store::connect(&temp_dir("contract-pg-data"), Some(&pg.url))
+        .await
+        .unwrap();
+    assert_eq!(store.backend(), Backend::Postgres);
+    queue_contract(&store).await;
+    // A second server migrating the same database finds it done.
+    let second = Store::connect(&temp_dir("contract-pg-data"), Some(&pg.url))
+        .await
+        .unwrap();
+    assert_eq!(
+        second.ready().await.unwrap().migration,
+        store.ready().await.unwrap().migration
+    );
+
+    let bad = Store::connect(&temp_dir("contract-bad"), Some("mysql://x@localhost/y")).await;
+    let err = bad.err().map(|e| e.to_string()).unwrap_or_default();
+    assert!(err.contains("postgres://"), "{err}");
+}
+
+/// A node of the cluster: `workers` analysis workers (0: API only), a
+/// short lease so that a killed node's job is taken back within seconds,
+/// and automatic analysis of studies quiet for a second.
+fn node(dir: &Path, url: &str, workers: &str) -> App {
+    App::start_in(
+        dir,
+        &[
+            "--database-url",
+            url,
+            "--workers",
+            workers,
+            "--lease-seconds",
+            "1",
+            "--max-attempts",
+            "1000",
+            "--auto-analyze-after-seconds",
+            "1",
+        ],
+    )
+}
+
+fn small_table_body(n: usize) -> Value {
+    let mut t = crate::phantom::table(500.0, 12);
+    t.positions_cm.truncate(21);
+    for row in &mut t.areas_cm2 {
+        row.truncate(21);
+    }
+    // Each its own input (the last area by a hair): none deduplicated.
+    if let Some(last) = t.areas_cm2.last_mut().and_then(|r| r.last_mut()) {
+        *last += n as f64 * 1e-9;
+    }
+    json!({"areas": t, "options": {"harmonics": 4}})
+}
+
+async fn stow(app: &App, files: &[PathBuf]) -> Value {
+    let boundary = "cluster-boundary";
+    let mut body = Vec::new();
+    for f in files {
+        body.extend_from_slice(
+            format!("--{boundary}\r\nContent-Type: application/dicom\r\n\r\n").as_bytes(),
+        );
+        body.extend_from_slice(&std::fs::read(f).unwrap());
+        body.extend_from_slice(b"\r\n");
+    }
+    body.extend_from_slice(format!("--{boundary}--\r\n").as_bytes());
+    let r = app
+        .client
+        .post(format!("{}/dicomweb/studies", app.base))
+        .header(
+            "content-type",
+            format!("multipart/related; type=\"application/dicom\"; boundary={boundary}"),
+        )
+        .header("accept", "application/dicom+json")
+        .body(body)
+        .send()
+        .await
+        .unwrap();
+    assert_eq!(r.status(), 200);
+    r.json().await.unwrap()
+}
+
+/// Three servers on one PostgreSQL and one data directory, one of them API
+/// only: 200 analyses posted to all three and a study posted to two at
+/// once; one server killed with SIGKILL while it computes, and restarted.
+/// Every accepted job finishes exactly once, every instance is stored
+/// once, the study is analysed automatically once, nothing is stuck.
+#[tokio::test(flavor = "multi_thread", worker_threads = 4)]
+async fn three_servers_on_one_postgresql_lose_and_duplicate_nothing() {
+    let pg = Postgres::start("cluster-pg");
+    let dir = temp_dir("cluster");
+    let mut a = node(&dir, &pg.url, "1");
+    let b = node(&dir, &pg.url, "1");
+    let c = node(&dir, &pg.url, "0");
+    for n in [&a, &b, &c] {
+        let r = n.get("/readyz", &[]).await.json();
+        assert_eq!(
+            r["database"],
+            json!({"backend": "postgres", "migration": 1}),
+            "{r}"
+        );
+    }
+
+    // 200 analyses, posted to the three in turn, 8 at a time.
+    let bases = Arc::new([a.base.clone(), b.base.clone(), c.base.clone()]);
+    let client = reqwest::Client::new();
+    let mut accepted = Vec::new();
+    for chunk in (0..200).collect::<Vec<_>>().chunks(8) {
+        let posts: Vec<_> = chunk
+            .iter()
+            .map(|&n| {
+                let (client, bases) = (client.clone(), bases.clone());
+                tokio::spawn(async move {
+                    let r = client
+                        .post(format!("{}/v1/analyses", bases[n % 3]))
+                        .json(&small_table_body(n))
+                        .send()
+                        .await
+                        .unwrap();
+                    assert_eq!(r.status(), 202);
+                    r.json::<Value>().await.unwrap()["id"]
+                        .as_str()
+                        .unwrap()
+                        .to_owned()
+                })
+            })
+            .collect();
+        for p in posts {
+            accepted.push(p.await.unwrap());
+        }
+    }
+
+    // The same study posted to two servers at once: stored once.
+    let spec = StudySpec::axial("cluster-study", 8, 8, 2);
+    let files = write_pattern(&spec, &temp_dir("cluster-study"));
+    let (ra, rb) = tokio::join!(stow(&a, &files), stow(&b, &files));
+    let listed = |v: &Value| v["00081199"]["Value"].as_array().map_or(0, |x| x.len());
+    assert_eq!(listed(&ra), files.len(), "{ra}");
+    assert_eq!(listed(&rb), files.len(), "{rb}");
+
+    // Kill the first server while it computes; restart it later.
+    let start = Instant::now();
+    while !a.logs().iter().any(|l| l.contains("job running")) {
+        assert!(
+            start.elapsed() < Duration::from_secs(30),
+            "node a never ran a job"
+        );
+        tokio::time::sleep(Duration::from_millis(10)).await;
+    }
+    a.kill();
+    let mut logs = a.logs();
+    tokio::time::sleep(Duration::from_secs(2)).await;
+    let a2 = node(&dir, &pg.url, "1");
+
+    for id in &accepted {
+        let done = c.wait_done(id, Duration::from_secs(600)).await;
+        assert_eq!(done["status"], "succeeded", "{done}");
+    }
+    // The study's automatic analysis: once, by whichever node swept first.
+    let study_jobs = || async {
+        let all = c
+            .send(
+                reqwest::Method::GET,
+                "/v1/analyses",
+                &[],
+                "?limit=500",
+                None,
+                None,
+            )
+            .await
+            .json();
+        all["items"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .filter(|i| i["study_uid"] == spec.study_uid())
+            .map(|i| i["id"].as_str().unwrap().to_owned())
+            .collect::<Vec<_>>()
+    };
+    let start = Instant::now();
+    while study_jobs().await.is_empty() {
+        assert!(
+            start.elapsed() < Duration::from_secs(60),
+            "the study was never analysed"
+        );
+        tokio::time::sleep(Duration::from_millis(200)).await;
+    }
+    // Every node has swept several times since.
+    tokio::time::sleep(Duration::from_secs(3)).await;
+    let jobs = study_jobs().await;
+    assert_eq!(jobs.len(), 1, "the study was analysed {} times", jobs.len());
+    c.wait_done(&jobs[0], Duration::from_secs(300)).await;
+
+    let db = pg.pool().await;
+    let stuck: i64 =
+        sqlx::query_scalar("SELECT COUNT(*) FROM analyses WHERE status IN ('queued', 'running')")
+            .fetch_one(&db)
+            .await
+            .unwrap();
+    assert_eq!(stuck, 0);
+    let rows: i64 = sqlx::query_scalar("SELECT COUNT(*) FROM instances")
+        .fetch_one(&db)
+        .await
+        .unwrap();
+    assert_eq!(rows as usize, files.len());
+
+    for n in [&b, &c, &a2] {
+        logs.extend(n.logs());
+    }
+    let finished = count_by_job(&logs, "job finished");
+    let unlogged = accepted
+        .iter()
+        .filter(|id| !finished.contains_key(*id))
+        .count();
+    let twice: Vec<_> = finished.iter().filter(|(_, n)| **n > 1).collect();
+    assert!(twice.is_empty(), "finished more than once: {twice:?}");
+    // The log line follows the commit: a kill between the two leaves one
+    // finished job without its line, no more (one worker was killed).
+    assert!(unlogged <= 1, "{unlogged} finished jobs without a log line");
+    let ran_on_c = count_by_job(&c.logs(), "job running");
+    assert!(
+        ran_on_c.is_empty(),
+        "the API-only node ran jobs: {ran_on_c:?}"
+    );
+    let retaken = count_by_job(&logs, "job running")
+        .values()
+        .filter(|n| **n > 1)
+        .count();
+
+    let held = stored(&dir);
+    assert_eq!(held.len(), files_under(&dir.join("instances")).len());
+    assert_same_instances(&files, &held);
+    eprintln!(
+        "cluster: {} analyses on 3 servers ({} ran twice after the kill), {} instances stored once, \
+         study analysed once",
+        accepted.len(),
+        retaken,
+        held.len()
+    );
+}
+
+impl Postgres {
+    /// A fresh database on this server, for one test's store.
+    pub async fn database(&self, name: &str) -> String {
+        let db = self.pool().await;
+        sqlx::query(sqlx::AssertSqlSafe(format!("CREATE DATABASE {name}")))
+            .execute(&db)
+            .await
+            .unwrap();
+        db.close().await;
+        self.url.replace("/postgres", &format!("/{name}"))
+    }
+}
+
+/// The API tests that exercise the store most, on PostgreSQL: the same
+/// tests as on SQLite, each on a database of its own.
+#[tokio::test(flavor = "multi_thread", worker_threads = 4)]
+async fn the_api_answers_the_same_on_postgresql() {
+    let pg = Postgres::start("api-pg");
+    let (qido, wado, corrections, round_trip, twice) = (
+        pg.database("qido").await,
+        pg.database("wado").await,
+        pg.database("corrections").await,
+        pg.database("round_trip").await,
+        pg.database("twice").await,
+    );
+    tokio::join!(
+        crate::dicomweb::qido_searches_on(Some(&qido)),
+        crate::dicomweb::wado_retrieves_on(Some(&wado)),
+        crate::dicomweb::corrections_on(Some(&corrections)),
+        crate::service::round_trip_on(Some(&round_trip)),
+        crate::service::posted_twice_on(Some(&twice)),
+    );
+}
