@@ -601,12 +601,13 @@ impl Postgres {
 #[tokio::test(flavor = "multi_thread", worker_threads = 4)]
 async fn the_api_answers_the_same_on_postgresql() {
     let pg = Postgres::start("api-pg");
-    let (qido, wado, corrections, round_trip, twice) = (
+    let (qido, wado, corrections, round_trip, twice, outbox) = (
         pg.database("qido").await,
         pg.database("wado").await,
         pg.database("corrections").await,
         pg.database("round_trip").await,
         pg.database("twice").await,
+        pg.database("outbox").await,
     );
     tokio::join!(
         crate::dicomweb::qido_searches_on(Some(&qido)),
@@ -614,5 +615,6 @@ async fn the_api_answers_the_same_on_postgresql() {
         crate::dicomweb::corrections_on(Some(&corrections)),
         crate::service::round_trip_on(Some(&round_trip)),
         crate::service::posted_twice_on(Some(&twice)),
+        crate::reports::deliveries_on(Some(&outbox)),
     );
 }

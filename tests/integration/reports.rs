@@ -594,6 +594,11 @@ fn black_hole() -> (std::net::TcpListener, u16) {
 
 #[tokio::test]
 async fn deliveries_retry_a_dead_destination_and_survive_a_kill_mid_delivery() {
+    deliveries_on(None).await;
+}
+
+/// The outbox on the store in `db` (PostgreSQL) or SQLite.
+pub async fn deliveries_on(db: Option<&str>) {
     let dead = format!("dead=http://127.0.0.1:{}/dicom-web/studies", free_port());
     let (hole, hole_port) = black_hole();
     let stuck = format!("pacs=http://127.0.0.1:{hole_port}/dicom-web/studies");
@@ -615,7 +620,7 @@ async fn deliveries_retry_a_dead_destination_and_survive_a_kill_mid_delivery() {
         "--report-destination",
         &stuck,
     ]);
-    let mut app = App::start_in(&data, &args);
+    let mut app = App::start_on(db, &data, &args);
     let (id, study, _) = finished_study_analysis(&app).await;
 
     // The delivery to the black hole is in flight: kill the server now.
@@ -640,7 +645,7 @@ async fn deliveries_retry_a_dead_destination_and_survive_a_kill_mid_delivery() {
     let pacs = format!("pacs={}", orthanc.stow_url());
     let mut args: Vec<&str> = common.to_vec();
     args.extend(["--report-destination", &dead, "--report-destination", &pacs]);
-    let app = App::start_in(&data, &args);
+    let app = App::start_on(db, &data, &args);
     let start = Instant::now();
     let items = loop {
         let items = deliveries(&app, &id).await;
