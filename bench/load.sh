@@ -27,19 +27,23 @@ json.dump({"areas": t, "options": {"harmonics": 8}}, open(f"{w}/one.json", "w"))
 t["positions_cm"] = t["positions_cm"][:31]
 t["areas_cm2"] = [r[:31] for r in t["areas_cm2"]]
 # About a second of CPU each: a fine alpha scan on a fine time grid.
-json.dump({"areas": t, "options": {"harmonics": 8, "scan_points_per_decade": 200, "curve_points": 4001}},
+json.dump({"areas": t, "options": {"harmonics": 8, "scan_points_per_decade": 100, "curve_points": 2001}},
           open(f"{w}/busy.json", "w"))
 PY
-post() { curl -sf -H 'content-type: application/json' --data-binary @"$1" "$base/v1/analyses"; }
+post() { curl -sf -H 'content-type: application/json' --data-binary @"$1" "$base/v1/analyses${2:-}"; }
 id=$(post "$work/one.json" | python3 -c 'import json,sys; print(json.load(sys.stdin)["id"])')
 until curl -sf "$base/v1/analyses/$id" | grep -q '"status":"succeeded"'; do sleep 0.1; done
 size=$(curl -sf "$base/v1/analyses/$id" | wc -c)
 queued=$(( secs * 4 + 10 ))
-for _ in $(seq "$queued"); do post "$work/busy.json" >/dev/null; done
+for _ in $(seq "$queued"); do post "$work/busy.json" "?allow_duplicate=true" >/dev/null; done
 queue() { curl -sf "$base/metrics" | grep -E '^ctaflow_analyses\{status="(queued|running)"\}' | tr '\n' ' '; }
 echo "queued $queued busy jobs; before: $(queue)"
 echo "== GET /v1/analyses/{id} of a succeeded analysis ($size bytes), $conns connections, ${secs}s"
 wrk -t2 -c"$conns" -d"${secs}s" --latency "$base/v1/analyses/$id"
+echo "after: $(queue)"
+gz=$(curl -sf -H 'accept-encoding: gzip' "$base/v1/analyses/$id" | wc -c)
+echo "== the same with gzip negotiated ($gz bytes), ${secs}s"
+wrk -t2 -c"$conns" -d"${secs}s" --latency -H 'Accept-Encoding: gzip' "$base/v1/analyses/$id"
 echo "after: $(queue)"
 busy=$(curl -sf "$base/v1/analyses?status=queued&limit=1" | python3 -c 'import json,sys; print(json.load(sys.stdin)["items"][-1]["id"])')
 echo "== GET /v1/analyses/{id} of a queued analysis (what a polling dashboard asks), ${secs}s"

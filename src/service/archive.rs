@@ -488,7 +488,8 @@ impl Archive {
         }
         touch_study(&mut tx, &meta.study_uid, now).await?;
         sqlx::query(
-            "UPDATE analyses SET stale_ms = $1, stale_reason = $2 \
+            // updated_ms too: the analysis's ETag changes with it.
+            "UPDATE analyses SET stale_ms = $1, updated_ms = $1, stale_reason = $2 \
              WHERE kind = 'study' AND stale_ms IS NULL AND study_uid = $3",
         )
         .bind(now)

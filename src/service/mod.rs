@@ -15,6 +15,7 @@ pub mod multipart;
 pub mod outbox;
 pub mod queue;
 pub mod reports;
+pub mod result_cache;
 pub mod routes;
 pub mod state;
 pub mod store;
@@ -175,6 +176,8 @@ pub async fn serve(config: ServeConfig) -> Result<()> {
             max_zip_ratio: config.max_zip_ratio,
         },
         job_budget_seconds: config.job_budget_seconds,
+        // About fifty finished study analyses, in every coding asked for.
+        results: Arc::new(result_cache::ResultCache::new(64 << 20)),
     };
     let http = routes::HttpOptions {
         request_timeout: Duration::from_secs(config.request_timeout_seconds.max(1)),

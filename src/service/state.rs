@@ -8,6 +8,7 @@ use tokio::sync::Notify;
 use super::archive::Archive;
 use super::auth::Tokens;
 use super::dimse::scp::ScpStatus;
+use super::result_cache::ResultCache;
 use super::store::Store;
 use super::upload::UploadLimits;
 
@@ -27,4 +28,6 @@ pub struct AppState {
     pub job_budget_seconds: f64,
     /// The DIMSE listener, when `--dicom-listen` is set.
     pub dicom: Option<ScpStatus>,
+    /// Finished analyses' responses, ready to send.
+    pub results: Arc<ResultCache>,
 }

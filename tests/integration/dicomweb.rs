@@ -865,7 +865,7 @@ async fn with_overwrite_a_corrected_instance_replaces_the_stored_one_and_stales_
 /// Corrections on the store in `db` (PostgreSQL) or SQLite.
 pub async fn corrections_on(db: Option<&str>) {
     let data = temp_dir("corrections");
-    let app = App::start_on(db, &data, &["--workers", "0", "--overwrite-instances"]);
+    let app = App::start_on(db, &data, &["--workers", "1", "--overwrite-instances"]);
     let (a, pa, _, _) = two_studies("corrections");
     let files: Vec<Vec<u8>> = pa.iter().map(|p| std::fs::read(p).unwrap()).collect();
     let parts: Vec<(Option<&str>, &[u8])> = files
@@ -885,10 +885,10 @@ pub async fn corrections_on(db: Option<&str>) {
         .await;
     assert_eq!(r.status, 202, "{}", r.text);
     let id = r.json()["id"].as_str().unwrap().to_owned();
-    assert_eq!(
-        app.get("/v1/analyses/{id}", &[&id]).await.json()["stale"],
-        Value::Null
-    );
+    // Finished (the pattern is no aorta: failed), read, and so cached.
+    let done = app.wait_done(&id, std::time::Duration::from_secs(60)).await;
+    assert_eq!(done["stale"], Value::Null);
+    let before = app.get("/v1/analyses/{id}", &[&id]).await;
 
     // The same SOP Instance UID with other bytes: a correction.
     retag(&pa[0], &[(tags::SERIES_DESCRIPTION, VR::LO, "corrected")]);
@@ -914,7 +914,10 @@ pub async fn corrections_on(db: Option<&str>) {
         parts_of(&h, &body)[0].1 == corrected,
         "the corrected instance is served"
     );
-    let stale = &app.get("/v1/analyses/{id}", &[&id]).await.json()["stale"];
+    // The mark changes the analysis's version: never the cached answer.
+    let after = app.get("/v1/analyses/{id}", &[&id]).await;
+    assert_ne!(after.headers["etag"], before.headers["etag"]);
+    let stale = &after.json()["stale"];
     assert!(
         stale["reason"]
             .as_str()

@@ -4,7 +4,7 @@ use axum::Json;
 use axum::body::Bytes;
 use axum::extract::rejection::{BytesRejection, QueryRejection};
 use axum::extract::{Path, Query, State};
-use axum::http::{HeaderMap, StatusCode, header};
+use axum::http::{HeaderMap, HeaderValue, StatusCode, header};
 use axum::response::{IntoResponse, Response};
 use serde::{Deserialize, Serialize};
 
@@ -12,6 +12,7 @@ use crate::engine::{AnalysisOptions, AreaTable, InputError, Reconstruction};
 use crate::report::csv::curves_csv;
 use crate::service::error::{ApiResult, Problem};
 use crate::service::jobs::{AreaTableInput, KIND_AREA_TABLE};
+use crate::service::result_cache::preferred;
 use crate::service::state::AppState;
 use crate::service::store::{AnalysisRow, CancelOutcome, DeleteOutcome, JobStatus};
 use crate::service::views::AnalysisView;
@@ -274,19 +275,55 @@ pub async fn get(
     if matches {
         return Ok((StatusCode::NOT_MODIFIED, [(header::ETAG, tag)]).into_response());
     }
-    let row = state.store.get(&id).await?.ok_or_else(not_found)?;
-    let deliveries = crate::service::outbox::list(&state.store, &id).await?;
-    let mut view = AnalysisView::from_row(row, true);
-    view.deliveries = Some(deliveries);
-    let body = view.to_json();
-    Ok((
+    let finished = status
+        .parse::<JobStatus>()
+        .is_ok_and(JobStatus::is_terminal);
+    let cached = match state.results.get(&id, &tag) {
+        Some(c) => c,
+        None => {
+            let row = state.store.get(&id).await?.ok_or_else(not_found)?;
+            let deliveries = crate::service::outbox::list(&state.store, &id).await?;
+            let mut view = AnalysisView::from_row(row, true);
+            view.deliveries = Some(deliveries);
+            let body = Bytes::from(view.to_json());
+            if !finished {
+                return Ok(json_response(tag, body, None));
+            }
+            state.results.put(&id, &tag, body)
+        }
+    };
+    // Compressed once per version, not per request (the compression layer
+    // leaves a response that has its Content-Encoding alone).
+    let coding = headers
+        .get(header::ACCEPT_ENCODING)
+        .and_then(|v| v.to_str().ok())
+        .and_then(preferred);
+    if let Some(coding) = coding
+        && cached.identity.len() > 1024
+    {
+        let body = cached.encoded(coding).await;
+        if !body.is_empty() {
+            return Ok(json_response(tag, body, Some(coding.as_str())));
+        }
+    }
+    Ok(json_response(tag, cached.identity.clone(), None))
+}
+
+fn json_response(tag: String, body: Bytes, encoding: Option<&'static str>) -> Response {
+    let mut res = (
         [
             (header::ETAG, tag),
             (header::CONTENT_TYPE, "application/json".to_owned()),
         ],
         body,
     )
-        .into_response())
+        .into_response();
+    if let Some(e) = encoding {
+        let h = res.headers_mut();
+        h.insert(header::CONTENT_ENCODING, HeaderValue::from_static(e));
+        h.insert(header::VARY, HeaderValue::from_static("accept-encoding"));
+    }
+    res
 }
 
 #[derive(Debug, Deserialize)]
