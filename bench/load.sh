@@ -6,7 +6,7 @@ set -euo pipefail
 cd "$(dirname "$0")/.."
 secs=${1:-20}
 conns=${2:-32}
-bin=target/release/ctaflow
+bin=${CTAFLOW_BIN:-target/release/ctaflow}
 [ -x "$bin" ] || cargo build --release --bin ctaflow
 work=$(mktemp -d)
 trap 'kill "$pid" 2>/dev/null || true; rm -rf "$work"' EXIT
