@@ -79,21 +79,51 @@ pub fn write_rendered_study(spec: &RenderSpec, table: &AreaTable, dir: &Path) ->
     let paths = renderer
         .write_study(dir)
         .with_context(|| format!("cannot write the study into {}", dir.display()))?;
-    let [x, y, z] = renderer.seed_mm();
-    let [dx, dy, dz] = renderer.direction();
-    eprintln!(
-        "wrote {} DICOM files to {}: {} phases x {} slices of {}x{} at {} mm, {} mm apart; \
-         seed point ({x:.2}, {y:.2}, {z:.2}) mm, centerline direction ({dx:.4}, {dy:.4}, {dz:.4})",
-        paths.len(),
-        dir.display(),
-        renderer.phases(),
-        renderer.slices(),
-        spec.rows,
-        spec.columns,
-        spec.pixel_spacing_mm,
-        spec.slice_spacing_mm,
-    );
+    let written = Written {
+        files: paths.len(),
+        dir,
+        phases: renderer.phases(),
+        slices: renderer.slices(),
+        size: [spec.rows, spec.columns],
+        spacing_mm: [spec.pixel_spacing_mm, spec.slice_spacing_mm],
+        seed_mm: renderer.seed_mm(),
+        direction: renderer.direction(),
+    };
+    eprintln!("{}", written.say());
     Ok(())
+}
+
+/// What a phantom writer wrote, said on standard error (the tests read
+/// the seed point from it).
+struct Written<'a> {
+    files: usize,
+    dir: &'a Path,
+    phases: usize,
+    slices: usize,
+    size: [u32; 2],
+    spacing_mm: [f64; 2],
+    seed_mm: [f64; 3],
+    /// The centerline's direction at the start of the stack.
+    direction: [f64; 3],
+}
+
+impl Written<'_> {
+    fn say(&self) -> String {
+        let [x, y, z] = self.seed_mm;
+        let [dx, dy, dz] = self.direction;
+        format!(
+            "wrote {} DICOM files to {}: {} phases x {} slices of {}x{} at {} mm, {} mm apart; \
+             seed point ({x:.2}, {y:.2}, {z:.2}) mm, centerline direction ({dx:.4}, {dy:.4}, {dz:.4})",
+            self.files,
+            self.dir.display(),
+            self.phases,
+            self.slices,
+            self.size[0],
+            self.size[1],
+            self.spacing_mm[0],
+            self.spacing_mm[1],
+        )
+    }
 }
 
 /// The anatomical phantom's settings from a JSON file; an unknown field or
@@ -114,25 +144,20 @@ pub fn write_anatomy_study(spec: &AnatomySpec, table: &AreaTable, dir: &Path) ->
     let paths = anatomy
         .write_study(dir)
         .with_context(|| format!("cannot write the study into {}", dir.display()))?;
-    let [x, y, z] = anatomy.seed_mm();
     let (a, b) = (anatomy.centerline_mm(0.0), anatomy.centerline_mm(1.0));
-    let d: Vec<f64> = (0..3).map(|i| b[i] - a[i]).collect();
+    let d = [b[0] - a[0], b[1] - a[1], b[2] - a[2]];
     let n = d.iter().map(|v| v * v).sum::<f64>().sqrt();
-    eprintln!(
-        "wrote {} DICOM files to {}: {} phases x {} slices of {}x{} at {} mm, {} mm apart; \
-         seed point ({x:.2}, {y:.2}, {z:.2}) mm, centerline direction at the start ({:.4}, {:.4}, {:.4})",
-        paths.len(),
-        dir.display(),
-        table.phases.len(),
-        anatomy.slices(),
-        spec.rows,
-        spec.columns,
-        spec.pixel_spacing_mm,
-        spec.slice_spacing_mm,
-        d[0] / n,
-        d[1] / n,
-        d[2] / n,
-    );
+    let written = Written {
+        files: paths.len(),
+        dir,
+        phases: table.phases.len(),
+        slices: anatomy.slices(),
+        size: [spec.rows, spec.columns],
+        spacing_mm: [spec.pixel_spacing_mm, spec.slice_spacing_mm],
+        seed_mm: anatomy.seed_mm(),
+        direction: d.map(|v| v / n),
+    };
+    eprintln!("{}", written.say());
     Ok(())
 }
 

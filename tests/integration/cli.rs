@@ -24,6 +24,15 @@ fn analyze(table: &str, options: Option<&str>) -> Output {
     cmd.output().unwrap()
 }
 
+/// The "seed point (x, y, z) mm" a phantom writer says, as `x,y,z`.
+fn seed_point(said: &str) -> String {
+    said.split("seed point (")
+        .nth(1)
+        .and_then(|s| s.split(')').next())
+        .map(|s| s.replace(' ', ""))
+        .unwrap_or_else(|| panic!("no seed point in: {said}"))
+}
+
 fn table_json(phases: usize, positions: usize, area: impl Fn(usize, usize) -> f64) -> String {
     let ph: Vec<f64> = (0..phases).map(|i| i as f64 / phases as f64).collect();
     let xs: Vec<f64> = (0..positions).map(|j| j as f64 * 0.1).collect();
@@ -244,12 +253,7 @@ fn analyze_study_segments_a_phantom_written_by_phantom_dicom() {
         String::from_utf8_lossy(&out.stdout),
         String::from_utf8_lossy(&out.stderr)
     );
-    let seed = said
-        .split("seed point (")
-        .nth(1)
-        .and_then(|s| s.split(')').next())
-        .map(|s| s.replace(' ', ""))
-        .unwrap_or_else(|| panic!("no seed point in: {said}"));
+    let seed = seed_point(&said);
     let result = dir.join("result.json");
     let out = bin()
         .args(["analyze", "--study"])
@@ -346,12 +350,7 @@ fn phantom_anatomy_renders_a_study_that_analyze_measures() {
         .unwrap();
     let said = String::from_utf8_lossy(&out.stderr).into_owned();
     assert!(out.status.success(), "{said}");
-    let seed = said
-        .split("seed point (")
-        .nth(1)
-        .and_then(|s| s.split(')').next())
-        .map(|s| s.replace(' ', ""))
-        .unwrap_or_else(|| panic!("no seed point in: {said}"));
+    let seed = seed_point(&said);
     let result = dir.join("result.json");
     let out = bin()
         .args(["analyze", "--study"])
