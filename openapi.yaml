@@ -393,10 +393,14 @@ paths:
       operationId: getAnalysis
       summary: Read one analysis
       description: >-
-        The analysis' status and progress; once it has succeeded, also the engine's full
-        result under `result`. A failed analysis carries its problem under `error`.
+        The analysis' status and progress; once it has succeeded, also the engine's
+        result under `result`, except its two largest parts, which are resources of their
+        own: the flow field (`links.flow_field`) and a study analysis' contours
+        (`links.contours`). A failed analysis carries its problem under `error`.
         The response has an `ETag`; a poller that sends it back in `If-None-Match`
-        gets 304 without a body while nothing has changed.
+        gets 304 without a body while nothing has changed. A finished analysis is served
+        from memory, compressed once per version (gzip or br, as negotiated); a change made
+        through another server of a cluster shows within a second.
       parameters:
         - name: If-None-Match
           in: header
@@ -535,6 +539,80 @@ paths:
           description: >-
             No curves: the analysis has not succeeded (yet), or it succeeded without an
             answer (status other than `ok`; the detail gives the reason).
+          content:
+            application/problem+json:
+              schema:
+                $ref: '#/components/schemas/Problem'
+        '500':
+          $ref: '#/components/responses/InternalError'
+        '503':
+          $ref: '#/components/responses/StoreUnavailable'
+  /v1/analyses/{id}/flow-field:
+    parameters:
+      - $ref: '#/components/parameters/AnalysisId'
+    get:
+      tags: [analyses]
+      operationId: getAnalysisFlowField
+      summary: The flow field q(t, x)
+      description: >-
+        The flow at every time sample and every position of the table, of a succeeded
+        analysis: `flow_field_cm3_s[k][j]` at `t_s[k]`, `positions_cm[j]`. Served on its own,
+        not in the analysis' `result`, because it is most of an area-table result.
+      responses:
+        '200':
+          description: The flow field.
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/FlowField'
+        '401':
+          $ref: '#/components/responses/Unauthorized'
+        '404':
+          $ref: '#/components/responses/NotFound'
+        '408':
+          $ref: '#/components/responses/RequestTimeout'
+        '409':
+          description: >-
+            No flow field: the analysis has not succeeded (yet), or it succeeded without an
+            answer (the detail gives the reason).
+          content:
+            application/problem+json:
+              schema:
+                $ref: '#/components/schemas/Problem'
+        '500':
+          $ref: '#/components/responses/InternalError'
+        '503':
+          $ref: '#/components/responses/StoreUnavailable'
+  /v1/analyses/{id}/contours:
+    parameters:
+      - $ref: '#/components/parameters/AnalysisId'
+    get:
+      tags: [analyses]
+      operationId: getAnalysisContours
+      summary: A study analysis' contours
+      description: >-
+        The segmented lumen contour of every followed slice in every phase, in the slice's
+        pixel coordinates, of a succeeded study analysis. Served on its own, not in the
+        analysis' `result`, because it is most of a study result (about a megabyte).
+      responses:
+        '200':
+          description: The contours.
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/Contours'
+        '401':
+          $ref: '#/components/responses/Unauthorized'
+        '404':
+          description: No such analysis, or one made from an area table (it has no images).
+          content:
+            application/problem+json:
+              schema:
+                $ref: '#/components/schemas/Problem'
+        '408':
+          $ref: '#/components/responses/RequestTimeout'
+        '409':
+          description: The analysis has not succeeded (yet).
           content:
             application/problem+json:
               schema:
@@ -2276,6 +2354,38 @@ components:
         study:
           type: string
           description: Study analyses - `/v1/studies/{study_uid}`, the analysed study.
+        flow_field:
+          type: string
+          description: Once succeeded - `/v1/analyses/{id}/flow-field`, the flow field q(t, x).
+        contours:
+          type: string
+          description: Study analyses, once succeeded - `/v1/analyses/{id}/contours`, the contours of every slice and phase.
+    FlowField:
+      type: object
+      additionalProperties: false
+      required: [t_s, positions_cm, flow_field_cm3_s]
+      properties:
+        t_s:
+          type: array
+          description: One cardiac cycle, s; t = 0 and t = T both included.
+          items: {type: number}
+        positions_cm:
+          type: array
+          description: The table's positions, cm.
+          items: {type: number}
+        flow_field_cm3_s:
+          type: array
+          description: q(t, x), cm³/s; `flow_field_cm3_s[k][j]` at `t_s[k]`, `positions_cm[j]`.
+          items:
+            type: array
+            items: {type: number}
+    Contours:
+      type: object
+      additionalProperties: false
+      required: [contours]
+      properties:
+        contours:
+          $ref: '#/components/schemas/PhaseContours'
     Analysis:
       type: object
       description: An analysis (a job and, once done, its result).
@@ -2632,7 +2742,6 @@ components:
         - local_flows
         - sensitivity_s
         - positions_cm
-        - flow_field_cm3_s
         - riccati_a
         - riccati_b
         - riccati_c
@@ -2666,7 +2775,10 @@ components:
             type: number
         flow_field_cm3_s:
           type: array
-          description: q(t, x), cm³/s; `flow_field_cm3_s[k][j]` at `t_s[k]`, `positions_cm[j]`.
+          description: >-
+            q(t, x), cm³/s; `flow_field_cm3_s[k][j]` at `t_s[k]`, `positions_cm[j]`. In
+            `ctaflow analyze`'s result; the API serves it at `links.flow_field`
+            (`GET /v1/analyses/{id}/flow-field`), not in `result`.
           items:
             type: array
             items:
@@ -3195,7 +3307,7 @@ components:
     Segmentation:
       type: object
       description: How a study analysis measured its areas (study analyses only).
-      required: [seed, quality, centerline_mm, warnings, contours, image]
+      required: [seed, quality, centerline_mm, warnings, image]
       properties:
         image:
           type: object
@@ -3291,29 +3403,34 @@ components:
           type: array
           items: {type: string}
         contours:
-          type: array
-          description: Per phase, the segmented contour of every followed slice, in the slice's pixel coordinates (row, column).
-          items:
-            type: object
-            required: [phase_percent, slices]
-            properties:
-              phase_percent: {type: number}
-              slices:
-                type: array
-                items:
-                  type: object
-                  required: [slice, area_mm2, converged, points_px]
-                  properties:
-                    slice:
-                      type: integer
-                      description: Index of the slice along the slice normal (0 = lowest position).
-                    area_mm2: {type: number}
-                    converged: {type: boolean}
-                    points_px:
-                      type: array
-                      items:
-                        type: array
-                        items: {type: number}
+          $ref: '#/components/schemas/PhaseContours'
+    PhaseContours:
+      type: array
+      description: >-
+        Per phase, the segmented contour of every followed slice, in the slice's pixel
+        coordinates (row, column). In `ctaflow analyze`'s result; the API serves it at
+        `links.contours` (`GET /v1/analyses/{id}/contours`), not in `result`.
+      items:
+        type: object
+        required: [phase_percent, slices]
+        properties:
+          phase_percent: {type: number}
+          slices:
+            type: array
+            items:
+              type: object
+              required: [slice, area_mm2, converged, points_px]
+              properties:
+                slice:
+                  type: integer
+                  description: Index of the slice along the slice normal (0 = lowest position).
+                area_mm2: {type: number}
+                converged: {type: boolean}
+                points_px:
+                  type: array
+                  items:
+                    type: array
+                    items: {type: number}
     Verdict:
       type: object
       additionalProperties: false

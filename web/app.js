@@ -809,7 +809,14 @@ function showSegmentation(a, r) {
   if (seg.extent) figure(sdl, "Segment extent", seg.extent.detail, "extent");
   figure(sdl, "Contours (not converged, leaks)", seg.quality.contours + " (" + seg.quality.not_converged + ", " + seg.quality.leaks + ")");
   figure(sdl, "Centerline tilt (°)", fmt(seg.quality.tilt_deg, 1));
-  if (!a.links.slice_png) return;
+  if (!a.links.slice_png || !a.links.contours) return;
+  // The contours are a resource of their own (most of a study's result).
+  api(a.links.contours).then((res) => res.json())
+    .then((c) => showContours(a, seg, c.contours))
+    .catch((e) => { $("slice-caption").textContent = "Contours not available: " + e.message; });
+}
+
+function showContours(a, seg, contours) {
   const keep = analysisViewer.source && analysisViewer.source.analysis === a.id;
   let straightPhase = null;
   const straight = (p) => {
@@ -819,7 +826,7 @@ function showSegmentation(a, r) {
       const u = URL.createObjectURL(b);
       blobUrls.push(u);
       $("straight-img").src = u;
-      $("straight-caption").textContent = "Phase " + fmt(seg.contours[p].phase_percent, 0) +
+      $("straight-caption").textContent = "Phase " + fmt(contours[p].phase_percent, 0) +
         " %: the segment straightened along its centerline (top: its start), 40 mm across; the wall the measured area implies in red";
     }).catch((e) => { $("straight-caption").textContent = "Straightened view not available: " + e.message; });
   };
@@ -828,7 +835,7 @@ function showSegmentation(a, r) {
     image: seg.image,
     loaded: (p) => straight(p),
     url: (p, slice) => a.links.slice_png + "?phase=" + p + "&slice=" + slice,
-    phases: seg.contours.map((c) => ({
+    phases: contours.map((c) => ({
       label: fmt(c.phase_percent, 0) + " % of R-R",
       slices: c.slices.map((e) => ({
         index: e.slice,

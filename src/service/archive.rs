@@ -150,6 +150,7 @@ pub struct Corrections {
 pub struct Archive {
     pool: AnyPool,
     backend: Backend,
+    changes: super::store::Changes,
     root: PathBuf,
     tmp: PathBuf,
     replaced: PathBuf,
@@ -240,6 +241,7 @@ impl Archive {
         Ok(Self {
             pool: store.pool().clone(),
             backend: store.backend(),
+            changes: store.changes().clone(),
             root,
             tmp,
             _tmp_lock: std::sync::Arc::new(file),
@@ -501,6 +503,7 @@ impl Archive {
         .execute(&mut *tx)
         .await?;
         tx.commit().await?;
+        self.changes.note();
         let old = self.path_for(old_sha);
         if self.corrections.keep_replaced {
             let kept = self.replaced.join(format!("{old_sha}.dcm"));

@@ -177,7 +177,11 @@ pub async fn serve(config: ServeConfig) -> Result<()> {
         },
         job_budget_seconds: config.job_budget_seconds,
         // About fifty finished study analyses, in every coding asked for.
-        results: Arc::new(result_cache::ResultCache::new(64 << 20)),
+        // A change made through another server shows within a second.
+        results: Arc::new(result_cache::ResultCache::new(
+            64 << 20,
+            std::time::Duration::from_secs(1),
+        )),
     };
     let http = routes::HttpOptions {
         request_timeout: Duration::from_secs(config.request_timeout_seconds.max(1)),

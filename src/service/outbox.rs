@@ -123,6 +123,9 @@ async fn reap(store: &Store) -> Result<u64, StoreError> {
     .bind(now)
     .execute(store.pool())
     .await?;
+    if r.rows_affected() > 0 {
+        store.changes().note();
+    }
     Ok(r.rows_affected())
 }
 
@@ -141,14 +144,18 @@ async fn claim(
          RETURNING id, analysis_id, destination, attempts, max_attempts",
         store.backend().skip_locked()
     );
-    Ok(sqlx::query_as(sqlx::AssertSqlSafe(sql))
+    let claimed: Option<Claimed> = sqlx::query_as(sqlx::AssertSqlSafe(sql))
         .bind(owner)
         .bind(now + lease.as_millis() as i64)
         .bind(now)
         .bind(destination)
         .bind(now)
         .fetch_optional(store.pool())
-        .await?)
+        .await?;
+    if claimed.is_some() {
+        store.changes().note();
+    }
+    Ok(claimed)
 }
 
 /// Pending deliveries to destinations no longer configured cannot be
@@ -171,7 +178,11 @@ async fn orphans(store: &Store, names: &[String]) -> Result<u64, StoreError> {
     for n in names {
         q = q.bind(n);
     }
-    Ok(q.execute(store.pool()).await?.rows_affected())
+    let failed = q.execute(store.pool()).await?.rows_affected();
+    if failed > 0 {
+        store.changes().note();
+    }
+    Ok(failed)
 }
 
 async fn delivered(store: &Store, id: &str, owner: &str) -> Result<(), StoreError> {
@@ -186,6 +197,7 @@ async fn delivered(store: &Store, id: &str, owner: &str) -> Result<(), StoreErro
     .bind(owner)
     .execute(store.pool())
     .await?;
+    store.changes().note();
     Ok(())
 }
 
@@ -214,6 +226,7 @@ async fn failed(
     .bind(owner)
     .execute(store.pool())
     .await?;
+    store.changes().note();
     Ok(())
 }
 
@@ -228,6 +241,7 @@ async fn release(store: &Store, id: &str, owner: &str) -> Result<(), StoreError>
     .bind(owner)
     .execute(store.pool())
     .await?;
+    store.changes().note();
     Ok(())
 }
 

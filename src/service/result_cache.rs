@@ -2,11 +2,17 @@
 //! finished study analysis (its result up to a megabyte of JSON) then costs
 //! one version lookup and a copy, not a read, a serialisation and a
 //! compression per request. An entry is keyed by the analysis and its ETag,
-//! so a change (a delivery, a stale mark) is a miss, never a stale answer.
+//! so a change (a delivery, a stale mark) is a miss.
+//!
+//! The version itself is asked of the store at most once per `revalidate`
+//! per analysis: a change made through this server is seen at once (the
+//! store counts them), one made through another server of a cluster within
+//! `revalidate`.
 
 use std::collections::{HashMap, VecDeque};
 use std::io::Write;
 use std::sync::{Arc, Mutex, OnceLock};
+use std::time::{Duration, Instant};
 
 use bytes::Bytes;
 
@@ -53,6 +59,8 @@ pub struct Cached {
     pub tag: String,
     pub identity: Bytes,
     encoded: [OnceLock<Bytes>; 2],
+    /// When the store last confirmed `tag`, and its count of changes then.
+    confirmed: Mutex<(Instant, u64)>,
 }
 
 impl Cached {
@@ -86,29 +94,49 @@ struct Inner {
 pub struct ResultCache {
     inner: Mutex<Inner>,
     budget: usize,
+    revalidate: Duration,
 }
 
 impl ResultCache {
-    pub fn new(budget: usize) -> Self {
+    pub fn new(budget: usize, revalidate: Duration) -> Self {
         Self {
             inner: Mutex::default(),
             budget,
+            revalidate,
         }
     }
 
-    /// The cached response of analysis `id` if it is still at `tag`.
-    pub fn get(&self, id: &str, tag: &str) -> Option<Arc<Cached>> {
-        let inner = self.inner.lock().ok()?;
-        inner.entries.get(id).filter(|c| c.tag == tag).cloned()
+    /// The cached response of analysis `id` without asking the store: its
+    /// version was confirmed within `revalidate` and `changes` (the store's
+    /// count now) has not moved since.
+    pub fn current(&self, id: &str, changes: u64) -> Option<Arc<Cached>> {
+        let entry = self.inner.lock().ok()?.entries.get(id).cloned()?;
+        let (at, seen) = *entry.confirmed.lock().ok()?;
+        (seen == changes && at.elapsed() < self.revalidate).then_some(entry)
     }
 
-    /// Keeps `body` as analysis `id`'s response at `tag`, evicting the
-    /// oldest entries beyond the budget.
-    pub fn put(&self, id: &str, tag: &str, body: Bytes) -> Arc<Cached> {
+    /// The cached response of analysis `id` if it is still at `tag`, which
+    /// the store gave when its count of changes was `changes`.
+    pub fn get(&self, id: &str, tag: &str, changes: u64) -> Option<Arc<Cached>> {
+        let entry = {
+            let inner = self.inner.lock().ok()?;
+            inner.entries.get(id).filter(|c| c.tag == tag).cloned()?
+        };
+        if let Ok(mut c) = entry.confirmed.lock() {
+            *c = (Instant::now(), changes);
+        }
+        Some(entry)
+    }
+
+    /// Keeps `body` as analysis `id`'s response at `tag` (read when the
+    /// store's count of changes was `changes`), evicting the oldest
+    /// entries beyond the budget.
+    pub fn put(&self, id: &str, tag: &str, changes: u64, body: Bytes) -> Arc<Cached> {
         let entry = Arc::new(Cached {
             tag: tag.to_owned(),
             identity: body,
             encoded: Default::default(),
+            confirmed: Mutex::new((Instant::now(), changes)),
         });
         let Ok(mut inner) = self.inner.lock() else {
             return entry;
@@ -175,32 +203,57 @@ pub fn preferred(accept_encoding: &str) -> Option<Coding> {
 mod tests {
     use super::*;
 
+    const LONG: Duration = Duration::from_secs(60);
+
     #[test]
     fn an_entry_serves_only_its_own_version_and_the_oldest_go_first() {
-        let cache = ResultCache::new(25);
-        cache.put("a", "\"1\"", Bytes::from_static(b"0123456789"));
-        assert!(cache.get("a", "\"1\"").is_some());
+        let cache = ResultCache::new(25, LONG);
+        cache.put("a", "\"1\"", 0, Bytes::from_static(b"0123456789"));
+        assert!(cache.get("a", "\"1\"", 0).is_some());
         assert!(
-            cache.get("a", "\"2\"").is_none(),
+            cache.get("a", "\"2\"", 0).is_none(),
             "another version is a miss"
         );
-        cache.put("b", "\"1\"", Bytes::from_static(b"0123456789"));
-        cache.put("c", "\"1\"", Bytes::from_static(b"0123456789"));
+        cache.put("b", "\"1\"", 0, Bytes::from_static(b"0123456789"));
+        cache.put("c", "\"1\"", 0, Bytes::from_static(b"0123456789"));
         assert!(
-            cache.get("a", "\"1\"").is_none(),
+            cache.get("a", "\"1\"", 0).is_none(),
             "over budget: the oldest goes"
         );
-        assert!(cache.get("b", "\"1\"").is_some() && cache.get("c", "\"1\"").is_some());
-        cache.put("b", "\"2\"", Bytes::from_static(b"x"));
-        assert_eq!(cache.get("b", "\"2\"").unwrap().identity, "x");
+        assert!(cache.get("b", "\"1\"", 0).is_some() && cache.get("c", "\"1\"", 0).is_some());
+        cache.put("b", "\"2\"", 0, Bytes::from_static(b"x"));
+        assert_eq!(cache.get("b", "\"2\"", 0).unwrap().identity, "x");
+    }
+
+    #[test]
+    fn an_entry_is_current_until_a_change_or_the_revalidation_time() {
+        let cache = ResultCache::new(1 << 20, LONG);
+        cache.put("a", "t", 3, Bytes::from_static(b"x"));
+        assert!(
+            cache.current("a", 3).is_some(),
+            "confirmed, nothing changed"
+        );
+        assert!(cache.current("a", 4).is_none(), "a change here: ask again");
+        assert!(cache.current("b", 3).is_none(), "never cached");
+        assert!(cache.get("a", "t", 4).is_some(), "the store confirms t");
+        assert!(cache.current("a", 4).is_some(), "current again");
+
+        let brief = ResultCache::new(1 << 20, Duration::from_millis(20));
+        brief.put("a", "t", 0, Bytes::from_static(b"x"));
+        assert!(brief.current("a", 0).is_some());
+        std::thread::sleep(Duration::from_millis(30));
+        assert!(
+            brief.current("a", 0).is_none(),
+            "another server may have changed it: ask again"
+        );
     }
 
     #[tokio::test]
     async fn both_codings_round_trip() {
         use std::io::Read;
-        let cache = ResultCache::new(1 << 20);
+        let cache = ResultCache::new(1 << 20, LONG);
         let body = Bytes::from("{\"x\":1}".repeat(1000));
-        let c = cache.put("a", "t", body.clone());
+        let c = cache.put("a", "t", 0, body.clone());
         let g = c.encoded(Coding::Gzip).await;
         assert!(g.len() < body.len() / 10, "{} bytes", g.len());
         let mut out = Vec::new();

@@ -249,6 +249,23 @@ pub struct Store {
     pool: AnyPool,
     backend: Backend,
     deliveries: std::sync::Arc<DeliveryPlan>,
+    changes: Changes,
+}
+
+/// Counts the writes made through this server that change a finished
+/// analysis's representation (its deliveries, a stale mark, a deletion):
+/// cached responses are confirmed again after any of them.
+#[derive(Debug, Clone, Default)]
+pub struct Changes(std::sync::Arc<std::sync::atomic::AtomicU64>);
+
+impl Changes {
+    pub fn note(&self) {
+        self.0.fetch_add(1, std::sync::atomic::Ordering::AcqRel);
+    }
+
+    pub fn count(&self) -> u64 {
+        self.0.load(std::sync::atomic::Ordering::Acquire)
+    }
 }
 
 /// What `/readyz` says of the store a server sees.
@@ -336,7 +353,13 @@ impl Store {
             pool,
             backend,
             deliveries: Default::default(),
+            changes: Changes::default(),
         })
+    }
+
+    /// This server's count of changes to finished analyses.
+    pub fn changes(&self) -> &Changes {
+        &self.changes
     }
 
     /// The deliveries each succeeded study analysis gets from now on.
@@ -568,6 +591,7 @@ impl Store {
             .execute(&self.pool)
             .await?;
         if done.rows_affected() == 1 {
+            self.changes.note();
             return Ok(DeleteOutcome::Deleted);
         }
         Ok(match self.get(id).await? {

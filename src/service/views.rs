@@ -56,6 +56,34 @@ pub struct Links {
     /// The analysed study, for study analyses.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub study: Option<String>,
+    /// The flow field q(t, x), once succeeded: served on its own, not in
+    /// `result`.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub flow_field: Option<String>,
+    /// A study analysis' contours of every slice and phase, once
+    /// succeeded: served on its own, not in `result`.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub contours: Option<String>,
+}
+
+/// The result as the single-analysis GET serves it: without the fields
+/// that are resources of their own (the flow field, the contours), which
+/// make up most of a large result and which a poller does not need.
+pub fn without_linked_fields(text: String) -> String {
+    if !text.contains("\"flow_field_cm3_s\"") && !text.contains("\"points_px\"") {
+        return text;
+    }
+    let Ok(mut doc) = serde_json::from_str::<serde_json::Value>(&text) else {
+        return text;
+    };
+    let mut drop = |part: &str, field: &str| {
+        if let Some(o) = doc.get_mut(part).and_then(serde_json::Value::as_object_mut) {
+            o.remove(field);
+        }
+    };
+    drop("curves", "flow_field_cm3_s");
+    drop("segmentation", "contours");
+    serde_json::to_string(&doc).unwrap_or(text)
 }
 
 /// An analysis whose study changed after it was queued.
@@ -95,7 +123,8 @@ pub struct AnalysisView {
 }
 
 impl AnalysisView {
-    /// `with_result`: include the engine's full result (single-analysis GET).
+    /// `with_result`: include the result (single-analysis GET), without
+    /// the fields linked from `links` ([`without_linked_fields`]).
     pub fn from_row(row: AnalysisRow, with_result: bool) -> Self {
         let summary = row.result_status.clone().map(|result_status| SummaryView {
             result_status: Some(result_status),
@@ -140,6 +169,9 @@ impl AnalysisView {
                     .then(|| format!("/v1/analyses/{}/report-pdf.dcm", row.id)),
                 deliveries: format!("/v1/analyses/{}/deliveries", row.id),
                 study: row.study_uid.as_ref().map(|u| format!("/v1/studies/{u}")),
+                flow_field: (row.status == "succeeded")
+                    .then(|| format!("/v1/analyses/{}/flow-field", row.id)),
+                contours: study_done.then(|| format!("/v1/analyses/{}/contours", row.id)),
             },
             deliveries: None,
             study_uid: row.study_uid.clone(),
@@ -148,7 +180,10 @@ impl AnalysisView {
                 since: rfc3339(ms),
                 reason: row.stale_reason.clone().unwrap_or_default(),
             }),
-            result: if with_result { row.result } else { None },
+            result: row
+                .result
+                .filter(|_| with_result)
+                .map(without_linked_fields),
             summary,
             kind: row.kind,
             status: row.status,

@@ -574,6 +574,7 @@ async fn three_servers_on_one_postgresql_lose_and_duplicate_nothing() {
     let held = stored(&dir);
     assert_eq!(held.len(), files_under(&dir.join("instances")).len());
     assert_same_instances(&files, &held);
+    a_change_on_one_server_shows_on_another_within_a_second(&b, &c, &accepted[0]).await;
     eprintln!(
         "cluster: {} analyses on 3 servers ({} ran twice after the kill), {} instances stored once, \
          study analysed once",
@@ -581,6 +582,39 @@ async fn three_servers_on_one_postgresql_lose_and_duplicate_nothing() {
         retaken,
         held.len()
     );
+}
+
+/// `cached` serves finished analyses from memory: a deletion through
+/// `other` shows on it within the second it confirms a version for.
+async fn a_change_on_one_server_shows_on_another_within_a_second(
+    cached: &App,
+    other: &App,
+    id: &str,
+) {
+    for _ in 0..3 {
+        assert_eq!(cached.get("/v1/analyses/{id}", &[id]).await.status, 200);
+    }
+    let r = other
+        .send(
+            reqwest::Method::DELETE,
+            "/v1/analyses/{id}",
+            &[id],
+            "",
+            None,
+            None,
+        )
+        .await;
+    assert_eq!(r.status, 204, "{}", r.text);
+    let start = std::time::Instant::now();
+    while cached.get("/v1/analyses/{id}", &[id]).await.status == 200 {
+        assert!(
+            start.elapsed() < Duration::from_millis(1500),
+            "a deletion on another server still unseen after {:?}",
+            start.elapsed()
+        );
+        tokio::time::sleep(Duration::from_millis(50)).await;
+    }
+    assert_eq!(cached.get("/v1/analyses/{id}", &[id]).await.status, 404);
 }
 
 impl Postgres {

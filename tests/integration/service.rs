@@ -77,6 +77,34 @@ pub async fn round_trip_on(db: Option<&str>) {
     assert_eq!(again.status(), 304);
     assert!(again.text().await.unwrap().is_empty());
 
+    // The flow field is a resource of its own, not in `result`: exactly
+    // the engine's.
+    let curves = direct.curves.as_ref().unwrap();
+    assert!(done["result"]["curves"]["t_s"].is_array());
+    assert!(
+        done["result"]["curves"].get("flow_field_cm3_s").is_none(),
+        "the flow field is linked, not inlined"
+    );
+    assert_eq!(
+        done["links"]["flow_field"],
+        format!("/v1/analyses/{id}/flow-field")
+    );
+    let field = app.get("/v1/analyses/{id}/flow-field", &[&id]).await;
+    assert_eq!(field.status, 200, "{}", field.text);
+    let field = field.json();
+    let q: Vec<Vec<f64>> = serde_json::from_value(field["flow_field_cm3_s"].clone()).unwrap();
+    assert_eq!(q, curves.flow_field_cm3_s);
+    let t: Vec<f64> = serde_json::from_value(field["t_s"].clone()).unwrap();
+    assert_eq!(t, curves.t_s);
+    let x: Vec<f64> = serde_json::from_value(field["positions_cm"].clone()).unwrap();
+    assert_eq!(x, curves.positions_cm);
+    assert!(
+        done["links"].get("contours").is_none(),
+        "no images, no contours"
+    );
+    let none = app.get("/v1/analyses/{id}/contours", &[&id]).await;
+    assert_eq!(none.status, 404, "{}", none.text);
+
     // Every listed plot is an SVG.
     let plots = done["links"]["plots"].as_object().unwrap().clone();
     assert_eq!(plots.len(), ctaflow::report::plots::PLOTS.len());

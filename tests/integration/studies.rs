@@ -796,6 +796,9 @@ async fn a_phantom_study_posted_by_stow_rs_is_analysed_automatically_end_to_end(
         .await;
     assert_eq!(svg.status, 200, "{}", svg.text);
     assert_straightened_view_holds_the_lumen(&app, &id, &a).await;
+    let truth: Vec<f64> = table.areas_cm2.iter().flatten().copied().collect();
+    let truth_cm2 = truth.iter().sum::<f64>() / truth.len() as f64;
+    assert_contours_are_linked_and_hold_the_areas(&app, &id, &a, truth_cm2).await;
     // Analysed once only, although the sweep runs again.
     tokio::time::sleep(std::time::Duration::from_millis(1500)).await;
     let list = app.get("/v1/analyses", &[]).await.json();
@@ -864,4 +867,62 @@ async fn assert_straightened_view_holds_the_lumen(app: &App, id: &str, a: &serde
             "row {r}: inside {inside}, outside {outside}"
         );
     }
+}
+
+/// The contours are served at `links.contours`, not in `result`: one entry
+/// per phase, one per segmented slice, each polygon enclosing the area it
+/// states (the polygon keeps 32 of the contour's points, so it is a little
+/// smaller), and its areas those of the phantom's lumen.
+async fn assert_contours_are_linked_and_hold_the_areas(
+    app: &App,
+    id: &str,
+    a: &Value,
+    truth_cm2: f64,
+) {
+    let res = &a["result"];
+    assert!(
+        res["segmentation"].get("contours").is_none(),
+        "the contours are linked, not inlined"
+    );
+    assert_eq!(
+        a["links"]["contours"],
+        format!("/v1/analyses/{id}/contours")
+    );
+    let r = app.get("/v1/analyses/{id}/contours", &[id]).await;
+    assert_eq!(r.status, 200, "{}", r.text);
+    let phases = r.json()["contours"].as_array().unwrap().clone();
+    assert_eq!(phases.len(), 10);
+    let spacing = res["segmentation"]["image"]["pixel_spacing_mm"][0]
+        .as_f64()
+        .unwrap();
+    let mut count = 0;
+    let mut sum_mm2 = 0.0;
+    for phase in &phases {
+        for slice in phase["slices"].as_array().unwrap() {
+            let pts: Vec<[f64; 2]> = serde_json::from_value(slice["points_px"].clone()).unwrap();
+            let twice: f64 = (0..pts.len())
+                .map(|i| {
+                    let (p, q) = (pts[i], pts[(i + 1) % pts.len()]);
+                    p[0] * q[1] - q[0] * p[1]
+                })
+                .sum();
+            let polygon_mm2 = twice.abs() / 2.0 * spacing * spacing;
+            let stated = slice["area_mm2"].as_f64().unwrap();
+            assert!(
+                (polygon_mm2 / stated - 0.99).abs() < 0.02,
+                "polygon {polygon_mm2} mm² against {stated}"
+            );
+            sum_mm2 += stated;
+            count += 1;
+        }
+    }
+    assert_eq!(
+        count,
+        res["segmentation"]["quality"]["contours"].as_i64().unwrap()
+    );
+    let mean_cm2 = sum_mm2 / count as f64 / 100.0;
+    assert!(
+        (mean_cm2 / truth_cm2 - 1.0).abs() < 0.02,
+        "mean contour area {mean_cm2} cm² against the table's {truth_cm2}"
+    );
 }

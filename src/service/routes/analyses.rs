@@ -1,5 +1,7 @@
 //! /v1/analyses: queue an area-table analysis, read it, list, cancel, CSV.
 
+use std::sync::Arc;
+
 use axum::Json;
 use axum::body::Bytes;
 use axum::extract::rejection::{BytesRejection, QueryRejection};
@@ -12,7 +14,7 @@ use crate::engine::{AnalysisOptions, AreaTable, InputError, Reconstruction};
 use crate::report::csv::curves_csv;
 use crate::service::error::{ApiResult, Problem};
 use crate::service::jobs::{AreaTableInput, KIND_AREA_TABLE};
-use crate::service::result_cache::preferred;
+use crate::service::result_cache::{Cached, preferred};
 use crate::service::state::AppState;
 use crate::service::store::{AnalysisRow, CancelOutcome, DeleteOutcome, JobStatus};
 use crate::service::views::AnalysisView;
@@ -259,41 +261,63 @@ fn etag(updated_ms: i64, status: &str) -> String {
 }
 
 /// One analysis, with an ETag: a poller that sends If-None-Match gets 304
-/// without the result being read or sent again.
+/// without the result being read or sent again. A finished analysis is
+/// answered from the response cache, its version asked of the store at
+/// most once a second (see `result_cache`).
 pub async fn get(
     State(state): State<AppState>,
     Path(id): Path<String>,
     headers: HeaderMap,
 ) -> ApiResult<Response> {
+    // Read before the store is asked, so a change meanwhile is not missed.
+    let changes = state.store.changes().count();
+    if let Some(cached) = state.results.current(&id, changes) {
+        return Ok(send_cached(&cached, &headers).await);
+    }
     let not_found = || Problem::not_found(format!("no analysis with id '{id}'"));
     let (updated, status) = state.store.version(&id).await?.ok_or_else(not_found)?;
     let tag = etag(updated, &status);
-    let matches = headers
-        .get(header::IF_NONE_MATCH)
-        .and_then(|v| v.to_str().ok())
-        .is_some_and(|v| v.split(',').any(|t| t.trim() == tag || t.trim() == "*"));
-    if matches {
-        return Ok((StatusCode::NOT_MODIFIED, [(header::ETAG, tag)]).into_response());
+    if none_match(&headers, &tag) {
+        return Ok(not_modified(tag));
     }
+    if let Some(cached) = state.results.get(&id, &tag, changes) {
+        return Ok(send_cached(&cached, &headers).await);
+    }
+    let row = state.store.get(&id).await?.ok_or_else(not_found)?;
+    let deliveries = crate::service::outbox::list(&state.store, &id).await?;
+    let mut view = AnalysisView::from_row(row, true);
+    view.deliveries = Some(deliveries);
+    let body = Bytes::from(view.to_json());
     let finished = status
         .parse::<JobStatus>()
         .is_ok_and(JobStatus::is_terminal);
-    let cached = match state.results.get(&id, &tag) {
-        Some(c) => c,
-        None => {
-            let row = state.store.get(&id).await?.ok_or_else(not_found)?;
-            let deliveries = crate::service::outbox::list(&state.store, &id).await?;
-            let mut view = AnalysisView::from_row(row, true);
-            view.deliveries = Some(deliveries);
-            let body = Bytes::from(view.to_json());
-            if !finished {
-                return Ok(json_response(tag, body, None));
-            }
-            state.results.put(&id, &tag, body)
-        }
-    };
-    // Compressed once per version, not per request (the compression layer
-    // leaves a response that has its Content-Encoding alone).
+    if !finished {
+        return Ok(json_response(tag, body, None));
+    }
+    let cached = state.results.put(&id, &tag, changes, body);
+    Ok(send_cached(&cached, &headers).await)
+}
+
+/// Whether If-None-Match names `tag` (or is `*`).
+fn none_match(headers: &HeaderMap, tag: &str) -> bool {
+    headers
+        .get(header::IF_NONE_MATCH)
+        .and_then(|v| v.to_str().ok())
+        .is_some_and(|v| v.split(',').any(|t| t.trim() == tag || t.trim() == "*"))
+}
+
+fn not_modified(tag: String) -> Response {
+    (StatusCode::NOT_MODIFIED, [(header::ETAG, tag)]).into_response()
+}
+
+/// A cached response: 304 to a matching If-None-Match, else the body,
+/// compressed once per version in the coding the client prefers (the
+/// compression layer leaves a response that has its Content-Encoding alone).
+async fn send_cached(cached: &Arc<Cached>, headers: &HeaderMap) -> Response {
+    let tag = cached.tag.clone();
+    if none_match(headers, &tag) {
+        return not_modified(tag);
+    }
     let coding = headers
         .get(header::ACCEPT_ENCODING)
         .and_then(|v| v.to_str().ok())
@@ -303,10 +327,10 @@ pub async fn get(
     {
         let body = cached.encoded(coding).await;
         if !body.is_empty() {
-            return Ok(json_response(tag, body, Some(coding.as_str())));
+            return json_response(tag, body, Some(coding.as_str()));
         }
     }
-    Ok(json_response(tag, cached.identity.clone(), None))
+    json_response(tag, cached.identity.clone(), None)
 }
 
 fn json_response(tag: String, body: Bytes, encoding: Option<&'static str>) -> Response {
@@ -551,6 +575,55 @@ async fn study_result(
         .and_then(|t| serde_json::from_str(&t).ok())
         .ok_or_else(Problem::internal)?;
     Ok((doc, input))
+}
+
+/// A part of a succeeded analysis's result served as its own resource.
+fn part_response(id: &str, body: serde_json::Value) -> ApiResult<Response> {
+    let text = serde_json::to_vec(&body).map_err(|e| {
+        tracing::error!(job = %id, error = %e, "a result part could not be written");
+        Problem::internal()
+    })?;
+    Ok(([(header::CONTENT_TYPE, "application/json")], text).into_response())
+}
+
+/// GET /v1/analyses/{id}/flow-field: q(t, x) of a succeeded analysis, with
+/// the times and positions it is given at.
+pub async fn flow_field(
+    State(state): State<AppState>,
+    Path(id): Path<String>,
+) -> ApiResult<Response> {
+    let text = succeeded_result(row_of(&state, &id).await?, &id)?;
+    let mut doc: serde_json::Value =
+        serde_json::from_str(&text).map_err(|_| Problem::internal())?;
+    let curves = doc["curves"].take();
+    if curves.is_null() {
+        let why = doc["reason"]
+            .as_str()
+            .unwrap_or("the reconstruction found no answer");
+        return Err(Problem::new(
+            StatusCode::CONFLICT,
+            format!("analysis '{id}' has no flow field: {why}"),
+        ));
+    }
+    part_response(
+        &id,
+        serde_json::json!({
+            "t_s": curves["t_s"],
+            "positions_cm": curves["positions_cm"],
+            "flow_field_cm3_s": curves["flow_field_cm3_s"],
+        }),
+    )
+}
+
+/// GET /v1/analyses/{id}/contours: a succeeded study analysis's contour of
+/// every segmented slice and phase.
+pub async fn contours(
+    State(state): State<AppState>,
+    Path(id): Path<String>,
+) -> ApiResult<Response> {
+    let (mut doc, _) = study_result(&state, &id).await?;
+    let contours = doc["segmentation"]["contours"].take();
+    part_response(&id, serde_json::json!({ "contours": contours }))
 }
 
 #[derive(Debug, Deserialize)]

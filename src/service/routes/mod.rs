@@ -137,6 +137,16 @@ fn protected() -> Routes {
             get(reports::pdf_dcm),
         )
         .add(
+            "/v1/analyses/{id}/flow-field",
+            &[Method::GET],
+            get(analyses::flow_field),
+        )
+        .add(
+            "/v1/analyses/{id}/contours",
+            &[Method::GET],
+            get(analyses::contours),
+        )
+        .add(
             "/v1/analyses/{id}/deliveries",
             &[Method::GET],
             get(reports::deliveries),
