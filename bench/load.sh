@@ -1,11 +1,15 @@
 #!/usr/bin/env bash
 # Load test: GET /v1/analyses/{id} while every worker is busy.
 # Needs wrk (Debian: apt-get install wrk) and a release build.
-# Usage: bench/load.sh [seconds] [connections]
+# Usage: bench/load.sh [seconds] [connections] [table|study]
+# `table`: an area-table analysis (20 phases x 101 positions); `study`: a
+# study analysis of a phantom study posted by STOW-RS (10 phases x 271
+# slices of 128x128), its result served without the contours.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 secs=${1:-20}
 conns=${2:-32}
+kind=${3:-table}
 bin=${CTAFLOW_BIN:-target/release/ctaflow}
 [ -x "$bin" ] || cargo build --release --bin ctaflow
 work=$(mktemp -d)
@@ -31,8 +35,13 @@ json.dump({"areas": t, "options": {"harmonics": 8, "scan_points_per_decade": 100
           open(f"{w}/busy.json", "w"))
 PY
 post() { curl -sf -H 'content-type: application/json' --data-binary @"$1" "$base/v1/analyses${2:-}"; }
-id=$(post "$work/one.json" | python3 -c 'import json,sys; print(json.load(sys.stdin)["id"])')
-until curl -sf "$base/v1/analyses/$id" | grep -q '"status":"succeeded"'; do sleep 0.1; done
+if [ "$kind" = study ]; then
+  "$bin" phantom --phases 10 --length-cm 25 --output "$work/study.json" --dicom "$work/study" 2>/dev/null
+  id=$(python3 bench/stow_study.py "$work/study" "$base")
+else
+  id=$(post "$work/one.json" | python3 -c 'import json,sys; print(json.load(sys.stdin)["id"])')
+fi
+until curl -sf "$base/v1/analyses/$id" | grep -q '"status":"succeeded"'; do sleep 0.2; done
 size=$(curl -sf "$base/v1/analyses/$id" | wc -c)
 queued=$(( secs * 4 + 10 ))
 for _ in $(seq "$queued"); do post "$work/busy.json" "?allow_duplicate=true" >/dev/null; done
