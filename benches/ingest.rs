@@ -3,9 +3,12 @@
 //! request with a Content-Length, the same request chunked, as a zip, and
 //! sent by DCMTK's `storescu` over DIMSE, each to a fresh release server.
 //! Run with `cargo bench --bench ingest` (needs curl and storescu);
-//! `INGEST_BENCH=dimse` runs the DIMSE case only. Prints seconds, MB/s and
-//! the server's VmHWM. `CTAFLOW_BENCH_SLICES=40` makes a 200 MB study
-//! instead, for quick runs.
+//! `INGEST_BENCH=dimse` runs the DIMSE case only; `INGEST_BENCH=orthanc`
+//! posts the same STOW-RS body with the same client to ctaflow and to
+//! Orthanc with its DICOMweb plugin (Debian `orthanc`, `orthanc-dicomweb`),
+//! alternately, three times each. Prints seconds, MB/s and the server's
+//! VmHWM. `CTAFLOW_BENCH_SLICES=40` makes a 200 MB study instead, for
+//! quick runs.
 
 use std::io::{BufWriter, Write};
 use std::path::{Path, PathBuf};
@@ -132,6 +135,10 @@ fn main() {
     if only == "dimse" {
         return;
     }
+    if only == "orthanc" {
+        against_orthanc(&root, &related, mb);
+        return;
+    }
     let stow = format!("multipart/related; type=\"application/dicom\"; boundary={BOUNDARY}");
     for (name, content_type, body, route, chunked) in [
         (
@@ -151,29 +158,7 @@ fn main() {
         ),
     ] {
         let data = root.join(format!("data-{}", name.replace(' ', "-")));
-        let _ = std::fs::remove_dir_all(&data);
-        let port = 18_000 + (std::process::id() % 1000) as u16;
-        let mut server = Command::new(env!("CARGO_BIN_EXE_ctaflow"))
-            .args(["serve", "--workers", "0", "--listen"])
-            .arg(format!("127.0.0.1:{port}"))
-            .arg("--data-dir")
-            .arg(&data)
-            .env("RUST_LOG", "warn")
-            .stderr(Stdio::null())
-            .spawn()
-            .expect("server");
-        let base = format!("http://127.0.0.1:{port}");
-        for _ in 0..100 {
-            if Command::new("curl")
-                .args(["-sf", "-o", "/dev/null"])
-                .arg(format!("{base}/healthz"))
-                .status()
-                .is_ok_and(|s| s.success())
-            {
-                break;
-            }
-            std::thread::sleep(std::time::Duration::from_millis(100));
-        }
+        let (mut server, base) = ctaflow_server(&data);
         let idle = vm_hwm_kb(server.id());
         let (secs, status) = post(&format!("{base}{route}"), &content_type, body, chunked);
         let peak = vm_hwm_kb(server.id());
@@ -187,6 +172,120 @@ fn main() {
         let _ = server.wait();
         let _ = std::fs::remove_dir_all(&data);
     }
+}
+
+/// A fresh release server on `data` with no workers, and its base URL.
+fn ctaflow_server(data: &Path) -> (std::process::Child, String) {
+    let _ = std::fs::remove_dir_all(data);
+    let port = free_port();
+    let server = Command::new(env!("CARGO_BIN_EXE_ctaflow"))
+        .args(["serve", "--workers", "0", "--listen"])
+        .arg(format!("127.0.0.1:{port}"))
+        .arg("--data-dir")
+        .arg(data)
+        .env("RUST_LOG", "warn")
+        .stderr(Stdio::null())
+        .spawn()
+        .expect("server");
+    let base = format!("http://127.0.0.1:{port}");
+    wait_for(&format!("{base}/healthz"));
+    (server, base)
+}
+
+fn free_port() -> u16 {
+    std::net::TcpListener::bind("127.0.0.1:0")
+        .and_then(|l| l.local_addr())
+        .map(|a| a.port())
+        .expect("a free port")
+}
+
+fn wait_for(url: &str) {
+    for _ in 0..300 {
+        if Command::new("curl")
+            .args(["-sf", "-o", "/dev/null", url])
+            .status()
+            .is_ok_and(|s| s.success())
+        {
+            return;
+        }
+        std::thread::sleep(std::time::Duration::from_millis(100));
+    }
+    panic!("{url} did not answer");
+}
+
+/// A fresh Orthanc with its DICOMweb plugin, storage under `dir`; its base URL.
+fn orthanc_server(dir: &Path) -> (std::process::Child, String) {
+    let _ = std::fs::remove_dir_all(dir);
+    std::fs::create_dir_all(dir).expect("orthanc dir");
+    let http = free_port();
+    let config = serde_json::json!({
+        "Name": "ingest-bench",
+        "StorageDirectory": dir.join("storage"),
+        "IndexDirectory": dir.join("index"),
+        "HttpPort": http,
+        "DicomServerEnabled": false,
+        "RemoteAccessAllowed": false,
+        "AuthenticationEnabled": false,
+        "HttpTimeout": 600,
+        "Plugins": ["/usr/share/orthanc/plugins/libOrthancDicomWeb.so"],
+        "DicomWeb": {"Enable": true, "Root": "/dicom-web/"},
+    });
+    let path = dir.join("orthanc.json");
+    std::fs::write(&path, config.to_string()).expect("orthanc config");
+    let server = Command::new("Orthanc")
+        .arg(&path)
+        .current_dir(dir)
+        .stdout(Stdio::null())
+        .stderr(Stdio::null())
+        .spawn()
+        .expect("Orthanc (Debian: orthanc, orthanc-dicomweb)");
+    let base = format!("http://127.0.0.1:{http}");
+    wait_for(&format!("{base}/system"));
+    (server, base)
+}
+
+/// The same STOW-RS body, the same client (curl), to ctaflow and to
+/// Orthanc, alternately: the rate of each and their ratio.
+fn against_orthanc(root: &Path, body: &Path, mb: f64) {
+    let stow = format!("multipart/related; type=\"application/dicom\"; boundary={BOUNDARY}");
+    let mut rates = [Vec::new(), Vec::new()];
+    for round in 0..3 {
+        for (k, name) in ["ctaflow", "Orthanc"].into_iter().enumerate() {
+            let dir = root.join(format!("data-vs-{name}"));
+            let (mut server, url) = match k {
+                0 => {
+                    let (s, b) = ctaflow_server(&dir);
+                    (s, format!("{b}/dicomweb/studies"))
+                }
+                _ => {
+                    let (s, b) = orthanc_server(&dir);
+                    (s, format!("{b}/dicom-web/studies"))
+                }
+            };
+            let idle = vm_hwm_kb(server.id());
+            let (secs, status) = post(&url, &stow, body, false);
+            let peak = vm_hwm_kb(server.id());
+            rates[k].push(mb / secs);
+            println!(
+                "round {round} {name:8} HTTP {status}: {secs:.1} s, {:.0} MB/s; VmHWM {:.0} MB (idle {:.0} MB)",
+                mb / secs,
+                peak as f64 / 1024.0,
+                idle as f64 / 1024.0
+            );
+            let _ = server.kill();
+            let _ = server.wait();
+            let _ = std::fs::remove_dir_all(&dir);
+        }
+    }
+    let median = |v: &mut Vec<f64>| {
+        v.sort_by(f64::total_cmp);
+        v[v.len() / 2]
+    };
+    let (c, o) = (median(&mut rates[0].clone()), median(&mut rates[1].clone()));
+    println!(
+        "median: ctaflow {c:.0} MB/s, Orthanc {o:.0} MB/s: {:.2}x",
+        c / o
+    );
 }
 
 /// The study sent by `storescu` (one association, every file) to the DIMSE

@@ -146,6 +146,20 @@ pub struct Corrections {
     pub keep_replaced: bool,
 }
 
+/// A spooled file read as an instance, ready for [`Archive::commit`].
+pub struct Checked {
+    report: FileReport,
+    meta: InstanceMeta,
+    header: Option<Map<String, Value>>,
+    spooled: Spooled,
+}
+
+impl Checked {
+    pub fn sop_instance_uid(&self) -> &str {
+        &self.meta.sop_instance_uid
+    }
+}
+
 #[derive(Clone)]
 pub struct Archive {
     pool: AnyPool,
@@ -302,6 +316,20 @@ impl Archive {
         spooled: Spooled,
         study_scope: Option<&str>,
     ) -> FileReport {
+        match self.check(name, spooled, study_scope).await {
+            Ok(checked) => self.commit(checked).await,
+            Err(refused) => refused,
+        }
+    }
+
+    /// The first half of [`Archive::ingest`]: the file read as an instance
+    /// (of the study in scope, if any), or the report of its refusal.
+    pub async fn check(
+        &self,
+        name: Option<String>,
+        spooled: Spooled,
+        study_scope: Option<&str>,
+    ) -> Result<Checked, FileReport> {
         let path = spooled.file.path().to_owned();
         let parsed = tokio::task::spawn_blocking(move || {
             read_instance(&path).map(|m| (m, dicom_json::read_header(&path).ok()))
@@ -318,11 +346,11 @@ impl Archive {
                     report.sop_class_uid = class;
                     report.sop_instance_uid = instance;
                 }
-                return report;
+                return Err(report);
             }
             Err(_) => {
                 let e = InstanceError::Io("the checking task failed".into());
-                return FileReport::refused(name, e.to_string(), e.failure_reason());
+                return Err(FileReport::refused(name, e.to_string(), e.failure_reason()));
             }
         };
         let mut report = FileReport {
@@ -344,8 +372,25 @@ impl Archive {
                 meta.study_uid
             ));
             report.failure_code = Some(0xA900);
-            return report;
+            return Err(report);
         }
+        Ok(Checked {
+            report,
+            meta,
+            header,
+            spooled,
+        })
+    }
+
+    /// The second half of [`Archive::ingest`]: a checked instance made
+    /// durable and indexed (or found already held, or in conflict).
+    pub async fn commit(&self, checked: Checked) -> FileReport {
+        let Checked {
+            mut report,
+            meta,
+            header,
+            spooled,
+        } = checked;
         match self.store(&meta, header.as_ref(), spooled).await {
             Ok(status) => {
                 if status == FileStatus::Conflict {

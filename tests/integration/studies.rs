@@ -478,6 +478,27 @@ async fn a_request_mixing_good_and_bad_instances_stores_the_good_and_says_why_fo
     let r = stow(&app, &[altered]).await;
     assert_eq!(r.status, 409, "{}", r.text);
     assert_eq!(failed_reasons(&r.json()), vec![0x0111]);
+    // In one request, parts are made durable concurrently, yet the first
+    // of a SOP Instance UID wins as if they were stored one at a time: a
+    // new instance, the same bytes again, then other content under its UID.
+    let mut other = files[3].clone();
+    let n = other.len();
+    other[n - 10] ^= 0x55;
+    let r = stow(&app, &[files[3].clone(), files[3].clone(), other.clone()]).await;
+    assert_eq!(r.status, 202, "{}", r.text);
+    let v = r.json();
+    assert_eq!(referenced(&v), 2, "stored, then held already: {v}");
+    assert_eq!(failed_reasons(&v), vec![0x0111]);
+    // And what is held is the first's bytes.
+    let url = v["00081199"]["Value"][0]["00081190"]["Value"][0]
+        .as_str()
+        .unwrap()
+        .to_owned();
+    let held = app.client.get(&url).send().await.unwrap();
+    assert_eq!(held.status(), 200, "{url}");
+    let held = held.bytes().await.unwrap();
+    let has = |tail: &[u8]| held.windows(tail.len()).any(|w| w == tail);
+    assert!(has(&files[3][n - 32..]) && !has(&other[n - 32..]));
     // Instances of another study under a study URL are refused.
     let r = stow_to(
         &app,
@@ -519,7 +540,7 @@ async fn a_request_mixing_good_and_bad_instances_stores_the_good_and_says_why_fo
     let store = Store::open(&data).await.unwrap();
     let archive = Archive::open(&store, &data).unwrap();
     let stored = archive.study_instances(&spec.study_uid()).await.unwrap();
-    assert_eq!(stored.len(), 2);
+    assert_eq!(stored.len(), 3);
     let kept = stored
         .iter()
         .find(|(m, _)| m.sop_instance_uid == spec.instance_uid(0, 0))

@@ -3,14 +3,17 @@
 //! each part spooled to disk and stored through the archive. The response
 //! is the Store Instances Response Module in DICOM JSON, with Retrieve URLs.
 
+use std::sync::Arc;
+
 use axum::body::Body;
 use axum::extract::{Path, State};
 use axum::http::{HeaderMap, HeaderValue, StatusCode};
 use axum::response::Response;
 use futures_util::StreamExt;
 use serde_json::{Map, Value, json};
+use tokio::sync::Semaphore;
 
-use crate::service::archive::{FileReport, FileStatus};
+use crate::service::archive::{Archive, Checked, FileReport, FileStatus};
 use crate::service::error::{ApiResult, Problem};
 use crate::service::multipart::{self, PartHeaders, Reader};
 use crate::service::state::AppState;
@@ -18,6 +21,9 @@ use crate::service::upload::{self, UploadError};
 
 use super::dicomweb::{attr, base_url, dicom_json, instance_url, require_dicom_json, study_url};
 use super::studies::{log_upload, media_type, upload_failed};
+
+/// Parts made durable concurrently with the reading of the next.
+const IN_FLIGHT: usize = 16;
 
 /// The private block that carries a refusal's reason in a Failed SOP
 /// Sequence item: (0009,0010) names the creator, (0009,1001) LT the text.
@@ -121,39 +127,46 @@ async fn stow(
     require_dicom_json(&headers)?;
     let boundary = boundary_of(&headers)?;
     let limits = state.upload_limits;
-    let mut files: Vec<FileReport> = Vec::new();
     let mut reader = Reader::new(body.into_data_stream(), &boundary, limits.max_upload_bytes);
+    let mut pending = Pending::new();
     let outcome: Result<(), UploadError> = async {
         let mut budget = limits.max_upload_bytes;
         while let Some(part) = reader.next_part().await? {
-            let report = match part.media_type().as_deref() {
-                Some("application/dicom") | Some("application/octet-stream") | None => {
-                    let chunks = reader.part_body().map(|c| c.map_err(UploadError::from));
-                    let chunks = std::pin::pin!(chunks);
-                    let spooled = upload::spool_chunks(
-                        chunks,
-                        state.archive.tmp_dir(),
-                        &mut budget,
-                        limits.max_upload_bytes,
-                    )
-                    .await?;
-                    let report = state.archive.ingest(None, spooled, study.as_deref()).await;
-                    explain_untyped(&part, report)
-                }
-                Some(other) => FileReport::refused(
+            if !matches!(
+                part.media_type().as_deref(),
+                Some("application/dicom") | Some("application/octet-stream") | None
+            ) {
+                pending.done(FileReport::refused(
                     None,
                     format!(
-                        "part {} is {other}: only application/dicom parts (or application/octet-stream or untyped parts holding a DICOM Part 10 file) are stored",
-                        part.index
+                        "part {} is {}: only application/dicom parts (or application/octet-stream or untyped parts holding a DICOM Part 10 file) are stored",
+                        part.index,
+                        part.media_type().unwrap_or_default()
                     ),
                     0xC000,
-                ),
-            };
-            files.push(report);
+                ));
+                continue;
+            }
+            let chunks = reader.part_body().map(|c| c.map_err(UploadError::from));
+            let chunks = std::pin::pin!(chunks);
+            let spooled = upload::spool_chunks(
+                chunks,
+                state.archive.tmp_dir(),
+                &mut budget,
+                limits.max_upload_bytes,
+            )
+            .await?;
+            match state.archive.check(None, spooled, study.as_deref()).await {
+                Ok(checked) => pending.commit(&state.archive, checked, part).await?,
+                Err(refused) => pending.done(explain_untyped(&part, refused)),
+            }
         }
         Ok(())
     }
     .await;
+    // Every part read is stored (or refused) before the answer, whatever
+    // stopped the reading.
+    let files = pending.finish().await;
     log_upload(&files);
     if let Err(e) = outcome {
         return Err(upload_failed(&files, e));
@@ -194,6 +207,84 @@ async fn stow(
         }
     }
     Ok(res)
+}
+
+/// The parts of one request, in order: their reports, or the tasks that
+/// make them durable while the next parts arrive (the sync of one file to
+/// disk overlaps the reading of the others). A part whose SOP Instance UID
+/// an earlier part of the request has is committed after the earlier ones,
+/// so that, as one at a time, the first in the request wins.
+struct Pending {
+    parts: Vec<Part>,
+    uids: std::collections::HashSet<String>,
+    in_flight: Arc<Semaphore>,
+}
+
+enum Part {
+    Done(FileReport),
+    Committing(tokio::task::JoinHandle<FileReport>),
+}
+
+impl Pending {
+    fn new() -> Self {
+        Self {
+            parts: Vec::new(),
+            uids: Default::default(),
+            in_flight: Arc::new(Semaphore::new(IN_FLIGHT)),
+        }
+    }
+
+    fn done(&mut self, report: FileReport) {
+        self.parts.push(Part::Done(report));
+    }
+
+    async fn commit(
+        &mut self,
+        archive: &Archive,
+        checked: Checked,
+        part: PartHeaders,
+    ) -> Result<(), UploadError> {
+        if !self.uids.insert(checked.sop_instance_uid().to_owned()) {
+            self.settle().await;
+        }
+        let permit = self
+            .in_flight
+            .clone()
+            .acquire_owned()
+            .await
+            .map_err(|_| UploadError::Body("the upload was stopped".into()))?;
+        let archive = archive.clone();
+        self.parts.push(Part::Committing(tokio::spawn(async move {
+            let report = archive.commit(checked).await;
+            drop(permit);
+            explain_untyped(&part, report)
+        })));
+        Ok(())
+    }
+
+    /// Waits for every commit so far.
+    async fn settle(&mut self) {
+        for p in &mut self.parts {
+            if let Part::Committing(task) = p {
+                *p = Part::Done(task.await.unwrap_or_else(|_| lost()));
+            }
+        }
+    }
+
+    async fn finish(mut self) -> Vec<FileReport> {
+        self.settle().await;
+        self.parts
+            .into_iter()
+            .map(|p| match p {
+                Part::Done(r) => r,
+                Part::Committing(_) => lost(),
+            })
+            .collect()
+    }
+}
+
+fn lost() -> FileReport {
+    FileReport::refused(None, "the server could not store the instance", 0xA700)
 }
 
 /// A part without the application/dicom type that turned out not to be
