@@ -436,11 +436,16 @@ async fn three_servers_on_one_postgresql_lose_and_duplicate_nothing() {
     let mut a = node(&dir, &pg.url, "1");
     let b = node(&dir, &pg.url, "1");
     let c = node(&dir, &pg.url, "0");
+    // Every node sees the latest migration (the first migrated for all).
+    let latest =
+        std::fs::read_dir(Path::new(env!("CARGO_MANIFEST_DIR")).join("migrations/postgres"))
+            .unwrap()
+            .count();
     for n in [&a, &b, &c] {
         let r = n.get("/readyz", &[]).await.json();
         assert_eq!(
             r["database"],
-            json!({"backend": "postgres", "migration": 1}),
+            json!({"backend": "postgres", "migration": latest}),
             "{r}"
         );
     }
