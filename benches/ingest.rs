@@ -158,20 +158,36 @@ fn main() {
         ),
     ] {
         let data = root.join(format!("data-{}", name.replace(' ', "-")));
-        let (mut server, base) = ctaflow_server(&data);
-        let idle = vm_hwm_kb(server.id());
-        let (secs, status) = post(&format!("{base}{route}"), &content_type, body, chunked);
-        let peak = vm_hwm_kb(server.id());
-        println!(
-            "{name:16} HTTP {status}: {secs:.1} s, {:.0} MB/s; server VmHWM {:.0} MB (idle {:.0} MB)",
-            mb / secs,
-            peak as f64 / 1024.0,
-            idle as f64 / 1024.0
-        );
-        let _ = server.kill();
-        let _ = server.wait();
-        let _ = std::fs::remove_dir_all(&data);
+        let (server, base) = ctaflow_server(&data);
+        let url = format!("{base}{route}");
+        measure(server, &data, &format!("{name:16}"), mb, || {
+            post(&url, &content_type, body, chunked)
+        });
     }
+}
+
+/// Runs `send` against `server`, prints its time, rate and the server's
+/// peak memory, then stops the server and removes `data`; the seconds.
+fn measure(
+    mut server: std::process::Child,
+    data: &Path,
+    label: &str,
+    mb: f64,
+    send: impl FnOnce() -> (f64, String),
+) -> f64 {
+    let idle = vm_hwm_kb(server.id());
+    let (secs, status) = send();
+    let peak = vm_hwm_kb(server.id());
+    println!(
+        "{label} HTTP {status}: {secs:.1} s, {:.0} MB/s; server VmHWM {:.0} MB (idle {:.0} MB)",
+        mb / secs,
+        peak as f64 / 1024.0,
+        idle as f64 / 1024.0
+    );
+    let _ = server.kill();
+    let _ = server.wait();
+    let _ = std::fs::remove_dir_all(data);
+    secs
 }
 
 /// A fresh release server on `data` with no workers, and its base URL.
@@ -252,7 +268,7 @@ fn against_orthanc(root: &Path, body: &Path, mb: f64) {
     for round in 0..3 {
         for (k, name) in ["ctaflow", "Orthanc"].into_iter().enumerate() {
             let dir = root.join(format!("data-vs-{name}"));
-            let (mut server, url) = match k {
+            let (server, url) = match k {
                 0 => {
                     let (s, b) = ctaflow_server(&dir);
                     (s, format!("{b}/dicomweb/studies"))
@@ -262,19 +278,9 @@ fn against_orthanc(root: &Path, body: &Path, mb: f64) {
                     (s, format!("{b}/dicom-web/studies"))
                 }
             };
-            let idle = vm_hwm_kb(server.id());
-            let (secs, status) = post(&url, &stow, body, false);
-            let peak = vm_hwm_kb(server.id());
+            let label = format!("round {round} {name:8}");
+            let secs = measure(server, &dir, &label, mb, || post(&url, &stow, body, false));
             rates[k].push(mb / secs);
-            println!(
-                "round {round} {name:8} HTTP {status}: {secs:.1} s, {:.0} MB/s; VmHWM {:.0} MB (idle {:.0} MB)",
-                mb / secs,
-                peak as f64 / 1024.0,
-                idle as f64 / 1024.0
-            );
-            let _ = server.kill();
-            let _ = server.wait();
-            let _ = std::fs::remove_dir_all(&dir);
         }
     }
     let median = |v: &mut Vec<f64>| {

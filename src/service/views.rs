@@ -201,8 +201,9 @@ impl AnalysisView {
     }
 
     /// The view as JSON with `result` spliced in verbatim: the stored result
-    /// was written by the engine's own serializer, so it is valid JSON, and a
-    /// large result is neither parsed nor re-encoded per request.
+    /// was written by the engine's own serializer, so it is valid JSON (a
+    /// finished analysis's view is then cached, so its result is read once
+    /// per version).
     pub fn to_json(&self) -> Vec<u8> {
         let mut out = serde_json::to_vec(self).unwrap_or_else(|_| b"{}".to_vec());
         if let Some(result) = &self.result

@@ -561,13 +561,7 @@ async fn study_result(
     state: &AppState,
     id: &str,
 ) -> ApiResult<(serde_json::Value, crate::service::study_job::StudyInput)> {
-    let row = row_of(state, id).await?;
-    if row.kind != crate::service::study_job::KIND_STUDY {
-        return Err(Problem::not_found(format!(
-            "analysis '{id}' was made from an area table; only study analyses have images"
-        )));
-    }
-    let doc = serde_json::from_str(&succeeded_result(row, id)?).map_err(|_| Problem::internal())?;
+    let doc = study_document(state, id).await?;
     let input = state
         .store
         .input(id)
@@ -575,6 +569,18 @@ async fn study_result(
         .and_then(|t| serde_json::from_str(&t).ok())
         .ok_or_else(Problem::internal)?;
     Ok((doc, input))
+}
+
+/// A succeeded study analysis' result document; 404 for an area-table
+/// analysis.
+async fn study_document(state: &AppState, id: &str) -> ApiResult<serde_json::Value> {
+    let row = row_of(state, id).await?;
+    if row.kind != crate::service::study_job::KIND_STUDY {
+        return Err(Problem::not_found(format!(
+            "analysis '{id}' was made from an area table; only study analyses have images"
+        )));
+    }
+    serde_json::from_str(&succeeded_result(row, id)?).map_err(|_| Problem::internal())
 }
 
 /// A part of a succeeded analysis's result served as its own resource.
@@ -621,7 +627,7 @@ pub async fn contours(
     State(state): State<AppState>,
     Path(id): Path<String>,
 ) -> ApiResult<Response> {
-    let (mut doc, _) = study_result(&state, &id).await?;
+    let mut doc = study_document(&state, &id).await?;
     let contours = doc["segmentation"]["contours"].take();
     part_response(&id, serde_json::json!({ "contours": contours }))
 }
