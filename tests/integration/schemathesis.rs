@@ -30,7 +30,9 @@ fn schemathesis_finds_the_schema_and_the_server_in_agreement() {
         .arg("openapi.yaml")
         .args(["--url", &app.base])
         .args(["--header", &format!("Authorization: Bearer {TOKEN}")])
-        .args(["--checks", "all", "--max-examples", "20"])
+        // Every check is on by default; `--checks all` would also override
+        // the per-operation settings of the configuration file.
+        .args(["--max-examples", "20"])
         .args(["--request-timeout", "30", "--generation-deterministic"])
         .args(["--suppress-health-check", "all", "--no-color"])
         .output()
