@@ -263,7 +263,7 @@ mod tests {
         assert_eq!(out, &body[..]);
         let b = c.encoded(Coding::Br).await;
         let mut out = Vec::new();
-        brotli_decompressor::Decompressor::new(&b[..], 4096)
+        brotli::Decompressor::new(&b[..], 4096)
             .read_to_end(&mut out)
             .unwrap();
         assert_eq!(out, &body[..]);

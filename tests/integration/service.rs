@@ -699,7 +699,7 @@ async fn results_are_compressed_for_clients_that_accept_it() {
     let (enc, br) = get(Some("br;q=1.0, gzip;q=0.5")).await;
     assert_eq!(enc.as_deref(), Some("br"));
     let mut text = Vec::new();
-    brotli_decompressor::Decompressor::new(&br[..], 4096)
+    brotli::Decompressor::new(&br[..], 4096)
         .read_to_end(&mut text)
         .unwrap();
     assert_eq!(serde_json::from_slice::<Value>(&text).unwrap(), plain);
