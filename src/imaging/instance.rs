@@ -4,19 +4,23 @@
 //! disk.
 
 use std::fs::File;
-use std::io::{BufReader, Read, Seek, SeekFrom};
+use std::io::{BufReader, Cursor, Read, Seek, SeekFrom};
 use std::path::Path;
 
 use dicom_dictionary_std::tags;
 use dicom_encoding::TransferSyntaxIndex;
-use dicom_object::{InMemDicomObject, OpenFileOptions, Tag};
+use dicom_object::{DefaultDicomObject, InMemDicomObject, OpenFileOptions, Tag};
 use dicom_pixeldata::PixelDecoder;
 use dicom_transfer_syntax_registry::TransferSyntaxRegistry;
 use serde::{Deserialize, Serialize};
 
-/// Files up to this size have their pixel data decoded on arrival; larger
-/// ones (big multi-frame objects) get the length check only, so that
-/// checking never holds more than this in memory.
+use super::structure::PixelData;
+
+/// Encapsulated files up to this size have their pixel data decoded on
+/// arrival; larger ones (big multi-frame objects) get the structure check
+/// only, so that checking never holds more than this in memory. Native pixel
+/// data is checked by its declared length, which the structure walk has
+/// already held against the file.
 pub const FULL_CHECK_MAX_BYTES: u64 = 64 * 1024 * 1024;
 /// More frames than this in one object is not a CT series we can use.
 const MAX_FRAMES: u32 = 100_000;
@@ -131,18 +135,47 @@ impl ImageMeta {
 
 type Obj = InMemDicomObject;
 
-/// Reads and checks one file. `len` is its size in bytes.
+/// Reads and checks one file.
 pub fn read_instance(path: &Path) -> Result<InstanceMeta, InstanceError> {
-    let mut file = File::open(path).map_err(|e| InstanceError::Io(e.kind().to_string()))?;
+    read_instance_header(path).map(|(meta, _)| meta)
+}
+
+/// [`read_instance`], with the header it read (every element before Pixel
+/// Data), so that a caller indexing the header does not parse it again.
+pub fn read_instance_header(path: &Path) -> Result<(InstanceMeta, Obj), InstanceError> {
+    let file = File::open(path).map_err(|e| InstanceError::Io(e.kind().to_string()))?;
     let len = file
         .metadata()
         .map_err(|e| InstanceError::Io(e.kind().to_string()))?
         .len();
-    skip_preamble(&mut file)?;
-    check_structure(&mut file, len)?;
+    read_checked(file, len, || dicom_object::open_file(path))
+}
+
+/// [`read_instance_header`] of a file held in memory (a part of an upload
+/// small enough to keep there).
+pub fn read_instance_bytes(bytes: &[u8]) -> Result<(InstanceMeta, Obj), InstanceError> {
+    read_checked(Cursor::new(bytes), bytes.len() as u64, || {
+        let start = if bytes.get(128..132) == Some(b"DICM") {
+            128
+        } else {
+            0
+        };
+        OpenFileOptions::new().from_reader(&bytes[start..])
+    })
+}
+
+/// The checks of a file of `len` bytes read from `source`; `whole` opens
+/// all of it, for the decoding check of encapsulated pixel data.
+fn read_checked<R: Read + Seek>(
+    mut source: R,
+    len: u64,
+    whole: impl FnOnce() -> Result<DefaultDicomObject, dicom_object::ReadError>,
+) -> Result<(InstanceMeta, Obj), InstanceError> {
+    skip_preamble(&mut source)?;
+    let pixels = check_structure(&mut source, len)?;
     let header = OpenFileOptions::new()
         .read_until(tags::PIXEL_DATA)
-        .from_reader(BufReader::new(&mut file))
+        .from_reader(BufReader::new(&mut source))
         .map_err(|e| InstanceError::Malformed(chain(&e)))?;
     let ts_uid = header
         .meta()
@@ -154,7 +187,7 @@ pub fn read_instance(path: &Path) -> Result<InstanceMeta, InstanceError> {
         .ok_or_else(|| InstanceError::UnsupportedTransferSyntax(ts_uid.clone()))?;
     let meta = describe(&header, &ts_uid)?;
     let Some(image) = &meta.image else {
-        return Ok(meta);
+        return Ok((meta, header.into_inner()));
     };
     if ts.is_unsupported() || ts.is_unsupported_pixel_encapsulation() {
         return Err(InstanceError::UnsupportedTransferSyntax(format!(
@@ -173,24 +206,49 @@ pub fn read_instance(path: &Path) -> Result<InstanceMeta, InstanceError> {
             found: len,
         });
     }
-    if len <= FULL_CHECK_MAX_BYTES {
-        check_pixels(path, image, expected, ts.is_encapsulated_pixel_data())?;
+    match pixels {
+        None => return Err(InstanceError::MissingTag("(7FE0,0010) Pixel Data")),
+        Some(_) if ts.is_encapsulated_pixel_data() => {
+            if len <= FULL_CHECK_MAX_BYTES {
+                let obj = whole().map_err(|e| InstanceError::Malformed(chain(&e)))?;
+                check_decodes(&obj, image)?;
+            }
+        }
+        Some(PixelData::Defined(found)) if found >= expected => {}
+        Some(PixelData::Defined(found)) => {
+            return Err(InstanceError::Truncated { expected, found });
+        }
+        // Fragments where the transfer syntax says native: no frame there.
+        Some(PixelData::Fragments) => {
+            return Err(InstanceError::Truncated { expected, found: 0 });
+        }
     }
-    Ok(meta)
+    Ok((meta, header.into_inner()))
 }
 
 /// The SOP Class and Instance UIDs of a file that was refused, where its
 /// header can be read at all (for the STOW-RS Failed SOP Sequence).
 pub fn identify(path: &Path) -> (Option<String>, Option<String>) {
-    let header = File::open(path).ok().and_then(|mut f| {
-        let len = f.metadata().ok()?.len();
-        skip_preamble(&mut f).ok()?;
-        check_structure(&mut f, len).ok()?;
+    match File::open(path).and_then(|f| f.metadata().map(|m| (f, m.len()))) {
+        Ok((f, len)) => identify_from(f, len),
+        Err(_) => (None, None),
+    }
+}
+
+/// [`identify`] of a file held in memory.
+pub fn identify_bytes(bytes: &[u8]) -> (Option<String>, Option<String>) {
+    identify_from(Cursor::new(bytes), bytes.len() as u64)
+}
+
+fn identify_from<R: Read + Seek>(mut source: R, len: u64) -> (Option<String>, Option<String>) {
+    let header = (|| {
+        skip_preamble(&mut source).ok()?;
+        check_structure(&mut source, len).ok()?;
         OpenFileOptions::new()
             .read_until(tags::PIXEL_DATA)
-            .from_reader(BufReader::new(f))
+            .from_reader(BufReader::new(source))
             .ok()
-    });
+    })();
     match header {
         Some(h) => (
             text(&h, tags::SOP_CLASS_UID).filter(|u| check_uid(u, "").is_ok()),
@@ -202,21 +260,24 @@ pub fn identify(path: &Path) -> (Option<String>, Option<String>) {
 
 /// Every declared length checked against the file (so no parser allocates
 /// more than the file holds); the file is left where it was.
-fn check_structure(file: &mut File, len: u64) -> Result<(), InstanceError> {
+fn check_structure<R: Read + Seek>(
+    file: &mut R,
+    len: u64,
+) -> Result<Option<PixelData>, InstanceError> {
     let io = |e: std::io::Error| InstanceError::Io(e.kind().to_string());
     let start = file.stream_position().map_err(io)?;
-    super::structure::check(
+    let pixels = super::structure::check(
         BufReader::with_capacity(1 << 16, &mut *file),
         Some(len.saturating_sub(start)),
     )
     .map_err(|e| InstanceError::Malformed(e.0))?;
     file.seek(SeekFrom::Start(start)).map_err(io)?;
-    Ok(())
+    Ok(pixels)
 }
 
 /// Part 10 files start with a 128-byte preamble and "DICM"; the reader
 /// wants the bytes after the preamble.
-fn skip_preamble(file: &mut File) -> Result<(), InstanceError> {
+fn skip_preamble<R: Read + Seek>(file: &mut R) -> Result<(), InstanceError> {
     let mut head = [0u8; 132];
     let n = read_up_to(file, &mut head).map_err(|e| InstanceError::Io(e.kind().to_string()))?;
     if n == 132 && &head[128..132] == b"DICM" {
@@ -257,40 +318,22 @@ fn chain(e: &dyn std::error::Error) -> String {
     s
 }
 
-fn check_pixels(
-    path: &Path,
-    image: &ImageMeta,
-    expected: u64,
-    encapsulated: bool,
-) -> Result<(), InstanceError> {
-    let obj = dicom_object::open_file(path).map_err(|e| InstanceError::Malformed(chain(&e)))?;
-    let Some(px) = obj
-        .element_opt(tags::PIXEL_DATA)
-        .map_err(|e| InstanceError::Malformed(chain(&e)))?
-    else {
-        return Err(InstanceError::MissingTag("(7FE0,0010) Pixel Data"));
-    };
-    if encapsulated {
-        // A decoder may panic on crafted data (dicom-rs' RLE decoder indexes
-        // out of bounds on some segment tables): that is a refusal too.
-        let decoded =
-            std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| obj.decode_pixel_data()))
-                .map_err(|_| {
-                    InstanceError::Undecodable("the pixel data decoder failed on this data".into())
-                })?
-                .map_err(|e| InstanceError::Undecodable(chain(&e)))?;
-        let frames = decoded.number_of_frames() as usize;
-        if frames != image.frames.len() {
-            return Err(InstanceError::Undecodable(format!(
-                "{frames} frames decoded, {} declared",
-                image.frames.len()
-            )));
-        }
-        return Ok(());
-    }
-    let found = px.to_bytes().map(|b| b.len() as u64).unwrap_or(0);
-    if found < expected {
-        return Err(InstanceError::Truncated { expected, found });
+/// Encapsulated pixel data decodes to the frames the header declares.
+fn check_decodes(obj: &DefaultDicomObject, image: &ImageMeta) -> Result<(), InstanceError> {
+    // A decoder may panic on crafted data (dicom-rs' RLE decoder indexes
+    // out of bounds on some segment tables): that is a refusal too.
+    let decoded =
+        std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| obj.decode_pixel_data()))
+            .map_err(|_| {
+                InstanceError::Undecodable("the pixel data decoder failed on this data".into())
+            })?
+            .map_err(|e| InstanceError::Undecodable(chain(&e)))?;
+    let frames = decoded.number_of_frames() as usize;
+    if frames != image.frames.len() {
+        return Err(InstanceError::Undecodable(format!(
+            "{frames} frames decoded, {} declared",
+            image.frames.len()
+        )));
     }
     Ok(())
 }
@@ -298,7 +341,9 @@ fn check_pixels(
 // ---- reading values ---------------------------------------------------
 
 fn elem(obj: &Obj, tag: Tag) -> Option<&dicom_object::mem::InMemElement> {
-    obj.element_opt(tag).ok().flatten()
+    // `get`, not `element_opt`: the latter builds an error (and, under
+    // RUST_BACKTRACE, a backtrace) for every tag a file does not have.
+    obj.get(tag)
 }
 
 fn text(obj: &Obj, tag: Tag) -> Option<String> {

@@ -23,6 +23,9 @@ pub mod structure;
 pub mod surface;
 pub mod volume;
 
-pub use instance::{FrameMeta, ImageMeta, InstanceError, InstanceMeta, read_instance};
+pub use instance::{
+    FrameMeta, ImageMeta, InstanceError, InstanceMeta, read_instance, read_instance_bytes,
+    read_instance_header,
+};
 pub use layout::{PhaseSource, StudyLayout};
 pub use volume::{Volume4D, VolumeError};

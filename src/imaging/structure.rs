@@ -25,6 +25,16 @@ const DEFLATED: [&str; 2] = ["1.2.840.10008.1.2.1.99", "1.2.840.10008.1.2.4.95"]
 #[error("{0}")]
 pub struct StructureError(pub String);
 
+/// The top-level Pixel Data as the walk found it, for the checks that
+/// would otherwise parse the whole file again to find it.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum PixelData {
+    /// A value of this declared length (native pixel data).
+    Defined(u64),
+    /// Fragments up to a delimiter (encapsulated pixel data).
+    Fragments,
+}
+
 fn err(m: impl Into<String>) -> StructureError {
     StructureError(m.into())
 }
@@ -182,7 +192,9 @@ fn tag_name(tag: Tag) -> String {
 
 /// Walks a DICOM Part 10 stream positioned after the 128-byte preamble (at
 /// "DICM"), `len` bytes long (None when unknown).
-pub fn check<R: BufRead>(reader: R, len: Option<u64>) -> Result<(), StructureError> {
+///
+/// Returns what the data set's top level holds as Pixel Data, if anything.
+pub fn check<R: BufRead>(reader: R, len: Option<u64>) -> Result<Option<PixelData>, StructureError> {
     let mut r = Counted {
         inner: reader,
         pos: 0,
@@ -203,10 +215,13 @@ pub fn check<R: BufRead>(reader: R, len: Option<u64>) -> Result<(), StructureErr
             inner: inflated,
             pos: 0,
         };
-        return walk(&mut d, encoding, None, 0);
+        let mut pixels = None;
+        walk(&mut d, encoding, None, 0, &mut pixels)?;
+        return Ok(pixels);
     }
-    let end = len;
-    walk(&mut r, encoding, end, 0)
+    let mut pixels = None;
+    walk(&mut r, encoding, len, 0, &mut pixels)?;
+    Ok(pixels)
 }
 
 /// The file meta group (always explicit VR little endian); returns the
@@ -282,6 +297,7 @@ fn walk<R: BufRead>(
     e: Encoding,
     end: Option<u64>,
     depth: usize,
+    pixels: &mut Option<PixelData>,
 ) -> Result<(), StructureError> {
     if depth > MAX_DEPTH {
         return Err(err(format!("sequences nested deeper than {MAX_DEPTH}")));
@@ -343,6 +359,9 @@ fn walk<R: BufRead>(
         if n == UNDEFINED {
             if tag == Tag(0x7FE0, 0x0010) {
                 fragments(r, e, end)?;
+                if depth == 0 {
+                    *pixels = Some(PixelData::Fragments);
+                }
             } else if sequence || vr.is_none_or(|v| &v == b"UN") {
                 // An undefined-length UN is an implicit-VR sequence.
                 let inner = match vr {
@@ -361,6 +380,9 @@ fn walk<R: BufRead>(
             }
         } else {
             fits(r.pos, n, end, tag)?;
+            if depth == 0 && tag == Tag(0x7FE0, 0x0010) {
+                *pixels = Some(PixelData::Defined(u64::from(n)));
+            }
             if sequence {
                 let stop = r.pos + u64::from(n);
                 items(r, e, Some(stop), depth + 1)?;
@@ -389,11 +411,11 @@ fn items<R: BufRead>(
         let n = r.u32(e)?;
         match (tag.group(), tag.element()) {
             (0xFFFE, 0xE0DD) => return Ok(()),
-            (0xFFFE, 0xE000) if n == UNDEFINED => walk(r, e, None, depth)?,
+            (0xFFFE, 0xE000) if n == UNDEFINED => walk(r, e, None, depth, &mut None)?,
             (0xFFFE, 0xE000) => {
                 fits(r.pos, n, end, tag)?;
                 let stop = r.pos + u64::from(n);
-                walk(r, e, Some(stop), depth)?;
+                walk(r, e, Some(stop), depth, &mut None)?;
                 if r.pos != stop {
                     return Err(err("an item's elements overrun its length"));
                 }
@@ -460,14 +482,14 @@ mod tests {
         f
     }
 
-    fn run(bytes: &[u8]) -> Result<(), StructureError> {
+    fn run(bytes: &[u8]) -> Result<Option<PixelData>, StructureError> {
         check(bytes, Some(bytes.len() as u64))
     }
 
     #[test]
     fn declared_lengths_must_fit_in_what_holds_them() {
         let ok = file(&explicit((0x7FE0, 0x10), b"OW", &[0; 16], None));
-        assert_eq!(run(&ok), Ok(()));
+        assert_eq!(run(&ok), Ok(Some(PixelData::Defined(16))));
         let bomb = file(&explicit(
             (0x7FE0, 0x10),
             b"OW",
@@ -501,9 +523,36 @@ mod tests {
     }
 
     #[test]
+    fn only_the_top_level_pixel_data_is_reported() {
+        // Pixel Data inside an item (an icon image) is not the image's.
+        let icon = explicit((0x7FE0, 0x10), b"OB", &[0; 4], None);
+        let mut item = Vec::new();
+        item.extend(0xFFFEu16.to_le_bytes());
+        item.extend(0xE000u16.to_le_bytes());
+        item.extend((icon.len() as u32).to_le_bytes());
+        item.extend(&icon);
+        let seq = explicit((0x0088, 0x0200), b"SQ", &item, None);
+        assert_eq!(run(&file(&seq)), Ok(None));
+        // Encapsulated: an offset table and one fragment, then the delimiter.
+        let mut frags = explicit((0x7FE0, 0x10), b"OB", &[], Some(UNDEFINED));
+        for n in [0u32, 6] {
+            frags.extend(0xFFFEu16.to_le_bytes());
+            frags.extend(0xE000u16.to_le_bytes());
+            frags.extend(n.to_le_bytes());
+            frags.extend(std::iter::repeat_n(7u8, n as usize));
+        }
+        frags.extend(0xFFFEu16.to_le_bytes());
+        frags.extend(0xE0DDu16.to_le_bytes());
+        frags.extend(0u32.to_le_bytes());
+        let mut both = seq.clone();
+        both.extend(&frags);
+        assert_eq!(run(&file(&both)), Ok(Some(PixelData::Fragments)));
+    }
+
+    #[test]
     fn a_binary_value_of_a_broken_length_is_refused() {
         let ok = file(&explicit((0x0028, 0x0010), b"US", &[0, 1], None));
-        assert_eq!(run(&ok), Ok(()));
+        assert_eq!(run(&ok), Ok(None));
         let bad = file(&explicit((0x0018, 0x0085), b"SL", &[0, 1], None));
         let e = run(&bad).unwrap_err();
         assert!(e.0.contains("(0018,0085) (SL) is 2 bytes"), "{e}");
@@ -519,7 +568,7 @@ mod tests {
             f.extend(explicit((0x0010, 0x0020), b"LO", b"ID", None));
             f
         };
-        assert_eq!(run(&with_length(ts.len() as u32)), Ok(()));
+        assert_eq!(run(&with_length(ts.len() as u32)), Ok(None));
         let e = run(&with_length(ts.len() as u32 + 8)).unwrap_err();
         assert!(e.0.contains("Group Length"), "{e}");
     }

@@ -11,12 +11,13 @@ use serde_json::{Map, Value};
 use sqlx::AnyPool;
 use tempfile::NamedTempFile;
 
-use crate::imaging::instance::identify;
+use crate::imaging::instance::{identify, identify_bytes};
 use crate::imaging::part10::dataset_offset;
-use crate::imaging::{InstanceError, InstanceMeta, read_instance};
+use crate::imaging::{InstanceError, InstanceMeta, read_instance_bytes, read_instance_header};
 
 use super::dicom_json;
 use super::store::{Backend, Store, StoreError, now_ms};
+use super::upload::{self, Received};
 
 /// An upload written to a temporary file in the data dir, with its digest.
 pub struct Spooled {
@@ -151,7 +152,7 @@ pub struct Checked {
     report: FileReport,
     meta: InstanceMeta,
     header: Option<Map<String, Value>>,
-    spooled: Spooled,
+    received: Received,
 }
 
 impl Checked {
@@ -316,7 +317,10 @@ impl Archive {
         spooled: Spooled,
         study_scope: Option<&str>,
     ) -> FileReport {
-        match self.check(name, spooled, study_scope).await {
+        match self
+            .check(name, Received::Spooled(spooled), study_scope)
+            .await
+        {
             Ok(checked) => self.commit(checked).await,
             Err(refused) => refused,
         }
@@ -327,22 +331,27 @@ impl Archive {
     pub async fn check(
         &self,
         name: Option<String>,
-        spooled: Spooled,
+        received: Received,
         study_scope: Option<&str>,
     ) -> Result<Checked, FileReport> {
-        let path = spooled.file.path().to_owned();
         let parsed = tokio::task::spawn_blocking(move || {
-            read_instance(&path).map(|m| (m, dicom_json::read_header(&path).ok()))
+            let read = match &received {
+                Received::Memory(bytes) => read_instance_bytes(bytes),
+                Received::Spooled(s) => read_instance_header(s.file.path()),
+            };
+            let read = read.map(|(m, h)| (m, Some(dicom_json::dataset(&h))));
+            let ids = read.is_err().then(|| match &received {
+                Received::Memory(bytes) => identify_bytes(bytes),
+                Received::Spooled(s) => identify(s.file.path()),
+            });
+            (read, ids, received)
         })
         .await;
-        let (meta, header) = match parsed {
-            Ok(Ok(m)) => m,
-            Ok(Err(e)) => {
+        let (meta, header, received) = match parsed {
+            Ok((Ok((meta, header)), _, received)) => (meta, header, received),
+            Ok((Err(e), ids, _)) => {
                 let mut report = FileReport::refused(name, e.to_string(), e.failure_reason());
-                let path = spooled.file.path().to_owned();
-                if let Ok((class, instance)) =
-                    tokio::task::spawn_blocking(move || identify(&path)).await
-                {
+                if let Some((class, instance)) = ids {
                     report.sop_class_uid = class;
                     report.sop_instance_uid = instance;
                 }
@@ -378,7 +387,7 @@ impl Archive {
             report,
             meta,
             header,
-            spooled,
+            received,
         })
     }
 
@@ -389,9 +398,13 @@ impl Archive {
             mut report,
             meta,
             header,
-            spooled,
+            received,
         } = checked;
-        match self.store(&meta, header.as_ref(), spooled).await {
+        let stored = match self.spool(received).await {
+            Ok(spooled) => self.store(&meta, header.as_ref(), spooled).await,
+            Err(e) => Err(e),
+        };
+        match stored {
             Ok(status) => {
                 if status == FileStatus::Conflict {
                     report.reason = Some(
@@ -480,6 +493,23 @@ impl Archive {
             }
             None => Ok(FileStatus::Conflict),
         }
+    }
+
+    /// A part held in memory written to the spool (a spooled one as it is).
+    async fn spool(&self, received: Received) -> Result<Spooled, StoreError> {
+        let bytes = match received {
+            Received::Spooled(s) => return Ok(s),
+            Received::Memory(bytes) => bytes,
+        };
+        let tmp = self.tmp.clone();
+        let io = |source| StoreError::DataDir {
+            path: self.tmp.display().to_string(),
+            source,
+        };
+        tokio::task::spawn_blocking(move || upload::write_spool(&tmp, &bytes))
+            .await
+            .map_err(|e| io(std::io::Error::other(e.to_string())))?
+            .map_err(io)
     }
 
     /// Syncs a spooled file and moves it to its place under `instances/`.

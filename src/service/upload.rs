@@ -1,6 +1,8 @@
 //! Streaming uploads: request bodies and multipart parts are written to
-//! temporary files as they arrive (hashing on the way), zips are expanded
-//! one entry at a time under limits. Nothing holds a whole upload in memory.
+//! temporary files as they arrive (hashing on the way), or, for parts up to
+//! [`MEMORY_PART_MAX`], held in memory until they are made durable; zips
+//! are expanded one entry at a time under limits. Nothing holds a whole
+//! upload in memory.
 
 use std::fmt::Display;
 use std::io::{Read, Write};
@@ -112,6 +114,77 @@ impl From<MultipartError> for UploadError {
 
 /// [`spool`] of a stream whose errors are already upload errors.
 pub async fn spool_chunks<S>(
+    stream: S,
+    dir: &Path,
+    budget: &mut u64,
+    limit: u64,
+) -> Result<Spooled, UploadError>
+where
+    S: Stream<Item = Result<Bytes, UploadError>> + Unpin,
+{
+    spool_rest(&[], stream, dir, budget, limit).await
+}
+
+/// A part of an upload: in memory when small, else spooled to disk.
+pub enum Received {
+    Memory(Vec<u8>),
+    Spooled(Spooled),
+}
+
+/// Parts up to this size are kept in memory until they are made durable:
+/// the reading of the request then neither waits for a write nor hashes,
+/// and the check reads the header from memory. A CT slice is 0.5 MB; at
+/// most `IN_FLIGHT` parts of a request are held.
+pub const MEMORY_PART_MAX: usize = 4 << 20;
+
+/// Reads a part: into memory while it fits in `memory_max`, spooling it to
+/// `dir` once it does not. `budget` is as for [`spool`].
+pub async fn receive_chunks<S>(
+    mut stream: S,
+    dir: &Path,
+    budget: &mut u64,
+    limit: u64,
+    memory_max: usize,
+) -> Result<Received, UploadError>
+where
+    S: Stream<Item = Result<Bytes, UploadError>> + Unpin,
+{
+    let mut held = Vec::new();
+    while let Some(chunk) = stream.next().await {
+        let chunk = chunk?;
+        let n = chunk.len() as u64;
+        if n > *budget {
+            return Err(UploadError::TooLarge(limit));
+        }
+        *budget -= n;
+        if held.len() + chunk.len() > memory_max {
+            held.extend_from_slice(&chunk);
+            let spooled = spool_rest(&held, stream, dir, budget, limit).await?;
+            return Ok(Received::Spooled(spooled));
+        }
+        held.extend_from_slice(&chunk);
+    }
+    Ok(Received::Memory(held))
+}
+
+/// A file held in memory written to a new temporary file in `dir`, with
+/// its digest (blocking: run it off the runtime).
+pub fn write_spool(dir: &Path, bytes: &[u8]) -> std::io::Result<Spooled> {
+    let mut file = tempfile::Builder::new()
+        .prefix("upload-")
+        .tempfile_in(dir)?;
+    file.write_all(bytes)?;
+    Ok(Spooled {
+        file,
+        len: bytes.len() as u64,
+        sha256: hex(&Sha256::digest(bytes)),
+    })
+}
+
+/// Spools `head` (already counted against the budget), then the rest of
+/// `stream`.
+async fn spool_rest<S>(
+    head: &[u8],
     mut stream: S,
     dir: &Path,
     budget: &mut u64,
@@ -126,7 +199,9 @@ where
     let mut out =
         tokio::io::BufWriter::with_capacity(1 << 20, tokio::fs::File::from_std(file.reopen()?));
     let mut hasher = Sha256::new();
-    let mut len = 0u64;
+    hasher.update(head);
+    out.write_all(head).await?;
+    let mut len = head.len() as u64;
     while let Some(chunk) = stream.next().await {
         let chunk = chunk?;
         let n = chunk.len() as u64;
@@ -319,4 +394,48 @@ pub async fn ingest_zip(
         }
     }
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn chunks(data: &[u8], size: usize) -> Vec<Result<Bytes, UploadError>> {
+        data.chunks(size)
+            .map(|c| Ok(Bytes::copy_from_slice(c)))
+            .collect()
+    }
+
+    #[tokio::test]
+    async fn a_small_part_stays_in_memory_and_a_large_one_is_spooled_whole() {
+        let dir = tempfile::tempdir().unwrap();
+        let data: Vec<u8> = (0..10_000u32).map(|i| (i * 7 % 251) as u8).collect();
+        for (memory_max, spooled) in [(10_000, false), (9_999, true), (100, true)] {
+            let mut budget = 1 << 20;
+            let stream = futures_util::stream::iter(chunks(&data, 333));
+            let got = receive_chunks(stream, dir.path(), &mut budget, 1 << 20, memory_max)
+                .await
+                .unwrap();
+            assert_eq!(budget, (1 << 20) - 10_000, "the budget counts every byte");
+            let s = match got {
+                Received::Memory(bytes) => {
+                    assert!(!spooled, "{memory_max}: held in memory");
+                    assert_eq!(bytes, data);
+                    write_spool(dir.path(), &bytes).unwrap()
+                }
+                Received::Spooled(s) => {
+                    assert!(spooled, "{memory_max}: spooled");
+                    s
+                }
+            };
+            assert_eq!(std::fs::read(s.file.path()).unwrap(), data);
+            assert_eq!(s.len, 10_000);
+            assert_eq!(s.sha256, hex::encode(Sha256::digest(&data)));
+        }
+        // The budget is enforced on the way, in memory as on disk.
+        let mut budget = 5_000;
+        let stream = futures_util::stream::iter(chunks(&data, 333));
+        let e = receive_chunks(stream, dir.path(), &mut budget, 5_000, 1 << 20).await;
+        assert!(matches!(e, Err(UploadError::TooLarge(5_000))));
+    }
 }

@@ -6,7 +6,7 @@ use std::collections::HashMap;
 use std::path::{Path, PathBuf};
 
 use ctaflow::imaging::layout::{PhaseSource, StudyLayout};
-use ctaflow::imaging::{InstanceError, InstanceMeta, Volume4D, read_instance};
+use ctaflow::imaging::{InstanceError, InstanceMeta, Volume4D, read_instance, read_instance_bytes};
 use ctaflow::phantom::writer::{PhaseTagging, StudySpec, write_study};
 
 /// A voxel value that differs with every index, negative values included.
@@ -295,6 +295,50 @@ fn broken_files_are_refused_with_the_reason() {
         InstanceError::MissingTag("(0020,000D) Study Instance UID")
     );
     assert!(e.to_string().contains("Study Instance UID"));
+
+    // Pixel Data shorter than the image it declares (the file padded after
+    // it, so that its size alone does not tell), and none at all: the same
+    // refusal from a file and from memory.
+    use dicom_core::{DataElement, PrimitiveValue, Tag, VR};
+    use dicom_dictionary_std::tags::PIXEL_DATA;
+    let mut obj = dicom_object::open_file(&paths[0]).expect("open");
+    let expected = obj
+        .element(PIXEL_DATA)
+        .expect("pixels")
+        .to_bytes()
+        .expect("bytes")
+        .len();
+    let half = vec![0u8; expected / 2];
+    obj.put(DataElement::new(
+        PIXEL_DATA,
+        VR::OW,
+        PrimitiveValue::from(half),
+    ));
+    let padding = vec![0u8; expected];
+    obj.put(DataElement::new(
+        Tag(0xFFFC, 0xFFFC),
+        VR::OB,
+        PrimitiveValue::from(padding),
+    ));
+    let short = dir.path().join("short.dcm");
+    obj.write_to_file(&short).expect("write");
+    let truncated = InstanceError::Truncated {
+        expected: expected as u64,
+        found: (expected / 2) as u64,
+    };
+    assert_eq!(read_instance(&short).expect_err("short"), truncated);
+    let bytes = std::fs::read(&short).expect("read");
+    assert_eq!(read_instance_bytes(&bytes).expect_err("short"), truncated);
+    obj.remove_element(PIXEL_DATA);
+    let none = dir.path().join("no-pixels.dcm");
+    obj.write_to_file(&none).expect("write");
+    let missing = InstanceError::MissingTag("(7FE0,0010) Pixel Data");
+    assert_eq!(read_instance(&none).expect_err("no pixels"), missing);
+    let bytes = std::fs::read(&none).expect("read");
+    assert_eq!(read_instance_bytes(&bytes).expect_err("no pixels"), missing);
+    // A good file reads the same from memory as from disk.
+    let (meta, _) = read_instance_bytes(&good).expect("good");
+    assert_eq!(meta, read_instance(&paths[0]).expect("good"));
 
     let mut obj = dicom_object::open_file(&paths[0]).expect("open");
     obj.remove_element(dicom_dictionary_std::tags::IMAGE_POSITION_PATIENT);

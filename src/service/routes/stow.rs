@@ -149,14 +149,15 @@ async fn stow(
             }
             let chunks = reader.part_body().map(|c| c.map_err(UploadError::from));
             let chunks = std::pin::pin!(chunks);
-            let spooled = upload::spool_chunks(
+            let received = upload::receive_chunks(
                 chunks,
                 state.archive.tmp_dir(),
                 &mut budget,
                 limits.max_upload_bytes,
+                upload::MEMORY_PART_MAX,
             )
             .await?;
-            match state.archive.check(None, spooled, study.as_deref()).await {
+            match state.archive.check(None, received, study.as_deref()).await {
                 Ok(checked) => pending.commit(&state.archive, checked, part).await?,
                 Err(refused) => pending.done(explain_untyped(&part, refused)),
             }
