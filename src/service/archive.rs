@@ -16,6 +16,7 @@ use crate::imaging::part10::dataset_offset;
 use crate::imaging::{InstanceError, InstanceMeta, read_instance_bytes, read_instance_header};
 
 use super::dicom_json;
+use super::index_writer::{IndexWriter, Row};
 use super::store::{Backend, Store, StoreError, now_ms};
 use super::upload::{self, Received};
 
@@ -165,6 +166,7 @@ impl Checked {
 pub struct Archive {
     pool: AnyPool,
     backend: Backend,
+    index: IndexWriter,
     changes: super::store::Changes,
     root: PathBuf,
     tmp: PathBuf,
@@ -256,6 +258,7 @@ impl Archive {
         Ok(Self {
             pool: store.pool().clone(),
             backend: store.backend(),
+            index: IndexWriter::new(store.pool().clone(), store.backend()),
             changes: store.changes().clone(),
             root,
             tmp,
@@ -471,14 +474,14 @@ impl Archive {
         let sha = spooled.sha256.clone();
         let len = spooled.len;
         let dest = self.persist(spooled).await?;
-        let now = now_ms();
-        let mut tx = self.pool.begin_with(self.backend.begin_write()).await?;
-        let inserted = insert_row(&mut tx, meta, header, &sha, len, now).await?;
-        if inserted == 1 {
-            touch_study(&mut tx, &meta.study_uid, now).await?;
-        }
-        tx.commit().await?;
-        if inserted == 1 {
+        let row = Row {
+            meta: meta.clone(),
+            header: header.cloned(),
+            sha256: sha.clone(),
+            len,
+            now_ms: now_ms(),
+        };
+        if self.index.insert(row).await? {
             return Ok(FileStatus::Stored);
         }
         // Another request stored this UID meanwhile (or the same bytes
@@ -549,6 +552,7 @@ impl Archive {
         let len = spooled.len;
         let dest = self.persist(spooled).await?;
         let now = now_ms();
+        let _writing = self.index.exclusive().await;
         let mut tx = self.pool.begin_with(self.backend.begin_write()).await?;
         let deleted =
             sqlx::query("DELETE FROM instances WHERE sop_instance_uid = $1 AND sha256 = $2")
@@ -695,6 +699,7 @@ impl Archive {
     /// first (IMMEDIATE): a deferred one would fail with SQLITE_BUSY, without
     /// waiting, whenever another write committed after its read.
     pub async fn delete_study(&self, study_uid: &str) -> Result<u64, StoreError> {
+        let _writing = self.index.exclusive().await;
         let mut tx = self.pool.begin_with(self.backend.begin_write()).await?;
         let shas: Vec<String> =
             sqlx::query_scalar("SELECT sha256 FROM instances WHERE study_uid = $1")
@@ -750,7 +755,7 @@ fn same_dataset(a: &Path, b: &Path) -> std::io::Result<bool> {
 }
 
 /// The index row of an instance; 0 when the UID (or the file) is already there.
-async fn insert_row(
+pub(super) async fn insert_row(
     tx: &mut sqlx::Transaction<'_, sqlx::Any>,
     meta: &InstanceMeta,
     header: Option<&Map<String, Value>>,
@@ -807,7 +812,7 @@ async fn insert_row(
 }
 
 /// Records that a study changed now (for "analyse once stable").
-async fn touch_study(
+pub(super) async fn touch_study(
     tx: &mut sqlx::Transaction<'_, sqlx::Any>,
     study_uid: &str,
     now: i64,

@@ -9,6 +9,7 @@ pub mod delivery;
 pub mod dicom_json;
 pub mod dimse;
 pub mod error;
+pub mod index_writer;
 pub mod jobs;
 pub mod listen;
 pub mod multipart;

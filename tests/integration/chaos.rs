@@ -6,7 +6,7 @@
 //! left queued or running, and no temporary upload outlives its server.
 //!
 //! Long (100 kills by default, `CHAOS_KILLS` to change): run with
-//! `cargo test --test integration chaos -- --ignored --nocapture`.
+//! `cargo test --release --test integration chaos -- --ignored --nocapture`.
 
 use std::collections::{HashMap, HashSet};
 use std::path::PathBuf;

@@ -571,7 +571,7 @@ fn methods_select_what_runs() {
     );
 }
 
-/// For researchers: the whole table of settings (`cargo test --test
+/// For researchers: the whole table of settings (`cargo test --release --test
 /// integration robust_survey -- --ignored --nocapture`).
 #[test]
 #[ignore]
@@ -744,7 +744,7 @@ fn deconvolved(table: &AreaTable, window: f64) -> AreaTable {
 /// For researchers: the accuracy settings with each phase image averaged
 /// over the scanner's temporal window (a box of 0.075-0.15 of the cycle,
 /// 75-150 ms at 60 bpm), as the estimator reads it now and with the
-/// window's attenuation undone first (`cargo test --test integration
+/// window's attenuation undone first (`cargo test --release --test integration
 /// windowed_survey -- --ignored --nocapture`).
 #[test]
 #[ignore]

@@ -450,7 +450,7 @@ fn identified_answers_hold_the_truth() {
 
 /// For researchers: one setting's draws in detail, chosen by environment
 /// variables (`PROBE="c inflow phases sigma width shape length"`, e.g.
-/// `PROBE="500 physiological 10 0.003 0.1 box 25" cargo test --test
+/// `PROBE="500 physiological 10 0.003 0.1 box 25" cargo test --release --test
 /// integration windowed_probe -- --ignored --nocapture`).
 #[test]
 #[ignore]
