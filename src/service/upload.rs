@@ -99,7 +99,7 @@ where
     E: Display,
 {
     let classified = stream.map(|c| c.map_err(|e| classify_body_error(e.to_string(), limit)));
-    spool_chunks(classified, dir, budget, limit).await
+    spool_rest(&[], classified, dir, budget, limit).await
 }
 
 impl From<MultipartError> for UploadError {
@@ -110,19 +110,6 @@ impl From<MultipartError> for UploadError {
             other => Self::Malformed(other.to_string()),
         }
     }
-}
-
-/// [`spool`] of a stream whose errors are already upload errors.
-pub async fn spool_chunks<S>(
-    stream: S,
-    dir: &Path,
-    budget: &mut u64,
-    limit: u64,
-) -> Result<Spooled, UploadError>
-where
-    S: Stream<Item = Result<Bytes, UploadError>> + Unpin,
-{
-    spool_rest(&[], stream, dir, budget, limit).await
 }
 
 /// A part of an upload: in memory when small, else spooled to disk.
@@ -152,11 +139,7 @@ where
     let mut held = Vec::new();
     while let Some(chunk) = stream.next().await {
         let chunk = chunk?;
-        let n = chunk.len() as u64;
-        if n > *budget {
-            return Err(UploadError::TooLarge(limit));
-        }
-        *budget -= n;
+        charge(budget, &chunk, limit)?;
         if held.len() + chunk.len() > memory_max {
             held.extend_from_slice(&chunk);
             let spooled = spool_rest(&held, stream, dir, budget, limit).await?;
@@ -204,11 +187,7 @@ where
     let mut len = head.len() as u64;
     while let Some(chunk) = stream.next().await {
         let chunk = chunk?;
-        let n = chunk.len() as u64;
-        if n > *budget {
-            return Err(UploadError::TooLarge(limit));
-        }
-        *budget -= n;
+        let n = charge(budget, &chunk, limit)?;
         len += n;
         hasher.update(&chunk);
         out.write_all(&chunk).await?;
@@ -219,6 +198,16 @@ where
         len,
         sha256: hex(&hasher.finalize()),
     })
+}
+
+/// Takes a chunk's length from what is left of the request's limit.
+fn charge(budget: &mut u64, chunk: &[u8], limit: u64) -> Result<u64, UploadError> {
+    let n = chunk.len() as u64;
+    if n > *budget {
+        return Err(UploadError::TooLarge(limit));
+    }
+    *budget -= n;
+    Ok(n)
 }
 
 fn classify_body_error(message: String, limit: u64) -> UploadError {
