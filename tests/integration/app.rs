@@ -39,6 +39,24 @@ pub fn temp_dir(name: &str) -> PathBuf {
     dir
 }
 
+/// A loopback port free right now and not handed out before in this run:
+/// the kernel may give the same ephemeral port to two binds in a row, and
+/// a peer started on one port twice (HTTP and DICOM) does not start.
+pub fn free_port() -> u16 {
+    static GIVEN: Mutex<std::collections::BTreeSet<u16>> =
+        Mutex::new(std::collections::BTreeSet::new());
+    let mut given = GIVEN.lock().unwrap_or_else(|e| e.into_inner());
+    loop {
+        let port = std::net::TcpListener::bind("127.0.0.1:0")
+            .and_then(|l| l.local_addr())
+            .map(|a| a.port())
+            .expect("a free port");
+        if given.insert(port) {
+            return port;
+        }
+    }
+}
+
 fn sweep_ended_runs(root: &Path) {
     let Ok(entries) = std::fs::read_dir(root) else {
         return;

@@ -16,7 +16,7 @@ use serde_json::{Value, json};
 use ctaflow::phantom::StudySpec;
 use ctaflow::service::store::{Backend, Outcome, Store, Summary};
 
-use crate::app::{App, temp_dir};
+use crate::app::{App, free_port, temp_dir};
 use crate::chaos::count_by_job;
 use crate::dimse::{assert_same_instances, files_under, stored};
 use crate::imaging::write_pattern;
@@ -64,13 +64,6 @@ fn postgres_user() -> Option<(u32, u32)> {
     let line = passwd.lines().find(|l| l.starts_with("postgres:"))?;
     let f: Vec<&str> = line.split(':').collect();
     Some((f.get(2)?.parse().ok()?, f.get(3)?.parse().ok()?))
-}
-
-fn free_port() -> u16 {
-    std::net::TcpListener::bind("127.0.0.1:0")
-        .and_then(|l| l.local_addr())
-        .map(|a| a.port())
-        .expect("a free port")
 }
 
 impl Postgres {

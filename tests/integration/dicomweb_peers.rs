@@ -15,7 +15,8 @@ use ctaflow::service::store::Store;
 
 use crate::app::{App, temp_dir};
 use crate::dicomweb::two_studies;
-use crate::peers::{Orthanc, python};
+use crate::orthanc::Orthanc;
+use crate::peers::{have, python};
 
 const CLIENT_SCRIPT: &str = r#"
 import glob, json, sys
@@ -135,9 +136,15 @@ async fn orthanc_pushes_a_study_by_stow_rs_and_pulls_it_back_by_qido_and_wado() 
             "HttpHeaders": { "Authorization": "Bearer orthanc-token" },
         }
     });
-    let Some(orthanc) = Orthanc::start(servers).await else {
+    if !have("Orthanc") {
         return;
-    };
+    }
+    let orthanc = Orthanc::start(json!({
+        "DicomServerEnabled": false,
+        "ConcurrentJobs": 1,
+        "DicomWeb": { "Servers": servers },
+    }))
+    .await;
     let (a, pa, _, _) = two_studies("orthanc");
     let mut originals = BTreeMap::new();
     let mut study_id = String::new();

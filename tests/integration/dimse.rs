@@ -14,8 +14,9 @@ use ctaflow::phantom::writer::write_slice;
 use ctaflow::service::dimse::{Peer, send};
 
 use crate::app::{App, temp_dir};
-use crate::dimse_peers::{Orthanc, have, run, storescp};
+use crate::dimse_peers::{have, run, storescp};
 use crate::imaging::{small_spec, write_pattern};
+use crate::orthanc::Orthanc;
 
 fn host_port(addr: SocketAddr) -> (String, String) {
     (addr.ip().to_string(), addr.port().to_string())
@@ -430,7 +431,7 @@ async fn the_scu_sends_stored_files_to_storescp() {
     assert_same_instances(sent, &received);
 
     // Nobody listening: an error, not a hang.
-    let closed = crate::dimse_peers::free_port();
+    let closed = crate::app::free_port();
     let mut nobody = Peer::new("127.0.0.1", closed, "NOBODY");
     nobody.timeout = Duration::from_secs(3);
     assert!(send(&nobody, sent).await.is_err());
@@ -463,7 +464,7 @@ async fn a_dimse_report_destination_delivers_by_c_store() {
     assert_eq!(received.len(), 2);
     assert_same_instances(&files[..2], &received);
     // A peer that is not there: a transport error the outbox retries.
-    let flag = format!("gone=PACS@127.0.0.1:{}", crate::dimse_peers::free_port());
+    let flag = format!("gone=PACS@127.0.0.1:{}", crate::app::free_port());
     let gone = ctaflow::service::delivery::parse_all(std::slice::from_ref(&flag), None).unwrap();
     let sender = ctaflow::service::delivery::sender(&gone[0], Duration::from_secs(3));
     assert!(sender.send("1.2.3", &objects).await.is_err());
@@ -477,12 +478,12 @@ async fn orthanc_pushes_a_study_by_c_store() {
     let data = temp_dir("dimse-orthanc");
     let app = dicom_app(&data, &["--dicom-allow", "ORTHANC@127.0.0.1"]);
     let addr = app.dicom.unwrap();
-    let odir = temp_dir("dimse-orthanc-peer");
-    let orthanc = Orthanc::start(
-        &odir,
-        "ORTHANC",
-        json!({ "ctaflow": { "AET": "CTAFLOW", "Host": "127.0.0.1", "Port": addr.port() } }),
-    )
+    let orthanc = Orthanc::start(json!({
+        "DicomAet": "ORTHANC",
+        "DicomModalities": {
+            "ctaflow": { "AET": "CTAFLOW", "Host": "127.0.0.1", "Port": addr.port() }
+        },
+    }))
     .await;
     let spec = small_spec("dimse-orthanc");
     let files = write_pattern(&spec, &temp_dir("dimse-orthanc-files"));

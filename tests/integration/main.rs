@@ -16,6 +16,7 @@ mod fuzz;
 mod hardening;
 mod imaging;
 mod openapi;
+mod orthanc;
 mod peers;
 mod phantom;
 mod render;

@@ -12,8 +12,10 @@ use serde_json::Value;
 use ctaflow::phantom::render::{RenderSpec, Renderer};
 use ctaflow::phantom::tube::PhantomSpec;
 
+use crate::app::free_port;
 use crate::app::{App, temp_dir};
-use crate::report_peers::{Orthanc, free_port, tool};
+use crate::orthanc::Orthanc;
+use crate::report_peers::tool;
 
 const BOUNDARY: &str = "ctaflow-report-test-boundary";
 
@@ -340,7 +342,7 @@ fn check_sr(path: &Path, result: &Value) {
 
 #[tokio::test]
 async fn a_finished_study_analysis_reports_as_sr_and_pdf_read_by_dcmtk_poppler_and_orthanc() {
-    let orthanc = Orthanc::start().await;
+    let orthanc = Orthanc::start(serde_json::json!({})).await;
     let dest = format!("pacs={}", orthanc.stow_url());
     let app = App::start(&["--workers", "1", "--report-destination", &dest]);
     let (id, study, a) = finished_study_analysis(&app).await;
@@ -641,7 +643,7 @@ pub async fn deliveries_on(db: Option<&str>) {
 
     // Restarted with the same destination name now pointing at Orthanc:
     // the interrupted delivery is taken back and delivered.
-    let orthanc = Orthanc::start().await;
+    let orthanc = Orthanc::start(serde_json::json!({})).await;
     let pacs = format!("pacs={}", orthanc.stow_url());
     let mut args: Vec<&str> = common.to_vec();
     args.extend(["--report-destination", &dead, "--report-destination", &pacs]);
