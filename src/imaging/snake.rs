@@ -247,9 +247,11 @@ impl Snake {
 }
 
 /// Moves every point along its normal to the lumen's edge: the maximum of
-/// the (negative, lumen bright) directional derivative within +-4 px, with
-/// the lobes of nearby edges taken out first (see [`separate_edge`]); then
-/// adds back the curvature shift sigma² / (2 r).
+/// the (negative, lumen bright) directional derivative within +-4 px,
+/// averaged with its neighbours' along the contour, with the lobes of
+/// nearby edges taken out first (see [`separate_edge`]) and a point that
+/// found another edge put back with its neighbours ([`reject_jumps`]);
+/// then adds back the curvature shift sigma² / (2 r).
 fn refine(edges: &EdgeMap, pts: &[[f64; 2]]) -> (Vec<[f64; 2]>, f64) {
     let normals = outward_normals(pts);
     let c = centroid(pts);
@@ -267,6 +269,7 @@ fn refine(edges: &EdgeMap, pts: &[[f64; 2]]) -> (Vec<[f64; 2]>, f64) {
                 .collect()
         })
         .collect();
+    let profiles = along_the_contour(&profiles, PROFILE_AVERAGE_REACH);
     let peaks: Vec<Option<usize>> = profiles.iter().map(|p| peak_index(p)).collect();
     let mut sigmas: Vec<f64> = profiles
         .iter()
@@ -294,6 +297,7 @@ fn refine(edges: &EdgeMap, pts: &[[f64; 2]]) -> (Vec<[f64; 2]>, f64) {
     let (_, sigma) = separate(sigma);
     let (separated, sigma) = separate(sigma);
     let mut shifts: Vec<f64> = separated.iter().map(|e| e.map_or(0.0, |e| e.0)).collect();
+    reject_jumps(&mut shifts);
     // Neighbouring edge points see the same edge: a light circular average
     // of the shifts removes pixel-grid jitter (and keeps the area).
     let m = shifts.len();
@@ -317,6 +321,73 @@ fn refine(edges: &EdgeMap, pts: &[[f64; 2]]) -> (Vec<[f64; 2]>, f64) {
         }
     }
     (out, sigma)
+}
+
+/// Neighbours on each side a profile is averaged with: 96 points on a
+/// 15 px lumen are 1 px apart, so 7 profiles span 6 px of an edge that
+/// bends little over that. The peak of a noisy profile is found on the wall's
+/// side of the lumen's edge more often than on the other (the wall's lobe
+/// is there); averaging lowers the noise and so that bias (on lumen 250 HU
+/// with 25 HU noise, +1.34 % of the area with single profiles, +0.68 %).
+const PROFILE_AVERAGE_REACH: usize = 3;
+
+/// Each profile averaged with its `reach` neighbours on each side
+/// (triangular weights).
+fn along_the_contour(profiles: &[Vec<f64>], reach: usize) -> Vec<Vec<f64>> {
+    let m = profiles.len();
+    if reach == 0 || m < 2 * reach + 1 {
+        return profiles.to_vec();
+    }
+    (0..m)
+        .map(|i| {
+            let mut acc = vec![0.0; profiles[i].len()];
+            let mut w_sum = 0.0;
+            for d in 0..=2 * reach {
+                let w = (reach + 1 - d.abs_diff(reach)) as f64;
+                let p = &profiles[(i + m + d - reach) % m];
+                acc.iter_mut().zip(p).for_each(|(a, v)| *a += w * v);
+                w_sum += w;
+            }
+            acc.iter_mut().for_each(|a| *a /= w_sum);
+            acc
+        })
+        .collect()
+}
+
+/// Neighbours on each side whose median a shift is held to.
+const JUMP_REACH: usize = 4;
+/// A shift this far (px) from its neighbours' median found another edge.
+const JUMP_PX: f64 = 1.0;
+
+/// Puts each edge point whose shift departs from the median of its
+/// neighbours' by more than JUMP_PX at that median, and returns how many
+/// were. The lumen's edge moves smoothly from point to point; a lone point
+/// far from its neighbours took another edge's lobe for the lumen's: at low
+/// contrast to noise the wall's outer edge (2 mm out) or a noise peak, where
+/// a branch leaves the branch's far wall. Those are mostly outwards, so
+/// averaging them in would bias the area up.
+fn reject_jumps(shifts: &mut [f64]) -> usize {
+    let m = shifts.len();
+    if m < 2 * JUMP_REACH + 1 {
+        return 0;
+    }
+    let medians: Vec<f64> = (0..m)
+        .map(|i| {
+            let mut near: Vec<f64> = (1..=JUMP_REACH)
+                .flat_map(|d| [shifts[(i + d) % m], shifts[(i + m - d) % m]])
+                .collect();
+            near.sort_by(f64::total_cmp);
+            0.5 * (near[JUMP_REACH - 1] + near[JUMP_REACH])
+        })
+        .collect();
+    let mut jumps = 0;
+    for (v, med) in shifts.iter_mut().zip(medians) {
+        if (*v - med).abs() > JUMP_PX {
+            *v = med;
+            jumps += 1;
+        }
+    }
+    jumps
 }
 
 /// An edge's offset along its profile (px) and its main lobe's blur (px).
@@ -607,6 +678,71 @@ mod tests {
         gaussian(&p, blur)
     }
 
+    /// A lumen of `r` px at 250 HU in a wall 2.86 px thick (2 mm at
+    /// 0.7 mm) at 45 HU, fat at -100 HU outside, blurred by `blur` px,
+    /// with white noise of `noise` HU drawn from `seed`.
+    fn walled_lumen(size: usize, c: [f64; 2], r: f64, blur: f64, noise: f64, seed: u64) -> Plane {
+        use rand::SeedableRng;
+        use rand_distr::{Distribution, Normal};
+        let wall = 2.86;
+        let mut p = Plane::new(size, size);
+        for y in 0..size {
+            for x in 0..size {
+                let mut sum = 0.0;
+                for sy in 0..8 {
+                    for sx in 0..8 {
+                        let yy = y as f64 - 0.5 + (sy as f64 + 0.5) / 8.0;
+                        let xx = x as f64 - 0.5 + (sx as f64 + 0.5) / 8.0;
+                        let d = ((yy - c[0]).powi(2) + (xx - c[1]).powi(2)).sqrt();
+                        sum += if d < r {
+                            250.0
+                        } else if d < r + wall {
+                            45.0
+                        } else {
+                            -100.0
+                        };
+                    }
+                }
+                p.data[y * size + x] = (sum / 64.0) as f32;
+            }
+        }
+        let mut p = gaussian(&p, blur);
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
+        let normal = Normal::new(0.0, noise).expect("a noise level");
+        p.data
+            .iter_mut()
+            .for_each(|v| *v += normal.sample(&mut rng) as f32);
+        p
+    }
+
+    /// At low contrast to noise (lumen 250 HU over a 45 HU wall, 12 HU
+    /// noise on the slice's own pixels) the peak of a single profile falls
+    /// on the wall's side more often than on the other: with neither the
+    /// averaging along the contour nor the jump rejection the area is
+    /// +2.9 % off on average over these twelve draws (+1.1 to +4.5 %);
+    /// with them +0.5 % (-0.3 to +1.3 %).
+    #[test]
+    fn a_low_contrast_lumen_in_noise_keeps_its_area() {
+        let snake = Snake::new(SnakeParams::default());
+        let (r, c) = (17.0, [48.3, 47.6]);
+        let truth = std::f64::consts::PI * r * r;
+        let errors: Vec<f64> = (0..12)
+            .map(|seed| {
+                let img = walled_lumen(96, c, r, 1.1, 12.0, seed);
+                let edges = EdgeMap::new(img, 1.0, Some((250.0, 45.0)));
+                let out = snake.run(&edges, &snake.circle(c, 6.0));
+                out.area_px() / truth - 1.0
+            })
+            .collect();
+        let mean = errors.iter().sum::<f64>() / errors.len() as f64;
+        let worst = errors.iter().fold(0f64, |a, e| a.max(e.abs()));
+        assert!(
+            mean.abs() < 0.008,
+            "mean area error {mean:.4} ({errors:.4?})"
+        );
+        assert!(worst < 0.02, "worst area error {worst:.4} ({errors:.4?})");
+    }
+
     #[test]
     fn a_blurred_disc_is_found_with_its_true_area() {
         let snake = Snake::new(SnakeParams::default());
@@ -626,6 +762,29 @@ mod tests {
                 "circularity {}",
                 out.circularity()
             );
+        }
+    }
+
+    /// Shifts that follow a smooth edge are kept as they are; a point that
+    /// took the wall's outer edge (2.9 px out) or a noise peak (inwards)
+    /// is put back on its neighbours' median, and counted.
+    #[test]
+    fn a_point_on_another_edge_is_put_back_on_its_neighbours() {
+        let m = 96;
+        let smooth: Vec<f64> = (0..m)
+            .map(|i| 0.6 * (2.0 * std::f64::consts::PI * i as f64 / m as f64 * 2.0).sin())
+            .collect();
+        let mut kept = smooth.clone();
+        assert_eq!(reject_jumps(&mut kept), 0);
+        assert_eq!(kept, smooth);
+        let mut jumped = smooth.clone();
+        let wrong = [(5, 2.9), (6, 2.9), (40, 2.9), (70, -1.8)];
+        for (i, d) in wrong {
+            jumped[i] += d;
+        }
+        assert_eq!(reject_jumps(&mut jumped), wrong.len());
+        for (i, (got, want)) in jumped.iter().zip(&smooth).enumerate() {
+            assert!((got - want).abs() < 0.1, "point {i}: {got} against {want}");
         }
     }
 
