@@ -3379,7 +3379,7 @@ components:
             detail: {type: string}
         quality:
           type: object
-          required: [contours, not_converged, leaks, min_circularity, edge_sigma_mm, tilt_deg]
+          required: [contours, not_converged, leaks, min_circularity, edge_sigma_mm, edge_noise_bias, tilt_deg]
           properties:
             contours: {type: integer}
             not_converged: {type: integer}
@@ -3390,6 +3390,13 @@ components:
             edge_sigma_mm:
               type: number
               description: Median blur of the lumen edge.
+            edge_noise_bias:
+              type: number
+              description: >-
+                Median over the contours of how much larger (a fraction) the area read on single
+                edge profiles is than the area reported, which reads profiles averaged along the
+                contour. Noise moves the edge towards the wall; the reported areas are likely too
+                large by about as much or more. Above 0.005 the result carries a warning.
             tilt_deg:
               type: number
               description: Mean tilt of the centerline from the slice normal.

@@ -33,6 +33,22 @@ const BELOW_ARCH_MM: f64 = 10.0;
 /// +0.1 % at 0.84 mm, +0.9 % at 0.97 mm, +6 % at 1.12 mm.
 const MAX_EDGE_SIGMA_MM: f64 = 0.95;
 
+/// Above this the areas are flagged as read through noise: the area on
+/// single edge profiles exceeds the reported one (on averaged profiles) by
+/// this fraction. Measured on anatomical phantoms (lumen 250 HU): 0.3 % at
+/// 20 HU noise (areas +0.3 %), 0.7 % at 25 HU (+0.7 %), 1.1 % at 30 HU
+/// correlated over 0.4 mm (+2.6 %); within 0.1 % of zero at routine noise.
+const MAX_EDGE_NOISE_BIAS: f64 = 0.005;
+
+/// What a contour's edge read gives beside its points.
+#[derive(Debug, Clone, Copy)]
+struct EdgeRead {
+    /// The edge's blur, px.
+    sigma_px: f64,
+    /// See [`Quality::edge_noise_bias`].
+    noise_bias: f64,
+}
+
 #[derive(Debug, Clone, Default, Serialize, PartialEq)]
 pub struct SegmentRequest {
     /// A point inside the aorta (patient coordinates, mm); found
@@ -95,6 +111,10 @@ pub struct Quality {
     pub min_circularity: f64,
     /// Median blur of the lumen edge, mm.
     pub edge_sigma_mm: f64,
+    /// Median over the contours of how much larger the area read on single
+    /// edge profiles is than the area reported (a fraction): noise moving
+    /// the edge towards the wall, and about the reported areas' own bias.
+    pub edge_noise_bias: f64,
     /// Tilt of the centerline from the slice normal, degrees (mean over
     /// the segment and the cycle).
     pub tilt_deg: f64,
@@ -282,7 +302,7 @@ pub fn measure(
     let snake = Snake::new(SnakeParams::default());
     let mut contours: Vec<PhaseContours> = Vec::with_capacity(nphases);
     let mut seed_contour: Option<Vec<[f64; 2]>> = None;
-    let mut sigmas = Vec::new();
+    let mut edge_reads = Vec::new();
     // The first slice, each way, where some phase lost the lumen.
     let mut stops: [Option<(usize, Stop)>; 2] = [None, None];
     let mut data = Some(first);
@@ -304,20 +324,20 @@ pub fn measure(
             None => snake.circle(seed_px, 3.0 / frame.spacing[0]),
         };
         let (c0, s0) = snake_at(seed_slice, &start_init);
-        sigmas.push(s0);
+        edge_reads.push(s0);
         if seed_contour.is_none() {
             seed_contour = Some(c0.points_px.clone());
         }
         let mut slices = vec![c0.clone()];
         // Up and down are independent: one thread each.
         let follow_dir = |d: usize, dir: i64| {
-            let mut edge_sigmas = Vec::new();
+            let mut reads = Vec::new();
             let (run, stop) = follow(&c0, seed_slice, dir, nslices, &stops[d], &mut |k, init| {
                 let (c, s) = snake_at(k, init);
-                edge_sigmas.push(s);
+                reads.push(s);
                 c
             });
-            (run, stop, edge_sigmas)
+            (run, stop, reads)
         };
         let both = std::thread::scope(|scope| {
             let down = scope.spawn(|| follow_dir(0, -1));
@@ -325,9 +345,9 @@ pub fn measure(
             down.join().map(|down| [down, up])
         })
         .map_err(|_| MeasureError::Segment("the segmentation of a phase failed".into()))?;
-        for (d, (run, stop, edge_sigmas)) in both.into_iter().enumerate() {
+        for (d, (run, stop, reads)) in both.into_iter().enumerate() {
             let dir = [-1i64, 1][d];
-            sigmas.extend(edge_sigmas);
+            edge_reads.extend(reads);
             if let Some((k, why)) = stop {
                 let nearer = stops[d].is_none_or(|(j, _)| (k as i64 - j as i64) * dir < 0);
                 if nearer {
@@ -355,7 +375,7 @@ pub fn measure(
         )));
     }
     let tracked: Vec<usize> = (lo..=hi).collect();
-    let quality = assess(&contours, &sigmas, frame.spacing[0], &mut warnings);
+    let quality = assess(&contours, &edge_reads, frame.spacing[0], &mut warnings);
 
     if !progress(0.85, "surface") {
         return Err(MeasureError::Canceled);
@@ -486,7 +506,7 @@ fn describe_extent(length_cm: f64, start: &str, end: &str) -> String {
 /// Counts over the kept contours, and their warnings.
 fn assess(
     contours: &[PhaseContours],
-    sigmas: &[f64],
+    edge_reads: &[EdgeRead],
     pixel_mm: f64,
     warnings: &mut Vec<String>,
 ) -> Quality {
@@ -496,6 +516,7 @@ fn assess(
         leaks: 0,
         min_circularity: 1.0,
         edge_sigma_mm: 0.0,
+        edge_noise_bias: 0.0,
         tilt_deg: 0.0,
     };
     for pc in contours {
@@ -510,9 +531,13 @@ fn assess(
             quality.min_circularity = quality.min_circularity.min(circularity(&c.points_px));
         }
     }
-    let mut sigmas = sigmas.to_vec();
-    sigmas.sort_by(f64::total_cmp);
-    quality.edge_sigma_mm = sigmas.get(sigmas.len() / 2).copied().unwrap_or(0.0) * pixel_mm;
+    let median = |value: fn(&EdgeRead) -> f64| {
+        let mut v: Vec<f64> = edge_reads.iter().map(value).collect();
+        v.sort_by(f64::total_cmp);
+        v.get(v.len() / 2).copied().unwrap_or(0.0)
+    };
+    quality.edge_sigma_mm = median(|e| e.sigma_px) * pixel_mm;
+    quality.edge_noise_bias = median(|e| e.noise_bias);
     if quality.leaks > 0 {
         warnings.push(format!(
             "{} contours differ in area by more than {:.0} % from the neighbouring slice (a leak or a branch)",
@@ -536,6 +561,12 @@ fn assess(
         warnings.push(format!(
             "the lumen's edge is blurred over {:.2} mm (sigma, above {MAX_EDGE_SIGMA_MM} mm): the aortic wall's outer edge merges with it and the areas may be too large (by up to 6 %); a sharper reconstruction kernel avoids it",
             quality.edge_sigma_mm
+        ));
+    }
+    if quality.edge_noise_bias > MAX_EDGE_NOISE_BIAS {
+        warnings.push(format!(
+            "the lumen's edge is noisy: read on single profiles the areas are {:.1} % larger than on profiles averaged along the contour, and the averaged areas are likely too large by as much or more (noise puts the edge towards the wall); a lower-noise reconstruction or a brighter contrast phase avoids it",
+            100.0 * quality.edge_noise_bias
         ));
     }
     quality
@@ -628,7 +659,7 @@ fn track_slice(
     [rows, cols]: [usize; 2],
     spacing: [f64; 2],
     init: &[[f64; 2]],
-) -> (SliceContour, f64) {
+) -> (SliceContour, EdgeRead) {
     let (mut r0, mut r1, mut c0, mut c1) = (f64::MAX, f64::MIN, f64::MAX, f64::MIN);
     for p in init {
         r0 = r0.min(p[0]);
@@ -663,7 +694,10 @@ fn track_slice(
             points_px,
             converged: c.converged,
         },
-        c.edge_sigma_px,
+        EdgeRead {
+            sigma_px: c.edge_sigma_px,
+            noise_bias: c.noise_bias,
+        },
     )
 }
 

@@ -131,6 +131,10 @@ pub struct Contour {
     pub converged: bool,
     /// Blur of the edge estimated from its profile, pixels.
     pub edge_sigma_px: f64,
+    /// How much larger the area read on single edge profiles is than the
+    /// area given (on profiles averaged along the contour): noise moving
+    /// the edge towards the wall.
+    pub noise_bias: f64,
 }
 
 impl Contour {
@@ -236,12 +240,13 @@ impl Snake {
                 break;
             }
         }
-        let (pts, edge_sigma_px) = refine(edges, &pts);
+        let refined = refine(edges, &pts);
         Contour {
-            points: pts,
+            points: refined.points,
             iterations,
             converged,
-            edge_sigma_px,
+            edge_sigma_px: refined.sigma,
+            noise_bias: refined.noise_bias,
         }
     }
 }
@@ -252,9 +257,12 @@ impl Snake {
 /// nearby edges taken out first (see [`separate_edge`]) and a point that
 /// found another edge put back with its neighbours ([`reject_jumps`]);
 /// then adds back the curvature shift sigma² / (2 r).
-fn refine(edges: &EdgeMap, pts: &[[f64; 2]]) -> (Vec<[f64; 2]>, f64) {
+///
+/// The same is done on the single profiles, and how much larger that area
+/// is (`noise_bias`) says how far noise moves the edge towards the wall: it
+/// tracks the averaged reading's own bias (see [`Refined`]).
+fn refine(edges: &EdgeMap, pts: &[[f64; 2]]) -> Refined {
     let normals = outward_normals(pts);
-    let c = centroid(pts);
     let profiles: Vec<Vec<f64>> = pts
         .iter()
         .zip(&normals)
@@ -269,7 +277,45 @@ fn refine(edges: &EdgeMap, pts: &[[f64; 2]]) -> (Vec<[f64; 2]>, f64) {
                 .collect()
         })
         .collect();
-    let profiles = along_the_contour(&profiles, PROFILE_AVERAGE_REACH);
+    let averaged = along_the_contour(&profiles, PROFILE_AVERAGE_REACH);
+    let (points, sigma) = edge_points(&averaged, pts, &normals);
+    let (single, _) = edge_points(&profiles, pts, &normals);
+    let area = polygon_area(&points).abs();
+    let noise_bias = if area > 0.0 {
+        polygon_area(&single).abs() / area - 1.0
+    } else {
+        0.0
+    };
+    Refined {
+        points,
+        sigma,
+        noise_bias,
+    }
+}
+
+/// A refined contour.
+struct Refined {
+    points: Vec<[f64; 2]>,
+    /// The edge's blur, px.
+    sigma: f64,
+    /// The area read on single profiles over the area read on averaged
+    /// ones, less 1. Noise puts the peak of a profile on the wall's side
+    /// more often than on the other, less so the fewer the noise; on lumen
+    /// 250 HU at 20, 25 and 30 HU noise (the last correlated over 0.4 mm)
+    /// this reads +0.3, +0.7 and +1.1 % where the averaged areas are +0.3,
+    /// +0.7 and +2.6 % too large, and within 0.1 % of zero at the noise of
+    /// a routine CTA.
+    noise_bias: f64,
+}
+
+/// The edge points (and the edge's blur, px) that `profiles`, taken along
+/// `normals` at `pts`, place.
+fn edge_points(
+    profiles: &[Vec<f64>],
+    pts: &[[f64; 2]],
+    normals: &[[f64; 2]],
+) -> (Vec<[f64; 2]>, f64) {
+    let c = centroid(pts);
     let peaks: Vec<Option<usize>> = profiles.iter().map(|p| peak_index(p)).collect();
     let mut sigmas: Vec<f64> = profiles
         .iter()
@@ -308,7 +354,7 @@ fn refine(edges: &EdgeMap, pts: &[[f64; 2]]) -> (Vec<[f64; 2]>, f64) {
     }
     let mut out: Vec<[f64; 2]> = pts
         .iter()
-        .zip(&normals)
+        .zip(normals)
         .zip(&shifts)
         .map(|((p, n), d)| [p[0] + d * n[0], p[1] + d * n[1]])
         .collect();
@@ -720,20 +766,44 @@ mod tests {
     /// on the wall's side more often than on the other: with neither the
     /// averaging along the contour nor the jump rejection the area is
     /// +2.9 % off on average over these twelve draws (+1.1 to +4.5 %);
-    /// with them +0.5 % (-0.3 to +1.3 %).
+    /// with them +0.5 % (-0.3 to +1.3 %), and the noise is seen.
     #[test]
     fn a_low_contrast_lumen_in_noise_keeps_its_area() {
         let snake = Snake::new(SnakeParams::default());
         let (r, c) = (17.0, [48.3, 47.6]);
         let truth = std::f64::consts::PI * r * r;
-        let errors: Vec<f64> = (0..12)
+        let (errors, noise_bias): (Vec<f64>, Vec<f64>) = (0..12)
             .map(|seed| {
                 let img = walled_lumen(96, c, r, 1.1, 12.0, seed);
                 let edges = EdgeMap::new(img, 1.0, Some((250.0, 45.0)));
                 let out = snake.run(&edges, &snake.circle(c, 6.0));
-                out.area_px() / truth - 1.0
+                (out.area_px() / truth - 1.0, out.noise_bias)
             })
-            .collect();
+            .unzip();
+        // The single profiles' reading says the noise moved the edge (by
+        // +0.57 % here, against +0.48 % the averaged areas are off, +0.34 %
+        // of it there without noise: the wall's lobe is 2.2 blur widths
+        // out); without noise it says nothing.
+        let flagged = noise_bias.iter().sum::<f64>() / noise_bias.len() as f64;
+        assert!(
+            flagged > 0.003,
+            "noise bias {flagged:.4} ({noise_bias:.4?})"
+        );
+        let clean = walled_lumen(96, c, r, 1.1, 1e-9, 0);
+        let out = snake.run(
+            &EdgeMap::new(clean, 1.0, Some((250.0, 45.0))),
+            &snake.circle(c, 6.0),
+        );
+        assert!(
+            out.noise_bias.abs() < 0.001,
+            "noise-free: {}",
+            out.noise_bias
+        );
+        let clean_error = out.area_px() / truth - 1.0;
+        assert!(
+            clean_error.abs() < 0.005,
+            "noise-free area error {clean_error:.4}"
+        );
         let mean = errors.iter().sum::<f64>() / errors.len() as f64;
         let worst = errors.iter().fold(0f64, |a, e| a.max(e.abs()));
         assert!(

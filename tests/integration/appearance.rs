@@ -171,6 +171,15 @@ fn matrix() -> Vec<(&'static str, AnatomySpec)> {
             },
         ),
         (
+            "lumen 250 HU, noise 30 correlated over 0.4 mm (noisy)",
+            AnatomySpec {
+                lumen_hu: 250.0,
+                noise_hu: 30.0,
+                noise_correlation_mm: 0.4,
+                ..d()
+            },
+        ),
+        (
             "elliptical 1.15 at 30 degrees",
             AnatomySpec {
                 axis_ratio: 1.15,
@@ -280,10 +289,20 @@ fn check(name: &str, spec: &AnatomySpec) {
     let m = measure_anatomy(&a, &request);
     let e = errors(&a, &m);
     eprintln!(
-        "{name}: {e:?}, edge sigma {:.2} mm",
-        m.quality.edge_sigma_mm
+        "{name}: {e:?}, edge sigma {:.2} mm, noise bias {:+.2} %",
+        m.quality.edge_sigma_mm,
+        100.0 * m.quality.edge_noise_bias
     );
     assert_eq!(e.positions, 21, "{name}");
+    let noisy = m.warnings.iter().any(|w| w.contains("edge is noisy"));
+    if name.contains("(noisy)") {
+        // Beyond the contrast to noise the edge can be read at: flagged,
+        // and the areas are too large as the warning says.
+        assert!(noisy, "{name}: {e:?} not flagged: {:?}", m.warnings);
+        assert!(e.bias > 0.0, "{name}: {e:?}");
+        return;
+    }
+    assert!(!noisy, "{name}: {:?}", m.warnings);
     let flagged = m.warnings.iter().any(|w| w.contains("blurred over"));
     if name.contains("out of range") {
         // The warning says the areas may be too large: they are.
@@ -338,12 +357,13 @@ fn survey() {
         let m = measure_anatomy(&a, &request);
         let e = errors(&a, &m);
         eprintln!(
-            "{name:40} bias {:+.2} % mean |e| {:.2} % max {:.2} % ({} positions) edge sigma {:.2} mm warnings {:?}",
+            "{name:40} bias {:+.2} % mean |e| {:.2} % max {:.2} % ({} positions) edge sigma {:.2} mm noise bias {:+.2} % warnings {:?}",
             100.0 * e.bias,
             100.0 * e.mean_abs,
             100.0 * e.max_abs,
             e.positions,
             m.quality.edge_sigma_mm,
+            100.0 * m.quality.edge_noise_bias,
             m.warnings
         );
     }
