@@ -278,8 +278,10 @@ fn refine(edges: &EdgeMap, pts: &[[f64; 2]]) -> Refined {
         })
         .collect();
     let averaged = along_the_contour(&profiles, PROFILE_AVERAGE_REACH);
-    let (points, sigma) = edge_points(&averaged, pts, &normals);
-    let (single, _) = edge_points(&profiles, pts, &normals);
+    let (points, blur) = edge_points(&averaged, pts, &normals, None);
+    // With the blur found on the averaged profiles: the single ones are
+    // read for their peaks only, at a third of the cost.
+    let (single, _) = edge_points(&profiles, pts, &normals, Some(blur));
     let area = polygon_area(&points).abs();
     let noise_bias = if area > 0.0 {
         polygon_area(&single).abs() / area - 1.0
@@ -288,7 +290,7 @@ fn refine(edges: &EdgeMap, pts: &[[f64; 2]]) -> Refined {
     };
     Refined {
         points,
-        sigma,
+        sigma: blur.edge,
         noise_bias,
     }
 }
@@ -300,11 +302,11 @@ struct Refined {
     sigma: f64,
     /// The area read on single profiles over the area read on averaged
     /// ones, less 1. Noise puts the peak of a profile on the wall's side
-    /// more often than on the other, less so the fewer the noise; on lumen
+    /// more often than on the other, the more so the more noise; on lumen
     /// 250 HU at 20, 25 and 30 HU noise (the last correlated over 0.4 mm)
-    /// this reads +0.3, +0.7 and +1.1 % where the averaged areas are +0.3,
-    /// +0.7 and +2.6 % too large, and within 0.1 % of zero at the noise of
-    /// a routine CTA.
+    /// this reads +0.33, +0.44 and +0.93 % where the averaged areas are
+    /// +0.33, +0.68 and +2.95 % too large, and within 0.1 % of zero at the
+    /// noise of a routine CTA.
     noise_bias: f64,
 }
 
@@ -314,16 +316,10 @@ fn edge_points(
     profiles: &[Vec<f64>],
     pts: &[[f64; 2]],
     normals: &[[f64; 2]],
-) -> (Vec<[f64; 2]>, f64) {
+    blur: Option<Blur>,
+) -> (Vec<[f64; 2]>, Blur) {
     let c = centroid(pts);
     let peaks: Vec<Option<usize>> = profiles.iter().map(|p| peak_index(p)).collect();
-    let mut sigmas: Vec<f64> = profiles
-        .iter()
-        .zip(&peaks)
-        .filter_map(|(p, k)| k.and_then(|k| lobe_sigma(p, k, PROFILE_STEP)))
-        .collect();
-    sigmas.sort_by(f64::total_cmp);
-    let sigma = sigmas.get(sigmas.len() / 2).copied().unwrap_or(0.0);
     // The lobe's curvature gives the blur to separate the lobes with; the
     // separated main lobe's second moment gives the blur of the curvature
     // shift (the curvature alone reads a bilinear interpolant's peak as too
@@ -339,9 +335,24 @@ fn edge_points(
         let sigma = moments.get(moments.len() / 2).copied().unwrap_or(0.0);
         (separated, sigma)
     };
-    // Twice: the second time with the lobes as wide as the first found them.
-    let (_, sigma) = separate(sigma);
-    let (separated, sigma) = separate(sigma);
+    let (separated, blur) = match blur {
+        Some(b) => (separate(b.lobes).0, b),
+        None => {
+            let mut sigmas: Vec<f64> = profiles
+                .iter()
+                .zip(&peaks)
+                .filter_map(|(p, k)| k.and_then(|k| lobe_sigma(p, k, PROFILE_STEP)))
+                .collect();
+            sigmas.sort_by(f64::total_cmp);
+            let sigma = sigmas.get(sigmas.len() / 2).copied().unwrap_or(0.0);
+            // Twice: the second time with the lobes as wide as the first
+            // found them.
+            let (_, lobes) = separate(sigma);
+            let (separated, edge) = separate(lobes);
+            (separated, Blur { lobes, edge })
+        }
+    };
+    let sigma = blur.edge;
     let mut shifts: Vec<f64> = separated.iter().map(|e| e.map_or(0.0, |e| e.0)).collect();
     reject_jumps(&mut shifts);
     // Neighbouring edge points see the same edge: a light circular average
@@ -366,7 +377,15 @@ fn edge_points(
             q[1] += shift * (q[1] - c[1]) / r;
         }
     }
-    (out, sigma)
+    (out, blur)
+}
+
+/// The blurs of one contour's edge, px: the lobes' (to separate them with)
+/// and the separated edge's (for the curvature shift).
+#[derive(Debug, Clone, Copy)]
+struct Blur {
+    lobes: f64,
+    edge: f64,
 }
 
 /// Neighbours on each side a profile is averaged with: 96 points on a
