@@ -279,8 +279,8 @@ fn refine(edges: &EdgeMap, pts: &[[f64; 2]]) -> Refined {
         .collect();
     let averaged = along_the_contour(&profiles, PROFILE_AVERAGE_REACH);
     let (points, blur) = edge_points(&averaged, pts, &normals, None);
-    // With the blur found on the averaged profiles: the single ones are
-    // read for their peaks only, at a third of the cost.
+    // With the blur found on the averaged profiles: the single ones need
+    // one separation of their lobes instead of two, and no blur estimate.
     let (single, _) = edge_points(&profiles, pts, &normals, Some(blur));
     let area = polygon_area(&points).abs();
     let noise_bias = if area > 0.0 {
