@@ -721,56 +721,51 @@ pub fn resample(pts: &[[f64; 2]], n: usize) -> Vec<[f64; 2]> {
 mod tests {
     use super::*;
 
-    /// A disc of radius `r` px with partial-volume edges (16x16 sub-samples,
-    /// each the share of its cell inside),
-    /// blurred by `blur` px.
-    fn disc(size: usize, center: [f64; 2], r: f64, blur: f64) -> Plane {
+    /// A plane whose every pixel is the mean of `value(d)` over `sub` x `sub`
+    /// sub-samples, `d` their distance from `c` (px).
+    fn radial(size: usize, c: [f64; 2], sub: usize, value: impl Fn(f64) -> f64) -> Plane {
         let mut p = Plane::new(size, size);
+        let at = |i: usize, k: usize| i as f64 - 0.5 + (k as f64 + 0.5) / sub as f64;
         for y in 0..size {
             for x in 0..size {
-                let mut inside = 0.0;
-                for sy in 0..16 {
-                    for sx in 0..16 {
-                        let yy = y as f64 - 0.5 + (sy as f64 + 0.5) / 16.0;
-                        let xx = x as f64 - 0.5 + (sx as f64 + 0.5) / 16.0;
-                        let d = r - ((yy - center[0]).powi(2) + (xx - center[1]).powi(2)).sqrt();
-                        inside += (0.5 + 16.0 * d).clamp(0.0, 1.0);
+                let mut sum = 0.0;
+                for sy in 0..sub {
+                    for sx in 0..sub {
+                        let (yy, xx) = (at(y, sy), at(x, sx));
+                        sum += value(((yy - c[0]).powi(2) + (xx - c[1]).powi(2)).sqrt());
                     }
                 }
-                p.data[y * size + x] = 40.0 + 310.0 * inside as f32 / 256.0;
+                p.data[y * size + x] = (sum / (sub * sub) as f64) as f32;
             }
         }
+        p
+    }
+
+    /// A disc of radius `r` px with partial-volume edges (16x16 sub-samples,
+    /// each the share of its cell inside), blurred by `blur` px.
+    fn disc(size: usize, center: [f64; 2], r: f64, blur: f64) -> Plane {
+        let p = radial(size, center, 16, |d| {
+            40.0 + 310.0 * (0.5 + 16.0 * (r - d)).clamp(0.0, 1.0)
+        });
         gaussian(&p, blur)
     }
 
     /// A lumen of `r` px at 250 HU in a wall 2.86 px thick (2 mm at
-    /// 0.7 mm) at 45 HU, fat at -100 HU outside, blurred by `blur` px,
-    /// with white noise of `noise` HU drawn from `seed`.
+    /// 0.7 mm) at 45 HU, fat at -100 HU outside (8x8 sub-samples), blurred
+    /// by `blur` px, with white noise of `noise` HU drawn from `seed`.
     fn walled_lumen(size: usize, c: [f64; 2], r: f64, blur: f64, noise: f64, seed: u64) -> Plane {
         use rand::SeedableRng;
         use rand_distr::{Distribution, Normal};
         let wall = 2.86;
-        let mut p = Plane::new(size, size);
-        for y in 0..size {
-            for x in 0..size {
-                let mut sum = 0.0;
-                for sy in 0..8 {
-                    for sx in 0..8 {
-                        let yy = y as f64 - 0.5 + (sy as f64 + 0.5) / 8.0;
-                        let xx = x as f64 - 0.5 + (sx as f64 + 0.5) / 8.0;
-                        let d = ((yy - c[0]).powi(2) + (xx - c[1]).powi(2)).sqrt();
-                        sum += if d < r {
-                            250.0
-                        } else if d < r + wall {
-                            45.0
-                        } else {
-                            -100.0
-                        };
-                    }
-                }
-                p.data[y * size + x] = (sum / 64.0) as f32;
+        let p = radial(size, c, 8, |d| {
+            if d < r {
+                250.0
+            } else if d < r + wall {
+                45.0
+            } else {
+                -100.0
             }
-        }
+        });
         let mut p = gaussian(&p, blur);
         let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
         let normal = Normal::new(0.0, noise).expect("a noise level");

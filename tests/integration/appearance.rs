@@ -90,6 +90,23 @@ fn matrix() -> Vec<(&'static str, AnatomySpec)> {
         sub_px: 3,
         ..AnatomySpec::default()
     };
+    let everything = || AnatomySpec {
+        psf_sigma_mm: 0.5,
+        noise_correlation_mm: 0.4,
+        noise_hu: 15.0,
+        axis_ratio: 1.1,
+        axis_deg: 70.0,
+        calcifications: 3,
+        branches: 2,
+        motion_mm: 2.0,
+        curve_radius_mm: -400.0,
+        tilt_deg: 15.0,
+        spine_diameter_mm: 30.0,
+        rows: 160,
+        columns: 160,
+        seed: 7,
+        ..d()
+    };
     vec![
         (
             "plain tube (no wall, fat or lung)",
@@ -231,45 +248,12 @@ fn matrix() -> Vec<(&'static str, AnatomySpec)> {
                 ..d()
             },
         ),
-        (
-            "everything",
-            AnatomySpec {
-                psf_sigma_mm: 0.5,
-                noise_correlation_mm: 0.4,
-                noise_hu: 15.0,
-                axis_ratio: 1.1,
-                axis_deg: 70.0,
-                calcifications: 3,
-                branches: 2,
-                motion_mm: 2.0,
-                curve_radius_mm: -400.0,
-                tilt_deg: 15.0,
-                spine_diameter_mm: 30.0,
-                rows: 160,
-                columns: 160,
-                seed: 7,
-                ..d()
-            },
-        ),
+        ("everything", everything()),
         (
             "everything, pixels as point samples",
             AnatomySpec {
                 pixel_model: PixelModel::Point,
-                psf_sigma_mm: 0.5,
-                noise_correlation_mm: 0.4,
-                noise_hu: 15.0,
-                axis_ratio: 1.1,
-                axis_deg: 70.0,
-                calcifications: 3,
-                branches: 2,
-                motion_mm: 2.0,
-                curve_radius_mm: -400.0,
-                tilt_deg: 15.0,
-                spine_diameter_mm: 30.0,
-                rows: 160,
-                columns: 160,
-                seed: 7,
-                ..d()
+                ..everything()
             },
         ),
     ]
