@@ -113,6 +113,15 @@ pub struct AnatomySpec {
     /// A large branch (the coeliac trunk, radius 3.5 mm) leaving anteriorly
     /// this far along the segment, mm; negative for none.
     pub coeliac_mm: f64,
+    /// The aortic arch above the segment's start: the radius of its bend,
+    /// mm (0: none, the descending aorta goes straight on upwards). From
+    /// the start the centerline turns through half a circle towards the
+    /// front (-y) and comes down again as the ascending aorta.
+    pub arch_radius_mm: f64,
+    /// How far the ascending aorta comes down below the arch's end, mm; its
+    /// lumen is `ascending_scale` times the descending one's at the start.
+    pub ascending_mm: f64,
+    pub ascending_scale: f64,
     /// Peak-to-peak in-plane motion of the aorta over the cycle, mm.
     pub motion_mm: f64,
     /// Point spread function (Gaussian sigma), mm.
@@ -183,6 +192,9 @@ impl Default for AnatomySpec {
             branches: 0,
             branch_radius_mm: 1.2,
             coeliac_mm: -1.0,
+            arch_radius_mm: 0.0,
+            ascending_mm: 60.0,
+            ascending_scale: 1.2,
             motion_mm: 0.0,
             psf_sigma_mm: 0.6,
             noise_hu: 15.0,
@@ -230,6 +242,8 @@ impl AnatomySpec {
             ("calcium_radius_mm", self.calcium_radius_mm),
             ("branch_radius_mm", self.branch_radius_mm),
             ("motion_mm", self.motion_mm),
+            ("arch_radius_mm", self.arch_radius_mm),
+            ("ascending_mm", self.ascending_mm),
             ("psf_sigma_mm", self.psf_sigma_mm),
             ("noise_hu", self.noise_hu),
             ("noise_correlation_mm", self.noise_correlation_mm),
@@ -243,6 +257,19 @@ impl AnatomySpec {
                 format!("must be non-negative, got {v}"),
             )?;
         }
+        check(
+            self.arch_radius_mm == 0.0 || (15.0..=80.0).contains(&self.arch_radius_mm),
+            "arch_radius_mm",
+            format!(
+                "must be 0 (no arch) or 15-80 mm, got {}",
+                self.arch_radius_mm
+            ),
+        )?;
+        check(
+            (0.5..=2.0).contains(&self.ascending_scale),
+            "ascending_scale",
+            format!("must be 0.5-2, got {}", self.ascending_scale),
+        )?;
         check(
             self.curve_radius_mm == 0.0 || self.curve_radius_mm.abs() >= 50.0,
             "curve_radius_mm",
@@ -266,6 +293,7 @@ impl AnatomySpec {
             ("calcium_radius_mm", self.calcium_radius_mm, 5.0),
             ("branch_radius_mm", self.branch_radius_mm, 5.0),
             ("motion_mm", self.motion_mm, 20.0),
+            ("ascending_mm", self.ascending_mm, 300.0),
             ("psf_sigma_mm", self.psf_sigma_mm, 5.0),
             ("noise_correlation_mm", self.noise_correlation_mm, 5.0),
             ("margin_mm", self.margin_mm, 200.0),
@@ -394,12 +422,95 @@ impl Arc {
     }
 }
 
+/// The aortic arch: half a torus from the segment's start (angle 0) over
+/// to the ascending aorta (angle pi), which then runs straight down. In the
+/// arch's plane, `e1` points from its centre to the start and `e2` up
+/// (against the descending aorta's tangent there); `b` is their normal.
+#[derive(Debug, Clone, Copy)]
+struct Arch {
+    centre: [f64; 3],
+    e1: [f64; 3],
+    e2: [f64; 3],
+    b: [f64; 3],
+    radius: f64,
+    ascending: f64,
+    scale: f64,
+}
+
+impl Arch {
+    fn new(arc: &Arc, spec: &AnatomySpec) -> Option<Self> {
+        if spec.arch_radius_mm <= 0.0 {
+            return None;
+        }
+        let (t, _) = arc.frame(0.0);
+        // The front (-y) made perpendicular to the tangent.
+        let front = [0.0, -1.0, 0.0];
+        let d = add(front, t, -dot(front, t));
+        let n = dot(d, d).sqrt();
+        let e1 = [-d[0] / n, -d[1] / n, -d[2] / n];
+        let e2 = [-t[0], -t[1], -t[2]];
+        let radius = spec.arch_radius_mm;
+        Some(Self {
+            centre: add(arc.point(0.0), e1, -radius),
+            e1,
+            e2,
+            b: cross(e1, e2),
+            radius,
+            ascending: spec.ascending_mm,
+            scale: spec.ascending_scale,
+        })
+    }
+
+    /// mm beyond the lumen's edge (negative inside) for a lumen of radius
+    /// `r` at the start (widening to `scale` r over the arch); None below
+    /// the start's normal plane on the descending side, which is the
+    /// descending aorta's, and beyond the ascending aorta's end.
+    fn out(&self, q: [f64; 3], r: f64) -> Option<f64> {
+        let d = add(q, self.centre, -1.0);
+        let (x1, x2, w) = (dot(d, self.e1), dot(d, self.e2), dot(d, self.b));
+        if x2 >= 0.0 {
+            let theta = x2.atan2(x1);
+            let rho = x1.hypot(x2);
+            let lumen = r * (1.0 + (self.scale - 1.0) * theta / std::f64::consts::PI);
+            Some((rho - self.radius).hypot(w) - lumen)
+        } else if x1 < 0.0 && -x2 <= self.ascending {
+            Some((-x1 - self.radius).hypot(w) - r * self.scale)
+        } else {
+            None
+        }
+    }
+
+    /// Points along the arch's and the ascending aorta's centerline.
+    fn points(&self) -> Vec<[f64; 3]> {
+        let on_arch = (0..=24).map(|i| {
+            let th = std::f64::consts::PI * i as f64 / 24.0;
+            let p = add(self.centre, self.e1, self.radius * th.cos());
+            add(p, self.e2, self.radius * th.sin())
+        });
+        let foot = add(
+            add(self.centre, self.e1, -self.radius),
+            self.e2,
+            -self.ascending,
+        );
+        on_arch.chain(std::iter::once(foot)).collect()
+    }
+}
+
+fn cross(a: [f64; 3], b: [f64; 3]) -> [f64; 3] {
+    [
+        a[1] * b[2] - a[2] * b[1],
+        a[2] * b[0] - a[0] * b[2],
+        a[0] * b[1] - a[1] * b[0],
+    ]
+}
+
 /// A phantom ready to render.
 #[derive(Debug, Clone)]
 pub struct Anatomy {
     spec: AnatomySpec,
     table: AreaTable,
     arc: Arc,
+    arch: Option<Arch>,
     /// Arc length of each table position from P0, mm.
     knots_mm: Vec<f64>,
     r_max: f64,
@@ -468,7 +579,14 @@ impl Anatomy {
             arc.point(length + spec.margin_below_mm),
         );
         let dz = spec.slice_spacing_mm;
-        let (z_lo, z_hi) = (b[2].min(a[2]), b[2].max(a[2]));
+        let reach = r_max * spec.axis_ratio.sqrt() + spec.wall_mm + spec.fat_mm + spec.motion_mm;
+        // The arch and the ascending aorta, with P0 at the origin for now.
+        let arch_points = Arch::new(&arc, spec).map_or(Vec::new(), |a| a.points());
+        let arch_top = arch_points
+            .iter()
+            .map(|p| p[2] + reach * spec.ascending_scale + 3.0)
+            .fold(f64::MIN, f64::max);
+        let (z_lo, z_hi) = (b[2].min(a[2]), b[2].max(a[2]).max(arch_top));
         let slices = ((z_hi - z_lo) / dz).ceil() as usize + 1;
         check(
             slices <= 2000,
@@ -486,12 +604,22 @@ impl Anatomy {
                 spec.columns
             ),
         )?;
-        let reach = r_max * spec.axis_ratio.sqrt() + spec.wall_mm + spec.fat_mm + spec.motion_mm;
+        // The ascending aorta is wider: its sweep is padded by the difference.
+        let pad = (spec.ascending_scale - 1.0).max(0.0) * r_max;
+        // With an arch, the descending aorta begins at the start.
+        let s_top = if arch_points.is_empty() {
+            -spec.margin_mm
+        } else {
+            0.0
+        };
+        let span = length + spec.margin_below_mm - s_top;
         let (xs, ys): (Vec<f64>, Vec<f64>) = (0..=40)
-            .map(|i| {
-                let span = length + spec.margin_mm + spec.margin_below_mm;
-                arc.point(-spec.margin_mm + span * i as f64 / 40.0)
-            })
+            .map(|i| arc.point(s_top + span * i as f64 / 40.0))
+            .chain(
+                arch_points
+                    .iter()
+                    .flat_map(|p| [-pad, pad].map(|d| [p[0] + d, p[1] + d, p[2]])),
+            )
             .map(|p| (p[0], p[1]))
             .unzip();
         let span = |v: &[f64]| {
@@ -521,6 +649,7 @@ impl Anatomy {
             spec: spec.clone(),
             table: table.clone(),
             arc,
+            arch: Arch::new(&arc, spec),
             knots_mm,
             r_max,
             origin,
@@ -661,12 +790,18 @@ impl Anatomy {
             return sp.lumen_hu;
         }
         let l = self.arc.local(q);
-        let r = self.radius(p, l.s);
-        let (a, b) = self.rotate(l.u, l.v);
-        let rho = ((a / (r * self.k_a)).powi(2) + (b * self.k_a / r).powi(2)).sqrt();
         // Beyond the lumen's edge along the ray from the centre, mm
-        // (negative inside).
-        let out = (a * a + b * b).sqrt() * (1.0 - 1.0 / rho.max(1e-12));
+        // (negative inside); above the start, the arch's where there is one.
+        let mut out = f64::INFINITY;
+        if self.arch.is_none() || l.s >= 0.0 {
+            let r = self.radius(p, l.s);
+            let (a, b) = self.rotate(l.u, l.v);
+            let rho = ((a / (r * self.k_a)).powi(2) + (b * self.k_a / r).powi(2)).sqrt();
+            out = (a * a + b * b).sqrt() * (1.0 - 1.0 / rho.max(1e-12));
+        }
+        if let Some(o) = self.arch.and_then(|arch| arch.out(q, self.radius(p, 0.0))) {
+            out = out.min(o);
+        }
         self.layers(out, x, l.s)
     }
 
@@ -885,11 +1020,34 @@ impl Anatomy {
         let o = self.origin;
         let to_px =
             |v: f64, origin: f64, n: usize| ((v - origin) / px).clamp(0.0, (n - 1) as f64) as usize;
+        // [y lo, y hi, x lo, x hi], mm.
+        let mut bounds = [
+            c[1] + shift[1] - reach,
+            c[1] + shift[1] + reach,
+            c[0] + shift[0] - reach,
+            c[0] + shift[0] + reach,
+        ];
+        if let Some(arch) = &self.arch {
+            // Every slice the arch or the ascending aorta crosses holds
+            // the whole of both.
+            let pts = arch.points();
+            let wide = (self.r_max + sp.wall_mm + sp.fat_mm) * arch.scale + sp.motion_mm + 4.0;
+            let zs = pts.iter().map(|p| p[2]);
+            let (z0, z1) = zs.fold((f64::MAX, f64::MIN), |(l, h), z| (l.min(z), h.max(z)));
+            if (z0 - wide..=z1 + wide).contains(&z) {
+                for p in pts {
+                    bounds[0] = bounds[0].min(p[1] + shift[1] - wide);
+                    bounds[1] = bounds[1].max(p[1] + shift[1] + wide);
+                    bounds[2] = bounds[2].min(p[0] + shift[0] - wide);
+                    bounds[3] = bounds[3].max(p[0] + shift[0] + wide);
+                }
+            }
+        }
         Some([
-            to_px(c[1] + shift[1] - reach, o[1], rows),
-            to_px(c[1] + shift[1] + reach, o[1], rows),
-            to_px(c[0] + shift[0] - reach, o[0], cols),
-            to_px(c[0] + shift[0] + reach, o[0], cols),
+            to_px(bounds[0], o[1], rows),
+            to_px(bounds[1], o[1], rows),
+            to_px(bounds[2], o[0], cols),
+            to_px(bounds[3], o[0], cols),
         ])
     }
 
@@ -1074,6 +1232,60 @@ mod tests {
 
     /// On a curved centerline the foot of a point found from the arc is the
     /// nearest centerline point: its offset is perpendicular to the tangent.
+    /// The arch, lumen alone at 1000 HU on 0 HU, no blur or noise: below
+    /// the start an axial slice holds the descending section S and, two arch
+    /// radii in front (-y), the ascending aorta's, `ascending_scale`² S; a
+    /// slice above the arch's top holds nothing.
+    #[test]
+    fn the_arch_joins_the_descending_aorta_to_a_wider_ascending_one() {
+        let spec = AnatomySpec {
+            arch_radius_mm: 30.0,
+            rows: 160,
+            columns: 160,
+            lumen_hu: 1000.0,
+            tissue_hu: 0.0,
+            wall_mm: 0.0,
+            fat_mm: 0.0,
+            lung_gap_mm: -1.0,
+            psf_sigma_mm: 0.0,
+            noise_hu: 0.0,
+            sub_px: 3,
+            sub_planes: 4,
+            ..AnatomySpec::default()
+        };
+        let a = Anatomy::new(&spec, &table(4.0)).expect("anatomy");
+        let p0 = a.seed_mm();
+        let px = spec.pixel_spacing_mm;
+        let slice_at = |z: f64| {
+            (0..a.slices())
+                .min_by(|&i, &j| {
+                    let d = |k: usize| (a.slice_position_mm(k)[2] - z).abs();
+                    d(i).total_cmp(&d(j))
+                })
+                .expect("slices")
+        };
+        for p in 0..2 {
+            let k = slice_at(p0[2] - 20.0);
+            let img = a.render_slice(p, k);
+            let o = a.slice_position_mm(k);
+            // (behind, in front of) the line halfway between the two, mm².
+            let mut sums = [0.0; 2];
+            for (i, v) in img.iter().enumerate() {
+                let y = o[1] + (i / 160) as f64 * px;
+                sums[usize::from(y < p0[1] - 30.0)] += f64::from(*v) / 1000.0 * px * px;
+            }
+            let s = 400.0 * [1.0, 1.2][p];
+            for (sum, truth) in sums.into_iter().zip([s, 1.44 * s]) {
+                assert!(
+                    (sum / truth - 1.0).abs() < 0.0005,
+                    "phase {p}: {sum} mm² against {truth}"
+                );
+            }
+        }
+        let top = a.render_slice(1, slice_at(p0[2] + 30.0 + 16.0));
+        assert!(top.iter().all(|&v| v == 0));
+    }
+
     #[test]
     fn the_foot_of_a_point_is_perpendicular_on_a_curved_centerline() {
         for radius in [300.0, -250.0] {
