@@ -3368,8 +3368,9 @@ components:
             start_reason:
               enum: [requested, below_arch, stack_top]
               description: >-
-                `requested`: segment.start_mm; `below_arch`: 1 cm below where the lumen
-                followed upwards stops being round; `stack_top`: 1 cm below the top of the stack.
+                `requested`: segment.start_mm; `below_arch`: 1 cm below where the centerline
+                bends into the arch (or where the lumen followed upwards stops being round);
+                `stack_top`: 1 cm below the top of the stack.
             end_reason:
               enum: [length, branch, lumen_lost, stack_end]
               description: >-

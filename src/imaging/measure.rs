@@ -11,6 +11,7 @@ use serde::Serialize;
 
 use crate::engine::AreaTable;
 
+use super::arch;
 use super::filter::Plane;
 use super::layout::{Geometry, dot};
 use super::seed::{self, CONTRAST_MIN_HU};
@@ -130,7 +131,8 @@ pub struct Extent {
     pub end_mm: [f64; 3],
     pub length_cm: f64,
     /// `requested` (segment.start_mm), `below_arch` (1 cm below where the
-    /// lumen followed upwards stops being a round vessel), `stack_top`
+    /// centerline bends into the arch, or where the lumen followed upwards
+    /// stops being a round vessel), `stack_top`
     /// (1 cm below the top of the stack).
     pub start_reason: &'static str,
     /// `length` (segment.length_cm, or the 40 cm cap), `branch` (the area
@@ -146,6 +148,8 @@ pub struct Extent {
 enum Stop {
     Branch,
     LumenLost,
+    /// The centerline bends into the arch.
+    Arch,
 }
 
 impl Stop {
@@ -153,6 +157,7 @@ impl Stop {
         match self {
             Stop::Branch => "branch",
             Stop::LumenLost => "lumen_lost",
+            Stop::Arch => "arch",
         }
     }
 }
@@ -364,11 +369,23 @@ pub fn measure(
             slices,
         });
     }
-    // The slices every phase followed.
-    let lo = stops[0].map_or(0, |(k, _)| k + 1);
-    let hi = stops[1].map_or(nslices - 1, |(k, _)| k - 1);
+    // `up` indexes `stops` for the heart end: +1 in index.
+    let (up, down) = if step < 0 { (1, 0) } else { (0, 1) };
+    // The slices every phase followed, below the arch's bend.
+    let (mut lo, mut hi) = followed(&stops, nslices);
     for pc in &mut contours {
         pc.slices.retain(|c| (lo..=hi).contains(&c.slice));
+    }
+    if hi >= lo + 4 {
+        let centerline = mean_centroids(&contours, lo, hi, &slice_local, frame.spacing);
+        let seed_i = seed_slice.clamp(lo, hi) - lo;
+        if let Some(i) = arch::arch_start(&centerline, seed_i, [-1, 1][up]) {
+            stops[up] = Some((lo + i, Stop::Arch));
+            (lo, hi) = followed(&stops, nslices);
+            for pc in &mut contours {
+                pc.slices.retain(|c| (lo..=hi).contains(&c.slice));
+            }
+        }
     }
     if hi < lo + 4 {
         return Err(MeasureError::Segment(format!(
@@ -391,9 +408,8 @@ pub fn measure(
         grid.phases_percent,
         heart_rate,
     )?;
-    // Down is away from the heart; `up` indexes `stops` for the heart end.
+    // Down is away from the heart.
     let down_w = step as f64 * w_sign(&w);
-    let (up, down) = if step < 0 { (1, 0) } else { (0, 1) };
     let top = if step < 0 { hi } else { lo };
     let (start_w, start_reason) = match request.start_mm {
         Some(p) => (frame.local(p)[2], "requested"),
@@ -431,7 +447,12 @@ pub fn measure(
         length_cm,
         start_reason,
         end_reason,
-        detail: describe_extent(length_cm, start_reason, end_reason),
+        detail: describe_extent(
+            length_cm,
+            start_reason,
+            stops[up].is_some_and(|(_, why)| why == Stop::Arch),
+            end_reason,
+        ),
     };
     let areas = AreaTable {
         heart_rate_bpm: heart_rate,
@@ -486,9 +507,50 @@ fn follow(
     (run, None)
 }
 
-fn describe_extent(length_cm: f64, start: &str, end: &str) -> String {
+/// The slices between the stops, each way (inclusive).
+fn followed(stops: &[Option<(usize, Stop)>; 2], nslices: usize) -> (usize, usize) {
+    (
+        stops[0].map_or(0, |(k, _)| k + 1),
+        stops[1].map_or(nslices - 1, |(k, _)| k.saturating_sub(1)),
+    )
+}
+
+/// The lumen's centroid on slices lo..=hi, mean over the phases (the
+/// cycle's motion averages out), local mm.
+fn mean_centroids(
+    contours: &[PhaseContours],
+    lo: usize,
+    hi: usize,
+    slice_local: &[[f64; 3]],
+    spacing: [f64; 2],
+) -> Vec<[f64; 3]> {
+    let mut sum = vec![[0.0; 2]; hi - lo + 1];
+    let mut count = vec![0usize; hi - lo + 1];
+    for c in contours.iter().flat_map(|pc| &pc.slices) {
+        if (lo..=hi).contains(&c.slice) {
+            let [row, col] = centroid(&c.points_px);
+            sum[c.slice - lo][0] += col;
+            sum[c.slice - lo][1] += row;
+            count[c.slice - lo] += 1;
+        }
+    }
+    (lo..=hi)
+        .map(|k| {
+            let n = count[k - lo].max(1) as f64;
+            let o = slice_local[k];
+            [
+                o[0] + sum[k - lo][0] / n * spacing[1],
+                o[1] + sum[k - lo][1] / n * spacing[0],
+                o[2],
+            ]
+        })
+        .collect()
+}
+
+fn describe_extent(length_cm: f64, start: &str, bend: bool, end: &str) -> String {
     let from = match start {
         "requested" => "from the requested start",
+        "below_arch" if bend => "from 1 cm below where the centerline bends into the arch",
         "below_arch" => {
             "from 1 cm below where the lumen followed upwards stops being round (the arch)"
         }
@@ -579,6 +641,12 @@ fn w_sign(w: &[f64]) -> f64 {
     if w[w.len() - 1] >= w[0] { 1.0 } else { -1.0 }
 }
 
+/// How far below the first slice with a find the seed search goes on
+/// looking, mm: in the arch's bend the descending aorta may move too fast
+/// from one slice to the next to count as found where the ascending one
+/// already does.
+const SEED_LOOK_ON_MM: f64 = 10.0;
+
 fn find_seed(
     phase: &[i16],
     rows: usize,
@@ -587,69 +655,93 @@ fn find_seed(
     frame: &Frame,
     slice_local: &[[f64; 3]],
 ) -> Result<SeedReport, MeasureError> {
-    let plane = rows * cols;
     let nslices = slice_local.len();
-    let w: Vec<f64> = slice_local.iter().map(|l| l[2]).collect();
     // From the top (the heart end) downwards, every 2nd slice of the upper
-    // half; a find must be there 5 mm further down as well.
-    let spacing = (w[1] - w[0]).abs().max(0.1);
-    let below = (5.0 / spacing).round().max(1.0) as i64;
+    // quarter.
+    let spacing = (slice_local[1][2] - slice_local[0][2]).abs().max(0.1);
     let top: i64 = if step < 0 { nslices as i64 - 1 } else { 0 };
+    let mut finds: Vec<(usize, seed::Candidate)> = Vec::new();
     let mut k = top;
     for _ in 0..nslices / 4 {
-        let kb = k + below * step;
-        if kb < 0 || kb >= nslices as i64 {
+        if finds
+            .first()
+            .is_some_and(|(k0, _)| (k - *k0 as i64).abs() as f64 * spacing > SEED_LOOK_ON_MM)
+        {
             break;
         }
-        let ku = k as usize;
-        let here = seed::candidates(
-            &phase[ku * plane..(ku + 1) * plane],
-            rows,
-            cols,
-            frame.spacing,
-        );
-        let there = seed::candidates(
-            &phase[kb as usize * plane..(kb as usize + 1) * plane],
-            rows,
-            cols,
-            frame.spacing,
-        );
-        let found = here.iter().find(|c| {
-            there.iter().any(|d| {
-                let dy = (c.center_px[0] - d.center_px[0]) * frame.spacing[0];
-                let dx = (c.center_px[1] - d.center_px[1]) * frame.spacing[1];
-                (dy * dy + dx * dx).sqrt() < 5.0
-                    && (d.diameter_mm / c.diameter_mm - 1.0).abs() < 0.2
-            })
-        });
-        if let Some(c) = found {
-            // The seed goes a little below the top, so the surface has
-            // slices on both sides of the segment's start.
-            let ks = (k + 3 * step).clamp(0, nslices as i64 - 1) as usize;
-            let o = slice_local[ks];
-            let p = frame.patient([
-                o[0] + c.center_px[1] * frame.spacing[1],
-                o[1] + c.center_px[0] * frame.spacing[0],
-                o[2],
-            ]);
-            return Ok(SeedReport {
-                position_mm: p,
-                source: "automatic",
-                detail: format!(
-                    "the round contrast-filled structure ({:.1} mm across, {:.0} HU, roundness {:.2}) nearest the top of the stack, also present 5 mm below",
-                    c.diameter_mm, c.mean_hu, c.roundness
-                ),
-            });
-        }
+        let Some(here) = persisting(phase, [rows, cols], k, step, frame, slice_local) else {
+            break;
+        };
+        finds.extend(here.into_iter().map(|c| (k as usize, c)));
         k += 2 * step;
         if k < 0 || k >= nslices as i64 {
             break;
         }
     }
-    Err(MeasureError::Seed(
-        "no round contrast-filled structure 1.5-3.5 cm across in the upper slices; give seed_mm"
-            .into(),
-    ))
+    // Below the arch the ascending aorta (and the pulmonary trunk) are
+    // round and bright too: the descending aorta is the hindmost (+y).
+    let at = |k: usize, c: &seed::Candidate| {
+        let o = slice_local[k];
+        frame.patient([
+            o[0] + c.center_px[1] * frame.spacing[1],
+            o[1] + c.center_px[0] * frame.spacing[0],
+            o[2],
+        ])
+    };
+    let (k, c) = finds
+        .iter()
+        .max_by(|(ka, a), (kb, b)| at(*ka, a)[1].total_cmp(&at(*kb, b)[1]))
+        .ok_or_else(|| {
+            MeasureError::Seed(
+                "no round contrast-filled structure 1.5-3.5 cm across in the upper slices; give seed_mm"
+                    .into(),
+            )
+        })?;
+    // The seed goes a little below the top, so the surface has slices on
+    // both sides of the segment's start.
+    let ks = (*k as i64 + 3 * step).clamp(0, nslices as i64 - 1) as usize;
+    Ok(SeedReport {
+        position_mm: at(ks, c),
+        source: "automatic",
+        detail: format!(
+            "the hindmost round contrast-filled structure ({:.1} mm across, {:.0} HU, roundness {:.2}) nearest the top of the stack, also present 5 mm below",
+            c.diameter_mm, c.mean_hu, c.roundness
+        ),
+    })
+}
+
+/// The candidates of slice k that are also there 5 mm further down (within
+/// 5 mm, their diameter within 20 %); None when the stack ends first.
+fn persisting(
+    phase: &[i16],
+    [rows, cols]: [usize; 2],
+    k: i64,
+    step: i64,
+    frame: &Frame,
+    slice_local: &[[f64; 3]],
+) -> Option<Vec<seed::Candidate>> {
+    let plane = rows * cols;
+    let spacing = (slice_local[1][2] - slice_local[0][2]).abs().max(0.1);
+    let below = (5.0 / spacing).round().max(1.0) as i64;
+    let kb = k + below * step;
+    if kb < 0 || kb >= slice_local.len() as i64 {
+        return None;
+    }
+    let slice = |k: i64| &phase[k as usize * plane..(k as usize + 1) * plane];
+    let there = seed::candidates(slice(kb), rows, cols, frame.spacing);
+    let here = seed::candidates(slice(k), rows, cols, frame.spacing);
+    Some(
+        here.into_iter()
+            .filter(|c| {
+                there.iter().any(|d| {
+                    let dy = (c.center_px[0] - d.center_px[0]) * frame.spacing[0];
+                    let dx = (c.center_px[1] - d.center_px[1]) * frame.spacing[1];
+                    (dy * dy + dx * dx).sqrt() < 5.0
+                        && (d.diameter_mm / c.diameter_mm - 1.0).abs() < 0.2
+                })
+            })
+            .collect(),
+    )
 }
 
 /// The snake on one slice, in a region around the start contour.

@@ -11,6 +11,7 @@
 //!   (balloon snake per slice and phase), the smoothed wall, and the area
 //!   table S(t, x) measured perpendicular to its centerline.
 
+pub mod arch;
 pub mod filter;
 pub mod instance;
 pub mod layout;

@@ -1,6 +1,8 @@
 //! Finding the descending aorta without help (docs/method.md section 2): on
 //! axial slices near the top of the stack, the bright (contrast-filled),
-//! round structure 1.5-3.5 cm across, that is also there 5 mm further down.
+//! round structure 1.5-3.5 cm across, that is also there 5 mm further down
+//! (the caller takes the hindmost of several: below the arch the ascending
+//! aorta is one too).
 //! Bone is brighter than contrast blood and its rim is a ring, not a disc;
 //! smaller vessels are too small.
 

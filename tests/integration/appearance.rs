@@ -392,6 +392,49 @@ fn the_default_segment_ends_before_the_coeliac_trunk() {
     );
 }
 
+/// The arch above the segment. Followed upwards on axial slices the lumen
+/// stays round well into the bend, and below the arch the ascending aorta
+/// is a round bright disc too: the automatic seed must take the descending
+/// aorta, and the default segment must start 1 cm below where the bend
+/// begins (arc length 0), with its areas right.
+#[test]
+fn the_default_segment_starts_below_the_arch() {
+    let table = wave_table(3, 5.0, 4.5);
+    for (radius, tilt, slice_mm) in [(35.0, 15.0, 2.0), (30.0, 0.0, 1.0)] {
+        let spec = AnatomySpec {
+            rows: 192,
+            columns: 192,
+            sub_px: 3,
+            slice_spacing_mm: slice_mm,
+            tilt_deg: tilt,
+            arch_radius_mm: radius,
+            spine_diameter_mm: 30.0,
+            ..AnatomySpec::default()
+        };
+        let a = Anatomy::new(&spec, &table).expect("anatomy");
+        let m = measure_anatomy(&a, &SegmentRequest::default());
+        let x = &m.extent;
+        let name = format!("arch radius {radius} mm, tilt {tilt} deg, {slice_mm} mm slices");
+        eprintln!("{name}: seed {:?}, {x:?}", m.seed);
+        // The ascending aorta lies 2 radii in front (-y) of the descending.
+        let front = a.seed_mm()[1] - m.seed.position_mm[1];
+        assert!(
+            front < radius,
+            "{name}: the seed is {front:.0} mm to the front"
+        );
+        assert_eq!(x.start_reason, "below_arch", "{name}: {x:?}");
+        assert!(x.detail.contains("bends into the arch"), "{name}: {x:?}");
+        let start = 10.0 * a.position_cm(x.start_mm);
+        assert!(
+            (8.0..=16.0).contains(&start),
+            "{name}: the segment starts {start:.1} mm below the bend's beginning"
+        );
+        let e = errors(&a, &m);
+        assert!(e.bias.abs() <= 0.01 && e.max_abs <= 0.04, "{name}: {e:?}");
+        assert_eq!(m.quality.leaks, 0, "{name}");
+    }
+}
+
 /// The end-to-end aorta: a 27 cm tube (c = 5 m/s, reflecting outlet, the
 /// forward solver's S(t, x)) seen through a 0.12 s box window at 10 phases
 /// (the timing tag written), rendered curved and tilted with wall, fat and
