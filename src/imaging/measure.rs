@@ -642,9 +642,10 @@ fn w_sign(w: &[f64]) -> f64 {
 }
 
 /// How far below the first slice with a find the seed search goes on
-/// looking, mm: in the arch's bend the descending aorta may move too fast
-/// from one slice to the next to count as found where the ascending one
-/// already does.
+/// looking when that slice has a round bright structure behind the find
+/// that did not count: in the arch's bend the descending aorta may move
+/// too fast from one slice to the next to count where the ascending one
+/// already does, mm.
 const SEED_LOOK_ON_MM: f64 = 10.0;
 
 fn find_seed(
@@ -660,26 +661,6 @@ fn find_seed(
     // quarter.
     let spacing = (slice_local[1][2] - slice_local[0][2]).abs().max(0.1);
     let top: i64 = if step < 0 { nslices as i64 - 1 } else { 0 };
-    let mut finds: Vec<(usize, seed::Candidate)> = Vec::new();
-    let mut k = top;
-    for _ in 0..nslices / 4 {
-        if finds
-            .first()
-            .is_some_and(|(k0, _)| (k - *k0 as i64).abs() as f64 * spacing > SEED_LOOK_ON_MM)
-        {
-            break;
-        }
-        let Some(here) = persisting(phase, [rows, cols], k, step, frame, slice_local) else {
-            break;
-        };
-        finds.extend(here.into_iter().map(|c| (k as usize, c)));
-        k += 2 * step;
-        if k < 0 || k >= nslices as i64 {
-            break;
-        }
-    }
-    // Below the arch the ascending aorta (and the pulmonary trunk) are
-    // round and bright too: the descending aorta is the hindmost (+y).
     let at = |k: usize, c: &seed::Candidate| {
         let o = slice_local[k];
         frame.patient([
@@ -688,6 +669,32 @@ fn find_seed(
             o[2],
         ])
     };
+    let mut finds: Vec<(usize, seed::Candidate)> = Vec::new();
+    let mut look_on = false;
+    let mut k = top;
+    for _ in 0..nslices / 4 {
+        if let Some((k0, _)) = finds.first()
+            && (!look_on || (k - *k0 as i64).abs() as f64 * spacing > SEED_LOOK_ON_MM)
+        {
+            break;
+        }
+        let Some((here, rest)) = persisting(phase, [rows, cols], k, step, frame, slice_local)
+        else {
+            break;
+        };
+        let ku = k as usize;
+        if finds.is_empty() && !here.is_empty() {
+            let y = here.iter().map(|c| at(ku, c)[1]).fold(f64::MIN, f64::max);
+            look_on = rest.iter().any(|c| at(ku, c)[1] > y);
+        }
+        finds.extend(here.into_iter().map(|c| (ku, c)));
+        k += 2 * step;
+        if k < 0 || k >= nslices as i64 {
+            break;
+        }
+    }
+    // Below the arch the ascending aorta (and the pulmonary trunk) are
+    // round and bright too: the descending aorta is the hindmost (+y).
     let (k, c) = finds
         .iter()
         .max_by(|(ka, a), (kb, b)| at(*ka, a)[1].total_cmp(&at(*kb, b)[1]))
@@ -711,7 +718,8 @@ fn find_seed(
 }
 
 /// The candidates of slice k that are also there 5 mm further down (within
-/// 5 mm, their diameter within 20 %); None when the stack ends first.
+/// 5 mm, their diameter within 20 %), and the others; None when the stack
+/// ends first.
 fn persisting(
     phase: &[i16],
     [rows, cols]: [usize; 2],
@@ -719,7 +727,7 @@ fn persisting(
     step: i64,
     frame: &Frame,
     slice_local: &[[f64; 3]],
-) -> Option<Vec<seed::Candidate>> {
+) -> Option<(Vec<seed::Candidate>, Vec<seed::Candidate>)> {
     let plane = rows * cols;
     let spacing = (slice_local[1][2] - slice_local[0][2]).abs().max(0.1);
     let below = (5.0 / spacing).round().max(1.0) as i64;
@@ -730,18 +738,13 @@ fn persisting(
     let slice = |k: i64| &phase[k as usize * plane..(k as usize + 1) * plane];
     let there = seed::candidates(slice(kb), rows, cols, frame.spacing);
     let here = seed::candidates(slice(k), rows, cols, frame.spacing);
-    Some(
-        here.into_iter()
-            .filter(|c| {
-                there.iter().any(|d| {
-                    let dy = (c.center_px[0] - d.center_px[0]) * frame.spacing[0];
-                    let dx = (c.center_px[1] - d.center_px[1]) * frame.spacing[1];
-                    (dy * dy + dx * dx).sqrt() < 5.0
-                        && (d.diameter_mm / c.diameter_mm - 1.0).abs() < 0.2
-                })
-            })
-            .collect(),
-    )
+    Some(here.into_iter().partition(|c| {
+        there.iter().any(|d| {
+            let dy = (c.center_px[0] - d.center_px[0]) * frame.spacing[0];
+            let dx = (c.center_px[1] - d.center_px[1]) * frame.spacing[1];
+            (dy * dy + dx * dx).sqrt() < 5.0 && (d.diameter_mm / c.diameter_mm - 1.0).abs() < 0.2
+        })
+    }))
 }
 
 /// The snake on one slice, in a region around the start contour.

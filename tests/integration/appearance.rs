@@ -430,6 +430,7 @@ fn the_default_segment_starts_below_the_arch() {
             "{name}: the segment starts {start:.1} mm below the bend's beginning"
         );
         let e = errors(&a, &m);
+        eprintln!("{name}: starts {start:.1} mm below the bend, {e:?}");
         assert!(e.bias.abs() <= 0.01 && e.max_abs <= 0.04, "{name}: {e:?}");
         assert_eq!(m.quality.leaks, 0, "{name}");
     }
