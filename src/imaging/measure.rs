@@ -810,9 +810,10 @@ fn lumen_levels(s: &Plane, init: &[[f64; 2]]) -> Option<(f64, f64)> {
             [0.25, 0.5].map(|f| s.sample(c[0] + f * (p[0] - c[0]), c[1] + f * (p[1] - c[1])))
         })
         .collect();
+    // The order statistic alone, without sorting the whole region.
     let quantile = |mut v: Vec<f64>, q: f64| {
-        v.sort_by(f64::total_cmp);
-        v[((v.len() - 1) as f64 * q) as usize]
+        let k = ((v.len() - 1) as f64 * q) as usize;
+        *v.select_nth_unstable_by(k, f64::total_cmp).1
     };
     let inside = quantile(inner, 0.5);
     let outside = quantile(s.data.iter().map(|&v| f64::from(v)).collect(), 0.3);
