@@ -179,7 +179,8 @@ fn decode_into(
         let px = obj
             .decode_pixel_data_frame(s.frame)
             .map_err(|e| decode_err(e.to_string()))?;
-        let raw: Vec<f64> = px
+        // Stored values (8 or 16 bits, signed or not) fit an i32 exactly.
+        let raw: Vec<i32> = px
             .to_vec_frame_with_options(0, &options)
             .map_err(|e| decode_err(e.to_string()))?;
         if raw.len() != plane {
@@ -188,13 +189,29 @@ fn decode_into(
                 raw.len()
             )));
         }
-        for (o, &v) in dst.iter_mut().zip(&raw) {
-            *o = (v * s.rescale_slope + s.rescale_intercept)
-                .round()
-                .clamp(f64::from(i16::MIN), f64::from(i16::MAX)) as i16;
-        }
+        rescale_into(dst, &raw, s.rescale_slope, s.rescale_intercept);
     }
     Ok(())
+}
+
+/// HU from stored values: round(v slope + intercept), clamped to i16. With
+/// slope 1 and a whole intercept (what CT writes) that is an integer sum,
+/// equal to the floating point result and several times faster over the
+/// 2.6e8 pixels of a whole-aorta study.
+fn rescale_into(dst: &mut [i16], raw: &[i32], slope: f64, intercept: f64) {
+    let (lo, hi) = (i32::from(i16::MIN), i32::from(i16::MAX));
+    if slope == 1.0 && intercept.fract() == 0.0 && intercept.abs() <= 1e6 {
+        let b = intercept as i32;
+        for (o, &v) in dst.iter_mut().zip(raw) {
+            *o = (v + b).clamp(lo, hi) as i16;
+        }
+    } else {
+        for (o, &v) in dst.iter_mut().zip(raw) {
+            *o = (f64::from(v) * slope + intercept)
+                .round()
+                .clamp(f64::from(lo), f64::from(hi)) as i16;
+        }
+    }
 }
 
 /// One slice of one phase, row x column, HU.
@@ -213,4 +230,32 @@ pub fn load_slice(
         .get(slice)
         .ok_or_else(|| VolumeError::Incomplete(format!("no slice {slice}")))?;
     decode(std::slice::from_ref(s), &geometry, locate)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::rescale_into;
+
+    /// Both paths give round(v slope + intercept) clamped to i16, on every
+    /// 16-bit stored value, signed and unsigned.
+    #[test]
+    fn stored_values_become_hu_as_the_rescale_says() {
+        let raw: Vec<i32> = (-32768..=65535).collect();
+        let mut out = vec![0i16; raw.len()];
+        for (slope, intercept) in [
+            (1.0, -1024.0),
+            (1.0, 0.0),
+            (1.0, 0.5),
+            (0.5, -1024.0),
+            (2.5, 3.25),
+        ] {
+            rescale_into(&mut out, &raw, slope, intercept);
+            for (&v, &o) in raw.iter().zip(&out) {
+                let want = (f64::from(v) * slope + intercept)
+                    .round()
+                    .clamp(-32768.0, 32767.0);
+                assert_eq!(f64::from(o), want, "{v} x {slope} + {intercept}");
+            }
+        }
+    }
 }
