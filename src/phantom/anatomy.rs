@@ -1127,6 +1127,21 @@ impl Anatomy {
 mod tests {
     use super::*;
 
+    /// The lumen alone at 1000 HU on 0 HU: no wall, fat, lung, blur or noise.
+    fn lumen_alone() -> AnatomySpec {
+        AnatomySpec {
+            lumen_hu: 1000.0,
+            tissue_hu: 0.0,
+            wall_mm: 0.0,
+            fat_mm: 0.0,
+            lung_gap_mm: -1.0,
+            psf_sigma_mm: 0.0,
+            noise_hu: 0.0,
+            sub_planes: 4,
+            ..AnatomySpec::default()
+        }
+    }
+
     fn table(s0: f64) -> AreaTable {
         AreaTable {
             heart_rate_bpm: 60.0,
@@ -1153,16 +1168,8 @@ mod tests {
                 tilt_deg: tilt,
                 axis_ratio: ratio,
                 axis_deg: axis,
-                lumen_hu: 1000.0,
-                tissue_hu: 0.0,
-                wall_mm: 0.0,
-                fat_mm: 0.0,
-                lung_gap_mm: -1.0,
-                psf_sigma_mm: 0.0,
-                noise_hu: 0.0,
                 sub_px: sub,
-                sub_planes: 4,
-                ..AnatomySpec::default()
+                ..lumen_alone()
             };
             let a = Anatomy::new(&spec, &table(4.0)).expect("anatomy");
             for (k, p) in (a.slices() / 4..a.slices() * 3 / 4).flat_map(|k| [(k, 0), (k, 1)]) {
@@ -1242,16 +1249,8 @@ mod tests {
             arch_radius_mm: 30.0,
             rows: 160,
             columns: 160,
-            lumen_hu: 1000.0,
-            tissue_hu: 0.0,
-            wall_mm: 0.0,
-            fat_mm: 0.0,
-            lung_gap_mm: -1.0,
-            psf_sigma_mm: 0.0,
-            noise_hu: 0.0,
             sub_px: 3,
-            sub_planes: 4,
-            ..AnatomySpec::default()
+            ..lumen_alone()
         };
         let a = Anatomy::new(&spec, &table(4.0)).expect("anatomy");
         let p0 = a.seed_mm();
