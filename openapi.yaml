@@ -1891,7 +1891,7 @@ components:
       additionalProperties: false
       description: A stored study, summarised without patient data.
       required: [study_uid, created_at, updated_at, instances, series, size_bytes, modalities, description,
-        study_date, complete, completeness, phase_source, phases, slices_per_phase, rows, columns, pixel_spacing_mm, orientation,
+        study_date, complete, completeness, arriving, phase_source, phases, slices_per_phase, rows, columns, pixel_spacing_mm, orientation,
         slice_positions_mm, slice_spacing_mm, z_range_mm, heart_rate_bpm, heart_rate_source, problems, unused_instances, links]
       properties:
         study_uid: {type: string}
@@ -1916,8 +1916,9 @@ components:
         complete:
           type: boolean
           description: >-
-            True when the instances form a regular phase x slice grid (no blocking problem) and
-            the counts the files declare are met (`completeness.state` is not `incomplete`).
+            True when the instances form a regular phase x slice grid (no blocking problem),
+            the counts the files declare are met (`completeness.state` is not `incomplete`) and
+            no transfer is still bringing instances (`arriving` is false).
         completeness:
           type: object
           additionalProperties: false
@@ -1941,6 +1942,12 @@ components:
               description: >-
                 The attribute that declared the number of phases: Number of Temporal Positions
                 (0020,0105), else Cardiac Number of Images (0018,1090).
+        arriving:
+          type: boolean
+          description: >-
+            An upload, STOW-RS request or DIMSE association under way on this server is still
+            bringing instances of the study: until it ends the study is not complete (half of a
+            zip's phases form a regular grid too) and an analysis of it is refused with 409.
         phase_source:
           description: >-
             How the cardiac phases were ordered: Nominal Percentage of Cardiac Phase (0020,9241),

@@ -285,7 +285,8 @@ async function studyView(s) {
   const cached = studyViews.get(s.study_uid);
   if (cached && cached.updated_at === s.updated_at) return cached.view;
   const view = await (await api(s.links.self)).json();
-  studyViews.set(s.study_uid, { updated_at: s.updated_at, view });
+  // While instances arrive the view changes without a new updated_at.
+  if (!view.arriving) studyViews.set(s.study_uid, { updated_at: s.updated_at, view });
   return view;
 }
 
@@ -293,21 +294,28 @@ async function studyView(s) {
 function notReady(v) {
   if (v.complete && v.phases.length >= 3) return "";
   if (v.complete) return "only " + v.phases.length + " cardiac phase(s)";
+  if (v.arriving) return "instances are still arriving";
   const blocking = v.problems.filter((p) => p.blocking).map((p) => p.detail);
   const c = v.completeness;
   if (c && c.expected_instances) blocking.push(c.received + " of " + c.expected_instances + " instances received");
   return blocking.length ? blocking.join("; ") : "incomplete";
 }
 
+let studiesGeneration = 0;
+
 async function refreshStudies() {
+  const generation = ++studiesGeneration;
   try {
     const list = await (await api("/v1/studies?limit=50")).json();
     const rows = [];
     for (const s of list.items) {
       const v = await studyView(s);
       const last = latestAnalyses.find((a) => a.study_uid === s.study_uid);
-      rows.push([s.study_uid, s.updated_at + "|" + (last ? last.id + last.status : ""), () => studyRow(s, v, last)]);
+      const signature = [s.updated_at, v.arriving, v.complete, last ? last.id + last.status : ""].join("|");
+      rows.push([s.study_uid, signature, () => studyRow(s, v, last)]);
     }
+    // A refresh begun earlier but answered later would show an older state.
+    if (generation !== studiesGeneration) return;
     reconcile($("studies").querySelector("tbody"), rows);
   } catch (e) {
     if (e.status !== 401) say("Cannot list studies: " + e.message, true);

@@ -172,6 +172,8 @@ pub struct Archive {
     tmp: PathBuf,
     replaced: PathBuf,
     corrections: Corrections,
+    /// Studies whose instances a transfer under way is still bringing.
+    arrivals: super::arrivals::Arrivals,
     /// Held open (and so locked) while the server runs.
     _tmp_lock: std::sync::Arc<std::fs::File>,
 }
@@ -265,6 +267,7 @@ impl Archive {
             _tmp_lock: std::sync::Arc::new(file),
             replaced,
             corrections: Corrections::default(),
+            arrivals: Default::default(),
         })
     }
 
@@ -305,6 +308,18 @@ impl Archive {
         Ok(rows)
     }
 
+    /// A transfer (upload, STOW-RS request, DIMSE association): the
+    /// studies it notes are not complete until it is dropped.
+    pub fn transfer(&self) -> super::arrivals::Transfer {
+        self.arrivals.transfer()
+    }
+
+    /// Whether a transfer under way on this server is bringing instances
+    /// of the study.
+    pub fn arriving(&self, study_uid: &str) -> bool {
+        self.arrivals.arriving(study_uid)
+    }
+
     pub fn tmp_dir(&self) -> &Path {
         &self.tmp
     }
@@ -319,12 +334,19 @@ impl Archive {
         name: Option<String>,
         spooled: Spooled,
         study_scope: Option<&str>,
+        transfer: &super::arrivals::Transfer,
     ) -> FileReport {
         match self
             .check(name, Received::Spooled(spooled), study_scope)
             .await
         {
-            Ok(checked) => self.commit(checked).await,
+            Ok(checked) => {
+                let report = self.commit(checked).await;
+                if report.accepted() {
+                    transfer.note(report.study_uid.as_deref());
+                }
+                report
+            }
             Err(refused) => refused,
         }
     }

@@ -1,6 +1,7 @@
 //! The HTTP service: storage, queue and API around the engine.
 
 pub mod archive;
+pub mod arrivals;
 pub mod auth;
 pub mod auto;
 pub mod config;

@@ -14,6 +14,7 @@ use sha2::{Digest, Sha256};
 use tokio::io::AsyncWriteExt;
 
 use super::archive::{Archive, FileReport, Spooled};
+use super::arrivals::Transfer;
 use super::multipart::MultipartError;
 
 /// A body stream that hands out one chunk per poll and then yields to the
@@ -332,6 +333,7 @@ pub async fn ingest_zip(
     archive: &Archive,
     zip: Spooled,
     limits: &UploadLimits,
+    transfer: &Transfer,
     reports: &mut Vec<FileReport>,
 ) -> Result<(), UploadError> {
     let file = zip.file.reopen()?;
@@ -364,7 +366,7 @@ pub async fn ingest_zip(
         match entry {
             Entry::File(name, spooled) => {
                 remaining -= spooled.len;
-                reports.push(archive.ingest(Some(name), spooled, None).await);
+                reports.push(archive.ingest(Some(name), spooled, None, transfer).await);
             }
             Entry::Skip(name, why) => reports.push(FileReport::skipped(Some(name), why)),
             Entry::Bad(name, why) => reports.push(FileReport::refused(Some(name), why, 0xC000)),

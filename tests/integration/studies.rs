@@ -431,6 +431,96 @@ async fn zip_and_form_uploads_report_every_file_and_keep_the_good_ones() {
     assert!(!data.join("etc").exists());
 }
 
+/// Every instance of a regular grid stored while the upload is still under
+/// way: the grid looks whole, but more may follow, so the study is
+/// `arriving`, not complete, and an analysis of it is refused until the
+/// request ends.
+#[tokio::test]
+async fn a_study_is_not_complete_while_its_upload_is_still_under_way() {
+    let data = temp_dir("arriving");
+    let app = App::start_in(&data, &[]);
+    let spec = small_spec("arriving");
+    let files = read(&write_pattern(&spec, &temp_dir("arriving-files")));
+    let uid = spec.study_uid();
+    let b = "arriving-boundary-3";
+    let (tx, rx) = tokio::sync::mpsc::channel::<Result<Vec<u8>, std::io::Error>>(4);
+    let body = futures_util::stream::unfold(rx, |mut rx| async move {
+        rx.recv().await.map(|chunk| (chunk, rx))
+    });
+    let request = reqwest::Client::new()
+        .post(format!("{}/v1/studies", app.base))
+        .bearer_auth(app.token.clone().unwrap_or_default())
+        .header("content-type", format!("multipart/form-data; boundary={b}"))
+        .body(reqwest::Body::wrap_stream(body))
+        .send();
+    let upload = tokio::spawn(request);
+    for (i, f) in files.iter().enumerate() {
+        let mut part = format!(
+            "--{b}\r\nContent-Disposition: form-data; name=\"file\"; filename=\"f{i}.dcm\"\r\n\
+             Content-Type: application/dicom\r\n\r\n"
+        )
+        .into_bytes();
+        part.extend_from_slice(f);
+        part.extend_from_slice(b"\r\n");
+        tx.send(Ok(part)).await.unwrap();
+    }
+    // A part's end is only known from the next boundary: send its start.
+    tx.send(Ok(format!("--{b}").into_bytes())).await.unwrap();
+    let deadline = std::time::Instant::now() + std::time::Duration::from_secs(30);
+    let view = loop {
+        let r = app.get("/v1/studies/{study_uid}", &[&uid]).await;
+        if r.status == 200 && r.json()["instances"].as_u64() == Some(files.len() as u64) {
+            break r.json();
+        }
+        assert!(
+            std::time::Instant::now() < deadline,
+            "the instances were not stored: {}",
+            r.text
+        );
+        tokio::time::sleep(std::time::Duration::from_millis(50)).await;
+    };
+    assert_eq!(view["arriving"], true, "{view}");
+    assert_eq!(view["complete"], false, "{view}");
+    assert_eq!(view["completeness"]["received"], files.len(), "{view}");
+    let r = app
+        .send(
+            Method::POST,
+            "/v1/studies/{study_uid}/analyses",
+            &[&uid],
+            "",
+            None,
+            app.token.as_deref(),
+        )
+        .await;
+    assert_eq!(r.status, 409, "{}", r.text);
+    assert!(
+        r.json()["detail"]
+            .as_str()
+            .unwrap()
+            .contains("still arriving"),
+        "{}",
+        r.text
+    );
+
+    // The request ends: the same instances now make a complete study.
+    tx.send(Ok(b"--\r\n".to_vec())).await.unwrap();
+    drop(tx);
+    let res = upload.await.unwrap().unwrap();
+    assert_eq!(res.status(), 200);
+    let v: Value = res.json().await.unwrap();
+    assert_eq!(v["stored"], files.len(), "{v}");
+    assert_eq!(
+        (&v["studies"][0]["arriving"], &v["studies"][0]["complete"]),
+        (&Value::Bool(false), &Value::Bool(true)),
+        "{v}"
+    );
+    let view = app.get("/v1/studies/{study_uid}", &[&uid]).await.json();
+    assert_eq!(
+        (&view["arriving"], &view["complete"]),
+        (&Value::Bool(false), &Value::Bool(true))
+    );
+}
+
 #[tokio::test]
 async fn a_request_mixing_good_and_bad_instances_stores_the_good_and_says_why_for_the_rest() {
     let data = temp_dir("mixed");

@@ -244,6 +244,7 @@ async fn serve(socket: TcpStream, peer: SocketAddr, shared: Arc<Shared>) {
         counts: &mut counts,
         command: Vec::new(),
         incoming: None,
+        transfer: shared.archive.transfer(),
     };
     let outcome =
         tokio::time::timeout(shared.config.association_timeout, session.run(&calling_ae)).await;
@@ -291,6 +292,8 @@ struct Session<'a> {
     counts: &'a mut Counts,
     command: Vec<u8>,
     incoming: Option<Incoming>,
+    /// The association's studies are arriving until it ends.
+    transfer: crate::service::arrivals::Transfer,
 }
 
 /// A protocol error: the association is aborted with this reason.
@@ -587,7 +590,11 @@ impl Session<'_> {
             len: inc.len,
             sha256: hex::encode(inc.hasher.finalize()),
         };
-        Ok(self.shared.archive.ingest(None, spooled, None).await)
+        Ok(self
+            .shared
+            .archive
+            .ingest(None, spooled, None, &self.transfer)
+            .await)
     }
 }
 

@@ -14,6 +14,7 @@ use serde_json::{Map, Value, json};
 use tokio::sync::Semaphore;
 
 use crate::service::archive::{Archive, Checked, FileReport, FileStatus};
+use crate::service::arrivals::Transfer;
 use crate::service::error::{ApiResult, Problem};
 use crate::service::multipart::{self, PartHeaders, Reader};
 use crate::service::state::AppState;
@@ -128,7 +129,7 @@ async fn stow(
     let boundary = boundary_of(&headers)?;
     let limits = state.upload_limits;
     let mut reader = Reader::new(body.into_data_stream(), &boundary, limits.max_upload_bytes);
-    let mut pending = Pending::new();
+    let mut pending = Pending::new(&state.archive);
     let outcome: Result<(), UploadError> = async {
         let mut budget = limits.max_upload_bytes;
         while let Some(part) = reader.next_part().await? {
@@ -219,6 +220,8 @@ struct Pending {
     parts: Vec<Part>,
     uids: std::collections::HashSet<String>,
     in_flight: Arc<Semaphore>,
+    /// The request's studies are arriving until every part is settled.
+    transfer: Arc<Transfer>,
 }
 
 enum Part {
@@ -227,11 +230,12 @@ enum Part {
 }
 
 impl Pending {
-    fn new() -> Self {
+    fn new(archive: &Archive) -> Self {
         Self {
             parts: Vec::new(),
             uids: Default::default(),
             in_flight: Arc::new(Semaphore::new(IN_FLIGHT)),
+            transfer: Arc::new(archive.transfer()),
         }
     }
 
@@ -255,8 +259,12 @@ impl Pending {
             .await
             .map_err(|_| UploadError::Body("the upload was stopped".into()))?;
         let archive = archive.clone();
+        let transfer = self.transfer.clone();
         self.parts.push(Part::Committing(tokio::spawn(async move {
             let report = archive.commit(checked).await;
+            if report.accepted() {
+                transfer.note(report.study_uid.as_deref());
+            }
             drop(permit);
             explain_untyped(&part, report)
         })));

@@ -17,6 +17,7 @@ use axum::extract::rejection::BytesRejection;
 use crate::engine::InputError;
 use crate::pipeline::StudyRequest;
 use crate::service::archive::{Archive, FileReport, FileStatus, StudyRow};
+use crate::service::arrivals::Transfer;
 use crate::service::error::{ApiResult, Problem};
 use crate::service::routes::analyses::{Queued, queue};
 use crate::service::routes::analyses::{body_bytes, parse_json};
@@ -107,10 +108,13 @@ fn iso_date(da: &str) -> Option<String> {
 pub struct StudyView {
     #[serde(flatten)]
     pub record: StudyRecord,
-    /// True when the study forms a regular phase x slice grid and the
-    /// counts its files declare are met.
+    /// True when the study forms a regular phase x slice grid, the counts
+    /// its files declare are met and no transfer is still bringing it.
     pub complete: bool,
     pub completeness: Completeness,
+    /// An upload, STOW-RS request or DIMSE association under way on this
+    /// server is still bringing instances of the study.
+    pub arriving: bool,
     pub phase_source: Option<PhaseSource>,
     pub phases: Vec<PhaseView>,
     pub slices_per_phase: usize,
@@ -234,13 +238,21 @@ pub struct StudyLinks {
     pub self_: String,
 }
 
-pub fn study_view(row: &StudyRow, layout: &StudyLayout, declared: DeclaredCounts) -> StudyView {
+pub fn study_view(
+    row: &StudyRow,
+    layout: &StudyLayout,
+    declared: DeclaredCounts,
+    arriving: bool,
+) -> StudyView {
     let g = layout.geometry.as_ref();
     let completeness = Completeness::judge(layout, declared);
     StudyView {
         record: StudyRecord::from_row(row),
-        complete: layout.is_complete() && completeness.state != CompletenessState::Incomplete,
+        complete: layout.is_complete()
+            && completeness.state != CompletenessState::Incomplete
+            && !arriving,
         completeness,
+        arriving,
         phase_source: layout.phase_source,
         phases: layout
             .phases
@@ -285,7 +297,8 @@ pub async fn summarise(archive: &Archive, study_uid: &str) -> ApiResult<Option<S
     let layout = tokio::task::spawn_blocking(move || StudyLayout::from_instances(&metas))
         .await
         .map_err(|_| Problem::internal())?;
-    Ok(Some(study_view(&row, &layout, declared)))
+    let arriving = archive.arriving(study_uid);
+    Ok(Some(study_view(&row, &layout, declared, arriving)))
 }
 
 #[derive(Debug, Serialize)]
@@ -352,23 +365,24 @@ pub async fn create(
     let (main, full) = media_type(&headers);
     let mut budget = limits.max_upload_bytes;
     let mut files = Vec::new();
+    let transfer = archive.transfer();
     let outcome: Result<(), UploadError> = match main.as_str() {
         "application/zip" | "application/x-zip-compressed" => {
             async {
                 let zip = spool_body(body, archive, &mut budget, &limits).await?;
-                upload::ingest_zip(archive, zip, &limits, &mut files).await
+                upload::ingest_zip(archive, zip, &limits, &transfer, &mut files).await
             }
             .await
         }
         "multipart/form-data" => {
             let boundary = crate::service::multipart::boundary(&full)
                 .map_err(|e| Problem::bad_request(e.to_string()))?;
-            form_data(&state, body, boundary, &mut budget, &mut files).await
+            form_data(&state, body, boundary, &mut budget, &transfer, &mut files).await
         }
         "application/dicom" => {
             async {
                 let one = spool_body(body, archive, &mut budget, &limits).await?;
-                files.push(archive.ingest(None, one, None).await);
+                files.push(archive.ingest(None, one, None, &transfer).await);
                 Ok(())
             }
             .await
@@ -382,6 +396,8 @@ pub async fn create(
             ));
         }
     };
+    // The upload has ended: its studies are judged without it.
+    drop(transfer);
     log_upload(&files);
     if let Err(e) = outcome {
         return Err(upload_failed(&files, e));
@@ -419,6 +435,7 @@ async fn form_data(
     body: Body,
     boundary: String,
     budget: &mut u64,
+    transfer: &Transfer,
     files: &mut Vec<FileReport>,
 ) -> Result<(), UploadError> {
     let limits = state.upload_limits;
@@ -451,9 +468,9 @@ async fn form_data(
         let spooled =
             upload::spool(field, archive.tmp_dir(), budget, limits.max_upload_bytes).await?;
         if is_zip {
-            upload::ingest_zip(archive, spooled, &limits, files).await?;
+            upload::ingest_zip(archive, spooled, &limits, transfer, files).await?;
         } else {
-            files.push(archive.ingest(name, spooled, None).await);
+            files.push(archive.ingest(name, spooled, None, transfer).await);
         }
     }
 }
@@ -643,6 +660,12 @@ pub async fn queue_study(
             .map(|p| p.detail.clone())
             .collect();
         why.extend(view.completeness.shortfall(view.phases.len()));
+        if view.arriving {
+            why.push(
+                "its instances are still arriving (an upload, STOW-RS request or DIMSE association is under way)"
+                    .into(),
+            );
+        }
         return Err(Problem::new(
             StatusCode::CONFLICT,
             format!(
