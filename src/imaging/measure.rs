@@ -411,8 +411,13 @@ pub fn measure(
     // Down is away from the heart.
     let down_w = step as f64 * w_sign(&w);
     let top = if step < 0 { hi } else { lo };
+    let arch = stops[up].is_some_and(|(_, why)| why == Stop::Arch);
     let (start_w, start_reason) = match request.start_mm {
-        Some(p) => (frame.local(p)[2], "requested"),
+        Some(p) => {
+            let start_w = frame.local(p)[2];
+            check_requested_start(p, (start_w - w[top]) * down_w, arch)?;
+            (start_w, "requested")
+        }
         None => (
             w[top] + down_w * BELOW_ARCH_MM,
             if stops[up].is_some() {
@@ -447,12 +452,7 @@ pub fn measure(
         length_cm,
         start_reason,
         end_reason,
-        detail: describe_extent(
-            length_cm,
-            start_reason,
-            stops[up].is_some_and(|(_, why)| why == Stop::Arch),
-            end_reason,
-        ),
+        detail: describe_extent(length_cm, start_reason, arch, end_reason),
     };
     let areas = AreaTable {
         heart_rate_bpm: heart_rate,
@@ -545,6 +545,29 @@ fn mean_centroids(
             ]
         })
         .collect()
+}
+
+/// A requested start above the top of what was followed (`below_top_mm`
+/// < 0) is refused by name: where the top is the arch's bend, the arch (its
+/// branches are not in the model); else the end of the lumen followed.
+fn check_requested_start(p: [f64; 3], below_top_mm: f64, arch: bool) -> Result<(), MeasureError> {
+    if below_top_mm >= 0.0 {
+        return Ok(());
+    }
+    let at = format!("[{:.1}, {:.1}, {:.1}] mm", p[0], p[1], p[2]);
+    let above = -below_top_mm;
+    Err(MeasureError::Segment(if arch {
+        format!(
+            "the requested start {at} lies {above:.0} mm above where the centerline bends into the arch: \
+             the segment must start below the arch (its branches are not in the model); \
+             ask for a start at least {BELOW_ARCH_MM:.0} mm below the bend, or leave segment.start_mm out"
+        )
+    } else {
+        format!(
+            "the requested start {at} lies {above:.0} mm beyond the upper end of the lumen that could be followed \
+             (every phase must be followed there); ask for a start below it, or leave segment.start_mm out"
+        )
+    }))
 }
 
 fn describe_extent(length_cm: f64, start: &str, bend: bool, end: &str) -> String {

@@ -35,6 +35,13 @@ pub fn wave_table(phases: usize, length_cm: f64, s0: f64) -> AreaTable {
 }
 
 pub fn measure_anatomy(a: &Anatomy, request: &SegmentRequest) -> Measurement {
+    try_measure_anatomy(a, request).expect("measure")
+}
+
+pub fn try_measure_anatomy(
+    a: &Anatomy,
+    request: &SegmentRequest,
+) -> Result<Measurement, ctaflow::imaging::measure::MeasureError> {
     let spec = a.spec();
     let positions: Vec<[f64; 3]> = (0..a.slices()).map(|k| a.slice_position_mm(k)).collect();
     let g = Geometry {
@@ -55,7 +62,7 @@ pub fn measure_anatomy(a: &Anatomy, request: &SegmentRequest) -> Measurement {
         heart_rate_bpm: Some(a.table().heart_rate_bpm),
     };
     let mut load = |p: usize| Ok(a.render_phase(p));
-    measure(&grid, request, &mut load, &|_, _| true).expect("measure")
+    measure(&grid, request, &mut load, &|_, _| true)
 }
 
 #[derive(Debug)]
@@ -433,6 +440,27 @@ fn the_default_segment_starts_below_the_arch() {
         eprintln!("{name}: starts {start:.1} mm below the bend, {e:?}");
         assert!(e.bias.abs() <= 0.01 && e.max_abs <= 0.04, "{name}: {e:?}");
         assert_eq!(m.quality.leaks, 0, "{name}");
+        if slice_mm < 2.0 {
+            continue;
+        }
+        // A start asked for inside the arch (25 mm up the segment's axis
+        // from its default start, some 12 mm past the bend) is refused by
+        // name.
+        let (s0, s1) = (x.start_mm, x.end_mm);
+        let len = (0..3).map(|i| (s0[i] - s1[i]).powi(2)).sum::<f64>().sqrt();
+        let up: [f64; 3] = std::array::from_fn(|i| s0[i] + 25.0 * (s0[i] - s1[i]) / len);
+        let request = SegmentRequest {
+            start_mm: Some(up),
+            ..SegmentRequest::default()
+        };
+        let e = try_measure_anatomy(&a, &request).expect_err("a start inside the arch");
+        let why = e.to_string();
+        eprintln!("{name}: a start inside the arch: {why}");
+        assert!(
+            why.contains("above where the centerline bends into the arch")
+                && why.contains("segment.start_mm"),
+            "{name}: {why}"
+        );
     }
 }
 
@@ -467,6 +495,55 @@ fn whole_aorta_spec(noise_hu: f64, slice_mm: f64, seed: u64) -> AnatomySpec {
         pixel_model: PixelModel::Point,
         ..AnatomySpec::default()
     }
+}
+
+/// For researchers: whether "identified" holds the truth on segmented
+/// areas, over many noise draws of the end-to-end rendering (seeds
+/// 1..=DRAWS, NOISE HU, SLICE mm): how many draws are identified and how
+/// many of those hold c = 5 m/s in their interval, e.g. `NOISE=9 DRAWS=20
+/// cargo test --release --test integration appearance::segmented_calibration
+/// -- --ignored --nocapture` (about 35 s a draw).
+#[test]
+#[ignore]
+fn segmented_calibration() {
+    use ctaflow::engine::{AnalysisOptions, Method, reconstruct};
+    let env = |k: &str, d: f64| {
+        std::env::var(k)
+            .ok()
+            .and_then(|v| v.parse().ok())
+            .unwrap_or(d)
+    };
+    let (noise, slice, draws) = (env("NOISE", 9.0), env("SLICE", 2.0), env("DRAWS", 20.0));
+    let options = AnalysisOptions {
+        method: Method::Robust,
+        temporal_window_s: Some(0.12),
+        ..Default::default()
+    };
+    let (mut identified, mut held, mut held_all, mut errors) = (0, 0, 0, Vec::new());
+    for seed in 1..=draws as u64 {
+        let (p, a) = whole_aorta_as(whole_aorta_spec(noise, slice, seed));
+        let m = measure_anatomy(&a, &SegmentRequest::default());
+        let r = reconstruct(&m.areas, &options).expect("reconstruct");
+        let rb = r.robust.as_ref().expect("robust");
+        let o = crate::robust::judge(rb, p);
+        identified += o.identified as usize;
+        held += (o.identified && o.c_covered) as usize;
+        held_all += o.c_covered as usize;
+        errors.push(o.c_error);
+        eprintln!(
+            "seed {seed}: c {:?} 90% {:?} identified {} held {} correlated over {:.1}, Birge {:.2}",
+            rb.wave_speed_cm_s.map(|c| c.round()),
+            rb.wave_speed_ci90_cm_s.map(|c| c.map(|c| c.round())),
+            o.identified,
+            o.c_covered,
+            rb.diagnostics.noise_correlation_samples,
+            o.birge
+        );
+    }
+    eprintln!(
+        "{noise} HU, {slice} mm slices, {draws} draws: {identified} identified, {held} of them hold c; all draws: {held_all} hold c, median |c error| {:.1} %",
+        100.0 * crate::robust::median(errors)
+    );
 }
 
 /// End to end: a 25 cm curved descending aorta whose S(t, x) is the forward
@@ -746,5 +823,30 @@ fn sources_of_the_wave_speed_error() {
         "truth x measured",
         truth.clone(),
         measured.positions_cm.clone(),
+    );
+    // The same errors given to other phases (a cyclic shift of 3): what
+    // stays is their structure along the segment, not their relation to
+    // the signal.
+    run(
+        "truth + pulsatile, shifted",
+        add(&|k, j| resid[(k + 3) % 10][j] - static_r[j]),
+        true_pos.clone(),
+    );
+    // White noise of the same RMS, independent between positions.
+    let rms = sd(&|k, j| resid[k][j] - static_r[j]);
+    let mut zero = measured.clone();
+    zero.areas_cm2 = vec![vec![0.0; n]; 10];
+    let white = crate::robust::noisy(&zero, rms, 7).areas_cm2;
+    run("truth + white", add(&|k, j| white[k][j]), true_pos.clone());
+    // The pulsatile errors smoothed over ±W samples (W env, default 5)
+    // along the segment: how their correlation matters.
+    let w = env("W", 5.0) as usize;
+    run(
+        "truth + pulsatile, smoothed",
+        add(&|k, j| {
+            let (a, b) = (j.saturating_sub(w), (j + w).min(n - 1));
+            (a..=b).map(|i| resid[k][i] - static_r[i]).sum::<f64>() / (b - a + 1) as f64
+        }),
+        true_pos.clone(),
     );
 }

@@ -664,6 +664,64 @@ fn correlated_area_errors_keep_intervals_and_bands_honest() {
     assert!(band_cov >= 0.8, "band coverage {band_cov}");
 }
 
+/// For researchers: correlated errors as long as a segmentation's (its
+/// wall smoother shares an error over 2-3 cm) in many draws:
+/// `CORR="inflow phases sigma width draws"`, e.g. `CORR="physiological 10
+/// 0.002 28 60" cargo test --release --test integration correlated_probe --
+/// --ignored --nocapture`.
+#[test]
+#[ignore]
+fn correlated_probe() {
+    let spec = std::env::var("CORR").unwrap_or_else(|_| "physiological 10 0.002 28 60".into());
+    let f: Vec<&str> = spec.split_whitespace().collect();
+    let case = Case {
+        c: 500.0,
+        inflow: if f[0] == "harmonic" {
+            HARMONIC
+        } else {
+            PHYSIOLOGICAL
+        },
+        phases: f[1].parse().unwrap(),
+        sigma: f[2].parse().unwrap(),
+        width_s: 0.12,
+        shape: WindowShape::Hann,
+        length_cm: 25.0,
+    };
+    let width: usize = f[3].parse().unwrap();
+    let draws: u64 = f[4].parse().unwrap();
+    let p = case.phantom();
+    let table = windowed_table(p, case.phases, case.width_s, case.shape);
+    let mut outs = Vec::new();
+    let mut taus = Vec::new();
+    for s in 0..draws {
+        let t = correlated(&table, case.sigma, width, 5000 + s);
+        let r = reconstruct(&t, &case.options()).unwrap();
+        let rb = r.robust.as_ref().unwrap();
+        let o = judge(rb, p);
+        taus.push(rb.diagnostics.noise_correlation_samples);
+        if o.identified && !o.c_covered {
+            println!(
+                "draw {s}: identified, c {:?} ci {:?} tau {:.1} birge {:.2}",
+                rb.wave_speed_cm_s,
+                rb.wave_speed_ci90_cm_s,
+                rb.diagnostics.noise_correlation_samples,
+                rb.diagnostics.birge_ratio
+            );
+        }
+        outs.push(o);
+    }
+    let ident: Vec<&Outcome> = outs.iter().filter(|o| o.identified).collect();
+    println!(
+        "{spec}: {} of {draws} identified, c held by {}, band by {}; all draws: c held by {}, median |c error| {:.1} %, correlation seen {:.1}",
+        ident.len(),
+        ident.iter().filter(|o| o.c_covered).count(),
+        ident.iter().filter(|o| o.band_covered).count(),
+        outs.iter().filter(|o| o.c_covered).count(),
+        100.0 * median(outs.iter().map(|o| o.c_error).collect()),
+        median(taus)
+    );
+}
+
 /// `table` plus noise of SD `sigma` correlated along the segment: white
 /// noise averaged over `width` neighbouring positions, rescaled.
 fn correlated(table: &AreaTable, sigma: f64, width: usize, seed: u64) -> AreaTable {
