@@ -2127,6 +2127,16 @@ components:
             width at half maximum; 0 = instantaneous samples), when the table's maker knows it;
             less than half the cardiac period. `ctaflow phantom` states it; a study analysis
             carries the study's.
+        error_correlation_mm:
+          type: [number, 'null']
+          minimum: 0
+          maximum: 1000
+          description: >-
+            The length along the segment over which the table's maker shares an area error (the
+            integrated correlation length of its smoothing), mm, when it knows it; at most the
+            segment's length. A segmented table states its wall smoother's (11.9 slices); the
+            robust estimator takes at least this much correlation
+            (diagnostics.noise_correlation_samples).
     AnalysisOptions:
       type: object
       description: >-
@@ -3135,9 +3145,10 @@ components:
           minimum: 1
           description: >-
             How many neighbouring positions share an area error: the residual's integrated
-            correlation time along the segment (1 = independent errors, as on a table with white
-            noise; a segmentation's errors are correlated over about a centimetre). The interval
-            is widened by the square root of the larger of this and birge_ratio.
+            correlation time along the segment, corrected for what the fit takes out of it, and at
+            least what the table states (error_correlation_mm; 1 = independent errors, as on a
+            table with white noise; a segmentation's are shared over one to three centimetres).
+            The interval is widened by the square root of the larger of this and birge_ratio.
         aliased_harmonics:
           type: array
           items:

@@ -40,6 +40,7 @@ fn phantom(phases: usize) -> AreaTable {
         positions_cm,
         areas_cm2,
         temporal_window_s: Some(0.0),
+        error_correlation_mm: None,
     }
 }
 

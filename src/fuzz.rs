@@ -178,6 +178,7 @@ pub fn options_json(data: &[u8]) -> Outcome {
             .map(|i| vec![4.0 + 0.2 * (f64::from(i) * 0.6).sin(); 21])
             .collect(),
         temporal_window_s: None,
+        error_correlation_mm: None,
     };
     crate::engine::validate(&table, &options).map_err(|e| e.to_string())?;
     crate::engine::budget::check(&table, &options, BUDGET_SECONDS)

@@ -243,6 +243,7 @@ mod tests {
             positions_cm: x,
             areas_cm2: areas,
             temporal_window_s: None,
+            error_correlation_mm: None,
         }
     }
 

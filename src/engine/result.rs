@@ -281,7 +281,8 @@ pub struct RobustDiagnostics {
     /// by its square root.
     pub birge_ratio: f64,
     /// How many neighbouring positions share an area error (the residual's
-    /// integrated correlation time along the segment; 1 = independent
+    /// integrated correlation time along the segment, corrected for the
+    /// fit, at least the table's `error_correlation_mm`; 1 = independent
     /// errors). The interval is widened by the square root of the larger
     /// of this and birge_ratio.
     pub noise_correlation_samples: f64,

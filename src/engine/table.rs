@@ -40,12 +40,28 @@ pub struct AreaTable {
     /// a measured one carries the study's.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub temporal_window_s: Option<f64>,
+    /// The length along the segment over which the table's maker shares an
+    /// area error (the integrated correlation length of its smoothing), mm,
+    /// when it knows it: a segmented table states its wall smoother's. The
+    /// robust estimator takes at least this much correlation.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub error_correlation_mm: Option<f64>,
 }
 
 impl AreaTable {
     /// Cardiac period in seconds.
     pub fn period_s(&self) -> f64 {
         60.0 / self.heart_rate_bpm
+    }
+
+    /// `error_correlation_mm` in the table's position steps (at least 1).
+    pub fn error_correlation_samples(&self) -> f64 {
+        let steps = self.positions_cm.len().saturating_sub(1).max(1) as f64;
+        let step_mm = 10.0 * self.length_cm() / steps;
+        match self.error_correlation_mm {
+            Some(l) if step_mm > 0.0 && l.is_finite() => (l / step_mm).max(1.0),
+            _ => 1.0,
+        }
     }
 
     /// Segment length in cm.
@@ -128,6 +144,17 @@ impl AreaTable {
                     self.phases.len(),
                     self.positions_cm.len(),
                     limits::CELLS
+                ),
+            ));
+        }
+        if let Some(l) = self.error_correlation_mm
+            && (!l.is_finite() || l < 0.0 || l > 10.0 * self.length_cm())
+        {
+            return Err(InputError::new(
+                "error_correlation_mm",
+                format!(
+                    "{l} mm is not a length along the segment (0 to its {:.1} cm)",
+                    self.length_cm()
                 ),
             ));
         }
@@ -329,6 +356,7 @@ impl AreaTable {
             positions_cm: positions,
             areas_cm2: areas,
             temporal_window_s: None,
+            error_correlation_mm: None,
         };
         table.validate()?;
         Ok(table)
@@ -346,6 +374,7 @@ mod tests {
             positions_cm: (0..=30).map(|j| j as f64 * 0.1).collect(),
             areas_cm2: vec![vec![4.0; 31]; 10],
             temporal_window_s: None,
+            error_correlation_mm: None,
         }
     }
 
@@ -395,6 +424,19 @@ mod tests {
         let mut t = good();
         t.areas_cm2.iter_mut().for_each(Vec::clear);
         assert_eq!(field_of(t), "areas_cm2[0]");
+        // A shared-error length is a length along the 3 cm segment.
+        for bad in [f64::NAN, -1.0, 30.5] {
+            let mut t = good();
+            t.error_correlation_mm = Some(bad);
+            assert_eq!(field_of(t), "error_correlation_mm", "{bad}");
+        }
+        let mut t = good();
+        t.error_correlation_mm = Some(30.0);
+        assert!(t.validate().is_ok());
+        // In position steps (1 mm here), at least one.
+        assert_eq!(t.error_correlation_samples(), 30.0);
+        t.error_correlation_mm = Some(0.2);
+        assert_eq!(t.error_correlation_samples(), 1.0);
     }
 
     #[test]
@@ -422,6 +464,7 @@ mod tests {
             positions_cm: (0..1001).map(|j| j as f64 * 0.01).collect(),
             areas_cm2: vec![vec![4.0; 1001]; 100],
             temporal_window_s: None,
+            error_correlation_mm: None,
         };
         assert_eq!(field_of(t), "areas_cm2");
         // Scattered rows: refused before a 40,000 x 40,000 grid is allocated.

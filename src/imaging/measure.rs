@@ -460,6 +460,7 @@ pub fn measure(
         positions_cm: positions,
         areas_cm2,
         temporal_window_s: None,
+        error_correlation_mm: Some(super::surface::ERROR_CORRELATION_SLICES * slice_mm(&w)),
     };
     Ok(Measurement {
         areas,
@@ -568,6 +569,14 @@ fn check_requested_start(p: [f64; 3], below_top_mm: f64, arch: bool) -> Result<(
              (every phase must be followed there); ask for a start below it, or leave segment.start_mm out"
         )
     }))
+}
+
+/// The mean distance between neighbouring slices, mm.
+fn slice_mm(w: &[f64]) -> f64 {
+    match (w.first(), w.last()) {
+        (Some(a), Some(b)) if w.len() > 1 => (b - a).abs() / (w.len() - 1) as f64,
+        _ => 1.0,
+    }
 }
 
 fn describe_extent(length_cm: f64, start: &str, bend: bool, end: &str) -> String {

@@ -18,6 +18,11 @@ pub const ANGLES: usize = 64;
 /// Penalty of the wall smoother along the slices (second differences, per
 /// slice): passes wavelengths above ~2 cm at 1 mm slices.
 pub const SMOOTHING: f64 = 100.0;
+/// Slices that share an area error once the smoother has passed over
+/// independent per-slice errors: the integrated correlation time of white
+/// noise through it, H(0)² / ∫ H² df with H(f) = 1 / (1 + λ (2 sin πf)⁴)
+/// at λ = SMOOTHING.
+pub const ERROR_CORRELATION_SLICES: f64 = 11.875;
 
 /// The smoothed wall of every phase: centre (u, v) and radius at ANGLES
 /// angles, as splines in w.
@@ -302,4 +307,24 @@ fn radial(pts: &[[f64; 2]]) -> ([f64; 2], Vec<f64>) {
         })
         .collect();
     (c, radii)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The stated correlation against a quadrature of the smoother's
+    /// transfer function on 2·10⁵ points.
+    #[test]
+    fn the_smoother_shares_an_error_over_the_stated_slices() {
+        let points = 200_000;
+        let integral: f64 = (0..points)
+            .map(|i| {
+                let f = -0.5 + (i as f64 + 0.5) / points as f64;
+                let s = 2.0 * (std::f64::consts::PI * f).sin();
+                (1.0 / (1.0 + SMOOTHING * s.powi(4))).powi(2) / points as f64
+            })
+            .sum();
+        assert!((1.0 / integral / ERROR_CORRELATION_SLICES - 1.0).abs() < 1e-3);
+    }
 }

@@ -1149,6 +1149,7 @@ mod tests {
             positions_cm: (0..31).map(|j| j as f64 / 10.0).collect(),
             areas_cm2: vec![vec![s0; 31], vec![1.2 * s0; 31]],
             temporal_window_s: None,
+            error_correlation_mm: None,
         }
     }
 

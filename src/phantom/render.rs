@@ -898,6 +898,7 @@ mod tests {
                 .collect(),
             positions_cm,
             temporal_window_s: None,
+            error_correlation_mm: None,
         }
     }
 

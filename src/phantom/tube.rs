@@ -243,6 +243,7 @@ impl PhantomSpec {
             positions_cm,
             areas_cm2,
             temporal_window_s: Some(self.temporal_window_s),
+            error_correlation_mm: None,
         };
         table.validate()?;
         Ok(Phantom {

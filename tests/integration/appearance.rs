@@ -31,6 +31,7 @@ pub fn wave_table(phases: usize, length_cm: f64, s0: f64) -> AreaTable {
         positions_cm,
         areas_cm2,
         temporal_window_s: None,
+        error_correlation_mm: None,
     }
 }
 
@@ -628,6 +629,17 @@ async fn a_whole_descending_aorta_posted_by_stow_rs_gives_its_wave_speed() {
     // 90 % interval holding the truth (an honest "not measured").
     let rb: Robust = serde_json::from_value(res["robust"].clone()).expect("robust");
     let o = crate::robust::judge(&rb, p);
+    // The table states its smoother's shared error (11.875 slices of 2 mm,
+    // 1 mm positions), and the estimate takes at least that.
+    let stated = measured
+        .error_correlation_mm
+        .expect("the table states its correlation");
+    assert!((stated - 23.75).abs() < 0.01, "{stated} mm");
+    assert!(
+        rb.diagnostics.noise_correlation_samples >= 23.7,
+        "{:?}",
+        rb.diagnostics
+    );
     eprintln!(
         "whole: c {:?} cm/s, 90 % {:?}, identified {}, flow error {:.3}, Birge {:.2}",
         rb.wave_speed_cm_s, rb.wave_speed_ci90_cm_s, o.identified, o.flow_error, o.birge
@@ -730,6 +742,31 @@ fn sources_of_the_wave_speed_error() {
         sd(&|k, j| resid[k][j]),
         sd(&|_, j| static_r[j]),
         sd(&|k, j| resid[k][j] - static_r[j])
+    );
+    // The pulsatile errors' own integrated correlation time along the
+    // segment (against the truth, nothing fitted): the sum of their
+    // autocorrelation over lags up to a quarter of the positions.
+    let autocov = |lag: usize| -> f64 {
+        (0..10)
+            .map(|k| {
+                (0..n - lag)
+                    .map(|j| (resid[k][j] - static_r[j]) * (resid[k][j + lag] - static_r[j + lag]))
+                    .sum::<f64>()
+            })
+            .sum()
+    };
+    let c0 = autocov(0);
+    let mut tau = 1.0;
+    let mut line = Vec::new();
+    for lag in 1..n / 4 {
+        tau += 2.0 * autocov(lag) / c0;
+        if lag % 10 == 0 {
+            line.push(format!("{lag}: {tau:.1}"));
+        }
+    }
+    eprintln!(
+        "pulsatile errors' correlation time summed to lag {}",
+        line.join(", ")
     );
     let worst = (0..n)
         .flat_map(|j| (0..10).map(move |k| (k, j)))

@@ -113,6 +113,7 @@ async fn requests_over_a_limit_are_refused_before_any_work() {
             .map(|i| vec![4.0 + 0.2 * (f64::from(i) * 0.4).sin(); 2000])
             .collect(),
         temporal_window_s: None,
+        error_correlation_mm: None,
     };
     let (r, took) = post(
         &app,

@@ -67,6 +67,7 @@ pub fn windowed_table(p: &Phantom, phases: usize, width_s: f64, shape: WindowSha
         positions_cm: p.table.positions_cm.clone(),
         areas_cm2,
         temporal_window_s: None,
+        error_correlation_mm: None,
     }
 }
 

@@ -98,6 +98,7 @@ pub fn harmonics(table: &AreaTable, window: TemporalWindow) -> Result<Harmonics,
         sk,
         window,
         phase_bins,
+        stated_correlation_samples: table.error_correlation_samples(),
     })
 }
 

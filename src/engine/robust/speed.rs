@@ -407,7 +407,10 @@ pub fn estimate(
     // the two: both measure how far χ² overcounts, and harmonics whose
     // errors are correlated also disagree by that much).
     let phi = wave::birge_ratio(&mut res, &lik);
-    let tau = wave::correlation_time(&mut res, &lik);
+    // The residual's own τ is noisy (a 25 cm segment holds some ten
+    // lengths of a segmentation's 2 cm), and the table's maker may know
+    // better: the larger is taken.
+    let tau = wave::correlation_time(&mut res, &lik).max(res.h.stated_correlation_samples);
     if phi.max(tau) > 1.0 {
         lik.scale = phi.max(tau);
         wave::find_edges(&mut res, &mut lik);

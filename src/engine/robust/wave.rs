@@ -33,6 +33,9 @@ pub struct Harmonics {
     /// The bins the phases resolve, ⌊(N-1)/2⌋; `sk` keeps those the window
     /// leaves (see [`TemporalWindow::resolves`]).
     pub phase_bins: usize,
+    /// Positions the table's maker says share an area error (its smoother's
+    /// correlation time; 1: none stated): the least τ the estimate takes.
+    pub stated_correlation_samples: f64,
 }
 
 impl Harmonics {
@@ -462,10 +465,11 @@ pub fn birge_ratio(res: &mut Residual, lik: &Likelihood) -> f64 {
 ///
 /// The fit takes out of the residual the part of the noise that looks like
 /// its waves, which are smooth along the segment: just the slow part τ
-/// measures. To first order the window's sum loses τσ² uᴴBu per fitted
-/// direction u (B the band of ones |lag| <= W) and the variance τσ², so
-/// τ_seen = τ (N − L) / (N − P τ) with N the samples, P the directions and
-/// L = Σ uᴴBu; that is solved for τ.
+/// measures, and on a 25 cm segment errors shared over 2 cm lose half of
+/// their seen τ that way. So the seen value is matched to what the same
+/// window would see, after the same fit, of white noise smoothed along the
+/// segment (the noise a wall smoother leaves, from white to correlated
+/// over the whole segment), and that noise's τ is returned.
 pub fn correlation_time(res: &mut Residual, lik: &Likelihood) -> f64 {
     let h = res.h;
     let k_max = res.harmonics();
@@ -496,25 +500,130 @@ pub fn correlation_time(res: &mut Residual, lik: &Likelihood) -> f64 {
             break;
         }
     }
-    if !seen.is_finite() {
+    if !seen.is_finite() || window == 0 {
         return 1.0;
     }
-    let seen = seen.max(1.0);
-    let us = directions.iter().flatten();
-    let big_p = us.clone().count() as f64;
-    let big_l: f64 = us
-        .map(|u| lagged(u, u, 0) + 2.0 * (1..=window).map(|l| lagged(u, u, l)).sum::<f64>())
-        .sum();
-    let big_n = (n * residuals.len()) as f64;
-    let denom = big_n - big_l + big_p * seen;
-    // First order only: a fit that takes most of the window's sum leaves
-    // too little to correct, and then the seen value is kept.
-    let tau = if denom > 0.5 * big_n {
-        seen * big_n / denom
-    } else {
-        seen
-    };
+    let tau = unfitted_correlation(seen, n, window, &directions);
     if tau.is_finite() { tau.max(1.0) } else { 1.0 }
+}
+
+/// Bounds of log10 λ of the smoothed-noise family (λ in samples⁴):
+/// white to correlated over about 350 samples.
+const LOG_LAMBDA: [f64; 2] = [-4.0, 8.0];
+/// Bisection steps on log10 λ: to 11 % in λ, under 3 % in τ.
+const LAMBDA_STEPS: usize = 8;
+
+/// The τ of the smoothed noise whose fitted residual the window would see
+/// as `seen`.
+fn unfitted_correlation(seen: f64, n: usize, window: usize, directions: &[Vec<Vec<C64>>]) -> f64 {
+    let at = |log_lambda: f64| {
+        let (rho, tau) = smoothed_noise(10f64.powf(log_lambda), n - 1);
+        (expected_seen(&rho, n, window, directions), tau)
+    };
+    let (mut lo, mut hi) = (LOG_LAMBDA[0], LOG_LAMBDA[1]);
+    let (seen_lo, tau_lo) = at(lo);
+    if seen <= seen_lo {
+        return tau_lo;
+    }
+    let (seen_hi, tau_hi) = at(hi);
+    if seen >= seen_hi {
+        return tau_hi;
+    }
+    let mut tau = tau_lo;
+    for _ in 0..LAMBDA_STEPS {
+        let mid = 0.5 * (lo + hi);
+        let (s, t) = at(mid);
+        tau = t;
+        if s < seen {
+            lo = mid;
+        } else {
+            hi = mid;
+        }
+    }
+    tau
+}
+
+/// The autocorrelation at lags 0..=len of white noise smoothed by a
+/// Whittaker smoother of penalty λ (second differences), and its
+/// integrated correlation time, from the smoother's transfer function
+/// H(f) = 1 / (1 + λ (2 sin πf)⁴): ρ(l) ∝ ∫ H² cos 2πfl df and
+/// τ = H(0)² / ∫ H² df over f in [-½, ½].
+fn smoothed_noise(lambda: f64, len: usize) -> (Vec<f64>, f64) {
+    const POINTS: usize = 512;
+    // Above 12 times the half-power frequency H² is below 1e-8.
+    let half_power = lambda.max(1e-12).powf(-0.25) / std::f64::consts::TAU;
+    let df = (12.0 * half_power).min(0.5) / POINTS as f64;
+    let mut rho = vec![0.0; len + 1];
+    let mut total = 0.0;
+    for i in 0..POINTS {
+        let f = (i as f64 + 0.5) * df;
+        let s = 2.0 * (std::f64::consts::PI * f).sin();
+        let g = 1.0 / (1.0 + lambda * s.powi(4));
+        let w = g * g * df;
+        total += w;
+        // cos(2πf l) by the Chebyshev recurrence.
+        let c1 = (std::f64::consts::TAU * f).cos();
+        let (mut prev, mut cur) = (c1, 1.0);
+        for r in rho.iter_mut() {
+            *r += w * cur;
+            (prev, cur) = (cur, 2.0 * c1 * cur - prev);
+        }
+    }
+    let r0 = rho[0];
+    rho.iter_mut().for_each(|r| *r /= r0);
+    (rho, 0.5 / total)
+}
+
+/// What the window's sum (1 + 2 Σ_{l<=W} ρ̂(l)) sees, in expectation, of
+/// unit-variance noise with autocorrelation `rho` once each bin's fit has
+/// taken out its directions: E[rᴴBr] / E[rᴴr] for r = (I − P)e, with B
+/// the band of ones |lag| <= W and P the bin's projection. With P = UUᴴ:
+/// E[rᴴr] = n − Σ uᴴΣu and E[rᴴBr] = tr BΣ − 2 Re Σ (Σu)ᴴBu
+/// + Σ_(u,v) (uᴴBv)(vᴴΣu).
+fn expected_seen(rho: &[f64], n: usize, window: usize, directions: &[Vec<Vec<C64>>]) -> f64 {
+    let support = rho
+        .iter()
+        .rposition(|r| r.abs() > 1e-6)
+        .unwrap_or(0)
+        .min(n - 1);
+    let sigma = |u: &[C64]| -> Vec<C64> {
+        (0..n)
+            .map(|j| {
+                let (a, b) = (j.saturating_sub(support), (j + support).min(n - 1));
+                (a..=b).map(|k| u[k] * rho[j.abs_diff(k)]).sum()
+            })
+            .collect()
+    };
+    let band = |u: &[C64]| -> Vec<C64> {
+        let mut prefix = vec![C64::new(0.0, 0.0); n + 1];
+        for j in 0..n {
+            prefix[j + 1] = prefix[j] + u[j];
+        }
+        (0..n)
+            .map(|j| prefix[(j + window + 1).min(n)] - prefix[j.saturating_sub(window)])
+            .collect()
+    };
+    let dot = |a: &[C64], b: &[C64]| -> C64 { a.iter().zip(b).map(|(x, y)| x.conj() * y).sum() };
+    let tr_b_sigma = n as f64
+        + 2.0
+            * (1..=window.min(n - 1))
+                .map(|l| (n - l) as f64 * rho[l])
+                .sum::<f64>();
+    let (mut num, mut den) = (0.0, 0.0);
+    for bin in directions {
+        num += tr_b_sigma;
+        den += n as f64;
+        let su: Vec<Vec<C64>> = bin.iter().map(|u| sigma(u)).collect();
+        let bu: Vec<Vec<C64>> = bin.iter().map(|u| band(u)).collect();
+        for (i, u) in bin.iter().enumerate() {
+            den -= dot(u, &su[i]).re;
+            num -= 2.0 * dot(&su[i], &bu[i]).re;
+            for (j, v) in bin.iter().enumerate() {
+                num += (dot(u, &bu[j]) * dot(v, &su[i])).re;
+            }
+        }
+    }
+    if den > 0.0 { num / den } else { f64::NAN }
 }
 
 #[cfg(test)]
@@ -546,6 +655,7 @@ mod tests {
             sk,
             window: TemporalWindow::instant(1.0),
             phase_bins: k_max,
+            stated_correlation_samples: 1.0,
         }
     }
 
@@ -620,15 +730,34 @@ mod tests {
         }
     }
 
+    /// The smoothed-noise family against an independent quadrature of
+    /// 1 / ∫ H² over [-½, ½] (4·10⁵ points): λ = 100 gives 11.875, 1600
+    /// gives 23.826; λ → 0 is white.
+    #[test]
+    fn smoothed_noise_has_the_smoother_s_correlation_time() {
+        for (lambda, tau) in [(100.0, 11.875), (1600.0, 23.826)] {
+            let (rho, t) = smoothed_noise(lambda, 400);
+            assert!((t / tau - 1.0).abs() < 2e-3, "λ {lambda}: τ {t}");
+            let summed = 1.0 + 2.0 * rho[1..].iter().sum::<f64>();
+            assert!((summed / tau - 1.0).abs() < 5e-3, "λ {lambda}: Σρ {summed}");
+        }
+        let (rho, t) = smoothed_noise(1e-6, 50);
+        assert!(
+            (t - 1.0).abs() < 1e-4 && rho[1..].iter().all(|r| r.abs() < 1e-4),
+            "{rho:?}"
+        );
+    }
+
     /// White area errors are independent (1 sample); errors averaged over
     /// 5 neighbouring positions are shared by 5 (the integrated
-    /// correlation time of a 5-point moving average is 5).
+    /// correlation time of a w-point moving average is w), over 28 by 28,
+    /// though on 40 cm the fit takes half of what a window sees of those.
     #[test]
     fn the_correlation_time_counts_the_positions_sharing_an_error() {
         use rand::SeedableRng;
         use rand_distr::{Distribution, StandardNormal};
         let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(7);
-        for (width, lo, hi) in [(1usize, 1.0, 1.3), (5, 4.0, 6.0)] {
+        for (width, lo, hi) in [(1usize, 1.0, 1.3), (5, 4.0, 6.0), (28, 23.0, 33.0)] {
             let mut h = harmonics_of(500.0, 20.0, 0.5, 4);
             let n = 401;
             h.x = (0..n).map(|j| -20.0 + 0.1 * j as f64).collect();

@@ -852,6 +852,7 @@ mod tests {
                 .map(|i| vec![4.0 + 0.1 * (f64::from(i) * 0.3).sin(); 11])
                 .collect(),
             temporal_window_s: None,
+            error_correlation_mm: None,
         };
         let body = serde_json::json!({"areas": table, "options": {"harmonics": 4}}).to_string();
         let query = CreateQuery {
