@@ -32,6 +32,11 @@ pub async fn run(
 async fn sweep(state: &AppState, stable: Duration) -> Result<(), super::store::StoreError> {
     let cutoff = now_ms() - stable.as_millis() as i64;
     for (uid, updated) in state.archive.stable_unchecked(cutoff).await? {
+        // Quiet, but a transfer holding it is still open (an association
+        // idle between sends): left for a sweep after it ends.
+        if state.archive.arriving(&uid) {
+            continue;
+        }
         // Another server (or sweep) took it: it is analysed once.
         if !state.archive.claim_check(&uid, updated).await? {
             continue;

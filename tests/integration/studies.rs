@@ -433,12 +433,15 @@ async fn zip_and_form_uploads_report_every_file_and_keep_the_good_ones() {
 
 /// Every instance of a regular grid stored while the upload is still under
 /// way: the grid looks whole, but more may follow, so the study is
-/// `arriving`, not complete, and an analysis of it is refused until the
-/// request ends.
+/// `arriving`, not complete, an analysis of it is refused, and the quiet
+/// period does not start an automatic one, until the request ends.
 #[tokio::test]
 async fn a_study_is_not_complete_while_its_upload_is_still_under_way() {
     let data = temp_dir("arriving");
-    let app = App::start_in(&data, &[]);
+    let app = App::start_in(
+        &data,
+        &["--workers", "0", "--auto-analyze-after-seconds", "1"],
+    );
     let spec = small_spec("arriving");
     let files = read(&write_pattern(&spec, &temp_dir("arriving-files")));
     let uid = spec.study_uid();
@@ -502,6 +505,11 @@ async fn a_study_is_not_complete_while_its_upload_is_still_under_way() {
         r.text
     );
 
+    // Quiet for twice the period while the request stays open: not analysed.
+    tokio::time::sleep(std::time::Duration::from_millis(2500)).await;
+    let list = app.get("/v1/analyses", &[]).await.json();
+    assert_eq!(list["items"].as_array().unwrap().len(), 0, "{list}");
+
     // The request ends: the same instances now make a complete study.
     tx.send(Ok(b"--\r\n".to_vec())).await.unwrap();
     drop(tx);
@@ -519,6 +527,20 @@ async fn a_study_is_not_complete_while_its_upload_is_still_under_way() {
         (&view["arriving"], &view["complete"]),
         (&Value::Bool(false), &Value::Bool(true))
     );
+    // Already quiet: the next sweep analyses it.
+    let deadline = std::time::Instant::now() + std::time::Duration::from_secs(20);
+    loop {
+        let list = app.get("/v1/analyses", &[]).await.json();
+        if let Some(a) = list["items"].as_array().and_then(|v| v.first()) {
+            assert_eq!(a["study_uid"], uid.as_str(), "{a}");
+            break;
+        }
+        assert!(
+            std::time::Instant::now() < deadline,
+            "not analysed automatically: {list}"
+        );
+        tokio::time::sleep(std::time::Duration::from_millis(200)).await;
+    }
 }
 
 #[tokio::test]
