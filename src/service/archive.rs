@@ -340,13 +340,7 @@ impl Archive {
             .check(name, Received::Spooled(spooled), study_scope)
             .await
         {
-            Ok(checked) => {
-                let report = self.commit(checked).await;
-                if report.accepted() {
-                    transfer.note(report.study_uid.as_deref());
-                }
-                report
-            }
+            Ok(checked) => self.commit(checked, transfer).await,
             Err(refused) => refused,
         }
     }
@@ -417,8 +411,21 @@ impl Archive {
     }
 
     /// The second half of [`Archive::ingest`]: a checked instance made
-    /// durable and indexed (or found already held, or in conflict).
-    pub async fn commit(&self, checked: Checked) -> FileReport {
+    /// durable and indexed (or found already held, or in conflict); an
+    /// accepted one's study is noted as arriving with `transfer`.
+    pub async fn commit(
+        &self,
+        checked: Checked,
+        transfer: &super::arrivals::Transfer,
+    ) -> FileReport {
+        let report = self.make_durable(checked).await;
+        if report.accepted() {
+            transfer.note(report.study_uid.as_deref());
+        }
+        report
+    }
+
+    async fn make_durable(&self, checked: Checked) -> FileReport {
         let Checked {
             mut report,
             meta,

@@ -498,6 +498,14 @@ fn whole_aorta_spec(noise_hu: f64, slice_mm: f64, seed: u64) -> AnatomySpec {
     }
 }
 
+/// A number from the environment, or `d`: the research probes' settings.
+fn env(k: &str, d: f64) -> f64 {
+    std::env::var(k)
+        .ok()
+        .and_then(|v| v.parse().ok())
+        .unwrap_or(d)
+}
+
 /// For researchers: whether "identified" holds the truth on segmented
 /// areas, over many noise draws of the end-to-end rendering (seeds
 /// 1..=DRAWS, NOISE HU, SLICE mm): how many draws are identified and how
@@ -508,12 +516,6 @@ fn whole_aorta_spec(noise_hu: f64, slice_mm: f64, seed: u64) -> AnatomySpec {
 #[ignore]
 fn segmented_calibration() {
     use ctaflow::engine::{AnalysisOptions, Method, reconstruct};
-    let env = |k: &str, d: f64| {
-        std::env::var(k)
-            .ok()
-            .and_then(|v| v.parse().ok())
-            .unwrap_or(d)
-    };
     let (noise, slice, draws) = (env("NOISE", 9.0), env("SLICE", 2.0), env("DRAWS", 20.0));
     let options = AnalysisOptions {
         method: Method::Robust,
@@ -676,12 +678,6 @@ async fn a_whole_descending_aorta_posted_by_stow_rs_gives_its_wave_speed() {
 #[test]
 #[ignore]
 fn sources_of_the_wave_speed_error() {
-    let env = |k: &str, d: f64| {
-        std::env::var(k)
-            .ok()
-            .and_then(|v| v.parse().ok())
-            .unwrap_or(d)
-    };
     use ctaflow::engine::{AnalysisOptions, Method, reconstruct};
     let mut spec = whole_aorta_spec(
         env("NOISE", 15.0),

@@ -261,10 +261,7 @@ impl Pending {
         let archive = archive.clone();
         let transfer = self.transfer.clone();
         self.parts.push(Part::Committing(tokio::spawn(async move {
-            let report = archive.commit(checked).await;
-            if report.accepted() {
-                transfer.note(report.study_uid.as_deref());
-            }
+            let report = archive.commit(checked, &transfer).await;
             drop(permit);
             explain_untyped(&part, report)
         })));
