@@ -585,3 +585,122 @@ async fn sigterm_stops_accepting_and_open_associations_get_the_grace_period() {
             == 1
     );
 }
+
+/// One C-STORE on an open association: the command, the data set in P-DATA
+/// PDUs of at most the acceptor's length, and the response's status.
+fn store_on(
+    association: &mut dicom_ul::ClientAssociation<std::net::TcpStream>,
+    message_id: u16,
+    path: &Path,
+) -> u16 {
+    use ctaflow::service::dimse::command;
+    use dicom_ul::pdu::{PDataValue, PDataValueType, Pdu};
+    let class = dicom_object::open_file(path)
+        .unwrap()
+        .meta()
+        .media_storage_sop_class_uid()
+        .trim_end_matches('\0')
+        .to_owned();
+    let context = association.presentation_contexts()[0].id;
+    let pdv = |value_type, is_last, data| Pdu::PData {
+        data: vec![PDataValue {
+            presentation_context_id: context,
+            value_type,
+            is_last,
+            data,
+        }],
+    };
+    let cmd = command::store_request(message_id, &class, &instance_uid(path));
+    association
+        .send(&pdv(PDataValueType::Command, true, cmd))
+        .unwrap();
+    let data = dataset_bytes(path);
+    let chunk = (association.acceptor_max_pdu_length() as usize - 6).clamp(1024, 1 << 20);
+    let pieces: Vec<&[u8]> = data.chunks(chunk).collect();
+    for (i, piece) in pieces.iter().enumerate() {
+        let last = i + 1 == pieces.len();
+        association
+            .send(&pdv(PDataValueType::Data, last, piece.to_vec()))
+            .unwrap();
+    }
+    match association.receive().unwrap() {
+        Pdu::PData { data } => command::parse_response(&data[0].data).unwrap().status,
+        other => panic!("no C-STORE response but {other:?}"),
+    }
+}
+
+/// An association that has stored every instance of a study's grid but is
+/// still open may bring more: the study is `arriving`, not complete, its
+/// analysis is refused and the quiet period starts none; the release makes
+/// the same instances a complete study, which the next sweep analyses.
+#[tokio::test]
+async fn a_study_is_arriving_while_its_association_is_open() {
+    let data = temp_dir("dimse-arriving");
+    let app = dicom_app(&data, &["--auto-analyze-after-seconds", "1"]);
+    let spec = small_spec("dimse-arriving");
+    let files = write_pattern(&spec, &temp_dir("dimse-arriving-files"));
+    let uid = spec.study_uid();
+    let class = dicom_object::open_file(&files[0])
+        .unwrap()
+        .meta()
+        .media_storage_sop_class_uid()
+        .trim_end_matches('\0')
+        .to_owned();
+    let mut association = dicom_ul::ClientAssociationOptions::new()
+        .calling_ae_title("MODALITY")
+        .called_ae_title("CTAFLOW")
+        .with_presentation_context(class, vec![transfer_syntax(&files[0])])
+        .establish(app.dicom.unwrap())
+        .expect("an association");
+    for (i, f) in files.iter().enumerate() {
+        assert_eq!(store_on(&mut association, i as u16 + 1, f), 0, "{i}");
+    }
+    let view = app.get("/v1/studies/{study_uid}", &[&uid]).await.json();
+    assert_eq!(view["completeness"]["received"], files.len(), "{view}");
+    assert_eq!(
+        (&view["arriving"], &view["complete"]),
+        (&json!(true), &json!(false)),
+        "{view}"
+    );
+    let r = app
+        .send(
+            reqwest::Method::POST,
+            "/v1/studies/{study_uid}/analyses",
+            &[&uid],
+            "",
+            None,
+            app.token.as_deref(),
+        )
+        .await;
+    assert_eq!(r.status, 409, "{}", r.text);
+    assert!(r.text.contains("DIMSE association"), "{}", r.text);
+    // Idle between sends for twice the quiet period: not analysed.
+    tokio::time::sleep(Duration::from_millis(2500)).await;
+    let list = app.get("/v1/analyses", &[]).await.json();
+    assert_eq!(list["items"].as_array().unwrap().len(), 0, "{list}");
+
+    association.release().expect("a released association");
+    let deadline = std::time::Instant::now() + Duration::from_secs(10);
+    loop {
+        let view = app.get("/v1/studies/{study_uid}", &[&uid]).await.json();
+        if view["arriving"] == false {
+            assert_eq!(view["complete"], true, "{view}");
+            break;
+        }
+        assert!(std::time::Instant::now() < deadline, "{view}");
+        tokio::time::sleep(Duration::from_millis(50)).await;
+    }
+    let deadline = std::time::Instant::now() + Duration::from_secs(20);
+    loop {
+        let list = app.get("/v1/analyses", &[]).await.json();
+        if let Some(a) = list["items"].as_array().and_then(|v| v.first()) {
+            assert_eq!(a["study_uid"], uid.as_str(), "{a}");
+            break;
+        }
+        assert!(
+            std::time::Instant::now() < deadline,
+            "not analysed automatically: {list}"
+        );
+        tokio::time::sleep(Duration::from_millis(200)).await;
+    }
+}

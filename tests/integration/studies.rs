@@ -446,17 +446,11 @@ async fn a_study_is_not_complete_while_its_upload_is_still_under_way() {
     let files = read(&write_pattern(&spec, &temp_dir("arriving-files")));
     let uid = spec.study_uid();
     let b = "arriving-boundary-3";
-    let (tx, rx) = tokio::sync::mpsc::channel::<Result<Vec<u8>, std::io::Error>>(4);
-    let body = futures_util::stream::unfold(rx, |mut rx| async move {
-        rx.recv().await.map(|chunk| (chunk, rx))
-    });
-    let request = reqwest::Client::new()
-        .post(format!("{}/v1/studies", app.base))
-        .bearer_auth(app.token.clone().unwrap_or_default())
-        .header("content-type", format!("multipart/form-data; boundary={b}"))
-        .body(reqwest::Body::wrap_stream(body))
-        .send();
-    let upload = tokio::spawn(request);
+    let (tx, upload) = streamed(
+        &app,
+        "/v1/studies",
+        &format!("multipart/form-data; boundary={b}"),
+    );
     for (i, f) in files.iter().enumerate() {
         let mut part = format!(
             "--{b}\r\nContent-Disposition: form-data; name=\"file\"; filename=\"f{i}.dcm\"\r\n\
@@ -469,41 +463,7 @@ async fn a_study_is_not_complete_while_its_upload_is_still_under_way() {
     }
     // A part's end is only known from the next boundary: send its start.
     tx.send(Ok(format!("--{b}").into_bytes())).await.unwrap();
-    let deadline = std::time::Instant::now() + std::time::Duration::from_secs(30);
-    let view = loop {
-        let r = app.get("/v1/studies/{study_uid}", &[&uid]).await;
-        if r.status == 200 && r.json()["instances"].as_u64() == Some(files.len() as u64) {
-            break r.json();
-        }
-        assert!(
-            std::time::Instant::now() < deadline,
-            "the instances were not stored: {}",
-            r.text
-        );
-        tokio::time::sleep(std::time::Duration::from_millis(50)).await;
-    };
-    assert_eq!(view["arriving"], true, "{view}");
-    assert_eq!(view["complete"], false, "{view}");
-    assert_eq!(view["completeness"]["received"], files.len(), "{view}");
-    let r = app
-        .send(
-            Method::POST,
-            "/v1/studies/{study_uid}/analyses",
-            &[&uid],
-            "",
-            None,
-            app.token.as_deref(),
-        )
-        .await;
-    assert_eq!(r.status, 409, "{}", r.text);
-    assert!(
-        r.json()["detail"]
-            .as_str()
-            .unwrap()
-            .contains("still arriving"),
-        "{}",
-        r.text
-    );
+    assert_arriving_once_all_are_stored(&app, &uid, files.len()).await;
 
     // Quiet for twice the period while the request stays open: not analysed.
     tokio::time::sleep(std::time::Duration::from_millis(2500)).await;
@@ -541,6 +501,108 @@ async fn a_study_is_not_complete_while_its_upload_is_still_under_way() {
         );
         tokio::time::sleep(std::time::Duration::from_millis(200)).await;
     }
+}
+
+type Chunks = tokio::sync::mpsc::Sender<Result<Vec<u8>, std::io::Error>>;
+
+/// A POST to `path` whose body is what the returned sender sends, until it
+/// is dropped; the request's answer from the handle.
+fn streamed(
+    app: &App,
+    path: &str,
+    content_type: &str,
+) -> (
+    Chunks,
+    tokio::task::JoinHandle<reqwest::Result<reqwest::Response>>,
+) {
+    let (tx, rx) = tokio::sync::mpsc::channel::<Result<Vec<u8>, std::io::Error>>(4);
+    let body = futures_util::stream::unfold(rx, |mut rx| async move {
+        rx.recv().await.map(|chunk| (chunk, rx))
+    });
+    let request = reqwest::Client::new()
+        .post(format!("{}{path}", app.base))
+        .bearer_auth(app.token.clone().unwrap_or_default())
+        .header("content-type", content_type)
+        .body(reqwest::Body::wrap_stream(body))
+        .send();
+    (tx, tokio::spawn(request))
+}
+
+/// Waits until all `n` instances of the study are stored, then checks it is
+/// arriving, not complete, and that its analysis is refused naming why.
+async fn assert_arriving_once_all_are_stored(app: &App, uid: &str, n: usize) {
+    let deadline = std::time::Instant::now() + std::time::Duration::from_secs(30);
+    let view = loop {
+        let r = app.get("/v1/studies/{study_uid}", &[uid]).await;
+        if r.status == 200 && r.json()["instances"].as_u64() == Some(n as u64) {
+            break r.json();
+        }
+        assert!(
+            std::time::Instant::now() < deadline,
+            "the instances were not stored: {}",
+            r.text
+        );
+        tokio::time::sleep(std::time::Duration::from_millis(50)).await;
+    };
+    assert_eq!(view["arriving"], true, "{view}");
+    assert_eq!(view["complete"], false, "{view}");
+    assert_eq!(view["completeness"]["received"], n, "{view}");
+    let r = app
+        .send(
+            Method::POST,
+            "/v1/studies/{study_uid}/analyses",
+            &[uid],
+            "",
+            None,
+            app.token.as_deref(),
+        )
+        .await;
+    assert_eq!(r.status, 409, "{}", r.text);
+    assert!(
+        r.json()["detail"]
+            .as_str()
+            .unwrap()
+            .contains("still arriving"),
+        "{}",
+        r.text
+    );
+}
+
+/// The same through STOW-RS: a request that has sent every instance but not
+/// its closing boundary keeps the study arriving; its end completes it.
+#[tokio::test]
+async fn a_study_is_arriving_while_its_stow_rs_request_is_open() {
+    let app = App::start_in(&temp_dir("stow-arriving"), &["--workers", "0"]);
+    let spec = small_spec("stow-arriving");
+    let files = read(&write_pattern(&spec, &temp_dir("stow-arriving-files")));
+    let uid = spec.study_uid();
+    let (tx, request) = streamed(
+        &app,
+        "/dicomweb/studies",
+        &format!("multipart/related; type=\"application/dicom\"; boundary={BOUNDARY}"),
+    );
+    for f in &files {
+        let mut part =
+            format!("--{BOUNDARY}\r\nContent-Type: application/dicom\r\n\r\n").into_bytes();
+        part.extend_from_slice(f);
+        part.extend_from_slice(b"\r\n");
+        tx.send(Ok(part)).await.unwrap();
+    }
+    tx.send(Ok(format!("--{BOUNDARY}").into_bytes()))
+        .await
+        .unwrap();
+    assert_arriving_once_all_are_stored(&app, &uid, files.len()).await;
+
+    tx.send(Ok(b"--\r\n".to_vec())).await.unwrap();
+    drop(tx);
+    let res = request.await.unwrap().unwrap();
+    assert_eq!(res.status(), 200);
+    let view = app.get("/v1/studies/{study_uid}", &[&uid]).await.json();
+    assert_eq!(
+        (&view["arriving"], &view["complete"]),
+        (&Value::Bool(false), &Value::Bool(true)),
+        "{view}"
+    );
 }
 
 #[tokio::test]
