@@ -444,9 +444,7 @@ fn identified_answers_hold_the_truth() {
     );
     assert!(ident.len() >= 500, "{} identified", ident.len());
     assert!(c_cov >= 0.9, "c coverage {c_cov}");
-    // The issue asks 80 %; the band misses the steep pulse's unresolved
-    // harmonics at 8 m/s (held in 10-25 % of those draws).
-    assert!(band_cov >= 0.7, "band coverage {band_cov}");
+    assert!(band_cov >= 0.8, "band coverage {band_cov}");
 }
 
 /// For researchers: one setting's draws in detail, chosen by environment
@@ -507,6 +505,139 @@ fn windowed_probe() {
         rb.diagnostics.aliased_harmonics,
         judge(rb, p)
     );
+}
+
+/// The true inlet flow's harmonics 1..=k (pulsatile), at times `t_s`.
+fn truth_up_to(p: &Phantom, k: usize, t_s: &[f64]) -> Vec<f64> {
+    let n = 512;
+    let period = p.solution.period_s();
+    let q: Vec<f64> = (0..n)
+        .map(|i| p.solution.inlet_flow(i as f64 * period / n as f64))
+        .collect();
+    let coeff: Vec<(f64, f64)> = (1..=k)
+        .map(|m| {
+            q.iter().enumerate().fold((0.0, 0.0), |(a, b), (i, v)| {
+                let th = TAU * (m * i) as f64 / n as f64;
+                (
+                    a + 2.0 * v * th.cos() / n as f64,
+                    b + 2.0 * v * th.sin() / n as f64,
+                )
+            })
+        })
+        .collect();
+    t_s.iter()
+        .map(|&t| {
+            coeff.iter().enumerate().fold(0.0, |acc, (i, (a, b))| {
+                let th = TAU * (i + 1) as f64 * t / period;
+                acc + a * th.cos() + b * th.sin()
+            })
+        })
+        .collect()
+}
+
+/// For researchers: why a setting's bands miss. Per draw: identified, c
+/// held, the band held, the share of samples outside it, the same for the
+/// truth cut to the harmonics the fit resolves, and the band's estimate of
+/// the missing flow's RMS beside the truth's (`PROBE` as for
+/// `windowed_probe`; `cargo test --release --test integration band_probe
+/// -- --ignored --nocapture`).
+#[test]
+#[ignore]
+fn band_probe() {
+    let spec =
+        std::env::var("PROBE").unwrap_or_else(|_| "800 physiological 10 0.003 0.15 box 25".into());
+    let f: Vec<&str> = spec.split_whitespace().collect();
+    let case = Case {
+        c: f[0].parse().unwrap(),
+        inflow: if f[1] == "harmonic" {
+            HARMONIC
+        } else {
+            PHYSIOLOGICAL
+        },
+        phases: f[2].parse().unwrap(),
+        sigma: f[3].parse().unwrap(),
+        width_s: f[4].parse().unwrap(),
+        shape: if f[5] == "box" {
+            WindowShape::Box
+        } else {
+            WindowShape::Hann
+        },
+        length_cm: f[6].parse().unwrap(),
+    };
+    let p = case.phantom();
+    // The tube's own spectra: the inlet flow's amplitude per harmonic and
+    // the area's (spatial RMS over the table's positions), and their ratio.
+    let (n, period) = (64, p.solution.period_s());
+    let amp = |f: &dyn Fn(f64) -> f64, m: usize| {
+        let (a, b) = (0..n).fold((0.0, 0.0), |(a, b), i| {
+            let th = TAU * (m * i) as f64 / n as f64;
+            let v = f(i as f64 * period / n as f64);
+            (a + v * th.cos(), b + v * th.sin())
+        });
+        2.0 * a.hypot(b) / n as f64
+    };
+    for m in 1..=12 {
+        let q = amp(&|t| p.solution.inlet_flow(t), m);
+        let xs = &p.table.positions_cm;
+        let s = (xs
+            .iter()
+            .map(|&x| amp(&|t| p.solution.area(t, x), m).powi(2))
+            .sum::<f64>()
+            / xs.len() as f64)
+            .sqrt();
+        println!(
+            "harmonic {m}: flow {q:.2} cm³/s, area {s:.5} cm², ratio {:.0} cm/s",
+            q / s
+        );
+    }
+    let table = windowed_table(p, case.phases, case.width_s, case.shape);
+    for s in 0..DRAWS {
+        let r = reconstruct(&noisy(&table, case.sigma, 2000 + s), &case.options()).unwrap();
+        let rb = r.robust.as_ref().unwrap();
+        let o = judge(rb, p);
+        let Some(curves) = rb.curves.as_ref() else {
+            println!("draw {s}: withheld");
+            continue;
+        };
+        let n = curves.t_s.len() - 1;
+        let k = rb.diagnostics.harmonics;
+        let full = crate::robust::pulsatile(
+            &curves
+                .t_s
+                .iter()
+                .map(|&t| p.solution.inlet_flow(t))
+                .collect::<Vec<_>>(),
+        );
+        let cut = truth_up_to(p, k, &curves.t_s);
+        let mean = curves.inlet_flow_cm3_s[..n].iter().sum::<f64>() / n as f64;
+        let (q05, q95) = (
+            curves.inlet_flow_q05_cm3_s.as_ref().unwrap(),
+            curves.inlet_flow_q95_cm3_s.as_ref().unwrap(),
+        );
+        let outside = |q: &[f64]| {
+            (0..n)
+                .filter(|&i| q[i] + mean < q05[i] || q[i] + mean > q95[i])
+                .count() as f64
+                / n as f64
+        };
+        let rms = |v: &[f64]| (v[..n].iter().map(|x| x * x).sum::<f64>() / n as f64).sqrt();
+        let missing: Vec<f64> = full.iter().zip(&cut).map(|(a, b)| a - b).collect();
+        println!(
+            "draw {s}: c {:.0} {:?} identified {} c held {} band held {} outside {:.0} % (cut truth {:.0} %) width {:.2} missing rms est {:.1} true {:.1} birge {:.1} tau {:.1} k {k}",
+            rb.wave_speed_cm_s.unwrap_or(f64::NAN),
+            rb.wave_speed_ci90_cm_s,
+            o.identified,
+            o.c_covered,
+            o.band_covered,
+            100.0 * outside(&full),
+            100.0 * outside(&cut),
+            o.band_width,
+            rb.diagnostics.unresolved_flow_rms_cm3_s,
+            rms(&missing),
+            rb.diagnostics.birge_ratio,
+            rb.diagnostics.noise_correlation_samples,
+        );
+    }
 }
 
 /// The window's shape is not known from the images: a box and a Hann

@@ -5,8 +5,8 @@
 //! A steep pulse makes both matter: its aliased harmonics carry large spatial
 //! gradients that the momentum balance reads as flow at the wrong frequency.
 //! The band accounts for them by extrapolating the measured area spectrum
-//! (a power law through its upper, significant bins) and drawing random
-//! waves of that size.
+//! and the fitted flow's (a power law through the upper, significant bins)
+//! and drawing random waves of that size.
 
 use super::wave::Harmonics;
 
@@ -89,31 +89,69 @@ pub fn estimate(h: &Harmonics, sigma: f64, theta: &[f64], m_max: usize) -> Tail 
         area: Vec::new(),
         flow: Vec::new(),
     };
-    let (log_a0, p) = if upper.len() >= 2 {
-        let pts: Vec<(f64, f64)> = upper
-            .iter()
-            .map(|&k| ((k as f64).ln(), amp[k - 1].ln()))
-            .collect();
-        let n = pts.len() as f64;
-        let (mx, my) = pts
-            .iter()
-            .fold((0.0, 0.0), |(a, b), (x, y)| (a + x / n, b + y / n));
-        let (sxy, sxx) = pts.iter().fold((0.0, 0.0), |(a, b), (x, y)| {
-            (a + (x - mx) * (y - my), b + (x - mx) * (x - mx))
-        });
-        let p = if sxx > 0.0 { -sxy / sxx } else { P_DEFAULT };
-        let p = p.clamp(P_MIN, P_MAX);
-        (my + p * mx, p)
-    } else if let Some(&k) = all.last() {
-        (amp[k - 1].ln() + P_DEFAULT * (k as f64).ln(), P_DEFAULT)
-    } else {
+    let Some(area_law) = PowerLaw::through(&upper, &all, |k| amp[k - 1]) else {
         return empty;
     };
-    let area: Vec<f64> = (first..=m_max.max(k_max))
-        .map(|m| (log_a0 - p * (m as f64).ln()).exp())
+    // The flow's own spectrum, extrapolated alike. A reflected wave makes
+    // the flow per area differ from harmonic to harmonic (a standing wave:
+    // at 8 m/s over 25 cm the physiological pulse's ratio is 560 cm/s at
+    // harmonic 2 and 1,430 at 6), so one ratio times the area's tail can
+    // miss half the flow's; the larger of the two is kept. The flow's
+    // envelope is fitted through every significant bin: two or three upper
+    // bins alone follow the pulse's dips (its harmonic 4 lies at half the
+    // envelope).
+    let flow_law = PowerLaw::through(&all, &all, flow_amp);
+    let ms = first..=m_max.max(k_max);
+    let area: Vec<f64> = ms.clone().map(|m| area_law.at(m)).collect();
+    let flow = ms
+        .zip(&area)
+        .map(|(m, a)| (rho * a).max(flow_law.as_ref().map_or(0.0, |l| l.at(m))))
         .collect();
-    let flow = area.iter().map(|a| rho * a).collect();
     Tail { first, area, flow }
+}
+
+/// |a_m| = exp(log_a0) m^-p.
+struct PowerLaw {
+    log_a0: f64,
+    p: f64,
+}
+
+impl PowerLaw {
+    /// Least squares in log-log through the upper bins (p clamped to
+    /// [P_MIN, P_MAX]); with fewer than two of them, P_DEFAULT from the
+    /// last significant bin.
+    fn through(upper: &[usize], all: &[usize], amp: impl Fn(usize) -> f64) -> Option<Self> {
+        let upper: Vec<usize> = upper.iter().copied().filter(|&k| amp(k) > 0.0).collect();
+        if upper.len() >= 2 {
+            let pts: Vec<(f64, f64)> = upper
+                .iter()
+                .map(|&k| ((k as f64).ln(), amp(k).ln()))
+                .collect();
+            let n = pts.len() as f64;
+            let (mx, my) = pts
+                .iter()
+                .fold((0.0, 0.0), |(a, b), (x, y)| (a + x / n, b + y / n));
+            let (sxy, sxx) = pts.iter().fold((0.0, 0.0), |(a, b), (x, y)| {
+                (a + (x - mx) * (y - my), b + (x - mx) * (x - mx))
+            });
+            let p = if sxx > 0.0 { -sxy / sxx } else { P_DEFAULT };
+            let p = p.clamp(P_MIN, P_MAX);
+            Some(Self {
+                log_a0: my + p * mx,
+                p,
+            })
+        } else {
+            let k = *all.iter().rev().find(|&&k| amp(k) > 0.0)?;
+            Some(Self {
+                log_a0: amp(k).ln() + P_DEFAULT * (k as f64).ln(),
+                p: P_DEFAULT,
+            })
+        }
+    }
+
+    fn at(&self, m: usize) -> f64 {
+        (self.log_a0 - self.p * (m as f64).ln()).exp()
+    }
 }
 
 /// The bin (1..=k_bins) harmonic m falls into at N equally spaced phases,
@@ -132,6 +170,48 @@ pub fn bin_of(m: usize, phases: usize, k_bins: usize) -> Option<(usize, bool)> {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::engine::window::TemporalWindow;
+    use nalgebra::Complex;
+
+    /// A standing wave makes the flow per area grow with the harmonic: an
+    /// area spectrum falling as m^-2.5 beside a flow falling as m^-1.5
+    /// (ratio 1000 m cm/s). The missing flow is the flow's own power law,
+    /// not the area's tail times the ratio of the resolved bins (which
+    /// gives 58 % of it at harmonic 5 and less beyond).
+    #[test]
+    fn the_missing_flow_follows_the_flow_spectrum_when_the_ratio_drifts() {
+        let (phases, bins) = (10, 4);
+        let area = |k: usize| 0.05 * (k as f64).powf(-2.5);
+        let flow = |k: usize| 100.0 * (k as f64).powf(-1.5);
+        let x: Vec<f64> = (0..11).map(|j| j as f64 - 5.0).collect();
+        let h = Harmonics {
+            omega: std::f64::consts::TAU,
+            phases,
+            s0: vec![4.0; x.len()],
+            sk: (1..=bins)
+                .map(|k| vec![Complex::new(area(k), 0.0); x.len()])
+                .collect(),
+            x,
+            center: 12.5,
+            window: TemporalWindow::instant(1.0),
+            phase_bins: bins,
+            stated_correlation_samples: 1.0,
+        };
+        let theta: Vec<f64> = (1..=bins).flat_map(|k| [flow(k), 0.0]).collect();
+        let tail = estimate(&h, 1e-6, &theta, 2 * phases);
+        assert_eq!(tail.first, 5);
+        for (m, _, q) in tail.harmonics() {
+            assert!(
+                (q / flow(m) - 1.0).abs() < 1e-6,
+                "harmonic {m}: {q} against {}",
+                flow(m)
+            );
+        }
+        // The area's tail is the area's: no flatter than m^-2 from the
+        // upper bins' line.
+        let (m, a, _) = tail.harmonics().next().unwrap();
+        assert!(a < 2.0 * area(4) && a > 2.0 * area(m), "{a}");
+    }
 
     #[test]
     fn folding_follows_the_sampling() {
