@@ -247,25 +247,6 @@ fn phantoms() -> [(f64, InflowShape); 4] {
     ]
 }
 
-/// Per phantom and pooled over the four (the design's "median over
-/// phantoms × draws"), returning the pooled summary.
-fn survey(phases: usize, sigma: f64) -> (Summary, Vec<Summary>) {
-    let mut all = Vec::new();
-    let mut each = Vec::new();
-    for (c, inflow) in phantoms() {
-        let outs = outcomes(c, inflow, phases, sigma);
-        each.push(summarize(
-            &format!("{phases} phases, σ {sigma} cm², c {c} cm/s, {inflow:?}"),
-            &outs,
-        ));
-        all.extend(outs.iter().copied());
-    }
-    (
-        summarize(&format!("{phases} phases, σ {sigma} cm², pooled"), &all),
-        each,
-    )
-}
-
 #[test]
 fn noise_free_harmonic_phantoms_are_recovered() {
     for phases in [20, 10] {
@@ -291,55 +272,6 @@ fn noise_free_harmonic_phantoms_are_recovered() {
     }
 }
 
-// The design's targets (median |c error| <= 10 %, pulsatile flow <= 15 % at
-// 20 phases and 0.01 cm²; <= 12 % and <= 20 % at 10 phases and 0.005 cm²)
-// are met per phantom where the areas carry the information: c = 2 m/s with
-// the smooth pulse, and c (not the flow) at 5 m/s with the physiological one.
-// They are not all met pooled over the four phantoms: at 5 m/s the smooth
-// three-harmonic pulse bends the waves too little for c at this noise (an
-// efficiency bound, not a bias: its interval covers and says "not
-// identified"); the physiological pulse's harmonics above N/2 fold into the
-// bins (see `aliasing_not_noise_limits_the_physiological_flow`), and only
-// those whose shape along the segment differs enough from the bin's own
-// (the shortest waves, at 2 m/s) can be fitted apart. The bounds below
-// record the estimator's behaviour so that a regression shows.
-
-/// Instantaneous phases on 10 cm, the old ground truth: superseded by the
-/// windowed settings of `windowed.rs` (a CT phase is a temporal window);
-/// kept for researchers.
-#[test]
-#[ignore]
-fn twenty_phases_at_a_hundredth_of_a_square_centimetre() {
-    let (pooled, each) = survey(20, 0.01);
-    assert!(each[0].c_error <= 0.10 && each[0].flow_error <= 0.15);
-    assert!(each[3].c_error <= 0.10);
-    // The aliases fitted apart at 2 m/s (harmonics 15-19 in bins 1-5).
-    assert!(each[2].flow_error <= 0.15, "{}", each[2].flow_error);
-    assert!(pooled.c_error <= 0.12, "pooled c error {}", pooled.c_error);
-    assert!(
-        pooled.flow_error <= 0.165,
-        "pooled flow error {}",
-        pooled.flow_error
-    );
-}
-
-/// Instantaneous phases on 10 cm, the old ground truth: superseded by the
-/// windowed settings of `windowed.rs` (a CT phase is a temporal window);
-/// kept for researchers.
-#[test]
-#[ignore]
-fn ten_phases_at_half_that_noise() {
-    let (pooled, each) = survey(10, 0.005);
-    assert!(each[0].c_error <= 0.12 && each[0].flow_error <= 0.20);
-    assert!(each[3].c_error <= 0.12);
-    assert!(pooled.c_error <= 0.12, "pooled c error {}", pooled.c_error);
-    assert!(
-        pooled.flow_error <= 0.47,
-        "pooled flow error {}",
-        pooled.flow_error
-    );
-}
-
 /// Instantaneous phases on 10 cm, the old ground truth: superseded by the
 /// windowed settings of `windowed.rs` (a CT phase is a temporal window);
 /// kept for researchers.
@@ -355,13 +287,18 @@ fn intervals_and_bands_are_calibrated() {
     assert!(all.len() >= 100);
     let n = all.len() as f64;
     let c_cov = all.iter().filter(|o| o.c_covered).count() as f64 / n;
-    let band_cov = all.iter().filter(|o| o.band_covered).count() as f64 / n;
+    // Only an identified draw has curves (and a band) to hold.
+    let ident: Vec<&Outcome> = all.iter().filter(|o| o.identified).collect();
+    let band_cov =
+        ident.iter().filter(|o| o.band_covered).count() as f64 / ident.len().max(1) as f64;
     println!(
-        "{} draws: c interval holds the truth in {:.1} %, the flow band in {:.1} %",
+        "{} draws: c interval holds the truth in {:.1} %; {} identified, their flow band holds it in {:.1} %",
         all.len(),
         100.0 * c_cov,
+        ident.len(),
         100.0 * band_cov
     );
+    assert!(!ident.is_empty());
     assert!(c_cov >= 0.85, "c coverage {c_cov}");
     assert!(band_cov >= 0.80, "band coverage {band_cov}");
     // An identified c is not a wrong one.
