@@ -865,6 +865,38 @@ fn sources_of_the_wave_speed_error() {
         add(&|k, j| resid[(k + 3) % 10][j] - static_r[j]),
         true_pos.clone(),
     );
+    // The part of the pulsatile error that follows the signal: a gain g(x)
+    // on the true pulsation at each position (least squares over the
+    // phases), and what is left without it.
+    let pulse = |k: usize, j: usize| truth[k][j] - (0..10).map(|i| truth[i][j]).sum::<f64>() / 10.0;
+    let gain: Vec<f64> = (0..n)
+        .map(|j| {
+            let (num, den) = (0..10).fold((0.0, 0.0), |(a, b), k| {
+                let d = pulse(k, j);
+                (a + (resid[k][j] - static_r[j]) * d, b + d * d)
+            });
+            num / den.max(f64::MIN_POSITIVE)
+        })
+        .collect();
+    let g_mean = gain.iter().sum::<f64>() / n as f64;
+    let g_sd = (gain.iter().map(|g| (g - g_mean).powi(2)).sum::<f64>() / n as f64).sqrt();
+    eprintln!(
+        "gain on the pulsation: mean {:+.2} %, sd along x {:.2} %; error RMS in it {:.5} of {:.5}",
+        100.0 * g_mean,
+        100.0 * g_sd,
+        sd(&|k, j| gain[j] * pulse(k, j)),
+        sd(&|k, j| resid[k][j] - static_r[j])
+    );
+    run(
+        "truth + gain part",
+        add(&|k, j| gain[j] * pulse(k, j)),
+        true_pos.clone(),
+    );
+    run(
+        "truth + pulsatile - gain part",
+        add(&|k, j| resid[k][j] - static_r[j] - gain[j] * pulse(k, j)),
+        true_pos.clone(),
+    );
     // White noise of the same RMS, independent between positions.
     let rms = sd(&|k, j| resid[k][j] - static_r[j]);
     let mut zero = measured.clone();
