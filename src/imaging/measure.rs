@@ -691,7 +691,7 @@ fn find_seed(
     let nslices = slice_local.len();
     // From the top (the heart end) downwards, every 2nd slice of the upper
     // quarter.
-    let spacing = (slice_local[1][2] - slice_local[0][2]).abs().max(0.1);
+    let spacing = slice_gap_mm(slice_local);
     let top: i64 = if step < 0 { nslices as i64 - 1 } else { 0 };
     let at = |k: usize, c: &seed::Candidate| {
         let o = slice_local[k];
@@ -749,6 +749,14 @@ fn find_seed(
     })
 }
 
+/// The distance between the stack's first two slices, mm (at least 0.1).
+fn slice_gap_mm(slice_local: &[[f64; 3]]) -> f64 {
+    match slice_local {
+        [a, b, ..] => (b[2] - a[2]).abs().max(0.1),
+        _ => 1.0,
+    }
+}
+
 /// The candidates of slice k that are also there 5 mm further down (within
 /// 5 mm, their diameter within 20 %), and the others; None when the stack
 /// ends first.
@@ -761,8 +769,7 @@ fn persisting(
     slice_local: &[[f64; 3]],
 ) -> Option<(Vec<seed::Candidate>, Vec<seed::Candidate>)> {
     let plane = rows * cols;
-    let spacing = (slice_local[1][2] - slice_local[0][2]).abs().max(0.1);
-    let below = (5.0 / spacing).round().max(1.0) as i64;
+    let below = (5.0 / slice_gap_mm(slice_local)).round().max(1.0) as i64;
     let kb = k + below * step;
     if kb < 0 || kb >= slice_local.len() as i64 {
         return None;

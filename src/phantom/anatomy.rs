@@ -426,7 +426,7 @@ impl Arc {
 /// to the ascending aorta (angle pi), which then runs straight down. In the
 /// arch's plane, `e1` points from its centre to the start and `e2` up
 /// (against the descending aorta's tangent there); `b` is their normal.
-#[derive(Debug, Clone, Copy)]
+#[derive(Debug, Clone)]
 struct Arch {
     centre: [f64; 3],
     e1: [f64; 3],
@@ -435,6 +435,8 @@ struct Arch {
     radius: f64,
     ascending: f64,
     scale: f64,
+    /// Points along the arch's and the ascending aorta's centerline.
+    points: Vec<[f64; 3]>,
 }
 
 impl Arch {
@@ -450,7 +452,7 @@ impl Arch {
         let e1 = [-d[0] / n, -d[1] / n, -d[2] / n];
         let e2 = [-t[0], -t[1], -t[2]];
         let radius = spec.arch_radius_mm;
-        Some(Self {
+        let mut arch = Self {
             centre: add(arc.point(0.0), e1, -radius),
             e1,
             e2,
@@ -458,7 +460,20 @@ impl Arch {
             radius,
             ascending: spec.ascending_mm,
             scale: spec.ascending_scale,
-        })
+            points: Vec::new(),
+        };
+        arch.points = arch.centerline();
+        Some(arch)
+    }
+
+    /// The same arch moved by `d` (the centerline's start placed in the
+    /// field of view).
+    fn shifted(mut self, d: [f64; 3]) -> Self {
+        self.centre = add(self.centre, d, 1.0);
+        for p in &mut self.points {
+            *p = add(*p, d, 1.0);
+        }
+        self
     }
 
     /// mm beyond the lumen's edge (negative inside) for a lumen of radius
@@ -480,8 +495,7 @@ impl Arch {
         }
     }
 
-    /// Points along the arch's and the ascending aorta's centerline.
-    fn points(&self) -> Vec<[f64; 3]> {
+    fn centerline(&self) -> Vec<[f64; 3]> {
         let on_arch = (0..=24).map(|i| {
             let th = std::f64::consts::PI * i as f64 / 24.0;
             let p = add(self.centre, self.e1, self.radius * th.cos());
@@ -581,7 +595,8 @@ impl Anatomy {
         let dz = spec.slice_spacing_mm;
         let reach = r_max * spec.axis_ratio.sqrt() + spec.wall_mm + spec.fat_mm + spec.motion_mm;
         // The arch and the ascending aorta, with P0 at the origin for now.
-        let arch_points = Arch::new(&arc, spec).map_or(Vec::new(), |a| a.points());
+        let arch = Arch::new(&arc, spec);
+        let arch_points: &[[f64; 3]] = arch.as_ref().map_or(&[], |a| &a.points);
         let arch_top = arch_points
             .iter()
             .map(|p| p[2] + reach * spec.ascending_scale + 3.0)
@@ -649,7 +664,7 @@ impl Anatomy {
             spec: spec.clone(),
             table: table.clone(),
             arc,
-            arch: Arch::new(&arc, spec),
+            arch: arch.map(|a| a.shifted(arc.p0)),
             knots_mm,
             r_max,
             origin,
@@ -799,7 +814,11 @@ impl Anatomy {
             let rho = ((a / (r * self.k_a)).powi(2) + (b * self.k_a / r).powi(2)).sqrt();
             out = (a * a + b * b).sqrt() * (1.0 - 1.0 / rho.max(1e-12));
         }
-        if let Some(o) = self.arch.and_then(|arch| arch.out(q, self.radius(p, 0.0))) {
+        if let Some(o) = self
+            .arch
+            .as_ref()
+            .and_then(|arch| arch.out(q, self.radius(p, 0.0)))
+        {
             out = out.min(o);
         }
         self.layers(out, x, l.s)
@@ -1030,7 +1049,7 @@ impl Anatomy {
         if let Some(arch) = &self.arch {
             // Every slice the arch or the ascending aorta crosses holds
             // the whole of both.
-            let pts = arch.points();
+            let pts = &arch.points;
             let wide = (self.r_max + sp.wall_mm + sp.fat_mm) * arch.scale + sp.motion_mm + 4.0;
             let zs = pts.iter().map(|p| p[2]);
             let (z0, z1) = zs.fold((f64::MAX, f64::MIN), |(l, h), z| (l.min(z), h.max(z)));
