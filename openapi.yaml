@@ -1945,9 +1945,12 @@ components:
         arriving:
           type: boolean
           description: >-
-            An upload, STOW-RS request or DIMSE association under way on this server is still
-            bringing instances of the study: until it ends the study is not complete (half of a
-            zip's phases form a regular grid too) and an analysis of it is refused with 409.
+            An upload, STOW-RS request or DIMSE association under way on this server, or on
+            another server sharing its database, is still bringing instances of the study: until
+            it ends the study is not complete (half of a zip's phases form a regular grid too), an
+            analysis of it is refused with 409 and the quiet period does not start one. Another
+            server's transfer is seen through a stamp it renews every 2 s; a stamp left by a server
+            that stopped expires after 10 s.
         phase_source:
           description: >-
             How the cardiac phases were ordered: Nominal Percentage of Cardiac Phase (0020,9241),

@@ -124,12 +124,21 @@ pub struct StudyRow {
     /// of its instances.
     pub description: Option<String>,
     pub study_date: Option<String>,
+    /// Until when a transfer on some server holds the study, and which
+    /// server (see [`Archive::renew_arrivals`]).
+    pub arriving_until_ms: Option<i64>,
+    pub arriving_by: Option<String>,
 }
+
+/// How often a server renews the stamps of the studies its transfers hold,
+/// and how long a stamp lasts unrenewed.
+pub const ARRIVING_RENEW: std::time::Duration = std::time::Duration::from_secs(2);
+const ARRIVING_STAMP_MS: i64 = 10_000;
 
 /// A study row with its instance counts, then `rest`.
 fn study_select(backend: Backend, rest: &str) -> sqlx::AssertSqlSafe<String> {
     sqlx::AssertSqlSafe(format!(
-        "SELECT s.study_uid, s.created_ms, s.updated_ms, \
+        "SELECT s.study_uid, s.created_ms, s.updated_ms, s.arriving_until_ms, s.arriving_by, \
          COUNT(i.sop_instance_uid) AS instances, COUNT(DISTINCT i.series_uid) AS series, \
          CAST(COALESCE(SUM(i.size_bytes), 0) AS BIGINT) AS size_bytes, {} AS modalities, \
          MAX(i.study_description) AS description, MAX(i.study_date) AS study_date \
@@ -174,6 +183,8 @@ pub struct Archive {
     corrections: Corrections,
     /// Studies whose instances a transfer under way is still bringing.
     arrivals: super::arrivals::Arrivals,
+    /// This server's id in the store's "arriving" stamps.
+    holder: std::sync::Arc<str>,
     /// Held open (and so locked) while the server runs.
     _tmp_lock: std::sync::Arc<std::fs::File>,
 }
@@ -268,6 +279,7 @@ impl Archive {
             replaced,
             corrections: Corrections::default(),
             arrivals: Default::default(),
+            holder: uuid::Uuid::now_v7().simple().to_string().into(),
         })
     }
 
@@ -318,6 +330,18 @@ impl Archive {
     /// of the study.
     pub fn arriving(&self, study_uid: &str) -> bool {
         self.arrivals.arriving(study_uid)
+    }
+
+    /// Whether a transfer under way here, or on another server sharing the
+    /// store (its unexpired stamp), is bringing instances of the study.
+    /// This server's own stamp is not read: its transfers are known here
+    /// the moment they end, before the stamp is cleared.
+    pub fn arriving_anywhere(&self, row: &StudyRow) -> bool {
+        self.arriving(&row.study_uid)
+            || (row
+                .arriving_until_ms
+                .is_some_and(|t| t > super::store::now_ms())
+                && row.arriving_by.as_deref() != Some(&*self.holder))
     }
 
     pub fn tmp_dir(&self) -> &Path {
@@ -419,10 +443,50 @@ impl Archive {
         transfer: &super::arrivals::Transfer,
     ) -> FileReport {
         let report = self.make_durable(checked).await;
-        if report.accepted() {
-            transfer.note(report.study_uid.as_deref());
+        if report.accepted() && transfer.note(report.study_uid.as_deref()) {
+            // Stamped at once, so that no server sees it settled in between.
+            if let Some(uid) = report.study_uid.as_deref()
+                && let Err(e) = self.stamp_arriving(&[uid.to_owned()]).await
+            {
+                tracing::warn!(error = %e, "cannot stamp a study as arriving");
+            }
         }
         report
+    }
+
+    /// Renews the stamps of the studies this server's transfers hold and
+    /// clears those whose transfers ended: what servers sharing the store
+    /// read as "arriving".
+    pub async fn renew_arrivals(&self) -> Result<(), StoreError> {
+        let (held, ended) = self.arrivals.take_changes();
+        self.stamp_arriving(&held).await?;
+        for uid in ended {
+            // Only this server's own stamp: another's holds on.
+            sqlx::query(
+                "UPDATE studies SET arriving_until_ms = NULL, arriving_by = NULL \
+                 WHERE study_uid = $1 AND arriving_by = $2",
+            )
+            .bind(uid)
+            .bind(&*self.holder)
+            .execute(&self.pool)
+            .await?;
+        }
+        Ok(())
+    }
+
+    async fn stamp_arriving(&self, uids: &[String]) -> Result<(), StoreError> {
+        let until = super::store::now_ms() + ARRIVING_STAMP_MS;
+        for uid in uids {
+            sqlx::query(
+                "UPDATE studies SET arriving_until_ms = $1, arriving_by = $2 WHERE study_uid = $3",
+            )
+            .bind(until)
+            .bind(&*self.holder)
+            .bind(uid)
+            .execute(&self.pool)
+            .await?;
+        }
+        Ok(())
     }
 
     async fn make_durable(&self, checked: Checked) -> FileReport {
@@ -687,13 +751,16 @@ impl Archive {
     }
 
     /// Studies unchanged since `cutoff_ms` that were not looked at since
-    /// their last change: (study_uid, updated_ms).
+    /// their last change and that no transfer on any server holds:
+    /// (study_uid, updated_ms).
     pub async fn stable_unchecked(&self, cutoff_ms: i64) -> Result<Vec<(String, i64)>, StoreError> {
         Ok(sqlx::query_as(
             "SELECT study_uid, updated_ms FROM studies WHERE updated_ms <= $1 \
-             AND (auto_checked_ms IS NULL OR auto_checked_ms < updated_ms) ORDER BY updated_ms LIMIT 20",
+             AND (auto_checked_ms IS NULL OR auto_checked_ms < updated_ms) \
+             AND (arriving_until_ms IS NULL OR arriving_until_ms <= $2) ORDER BY updated_ms LIMIT 20",
         )
         .bind(cutoff_ms)
+        .bind(super::store::now_ms())
         .fetch_all(&self.pool)
         .await?)
     }

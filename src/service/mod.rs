@@ -121,6 +121,20 @@ async fn bind_dicom(
     Ok(listener)
 }
 
+/// Keeps the shared store's "arriving" stamps of this server's transfers
+/// renewed (and clears ended ones) until shutdown.
+async fn renew_arrivals(archive: archive::Archive, mut shutdown: watch::Receiver<Option<Instant>>) {
+    loop {
+        if let Err(e) = archive.renew_arrivals().await {
+            tracing::warn!(error = %e, "cannot renew the arriving studies' stamps");
+        }
+        tokio::select! {
+            _ = tokio::time::sleep(archive::ARRIVING_RENEW) => {}
+            _ = shutdown.changed() => return,
+        }
+    }
+}
+
 /// Runs the server until SIGTERM or Ctrl-C.
 pub async fn serve(config: ServeConfig) -> Result<()> {
     init_logging(config.log_format);
@@ -193,6 +207,7 @@ pub async fn serve(config: ServeConfig) -> Result<()> {
     };
     let state_archive = state.archive.clone();
     let outbox_archive = state.archive.clone();
+    let arrivals_archive = state.archive.clone();
     let auto_state = state.clone();
     let app = routes::router(state, &http);
     let listener = tokio::net::TcpListener::bind(config.listen)
@@ -207,6 +222,7 @@ pub async fn serve(config: ServeConfig) -> Result<()> {
     let shutdown_rx_auto = shutdown_rx.clone();
     let shutdown_rx_dicom = shutdown_rx.clone();
     let shutdown_rx_outbox = shutdown_rx.clone();
+    let shutdown_rx_arrivals = shutdown_rx.clone();
     let mut pool = queue::start(
         store.clone(),
         notify,
@@ -229,6 +245,7 @@ pub async fn serve(config: ServeConfig) -> Result<()> {
     if let Some(listener) = dicom {
         pool.spawn(listener.run(shutdown_rx_dicom));
     }
+    pool.spawn(renew_arrivals(arrivals_archive, shutdown_rx_arrivals));
     // The outbox runs even without destinations now: rows of a former
     // configuration are worked (and fail, naming the missing destination).
     pool.spawn(outbox::run(

@@ -615,6 +615,98 @@ async fn a_change_on_one_server_shows_on_another_within_a_second(
     assert_eq!(cached.get("/v1/analyses/{id}", &[id]).await.status, 404);
 }
 
+/// A DIMSE association open on one server holds its study on every server
+/// of the store: the other's view says arriving, refuses to analyse it and
+/// its quiet-period sweep leaves it, though the association is idle for
+/// twice that period; released, the study is complete on both within the
+/// stamps' renewal and analysed automatically once.
+#[tokio::test(flavor = "multi_thread", worker_threads = 4)]
+async fn a_transfer_on_one_server_holds_its_study_on_the_others() {
+    let pg = Postgres::start("arriving-pg");
+    let dir = temp_dir("arriving-cluster");
+    let args = |dicom: bool| {
+        let mut v = vec![
+            "--database-url",
+            pg.url.as_str(),
+            "--workers",
+            "0",
+            "--auto-analyze-after-seconds",
+            "1",
+        ];
+        if dicom {
+            v.extend(["--dicom-listen", "127.0.0.1:0"]);
+        }
+        v
+    };
+    let a = App::start_in(&dir, &args(true));
+    let b = App::start_in(&dir, &args(false));
+    let spec = crate::imaging::small_spec("arriving-cluster");
+    let files = write_pattern(&spec, &temp_dir("arriving-cluster-files"));
+    let uid = spec.study_uid();
+    let mut association = crate::dimse::store_association(a.dicom.unwrap(), &files[0]);
+    for (i, f) in files.iter().enumerate() {
+        assert_eq!(crate::dimse::store_on(&mut association, i as u16 + 1, f), 0);
+    }
+    let view = b.get("/v1/studies/{study_uid}", &[&uid]).await.json();
+    assert_eq!(view["completeness"]["received"], files.len(), "{view}");
+    assert_eq!(
+        (&view["arriving"], &view["complete"]),
+        (&json!(true), &json!(false)),
+        "{view}"
+    );
+    let r = b
+        .send(
+            reqwest::Method::POST,
+            "/v1/studies/{study_uid}/analyses",
+            &[&uid],
+            "",
+            None,
+            b.token.as_deref(),
+        )
+        .await;
+    assert_eq!(r.status, 409, "{}", r.text);
+    assert!(r.text.contains("still arriving"), "{}", r.text);
+    // Idle past the stamps' renewal and twice the quiet period.
+    tokio::time::sleep(Duration::from_millis(4500)).await;
+    let view = b.get("/v1/studies/{study_uid}", &[&uid]).await.json();
+    assert_eq!(view["arriving"], true, "the stamp was not renewed: {view}");
+    let list = b.get("/v1/analyses", &[]).await.json();
+    assert_eq!(list["items"].as_array().unwrap().len(), 0, "{list}");
+
+    association.release().expect("a released association");
+    let start = Instant::now();
+    loop {
+        let view = b.get("/v1/studies/{study_uid}", &[&uid]).await.json();
+        if view["arriving"] == false {
+            assert_eq!(view["complete"], true, "{view}");
+            break;
+        }
+        assert!(start.elapsed() < Duration::from_secs(5), "{view}");
+        tokio::time::sleep(Duration::from_millis(100)).await;
+    }
+    let start = Instant::now();
+    let items = loop {
+        let list = a.get("/v1/analyses", &[]).await.json();
+        let items = list["items"].as_array().cloned().unwrap_or_default();
+        if !items.is_empty() {
+            break items;
+        }
+        assert!(
+            start.elapsed() < Duration::from_secs(20),
+            "not analysed automatically: {list}"
+        );
+        tokio::time::sleep(Duration::from_millis(200)).await;
+    };
+    assert_eq!(items[0]["study_uid"], uid.as_str(), "{items:?}");
+    tokio::time::sleep(Duration::from_secs(2)).await;
+    let list = b.get("/v1/analyses", &[]).await.json();
+    assert_eq!(
+        list["items"].as_array().unwrap().len(),
+        1,
+        "analysed once: {list}"
+    );
+}
+
 impl Postgres {
     /// A fresh database on this server, for one test's store.
     pub async fn database(&self, name: &str) -> String {

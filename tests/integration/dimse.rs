@@ -586,9 +586,29 @@ async fn sigterm_stops_accepting_and_open_associations_get_the_grace_period() {
     );
 }
 
+/// An association for storing files like `sample` (its SOP class and
+/// transfer syntax).
+pub(crate) fn store_association(
+    addr: SocketAddr,
+    sample: &Path,
+) -> dicom_ul::ClientAssociation<std::net::TcpStream> {
+    let class = dicom_object::open_file(sample)
+        .unwrap()
+        .meta()
+        .media_storage_sop_class_uid()
+        .trim_end_matches('\0')
+        .to_owned();
+    dicom_ul::ClientAssociationOptions::new()
+        .calling_ae_title("MODALITY")
+        .called_ae_title("CTAFLOW")
+        .with_presentation_context(class, vec![transfer_syntax(sample)])
+        .establish(addr)
+        .expect("an association")
+}
+
 /// One C-STORE on an open association: the command, the data set in P-DATA
 /// PDUs of at most the acceptor's length, and the response's status.
-fn store_on(
+pub(crate) fn store_on(
     association: &mut dicom_ul::ClientAssociation<std::net::TcpStream>,
     message_id: u16,
     path: &Path,
@@ -640,18 +660,7 @@ async fn a_study_is_arriving_while_its_association_is_open() {
     let spec = small_spec("dimse-arriving");
     let files = write_pattern(&spec, &temp_dir("dimse-arriving-files"));
     let uid = spec.study_uid();
-    let class = dicom_object::open_file(&files[0])
-        .unwrap()
-        .meta()
-        .media_storage_sop_class_uid()
-        .trim_end_matches('\0')
-        .to_owned();
-    let mut association = dicom_ul::ClientAssociationOptions::new()
-        .calling_ae_title("MODALITY")
-        .called_ae_title("CTAFLOW")
-        .with_presentation_context(class, vec![transfer_syntax(&files[0])])
-        .establish(app.dicom.unwrap())
-        .expect("an association");
+    let mut association = store_association(app.dicom.unwrap(), &files[0]);
     for (i, f) in files.iter().enumerate() {
         assert_eq!(store_on(&mut association, i as u16 + 1, f), 0, "{i}");
     }
