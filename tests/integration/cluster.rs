@@ -647,25 +647,7 @@ async fn a_transfer_on_one_server_holds_its_study_on_the_others() {
     for (i, f) in files.iter().enumerate() {
         assert_eq!(crate::dimse::store_on(&mut association, i as u16 + 1, f), 0);
     }
-    let view = b.get("/v1/studies/{study_uid}", &[&uid]).await.json();
-    assert_eq!(view["completeness"]["received"], files.len(), "{view}");
-    assert_eq!(
-        (&view["arriving"], &view["complete"]),
-        (&json!(true), &json!(false)),
-        "{view}"
-    );
-    let r = b
-        .send(
-            reqwest::Method::POST,
-            "/v1/studies/{study_uid}/analyses",
-            &[&uid],
-            "",
-            None,
-            b.token.as_deref(),
-        )
-        .await;
-    assert_eq!(r.status, 409, "{}", r.text);
-    assert!(r.text.contains("still arriving"), "{}", r.text);
+    crate::studies::assert_arriving_once_all_are_stored(&b, &uid, files.len()).await;
     // Idle past the stamps' renewal and twice the quiet period.
     tokio::time::sleep(Duration::from_millis(4500)).await;
     let view = b.get("/v1/studies/{study_uid}", &[&uid]).await.json();
@@ -674,30 +656,8 @@ async fn a_transfer_on_one_server_holds_its_study_on_the_others() {
     assert_eq!(list["items"].as_array().unwrap().len(), 0, "{list}");
 
     association.release().expect("a released association");
-    let start = Instant::now();
-    loop {
-        let view = b.get("/v1/studies/{study_uid}", &[&uid]).await.json();
-        if view["arriving"] == false {
-            assert_eq!(view["complete"], true, "{view}");
-            break;
-        }
-        assert!(start.elapsed() < Duration::from_secs(5), "{view}");
-        tokio::time::sleep(Duration::from_millis(100)).await;
-    }
-    let start = Instant::now();
-    let items = loop {
-        let list = a.get("/v1/analyses", &[]).await.json();
-        let items = list["items"].as_array().cloned().unwrap_or_default();
-        if !items.is_empty() {
-            break items;
-        }
-        assert!(
-            start.elapsed() < Duration::from_secs(20),
-            "not analysed automatically: {list}"
-        );
-        tokio::time::sleep(Duration::from_millis(200)).await;
-    };
-    assert_eq!(items[0]["study_uid"], uid.as_str(), "{items:?}");
+    crate::studies::assert_complete_once_settled(&b, &uid, Duration::from_secs(5)).await;
+    crate::studies::wait_for_automatic_analysis(&a, &uid).await;
     tokio::time::sleep(Duration::from_secs(2)).await;
     let list = b.get("/v1/analyses", &[]).await.json();
     assert_eq!(

@@ -664,52 +664,14 @@ async fn a_study_is_arriving_while_its_association_is_open() {
     for (i, f) in files.iter().enumerate() {
         assert_eq!(store_on(&mut association, i as u16 + 1, f), 0, "{i}");
     }
-    let view = app.get("/v1/studies/{study_uid}", &[&uid]).await.json();
-    assert_eq!(view["completeness"]["received"], files.len(), "{view}");
-    assert_eq!(
-        (&view["arriving"], &view["complete"]),
-        (&json!(true), &json!(false)),
-        "{view}"
-    );
-    let r = app
-        .send(
-            reqwest::Method::POST,
-            "/v1/studies/{study_uid}/analyses",
-            &[&uid],
-            "",
-            None,
-            app.token.as_deref(),
-        )
-        .await;
-    assert_eq!(r.status, 409, "{}", r.text);
-    assert!(r.text.contains("DIMSE association"), "{}", r.text);
+    let detail = crate::studies::assert_arriving_once_all_are_stored(&app, &uid, files.len()).await;
+    assert!(detail.contains("DIMSE association"), "{detail}");
     // Idle between sends for twice the quiet period: not analysed.
     tokio::time::sleep(Duration::from_millis(2500)).await;
     let list = app.get("/v1/analyses", &[]).await.json();
     assert_eq!(list["items"].as_array().unwrap().len(), 0, "{list}");
 
     association.release().expect("a released association");
-    let deadline = std::time::Instant::now() + Duration::from_secs(10);
-    loop {
-        let view = app.get("/v1/studies/{study_uid}", &[&uid]).await.json();
-        if view["arriving"] == false {
-            assert_eq!(view["complete"], true, "{view}");
-            break;
-        }
-        assert!(std::time::Instant::now() < deadline, "{view}");
-        tokio::time::sleep(Duration::from_millis(50)).await;
-    }
-    let deadline = std::time::Instant::now() + Duration::from_secs(20);
-    loop {
-        let list = app.get("/v1/analyses", &[]).await.json();
-        if let Some(a) = list["items"].as_array().and_then(|v| v.first()) {
-            assert_eq!(a["study_uid"], uid.as_str(), "{a}");
-            break;
-        }
-        assert!(
-            std::time::Instant::now() < deadline,
-            "not analysed automatically: {list}"
-        );
-        tokio::time::sleep(Duration::from_millis(200)).await;
-    }
+    crate::studies::assert_complete_once_settled(&app, &uid, Duration::from_secs(10)).await;
+    crate::studies::wait_for_automatic_analysis(&app, &uid).await;
 }

@@ -4,6 +4,7 @@
 
 use std::io::Write;
 use std::path::{Path, PathBuf};
+use std::time::Duration;
 
 use reqwest::Method;
 use serde_json::Value;
@@ -488,19 +489,7 @@ async fn a_study_is_not_complete_while_its_upload_is_still_under_way() {
         (&Value::Bool(false), &Value::Bool(true))
     );
     // Already quiet: the next sweep analyses it.
-    let deadline = std::time::Instant::now() + std::time::Duration::from_secs(20);
-    loop {
-        let list = app.get("/v1/analyses", &[]).await.json();
-        if let Some(a) = list["items"].as_array().and_then(|v| v.first()) {
-            assert_eq!(a["study_uid"], uid.as_str(), "{a}");
-            break;
-        }
-        assert!(
-            std::time::Instant::now() < deadline,
-            "not analysed automatically: {list}"
-        );
-        tokio::time::sleep(std::time::Duration::from_millis(200)).await;
-    }
+    wait_for_automatic_analysis(&app, &uid).await;
 }
 
 type Chunks = tokio::sync::mpsc::Sender<Result<Vec<u8>, std::io::Error>>;
@@ -529,8 +518,9 @@ fn streamed(
 }
 
 /// Waits until all `n` instances of the study are stored, then checks it is
-/// arriving, not complete, and that its analysis is refused naming why.
-async fn assert_arriving_once_all_are_stored(app: &App, uid: &str, n: usize) {
+/// arriving, not complete, and that its analysis is refused naming why
+/// (returned).
+pub(crate) async fn assert_arriving_once_all_are_stored(app: &App, uid: &str, n: usize) -> String {
     let deadline = std::time::Instant::now() + std::time::Duration::from_secs(30);
     let view = loop {
         let r = app.get("/v1/studies/{study_uid}", &[uid]).await;
@@ -558,14 +548,42 @@ async fn assert_arriving_once_all_are_stored(app: &App, uid: &str, n: usize) {
         )
         .await;
     assert_eq!(r.status, 409, "{}", r.text);
-    assert!(
-        r.json()["detail"]
-            .as_str()
-            .unwrap()
-            .contains("still arriving"),
-        "{}",
-        r.text
-    );
+    let detail = r.json()["detail"].as_str().unwrap().to_owned();
+    assert!(detail.contains("still arriving"), "{}", r.text);
+    detail
+}
+
+/// Waits (up to `within`) until the study is no longer arriving, and checks
+/// it is complete then.
+pub(crate) async fn assert_complete_once_settled(app: &App, uid: &str, within: Duration) {
+    let deadline = std::time::Instant::now() + within;
+    loop {
+        let view = app.get("/v1/studies/{study_uid}", &[uid]).await.json();
+        if view["arriving"] == false {
+            assert_eq!(view["complete"], true, "{view}");
+            return;
+        }
+        assert!(std::time::Instant::now() < deadline, "{view}");
+        tokio::time::sleep(Duration::from_millis(50)).await;
+    }
+}
+
+/// Waits (up to 20 s) for the automatic analysis of the study: the first
+/// analysis listed is of it.
+pub(crate) async fn wait_for_automatic_analysis(app: &App, uid: &str) {
+    let deadline = std::time::Instant::now() + Duration::from_secs(20);
+    loop {
+        let list = app.get("/v1/analyses", &[]).await.json();
+        if let Some(a) = list["items"].as_array().and_then(|v| v.first()) {
+            assert_eq!(a["study_uid"], uid, "{a}");
+            return;
+        }
+        assert!(
+            std::time::Instant::now() < deadline,
+            "not analysed automatically: {list}"
+        );
+        tokio::time::sleep(Duration::from_millis(200)).await;
+    }
 }
 
 /// The same through STOW-RS: a request that has sent every instance but not

@@ -447,17 +447,12 @@ fn identified_answers_hold_the_truth() {
     assert!(band_cov >= 0.8, "band coverage {band_cov}");
 }
 
-/// For researchers: one setting's draws in detail, chosen by environment
-/// variables (`PROBE="c inflow phases sigma width shape length"`, e.g.
-/// `PROBE="500 physiological 10 0.003 0.1 box 25" cargo test --release --test
-/// integration windowed_probe -- --ignored --nocapture`).
-#[test]
-#[ignore]
-fn windowed_probe() {
-    let spec =
-        std::env::var("PROBE").unwrap_or_else(|_| "500 physiological 10 0.003 0.1 box 25".into());
+/// The setting `PROBE` names ("c inflow phases sigma width shape length"),
+/// else `default`.
+fn probe_case(default: &str) -> Case {
+    let spec = std::env::var("PROBE").unwrap_or_else(|_| default.into());
     let f: Vec<&str> = spec.split_whitespace().collect();
-    let case = Case {
+    Case {
         c: f[0].parse().unwrap(),
         inflow: if f[1] == "harmonic" {
             HARMONIC
@@ -473,7 +468,17 @@ fn windowed_probe() {
             WindowShape::Hann
         },
         length_cm: f[6].parse().unwrap(),
-    };
+    }
+}
+
+/// For researchers: one setting's draws in detail, chosen by environment
+/// variables (`PROBE="c inflow phases sigma width shape length"`, e.g.
+/// `PROBE="500 physiological 10 0.003 0.1 box 25" cargo test --release --test
+/// integration windowed_probe -- --ignored --nocapture`).
+#[test]
+#[ignore]
+fn windowed_probe() {
+    let case = probe_case("500 physiological 10 0.003 0.1 box 25");
     let p = case.phantom();
     let table = windowed_table(p, case.phases, case.width_s, case.shape);
     for s in 0..5 {
@@ -544,26 +549,7 @@ fn truth_up_to(p: &Phantom, k: usize, t_s: &[f64]) -> Vec<f64> {
 #[test]
 #[ignore]
 fn band_probe() {
-    let spec =
-        std::env::var("PROBE").unwrap_or_else(|_| "800 physiological 10 0.003 0.15 box 25".into());
-    let f: Vec<&str> = spec.split_whitespace().collect();
-    let case = Case {
-        c: f[0].parse().unwrap(),
-        inflow: if f[1] == "harmonic" {
-            HARMONIC
-        } else {
-            PHYSIOLOGICAL
-        },
-        phases: f[2].parse().unwrap(),
-        sigma: f[3].parse().unwrap(),
-        width_s: f[4].parse().unwrap(),
-        shape: if f[5] == "box" {
-            WindowShape::Box
-        } else {
-            WindowShape::Hann
-        },
-        length_cm: f[6].parse().unwrap(),
-    };
+    let case = probe_case("800 physiological 10 0.003 0.15 box 25");
     let p = case.phantom();
     // The tube's own spectra: the inlet flow's amplitude per harmonic and
     // the area's (spatial RMS over the table's positions), and their ratio.
