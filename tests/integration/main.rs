@@ -15,6 +15,7 @@ mod engine;
 mod fuzz;
 mod hardening;
 mod imaging;
+mod information;
 mod openapi;
 mod orthanc;
 mod peers;

@@ -12,11 +12,13 @@ use std::f64::consts::TAU;
 use std::sync::{Arc, Mutex, OnceLock};
 
 use ctaflow::engine::options::WaveSpeedPrior;
+use ctaflow::engine::robust::speed::IDENTIFIED_MAX_RATIO;
 use ctaflow::engine::verdict::{Basis, HeadlineMethod, ReasonCode, VerdictKind};
 use ctaflow::engine::window::{self, WindowShape};
 use ctaflow::engine::{AnalysisOptions, AreaTable, Method, reconstruct};
 use ctaflow::phantom::tube::{InflowShape, Phantom, PhantomSpec};
 
+use crate::information::bound;
 use crate::robust::{Outcome, judge, median, noisy};
 
 const HARMONIC: InflowShape = InflowShape::Harmonic;
@@ -270,29 +272,49 @@ fn long_cases(phases: usize, sigma: f64) -> Vec<Case> {
     out
 }
 
-/// Where the data cannot tell c within the targets, and why (see the
-/// closing figures in the README):
-/// - the smooth (harmonic) pulse at 8 m/s over 25 cm: its fundamental's
-///   phase change across the segment, 2πfL/c = 0.20 rad, is below the 0.24
-///   that identification needs (design.md section 7), and its higher
-///   harmonics are weak;
-/// - the physiological pulse at 10 phases through a 0.10 s window: its
-///   harmonics 6-9 pass the window (gain 0.1-0.5) and fold into bins 1-4,
-///   which biases c by 10-20 %.
-///
-/// There every draw must be honest: identified and within 20 %, or flagged.
-fn beyond_the_data(case: &Case) -> bool {
-    (case.inflow == HARMONIC && case.c >= 800.0)
-        || (case.inflow == PHYSIOLOGICAL && case.phases == 10 && case.width_s < 0.125)
+/// What the data allow of the issue's targets in one setting, by the
+/// Cramér–Rao bound (`information::bound`): an efficient unbiased estimator
+/// has a median |c error| of 0.674 of its standard deviation; identifying
+/// c takes a 99 % interval (model error included) at most
+/// `IDENTIFIED_MAX_RATIO` wide; its flow error is about √(F² + s²) for a
+/// flow spread s over the resolved harmonics.
+#[derive(Debug, Clone, Copy)]
+struct Allowed {
+    c: bool,
+    flow: bool,
+    identified: bool,
 }
 
-/// Every draw is honest (identified only within 20 % of c), and where a
-/// setting is identified in >= 80 % of its draws (and is not beyond the
-/// data) its medians reach c within `c_bound` and the pulsatile flow within
-/// F + `flow_margin`; at least `measured` settings are.
-fn check_long(phases: usize, sigma: f64, c_bound: f64, flow_margin: f64, measured: usize) {
+fn allowed(case: &Case, c_target: f64) -> Allowed {
+    let b = bound(case);
+    let m = case.options().wave_speed_model_error;
+    // Half-width of the 99 % interval in η over η.
+    let h = (Z99 * 2.0 * b.c_sd_folded).hypot(Z90 * 2.0 * m);
+    let floor = case.floor();
+    Allowed {
+        c: MEDIAN_OF_NORMAL * b.c_sd_folded <= c_target,
+        flow: floor.hypot(b.flow_sd_folded) <= floor + FLOW_MARGIN,
+        identified: h < 1.0 && ((1.0 + h) / (1.0 - h)).sqrt() <= IDENTIFIED_MAX_RATIO,
+    }
+}
+
+const Z90: f64 = 1.644_853_626_951_472_2;
+const Z99: f64 = 2.575_829_303_548_900_4;
+/// The median of |z| for a standard normal z.
+const MEDIAN_OF_NORMAL: f64 = 0.674_489_750_196_081_7;
+/// The issue's flow target: F + 4 points.
+const FLOW_MARGIN: f64 = 0.04;
+/// The issue's share of identified draws.
+const IDENTIFIED_SHARE: f64 = 0.9;
+
+/// Every draw is honest (identified only within 20 % of c), and every
+/// target of the issue that the bound allows in a setting is reached there
+/// (median |c error| <= `c_target`, median flow error <= F + 4 points,
+/// identified in >= 90 % of draws), except the settings and targets
+/// `short` lists; each of those must still fall short (the list is exact).
+fn check_long(phases: usize, sigma: f64, c_target: f64, short: &[&str]) {
     let mut failures = Vec::new();
-    let mut count = 0;
+    let mut shortfalls = Vec::new();
     for case in long_cases(phases, sigma) {
         let s = stats(case);
         for o in outcomes(case).iter() {
@@ -303,34 +325,83 @@ fn check_long(phases: usize, sigma: f64, c_bound: f64, flow_margin: f64, measure
                 ));
             }
         }
-        if beyond_the_data(&case) || s.identified < 0.8 {
-            continue;
+        let a = allowed(&case, c_target);
+        let name = label(&case);
+        println!("{name}: allowed {a:?}");
+        if a.c && s.c_error > c_target {
+            shortfalls.push(format!("{name} c"));
         }
-        count += 1;
-        if s.c_error > c_bound || s.flow_error > s.floor + flow_margin {
-            failures.push(format!("{case:?}: {s:?}"));
+        if a.flow && s.flow_error > s.floor + FLOW_MARGIN {
+            shortfalls.push(format!("{name} flow"));
+        }
+        if a.identified && s.identified < IDENTIFIED_SHARE {
+            shortfalls.push(format!("{name} identified"));
         }
     }
+    let expected: Vec<String> = short.iter().map(|s| s.to_string()).collect();
     assert!(failures.is_empty(), "{}", failures.join("\n"));
-    assert!(
-        count >= measured,
-        "{count} settings measured, {measured} expected"
+    assert_eq!(
+        shortfalls, expected,
+        "shortfalls against the bound's allowance"
     );
 }
 
-// The issue's targets are c <= 5 % (10 phases) and 3 % (20 phases), the
-// flow within F + 4 points and identified in >= 90 % of draws; the bounds
-// below are what is reached (the smooth pulse's flow error, 4-8 %, follows
-// its c error at this noise).
+/// "c inflow phases σ width shape", as the shortfall lists name a setting.
+fn label(case: &Case) -> String {
+    format!(
+        "{} {:?} {} {} {} {:?}",
+        case.c, case.inflow, case.phases, case.sigma, case.width_s, case.shape
+    )
+}
+
+// The issue's targets are c <= 5 % (10 phases) and 3 % (20 phases). What
+// falls short where the bound allows it is listed.
 #[test]
 fn a_long_segment_at_ten_phases_is_measured() {
-    check_long(10, 0.003, 0.06, 0.07, 7);
+    check_long(
+        10,
+        0.003,
+        0.05,
+        &[
+            "500 Physiological 10 0.003 0.1 Box c",
+            "500 Physiological 10 0.003 0.1 Box flow",
+            "500 Physiological 10 0.003 0.1 Box identified",
+            "800 Physiological 10 0.003 0.1 Box c",
+            "800 Physiological 10 0.003 0.1 Box flow",
+            "500 Harmonic 10 0.003 0.1 Hann identified",
+            "500 Physiological 10 0.003 0.1 Hann c",
+            "500 Physiological 10 0.003 0.1 Hann flow",
+            "500 Physiological 10 0.003 0.1 Hann identified",
+            "800 Physiological 10 0.003 0.1 Hann c",
+            "800 Physiological 10 0.003 0.1 Hann flow",
+            "500 Physiological 10 0.003 0.15 Box flow",
+            "500 Physiological 10 0.003 0.15 Box identified",
+            "800 Physiological 10 0.003 0.15 Box c",
+        ],
+    );
 }
 
 #[test]
 fn a_long_segment_at_twenty_phases_is_measured() {
-    check_long(20, 0.005, 0.04, 0.08, 12);
-    check_long(20, 0.01, 0.06, 0.1, 4);
+    check_long(
+        20,
+        0.01,
+        0.03,
+        &[
+            "500 Physiological 20 0.01 0.1 Box c",
+            "800 Physiological 20 0.01 0.1 Box identified",
+        ],
+    );
+    check_long(
+        20,
+        0.005,
+        0.03,
+        &[
+            "500 Physiological 20 0.005 0.1 Box c",
+            "800 Physiological 20 0.005 0.1 Box identified",
+            "500 Harmonic 20 0.005 0.15 Hann identified",
+        ],
+    );
 }
 
 /// 10 cm is too short for adult wave speeds: every draw is within 20 % of c
@@ -417,6 +488,15 @@ fn short_cases() -> Vec<Case> {
     out
 }
 
+/// Every setting of the tests above.
+pub fn all_cases() -> Vec<Case> {
+    let mut cases = long_cases(10, 0.003);
+    cases.extend(long_cases(20, 0.005));
+    cases.extend(long_cases(20, 0.01));
+    cases.extend(short_cases());
+    cases
+}
+
 /// Identified means right: over every setting above, the interval of an
 /// identified answer holds the true c in at least 90 % of draws, and its
 /// band holds the true pulsatile curve (all but 10 % of its samples) in at
@@ -424,11 +504,7 @@ fn short_cases() -> Vec<Case> {
 #[test]
 fn identified_answers_hold_the_truth() {
     let mut all = Vec::new();
-    let mut cases = long_cases(10, 0.003);
-    cases.extend(long_cases(20, 0.005));
-    cases.extend(long_cases(20, 0.01));
-    cases.extend(short_cases());
-    for case in cases {
+    for case in all_cases() {
         all.extend(outcomes(case).iter().copied());
     }
     let ident: Vec<&Outcome> = all.iter().filter(|o| o.identified).collect();

@@ -1,0 +1,511 @@
+//! What the data hold, whatever the estimator: the Cramér–Rao bound on the
+//! wave speed and on the pulsatile inlet flow from a windowed area table
+//! with white area noise.
+//!
+//! The model is the one every estimator that does not know the outlet must
+//! allow: at each resolved harmonic k the area along the segment is any sum
+//! of a forward and a backward wave, S_k(x) = P_k f1(x) + Q_k f2(x) (the
+//! two-wave basis of design.md section 6, with the mean velocity U), with
+//! P_k and Q_k free complex numbers and η = 1/c² shared. Its parameters at
+//! the truth are fitted to the noise-free windowed table at the true η. The
+//! inlet flow's harmonic follows from the linear momentum balance,
+//! q_k = 2U S_k + i (c² − U²) S_k'(0) / (kω), divided by the window's gain
+//! (the estimator is told the window). The bound is J⁻¹ with J the Fisher
+//! information of the harmonics' real and imaginary parts, each of variance
+//! σ²/(2N) for N phases of white noise σ.
+
+use std::f64::consts::TAU;
+
+use ctaflow::engine::AreaTable;
+use ctaflow::engine::window;
+use ctaflow::engine::window::WindowShape;
+use ctaflow::phantom::tube::InflowShape;
+use nalgebra::{Complex, DMatrix};
+use rand::SeedableRng;
+use rand_chacha::ChaCha8Rng;
+use rand_distr::{Distribution, Normal};
+
+use crate::windowed::{Case, resolved, windowed_table};
+
+type C64 = Complex<f64>;
+
+/// The bound of one setting, and what the noise-free table alone gives.
+#[derive(Debug, Clone, Copy)]
+pub struct Bound {
+    /// Standard deviation of c over c.
+    pub c_sd: f64,
+    /// RMS of the flow error over the resolved harmonics, over the RMS of
+    /// the true pulsatile inlet flow.
+    pub flow_sd: f64,
+    /// The same with the harmonics that fold into the bins as unknowns,
+    /// each with a prior of its true size (see `Setting::with_folding`).
+    pub c_sd_folded: f64,
+    pub flow_sd_folded: f64,
+    /// c from the noise-free windowed table (the two-wave fit's minimum):
+    /// its distance from the truth is the model's own bias there.
+    pub c_noise_free: f64,
+    /// Resolved harmonics.
+    pub harmonics: usize,
+}
+
+/// Harmonic k = 1..=h of every position: (1/N) Σ_i S_ij e^(−ikωt_i).
+fn harmonics(table: &AreaTable, h: usize) -> Vec<Vec<C64>> {
+    let n = table.phases.len();
+    (1..=h)
+        .map(|k| {
+            (0..table.positions_cm.len())
+                .map(|j| {
+                    (0..n)
+                        .map(|i| {
+                            let th = -TAU * k as f64 * table.phases[i];
+                            C64::from_polar(table.areas_cm2[i][j], th) / n as f64
+                        })
+                        .sum()
+                })
+                .collect()
+        })
+        .collect()
+}
+
+/// The two-wave basis at harmonic k (angular frequency `w`), η and mean
+/// velocity `u`: f1, f2 at `x` and their derivatives at x = 0.
+struct TwoWave {
+    kp: f64,
+    km: f64,
+}
+
+impl TwoWave {
+    fn new(w: f64, eta: f64, u: f64) -> Self {
+        let p = eta.sqrt();
+        TwoWave {
+            kp: w * p / (1.0 + u * p),
+            km: w * p / (1.0 - u * p),
+        }
+    }
+
+    fn at(&self, x: f64) -> [C64; 2] {
+        let i = C64::i();
+        let fwd = (-i * self.kp * x).exp();
+        let bwd = (i * self.km * x).exp();
+        let f2 = if self.kp + self.km > 1e-12 {
+            (bwd - fwd) / (i * (self.kp + self.km))
+        } else {
+            C64::new(x, 0.0)
+        };
+        [(fwd + bwd) * 0.5, f2]
+    }
+
+    fn slope_at_inlet(&self) -> [C64; 2] {
+        [C64::new(0.0, 0.5 * (self.km - self.kp)), C64::new(1.0, 0.0)]
+    }
+}
+
+/// Least-squares P, Q of one harmonic's profile at η, and the residual.
+fn fit(profile: &[C64], x: &[f64], basis: &TwoWave) -> ([C64; 2], f64) {
+    let (mut a11, mut a12, mut a22) = (0.0, C64::new(0.0, 0.0), 0.0);
+    let (mut b1, mut b2) = (C64::new(0.0, 0.0), C64::new(0.0, 0.0));
+    for (d, &xj) in profile.iter().zip(x) {
+        let [f1, f2] = basis.at(xj);
+        a11 += f1.norm_sqr();
+        a22 += f2.norm_sqr();
+        a12 += f1.conj() * f2;
+        b1 += f1.conj() * d;
+        b2 += f2.conj() * d;
+    }
+    let det = a11 * a22 - a12.norm_sqr();
+    let p = (b1 * a22 - a12 * b2) / det;
+    let q = (b2 * a11 - a12.conj() * b1) / det;
+    let r = profile
+        .iter()
+        .zip(x)
+        .map(|(d, &xj)| {
+            let [f1, f2] = basis.at(xj);
+            (d - p * f1 - q * f2).norm_sqr()
+        })
+        .sum();
+    ([p, q], r)
+}
+
+/// One pair of waves in a bin's model: the two waves of `harmonic`,
+/// arriving conjugated when folded from above the bins.
+#[derive(Debug, Clone, Copy)]
+struct Pair {
+    bin: usize,
+    harmonic: usize,
+    conj: bool,
+}
+
+/// One setting's two-wave model at the truth.
+struct Setting {
+    x: Vec<f64>,
+    /// Bins 1..=bins inform c; the flow is judged over 1..=flow_bins.
+    bins: usize,
+    flow_bins: usize,
+    /// Mean velocity (cm/s), angular frequency (rad/s), true η = 1/c².
+    u: f64,
+    w: f64,
+    eta0: f64,
+    /// The window's gain at each harmonic (index k - 1) up to the phases.
+    gains: Vec<f64>,
+    /// The bins' own pairs (pair k - 1 is bin k's), then any folded ones.
+    pairs: Vec<Pair>,
+    /// Per pair, P and Q at η0: the bins' own fitted to the noise-free
+    /// windowed table, a folded pair's to its own harmonic of the tube.
+    coefs: Vec<[C64; 2]>,
+    /// Per pair, a prior variance of each real part of P and of Q (a
+    /// folded pair's size is known from the spectrum, not its phase).
+    prior: Vec<Option<[f64; 2]>>,
+    /// Variance of the real and the imaginary part of a bin's noise.
+    variance: f64,
+    /// The noise-free windowed table's harmonics.
+    data: Vec<Vec<C64>>,
+}
+
+/// θ = (η, Re P, Im P, Re Q, Im Q of pair 0, of pair 1, ...): the
+/// coefficients with a one in parameter `a` >= 1 and zeros elsewhere.
+fn unit(pairs: usize, a: usize) -> Vec<[C64; 2]> {
+    let mut out = vec![[C64::new(0.0, 0.0); 2]; pairs];
+    let (k, rest) = ((a - 1) / 4, (a - 1) % 4);
+    out[k][rest / 2] = if rest % 2 == 0 {
+        C64::new(1.0, 0.0)
+    } else {
+        C64::i()
+    };
+    out
+}
+
+impl Setting {
+    /// The bins' own waves only.
+    fn new(case: &Case) -> Self {
+        let p = case.phantom();
+        let period = p.solution.period_s();
+        let table = windowed_table(p, case.phases, case.width_s, case.shape);
+        let x = table.positions_cm.clone();
+        let bins = (case.phases - 1) / 2;
+        let count = (table.phases.len() * x.len()) as f64;
+        let mean_area = table.areas_cm2.iter().flatten().sum::<f64>() / count;
+        let mut s = Setting {
+            bins,
+            flow_bins: resolved(case.phases, case.width_s, period, case.shape).max(1),
+            u: p.truth.mean_flow_cm3_s / mean_area,
+            w: TAU / period,
+            eta0: 1.0 / (case.c * case.c),
+            gains: (1..case.phases)
+                .map(|k| window::transfer(k as f64 * case.width_s / period, case.shape.taper()))
+                .collect(),
+            pairs: (1..=bins)
+                .map(|k| Pair {
+                    bin: k,
+                    harmonic: k,
+                    conj: false,
+                })
+                .collect(),
+            coefs: Vec::new(),
+            prior: vec![None; bins],
+            variance: case.sigma * case.sigma / (2.0 * case.phases as f64),
+            data: harmonics(&table, bins),
+            x,
+        };
+        s.coefs = (1..=bins)
+            .map(|k| fit(&s.data[k - 1], &s.x, &s.basis(k, s.eta0)).0)
+            .collect();
+        s
+    }
+
+    /// Also the harmonic N - k folding into each bin k, where the window
+    /// passes at least `min_gain` of it, with a prior the size of its true
+    /// coefficients (read off 64 windowed phases of the tube, where nothing
+    /// folds).
+    fn with_folding(case: &Case, min_gain: f64) -> Self {
+        let mut s = Setting::new(case);
+        let p = case.phantom();
+        let dense = windowed_table(p, 64, case.width_s, case.shape);
+        let tube = harmonics(&dense, case.phases - 1);
+        for k in 1..=s.bins {
+            let m = case.phases - k;
+            if m <= s.bins || s.gains[m - 1].abs() < min_gain {
+                continue;
+            }
+            let ([pm, qm], _) = fit(&tube[m - 1], &s.x, &s.basis(m, s.eta0));
+            s.pairs.push(Pair {
+                bin: k,
+                harmonic: m,
+                conj: true,
+            });
+            s.coefs.push([pm, qm]);
+            s.prior
+                .push(Some([pm.norm_sqr() / 2.0, qm.norm_sqr() / 2.0]));
+        }
+        s
+    }
+
+    fn basis(&self, k: usize, eta: f64) -> TwoWave {
+        TwoWave::new(k as f64 * self.w, eta, self.u)
+    }
+
+    /// The two-wave residual of `data` at η, P and Q fitted per bin.
+    fn residual(&self, data: &[Vec<C64>], eta: f64) -> f64 {
+        (1..=self.bins)
+            .map(|k| fit(&data[k - 1], &self.x, &self.basis(k, eta)).1)
+            .sum()
+    }
+
+    /// The least-squares η of `data`: the best of a coarse grid over
+    /// 0.25-4 η0, then of a fine one between its neighbours, refined by a
+    /// parabola.
+    fn best_eta(&self, data: &[Vec<C64>]) -> f64 {
+        let coarse: Vec<f64> = (0..=60)
+            .map(|i| self.eta0 * 0.25 * 16f64.powf(i as f64 / 60.0))
+            .collect();
+        let i = self.lowest(data, &coarse);
+        let (lo, hi) = (coarse[i - 1], coarse[i + 1]);
+        let fine: Vec<f64> = (0..=40).map(|j| lo + (hi - lo) * j as f64 / 40.0).collect();
+        let j = self.lowest(data, &fine);
+        let (x0, x1, x2) = (fine[j - 1], fine[j], fine[j + 1]);
+        let [y0, y1, y2] = [x0, x1, x2].map(|e| self.residual(data, e));
+        let num = (x1 - x0).powi(2) * (y1 - y2) - (x1 - x2).powi(2) * (y1 - y0);
+        let den = (x1 - x0) * (y1 - y2) - (x1 - x2) * (y1 - y0);
+        if den.abs() > 0.0 {
+            x1 - 0.5 * num / den
+        } else {
+            x1
+        }
+    }
+
+    /// The interior grid point of least residual.
+    fn lowest(&self, data: &[Vec<C64>], grid: &[f64]) -> usize {
+        let r: Vec<f64> = grid.iter().map(|&e| self.residual(data, e)).collect();
+        (1..grid.len() - 1)
+            .min_by(|&a, &b| r[a].total_cmp(&r[b]))
+            .unwrap_or(1)
+    }
+
+    /// The model's bins at η with these coefficients (one per pair).
+    fn profiles(&self, eta: f64, coefs: &[[C64; 2]]) -> Vec<Vec<C64>> {
+        let mut out = vec![vec![C64::new(0.0, 0.0); self.x.len()]; self.bins];
+        for (pair, &[pk, qk]) in self.pairs.iter().zip(coefs) {
+            let b = self.basis(pair.harmonic, eta);
+            for (o, &xj) in out[pair.bin - 1].iter_mut().zip(&self.x) {
+                let [f1, f2] = b.at(xj);
+                let s = pk * f1 + qk * f2;
+                *o += if pair.conj { s.conj() } else { s };
+            }
+        }
+        out
+    }
+
+    /// The profiles' real and imaginary parts, stacked.
+    fn stacked(&self, eta: f64, coefs: &[[C64; 2]]) -> Vec<f64> {
+        self.profiles(eta, coefs)
+            .iter()
+            .flatten()
+            .flat_map(|s| [s.re, s.im])
+            .collect()
+    }
+
+    /// The instantaneous inlet flow's harmonics 1..=flow_bins: the linear
+    /// momentum balance at x = 0 on the bins' own waves, undone of the
+    /// window's gain.
+    fn inlet_flow(&self, eta: f64, coefs: &[[C64; 2]]) -> Vec<C64> {
+        let c2 = 1.0 / eta;
+        (1..=self.flow_bins)
+            .map(|k| {
+                let b = self.basis(k, eta);
+                let [s1, s2] = b.at(0.0);
+                let [d1, d2] = b.slope_at_inlet();
+                let [pk, qk] = coefs[k - 1];
+                let (s, ds) = (pk * s1 + qk * s2, pk * d1 + qk * d2);
+                let kw = k as f64 * self.w;
+                (s * (2.0 * self.u) + C64::i() * ds * ((c2 - self.u * self.u) / kw))
+                    / self.gains[k - 1]
+            })
+            .collect()
+    }
+
+    fn parameters(&self) -> usize {
+        1 + 4 * self.pairs.len()
+    }
+
+    /// ∂g/∂θ at the truth for a function g of (η, coefficients) linear in
+    /// the coefficients, as rows of real numbers.
+    fn jacobian<G: Fn(f64, &[[C64; 2]]) -> Vec<f64>>(&self, g: G) -> DMatrix<f64> {
+        let d = 1e-4 * self.eta0;
+        let up = g(self.eta0 + d, &self.coefs);
+        let down = g(self.eta0 - d, &self.coefs);
+        let mut out = DMatrix::zeros(up.len(), self.parameters());
+        for (row, (a, b)) in up.iter().zip(&down).enumerate() {
+            out[(row, 0)] = (a - b) / (2.0 * d);
+        }
+        for a in 1..self.parameters() {
+            for (row, v) in g(self.eta0, &unit(self.pairs.len(), a))
+                .into_iter()
+                .enumerate()
+            {
+                out[(row, a)] = v;
+            }
+        }
+        out
+    }
+
+    /// (J + priors)⁻¹: the parameters' covariance at the bound.
+    fn covariance(&self) -> DMatrix<f64> {
+        let jac = self.jacobian(|e, c| self.stacked(e, c));
+        let mut fisher = jac.transpose() * &jac / self.variance;
+        for (i, prior) in self.prior.iter().enumerate() {
+            if let Some([vp, vq]) = prior {
+                for (part, v) in [vp, vp, vq, vq].into_iter().enumerate() {
+                    let a = 1 + 4 * i + part;
+                    fisher[(a, a)] += 1.0 / v.max(f64::MIN_POSITIVE);
+                }
+            }
+        }
+        fisher.try_inverse().expect("an invertible information")
+    }
+
+    /// The bound on c (relative) and on the inlet flow (relative to the
+    /// true pulsatile RMS `rms`).
+    fn bound(&self, rms: f64) -> (f64, f64) {
+        let cov = self.covariance();
+        let flow = self.jacobian(|e, c| {
+            self.inlet_flow(e, c)
+                .into_iter()
+                .flat_map(|q| [q.re, q.im])
+                .collect()
+        });
+        // Σ_k 2|δq_k|² is the mean square of a real curve's harmonics.
+        let flow_var = 2.0 * (&flow * cov.clone() * flow.transpose()).trace();
+        (
+            cov[(0, 0)].sqrt() / (2.0 * self.eta0),
+            flow_var.sqrt() / rms,
+        )
+    }
+}
+
+/// The setting's bound (σ of its white area noise, the window told).
+pub fn bound(case: &Case) -> Bound {
+    let s = Setting::new(case);
+    let rms = pulsatile_rms(case);
+    let (c_sd, flow_sd) = s.bound(rms);
+    let (c_sd_folded, flow_sd_folded) = Setting::with_folding(case, FOLDING_GAIN).bound(rms);
+    Bound {
+        c_sd,
+        flow_sd,
+        c_sd_folded,
+        flow_sd_folded,
+        c_noise_free: 1.0 / s.best_eta(&s.data).sqrt(),
+        harmonics: s.flow_bins,
+    }
+}
+
+/// A harmonic the window passes at less than this folds in too little to
+/// model (0.05: harmonic 6 through a 0.15 s Hann window is 0.04).
+const FOLDING_GAIN: f64 = 0.05;
+
+/// RMS of the true inlet flow less its mean over the cycle.
+fn pulsatile_rms(case: &Case) -> f64 {
+    let p = case.phantom();
+    let period = p.solution.period_s();
+    let n = 512;
+    let q: Vec<f64> = (0..n)
+        .map(|i| p.solution.inlet_flow(i as f64 * period / n as f64))
+        .collect();
+    let mean = q.iter().sum::<f64>() / n as f64;
+    (q.iter().map(|v| (v - mean).powi(2)).sum::<f64>() / n as f64).sqrt()
+}
+
+/// The bound is what an efficient estimator reaches on data that follow the
+/// model exactly: 300 tables of the model's own harmonics plus white noise
+/// on every sample, fitted by least squares in η, P and Q, spread as the
+/// bound says (c and the inlet flow, each within 15 %; the sampling error of
+/// a standard deviation from 300 draws is 4 %).
+#[test]
+fn an_exact_fit_reaches_the_bound() {
+    let case = Case {
+        c: 500.0,
+        inflow: InflowShape::Harmonic,
+        phases: 10,
+        sigma: 0.003,
+        width_s: 0.15,
+        shape: WindowShape::Box,
+        length_cm: 25.0,
+    };
+    let b = bound(&case);
+    let s = Setting::new(&case);
+    let clean = s.profiles(s.eta0, &s.coefs);
+    let q_true = s.inlet_flow(s.eta0, &s.coefs);
+    let normal = Normal::new(0.0, case.sigma).unwrap();
+    let mut rng = ChaCha8Rng::seed_from_u64(7);
+    let draws = 300;
+    let (mut c_sq, mut flow_sq) = (0.0, 0.0);
+    for _ in 0..draws {
+        let noise = AreaTable {
+            heart_rate_bpm: 60.0,
+            phases: (0..case.phases)
+                .map(|i| i as f64 / case.phases as f64)
+                .collect(),
+            positions_cm: s.x.clone(),
+            areas_cm2: (0..case.phases)
+                .map(|_| s.x.iter().map(|_| normal.sample(&mut rng)).collect())
+                .collect(),
+            temporal_window_s: None,
+            error_correlation_mm: None,
+        };
+        let data: Vec<Vec<C64>> = harmonics(&noise, s.bins)
+            .iter()
+            .zip(&clean)
+            .map(|(n, c)| n.iter().zip(c).map(|(a, b)| a + b).collect())
+            .collect();
+        let eta = s.best_eta(&data);
+        c_sq += (s.eta0 / eta).sqrt().ln().powi(2);
+        let coefs: Vec<[C64; 2]> = (1..=s.bins)
+            .map(|k| fit(&data[k - 1], &s.x, &s.basis(k, eta)).0)
+            .collect();
+        flow_sq += 2.0
+            * s.inlet_flow(eta, &coefs)
+                .iter()
+                .zip(&q_true)
+                .map(|(a, b)| (a - b).norm_sqr())
+                .sum::<f64>();
+    }
+    let c_sd = (c_sq / draws as f64).sqrt();
+    let flow_sd = (flow_sq / draws as f64).sqrt() / pulsatile_rms(&case);
+    println!(
+        "c sd {:.2} % (bound {:.2} %), flow sd {:.2} % (bound {:.2} %)",
+        100.0 * c_sd,
+        100.0 * b.c_sd,
+        100.0 * flow_sd,
+        100.0 * b.flow_sd
+    );
+    assert!((c_sd / b.c_sd - 1.0).abs() < 0.15, "{c_sd} against {b:?}");
+    assert!(
+        (flow_sd / b.flow_sd - 1.0).abs() < 0.15,
+        "{flow_sd} against {b:?}"
+    );
+}
+
+/// Prints the bound of every windowed setting beside what the estimator
+/// reached there.
+#[test]
+#[ignore = "a survey: prints the bound of every setting"]
+fn bounds_of_the_windowed_settings() {
+    for case in crate::windowed::all_cases() {
+        let b = bound(&case);
+        println!(
+            "{} cm, {} ph, σ {}, {} s {:?}, c {}, {:?}: H {}, bound c sd {:.1} %, flow sd {:.1} %; folding modelled {:.1} %, {:.1} %; noise-free c {:.1} ({:+.1} %)",
+            case.length_cm,
+            case.phases,
+            case.sigma,
+            case.width_s,
+            case.shape,
+            case.c,
+            case.inflow,
+            b.harmonics,
+            100.0 * b.c_sd,
+            100.0 * b.flow_sd,
+            100.0 * b.c_sd_folded,
+            100.0 * b.flow_sd_folded,
+            b.c_noise_free,
+            100.0 * (b.c_noise_free / case.c - 1.0)
+        );
+    }
+}
