@@ -220,21 +220,26 @@ impl Setting {
         let mut s = Setting::new(case);
         let p = case.phantom();
         let dense = windowed_table(p, 64, case.width_s, case.shape);
-        let tube = harmonics(&dense, case.phases - 1);
+        let top = ALIASES_UP_TO;
+        let tube = harmonics(&dense, top);
+        let period = p.solution.period_s();
+        let n = case.phases;
         for k in 1..=s.bins {
-            let m = case.phases - k;
-            if m <= s.bins || s.gains[m - 1].abs() < min_gain {
-                continue;
+            for m in s.bins + 1..=top {
+                let conj = m % n == n - k;
+                let gain = window::transfer(m as f64 * case.width_s / period, case.shape.taper());
+                if !(conj || m % n == k) || gain.abs() < min_gain {
+                    continue;
+                }
+                let ([pm, qm], _) = fit(&tube[m - 1], &s.x, &s.basis(m, s.eta0));
+                s.pairs.push(Pair {
+                    bin: k,
+                    harmonic: m,
+                    conj,
+                });
+                s.coefs.push([pm, qm]);
+                s.prior.push(Some([pm.norm_sqr() / 2.0, qm.norm_sqr() / 2.0]));
             }
-            let ([pm, qm], _) = fit(&tube[m - 1], &s.x, &s.basis(m, s.eta0));
-            s.pairs.push(Pair {
-                bin: k,
-                harmonic: m,
-                conj: true,
-            });
-            s.coefs.push([pm, qm]);
-            s.prior
-                .push(Some([pm.norm_sqr() / 2.0, qm.norm_sqr() / 2.0]));
         }
         s
     }
@@ -397,6 +402,9 @@ pub fn bound(case: &Case) -> Bound {
     }
 }
 
+/// The highest harmonic whose folding is modelled (64 phases resolve it).
+const ALIASES_UP_TO: usize = 31;
+
 /// A harmonic the window passes at less than this folds in too little to
 /// model (0.05: harmonic 6 through a 0.15 s Hann window is 0.04).
 const FOLDING_GAIN: f64 = 0.05;
@@ -507,5 +515,115 @@ fn bounds_of_the_windowed_settings() {
             b.c_noise_free,
             100.0 * (b.c_noise_free / case.c - 1.0)
         );
+    }
+}
+
+/// The MAP η of noisy bins `data` with the folded pairs of `s` as unknowns
+/// under their prior (a ridge), scanned on a grid and refined by a parabola.
+fn map_eta(s: &Setting, data: &[Vec<C64>], sigma2_bin: f64, prior_scale: f64) -> f64 {
+    let objective = |eta: f64| -> f64 {
+        let mut total = 0.0;
+        for k in 1..=s.bins {
+            let mut cols: Vec<Vec<C64>> = Vec::new();
+            let mut ridge: Vec<f64> = Vec::new();
+            for (pair, prior) in s.pairs.iter().zip(&s.prior) {
+                if pair.bin != k {
+                    continue;
+                }
+                let b = s.basis(pair.harmonic, eta);
+                let vals: Vec<[C64; 2]> = s.x.iter().map(|&x| b.at(x)).collect();
+                for part in 0..2 {
+                    cols.push(
+                        vals.iter()
+                            .map(|v| if pair.conj { v[part].conj() } else { v[part] })
+                            .collect(),
+                    );
+                    ridge.push(match prior {
+                        Some(p) => sigma2_bin / (2.0 * p[part] * prior_scale * prior_scale),
+                        None => 0.0,
+                    });
+                }
+            }
+            let n = cols.len();
+            let a = DMatrix::from_fn(n, n, |i, j| {
+                cols[i].iter().zip(&cols[j]).map(|(u, v)| u.conj() * v).sum::<C64>()
+                    + if i == j { C64::new(ridge[i], 0.0) } else { C64::new(0.0, 0.0) }
+            });
+            let rhs = nalgebra::DVector::from_fn(n, |i, _| {
+                cols[i].iter().zip(&data[k - 1]).map(|(u, d)| u.conj() * d).sum::<C64>()
+            });
+            let Some(c) = a.lu().solve(&rhs) else {
+                return f64::INFINITY;
+            };
+            let mut r = 0.0;
+            for (j, d) in data[k - 1].iter().enumerate() {
+                let fit: C64 = (0..n).map(|i| c[i] * cols[i][j]).sum();
+                r += (d - fit).norm_sqr();
+            }
+            for i in 0..n {
+                r += ridge[i] * c[i].norm_sqr();
+            }
+            total += r;
+        }
+        total
+    };
+    let grid: Vec<f64> = (0..=80)
+        .map(|i| s.eta0 * 0.25 * 16f64.powf(i as f64 / 80.0))
+        .collect();
+    let r: Vec<f64> = grid.iter().map(|&e| objective(e)).collect();
+    let i = (1..grid.len() - 1).min_by(|&a, &b| r[a].total_cmp(&r[b])).unwrap_or(1);
+    let (lo, hi) = (grid[i - 1], grid[i + 1]);
+    let fine: Vec<f64> = (0..=30).map(|j| lo + (hi - lo) * j as f64 / 30.0).collect();
+    let rf: Vec<f64> = fine.iter().map(|&e| objective(e)).collect();
+    let j = (1..fine.len() - 1).min_by(|&a, &b| rf[a].total_cmp(&rf[b])).unwrap_or(1);
+    fine[j]
+}
+
+/// What modelling the folded harmonics under a size prior gives on the
+/// noisy windowed tables (PRIOR scales the oracle prior's size).
+#[test]
+#[ignore = "a probe: prints MAP c errors with the folding modelled"]
+fn folding_probe() {
+    let scale: f64 = std::env::var("PRIOR").ok().and_then(|v| v.parse().ok()).unwrap_or(1.0);
+    for width_s in [0.10, 0.15] {
+        for shape in [WindowShape::Box, WindowShape::Hann] {
+            for c in [500.0, 800.0] {
+                let case = Case {
+                    c,
+                    inflow: InflowShape::Physiological,
+                    phases: 10,
+                    sigma: 0.003,
+                    width_s,
+                    shape,
+                    length_cm: 25.0,
+                };
+                let s = Setting::with_folding(&case, FOLDING_GAIN);
+                let plain = Setting::new(&case);
+                let table = windowed_table(case.phantom(), case.phases, width_s, shape);
+                let v = case.sigma * case.sigma / case.phases as f64;
+                let (mut with, mut without): (Vec<f64>, Vec<f64>) = (Vec::new(), Vec::new());
+                for seed in 0..20 {
+                    let t = crate::robust::noisy(&table, case.sigma, 2000 + seed);
+                    let data = harmonics(&t, s.bins);
+                    let e = map_eta(&s, &data, v, scale);
+                    with.push(((s.eta0 / e).sqrt() - 1.0).abs());
+                    let e0 = plain.best_eta(&data);
+                    without.push(((s.eta0 / e0).sqrt() - 1.0).abs());
+                }
+                let clean = harmonics(&table, s.bins);
+                let e_clean = map_eta(&s, &clean, v, scale);
+                let dense = windowed_table(case.phantom(), 64, width_s, shape);
+                let dense_h = harmonics(&dense, s.bins);
+                let e_dense = plain.best_eta(&dense_h);
+                println!(
+                    "{c} {width_s} {shape:?}: noise-free modelled {:+.1} %, 64 phases plain {:+.1} %; folded pairs {}, median |c error| modelled {:.1} %, ignored {:.1} %",
+                    100.0 * ((s.eta0 / e_clean).sqrt() - 1.0),
+                    100.0 * ((s.eta0 / e_dense).sqrt() - 1.0),
+                    s.pairs.len() - s.bins,
+                    100.0 * crate::robust::median(with),
+                    100.0 * crate::robust::median(without)
+                );
+            }
+        }
     }
 }
