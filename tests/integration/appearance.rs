@@ -915,3 +915,85 @@ fn sources_of_the_wave_speed_error() {
         true_pos.clone(),
     );
 }
+
+/// What the images of the end-to-end study hold of the wave speed, by the
+/// Cramér–Rao bound, for a method that knew every part of the scene but the
+/// lumen's size: each slice of each phase tells the area to σ_A² = σ² / Σ
+/// (∂I/∂A)² over its pixels (∂I/∂A from two noise-free renderings of areas
+/// 1 % apart); slices are independent, so the table's bound at that noise
+/// per slice (`information::bound`, as σ_A √(slice / 1 mm) on 1 mm
+/// positions) is the images' own. Read from the lumen's edge alone (no wall
+/// or fat), at 15 HU on 2 mm slices no method identifies c: the end-to-end
+/// test asks for an honest answer there. The rendered wall's outer edge
+/// moves with the lumen (its thickness is fixed) and tells more, but a real
+/// wall's thickness varies. The bound scales as the noise and as one over
+/// the square root of the number of slices.
+#[test]
+fn the_images_bound_the_wave_speed() {
+    let lumen_only = |spec: &mut AnatomySpec| {
+        (spec.wall_mm, spec.fat_mm, spec.lung_gap_mm) = (0.0, 0.0, -1.0);
+    };
+    let walled = |_: &mut AnatomySpec| {};
+    let (area_15, c_15) = image_bound(15.0, 2.0, &lumen_only);
+    let (area_6, c_6) = image_bound(6.0, 2.0, &lumen_only);
+    let (area_1mm, c_1mm) = image_bound(15.0, 1.0, &lumen_only);
+    let (area_wall, c_wall) = image_bound(15.0, 2.0, &walled);
+    println!(
+        "σ_A per slice and c's bound, lumen's edge: 15 HU, 2 mm: {area_15:.4} cm², {:.1} %; 6 HU, 2 mm: {area_6:.4} cm², {:.1} %; 15 HU, 1 mm: {area_1mm:.4} cm², {:.1} %; with the wall, 15 HU, 2 mm: {area_wall:.4} cm², {:.1} %",
+        100.0 * c_15,
+        100.0 * c_6,
+        100.0 * c_1mm,
+        100.0 * c_wall
+    );
+    assert!((c_6 / c_15 - 0.4).abs() < 0.01, "{c_6} against {c_15}");
+    assert!(
+        (c_1mm / c_15 - 0.5f64.sqrt()).abs() < 0.03,
+        "{c_1mm} against {c_15}"
+    );
+    assert!(c_wall < c_15, "the wall's edge tells nothing: {c_wall}");
+    let m = ctaflow::engine::AnalysisOptions::default().wave_speed_model_error;
+    assert!(!crate::windowed::identifiable(c_15, m), "{c_15}");
+    assert!(crate::windowed::identifiable(c_6, m), "{c_6}");
+}
+
+/// σ_A (cm²) per slice and phase of the end-to-end rendering at `noise_hu`
+/// and `slice_mm`, changed by `change`, and the bound on c it gives.
+fn image_bound(noise_hu: f64, slice_mm: f64, change: &dyn Fn(&mut AnatomySpec)) -> (f64, f64) {
+    let mut spec = whole_aorta_spec(0.0, slice_mm, 1);
+    change(&mut spec);
+    let p = crate::windowed::long_phantom(500.0, InflowShape::Harmonic, 27.0);
+    let table = crate::windowed::windowed_table(p, 10, 0.12, WindowShape::Box);
+    let mut bigger = table.clone();
+    let eps = 0.01;
+    bigger
+        .areas_cm2
+        .iter_mut()
+        .flatten()
+        .for_each(|s| *s *= 1.0 + eps);
+    let a0 = Anatomy::new(&spec, &table).expect("anatomy");
+    let a1 = Anatomy::new(&spec, &bigger).expect("anatomy");
+    let k = a0.slices() / 2;
+    let x = a0.position_cm(a0.slice_position_mm(k));
+    let area = a0.area_cm2(0, x.clamp(0.0, 27.0));
+    let (i0, i1) = (a0.render_slice(0, k), a1.render_slice(0, k));
+    // Pixels that change by less than the HU rounding carry nothing.
+    let info: f64 = i0
+        .iter()
+        .zip(&i1)
+        .map(|(&u, &v)| f64::from(v) - f64::from(u))
+        .filter(|d| d.abs() >= 2.0)
+        .map(|d| (d / (eps * area)).powi(2))
+        .sum::<f64>()
+        / (noise_hu * noise_hu);
+    let sigma_area = info.sqrt().recip();
+    let case = crate::windowed::Case {
+        c: 500.0,
+        inflow: InflowShape::Harmonic,
+        phases: 10,
+        sigma: sigma_area * slice_mm.sqrt(),
+        width_s: 0.12,
+        shape: WindowShape::Box,
+        length_cm: 27.0,
+    };
+    (sigma_area, crate::information::bound(&case).c_sd)
+}

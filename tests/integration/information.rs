@@ -238,7 +238,8 @@ impl Setting {
                     conj,
                 });
                 s.coefs.push([pm, qm]);
-                s.prior.push(Some([pm.norm_sqr() / 2.0, qm.norm_sqr() / 2.0]));
+                s.prior
+                    .push(Some([pm.norm_sqr() / 2.0, qm.norm_sqr() / 2.0]));
             }
         }
         s
@@ -546,11 +547,23 @@ fn map_eta(s: &Setting, data: &[Vec<C64>], sigma2_bin: f64, prior_scale: f64) ->
             }
             let n = cols.len();
             let a = DMatrix::from_fn(n, n, |i, j| {
-                cols[i].iter().zip(&cols[j]).map(|(u, v)| u.conj() * v).sum::<C64>()
-                    + if i == j { C64::new(ridge[i], 0.0) } else { C64::new(0.0, 0.0) }
+                cols[i]
+                    .iter()
+                    .zip(&cols[j])
+                    .map(|(u, v)| u.conj() * v)
+                    .sum::<C64>()
+                    + if i == j {
+                        C64::new(ridge[i], 0.0)
+                    } else {
+                        C64::new(0.0, 0.0)
+                    }
             });
             let rhs = nalgebra::DVector::from_fn(n, |i, _| {
-                cols[i].iter().zip(&data[k - 1]).map(|(u, d)| u.conj() * d).sum::<C64>()
+                cols[i]
+                    .iter()
+                    .zip(&data[k - 1])
+                    .map(|(u, d)| u.conj() * d)
+                    .sum::<C64>()
             });
             let Some(c) = a.lu().solve(&rhs) else {
                 return f64::INFINITY;
@@ -571,11 +584,15 @@ fn map_eta(s: &Setting, data: &[Vec<C64>], sigma2_bin: f64, prior_scale: f64) ->
         .map(|i| s.eta0 * 0.25 * 16f64.powf(i as f64 / 80.0))
         .collect();
     let r: Vec<f64> = grid.iter().map(|&e| objective(e)).collect();
-    let i = (1..grid.len() - 1).min_by(|&a, &b| r[a].total_cmp(&r[b])).unwrap_or(1);
+    let i = (1..grid.len() - 1)
+        .min_by(|&a, &b| r[a].total_cmp(&r[b]))
+        .unwrap_or(1);
     let (lo, hi) = (grid[i - 1], grid[i + 1]);
     let fine: Vec<f64> = (0..=30).map(|j| lo + (hi - lo) * j as f64 / 30.0).collect();
     let rf: Vec<f64> = fine.iter().map(|&e| objective(e)).collect();
-    let j = (1..fine.len() - 1).min_by(|&a, &b| rf[a].total_cmp(&rf[b])).unwrap_or(1);
+    let j = (1..fine.len() - 1)
+        .min_by(|&a, &b| rf[a].total_cmp(&rf[b]))
+        .unwrap_or(1);
     fine[j]
 }
 
@@ -584,7 +601,10 @@ fn map_eta(s: &Setting, data: &[Vec<C64>], sigma2_bin: f64, prior_scale: f64) ->
 #[test]
 #[ignore = "a probe: prints MAP c errors with the folding modelled"]
 fn folding_probe() {
-    let scale: f64 = std::env::var("PRIOR").ok().and_then(|v| v.parse().ok()).unwrap_or(1.0);
+    let scale: f64 = std::env::var("PRIOR")
+        .ok()
+        .and_then(|v| v.parse().ok())
+        .unwrap_or(1.0);
     for width_s in [0.10, 0.15] {
         for shape in [WindowShape::Box, WindowShape::Hann] {
             for c in [500.0, 800.0] {

@@ -287,15 +287,21 @@ struct Allowed {
 
 fn allowed(case: &Case, c_target: f64) -> Allowed {
     let b = bound(case);
-    let m = case.options().wave_speed_model_error;
-    // Half-width of the 99 % interval in η over η.
-    let h = (Z99 * 2.0 * b.c_sd_folded).hypot(Z90 * 2.0 * m);
     let floor = case.floor();
     Allowed {
         c: MEDIAN_OF_NORMAL * b.c_sd_folded <= c_target,
         flow: floor.hypot(b.flow_sd_folded) <= floor + FLOW_MARGIN,
-        identified: h < 1.0 && ((1.0 + h) / (1.0 - h)).sqrt() <= IDENTIFIED_MAX_RATIO,
+        identified: identifiable(b.c_sd_folded, case.options().wave_speed_model_error),
     }
+}
+
+/// Whether an efficient estimator whose c has standard deviation `c_sd`
+/// (relative) calls it identified: its 99 % interval, with the model error
+/// `m` added as the estimator adds it, at most `IDENTIFIED_MAX_RATIO` wide.
+pub fn identifiable(c_sd: f64, m: f64) -> bool {
+    // Half-width of the 99 % interval in η over η.
+    let h = (Z99 * 2.0 * c_sd).hypot(Z90 * 2.0 * m);
+    h < 1.0 && ((1.0 + h) / (1.0 - h)).sqrt() <= IDENTIFIED_MAX_RATIO
 }
 
 const Z90: f64 = 1.644_853_626_951_472_2;
