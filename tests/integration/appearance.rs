@@ -997,3 +997,71 @@ fn image_bound(noise_hu: f64, slice_mm: f64, change: &dyn Fn(&mut AnatomySpec)) 
     };
     (sigma_area, crate::information::bound(&case).c_sd)
 }
+
+/// The snake's own precision on one slice against the images' bound: 60
+/// noise draws at 15 HU of the end-to-end study's middle slice, each
+/// segmented from a circle inside the lumen; the spread of the area over
+/// the draws against the Cramér–Rao bound of that slice
+/// ([`image_bound`]). On a bare lumen (no wall) the snake's edge read is
+/// within 1.3 times the bound; with the 2 mm wall and the fat beside it,
+/// whose outer edge's lobe widens the edge read and has to be separated
+/// from it, within 2.4 times the bare lumen's bound (the figures in the
+/// README). NOISE and DRAWS vary it.
+#[test]
+fn the_snake_reads_a_slice_near_its_bound() {
+    let bare = snake_spread(&|spec: &mut AnatomySpec| {
+        (spec.wall_mm, spec.fat_mm, spec.lung_gap_mm) = (0.0, 0.0, -1.0);
+    });
+    let walled = snake_spread(&|_: &mut AnatomySpec| {});
+    assert!(bare.0 <= 1.3 * bare.1, "bare lumen: spread {bare:?}");
+    assert!(
+        walled.0 <= 2.4 * bare.1,
+        "walled: spread {walled:?}, bare bound {}",
+        bare.1
+    );
+}
+
+/// The snake's spread of one slice's area (cm²) over noise draws of the
+/// rendering `change` makes, and that slice's bound.
+fn snake_spread(change: &dyn Fn(&mut AnatomySpec)) -> (f64, f64) {
+    use ctaflow::imaging::filter::{Plane, gaussian};
+    use ctaflow::imaging::snake::{EdgeMap, Snake, SnakeParams, polygon_area};
+    let (noise, draws) = (env("NOISE", 15.0), env("DRAWS", 60.0) as u64);
+    let (bound_area, _) = image_bound(noise, 2.0, change);
+    let p = crate::windowed::long_phantom(500.0, InflowShape::Harmonic, 27.0);
+    let table = crate::windowed::windowed_table(p, 10, 0.12, WindowShape::Box);
+    let snake = Snake::new(SnakeParams::default());
+    let mut areas = Vec::new();
+    for seed in 1..=draws {
+        let mut spec = whole_aorta_spec(noise, 2.0, seed);
+        change(&mut spec);
+        let a = Anatomy::new(&spec, &table).expect("anatomy");
+        let (rows, cols) = (spec.rows as usize, spec.columns as usize);
+        let img = a.render_slice(0, a.slices() / 2);
+        // The lumen's centre and size from the pixels above its midpoint.
+        let (mut n, mut sr, mut sc) = (0.0, 0.0, 0.0);
+        for (i, &v) in img.iter().enumerate() {
+            if v > 200 {
+                n += 1.0;
+                sr += (i / cols) as f64;
+                sc += (i % cols) as f64;
+            }
+        }
+        let radius = (n / std::f64::consts::PI).sqrt();
+        let plane = Plane::crop(&img, cols, 0, 0, rows, cols);
+        let smooth_px = snake.params().smooth_px;
+        let smooth = gaussian(&plane, smooth_px);
+        let levels = Some((spec.lumen_hu, spec.tissue_hu));
+        let edges = EdgeMap::from_smoothed(plane, smooth, smooth_px, levels);
+        let c = snake.run(&edges, &snake.circle([sr / n, sc / n], 0.7 * radius));
+        let px = spec.pixel_spacing_mm;
+        areas.push(polygon_area(&c.points).abs() * px * px / 100.0);
+    }
+    let mean = areas.iter().sum::<f64>() / areas.len() as f64;
+    let var = areas.iter().map(|a| (a - mean).powi(2)).sum::<f64>() / (areas.len() - 1) as f64;
+    println!(
+        "{noise} HU, {draws} draws: area {mean:.4} cm², spread {:.5} cm², bound {bound_area:.5} cm²",
+        var.sqrt()
+    );
+    (var.sqrt(), bound_area)
+}
