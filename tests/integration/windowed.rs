@@ -373,8 +373,6 @@ fn a_long_segment_at_ten_phases_is_measured() {
             "500 Physiological 10 0.003 0.1 Box flow",
             "500 Physiological 10 0.003 0.1 Box identified",
             "800 Physiological 10 0.003 0.1 Box c",
-            "800 Physiological 10 0.003 0.1 Box flow",
-            "500 Harmonic 10 0.003 0.1 Hann identified",
             "500 Physiological 10 0.003 0.1 Hann c",
             "500 Physiological 10 0.003 0.1 Hann flow",
             "500 Physiological 10 0.003 0.1 Hann identified",
@@ -556,14 +554,16 @@ fn probe_case(default: &str) -> Case {
 /// For researchers: one setting's draws in detail, chosen by environment
 /// variables (`PROBE="c inflow phases sigma width shape length"`, e.g.
 /// `PROBE="500 physiological 10 0.003 0.1 box 25" cargo test --release --test
-/// integration windowed_probe -- --ignored --nocapture`).
+/// integration windowed_probe -- --ignored --nocapture`; PROBE_DRAWS draws,
+/// 5 unless told).
 #[test]
 #[ignore]
 fn windowed_probe() {
     let case = probe_case("500 physiological 10 0.003 0.1 box 25");
     let p = case.phantom();
     let table = windowed_table(p, case.phases, case.width_s, case.shape);
-    for s in 0..5 {
+    let draws = std::env::var("PROBE_DRAWS").map_or(5, |v| v.parse().unwrap_or(5));
+    for s in 0..draws {
         let r = reconstruct(&noisy(&table, case.sigma, 2000 + s), &case.options()).unwrap();
         let rb = r.robust.as_ref().unwrap();
         println!(

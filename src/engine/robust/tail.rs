@@ -16,6 +16,9 @@ const P_MIN: f64 = 1.5;
 const P_MAX: f64 = 2.0;
 /// Default exponent when too few upper bins rise above the noise.
 const P_DEFAULT: f64 = 4.0;
+/// The window's least gain at the last bin for its being in the noise to
+/// bound the spectrum beyond it.
+const SEEN_GAIN: f64 = 0.3;
 
 /// Real amplitudes (of cos/sin) of the unresolved harmonics m = K+1..=m_max,
 /// in the tube (before the temporal window).
@@ -89,9 +92,23 @@ pub fn estimate(h: &Harmonics, sigma: f64, theta: &[f64], m_max: usize) -> Tail 
         area: Vec::new(),
         flow: Vec::new(),
     };
-    let Some(area_law) = PowerLaw::through(&upper, &all, |k| amp[k - 1]) else {
+    let Some(mut area_law) = PowerLaw::through(&upper, &all, |k| amp[k - 1]) else {
         return empty;
     };
+    // A spectrum that has fallen into the noise by the last bin is steeper
+    // there than the law's clamp allows (a smooth pulse of three harmonics
+    // at 10 phases): the law is steepened from the last significant bin to
+    // pass below the noise at the last bin, where the window leaves enough
+    // of it to tell.
+    let top_gain = h.gain(k_max).abs();
+    if let Some(&last) = all.last()
+        && last < k_max
+        && !significant(k_max)
+        && top_gain >= SEEN_GAIN
+    {
+        let ceiling = 2.0 * (2.0 * noise).sqrt() / top_gain;
+        area_law = area_law.below(last, amp[last - 1], k_max, ceiling);
+    }
     // The flow's own spectrum, extrapolated alike. A reflected wave makes
     // the flow per area differ from harmonic to harmonic (a standing wave:
     // at 8 m/s over 25 cm the physiological pulse's ratio is 560 cm/s at
@@ -152,6 +169,19 @@ impl PowerLaw {
     fn at(&self, m: usize) -> f64 {
         (self.log_a0 - self.p * (m as f64).ln()).exp()
     }
+
+    /// This law, or one through `amp` at bin `from` steep enough to be at
+    /// most `ceiling` at bin `to` (> from), whichever is lower there.
+    fn below(self, from: usize, amp: f64, to: usize, ceiling: f64) -> Self {
+        if self.at(to) <= ceiling || amp <= ceiling || ceiling <= 0.0 {
+            return self;
+        }
+        let p = (amp / ceiling).ln() / (to as f64 / from as f64).ln();
+        Self {
+            log_a0: amp.ln() + p * (from as f64).ln(),
+            p,
+        }
+    }
 }
 
 /// The bin (1..=k_bins) harmonic m falls into at N equally spaced phases,
@@ -211,6 +241,49 @@ mod tests {
         // upper bins' line.
         let (m, a, _) = tail.harmonics().next().unwrap();
         assert!(a < 2.0 * area(4) && a > 2.0 * area(m), "{a}");
+    }
+
+    /// A smooth pulse of three harmonics at 10 phases: bin 4 is in the
+    /// noise, so the tail beyond it must be too (the clamped law alone,
+    /// m^-2 from bins 2 and 3, would put harmonic 5 at 36 % of harmonic 3
+    /// and drop bins from the wave-speed fit for aliases that are not
+    /// there).
+    #[test]
+    fn a_spectrum_that_ends_in_the_noise_keeps_its_tail_there() {
+        let (phases, bins, sigma) = (10, 4, 1e-3);
+        let area = |k: usize| {
+            if k < 4 {
+                0.05 * (k as f64).powi(-2)
+            } else {
+                0.0
+            }
+        };
+        let x: Vec<f64> = (0..11).map(|j| j as f64 - 5.0).collect();
+        let h = Harmonics {
+            omega: std::f64::consts::TAU,
+            phases,
+            s0: vec![4.0; x.len()],
+            sk: (1..=bins)
+                .map(|k| vec![Complex::new(area(k), 0.0); x.len()])
+                .collect(),
+            x,
+            center: 12.5,
+            window: TemporalWindow::instant(1.0),
+            phase_bins: bins,
+            stated_correlation_samples: 1.0,
+        };
+        let tail = estimate(&h, sigma, &[], 2 * phases);
+        // Bin 4's amplitude at the significance threshold (3 noise powers).
+        let ceiling = 2.0 * (2.0 * sigma * sigma / phases as f64).sqrt();
+        let clamped = |m: usize| 2.0 * area(3) * (3.0 / m as f64).powi(2);
+        for (m, a, _) in tail.harmonics() {
+            assert!(a < ceiling, "harmonic {m}: {a} above the noise {ceiling}");
+            assert!(
+                a < 0.05 * clamped(m),
+                "harmonic {m}: {a} against {}",
+                clamped(m)
+            );
+        }
     }
 
     #[test]
