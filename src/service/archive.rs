@@ -124,10 +124,6 @@ pub struct StudyRow {
     /// of its instances.
     pub description: Option<String>,
     pub study_date: Option<String>,
-    /// Until when a transfer on some server holds the study, and which
-    /// server (see [`Archive::renew_arrivals`]).
-    pub arriving_until_ms: Option<i64>,
-    pub arriving_by: Option<String>,
 }
 
 /// How often a server renews the stamps of the studies its transfers hold,
@@ -138,7 +134,7 @@ const ARRIVING_STAMP_MS: i64 = 10_000;
 /// A study row with its instance counts, then `rest`.
 fn study_select(backend: Backend, rest: &str) -> sqlx::AssertSqlSafe<String> {
     sqlx::AssertSqlSafe(format!(
-        "SELECT s.study_uid, s.created_ms, s.updated_ms, s.arriving_until_ms, s.arriving_by, \
+        "SELECT s.study_uid, s.created_ms, s.updated_ms, \
          COUNT(i.sop_instance_uid) AS instances, COUNT(DISTINCT i.series_uid) AS series, \
          CAST(COALESCE(SUM(i.size_bytes), 0) AS BIGINT) AS size_bytes, {} AS modalities, \
          MAX(i.study_description) AS description, MAX(i.study_date) AS study_date \
@@ -336,12 +332,19 @@ impl Archive {
     /// store (its unexpired stamp), is bringing instances of the study.
     /// This server's own stamp is not read: its transfers are known here
     /// the moment they end, before the stamp is cleared.
-    pub fn arriving_anywhere(&self, row: &StudyRow) -> bool {
-        self.arriving(&row.study_uid)
-            || (row
-                .arriving_until_ms
-                .is_some_and(|t| t > super::store::now_ms())
-                && row.arriving_by.as_deref() != Some(&*self.holder))
+    pub async fn arriving_anywhere(&self, study_uid: &str) -> Result<bool, StoreError> {
+        if self.arriving(study_uid) {
+            return Ok(true);
+        }
+        let others: i64 = sqlx::query_scalar(
+            "SELECT COUNT(*) FROM arrivals WHERE study_uid = $1 AND holder <> $2 AND until_ms > $3",
+        )
+        .bind(study_uid)
+        .bind(&*self.holder)
+        .bind(super::store::now_ms())
+        .fetch_one(&self.pool)
+        .await?;
+        Ok(others > 0)
     }
 
     pub fn tmp_dir(&self) -> &Path {
@@ -462,15 +465,17 @@ impl Archive {
         self.stamp_arriving(&held).await?;
         for uid in ended {
             // Only this server's own stamp: another's holds on.
-            sqlx::query(
-                "UPDATE studies SET arriving_until_ms = NULL, arriving_by = NULL \
-                 WHERE study_uid = $1 AND arriving_by = $2",
-            )
-            .bind(uid)
-            .bind(&*self.holder)
+            sqlx::query("DELETE FROM arrivals WHERE study_uid = $1 AND holder = $2")
+                .bind(uid)
+                .bind(&*self.holder)
+                .execute(&self.pool)
+                .await?;
+        }
+        // Stamps of servers that stopped, long expired.
+        sqlx::query("DELETE FROM arrivals WHERE until_ms < $1")
+            .bind(super::store::now_ms() - ARRIVING_STAMP_MS)
             .execute(&self.pool)
             .await?;
-        }
         Ok(())
     }
 
@@ -478,11 +483,12 @@ impl Archive {
         let until = super::store::now_ms() + ARRIVING_STAMP_MS;
         for uid in uids {
             sqlx::query(
-                "UPDATE studies SET arriving_until_ms = $1, arriving_by = $2 WHERE study_uid = $3",
+                "INSERT INTO arrivals (study_uid, holder, until_ms) VALUES ($1, $2, $3) \
+                 ON CONFLICT (study_uid, holder) DO UPDATE SET until_ms = excluded.until_ms",
             )
-            .bind(until)
-            .bind(&*self.holder)
             .bind(uid)
+            .bind(&*self.holder)
+            .bind(until)
             .execute(&self.pool)
             .await?;
         }
@@ -757,7 +763,8 @@ impl Archive {
         Ok(sqlx::query_as(
             "SELECT study_uid, updated_ms FROM studies WHERE updated_ms <= $1 \
              AND (auto_checked_ms IS NULL OR auto_checked_ms < updated_ms) \
-             AND (arriving_until_ms IS NULL OR arriving_until_ms <= $2) ORDER BY updated_ms LIMIT 20",
+             AND NOT EXISTS (SELECT 1 FROM arrivals a WHERE a.study_uid = studies.study_uid \
+             AND a.until_ms > $2) ORDER BY updated_ms LIMIT 20",
         )
         .bind(cutoff_ms)
         .bind(super::store::now_ms())

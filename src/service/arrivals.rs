@@ -4,7 +4,7 @@
 //! grid looks like: half a zip's phases make a regular grid too.
 //!
 //! Kept in memory for this server's own transfers; other servers on the
-//! same store learn of them from the study's `arriving_until_ms`, which
+//! same store learn of them from this server's row in `arrivals`, which
 //! [`Archive::renew_arrivals`](super::archive::Archive::renew_arrivals)
 //! keeps stamped while they last.
 

@@ -667,6 +667,56 @@ async fn a_transfer_on_one_server_holds_its_study_on_the_others() {
     );
 }
 
+/// Two servers receiving one study at once each hold it: when one's
+/// association ends, the study stays arriving on both while the other's
+/// lasts (from the moment it ends, sampled over 5 s, past two renewals),
+/// nothing is analysed, and it is complete once both have ended.
+#[tokio::test(flavor = "multi_thread", worker_threads = 4)]
+async fn a_study_held_by_two_servers_waits_for_both() {
+    let pg = Postgres::start("holders-pg");
+    let dir = temp_dir("holders-cluster");
+    let args = [
+        "--database-url",
+        pg.url.as_str(),
+        "--workers",
+        "0",
+        "--auto-analyze-after-seconds",
+        "1",
+        "--dicom-listen",
+        "127.0.0.1:0",
+    ];
+    let a = App::start_in(&dir, &args);
+    let b = App::start_in(&dir, &args);
+    let spec = crate::imaging::small_spec("holders-cluster");
+    let files = write_pattern(&spec, &temp_dir("holders-cluster-files"));
+    let uid = spec.study_uid();
+    let half = files.len() / 2;
+    // B first, then A: A's stamp is the last written when A's ends.
+    let mut on_b = crate::dimse::store_association(b.dicom.unwrap(), &files[half]);
+    for (i, f) in files[half..].iter().enumerate() {
+        assert_eq!(crate::dimse::store_on(&mut on_b, i as u16 + 1, f), 0);
+    }
+    let mut on_a = crate::dimse::store_association(a.dicom.unwrap(), &files[0]);
+    for (i, f) in files[..half].iter().enumerate() {
+        assert_eq!(crate::dimse::store_on(&mut on_a, i as u16 + 1, f), 0);
+    }
+    on_a.release().expect("a released association");
+    for _ in 0..10 {
+        for app in [&a, &b] {
+            let view = app.get("/v1/studies/{study_uid}", &[&uid]).await.json();
+            assert_eq!(
+                view["arriving"], true,
+                "B's transfer still holds it: {view}"
+            );
+        }
+        tokio::time::sleep(Duration::from_millis(500)).await;
+    }
+    let list = a.get("/v1/analyses", &[]).await.json();
+    assert_eq!(list["items"].as_array().unwrap().len(), 0, "{list}");
+    on_b.release().expect("a released association");
+    crate::studies::assert_complete_once_settled(&a, &uid, Duration::from_secs(5)).await;
+}
+
 impl Postgres {
     /// A fresh database on this server, for one test's store.
     pub async fn database(&self, name: &str) -> String {

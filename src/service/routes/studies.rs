@@ -297,7 +297,7 @@ pub async fn summarise(archive: &Archive, study_uid: &str) -> ApiResult<Option<S
     let layout = tokio::task::spawn_blocking(move || StudyLayout::from_instances(&metas))
         .await
         .map_err(|_| Problem::internal())?;
-    let arriving = archive.arriving_anywhere(&row);
+    let arriving = archive.arriving_anywhere(study_uid).await?;
     Ok(Some(study_view(&row, &layout, declared, arriving)))
 }
 
