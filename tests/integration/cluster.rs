@@ -615,6 +615,23 @@ async fn a_change_on_one_server_shows_on_another_within_a_second(
     assert_eq!(cached.get("/v1/analyses/{id}", &[id]).await.status, 404);
 }
 
+/// A server of the arrival tests: on `pg`, no workers, a 1 s quiet period,
+/// and a DIMSE listener when `dicom`.
+fn arrival_args(pg: &Postgres, dicom: bool) -> Vec<&str> {
+    let mut v = vec![
+        "--database-url",
+        pg.url.as_str(),
+        "--workers",
+        "0",
+        "--auto-analyze-after-seconds",
+        "1",
+    ];
+    if dicom {
+        v.extend(["--dicom-listen", "127.0.0.1:0"]);
+    }
+    v
+}
+
 /// A DIMSE association open on one server holds its study on every server
 /// of the store: the other's view says arriving, refuses to analyse it and
 /// its quiet-period sweep leaves it, though the association is idle for
@@ -624,22 +641,8 @@ async fn a_change_on_one_server_shows_on_another_within_a_second(
 async fn a_transfer_on_one_server_holds_its_study_on_the_others() {
     let pg = Postgres::start("arriving-pg");
     let dir = temp_dir("arriving-cluster");
-    let args = |dicom: bool| {
-        let mut v = vec![
-            "--database-url",
-            pg.url.as_str(),
-            "--workers",
-            "0",
-            "--auto-analyze-after-seconds",
-            "1",
-        ];
-        if dicom {
-            v.extend(["--dicom-listen", "127.0.0.1:0"]);
-        }
-        v
-    };
-    let a = App::start_in(&dir, &args(true));
-    let b = App::start_in(&dir, &args(false));
+    let a = App::start_in(&dir, &arrival_args(&pg, true));
+    let b = App::start_in(&dir, &arrival_args(&pg, false));
     let spec = crate::imaging::small_spec("arriving-cluster");
     let files = write_pattern(&spec, &temp_dir("arriving-cluster-files"));
     let uid = spec.study_uid();
@@ -675,18 +678,8 @@ async fn a_transfer_on_one_server_holds_its_study_on_the_others() {
 async fn a_study_held_by_two_servers_waits_for_both() {
     let pg = Postgres::start("holders-pg");
     let dir = temp_dir("holders-cluster");
-    let args = [
-        "--database-url",
-        pg.url.as_str(),
-        "--workers",
-        "0",
-        "--auto-analyze-after-seconds",
-        "1",
-        "--dicom-listen",
-        "127.0.0.1:0",
-    ];
-    let a = App::start_in(&dir, &args);
-    let b = App::start_in(&dir, &args);
+    let a = App::start_in(&dir, &arrival_args(&pg, true));
+    let b = App::start_in(&dir, &arrival_args(&pg, true));
     let spec = crate::imaging::small_spec("holders-cluster");
     let files = write_pattern(&spec, &temp_dir("holders-cluster-files"));
     let uid = spec.study_uid();

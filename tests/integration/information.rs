@@ -256,34 +256,9 @@ impl Setting {
             .sum()
     }
 
-    /// The least-squares η of `data`: the best of a coarse grid over
-    /// 0.25-4 η0, then of a fine one between its neighbours, refined by a
-    /// parabola.
+    /// The least-squares η of `data`.
     fn best_eta(&self, data: &[Vec<C64>]) -> f64 {
-        let coarse: Vec<f64> = (0..=60)
-            .map(|i| self.eta0 * 0.25 * 16f64.powf(i as f64 / 60.0))
-            .collect();
-        let i = self.lowest(data, &coarse);
-        let (lo, hi) = (coarse[i - 1], coarse[i + 1]);
-        let fine: Vec<f64> = (0..=40).map(|j| lo + (hi - lo) * j as f64 / 40.0).collect();
-        let j = self.lowest(data, &fine);
-        let (x0, x1, x2) = (fine[j - 1], fine[j], fine[j + 1]);
-        let [y0, y1, y2] = [x0, x1, x2].map(|e| self.residual(data, e));
-        let num = (x1 - x0).powi(2) * (y1 - y2) - (x1 - x2).powi(2) * (y1 - y0);
-        let den = (x1 - x0) * (y1 - y2) - (x1 - x2) * (y1 - y0);
-        if den.abs() > 0.0 {
-            x1 - 0.5 * num / den
-        } else {
-            x1
-        }
-    }
-
-    /// The interior grid point of least residual.
-    fn lowest(&self, data: &[Vec<C64>], grid: &[f64]) -> usize {
-        let r: Vec<f64> = grid.iter().map(|&e| self.residual(data, e)).collect();
-        (1..grid.len() - 1)
-            .min_by(|&a, &b| r[a].total_cmp(&r[b]))
-            .unwrap_or(1)
+        least_eta(self.eta0, |e| self.residual(data, e))
     }
 
     /// The model's bins at η with these coefficients (one per pair).
@@ -387,6 +362,33 @@ impl Setting {
     }
 }
 
+/// The η in 0.25-4 `eta0` where `objective` is least: the best of a coarse
+/// grid, then of a fine one between its neighbours, refined by a parabola.
+fn least_eta(eta0: f64, objective: impl Fn(f64) -> f64) -> f64 {
+    let lowest = |grid: &[f64]| {
+        let r: Vec<f64> = grid.iter().map(|&e| objective(e)).collect();
+        (1..grid.len() - 1)
+            .min_by(|&a, &b| r[a].total_cmp(&r[b]))
+            .unwrap_or(1)
+    };
+    let coarse: Vec<f64> = (0..=60)
+        .map(|i| eta0 * 0.25 * 16f64.powf(i as f64 / 60.0))
+        .collect();
+    let i = lowest(&coarse);
+    let (lo, hi) = (coarse[i - 1], coarse[i + 1]);
+    let fine: Vec<f64> = (0..=40).map(|j| lo + (hi - lo) * j as f64 / 40.0).collect();
+    let j = lowest(&fine);
+    let (x0, x1, x2) = (fine[j - 1], fine[j], fine[j + 1]);
+    let [y0, y1, y2] = [x0, x1, x2].map(&objective);
+    let num = (x1 - x0).powi(2) * (y1 - y2) - (x1 - x2).powi(2) * (y1 - y0);
+    let den = (x1 - x0) * (y1 - y2) - (x1 - x2) * (y1 - y0);
+    if den.abs() > 0.0 {
+        x1 - 0.5 * num / den
+    } else {
+        x1
+    }
+}
+
 /// The setting's bound (σ of its white area noise, the window told).
 pub fn bound(case: &Case) -> Bound {
     let s = Setting::new(case);
@@ -412,14 +414,10 @@ const FOLDING_GAIN: f64 = 0.05;
 
 /// RMS of the true inlet flow less its mean over the cycle.
 fn pulsatile_rms(case: &Case) -> f64 {
-    let p = case.phantom();
-    let period = p.solution.period_s();
-    let n = 512;
-    let q: Vec<f64> = (0..n)
-        .map(|i| p.solution.inlet_flow(i as f64 * period / n as f64))
-        .collect();
-    let mean = q.iter().sum::<f64>() / n as f64;
-    (q.iter().map(|v| (v - mean).powi(2)).sum::<f64>() / n as f64).sqrt()
+    let q = crate::windowed::inlet_flow_samples(case.phantom());
+    let n = q.len() as f64;
+    let mean = q.iter().sum::<f64>() / n;
+    (q.iter().map(|v| (v - mean).powi(2)).sum::<f64>() / n).sqrt()
 }
 
 /// The bound is what an efficient estimator reaches on data that follow the
@@ -500,14 +498,8 @@ fn bounds_of_the_windowed_settings() {
     for case in crate::windowed::all_cases() {
         let b = bound(&case);
         println!(
-            "{} cm, {} ph, σ {}, {} s {:?}, c {}, {:?}: H {}, bound c sd {:.1} %, flow sd {:.1} %; folding modelled {:.1} %, {:.1} %; noise-free c {:.1} ({:+.1} %)",
-            case.length_cm,
-            case.phases,
-            case.sigma,
-            case.width_s,
-            case.shape,
-            case.c,
-            case.inflow,
+            "{}: H {}, bound c sd {:.1} %, flow sd {:.1} %; folding modelled {:.1} %, {:.1} %; noise-free c {:.1} ({:+.1} %)",
+            case.describe(),
             b.harmonics,
             100.0 * b.c_sd,
             100.0 * b.flow_sd,
@@ -580,20 +572,7 @@ fn map_eta(s: &Setting, data: &[Vec<C64>], sigma2_bin: f64, prior_scale: f64) ->
         }
         total
     };
-    let grid: Vec<f64> = (0..=80)
-        .map(|i| s.eta0 * 0.25 * 16f64.powf(i as f64 / 80.0))
-        .collect();
-    let r: Vec<f64> = grid.iter().map(|&e| objective(e)).collect();
-    let i = (1..grid.len() - 1)
-        .min_by(|&a, &b| r[a].total_cmp(&r[b]))
-        .unwrap_or(1);
-    let (lo, hi) = (grid[i - 1], grid[i + 1]);
-    let fine: Vec<f64> = (0..=30).map(|j| lo + (hi - lo) * j as f64 / 30.0).collect();
-    let rf: Vec<f64> = fine.iter().map(|&e| objective(e)).collect();
-    let j = (1..fine.len() - 1)
-        .min_by(|&a, &b| rf[a].total_cmp(&rf[b]))
-        .unwrap_or(1);
-    fine[j]
+    least_eta(s.eta0, objective)
 }
 
 /// What modelling the folded harmonics under a size prior gives on the

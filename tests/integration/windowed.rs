@@ -12,7 +12,7 @@ use std::f64::consts::TAU;
 use std::sync::{Arc, Mutex, OnceLock};
 
 use ctaflow::engine::options::WaveSpeedPrior;
-use ctaflow::engine::robust::speed::IDENTIFIED_MAX_RATIO;
+use ctaflow::engine::robust::speed::{IDENTIFIED_MAX_RATIO, Z90, Z99};
 use ctaflow::engine::verdict::{Basis, HeadlineMethod, ReasonCode, VerdictKind};
 use ctaflow::engine::window::{self, WindowShape};
 use ctaflow::engine::{AnalysisOptions, AreaTable, Method, reconstruct};
@@ -85,11 +85,8 @@ pub fn resolved(phases: usize, width_s: f64, period_s: f64, shape: WindowShape) 
 /// F: the relative L2 of the true pulsatile inlet flow above harmonic `h`
 /// (from a 512-sample DFT of the prescribed inflow).
 pub fn truncation_floor(p: &Phantom, h: usize) -> f64 {
-    let n = 512;
-    let period = p.solution.period_s();
-    let q: Vec<f64> = (0..n)
-        .map(|i| p.solution.inlet_flow(i as f64 * period / n as f64))
-        .collect();
+    let q = inlet_flow_samples(p);
+    let n = q.len();
     let power = |m: usize| {
         let (mut a, mut b) = (0.0, 0.0);
         for (i, v) in q.iter().enumerate() {
@@ -102,6 +99,15 @@ pub fn truncation_floor(p: &Phantom, h: usize) -> f64 {
     let all: f64 = (1..n / 2).map(power).sum();
     let above: f64 = (h + 1..n / 2).map(power).sum();
     (above / all).sqrt()
+}
+
+/// The true inlet flow at 512 equally spaced times of the cycle.
+pub fn inlet_flow_samples(p: &Phantom) -> Vec<f64> {
+    let n = 512;
+    let period = p.solution.period_s();
+    (0..n)
+        .map(|i| p.solution.inlet_flow(i as f64 * period / n as f64))
+        .collect()
 }
 
 /// One ground-truth setting.
@@ -128,6 +134,14 @@ impl Case {
             self.width_s.to_bits(),
             self.shape,
             self.length_cm.to_bits(),
+        )
+    }
+
+    /// The setting in words, as the surveys print it.
+    pub fn describe(&self) -> String {
+        format!(
+            "{} cm, {} phases, σ {} cm², window {} s {:?}, c {} cm/s, {:?}",
+            self.length_cm, self.phases, self.sigma, self.width_s, self.shape, self.c, self.inflow
         )
     }
 
@@ -229,14 +243,8 @@ pub fn stats(case: Case) -> Stats {
         floor: case.floor(),
     };
     println!(
-        "{} cm, {} phases, σ {} cm², window {} s {:?}, c {} cm/s, {:?}: |c error| {:.1} %, flow error {:.1} % (F {:.1} %), identified {:.0} %, of those c covered {:.0} %, band holds {:.0} %, Birge {:.1}",
-        case.length_cm,
-        case.phases,
-        case.sigma,
-        case.width_s,
-        case.shape,
-        case.c,
-        case.inflow,
+        "{}: |c error| {:.1} %, flow error {:.1} % (F {:.1} %), identified {:.0} %, of those c covered {:.0} %, band holds {:.0} %, Birge {:.1}",
+        case.describe(),
         100.0 * s.c_error,
         100.0 * s.flow_error,
         100.0 * s.floor,
@@ -304,8 +312,6 @@ pub fn identifiable(c_sd: f64, m: f64) -> bool {
     h < 1.0 && ((1.0 + h) / (1.0 - h)).sqrt() <= IDENTIFIED_MAX_RATIO
 }
 
-const Z90: f64 = 1.644_853_626_951_472_2;
-const Z99: f64 = 2.575_829_303_548_900_4;
 /// The median of |z| for a standard normal z.
 const MEDIAN_OF_NORMAL: f64 = 0.674_489_750_196_081_7;
 /// The flow target: F + 4 points.

@@ -78,9 +78,9 @@ pub(crate) fn correction_at(res: &mut Residual, eta: f64, mean_area: f64) -> Opt
 /// Grid points on each side of η = 0.
 const GRID_HALF_POINTS: usize = 120;
 /// z of the 95th percentile: a 90 % interval is ±Z90 standard deviations.
-const Z90: f64 = 1.644_853_626_951_472_2;
+pub const Z90: f64 = 1.644_853_626_951_472_2;
 /// z of the 99.5th percentile (a 99 % interval).
-const Z99: f64 = 2.575_829_303_548_900_4;
+pub const Z99: f64 = 2.575_829_303_548_900_4;
 /// The widest 99 % interval (c_high / c_low, model error included) that
 /// still counts as identifying c: an estimate inside an interval this wide
 /// that holds the truth is within about 20 % of it (with the 90 % interval

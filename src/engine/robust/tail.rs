@@ -203,18 +203,11 @@ mod tests {
     use crate::engine::window::TemporalWindow;
     use nalgebra::Complex;
 
-    /// A standing wave makes the flow per area grow with the harmonic: an
-    /// area spectrum falling as m^-2.5 beside a flow falling as m^-1.5
-    /// (ratio 1000 m cm/s). The missing flow is the flow's own power law,
-    /// not the area's tail times the ratio of the resolved bins (which
-    /// gives 58 % of it at harmonic 5 and less beyond).
-    #[test]
-    fn the_missing_flow_follows_the_flow_spectrum_when_the_ratio_drifts() {
-        let (phases, bins) = (10, 4);
-        let area = |k: usize| 0.05 * (k as f64).powf(-2.5);
-        let flow = |k: usize| 100.0 * (k as f64).powf(-1.5);
+    /// Bins 1..=bins of `phases` instantaneous phases, each of amplitude
+    /// `area(k)` at every one of 11 positions.
+    fn flat_bins(phases: usize, bins: usize, area: impl Fn(usize) -> f64) -> Harmonics {
         let x: Vec<f64> = (0..11).map(|j| j as f64 - 5.0).collect();
-        let h = Harmonics {
+        Harmonics {
             omega: std::f64::consts::TAU,
             phases,
             s0: vec![4.0; x.len()],
@@ -226,7 +219,20 @@ mod tests {
             window: TemporalWindow::instant(1.0),
             phase_bins: bins,
             stated_correlation_samples: 1.0,
-        };
+        }
+    }
+
+    /// A standing wave makes the flow per area grow with the harmonic: an
+    /// area spectrum falling as m^-2.5 beside a flow falling as m^-1.5
+    /// (ratio 1000 m cm/s). The missing flow is the flow's own power law,
+    /// not the area's tail times the ratio of the resolved bins (which
+    /// gives 58 % of it at harmonic 5 and less beyond).
+    #[test]
+    fn the_missing_flow_follows_the_flow_spectrum_when_the_ratio_drifts() {
+        let (phases, bins) = (10, 4);
+        let area = |k: usize| 0.05 * (k as f64).powf(-2.5);
+        let flow = |k: usize| 100.0 * (k as f64).powf(-1.5);
+        let h = flat_bins(phases, bins, area);
         let theta: Vec<f64> = (1..=bins).flat_map(|k| [flow(k), 0.0]).collect();
         let tail = estimate(&h, 1e-6, &theta, 2 * phases);
         assert_eq!(tail.first, 5);
@@ -258,20 +264,7 @@ mod tests {
                 0.0
             }
         };
-        let x: Vec<f64> = (0..11).map(|j| j as f64 - 5.0).collect();
-        let h = Harmonics {
-            omega: std::f64::consts::TAU,
-            phases,
-            s0: vec![4.0; x.len()],
-            sk: (1..=bins)
-                .map(|k| vec![Complex::new(area(k), 0.0); x.len()])
-                .collect(),
-            x,
-            center: 12.5,
-            window: TemporalWindow::instant(1.0),
-            phase_bins: bins,
-            stated_correlation_samples: 1.0,
-        };
+        let h = flat_bins(phases, bins, area);
         let tail = estimate(&h, sigma, &[], 2 * phases);
         // Bin 4's amplitude at the significance threshold (3 noise powers).
         let ceiling = 2.0 * (2.0 * sigma * sigma / phases as f64).sqrt();
