@@ -925,9 +925,12 @@ fn sources_of_the_wave_speed_error() {
 /// positions) is the images' own. Read from the lumen's edge alone (no wall
 /// or fat), at 15 HU on 2 mm slices no method identifies c: the end-to-end
 /// test asks for an honest answer there. The rendered wall's outer edge
-/// moves with the lumen (its thickness is fixed) and tells more, but a real
-/// wall's thickness varies. The bound scales as the noise and as one over
-/// the square root of the number of slices.
+/// moves with the lumen (its thickness is fixed) and tells more, but only
+/// to a method that knows the thickness stays: one that must estimate it on
+/// every slice (a real wall thins as the lumen widens) is back at the bare
+/// lumen's bound, and with the levels unknown too (the bolus differs
+/// between phases) well above it. The bound scales as the noise and as one
+/// over the square root of the number of slices.
 #[test]
 fn the_images_bound_the_wave_speed() {
     let lumen_only = |spec: &mut AnatomySpec| {
@@ -938,12 +941,20 @@ fn the_images_bound_the_wave_speed() {
     let (area_6, c_6) = image_bound(6.0, 2.0, &lumen_only);
     let (area_1mm, c_1mm) = image_bound(15.0, 1.0, &lumen_only);
     let (area_wall, c_wall) = image_bound(15.0, 2.0, &walled);
+    let (area_thick, c_thick) = image_bound_unknown(15.0, 2.0, &walled, &[WALL_THICKNESS]);
+    let all = [WALL_THICKNESS, LEVELS[0], LEVELS[1], LEVELS[2]];
+    let (area_all, c_all) = image_bound_unknown(15.0, 2.0, &walled, &all);
     println!(
-        "σ_A per slice and c's bound, lumen's edge: 15 HU, 2 mm: {area_15:.4} cm², {:.1} %; 6 HU, 2 mm: {area_6:.4} cm², {:.1} %; 15 HU, 1 mm: {area_1mm:.4} cm², {:.1} %; with the wall, 15 HU, 2 mm: {area_wall:.4} cm², {:.1} %",
+        "σ_A per slice and c's bound, lumen's edge: 15 HU, 2 mm: {area_15:.4} cm², {:.1} %; 6 HU, 2 mm: {area_6:.4} cm², {:.1} %; 15 HU, 1 mm: {area_1mm:.4} cm², {:.1} %",
         100.0 * c_15,
         100.0 * c_6,
         100.0 * c_1mm,
-        100.0 * c_wall
+    );
+    println!(
+        "with the wall, 15 HU, 2 mm: its thickness known {area_wall:.4} cm², {:.1} %; unknown {area_thick:.4} cm², {:.1} %; the levels unknown too {area_all:.4} cm², {:.1} %",
+        100.0 * c_wall,
+        100.0 * c_thick,
+        100.0 * c_all
     );
     assert!((c_6 / c_15 - 0.4).abs() < 0.01, "{c_6} against {c_15}");
     assert!(
@@ -951,41 +962,85 @@ fn the_images_bound_the_wave_speed() {
         "{c_1mm} against {c_15}"
     );
     assert!(c_wall < c_15, "the wall's edge tells nothing: {c_wall}");
+    assert!(
+        c_thick > c_wall && c_all > c_thick,
+        "unknowns cost nothing: {c_wall} {c_thick} {c_all}"
+    );
     let m = ctaflow::engine::AnalysisOptions::default().wave_speed_model_error;
     assert!(!crate::windowed::identifiable(c_15, m), "{c_15}");
+    assert!(!crate::windowed::identifiable(c_thick, m), "{c_thick}");
     assert!(crate::windowed::identifiable(c_6, m), "{c_6}");
 }
 
 /// σ_A (cm²) per slice and phase of the end-to-end rendering at `noise_hu`
 /// and `slice_mm`, changed by `change`, and the bound on c it gives.
 fn image_bound(noise_hu: f64, slice_mm: f64, change: &dyn Fn(&mut AnatomySpec)) -> (f64, f64) {
+    image_bound_unknown(noise_hu, slice_mm, change, &[])
+}
+
+/// A part of the scene a method would have to estimate beside the area:
+/// how it changes the spec, and the step its derivative image is taken
+/// over (small enough that the rendering stays linear in it).
+type Nuisance = (&'static dyn Fn(&mut AnatomySpec, f64), f64);
+
+/// The wall's thickness, which a real wall does not keep as the lumen
+/// pulsates (one value for the whole slice: the least a method must allow).
+const WALL_THICKNESS: Nuisance = (&|s, h| s.wall_mm += h, 0.05);
+/// The levels of lumen (the bolus differs between phases), wall and fat.
+const LEVELS: [Nuisance; 3] = [
+    (&|s, h| s.lumen_hu += h, 5.0),
+    (&|s, h| s.wall_hu += h, 5.0),
+    (&|s, h| s.fat_hu += h, 5.0),
+];
+
+/// As [`image_bound`], for a method that must also estimate `unknown` on
+/// every slice: the area's variance is the (0, 0) element of the inverse
+/// Fisher matrix of the derivative images (central differences; the area's
+/// over ±0.5 %, beyond which the finely rendered window around the aorta
+/// changes and the rendering stops being smooth in it).
+fn image_bound_unknown(
+    noise_hu: f64,
+    slice_mm: f64,
+    change: &dyn Fn(&mut AnatomySpec),
+    unknown: &[Nuisance],
+) -> (f64, f64) {
     let mut spec = whole_aorta_spec(0.0, slice_mm, 1);
     change(&mut spec);
     let p = crate::windowed::long_phantom(500.0, InflowShape::Harmonic, 27.0);
     let table = crate::windowed::windowed_table(p, 10, 0.12, WindowShape::Box);
-    let mut bigger = table.clone();
-    let eps = 0.01;
-    bigger
-        .areas_cm2
-        .iter_mut()
-        .flatten()
-        .for_each(|s| *s *= 1.0 + eps);
+    let render = |spec: &AnatomySpec, scale: f64| -> Vec<f64> {
+        let mut t = table.clone();
+        t.areas_cm2.iter_mut().flatten().for_each(|s| *s *= scale);
+        let a = Anatomy::new(spec, &t).expect("anatomy");
+        let k = a.slices() / 2;
+        a.render_slice(0, k).into_iter().map(f64::from).collect()
+    };
     let a0 = Anatomy::new(&spec, &table).expect("anatomy");
-    let a1 = Anatomy::new(&spec, &bigger).expect("anatomy");
-    let k = a0.slices() / 2;
-    let x = a0.position_cm(a0.slice_position_mm(k));
+    let x = a0.position_cm(a0.slice_position_mm(a0.slices() / 2));
     let area = a0.area_cm2(0, x.clamp(0.0, 27.0));
-    let (i0, i1) = (a0.render_slice(0, k), a1.render_slice(0, k));
-    // Pixels that change by less than the HU rounding carry nothing.
-    let info: f64 = i0
-        .iter()
-        .zip(&i1)
-        .map(|(&u, &v)| f64::from(v) - f64::from(u))
-        .filter(|d| d.abs() >= 2.0)
-        .map(|d| (d / (eps * area)).powi(2))
-        .sum::<f64>()
-        / (noise_hu * noise_hu);
-    let sigma_area = info.sqrt().recip();
+    let diff = |lo: Vec<f64>, hi: Vec<f64>, step: f64| -> Vec<f64> {
+        lo.iter().zip(&hi).map(|(a, b)| (b - a) / step).collect()
+    };
+    let eps = 0.005;
+    let mut images = vec![diff(
+        render(&spec, 1.0 - eps),
+        render(&spec, 1.0 + eps),
+        2.0 * eps * area,
+    )];
+    for (set, h) in unknown {
+        let (mut lo, mut hi) = (spec.clone(), spec.clone());
+        set(&mut lo, -h);
+        set(&mut hi, *h);
+        images.push(diff(render(&lo, 1.0), render(&hi, 1.0), 2.0 * h));
+    }
+    let k = images.len();
+    let fisher = nalgebra::DMatrix::from_fn(k, k, |i, j| {
+        let dot: f64 = images[i].iter().zip(&images[j]).map(|(a, b)| a * b).sum();
+        dot / (noise_hu * noise_hu)
+    });
+    let sigma_area = fisher
+        .try_inverse()
+        .map_or(f64::INFINITY, |inv| inv[(0, 0)].sqrt());
     let case = crate::windowed::Case {
         c: 500.0,
         inflow: InflowShape::Harmonic,
@@ -1005,19 +1060,30 @@ fn image_bound(noise_hu: f64, slice_mm: f64, change: &dyn Fn(&mut AnatomySpec)) 
 /// ([`image_bound`]). On a bare lumen (no wall) the snake's edge read is
 /// within 1.3 times the bound; with the 2 mm wall and the fat beside it,
 /// whose outer edge's lobe widens the edge read and has to be separated
-/// from it, within 2.4 times the bare lumen's bound (the figures in the
-/// README). NOISE and DRAWS vary it.
+/// from it, within 2.4 times the bare lumen's bound and 1.5 times that of
+/// a method that estimates the wall's thickness and the levels (the
+/// figures in the README). NOISE and DRAWS vary it.
 #[test]
 fn the_snake_reads_a_slice_near_its_bound() {
     let bare = snake_spread(&|spec: &mut AnatomySpec| {
         (spec.wall_mm, spec.fat_mm, spec.lung_gap_mm) = (0.0, 0.0, -1.0);
     });
     let walled = snake_spread(&|_: &mut AnatomySpec| {});
+    let all = [WALL_THICKNESS, LEVELS[0], LEVELS[1], LEVELS[2]];
+    let (unknown, _) = image_bound_unknown(env("NOISE", 15.0), 2.0, &|_| {}, &all);
+    println!(
+        "walled: spread {:.5} cm² against {unknown:.5} cm² for a method that estimates the wall's thickness and the levels",
+        walled.0
+    );
     assert!(bare.0 <= 1.3 * bare.1, "bare lumen: spread {bare:?}");
     assert!(
         walled.0 <= 2.4 * bare.1,
         "walled: spread {walled:?}, bare bound {}",
         bare.1
+    );
+    assert!(
+        walled.0 <= 1.5 * unknown,
+        "walled: spread {walled:?}, bound with the wall unknown {unknown}"
     );
 }
 
