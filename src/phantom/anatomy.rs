@@ -8,8 +8,9 @@
 //! It is rendered by a different method from the tube's exact chords, on
 //! purpose: every voxel is the mean of `sub_px`² x `sub_planes` point
 //! samples, each classified by the structure it falls in (calcium, branch,
-//! lumen, wall, fat, bone, lung, tissue, air, in that precedence), so the
-//! two renderers share no code that could hide a common bias.
+//! lumen, wall, fat, bone, lung, tissue, air, in that precedence; the
+//! boundaries of the lumen's layers drawn as slightly blurred steps), so
+//! the two renderers share no code that could hide a common bias.
 //!
 //! Geometry (patient LPS, mm). The centerline lies in a vertical plane whose
 //! horizontal direction is e = (cos beta, sin beta, 0) (beta =
@@ -163,6 +164,11 @@ pub enum PixelModel {
     /// centres. Without a point spread, the pixel's mean.
     Point,
 }
+
+/// The width of the boundaries' Gaussian profile, in fine samples: at 0.7
+/// the sum over a lattice of samples of a blurred disc of 4 cm² is its area
+/// to within 10⁻⁶ cm² whatever its radius and centre (0.5 leaves 2·10⁻⁵).
+const EDGE_SIGMA_SAMPLES: f64 = 0.7;
 
 impl Default for AnatomySpec {
     fn default() -> Self {
@@ -807,41 +813,76 @@ impl Anatomy {
         let l = self.arc.local(q);
         // Beyond the lumen's edge along the ray from the centre, mm
         // (negative inside); above the start, the arch's where there is one.
-        let mut out = f64::INFINITY;
+        // With it, the edge's distance from the centre along that ray.
+        let (mut out, mut edge) = (f64::INFINITY, 0.0);
         if self.arch.is_none() || l.s >= 0.0 {
             let r = self.radius(p, l.s);
             let (a, b) = self.rotate(l.u, l.v);
             let rho = ((a / (r * self.k_a)).powi(2) + (b * self.k_a / r).powi(2)).sqrt();
-            out = (a * a + b * b).sqrt() * (1.0 - 1.0 / rho.max(1e-12));
+            let along = (a * a + b * b).sqrt();
+            out = along * (1.0 - 1.0 / rho.max(1e-12));
+            edge = along / rho.max(1e-12);
         }
-        if let Some(o) = self
-            .arch
-            .as_ref()
-            .and_then(|arch| arch.out(q, self.radius(p, 0.0)))
+        let arch_r = self.radius(p, 0.0);
+        if let Some(o) = self.arch.as_ref().and_then(|arch| arch.out(q, arch_r))
+            && o < out
         {
-            out = out.min(o);
+            (out, edge) = (o, arch_r);
         }
-        self.layers(out, x, l.s)
+        self.layers(out, edge, x, l.s)
+    }
+
+    /// The Gaussian profile (sigma, mm) the boundaries are drawn with on
+    /// the fine grid, or 0 for a ramp one sample wide (no point spread to
+    /// take it out of).
+    fn edge_sigma_mm(&self) -> f64 {
+        let sp = &self.spec;
+        let sigma = EDGE_SIGMA_SAMPLES * sp.pixel_spacing_mm / sp.sub_px.max(1) as f64;
+        if sp.psf_sigma_mm > sigma { sigma } else { 0.0 }
+    }
+
+    /// The blur left to apply once the boundaries are drawn, mm: the point
+    /// spread less the edge profile's own.
+    fn remaining_psf_mm(&self) -> f64 {
+        let (psf, edge) = (self.spec.psf_sigma_mm, self.edge_sigma_mm());
+        (psf * psf - edge * edge).max(0.0).sqrt()
     }
 
     /// Lumen, wall, fat and surroundings at `out` mm beyond the lumen's
-    /// edge. Each boundary is a linear ramp one sample wide rather than a
-    /// step: a sample then counts the share of its cell inside, and the
-    /// voxel sums follow the area smoothly as the lumen pulsates and moves
-    /// over the grid (a step leaves a lattice error of about 0.07 % of the
-    /// area that changes with every radius and centre: more than the
-    /// pulsation's signal of the wave speed).
-    fn layers(&self, out: f64, x: [f64; 3], s: f64) -> f64 {
+    /// edge, which is `edge` mm from the centre along the ray. Each boundary
+    /// is drawn as a Gaussian-blurred step ([`Anatomy::edge_sigma_mm`], the
+    /// point spread then blurs by the rest), centred where a blurred
+    /// circle's share of its cells sums to its area (radius √(B² - σ²)): the
+    /// samples' sum then follows the area as the lumen pulsates and moves
+    /// over the grid (to 10⁻⁶ cm² on the fine lattice; the rendered slice's
+    /// voxel sum to 5·10⁻⁵ of the area RMS, HU rounding included). A step
+    /// leaves a lattice error of about 0.07 % of the area, and a linear ramp
+    /// one sample wide (used without a point spread) still up to 3·10⁻⁴ at
+    /// 3 samples per pixel, different at every radius and centre: where the
+    /// vessel stays put on the grid, an error coherent along the whole
+    /// segment in every phase, more than the pulsation's signal of the wave
+    /// speed.
+    fn layers(&self, out: f64, edge: f64, x: [f64; 3], s: f64) -> f64 {
         let sp = &self.spec;
+        let sigma = self.edge_sigma_mm();
         let w = sp.pixel_spacing_mm / sp.sub_px.max(1) as f64;
-        let ramp = |d: f64| (0.5 + (out - d) / w).clamp(0.0, 1.0);
+        // The share of the point beyond the boundary d mm out.
+        let beyond = |d: f64| {
+            if sigma > 0.0 {
+                let b = (edge + d).max(0.0);
+                let centre = (b * b - sigma * sigma).max(0.0).sqrt();
+                0.5 * libm::erfc(-(out - d + b - centre) / (sigma * std::f64::consts::SQRT_2))
+            } else {
+                (0.5 + (out - d) / w).clamp(0.0, 1.0)
+            }
+        };
         let outer = sp.wall_mm + sp.fat_mm;
         let mut v = sp.lumen_hu
-            + (sp.wall_hu - sp.lumen_hu) * ramp(0.0)
-            + (sp.fat_hu - sp.wall_hu) * ramp(sp.wall_mm);
-        let beyond = ramp(outer);
-        if beyond > 0.0 {
-            v += (self.surroundings(x, s) - sp.fat_hu) * beyond;
+            + (sp.wall_hu - sp.lumen_hu) * beyond(0.0)
+            + (sp.fat_hu - sp.wall_hu) * beyond(sp.wall_mm);
+        let rest = beyond(outer);
+        if rest > 0.0 {
+            v += (self.surroundings(x, s) - sp.fat_hu) * rest;
         }
         v
     }
@@ -923,7 +964,7 @@ impl Anatomy {
         let o = self.slice_position_mm(k);
         let shift = self.motion(p);
         let n = sp.sub_px.max(1);
-        let sigma_px = sp.psf_sigma_mm / px;
+        let sigma_px = self.remaining_psf_mm() / px;
         let window = self.aorta_window(o[2], shift, rows, cols);
         let point = sp.pixel_model == PixelModel::Point && sigma_px > 0.0;
         // Finely sampled: the window, and for point pixels a margin that the
@@ -1202,6 +1243,40 @@ mod tests {
                     "tilt {tilt} ratio {ratio} slice {k}: {area_mm2} mm² against {truth}"
                 );
             }
+        }
+    }
+
+    /// With a point spread, the voxel sum of a slice follows the area as it
+    /// pulsates, whatever its radius and where it falls on the grid: over
+    /// 24 areas 0.1 % apart at 3 x 3 samples, for point and box pixels
+    /// alike, within 10⁻⁴ of the area and 5·10⁻⁵ RMS (boundaries drawn as a
+    /// ramp one sample wide are off by up to 3·10⁻⁴, 1.6·10⁻⁴ RMS, smoothly
+    /// in the radius: a pulsating lumen's lattice error).
+    #[test]
+    fn a_blurred_lumen_s_voxel_sum_is_its_area_at_every_radius() {
+        for model in [PixelModel::Point, PixelModel::Box] {
+            let spec = AnatomySpec {
+                psf_sigma_mm: 0.6,
+                sub_px: 3,
+                sub_planes: 1,
+                pixel_model: model,
+                ..lumen_alone()
+            };
+            let errors: Vec<f64> = (0..24)
+                .map(|i| {
+                    let s0 = 4.0 * (1.0 + 0.001 * i as f64);
+                    let a = Anatomy::new(&spec, &table(s0)).expect("anatomy");
+                    let img = a.render_slice(0, a.slices() / 2);
+                    let sum: f64 = img.iter().map(|&v| f64::from(v)).sum();
+                    sum / 1000.0 * 0.49 / (100.0 * s0) - 1.0
+                })
+                .collect();
+            let rms = (errors.iter().map(|e| e * e).sum::<f64>() / errors.len() as f64).sqrt();
+            let worst = errors.iter().fold(0.0f64, |m, e| m.max(e.abs()));
+            assert!(
+                worst < 1e-4 && rms < 5e-5,
+                "{model:?}: worst {worst:e}, RMS {rms:e}"
+            );
         }
     }
 

@@ -778,6 +778,19 @@ fn sources_of_the_wave_speed_error() {
             static_r[j]
         );
     }
+    // Per phase: the pulsatile error's mean along the segment against the
+    // true pulsation's there.
+    let line: Vec<String> = (0..10)
+        .map(|k| {
+            let e = (0..n).map(|j| resid[k][j] - static_r[j]).sum::<f64>() / n as f64;
+            let t = (0..n)
+                .map(|j| truth[k][j] - (0..10).map(|i| truth[i][j]).sum::<f64>() / 10.0)
+                .sum::<f64>()
+                / n as f64;
+            format!("{e:+.5}/{t:+.3}")
+        })
+        .collect();
+    eprintln!("per phase, mean error/pulsation: {}", line.join(" "));
     // Per harmonic along the segment: the measured harmonic against the
     // true one (gain − 1 and phase), which tells a gain error from a shift.
     let harmonic = |v: &dyn Fn(usize) -> f64, m: usize| {
