@@ -506,6 +506,38 @@ fn env(k: &str, d: f64) -> f64 {
         .unwrap_or(d)
 }
 
+/// A straight aorta along the stack's axis stays put on the pixel grid, so
+/// whatever the images or the segmentation get wrong as a function of the
+/// lumen's radius is the same along the whole segment in every phase, and
+/// the wave speed sees it whole. Noise-free, lumen alone, the end-to-end
+/// study's waves (c = 5 m/s): identified and within 5 % (493 cm/s,
+/// 467-524). With the phantom's boundaries drawn as one-sample ramps the
+/// rendering alone was off by ±0.0006 cm² per phase and c came out
+/// 482 cm/s with its interval open.
+#[test]
+fn a_straight_aorta_on_the_grid_gives_its_wave_speed() {
+    use ctaflow::engine::{AnalysisOptions, Method, reconstruct};
+    let mut spec = whole_aorta_spec(0.0, 2.0, 1);
+    (spec.wall_mm, spec.fat_mm, spec.lung_gap_mm) = (0.0, 0.0, -1.0);
+    (spec.tilt_deg, spec.curve_radius_mm) = (0.0, 0.0);
+    let (p, a) = whole_aorta_as(spec);
+    let m = measure_anatomy(&a, &SegmentRequest::default());
+    let options = AnalysisOptions {
+        method: Method::Robust,
+        temporal_window_s: Some(0.12),
+        ..Default::default()
+    };
+    let r = reconstruct(&m.areas, &options).expect("reconstruct");
+    let rb = r.robust.as_ref().expect("robust");
+    let o = crate::robust::judge(rb, p);
+    println!(
+        "straight, noise-free: c {:?} 90% {:?}, Birge {:.1}",
+        rb.wave_speed_cm_s, rb.wave_speed_ci90_cm_s, o.birge
+    );
+    assert!(o.identified && o.c_covered, "{:?}", rb.wave_speed_ci90_cm_s);
+    assert!(o.c_error < 0.05, "c off by {:.1} %", 100.0 * o.c_error);
+}
+
 /// For researchers: whether "identified" holds the truth on segmented
 /// areas, over many noise draws of the end-to-end rendering (seeds
 /// 1..=DRAWS, NOISE HU, SLICE mm): how many draws are identified and how
