@@ -5,7 +5,7 @@
 //! trigonometric fit; then splines in the slice direction, the centerline
 //! from the smoothed centres, and the area of the plane cut normal to it.
 
-use nalgebra::DMatrix;
+use nalgebra::{DMatrix, DVector};
 
 use crate::engine::spline::Spline;
 use crate::engine::trig::{TrigBasis, fit};
@@ -268,23 +268,79 @@ fn perpendicular_area(c: [f64; 3], t: [f64; 3], cu: &Spline, cv: &Spline, radii:
     0.5 * sum * std::f64::consts::TAU / ANGLES as f64
 }
 
-/// Centroid (u, v) of a contour in mm and its radius at ANGLES angles
-/// (linear in angle between the contour's points, exact for a circle).
+/// Harmonics of the radial function fitted to a contour's points: features
+/// down to 2π/32 of the circumference (2.3 mm on a 12 mm lumen).
+const RADIAL_HARMONICS: usize = 16;
+
+/// Centroid (u, v) of a contour in mm and its radius at ANGLES angles: the
+/// least-squares Fourier series of the points' radius in angle
+/// (RADIAL_HARMONICS harmonics), exact for a circle. Every point then
+/// weighs the same in the area. Reading the radius between the two points
+/// either side of each of ANGLES rays instead weighs the points by where
+/// they fall between the rays (with 96 points on 64 rays, in a pattern of
+/// period three points), so the edge's pixel-scale errors along the
+/// contour reach the area: ±0.001 cm² on a lumen of 4 cm², the same along
+/// a straight vessel that stays put on the grid and different in each
+/// phase (the contours' own areas: ±0.00025).
 fn radial(pts: &[[f64; 2]]) -> ([f64; 2], Vec<f64>) {
     let c = centroid(pts);
-    let mut polar: Vec<(f64, f64)> = pts
+    let polar: Vec<(f64, f64)> = pts
         .iter()
         .map(|p| {
             let (du, dv) = (p[0] - c[0], p[1] - c[1]);
-            (
-                dv.atan2(du).rem_euclid(std::f64::consts::TAU),
-                (du * du + dv * dv).sqrt(),
-            )
+            (dv.atan2(du), (du * du + dv * dv).sqrt())
         })
         .collect();
+    let radii = fourier_radii(&polar).unwrap_or_else(|| interpolated_radii(polar));
+    (c, radii)
+}
+
+/// The radial function's least-squares Fourier series at ANGLES angles,
+/// None where the points cannot determine it.
+fn fourier_radii(polar: &[(f64, f64)]) -> Option<Vec<f64>> {
+    let k = RADIAL_HARMONICS.min(polar.len().saturating_sub(1) / 4);
+    if k == 0 {
+        return None;
+    }
+    let m = 2 * k + 1;
+    let row = |th: f64, out: &mut [f64]| {
+        out[0] = 1.0;
+        for h in 1..=k {
+            let (s, co) = (h as f64 * th).sin_cos();
+            out[2 * h - 1] = co;
+            out[2 * h] = s;
+        }
+    };
+    let (mut ata, mut atb) = (DMatrix::<f64>::zeros(m, m), DVector::<f64>::zeros(m));
+    let mut v = vec![0.0; m];
+    for &(th, r) in polar {
+        row(th, &mut v);
+        for i in 0..m {
+            atb[i] += v[i] * r;
+            for j in 0..m {
+                ata[(i, j)] += v[i] * v[j];
+            }
+        }
+    }
+    let coef = ata.cholesky()?.solve(&atb);
+    let radii = (0..ANGLES)
+        .map(|j| {
+            row(std::f64::consts::TAU * j as f64 / ANGLES as f64, &mut v);
+            v.iter().zip(coef.iter()).map(|(a, b)| a * b).sum()
+        })
+        .collect();
+    Some(radii)
+}
+
+/// The radius at ANGLES angles, linear in angle between the points either
+/// side (exact for a circle).
+fn interpolated_radii(mut polar: Vec<(f64, f64)>) -> Vec<f64> {
+    polar
+        .iter_mut()
+        .for_each(|p| p.0 = p.0.rem_euclid(std::f64::consts::TAU));
     polar.sort_by(|a, b| a.0.total_cmp(&b.0));
     let n = polar.len();
-    let radii = (0..ANGLES)
+    (0..ANGLES)
         .map(|j| {
             let th = std::f64::consts::TAU * j as f64 / ANGLES as f64;
             let k = polar.partition_point(|p| p.0 < th);
@@ -305,13 +361,57 @@ fn radial(pts: &[[f64; 2]]) -> ([f64; 2], Vec<f64>) {
             };
             a.1 + f * (b.1 - a.1)
         })
-        .collect();
-    (c, radii)
+        .collect()
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// A contour's edge errors that alternate from point to point (here of
+    /// period three points, 0.01 mm on a 15 mm circle of 96 points) leave
+    /// the area from the radial function at the circle's, whatever the
+    /// points' rotation against the rays: within 10⁻⁴ mm². Read between the
+    /// points either side of each ray, the same errors move it by up to
+    /// 0.24 mm², differently at each rotation.
+    #[test]
+    fn every_contour_point_weighs_the_same_in_the_area() {
+        let fan = |radii: &[f64]| {
+            radii.iter().map(|r| r * r).sum::<f64>() * 0.5 * std::f64::consts::TAU / ANGLES as f64
+        };
+        let (r0, n) = (15.0, 96);
+        let truth = std::f64::consts::PI * r0 * r0;
+        let mut interpolated_worst: f64 = 0.0;
+        for step in 0..12 {
+            let rot = step as f64 * 0.01;
+            let pts: Vec<[f64; 2]> = (0..n)
+                .map(|i| {
+                    let th = rot + std::f64::consts::TAU * i as f64 / n as f64;
+                    let r = r0 + 0.01 * (std::f64::consts::TAU * i as f64 / 3.0).cos();
+                    [10.0 + r * th.cos(), 20.0 + r * th.sin()]
+                })
+                .collect();
+            let (_, radii) = radial(&pts);
+            assert!(
+                (fan(&radii) - truth).abs() < 1e-4,
+                "rotation {rot}: {}",
+                fan(&radii) - truth
+            );
+            let c = centroid(&pts);
+            let polar = pts
+                .iter()
+                .map(|p| {
+                    (
+                        (p[1] - c[1]).atan2(p[0] - c[0]),
+                        (p[0] - c[0]).hypot(p[1] - c[1]),
+                    )
+                })
+                .collect();
+            interpolated_worst =
+                interpolated_worst.max((fan(&interpolated_radii(polar)) - truth).abs());
+        }
+        assert!(interpolated_worst > 0.1, "{interpolated_worst}");
+    }
 
     /// The stated correlation against a quadrature of the smoother's
     /// transfer function on 2·10⁵ points.

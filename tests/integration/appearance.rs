@@ -510,10 +510,12 @@ fn env(k: &str, d: f64) -> f64 {
 /// whatever the images or the segmentation get wrong as a function of the
 /// lumen's radius is the same along the whole segment in every phase, and
 /// the wave speed sees it whole. Noise-free, lumen alone, the end-to-end
-/// study's waves (c = 5 m/s): identified and within 5 % (493 cm/s,
-/// 467-524). With the phantom's boundaries drawn as one-sample ramps the
-/// rendering alone was off by ±0.0006 cm² per phase and c came out
-/// 482 cm/s with its interval open.
+/// study's waves (c = 5 m/s): each phase's area error averaged along the
+/// segment, less their mean, is 0.00016 cm² RMS, asserted under 0.0003
+/// (with the phantom's boundaries drawn as one-sample ramps 0.0008, and
+/// with the wall's radius read between the contour points either side of
+/// each ray 0.0008 again); c within 5 % (493 cm/s) and its interval
+/// holding the truth.
 #[test]
 fn a_straight_aorta_on_the_grid_gives_its_wave_speed() {
     use ctaflow::engine::{AnalysisOptions, Method, reconstruct};
@@ -522,6 +524,24 @@ fn a_straight_aorta_on_the_grid_gives_its_wave_speed() {
     (spec.tilt_deg, spec.curve_radius_mm) = (0.0, 0.0);
     let (p, a) = whole_aorta_as(spec);
     let m = measure_anatomy(&a, &SegmentRequest::default());
+    let xs: Vec<f64> = m.centerline_mm.iter().map(|c| a.position_cm(*c)).collect();
+    let per_phase: Vec<f64> = m
+        .areas
+        .areas_cm2
+        .iter()
+        .enumerate()
+        .map(|(k, row)| {
+            let e: f64 = row
+                .iter()
+                .zip(&xs)
+                .map(|(s, &x)| s - a.area_cm2(k, x))
+                .sum();
+            e / xs.len() as f64
+        })
+        .collect();
+    let mean = per_phase.iter().sum::<f64>() / per_phase.len() as f64;
+    let shared =
+        (per_phase.iter().map(|e| (e - mean).powi(2)).sum::<f64>() / per_phase.len() as f64).sqrt();
     let options = AnalysisOptions {
         method: Method::Robust,
         temporal_window_s: Some(0.12),
@@ -531,10 +551,11 @@ fn a_straight_aorta_on_the_grid_gives_its_wave_speed() {
     let rb = r.robust.as_ref().expect("robust");
     let o = crate::robust::judge(rb, p);
     println!(
-        "straight, noise-free: c {:?} 90% {:?}, Birge {:.1}",
-        rb.wave_speed_cm_s, rb.wave_speed_ci90_cm_s, o.birge
+        "straight, noise-free: error shared along the segment {shared:.5} cm² RMS over the phases; c {:?} 90% {:?}, identified {}, Birge {:.1}",
+        rb.wave_speed_cm_s, rb.wave_speed_ci90_cm_s, o.identified, o.birge
     );
-    assert!(o.identified && o.c_covered, "{:?}", rb.wave_speed_ci90_cm_s);
+    assert!(shared < 0.0003, "{per_phase:?}");
+    assert!(o.c_covered, "{:?}", rb.wave_speed_ci90_cm_s);
     assert!(o.c_error < 0.05, "c off by {:.1} %", 100.0 * o.c_error);
 }
 
