@@ -5,7 +5,7 @@
 //! trigonometric fit; then splines in the slice direction, the centerline
 //! from the smoothed centres, and the area of the plane cut normal to it.
 
-use nalgebra::{DMatrix, DVector};
+use nalgebra::{Complex, DMatrix, DVector};
 
 use crate::engine::spline::Spline;
 use crate::engine::trig::{TrigBasis, fit};
@@ -296,37 +296,61 @@ fn radial(pts: &[[f64; 2]]) -> ([f64; 2], Vec<f64>) {
 }
 
 /// The radial function's least-squares Fourier series at ANGLES angles,
-/// None where the points cannot determine it.
+/// None where the points cannot determine it. The normal equations'
+/// entries are sums of products of harmonics, so all of them come from the
+/// points' power sums S_m = Σ e^(i m θ) for m up to twice the harmonics
+/// (a few thousand operations a contour rather than a product of the
+/// whole design matrix).
 fn fourier_radii(polar: &[(f64, f64)]) -> Option<Vec<f64>> {
     let k = RADIAL_HARMONICS.min(polar.len().saturating_sub(1) / 4);
     if k == 0 {
         return None;
     }
-    let m = 2 * k + 1;
-    let row = |th: f64, out: &mut [f64]| {
-        out[0] = 1.0;
-        for h in 1..=k {
-            let (s, co) = (h as f64 * th).sin_cos();
-            out[2 * h - 1] = co;
-            out[2 * h] = s;
-        }
-    };
-    let (mut ata, mut atb) = (DMatrix::<f64>::zeros(m, m), DVector::<f64>::zeros(m));
-    let mut v = vec![0.0; m];
+    let mut sums = vec![Complex::new(0.0, 0.0); 2 * k + 1];
+    let mut rhs = vec![Complex::new(0.0, 0.0); k + 1];
     for &(th, r) in polar {
-        row(th, &mut v);
-        for i in 0..m {
-            atb[i] += v[i] * r;
-            for j in 0..m {
-                ata[(i, j)] += v[i] * v[j];
+        let z = Complex::from_polar(1.0, th);
+        let mut zm = Complex::new(1.0, 0.0);
+        for (m, s) in sums.iter_mut().enumerate() {
+            *s += zm;
+            if m <= k {
+                rhs[m] += zm * r;
             }
+            zm *= z;
         }
     }
+    // S_-m is the conjugate of S_m.
+    let s = |m: i64| {
+        let v = sums[m.unsigned_abs() as usize];
+        if m < 0 { v.conj() } else { v }
+    };
+    // Column j: 0 the constant (cos 0θ), 2h - 1 cos hθ, 2h sin hθ.
+    let dot = |i: usize, j: usize| -> f64 {
+        let part = |c: usize| c.div_ceil(2) as i64;
+        let (h, g) = (part(i), part(j));
+        match (i == 0 || i % 2 == 1, j == 0 || j % 2 == 1) {
+            (true, true) => 0.5 * (s(h - g).re + s(h + g).re),
+            (false, false) => 0.5 * (s(h - g).re - s(h + g).re),
+            // cos hθ sin gθ.
+            (true, false) => 0.5 * (s(g + h).im + s(g - h).im),
+            (false, true) => 0.5 * (s(h + g).im + s(h - g).im),
+        }
+    };
+    let m = 2 * k + 1;
+    let ata = DMatrix::from_fn(m, m, dot);
+    let atb = DVector::from_fn(m, |i, _| match i {
+        0 => rhs[0].re,
+        i if i % 2 == 1 => rhs[i.div_ceil(2)].re,
+        i => rhs[i / 2].im,
+    });
     let coef = ata.cholesky()?.solve(&atb);
     let radii = (0..ANGLES)
         .map(|j| {
-            row(std::f64::consts::TAU * j as f64 / ANGLES as f64, &mut v);
-            v.iter().zip(coef.iter()).map(|(a, b)| a * b).sum()
+            let th = std::f64::consts::TAU * j as f64 / ANGLES as f64;
+            (1..=k).fold(coef[0], |acc, h| {
+                let (sn, cs) = (h as f64 * th).sin_cos();
+                acc + coef[2 * h - 1] * cs + coef[2 * h] * sn
+            })
         })
         .collect();
     Some(radii)
@@ -411,6 +435,49 @@ mod tests {
                 interpolated_worst.max((fan(&interpolated_radii(polar)) - truth).abs());
         }
         assert!(interpolated_worst > 0.1, "{interpolated_worst}");
+    }
+
+    /// The series from power sums is the least-squares fit: against the
+    /// design matrix solved by SVD, on 90 unevenly spaced points of a
+    /// wobbly ellipse, to 10⁻⁹ mm at every ray.
+    #[test]
+    fn the_power_sums_give_the_least_squares_series() {
+        let k = RADIAL_HARMONICS;
+        let polar: Vec<(f64, f64)> = (0..90)
+            .map(|i| {
+                let th = std::f64::consts::TAU * (i as f64 + 0.4 * (i as f64 * 1.7).sin()) / 90.0;
+                (
+                    th,
+                    12.0 + 1.2 * (2.0 * th).cos() + 0.3 * (5.0 * th + 1.0).sin(),
+                )
+            })
+            .collect();
+        let fast = fourier_radii(&polar).expect("series");
+        let design = DMatrix::from_fn(polar.len(), 2 * k + 1, |i, j| {
+            let (th, h) = (polar[i].0, j.div_ceil(2) as f64);
+            match j {
+                0 => 1.0,
+                j if j % 2 == 1 => (h * th).cos(),
+                _ => (h * th).sin(),
+            }
+        });
+        let r = DVector::from_iterator(polar.len(), polar.iter().map(|p| p.1));
+        let coef = design.svd(true, true).solve(&r, 1e-12).expect("svd");
+        for (j, f) in fast.iter().enumerate() {
+            let th = std::f64::consts::TAU * j as f64 / ANGLES as f64;
+            let slow: f64 = (0..2 * k + 1)
+                .map(|c| {
+                    let h = c.div_ceil(2) as f64;
+                    coef[c]
+                        * match c {
+                            0 => 1.0,
+                            c if c % 2 == 1 => (h * th).cos(),
+                            _ => (h * th).sin(),
+                        }
+                })
+                .sum();
+            assert!((f - slow).abs() < 1e-9, "ray {j}: {f} against {slow}");
+        }
     }
 
     /// The stated correlation against a quadrature of the smoother's
