@@ -283,16 +283,22 @@ const RADIAL_HARMONICS: usize = 16;
 /// a straight vessel that stays put on the grid and different in each
 /// phase (the contours' own areas: ±0.00025).
 fn radial(pts: &[[f64; 2]]) -> ([f64; 2], Vec<f64>) {
+    let (c, polar) = polar(pts);
+    let radii = fourier_radii(&polar).unwrap_or_else(|| interpolated_radii(polar));
+    (c, radii)
+}
+
+/// A contour's centroid and its points' (angle, radius) about it.
+fn polar(pts: &[[f64; 2]]) -> ([f64; 2], Vec<(f64, f64)>) {
     let c = centroid(pts);
-    let polar: Vec<(f64, f64)> = pts
+    let polar = pts
         .iter()
         .map(|p| {
             let (du, dv) = (p[0] - c[0], p[1] - c[1]);
             (dv.atan2(du), (du * du + dv * dv).sqrt())
         })
         .collect();
-    let radii = fourier_radii(&polar).unwrap_or_else(|| interpolated_radii(polar));
-    (c, radii)
+    (c, polar)
 }
 
 /// The radial function's least-squares Fourier series at ANGLES angles,
@@ -421,18 +427,9 @@ mod tests {
                 "rotation {rot}: {}",
                 fan(&radii) - truth
             );
-            let c = centroid(&pts);
-            let polar = pts
-                .iter()
-                .map(|p| {
-                    (
-                        (p[1] - c[1]).atan2(p[0] - c[0]),
-                        (p[0] - c[0]).hypot(p[1] - c[1]),
-                    )
-                })
-                .collect();
+            let (_, points) = polar(&pts);
             interpolated_worst =
-                interpolated_worst.max((fan(&interpolated_radii(polar)) - truth).abs());
+                interpolated_worst.max((fan(&interpolated_radii(points)) - truth).abs());
         }
         assert!(interpolated_worst > 0.1, "{interpolated_worst}");
     }
@@ -453,29 +450,21 @@ mod tests {
             })
             .collect();
         let fast = fourier_radii(&polar).expect("series");
-        let design = DMatrix::from_fn(polar.len(), 2 * k + 1, |i, j| {
-            let (th, h) = (polar[i].0, j.div_ceil(2) as f64);
+        // Column j of the series at angle th.
+        let basis = |j: usize, th: f64| {
+            let h = j.div_ceil(2) as f64;
             match j {
                 0 => 1.0,
                 j if j % 2 == 1 => (h * th).cos(),
                 _ => (h * th).sin(),
             }
-        });
+        };
+        let design = DMatrix::from_fn(polar.len(), 2 * k + 1, |i, j| basis(j, polar[i].0));
         let r = DVector::from_iterator(polar.len(), polar.iter().map(|p| p.1));
         let coef = design.svd(true, true).solve(&r, 1e-12).expect("svd");
         for (j, f) in fast.iter().enumerate() {
             let th = std::f64::consts::TAU * j as f64 / ANGLES as f64;
-            let slow: f64 = (0..2 * k + 1)
-                .map(|c| {
-                    let h = c.div_ceil(2) as f64;
-                    coef[c]
-                        * match c {
-                            0 => 1.0,
-                            c if c % 2 == 1 => (h * th).cos(),
-                            _ => (h * th).sin(),
-                        }
-                })
-                .sum();
+            let slow: f64 = (0..2 * k + 1).map(|c| coef[c] * basis(c, th)).sum();
             assert!((f - slow).abs() < 1e-9, "ray {j}: {f} against {slow}");
         }
     }

@@ -823,9 +823,10 @@ impl Anatomy {
             out = along * (1.0 - 1.0 / rho.max(1e-12));
             edge = along / rho.max(1e-12);
         }
-        let arch_r = self.radius(p, 0.0);
-        if let Some(o) = self.arch.as_ref().and_then(|arch| arch.out(q, arch_r))
-            && o < out
+        if let Some((o, arch_r)) = self.arch.as_ref().and_then(|arch| {
+            let r = self.radius(p, 0.0);
+            arch.out(q, r).map(|o| (o, r))
+        }) && o < out
         {
             (out, edge) = (o, arch_r);
         }

@@ -480,6 +480,11 @@ fn whole_aorta_as(spec: AnatomySpec) -> (&'static Phantom, Anatomy) {
     (p, Anatomy::new(&spec, &table).expect("anatomy"))
 }
 
+/// No wall, fat or lung: the lumen's edge alone.
+fn lumen_alone(spec: &mut AnatomySpec) {
+    (spec.wall_mm, spec.fat_mm, spec.lung_gap_mm) = (0.0, 0.0, -1.0);
+}
+
 fn whole_aorta_spec(noise_hu: f64, slice_mm: f64, seed: u64) -> AnatomySpec {
     AnatomySpec {
         rows: 128,
@@ -520,7 +525,7 @@ fn env(k: &str, d: f64) -> f64 {
 fn a_straight_aorta_on_the_grid_gives_its_wave_speed() {
     use ctaflow::engine::{AnalysisOptions, Method, reconstruct};
     let mut spec = whole_aorta_spec(0.0, 2.0, 1);
-    (spec.wall_mm, spec.fat_mm, spec.lung_gap_mm) = (0.0, 0.0, -1.0);
+    lumen_alone(&mut spec);
     (spec.tilt_deg, spec.curve_radius_mm) = (0.0, 0.0);
     let (p, a) = whole_aorta_as(spec);
     let m = measure_anatomy(&a, &SegmentRequest::default());
@@ -740,7 +745,7 @@ fn sources_of_the_wave_speed_error() {
     // PLAIN=1: no wall, fat or lung; STRAIGHT=1: no curve or tilt; SUB=n
     // samples per pixel side.
     if env("PLAIN", 0.0) > 0.0 {
-        (spec.wall_mm, spec.fat_mm, spec.lung_gap_mm) = (0.0, 0.0, -1.0);
+        lumen_alone(&mut spec);
     }
     if env("STRAIGHT", 0.0) > 0.0 {
         (spec.tilt_deg, spec.curve_radius_mm) = (0.0, 0.0);
@@ -999,9 +1004,7 @@ fn sources_of_the_wave_speed_error() {
 /// over the square root of the number of slices.
 #[test]
 fn the_images_bound_the_wave_speed() {
-    let lumen_only = |spec: &mut AnatomySpec| {
-        (spec.wall_mm, spec.fat_mm, spec.lung_gap_mm) = (0.0, 0.0, -1.0);
-    };
+    let lumen_only = lumen_alone;
     let walled = |_: &mut AnatomySpec| {};
     let (area_15, c_15) = image_bound(15.0, 2.0, &lumen_only);
     let (area_6, c_6) = image_bound(6.0, 2.0, &lumen_only);
@@ -1131,9 +1134,7 @@ fn image_bound_unknown(
 /// figures in the README). NOISE and DRAWS vary it.
 #[test]
 fn the_snake_reads_a_slice_near_its_bound() {
-    let bare = snake_spread(&|spec: &mut AnatomySpec| {
-        (spec.wall_mm, spec.fat_mm, spec.lung_gap_mm) = (0.0, 0.0, -1.0);
-    });
+    let bare = snake_spread(&lumen_alone);
     let walled = snake_spread(&|_: &mut AnatomySpec| {});
     let all = [WALL_THICKNESS, LEVELS[0], LEVELS[1], LEVELS[2]];
     let (unknown, _) = image_bound_unknown(env("NOISE", 15.0), 2.0, &|_| {}, &all);
