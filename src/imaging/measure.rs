@@ -12,16 +12,16 @@ use serde::Serialize;
 use crate::engine::AreaTable;
 
 use super::arch;
-use super::filter::Plane;
 use super::layout::{Geometry, dot};
 use super::seed::{self, CONTRAST_MIN_HU};
-use super::snake::{EdgeMap, Snake, SnakeParams, centroid, circularity, polygon_area};
+use super::snake::{Snake, SnakeParams, centroid, circularity};
 use super::surface::Surface;
+use super::track::{self, shrink, track_slice};
 use super::volume::VolumeError;
 
 /// Area change between neighbouring slices that counts as a leak.
-const LEAK_JUMP: f64 = 0.2;
-const MIN_CIRCULARITY: f64 = 0.8;
+pub(super) const LEAK_JUMP: f64 = 0.2;
+pub(super) const MIN_CIRCULARITY: f64 = 0.8;
 /// The longest segment measured.
 pub const MAX_SEGMENT_CM: f64 = 40.0;
 /// The default segment starts this far below the upper end of the lumen
@@ -45,11 +45,11 @@ const MAX_EDGE_NOISE_BIAS: f64 = 0.005;
 
 /// What a contour's edge read gives beside its points.
 #[derive(Debug, Clone, Copy)]
-struct EdgeRead {
+pub(super) struct EdgeRead {
     /// The edge's blur, px.
-    sigma_px: f64,
+    pub sigma_px: f64,
     /// See [`Quality::edge_noise_bias`].
-    noise_bias: f64,
+    pub noise_bias: f64,
 }
 
 #[derive(Debug, Clone, Default, Serialize, PartialEq)]
@@ -145,7 +145,7 @@ pub struct Extent {
 
 /// Why following the lumen from one slice to the next stopped.
 #[derive(Debug, Clone, Copy, PartialEq)]
-enum Stop {
+pub(super) enum Stop {
     Branch,
     LumenLost,
     /// The centerline bends into the arch.
@@ -336,32 +336,17 @@ pub fn measure(
             seed_contour = Some(c0.points_px.clone());
         }
         let mut slices = vec![c0.clone()];
-        // Up and down are independent: one thread each.
-        let follow_dir = |d: usize, dir: i64| {
-            let mut reads = Vec::new();
-            let (run, stop) = follow(&c0, seed_slice, dir, nslices, &stops[d], &mut |k, init| {
-                let (c, s) = snake_at(k, init);
-                reads.push(s);
-                c
-            });
-            (run, stop, reads)
-        };
-        let both = std::thread::scope(|scope| {
-            let down = scope.spawn(|| follow_dir(0, -1));
-            let up = follow_dir(1, 1);
-            down.join().map(|down| [down, up])
-        })
-        .map_err(|_| MeasureError::Segment("the segmentation of a phase failed".into()))?;
-        for (d, (run, stop, reads)) in both.into_iter().enumerate() {
+        let ways = track::track_phase(&c0, nslices, &stops, contours.last(), &snake_at)?;
+        for (d, way) in ways.into_iter().enumerate() {
             let dir = [-1i64, 1][d];
-            edge_reads.extend(reads);
-            if let Some((k, why)) = stop {
+            edge_reads.extend(way.reads);
+            if let Some((k, why)) = way.stop {
                 let nearer = stops[d].is_none_or(|(j, _)| (k as i64 - j as i64) * dir < 0);
                 if nearer {
                     stops[d] = Some((k, why));
                 }
             }
-            slices.extend(run);
+            slices.extend(way.run);
         }
         slices.sort_by_key(|c| c.slice);
         contours.push(PhaseContours {
@@ -471,41 +456,6 @@ pub fn measure(
         quality,
         warnings,
     })
-}
-
-/// Follows the lumen from the seed's contour `c0` slice by slice in `dir`,
-/// until a contour is not a round lumen or jumps in area (the slice and why
-/// are returned), the stack ends, or it reaches `known`, where another
-/// phase already stopped.
-fn follow(
-    c0: &SliceContour,
-    seed_slice: usize,
-    dir: i64,
-    nslices: usize,
-    known: &Option<(usize, Stop)>,
-    snake_at: &mut dyn FnMut(usize, &[[f64; 2]]) -> SliceContour,
-) -> (Vec<SliceContour>, Option<(usize, Stop)>) {
-    let mut run = Vec::new();
-    let (mut prev, mut prev_area) = (c0.points_px.clone(), c0.area_mm2);
-    let mut k = seed_slice as i64 + dir;
-    while k >= 0 && k < nslices as i64 {
-        let ku = k as usize;
-        if known.is_some_and(|(j, _)| j == ku) {
-            return (run, None);
-        }
-        let c = snake_at(ku, &shrink(&prev, 0.8));
-        if (c.area_mm2 / prev_area - 1.0).abs() > LEAK_JUMP {
-            return (run, Some((ku, Stop::Branch)));
-        }
-        if !c.converged || circularity(&c.points_px) < MIN_CIRCULARITY {
-            return (run, Some((ku, Stop::LumenLost)));
-        }
-        prev_area = c.area_mm2;
-        prev = c.points_px.clone();
-        run.push(c);
-        k += dir;
-    }
-    (run, None)
 }
 
 /// The slices between the stops, each way (inclusive).
@@ -784,84 +734,4 @@ fn persisting(
             (dy * dy + dx * dx).sqrt() < 5.0 && (d.diameter_mm / c.diameter_mm - 1.0).abs() < 0.2
         })
     }))
-}
-
-/// The snake on one slice, in a region around the start contour.
-/// The contour of slice `index` (and its edge blur, px), from `init`.
-fn track_slice(
-    snake: &Snake,
-    slice: &[i16],
-    index: usize,
-    [rows, cols]: [usize; 2],
-    spacing: [f64; 2],
-    init: &[[f64; 2]],
-) -> (SliceContour, EdgeRead) {
-    let (mut r0, mut r1, mut c0, mut c1) = (f64::MAX, f64::MIN, f64::MAX, f64::MIN);
-    for p in init {
-        r0 = r0.min(p[0]);
-        r1 = r1.max(p[0]);
-        c0 = c0.min(p[1]);
-        c1 = c1.max(p[1]);
-    }
-    let margin = (r1 - r0).max(c1 - c0).max(20.0) + 12.0;
-    let ra = (r0 - margin).max(0.0) as usize;
-    let rb = ((r1 + margin) as usize).min(rows - 1);
-    let ca = (c0 - margin).max(0.0) as usize;
-    let cb = ((c1 + margin) as usize).min(cols - 1);
-    let region = Plane::crop(slice, cols, ra, ca, rb - ra + 1, cb - ca + 1);
-    let local: Vec<[f64; 2]> = init
-        .iter()
-        .map(|p| [p[0] - ra as f64, p[1] - ca as f64])
-        .collect();
-    let smooth_px = snake.params().smooth_px;
-    let smooth = super::filter::gaussian(&region, smooth_px);
-    let levels = lumen_levels(&smooth, &local);
-    let edges = EdgeMap::from_smoothed(region, smooth, smooth_px, levels);
-    let c = snake.run(&edges, &local);
-    let points_px: Vec<[f64; 2]> = c
-        .points
-        .iter()
-        .map(|p| [p[0] + ra as f64, p[1] + ca as f64])
-        .collect();
-    (
-        SliceContour {
-            slice: index,
-            area_mm2: polygon_area(&points_px).abs() * spacing[0] * spacing[1],
-            points_px,
-            converged: c.converged,
-        },
-        EdgeRead {
-            sigma_px: c.edge_sigma_px,
-            noise_bias: c.noise_bias,
-        },
-    )
-}
-
-/// Lumen level: the median inside the start contour (it starts inside);
-/// surroundings: the region's 30th percentile (mostly tissue around a
-/// vessel that fills a small part of it), both of the smoothed region.
-/// None without contrast.
-fn lumen_levels(s: &Plane, init: &[[f64; 2]]) -> Option<(f64, f64)> {
-    let c = centroid(init);
-    let inner: Vec<f64> = init
-        .iter()
-        .flat_map(|p| {
-            [0.25, 0.5].map(|f| s.sample(c[0] + f * (p[0] - c[0]), c[1] + f * (p[1] - c[1])))
-        })
-        .collect();
-    // The order statistic alone, without sorting the whole region.
-    let quantile = |mut v: Vec<f64>, q: f64| {
-        let k = ((v.len() - 1) as f64 * q) as usize;
-        *v.select_nth_unstable_by(k, f64::total_cmp).1
-    };
-    let inside = quantile(inner, 0.5);
-    let outside = quantile(s.data.iter().map(|&v| f64::from(v)).collect(), 0.3);
-    (inside - outside > 80.0).then_some((inside, outside))
-}
-
-fn shrink(pts: &[[f64; 2]], f: f64) -> Vec<[f64; 2]> {
-    let c = centroid(pts);
-    pts.iter()
-        .map(|p| [c[0] + f * (p[0] - c[0]), c[1] + f * (p[1] - c[1])])
-        .collect()
 }

@@ -7,7 +7,7 @@
 //! - [`layout`]: which instances form which phase and slice, and what is wrong.
 //! - [`volume`]: decoding pixels into HU along that layout.
 //! - [`part10`]: where a Part 10 file's meta header ends and its data set begins.
-//! - [`filter`], [`snake`], [`seed`], [`surface`], [`measure`]: segmentation
+//! - [`filter`], [`snake`], [`seed`], [`track`], [`surface`], [`measure`]: segmentation
 //!   (balloon snake per slice and phase), the smoothed wall, and the area
 //!   table S(t, x) measured perpendicular to its centerline.
 
@@ -22,6 +22,7 @@ pub mod snake;
 pub mod straighten;
 pub mod structure;
 pub mod surface;
+pub mod track;
 pub mod volume;
 
 pub use instance::{

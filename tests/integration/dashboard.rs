@@ -467,13 +467,27 @@ async fn dashboard_uploads_a_table_and_shows_figures_and_plots() {
     let slow = app.post_json(&crate::phantom::slow_job()).await;
     assert_eq!(slow.status, 202, "{}", slow.text);
     let slow_id = slow.json()["id"].as_str().unwrap().to_owned();
-    let running = driver
-        .wait_for(
-            &format!("(() => {{ const r = document.querySelector(\"#analyses tr[data-id='{slow_id}']\"); \
-             return r && r.querySelector('progress') ? r.children[3].textContent : null; }})()"),
-            "the running job's stage and progress",
-        )
-        .await;
+    // Polled here rather than with `wait_for`, so that a miss says what
+    // the page and the API showed instead.
+    let row = format!(
+        "(() => {{ const r = document.querySelector(\"#analyses tr[data-id='{slow_id}']\"); \
+         return r ? [r.children[3].textContent, !!r.querySelector('progress')] : null; }})()"
+    );
+    let start = Instant::now();
+    let running = loop {
+        let shown = driver.script(&format!("return {row};")).await;
+        if shown[1] == json!(true) {
+            break shown[0].clone();
+        }
+        if start.elapsed() > Duration::from_secs(90) {
+            let api = app.get("/v1/analyses/{id}", &[&slow_id]).await.json();
+            panic!(
+                "no running job with progress in the list after 90 s: the row shows {shown}, the API {} ({}, {})",
+                api["status"], api["stage"], api["progress"]
+            );
+        }
+        tokio::time::sleep(Duration::from_millis(100)).await;
+    };
     assert!(
         running.as_str().unwrap().starts_with("running: "),
         "{running}"
