@@ -7,7 +7,7 @@
 
 use super::error::{InputError, num};
 use super::options::{AnalysisOptions, check_decades, limits};
-use super::robust::flow::{MIN_WINDOW_CM, NODE_SPACING_CM};
+use super::robust::flow::NODE_SPACING_CM;
 use super::table::AreaTable;
 use super::trig;
 
@@ -27,8 +27,7 @@ struct Sizes {
     draws: f64,
     scan_points: f64,
     steps: f64,
-    windows: f64,
-    stations: f64,
+    nodes: f64,
 }
 
 fn sizes(table: &AreaTable, options: &AnalysisOptions, scan_points: f64) -> Sizes {
@@ -41,9 +40,6 @@ fn sizes(table: &AreaTable, options: &AnalysisOptions, scan_points: f64) -> Size
     }
     let length = table.length_cm().max(0.0);
     let nodes = (length / NODE_SPACING_CM).round().max(2.0) + 1.0;
-    let h = length / (nodes - 1.0).max(1.0);
-    let gap = (MIN_WINDOW_CM / h.max(1e-9)).ceil().max(1.0);
-    let spans = (nodes - gap).max(0.0);
     Sizes {
         phases: table.phases.len() as f64,
         positions: table.positions_cm.len() as f64,
@@ -57,8 +53,7 @@ fn sizes(table: &AreaTable, options: &AnalysisOptions, scan_points: f64) -> Size
         draws: options.bootstrap_draws as f64,
         scan_points,
         steps: steps as f64,
-        windows: spans * (spans + 1.0) / 2.0,
-        stations: nodes + options.report_fractions.len() as f64,
+        nodes,
     }
 }
 
@@ -84,16 +79,20 @@ impl Estimate {
 }
 
 // Seconds per unit of each part, measured on the reference machine (the
-// calibration test below; the robust figures are its slowest cases: 80
-// phases with 1000 draws and 2001 curve points take 17 s, 100 x 1000 cells
-// 3.3 s, a 100 cm segment of 1000 positions 0.8 s with 10 draws).
+// calibration test below). The robust figures are about 1.5 times what
+// its tubes whose wave speed is identified (so that the bootstrap runs)
+// give: 100 phases over 40 cm with 1000 draws and 2001 curve points take
+// 2.2-2.5 s, 80 phases over 10 cm with 20 reported positions too 3.6 s,
+// 40 phases over 40 cm with 1000 draws 0.4 s, 100 x 990 cells 0.2 s with
+// 10 draws.
 const FIT: f64 = 4e-8;
 const SCAN: f64 = 4e-8;
 const SAMPLE: f64 = 3e-9;
 const OUTPUT: f64 = 1.1e-7;
-const WINDOW: f64 = 3.5e-7;
-const STATION: f64 = 9e-9;
-const SPATIAL: f64 = 6.7e-5;
+const NODE: f64 = 5e-7;
+const STATION: f64 = 1e-10;
+const REPORT: f64 = 3.2e-9;
+const SPATIAL: f64 = 1.5e-5;
 
 /// The alpha scan's points, from the range the paper's method will search
 /// (the options', or wave speeds of 0.1-50 m/s at the table's mean area).
@@ -149,13 +148,16 @@ pub fn estimate(table: &AreaTable, options: &AnalysisOptions) -> Result<Estimate
             field: "phases",
             seconds: FIT * cells * k,
         });
-        // The fit and each bootstrap draw: the windows' balance and the
-        // stations' curves; the second is named after whichever of draws and
-        // curve points is further above its default.
+        // The fit and each bootstrap draw: the windows' balance (through
+        // the nodes' pair sums, see robust::flow) and the curves at the
+        // nodes and at the reported positions (a report's ~30 times a
+        // node's);
+        // the second is named after whichever of draws and curve points is
+        // further above its default.
         let fits = 1.0 + s.draws;
         parts.push(Part {
             field: "options.bootstrap_draws",
-            seconds: fits * WINDOW * s.windows * k,
+            seconds: fits * NODE * s.nodes * k,
         });
         parts.push(Part {
             field: if s.draws / 50.0 >= s.curve_points / 101.0 {
@@ -163,7 +165,7 @@ pub fn estimate(table: &AreaTable, options: &AnalysisOptions) -> Result<Estimate
             } else {
                 "options.curve_points"
             },
-            seconds: fits * STATION * s.stations * s.curve_points * k,
+            seconds: fits * s.curve_points * k * (STATION * s.nodes + REPORT * s.reports),
         });
         // The harmonics and wave fits along the segment, per position.
         parts.push(Part {
@@ -221,6 +223,24 @@ mod tests {
     use std::time::{Duration, Instant};
 
     /// A smooth pulsatile table: `phases` x `positions` over `length_cm`.
+    /// A reflecting tube at 5 m/s, 1 mm apart.
+    fn tube(phases: usize, length_cm: f64) -> AreaTable {
+        tube_at(phases, length_cm, 0.1)
+    }
+
+    fn tube_at(phases: usize, length_cm: f64, spacing_cm: f64) -> AreaTable {
+        crate::phantom::tube::PhantomSpec {
+            phases,
+            segment_length_cm: length_cm,
+            spacing_cm,
+            noise_cm2: 0.001,
+            ..Default::default()
+        }
+        .build()
+        .expect("phantom")
+        .table
+    }
+
     fn table(phases: usize, positions: usize, length_cm: f64) -> AreaTable {
         let tau = std::f64::consts::TAU;
         let phases_v: Vec<f64> = (0..phases).map(|i| i as f64 / phases as f64).collect();
@@ -362,6 +382,78 @@ mod tests {
                 "robust 20x1000 100cm d10",
                 table(20, 1000, 100.0),
                 robust(10),
+            ),
+            // Tubes whose wave speed is identified, so the bootstrap runs.
+            ("tube robust 10x251 d50", tube(10, 25.0), robust(50)),
+            ("tube robust 20x251 d1000", tube(20, 25.0), robust(1000)),
+            (
+                "tube robust 100x401 d1000 cp2001",
+                tube(100, 40.0),
+                AnalysisOptions {
+                    curve_points: 2001,
+                    ..robust(1000)
+                },
+            ),
+            ("tube robust 100x401 d10", tube(100, 40.0), robust(10)),
+            (
+                "tube every option at its maximum 80x101",
+                tube(80, 10.0),
+                AnalysisOptions {
+                    harmonics: Some(32),
+                    curve_points: 2001,
+                    scan_points_per_decade: 100,
+                    bootstrap_draws: 1000,
+                    report_fractions: vec![0.5; 20],
+                    ..d.clone()
+                },
+            ),
+            (
+                "tube paper at its maximum 80x101",
+                tube(80, 10.0),
+                paper(AnalysisOptions {
+                    harmonics: Some(32),
+                    curve_points: 2001,
+                    scan_points_per_decade: 100,
+                    report_fractions: vec![0.5; 20],
+                    ..d.clone()
+                }),
+            ),
+            (
+                "tube robust at its maximum 80x101",
+                tube(80, 10.0),
+                AnalysisOptions {
+                    curve_points: 2001,
+                    report_fractions: vec![0.5; 20],
+                    ..robust(1000)
+                },
+            ),
+            (
+                "tube robust 100x1000 10cm d10",
+                tube_at(100, 9.9, 0.01),
+                robust(10),
+            ),
+            (
+                "tube robust 20x1000 40cm d10",
+                tube_at(20, 40.0, 0.04),
+                robust(10),
+            ),
+            (
+                "tube robust 50x1000 100cm d1000 cp401",
+                tube_at(50, 99.9, 0.1),
+                AnalysisOptions {
+                    curve_points: 401,
+                    ..robust(1000)
+                },
+            ),
+            ("tube robust 40x401 d1000", tube(40, 40.0), robust(1000)),
+            (
+                "tube both 100x401 d1000 cp2001",
+                tube(100, 40.0),
+                AnalysisOptions {
+                    curve_points: 2001,
+                    bootstrap_draws: 1000,
+                    ..d.clone()
+                },
             ),
         ];
         for (name, t, o) in cases {

@@ -269,6 +269,96 @@ impl Driver {
     }
 }
 
+/// Posts a slow job, sees it running with its stage and progress in the
+/// list, cancels it from its detail view and sees it canceled in the list.
+/// The job runs for seconds only (the engine is fast, the list refreshes
+/// every 2 s), so an attempt the job outran is made again, up to 5 times.
+async fn cancel_a_running_job(driver: &Driver, app: &App) {
+    let mut outran = Vec::new();
+    for _ in 0..5 {
+        let slow = app.post_json(&crate::phantom::slow_job()).await;
+        assert_eq!(slow.status, 202, "{}", slow.text);
+        let id = slow.json()["id"].as_str().unwrap().to_owned();
+        let status =
+            || async { app.get("/v1/analyses/{id}", &[&id]).await.json()["status"].clone() };
+        let row = format!(
+            "(() => {{ const r = document.querySelector(\"#analyses tr[data-id='{id}']\"); \
+             return r ? [r.children[3].textContent, !!r.querySelector('progress')] : null; }})()"
+        );
+        let start = Instant::now();
+        let running = loop {
+            let shown = driver.script(&format!("return {row};")).await;
+            if shown[1] == json!(true) {
+                break Some(shown[0].clone());
+            }
+            let now = status().await;
+            if now == "succeeded" {
+                break None;
+            }
+            assert!(
+                start.elapsed() < Duration::from_secs(90),
+                "no running job with progress in the list after 90 s: the row shows {shown}, the job is {now}"
+            );
+            tokio::time::sleep(Duration::from_millis(100)).await;
+        };
+        let Some(running) = running else {
+            outran.push("the list");
+            continue;
+        };
+        assert!(
+            running.as_str().unwrap().starts_with("running: "),
+            "{running}"
+        );
+        driver.goto(&format!("{}/#/analyses/{id}", app.base)).await;
+        let start = Instant::now();
+        loop {
+            let shown = driver
+                .script("return !document.getElementById('cancel').hidden;")
+                .await;
+            if shown == json!(true) || status().await == "succeeded" {
+                break;
+            }
+            assert!(
+                start.elapsed() < Duration::from_secs(90),
+                "no cancel button for a running job"
+            );
+            tokio::time::sleep(Duration::from_millis(100)).await;
+        }
+        if status().await == "succeeded" {
+            outran.push("the cancel button");
+            continue;
+        }
+        driver.click("#cancel").await;
+        let start = Instant::now();
+        let end = loop {
+            let now = status().await;
+            if now == "canceled" || now == "succeeded" {
+                break now;
+            }
+            assert!(
+                start.elapsed() < Duration::from_secs(30),
+                "the job is {now} 30 s after cancel"
+            );
+            tokio::time::sleep(Duration::from_millis(50)).await;
+        };
+        if end == "succeeded" {
+            outran.push("the click");
+            continue;
+        }
+        driver
+            .wait_for(
+                &format!(
+                    "(() => {{ const r = document.querySelector(\"#analyses tr[data-id='{id}']\"); \
+                     return r && r.children[3].textContent === 'canceled'; }})()"
+                ),
+                "the job canceled",
+            )
+            .await;
+        return;
+    }
+    panic!("the slow job finished before it was canceled, every time (before {outran:?})");
+}
+
 #[tokio::test]
 async fn dashboard_uploads_a_table_and_shows_figures_and_plots() {
     let Some(driver) = Driver::start().await else {
@@ -464,51 +554,7 @@ async fn dashboard_uploads_a_table_and_shows_figures_and_plots() {
 
     // A running job shows its stage and progress in the list, and is
     // canceled from its detail view.
-    let slow = app.post_json(&crate::phantom::slow_job()).await;
-    assert_eq!(slow.status, 202, "{}", slow.text);
-    let slow_id = slow.json()["id"].as_str().unwrap().to_owned();
-    // Polled here rather than with `wait_for`, so that a miss says what
-    // the page and the API showed instead.
-    let row = format!(
-        "(() => {{ const r = document.querySelector(\"#analyses tr[data-id='{slow_id}']\"); \
-         return r ? [r.children[3].textContent, !!r.querySelector('progress')] : null; }})()"
-    );
-    let start = Instant::now();
-    let running = loop {
-        let shown = driver.script(&format!("return {row};")).await;
-        if shown[1] == json!(true) {
-            break shown[0].clone();
-        }
-        if start.elapsed() > Duration::from_secs(90) {
-            let api = app.get("/v1/analyses/{id}", &[&slow_id]).await.json();
-            panic!(
-                "no running job with progress in the list after 90 s: the row shows {shown}, the API {} ({}, {})",
-                api["status"], api["stage"], api["progress"]
-            );
-        }
-        tokio::time::sleep(Duration::from_millis(100)).await;
-    };
-    assert!(
-        running.as_str().unwrap().starts_with("running: "),
-        "{running}"
-    );
-    driver
-        .goto(&format!("{}/#/analyses/{slow_id}", app.base))
-        .await;
-    driver
-        .wait_for(
-            "!document.getElementById('cancel').hidden",
-            "the cancel button",
-        )
-        .await;
-    driver.click("#cancel").await;
-    driver
-        .wait_for(
-            &format!("(() => {{ const r = document.querySelector(\"#analyses tr[data-id='{slow_id}']\"); \
-             return r && r.children[3].textContent === 'canceled'; }})()"),
-            "the job canceled",
-        )
-        .await;
+    cancel_a_running_job(&driver, &app).await;
 
     // A study: first one file of it (incomplete, so Analyse is disabled
     // and says why), then the zip of all, with the upload's percentage.

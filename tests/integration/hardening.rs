@@ -94,8 +94,8 @@ async fn requests_over_a_limit_are_refused_before_any_work() {
         assert!(took < quick);
     }
 
-    // Every option at its maximum on an 80-phase table: bounded now (about
-    // 20 s), so it is queued.
+    // Every option at its maximum on an 80-phase table: bounded (about
+    // 4 s), so it is queued.
     let big = phantom::table(500.0, 80);
     let options = json!({
         "harmonics": 32, "curve_points": 2001, "scan_points_per_decade": 100,
@@ -104,7 +104,9 @@ async fn requests_over_a_limit_are_refused_before_any_work() {
     let (r, took) = post(&app, &json!({"areas": big, "options": options})).await;
     assert_eq!(r.status, 202, "{}", r.text);
     assert!(took < quick);
-    // A 100 cm segment of 2000 positions with 1000 draws: over the budget.
+    // A 100 cm segment of 2000 positions with 1000 draws of the robust
+    // method (estimated 3.4 s, measured 1.5-2.9 s): over a budget of 2 s.
+    let strict = App::start(&["--workers", "0", "--job-budget-seconds", "2"]);
     let long = ctaflow::engine::AreaTable {
         heart_rate_bpm: 60.0,
         phases: (0..50).map(|i| f64::from(i) / 50.0).collect(),
@@ -116,8 +118,8 @@ async fn requests_over_a_limit_are_refused_before_any_work() {
         error_correlation_mm: None,
     };
     let (r, took) = post(
-        &app,
-        &json!({"areas": long, "options": {"bootstrap_draws": 1000, "curve_points": 401}}),
+        &strict,
+        &json!({"areas": long, "options": {"method": "robust", "bootstrap_draws": 1000, "curve_points": 401}}),
     )
     .await;
     assert_refused(&r, 422, "options.bootstrap_draws");

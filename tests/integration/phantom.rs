@@ -66,14 +66,14 @@ pub fn rel_l2(q: &[f64], truth: &[f64]) -> f64 {
     (e / n).sqrt()
 }
 
-/// An analysis request that runs for seconds (3.5 s at the test profile on
-/// an idle core): both methods, the densest alpha scan and the most
-/// bootstrap draws on a 64-phase, 40 cm table, within the server's budget.
-/// The former 40-phase, 25 cm job took 1.2 s and sometimes beat a 1 s time
-/// limit; this one is cut by it, not racing it.
+/// An analysis request that runs for seconds (2.7 s on an idle core of
+/// the development machine): both methods, the densest alpha scan, the
+/// longest curves and the most bootstrap draws on a 100-phase, 40 cm
+/// table, within the server's budget. The former 64-phase job ran 1.2 s
+/// there, too close to a 1 s time limit and to the dashboard's 2 s refresh.
 pub fn slow_job() -> serde_json::Value {
     let t = PhantomSpec {
-        phases: 64,
+        phases: 100,
         segment_length_cm: 40.0,
         ..Default::default()
     }
@@ -84,7 +84,7 @@ pub fn slow_job() -> serde_json::Value {
         "method": "both",
         "harmonics": 3,
         "bootstrap_draws": 1000,
-        "curve_points": 1001,
+        "curve_points": 2001,
         "scan_points_per_decade": 100,
         "alpha_search_min": 1e2,
         "alpha_search_max": 1e14
