@@ -718,3 +718,43 @@ fn windowed_survey() {
         }
     }
 }
+
+/// Over 40 cm at low noise the linear two-wave model's misfit makes a fast
+/// wave (c about 50 m/s) its deepest minimum; with the steepening removed
+/// from each of its minima the true one fits better. Before, every one of
+/// these draws came out at the grid's end, not identified; now 5 of 8 are
+/// identified and right, and the others say they are not.
+#[test]
+fn a_long_tube_at_low_noise_is_not_taken_for_a_fast_wave() {
+    let mut identified = 0;
+    for seed in 1..=8 {
+        let p = ctaflow::phantom::tube::PhantomSpec {
+            phases: 20,
+            segment_length_cm: 40.0,
+            noise_cm2: 0.0003,
+            seed,
+            ..Default::default()
+        }
+        .build()
+        .unwrap();
+        let truth = p.truth.wave_speed_cm_s;
+        let rb = reconstruct(&p.table, &robust_only())
+            .unwrap()
+            .robust
+            .unwrap();
+        let c = rb.wave_speed_cm_s.unwrap();
+        println!(
+            "seed {seed}: c {c:.1} cm/s {:?}, identified {}",
+            rb.wave_speed_ci90_cm_s, rb.identified
+        );
+        if rb.identified {
+            identified += 1;
+            assert!((c / truth - 1.0).abs() < 0.02, "seed {seed}: c {c}");
+            let [Some(lo), Some(hi)] = rb.wave_speed_ci90_cm_s else {
+                panic!("an identified interval is closed");
+            };
+            assert!(lo <= truth && truth <= hi, "seed {seed}: [{lo}, {hi}]");
+        }
+    }
+    assert!(identified >= 5, "{identified} of 8 identified");
+}

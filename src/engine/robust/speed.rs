@@ -306,6 +306,56 @@ fn near(
     }
 }
 
+/// Other minima of the linear likelihood tried beside the deepest.
+const MORE_STARTS: usize = 2;
+
+/// Where the steepening is removed from: the linear likelihood's minimum
+/// while the data bound c from above (fast waves are nearly linear, and
+/// η <= 0 has no waves to expand about), and its next deepest local minima
+/// inside the grid.
+fn corrected_starts(lik: &Likelihood, floor: f64) -> Vec<f64> {
+    let mut starts = Vec::new();
+    if lik.eta_lo.is_some_and(|l| l > 0.0) && lik.eta_hat > floor {
+        starts.push(lik.eta_hat);
+    }
+    let (g, r) = (&lik.grid, &lik.r_grid);
+    let mut others: Vec<(f64, f64)> = (1..g.len().saturating_sub(1))
+        .filter(|&i| i != lik.i_min && g[i] > floor.max(0.0) && r[i] < r[i - 1] && r[i] <= r[i + 1])
+        .map(|i| (r[i], g[i]))
+        .collect();
+    others.sort_by(|a, b| a.0.total_cmp(&b.0));
+    starts.extend(others.into_iter().take(MORE_STARTS).map(|(_, eta)| eta));
+    starts
+}
+
+/// Fits, removes the second-order field the fitted waves imply, refits,
+/// from `start`; the η reached and the last correction (None when the
+/// expansion does not hold there). Leaves the corrected data in `res`.
+fn remove_steepening(
+    res: &mut Residual,
+    start: f64,
+    mean_area: f64,
+    floor: f64,
+    top: f64,
+) -> Option<(f64, Correction)> {
+    let mut eta = start;
+    let mut kept = None;
+    for _ in 0..NONLINEAR_PASSES {
+        let Some(corr) = correction_at(res, eta, mean_area) else {
+            break;
+        };
+        res.data = subtract(&res.h.sk, &corr.folded);
+        kept = Some(corr);
+        let (lo, hi) = ((0.6 * eta).max(floor), (1.6 * eta).min(top));
+        let previous = eta;
+        eta = super::super::optimize::minimize(|e| res.eval(e), lo, hi, 1e-6 * eta).0;
+        if (eta / previous - 1.0).abs() < 1e-3 {
+            break;
+        }
+    }
+    kept.map(|c| (eta, c))
+}
+
 pub fn estimate(
     h: &Harmonics,
     model: WaveModel,
@@ -377,29 +427,30 @@ pub fn estimate(
     if res.aliases.iter().any(|a| !a.is_empty()) {
         lik = near(&mut res, &lik, &grid, eta, floor, top);
     }
-    // Remove the steepening the fitted waves imply and refit, while the data
-    // bound c from above (fast waves are nearly linear, and η <= 0 has no
-    // waves to expand about).
-    // Intermediate passes only move η̂ (a local minimisation); the grid and
-    // the interval are redone once, on the finally corrected data.
-    if lik.eta_lo.is_some_and(|l| l > 0.0) && lik.eta_hat > floor {
-        let mut eta = lik.eta_hat;
-        for _ in 0..NONLINEAR_PASSES {
-            let Some(corr) = correction_at(&mut res, eta, mean_area) else {
-                break;
-            };
-            res.data = subtract(&h.sk, &corr.folded);
-            out.correction = Some(corr);
-            let (lo, hi) = ((0.6 * eta).max(floor), (1.6 * eta).min(top));
-            let previous = eta;
-            eta = super::super::optimize::minimize(|e| res.eval(e), lo, hi, 1e-6 * eta).0;
-            if (eta / previous - 1.0).abs() < 1e-3 {
-                break;
-            }
+    // Remove the steepening the fitted waves imply and refit. Intermediate
+    // passes only move η̂ (a local minimisation); the grid and the interval
+    // are redone once, on the finally corrected data.
+    // The linear model's misfit can make a wrong minimum its deepest (a
+    // 40 cm tube at low noise: c 43 m/s against 5), so the steepening is
+    // removed from its deepest few, and the one the corrected model fits
+    // best is kept.
+    let linear = res.data.clone();
+    let mut best: Option<(f64, f64, Correction)> = None;
+    for start in corrected_starts(&lik, floor) {
+        res.data = linear.clone();
+        let Some((eta, corr)) = remove_steepening(&mut res, start, mean_area, floor, top) else {
+            continue;
+        };
+        let r = res.eval(eta);
+        if best.as_ref().is_none_or(|b| r < b.0) {
+            best = Some((r, eta, corr));
         }
-        if out.correction.is_some() {
-            lik = near(&mut res, &lik, &grid, eta, floor, top);
-        }
+    }
+    res.data = linear;
+    if let Some((_, eta, corr)) = best {
+        res.data = subtract(&h.sk, &corr.folded);
+        out.correction = Some(corr);
+        lik = near(&mut res, &lik, &grid, eta, floor, top);
     }
     // Harmonics that disagree beyond their noise widen the interval (the
     // Birge ratio as a scale factor, as in combining inconsistent measurements).
