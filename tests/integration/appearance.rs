@@ -325,9 +325,12 @@ fn areas_are_right_across_image_appearance_second_half() {
 }
 
 #[test]
-#[ignore = "survey: cargo test --release --test integration appearance::survey -- --ignored --nocapture"]
+#[ignore = "survey: [SURVEY=name] [SURVEY_SET=json] [SURVEY_LENGTH_CM=cm] cargo test --release --test integration appearance::survey -- --ignored --nocapture"]
 fn survey() {
-    let table = wave_table(4, 2.0, 4.5);
+    // SURVEY_LENGTH_CM: a longer segment than the matrix's 2 cm, so the
+    // later phases are tracked in several runs.
+    let length = env("SURVEY_LENGTH_CM", 2.0);
+    let table = wave_table(4, length, 4.5);
     let only = std::env::var("SURVEY").unwrap_or_default();
     for (name, mut spec) in matrix().into_iter().filter(|(n, _)| n.contains(&only)) {
         if let Ok(v) = std::env::var("SURVEY_SET") {
@@ -343,7 +346,7 @@ fn survey() {
         let a = Anatomy::new(&spec, &table).expect("anatomy");
         let request = SegmentRequest {
             seed_mm: Some(a.seed_mm()),
-            length_cm: Some(2.0),
+            length_cm: Some(length),
             ..SegmentRequest::default()
         };
         let m = measure_anatomy(&a, &request);
