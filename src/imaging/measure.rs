@@ -152,6 +152,10 @@ pub(super) enum Stop {
     Arch,
 }
 
+/// The first slice, each way (down, up in slice index), where some phase
+/// lost the lumen, and why.
+pub(super) type Stops = [Option<(usize, Stop)>; 2];
+
 impl Stop {
     fn code(self) -> &'static str {
         match self {
@@ -304,80 +308,29 @@ pub fn measure(
         ));
     }
 
-    // Every slice is followed from the seed, up and down, until the lumen
-    // is lost (the arch above, a large branch below) or the stack ends.
-    let snake = Snake::new(SnakeParams::default());
-    let mut contours: Vec<PhaseContours> = Vec::with_capacity(nphases);
-    let mut seed_contour: Option<Vec<[f64; 2]>> = None;
-    let mut edge_reads = Vec::new();
-    // The first slice, each way, where some phase lost the lumen.
-    let mut stops: [Option<(usize, Stop)>; 2] = [None, None];
-    let mut data = Some(first);
-    for p in 0..nphases {
-        let label = format!("segmenting phase {}/{nphases}", p + 1);
-        if !progress(0.05 + 0.8 * p as f64 / nphases as f64, &label) {
-            return Err(MeasureError::Canceled);
-        }
-        let hu = match data.take() {
-            Some(d) => d,
-            None => load_phase(p)?,
-        };
-        let snake_at = |k: usize, init: &[[f64; 2]]| {
-            let slice = &hu[k * plane..(k + 1) * plane];
-            track_slice(&snake, slice, k, [rows, cols], frame.spacing, init)
-        };
-        let start_init = match &seed_contour {
-            Some(c) => shrink(c, 0.7),
-            None => snake.circle(seed_px, 3.0 / frame.spacing[0]),
-        };
-        let (c0, s0) = snake_at(seed_slice, &start_init);
-        edge_reads.push(s0);
-        if seed_contour.is_none() {
-            seed_contour = Some(c0.points_px.clone());
-        }
-        let mut slices = vec![c0.clone()];
-        let ways = track::track_phase(&c0, nslices, &stops, contours.last(), &snake_at)?;
-        for (d, way) in ways.into_iter().enumerate() {
-            let dir = [-1i64, 1][d];
-            edge_reads.extend(way.reads);
-            if let Some((k, why)) = way.stop {
-                let nearer = stops[d].is_none_or(|(j, _)| (k as i64 - j as i64) * dir < 0);
-                if nearer {
-                    stops[d] = Some((k, why));
-                }
-            }
-            slices.extend(way.run);
-        }
-        slices.sort_by_key(|c| c.slice);
-        contours.push(PhaseContours {
-            phase_percent: grid.phases_percent[p],
-            slices,
-        });
-    }
+    let Tracked {
+        mut contours,
+        edge_reads,
+        stops,
+    } = follow_phases(
+        first,
+        load_phase,
+        progress,
+        grid.phases_percent,
+        [rows, cols, nslices],
+        frame.spacing,
+        (seed_slice, seed_px),
+    )?;
     // `up` indexes `stops` for the heart end: +1 in index.
     let (up, down) = if step < 0 { (1, 0) } else { (0, 1) };
-    // The slices every phase followed, below the arch's bend.
-    let (mut lo, mut hi) = followed(&stops, nslices);
-    for pc in &mut contours {
-        pc.slices.retain(|c| (lo..=hi).contains(&c.slice));
-    }
-    if hi >= lo + 4 {
-        let centerline = mean_centroids(&contours, lo, hi, &slice_local, frame.spacing);
-        let seed_i = seed_slice.clamp(lo, hi) - lo;
-        if let Some(i) = arch::arch_start(&centerline, seed_i, [-1, 1][up]) {
-            stops[up] = Some((lo + i, Stop::Arch));
-            (lo, hi) = followed(&stops, nslices);
-            for pc in &mut contours {
-                pc.slices.retain(|c| (lo..=hi).contains(&c.slice));
-            }
-        }
-    }
-    if hi < lo + 4 {
-        return Err(MeasureError::Segment(format!(
-            "the lumen could be followed over {} slices from the seed only",
-            (hi + 1).saturating_sub(lo)
-        )));
-    }
+    let (stops, lo, hi) = trim(
+        &mut contours,
+        stops,
+        &slice_local,
+        frame.spacing,
+        seed_slice,
+        up,
+    )?;
     let tracked: Vec<usize> = (lo..=hi).collect();
     let quality = assess(&contours, &edge_reads, frame.spacing[0], &mut warnings);
 
@@ -458,8 +411,119 @@ pub fn measure(
     })
 }
 
+/// What following the lumen in every phase gives.
+struct Tracked {
+    contours: Vec<PhaseContours>,
+    edge_reads: Vec<EdgeRead>,
+    stops: Stops,
+}
+
+/// Every slice of every phase followed from the seed (slice, pixel), up
+/// and down, until the lumen is lost (the arch above, a large branch
+/// below) or the stack ends; phases loaded one at a time, `first` given.
+fn follow_phases(
+    first: Vec<i16>,
+    load_phase: &mut dyn FnMut(usize) -> Result<Vec<i16>, VolumeError>,
+    progress: &dyn Fn(f64, &str) -> bool,
+    phases_percent: &[f64],
+    [rows, cols, nslices]: [usize; 3],
+    spacing: [f64; 2],
+    (seed_slice, seed_px): (usize, [f64; 2]),
+) -> Result<Tracked, MeasureError> {
+    let nphases = phases_percent.len();
+    let plane = rows * cols;
+    let snake = Snake::new(SnakeParams::default());
+    let mut contours: Vec<PhaseContours> = Vec::with_capacity(nphases);
+    let mut seed_contour: Option<Vec<[f64; 2]>> = None;
+    let mut edge_reads = Vec::new();
+    let mut stops: Stops = [None, None];
+    let mut data = Some(first);
+    for (p, &phase_percent) in phases_percent.iter().enumerate() {
+        let label = format!("segmenting phase {}/{nphases}", p + 1);
+        if !progress(0.05 + 0.8 * p as f64 / nphases as f64, &label) {
+            return Err(MeasureError::Canceled);
+        }
+        let hu = match data.take() {
+            Some(d) => d,
+            None => load_phase(p)?,
+        };
+        let snake_at = |k: usize, init: &[[f64; 2]]| {
+            let slice = &hu[k * plane..(k + 1) * plane];
+            track_slice(&snake, slice, k, [rows, cols], spacing, init)
+        };
+        let start_init = match &seed_contour {
+            Some(c) => shrink(c, 0.7),
+            None => snake.circle(seed_px, 3.0 / spacing[0]),
+        };
+        let (c0, s0) = snake_at(seed_slice, &start_init);
+        edge_reads.push(s0);
+        if seed_contour.is_none() {
+            seed_contour = Some(c0.points_px.clone());
+        }
+        let mut slices = vec![c0.clone()];
+        let ways = track::track_phase(&c0, nslices, &stops, contours.last(), &snake_at)?;
+        for (d, way) in ways.into_iter().enumerate() {
+            let dir = [-1i64, 1][d];
+            edge_reads.extend(way.reads);
+            if let Some((k, why)) = way.stop {
+                let nearer = stops[d].is_none_or(|(j, _)| (k as i64 - j as i64) * dir < 0);
+                if nearer {
+                    stops[d] = Some((k, why));
+                }
+            }
+            slices.extend(way.run);
+        }
+        slices.sort_by_key(|c| c.slice);
+        contours.push(PhaseContours {
+            phase_percent,
+            slices,
+        });
+    }
+    Ok(Tracked {
+        contours,
+        edge_reads,
+        stops,
+    })
+}
+
+/// Keeps the slices every phase followed, below the arch's bend (found on
+/// the phase-mean centerline, `up` the heart end's index in `stops`): the
+/// stops with the arch's, and the first and last slice kept.
+fn trim(
+    contours: &mut [PhaseContours],
+    mut stops: Stops,
+    slice_local: &[[f64; 3]],
+    spacing: [f64; 2],
+    seed_slice: usize,
+    up: usize,
+) -> Result<(Stops, usize, usize), MeasureError> {
+    let nslices = slice_local.len();
+    let (mut lo, mut hi) = followed(&stops, nslices);
+    for pc in contours.iter_mut() {
+        pc.slices.retain(|c| (lo..=hi).contains(&c.slice));
+    }
+    if hi >= lo + 4 {
+        let centerline = mean_centroids(contours, lo, hi, slice_local, spacing);
+        let seed_i = seed_slice.clamp(lo, hi) - lo;
+        if let Some(i) = arch::arch_start(&centerline, seed_i, [-1, 1][up]) {
+            stops[up] = Some((lo + i, Stop::Arch));
+            (lo, hi) = followed(&stops, nslices);
+            for pc in contours.iter_mut() {
+                pc.slices.retain(|c| (lo..=hi).contains(&c.slice));
+            }
+        }
+    }
+    if hi < lo + 4 {
+        return Err(MeasureError::Segment(format!(
+            "the lumen could be followed over {} slices from the seed only",
+            (hi + 1).saturating_sub(lo)
+        )));
+    }
+    Ok((stops, lo, hi))
+}
+
 /// The slices between the stops, each way (inclusive).
-fn followed(stops: &[Option<(usize, Stop)>; 2], nslices: usize) -> (usize, usize) {
+fn followed(stops: &Stops, nslices: usize) -> (usize, usize) {
     (
         stops[0].map_or(0, |(k, _)| k + 1),
         stops[1].map_or(nslices - 1, |(k, _)| k.saturating_sub(1)),

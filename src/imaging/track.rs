@@ -15,7 +15,7 @@ use std::sync::atomic::{AtomicUsize, Ordering};
 
 use super::filter::Plane;
 use super::measure::{EdgeRead, LEAK_JUMP, MIN_CIRCULARITY, MeasureError, PhaseContours};
-use super::measure::{SliceContour, Stop};
+use super::measure::{SliceContour, Stop, Stops};
 use super::snake::{EdgeMap, Snake, centroid, circularity, polygon_area};
 
 /// Slices of a run after the first phase. Fixed, not taken from the core
@@ -56,7 +56,7 @@ struct Run {
 pub(super) fn track_phase(
     c0: &SliceContour,
     nslices: usize,
-    stops: &[Option<(usize, Stop)>; 2],
+    stops: &Stops,
     previous: Option<&PhaseContours>,
     snake_at: &SnakeAt<'_>,
 ) -> Result<[Followed; 2], MeasureError> {
@@ -84,12 +84,7 @@ pub(super) fn track_phase(
 /// The runs of a phase, each way in order away from the seed: one from the
 /// seed, and after the first phase one more every [`RUN_SLICES`] where the
 /// previous phase has a contour, short of the stops.
-fn plan(
-    seed: usize,
-    nslices: usize,
-    stops: &[Option<(usize, Stop)>; 2],
-    previous: Option<&PhaseContours>,
-) -> Vec<Run> {
+fn plan(seed: usize, nslices: usize, stops: &Stops, previous: Option<&PhaseContours>) -> Vec<Run> {
     let mut runs = Vec::new();
     for (way, dir) in [-1i64, 1].into_iter().enumerate() {
         let before_stop = |k: i64| stops[way].is_none_or(|(s, _)| (s as i64 - k) * dir > 0);
