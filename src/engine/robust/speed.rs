@@ -356,6 +356,95 @@ fn remove_steepening(
     kept.map(|c| (eta, c))
 }
 
+/// Aliased harmonics where the data show them and their shape tells them
+/// apart, at the wave speed the data give with them (an alias's shape
+/// depends on it), set in `res` to be fitted beside the bins' own waves
+/// from here on; the likelihood with them. Intermediate passes only move
+/// η̂; the grid is redone once.
+fn with_aliases(
+    res: &mut Residual,
+    lik: Likelihood,
+    grid: &[f64],
+    floor: f64,
+    top: f64,
+) -> Likelihood {
+    let h = res.h;
+    let mut eta = lik.eta_hat;
+    for _ in 0..ALIAS_PASSES {
+        if eta <= floor.max(0.0) {
+            break;
+        }
+        // Told apart even at the fast end of the interval: a slower c makes
+        // the shapes differ more, and must not admit the aliases that would
+        // pull it slower still.
+        let widen = wave::birge_ratio(res, &lik).sqrt();
+        let fast = lik.eta_lo.map_or(floor, |l| {
+            (lik.eta_hat - widen * (lik.eta_hat - l)).max(floor)
+        });
+        let aliases = alias::select(h, &res.model, eta, fast, &res.data);
+        if aliases == res.aliases {
+            break;
+        }
+        res.aliases = aliases;
+        let (lo, hi) = ((0.6 * eta).max(floor), (1.6 * eta).min(top));
+        eta = super::super::optimize::minimize(|e| res.eval(e), lo, hi, 1e-6 * eta).0;
+    }
+    if res.aliases.iter().any(|a| !a.is_empty()) {
+        near(res, &lik, grid, eta, floor, top)
+    } else {
+        lik
+    }
+}
+
+/// What the reader must be told about the wave speed's estimate.
+fn warnings(
+    phi: f64,
+    fast_edge: bool,
+    slow_edge: bool,
+    identified: bool,
+    data_ci: [Option<f64>; 2],
+    [c_min, c_max]: [f64; 2],
+) -> Vec<String> {
+    let mut out = Vec::new();
+    if phi > BIRGE_WARNING {
+        out.push(format!(
+            "the harmonics disagree about the wave speed {:.1} times more than the noise allows (strong nonlinearity, or harmonics above N/2 aliased into the data): the interval is widened by that factor's square root",
+            phi
+        ));
+    }
+    if fast_edge {
+        out.push(format!(
+            "the likelihood of the wave speed peaks at or beyond the fast end of its grid ({:.0} m/s): the areas show no wave curvature along the segment",
+            c_max / 100.0
+        ));
+    }
+    if slow_edge {
+        out.push(format!(
+            "the wave speed sits at the slow end of its grid ({:.2} m/s)",
+            c_min / 100.0
+        ));
+    }
+    if data_ci[1].is_none() {
+        out.push(
+            "the data's 90 % interval for the wave speed is open above: they do not exclude arbitrarily fast waves"
+                .to_owned(),
+        );
+    }
+    if data_ci[0].is_none() {
+        out.push(format!(
+            "the data's 90 % interval for the wave speed is open below (it reaches the grid's slow end, {:.2} m/s)",
+            c_min / 100.0
+        ));
+    }
+    if !identified {
+        out.push(format!(
+            "the data do not identify the wave speed (90 % interval {}): treat c, alpha and the flow as set by the priors and the grid, not measured",
+            fmt_interval(data_ci)
+        ));
+    }
+    out
+}
+
 pub fn estimate(
     h: &Harmonics,
     model: WaveModel,
@@ -400,33 +489,7 @@ pub fn estimate(
     let mut res = Residual::new(h, model);
     let grid = wave::eta_grid(top, GRID_HALF_POINTS);
     let mut lik = wave::likelihood(&mut res, grid.clone());
-    // Aliased harmonics where the data show them and their shape tells them
-    // apart, at the wave speed the data give with them (an alias's shape
-    // depends on it), fitted beside the bins' own waves from here on.
-    // Intermediate passes only move η̂; the grid is redone once.
-    let mut eta = lik.eta_hat;
-    for _ in 0..ALIAS_PASSES {
-        if eta <= floor.max(0.0) {
-            break;
-        }
-        // Told apart even at the fast end of the interval: a slower c makes
-        // the shapes differ more, and must not admit the aliases that would
-        // pull it slower still.
-        let widen = wave::birge_ratio(&mut res, &lik).sqrt();
-        let fast = lik.eta_lo.map_or(floor, |l| {
-            (lik.eta_hat - widen * (lik.eta_hat - l)).max(floor)
-        });
-        let aliases = alias::select(h, &res.model, eta, fast, &res.data);
-        if aliases == res.aliases {
-            break;
-        }
-        res.aliases = aliases;
-        let (lo, hi) = ((0.6 * eta).max(floor), (1.6 * eta).min(top));
-        eta = super::super::optimize::minimize(|e| res.eval(e), lo, hi, 1e-6 * eta).0;
-    }
-    if res.aliases.iter().any(|a| !a.is_empty()) {
-        lik = near(&mut res, &lik, &grid, eta, floor, top);
-    }
+    lik = with_aliases(&mut res, lik, &grid, floor, top);
     // Remove the steepening the fitted waves imply and refit. Intermediate
     // passes only move η̂ (a local minimisation); the grid and the interval
     // are redone once, on the finally corrected data.
@@ -532,42 +595,15 @@ pub fn estimate(
         model_error: m,
     });
 
-    if phi > BIRGE_WARNING {
-        out.warnings.push(format!(
-            "the harmonics disagree about the wave speed {:.1} times more than the noise allows (strong nonlinearity, or harmonics above N/2 aliased into the data): the interval is widened by that factor's square root",
-            phi
-        ));
-    }
-    if fast_edge {
-        out.warnings.push(format!(
-            "the likelihood of the wave speed peaks at or beyond the fast end of its grid ({:.0} m/s): the areas show no wave curvature along the segment",
-            c_max / 100.0
-        ));
-    }
-    if slow_edge {
-        out.warnings.push(format!(
-            "the wave speed sits at the slow end of its grid ({:.2} m/s)",
-            c_min / 100.0
-        ));
-    }
-    if data_ci[1].is_none() {
-        out.warnings.push(
-            "the data's 90 % interval for the wave speed is open above: they do not exclude arbitrarily fast waves"
-                .to_owned(),
-        );
-    }
-    if data_ci[0].is_none() {
-        out.warnings.push(format!(
-            "the data's 90 % interval for the wave speed is open below (it reaches the grid's slow end, {:.2} m/s)",
-            c_min / 100.0
-        ));
-    }
-    if !out.identified {
-        out.warnings.push(format!(
-            "the data do not identify the wave speed (90 % interval {}): treat c, alpha and the flow as set by the priors and the grid, not measured",
-            fmt_interval(data_ci)
-        ));
-    }
+    let identified = out.identified;
+    out.warnings.extend(warnings(
+        phi,
+        fast_edge,
+        slow_edge,
+        identified,
+        data_ci,
+        [c_min, c_max],
+    ));
     out
 }
 
