@@ -283,25 +283,15 @@ pub fn unavailable(table: &AreaTable, options: &AnalysisOptions, why: &str) -> R
 }
 
 /// Runs the robust estimator on a validated table.
-pub fn estimate(
+/// What the reader must know about the input before any estimate: the
+/// mean flow assumed, harmonics the window leaves out, uneven phases.
+fn input_warnings(
     table: &AreaTable,
-    options: &AnalysisOptions,
+    h: &Harmonics,
     window: TemporalWindow,
-) -> Result<Robust, EngineError> {
-    validate(table)?;
-    let h = harmonics(table, window)?;
-    let period = table.period_s();
-    let (mean_flow, mean_flow_source) = options.prior_mean_flow();
-    let mean_area = h.s0.iter().sum::<f64>() / h.s0.len() as f64;
-    if mean_area.is_nan() || mean_area <= 0.0 {
-        return Err(EngineError::Numerical(
-            "the mean area of the harmonic fit is not positive".to_owned(),
-        ));
-    }
-    let model = WaveModel {
-        omega: h.omega,
-        u: mean_flow / mean_area,
-    };
+    mean_flow: f64,
+    mean_flow_source: MeanFlowSource,
+) -> Vec<String> {
     let mut warnings = vec![format!(
         "the mean flow ({mean_flow:.1} cm³/s) is not measured: the areas cannot determine it at realistic noise; it is {}, and so are the stroke volume and the cardiac output",
         match mean_flow_source {
@@ -330,18 +320,31 @@ pub fn estimate(
                 .to_owned(),
         );
     }
-    let mut speed = speed::estimate(&h, model, mean_area, options);
+    warnings
+}
+
+/// The wave speed, from the harmonics the sampling does not fold an
+/// alias's worth into (said in `warnings`), and how many it used.
+fn wave_speed(
+    h: &Harmonics,
+    model: WaveModel,
+    mean_area: f64,
+    options: &AnalysisOptions,
+    window: TemporalWindow,
+    warnings: &mut Vec<String>,
+) -> (speed::SpeedEstimate, usize) {
+    let mut speed = speed::estimate(h, model, mean_area, options);
     // Instantaneous samples keep every alias at full strength: there the
     // alias fit (see `alias`) is what separates them, and leaving bins out
     // was measured to lose more than it gains.
     let k_speed = if window.is_instant() {
         h.count()
     } else {
-        contamination::clean_bins(&h, &tail::estimate(&h, speed.noise_cm2, &[], 2 * h.phases))
+        contamination::clean_bins(h, &tail::estimate(h, speed.noise_cm2, &[], 2 * h.phases))
     };
     if k_speed < h.count() {
         let mut s = speed::estimate(&h.truncated(k_speed), model, mean_area, options);
-        s.extend_to(&h, model, mean_area);
+        s.extend_to(h, model, mean_area);
         warnings.push(format!(
             "harmonics {}-{} are left out of the wave-speed fit: the harmonics the {} phases fold into them carry an estimated {:.0} % or more of their signal (aliasing), which would bias c; the flow still uses them",
             k_speed + 1,
@@ -351,8 +354,21 @@ pub fn estimate(
         ));
         speed = s;
     }
-    warnings.extend(speed.warnings.iter().cloned());
+    (speed, k_speed)
+}
 
+/// What the momentum balance is solved on: the model, the windows'
+/// geometry (with the reported positions), the times of the balance and
+/// of the curves, the mean flow and its draw; and the curves' times and
+/// the reported positions (relative to the harmonics' centre).
+fn flow_setup(
+    table: &AreaTable,
+    options: &AnalysisOptions,
+    h: &Harmonics,
+    model: WaveModel,
+    mean_area: f64,
+) -> (FlowSetup, Vec<f64>, Vec<f64>) {
+    let period = table.period_s();
     let intervals = options.curve_points - 1;
     let t_s: Vec<f64> = (0..=intervals)
         .map(|k| k as f64 * period / intervals as f64)
@@ -365,6 +381,7 @@ pub fn estimate(
         .map(|f| x_first + f * length - h.center)
         .collect();
     let k_max = h.count();
+    let (mean_flow, mean_flow_source) = options.prior_mean_flow();
     let setup = FlowSetup {
         model,
         geo: Geometry::new(h.x[0], h.x[h.x.len() - 1], &reports),
@@ -388,6 +405,34 @@ pub fn estimate(
         sqrt_mean_area: mean_area.sqrt(),
         gains: (1..=k_max).map(|k| h.gain(k)).collect(),
     };
+    (setup, t_s, reports)
+}
+
+pub fn estimate(
+    table: &AreaTable,
+    options: &AnalysisOptions,
+    window: TemporalWindow,
+) -> Result<Robust, EngineError> {
+    validate(table)?;
+    let h = harmonics(table, window)?;
+    let period = table.period_s();
+    let (mean_flow, mean_flow_source) = options.prior_mean_flow();
+    let mean_area = h.s0.iter().sum::<f64>() / h.s0.len() as f64;
+    if mean_area.is_nan() || mean_area <= 0.0 {
+        return Err(EngineError::Numerical(
+            "the mean area of the harmonic fit is not positive".to_owned(),
+        ));
+    }
+    let model = WaveModel {
+        omega: h.omega,
+        u: mean_flow / mean_area,
+    };
+    let mut warnings = input_warnings(table, &h, window, mean_flow, mean_flow_source);
+    let (speed, k_speed) = wave_speed(&h, model, mean_area, options, window, &mut warnings);
+    warnings.extend(speed.warnings.iter().cloned());
+
+    let (setup, t_s, reports) = flow_setup(table, options, &h, model, mean_area);
+    let k_max = h.count();
     let mut diagnostics = RobustDiagnostics {
         harmonics: k_max,
         wave_speed_harmonics: k_speed,
