@@ -7,7 +7,7 @@ use super::options::{AnalysisOptions, Method, limits};
 use super::periodic::{BlockSolve, Periodic, fundamental, solve_block};
 use super::result::*;
 use super::robust;
-use super::search::{Pair, polish, search};
+use super::search::{Pair, Piece, Scan, polish, search};
 use super::table::AreaTable;
 use super::trig::{self, Harmonics, HarmonicsSource, TrigBasis, TrigFit};
 use super::verdict;
@@ -249,6 +249,121 @@ fn paper_not_run(
     })
 }
 
+/// What the paper's harmonic fit tells the reader: how much of the signal
+/// it leaves, and the harmonics the window left out of it.
+fn fit_warnings(
+    fit_rel: f64,
+    count: usize,
+    dropped: &[usize],
+    window: TemporalWindow,
+) -> Vec<String> {
+    let mut warnings = Vec::new();
+    if fit_rel > 0.05 {
+        warnings.push(format!(
+            "the {}-harmonic fit leaves {:.1} % of the pulsatile area signal unexplained (noise, or more harmonics in the data than fitted): the flow is not reliable",
+            count,
+            100.0 * fit_rel
+        ));
+    }
+    if !dropped.is_empty() {
+        warnings.push(format!(
+            "the temporal window ({:.0} ms) leaves less than {:.0} % of harmonics {dropped:?} of the {} fitted: they are left out of the paper's fit",
+            1e3 * window.width_s,
+            100.0 * window::MIN_GAIN,
+            count
+        ));
+    }
+    warnings
+}
+
+/// Why the search found no optimum: no admissible alpha meets the
+/// mean-flow bounds (what they give instead), or none is admissible (why).
+fn no_optimum(scan: &Scan, [lo, hi]: [f64; 2], options: &AnalysisOptions) -> (Status, String) {
+    if scan.inadmissible.iter().any(Option::is_none) {
+        let (qlo, qhi) = scan
+            .block_mean_flow_cm3_s
+            .iter()
+            .flatten()
+            .fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), &v| {
+                (a.min(v), b.max(v))
+            });
+        (
+            Status::NoFeasibleAlpha,
+            format!(
+                "no alpha in [{lo:.4e}, {hi:.4e}] gives a block mean flow within [{}, {}] cm³/s (admissible alphas give {qlo:.2} to {qhi:.2} cm³/s)",
+                options.mean_flow_min_cm3_s, options.mean_flow_max_cm3_s
+            ),
+        )
+    } else {
+        let why = scan
+            .inadmissible
+            .iter()
+            .flatten()
+            .next()
+            .map_or("", |w| w.describe());
+        (
+            Status::NoAdmissibleSolution,
+            format!(
+                "no alpha in [{lo:.4e}, {hi:.4e}] gives both blocks a physically admissible periodic solution ({why})"
+            ),
+        )
+    }
+}
+
+/// The edge of the feasible piece alpha lies on (within 1e-4 in ln alpha),
+/// and the warning that says alpha is then set by that bound.
+fn on_edge(alpha: f64, piece: &Piece) -> Option<(Edge, String)> {
+    let edge_tol = 1e-4;
+    let (edge, side, bound) = if (alpha / piece.alpha_low).ln().abs() < edge_tol {
+        (Edge::Low, "lower", piece.low_bound)
+    } else if (piece.alpha_high / alpha).ln().abs() < edge_tol {
+        (Edge::High, "upper", piece.high_bound)
+    } else {
+        return None;
+    };
+    Some((
+        edge,
+        format!(
+            "alpha_opt lies on the {side} edge of the feasible set ({}): alpha is set by that bound, not measured from the data",
+            serde_json::to_value(bound)
+                .ok()
+                .and_then(|v| v.as_str().map(str::to_owned))
+                .unwrap_or_default()
+        ),
+    ))
+}
+
+/// The curvature of I in ln(alpha) at alpha (where I is `i_opt`), where
+/// both blocks stay admissible a step either side.
+fn consistency_curvature(pair: &mut Pair, alpha: f64, i_opt: f64) -> Option<f64> {
+    let d: f64 = 1e-3;
+    let (ip, im) = (
+        pair.eval(alpha * d.exp()).consistency,
+        pair.eval(alpha * (-d).exp()).consistency,
+    );
+    Some((ip? - 2.0 * i_opt + im?) / (d * d))
+}
+
+/// What the whole segment's solution at alpha_opt tells the reader.
+fn solution_warnings(max_velocity_ratio: f64, unique: bool, kotin: bool) -> Vec<String> {
+    let mut warnings = Vec::new();
+    if max_velocity_ratio > 0.5 {
+        warnings.push(format!(
+            "the solution is near-sonic (max |u|/c = {max_velocity_ratio:.2}): a spurious branch of the Riccati equation, not a physiological flow"
+        ));
+    }
+    if !unique {
+        warnings.push(
+            "the Floquet multiplier is 1: the sensitivity P is not unique and Q(t) is not determined (a travelling wave without reflections)"
+                .to_owned(),
+        );
+    }
+    if !kotin {
+        warnings.push("Kotin's condition -A·C > 0 does not hold for all t at alpha_opt".to_owned());
+    }
+    warnings
+}
+
 /// The paper's block method on `table`.
 fn paper(
     table: &AreaTable,
@@ -312,22 +427,7 @@ fn paper(
 
     let fit_rel = fit.residual_rms_cm2 / fit.pulsatile_rms_cm2.max(f64::MIN_POSITIVE);
     let womersley = womersley(&field, &table.positions_cm, options);
-    let mut warnings = Vec::new();
-    if fit_rel > 0.05 {
-        warnings.push(format!(
-            "the {}-harmonic fit leaves {:.1} % of the pulsatile area signal unexplained (noise, or more harmonics in the data than fitted): the flow is not reliable",
-            harmonics.count,
-            100.0 * fit_rel
-        ));
-    }
-    if !dropped.is_empty() {
-        warnings.push(format!(
-            "the temporal window ({:.0} ms) leaves less than {:.0} % of harmonics {dropped:?} of the {} fitted: they are left out of the paper's fit",
-            1e3 * window.width_s,
-            100.0 * window::MIN_GAIN,
-            harmonics.count
-        ));
-    }
+    let mut warnings = fit_warnings(fit_rel, harmonics.count, &dropped, window);
     let mut diagnostics =
         Diagnostics::before_search(fit.residual_rms_cm2, fit_rel, grid.steps, &harmonics);
     let mut result = Reconstruction {
@@ -340,38 +440,9 @@ fn paper(
     };
 
     let Some((piece, opt)) = polished else {
-        let any_admissible = found.scan.inadmissible.iter().any(Option::is_none);
-        if any_admissible {
-            result.status = Status::NoFeasibleAlpha;
-            let q: Vec<f64> = found
-                .scan
-                .block_mean_flow_cm3_s
-                .iter()
-                .flatten()
-                .copied()
-                .collect();
-            let (qlo, qhi) = q
-                .iter()
-                .fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), &v| {
-                    (a.min(v), b.max(v))
-                });
-            result.reason = Some(format!(
-                "no alpha in [{lo:.4e}, {hi:.4e}] gives a block mean flow within [{}, {}] cm³/s (admissible alphas give {qlo:.2} to {qhi:.2} cm³/s)",
-                options.mean_flow_min_cm3_s, options.mean_flow_max_cm3_s
-            ));
-        } else {
-            result.status = Status::NoAdmissibleSolution;
-            let why = found
-                .scan
-                .inadmissible
-                .iter()
-                .flatten()
-                .next()
-                .map_or("", |w| w.describe());
-            result.reason = Some(format!(
-                "no alpha in [{lo:.4e}, {hi:.4e}] gives both blocks a physically admissible periodic solution ({why})"
-            ));
-        }
+        let (status, reason) = no_optimum(&found.scan, [lo, hi], options);
+        result.status = status;
+        result.reason = Some(reason);
         warnings.push(result.reason.clone().unwrap_or_default());
         diagnostics.evaluations = pair.evaluations;
         result.diagnostics = diagnostics;
@@ -390,32 +461,10 @@ fn paper(
     result.mse = Some((i_opt / period).sqrt());
     result.wave_speed_cm_s = Some((alpha / sqrt_s).sqrt());
 
-    let edge_tol = 1e-4;
-    diagnostics.optimum_on_edge = if (alpha / piece.alpha_low).ln().abs() < edge_tol {
-        Some(Edge::Low)
-    } else if (piece.alpha_high / alpha).ln().abs() < edge_tol {
-        Some(Edge::High)
-    } else {
-        None
-    };
-    if let Some(edge) = diagnostics.optimum_on_edge {
-        let (side, bound) = match edge {
-            Edge::Low => ("lower", piece.low_bound),
-            Edge::High => ("upper", piece.high_bound),
-        };
-        warnings.push(format!(
-            "alpha_opt lies on the {side} edge of the feasible set ({}): alpha is set by that bound, not measured from the data",
-            serde_json::to_value(bound).ok().and_then(|v| v.as_str().map(str::to_owned)).unwrap_or_default()
-        ));
-    }
-    // Curvature of I in ln(alpha), where both blocks stay admissible.
-    let d: f64 = 1e-3;
-    let (ip, im) = (
-        pair.eval(alpha * d.exp()).consistency,
-        pair.eval(alpha * (-d).exp()).consistency,
-    );
-    if let (Some(ip), Some(im)) = (ip, im) {
-        let curv = (ip - 2.0 * i_opt + im) / (d * d);
+    let edge = on_edge(alpha, &piece);
+    diagnostics.optimum_on_edge = edge.as_ref().map(|(e, _)| *e);
+    warnings.extend(edge.map(|(_, w)| w));
+    if let Some(curv) = consistency_curvature(&mut pair, alpha, i_opt) {
         diagnostics.consistency_curvature = Some(curv);
         diagnostics.alpha_relative_width =
             (curv > 0.0).then(|| (2.0 * i_opt.max(0.0) / curv).sqrt());
@@ -474,21 +523,11 @@ fn paper(
     let outputs = outputs(&field, &seg, &sol, alpha, table, options);
     diagnostics.max_velocity_ratio = Some(outputs.max_velocity_ratio);
     diagnostics.floquet_multiplier = Some(outputs.floquet);
-    if outputs.max_velocity_ratio > 0.5 {
-        warnings.push(format!(
-            "the solution is near-sonic (max |u|/c = {:.2}): a spurious branch of the Riccati equation, not a physiological flow",
-            outputs.max_velocity_ratio
-        ));
-    }
-    if outputs.curves.sensitivity_s.is_none() {
-        warnings.push(
-            "the Floquet multiplier is 1: the sensitivity P is not unique and Q(t) is not determined (a travelling wave without reflections)"
-                .to_owned(),
-        );
-    }
-    if result.kotin == Some(false) {
-        warnings.push("Kotin's condition -A·C > 0 does not hold for all t at alpha_opt".to_owned());
-    }
+    warnings.extend(solution_warnings(
+        outputs.max_velocity_ratio,
+        outputs.curves.sensitivity_s.is_some(),
+        result.kotin != Some(false),
+    ));
     // The same wave speeds the robust method searches.
     let plausible = result
         .wave_speed_cm_s
