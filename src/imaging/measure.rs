@@ -37,10 +37,11 @@ const MAX_EDGE_SIGMA_MM: f64 = 0.95;
 /// Above this the areas are flagged as read through noise: the area on
 /// single edge profiles exceeds the reported one (on averaged profiles) by
 /// this fraction. Measured on anatomical phantoms, lumen 250 HU (reading,
-/// then the areas' true bias): 20 HU noise 0.33 % (+0.33 %), 25 HU 0.44 %
-/// (+0.68 %), 28 HU 0.62 % (+0.95 %), 25 HU correlated over 0.5 mm 0.77 %
-/// (+1.97 %), 30 HU correlated over 0.4 mm 0.93 % (+2.95 %); within 0.1 %
-/// of zero on every other rendering of the matrix.
+/// then the areas' true bias; `appearance::survey` with `SURVEY_SET`):
+/// 20 HU noise 0.22 % (+0.27 %), 25 HU 0.50 % (+0.57 %), 28 HU 0.70 %
+/// (+0.86 %), 25 HU correlated over 0.5 mm 0.85 % (+1.53 %), 30 HU
+/// correlated over 0.4 mm 1.03 % (+2.48 %); within 0.1 % of zero on every
+/// other rendering of the matrix.
 const MAX_EDGE_NOISE_BIAS: f64 = 0.005;
 
 /// What a contour's edge read gives beside its points.

@@ -304,8 +304,8 @@ struct Refined {
     /// ones, less 1. Noise puts the peak of a profile on the wall's side
     /// more often than on the other, the more so the more noise; on lumen
     /// 250 HU at 20, 25 and 30 HU noise (the last correlated over 0.4 mm)
-    /// this reads +0.33, +0.44 and +0.93 % where the averaged areas are
-    /// +0.33, +0.68 and +2.95 % too large, and within 0.1 % of zero at the
+    /// this reads +0.22, +0.50 and +1.03 % where the averaged areas are
+    /// +0.27, +0.57 and +2.48 % too large, and within 0.1 % of zero at the
     /// noise of a routine CTA.
     noise_bias: f64,
 }
