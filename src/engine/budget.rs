@@ -151,9 +151,8 @@ pub fn estimate(table: &AreaTable, options: &AnalysisOptions) -> Result<Estimate
         // The fit and each bootstrap draw: the windows' balance (through
         // the nodes' pair sums, see robust::flow) and the curves at the
         // nodes and at the reported positions (a report's ~30 times a
-        // node's);
-        // the second is named after whichever of draws and curve points is
-        // further above its default.
+        // node's); the second is named after whichever of draws and curve
+        // points is further above its default.
         let fits = 1.0 + s.draws;
         parts.push(Part {
             field: "options.bootstrap_draws",
@@ -222,7 +221,6 @@ mod tests {
     use crate::engine::options::Method;
     use std::time::{Duration, Instant};
 
-    /// A smooth pulsatile table: `phases` x `positions` over `length_cm`.
     /// A reflecting tube at 5 m/s, 1 mm apart.
     fn tube(phases: usize, length_cm: f64) -> AreaTable {
         tube_at(phases, length_cm, 0.1)
@@ -241,6 +239,7 @@ mod tests {
         .table
     }
 
+    /// A smooth pulsatile table: `phases` x `positions` over `length_cm`.
     fn table(phases: usize, positions: usize, length_cm: f64) -> AreaTable {
         let tau = std::f64::consts::TAU;
         let phases_v: Vec<f64> = (0..phases).map(|i| i as f64 / phases as f64).collect();

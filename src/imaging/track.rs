@@ -64,13 +64,12 @@ pub(super) fn track_phase(
     let threads = std::thread::available_parallelism()
         .map_or(1, |n| n.get())
         .clamp(1, TRACK_THREADS);
-    let mut done = in_parallel(runs.len(), threads, &|i| {
+    let done = in_parallel(runs.len(), threads, &|i| {
         follow_run(&runs[i], c0, nslices, snake_at)
-    })?
-    .into_iter();
+    })?;
     let mut ways: [Vec<Option<Followed>>; 2] = [Vec::new(), Vec::new()];
-    for run in &runs {
-        ways[run.way].push(done.next().map(|(_, f)| f).unwrap_or(None));
+    for (run, followed) in runs.iter().zip(done) {
+        ways[run.way].push(followed);
     }
     let [down, up] = ways;
     let join = |way: usize, parts: Vec<Option<Followed>>| {
@@ -149,7 +148,7 @@ fn join_runs(
 ) -> Followed {
     let mut out = Followed::default();
     for (i, part) in parts.into_iter().enumerate() {
-        let last = out.run.last().unwrap_or(c0).clone();
+        let last = out.run.last().unwrap_or(c0);
         let joins = |f: &Followed| {
             f.run
                 .first()
@@ -158,7 +157,7 @@ fn join_runs(
         // Following on goes to the end: the later runs are not needed.
         let (part, followed_on) = match part {
             Some(f) if i == 0 || joins(&f) => (f, false),
-            _ => (on(&last), true),
+            _ => (on(last), true),
         };
         let stop = part.stop;
         out.run.extend(part.run);
@@ -176,7 +175,7 @@ fn in_parallel<T: Send>(
     n: usize,
     threads: usize,
     job: &(dyn Fn(usize) -> T + Sync),
-) -> Result<Vec<(usize, T)>, MeasureError> {
+) -> Result<Vec<T>, MeasureError> {
     let next = AtomicUsize::new(0);
     let work = || {
         let mut done = Vec::new();
@@ -202,7 +201,7 @@ fn in_parallel<T: Send>(
             Ok::<_, MeasureError>(all)
         })?;
     all.sort_by_key(|(i, _)| *i);
-    Ok(all)
+    Ok(all.into_iter().map(|(_, t)| t).collect())
 }
 
 /// Follows the lumen from contour `c0` slice by slice in `dir`, until a

@@ -282,7 +282,6 @@ pub fn unavailable(table: &AreaTable, options: &AnalysisOptions, why: &str) -> R
     }
 }
 
-/// Runs the robust estimator on a validated table.
 /// What the reader must know about the input before any estimate: the
 /// mean flow assumed, harmonics the window leaves out, uneven phases.
 fn input_warnings(
@@ -367,6 +366,7 @@ fn flow_setup(
     h: &Harmonics,
     model: WaveModel,
     mean_area: f64,
+    (mean_flow, mean_flow_source): (f64, MeanFlowSource),
 ) -> (FlowSetup, Vec<f64>, Vec<f64>) {
     let period = table.period_s();
     let intervals = options.curve_points - 1;
@@ -381,7 +381,6 @@ fn flow_setup(
         .map(|f| x_first + f * length - h.center)
         .collect();
     let k_max = h.count();
-    let (mean_flow, mean_flow_source) = options.prior_mean_flow();
     let setup = FlowSetup {
         model,
         geo: Geometry::new(h.x[0], h.x[h.x.len() - 1], &reports),
@@ -408,6 +407,7 @@ fn flow_setup(
     (setup, t_s, reports)
 }
 
+/// Runs the robust estimator on a validated table.
 pub fn estimate(
     table: &AreaTable,
     options: &AnalysisOptions,
@@ -431,7 +431,14 @@ pub fn estimate(
     let (speed, k_speed) = wave_speed(&h, model, mean_area, options, window, &mut warnings);
     warnings.extend(speed.warnings.iter().cloned());
 
-    let (setup, t_s, reports) = flow_setup(table, options, &h, model, mean_area);
+    let (setup, t_s, reports) = flow_setup(
+        table,
+        options,
+        &h,
+        model,
+        mean_area,
+        (mean_flow, mean_flow_source),
+    );
     let k_max = h.count();
     let mut diagnostics = RobustDiagnostics {
         harmonics: k_max,
