@@ -3401,13 +3401,19 @@ components:
             detail: {type: string}
         quality:
           type: object
-          required: [contours, not_converged, leaks, min_circularity, edge_sigma_mm, edge_noise_bias, tilt_deg]
+          required: [contours, not_converged, leaks, bridged, min_circularity, edge_sigma_mm, edge_noise_bias, tilt_deg]
           properties:
             contours: {type: integer}
             not_converged: {type: integer}
             leaks:
               type: integer
               description: Contours whose area differs by more than 20 % from the neighbouring slice's.
+            bridged:
+              type: integer
+              description: >-
+                Contours that left the lumen for at most 8 mm of slices (a side branch, a plaque)
+                where the lumen then resumed: kept in `contours` with `bridged: true`, and the wall
+                surface passes over them.
             min_circularity: {type: number}
             edge_sigma_mm:
               type: number
@@ -3455,6 +3461,11 @@ components:
                   description: Index of the slice along the slice normal (0 = lowest position).
                 area_mm2: {type: number}
                 converged: {type: boolean}
+                bridged:
+                  type: boolean
+                  description: >-
+                    Present and true where the contour left the lumen (a side branch, a plaque)
+                    and the lumen resumed within 8 mm: shown, but not part of the wall surface.
                 points_px:
                   type: array
                   items:

@@ -41,6 +41,7 @@ fn phantom(phases: usize) -> AreaTable {
         areas_cm2,
         temporal_window_s: Some(0.0),
         error_correlation_mm: None,
+        area_error_sd_cm2: None,
     }
 }
 

@@ -179,6 +179,7 @@ pub fn options_json(data: &[u8]) -> Outcome {
             .collect(),
         temporal_window_s: None,
         error_correlation_mm: None,
+        area_error_sd_cm2: None,
     };
     crate::engine::validate(&table, &options).map_err(|e| e.to_string())?;
     crate::engine::budget::check(&table, &options, BUDGET_SECONDS)

@@ -263,6 +263,7 @@ mod tests {
             areas_cm2: areas,
             temporal_window_s: None,
             error_correlation_mm: None,
+            area_error_sd_cm2: None,
         }
     }
 

@@ -46,6 +46,15 @@ pub struct AreaTable {
     /// robust estimator takes at least this much correlation.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub error_correlation_mm: Option<f64>,
+    /// The standard deviation of one phase's area error at each position,
+    /// cm², when the table's maker can tell it (a segmented table reads it
+    /// from the images: the contours' scatter between neighbouring slices,
+    /// through its smoothing). With `error_correlation_mm` it is the
+    /// shape of the covariance the robust estimator fits with (its scale
+    /// comes from the fit's residual, so what the model leaves unexplained
+    /// stays in the interval).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub area_error_sd_cm2: Option<Vec<f64>>,
 }
 
 impl AreaTable {
@@ -61,6 +70,33 @@ impl AreaTable {
         match self.error_correlation_mm {
             Some(l) if step_mm > 0.0 && l.is_finite() => (l / step_mm).max(1.0),
             _ => 1.0,
+        }
+    }
+
+    fn validate_error_sd(&self, sd: &[f64]) -> Result<(), InputError> {
+        if sd.len() != self.positions_cm.len() {
+            return Err(InputError::new(
+                "area_error_sd_cm2",
+                format!(
+                    "must have one value per position: {} positions but {} values",
+                    self.positions_cm.len(),
+                    sd.len()
+                ),
+            ));
+        }
+        match sd
+            .iter()
+            .position(|v| !v.is_finite() || *v <= 0.0 || *v > limits::AREA_MAX_CM2)
+        {
+            Some(j) => Err(InputError::new(
+                format!("area_error_sd_cm2[{j}]"),
+                format!(
+                    "must be a positive area of at most {} cm², got {}",
+                    limits::AREA_MAX_CM2,
+                    num(sd[j])
+                ),
+            )),
+            None => Ok(()),
         }
     }
 
@@ -157,6 +193,9 @@ impl AreaTable {
                     self.length_cm()
                 ),
             ));
+        }
+        if let Some(sd) = &self.area_error_sd_cm2 {
+            self.validate_error_sd(sd)?;
         }
         if let Some(w) = self.temporal_window_s {
             crate::engine::window::check_width("temporal_window_s", w, self.period_s())?;
@@ -357,6 +396,7 @@ impl AreaTable {
             areas_cm2: areas,
             temporal_window_s: None,
             error_correlation_mm: None,
+            area_error_sd_cm2: None,
         };
         table.validate()?;
         Ok(table)
@@ -375,6 +415,7 @@ mod tests {
             areas_cm2: vec![vec![4.0; 31]; 10],
             temporal_window_s: None,
             error_correlation_mm: None,
+            area_error_sd_cm2: None,
         }
     }
 
@@ -437,6 +478,19 @@ mod tests {
         assert_eq!(t.error_correlation_samples(), 30.0);
         t.error_correlation_mm = Some(0.2);
         assert_eq!(t.error_correlation_samples(), 1.0);
+        // One error size per position, each a positive area.
+        let mut t = good();
+        let n = t.positions_cm.len();
+        t.area_error_sd_cm2 = Some(vec![0.002; n - 1]);
+        assert_eq!(field_of(t.clone()), "area_error_sd_cm2");
+        for bad in [f64::NAN, 0.0, -0.001, 2000.0] {
+            let mut sd = vec![0.002; n];
+            sd[3] = bad;
+            t.area_error_sd_cm2 = Some(sd);
+            assert_eq!(field_of(t.clone()), "area_error_sd_cm2[3]", "{bad}");
+        }
+        t.area_error_sd_cm2 = Some(vec![0.002; n]);
+        assert!(t.validate().is_ok());
     }
 
     #[test]
@@ -465,6 +519,7 @@ mod tests {
             areas_cm2: vec![vec![4.0; 1001]; 100],
             temporal_window_s: None,
             error_correlation_mm: None,
+            area_error_sd_cm2: None,
         };
         assert_eq!(field_of(t), "areas_cm2");
         // Scattered rows: refused before a 40,000 x 40,000 grid is allocated.

@@ -19,6 +19,14 @@ use super::surface::Surface;
 use super::track::{self, shrink, track_slice};
 use super::volume::VolumeError;
 
+/// The longest stretch of slices, mm, where the contour may leave the
+/// lumen and the aorta still be followed on below it (bridged): a side
+/// branch of up to 3 mm radius takes the contour off the lumen over about
+/// its diameter (4 mm on 1 mm slices, more where the aorta is tilted).
+const MAX_BRIDGE_MM: f64 = 10.0;
+/// A stretch longer than this, mm, that also adds a third to the area is
+/// a large branch (the coeliac trunk: 6 mm): the segment ends there.
+const LARGE_BRANCH_MM: f64 = 5.5;
 /// Area change between neighbouring slices that counts as a leak.
 pub(super) const LEAK_JUMP: f64 = 0.2;
 pub(super) const MIN_CIRCULARITY: f64 = 0.8;
@@ -99,6 +107,11 @@ pub struct SliceContour {
     pub points_px: Vec<[f64; 2]>,
     pub area_mm2: f64,
     pub converged: bool,
+    /// The contour left the lumen here (a side branch, a plaque) and the
+    /// lumen resumed within a few millimetres: shown, but the wall surface
+    /// passes over it.
+    #[serde(skip_serializing_if = "std::ops::Not::not")]
+    pub bridged: bool,
 }
 
 #[derive(Debug, Clone, Serialize)]
@@ -112,6 +125,9 @@ pub struct Quality {
     pub contours: usize,
     pub not_converged: usize,
     pub leaks: usize,
+    /// Contours that left the lumen for a few slices (a side branch, a
+    /// plaque) and that the wall surface passes over.
+    pub bridged: usize,
     pub min_circularity: f64,
     /// Median blur of the lumen edge, mm.
     pub edge_sigma_mm: f64,
@@ -321,6 +337,11 @@ pub fn measure(
         [rows, cols, nslices],
         frame.spacing,
         (seed_slice, seed_px),
+        track::Reach {
+            until: None,
+            bridge: ((MAX_BRIDGE_MM / slice_mm(&w)).floor() as usize).max(1),
+            large: (LARGE_BRANCH_MM / slice_mm(&w)).floor() as usize,
+        },
     )?;
     // `up` indexes `stops` for the heart end: +1 in index.
     let (up, down) = if step < 0 { (1, 0) } else { (0, 1) };
@@ -384,6 +405,10 @@ pub fn measure(
             "the segment ends {length_cm:.1} cm along ({end_reason}); the table is shorter than the {limit_cm:.1} cm asked for"
         ));
     }
+    let position_w: Vec<f64> = centerline.iter().map(|l| l[2]).collect();
+    let slice_w: Vec<f64> = tracked.iter().map(|&k| w[k]).collect();
+    let area_error_sd_cm2 =
+        super::errors::area_error_sd(&contours, &tracked, &slice_w, &position_w, tilt);
     let centerline_mm: Vec<[f64; 3]> = centerline.into_iter().map(|l| frame.patient(l)).collect();
     let extent = Extent {
         start_mm: centerline_mm.first().copied().unwrap_or_default(),
@@ -399,7 +424,8 @@ pub fn measure(
         positions_cm: positions,
         areas_cm2,
         temporal_window_s: None,
-        error_correlation_mm: Some(super::surface::ERROR_CORRELATION_SLICES * slice_mm(&w)),
+        error_correlation_mm: Some(super::errors::correlation_mm(slice_mm(&w), tilt)),
+        area_error_sd_cm2,
     };
     Ok(Measurement {
         areas,
@@ -430,6 +456,7 @@ fn follow_phases(
     [rows, cols, nslices]: [usize; 3],
     spacing: [f64; 2],
     (seed_slice, seed_px): (usize, [f64; 2]),
+    bridge: track::Reach,
 ) -> Result<Tracked, MeasureError> {
     let nphases = phases_percent.len();
     let plane = rows * cols;
@@ -462,7 +489,7 @@ fn follow_phases(
             seed_contour = Some(c0.points_px.clone());
         }
         let mut slices = vec![c0.clone()];
-        let ways = track::track_phase(&c0, nslices, &stops, contours.last(), &snake_at)?;
+        let ways = track::track_phase(&c0, nslices, &stops, contours.last(), bridge, &snake_at)?;
         for (d, way) in ways.into_iter().enumerate() {
             let dir = [-1i64, 1][d];
             edge_reads.extend(way.reads);
@@ -625,21 +652,28 @@ fn assess(
         contours: 0,
         not_converged: 0,
         leaks: 0,
+        bridged: 0,
         min_circularity: 1.0,
         edge_sigma_mm: 0.0,
         edge_noise_bias: 0.0,
         tilt_deg: 0.0,
     };
     for pc in contours {
-        for (i, c) in pc.slices.iter().enumerate() {
+        let mut last: Option<&SliceContour> = None;
+        for c in &pc.slices {
             quality.contours += 1;
+            if c.bridged {
+                quality.bridged += 1;
+                continue;
+            }
             if !c.converged {
                 quality.not_converged += 1;
             }
-            if i > 0 && (c.area_mm2 / pc.slices[i - 1].area_mm2 - 1.0).abs() > LEAK_JUMP {
+            if last.is_some_and(|l| (c.area_mm2 / l.area_mm2 - 1.0).abs() > LEAK_JUMP) {
                 quality.leaks += 1;
             }
             quality.min_circularity = quality.min_circularity.min(circularity(&c.points_px));
+            last = Some(c);
         }
     }
     let median = |value: fn(&EdgeRead) -> f64| {
@@ -654,6 +688,12 @@ fn assess(
             "{} contours differ in area by more than {:.0} % from the neighbouring slice (a leak or a branch)",
             quality.leaks,
             LEAK_JUMP * 100.0
+        ));
+    }
+    if quality.bridged > 0 {
+        warnings.push(format!(
+            "{} contours left the lumen for a few slices (a side branch or a plaque) and the wall surface passes over them",
+            quality.bridged
         ));
     }
     if quality.not_converged > 0 {

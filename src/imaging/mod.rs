@@ -12,6 +12,7 @@
 //!   table S(t, x) measured perpendicular to its centerline.
 
 pub mod arch;
+mod errors;
 pub mod filter;
 pub mod instance;
 pub mod layout;

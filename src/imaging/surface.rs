@@ -76,12 +76,28 @@ impl Surface {
             d[(i, i + 1)] = -2.0;
             d[(i, i + 2)] = 1.0;
         }
-        let a = DMatrix::<f64>::identity(n, n) + SMOOTHING * d.transpose() * &d;
-        let chol = a
+        let penalty = SMOOTHING * d.transpose() * &d;
+        let singular = || MeasureError::Segment("the wall smoother is singular".into());
+        let chol = (DMatrix::<f64>::identity(n, n) + &penalty)
             .cholesky()
-            .ok_or_else(|| MeasureError::Segment("the wall smoother is singular".into()))?;
-        for m in &mut values {
-            *m = chol.solve(m);
+            .ok_or_else(singular)?;
+        for (m, pc) in values.iter_mut().zip(contours) {
+            // Bridged slices (the contour left the lumen) weigh nothing:
+            // (W + λ D'D) y = W x passes over them.
+            let weights: Vec<f64> = tracked
+                .iter()
+                .map(|&k| {
+                    let bridged = pc.slices.iter().any(|c| c.slice == k && c.bridged);
+                    if bridged { 0.0 } else { 1.0 }
+                })
+                .collect();
+            if weights.iter().all(|&w| w == 1.0) {
+                *m = chol.solve(m);
+            } else {
+                let w = DMatrix::from_diagonal(&DVector::from_vec(weights));
+                let weighted = (&w + &penalty).cholesky().ok_or_else(singular)?;
+                *m = weighted.solve(&(&w * &*m));
+            }
         }
         // Over the cycle: the periodic trigonometric fit.
         let period = 60.0 / heart_rate;

@@ -58,6 +58,7 @@ pub(super) fn track_phase(
     nslices: usize,
     stops: &Stops,
     previous: Option<&PhaseContours>,
+    bridge: Reach,
     snake_at: &SnakeAt<'_>,
 ) -> Result<[Followed; 2], MeasureError> {
     let runs = plan(c0.slice, nslices, stops, previous);
@@ -65,7 +66,7 @@ pub(super) fn track_phase(
         .map_or(1, |n| n.get())
         .clamp(1, TRACK_THREADS);
     let done = in_parallel(runs.len(), threads, &|i| {
-        follow_run(&runs[i], c0, nslices, snake_at)
+        follow_run(&runs[i], c0, nslices, bridge, snake_at)
     })?;
     let mut ways: [Vec<Option<Followed>>; 2] = [Vec::new(), Vec::new()];
     for (run, followed) in runs.iter().zip(done) {
@@ -74,7 +75,11 @@ pub(super) fn track_phase(
     let [down, up] = ways;
     let join = |way: usize, parts: Vec<Option<Followed>>| {
         join_runs(parts, c0, &mut |last: &SliceContour| {
-            follow(last, [-1, 1][way], nslices, &stops[way], snake_at)
+            let reach = Reach {
+                until: stops[way],
+                ..bridge
+            };
+            follow(last, [-1, 1][way], nslices, reach, snake_at)
         })
     };
     Ok([join(0, down), join(1, up)])
@@ -122,25 +127,31 @@ fn follow_run(
     run: &Run,
     c0: &SliceContour,
     nslices: usize,
+    bridge: Reach,
     snake_at: &SnakeAt<'_>,
 ) -> Option<Followed> {
     let dir = [-1, 1][run.way];
+    let reach = Reach {
+        until: run.until,
+        ..bridge
+    };
     let Some(init) = &run.previous else {
-        return Some(follow(c0, dir, nslices, &run.until, snake_at));
+        return Some(follow(c0, dir, nslices, reach, snake_at));
     };
     let (first, read) = snake_at(run.start, &shrink(init, 0.7));
     if !first.converged || circularity(&first.points_px) < MIN_CIRCULARITY {
         return None;
     }
-    let mut rest = follow(&first, dir, nslices, &run.until, snake_at);
+    let mut rest = follow(&first, dir, nslices, reach, snake_at);
     rest.run.insert(0, first);
     rest.reads.insert(0, read);
     Some(rest)
 }
 
 /// The runs of one way joined in order. A run that does not join (no
-/// start contour, or the area jumps from its predecessor's last) is
-/// replaced by following on from that last contour (`on`).
+/// start contour, or the area jumps from its predecessor's last good
+/// contour) is replaced by following on from that contour (`on`); bridged
+/// contours after it are followed again.
 fn join_runs(
     parts: Vec<Option<Followed>>,
     c0: &SliceContour,
@@ -148,7 +159,8 @@ fn join_runs(
 ) -> Followed {
     let mut out = Followed::default();
     for (i, part) in parts.into_iter().enumerate() {
-        let last = out.run.last().unwrap_or(c0);
+        let good = out.run.iter().rposition(|c| !c.bridged);
+        let last = good.map_or(c0, |g| &out.run[g]).clone();
         let joins = |f: &Followed| {
             f.run
                 .first()
@@ -157,7 +169,10 @@ fn join_runs(
         // Following on goes to the end: the later runs are not needed.
         let (part, followed_on) = match part {
             Some(f) if i == 0 || joins(&f) => (f, false),
-            _ => (on(last), true),
+            _ => {
+                out.run.truncate(good.map_or(0, |g| g + 1));
+                (on(&last), true)
+            }
         };
         let stop = part.stop;
         out.run.extend(part.run);
@@ -204,14 +219,46 @@ fn in_parallel<T: Send>(
     Ok(all.into_iter().map(|(_, t)| t).collect())
 }
 
+/// Why a contour does not continue the lumen from a predecessor of area
+/// `prev_area`: its area jumps, or it is not a round lumen.
+fn failure(c: &SliceContour, prev_area: f64) -> Option<Stop> {
+    if (c.area_mm2 / prev_area - 1.0).abs() > LEAK_JUMP {
+        Some(Stop::Branch)
+    } else if !c.converged || circularity(&c.points_px) < MIN_CIRCULARITY {
+        Some(Stop::LumenLost)
+    } else {
+        None
+    }
+}
+
+/// How far following may look past slices where the contour left the
+/// lumen, and the slice where it must stop.
+#[derive(Debug, Clone, Copy)]
+pub(super) struct Reach {
+    pub(super) until: Option<(usize, Stop)>,
+    /// Slices that may be bridged in a row (see [`bridge`]).
+    pub(super) bridge: usize,
+    /// Beyond this many slices in a row, a stretch that also adds more
+    /// than [`LARGE_BRANCH_AREA`] to the area is a large branch.
+    pub(super) large: usize,
+}
+
+/// The area a large branch's leak adds at its widest: the coeliac trunk
+/// (radius 3.5 mm on a 12 mm lumen) adds 38-42 % over 6 mm of slices, a
+/// side branch of up to 3 mm radius at most 28 % over 4 mm (anatomical
+/// phantoms, 1 mm slices).
+const LARGE_BRANCH_AREA: f64 = 1.33;
+
 /// Follows the lumen from contour `c0` slice by slice in `dir`, until a
 /// contour is not a round lumen or jumps in area (the slice and why are
-/// returned), the stack ends, or it reaches `until`.
+/// returned), the stack ends, or it reaches `reach.until`. Slices where
+/// the contour leaves the lumen for a stretch shorter than a side
+/// branch's width are bridged: kept, flagged, and not followed from.
 pub(super) fn follow(
     c0: &SliceContour,
     dir: i64,
     nslices: usize,
-    until: &Option<(usize, Stop)>,
+    reach: Reach,
     snake_at: &SnakeAt<'_>,
 ) -> Followed {
     let mut out = Followed::default();
@@ -219,17 +266,30 @@ pub(super) fn follow(
     let mut k = c0.slice as i64 + dir;
     while k >= 0 && k < nslices as i64 {
         let ku = k as usize;
-        if until.is_some_and(|(j, _)| j == ku) {
+        if reach.until.is_some_and(|(j, _)| j == ku) {
             return out;
         }
         let (c, read) = snake_at(ku, &shrink(&prev, 0.8));
-        if (c.area_mm2 / prev_area - 1.0).abs() > LEAK_JUMP {
-            out.stop = Some((ku, Stop::Branch));
-            return out;
-        }
-        if !c.converged || circularity(&c.points_px) < MIN_CIRCULARITY {
-            out.stop = Some((ku, Stop::LumenLost));
-            return out;
+        if let Some(why) = failure(&c, prev_area) {
+            match bridge(c, dir, nslices, reach, (&prev, prev_area), snake_at) {
+                Bridged::Resumed(skipped, (good, read)) => {
+                    k = good.slice as i64 + dir;
+                    prev_area = good.area_mm2;
+                    prev = good.points_px.clone();
+                    out.run.extend(skipped);
+                    out.run.push(good);
+                    out.reads.push(read);
+                    continue;
+                }
+                Bridged::Until(skipped) => {
+                    out.run.extend(skipped);
+                    return out;
+                }
+                Bridged::Lost => {
+                    out.stop = Some((ku, why));
+                    return out;
+                }
+            }
         }
         prev_area = c.area_mm2;
         prev = c.points_px.clone();
@@ -238,6 +298,58 @@ pub(super) fn follow(
         k += dir;
     }
     out
+}
+
+/// What lies past a contour that left the lumen.
+enum Bridged {
+    /// The lumen resumes: the flagged contours skipped, then the good one.
+    Resumed(Vec<SliceContour>, (SliceContour, EdgeRead)),
+    /// The run's end came first: the flagged contours up to it.
+    Until(Vec<SliceContour>),
+    /// No round lumen of the last good area within the bridge's reach.
+    Lost,
+}
+
+/// The slices after `failed` (up to `reach.bridge` in all), each from the
+/// last good contour `prev`, until one continues the lumen again: a small
+/// side branch or a plaque takes the contour off the lumen over about its
+/// own width, while the aorta goes on below it.
+fn bridge(
+    mut failed: SliceContour,
+    dir: i64,
+    nslices: usize,
+    reach: Reach,
+    (prev, prev_area): (&[[f64; 2]], f64),
+    snake_at: &SnakeAt<'_>,
+) -> Bridged {
+    failed.bridged = true;
+    let mut skipped = vec![failed];
+    let init = shrink(prev, 0.8);
+    let large = |skipped: &[SliceContour]| {
+        skipped.len() > reach.large
+            && skipped
+                .iter()
+                .any(|c| c.area_mm2 > LARGE_BRANCH_AREA * prev_area)
+    };
+    for _ in 1..=reach.bridge {
+        let k = skipped.last().map_or(0, |c| c.slice) as i64 + dir;
+        if k < 0 || k >= nslices as i64 {
+            return Bridged::Lost;
+        }
+        if reach.until.is_some_and(|(j, _)| j == k as usize) {
+            return Bridged::Until(skipped);
+        }
+        let (mut c, read) = snake_at(k as usize, &init);
+        if failure(&c, prev_area).is_none() {
+            if large(&skipped) {
+                return Bridged::Lost;
+            }
+            return Bridged::Resumed(skipped, (c, read));
+        }
+        c.bridged = true;
+        skipped.push(c);
+    }
+    Bridged::Lost
 }
 
 /// The snake on one slice, in a region around the start contour.
@@ -283,6 +395,7 @@ pub(super) fn track_slice(
             area_mm2: polygon_area(&points_px).abs() * spacing[0] * spacing[1],
             points_px,
             converged: c.converged,
+            bridged: false,
         },
         EdgeRead {
             sigma_px: c.edge_sigma_px,
@@ -368,7 +481,13 @@ mod tests {
             track_slice(&snake, &images[k], k, [SIZE, SIZE], [1.0, 1.0], init)
         };
         let (c0, _) = snake_at(seed, init);
-        let ways = track_phase(&c0, SLICES, &[None, None], previous, &snake_at).expect("tracked");
+        let reach = Reach {
+            until: None,
+            bridge: 10,
+            large: 5,
+        };
+        let ways =
+            track_phase(&c0, SLICES, &[None, None], previous, reach, &snake_at).expect("tracked");
         let mut slices = vec![c0];
         for w in ways {
             assert!(w.stop.is_none(), "the lumen was lost at {:?}", w.stop);
@@ -426,6 +545,7 @@ mod tests {
             points_px: vec![[0.0, 0.0]],
             area_mm2,
             converged: true,
+            bridged: false,
         }
     }
 

@@ -959,6 +959,13 @@ impl Anatomy {
 
     /// One slice of phase p, rows x columns HU.
     pub fn render_slice(&self, p: usize, k: usize) -> Vec<i16> {
+        self.with_noise(self.render_clean(p, k), p, k, self.spec.seed)
+    }
+
+    /// One slice of phase p before its noise, HU: with [`Self::with_noise`]
+    /// what [`Self::render_slice`] gives, so that many noise draws can share
+    /// one rendering of the scene.
+    pub fn render_clean(&self, p: usize, k: usize) -> Vec<f64> {
         let sp = &self.spec;
         let (rows, cols) = (sp.rows as usize, sp.columns as usize);
         let px = sp.pixel_spacing_mm;
@@ -1011,7 +1018,14 @@ impl Anatomy {
                 }
             }
         }
-        self.add_noise(&mut img, p, k, rows, cols);
+        img
+    }
+
+    /// A clean slice (of [`Self::render_clean`]) with the noise of `seed`,
+    /// stored as the scanner stores it.
+    pub fn with_noise(&self, mut img: Vec<f64>, p: usize, k: usize, seed: u64) -> Vec<i16> {
+        let (rows, cols) = (self.spec.rows as usize, self.spec.columns as usize);
+        self.add_noise(&mut img, p, k, rows, cols, seed);
         img.iter()
             .map(|&v| v.round().clamp(-1024.0, 3071.0) as i16)
             .collect()
@@ -1112,13 +1126,13 @@ impl Anatomy {
         ])
     }
 
-    fn add_noise(&self, img: &mut [f64], p: usize, k: usize, rows: usize, cols: usize) {
+    fn add_noise(&self, img: &mut [f64], p: usize, k: usize, rows: usize, cols: usize, seed: u64) {
         let sp = &self.spec;
         if sp.noise_hu <= 0.0 {
             return;
         }
         let mut rng = ChaCha8Rng::seed_from_u64(
-            sp.seed.wrapping_mul(0x9e37_79b9_7f4a_7c15) ^ ((p as u64) << 32) ^ k as u64,
+            seed.wrapping_mul(0x9e37_79b9_7f4a_7c15) ^ ((p as u64) << 32) ^ k as u64,
         );
         let mut noise: Vec<f64> = (0..img.len())
             .map(|_| StandardNormal.sample(&mut rng))
@@ -1211,6 +1225,7 @@ mod tests {
             areas_cm2: vec![vec![s0; 31], vec![1.2 * s0; 31]],
             temporal_window_s: None,
             error_correlation_mm: None,
+            area_error_sd_cm2: None,
         }
     }
 

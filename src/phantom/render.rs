@@ -899,6 +899,7 @@ mod tests {
             positions_cm,
             temporal_window_s: None,
             error_correlation_mm: None,
+            area_error_sd_cm2: None,
         }
     }
 

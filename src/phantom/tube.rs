@@ -244,6 +244,7 @@ impl PhantomSpec {
             areas_cm2,
             temporal_window_s: Some(self.temporal_window_s),
             error_correlation_mm: None,
+            area_error_sd_cm2: None,
         };
         table.validate()?;
         Ok(Phantom {

@@ -32,6 +32,7 @@ pub fn wave_table(phases: usize, length_cm: f64, s0: f64) -> AreaTable {
         areas_cm2,
         temporal_window_s: None,
         error_correlation_mm: None,
+        area_error_sd_cm2: None,
     }
 }
 

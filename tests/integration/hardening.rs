@@ -116,6 +116,7 @@ async fn requests_over_a_limit_are_refused_before_any_work() {
             .collect(),
         temporal_window_s: None,
         error_correlation_mm: None,
+        area_error_sd_cm2: None,
     };
     let (r, took) = post(
         &strict,

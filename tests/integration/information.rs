@@ -456,6 +456,7 @@ fn an_exact_fit_reaches_the_bound() {
                 .collect(),
             temporal_window_s: None,
             error_correlation_mm: None,
+            area_error_sd_cm2: None,
         };
         let data: Vec<Vec<C64>> = harmonics(&noise, s.bins)
             .iter()

@@ -12,6 +12,7 @@ mod dicomweb_peers;
 mod dimse;
 mod dimse_peers;
 mod engine;
+mod errormodel;
 mod fuzz;
 mod hardening;
 mod imaging;

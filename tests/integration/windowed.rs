@@ -70,6 +70,7 @@ pub fn windowed_table(p: &Phantom, phases: usize, width_s: f64, shape: WindowSha
         areas_cm2,
         temporal_window_s: None,
         error_correlation_mm: None,
+        area_error_sd_cm2: None,
     }
 }
 

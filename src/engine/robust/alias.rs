@@ -492,7 +492,7 @@ mod tests {
             sk: noisy.clone(),
             window: crate::engine::window::TemporalWindow::instant(1.0),
             phase_bins: noisy.len(),
-            stated_correlation_samples: 1.0,
+            errors: super::super::covariance::AreaErrors::white(x.len()),
         };
         let sel = select(&h, &model, eta, eta, &noisy);
         assert_eq!(sel[0], vec![Component { k: 19, conj: true }]);

@@ -1,9 +1,10 @@
 //! The 5-95 % band of the robust flow: a parametric bootstrap. Every draw
 //! takes the fitted model's area harmonics and adds
-//! - noise of the estimated size, correlated along the segment over the
-//!   residual's correlation time (errors neighbouring positions share, from
-//!   the wall smoother and the resampling, move the flow fit more than
-//!   white noise of the same size),
+//! - noise of the estimated size, correlated along the segment as the
+//!   table states (see [`super::covariance`]), or else over the residual's
+//!   correlation time (errors neighbouring positions share, from the wall
+//!   smoother and the resampling, move the flow fit more than white noise
+//!   of the same size),
 //! - random waves at the harmonics the phases cannot resolve, folded into
 //!   the bins as the sampling folds them (sized by [`super::tail`]),
 //!
@@ -23,6 +24,7 @@ use rand_chacha::ChaCha8Rng;
 use rand_distr::{Distribution, StandardNormal, StandardUniform};
 
 use super::super::options::AnalysisOptions;
+use super::covariance::AreaErrors;
 use super::flow::{FieldScratch, SecondOrder};
 use super::speed::SpeedEstimate;
 use super::tail::{self, Tail};
@@ -151,6 +153,25 @@ impl AlongSegment {
     }
 }
 
+/// The noise a draw adds along the segment: the table's stated errors, or
+/// (when it states none) the residual's correlation time.
+enum Noise<'a> {
+    Stated(&'a AreaErrors),
+    Along(AlongSegment),
+}
+
+impl Noise<'_> {
+    fn draw(&self, sd: f64, out: &mut [f64], gauss: &mut impl FnMut() -> f64) {
+        match self {
+            Noise::Along(a) => a.draw(sd, out, gauss),
+            Noise::Stated(e) => {
+                e.draw(out, gauss);
+                out.iter_mut().for_each(|v| *v *= sd);
+            }
+        }
+    }
+}
+
 /// An unresolved harmonic: its bin, whether it arrives conjugated, its
 /// amplitude, and its forward and backward waves e^(-iκ₊ m x), e^(iκ₋ m x)
 /// at the table's positions.
@@ -240,7 +261,11 @@ pub(crate) fn bootstrap(
     let window = h.window;
     let [scale_lo, scale_hi] = window.width_scale_range();
     let mut gains = setup.gains.clone();
-    let along = AlongSegment::new(speed.correlation_samples);
+    let along = if h.errors.is_white() {
+        Noise::Along(AlongSegment::new(speed.correlation_samples))
+    } else {
+        Noise::Stated(&h.errors)
+    };
     let (mut re, mut im) = (vec![0.0; h.x.len()], vec![0.0; h.x.len()]);
     for _ in 0..options.bootstrap_draws {
         crate::engine::control::checkpoint();

@@ -7,6 +7,7 @@
 pub mod alias;
 pub mod band;
 pub mod contamination;
+pub mod covariance;
 pub mod flow;
 pub mod nonlinear;
 pub mod speed;
@@ -98,7 +99,7 @@ pub fn harmonics(table: &AreaTable, window: TemporalWindow) -> Result<Harmonics,
         sk,
         window,
         phase_bins,
-        stated_correlation_samples: table.error_correlation_samples(),
+        errors: covariance::AreaErrors::of_table(table),
     })
 }
 

@@ -344,7 +344,7 @@ fn remove_steepening(
         let Some(corr) = correction_at(res, eta, mean_area) else {
             break;
         };
-        res.data = subtract(&res.h.sk, &corr.folded);
+        res.set_data(subtract(&res.h.sk, &corr.folded));
         kept = Some(corr);
         let (lo, hi) = ((0.6 * eta).max(floor), (1.6 * eta).min(top));
         let previous = eta;
@@ -381,7 +381,7 @@ fn with_aliases(
         let fast = lik.eta_lo.map_or(floor, |l| {
             (lik.eta_hat - widen * (lik.eta_hat - l)).max(floor)
         });
-        let aliases = alias::select(h, &res.model, eta, fast, &res.data);
+        let aliases = alias::select(h, &res.model, eta, fast, res.data());
         if aliases == res.aliases {
             break;
         }
@@ -393,6 +393,46 @@ fn with_aliases(
         near(res, &lik, grid, eta, floor, top)
     } else {
         lik
+    }
+}
+
+/// How the likelihood was widened for the area errors: the Birge ratio,
+/// the positions sharing an error, and the noise per position.
+struct Widening {
+    birge: f64,
+    tau: f64,
+    sigma: f64,
+}
+
+/// Widens `lik` for what white noise does not explain. A table that
+/// states its errors' covariance has it carried into the likelihood (see
+/// [`wave::error_scale`]), the harmonics' remaining disagreement on top.
+/// Otherwise the Birge ratio and the residual's own correlation time
+/// both measure how far the white χ² overcounts (harmonics whose errors
+/// are correlated also disagree by that much), and the larger is taken.
+fn widen_for_errors(res: &mut Residual, lik: &mut Likelihood) -> Widening {
+    let errors = &res.h.errors;
+    if !errors.is_white()
+        && let Some(e) = wave::error_scale(res, lik, errors)
+    {
+        lik.scale = e.scale * e.widen;
+        wave::find_edges(res, lik);
+        return Widening {
+            birge: e.birge,
+            tau: e.tau,
+            sigma: e.sigma,
+        };
+    }
+    let phi = wave::birge_ratio(res, lik);
+    let tau = wave::correlation_time(res, lik);
+    if phi.max(tau) > 1.0 {
+        lik.scale = phi.max(tau);
+        wave::find_edges(res, lik);
+    }
+    Widening {
+        birge: phi,
+        tau,
+        sigma: lik.sigma,
     }
 }
 
@@ -497,10 +537,10 @@ pub fn estimate(
     // 40 cm tube at low noise: c 43 m/s against 5), so the steepening is
     // removed from its deepest few, and the one the corrected model fits
     // best is kept.
-    let linear = res.data.clone();
+    let linear = res.data().to_vec();
     let mut best: Option<(f64, f64, Correction)> = None;
     for start in corrected_starts(&lik, floor) {
-        res.data = linear.clone();
+        res.set_data(linear.clone());
         let Some((eta, corr)) = remove_steepening(&mut res, start, mean_area, floor, top) else {
             continue;
         };
@@ -509,29 +549,16 @@ pub fn estimate(
             best = Some((r, eta, corr));
         }
     }
-    res.data = linear;
+    res.set_data(linear);
     if let Some((_, eta, corr)) = best {
-        res.data = subtract(&h.sk, &corr.folded);
+        res.set_data(subtract(&h.sk, &corr.folded));
         out.correction = Some(corr);
         lik = near(&mut res, &lik, &grid, eta, floor, top);
     }
-    // Harmonics that disagree beyond their noise widen the interval (the
-    // Birge ratio as a scale factor, as in combining inconsistent measurements).
-    // Errors correlated along the segment widen it as much (the larger of
-    // the two: both measure how far χ² overcounts, and harmonics whose
-    // errors are correlated also disagree by that much).
-    let phi = wave::birge_ratio(&mut res, &lik);
-    // The residual's own τ is noisy (a 25 cm segment holds some ten
-    // lengths of a segmentation's 2 cm), and the table's maker may know
-    // better: the larger is taken.
-    let tau = wave::correlation_time(&mut res, &lik).max(res.h.stated_correlation_samples);
-    if phi.max(tau) > 1.0 {
-        lik.scale = phi.max(tau);
-        wave::find_edges(&mut res, &mut lik);
-    }
-    out.birge_ratio = phi;
-    out.correlation_samples = tau;
-    out.noise_cm2 = lik.sigma;
+    let widening = widen_for_errors(&mut res, &mut lik);
+    out.birge_ratio = widening.birge;
+    out.correlation_samples = widening.tau;
+    out.noise_cm2 = widening.sigma;
     let fast_edge = lik.eta_hat <= floor;
     let slow_edge = lik.grid[lik.i_min] >= top * (1.0 - 1e-12);
     out.mle_cm_s = (!fast_edge).then(|| 1.0 / lik.eta_hat.sqrt());
@@ -597,7 +624,7 @@ pub fn estimate(
 
     let identified = out.identified;
     out.warnings.extend(warnings(
-        phi,
+        out.birge_ratio,
         fast_edge,
         slow_edge,
         identified,
@@ -611,6 +638,90 @@ pub fn estimate(
 mod tests {
     use super::*;
     use crate::phantom::tube::PhantomSpec;
+
+    /// The forward solver's 25 cm tube (c = 5 m/s, reflecting outlet, 10
+    /// instantaneous phases, 1 mm positions) with area errors drawn from
+    /// the covariance its table states (white errors through a wall
+    /// smoother shared over 11.9 positions, growing along the segment):
+    /// over 300 draws the 90 % interval holds c in 85-95 % of them and its
+    /// half-width is near the draws' own spread, and the harmonics agree
+    /// (the Birge ratio's mean near what max(1, χ²₂/2) gives, 1.37; read as
+    /// white noise, the same draws disagree ten times over).
+    #[test]
+    fn the_stated_covariance_gives_intervals_that_hold() {
+        use super::super::covariance::AreaErrors;
+        use rand::SeedableRng;
+        use rand_distr::{Distribution, StandardNormal};
+        let p = PhantomSpec {
+            segment_length_cm: 25.0,
+            phases: 10,
+            ..Default::default()
+        }
+        .build()
+        .unwrap();
+        let c = p.truth.wave_speed_cm_s;
+        let mut table = p.table.clone();
+        let n = table.positions_cm.len();
+        table.error_correlation_mm = Some(11.875);
+        table.area_error_sd_cm2 = Some(
+            (0..n)
+                .map(|j| 0.0008 * (1.0 + j as f64 / n as f64))
+                .collect(),
+        );
+        let errors = AreaErrors::of_table(&table);
+        let window = crate::engine::window::TemporalWindow::instant(table.period_s());
+        let options = AnalysisOptions {
+            wave_speed_model_error: 0.0,
+            ..Default::default()
+        };
+        let sd = errors.stated_sd_cm2().unwrap();
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(11);
+        let mut gauss = || -> f64 { StandardNormal.sample(&mut rng) };
+        let draws = 300;
+        let (mut held, mut widths, mut ratios) = (0, Vec::new(), Vec::new());
+        let (mut birge, mut white_birge) = (0.0, 0.0);
+        let mut e = vec![0.0; n];
+        for _ in 0..draws {
+            let mut t = table.clone();
+            for row in t.areas_cm2.iter_mut() {
+                errors.draw(&mut e, &mut gauss);
+                row.iter_mut().zip(&e).for_each(|(a, v)| *a += sd * v);
+            }
+            let h = super::super::harmonics(&t, window).unwrap();
+            let mean_area = h.s0.iter().sum::<f64>() / n as f64;
+            let model = WaveModel {
+                omega: h.omega,
+                u: 80.0 / mean_area,
+            };
+            let est = estimate(&h, model, mean_area, &options);
+            let ci = est.ci90_cm_s;
+            held += usize::from(ci[0].is_none_or(|l| l <= c) && ci[1].is_none_or(|h| h >= c));
+            if let [Some(l), Some(h)] = ci {
+                widths.push(0.5 * (h - l) / c);
+            }
+            ratios.push(est.c_cm_s.unwrap() / c);
+            birge += est.birge_ratio / draws as f64;
+            let mut white = h.clone();
+            white.errors = AreaErrors::white(n);
+            white_birge += estimate(&white, model, mean_area, &options).birge_ratio / draws as f64;
+        }
+        ratios.sort_by(f64::total_cmp);
+        widths.sort_by(f64::total_cmp);
+        let q = |p: f64| ratios[(p * (draws - 1) as f64).round() as usize];
+        let spread = 0.5 * (q(0.95) - q(0.05));
+        let width = widths[widths.len() / 2];
+        println!(
+            "held {held} of {draws}; median half-width {width:.4} ({} closed), spread {spread:.4}; mean Birge {birge:.2}, as white {white_birge:.1}",
+            widths.len()
+        );
+        assert!((255..=285).contains(&held), "{held} of {draws}");
+        assert!(widths.len() > 250, "{} closed", widths.len());
+        assert!(
+            width < 1.5 * spread && width > 0.7 * spread,
+            "{width} vs {spread}"
+        );
+        assert!(birge < 1.6 && white_birge > 4.0, "{birge} {white_birge}");
+    }
 
     /// The second-order field, checked against the exact forward solution:
     /// at the true η it explains most of what the linear two-wave fit
@@ -639,7 +750,7 @@ mod tests {
         let eta = 1.0 / (c * c);
         let linear = res.eval(eta);
         let corr = correction_at(&mut res, eta, mean_area).unwrap();
-        res.data = subtract(&h.sk, &corr.folded);
+        res.set_data(subtract(&h.sk, &corr.folded));
         let corrected = res.eval(eta);
         assert!(corrected < linear / 20.0, "{corrected:e} vs {linear:e}");
         let argmin = |res: &mut Residual| {
@@ -653,7 +764,7 @@ mod tests {
             1.0 / e.sqrt() / c - 1.0
         };
         let with = argmin(&mut res);
-        res.data = h.sk.clone();
+        res.set_data(h.sk.clone());
         let without = argmin(&mut res);
         println!("c error: linear {without:e}, corrected {with:e}");
         assert!(with.abs() < 2e-3 && with.abs() < 0.5 * without.abs());

@@ -214,11 +214,11 @@ mod tests {
             sk: (1..=bins)
                 .map(|k| vec![Complex::new(area(k), 0.0); x.len()])
                 .collect(),
+            errors: super::super::covariance::AreaErrors::white(x.len()),
             x,
             center: 12.5,
             window: TemporalWindow::instant(1.0),
             phase_bins: bins,
-            stated_correlation_samples: 1.0,
         }
     }
 

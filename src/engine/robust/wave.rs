@@ -13,6 +13,7 @@ use nalgebra::Complex;
 
 use super::super::window::TemporalWindow;
 use super::alias::{self, Aliases};
+use super::covariance::{self, AreaErrors};
 
 type C64 = Complex<f64>;
 
@@ -33,9 +34,9 @@ pub struct Harmonics {
     /// The bins the phases resolve, ⌊(N-1)/2⌋; `sk` keeps those the window
     /// leaves (see [`TemporalWindow::resolves`]).
     pub phase_bins: usize,
-    /// Positions the table's maker says share an area error (its smoother's
-    /// correlation time; 1: none stated): the least τ the estimate takes.
-    pub stated_correlation_samples: f64,
+    /// The shape of the area errors' covariance along the segment, as the
+    /// table states it (white when it states none).
+    pub errors: AreaErrors,
 }
 
 impl Harmonics {
@@ -192,7 +193,7 @@ pub fn fit(basis: &Basis, data: &[Vec<C64>], aliases: &Aliases, coefs: &mut Vec<
 pub struct Residual<'a> {
     pub h: &'a Harmonics,
     pub model: WaveModel,
-    pub data: Vec<Vec<C64>>,
+    data: Vec<Vec<C64>>,
     /// Harmonics above the bins modelled beside each bin's own (see [`alias`]).
     pub aliases: Aliases,
     basis: Basis,
@@ -211,6 +212,22 @@ impl<'a> Residual<'a> {
             coefs: Vec::new(),
             evaluations: 0,
         }
+    }
+
+    /// The data fitted.
+    pub fn data(&self) -> &[Vec<C64>] {
+        &self.data
+    }
+
+    pub fn set_data(&mut self, data: Vec<Vec<C64>>) {
+        self.data = data;
+    }
+
+    /// The basis at η for harmonics 1..=k_max.
+    pub fn basis_at(&self, eta: f64, k_max: usize) -> Basis {
+        let mut b = Basis::default();
+        self.model.basis(eta, &self.h.x, k_max, &mut b);
+        b
     }
 
     /// The highest harmonic the model holds.
@@ -401,22 +418,43 @@ pub fn find_edges(res: &mut Residual, lik: &mut Likelihood) {
 /// true model and white noise; large when the model errs differently in
 /// different harmonics (strong nonlinearity, aliased harmonics).
 pub fn birge_ratio(res: &mut Residual, lik: &Likelihood) -> f64 {
-    let h = res.h;
-    let bins = h.count();
-    let e = lik.eta_hat;
     let sigma2 = lik.sigma * lik.sigma;
-    if bins < 2 || sigma2.is_nan() || sigma2 <= 0.0 {
+    if sigma2.is_nan() || sigma2 <= 0.0 {
         return 1.0;
     }
+    let scores = bin_scores(res, lik, false);
+    if scores.len() < 2 {
+        return 1.0;
+    }
+    let q: f64 = scores.iter().map(|b| b.slope * b.slope / b.d2).sum();
+    let phi = 2.0 * res.h.phases as f64 * q / sigma2 / (scores.len() - 1) as f64;
+    if phi.is_finite() { phi.max(1.0) } else { 1.0 }
+}
+
+/// What one bin's fit at η̂ tells of the wave speed: Re<residual, D> and
+/// |D|², D the change of the fitted curve with η at fixed amplitudes less
+/// its part inside the bin's columns; with `full`, D itself, the residual
+/// and an orthonormal basis of the columns.
+struct BinScore {
+    slope: f64,
+    d2: f64,
+    d: Vec<C64>,
+    residual: Vec<C64>,
+    columns: Vec<Vec<C64>>,
+}
+
+fn bin_scores(res: &mut Residual, lik: &Likelihood, full: bool) -> Vec<BinScore> {
+    let h = res.h;
     let k_max = res.harmonics();
+    let e = lik.eta_hat;
     let d = 1e-4 * e.abs().max(1e-3 * lik.grid.last().copied().unwrap_or(1.0));
-    let (mut b0, mut bp, mut bm) = (Basis::default(), Basis::default(), Basis::default());
-    res.model.basis(e, &h.x, k_max, &mut b0);
-    res.model.basis(e + d, &h.x, k_max, &mut bp);
-    res.model.basis(e - d, &h.x, k_max, &mut bm);
-    let mut q = 0.0;
-    let mut used = 0usize;
-    for (m, y) in (1..=bins).zip(&res.data) {
+    let (b0, bp, bm) = (
+        res.basis_at(e, k_max),
+        res.basis_at(e + d, k_max),
+        res.basis_at(e - d, k_max),
+    );
+    let mut out = Vec::new();
+    for (m, y) in (1..=h.count()).zip(res.data()) {
         let comps = alias::components(&res.aliases, m);
         let Some(fit) = alias::fit_bin(&b0, &comps, y) else {
             continue;
@@ -435,22 +473,142 @@ pub fn birge_ratio(res: &mut Residual, lik: &Likelihood) -> f64 {
         let Some(dk) = alias::fit_bin(&b0, &comps, &v) else {
             continue;
         };
-        let num: f64 = fit
+        if !(dk.r > 0.0 && dk.r.is_finite()) {
+            continue;
+        }
+        let slope = fit
             .residual
             .iter()
             .zip(&dk.residual)
             .map(|(r, d)| (r.conj() * d).re)
             .sum();
-        if dk.r > 0.0 && dk.r.is_finite() {
-            q += num * num / dk.r;
-            used += 1;
+        let (d, residual, columns) = if full {
+            let cols = alias::orthonormal_columns(&b0, &comps, h.x.len());
+            (dk.residual, fit.residual, cols)
+        } else {
+            (Vec::new(), Vec::new(), Vec::new())
+        };
+        out.push(BinScore {
+            slope,
+            d2: dk.r,
+            d,
+            residual,
+            columns,
+        });
+    }
+    out
+}
+
+/// The likelihood with the area errors' stated covariance Σ = s² Σ₀ along
+/// the segment (independent between phases, so a harmonic's noise is
+/// Σ/N, half of it in each of its real and imaginary parts). The estimate
+/// stays least squares and its likelihood is the one of that estimator
+/// under Σ. (Generalised least squares would have a fifth less variance
+/// if Σ held exactly at every wavelength, but whitening by a smoother's
+/// covariance amplifies what it does not hold at millimetre wavelengths,
+/// the cut's own rounding among it, some 1600-fold: a noise-free
+/// rendering's table, whitened, gave a Birge ratio of 64.)
+/// - s² from the residual, E|r_k|² = (s²/N) tr((I − P_k) Σ₀), so what a
+///   bin's columns take of the shared error is not counted as fit;
+/// - Var(η̂) = Dᴴ Σ D / (2N |D|⁴) for the stacked direction D, so χ² is
+///   the white one divided by `scale` = (s²/σ̂²) Dᴴ Σ₀ D / |D|²;
+/// - the harmonics' agreement (Birge ratio) with each bin's score
+///   Re<r_k, D_k> of variance (s²/2N) D_kᴴ Σ₀ D_k, over its expectation
+///   under the model (the joint η̂ takes one degree of freedom).
+#[derive(Debug, Clone, Copy)]
+pub struct ErrorScale {
+    /// s: the area error of one phase at a position of relative size 1, cm².
+    pub sigma: f64,
+    /// Divides the white χ² (before the Birge ratio's widening).
+    pub scale: f64,
+    /// The harmonics' disagreement over what the model expects (at least 1).
+    pub birge: f64,
+    /// What the interval is widened by on top: the Birge ratio where it
+    /// is significant, else 1.
+    pub widen: f64,
+    /// Dᴴ Σ₀ D / |D|²: positions sharing an error, seen along the wave
+    /// speed's direction.
+    pub tau: f64,
+}
+
+/// The 90 % point of χ² with `dof` degrees of freedom over `dof`.
+fn chi2_90_per_dof(dof: usize) -> f64 {
+    const TABLE: [f64; 8] = [2.706, 2.303, 2.084, 1.945, 1.847, 1.774, 1.717, 1.670];
+    match dof {
+        0 => f64::INFINITY,
+        d if d <= TABLE.len() => TABLE[d - 1],
+        // Wilson-Hilferty.
+        d => {
+            let v = 2.0 / (9.0 * d as f64);
+            (1.0 - v + 1.281_551_565_5 * v.sqrt()).powi(3)
         }
     }
-    if used < 2 {
-        return 1.0;
+}
+
+pub fn error_scale(
+    res: &mut Residual,
+    lik: &Likelihood,
+    errors: &AreaErrors,
+) -> Option<ErrorScale> {
+    let n = res.h.phases as f64;
+    let scores = bin_scores(res, lik, true);
+    if scores.is_empty() || errors.len() != res.h.x.len() {
+        return None;
     }
-    let phi = 2.0 * h.phases as f64 * q / sigma2 / (used - 1) as f64;
-    if phi.is_finite() { phi.max(1.0) } else { 1.0 }
+    let r2: f64 = scores
+        .iter()
+        .map(|b| b.residual.iter().map(|z| z.norm_sqr()).sum::<f64>())
+        .sum();
+    let traces: f64 = scores
+        .iter()
+        .map(|b| errors.residual_trace(&b.columns))
+        .sum();
+    let s2 = n * r2 / traces;
+    let w: Vec<f64> = scores.iter().map(|b| errors.quadratic(&b.d)).collect();
+    let (big_b, big_w) = (
+        scores.iter().map(|b| b.d2).sum::<f64>(),
+        w.iter().sum::<f64>(),
+    );
+    let sigma2_white = lik.sigma * lik.sigma;
+    let tau = big_w / big_b;
+    let scale = s2 / sigma2_white * tau;
+    if !(s2.is_finite() && s2 > 0.0 && scale.is_finite() && scale > 0.0) {
+        return None;
+    }
+    // Score variances, their sum, and the Birge ratio over its expectation.
+    let v: Vec<f64> = w.iter().map(|wk| s2 * wk / (2.0 * n)).collect();
+    let big_v: f64 = v.iter().sum();
+    let q: f64 = scores
+        .iter()
+        .zip(&v)
+        .map(|(b, vk)| b.slope * b.slope / vk)
+        .sum();
+    let expected: f64 = scores
+        .iter()
+        .zip(&v)
+        .map(|(b, vk)| 1.0 - 2.0 * b.d2 / big_b + b.d2 * b.d2 * big_v / (vk * big_b * big_b))
+        .sum();
+    let birge = if scores.len() >= 2 && expected > 0.0 && (q / expected).is_finite() {
+        q / expected
+    } else {
+        1.0
+    };
+    // With a few harmonics the ratio scatters widely by chance (χ²₂/2 for
+    // three); it widens the interval only where the disagreement is
+    // significant (beyond its 90 % point), so that agreeing harmonics are
+    // not widened on every second draw.
+    let widen = if birge > chi2_90_per_dof(scores.len() - 1) {
+        birge
+    } else {
+        1.0
+    };
+    Some(ErrorScale {
+        sigma: s2.sqrt(),
+        scale,
+        birge: birge.max(1.0),
+        widen,
+        tau,
+    })
 }
 
 /// The residual's integrated correlation time along the segment, in
@@ -473,11 +631,10 @@ pub fn birge_ratio(res: &mut Residual, lik: &Likelihood) -> f64 {
 pub fn correlation_time(res: &mut Residual, lik: &Likelihood) -> f64 {
     let h = res.h;
     let k_max = res.harmonics();
-    let mut basis = Basis::default();
-    res.model.basis(lik.eta_hat, &h.x, k_max, &mut basis);
+    let basis = res.basis_at(lik.eta_hat, k_max);
     let n = h.x.len();
     let (residuals, directions): (Vec<Vec<C64>>, Vec<Vec<Vec<C64>>>) = (1..=h.count())
-        .zip(&res.data)
+        .zip(res.data())
         .filter_map(|(m, y)| {
             let comps = alias::components(&res.aliases, m);
             let fit = alias::fit_bin(&basis, &comps, y)?;
@@ -507,9 +664,6 @@ pub fn correlation_time(res: &mut Residual, lik: &Likelihood) -> f64 {
     if tau.is_finite() { tau.max(1.0) } else { 1.0 }
 }
 
-/// Bounds of log10 λ of the smoothed-noise family (λ in samples⁴):
-/// white to correlated over about 350 samples.
-const LOG_LAMBDA: [f64; 2] = [-4.0, 8.0];
 /// Bisection steps on log10 λ: to 11 % in λ, under 3 % in τ.
 const LAMBDA_STEPS: usize = 8;
 
@@ -517,10 +671,10 @@ const LAMBDA_STEPS: usize = 8;
 /// as `seen`.
 fn unfitted_correlation(seen: f64, n: usize, window: usize, directions: &[Vec<Vec<C64>>]) -> f64 {
     let at = |log_lambda: f64| {
-        let (rho, tau) = smoothed_noise(10f64.powf(log_lambda), n - 1);
+        let (rho, tau) = covariance::smoothed_noise(10f64.powf(log_lambda), n - 1);
         (expected_seen(&rho, n, window, directions), tau)
     };
-    let (mut lo, mut hi) = (LOG_LAMBDA[0], LOG_LAMBDA[1]);
+    let (mut lo, mut hi) = (covariance::LOG_LAMBDA[0], covariance::LOG_LAMBDA[1]);
     let (seen_lo, tau_lo) = at(lo);
     if seen <= seen_lo {
         return tau_lo;
@@ -541,37 +695,6 @@ fn unfitted_correlation(seen: f64, n: usize, window: usize, directions: &[Vec<Ve
         }
     }
     tau
-}
-
-/// The autocorrelation at lags 0..=len of white noise smoothed by a
-/// Whittaker smoother of penalty λ (second differences), and its
-/// integrated correlation time, from the smoother's transfer function
-/// H(f) = 1 / (1 + λ (2 sin πf)⁴): ρ(l) ∝ ∫ H² cos 2πfl df and
-/// τ = H(0)² / ∫ H² df over f in [-½, ½].
-fn smoothed_noise(lambda: f64, len: usize) -> (Vec<f64>, f64) {
-    const POINTS: usize = 512;
-    // Above 12 times the half-power frequency H² is below 1e-8.
-    let half_power = lambda.max(1e-12).powf(-0.25) / std::f64::consts::TAU;
-    let df = (12.0 * half_power).min(0.5) / POINTS as f64;
-    let mut rho = vec![0.0; len + 1];
-    let mut total = 0.0;
-    for i in 0..POINTS {
-        let f = (i as f64 + 0.5) * df;
-        let s = 2.0 * (std::f64::consts::PI * f).sin();
-        let g = 1.0 / (1.0 + lambda * s.powi(4));
-        let w = g * g * df;
-        total += w;
-        // cos(2πf l) by the Chebyshev recurrence.
-        let c1 = (std::f64::consts::TAU * f).cos();
-        let (mut prev, mut cur) = (c1, 1.0);
-        for r in rho.iter_mut() {
-            *r += w * cur;
-            (prev, cur) = (cur, 2.0 * c1 * cur - prev);
-        }
-    }
-    let r0 = rho[0];
-    rho.iter_mut().for_each(|r| *r /= r0);
-    (rho, 0.5 / total)
 }
 
 /// What the window's sum (1 + 2 Σ_{l<=W} ρ̂(l)) sees, in expectation, of
@@ -655,7 +778,7 @@ mod tests {
             sk,
             window: TemporalWindow::instant(1.0),
             phase_bins: k_max,
-            stated_correlation_samples: 1.0,
+            errors: AreaErrors::white(x.len()),
         }
     }
 
@@ -728,24 +851,6 @@ mod tests {
             let d = lik.delta_chi2(res.eval(e));
             assert!((d - CHI2_90).abs() < 1e-6, "{d}");
         }
-    }
-
-    /// The smoothed-noise family against an independent quadrature of
-    /// 1 / ∫ H² over [-½, ½] (4·10⁵ points): λ = 100 gives 11.875, 1600
-    /// gives 23.826; λ → 0 is white.
-    #[test]
-    fn smoothed_noise_has_the_smoother_s_correlation_time() {
-        for (lambda, tau) in [(100.0, 11.875), (1600.0, 23.826)] {
-            let (rho, t) = smoothed_noise(lambda, 400);
-            assert!((t / tau - 1.0).abs() < 2e-3, "λ {lambda}: τ {t}");
-            let summed = 1.0 + 2.0 * rho[1..].iter().sum::<f64>();
-            assert!((summed / tau - 1.0).abs() < 5e-3, "λ {lambda}: Σρ {summed}");
-        }
-        let (rho, t) = smoothed_noise(1e-6, 50);
-        assert!(
-            (t - 1.0).abs() < 1e-4 && rho[1..].iter().all(|r| r.abs() < 1e-4),
-            "{rho:?}"
-        );
     }
 
     /// White area errors are independent (1 sample); errors averaged over

@@ -853,6 +853,7 @@ mod tests {
                 .collect(),
             temporal_window_s: None,
             error_correlation_mm: None,
+            area_error_sd_cm2: None,
         };
         let body = serde_json::json!({"areas": table, "options": {"harmonics": 4}}).to_string();
         let query = CreateQuery {

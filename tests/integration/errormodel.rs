@@ -1,0 +1,641 @@
+//! The error model of areas read from images: probes.
+
+use ctaflow::engine::window::WindowShape;
+use ctaflow::imaging::measure::SegmentRequest;
+use ctaflow::phantom::anatomy::{Anatomy, AnatomySpec, PixelModel};
+use ctaflow::phantom::tube::InflowShape;
+
+fn env(k: &str, d: f64) -> f64 {
+    std::env::var(k)
+        .ok()
+        .and_then(|v| v.parse().ok())
+        .unwrap_or(d)
+}
+
+pub fn realistic_spec(noise_hu: f64, slice_mm: f64, seed: u64) -> AnatomySpec {
+    AnatomySpec {
+        rows: 160,
+        columns: 160,
+        pixel_spacing_mm: 0.7,
+        slice_spacing_mm: slice_mm,
+        tilt_deg: -10.0,
+        curve_radius_mm: 600.0,
+        plane_deg: 80.0,
+        margin_below_mm: -15.0,
+        sub_px: 3,
+        noise_hu,
+        noise_correlation_mm: 0.4,
+        calcifications: 6,
+        branches: 6,
+        branch_radius_mm: 1.3,
+        motion_mm: 1.0,
+        seed,
+        pixel_model: PixelModel::Point,
+        ..AnatomySpec::default()
+    }
+}
+
+/// One rendered scene (the noise-free images of every phase, kept as f32)
+/// over which many noise draws are segmented.
+pub struct Scene {
+    pub anatomy: Anatomy,
+    pub phantom: &'static ctaflow::phantom::tube::Phantom,
+    clean: Vec<Vec<f32>>,
+}
+
+impl Scene {
+    pub fn new(
+        spec: &AnatomySpec,
+        phantom: &'static ctaflow::phantom::tube::Phantom,
+        phases: usize,
+        window_s: f64,
+    ) -> Self {
+        let mut table =
+            crate::windowed::windowed_table(phantom, phases, window_s, WindowShape::Box);
+        table.temporal_window_s = Some(window_s);
+        let anatomy = Anatomy::new(spec, &table).expect("anatomy");
+        let slices = anatomy.slices();
+        // Research runs may keep renderings between runs (SCENE_CACHE=dir).
+        let cache = std::env::var("SCENE_CACHE").ok().map(|dir| {
+            use std::hash::{Hash, Hasher};
+            let mut hasher = std::collections::hash_map::DefaultHasher::new();
+            serde_json::to_string(&(spec, &table))
+                .unwrap()
+                .hash(&mut hasher);
+            std::path::PathBuf::from(dir).join(format!("{:016x}.f32", hasher.finish()))
+        });
+        if let Some(bytes) = cache.as_ref().and_then(|c| std::fs::read(c).ok()) {
+            let all: Vec<f32> = bytes
+                .chunks_exact(4)
+                .map(|b| f32::from_le_bytes([b[0], b[1], b[2], b[3]]))
+                .collect();
+            let per = all.len() / phases;
+            let clean = all.chunks(per).map(<[f32]>::to_vec).collect();
+            return Self {
+                anatomy,
+                phantom,
+                clean,
+            };
+        }
+        let clean: Vec<Vec<f32>> = std::thread::scope(|s| {
+            let handles: Vec<_> = (0..2)
+                .map(|t| {
+                    let a = &anatomy;
+                    s.spawn(move || {
+                        (0..phases)
+                            .filter(|p| p % 2 == t)
+                            .map(|p| {
+                                let v: Vec<f32> = (0..slices)
+                                    .flat_map(|k| a.render_clean(p, k))
+                                    .map(|v| v as f32)
+                                    .collect();
+                                (p, v)
+                            })
+                            .collect::<Vec<_>>()
+                    })
+                })
+                .collect();
+            let mut all: Vec<(usize, Vec<f32>)> = handles
+                .into_iter()
+                .flat_map(|h| h.join().unwrap())
+                .collect();
+            all.sort_by_key(|(p, _)| *p);
+            all.into_iter().map(|(_, v)| v).collect()
+        });
+        if let Some(c) = &cache {
+            let _ = std::fs::create_dir_all(c.parent().unwrap());
+            let bytes: Vec<u8> = clean
+                .iter()
+                .flatten()
+                .flat_map(|v| v.to_le_bytes())
+                .collect();
+            let _ = std::fs::write(c, bytes);
+        }
+        Self {
+            anatomy,
+            phantom,
+            clean,
+        }
+    }
+
+    /// The scene with the noise of `seed` (0: none), segmented with defaults.
+    pub fn measure(
+        &self,
+        seed: u64,
+    ) -> Result<ctaflow::imaging::measure::Measurement, ctaflow::imaging::measure::MeasureError>
+    {
+        let a = &self.anatomy;
+        let spec = a.spec();
+        let plane = (spec.rows * spec.columns) as usize;
+        let positions: Vec<[f64; 3]> = (0..a.slices()).map(|k| a.slice_position_mm(k)).collect();
+        let g = ctaflow::imaging::layout::Geometry {
+            rows: spec.rows,
+            columns: spec.columns,
+            pixel_spacing_mm: [spec.pixel_spacing_mm; 2],
+            orientation: [1.0, 0.0, 0.0, 0.0, 1.0, 0.0],
+            normal: [0.0, 0.0, 1.0],
+            slice_spacing_mm: Some(spec.slice_spacing_mm),
+            slice_offsets_mm: positions.iter().map(|p| p[2]).collect(),
+            frame_of_reference_uid: None,
+        };
+        let phases: Vec<f64> = a.table().phases.iter().map(|p| p * 100.0).collect();
+        let grid = ctaflow::imaging::measure::StudyGrid {
+            geometry: &g,
+            slice_positions_mm: &positions,
+            phases_percent: &phases,
+            heart_rate_bpm: Some(a.table().heart_rate_bpm),
+        };
+        let mut load = |p: usize| {
+            Ok((0..a.slices())
+                .flat_map(|k| {
+                    let clean: Vec<f64> = self.clean[p][k * plane..(k + 1) * plane]
+                        .iter()
+                        .map(|&v| f64::from(v))
+                        .collect();
+                    if seed == 0 {
+                        clean.iter().map(|v| v.round() as i16).collect()
+                    } else {
+                        a.with_noise(clean, p, k, seed)
+                    }
+                })
+                .collect())
+        };
+        ctaflow::imaging::measure::measure(&grid, &SegmentRequest::default(), &mut load, &|_, _| {
+            true
+        })
+    }
+}
+
+/// The table's pulsatile error against the truth: per phase, RMS over the
+/// positions of each temporal harmonic times √N (the size of one phase's
+/// error that would give it), averaged over harmonics 1..=3.
+pub fn pulsatile_error_sd(a: &Anatomy, m: &ctaflow::imaging::measure::Measurement) -> f64 {
+    let np = m.areas.phases.len();
+    let n = m.centerline_mm.len();
+    let xs: Vec<f64> = m.centerline_mm.iter().map(|c| a.position_cm(*c)).collect();
+    let mut total = 0.0;
+    for h in 1..=3 {
+        let mut acc = 0.0;
+        for j in 0..n {
+            let (mut re, mut im) = (0.0, 0.0);
+            for k in 0..np {
+                let e = m.areas.areas_cm2[k][j] - a.area_cm2(k, xs[j]);
+                let th = std::f64::consts::TAU * (h * k) as f64 / np as f64;
+                re += e * th.cos() / np as f64;
+                im -= e * th.sin() / np as f64;
+            }
+            acc += re * re + im * im;
+        }
+        total += (acc / n as f64 * np as f64).sqrt() / 3.0;
+    }
+    total
+}
+
+#[test]
+#[ignore]
+fn error_structure() {
+    let (noise, slice, seeds) = (env("NOISE", 20.0), env("SLICE", 1.0), env("SEEDS", 3.0));
+    let mut spec = realistic_spec(noise, slice, 1);
+    // Research switches: leave out a feature of the scene.
+    if env("NO_BRANCH", 0.0) > 0.0 {
+        spec.branches = 0;
+    }
+    if env("NO_CALC", 0.0) > 0.0 {
+        spec.calcifications = 0;
+    }
+    if env("NO_MOTION", 0.0) > 0.0 {
+        spec.motion_mm = 0.0;
+    }
+    let p = crate::windowed::long_phantom(500.0, InflowShape::Harmonic, 27.0);
+    let t0 = std::time::Instant::now();
+    let scene = Scene::new(&spec, p, env("PHASES", 10.0) as usize, 0.15);
+    eprintln!("rendered in {:?}", t0.elapsed());
+    for seed in env("FIRST", 1.0) as u64..=seeds as u64 {
+        let t0 = std::time::Instant::now();
+        let m = scene.measure(seed).expect("measure");
+        let t_measure = t0.elapsed();
+        let stated = m
+            .areas
+            .area_error_sd_cm2
+            .as_ref()
+            .map(|s| (s.iter().map(|v| v * v).sum::<f64>() / s.len() as f64).sqrt());
+        let seen = pulsatile_error_sd(&scene.anatomy, &m);
+        low_frequency_power(&scene.anatomy, &m);
+        eprintln!("warnings: {:?}", m.warnings);
+        let r = ctaflow::engine::reconstruct(
+            &m.areas,
+            &ctaflow::engine::AnalysisOptions {
+                method: ctaflow::engine::Method::Robust,
+                ..Default::default()
+            },
+        )
+        .expect("reconstruct");
+        let rb = r.robust.expect("robust");
+        eprintln!(
+            "seed {seed} ({t_measure:?}, {:.1} cm, {}): error stated {stated:.5?} seen {seen:.5}; c {:?} 90% {:?} identified {} Birge {:.2} tau {:.1} noise {:.5}",
+            m.extent.length_cm,
+            m.extent.end_reason,
+            rb.wave_speed_cm_s.map(|c| c.round()),
+            rb.wave_speed_ci90_cm_s.map(|c| c.map(|c| c.round())),
+            rb.identified,
+            rb.diagnostics.birge_ratio,
+            rb.diagnostics.noise_correlation_samples,
+            rb.noise_cm2
+        );
+    }
+}
+
+/// The table's error against the truth projected on the first Legendre
+/// polynomials along the segment (orthonormal on the positions), per
+/// temporal harmonic 1..=3, against what the stated covariance predicts.
+fn low_frequency_power(a: &Anatomy, m: &ctaflow::imaging::measure::Measurement) {
+    use ctaflow::engine::robust::covariance::AreaErrors;
+    use nalgebra::Complex;
+    let np = m.areas.phases.len();
+    let n = m.centerline_mm.len();
+    let xs: Vec<f64> = m.centerline_mm.iter().map(|c| a.position_cm(*c)).collect();
+    let model = AreaErrors::of_table(&m.areas);
+    let s2 = model.stated_sd_cm2().unwrap_or(1.0).powi(2);
+    // Orthonormal polynomials by Gram-Schmidt on the positions.
+    let t: Vec<f64> = (0..n)
+        .map(|j| 2.0 * j as f64 / (n - 1) as f64 - 1.0)
+        .collect();
+    let mut basis: Vec<Vec<f64>> = Vec::new();
+    for order in 0..12 {
+        let mut v: Vec<f64> = t.iter().map(|x| x.powi(order)).collect();
+        for u in &basis {
+            let d: f64 = u.iter().zip(&v).map(|(a, b)| a * b).sum();
+            v.iter_mut().zip(u).for_each(|(b, a)| *b -= d * a);
+        }
+        let norm = v.iter().map(|x| x * x).sum::<f64>().sqrt();
+        v.iter_mut().for_each(|x| *x /= norm);
+        basis.push(v);
+    }
+    let mut line = Vec::new();
+    for (order, u) in basis.iter().enumerate() {
+        let uc: Vec<Complex<f64>> = u.iter().map(|&v| Complex::new(v, 0.0)).collect();
+        let predicted = s2 * model.quadratic(&uc) / np as f64;
+        let mut seen = 0.0;
+        for h in 1..=3 {
+            let (mut re, mut im) = (0.0, 0.0);
+            for j in 0..n {
+                let (mut er, mut ei) = (0.0, 0.0);
+                for k in 0..np {
+                    let e = m.areas.areas_cm2[k][j] - a.area_cm2(k, xs[j]);
+                    let th = std::f64::consts::TAU * (h * k) as f64 / np as f64;
+                    er += e * th.cos() / np as f64;
+                    ei -= e * th.sin() / np as f64;
+                }
+                re += u[j] * er;
+                im += u[j] * ei;
+            }
+            seen += (re * re + im * im) / 3.0;
+        }
+        line.push(format!("{order}:{:.2}", seen / predicted));
+    }
+    eprintln!(
+        "low-frequency power seen / stated, by polynomial order: {}",
+        line.join(" ")
+    );
+}
+
+/// Small side branches (radius 1-3 mm, leaving in any direction) do not
+/// end the segment: the contour that leaves the lumen into one is
+/// bridged, and the aorta is followed on to the stack's end; the coeliac
+/// trunk (radius 3.5 mm, anterior) still ends it.
+#[test]
+fn small_branches_do_not_end_the_segment() {
+    let table = crate::appearance::wave_table(3, 12.0, 4.5);
+    for (radius, seed) in [(1.0, 1), (1.5, 2), (2.0, 3), (2.5, 4), (3.0, 5), (3.0, 6)] {
+        let spec = AnatomySpec {
+            sub_px: 3,
+            branches: 6,
+            branch_radius_mm: radius,
+            noise_hu: 20.0,
+            seed,
+            ..AnatomySpec::default()
+        };
+        let a = Anatomy::new(&spec, &table).expect("anatomy");
+        let m = crate::appearance::measure_anatomy(&a, &SegmentRequest::default());
+        let x = &m.extent;
+        eprintln!(
+            "branches of {radius} mm (seed {seed}): {:.1} cm, {} ({} bridged) at {:?}; runs {:?}",
+            x.length_cm,
+            x.end_reason,
+            m.quality.bridged,
+            a.branch_positions_mm(),
+            bridged_runs(&m)
+        );
+        assert_eq!(
+            x.end_reason, "stack_end",
+            "radius {radius}, seed {seed}: {x:?}"
+        );
+        let e = crate::appearance::errors(&a, &m);
+        assert!(
+            e.bias.abs() <= 0.01 && e.max_abs <= 0.04,
+            "radius {radius}: {e:?}"
+        );
+    }
+    let spec = AnatomySpec {
+        sub_px: 3,
+        branches: 4,
+        branch_radius_mm: 2.0,
+        coeliac_mm: 80.0,
+        noise_hu: 20.0,
+        ..AnatomySpec::default()
+    };
+    let a = Anatomy::new(&spec, &table).expect("anatomy");
+    let m = crate::appearance::measure_anatomy(&a, &SegmentRequest::default());
+    let end = 10.0 * a.position_cm(m.extent.end_mm);
+    eprintln!(
+        "coeliac at 80 mm: ends {end:.1} mm along, {:?}; runs {:?}",
+        m.extent,
+        bridged_runs(&m)
+    );
+    assert_eq!(m.extent.end_reason, "branch", "{:?}", m.extent);
+    assert!((70.0..=80.0).contains(&end), "ends {end:.1} mm along");
+}
+
+/// Per phase, the bridged stretches: (first slice, slices, largest area
+/// over the last good one's, centroid shift of the first from the last good, px).
+fn bridged_runs(
+    m: &ctaflow::imaging::measure::Measurement,
+) -> Vec<Vec<(usize, usize, f64, [f64; 2])>> {
+    let centroid = |c: &ctaflow::imaging::measure::SliceContour| {
+        let n = c.points_px.len() as f64;
+        let s = c
+            .points_px
+            .iter()
+            .fold([0.0, 0.0], |a, p| [a[0] + p[0], a[1] + p[1]]);
+        [s[0] / n, s[1] / n]
+    };
+    m.contours
+        .iter()
+        .map(|pc| {
+            let mut runs = Vec::new();
+            let mut i = 0;
+            while i < pc.slices.len() {
+                if pc.slices[i].bridged {
+                    let start = i;
+                    while i < pc.slices.len() && pc.slices[i].bridged {
+                        i += 1;
+                    }
+                    let good = &pc.slices[start.saturating_sub(1)];
+                    let worst = pc.slices[start..i]
+                        .iter()
+                        .map(|c| c.area_mm2 / good.area_mm2)
+                        .fold(0.0, f64::max);
+                    let (a, b) = (centroid(good), centroid(&pc.slices[start]));
+                    runs.push((
+                        pc.slices[start].slice,
+                        i - start,
+                        (worst * 100.0).round() / 100.0,
+                        [
+                            ((b[0] - a[0]) * 10.0).round() / 10.0,
+                            ((b[1] - a[1]) * 10.0).round() / 10.0,
+                        ],
+                    ));
+                } else {
+                    i += 1;
+                }
+            }
+            runs
+        })
+        .collect()
+}
+
+/// One setting of the calibration survey: a rendering and its study.
+pub struct Setting {
+    pub name: &'static str,
+    pub spec: AnatomySpec,
+    pub wave_speed_cm_s: f64,
+    pub inflow: InflowShape,
+    pub tube_cm: f64,
+    pub phases: usize,
+    pub window_s: f64,
+}
+
+/// What one draw of a setting gave.
+#[derive(Debug, Clone)]
+pub struct Draw {
+    pub c_ratio: f64,
+    pub ci: [Option<f64>; 2],
+    pub identified: bool,
+    pub birge: f64,
+    pub length_cm: f64,
+    pub stated_over_seen: f64,
+}
+
+impl Draw {
+    pub fn covered(&self) -> bool {
+        self.ci[0].is_none_or(|l| l <= 1.0) && self.ci[1].is_none_or(|h| h >= 1.0)
+    }
+
+    /// Half the interval's width over the true c (infinite when open).
+    pub fn half_width(&self) -> f64 {
+        match self.ci {
+            [Some(l), Some(h)] => 0.5 * (h - l),
+            _ => f64::INFINITY,
+        }
+    }
+}
+
+pub fn run_draw(scene: &Scene, seed: u64) -> Draw {
+    let truth = scene.phantom.truth.wave_speed_cm_s;
+    let m = scene.measure(seed).expect("measure");
+    let stated = m.areas.area_error_sd_cm2.as_ref().map_or(f64::NAN, |s| {
+        (s.iter().map(|v| v * v).sum::<f64>() / s.len() as f64).sqrt()
+    });
+    let seen = pulsatile_error_sd(&scene.anatomy, &m);
+    let r = ctaflow::engine::reconstruct(
+        &m.areas,
+        &ctaflow::engine::AnalysisOptions {
+            method: ctaflow::engine::Method::Robust,
+            ..Default::default()
+        },
+    )
+    .expect("reconstruct");
+    let rb = r.robust.expect("robust");
+    Draw {
+        c_ratio: rb.wave_speed_cm_s.unwrap_or(f64::NAN) / truth,
+        ci: rb.wave_speed_ci90_cm_s.map(|c| c.map(|c| c / truth)),
+        identified: rb.identified,
+        birge: rb.diagnostics.birge_ratio,
+        length_cm: m.extent.length_cm,
+        stated_over_seen: stated / seen,
+    }
+}
+
+/// The per-setting figures of the survey: coverage of the 90 % interval,
+/// its median half-width against the draws' own 90 % spread, identified.
+pub struct Summary {
+    pub draws: usize,
+    pub covered: usize,
+    pub identified: usize,
+    pub identified_wrong: usize,
+    pub median_half_width: f64,
+    pub spread90: f64,
+    pub median_error: f64,
+    pub median_birge: f64,
+    pub shortest_cm: f64,
+    pub median_stated_over_seen: f64,
+}
+
+pub fn summarise(draws: &[Draw]) -> Summary {
+    let mut ratios: Vec<f64> = draws.iter().map(|d| d.c_ratio).collect();
+    ratios.sort_by(f64::total_cmp);
+    let q =
+        |p: f64| ratios[((p * (ratios.len() - 1) as f64).round() as usize).min(ratios.len() - 1)];
+    Summary {
+        draws: draws.len(),
+        covered: draws.iter().filter(|d| d.covered()).count(),
+        identified: draws.iter().filter(|d| d.identified).count(),
+        identified_wrong: draws
+            .iter()
+            .filter(|d| d.identified && !d.covered())
+            .count(),
+        median_half_width: crate::robust::median(draws.iter().map(Draw::half_width).collect()),
+        spread90: 0.5 * (q(0.95) - q(0.05)),
+        median_error: crate::robust::median(
+            draws.iter().map(|d| (d.c_ratio - 1.0).abs()).collect(),
+        ),
+        median_birge: crate::robust::median(draws.iter().map(|d| d.birge).collect()),
+        shortest_cm: draws
+            .iter()
+            .map(|d| d.length_cm)
+            .fold(f64::INFINITY, f64::min),
+        median_stated_over_seen: crate::robust::median(
+            draws.iter().map(|d| d.stated_over_seen).collect(),
+        ),
+    }
+}
+
+fn survey_settings() -> Vec<Setting> {
+    let base = |noise: f64, slice: f64| realistic_spec(noise, slice, 1);
+    let plain = |mut s: AnatomySpec| {
+        (
+            s.calcifications,
+            s.branches,
+            s.motion_mm,
+            s.noise_correlation_mm,
+        ) = (0, 0, 0.0, 0.0);
+        s
+    };
+    let set = |name, spec, c, inflow, tube_cm, phases, window_s| Setting {
+        name,
+        spec,
+        wave_speed_cm_s: c,
+        inflow,
+        tube_cm,
+        phases,
+        window_s,
+    };
+    use InflowShape::{Harmonic, Physiological};
+    vec![
+        set(
+            "realistic 20 HU corr, 1 mm, 10 ph, 0.15 s",
+            base(20.0, 1.0),
+            500.0,
+            Harmonic,
+            27.0,
+            10,
+            0.15,
+        ),
+        set(
+            "realistic 10 HU corr, 1 mm, 10 ph, 0.15 s",
+            base(10.0, 1.0),
+            500.0,
+            Harmonic,
+            27.0,
+            10,
+            0.15,
+        ),
+        set(
+            "realistic 10 HU corr, 1 mm, 20 ph, 0.10 s, physiological",
+            base(10.0, 1.0),
+            500.0,
+            Physiological,
+            27.0,
+            20,
+            0.10,
+        ),
+        set(
+            "plain tube 10 HU white, 2 mm, 10 ph, 0.125 s, 4 m/s",
+            plain(base(10.0, 2.0)),
+            400.0,
+            Harmonic,
+            27.0,
+            10,
+            0.125,
+        ),
+        set(
+            "realistic 30 HU corr, 0.6 mm, 20 ph, 0.075 s, 8 m/s",
+            base(30.0, 0.6),
+            800.0,
+            Physiological,
+            32.0,
+            20,
+            0.075,
+        ),
+        set(
+            "realistic 15 HU corr, 2 mm, 10 ph, 0.175 s, 10 m/s, 30 cm",
+            base(15.0, 2.0),
+            1000.0,
+            Physiological,
+            32.0,
+            10,
+            0.175,
+        ),
+    ]
+}
+
+/// The calibration survey over renderings of this project's anatomical
+/// phantom (DRAWS noise seeds per setting, default 30; SETTINGS=i,j picks
+/// some): `SCENE_CACHE=/tmp/scenes cargo test --release --test integration
+/// errormodel::calibration -- --ignored --nocapture`.
+#[test]
+#[ignore]
+fn calibration() {
+    let draws = env("DRAWS", 30.0) as u64;
+    let pick: Option<Vec<usize>> = std::env::var("SETTINGS")
+        .ok()
+        .map(|s| s.split(',').filter_map(|v| v.parse().ok()).collect());
+    let mut all = Vec::new();
+    for (i, s) in survey_settings().into_iter().enumerate() {
+        if pick.as_ref().is_some_and(|p| !p.contains(&i)) {
+            continue;
+        }
+        let p = crate::windowed::long_phantom(s.wave_speed_cm_s, s.inflow, s.tube_cm);
+        let t0 = std::time::Instant::now();
+        let scene = Scene::new(&s.spec, p, s.phases, s.window_s);
+        eprintln!("{}: rendered in {:?}", s.name, t0.elapsed());
+        let d: Vec<Draw> = (1..=draws).map(|seed| run_draw(&scene, seed)).collect();
+        for (seed, x) in d.iter().enumerate() {
+            eprintln!("  seed {}: {x:?}", seed + 1);
+        }
+        let m = summarise(&d);
+        eprintln!(
+            "| {} | {} | {:.0} % | {:.1} % | {:.1} % | {:.1} % | {}/{} | {:.2} | {:.1} | {:.2} |",
+            s.name,
+            m.draws,
+            100.0 * m.covered as f64 / m.draws as f64,
+            100.0 * m.median_half_width,
+            100.0 * m.spread90,
+            100.0 * m.median_error,
+            m.identified,
+            m.identified_wrong,
+            m.median_birge,
+            m.shortest_cm,
+            m.median_stated_over_seen
+        );
+        all.extend(d);
+    }
+    let m = summarise(&all);
+    eprintln!(
+        "all {} draws: interval holds c in {:.1} %, {} identified ({} of them missing c)",
+        m.draws,
+        100.0 * m.covered as f64 / m.draws as f64,
+        m.identified,
+        m.identified_wrong
+    );
+}
