@@ -2137,9 +2137,22 @@ components:
           description: >-
             The length along the segment over which the table's maker shares an area error (the
             integrated correlation length of its smoothing), mm, when it knows it; at most the
-            segment's length. A segmented table states its wall smoother's (11.9 slices); the
-            robust estimator takes at least this much correlation
-            (diagnostics.noise_correlation_samples).
+            segment's length. A segmented table states its wall smoother's (11.9 slices, over the
+            cosine of the centerline's tilt). With it (and area_error_sd_cm2, when given) the
+            robust estimator's likelihood takes the area errors as white errors through a
+            second-difference smoother of this correlation length, independent between phases.
+        area_error_sd_cm2:
+          type: [array, 'null']
+          items:
+            type: number
+            exclusiveMinimum: 0
+            maximum: 1000
+          description: >-
+            The standard deviation of one phase's area error at each position, cm² (one value
+            per position), when the table's maker can tell it. A segmented table reads it from
+            the images: the scatter of the contours' pulsatile areas between neighbouring slices,
+            through its wall smoother. Only its shape along the segment enters the likelihood;
+            the size comes from the fit's residual.
     AnalysisOptions:
       type: object
       description: >-
@@ -3142,16 +3155,20 @@ components:
           type: number
           description: >-
             How much more the harmonics disagree about c than their noise allows (1 =
-            consistent); the interval and the band's model-error part grow with its square root.
+            consistent), under the table's stated error covariance where it states one; the
+            interval and the band's model-error part grow with its square root (with a stated
+            covariance, only where the disagreement is significant at 90 %).
         noise_correlation_samples:
           type: number
           minimum: 1
           description: >-
-            How many neighbouring positions share an area error: the residual's integrated
-            correlation time along the segment, corrected for what the fit takes out of it, and at
-            least what the table states (error_correlation_mm; 1 = independent errors, as on a
-            table with white noise; a segmentation's are shared over one to three centimetres).
-            The interval is widened by the square root of the larger of this and birge_ratio.
+            How many neighbouring positions share an area error. When the table states its
+            errors (error_correlation_mm, area_error_sd_cm2): how many the stated covariance
+            shares along the wave speed's direction (Dᴴ Σ D / |D|², near the stated correlation
+            length in positions), and the likelihood is that covariance's. Otherwise the
+            residual's integrated correlation time along the segment, corrected for what the fit
+            takes out of it (1 = independent errors, as on a table with white noise), and the
+            interval is widened by the square root of the larger of this and birge_ratio.
         aliased_harmonics:
           type: array
           items:
@@ -3401,7 +3418,7 @@ components:
             detail: {type: string}
         quality:
           type: object
-          required: [contours, not_converged, leaks, bridged, min_circularity, edge_sigma_mm, edge_noise_bias, tilt_deg]
+          required: [contours, not_converged, leaks, bridged, calcium, min_circularity, edge_sigma_mm, edge_noise_bias, tilt_deg]
           properties:
             contours: {type: integer}
             not_converged: {type: integer}
@@ -3411,9 +3428,16 @@ components:
             bridged:
               type: integer
               description: >-
-                Contours that left the lumen for at most 8 mm of slices (a side branch, a plaque)
+                Contours that left the lumen for at most 10 mm of slices (a side branch, a plaque)
                 where the lumen then resumed: kept in `contours` with `bridged: true`, and the wall
                 surface passes over them.
+            calcium:
+              type: integer
+              description: >-
+                Contours with calcium (brighter than 1.5 times the lumen, within 3 mm outside it:
+                a calcified plaque, or bone) beside them, `calcium: true` in `contours`. Its blur
+                moves the edge found over the cycle, so the wall surface passes over them too,
+                unless most slices of a phase have it.
             min_circularity: {type: number}
             edge_sigma_mm:
               type: number
@@ -3465,7 +3489,12 @@ components:
                   type: boolean
                   description: >-
                     Present and true where the contour left the lumen (a side branch, a plaque)
-                    and the lumen resumed within 8 mm: shown, but not part of the wall surface.
+                    and the lumen resumed within 10 mm: shown, but not part of the wall surface.
+                calcium:
+                  type: boolean
+                  description: >-
+                    Present and true where calcium lies just outside the contour (see
+                    quality.calcium).
                 points_px:
                   type: array
                   items:

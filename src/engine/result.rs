@@ -277,14 +277,16 @@ pub struct RobustDiagnostics {
     /// True when wave_speed_cm_s is the posterior median under options.wave_speed_prior.
     pub posterior: bool,
     /// How much more the harmonics disagree about the wave speed than their
-    /// noise allows (Birge ratio; 1 = consistent). The interval is widened
-    /// by its square root.
+    /// noise allows (Birge ratio; 1 = consistent), under the table's stated
+    /// error covariance where it states one. The interval is widened by its
+    /// square root (with a stated covariance, where it is significant).
     pub birge_ratio: f64,
-    /// How many neighbouring positions share an area error (the residual's
+    /// How many neighbouring positions share an area error: with a stated
+    /// covariance, how many it shares along the wave speed's direction (and
+    /// the likelihood is that covariance's); otherwise the residual's
     /// integrated correlation time along the segment, corrected for the
-    /// fit, at least the table's `error_correlation_mm`; 1 = independent
-    /// errors). The interval is widened by the square root of the larger
-    /// of this and birge_ratio.
+    /// fit (1 = independent errors), and the interval is widened by the
+    /// square root of the larger of this and birge_ratio.
     pub noise_correlation_samples: f64,
     /// Harmonics above `harmonics` that the data showed folded into the
     /// bins and that the fit separates by their shape along the segment:

@@ -41,7 +41,7 @@ pub(super) fn area_error_sd(
                 .map(|&k| {
                     pc.slices
                         .iter()
-                        .find(|c| c.slice == k && !c.bridged)
+                        .find(|c| c.slice == k && c.in_surface())
                         .map_or(f64::NAN, |c| c.area_mm2 / 100.0)
                 })
                 .collect()
@@ -136,6 +136,7 @@ mod tests {
                             area_mm2: 400.0 + 30.0 * (t - x).cos() + 5.0 * x + sd_mm2(i) * e,
                             converged: true,
                             bridged: false,
+                            calcium: false,
                         }
                     })
                     .collect(),

@@ -112,6 +112,18 @@ pub struct SliceContour {
     /// passes over it.
     #[serde(skip_serializing_if = "std::ops::Not::not")]
     pub bridged: bool,
+    /// A calcified plaque (or bone) lies just outside the contour: its
+    /// blur moves the edge found with the cycle, so the wall surface
+    /// passes over this slice too (unless most slices have one).
+    #[serde(skip_serializing_if = "std::ops::Not::not")]
+    pub calcium: bool,
+}
+
+impl SliceContour {
+    /// Whether the wall surface is fitted through this contour.
+    pub fn in_surface(&self) -> bool {
+        !self.bridged && !self.calcium
+    }
 }
 
 #[derive(Debug, Clone, Serialize)]
@@ -128,6 +140,9 @@ pub struct Quality {
     /// Contours that left the lumen for a few slices (a side branch, a
     /// plaque) and that the wall surface passes over.
     pub bridged: usize,
+    /// Contours with a calcified plaque just outside, which the wall
+    /// surface passes over too.
+    pub calcium: usize,
     pub min_circularity: f64,
     /// Median blur of the lumen edge, mm.
     pub edge_sigma_mm: f64,
@@ -653,6 +668,7 @@ fn assess(
         not_converged: 0,
         leaks: 0,
         bridged: 0,
+        calcium: 0,
         min_circularity: 1.0,
         edge_sigma_mm: 0.0,
         edge_noise_bias: 0.0,
@@ -666,6 +682,7 @@ fn assess(
                 quality.bridged += 1;
                 continue;
             }
+            quality.calcium += usize::from(c.calcium);
             if !c.converged {
                 quality.not_converged += 1;
             }
@@ -694,6 +711,12 @@ fn assess(
         warnings.push(format!(
             "{} contours left the lumen for a few slices (a side branch or a plaque) and the wall surface passes over them",
             quality.bridged
+        ));
+    }
+    if quality.calcium > 0 {
+        warnings.push(format!(
+            "{} contours have calcium (a plaque, or bone) just outside the lumen; the wall surface passes over them where fewer than half the slices have it",
+            quality.calcium
         ));
     }
     if quality.not_converged > 0 {

@@ -82,15 +82,9 @@ impl Surface {
             .cholesky()
             .ok_or_else(singular)?;
         for (m, pc) in values.iter_mut().zip(contours) {
-            // Bridged slices (the contour left the lumen) weigh nothing:
-            // (W + λ D'D) y = W x passes over them.
-            let weights: Vec<f64> = tracked
-                .iter()
-                .map(|&k| {
-                    let bridged = pc.slices.iter().any(|c| c.slice == k && c.bridged);
-                    if bridged { 0.0 } else { 1.0 }
-                })
-                .collect();
+            // Slices the surface passes over weigh nothing:
+            // (W + λ D'D) y = W x.
+            let weights = surface_weights(pc, tracked);
             if weights.iter().all(|&w| w == 1.0) {
                 *m = chol.solve(m);
             } else {
@@ -219,6 +213,26 @@ impl Surface {
             .to_degrees();
         Ok((areas, center_sum, positions, tilt))
     }
+}
+
+/// Per tracked slice, 1 where the wall surface is fitted through the
+/// phase's contour and 0 where it passes over it: bridged contours, and
+/// those beside calcium unless most of the slices have calcium (then the
+/// surface would have little left to pass over it with).
+fn surface_weights(pc: &PhaseContours, tracked: &[usize]) -> Vec<f64> {
+    let find = |k: usize| pc.slices.iter().find(|c| c.slice == k);
+    let calcium = tracked
+        .iter()
+        .filter(|&&k| find(k).is_some_and(|c| c.calcium))
+        .count();
+    let skip_calcium = 2 * calcium < tracked.len();
+    tracked
+        .iter()
+        .map(|&k| match find(k) {
+            Some(c) if c.bridged || (skip_calcium && c.calcium) => 0.0,
+            _ => 1.0,
+        })
+        .collect()
 }
 
 fn normalize(v: [f64; 3]) -> [f64; 3] {

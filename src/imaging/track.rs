@@ -382,8 +382,14 @@ pub(super) fn track_slice(
     let smooth_px = snake.params().smooth_px;
     let smooth = super::filter::gaussian(&region, smooth_px);
     let levels = lumen_levels(&smooth, &local);
+    let calcium_limit = levels.map(|(lumen, _)| CALCIUM_OVER_LUMEN * lumen);
+    let raw = calcium_limit.is_some().then(|| region.clone());
     let edges = EdgeMap::from_smoothed(region, smooth, smooth_px, levels);
     let c = snake.run(&edges, &local);
+    let calcium = match (&raw, calcium_limit) {
+        (Some(s), Some(limit)) => calcium_beside(s, &c.points, limit, spacing[0]),
+        _ => false,
+    };
     let points_px: Vec<[f64; 2]> = c
         .points
         .iter()
@@ -396,12 +402,43 @@ pub(super) fn track_slice(
             points_px,
             converged: c.converged,
             bridged: false,
+            calcium,
         },
         EdgeRead {
             sigma_px: c.edge_sigma_px,
             noise_bias: c.noise_bias,
         },
     )
+}
+
+/// Brighter than this many times the lumen's level is calcium (or bone):
+/// contrast-filled blood is 250-500 HU, a calcified plaque 700-1500 HU.
+const CALCIUM_OVER_LUMEN: f64 = 1.5;
+/// Where a plaque is looked for, mm from the contour along its rays: from
+/// inside it (the blur of a plaque draws the contour towards it) out to
+/// the wall's thickness and a millimetre.
+const CALCIUM_REACH_MM: [f64; 2] = [-1.5, 3.0];
+
+/// Whether the slice `s` is brighter than `limit` near `contour` (along
+/// each point's ray from the centroid, [`CALCIUM_REACH_MM`] about it, every
+/// 0.5 mm): a calcified plaque on the wall, whose
+/// blur changes the edge the snake finds as the lumen moves towards it
+/// and away over the cycle (on anatomical phantoms, an area error shared
+/// over centimetres five times what the noise leaves).
+fn calcium_beside(s: &Plane, contour: &[[f64; 2]], limit: f64, px_mm: f64) -> bool {
+    let c = centroid(contour);
+    let [from, to] = CALCIUM_REACH_MM.map(|d| (d / 0.5).round() as i64);
+    contour.iter().any(|p| {
+        let (dy, dx) = (p[0] - c[0], p[1] - c[1]);
+        let r = dy.hypot(dx);
+        if r <= 0.0 {
+            return false;
+        }
+        (from..=to).any(|i| {
+            let d = 0.5 * i as f64 / px_mm / r;
+            s.sample(p[0] + d * dy, p[1] + d * dx) > limit
+        })
+    })
 }
 
 /// Lumen level: the median inside the start contour (it starts inside);
@@ -546,6 +583,7 @@ mod tests {
             area_mm2,
             converged: true,
             bridged: false,
+            calcium: false,
         }
     }
 

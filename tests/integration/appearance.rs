@@ -693,14 +693,21 @@ async fn a_whole_descending_aorta_posted_by_stow_rs_gives_its_wave_speed() {
     // 90 % interval holding the truth (an honest "not measured").
     let rb: Robust = serde_json::from_value(res["robust"].clone()).expect("robust");
     let o = crate::robust::judge(&rb, p);
-    // The table states its smoother's shared error (11.875 slices of 2 mm,
-    // 1 mm positions), and the estimate takes at least that.
+    // The table states its smoother's shared error (11.875 slices of 2 mm
+    // along a centerline tilted about 10°, 1 mm positions) and its size,
+    // and the estimate fits with that covariance.
     let stated = measured
         .error_correlation_mm
         .expect("the table states its correlation");
-    assert!((stated - 23.75).abs() < 0.01, "{stated} mm");
+    let tilt = res["segmentation"]["quality"]["tilt_deg"].as_f64().unwrap();
     assert!(
-        rb.diagnostics.noise_correlation_samples >= 23.7,
+        (stated - 23.75 / tilt.to_radians().cos()).abs() < 0.01,
+        "{stated} mm at {tilt}°"
+    );
+    let sd = measured.area_error_sd_cm2.as_ref().expect("the table states its error");
+    assert_eq!(sd.len(), measured.positions_cm.len());
+    assert!(
+        (15.0..40.0).contains(&rb.diagnostics.noise_correlation_samples),
         "{:?}",
         rb.diagnostics
     );

@@ -221,6 +221,9 @@ fn error_structure() {
             .map(|s| (s.iter().map(|v| v * v).sum::<f64>() / s.len() as f64).sqrt());
         let seen = pulsatile_error_sd(&scene.anatomy, &m);
         low_frequency_power(&scene.anatomy, &m);
+        if env("DUMP", 0.0) > 0.0 {
+            dump_errors(&scene.anatomy, &m);
+        }
         eprintln!("warnings: {:?}", m.warnings);
         let r = ctaflow::engine::reconstruct(
             &m.areas,
@@ -638,4 +641,84 @@ fn calibration() {
         m.identified,
         m.identified_wrong
     );
+}
+
+#[test]
+#[ignore]
+fn calcium_peaks() {
+    let spec = realistic_spec(10.0, 1.0, 1);
+    let p = crate::windowed::long_phantom(500.0, InflowShape::Harmonic, 27.0);
+    let scene = Scene::new(&spec, p, 10, 0.15);
+    let plane = (spec.rows * spec.columns) as usize;
+    let peaks: Vec<String> = (0..scene.anatomy.slices())
+        .map(|k| {
+            let m = scene.clean[0][k * plane..(k + 1) * plane]
+                .iter()
+                .fold(f32::MIN, |a, &b| a.max(b));
+            format!("{k}:{m:.0}")
+        })
+        .filter(|s| s.split(':').nth(1).is_some_and(|v| v.parse::<f64>().unwrap() > 420.0))
+        .collect();
+    eprintln!("slices brighter than 420 HU: {}", peaks.join(" "));
+}
+
+/// The first harmonic of the table's error along the segment (every 2 mm)
+/// and the contours' raw pulsatile scatter per slice (every 2 slices).
+fn dump_errors(a: &Anatomy, m: &ctaflow::imaging::measure::Measurement) {
+    let np = m.areas.phases.len();
+    let xs: Vec<f64> = m.centerline_mm.iter().map(|c| a.position_cm(*c)).collect();
+    let line: Vec<String> = (0..xs.len())
+        .step_by(2)
+        .map(|j| {
+            let (mut re, mut im) = (0.0, 0.0);
+            for k in 0..np {
+                let e = m.areas.areas_cm2[k][j] - a.area_cm2(k, xs[j]);
+                let th = std::f64::consts::TAU * k as f64 / np as f64;
+                re += e * th.cos() / np as f64;
+                im -= e * th.sin() / np as f64;
+            }
+            format!("{}:{:.1}", j, 1e4 * (re * re + im * im).sqrt())
+        })
+        .collect();
+    eprintln!("harmonic-1 error, 1e-4 cm², by position: {}", line.join(" "));
+    let pc = &m.contours;
+    let slices: Vec<usize> = pc[0].slices.iter().map(|c| c.slice).collect();
+    let line: Vec<String> = slices
+        .iter()
+        .step_by(2)
+        .map(|&k| {
+            let areas: Vec<f64> = pc
+                .iter()
+                .filter_map(|p| p.slices.iter().find(|c| c.slice == k).map(|c| c.area_mm2))
+                .collect();
+            let mean = areas.iter().sum::<f64>() / areas.len() as f64;
+            let flags: String = pc[0]
+                .slices
+                .iter()
+                .find(|c| c.slice == k)
+                .map(|c| format!("{}{}", if c.bridged { "b" } else { "" }, if c.calcium { "c" } else { "" }))
+                .unwrap_or_default();
+            format!("{k}:{:.1}{flags}", mean)
+        })
+        .collect();
+    eprintln!("contour mean areas, mm², by slice: {}", line.join(" "));
+    let h1: Vec<String> = slices
+        .iter()
+        .map(|&k| {
+            let (mut re, mut im) = (0.0, 0.0);
+            for (i, p) in pc.iter().enumerate() {
+                let a = p.slices.iter().find(|c| c.slice == k).map_or(0.0, |c| c.area_mm2);
+                let th = std::f64::consts::TAU * i as f64 / np as f64;
+                re += a * th.cos() / np as f64;
+                im -= a * th.sin() / np as f64;
+            }
+            format!("{k}:{:.2}", (re * re + im * im).sqrt())
+        })
+        .collect();
+    eprintln!("contour harmonic-1 amplitude, mm², by slice: {}", h1.join(" "));
+    let zs: Vec<String> = (0..xs.len())
+        .step_by(10)
+        .map(|j| format!("{j}:{:.1}", m.centerline_mm[j][2]))
+        .collect();
+    eprintln!("position: centerline z: {}; slice 0 z {:.1}, 1 z {:.1}", zs.join(" "), a.slice_position_mm(0)[2], a.slice_position_mm(1)[2]);
 }
