@@ -3418,7 +3418,7 @@ components:
             detail: {type: string}
         quality:
           type: object
-          required: [contours, not_converged, leaks, bridged, calcium, min_circularity, edge_sigma_mm, edge_noise_bias, tilt_deg]
+          required: [contours, not_converged, leaks, bridged, calcium, passed_over, min_circularity, edge_sigma_mm, edge_noise_bias, tilt_deg]
           properties:
             contours: {type: integer}
             not_converged: {type: integer}
@@ -3437,7 +3437,14 @@ components:
                 Contours with calcium (brighter than 1.5 times the lumen, within 3 mm outside it:
                 a calcified plaque, or bone) beside them, `calcium: true` in `contours`. Its blur
                 moves the edge found over the cycle, so the wall surface passes over them too,
-                unless most slices of a phase have it.
+                unless a third of the slices or more have it.
+            passed_over:
+              type: integer
+              description: >-
+                Slices the wall surface passes over in every phase (fitted with weight 0): those
+                with a bridged contour or calcium in any phase, those whose contours stand out of
+                their neighbours' beyond the noise (a small branch's or a plaque's leak), and the
+                slices either side.
             min_circularity: {type: number}
             edge_sigma_mm:
               type: number

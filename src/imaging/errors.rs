@@ -19,11 +19,13 @@ const HALF_WINDOW: usize = 12;
 
 /// The error of one phase's area, cm², at positions whose slice-axis
 /// coordinate is `position_w` (mm), from the contours of the tracked
-/// slices (`tracked`, at `slice_w`), for a centerline tilted `tilt_deg`
+/// slices (`tracked`, at `slice_w`; those the wall surface passes over
+/// left out), for a centerline tilted `tilt_deg`
 /// from the slice normal. None when too few slices or phases tell it.
 pub(super) fn area_error_sd(
     contours: &[PhaseContours],
     tracked: &[usize],
+    passed_over: &[bool],
     slice_w: &[f64],
     position_w: &[f64],
     tilt_deg: f64,
@@ -38,10 +40,11 @@ pub(super) fn area_error_sd(
         .map(|pc| {
             tracked
                 .iter()
-                .map(|&k| {
+                .zip(passed_over)
+                .map(|(&k, &over)| {
                     pc.slices
                         .iter()
-                        .find(|c| c.slice == k && c.in_surface())
+                        .find(|c| c.slice == k && !over)
                         .map_or(f64::NAN, |c| c.area_mm2 / 100.0)
                 })
                 .collect()
@@ -145,13 +148,14 @@ mod tests {
         let tracked: Vec<usize> = (0..ns).collect();
         let w: Vec<f64> = (0..ns).map(|i| -(i as f64)).collect();
         let at: Vec<f64> = [30.0, 120.0, 210.0].iter().map(|v| -v).collect();
-        let sd = area_error_sd(&contours, &tracked, &w, &at, 0.0).unwrap();
+        let over = vec![false; ns];
+        let sd = area_error_sd(&contours, &tracked, &over, &w, &at, 0.0).unwrap();
         for (v, i) in sd.iter().zip([30, 120, 210]) {
             let truth = sd_mm2(i) / 100.0 / ERROR_CORRELATION_SLICES.sqrt();
             assert!((v / truth - 1.0).abs() < 0.15, "slice {i}: {v} vs {truth}");
         }
         // A tilted centerline's cut sees cos θ of it.
-        let tilted = area_error_sd(&contours, &tracked, &w, &at, 30.0).unwrap();
+        let tilted = area_error_sd(&contours, &tracked, &over, &w, &at, 30.0).unwrap();
         assert!((tilted[1] / sd[1] - 30f64.to_radians().cos()).abs() < 1e-12);
     }
 }

@@ -119,13 +119,6 @@ pub struct SliceContour {
     pub calcium: bool,
 }
 
-impl SliceContour {
-    /// Whether the wall surface is fitted through this contour.
-    pub fn in_surface(&self) -> bool {
-        !self.bridged && !self.calcium
-    }
-}
-
 #[derive(Debug, Clone, Serialize)]
 pub struct PhaseContours {
     pub phase_percent: f64,
@@ -143,6 +136,10 @@ pub struct Quality {
     /// Contours with a calcified plaque just outside, which the wall
     /// surface passes over too.
     pub calcium: usize,
+    /// Slices the wall surface passes over in every phase: bridged ones,
+    /// those with calcium, those whose contours stand out of their
+    /// neighbours', and the slices either side.
+    pub passed_over: usize,
     pub min_circularity: f64,
     /// Median blur of the lumen edge, mm.
     pub edge_sigma_mm: f64,
@@ -374,9 +371,13 @@ pub fn measure(
     if !progress(0.85, "surface") {
         return Err(MeasureError::Canceled);
     }
+    let passed_over = super::surface::passed_over(&contours, &tracked);
+    let mut quality = quality;
+    quality.passed_over = passed_over.iter().filter(|&&p| p).count();
     let surface = Surface::build(
         &contours,
         &tracked,
+        &passed_over,
         &slice_local,
         frame.spacing,
         request.harmonics,
@@ -407,7 +408,6 @@ pub fn measure(
         .unwrap_or(MAX_SEGMENT_CM)
         .min(MAX_SEGMENT_CM);
     let (areas_cm2, centerline, positions, tilt) = surface.cut(start_w, down_w, limit_cm)?;
-    let mut quality = quality;
     quality.tilt_deg = tilt;
     let length_cm = positions.last().copied().unwrap_or(0.0);
     let end_reason = if (length_cm - limit_cm).abs() <= 0.05 {
@@ -422,8 +422,14 @@ pub fn measure(
     }
     let position_w: Vec<f64> = centerline.iter().map(|l| l[2]).collect();
     let slice_w: Vec<f64> = tracked.iter().map(|&k| w[k]).collect();
-    let area_error_sd_cm2 =
-        super::errors::area_error_sd(&contours, &tracked, &slice_w, &position_w, tilt);
+    let area_error_sd_cm2 = super::errors::area_error_sd(
+        &contours,
+        &tracked,
+        &passed_over,
+        &slice_w,
+        &position_w,
+        tilt,
+    );
     let centerline_mm: Vec<[f64; 3]> = centerline.into_iter().map(|l| frame.patient(l)).collect();
     let extent = Extent {
         start_mm: centerline_mm.first().copied().unwrap_or_default(),
@@ -669,6 +675,7 @@ fn assess(
         leaks: 0,
         bridged: 0,
         calcium: 0,
+        passed_over: 0,
         min_circularity: 1.0,
         edge_sigma_mm: 0.0,
         edge_noise_bias: 0.0,

@@ -10,7 +10,7 @@ use nalgebra::{Complex, DMatrix, DVector};
 use crate::engine::spline::Spline;
 use crate::engine::trig::{TrigBasis, fit};
 
-use super::measure::{MeasureError, PhaseContours};
+use super::measure::{MeasureError, PhaseContours, SliceContour};
 use super::snake::centroid;
 
 /// Angles of the radial wall function and of the perpendicular cut.
@@ -37,6 +37,7 @@ impl Surface {
     pub(super) fn build(
         contours: &[PhaseContours],
         tracked: &[usize],
+        passed_over: &[bool],
         slice_local: &[[f64; 3]],
         spacing: [f64; 2],
         harmonics: Option<usize>,
@@ -81,15 +82,19 @@ impl Surface {
         let chol = (DMatrix::<f64>::identity(n, n) + &penalty)
             .cholesky()
             .ok_or_else(singular)?;
-        for (m, pc) in values.iter_mut().zip(contours) {
-            // Slices the surface passes over weigh nothing:
-            // (W + λ D'D) y = W x.
-            let weights = surface_weights(pc, tracked);
-            if weights.iter().all(|&w| w == 1.0) {
+        // Slices the surface passes over weigh nothing: (W + λ D'D) y = W x.
+        let weights: Vec<f64> = passed_over
+            .iter()
+            .map(|&p| if p { 0.0 } else { 1.0 })
+            .collect();
+        if weights.iter().all(|&w| w == 1.0) {
+            for m in &mut values {
                 *m = chol.solve(m);
-            } else {
-                let w = DMatrix::from_diagonal(&DVector::from_vec(weights));
-                let weighted = (&w + &penalty).cholesky().ok_or_else(singular)?;
+            }
+        } else {
+            let w = DMatrix::from_diagonal(&DVector::from_vec(weights));
+            let weighted = (&w + &penalty).cholesky().ok_or_else(singular)?;
+            for m in &mut values {
                 *m = weighted.solve(&(&w * &*m));
             }
         }
@@ -215,23 +220,109 @@ impl Surface {
     }
 }
 
-/// Per tracked slice, 1 where the wall surface is fitted through the
-/// phase's contour and 0 where it passes over it: bridged contours, and
-/// those beside calcium unless most of the slices have calcium (then the
-/// surface would have little left to pass over it with).
-fn surface_weights(pc: &PhaseContours, tracked: &[usize]) -> Vec<f64> {
-    let find = |k: usize| pc.slices.iter().find(|c| c.slice == k);
-    let calcium = tracked
+/// Per tracked slice, whether the wall surface passes over it (fitted
+/// with weight 0): where any phase's contour was bridged, has calcium
+/// beside it, or stands out of its neighbours (see [`outliers`]), and the
+/// slices either side, in every phase alike. An error that differs
+/// between phases is pulsatile, and the wave speed reads the pulsation:
+/// passing over a slice in some phases only would leave it there. Calcium
+/// and outliers are passed over only while they are a minority of the
+/// slices (else the surface would have too little left to pass over them
+/// with).
+pub(super) fn passed_over(contours: &[PhaseContours], tracked: &[usize]) -> Vec<bool> {
+    let flagged = |test: fn(&SliceContour) -> bool| -> Vec<bool> {
+        tracked
+            .iter()
+            .map(|&k| {
+                contours
+                    .iter()
+                    .any(|pc| pc.slices.iter().any(|c| c.slice == k && test(c)))
+            })
+            .collect()
+    };
+    let bridged = flagged(|c| c.bridged);
+    let minority = |v: Vec<bool>| {
+        let n = v.iter().filter(|&&c| c).count();
+        if 3 * n < v.len() {
+            v
+        } else {
+            vec![false; v.len()]
+        }
+    };
+    let calcium = minority(flagged(|c| c.calcium));
+    let odd = minority(outliers(contours, tracked, &bridged));
+    let out: Vec<bool> = (0..tracked.len())
+        .map(|i| bridged[i] || calcium[i] || odd[i])
+        .collect();
+    (0..tracked.len())
+        .map(|i| (i.saturating_sub(1)..=(i + 1).min(tracked.len() - 1)).any(|j| out[j]))
+        .collect()
+}
+
+/// Slices whose contours stand out of their neighbours' beyond what the
+/// noise does: a small branch's or a plaque's leak that neither jumps the
+/// area by a fifth nor breaks the contour's roundness still adds a few per
+/// cent to the area and a third to its pulsation on a slice or two (seen
+/// on anatomical phantoms). Per slice, the second difference along the
+/// slices of the phases' mean area, beyond 6 robust standard deviations
+/// of all slices', or the sum over phases of the squared second
+/// differences of the pulsatile area, beyond 4 times its median (for 10
+/// phases, a chance of about 1 in 10,000 per slice).
+fn outliers(contours: &[PhaseContours], tracked: &[usize], skip: &[bool]) -> Vec<bool> {
+    let (n, np) = (tracked.len(), contours.len());
+    if n < 7 || np == 0 {
+        return vec![false; n];
+    }
+    let area: Vec<Vec<f64>> = contours
         .iter()
-        .filter(|&&k| find(k).is_some_and(|c| c.calcium))
-        .count();
-    let skip_calcium = 2 * calcium < tracked.len();
-    tracked
-        .iter()
-        .map(|&k| match find(k) {
-            Some(c) if c.bridged || (skip_calcium && c.calcium) => 0.0,
-            _ => 1.0,
+        .map(|pc| {
+            tracked
+                .iter()
+                .zip(skip)
+                .map(|(&k, &s)| {
+                    let c = pc.slices.iter().find(|c| c.slice == k);
+                    match c {
+                        Some(c) if !s => c.area_mm2,
+                        _ => f64::NAN,
+                    }
+                })
+                .collect()
         })
+        .collect();
+    let mean: Vec<f64> = (0..n)
+        .map(|i| area.iter().map(|a| a[i]).sum::<f64>() / np as f64)
+        .collect();
+    let second = |v: &[f64], i: usize| v[i - 1] - 2.0 * v[i] + v[i + 1];
+    let (mut d_mean, mut d_pulse) = (vec![f64::NAN; n], vec![f64::NAN; n]);
+    for i in 1..n - 1 {
+        d_mean[i] = second(&mean, i);
+        d_pulse[i] = area
+            .iter()
+            .map(|a| {
+                let z: Vec<f64> = (i - 1..=i + 1).map(|j| a[j] - mean[j]).collect();
+                (z[0] - 2.0 * z[1] + z[2]).powi(2)
+            })
+            .sum();
+    }
+    let median = |v: &[f64]| -> f64 {
+        let mut w: Vec<f64> = v.iter().copied().filter(|x| x.is_finite()).collect();
+        if w.is_empty() {
+            return f64::NAN;
+        }
+        let k = w.len() / 2;
+        *w.select_nth_unstable_by(k, f64::total_cmp).1
+    };
+    let centre = median(&d_mean);
+    let spread = 1.4826
+        * median(
+            &d_mean
+                .iter()
+                .map(|d| (d - centre).abs())
+                .collect::<Vec<_>>(),
+        );
+    let pulse = median(&d_pulse);
+    (0..n)
+        .map(|i| (d_mean[i] - centre).abs() > 6.0 * spread || d_pulse[i] > 4.0 * pulse)
         .collect()
 }
 

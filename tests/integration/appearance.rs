@@ -704,7 +704,10 @@ async fn a_whole_descending_aorta_posted_by_stow_rs_gives_its_wave_speed() {
         (stated - 23.75 / tilt.to_radians().cos()).abs() < 0.01,
         "{stated} mm at {tilt}°"
     );
-    let sd = measured.area_error_sd_cm2.as_ref().expect("the table states its error");
+    let sd = measured
+        .area_error_sd_cm2
+        .as_ref()
+        .expect("the table states its error");
     assert_eq!(sd.len(), measured.positions_cm.len());
     assert!(
         (15.0..40.0).contains(&rb.diagnostics.noise_correlation_samples),

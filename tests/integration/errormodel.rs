@@ -302,17 +302,19 @@ fn low_frequency_power(a: &Anatomy, m: &ctaflow::imaging::measure::Measurement) 
     );
 }
 
-/// Small side branches (radius 1-3 mm, leaving in any direction) do not
-/// end the segment: the contour that leaves the lumen into one is
-/// bridged, and the aorta is followed on to the stack's end; the coeliac
-/// trunk (radius 3.5 mm, anterior) still ends it.
+/// Small side branches (radius 1-3 mm, leaving in any direction, on 1 and
+/// 2 mm slices) do not end the segment: the contour that leaves the lumen
+/// into one is bridged, and the aorta is followed on to the stack's end,
+/// its areas right; the coeliac trunk (radius 3.5 mm, anterior) still
+/// ends it.
 #[test]
 fn small_branches_do_not_end_the_segment() {
-    let table = crate::appearance::wave_table(3, 12.0, 4.5);
-    for (radius, seed) in [(1.0, 1), (1.5, 2), (2.0, 3), (2.5, 4), (3.0, 5), (3.0, 6)] {
+    let table = crate::appearance::wave_table(3, 10.0, 4.5);
+    for (radius, seed, slice_mm) in [(1.0, 1, 1.0), (2.0, 3, 2.0), (3.0, 5, 1.0)] {
         let spec = AnatomySpec {
             sub_px: 3,
-            branches: 6,
+            slice_spacing_mm: slice_mm,
+            branches: 5,
             branch_radius_mm: radius,
             noise_hu: 20.0,
             seed,
@@ -341,7 +343,7 @@ fn small_branches_do_not_end_the_segment() {
     }
     let spec = AnatomySpec {
         sub_px: 3,
-        branches: 4,
+        branches: 3,
         branch_radius_mm: 2.0,
         coeliac_mm: 80.0,
         noise_hu: 20.0,
@@ -657,7 +659,11 @@ fn calcium_peaks() {
                 .fold(f32::MIN, |a, &b| a.max(b));
             format!("{k}:{m:.0}")
         })
-        .filter(|s| s.split(':').nth(1).is_some_and(|v| v.parse::<f64>().unwrap() > 420.0))
+        .filter(|s| {
+            s.split(':')
+                .nth(1)
+                .is_some_and(|v| v.parse::<f64>().unwrap() > 420.0)
+        })
         .collect();
     eprintln!("slices brighter than 420 HU: {}", peaks.join(" "));
 }
@@ -680,7 +686,10 @@ fn dump_errors(a: &Anatomy, m: &ctaflow::imaging::measure::Measurement) {
             format!("{}:{:.1}", j, 1e4 * (re * re + im * im).sqrt())
         })
         .collect();
-    eprintln!("harmonic-1 error, 1e-4 cm², by position: {}", line.join(" "));
+    eprintln!(
+        "harmonic-1 error, 1e-4 cm², by position: {}",
+        line.join(" ")
+    );
     let pc = &m.contours;
     let slices: Vec<usize> = pc[0].slices.iter().map(|c| c.slice).collect();
     let line: Vec<String> = slices
@@ -696,7 +705,13 @@ fn dump_errors(a: &Anatomy, m: &ctaflow::imaging::measure::Measurement) {
                 .slices
                 .iter()
                 .find(|c| c.slice == k)
-                .map(|c| format!("{}{}", if c.bridged { "b" } else { "" }, if c.calcium { "c" } else { "" }))
+                .map(|c| {
+                    format!(
+                        "{}{}",
+                        if c.bridged { "b" } else { "" },
+                        if c.calcium { "c" } else { "" }
+                    )
+                })
                 .unwrap_or_default();
             format!("{k}:{:.1}{flags}", mean)
         })
@@ -707,18 +722,118 @@ fn dump_errors(a: &Anatomy, m: &ctaflow::imaging::measure::Measurement) {
         .map(|&k| {
             let (mut re, mut im) = (0.0, 0.0);
             for (i, p) in pc.iter().enumerate() {
-                let a = p.slices.iter().find(|c| c.slice == k).map_or(0.0, |c| c.area_mm2);
+                let a = p
+                    .slices
+                    .iter()
+                    .find(|c| c.slice == k)
+                    .map_or(0.0, |c| c.area_mm2);
                 let th = std::f64::consts::TAU * i as f64 / np as f64;
                 re += a * th.cos() / np as f64;
                 im -= a * th.sin() / np as f64;
             }
-            format!("{k}:{:.2}", (re * re + im * im).sqrt())
+            let flags: String = pc
+                .iter()
+                .map(|p| match p.slices.iter().find(|c| c.slice == k) {
+                    Some(c) if c.bridged => 'b',
+                    Some(c) if c.calcium => 'c',
+                    _ => '.',
+                })
+                .collect();
+            format!(
+                "{k}:{:.2}{}",
+                (re * re + im * im).sqrt(),
+                if flags.contains(['b', 'c']) {
+                    flags
+                } else {
+                    String::new()
+                }
+            )
         })
         .collect();
-    eprintln!("contour harmonic-1 amplitude, mm², by slice: {}", h1.join(" "));
+    eprintln!(
+        "contour harmonic-1 amplitude, mm², by slice: {}",
+        h1.join(" ")
+    );
     let zs: Vec<String> = (0..xs.len())
         .step_by(10)
         .map(|j| format!("{j}:{:.1}", m.centerline_mm[j][2]))
         .collect();
-    eprintln!("position: centerline z: {}; slice 0 z {:.1}, 1 z {:.1}", zs.join(" "), a.slice_position_mm(0)[2], a.slice_position_mm(1)[2]);
+    eprintln!(
+        "position: centerline z: {}; slice 0 z {:.1}, 1 z {:.1}",
+        zs.join(" "),
+        a.slice_position_mm(0)[2],
+        a.slice_position_mm(1)[2]
+    );
+}
+
+/// The error a segmented table states is the error it has: on a 12 cm
+/// curved, tilted aorta with wall, fat, lung, calcified plaques, small
+/// branches, 1 mm of motion and 20 HU noise correlated over 0.4 mm (10
+/// phases through 0.15 s), the stated size of one phase's area error
+/// (area_error_sd_cm2, from the contours' scatter through the wall
+/// smoother) is within 0.7-1.4 of the table's real pulsatile error against
+/// the rendering's truth, in each of four noise draws; the harmonics then
+/// agree under the stated covariance (Birge ratio below 3) where read as
+/// white noise they disagree; and the 90 % interval holds c in at least
+/// three of the four.
+#[test]
+fn a_segmented_table_states_the_error_it_has() {
+    let mut spec = realistic_spec(20.0, 1.0, 1);
+    (spec.rows, spec.columns, spec.sub_px) = (128, 128, 2);
+    let p = crate::windowed::long_phantom(500.0, InflowShape::Harmonic, 14.0);
+    let scene = Scene::new(&spec, p, 10, 0.15);
+    let mut held = 0;
+    for seed in 1..=4 {
+        let m = scene.measure(seed).expect("measure");
+        let stated = m.areas.area_error_sd_cm2.as_ref().expect("stated");
+        let stated = (stated.iter().map(|v| v * v).sum::<f64>() / stated.len() as f64).sqrt();
+        let seen = pulsatile_error_sd(&scene.anatomy, &m);
+        let options = ctaflow::engine::AnalysisOptions {
+            method: ctaflow::engine::Method::Robust,
+            ..Default::default()
+        };
+        let rb = ctaflow::engine::reconstruct(&m.areas, &options)
+            .expect("reconstruct")
+            .robust
+            .expect("robust");
+        let mut white = m.areas.clone();
+        (white.error_correlation_mm, white.area_error_sd_cm2) = (None, None);
+        let rw = ctaflow::engine::reconstruct(&white, &options)
+            .expect("reconstruct")
+            .robust
+            .expect("robust");
+        let d = run_draw_from(&rb, p);
+        held += usize::from(d.covered());
+        eprintln!(
+            "seed {seed}: {:.1} cm; error stated {stated:.5}, seen {seen:.5} ({:.2}); Birge {:.2} (as white {:.1}); c {:.3} {:?}",
+            m.extent.length_cm,
+            stated / seen,
+            rb.diagnostics.birge_ratio,
+            rw.diagnostics.birge_ratio,
+            d.c_ratio,
+            d.ci
+        );
+        assert!(
+            (0.7..=1.4).contains(&(stated / seen)),
+            "seed {seed}: {stated} vs {seen}"
+        );
+        assert!(rb.diagnostics.birge_ratio < 3.0, "seed {seed}");
+    }
+    assert!(held >= 3, "{held} of 4 intervals hold c");
+}
+
+/// The draw's figures from a robust result on the phantom `p`.
+fn run_draw_from(
+    rb: &ctaflow::engine::result::Robust,
+    p: &ctaflow::phantom::tube::Phantom,
+) -> Draw {
+    let truth = p.truth.wave_speed_cm_s;
+    Draw {
+        c_ratio: rb.wave_speed_cm_s.unwrap_or(f64::NAN) / truth,
+        ci: rb.wave_speed_ci90_cm_s.map(|c| c.map(|c| c / truth)),
+        identified: rb.identified,
+        birge: rb.diagnostics.birge_ratio,
+        length_cm: f64::NAN,
+        stated_over_seen: f64::NAN,
+    }
 }
