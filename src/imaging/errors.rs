@@ -64,12 +64,12 @@ pub(super) fn area_error_sd(
     // many; white errors of variance v give 6 v (N - 1) / N each.
     let mut sq = vec![(0.0, 0usize); ns];
     for row in &areas {
-        for i in 1..ns - 1 {
-            let z = |i: usize| row[i] - mean[i];
-            let d = z(i - 1) - 2.0 * z(i) + z(i + 1);
+        let z: Vec<f64> = row.iter().zip(&mean).map(|(a, m)| a - m).collect();
+        for (i, w) in z.windows(3).enumerate() {
+            let d = w[0] - 2.0 * w[1] + w[2];
             if d.is_finite() {
-                sq[i].0 += d * d;
-                sq[i].1 += 1;
+                sq[i + 1].0 += d * d;
+                sq[i + 1].1 += 1;
             }
         }
     }

@@ -348,11 +348,14 @@ pub fn measure(
         grid.phases_percent,
         [rows, cols, nslices],
         frame.spacing,
-        (seed_slice, seed_px),
-        track::Reach {
-            until: None,
-            bridge: ((MAX_BRIDGE_MM / slice_mm(&w)).floor() as usize).max(1),
-            large: (LARGE_BRANCH_MM / slice_mm(&w)).floor() as usize,
+        FollowFrom {
+            slice: seed_slice,
+            px: seed_px,
+            reach: track::Reach {
+                until: None,
+                bridge: ((MAX_BRIDGE_MM / slice_mm(&w)).floor() as usize).max(1),
+                large: (LARGE_BRANCH_MM / slice_mm(&w)).floor() as usize,
+            },
         },
     )?;
     // `up` indexes `stops` for the heart end: +1 in index.
@@ -466,8 +469,15 @@ struct Tracked {
     stops: Stops,
 }
 
-/// Every slice of every phase followed from the seed (slice, pixel), up
-/// and down, until the lumen is lost (the arch above, a large branch
+/// Where following starts (the seed's slice and pixel) and how far past a
+/// branch it looks.
+struct FollowFrom {
+    slice: usize,
+    px: [f64; 2],
+    reach: track::Reach,
+}
+
+/// Every slice of every phase followed from the seed, up and down, until the lumen is lost (the arch above, a large branch
 /// below) or the stack ends; phases loaded one at a time, `first` given.
 fn follow_phases(
     first: Vec<i16>,
@@ -476,9 +486,13 @@ fn follow_phases(
     phases_percent: &[f64],
     [rows, cols, nslices]: [usize; 3],
     spacing: [f64; 2],
-    (seed_slice, seed_px): (usize, [f64; 2]),
-    bridge: track::Reach,
+    from: FollowFrom,
 ) -> Result<Tracked, MeasureError> {
+    let FollowFrom {
+        slice: seed_slice,
+        px: seed_px,
+        reach: bridge,
+    } = from;
     let nphases = phases_percent.len();
     let plane = rows * cols;
     let snake = Snake::new(SnakeParams::default());
