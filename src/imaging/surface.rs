@@ -267,7 +267,11 @@ pub(super) fn passed_over(contours: &[PhaseContours], tracked: &[usize]) -> Vec<
 /// slices of the phases' mean area, beyond 6 robust standard deviations
 /// of all slices', or the sum over phases of the squared second
 /// differences of the pulsatile area, beyond 4 times its median (for 10
-/// phases, a chance of about 1 in 10,000 per slice).
+/// phases, a chance of about 1 in 10,000 per slice); neither scatter is
+/// taken below [`OUTLIER_FLOOR`] of the area.
+/// The least scatter of the outlier test, as a fraction of the area.
+const OUTLIER_FLOOR: f64 = 1e-3;
+
 fn outliers(contours: &[PhaseContours], tracked: &[usize], skip: &[bool]) -> Vec<bool> {
     let (n, np) = (tracked.len(), contours.len());
     if n < 7 || np == 0 {
@@ -312,15 +316,13 @@ fn outliers(contours: &[PhaseContours], tracked: &[usize], skip: &[bool]) -> Vec
         let k = w.len() / 2;
         *w.select_nth_unstable_by(k, f64::total_cmp).1
     };
+    // Noise-free images leave almost no scatter: a floor of 0.1 % of the
+    // area keeps the pixel grid's own wiggles from counting as outliers.
+    let floor = OUTLIER_FLOOR * median(&mean);
     let centre = median(&d_mean);
-    let spread = 1.4826
-        * median(
-            &d_mean
-                .iter()
-                .map(|d| (d - centre).abs())
-                .collect::<Vec<_>>(),
-        );
-    let pulse = median(&d_pulse);
+    let deviations: Vec<f64> = d_mean.iter().map(|d| (d - centre).abs()).collect();
+    let spread = (1.4826 * median(&deviations)).max(floor);
+    let pulse = median(&d_pulse).max(floor * floor * np as f64);
     (0..n)
         .map(|i| (d_mean[i] - centre).abs() > 6.0 * spread || d_pulse[i] > 4.0 * pulse)
         .collect()

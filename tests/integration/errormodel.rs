@@ -176,10 +176,10 @@ pub fn pulsatile_error_sd(a: &Anatomy, m: &ctaflow::imaging::measure::Measuremen
     let mut total = 0.0;
     for h in 1..=3 {
         let mut acc = 0.0;
-        for j in 0..n {
+        for (j, &x) in xs.iter().enumerate() {
             let (mut re, mut im) = (0.0, 0.0);
             for k in 0..np {
-                let e = m.areas.areas_cm2[k][j] - a.area_cm2(k, xs[j]);
+                let e = m.areas.areas_cm2[k][j] - a.area_cm2(k, x);
                 let th = std::f64::consts::TAU * (h * k) as f64 / np as f64;
                 re += e * th.cos() / np as f64;
                 im -= e * th.sin() / np as f64;
@@ -361,11 +361,12 @@ fn small_branches_do_not_end_the_segment() {
     assert!((70.0..=80.0).contains(&end), "ends {end:.1} mm along");
 }
 
-/// Per phase, the bridged stretches: (first slice, slices, largest area
-/// over the last good one's, centroid shift of the first from the last good, px).
-fn bridged_runs(
-    m: &ctaflow::imaging::measure::Measurement,
-) -> Vec<Vec<(usize, usize, f64, [f64; 2])>> {
+/// One bridged stretch: first slice, slices, largest area over the last
+/// good one's, centroid shift of the first from the last good (px).
+type Run = (usize, usize, f64, [f64; 2]);
+
+/// Per phase, the bridged stretches.
+fn bridged_runs(m: &ctaflow::imaging::measure::Measurement) -> Vec<Vec<Run>> {
     let centroid = |c: &ctaflow::imaging::measure::SliceContour| {
         let n = c.points_px.len() as f64;
         let s = c
@@ -835,5 +836,56 @@ fn run_draw_from(
         birge: rb.diagnostics.birge_ratio,
         length_cm: f64::NAN,
         stated_over_seen: f64::NAN,
+    }
+}
+
+/// The windowed truth table of a setting with errors drawn from the stated
+/// covariance of a segmented table (no imaging): what the estimator does
+/// when the error model holds exactly. SETTING=i, SD (cm²), DRAWS.
+#[test]
+#[ignore]
+fn truth_with_model_errors() {
+    use ctaflow::engine::robust::covariance::AreaErrors;
+    use rand::SeedableRng;
+    use rand_distr::{Distribution, StandardNormal};
+    let s = &survey_settings()[env("SETTING", 2.0) as usize];
+    let p = crate::windowed::long_phantom(s.wave_speed_cm_s, s.inflow, s.tube_cm);
+    let mut table = crate::windowed::windowed_table(p, s.phases, s.window_s, WindowShape::Box);
+    table.temporal_window_s = Some(s.window_s);
+    let n = table.positions_cm.len();
+    table.error_correlation_mm = Some(11.875 * s.spec.slice_spacing_mm);
+    table.area_error_sd_cm2 = Some(vec![env("SD", 0.0023); n]);
+    let errors = AreaErrors::of_table(&table);
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(3);
+    let mut gauss = || -> f64 { StandardNormal.sample(&mut rng) };
+    let mut e = vec![0.0; n];
+    let sd = env("SD", 0.0023);
+    for draw in 0..env("DRAWS", 10.0) as usize {
+        let mut t = table.clone();
+        for row in t.areas_cm2.iter_mut() {
+            errors.draw(&mut e, &mut gauss);
+            row.iter_mut().zip(&e).for_each(|(a, v)| *a += sd * v);
+        }
+        let rb = ctaflow::engine::reconstruct(
+            &t,
+            &ctaflow::engine::AnalysisOptions {
+                method: ctaflow::engine::Method::Robust,
+                ..Default::default()
+            },
+        )
+        .expect("reconstruct")
+        .robust
+        .expect("robust");
+        let d = run_draw_from(&rb, p);
+        eprintln!(
+            "draw {draw}: c {:.3} {:?} identified {} Birge {:.2} harmonics {}/{} aliases {:?}",
+            d.c_ratio,
+            d.ci.map(|c| c.map(|c| (c * 1000.0).round() / 1000.0)),
+            d.identified,
+            d.birge,
+            rb.diagnostics.wave_speed_harmonics,
+            rb.diagnostics.harmonics,
+            rb.diagnostics.aliased_harmonics
+        );
     }
 }
