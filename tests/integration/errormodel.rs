@@ -592,6 +592,15 @@ fn survey_settings() -> Vec<Setting> {
             10,
             0.175,
         ),
+        set(
+            "realistic 20 HU corr, 1 mm, 10 ph, 0.15 s, physiological",
+            base(20.0, 1.0),
+            500.0,
+            Physiological,
+            27.0,
+            10,
+            0.15,
+        ),
     ]
 }
 

@@ -19,6 +19,7 @@
 
 use nalgebra::{Complex, DMatrix, DVector, Matrix4, Vector4};
 
+use super::covariance::AreaErrors;
 use super::tail::bin_of;
 use super::wave::{Basis, Harmonics, WaveModel};
 
@@ -355,8 +356,15 @@ pub fn select(h: &Harmonics, model: &WaveModel, eta: f64, fast: f64, data: &[Vec
     };
     let cand = candidates(h.phases, bins);
     let j = h.x.len();
+    let white = AreaErrors::white(j);
+    let errors = if h.errors.len() == j {
+        &h.errors
+    } else {
+        &white
+    };
     let mut none: Aliases = vec![Vec::new(); bins];
-    // The fullest model's noise per bin sample (E|noise|² = σ²/N).
+    // The fullest model's noise per bin sample and unit of the errors'
+    // shape Σ: E|residual|² = v tr((I - P) Σ) (for white errors σ²/N).
     let (mut r_full, mut dof) = (0.0, 0.0);
     for (m, y) in (1..=bins).zip(data) {
         let comps = components(&cand, m);
@@ -366,7 +374,7 @@ pub fn select(h: &Harmonics, model: &WaveModel, eta: f64, fast: f64, data: &[Vec
         match fit_bin(basis, &comps, y) {
             Some(fit) => {
                 r_full += fit.r;
-                dof += (j - 2 * comps.len()) as f64;
+                dof += errors.residual_trace(&orthonormal_columns(basis, &comps, j));
             }
             None => return none,
         }
@@ -376,43 +384,75 @@ pub fn select(h: &Harmonics, model: &WaveModel, eta: f64, fast: f64, data: &[Vec
     // measured noise.
     let floor = (NOISE_FLOOR * NOISE_FLOOR) * h.power() / (bins * j) as f64;
     let v = (r_full / dof).max(floor);
-    if v.is_nan() || v <= 0.0 {
+    if v.is_nan() || v <= 0.0 || dof <= 0.0 {
         return none;
     }
     for (m, y) in (1..=bins).zip(data) {
         let mut chosen: Vec<Component> = Vec::new();
-        let Some(mut r_now) = fit_bin(basis, &components(&none, m), y).map(|f| f.r) else {
-            continue;
-        };
         let own_info = info(&components(&none, m), y);
         loop {
+            let mut base = components(&none, m);
+            base.extend(chosen.iter().copied());
             let best = cand[m - 1]
                 .iter()
                 .filter(|c| !chosen.contains(c))
                 .filter_map(|&c| {
-                    let mut comps = components(&none, m);
-                    comps.extend(chosen.iter().copied());
+                    let mut comps = base.clone();
                     comps.push(c);
                     let apart = inflation(fastest, &comps, j) <= MAX_INFLATION
                         && info(&comps, y) >= INFO_KEPT * own_info;
                     apart
-                        .then(|| fit_bin(basis, &comps, y).map(|f| (c, f.r)))
+                        .then(|| excess(basis, &base, c, y, errors).map(|t| (c, t)))
                         .flatten()
                 })
-                .min_by(|a, b| a.1.total_cmp(&b.1));
+                .max_by(|a, b| a.1.total_cmp(&b.1));
             match best {
-                // Significant against the noise, and most of what the bin's
-                // own waves leave (not a model misfit spread thin).
-                Some((c, r)) if 2.0 * (r_now - r) / v > CHI2_4_999 => {
-                    chosen.push(c);
-                    r_now = r;
-                }
+                // Significant against the noise of the fullest model.
+                Some((c, t)) if 2.0 * t / v > CHI2_4_999 => chosen.push(c),
                 _ => break,
             }
         }
         none[m - 1] = chosen;
     }
     none
+}
+
+/// What adding `alias` to the components `base` explains of `y`, against
+/// what errors of shape Σ would: zᴴ (UᴴΣU)⁻¹ z for U the alias's columns
+/// made orthonormal to the base's and z = Uᴴ y. For white errors it is the
+/// fall of the squared residual; under errors of unit size 2·it is χ² with
+/// four degrees of freedom. Errors shared along the segment put much of
+/// their power into the smooth shapes an alias has, so white noise's
+/// measure would take such errors for an alias.
+fn excess(
+    basis: &Basis,
+    base: &[Component],
+    alias: Component,
+    y: &[C64],
+    errors: &AreaErrors,
+) -> Option<f64> {
+    let n = y.len();
+    let kept = orthonormal_columns(basis, base, n).len();
+    let mut comps = base.to_vec();
+    comps.push(alias);
+    let all = orthonormal_columns(basis, &comps, n);
+    let u = &all[kept..];
+    if u.is_empty() {
+        return None;
+    }
+    let p = u.len();
+    let z = DVector::<C64>::from_iterator(
+        p,
+        u.iter()
+            .map(|c| c.iter().zip(y).map(|(a, b)| a.conj() * b).sum()),
+    );
+    let su: Vec<Vec<C64>> = u.iter().map(|c| errors.apply(c)).collect();
+    let m = DMatrix::<C64>::from_fn(p, p, |i, k| {
+        u[i].iter().zip(&su[k]).map(|(a, b)| a.conj() * b).sum()
+    });
+    let x = m.cholesky()?.solve(&z);
+    let t = z.iter().zip(x.iter()).map(|(a, b)| (a.conj() * b).re).sum();
+    Some(t)
 }
 
 #[cfg(test)]

@@ -410,10 +410,10 @@ struct Widening {
 /// Otherwise the Birge ratio and the residual's own correlation time
 /// both measure how far the white χ² overcounts (harmonics whose errors
 /// are correlated also disagree by that much), and the larger is taken.
-fn widen_for_errors(res: &mut Residual, lik: &mut Likelihood) -> Widening {
+fn widen_for_errors(res: &mut Residual, lik: &mut Likelihood, model_error: f64) -> Widening {
     let errors = &res.h.errors;
     if !errors.is_white()
-        && let Some(e) = wave::error_scale(res, lik, errors)
+        && let Some(e) = wave::error_scale(res, lik, errors, model_error)
     {
         lik.scale = e.scale * e.widen;
         wave::find_edges(res, lik);
@@ -555,7 +555,7 @@ pub fn estimate(
         out.correction = Some(corr);
         lik = near(&mut res, &lik, &grid, eta, floor, top);
     }
-    let widening = widen_for_errors(&mut res, &mut lik);
+    let widening = widen_for_errors(&mut res, &mut lik, options.wave_speed_model_error);
     out.birge_ratio = widening.birge;
     out.correlation_samples = widening.tau;
     out.noise_cm2 = widening.sigma;

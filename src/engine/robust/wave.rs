@@ -549,6 +549,7 @@ pub fn error_scale(
     res: &mut Residual,
     lik: &Likelihood,
     errors: &AreaErrors,
+    model_error: f64,
 ) -> Option<ErrorScale> {
     let n = res.h.phases as f64;
     let scores = bin_scores(res, lik, true);
@@ -576,7 +577,17 @@ pub fn error_scale(
         return None;
     }
     // Score variances, their sum, and the Birge ratio over its expectation.
-    let v: Vec<f64> = w.iter().map(|wk| s2 * wk / (2.0 * n)).collect();
+    // Each harmonic may read η off by the model's own error (relative c
+    // error m: 2 m in η, a slope of |D_k|² times that), which the interval
+    // carries anyway: harmonics that disagree by no more than that are not
+    // widened for it (unmodelled aliases of a steep pulse at 10 phases
+    // take each harmonic's c a few per cent apart, noise-free).
+    let eta_model = 2.0 * model_error * lik.eta_hat.abs();
+    let v: Vec<f64> = w
+        .iter()
+        .zip(&scores)
+        .map(|(wk, b)| s2 * wk / (2.0 * n) + (b.d2 * eta_model).powi(2))
+        .collect();
     let big_v: f64 = v.iter().sum();
     let q: f64 = scores
         .iter()
