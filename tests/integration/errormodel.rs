@@ -850,7 +850,8 @@ fn run_draw_from(
 
 /// The windowed truth table of a setting with errors drawn from the stated
 /// covariance of a segmented table (no imaging): what the estimator does
-/// when the error model holds exactly. SETTING=i, SD (cm²), DRAWS.
+/// when the error model holds exactly. SETTING=i, SD (cm²), DRAWS, and
+/// PHASES, WINDOW_S to vary the setting's.
 #[test]
 #[ignore]
 fn truth_with_model_errors() {
@@ -859,8 +860,10 @@ fn truth_with_model_errors() {
     use rand_distr::{Distribution, StandardNormal};
     let s = &survey_settings()[env("SETTING", 2.0) as usize];
     let p = crate::windowed::long_phantom(s.wave_speed_cm_s, s.inflow, s.tube_cm);
-    let mut table = crate::windowed::windowed_table(p, s.phases, s.window_s, WindowShape::Box);
-    table.temporal_window_s = Some(s.window_s);
+    let phases = env("PHASES", s.phases as f64) as usize;
+    let window_s = env("WINDOW_S", s.window_s);
+    let mut table = crate::windowed::windowed_table(p, phases, window_s, WindowShape::Box);
+    table.temporal_window_s = Some(window_s);
     let n = table.positions_cm.len();
     table.error_correlation_mm = Some(11.875 * s.spec.slice_spacing_mm);
     table.area_error_sd_cm2 = Some(vec![env("SD", 0.0023); n]);
@@ -897,4 +900,30 @@ fn truth_with_model_errors() {
             rb.diagnostics.aliased_harmonics
         );
     }
+}
+
+/// One draw of a survey setting with the robust estimate's diagnostics:
+/// SETTING=i SEED=s.
+#[test]
+#[ignore]
+fn one_draw() {
+    let s = &survey_settings()[env("SETTING", 6.0) as usize];
+    let p = crate::windowed::long_phantom(s.wave_speed_cm_s, s.inflow, s.tube_cm);
+    let scene = Scene::new(&s.spec, p, s.phases, s.window_s);
+    let m = scene.measure(env("SEED", 1.0) as u64).expect("measure");
+    let r = ctaflow::engine::reconstruct(
+        &m.areas,
+        &ctaflow::engine::AnalysisOptions {
+            method: ctaflow::engine::Method::Robust,
+            ..Default::default()
+        },
+    )
+    .expect("reconstruct");
+    let rb = r.robust.expect("robust");
+    eprintln!(
+        "c {:?} ci {:?}\n{}",
+        rb.wave_speed_cm_s,
+        rb.wave_speed_ci90_cm_s,
+        serde_json::to_string_pretty(&rb.diagnostics).unwrap_or_default()
+    );
 }
