@@ -303,28 +303,7 @@ pub fn measure(
         },
         None => find_seed(&first, rows, cols, step, &frame, &slice_local)?,
     };
-    let locate = |p: [f64; 3]| -> Result<(usize, [f64; 2]), MeasureError> {
-        let l = frame.local(p);
-        let k = (0..nslices)
-            .min_by(|&a, &b| (w[a] - l[2]).abs().total_cmp(&(w[b] - l[2]).abs()))
-            .unwrap_or(0);
-        let sl = slice_local[k];
-        let px = [
-            (l[1] - sl[1]) / frame.spacing[0],
-            (l[0] - sl[0]) / frame.spacing[1],
-        ];
-        if (l[2] - w[k]).abs() > 2.0 * (w[1] - w[0]).abs().max(1.0)
-            || px[0] < 2.0
-            || px[1] < 2.0
-            || px[0] > rows as f64 - 3.0
-            || px[1] > cols as f64 - 3.0
-        {
-            return Err(MeasureError::Seed(format!(
-                "the point {p:?} mm is outside the imaged volume"
-            )));
-        }
-        Ok((k, px))
-    };
+    let locate = |p: [f64; 3]| locate(&frame, &slice_local, [rows, cols], p);
     let (seed_slice, seed_px) = locate(seed.position_mm)?;
     if let Some(start) = request.start_mm {
         locate(start)?;
@@ -391,21 +370,7 @@ pub fn measure(
     let down_w = step as f64 * w_sign(&w);
     let top = if step < 0 { hi } else { lo };
     let arch = stops[up].is_some_and(|(_, why)| why == Stop::Arch);
-    let (start_w, start_reason) = match request.start_mm {
-        Some(p) => {
-            let start_w = frame.local(p)[2];
-            check_requested_start(p, (start_w - w[top]) * down_w, arch)?;
-            (start_w, "requested")
-        }
-        None => (
-            w[top] + down_w * BELOW_ARCH_MM,
-            if stops[up].is_some() {
-                "below_arch"
-            } else {
-                "stack_top"
-            },
-        ),
-    };
+    let (start_w, start_reason) = segment_start(request, &frame, w[top], down_w, stops[up])?;
     let limit_cm = request
         .length_cm
         .unwrap_or(MAX_SEGMENT_CM)
@@ -459,6 +424,65 @@ pub fn measure(
         contours,
         quality,
         warnings,
+    })
+}
+
+/// The slice nearest a point (patient mm) and its pixel there; an error
+/// when it lies outside the imaged volume.
+fn locate(
+    frame: &Frame,
+    slice_local: &[[f64; 3]],
+    [rows, cols]: [usize; 2],
+    p: [f64; 3],
+) -> Result<(usize, [f64; 2]), MeasureError> {
+    let l = frame.local(p);
+    let w = |k: usize| slice_local[k][2];
+    let k = (0..slice_local.len())
+        .min_by(|&a, &b| (w(a) - l[2]).abs().total_cmp(&(w(b) - l[2]).abs()))
+        .unwrap_or(0);
+    let sl = slice_local[k];
+    let px = [
+        (l[1] - sl[1]) / frame.spacing[0],
+        (l[0] - sl[0]) / frame.spacing[1],
+    ];
+    if (l[2] - w(k)).abs() > 2.0 * (w(1) - w(0)).abs().max(1.0)
+        || px[0] < 2.0
+        || px[1] < 2.0
+        || px[0] > rows as f64 - 3.0
+        || px[1] > cols as f64 - 3.0
+    {
+        return Err(MeasureError::Seed(format!(
+            "the point {p:?} mm is outside the imaged volume"
+        )));
+    }
+    Ok((k, px))
+}
+
+/// Where the segment starts along the stack (local w, mm) and why: where
+/// the request says, else a little below the arch or the stack's top
+/// (`top_w`, `down_w` the sign of w away from the heart).
+fn segment_start(
+    request: &SegmentRequest,
+    frame: &Frame,
+    top_w: f64,
+    down_w: f64,
+    up_stop: Option<(usize, Stop)>,
+) -> Result<(f64, &'static str), MeasureError> {
+    let arch = up_stop.is_some_and(|(_, why)| why == Stop::Arch);
+    Ok(match request.start_mm {
+        Some(p) => {
+            let start_w = frame.local(p)[2];
+            check_requested_start(p, (start_w - top_w) * down_w, arch)?;
+            (start_w, "requested")
+        }
+        None => (
+            top_w + down_w * BELOW_ARCH_MM,
+            if up_stop.is_some() {
+                "below_arch"
+            } else {
+                "stack_top"
+            },
+        ),
     })
 }
 

@@ -851,7 +851,7 @@ fn run_draw_from(
 /// The windowed truth table of a setting with errors drawn from the stated
 /// covariance of a segmented table (no imaging): what the estimator does
 /// when the error model holds exactly. SETTING=i, SD (cm²), DRAWS, and
-/// PHASES, WINDOW_S to vary the setting's.
+/// PHASES, WINDOW_S, MEAN_FLOW (cm³/s) to vary the setting's.
 #[test]
 #[ignore]
 fn truth_with_model_errors() {
@@ -859,7 +859,21 @@ fn truth_with_model_errors() {
     use rand::SeedableRng;
     use rand_distr::{Distribution, StandardNormal};
     let s = &survey_settings()[env("SETTING", 2.0) as usize];
-    let p = crate::windowed::long_phantom(s.wave_speed_cm_s, s.inflow, s.tube_cm);
+    let p = match std::env::var("MEAN_FLOW").ok().and_then(|v| v.parse().ok()) {
+        // The pulse scales with the mean flow: a weaker one is more linear.
+        Some(q) => Box::leak(Box::new(
+            ctaflow::phantom::tube::PhantomSpec {
+                wave_speed_cm_s: s.wave_speed_cm_s,
+                inflow: s.inflow,
+                segment_length_cm: s.tube_cm,
+                mean_flow_cm3_s: q,
+                ..Default::default()
+            }
+            .build()
+            .expect("phantom"),
+        )),
+        None => crate::windowed::long_phantom(s.wave_speed_cm_s, s.inflow, s.tube_cm),
+    };
     let phases = env("PHASES", s.phases as f64) as usize;
     let window_s = env("WINDOW_S", s.window_s);
     let mut table = crate::windowed::windowed_table(p, phases, window_s, WindowShape::Box);
