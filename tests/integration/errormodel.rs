@@ -925,6 +925,10 @@ fn one_draw() {
     let p = crate::windowed::long_phantom(s.wave_speed_cm_s, s.inflow, s.tube_cm);
     let scene = Scene::new(&s.spec, p, s.phases, s.window_s);
     let m = scene.measure(env("SEED", 1.0) as u64).expect("measure");
+    eprintln!(
+        "extent {:?}\nquality {:?}\nwarnings {:?}\nseed {:?}",
+        m.extent, m.quality, m.warnings, m.seed
+    );
     let r = ctaflow::engine::reconstruct(
         &m.areas,
         &ctaflow::engine::AnalysisOptions {
