@@ -44,6 +44,16 @@ pub fn try_measure_anatomy(
     a: &Anatomy,
     request: &SegmentRequest,
 ) -> Result<Measurement, ctaflow::imaging::measure::MeasureError> {
+    measure_anatomy_with(a, request, &mut |p| Ok(a.render_phase(p)))
+}
+
+/// Measures the anatomy's study grid from the phases `load` gives (the
+/// renderer's own, or noise draws over a kept rendering).
+pub fn measure_anatomy_with(
+    a: &Anatomy,
+    request: &SegmentRequest,
+    load: &mut dyn FnMut(usize) -> Result<Vec<i16>, ctaflow::imaging::volume::VolumeError>,
+) -> Result<Measurement, ctaflow::imaging::measure::MeasureError> {
     let spec = a.spec();
     let positions: Vec<[f64; 3]> = (0..a.slices()).map(|k| a.slice_position_mm(k)).collect();
     let g = Geometry {
@@ -63,8 +73,7 @@ pub fn try_measure_anatomy(
         phases_percent: &phases,
         heart_rate_bpm: Some(a.table().heart_rate_bpm),
     };
-    let mut load = |p: usize| Ok(a.render_phase(p));
-    measure(&grid, request, &mut load, &|_, _| true)
+    measure(&grid, request, load, &|_, _| true)
 }
 
 #[derive(Debug)]

@@ -127,24 +127,6 @@ impl Scene {
         let a = &self.anatomy;
         let spec = a.spec();
         let plane = (spec.rows * spec.columns) as usize;
-        let positions: Vec<[f64; 3]> = (0..a.slices()).map(|k| a.slice_position_mm(k)).collect();
-        let g = ctaflow::imaging::layout::Geometry {
-            rows: spec.rows,
-            columns: spec.columns,
-            pixel_spacing_mm: [spec.pixel_spacing_mm; 2],
-            orientation: [1.0, 0.0, 0.0, 0.0, 1.0, 0.0],
-            normal: [0.0, 0.0, 1.0],
-            slice_spacing_mm: Some(spec.slice_spacing_mm),
-            slice_offsets_mm: positions.iter().map(|p| p[2]).collect(),
-            frame_of_reference_uid: None,
-        };
-        let phases: Vec<f64> = a.table().phases.iter().map(|p| p * 100.0).collect();
-        let grid = ctaflow::imaging::measure::StudyGrid {
-            geometry: &g,
-            slice_positions_mm: &positions,
-            phases_percent: &phases,
-            heart_rate_bpm: Some(a.table().heart_rate_bpm),
-        };
         let mut load = |p: usize| {
             Ok((0..a.slices())
                 .flat_map(|k| {
@@ -160,9 +142,7 @@ impl Scene {
                 })
                 .collect())
         };
-        ctaflow::imaging::measure::measure(&grid, &SegmentRequest::default(), &mut load, &|_, _| {
-            true
-        })
+        crate::appearance::measure_anatomy_with(a, &SegmentRequest::default(), &mut load)
     }
 }
 
@@ -225,15 +205,7 @@ fn error_structure() {
             dump_errors(&scene.anatomy, &m);
         }
         eprintln!("warnings: {:?}", m.warnings);
-        let r = ctaflow::engine::reconstruct(
-            &m.areas,
-            &ctaflow::engine::AnalysisOptions {
-                method: ctaflow::engine::Method::Robust,
-                ..Default::default()
-            },
-        )
-        .expect("reconstruct");
-        let rb = r.robust.expect("robust");
+        let rb = robust(&m.areas);
         eprintln!(
             "seed {seed} ({t_measure:?}, {:.1} cm, {}): error stated {stated:.5?} seen {seen:.5}; c {:?} 90% {:?} identified {} Birge {:.2} tau {:.1} noise {:.5}",
             m.extent.length_cm,
@@ -453,15 +425,7 @@ pub fn run_draw(scene: &Scene, seed: u64) -> Draw {
         (s.iter().map(|v| v * v).sum::<f64>() / s.len() as f64).sqrt()
     });
     let seen = pulsatile_error_sd(&scene.anatomy, &m);
-    let r = ctaflow::engine::reconstruct(
-        &m.areas,
-        &ctaflow::engine::AnalysisOptions {
-            method: ctaflow::engine::Method::Robust,
-            ..Default::default()
-        },
-    )
-    .expect("reconstruct");
-    let rb = r.robust.expect("robust");
+    let rb = robust(&m.areas);
     Draw {
         c_ratio: rb.wave_speed_cm_s.unwrap_or(f64::NAN) / truth,
         ci: rb.wave_speed_ci90_cm_s.map(|c| c.map(|c| c / truth)),
@@ -798,20 +762,10 @@ fn a_segmented_table_states_the_error_it_has() {
         let stated = m.areas.area_error_sd_cm2.as_ref().expect("stated");
         let stated = (stated.iter().map(|v| v * v).sum::<f64>() / stated.len() as f64).sqrt();
         let seen = pulsatile_error_sd(&scene.anatomy, &m);
-        let options = ctaflow::engine::AnalysisOptions {
-            method: ctaflow::engine::Method::Robust,
-            ..Default::default()
-        };
-        let rb = ctaflow::engine::reconstruct(&m.areas, &options)
-            .expect("reconstruct")
-            .robust
-            .expect("robust");
+        let rb = robust(&m.areas);
         let mut white = m.areas.clone();
         (white.error_correlation_mm, white.area_error_sd_cm2) = (None, None);
-        let rw = ctaflow::engine::reconstruct(&white, &options)
-            .expect("reconstruct")
-            .robust
-            .expect("robust");
+        let rw = robust(&white);
         let d = run_draw_from(&rb, p);
         held += usize::from(d.covered());
         eprintln!(
@@ -830,6 +784,18 @@ fn a_segmented_table_states_the_error_it_has() {
         assert!(rb.diagnostics.birge_ratio < 3.0, "seed {seed}");
     }
     assert!(held >= 3, "{held} of 4 intervals hold c");
+}
+
+/// The robust estimate of a table with default options.
+fn robust(table: &ctaflow::engine::AreaTable) -> ctaflow::engine::result::Robust {
+    let options = ctaflow::engine::AnalysisOptions {
+        method: ctaflow::engine::Method::Robust,
+        ..Default::default()
+    };
+    ctaflow::engine::reconstruct(table, &options)
+        .expect("reconstruct")
+        .robust
+        .expect("robust")
 }
 
 /// The draw's figures from a robust result on the phantom `p`.
@@ -892,16 +858,7 @@ fn truth_with_model_errors() {
             errors.draw(&mut e, &mut gauss);
             row.iter_mut().zip(&e).for_each(|(a, v)| *a += sd * v);
         }
-        let rb = ctaflow::engine::reconstruct(
-            &t,
-            &ctaflow::engine::AnalysisOptions {
-                method: ctaflow::engine::Method::Robust,
-                ..Default::default()
-            },
-        )
-        .expect("reconstruct")
-        .robust
-        .expect("robust");
+        let rb = robust(&t);
         let d = run_draw_from(&rb, p);
         eprintln!(
             "draw {draw}: c {:.3} {:?} identified {} Birge {:.2} harmonics {}/{} aliases {:?}",
@@ -929,15 +886,7 @@ fn one_draw() {
         "extent {:?}\nquality {:?}\nwarnings {:?}\nseed {:?}",
         m.extent, m.quality, m.warnings, m.seed
     );
-    let r = ctaflow::engine::reconstruct(
-        &m.areas,
-        &ctaflow::engine::AnalysisOptions {
-            method: ctaflow::engine::Method::Robust,
-            ..Default::default()
-        },
-    )
-    .expect("reconstruct");
-    let rb = r.robust.expect("robust");
+    let rb = robust(&m.areas);
     eprintln!(
         "c {:?} ci {:?}\n{}",
         rb.wave_speed_cm_s,
