@@ -15,10 +15,10 @@ use crate::engine::options::AnalysisOptions;
 use crate::imaging::instance::identify;
 use crate::imaging::read_instance;
 use crate::service::dicom_json;
+use crate::service::dicomweb::qido::{Level, Query};
+use crate::service::http::analyses::{CreateQuery, accept_input};
 use crate::service::multipart::{Reader, boundary};
-use crate::service::routes::analyses::{CreateQuery, accept_input};
-use crate::service::routes::qido::{Level, Query};
-use crate::service::upload::{Entry, RATIO_FREE_BYTES, extract};
+use crate::service::storage::upload::{Entry, RATIO_FREE_BYTES, extract};
 
 /// What the server would make of one input.
 pub type Outcome = Result<String, String>;

@@ -7,7 +7,7 @@ use serde::Serialize;
 use crate::engine::control::Stopped;
 use crate::engine::{EngineError, InputError};
 
-use super::store::StoreError;
+use crate::service::storage::store::StoreError;
 
 #[derive(Debug, Clone, Serialize)]
 pub struct Problem {

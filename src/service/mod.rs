@@ -1,29 +1,16 @@
 //! The HTTP service: storage, queue and API around the engine.
 
-pub mod archive;
-pub mod arrivals;
-pub mod auth;
-pub mod auto;
 pub mod config;
-pub mod cpu;
 pub mod delivery;
 pub mod dicom_json;
+pub mod dicomweb;
 pub mod dimse;
 pub mod error;
-pub mod index_writer;
+pub mod http;
 pub mod jobs;
-pub mod listen;
 pub mod multipart;
-pub mod outbox;
-pub mod queue;
-pub mod reports;
-pub mod result_cache;
-pub mod routes;
 pub mod state;
-pub mod store;
-pub mod study_job;
-pub mod upload;
-pub mod views;
+pub mod storage;
 
 use std::sync::Arc;
 use std::time::{Duration, Instant};
@@ -34,7 +21,7 @@ use tokio::sync::{Notify, watch};
 
 use config::{LogFormat, ServeConfig};
 use state::AppState;
-use store::Store;
+use storage::store::Store;
 
 pub fn init_logging(format: LogFormat) {
     let filter = tracing_subscriber::EnvFilter::try_from_default_env()
@@ -99,7 +86,7 @@ fn shutdown_signal() -> impl std::future::Future<Output = ()> {
 async fn bind_dicom(
     config: &ServeConfig,
     addr: std::net::SocketAddr,
-    archive: archive::Archive,
+    archive: storage::archive::Archive,
 ) -> Result<dimse::ScpListener> {
     let ae_title = dimse::check_ae_title(&config.ae_title)?;
     let allow = dimse::AllowList::resolve(&config.dicom_allow).await?;
@@ -123,13 +110,16 @@ async fn bind_dicom(
 
 /// Keeps the shared store's "arriving" stamps of this server's transfers
 /// renewed (and clears ended ones) until shutdown.
-async fn renew_arrivals(archive: archive::Archive, mut shutdown: watch::Receiver<Option<Instant>>) {
+async fn renew_arrivals(
+    archive: storage::archive::Archive,
+    mut shutdown: watch::Receiver<Option<Instant>>,
+) {
     loop {
         if let Err(e) = archive.renew_arrivals().await {
             tracing::warn!(error = %e, "cannot renew the arriving studies' stamps");
         }
         tokio::select! {
-            _ = tokio::time::sleep(archive::ARRIVING_RENEW) => {}
+            _ = tokio::time::sleep(storage::archive::ARRIVING_RENEW) => {}
             _ = shutdown.changed() => return,
         }
     }
@@ -156,18 +146,18 @@ pub async fn serve(config: ServeConfig) -> Result<()> {
             None => format!("cannot open the store in {}", config.data_dir.display()),
             Some(_) => "cannot open the store in the PostgreSQL database of --database-url".into(),
         })?
-        .with_deliveries(store::DeliveryPlan {
+        .with_deliveries(storage::store::DeliveryPlan {
             destinations: destinations.iter().map(|d| d.name().to_owned()).collect(),
             max_attempts: config.report_max_attempts.max(1),
         });
-    let archive = archive::Archive::open(&store, &config.data_dir)
+    let archive = storage::archive::Archive::open(&store, &config.data_dir)
         .with_context(|| {
             format!(
                 "cannot open the instance archive in {}",
                 config.data_dir.display()
             )
         })?
-        .with_corrections(archive::Corrections {
+        .with_corrections(storage::archive::Corrections {
             overwrite: config.overwrite_instances,
             keep_replaced: config.replaced_instances == config::ReplacedInstances::Keep,
         });
@@ -180,12 +170,12 @@ pub async fn serve(config: ServeConfig) -> Result<()> {
         dicom: dicom.as_ref().map(|l| l.status()).transpose()?,
         store: store.clone(),
         notify: notify.clone(),
-        tokens: auth::Tokens::new(&tokens),
+        tokens: http::auth::Tokens::new(&tokens),
         metrics: install_metrics(),
         max_body_bytes: config.max_body_bytes,
         max_attempts: config.max_attempts.max(1),
         archive,
-        upload_limits: upload::UploadLimits {
+        upload_limits: storage::upload::UploadLimits {
             max_upload_bytes: config.max_upload_bytes,
             max_zip_entries: config.max_zip_entries,
             max_zip_uncompressed_bytes: config.max_zip_uncompressed_bytes,
@@ -194,12 +184,12 @@ pub async fn serve(config: ServeConfig) -> Result<()> {
         job_budget_seconds: config.job_budget_seconds,
         // About fifty finished study analyses, in every coding asked for.
         // A change made through another server shows within a second.
-        results: Arc::new(result_cache::ResultCache::new(
+        results: Arc::new(http::result_cache::ResultCache::new(
             64 << 20,
             std::time::Duration::from_secs(1),
         )),
     };
-    let http = routes::HttpOptions {
+    let http = http::HttpOptions {
         request_timeout: Duration::from_secs(config.request_timeout_seconds.max(1)),
         upload_timeout: Duration::from_secs(config.upload_timeout_seconds.max(1)),
         cors_origins: config.cors_origins.clone(),
@@ -209,7 +199,7 @@ pub async fn serve(config: ServeConfig) -> Result<()> {
     let outbox_archive = state.archive.clone();
     let arrivals_archive = state.archive.clone();
     let auto_state = state.clone();
-    let app = routes::router(state, &http);
+    let app = http::router(state, &http);
     let listener = tokio::net::TcpListener::bind(config.listen)
         .await
         .with_context(|| format!("cannot listen on {}", config.listen))?;
@@ -223,10 +213,10 @@ pub async fn serve(config: ServeConfig) -> Result<()> {
     let shutdown_rx_dicom = shutdown_rx.clone();
     let shutdown_rx_outbox = shutdown_rx.clone();
     let shutdown_rx_arrivals = shutdown_rx.clone();
-    let mut pool = queue::start(
+    let mut pool = jobs::queue::start(
         store.clone(),
         notify,
-        queue::QueueConfig {
+        jobs::queue::QueueConfig {
             workers,
             archive: state_archive,
             lease: Duration::from_secs(config.lease_seconds.max(1)),
@@ -236,7 +226,7 @@ pub async fn serve(config: ServeConfig) -> Result<()> {
         shutdown_rx,
     );
     if config.auto_analyze_after_seconds > 0 {
-        pool.spawn(auto::run(
+        pool.spawn(jobs::auto::run(
             auto_state,
             Duration::from_secs(config.auto_analyze_after_seconds),
             shutdown_rx_auto,
@@ -248,11 +238,11 @@ pub async fn serve(config: ServeConfig) -> Result<()> {
     pool.spawn(renew_arrivals(arrivals_archive, shutdown_rx_arrivals));
     // The outbox runs even without destinations now: rows of a former
     // configuration are worked (and fail, naming the missing destination).
-    pool.spawn(outbox::run(
+    pool.spawn(delivery::outbox::run(
         store.clone(),
         outbox_archive,
         destinations,
-        outbox::OutboxConfig {
+        delivery::outbox::OutboxConfig {
             timeout: Duration::from_secs(config.report_timeout_seconds.max(1)),
             retry_base: Duration::from_secs(config.report_retry_seconds.max(1)),
             max_backoff: Duration::from_secs(3600),
@@ -269,12 +259,12 @@ pub async fn serve(config: ServeConfig) -> Result<()> {
         );
         let _ = shutdown_tx.send(Some(Instant::now() + grace));
     };
-    let limits = listen::ConnectionLimits {
+    let limits = http::listen::ConnectionLimits {
         max_connections: config.max_connections.max(1),
         max_connections_per_ip: config.max_connections_per_ip.max(1),
         header_read_timeout: Duration::from_secs(config.header_read_timeout_seconds.max(1)),
     };
-    listen::serve(listener, app, limits, signal).await;
+    http::listen::serve(listener, app, limits, signal).await;
     while pool.join_next().await.is_some() {}
     store.close().await;
     tracing::info!("stopped");

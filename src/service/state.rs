@@ -5,12 +5,12 @@ use std::sync::Arc;
 use metrics_exporter_prometheus::PrometheusHandle;
 use tokio::sync::Notify;
 
-use super::archive::Archive;
-use super::auth::Tokens;
-use super::dimse::scp::ScpStatus;
-use super::result_cache::ResultCache;
-use super::store::Store;
-use super::upload::UploadLimits;
+use crate::service::dimse::scp::ScpStatus;
+use crate::service::http::auth::Tokens;
+use crate::service::http::result_cache::ResultCache;
+use crate::service::storage::archive::Archive;
+use crate::service::storage::store::Store;
+use crate::service::storage::upload::UploadLimits;
 
 #[derive(Clone)]
 pub struct AppState {

@@ -74,7 +74,7 @@ pub fn check_response(method: &str, template: &str, r: &Response) {
 #[test]
 fn every_served_route_is_documented_and_nothing_else() {
     let served: std::collections::BTreeSet<(String, String)> =
-        ctaflow::service::routes::route_table()
+        ctaflow::service::http::route_table()
             .into_iter()
             .map(|(m, p)| (m.to_ascii_lowercase(), p))
             .collect();
@@ -94,7 +94,7 @@ fn every_served_route_is_documented_and_nothing_else() {
 /// and a value passes the schema's pattern exactly when the server takes it.
 #[test]
 fn qido_match_keys_and_values_agree_with_the_server() {
-    use ctaflow::service::routes::qido::{Level, Query, match_keywords};
+    use ctaflow::service::dicomweb::qido::{Level, Query, match_keywords};
     let levels = [
         (Level::Study, "QidoStudyKeys"),
         (Level::Series, "QidoSeriesKeys"),

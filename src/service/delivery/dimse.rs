@@ -4,7 +4,7 @@
 
 use std::time::Duration;
 
-use super::{DeliveryError, SendFuture, Sender};
+use crate::service::delivery::{DeliveryError, SendFuture, Sender};
 use crate::service::dimse::{self, Peer};
 
 pub struct DimseSender {

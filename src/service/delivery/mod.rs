@@ -4,6 +4,8 @@
 //! module's SCU.
 
 pub mod dimse;
+pub mod outbox;
+pub mod reports;
 pub mod stow;
 
 use std::future::Future;

@@ -4,7 +4,7 @@
 
 use std::time::Duration;
 
-use super::{DeliveryError, SendFuture, Sender};
+use crate::service::delivery::{DeliveryError, SendFuture, Sender};
 
 pub struct StowSender {
     url: reqwest::Url,

@@ -1,6 +1,6 @@
 //! DICOM DIMSE (PS3.7, PS3.8) over the DICOM upper layer of `dicom-ul`:
 //! a C-ECHO and C-STORE service class provider that stores through the same
-//! [`Archive`](super::archive::Archive) as STOW-RS ([`scp`]), and a small
+//! [`Archive`](crate::service::storage::archive::Archive) as STOW-RS ([`scp`]), and a small
 //! C-STORE service class user that sends stored files to a peer ([`scu`]).
 //!
 //! - [`access`]: which calling AE titles and hosts may associate.

@@ -25,10 +25,10 @@ use tokio::net::{TcpListener, TcpStream};
 use tokio::sync::{Semaphore, watch};
 use tokio::task::JoinSet;
 
-use super::access::{AllowList, PeerCheck};
-use super::command::{self, Request, status};
 use crate::imaging::instance::identify;
-use crate::service::archive::{Archive, FileReport, FileStatus, Spooled};
+use crate::service::dimse::access::{AllowList, PeerCheck};
+use crate::service::dimse::command::{self, Request, status};
+use crate::service::storage::archive::{Archive, FileReport, FileStatus, Spooled};
 
 /// Settings of the SCP (`--dicom-*` flags).
 #[derive(Debug, Clone)]
@@ -87,10 +87,10 @@ fn options(config: &ScpConfig) -> Options {
         .read_timeout(config.idle_timeout)
         .write_timeout(config.idle_timeout)
         .with_abstract_syntax(dicom_dictionary_std::uids::VERIFICATION);
-    for class in super::STORAGE_CLASSES {
+    for class in crate::service::dimse::STORAGE_CLASSES {
         o = o.with_abstract_syntax(*class);
     }
-    for ts in super::transfer_syntaxes() {
+    for ts in crate::service::dimse::transfer_syntaxes() {
         o = o.with_transfer_syntax(ts);
     }
     o
@@ -293,7 +293,7 @@ struct Session<'a> {
     command: Vec<u8>,
     incoming: Option<Incoming>,
     /// The association's studies are arriving until it ends.
-    transfer: crate::service::arrivals::Transfer,
+    transfer: crate::service::storage::arrivals::Transfer,
 }
 
 /// A protocol error: the association is aborted with this reason.

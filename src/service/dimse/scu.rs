@@ -24,9 +24,9 @@ use dicom_ul::pdu::{PDataValue, PDataValueType, PresentationContextResultReason}
 use tokio::io::{AsyncReadExt, AsyncSeekExt};
 use tokio::net::TcpStream;
 
-use super::access::check_ae_title;
-use super::command::{self, C_STORE_RSP};
 use crate::imaging::part10::dataset_offset;
+use crate::service::dimse::access::check_ae_title;
+use crate::service::dimse::command::{self, C_STORE_RSP};
 
 /// A DIMSE peer to send to.
 #[derive(Debug, Clone, PartialEq)]

@@ -4,15 +4,15 @@
 use serde::{Deserialize, Serialize};
 
 use crate::engine::control::{self, Control};
-use crate::engine::{AnalysisOptions, AreaTable, Reconstruction};
+use crate::engine::{AnalysisOptions, AreaTable};
 
 use std::path::PathBuf;
 
 use crate::imaging::InstanceMeta;
 
-use super::error::Problem;
-use super::store::Summary;
-use super::study_job::{self, KIND_STUDY, StudyInput};
+use crate::service::error::Problem;
+use crate::service::jobs::output::{JobOutput, Progress, summary};
+use crate::service::jobs::study::{self, KIND_STUDY, StudyInput};
 
 pub const KIND_AREA_TABLE: &str = "area_table";
 
@@ -23,34 +23,6 @@ pub struct AreaTableInput {
     pub areas: AreaTable,
     #[serde(default)]
     pub options: AnalysisOptions,
-}
-
-/// Reports progress (0..1) and a stage name; returns false when the job
-/// should stop (canceled, or its lease lost).
-pub type Progress<'a> = &'a (dyn Fn(f64, &str) -> bool + Sync);
-
-pub struct JobOutput {
-    pub summary: Summary,
-    pub result: String,
-}
-
-pub fn summary(r: &Reconstruction) -> Summary {
-    Summary {
-        result_status: serde_json::to_value(r.status)
-            .ok()
-            .and_then(|v| v.as_str().map(str::to_owned))
-            .unwrap_or_default(),
-        alpha_opt: r.alpha_opt,
-        alpha_min: r.alpha_min,
-        alpha_max: r.alpha_max,
-        mse: r.mse,
-        mean_flow: r.mean_flow,
-        kotin: r.kotin,
-        verdict: r
-            .verdict
-            .as_ref()
-            .and_then(|v| serde_json::to_string(v).ok()),
-    }
 }
 
 /// The study a job of kind `study` is for.
@@ -77,7 +49,7 @@ pub fn execute(
                 Problem::internal()
             })?;
             control::run(control, || {
-                study_job::execute(&input, instances.unwrap_or_default(), progress)
+                study::execute(&input, instances.unwrap_or_default(), progress)
             })
             .map_err(|s| Problem::from(crate::engine::EngineError::from(s)))?
         }

@@ -3,18 +3,7 @@
 use serde::Serialize;
 use serde_json::value::RawValue;
 
-use super::store::AnalysisRow;
-
-pub fn rfc3339(ms: i64) -> String {
-    let nanos = i128::from(ms) * 1_000_000;
-    time::OffsetDateTime::from_unix_timestamp_nanos(nanos)
-        .ok()
-        .and_then(|t| {
-            t.format(&time::format_description::well_known::Rfc3339)
-                .ok()
-        })
-        .unwrap_or_default()
-}
+use crate::service::storage::store::{AnalysisRow, rfc3339};
 
 #[derive(Debug, Serialize)]
 pub struct SummaryView {
@@ -115,7 +104,7 @@ pub struct AnalysisView {
     pub stale: Option<StaleView>,
     /// The report deliveries (single-analysis GET only).
     #[serde(skip_serializing_if = "Option::is_none")]
-    pub deliveries: Option<Vec<super::outbox::DeliveryView>>,
+    pub deliveries: Option<Vec<crate::service::delivery::outbox::DeliveryView>>,
     /// The engine's result, spliced in as stored (see [`AnalysisView::to_json`]).
     #[serde(skip)]
     pub result: Option<String>,
@@ -141,7 +130,7 @@ impl AnalysisView {
         });
         let raw = |s: Option<String>| s.and_then(|t| RawValue::from_string(t).ok());
         let study_done =
-            row.status == "succeeded" && row.kind == crate::service::study_job::KIND_STUDY;
+            row.status == "succeeded" && row.kind == crate::service::jobs::study::KIND_STUDY;
         Self {
             links: Links {
                 self_: format!("/v1/analyses/{}", row.id),

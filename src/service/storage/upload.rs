@@ -13,9 +13,9 @@ use futures_util::{Stream, StreamExt};
 use sha2::{Digest, Sha256};
 use tokio::io::AsyncWriteExt;
 
-use super::archive::{Archive, FileReport, Spooled};
-use super::arrivals::Transfer;
-use super::multipart::MultipartError;
+use crate::service::multipart::MultipartError;
+use crate::service::storage::archive::{Archive, FileReport, Spooled};
+use crate::service::storage::arrivals::Transfer;
 
 /// A body stream that hands out one chunk per poll and then yields to the
 /// runtime: a reader that buffers whatever is ready (multer does) then

@@ -14,9 +14,9 @@ use serde_json::{Map, Value};
 use sqlx::AnyPool;
 use tokio::sync::oneshot;
 
-use super::archive::{insert_row, touch_study};
-use super::store::{Backend, StoreError};
 use crate::imaging::InstanceMeta;
+use crate::service::storage::archive::{insert_row, touch_study};
+use crate::service::storage::store::{Backend, StoreError};
 
 /// One instance's row, as [`insert_row`] writes it.
 pub struct Row {
@@ -157,7 +157,7 @@ fn lost() -> StoreError {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::service::store::Store;
+    use crate::service::storage::store::Store;
 
     fn row(uid: &str) -> Row {
         Row {

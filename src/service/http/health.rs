@@ -8,7 +8,7 @@ use serde_json::json;
 
 use crate::service::error::{ApiResult, Problem};
 use crate::service::state::AppState;
-use crate::service::store::JobStatus;
+use crate::service::storage::store::JobStatus;
 
 pub async fn healthz() -> Json<serde_json::Value> {
     Json(json!({"status": "ok"}))

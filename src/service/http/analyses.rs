@@ -13,11 +13,12 @@ use serde::{Deserialize, Serialize};
 use crate::engine::{AnalysisOptions, AreaTable, InputError, Reconstruction};
 use crate::report::csv::curves_csv;
 use crate::service::error::{ApiResult, Problem};
+use crate::service::http::result_cache::{Cached, preferred};
+use crate::service::http::views::AnalysisView;
+use crate::service::jobs::admission::{Queued, queue};
 use crate::service::jobs::{AreaTableInput, KIND_AREA_TABLE};
-use crate::service::result_cache::{Cached, preferred};
 use crate::service::state::AppState;
-use crate::service::store::{AnalysisRow, CancelOutcome, DeleteOutcome, JobStatus};
-use crate::service::views::AnalysisView;
+use crate::service::storage::store::{AnalysisRow, CancelOutcome, DeleteOutcome, JobStatus};
 
 /// The body as bytes, with the body-limit rejection as a 413 problem.
 pub fn body_bytes(body: Result<Bytes, BytesRejection>, limit: usize) -> ApiResult<Bytes> {
@@ -203,12 +204,6 @@ pub async fn create(
     Ok(queued.into_response())
 }
 
-/// A queued analysis, or the identical one already queued or running.
-pub struct Queued {
-    pub row: AnalysisRow,
-    pub existing: bool,
-}
-
 impl IntoResponse for Queued {
     /// 202 and the new analysis, or 200 and the one already there; its URL
     /// in Location either way.
@@ -226,34 +221,6 @@ impl IntoResponse for Queued {
         )
             .into_response()
     }
-}
-
-/// Queues `input` of `kind`; unless `allow_duplicate`, an identical
-/// analysis already queued or running is returned instead.
-pub async fn queue(
-    state: &AppState,
-    kind: &str,
-    input: &str,
-    allow_duplicate: bool,
-) -> ApiResult<Queued> {
-    let (row, existing) = if allow_duplicate {
-        (
-            state.store.insert(kind, input, state.max_attempts).await?,
-            false,
-        )
-    } else {
-        state
-            .store
-            .insert_unless_active(kind, input, state.max_attempts)
-            .await?
-    };
-    if existing {
-        tracing::info!(job = %row.id, kind, "identical analysis already queued or running");
-    } else {
-        state.notify.notify_one();
-        tracing::info!(job = %row.id, kind, "job queued");
-    }
-    Ok(Queued { row, existing })
 }
 
 fn etag(updated_ms: i64, status: &str) -> String {
@@ -284,7 +251,7 @@ pub async fn get(
         return Ok(send_cached(&cached, &headers).await);
     }
     let row = state.store.get(&id).await?.ok_or_else(not_found)?;
-    let deliveries = crate::service::outbox::list(&state.store, &id).await?;
+    let deliveries = crate::service::delivery::outbox::list(&state.store, &id).await?;
     let mut view = AnalysisView::from_row(row, true);
     view.deliveries = Some(deliveries);
     let body = Bytes::from(view.to_json());
@@ -523,7 +490,7 @@ pub async fn plot(
         })?
         .to_owned();
     let row = row_of(&state, &id).await?;
-    let study = row.kind == crate::service::study_job::KIND_STUDY;
+    let study = row.kind == crate::service::jobs::study::KIND_STUDY;
     let text = succeeded_result(row, &id)?;
     let result = parse_result(&text, &id)?;
     let areas = match name.as_str() {
@@ -560,7 +527,7 @@ pub async fn plot(
 async fn study_result(
     state: &AppState,
     id: &str,
-) -> ApiResult<(serde_json::Value, crate::service::study_job::StudyInput)> {
+) -> ApiResult<(serde_json::Value, crate::service::jobs::study::StudyInput)> {
     let doc = study_document(state, id).await?;
     let input = state
         .store
@@ -575,7 +542,7 @@ async fn study_result(
 /// analysis.
 async fn study_document(state: &AppState, id: &str) -> ApiResult<serde_json::Value> {
     let row = row_of(state, id).await?;
-    if row.kind != crate::service::study_job::KIND_STUDY {
+    if row.kind != crate::service::jobs::study::KIND_STUDY {
         return Err(Problem::not_found(format!(
             "analysis '{id}' was made from an area table; only study analyses have images"
         )));

@@ -9,12 +9,12 @@ use std::time::{Duration, Instant};
 use tokio::sync::{Notify, watch};
 use tokio::task::JoinSet;
 
-use super::archive::Archive;
-use super::cpu::CpuPool;
-use super::error::Problem;
-use super::jobs;
-use super::store::{Claimed, Outcome, Store};
 use crate::engine::control::{Control, Stopped};
+use crate::service::error::Problem;
+use crate::service::jobs;
+use crate::service::jobs::cpu::CpuPool;
+use crate::service::storage::archive::Archive;
+use crate::service::storage::store::{Claimed, Outcome, Store};
 
 /// The problem of a job stopped at its time limit.
 fn timed_out(limit: Duration) -> Problem {

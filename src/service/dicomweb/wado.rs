@@ -10,12 +10,12 @@ use axum::response::{IntoResponse, Response};
 use futures_util::{StreamExt, TryStreamExt, stream};
 use tokio_util::io::ReaderStream;
 
-use crate::service::archive::{Archive, StoredInstance};
 use crate::service::dicom_json;
 use crate::service::error::{ApiResult, Problem};
 use crate::service::state::AppState;
+use crate::service::storage::archive::{Archive, StoredInstance};
 
-use super::dicomweb::{DICOM_JSON, accept, base_url, instance_url, require_dicom_json};
+use crate::service::dicomweb::{DICOM_JSON, accept, base_url, instance_url, require_dicom_json};
 
 /// Which resource a request names.
 struct Target {

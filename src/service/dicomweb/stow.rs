@@ -13,15 +13,17 @@ use futures_util::StreamExt;
 use serde_json::{Map, Value, json};
 use tokio::sync::Semaphore;
 
-use crate::service::archive::{Archive, Checked, FileReport, FileStatus};
-use crate::service::arrivals::Transfer;
 use crate::service::error::{ApiResult, Problem};
 use crate::service::multipart::{self, PartHeaders, Reader};
 use crate::service::state::AppState;
-use crate::service::upload::{self, UploadError};
+use crate::service::storage::archive::{Archive, Checked, FileReport, FileStatus};
+use crate::service::storage::arrivals::Transfer;
+use crate::service::storage::upload::{self, UploadError};
 
-use super::dicomweb::{attr, base_url, dicom_json, instance_url, require_dicom_json, study_url};
-use super::studies::{log_upload, media_type, upload_failed};
+use crate::service::dicomweb::{
+    attr, base_url, dicom_json, instance_url, require_dicom_json, study_url,
+};
+use crate::service::http::studies::{log_upload, media_type, upload_failed};
 
 /// Parts made durable concurrently with the reading of the next.
 const IN_FLIGHT: usize = 16;

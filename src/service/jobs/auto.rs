@@ -6,10 +6,11 @@ use std::time::Duration;
 
 use tokio::sync::watch;
 
-use super::routes::studies::{DeclaredCounts, queue_study};
-use super::state::AppState;
-use super::store::now_ms;
 use crate::pipeline::StudyRequest;
+use crate::service::jobs::admission::queue_study;
+use crate::service::state::AppState;
+use crate::service::storage::archive::DeclaredCounts;
+use crate::service::storage::store::now_ms;
 
 /// Watches for stable studies until shutdown.
 pub async fn run(
@@ -29,7 +30,10 @@ pub async fn run(
     }
 }
 
-async fn sweep(state: &AppState, stable: Duration) -> Result<(), super::store::StoreError> {
+async fn sweep(
+    state: &AppState,
+    stable: Duration,
+) -> Result<(), crate::service::storage::store::StoreError> {
     let cutoff = now_ms() - stable.as_millis() as i64;
     for (uid, updated) in state.archive.stable_unchecked(cutoff).await? {
         // Quiet, but a transfer holding it is still open (an association

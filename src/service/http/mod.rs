@@ -1,15 +1,17 @@
-//! The router. Routes are declared through [`Routes`], which also records
-//! them, so a test can check every served route against openapi.yaml.
+//! HTTP: the listener, authentication, limits, problem documents, the views
+//! and the router of the API and the dashboard (the DICOMweb routes come
+//! from [`crate::service::dicomweb`]).
 
 pub mod analyses;
-pub mod dicomweb;
+pub mod auth;
 pub mod health;
 pub mod limits;
-pub mod qido;
+pub mod listen;
 pub mod reports;
-pub mod stow;
+pub mod result_cache;
+pub mod routes;
 pub mod studies;
-pub mod wado;
+pub mod views;
 pub mod web;
 
 use std::time::{Duration, Instant};
@@ -19,7 +21,7 @@ use axum::extract::{MatchedPath, Request};
 use axum::http::{HeaderValue, Method, StatusCode, header};
 use axum::middleware::{self, Next};
 use axum::response::{IntoResponse, Response};
-use axum::routing::{MethodRouter, get, post};
+use axum::routing::{get, post};
 use tower_http::catch_panic::CatchPanicLayer;
 use tower_http::compression::CompressionLayer;
 use tower_http::compression::predicate::{Predicate, SizeAbove};
@@ -30,52 +32,11 @@ use tower_http::timeout::TimeoutLayer;
 use tower_http::trace::{DefaultOnResponse, TraceLayer};
 use tracing::Level;
 
-use super::auth;
-use super::error::Problem;
-use super::state::AppState;
+use crate::service::dicomweb;
+use crate::service::error::Problem;
+use crate::service::state::AppState;
 
-/// A router that remembers (method, path) of every route.
-pub struct Routes {
-    router: Router<AppState>,
-    table: Vec<(String, String)>,
-}
-
-impl Routes {
-    fn new() -> Self {
-        Self {
-            router: Router::new(),
-            table: Vec::new(),
-        }
-    }
-
-    fn add(self, path: &str, methods: &[Method], route: MethodRouter<AppState>) -> Self {
-        self.add_as(path, path, methods, route)
-    }
-
-    /// A route whose documented path differs from the router's pattern
-    /// (`{name}.svg` is one path segment, captured whole by the router).
-    fn add_as(
-        mut self,
-        documented: &str,
-        path: &str,
-        methods: &[Method],
-        route: MethodRouter<AppState>,
-    ) -> Self {
-        self.table.extend(
-            methods
-                .iter()
-                .map(|m| (m.as_str().to_owned(), documented.to_owned())),
-        );
-        self.router = self.router.route(path, route);
-        self
-    }
-
-    fn merge(mut self, other: Routes) -> Self {
-        self.table.extend(other.table);
-        self.router = self.router.merge(other.router);
-        self
-    }
-}
+pub use routes::Routes;
 
 /// Routes anyone may call: they hold no data.
 fn public() -> Routes {
@@ -168,60 +129,7 @@ fn uploads() -> Routes {
             &[Method::GET, Method::POST],
             get(studies::list).post(studies::create),
         )
-        .merge(dicomweb_routes())
-}
-
-/// DICOMweb (PS3.18): STOW-RS, QIDO-RS and WADO-RS. Stores and retrievals
-/// of whole studies are long transfers, so they live with the uploads.
-fn dicomweb_routes() -> Routes {
-    let study = "/dicomweb/studies/{study_uid}";
-    let series = "/dicomweb/studies/{study_uid}/series/{series_uid}";
-    let instance = "/dicomweb/studies/{study_uid}/series/{series_uid}/instances/{sop_instance_uid}";
-    Routes::new()
-        .add(
-            "/dicomweb/studies",
-            &[Method::GET, Method::POST],
-            get(qido::studies).post(stow::store),
-        )
-        .add(
-            study,
-            &[Method::GET, Method::POST],
-            get(wado::study).post(stow::store_in_study),
-        )
-        .add(
-            &format!("{study}/metadata"),
-            &[Method::GET],
-            get(wado::study_metadata),
-        )
-        .add(
-            &format!("{study}/series"),
-            &[Method::GET],
-            get(qido::study_series),
-        )
-        .add(
-            &format!("{study}/instances"),
-            &[Method::GET],
-            get(qido::study_instances),
-        )
-        .add(series, &[Method::GET], get(wado::series))
-        .add(
-            &format!("{series}/metadata"),
-            &[Method::GET],
-            get(wado::series_metadata),
-        )
-        .add(
-            &format!("{series}/instances"),
-            &[Method::GET],
-            get(qido::series_instances),
-        )
-        .add(instance, &[Method::GET], get(wado::instance))
-        .add(
-            &format!("{instance}/metadata"),
-            &[Method::GET],
-            get(wado::instance_metadata),
-        )
-        .add("/dicomweb/series", &[Method::GET], get(qido::series))
-        .add("/dicomweb/instances", &[Method::GET], get(qido::instances))
+        .merge(dicomweb::routes())
 }
 
 fn study_routes() -> Routes {

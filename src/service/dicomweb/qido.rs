@@ -19,9 +19,9 @@ use sqlx::any::{Any, AnyArguments};
 use crate::service::dicom_json::tag_key;
 use crate::service::error::{ApiResult, Problem};
 use crate::service::state::AppState;
-use crate::service::store::Backend;
+use crate::service::storage::store::Backend;
 
-use super::dicomweb::{
+use crate::service::dicomweb::{
     attr, base_url, dicom_json, instance_url, require_dicom_json, series_url, study_url,
 };
 
@@ -735,7 +735,7 @@ async fn run(state: &AppState, level: Level, scope: &Scope, q: &Query) -> ApiRes
     let rows = sqlx::query_as_with::<Any, Hit, _>(sqlx::AssertSqlSafe(qb.text), qb.args)
         .fetch_all(state.archive.pool())
         .await
-        .map_err(crate::service::store::StoreError::from)?;
+        .map_err(crate::service::storage::store::StoreError::from)?;
     Ok(rows)
 }
 

@@ -7,9 +7,9 @@ use axum::http::header;
 use axum::response::{IntoResponse, Response};
 use serde::Serialize;
 
+use crate::service::delivery::outbox::{self, DeliveryView};
+use crate::service::delivery::reports;
 use crate::service::error::{ApiResult, Problem};
-use crate::service::outbox::{self, DeliveryView};
-use crate::service::reports;
 use crate::service::state::AppState;
 
 fn attachment(content_type: &'static str, name: String, bytes: Vec<u8>) -> Response {

@@ -15,10 +15,10 @@ use crate::imaging::instance::{identify, identify_bytes};
 use crate::imaging::part10::dataset_offset;
 use crate::imaging::{InstanceError, InstanceMeta, read_instance_bytes, read_instance_header};
 
-use super::dicom_json;
-use super::index_writer::{IndexWriter, Row};
-use super::store::{Backend, Store, StoreError, now_ms};
-use super::upload::{self, Received};
+use crate::service::dicom_json;
+use crate::service::storage::index_writer::{IndexWriter, Row};
+use crate::service::storage::store::{Backend, Store, StoreError, now_ms};
+use crate::service::storage::upload::{self, Received};
 
 /// An upload written to a temporary file in the data dir, with its digest.
 pub struct Spooled {
@@ -172,13 +172,13 @@ pub struct Archive {
     pool: AnyPool,
     backend: Backend,
     index: IndexWriter,
-    changes: super::store::Changes,
+    changes: crate::service::storage::store::Changes,
     root: PathBuf,
     tmp: PathBuf,
     replaced: PathBuf,
     corrections: Corrections,
     /// Studies whose instances a transfer under way is still bringing.
-    arrivals: super::arrivals::Arrivals,
+    arrivals: crate::service::storage::arrivals::Arrivals,
     /// This server's id in the store's "arriving" stamps.
     holder: std::sync::Arc<str>,
     /// Held open (and so locked) while the server runs.
@@ -318,7 +318,7 @@ impl Archive {
 
     /// A transfer (upload, STOW-RS request, DIMSE association): the
     /// studies it notes are not complete until it is dropped.
-    pub fn transfer(&self) -> super::arrivals::Transfer {
+    pub fn transfer(&self) -> crate::service::storage::arrivals::Transfer {
         self.arrivals.transfer()
     }
 
@@ -341,7 +341,7 @@ impl Archive {
         )
         .bind(study_uid)
         .bind(&*self.holder)
-        .bind(super::store::now_ms())
+        .bind(crate::service::storage::store::now_ms())
         .fetch_one(&self.pool)
         .await?;
         Ok(others > 0)
@@ -361,7 +361,7 @@ impl Archive {
         name: Option<String>,
         spooled: Spooled,
         study_scope: Option<&str>,
-        transfer: &super::arrivals::Transfer,
+        transfer: &crate::service::storage::arrivals::Transfer,
     ) -> FileReport {
         match self
             .check(name, Received::Spooled(spooled), study_scope)
@@ -443,7 +443,7 @@ impl Archive {
     pub async fn commit(
         &self,
         checked: Checked,
-        transfer: &super::arrivals::Transfer,
+        transfer: &crate::service::storage::arrivals::Transfer,
     ) -> FileReport {
         let report = self.make_durable(checked).await;
         if report.accepted() && transfer.note(report.study_uid.as_deref()) {
@@ -473,14 +473,14 @@ impl Archive {
         }
         // Stamps of servers that stopped, long expired.
         sqlx::query("DELETE FROM arrivals WHERE until_ms < $1")
-            .bind(super::store::now_ms() - ARRIVING_STAMP_MS)
+            .bind(crate::service::storage::store::now_ms() - ARRIVING_STAMP_MS)
             .execute(&self.pool)
             .await?;
         Ok(())
     }
 
     async fn stamp_arriving(&self, uids: &[String]) -> Result<(), StoreError> {
-        let until = super::store::now_ms() + ARRIVING_STAMP_MS;
+        let until = crate::service::storage::store::now_ms() + ARRIVING_STAMP_MS;
         for uid in uids {
             sqlx::query(
                 "INSERT INTO arrivals (study_uid, holder, until_ms) VALUES ($1, $2, $3) \
@@ -712,10 +712,7 @@ impl Archive {
     }
 
     /// The largest phase counts the study's files declare.
-    pub async fn declared_counts(
-        &self,
-        study_uid: &str,
-    ) -> Result<crate::service::routes::studies::DeclaredCounts, StoreError> {
+    pub async fn declared_counts(&self, study_uid: &str) -> Result<DeclaredCounts, StoreError> {
         Ok(sqlx::query_as(
             "SELECT MAX(temporal_positions) AS temporal_positions, MAX(cardiac_images) AS cardiac_images \
              FROM instances WHERE study_uid = $1",
@@ -767,7 +764,7 @@ impl Archive {
              AND a.until_ms > $2) ORDER BY updated_ms LIMIT 20",
         )
         .bind(cutoff_ms)
-        .bind(super::store::now_ms())
+        .bind(crate::service::storage::store::now_ms())
         .fetch_all(&self.pool)
         .await?)
     }
@@ -930,6 +927,13 @@ pub(super) async fn touch_study(
     .execute(&mut **tx)
     .await?;
     Ok(())
+}
+
+/// The phase counts a study's files declare (the largest of each).
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, sqlx::FromRow)]
+pub struct DeclaredCounts {
+    pub temporal_positions: Option<i64>,
+    pub cardiac_images: Option<i64>,
 }
 
 #[cfg(test)]

@@ -5,7 +5,7 @@
 //!
 //! Kept in memory for this server's own transfers; other servers on the
 //! same store learn of them from this server's row in `arrivals`, which
-//! [`Archive::renew_arrivals`](super::archive::Archive::renew_arrivals)
+//! [`Archive::renew_arrivals`](crate::service::storage::archive::Archive::renew_arrivals)
 //! keeps stamped while they last.
 
 use std::collections::{HashMap, HashSet};

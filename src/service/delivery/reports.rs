@@ -14,11 +14,11 @@ use crate::report::dicom::{SeriesRef, SourceStudy};
 use crate::report::findings::Findings;
 use crate::report::{encapsulated, pdf, plots, sr};
 
-use super::archive::Archive;
-use super::error::{ApiResult, Problem};
-use super::store::{JobStatus, Store};
-use super::study_job::{KIND_STUDY, StudyInput};
-use super::views::rfc3339;
+use crate::service::error::{ApiResult, Problem};
+use crate::service::jobs::study::{KIND_STUDY, StudyInput};
+use crate::service::storage::archive::Archive;
+use crate::service::storage::store::rfc3339;
+use crate::service::storage::store::{JobStatus, Store};
 
 /// A succeeded analysis, read for its report.
 pub struct Finished {

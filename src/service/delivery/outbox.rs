@@ -11,11 +11,11 @@ use std::time::Duration;
 use serde::Serialize;
 use sqlx::FromRow;
 
-use super::archive::Archive;
-use super::delivery::{self, Destination, Sender};
-use super::queue::Shutdown;
-use super::store::{Store, StoreError, now_ms};
-use super::views::rfc3339;
+use crate::service::delivery::{self, Destination, Sender};
+use crate::service::jobs::queue::Shutdown;
+use crate::service::storage::archive::Archive;
+use crate::service::storage::store::rfc3339;
+use crate::service::storage::store::{Store, StoreError, now_ms};
 
 /// How the outbox works.
 #[derive(Debug, Clone)]
@@ -333,9 +333,10 @@ async fn attempt(
     sender: &dyn Sender,
     job: &Claimed,
 ) -> Result<(), String> {
-    let (study_uid, objects) = super::reports::objects(store, archive, &job.analysis_id)
-        .await
-        .map_err(|p| format!("the report cannot be made: {}", p.detail))?;
+    let (study_uid, objects) =
+        crate::service::delivery::reports::objects(store, archive, &job.analysis_id)
+            .await
+            .map_err(|p| format!("the report cannot be made: {}", p.detail))?;
     sender
         .send(&study_uid, &objects)
         .await

@@ -9,8 +9,8 @@ use crate::imaging::InstanceMeta;
 use crate::imaging::measure::MeasureError;
 use crate::pipeline::{PipelineError, StudyRequest, analyze_study};
 
-use super::error::Problem;
-use super::jobs::{JobOutput, Progress, summary};
+use crate::service::error::Problem;
+use crate::service::jobs::output::{JobOutput, Progress, summary};
 
 pub const KIND_STUDY: &str = "study";
 

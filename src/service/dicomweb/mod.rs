@@ -1,12 +1,20 @@
-//! What the DICOMweb rooms (PS3.18: [`super::stow`], [`super::qido`],
-//! [`super::wado`]) share: DICOM JSON responses, the URLs of stored
-//! resources, and content negotiation.
+//! DICOMweb (PS3.18): [`stow`] (STOW-RS), [`qido`] (QIDO-RS) and [`wado`]
+//! (WADO-RS), their routes, and what they share: DICOM JSON responses, the
+//! URLs of stored resources, and content negotiation.
+
+pub mod qido;
+pub mod stow;
+pub mod wado;
 
 use axum::http::{HeaderMap, HeaderValue, StatusCode, header};
 use axum::response::{IntoResponse, Response};
 use serde_json::{Value, json};
 
+use axum::http::Method;
+use axum::routing::get;
+
 use crate::service::error::Problem;
+use crate::service::http::Routes;
 use crate::service::multipart::content_type_params;
 
 pub const DICOM_JSON: &str = "application/dicom+json";
@@ -153,6 +161,59 @@ pub fn require_dicom_json(headers: &HeaderMap) -> Result<(), Problem> {
             asked.join(", ")
         ),
     ))
+}
+
+/// DICOMweb (PS3.18): STOW-RS, QIDO-RS and WADO-RS. Stores and retrievals
+/// of whole studies are long transfers, so they live with the uploads.
+pub fn routes() -> Routes {
+    let study = "/dicomweb/studies/{study_uid}";
+    let series = "/dicomweb/studies/{study_uid}/series/{series_uid}";
+    let instance = "/dicomweb/studies/{study_uid}/series/{series_uid}/instances/{sop_instance_uid}";
+    Routes::new()
+        .add(
+            "/dicomweb/studies",
+            &[Method::GET, Method::POST],
+            get(qido::studies).post(stow::store),
+        )
+        .add(
+            study,
+            &[Method::GET, Method::POST],
+            get(wado::study).post(stow::store_in_study),
+        )
+        .add(
+            &format!("{study}/metadata"),
+            &[Method::GET],
+            get(wado::study_metadata),
+        )
+        .add(
+            &format!("{study}/series"),
+            &[Method::GET],
+            get(qido::study_series),
+        )
+        .add(
+            &format!("{study}/instances"),
+            &[Method::GET],
+            get(qido::study_instances),
+        )
+        .add(series, &[Method::GET], get(wado::series))
+        .add(
+            &format!("{series}/metadata"),
+            &[Method::GET],
+            get(wado::series_metadata),
+        )
+        .add(
+            &format!("{series}/instances"),
+            &[Method::GET],
+            get(qido::series_instances),
+        )
+        .add(instance, &[Method::GET], get(wado::instance))
+        .add(
+            &format!("{instance}/metadata"),
+            &[Method::GET],
+            get(wado::instance_metadata),
+        )
+        .add("/dicomweb/series", &[Method::GET], get(qido::series))
+        .add("/dicomweb/instances", &[Method::GET], get(qido::instances))
 }
 
 #[cfg(test)]

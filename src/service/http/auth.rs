@@ -11,7 +11,7 @@ use axum::response::{IntoResponse, Response};
 use sha2::{Digest, Sha256};
 use subtle::ConstantTimeEq;
 
-use super::error::Problem;
+use crate::service::error::Problem;
 
 #[derive(Clone, Default)]
 pub struct Tokens(Arc<Vec<[u8; 32]>>);
