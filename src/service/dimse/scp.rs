@@ -28,7 +28,8 @@ use tokio::task::JoinSet;
 use crate::imaging::instance::identify;
 use crate::service::dimse::access::{AllowList, PeerCheck};
 use crate::service::dimse::command::{self, Request, status};
-use crate::service::storage::archive::{Archive, FileReport, FileStatus, Spooled};
+use crate::service::storage::archive::{Archive, FileReport, FileStatus};
+use crate::service::storage::spool::Spooled;
 
 /// Settings of the SCP (`--dicom-*` flags).
 #[derive(Debug, Clone)]

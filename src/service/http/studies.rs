@@ -123,7 +123,7 @@ async fn spool_body(
     archive: &Archive,
     budget: &mut u64,
     limits: &UploadLimits,
-) -> Result<crate::service::storage::archive::Spooled, UploadError> {
+) -> Result<crate::service::storage::spool::Spooled, UploadError> {
     upload::spool(
         body.into_data_stream(),
         archive.tmp_dir(),

@@ -5,27 +5,18 @@
 
 use std::path::{Path, PathBuf};
 
-use dicom_dictionary_std::tags;
 use serde::Serialize;
 use serde_json::{Map, Value};
 use sqlx::AnyPool;
-use tempfile::NamedTempFile;
 
 use crate::imaging::instance::{identify, identify_bytes};
 use crate::imaging::part10::dataset_offset;
 use crate::imaging::{InstanceError, InstanceMeta, read_instance_bytes, read_instance_header};
 
 use crate::service::dicom_json;
-use crate::service::storage::index_writer::{IndexWriter, Row};
+use crate::service::storage::index_writer::{IndexWriter, Row, insert_row, touch_study};
+use crate::service::storage::spool::{Received, Spooled, write_spool};
 use crate::service::storage::store::{Backend, Store, StoreError, now_ms};
-use crate::service::storage::upload::{self, Received};
-
-/// An upload written to a temporary file in the data dir, with its digest.
-pub struct Spooled {
-    pub file: NamedTempFile,
-    pub len: u64,
-    pub sha256: String,
-}
 
 /// What happened to one file of a request.
 #[derive(Debug, Clone, Serialize, PartialEq)]
@@ -608,7 +599,7 @@ impl Archive {
             path: self.tmp.display().to_string(),
             source,
         };
-        tokio::task::spawn_blocking(move || upload::write_spool(&tmp, &bytes))
+        tokio::task::spawn_blocking(move || write_spool(&tmp, &bytes))
             .await
             .map_err(|e| io(std::io::Error::other(e.to_string())))?
             .map_err(io)
@@ -852,81 +843,6 @@ fn same_dataset(a: &Path, b: &Path) -> std::io::Result<bool> {
         left -= n as u64;
     }
     Ok(true)
-}
-
-/// The index row of an instance; 0 when the UID (or the file) is already there.
-pub(super) async fn insert_row(
-    tx: &mut sqlx::Transaction<'_, sqlx::Any>,
-    meta: &InstanceMeta,
-    header: Option<&Map<String, Value>>,
-    sha: &str,
-    len: u64,
-    now: i64,
-) -> Result<u64, StoreError> {
-    let first = meta.image.as_ref().and_then(|i| i.frames.first());
-    let text = |t| header.and_then(|h| dicom_json::first_text(h, t));
-    let int = |t| header.and_then(|h| dicom_json::first_int(h, t));
-    Ok(sqlx::query(
-        "INSERT INTO instances (sop_instance_uid, study_uid, series_uid, patient_id, sop_class_uid, \
-         transfer_syntax, modality, frames, phase_percent, trigger_time_ms, slice_position_mm, \
-         sha256, size_bytes, meta, received_ms, patient_name, patient_birth_date, patient_sex, \
-         study_date, study_time, accession_number, study_id, study_description, \
-         referring_physician_name, series_number, series_description, instance_number, \
-         temporal_positions, cardiac_images, header) \
-         VALUES ($1, $2, $3, $4, $5, $6, $7, $8, $9, $10, $11, $12, $13, $14, $15, $16, $17, $18, $19, $20, $21, $22, $23, $24, $25, $26, $27, $28, $29, $30) \
-         ON CONFLICT DO NOTHING",
-    )
-    .bind(&meta.sop_instance_uid)
-    .bind(&meta.study_uid)
-    .bind(&meta.series_uid)
-    .bind(&meta.patient_id)
-    .bind(&meta.sop_class_uid)
-    .bind(&meta.transfer_syntax)
-    .bind(&meta.modality)
-    .bind(meta.image.as_ref().map_or(0, |i| i.frames.len() as i64))
-    .bind(first.and_then(|f| f.cardiac_phase_percent))
-    .bind(first.and_then(|f| f.trigger_time_ms))
-    .bind(first.and_then(|f| f.position_mm).map(|p| p[2]))
-    .bind(sha)
-    .bind(len as i64)
-    .bind(serde_json::to_string(meta)?)
-    .bind(now)
-    .bind(text(tags::PATIENT_NAME))
-    .bind(text(tags::PATIENT_BIRTH_DATE))
-    .bind(text(tags::PATIENT_SEX))
-    .bind(text(tags::STUDY_DATE))
-    .bind(text(tags::STUDY_TIME))
-    .bind(text(tags::ACCESSION_NUMBER))
-    .bind(text(tags::STUDY_ID))
-    .bind(text(tags::STUDY_DESCRIPTION))
-    .bind(text(tags::REFERRING_PHYSICIAN_NAME))
-    .bind(meta.series_number)
-    .bind(&meta.series_description)
-    .bind(meta.instance_number)
-    .bind(int(tags::NUMBER_OF_TEMPORAL_POSITIONS))
-    .bind(int(tags::CARDIAC_NUMBER_OF_IMAGES))
-    .bind(header.map(|h| Value::Object(h.clone()).to_string()))
-    .execute(&mut **tx)
-    .await?
-    .rows_affected())
-}
-
-/// Records that a study changed now (for "analyse once stable").
-pub(super) async fn touch_study(
-    tx: &mut sqlx::Transaction<'_, sqlx::Any>,
-    study_uid: &str,
-    now: i64,
-) -> Result<(), StoreError> {
-    sqlx::query(
-        "INSERT INTO studies (study_uid, created_ms, updated_ms) VALUES ($1, $2, $3) \
-         ON CONFLICT (study_uid) DO UPDATE SET updated_ms = excluded.updated_ms",
-    )
-    .bind(study_uid)
-    .bind(now)
-    .bind(now)
-    .execute(&mut **tx)
-    .await?;
-    Ok(())
 }
 
 /// The phase counts a study's files declare (the largest of each).

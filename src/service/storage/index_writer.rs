@@ -14,8 +14,10 @@ use serde_json::{Map, Value};
 use sqlx::AnyPool;
 use tokio::sync::oneshot;
 
+use dicom_dictionary_std::tags;
+
 use crate::imaging::InstanceMeta;
-use crate::service::storage::archive::{insert_row, touch_study};
+use crate::service::dicom_json;
 use crate::service::storage::store::{Backend, StoreError};
 
 /// One instance's row, as [`insert_row`] writes it.
@@ -152,6 +154,81 @@ impl IndexWriter {
 
 fn lost() -> StoreError {
     StoreError::Db(sqlx::Error::WorkerCrashed)
+}
+
+/// The index row of an instance; 0 when the UID (or the file) is already there.
+pub(crate) async fn insert_row(
+    tx: &mut sqlx::Transaction<'_, sqlx::Any>,
+    meta: &InstanceMeta,
+    header: Option<&Map<String, Value>>,
+    sha: &str,
+    len: u64,
+    now: i64,
+) -> Result<u64, StoreError> {
+    let first = meta.image.as_ref().and_then(|i| i.frames.first());
+    let text = |t| header.and_then(|h| dicom_json::first_text(h, t));
+    let int = |t| header.and_then(|h| dicom_json::first_int(h, t));
+    Ok(sqlx::query(
+        "INSERT INTO instances (sop_instance_uid, study_uid, series_uid, patient_id, sop_class_uid, \
+         transfer_syntax, modality, frames, phase_percent, trigger_time_ms, slice_position_mm, \
+         sha256, size_bytes, meta, received_ms, patient_name, patient_birth_date, patient_sex, \
+         study_date, study_time, accession_number, study_id, study_description, \
+         referring_physician_name, series_number, series_description, instance_number, \
+         temporal_positions, cardiac_images, header) \
+         VALUES ($1, $2, $3, $4, $5, $6, $7, $8, $9, $10, $11, $12, $13, $14, $15, $16, $17, $18, $19, $20, $21, $22, $23, $24, $25, $26, $27, $28, $29, $30) \
+         ON CONFLICT DO NOTHING",
+    )
+    .bind(&meta.sop_instance_uid)
+    .bind(&meta.study_uid)
+    .bind(&meta.series_uid)
+    .bind(&meta.patient_id)
+    .bind(&meta.sop_class_uid)
+    .bind(&meta.transfer_syntax)
+    .bind(&meta.modality)
+    .bind(meta.image.as_ref().map_or(0, |i| i.frames.len() as i64))
+    .bind(first.and_then(|f| f.cardiac_phase_percent))
+    .bind(first.and_then(|f| f.trigger_time_ms))
+    .bind(first.and_then(|f| f.position_mm).map(|p| p[2]))
+    .bind(sha)
+    .bind(len as i64)
+    .bind(serde_json::to_string(meta)?)
+    .bind(now)
+    .bind(text(tags::PATIENT_NAME))
+    .bind(text(tags::PATIENT_BIRTH_DATE))
+    .bind(text(tags::PATIENT_SEX))
+    .bind(text(tags::STUDY_DATE))
+    .bind(text(tags::STUDY_TIME))
+    .bind(text(tags::ACCESSION_NUMBER))
+    .bind(text(tags::STUDY_ID))
+    .bind(text(tags::STUDY_DESCRIPTION))
+    .bind(text(tags::REFERRING_PHYSICIAN_NAME))
+    .bind(meta.series_number)
+    .bind(&meta.series_description)
+    .bind(meta.instance_number)
+    .bind(int(tags::NUMBER_OF_TEMPORAL_POSITIONS))
+    .bind(int(tags::CARDIAC_NUMBER_OF_IMAGES))
+    .bind(header.map(|h| Value::Object(h.clone()).to_string()))
+    .execute(&mut **tx)
+    .await?
+    .rows_affected())
+}
+
+/// Records that a study changed now (for "analyse once stable").
+pub(crate) async fn touch_study(
+    tx: &mut sqlx::Transaction<'_, sqlx::Any>,
+    study_uid: &str,
+    now: i64,
+) -> Result<(), StoreError> {
+    sqlx::query(
+        "INSERT INTO studies (study_uid, created_ms, updated_ms) VALUES ($1, $2, $3) \
+         ON CONFLICT (study_uid) DO UPDATE SET updated_ms = excluded.updated_ms",
+    )
+    .bind(study_uid)
+    .bind(now)
+    .bind(now)
+    .execute(&mut **tx)
+    .await?;
+    Ok(())
 }
 
 #[cfg(test)]

@@ -5,6 +5,7 @@
 pub mod archive;
 pub mod arrivals;
 pub mod index_writer;
+pub mod spool;
 pub mod store;
 pub mod summary;
 pub mod upload;

@@ -14,8 +14,9 @@ use sha2::{Digest, Sha256};
 use tokio::io::AsyncWriteExt;
 
 use crate::service::multipart::MultipartError;
-use crate::service::storage::archive::{Archive, FileReport, Spooled};
+use crate::service::storage::archive::{Archive, FileReport};
 use crate::service::storage::arrivals::Transfer;
+use crate::service::storage::spool::{Received, Spooled, hex};
 
 /// A body stream that hands out one chunk per poll and then yields to the
 /// runtime: a reader that buffers whatever is ready (multer does) then
@@ -83,10 +84,6 @@ pub enum UploadError {
     Io(#[from] std::io::Error),
 }
 
-fn hex(digest: &[u8]) -> String {
-    hex::encode(digest)
-}
-
 /// Writes a stream of chunks to a new temporary file. `budget` is what is
 /// left of the request's size limit and is reduced by what was written.
 pub async fn spool<S, E>(
@@ -111,12 +108,6 @@ impl From<MultipartError> for UploadError {
             other => Self::Malformed(other.to_string()),
         }
     }
-}
-
-/// A part of an upload: in memory when small, else spooled to disk.
-pub enum Received {
-    Memory(Vec<u8>),
-    Spooled(Spooled),
 }
 
 /// Parts up to this size are kept in memory until they are made durable:
@@ -149,20 +140,6 @@ where
         held.extend_from_slice(&chunk);
     }
     Ok(Received::Memory(held))
-}
-
-/// A file held in memory written to a new temporary file in `dir`, with
-/// its digest (blocking: run it off the runtime).
-pub fn write_spool(dir: &Path, bytes: &[u8]) -> std::io::Result<Spooled> {
-    let mut file = tempfile::Builder::new()
-        .prefix("upload-")
-        .tempfile_in(dir)?;
-    file.write_all(bytes)?;
-    Ok(Spooled {
-        file,
-        len: bytes.len() as u64,
-        sha256: hex(&Sha256::digest(bytes)),
-    })
 }
 
 /// Spools `head` (already counted against the budget), then the rest of
@@ -390,6 +367,7 @@ pub async fn ingest_zip(
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::service::storage::spool::write_spool;
 
     fn chunks(data: &[u8], size: usize) -> Vec<Result<Bytes, UploadError>> {
         data.chunks(size)
