@@ -2,14 +2,14 @@
 
 pub mod config;
 pub mod delivery;
-pub mod dicom_json;
+pub(crate) mod dicom_json;
 pub mod dicomweb;
 pub mod dimse;
-pub mod error;
+pub(crate) mod error;
 pub mod http;
 pub mod jobs;
-pub mod multipart;
-pub mod state;
+pub(crate) mod multipart;
+pub(crate) mod state;
 pub mod storage;
 
 use std::sync::Arc;
@@ -220,7 +220,6 @@ pub async fn serve(config: ServeConfig) -> Result<()> {
             workers,
             archive: state_archive,
             lease: Duration::from_secs(config.lease_seconds.max(1)),
-            grace: Duration::from_secs(config.shutdown_grace_seconds),
             job_timeout: Duration::from_secs(config.job_timeout_seconds.max(1)),
         },
         shutdown_rx,

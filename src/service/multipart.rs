@@ -214,11 +214,6 @@ where
         }
     }
 
-    /// Bytes of the body read so far.
-    pub fn bytes_read(&self) -> u64 {
-        self.total
-    }
-
     /// Reads one more chunk of the body; false at its end.
     async fn fill(&mut self) -> Result<bool, MultipartError> {
         if self.eof {

@@ -14,7 +14,7 @@ use std::time::{Duration, Instant};
 use serde_json::{Value, json};
 
 use ctaflow::phantom::StudySpec;
-use ctaflow::service::storage::store::{Backend, Outcome, Store, Summary};
+use ctaflow::service::storage::{Backend, Outcome, Store, Summary};
 
 use crate::app::{App, free_port, temp_dir};
 use crate::chaos::count_by_job;
@@ -309,17 +309,13 @@ async fn queue_contract(s: &Store) {
     let next = s.list(None, Some(&page[1].id), 1000).await.unwrap();
     assert_eq!(page.len() + next.len(), 43, "{name}");
     let queued = s
-        .list(
-            Some(ctaflow::service::storage::store::JobStatus::Queued),
-            None,
-            10,
-        )
+        .list(Some(ctaflow::service::storage::JobStatus::Queued), None, 10)
         .await
         .unwrap();
     assert_eq!(queued.len(), 1, "{name}");
     assert_eq!(
         s.delete(&row.id).await.unwrap(),
-        ctaflow::service::storage::store::DeleteOutcome::Deleted
+        ctaflow::service::storage::DeleteOutcome::Deleted
     );
     assert!(s.get(&row.id).await.unwrap().is_none());
 

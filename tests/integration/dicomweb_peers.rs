@@ -10,8 +10,8 @@ use reqwest::Method;
 use serde_json::{Value, json};
 use sha2::{Digest, Sha256};
 
-use ctaflow::service::storage::archive::Archive;
-use ctaflow::service::storage::store::Store;
+use ctaflow::service::storage::Archive;
+use ctaflow::service::storage::Store;
 
 use crate::app::{App, temp_dir};
 use crate::dicomweb::two_studies;

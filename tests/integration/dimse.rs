@@ -282,7 +282,7 @@ async fn storescu_stores_a_whole_study_and_resends_are_duplicates_or_conflicts()
 /// A file with a valid meta header for `uid` and `dataset` after it.
 fn crafted(dir: &Path, name: &str, class: &str, uid: &str, dataset: &[u8]) -> PathBuf {
     let mut bytes =
-        ctaflow::service::dimse::scp::part10_header(class, uid, "1.2.840.10008.1.2.1").unwrap();
+        ctaflow::service::dimse::part10_header(class, uid, "1.2.840.10008.1.2.1").unwrap();
     bytes.extend_from_slice(dataset);
     let p = dir.join(name);
     std::fs::write(&p, bytes).unwrap();

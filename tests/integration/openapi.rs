@@ -94,7 +94,7 @@ fn every_served_route_is_documented_and_nothing_else() {
 /// and a value passes the schema's pattern exactly when the server takes it.
 #[test]
 fn qido_match_keys_and_values_agree_with_the_server() {
-    use ctaflow::service::dicomweb::qido::{Level, Query, match_keywords};
+    use ctaflow::service::dicomweb::{Level, Query, match_keywords};
     let levels = [
         (Level::Study, "QidoStudyKeys"),
         (Level::Series, "QidoSeriesKeys"),

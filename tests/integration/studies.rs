@@ -11,8 +11,8 @@ use serde_json::Value;
 
 use ctaflow::imaging::{StudyLayout, Volume4D};
 use ctaflow::phantom::writer::StudySpec;
-use ctaflow::service::storage::archive::Archive;
-use ctaflow::service::storage::store::Store;
+use ctaflow::service::storage::Archive;
+use ctaflow::service::storage::Store;
 
 use crate::app::{App, Response, temp_dir};
 use crate::imaging::{pattern, small_spec, write_pattern};

@@ -3,10 +3,10 @@
 //! (C-STORE) is a [`Destination::Dimse`] whose sender comes from the DIMSE
 //! module's SCU.
 
-pub mod dimse;
-pub mod outbox;
-pub mod reports;
-pub mod stow;
+pub(crate) mod dimse;
+pub(crate) mod outbox;
+pub(crate) mod reports;
+pub(crate) mod stow;
 
 use std::future::Future;
 use std::path::Path;

@@ -2,9 +2,11 @@
 //! (WADO-RS), their routes, and what they share: DICOM JSON responses, the
 //! URLs of stored resources, and content negotiation.
 
-pub mod qido;
-pub mod stow;
-pub mod wado;
+pub(crate) mod qido;
+pub(crate) mod stow;
+pub(crate) mod wado;
+
+pub use qido::{Level, Query, match_keywords};
 
 use axum::http::{HeaderMap, HeaderValue, StatusCode, header};
 use axum::response::{IntoResponse, Response};

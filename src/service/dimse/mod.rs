@@ -6,10 +6,12 @@
 //! - [`access`]: which calling AE titles and hosts may associate.
 //! - [`command`]: the DIMSE command sets, encoded and decoded.
 
-pub mod access;
+pub(crate) mod access;
 pub mod command;
-pub mod scp;
-pub mod scu;
+pub(crate) mod scp;
+pub(crate) mod scu;
+
+pub use scp::part10_header;
 
 use dicom_dictionary_std::uids;
 use dicom_transfer_syntax_registry::TransferSyntaxRegistry;

@@ -2,17 +2,17 @@
 //! and the router of the API and the dashboard (the DICOMweb routes come
 //! from [`crate::service::dicomweb`]).
 
-pub mod analyses;
-pub mod auth;
-pub mod health;
-pub mod limits;
-pub mod listen;
-pub mod reports;
-pub mod result_cache;
-pub mod routes;
-pub mod studies;
-pub mod views;
-pub mod web;
+pub(crate) mod analyses;
+pub(crate) mod auth;
+pub(crate) mod health;
+pub(crate) mod limits;
+pub(crate) mod listen;
+pub(crate) mod reports;
+pub(crate) mod result_cache;
+pub(crate) mod routes;
+pub(crate) mod studies;
+pub(crate) mod views;
+pub(crate) mod web;
 
 use std::time::{Duration, Instant};
 

@@ -33,7 +33,6 @@ pub struct QueueConfig {
     /// Where study jobs find their instances.
     pub archive: Archive,
     pub lease: Duration,
-    pub grace: Duration,
     /// The time limit of one job (--job-timeout-seconds).
     pub job_timeout: Duration,
 }

@@ -2,10 +2,13 @@
 //! PostgreSQL), the archive of DICOM instances and its index writer, the
 //! transfers under way, and uploads (zip, form) spooled into the archive.
 
-pub mod archive;
-pub mod arrivals;
-pub mod index_writer;
-pub mod spool;
-pub mod store;
-pub mod summary;
-pub mod upload;
+pub(crate) mod archive;
+pub(crate) mod arrivals;
+pub(crate) mod index_writer;
+pub(crate) mod spool;
+pub(crate) mod store;
+pub(crate) mod summary;
+pub(crate) mod upload;
+
+pub use archive::Archive;
+pub use store::{Backend, DeleteOutcome, JobStatus, Outcome, Store, Summary};
