@@ -156,11 +156,10 @@ fn dataset_at(obj: &InMemDicomObject, depth: usize) -> Map<String, Value> {
 }
 
 /// Reads a stored file's header (everything before Pixel Data) as DICOM JSON.
-pub fn read_header(path: &Path) -> Result<Map<String, Value>, String> {
+pub fn read_header(path: &Path) -> Result<Map<String, Value>, dicom_object::ReadError> {
     let obj = OpenFileOptions::new()
         .read_until(tags::PIXEL_DATA)
-        .open_file(path)
-        .map_err(|e| e.to_string())?;
+        .open_file(path)?;
     Ok(dataset(&obj))
 }
 

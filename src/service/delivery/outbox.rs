@@ -11,7 +11,7 @@ use std::time::Duration;
 use serde::Serialize;
 use sqlx::FromRow;
 
-use crate::service::delivery::{self, Destination, Sender};
+use crate::service::delivery::{self, DeliveryError, Destination, Sender};
 use crate::service::jobs::queue::Shutdown;
 use crate::service::storage::archive::Archive;
 use crate::service::storage::store::rfc3339;
@@ -325,22 +325,27 @@ async fn work(
     }
 }
 
-/// Builds the report objects and sends them; the error text is what the
-/// delivery shows.
+/// Why one attempt at a delivery failed; its text is what the delivery shows.
+#[derive(Debug, thiserror::Error)]
+enum AttemptError {
+    #[error("the report cannot be made: {0}")]
+    Report(String),
+    #[error("{0}")]
+    Send(#[from] DeliveryError),
+}
+
+/// Builds the report objects and sends them.
 async fn attempt(
     store: &Store,
     archive: &Archive,
     sender: &dyn Sender,
     job: &Claimed,
-) -> Result<(), String> {
+) -> Result<(), AttemptError> {
     let (study_uid, objects) =
         crate::service::delivery::reports::objects(store, archive, &job.analysis_id)
             .await
-            .map_err(|p| format!("the report cannot be made: {}", p.detail))?;
-    sender
-        .send(&study_uid, &objects)
-        .await
-        .map_err(|e| e.to_string())
+            .map_err(|p| AttemptError::Report(p.detail))?;
+    Ok(sender.send(&study_uid, &objects).await?)
 }
 
 async fn record(
@@ -348,7 +353,7 @@ async fn record(
     job: &Claimed,
     owner: &str,
     config: &OutboxConfig,
-    outcome: Result<(), String>,
+    outcome: Result<(), AttemptError>,
 ) {
     let written = match &outcome {
         Ok(()) => {
@@ -358,7 +363,7 @@ async fn record(
         Err(e) => {
             tracing::warn!(job = %job.analysis_id, destination = %job.destination, attempt = job.attempts,
                 error = %e, "report delivery failed");
-            failed(store, job, owner, e, config.backoff(job.attempts)).await
+            failed(store, job, owner, &e.to_string(), config.backoff(job.attempts)).await
         }
     };
     if let Err(e) = written {

@@ -9,7 +9,7 @@ use crate::service::delivery::{DeliveryError, SendFuture, Sender};
 pub struct StowSender {
     url: reqwest::Url,
     headers: Vec<(String, String)>,
-    client: Result<reqwest::Client, String>,
+    client: Result<reqwest::Client, reqwest::Error>,
 }
 
 impl StowSender {
@@ -17,8 +17,7 @@ impl StowSender {
         let client = reqwest::Client::builder()
             .timeout(timeout)
             .connect_timeout(timeout.min(Duration::from_secs(10)))
-            .build()
-            .map_err(|e| e.to_string());
+            .build();
         Self {
             url,
             headers,

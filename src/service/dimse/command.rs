@@ -52,35 +52,51 @@ pub struct Response {
     pub error_comment: Option<String>,
 }
 
-fn read(bytes: &[u8]) -> Result<InMemDicomObject, String> {
-    if bytes.len() > MAX_COMMAND_BYTES {
-        return Err(format!(
-            "a command set of {} bytes (at most {MAX_COMMAND_BYTES})",
-            bytes.len()
-        ));
-    }
-    InMemDicomObject::read_dataset_with_ts(bytes, &IMPLICIT_VR_LITTLE_ENDIAN.erased())
-        .map_err(|e| format!("unreadable command set: {e}"))
+/// Why a command set cannot be read.
+#[derive(Debug, thiserror::Error)]
+pub enum CommandError {
+    #[error("a command set of {0} bytes (at most {MAX_COMMAND_BYTES})")]
+    TooLarge(usize),
+    #[error("unreadable command set: {0}")]
+    Unreadable(String),
+    #[error("the command has no {0}")]
+    Missing(&'static str),
 }
 
-fn u16_of(obj: &InMemDicomObject, tag: dicom_core::Tag, name: &str) -> Result<u16, String> {
+fn read(bytes: &[u8]) -> Result<InMemDicomObject, CommandError> {
+    if bytes.len() > MAX_COMMAND_BYTES {
+        return Err(CommandError::TooLarge(bytes.len()));
+    }
+    InMemDicomObject::read_dataset_with_ts(bytes, &IMPLICIT_VR_LITTLE_ENDIAN.erased())
+        .map_err(|e| CommandError::Unreadable(e.to_string()))
+}
+
+fn u16_of(
+    obj: &InMemDicomObject,
+    tag: dicom_core::Tag,
+    name: &'static str,
+) -> Result<u16, CommandError> {
     obj.element(tag)
         .ok()
         .and_then(|e| e.uint16().ok())
-        .ok_or_else(|| format!("the command has no {name}"))
+        .ok_or(CommandError::Missing(name))
 }
 
-fn uid_of(obj: &InMemDicomObject, tag: dicom_core::Tag, name: &str) -> Result<String, String> {
+fn uid_of(
+    obj: &InMemDicomObject,
+    tag: dicom_core::Tag,
+    name: &'static str,
+) -> Result<String, CommandError> {
     obj.element(tag)
         .ok()
         .and_then(|e| e.to_str().ok())
         .map(|s| s.trim_end_matches(['\0', ' ']).to_owned())
         .filter(|s| !s.is_empty())
-        .ok_or_else(|| format!("the command has no {name}"))
+        .ok_or(CommandError::Missing(name))
 }
 
 /// Decodes a request's command set.
-pub fn parse_request(bytes: &[u8]) -> Result<Request, String> {
+pub fn parse_request(bytes: &[u8]) -> Result<Request, CommandError> {
     let obj = read(bytes)?;
     let command_field = u16_of(&obj, tags::COMMAND_FIELD, "Command Field")?;
     match command_field {
@@ -105,7 +121,7 @@ pub fn parse_request(bytes: &[u8]) -> Result<Request, String> {
 }
 
 /// Decodes a response's command set.
-pub fn parse_response(bytes: &[u8]) -> Result<Response, String> {
+pub fn parse_response(bytes: &[u8]) -> Result<Response, CommandError> {
     let obj = read(bytes)?;
     Ok(Response {
         command_field: u16_of(&obj, tags::COMMAND_FIELD, "Command Field")?,
@@ -231,6 +247,7 @@ mod tests {
         assert!(
             parse_request(&no_field)
                 .unwrap_err()
+                .to_string()
                 .contains("Command Field")
         );
     }

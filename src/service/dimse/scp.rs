@@ -370,7 +370,7 @@ impl Session<'_> {
                 if pdv.is_last {
                     let bytes = std::mem::take(&mut self.command);
                     let request = command::parse_request(&bytes)
-                        .map_err(|e| Abort("aborted: protocol error", e))?;
+                        .map_err(|e| Abort("aborted: protocol error", e.to_string()))?;
                     self.on_request(pdv.presentation_context_id, request)
                         .await?;
                 }

@@ -100,15 +100,30 @@ struct FileInfo {
     dataset_offset: u64,
 }
 
-fn inspect(path: &Path) -> Result<FileInfo, String> {
-    let f = std::fs::File::open(path).map_err(|e| format!("cannot open: {e}"))?;
+/// Why a file is not sent.
+#[derive(Debug, thiserror::Error)]
+enum FileError {
+    #[error("cannot open: {0}")]
+    Open(std::io::Error),
+    #[error("cannot read: {0}")]
+    Read(std::io::Error),
+    #[error("not a DICOM Part 10 file")]
+    NotPart10,
+    #[error("unreadable meta header: {0}")]
+    Meta(String),
+    #[error("the inspecting task failed")]
+    Task,
+}
+
+fn inspect(path: &Path) -> Result<FileInfo, FileError> {
+    let f = std::fs::File::open(path).map_err(FileError::Open)?;
     let offset = dataset_offset(BufReader::new(&f))
-        .map_err(|e| format!("cannot read: {e}"))?
-        .ok_or("not a DICOM Part 10 file")?;
-    let mut r = BufReader::new(std::fs::File::open(path).map_err(|e| e.to_string())?);
+        .map_err(FileError::Read)?
+        .ok_or(FileError::NotPart10)?;
+    let mut r = BufReader::new(std::fs::File::open(path).map_err(FileError::Open)?);
     let mut preamble = [0u8; 128];
-    r.read_exact(&mut preamble).map_err(|e| e.to_string())?;
-    let meta = FileMetaTable::from_reader(r).map_err(|e| format!("unreadable meta header: {e}"))?;
+    r.read_exact(&mut preamble).map_err(FileError::Read)?;
+    let meta = FileMetaTable::from_reader(r).map_err(|e| FileError::Meta(e.to_string()))?;
     Ok(FileInfo {
         sop_class_uid: meta.media_storage_sop_class_uid().to_owned(),
         sop_instance_uid: meta.media_storage_sop_instance_uid().to_owned(),
@@ -132,13 +147,13 @@ pub async fn send(peer: &Peer, files: &[PathBuf]) -> Result<Vec<StoreOutcome>, D
         let p = path.clone();
         let info = tokio::task::spawn_blocking(move || inspect(&p))
             .await
-            .unwrap_or_else(|_| Err("the inspecting task failed".into()));
+            .unwrap_or(Err(FileError::Task));
         outcomes.push(StoreOutcome {
             path: path.clone(),
             sop_instance_uid: info.as_ref().ok().map(|i| i.sop_instance_uid.clone()),
             status: None,
             error_comment: None,
-            not_sent: info.as_ref().err().cloned(),
+            not_sent: info.as_ref().err().map(ToString::to_string),
         });
         infos.push(info.ok());
     }
@@ -174,9 +189,9 @@ pub async fn send(peer: &Peer, files: &[PathBuf]) -> Result<Vec<StoreOutcome>, D
             peer: label.clone(),
             message: describe(&e),
         })?;
-    let broke = |e: String| DimseError::Association {
+    let broke = |e: ExchangeError| DimseError::Association {
         peer: label.clone(),
-        message: e,
+        message: e.to_string(),
     };
     let mut message_id: u16 = 0;
     for (outcome, info) in outcomes.iter_mut().zip(&infos) {
@@ -225,13 +240,38 @@ fn describe(e: &UlError) -> String {
     }
 }
 
+/// Why a C-STORE exchange broke down.
+#[derive(Debug, thiserror::Error)]
+enum ExchangeError {
+    #[error("cannot send the {0}: {1}")]
+    Send(&'static str, UlError),
+    #[error("cannot {0} {1}: {2}")]
+    File(&'static str, PathBuf, std::io::Error),
+    #[error("{0}")]
+    Command(#[from] command::CommandError),
+    #[error("the peer sent a data set instead of a response")]
+    DataSetForResponse,
+    #[error("the peer's response is too large")]
+    ResponseTooLarge,
+    #[error("the peer answered command {0:#06x}, not C-STORE-RSP")]
+    OtherCommand(u16),
+    #[error("the peer answered another message")]
+    OtherMessage,
+    #[error("aborted by the peer ({0})")]
+    Aborted(String),
+    #[error("unexpected PDU: {0}")]
+    UnexpectedPdu(String),
+    #[error("no response: {0}")]
+    NoResponse(UlError),
+}
+
 async fn store_one(
     association: &mut AsyncClientAssociation<TcpStream>,
     context_id: u8,
     message_id: u16,
     path: &Path,
     info: &FileInfo,
-) -> Result<command::Response, String> {
+) -> Result<command::Response, ExchangeError> {
     let cmd = command::store_request(message_id, &info.sop_class_uid, &info.sop_instance_uid);
     association
         .send(&Pdu::PData {
@@ -243,7 +283,7 @@ async fn store_one(
             }],
         })
         .await
-        .map_err(|e| format!("cannot send the C-STORE request: {e}"))?;
+        .map_err(|e| ExchangeError::Send("C-STORE request", e))?;
     send_data_set(association, context_id, path, info).await?;
     receive_response(association, message_id).await
 }
@@ -256,14 +296,13 @@ async fn send_data_set(
     context_id: u8,
     path: &Path,
     info: &FileInfo,
-) -> Result<(), String> {
-    let mut file = tokio::fs::File::open(path)
-        .await
-        .map_err(|e| format!("cannot open {}: {e}", path.display()))?;
-    let len = file.metadata().await.map_err(|e| e.to_string())?.len();
+) -> Result<(), ExchangeError> {
+    let io = |what| move |e| ExchangeError::File(what, path.to_owned(), e);
+    let mut file = tokio::fs::File::open(path).await.map_err(io("open"))?;
+    let len = file.metadata().await.map_err(io("read"))?.len();
     file.seek(std::io::SeekFrom::Start(info.dataset_offset))
         .await
-        .map_err(|e| e.to_string())?;
+        .map_err(io("read"))?;
     // A PDV carries 6 bytes of header inside the PDU's length.
     let chunk =
         (association.acceptor_max_pdu_length().saturating_sub(6) as usize).clamp(1024, 1 << 20);
@@ -273,7 +312,7 @@ async fn send_data_set(
         let mut data = vec![0u8; n];
         file.read_exact(&mut data)
             .await
-            .map_err(|e| format!("cannot read {}: {e}", path.display()))?;
+            .map_err(io("read"))?;
         left -= n as u64;
         let pdu = Pdu::PData {
             data: vec![PDataValue {
@@ -286,7 +325,7 @@ async fn send_data_set(
         association
             .send(&pdu)
             .await
-            .map_err(|e| format!("cannot send the data set: {e}"))?;
+            .map_err(|e| ExchangeError::Send("data set", e))?;
         if left == 0 {
             return Ok(());
         }
@@ -296,39 +335,40 @@ async fn send_data_set(
 async fn receive_response(
     association: &mut AsyncClientAssociation<TcpStream>,
     message_id: u16,
-) -> Result<command::Response, String> {
+) -> Result<command::Response, ExchangeError> {
     let mut buf = Vec::new();
     loop {
         match association.receive().await {
             Ok(Pdu::PData { data }) => {
                 for pdv in data {
                     if pdv.value_type != PDataValueType::Command {
-                        return Err("the peer sent a data set instead of a response".into());
+                        return Err(ExchangeError::DataSetForResponse);
                     }
                     if buf.len() + pdv.data.len() > command::MAX_COMMAND_BYTES {
-                        return Err("the peer's response is too large".into());
+                        return Err(ExchangeError::ResponseTooLarge);
                     }
                     buf.extend_from_slice(&pdv.data);
                     if pdv.is_last {
                         let r = command::parse_response(&buf)?;
                         if r.command_field != C_STORE_RSP {
-                            return Err(format!(
-                                "the peer answered command {:#06x}, not C-STORE-RSP",
-                                r.command_field
-                            ));
+                            return Err(ExchangeError::OtherCommand(r.command_field));
                         }
                         if r.message_id_being_responded_to
                             .is_some_and(|m| m != message_id)
                         {
-                            return Err("the peer answered another message".into());
+                            return Err(ExchangeError::OtherMessage);
                         }
                         return Ok(r);
                     }
                 }
             }
-            Ok(Pdu::AbortRQ { source }) => return Err(format!("aborted by the peer ({source:?})")),
-            Ok(other) => return Err(format!("unexpected PDU: {}", other.short_description())),
-            Err(e) => return Err(format!("no response: {e}")),
+            Ok(Pdu::AbortRQ { source }) => {
+                return Err(ExchangeError::Aborted(format!("{source:?}")));
+            }
+            Ok(other) => {
+                return Err(ExchangeError::UnexpectedPdu(other.short_description().to_string()));
+            }
+            Err(e) => return Err(ExchangeError::NoResponse(e)),
         }
     }
 }
