@@ -140,27 +140,7 @@ pub async fn serve(config: ServeConfig) -> Result<()> {
         &config.report_destination,
         config.report_destinations_file.as_deref(),
     )?;
-    let store = Store::connect(&config.data_dir, config.database_url.as_deref())
-        .await
-        .with_context(|| match &config.database_url {
-            None => format!("cannot open the store in {}", config.data_dir.display()),
-            Some(_) => "cannot open the store in the PostgreSQL database of --database-url".into(),
-        })?
-        .with_deliveries(storage::store::DeliveryPlan {
-            destinations: destinations.iter().map(|d| d.name().to_owned()).collect(),
-            max_attempts: config.report_max_attempts.max(1),
-        });
-    let archive = storage::archive::Archive::open(&store, &config.data_dir)
-        .with_context(|| {
-            format!(
-                "cannot open the instance archive in {}",
-                config.data_dir.display()
-            )
-        })?
-        .with_corrections(storage::archive::Corrections {
-            overwrite: config.overwrite_instances,
-            keep_replaced: config.replaced_instances == config::ReplacedInstances::Keep,
-        });
+    let (store, archive) = open_storage(&config, &destinations).await?;
     let dicom = match config.dicom_listen {
         Some(addr) => Some(bind_dicom(&config, addr, archive.clone()).await?),
         None => None,
@@ -195,60 +175,16 @@ pub async fn serve(config: ServeConfig) -> Result<()> {
         cors_origins: config.cors_origins.clone(),
         min_upload_bytes_per_second: config.min_upload_bytes_per_second,
     };
-    let state_archive = state.archive.clone();
-    let outbox_archive = state.archive.clone();
-    let arrivals_archive = state.archive.clone();
-    let auto_state = state.clone();
-    let app = http::router(state, &http);
+    let app = http::router(state.clone(), &http);
     let listener = tokio::net::TcpListener::bind(config.listen)
         .await
         .with_context(|| format!("cannot listen on {}", config.listen))?;
     let addr = listener.local_addr()?;
     let stop = shutdown_signal();
-    let workers = config.workers();
-    tracing::info!(%addr, workers, data_dir = %config.data_dir.display(), auth = !tokens.is_empty(), "listening");
+    tracing::info!(%addr, workers = config.workers(), data_dir = %config.data_dir.display(), auth = !tokens.is_empty(), "listening");
 
     let (shutdown_tx, shutdown_rx) = watch::channel::<Option<Instant>>(None);
-    let shutdown_rx_auto = shutdown_rx.clone();
-    let shutdown_rx_dicom = shutdown_rx.clone();
-    let shutdown_rx_outbox = shutdown_rx.clone();
-    let shutdown_rx_arrivals = shutdown_rx.clone();
-    let mut pool = jobs::queue::start(
-        store.clone(),
-        notify,
-        jobs::queue::QueueConfig {
-            workers,
-            archive: state_archive,
-            lease: Duration::from_secs(config.lease_seconds.max(1)),
-            job_timeout: Duration::from_secs(config.job_timeout_seconds.max(1)),
-        },
-        shutdown_rx,
-    );
-    if config.auto_analyze_after_seconds > 0 {
-        pool.spawn(jobs::auto::run(
-            auto_state,
-            Duration::from_secs(config.auto_analyze_after_seconds),
-            shutdown_rx_auto,
-        ));
-    }
-    if let Some(listener) = dicom {
-        pool.spawn(listener.run(shutdown_rx_dicom));
-    }
-    pool.spawn(renew_arrivals(arrivals_archive, shutdown_rx_arrivals));
-    // The outbox runs even without destinations now: rows of a former
-    // configuration are worked (and fail, naming the missing destination).
-    pool.spawn(delivery::outbox::run(
-        store.clone(),
-        outbox_archive,
-        destinations,
-        delivery::outbox::OutboxConfig {
-            timeout: Duration::from_secs(config.report_timeout_seconds.max(1)),
-            retry_base: Duration::from_secs(config.report_retry_seconds.max(1)),
-            max_backoff: Duration::from_secs(3600),
-            poll: Duration::from_millis(500),
-        },
-        shutdown_rx_outbox,
-    ));
+    let mut pool = start_background(&config, state, notify, dicom, destinations, shutdown_rx);
     let grace = Duration::from_secs(config.shutdown_grace_seconds);
     let signal = async move {
         stop.await;
@@ -268,4 +204,83 @@ pub async fn serve(config: ServeConfig) -> Result<()> {
     store.close().await;
     tracing::info!("stopped");
     Ok(())
+}
+
+/// The store (migrated on open) and the instance archive beside it.
+async fn open_storage(
+    config: &ServeConfig,
+    destinations: &[delivery::Destination],
+) -> Result<(Store, storage::Archive)> {
+    let store = Store::connect(&config.data_dir, config.database_url.as_deref())
+        .await
+        .with_context(|| match &config.database_url {
+            None => format!("cannot open the store in {}", config.data_dir.display()),
+            Some(_) => "cannot open the store in the PostgreSQL database of --database-url".into(),
+        })?
+        .with_deliveries(storage::store::DeliveryPlan {
+            destinations: destinations.iter().map(|d| d.name().to_owned()).collect(),
+            max_attempts: config.report_max_attempts.max(1),
+        });
+    let archive = storage::archive::Archive::open(&store, &config.data_dir)
+        .with_context(|| {
+            format!(
+                "cannot open the instance archive in {}",
+                config.data_dir.display()
+            )
+        })?
+        .with_corrections(storage::archive::Corrections {
+            overwrite: config.overwrite_instances,
+            keep_replaced: config.replaced_instances == config::ReplacedInstances::Keep,
+        });
+    Ok((store, archive))
+}
+
+/// The tasks beside the HTTP listener: the queue's workers, the automatic
+/// analysis, the DIMSE listener, the arrivals' renewal and the outbox. Each
+/// stops when `shutdown` carries a deadline.
+fn start_background(
+    config: &ServeConfig,
+    state: AppState,
+    notify: Arc<Notify>,
+    dicom: Option<dimse::ScpListener>,
+    destinations: Vec<delivery::Destination>,
+    shutdown: watch::Receiver<Option<Instant>>,
+) -> tokio::task::JoinSet<()> {
+    let mut pool = jobs::queue::start(
+        state.store.clone(),
+        notify,
+        jobs::queue::QueueConfig {
+            workers: config.workers(),
+            archive: state.archive.clone(),
+            lease: Duration::from_secs(config.lease_seconds.max(1)),
+            job_timeout: Duration::from_secs(config.job_timeout_seconds.max(1)),
+        },
+        shutdown.clone(),
+    );
+    if config.auto_analyze_after_seconds > 0 {
+        pool.spawn(jobs::auto::run(
+            state.clone(),
+            Duration::from_secs(config.auto_analyze_after_seconds),
+            shutdown.clone(),
+        ));
+    }
+    if let Some(listener) = dicom {
+        pool.spawn(listener.run(shutdown.clone()));
+    }
+    pool.spawn(renew_arrivals(state.archive.clone(), shutdown.clone()));
+    // The outbox runs even without destinations now: rows of a former
+    // configuration are worked (and fail, naming the missing destination).
+    pool.spawn(delivery::outbox::run(
+        state.store.clone(),
+        state.archive.clone(),
+        destinations,
+        delivery::outbox::OutboxConfig {
+            timeout: Duration::from_secs(config.report_timeout_seconds.max(1)),
+            retry_base: Duration::from_secs(config.report_retry_seconds.max(1)),
+            max_backoff: Duration::from_secs(3600),
+            poll: Duration::from_millis(500),
+        },
+        shutdown,
+    ));
+    pool
 }

@@ -363,7 +363,14 @@ async fn record(
         Err(e) => {
             tracing::warn!(job = %job.analysis_id, destination = %job.destination, attempt = job.attempts,
                 error = %e, "report delivery failed");
-            failed(store, job, owner, &e.to_string(), config.backoff(job.attempts)).await
+            failed(
+                store,
+                job,
+                owner,
+                &e.to_string(),
+                config.backoff(job.attempts),
+            )
+            .await
         }
     };
     if let Err(e) = written {

@@ -310,9 +310,7 @@ async fn send_data_set(
     loop {
         let n = left.min(chunk as u64) as usize;
         let mut data = vec![0u8; n];
-        file.read_exact(&mut data)
-            .await
-            .map_err(io("read"))?;
+        file.read_exact(&mut data).await.map_err(io("read"))?;
         left -= n as u64;
         let pdu = Pdu::PData {
             data: vec![PDataValue {
@@ -366,7 +364,9 @@ async fn receive_response(
                 return Err(ExchangeError::Aborted(format!("{source:?}")));
             }
             Ok(other) => {
-                return Err(ExchangeError::UnexpectedPdu(other.short_description().to_string()));
+                return Err(ExchangeError::UnexpectedPdu(
+                    other.short_description().to_string(),
+                ));
             }
             Err(e) => return Err(ExchangeError::NoResponse(e)),
         }
