@@ -21,6 +21,7 @@ mod openapi;
 mod orthanc;
 mod peers;
 mod phantom;
+mod quickstart;
 mod render;
 mod report_peers;
 mod reports;

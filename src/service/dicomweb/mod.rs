@@ -175,47 +175,55 @@ pub fn routes() -> Routes {
         .add(
             "/dicomweb/studies",
             &[Method::GET, Method::POST],
-            get(qido::studies).post(stow::store),
+            qido::search_at(Level::Study).post(stow::store),
         )
         .add(
             study,
             &[Method::GET, Method::POST],
-            get(wado::study).post(stow::store_in_study),
+            get(wado::instances).post(stow::store_in_study),
         )
         .add(
             &format!("{study}/metadata"),
             &[Method::GET],
-            get(wado::study_metadata),
+            get(wado::metadata_of),
         )
         .add(
             &format!("{study}/series"),
             &[Method::GET],
-            get(qido::study_series),
+            qido::search_at(Level::Series),
         )
         .add(
             &format!("{study}/instances"),
             &[Method::GET],
-            get(qido::study_instances),
+            qido::search_at(Level::Instance),
         )
-        .add(series, &[Method::GET], get(wado::series))
+        .add(series, &[Method::GET], get(wado::instances))
         .add(
             &format!("{series}/metadata"),
             &[Method::GET],
-            get(wado::series_metadata),
+            get(wado::metadata_of),
         )
         .add(
             &format!("{series}/instances"),
             &[Method::GET],
-            get(qido::series_instances),
+            qido::search_at(Level::Instance),
         )
-        .add(instance, &[Method::GET], get(wado::instance))
+        .add(instance, &[Method::GET], get(wado::instances))
         .add(
             &format!("{instance}/metadata"),
             &[Method::GET],
-            get(wado::instance_metadata),
+            get(wado::metadata_of),
         )
-        .add("/dicomweb/series", &[Method::GET], get(qido::series))
-        .add("/dicomweb/instances", &[Method::GET], get(qido::instances))
+        .add(
+            "/dicomweb/series",
+            &[Method::GET],
+            qido::search_at(Level::Series),
+        )
+        .add(
+            "/dicomweb/instances",
+            &[Method::GET],
+            qido::search_at(Level::Instance),
+        )
 }
 
 #[cfg(test)]

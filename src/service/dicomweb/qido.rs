@@ -9,6 +9,7 @@
 use axum::extract::{Path, RawQuery, State};
 use axum::http::{HeaderMap, HeaderValue, StatusCode};
 use axum::response::{IntoResponse, Response};
+use axum::routing::{MethodRouter, get};
 use dicom_core::Tag;
 use dicom_core::dictionary::{DataDictionary, DataDictionaryEntry};
 use dicom_dictionary_std::{StandardDataDictionary, tags};
@@ -671,10 +672,12 @@ struct Hit {
     header: Option<String>,
 }
 
-/// Where a search is scoped by its URL.
-#[derive(Debug, Default)]
-struct Scope {
+/// Where a search is scoped by its URL (the path's UIDs).
+#[derive(Debug, Default, serde::Deserialize)]
+pub struct Scope {
+    #[serde(rename = "study_uid")]
     study: Option<String>,
+    #[serde(rename = "series_uid")]
     series: Option<String>,
 }
 
@@ -913,67 +916,17 @@ fn warn_ignored(res: &mut Response, q: &Query) {
     }
 }
 
-pub async fn studies(
-    State(state): State<AppState>,
-    RawQuery(raw): RawQuery,
-    headers: HeaderMap,
-) -> ApiResult<Response> {
-    search(&state, Study, Scope::default(), raw, &headers).await
-}
-
-pub async fn series(
-    State(state): State<AppState>,
-    RawQuery(raw): RawQuery,
-    headers: HeaderMap,
-) -> ApiResult<Response> {
-    search(&state, Series, Scope::default(), raw, &headers).await
-}
-
-pub async fn study_series(
-    State(state): State<AppState>,
-    Path(study): Path<String>,
-    RawQuery(raw): RawQuery,
-    headers: HeaderMap,
-) -> ApiResult<Response> {
-    let scope = Scope {
-        study: Some(study),
-        series: None,
-    };
-    search(&state, Series, scope, raw, &headers).await
-}
-
-pub async fn instances(
-    State(state): State<AppState>,
-    RawQuery(raw): RawQuery,
-    headers: HeaderMap,
-) -> ApiResult<Response> {
-    search(&state, Instance, Scope::default(), raw, &headers).await
-}
-
-pub async fn study_instances(
-    State(state): State<AppState>,
-    Path(study): Path<String>,
-    RawQuery(raw): RawQuery,
-    headers: HeaderMap,
-) -> ApiResult<Response> {
-    let scope = Scope {
-        study: Some(study),
-        series: None,
-    };
-    search(&state, Instance, scope, raw, &headers).await
-}
-
-pub async fn series_instances(
-    State(state): State<AppState>,
-    Path((study, series)): Path<(String, String)>,
-    RawQuery(raw): RawQuery,
-    headers: HeaderMap,
-) -> ApiResult<Response> {
-    let scope = Scope {
-        study: Some(study),
-        series: Some(series),
-    };
-    search(&state, Instance, scope, raw, &headers).await
+/// `GET` of a QIDO-RS search at `level`, within the study (and series)
+/// its path names, if any.
+pub fn search_at(level: Level) -> MethodRouter<AppState> {
+    get(
+        move |State(state): State<AppState>,
+              Path(scope): Path<Scope>,
+              RawQuery(raw): RawQuery,
+              headers: HeaderMap| async move {
+            search(&state, level, scope, raw, &headers).await
+        },
+    )
 }
 
 #[cfg(test)]

@@ -17,10 +17,14 @@ use crate::service::storage::archive::{Archive, StoredInstance};
 
 use crate::service::dicomweb::{DICOM_JSON, accept, base_url, instance_url, require_dicom_json};
 
-/// Which resource a request names.
-struct Target {
+/// Which resource a request names (the path's UIDs).
+#[derive(serde::Deserialize)]
+pub struct Target {
+    #[serde(rename = "study_uid")]
     study: String,
+    #[serde(rename = "series_uid")]
     series: Option<String>,
+    #[serde(rename = "sop_instance_uid")]
     instance: Option<String>,
 }
 
@@ -50,82 +54,22 @@ impl Target {
     }
 }
 
-pub async fn study(
+/// `GET` of a study, series or instance (the path's UIDs say which).
+pub async fn instances(
     State(state): State<AppState>,
-    Path(study): Path<String>,
+    Path(target): Path<Target>,
     headers: HeaderMap,
 ) -> ApiResult<Response> {
-    let t = Target {
-        study,
-        series: None,
-        instance: None,
-    };
-    retrieve(&state, t, &headers).await
+    retrieve(&state, target, &headers).await
 }
 
-pub async fn series(
+/// `GET` of the metadata of a study, series or instance.
+pub async fn metadata_of(
     State(state): State<AppState>,
-    Path((study, series)): Path<(String, String)>,
+    Path(target): Path<Target>,
     headers: HeaderMap,
 ) -> ApiResult<Response> {
-    let t = Target {
-        study,
-        series: Some(series),
-        instance: None,
-    };
-    retrieve(&state, t, &headers).await
-}
-
-pub async fn instance(
-    State(state): State<AppState>,
-    Path((study, series, instance)): Path<(String, String, String)>,
-    headers: HeaderMap,
-) -> ApiResult<Response> {
-    let t = Target {
-        study,
-        series: Some(series),
-        instance: Some(instance),
-    };
-    retrieve(&state, t, &headers).await
-}
-
-pub async fn study_metadata(
-    State(state): State<AppState>,
-    Path(study): Path<String>,
-    headers: HeaderMap,
-) -> ApiResult<Response> {
-    let t = Target {
-        study,
-        series: None,
-        instance: None,
-    };
-    metadata(&state, t, &headers).await
-}
-
-pub async fn series_metadata(
-    State(state): State<AppState>,
-    Path((study, series)): Path<(String, String)>,
-    headers: HeaderMap,
-) -> ApiResult<Response> {
-    let t = Target {
-        study,
-        series: Some(series),
-        instance: None,
-    };
-    metadata(&state, t, &headers).await
-}
-
-pub async fn instance_metadata(
-    State(state): State<AppState>,
-    Path((study, series, instance)): Path<(String, String, String)>,
-    headers: HeaderMap,
-) -> ApiResult<Response> {
-    let t = Target {
-        study,
-        series: Some(series),
-        instance: Some(instance),
-    };
-    metadata(&state, t, &headers).await
+    metadata(&state, target, &headers).await
 }
 
 /// The transfer syntax asked for: None means "as stored" (`*` or no
