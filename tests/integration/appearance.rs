@@ -635,8 +635,14 @@ async fn a_whole_descending_aorta_posted_by_stow_rs_gives_its_wave_speed() {
     use ctaflow::engine::result::Robust;
 
     let (p, a) = whole_aorta(15.0, 2.0, 11);
-    let files = crate::studies::read(&a.write_study(&crate::app::temp_dir("aorta-files")).unwrap());
-    let app = crate::app::App::start_in(&crate::app::temp_dir("aorta"), &["--workers", "1"]);
+    let files = crate::studies::read(
+        &a.write_study(&crate::support::app::temp_dir("aorta-files"))
+            .unwrap(),
+    );
+    let app = crate::support::app::App::start_in(
+        &crate::support::app::temp_dir("aorta"),
+        &["--workers", "1"],
+    );
     for chunk in files.chunks(300) {
         let res = crate::studies::stow(&app, chunk).await;
         assert_eq!(res.status, 200, "{}", res.text);

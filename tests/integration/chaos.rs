@@ -18,11 +18,11 @@ use serde_json::{Value, json};
 
 use ctaflow::phantom::StudySpec;
 
-use crate::app::{App, temp_dir};
 use crate::dimse::{assert_same_instances, files_under, instance_uid, stored};
 use crate::imaging::write_pattern;
-use crate::peers::have;
-use crate::phantom;
+use crate::support::app::{App, temp_dir};
+use crate::support::peers::peer;
+use crate::support::phantom;
 
 /// What the servers confirmed, over all their lives.
 #[derive(Default)]
@@ -173,7 +173,8 @@ async fn kills_at_random_moments_lose_and_duplicate_nothing() {
         .ok()
         .and_then(|v| v.parse().ok())
         .unwrap_or(100);
-    let dimse = have("storescu");
+    // DCMTK is optional here: without it the lives post by HTTP only.
+    let dimse = peer("storescu").is_some();
     let dir = temp_dir("chaos");
     let accepted = Arc::new(Mutex::new(Accepted::default()));
     let mut logs = Vec::new();

@@ -8,7 +8,7 @@ fn bin() -> Command {
 }
 
 fn temp_file(name: &str, contents: &str) -> PathBuf {
-    let p = crate::app::temp_dir("cli").join(name);
+    let p = crate::support::app::temp_dir("cli").join(name);
     std::fs::write(&p, contents).unwrap();
     p
 }
@@ -147,7 +147,7 @@ fn csv_tables_need_a_heart_rate() {
 
 #[test]
 fn phantom_then_analyze_recovers_the_true_alpha_from_json_and_csv() {
-    let dir = crate::app::temp_dir("cli-round-trip");
+    let dir = crate::support::app::temp_dir("cli-round-trip");
     let (table, truth) = (dir.join("table.json"), dir.join("truth.json"));
     let out = bin()
         .args(["phantom", "--wave-speed", "5", "--phases", "20", "--output"])
@@ -232,7 +232,7 @@ fn phantom_then_analyze_recovers_the_true_alpha_from_json_and_csv() {
 
 #[test]
 fn analyze_study_segments_a_phantom_written_by_phantom_dicom() {
-    let dir = crate::app::temp_dir("cli-study");
+    let dir = crate::support::app::temp_dir("cli-study");
     let study = dir.join("study");
     let out = bin()
         .args(["phantom", "--phases", "10", "--tilt-deg", "15"])
@@ -331,7 +331,7 @@ fn analyze_study_segments_a_phantom_written_by_phantom_dicom() {
 /// the table's. A misspelt field or a bad value is refused with its name.
 #[test]
 fn phantom_anatomy_renders_a_study_that_analyze_measures() {
-    let dir = crate::app::temp_dir("cli-anatomy");
+    let dir = crate::support::app::temp_dir("cli-anatomy");
     let (study, spec) = (dir.join("study"), dir.join("anatomy.json"));
     std::fs::write(
         &spec,

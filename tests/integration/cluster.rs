@@ -1,13 +1,10 @@
 //! Beyond one machine: the store on PostgreSQL, and several servers on one
 //! PostgreSQL database and one shared data directory. Each test starts its
-//! own PostgreSQL cluster (Debian's `postgresql` package: `initdb` and
-//! `pg_ctl` in a temporary directory, on a free port) and stops it after.
+//! own PostgreSQL cluster (`support::postgres`: `initdb` and `pg_ctl` in a
+//! temporary directory, on a free port) and stops it after.
 
 use std::collections::{HashMap, HashSet};
-use std::os::unix::fs::MetadataExt;
-use std::os::unix::process::CommandExt;
 use std::path::{Path, PathBuf};
-use std::process::{Command, Stdio};
 use std::sync::Arc;
 use std::time::{Duration, Instant};
 
@@ -16,155 +13,12 @@ use serde_json::{Value, json};
 use ctaflow::phantom::StudySpec;
 use ctaflow::service::store::{Backend, Outcome, Store, Summary};
 
-use crate::app::{App, free_port, temp_dir};
 use crate::chaos::count_by_job;
 use crate::dimse::{assert_same_instances, files_under, stored};
 use crate::imaging::write_pattern;
-
-/// A PostgreSQL server of its own, stopped (and removed) on drop.
-pub struct Postgres {
-    bin: PathBuf,
-    data: PathBuf,
-    pub url: String,
-}
-
-/// The directory of `initdb` and `pg_ctl`: Debian keeps them under
-/// /usr/lib/postgresql/<major>/bin, off the PATH. The newest major wins.
-fn pg_bin() -> PathBuf {
-    let mut found: Vec<(u32, PathBuf)> = std::fs::read_dir("/usr/lib/postgresql")
-        .into_iter()
-        .flatten()
-        .flatten()
-        .filter_map(|e| {
-            let major = e.file_name().to_str()?.parse().ok()?;
-            let bin = e.path().join("bin");
-            bin.join("initdb").exists().then_some((major, bin))
-        })
-        .collect();
-    found.sort();
-    if let Some((_, bin)) = found.pop() {
-        return bin;
-    }
-    let on_path = std::env::var_os("PATH")
-        .map(|p| std::env::split_paths(&p).collect::<Vec<_>>())
-        .unwrap_or_default()
-        .into_iter()
-        .find(|d| d.join("initdb").exists() && d.join("pg_ctl").exists());
-    on_path.unwrap_or_else(|| {
-        panic!(
-            "PostgreSQL is not installed: the cluster tests need its initdb and pg_ctl \
-             (Debian: apt-get install postgresql; .ci/run installs it)"
-        )
-    })
-}
-
-/// (uid, gid) of the `postgres` user: initdb refuses to run as root.
-fn postgres_user() -> Option<(u32, u32)> {
-    let passwd = std::fs::read_to_string("/etc/passwd").ok()?;
-    let line = passwd.lines().find(|l| l.starts_with("postgres:"))?;
-    let f: Vec<&str> = line.split(':').collect();
-    Some((f.get(2)?.parse().ok()?, f.get(3)?.parse().ok()?))
-}
-
-impl Postgres {
-    pub fn start(name: &str) -> Postgres {
-        let bin = pg_bin();
-        let data = temp_dir(name).join("pg");
-        std::fs::create_dir_all(&data).unwrap();
-        let root = std::fs::metadata("/proc/self").map(|m| m.uid() == 0);
-        let user = match root {
-            Ok(true) => {
-                let (uid, gid) = postgres_user().expect("a postgres user to run PostgreSQL as");
-                std::os::unix::fs::chown(&data, Some(uid), Some(gid)).unwrap();
-                Some((uid, gid))
-            }
-            _ => None,
-        };
-        let run = |program: &str, args: &[&str]| {
-            let mut cmd = Command::new(bin.join(program));
-            cmd.args(args).stdout(Stdio::null()).stderr(Stdio::piped());
-            if let Some((uid, gid)) = user {
-                cmd.uid(uid).gid(gid);
-            }
-            let out = cmd.output().unwrap_or_else(|e| panic!("{program}: {e}"));
-            assert!(
-                out.status.success(),
-                "{program} {args:?}: {}",
-                String::from_utf8_lossy(&out.stderr)
-            );
-        };
-        let d = data.to_str().unwrap();
-        run(
-            "initdb",
-            &[
-                "-D",
-                d,
-                "-A",
-                "trust",
-                "-U",
-                "ctaflow",
-                "-E",
-                "UTF8",
-                "--locale=C",
-            ],
-        );
-        let port = free_port();
-        // Durability is PostgreSQL's own, tested by its authors: off here
-        // for speed. The socket goes in the data directory.
-        let options = format!(
-            "-p {port} -c listen_addresses=127.0.0.1 -c unix_socket_directories={d} \
-             -c fsync=off -c synchronous_commit=off -c full_page_writes=off"
-        );
-        let log = data.join("server.log");
-        run(
-            "pg_ctl",
-            &[
-                "-D",
-                d,
-                "-l",
-                log.to_str().unwrap(),
-                "-w",
-                "-t",
-                "60",
-                "-o",
-                &options,
-                "start",
-            ],
-        );
-        Postgres {
-            bin,
-            data,
-            url: format!("postgres://ctaflow@127.0.0.1:{port}/postgres"),
-        }
-    }
-
-    /// A connection for checks made behind the servers' backs.
-    pub async fn pool(&self) -> sqlx::PgPool {
-        sqlx::PgPool::connect(&self.url)
-            .await
-            .expect("connect to the test PostgreSQL")
-    }
-}
-
-impl Drop for Postgres {
-    fn drop(&mut self) {
-        let mut cmd = Command::new(self.bin.join("pg_ctl"));
-        cmd.args([
-            "-D",
-            self.data.to_str().unwrap_or_default(),
-            "-m",
-            "immediate",
-            "stop",
-        ])
-        .stdout(Stdio::null())
-        .stderr(Stdio::null());
-        if let Ok(m) = std::fs::metadata(&self.data) {
-            cmd.uid(m.uid()).gid(m.gid());
-        }
-        let _ = cmd.status();
-        let _ = std::fs::remove_dir_all(&self.data);
-    }
-}
+use crate::support::app::{App, temp_dir};
+use crate::support::peers::peer;
+use crate::support::postgres::Postgres;
 
 fn done(verdict: &str) -> Outcome {
     Outcome::Succeeded {
@@ -336,6 +190,9 @@ async fn the_queue_keeps_its_contract_on_sqlite_and_on_postgresql() {
     assert_eq!(sqlite.backend(), Backend::Sqlite);
     queue_contract(&sqlite).await;
 
+    if peer("postgresql").is_none() {
+        return;
+    }
     let pg = Postgres::start("contract-pg");
     let store = Store::connect(&temp_dir("contract-pg-data"), Some(&pg.url))
         .await
@@ -378,7 +235,7 @@ fn node(dir: &Path, url: &str, workers: &str) -> App {
 }
 
 fn small_table_body(n: usize) -> Value {
-    let mut t = crate::phantom::table(500.0, 12);
+    let mut t = crate::support::phantom::table(500.0, 12);
     t.positions_cm.truncate(21);
     for row in &mut t.areas_cm2 {
         row.truncate(21);
@@ -424,6 +281,9 @@ async fn stow(app: &App, files: &[PathBuf]) -> Value {
 /// once, the study is analysed automatically once, nothing is stuck.
 #[tokio::test(flavor = "multi_thread", worker_threads = 4)]
 async fn three_servers_on_one_postgresql_lose_and_duplicate_nothing() {
+    if peer("postgresql").is_none() {
+        return;
+    }
     let pg = Postgres::start("cluster-pg");
     let dir = temp_dir("cluster");
     let mut a = node(&dir, &pg.url, "1");
@@ -639,6 +499,9 @@ fn arrival_args(pg: &Postgres, dicom: bool) -> Vec<&str> {
 /// stamps' renewal and analysed automatically once.
 #[tokio::test(flavor = "multi_thread", worker_threads = 4)]
 async fn a_transfer_on_one_server_holds_its_study_on_the_others() {
+    if peer("postgresql").is_none() {
+        return;
+    }
     let pg = Postgres::start("arriving-pg");
     let dir = temp_dir("arriving-cluster");
     let a = App::start_in(&dir, &arrival_args(&pg, true));
@@ -676,6 +539,9 @@ async fn a_transfer_on_one_server_holds_its_study_on_the_others() {
 /// nothing is analysed, and it is complete once both have ended.
 #[tokio::test(flavor = "multi_thread", worker_threads = 4)]
 async fn a_study_held_by_two_servers_waits_for_both() {
+    if peer("postgresql").is_none() {
+        return;
+    }
     let pg = Postgres::start("holders-pg");
     let dir = temp_dir("holders-cluster");
     let a = App::start_in(&dir, &arrival_args(&pg, true));
@@ -710,23 +576,13 @@ async fn a_study_held_by_two_servers_waits_for_both() {
     crate::studies::assert_complete_once_settled(&a, &uid, Duration::from_secs(5)).await;
 }
 
-impl Postgres {
-    /// A fresh database on this server, for one test's store.
-    pub async fn database(&self, name: &str) -> String {
-        let db = self.pool().await;
-        sqlx::query(sqlx::AssertSqlSafe(format!("CREATE DATABASE {name}")))
-            .execute(&db)
-            .await
-            .unwrap();
-        db.close().await;
-        self.url.replace("/postgres", &format!("/{name}"))
-    }
-}
-
 /// The API tests that exercise the store most, on PostgreSQL: the same
 /// tests as on SQLite, each on a database of its own.
 #[tokio::test(flavor = "multi_thread", worker_threads = 4)]
 async fn the_api_answers_the_same_on_postgresql() {
+    if peer("postgresql").is_none() {
+        return;
+    }
     let pg = Postgres::start("api-pg");
     let (qido, wado, corrections, round_trip, twice, outbox) = (
         pg.database("qido").await,

@@ -12,9 +12,9 @@ use serde_json::Value;
 
 use ctaflow::phantom::writer::StudySpec;
 
-use crate::app::{App, Response, temp_dir};
 use crate::imaging::write_pattern;
-use crate::openapi;
+use crate::support::app::{App, Response, temp_dir};
+use crate::support::openapi;
 
 /// A request with extra headers; the response is checked against openapi.yaml.
 pub async fn request(

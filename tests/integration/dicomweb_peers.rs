@@ -13,10 +13,10 @@ use sha2::{Digest, Sha256};
 use ctaflow::service::archive::Archive;
 use ctaflow::service::store::Store;
 
-use crate::app::{App, temp_dir};
 use crate::dicomweb::two_studies;
-use crate::orthanc::Orthanc;
-use crate::peers::{have, python};
+use crate::support::app::{App, temp_dir};
+use crate::support::orthanc::Orthanc;
+use crate::support::peers::{peer, python};
 
 const CLIENT_SCRIPT: &str = r#"
 import glob, json, sys
@@ -128,6 +128,9 @@ fn sha(bytes: &[u8]) -> String {
 
 #[tokio::test]
 async fn orthanc_pushes_a_study_by_stow_rs_and_pulls_it_back_by_qido_and_wado() {
+    if peer("Orthanc").is_none() {
+        return;
+    }
     let data = temp_dir("orthanc-push");
     let mut app = App::start_in(&data, &["--workers", "0", "--api-tokens", "orthanc-token"]);
     let servers = json!({
@@ -136,9 +139,6 @@ async fn orthanc_pushes_a_study_by_stow_rs_and_pulls_it_back_by_qido_and_wado() 
             "HttpHeaders": { "Authorization": "Bearer orthanc-token" },
         }
     });
-    if !have("Orthanc") {
-        return;
-    }
     let orthanc = Orthanc::start(json!({
         "DicomServerEnabled": false,
         "ConcurrentJobs": 1,

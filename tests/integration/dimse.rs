@@ -13,22 +13,22 @@ use serde_json::json;
 use ctaflow::phantom::writer::write_slice;
 use ctaflow::service::dimse::{Peer, send};
 
-use crate::app::{App, temp_dir};
-use crate::dimse_peers::{have, run, storescp};
 use crate::imaging::{small_spec, write_pattern};
-use crate::orthanc::Orthanc;
+use crate::support::app::{App, temp_dir};
+use crate::support::orthanc::Orthanc;
+use crate::support::peers::{peer, run, storescp};
 
 fn host_port(addr: SocketAddr) -> (String, String) {
     (addr.ip().to_string(), addr.port().to_string())
 }
 
-fn echo(addr: SocketAddr, calling: &str, called: &str) -> crate::dimse_peers::Run {
+fn echo(addr: SocketAddr, calling: &str, called: &str) -> crate::support::peers::Run {
     let (h, p) = host_port(addr);
     run("echoscu", &["-aet", calling, "-aec", called, &h, &p])
 }
 
 /// `storescu -v`, or `-d` (which shows the responses' elements) with `debug`.
-fn storescu(addr: SocketAddr, calling: &str, files: &[&Path]) -> crate::dimse_peers::Run {
+fn storescu(addr: SocketAddr, calling: &str, files: &[&Path]) -> crate::support::peers::Run {
     storescu_with(addr, calling, files, "-v")
 }
 
@@ -37,7 +37,7 @@ fn storescu_with(
     calling: &str,
     files: &[&Path],
     verbosity: &str,
-) -> crate::dimse_peers::Run {
+) -> crate::support::peers::Run {
     let (h, p) = host_port(addr);
     let mut args: Vec<String> = vec![verbosity.into(), "-aet".into(), calling.into()];
     args.extend(["-aec".into(), "CTAFLOW".into(), h, p]);
@@ -145,7 +145,7 @@ fn logged(app: &App, message: &str, n: usize) -> Vec<serde_json::Value> {
 
 #[tokio::test]
 async fn echoscu_is_answered_and_others_are_refused_with_the_reason() {
-    if !have("echoscu") {
+    if peer("echoscu").is_none() {
         return;
     }
     let app = dicom_app(&temp_dir("dimse-echo"), &[]);
@@ -205,7 +205,7 @@ async fn echoscu_is_answered_and_others_are_refused_with_the_reason() {
 
 #[tokio::test]
 async fn storescu_stores_a_whole_study_and_resends_are_duplicates_or_conflicts() {
-    if !have("storescu") {
+    if peer("storescu").is_none() {
         return;
     }
     let data = temp_dir("dimse-store");
@@ -291,7 +291,7 @@ fn crafted(dir: &Path, name: &str, class: &str, uid: &str, dataset: &[u8]) -> Pa
 
 #[tokio::test]
 async fn broken_data_sets_and_limits_fail_cleanly_and_the_server_stays_healthy() {
-    if !have("echoscu") || !have("storescu") {
+    if peer("echoscu").is_none() || peer("storescu").is_none() {
         return;
     }
     let data = temp_dir("dimse-bad");
@@ -381,7 +381,7 @@ async fn broken_data_sets_and_limits_fail_cleanly_and_the_server_stays_healthy()
 
 #[tokio::test]
 async fn associations_over_the_limit_are_refused_as_local_limit_exceeded() {
-    if !have("echoscu") {
+    if peer("echoscu").is_none() {
         return;
     }
     let app = dicom_app(&temp_dir("dimse-busy"), &["--dicom-max-associations", "1"]);
@@ -410,7 +410,7 @@ async fn associations_over_the_limit_are_refused_as_local_limit_exceeded() {
 
 #[tokio::test]
 async fn the_scu_sends_stored_files_to_storescp() {
-    if !have("storescp") {
+    if peer("storescp").is_none() {
         return;
     }
     let out_dir = temp_dir("dimse-scu-out");
@@ -431,7 +431,7 @@ async fn the_scu_sends_stored_files_to_storescp() {
     assert_same_instances(sent, &received);
 
     // Nobody listening: an error, not a hang.
-    let closed = crate::app::free_port();
+    let closed = crate::support::app::free_port();
     let mut nobody = Peer::new("127.0.0.1", closed, "NOBODY");
     nobody.timeout = Duration::from_secs(3);
     assert!(send(&nobody, sent).await.is_err());
@@ -441,7 +441,7 @@ async fn the_scu_sends_stored_files_to_storescp() {
 /// DIMSE sender, against DCMTK's storescp.
 #[tokio::test]
 async fn a_dimse_report_destination_delivers_by_c_store() {
-    if !have("storescp") {
+    if peer("storescp").is_none() {
         return;
     }
     let out_dir = temp_dir("dimse-report-out");
@@ -464,7 +464,7 @@ async fn a_dimse_report_destination_delivers_by_c_store() {
     assert_eq!(received.len(), 2);
     assert_same_instances(&files[..2], &received);
     // A peer that is not there: a transport error the outbox retries.
-    let flag = format!("gone=PACS@127.0.0.1:{}", crate::app::free_port());
+    let flag = format!("gone=PACS@127.0.0.1:{}", crate::support::app::free_port());
     let gone = ctaflow::service::delivery::parse_all(std::slice::from_ref(&flag), None).unwrap();
     let sender = ctaflow::service::delivery::sender(&gone[0], Duration::from_secs(3));
     assert!(sender.send("1.2.3", &objects).await.is_err());
@@ -472,7 +472,7 @@ async fn a_dimse_report_destination_delivers_by_c_store() {
 
 #[tokio::test]
 async fn orthanc_pushes_a_study_by_c_store() {
-    if !have("Orthanc") {
+    if peer("Orthanc").is_none() {
         return;
     }
     let data = temp_dir("dimse-orthanc");
@@ -533,7 +533,7 @@ fn hold_association(addr: SocketAddr) -> dicom_ul::ClientAssociation<std::net::T
 
 #[tokio::test]
 async fn sigterm_stops_accepting_and_open_associations_get_the_grace_period() {
-    if !have("echoscu") {
+    if peer("echoscu").is_none() {
         return;
     }
     // Released within the grace period: served to the end, then a prompt exit.

@@ -5,7 +5,7 @@ use ctaflow::engine::result::Edge;
 use ctaflow::engine::trig::HarmonicsSource;
 use ctaflow::engine::{AnalysisOptions, Status, reconstruct};
 
-use crate::phantom::{self, MEAN_FLOW, rel_l2};
+use crate::support::phantom::{self, MEAN_FLOW, rel_l2};
 
 fn strict() -> AnalysisOptions {
     AnalysisOptions {

@@ -12,9 +12,9 @@ use tokio::net::{TcpSocket, TcpStream};
 
 use ctaflow::phantom::writer::StudySpec;
 
-use crate::app::{App, Response, temp_dir};
 use crate::imaging::write_pattern;
-use crate::phantom;
+use crate::support::app::{App, Response, temp_dir};
+use crate::support::phantom;
 
 fn addr(app: &App) -> std::net::SocketAddr {
     app.base.trim_start_matches("http://").parse().unwrap()
@@ -265,7 +265,7 @@ async fn wait_status(app: &App, id: &str, want: &str, within: Duration) -> (Valu
 #[tokio::test]
 async fn cancel_stops_a_running_job_within_a_second_and_the_time_limit_fails_one() {
     let app = App::start(&["--workers", "1"]);
-    let r = app.post_json(&crate::phantom::slow_job()).await;
+    let r = app.post_json(&crate::support::phantom::slow_job()).await;
     assert_eq!(r.status, 202, "{}", r.text);
     let id = r.json()["id"].as_str().unwrap().to_owned();
     wait_status(&app, &id, "running", Duration::from_secs(10)).await;
@@ -296,7 +296,10 @@ async fn cancel_stops_a_running_job_within_a_second_and_the_time_limit_fails_one
     wait_status(&app, &id2, "succeeded", Duration::from_secs(10)).await;
 
     let app = App::start(&["--workers", "1", "--job-timeout-seconds", "1"]);
-    let id = app.post_json(&crate::phantom::slow_job()).await.json()["id"]
+    let id = app
+        .post_json(&crate::support::phantom::slow_job())
+        .await
+        .json()["id"]
         .as_str()
         .unwrap()
         .to_owned();

@@ -1,7 +1,6 @@
 //! One integration-test binary: the CLI, the engine's accuracy against
 //! ground truth from the forward solver, and the HTTP service.
 
-mod app;
 mod appearance;
 mod chaos;
 mod cli;
@@ -10,7 +9,6 @@ mod dashboard;
 mod dicomweb;
 mod dicomweb_peers;
 mod dimse;
-mod dimse_peers;
 mod engine;
 mod errormodel;
 mod fuzz;
@@ -18,15 +16,12 @@ mod hardening;
 mod imaging;
 mod information;
 mod openapi;
-mod orthanc;
-mod peers;
-mod phantom;
 mod render;
-mod report_peers;
 mod reports;
 mod robust;
 mod schemathesis;
 mod segmentation;
 mod service;
 mod studies;
+mod support;
 mod windowed;

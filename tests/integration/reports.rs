@@ -12,10 +12,10 @@ use serde_json::Value;
 use ctaflow::phantom::render::{RenderSpec, Renderer};
 use ctaflow::phantom::tube::PhantomSpec;
 
-use crate::app::free_port;
-use crate::app::{App, temp_dir};
-use crate::orthanc::Orthanc;
-use crate::report_peers::tool;
+use crate::support::app::free_port;
+use crate::support::app::{App, temp_dir};
+use crate::support::orthanc::Orthanc;
+use crate::support::peers::{peer, tool};
 
 const BOUNDARY: &str = "ctaflow-report-test-boundary";
 
@@ -342,6 +342,19 @@ fn check_sr(path: &Path, result: &Value) {
 
 #[tokio::test]
 async fn a_finished_study_analysis_reports_as_sr_and_pdf_read_by_dcmtk_poppler_and_orthanc() {
+    let peers = [
+        "Orthanc",
+        "dsrdump",
+        "dcm2pdf",
+        "dcmdump",
+        "dciodvfy",
+        "pdfinfo",
+        "pdftotext",
+        "pdftoppm",
+    ];
+    if !peers.iter().all(|p| peer(p).is_some()) {
+        return;
+    }
     let orthanc = Orthanc::start(serde_json::json!({})).await;
     let dest = format!("pacs={}", orthanc.stow_url());
     let app = App::start(&["--workers", "1", "--report-destination", &dest]);
@@ -523,6 +536,9 @@ fn dicom_uid(path: &Path) -> String {
 
 #[tokio::test]
 async fn report_of_an_area_table_unknown_or_unfinished_analysis() {
+    if peer("pdftotext").is_none() {
+        return;
+    }
     // A queued analysis (no workers) has no report yet: 409.
     let idle = App::start(&["--workers", "0"]);
     let table = serde_json::to_value(crate::segmentation::phantom_table(20)).unwrap();
@@ -601,6 +617,9 @@ async fn deliveries_retry_a_dead_destination_and_survive_a_kill_mid_delivery() {
 
 /// The outbox on the store in `db` (PostgreSQL) or SQLite.
 pub async fn deliveries_on(db: Option<&str>) {
+    if peer("Orthanc").is_none() {
+        return;
+    }
     let dead = format!("dead=http://127.0.0.1:{}/dicom-web/studies", free_port());
     let (hole, hole_port) = black_hole();
     let stuck = format!("pacs=http://127.0.0.1:{hole_port}/dicom-web/studies");

@@ -21,7 +21,7 @@ use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use rand_distr::{Distribution, Normal};
 
-use crate::phantom::phantom_with;
+use crate::support::phantom::phantom_with;
 
 const HARMONIC: InflowShape = InflowShape::Harmonic;
 const PHYSIOLOGICAL: InflowShape = InflowShape::Physiological;

@@ -8,8 +8,8 @@
 use std::path::Path;
 use std::process::Command;
 
-use crate::app::App;
-use crate::peers::python;
+use crate::support::app::App;
+use crate::support::peers::python;
 
 const TOKEN: &str = "schemathesis-token";
 

@@ -7,8 +7,8 @@ use serde_json::{Value, json};
 
 use ctaflow::engine::{AnalysisOptions, reconstruct};
 
-use crate::app::{App, temp_dir};
-use crate::phantom;
+use crate::support::app::{App, temp_dir};
+use crate::support::phantom;
 
 fn request_body(table: &ctaflow::engine::AreaTable, options: Value) -> Value {
     json!({"areas": table, "options": options})
@@ -32,7 +32,11 @@ async fn round_trip_list_cancel_and_csv() {
 /// Analyses posted, listed, canceled and read back, on the store in `db`
 /// (PostgreSQL) or SQLite.
 pub async fn round_trip_on(db: Option<&str>) {
-    let app = App::start_on(db, &crate::app::temp_dir("round-trip"), &["--workers", "2"]);
+    let app = App::start_on(
+        db,
+        &crate::support::app::temp_dir("round-trip"),
+        &["--workers", "2"],
+    );
     let table = phantom::table(500.0, 20);
     let body = request_body(&table, json!({"harmonics": 8}));
     let r = app.post_json(&body).await;
@@ -325,7 +329,7 @@ async fn errors_are_problem_json_naming_the_fault() {
             .await
         }
     };
-    let problem = |r: &crate::app::Response, status: u16| {
+    let problem = |r: &crate::support::app::Response, status: u16| {
         assert_eq!(r.status, status, "{}", r.text);
         assert_eq!(r.content_type(), "application/problem+json");
         r.json()

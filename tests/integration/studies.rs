@@ -14,8 +14,8 @@ use ctaflow::phantom::writer::StudySpec;
 use ctaflow::service::archive::Archive;
 use ctaflow::service::store::Store;
 
-use crate::app::{App, Response, temp_dir};
 use crate::imaging::{pattern, small_spec, write_pattern};
+use crate::support::app::{App, Response, temp_dir};
 
 const BOUNDARY: &str = "ctaflow-test-boundary-7c1e";
 

@@ -9,7 +9,7 @@ use std::time::{Duration, Instant};
 
 use serde_json::Value;
 
-use crate::openapi;
+use crate::support::openapi;
 
 pub struct App {
     child: Child,

@@ -1,7 +1,9 @@
 //! Orthanc (Debian `orthanc` + `orthanc-dicomweb`) as a test peer: its own
 //! configuration and storage in a temporary directory, HTTP and DICOM on
 //! free loopback ports, killed on drop. One type for every test that
-//! talks to it, so a fix to how it starts reaches them all.
+//! talks to it, so a fix to how it starts reaches them all. A test asks
+//! `support::peers::peer("Orthanc")` (the binary and the plugin) before
+//! starting one.
 
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Stdio};
@@ -9,10 +11,8 @@ use std::time::{Duration, Instant};
 
 use serde_json::{Value, json};
 
-use crate::app::{free_port, temp_dir};
-use crate::peers::find;
-
-const DICOMWEB_PLUGIN: &str = "/usr/share/orthanc/plugins/libOrthancDicomWeb.so";
+use crate::support::app::{free_port, temp_dir};
+use crate::support::peers::{DICOMWEB_PLUGIN, locate};
 
 /// Attempts before giving up: a port free when chosen can be taken by
 /// another process before Orthanc binds it.
@@ -34,11 +34,8 @@ impl Orthanc {
     /// defaults (objects one level deep, so `{"DicomWeb": {"Servers": …}}`
     /// keeps the plugin enabled), and waits until its REST API answers.
     pub async fn start(settings: Value) -> Orthanc {
-        let binary = find("Orthanc").expect("Orthanc is not installed (.ci/run installs orthanc)");
-        assert!(
-            Path::new(DICOMWEB_PLUGIN).exists(),
-            "{DICOMWEB_PLUGIN} missing: install orthanc-dicomweb (.ci/run does)"
-        );
+        let binary = locate("Orthanc")
+            .expect("Orthanc: the test asks support::peers::peer(\"Orthanc\") first");
         let mut logs = Vec::new();
         for _ in 0..ATTEMPTS {
             match Orthanc::attempt(&binary, &settings).await {

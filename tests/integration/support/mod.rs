@@ -1,0 +1,24 @@
+//! What the tests share; no test module imports another, they all import
+//! from here.
+//!
+//! - `app`: the server under test (the real binary on a free port) and its
+//!   HTTP client; every JSON answer is checked against openapi.yaml
+//!   (`openapi`).
+//! - `peers`: the real peers (DCMTK, dicom3tools, poppler, Chromium,
+//!   Python packages) and the one policy for a missing one;
+//!   `orthanc` and `postgres` start those two servers.
+//! - `fixtures`: studies written as DICOM files, phantom tables, multipart
+//!   bodies, DICOM and log helpers shared by several test files.
+//! - `scenarios`: API scenarios that run on SQLite from their own test
+//!   files and on PostgreSQL from `cluster`.
+//! - the ground truth of the numerical tests: `phantom` (the tube),
+//!   `robust`, `windowed`, `bound` (the Cramér–Rao bound), `anatomy` (the
+//!   rendered phantoms), shared by the tests and the surveys.
+
+pub mod app;
+pub mod browser;
+pub mod openapi;
+pub mod orthanc;
+pub mod peers;
+pub mod phantom;
+pub mod postgres;
