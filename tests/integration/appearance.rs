@@ -635,7 +635,7 @@ async fn a_whole_descending_aorta_posted_by_stow_rs_gives_its_wave_speed() {
     use ctaflow::engine::result::Robust;
 
     let (p, a) = whole_aorta(15.0, 2.0, 11);
-    let files = crate::studies::read(
+    let files = crate::support::fixtures::read(
         &a.write_study(&crate::support::app::temp_dir("aorta-files"))
             .unwrap(),
     );
@@ -644,7 +644,7 @@ async fn a_whole_descending_aorta_posted_by_stow_rs_gives_its_wave_speed() {
         &["--workers", "1"],
     );
     for chunk in files.chunks(300) {
-        let res = crate::studies::stow(&app, chunk).await;
+        let res = crate::support::studies::stow(&app, chunk).await;
         assert_eq!(res.status, 200, "{}", res.text);
     }
     let uid = a.study().study_uid();

@@ -8,7 +8,7 @@
 //! Long (100 kills by default, `CHAOS_KILLS` to change): run with
 //! `cargo test --release --test integration chaos -- --ignored --nocapture`.
 
-use std::collections::{HashMap, HashSet};
+use std::collections::HashSet;
 use std::path::PathBuf;
 use std::process::Command;
 use std::sync::{Arc, Mutex};
@@ -18,9 +18,10 @@ use serde_json::{Value, json};
 
 use ctaflow::phantom::StudySpec;
 
-use crate::dimse::{assert_same_instances, files_under, instance_uid, stored};
-use crate::imaging::write_pattern;
+use crate::support::app::count_by_job;
 use crate::support::app::{App, temp_dir};
+use crate::support::dicom::{assert_same_instances, files_under, instance_uid, stored};
+use crate::support::fixtures::write_pattern;
 use crate::support::peers::peer;
 use crate::support::phantom;
 
@@ -138,21 +139,6 @@ fn store_scu(addr: std::net::SocketAddr, tag: String, accepted: Arc<Mutex<Accept
             return;
         }
     }
-}
-
-/// How many times each job logged `message`.
-pub fn count_by_job(logs: &[String], message: &str) -> HashMap<String, usize> {
-    let mut count: HashMap<String, usize> = HashMap::new();
-    for line in logs {
-        if let Ok(v) = serde_json::from_str::<Value>(line)
-            && v["message"] == message
-        {
-            *count
-                .entry(v["job"].as_str().unwrap_or_default().to_owned())
-                .or_default() += 1;
-        }
-    }
-    count
 }
 
 const ARGS: &[&str] = &[

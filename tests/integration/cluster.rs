@@ -13,10 +13,10 @@ use serde_json::{Value, json};
 use ctaflow::phantom::StudySpec;
 use ctaflow::service::store::{Backend, Outcome, Store, Summary};
 
-use crate::chaos::count_by_job;
-use crate::dimse::{assert_same_instances, files_under, stored};
-use crate::imaging::write_pattern;
+use crate::support::app::count_by_job;
 use crate::support::app::{App, temp_dir};
+use crate::support::dicom::{assert_same_instances, files_under, stored};
+use crate::support::fixtures::write_pattern;
 use crate::support::peers::peer;
 use crate::support::postgres::Postgres;
 
@@ -506,14 +506,17 @@ async fn a_transfer_on_one_server_holds_its_study_on_the_others() {
     let dir = temp_dir("arriving-cluster");
     let a = App::start_in(&dir, &arrival_args(&pg, true));
     let b = App::start_in(&dir, &arrival_args(&pg, false));
-    let spec = crate::imaging::small_spec("arriving-cluster");
+    let spec = crate::support::fixtures::small_spec("arriving-cluster");
     let files = write_pattern(&spec, &temp_dir("arriving-cluster-files"));
     let uid = spec.study_uid();
-    let mut association = crate::dimse::store_association(a.dicom.unwrap(), &files[0]);
+    let mut association = crate::support::dicom::store_association(a.dicom.unwrap(), &files[0]);
     for (i, f) in files.iter().enumerate() {
-        assert_eq!(crate::dimse::store_on(&mut association, i as u16 + 1, f), 0);
+        assert_eq!(
+            crate::support::dicom::store_on(&mut association, i as u16 + 1, f),
+            0
+        );
     }
-    crate::studies::assert_arriving_once_all_are_stored(&b, &uid, files.len()).await;
+    crate::support::studies::assert_arriving_once_all_are_stored(&b, &uid, files.len()).await;
     // Idle past the stamps' renewal and twice the quiet period.
     tokio::time::sleep(Duration::from_millis(4500)).await;
     let view = b.get("/v1/studies/{study_uid}", &[&uid]).await.json();
@@ -522,8 +525,8 @@ async fn a_transfer_on_one_server_holds_its_study_on_the_others() {
     assert_eq!(list["items"].as_array().unwrap().len(), 0, "{list}");
 
     association.release().expect("a released association");
-    crate::studies::assert_complete_once_settled(&b, &uid, Duration::from_secs(5)).await;
-    crate::studies::wait_for_automatic_analysis(&a, &uid).await;
+    crate::support::studies::assert_complete_once_settled(&b, &uid, Duration::from_secs(5)).await;
+    crate::support::studies::wait_for_automatic_analysis(&a, &uid).await;
     tokio::time::sleep(Duration::from_secs(2)).await;
     let list = b.get("/v1/analyses", &[]).await.json();
     assert_eq!(
@@ -546,18 +549,24 @@ async fn a_study_held_by_two_servers_waits_for_both() {
     let dir = temp_dir("holders-cluster");
     let a = App::start_in(&dir, &arrival_args(&pg, true));
     let b = App::start_in(&dir, &arrival_args(&pg, true));
-    let spec = crate::imaging::small_spec("holders-cluster");
+    let spec = crate::support::fixtures::small_spec("holders-cluster");
     let files = write_pattern(&spec, &temp_dir("holders-cluster-files"));
     let uid = spec.study_uid();
     let half = files.len() / 2;
     // B first, then A: A's stamp is the last written when A's ends.
-    let mut on_b = crate::dimse::store_association(b.dicom.unwrap(), &files[half]);
+    let mut on_b = crate::support::dicom::store_association(b.dicom.unwrap(), &files[half]);
     for (i, f) in files[half..].iter().enumerate() {
-        assert_eq!(crate::dimse::store_on(&mut on_b, i as u16 + 1, f), 0);
+        assert_eq!(
+            crate::support::dicom::store_on(&mut on_b, i as u16 + 1, f),
+            0
+        );
     }
-    let mut on_a = crate::dimse::store_association(a.dicom.unwrap(), &files[0]);
+    let mut on_a = crate::support::dicom::store_association(a.dicom.unwrap(), &files[0]);
     for (i, f) in files[..half].iter().enumerate() {
-        assert_eq!(crate::dimse::store_on(&mut on_a, i as u16 + 1, f), 0);
+        assert_eq!(
+            crate::support::dicom::store_on(&mut on_a, i as u16 + 1, f),
+            0
+        );
     }
     on_a.release().expect("a released association");
     for _ in 0..10 {
@@ -573,7 +582,7 @@ async fn a_study_held_by_two_servers_waits_for_both() {
     let list = a.get("/v1/analyses", &[]).await.json();
     assert_eq!(list["items"].as_array().unwrap().len(), 0, "{list}");
     on_b.release().expect("a released association");
-    crate::studies::assert_complete_once_settled(&a, &uid, Duration::from_secs(5)).await;
+    crate::support::studies::assert_complete_once_settled(&a, &uid, Duration::from_secs(5)).await;
 }
 
 /// The API tests that exercise the store most, on PostgreSQL: the same

@@ -325,7 +325,7 @@ async fn dashboard_uploads_a_table_and_shows_figures_and_plots() {
     let study_dir = dir.join("study");
     let renderer = ctaflow::phantom::render::Renderer::new(
         &ctaflow::phantom::render::RenderSpec::default(),
-        &crate::segmentation::phantom_table(10),
+        &crate::support::fixtures::phantom_table(10),
     )
     .unwrap();
     let files = renderer.write_study(&study_dir).unwrap();

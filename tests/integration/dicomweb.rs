@@ -4,16 +4,16 @@
 //! small rules (one Authorization header, limit range).
 
 use std::io::Write;
-use std::path::{Path, PathBuf};
 
-use dicom_core::{DataElement, PrimitiveValue, VR};
+use dicom_core::VR;
 use dicom_dictionary_std::tags;
 use serde_json::Value;
 
 use ctaflow::phantom::writer::StudySpec;
 
-use crate::imaging::write_pattern;
 use crate::support::app::{App, Response, temp_dir};
+use crate::support::fixtures::write_pattern;
+use crate::support::fixtures::{retag, two_studies};
 use crate::support::openapi;
 
 /// A request with extra headers; the response is checked against openapi.yaml.
@@ -76,54 +76,6 @@ async fn stow(app: &App, boundary: &str, parts: &[(Option<&str>, &[u8])]) -> Res
         Some(related(boundary, parts)),
     )
     .await
-}
-
-/// Rewrites attributes of a written file (what a real scanner would set).
-fn retag(path: &Path, values: &[(dicom_core::Tag, VR, &str)]) {
-    let mut obj = dicom_object::open_file(path).unwrap();
-    for (tag, vr, v) in values {
-        obj.put(DataElement::new(*tag, *vr, PrimitiveValue::from(*v)));
-    }
-    obj.write_to_file(path).unwrap();
-}
-
-/// Two small studies of two patients, with the attributes QIDO-RS matches on.
-pub fn two_studies(seed: &str) -> (StudySpec, Vec<PathBuf>, StudySpec, Vec<PathBuf>) {
-    let mut a = StudySpec::axial(&format!("{seed}-a"), 8, 8, 2);
-    a.phases_percent = vec![0.0, 40.0, 80.0];
-    let pa = write_pattern(&a, &temp_dir(&format!("{seed}-a")));
-    for p in &pa {
-        retag(
-            p,
-            &[
-                (tags::PATIENT_NAME, VR::PN, "Doe^Jane"),
-                (tags::PATIENT_ID, VR::LO, "PID-A"),
-                (tags::STUDY_DATE, VR::DA, "20240115"),
-                (tags::STUDY_TIME, VR::TM, "101500"),
-                (tags::ACCESSION_NUMBER, VR::SH, "ACC-1"),
-                (tags::STUDY_ID, VR::SH, "S1"),
-                (tags::REFERRING_PHYSICIAN_NAME, VR::PN, "House^Gregory"),
-                (tags::STUDY_DESCRIPTION, VR::LO, "CTA 4D"),
-            ],
-        );
-    }
-    let mut b = StudySpec::axial(&format!("{seed}-b"), 8, 8, 2);
-    b.phases_percent = vec![0.0];
-    let pb = write_pattern(&b, &temp_dir(&format!("{seed}-b")));
-    for p in &pb {
-        retag(
-            p,
-            &[
-                (tags::PATIENT_NAME, VR::PN, "Roe^Richard"),
-                (tags::PATIENT_ID, VR::LO, "PID-B"),
-                (tags::STUDY_DATE, VR::DA, "20250301"),
-                (tags::STUDY_TIME, VR::TM, "0800"),
-                (tags::ACCESSION_NUMBER, VR::SH, "ACC-2"),
-                (tags::MODALITY, VR::CS, "MR"),
-            ],
-        );
-    }
-    (a, pa, b, pb)
 }
 
 fn uids(r: &Response, tag: &str) -> Vec<String> {

@@ -13,8 +13,8 @@ use sha2::{Digest, Sha256};
 use ctaflow::service::archive::Archive;
 use ctaflow::service::store::Store;
 
-use crate::dicomweb::two_studies;
 use crate::support::app::{App, temp_dir};
+use crate::support::fixtures::two_studies;
 use crate::support::orthanc::Orthanc;
 use crate::support::peers::{peer, python};
 

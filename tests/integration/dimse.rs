@@ -7,14 +7,17 @@ use std::net::SocketAddr;
 use std::path::{Path, PathBuf};
 use std::time::Duration;
 
-use dicom_dictionary_std::tags;
 use serde_json::json;
 
 use ctaflow::phantom::writer::write_slice;
 use ctaflow::service::dimse::{Peer, send};
 
-use crate::imaging::{small_spec, write_pattern};
 use crate::support::app::{App, temp_dir};
+use crate::support::dicom::{
+    assert_same_instances, dataset_bytes, files_under, instance_uid, store_association, store_on,
+    stored,
+};
+use crate::support::fixtures::{small_spec, write_pattern};
 use crate::support::orthanc::Orthanc;
 use crate::support::peers::{peer, run, storescp};
 
@@ -44,79 +47,6 @@ fn storescu_with(
     args.extend(files.iter().map(|f| f.display().to_string()));
     let args: Vec<&str> = args.iter().map(String::as_str).collect();
     run("storescu", &args)
-}
-
-/// The data set of a Part 10 file: what follows the meta group, whose
-/// length its first element (0002,0000) gives.
-fn dataset_bytes(path: &Path) -> Vec<u8> {
-    let b = std::fs::read(path).unwrap();
-    assert_eq!(&b[128..132], b"DICM", "{}", path.display());
-    assert_eq!(
-        &b[132..138],
-        &[2, 0, 0, 0, b'U', b'L'],
-        "{}",
-        path.display()
-    );
-    let group = u32::from_le_bytes(b[140..144].try_into().unwrap()) as usize;
-    b[144 + group..].to_vec()
-}
-
-pub fn instance_uid(path: &Path) -> String {
-    let obj = dicom_object::open_file(path).unwrap();
-    obj.element(tags::SOP_INSTANCE_UID)
-        .unwrap()
-        .to_str()
-        .unwrap()
-        .trim_end_matches('\0')
-        .to_owned()
-}
-
-fn transfer_syntax(path: &Path) -> String {
-    let obj = dicom_object::open_file(path).unwrap();
-    obj.meta().transfer_syntax().to_owned()
-}
-
-pub fn files_under(dir: &Path) -> Vec<PathBuf> {
-    let mut out = Vec::new();
-    for e in std::fs::read_dir(dir).into_iter().flatten().flatten() {
-        let p = e.path();
-        if p.is_dir() {
-            out.extend(files_under(&p));
-        } else {
-            out.push(p);
-        }
-    }
-    out
-}
-
-/// The server's stored files by SOP Instance UID.
-pub fn stored(data_dir: &Path) -> HashMap<String, PathBuf> {
-    files_under(&data_dir.join("instances"))
-        .into_iter()
-        .map(|p| (instance_uid(&p), p))
-        .collect()
-}
-
-/// Every sent file is stored once, with the same data set: byte for byte
-/// when the transfer syntax was kept, element for element otherwise.
-pub fn assert_same_instances(sent: &[PathBuf], stored: &HashMap<String, PathBuf>) {
-    for f in sent {
-        let uid = instance_uid(f);
-        let s = stored
-            .get(&uid)
-            .unwrap_or_else(|| panic!("{} not stored", f.display()));
-        if transfer_syntax(f) == transfer_syntax(s) {
-            assert!(
-                dataset_bytes(f) == dataset_bytes(s),
-                "{} stored with other bytes",
-                f.display()
-            );
-        } else {
-            let a = dicom_object::open_file(f).unwrap().into_inner();
-            let b = dicom_object::open_file(s).unwrap().into_inner();
-            assert!(a == b, "{} stored with another data set", f.display());
-        }
-    }
 }
 
 fn dicom_app(data: &Path, extra: &[&str]) -> App {
@@ -586,69 +516,6 @@ async fn sigterm_stops_accepting_and_open_associations_get_the_grace_period() {
     );
 }
 
-/// An association for storing files like `sample` (its SOP class and
-/// transfer syntax).
-pub(crate) fn store_association(
-    addr: SocketAddr,
-    sample: &Path,
-) -> dicom_ul::ClientAssociation<std::net::TcpStream> {
-    let class = dicom_object::open_file(sample)
-        .unwrap()
-        .meta()
-        .media_storage_sop_class_uid()
-        .trim_end_matches('\0')
-        .to_owned();
-    dicom_ul::ClientAssociationOptions::new()
-        .calling_ae_title("MODALITY")
-        .called_ae_title("CTAFLOW")
-        .with_presentation_context(class, vec![transfer_syntax(sample)])
-        .establish(addr)
-        .expect("an association")
-}
-
-/// One C-STORE on an open association: the command, the data set in P-DATA
-/// PDUs of at most the acceptor's length, and the response's status.
-pub(crate) fn store_on(
-    association: &mut dicom_ul::ClientAssociation<std::net::TcpStream>,
-    message_id: u16,
-    path: &Path,
-) -> u16 {
-    use ctaflow::service::dimse::command;
-    use dicom_ul::pdu::{PDataValue, PDataValueType, Pdu};
-    let class = dicom_object::open_file(path)
-        .unwrap()
-        .meta()
-        .media_storage_sop_class_uid()
-        .trim_end_matches('\0')
-        .to_owned();
-    let context = association.presentation_contexts()[0].id;
-    let pdv = |value_type, is_last, data| Pdu::PData {
-        data: vec![PDataValue {
-            presentation_context_id: context,
-            value_type,
-            is_last,
-            data,
-        }],
-    };
-    let cmd = command::store_request(message_id, &class, &instance_uid(path));
-    association
-        .send(&pdv(PDataValueType::Command, true, cmd))
-        .unwrap();
-    let data = dataset_bytes(path);
-    let chunk = (association.acceptor_max_pdu_length() as usize - 6).clamp(1024, 1 << 20);
-    let pieces: Vec<&[u8]> = data.chunks(chunk).collect();
-    for (i, piece) in pieces.iter().enumerate() {
-        let last = i + 1 == pieces.len();
-        association
-            .send(&pdv(PDataValueType::Data, last, piece.to_vec()))
-            .unwrap();
-    }
-    match association.receive().unwrap() {
-        Pdu::PData { data } => command::parse_response(&data[0].data).unwrap().status,
-        other => panic!("no C-STORE response but {other:?}"),
-    }
-}
-
 /// An association that has stored every instance of a study's grid but is
 /// still open may bring more: the study is `arriving`, not complete, its
 /// analysis is refused and the quiet period starts none; the release makes
@@ -664,7 +531,8 @@ async fn a_study_is_arriving_while_its_association_is_open() {
     for (i, f) in files.iter().enumerate() {
         assert_eq!(store_on(&mut association, i as u16 + 1, f), 0, "{i}");
     }
-    let detail = crate::studies::assert_arriving_once_all_are_stored(&app, &uid, files.len()).await;
+    let detail =
+        crate::support::studies::assert_arriving_once_all_are_stored(&app, &uid, files.len()).await;
     assert!(detail.contains("DIMSE association"), "{detail}");
     // Idle between sends for twice the quiet period: not analysed.
     tokio::time::sleep(Duration::from_millis(2500)).await;
@@ -672,6 +540,7 @@ async fn a_study_is_arriving_while_its_association_is_open() {
     assert_eq!(list["items"].as_array().unwrap().len(), 0, "{list}");
 
     association.release().expect("a released association");
-    crate::studies::assert_complete_once_settled(&app, &uid, Duration::from_secs(10)).await;
-    crate::studies::wait_for_automatic_analysis(&app, &uid).await;
+    crate::support::studies::assert_complete_once_settled(&app, &uid, Duration::from_secs(10))
+        .await;
+    crate::support::studies::wait_for_automatic_analysis(&app, &uid).await;
 }

@@ -12,8 +12,8 @@ use tokio::net::{TcpSocket, TcpStream};
 
 use ctaflow::phantom::writer::StudySpec;
 
-use crate::imaging::write_pattern;
 use crate::support::app::{App, Response, temp_dir};
+use crate::support::fixtures::write_pattern;
 use crate::support::phantom;
 
 fn addr(app: &App) -> std::net::SocketAddr {

@@ -5,34 +5,10 @@
 use std::collections::HashMap;
 use std::path::{Path, PathBuf};
 
+use crate::support::fixtures::{pattern, small_spec, write_pattern};
 use ctaflow::imaging::layout::{PhaseSource, StudyLayout};
 use ctaflow::imaging::{InstanceError, InstanceMeta, Volume4D, read_instance, read_instance_bytes};
-use ctaflow::phantom::writer::{PhaseTagging, StudySpec, write_study};
-
-/// A voxel value that differs with every index, negative values included.
-pub fn pattern(phase: usize, slice: usize, row: usize, column: usize) -> i16 {
-    (((phase * 7919 + slice * 104_729 + row * 31 + column * 17) % 3000) as i16) - 1000
-}
-
-pub fn small_spec(seed: &str) -> StudySpec {
-    let mut spec = StudySpec::axial(seed, 12, 16, 5);
-    // A tilted, off-axis stack: sorting must follow the normal, not z.
-    let a = 0.3f64;
-    spec.orientation = [1.0, 0.0, 0.0, 0.0, a.cos(), a.sin()];
-    spec.pixel_spacing_mm = [0.8, 0.6];
-    spec.slice_spacing_mm = 1.25;
-    spec
-}
-
-pub fn write_pattern(spec: &StudySpec, dir: &Path) -> Vec<PathBuf> {
-    let (rows, columns) = (spec.rows as usize, spec.columns as usize);
-    write_study(spec, dir, |p, s| {
-        (0..rows * columns)
-            .map(|i| pattern(p, s, i / columns, i % columns))
-            .collect()
-    })
-    .expect("write the study")
-}
+use ctaflow::phantom::writer::{PhaseTagging, StudySpec};
 
 fn read_all(paths: &[PathBuf]) -> (Vec<InstanceMeta>, HashMap<String, PathBuf>) {
     let mut metas = Vec::new();

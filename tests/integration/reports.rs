@@ -541,7 +541,7 @@ async fn report_of_an_area_table_unknown_or_unfinished_analysis() {
     }
     // A queued analysis (no workers) has no report yet: 409.
     let idle = App::start(&["--workers", "0"]);
-    let table = serde_json::to_value(crate::segmentation::phantom_table(20)).unwrap();
+    let table = serde_json::to_value(crate::support::fixtures::phantom_table(20)).unwrap();
     let res = idle.post_json(&serde_json::json!({"areas": table})).await;
     let queued = res.json()["id"].as_str().unwrap().to_owned();
     for route in [

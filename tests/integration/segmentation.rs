@@ -2,21 +2,10 @@
 //! S(t, x) comes from the engine's forward solver: the areas the snake and
 //! the perpendicular cut measure are compared with the truth.
 
-use ctaflow::engine::AreaTable;
+use crate::support::fixtures::phantom_table;
 use ctaflow::imaging::layout::Geometry;
 use ctaflow::imaging::measure::{Measurement, SegmentRequest, StudyGrid, measure};
 use ctaflow::phantom::render::{RenderSpec, Renderer};
-use ctaflow::phantom::tube::PhantomSpec;
-
-pub fn phantom_table(phases: usize) -> AreaTable {
-    PhantomSpec {
-        phases,
-        ..PhantomSpec::default()
-    }
-    .build()
-    .expect("phantom")
-    .table
-}
 
 fn geometry(r: &Renderer) -> Geometry {
     let spec = r.spec();

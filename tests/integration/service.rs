@@ -584,7 +584,7 @@ async fn killed_server_loses_no_job_and_runs_none_twice() {
     // line follows the commit, so a kill between the two loses the line of
     // a job the first server did finish: such a job was running there and
     // never ran in the second.
-    let events = crate::chaos::count_by_job;
+    let events = crate::support::app::count_by_job;
     let logs_second = second.logs();
     let (finished_first, finished_second) = (
         events(&logs_first, "job finished"),

@@ -1,6 +1,7 @@
 //! Starts the real binary on a free port with a temporary data dir, and
 //! speaks HTTP to it. Every JSON response is checked against openapi.yaml.
 
+use std::collections::HashMap;
 use std::io::{BufRead, BufReader};
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Stdio};
@@ -300,4 +301,19 @@ impl Drop for App {
     fn drop(&mut self) {
         self.kill();
     }
+}
+
+/// How many times each job logged `message`.
+pub fn count_by_job(logs: &[String], message: &str) -> HashMap<String, usize> {
+    let mut count: HashMap<String, usize> = HashMap::new();
+    for line in logs {
+        if let Ok(v) = serde_json::from_str::<Value>(line)
+            && v["message"] == message
+        {
+            *count
+                .entry(v["job"].as_str().unwrap_or_default().to_owned())
+                .or_default() += 1;
+        }
+    }
+    count
 }

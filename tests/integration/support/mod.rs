@@ -17,8 +17,11 @@
 
 pub mod app;
 pub mod browser;
+pub mod dicom;
+pub mod fixtures;
 pub mod openapi;
 pub mod orthanc;
 pub mod peers;
 pub mod phantom;
 pub mod postgres;
+pub mod studies;
