@@ -602,11 +602,11 @@ async fn the_api_answers_the_same_on_postgresql() {
         pg.database("outbox").await,
     );
     tokio::join!(
-        crate::dicomweb::qido_searches_on(Some(&qido)),
-        crate::dicomweb::wado_retrieves_on(Some(&wado)),
-        crate::dicomweb::corrections_on(Some(&corrections)),
-        crate::service::round_trip_on(Some(&round_trip)),
-        crate::service::posted_twice_on(Some(&twice)),
-        crate::reports::deliveries_on(Some(&outbox)),
+        crate::support::scenarios::dicomweb::qido_searches_on(Some(&qido)),
+        crate::support::scenarios::dicomweb::wado_retrieves_on(Some(&wado)),
+        crate::support::scenarios::dicomweb::corrections_on(Some(&corrections)),
+        crate::support::scenarios::service::round_trip_on(Some(&round_trip)),
+        crate::support::scenarios::service::posted_twice_on(Some(&twice)),
+        crate::support::scenarios::reports::deliveries_on(Some(&outbox)),
     );
 }

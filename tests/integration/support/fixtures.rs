@@ -7,12 +7,14 @@ use std::path::{Path, PathBuf};
 
 use dicom_core::{DataElement, PrimitiveValue, VR};
 use dicom_dictionary_std::tags;
+use serde_json::{Value, json};
 
 use ctaflow::engine::AreaTable;
 use ctaflow::phantom::tube::PhantomSpec;
 use ctaflow::phantom::writer::{StudySpec, write_study};
 
 use crate::support::app::temp_dir;
+use crate::support::phantom;
 
 /// A voxel value that differs with every index, negative values included.
 pub fn pattern(phase: usize, slice: usize, row: usize, column: usize) -> i16 {
@@ -99,4 +101,18 @@ pub fn phantom_table(phases: usize) -> AreaTable {
 
 pub fn read(paths: &[PathBuf]) -> Vec<Vec<u8>> {
     paths.iter().map(|p| std::fs::read(p).unwrap()).collect()
+}
+
+pub fn request_body(table: &ctaflow::engine::AreaTable, options: Value) -> Value {
+    json!({"areas": table, "options": options})
+}
+
+/// A small table (3 cm) so that many jobs are cheap.
+pub fn small_table() -> ctaflow::engine::AreaTable {
+    let mut t = phantom::table(500.0, 20);
+    t.positions_cm.truncate(31);
+    for row in &mut t.areas_cm2 {
+        row.truncate(31);
+    }
+    t
 }

@@ -18,10 +18,12 @@
 pub mod app;
 pub mod browser;
 pub mod dicom;
+pub mod dicomweb;
 pub mod fixtures;
 pub mod openapi;
 pub mod orthanc;
 pub mod peers;
 pub mod phantom;
 pub mod postgres;
+pub mod scenarios;
 pub mod studies;

@@ -1,13 +1,19 @@
 //! A study sent to the server under test and its arrival watched: STOW-RS
 //! of files' bytes, and the waits for a study to be arriving, complete and
-//! analysed automatically.
+//! analysed automatically; a rendered phantom study analysed to the end
+//! (for the reports).
 
 use std::io::Write;
 use std::time::Duration;
 
 use reqwest::Method;
 
-use crate::support::app::{App, Response};
+use serde_json::Value;
+
+use ctaflow::phantom::render::{RenderSpec, Renderer};
+use ctaflow::phantom::tube::PhantomSpec;
+
+use crate::support::app::{App, Response, temp_dir};
 
 pub const BOUNDARY: &str = "ctaflow-test-boundary-7c1e";
 
@@ -110,4 +116,65 @@ pub async fn wait_for_automatic_analysis(app: &App, uid: &str) {
         );
         tokio::time::sleep(Duration::from_millis(200)).await;
     }
+}
+
+/// A small rendered phantom study: 10 phases, a 4 cm segment.
+pub fn phantom_study() -> (Renderer, Vec<Vec<u8>>) {
+    let table = PhantomSpec {
+        phases: 10,
+        segment_length_cm: 4.0,
+        ..PhantomSpec::default()
+    }
+    .build()
+    .expect("phantom")
+    .table;
+    let spec = RenderSpec {
+        margin_mm: 4.0,
+        ..RenderSpec::default()
+    };
+    let r = Renderer::new(&spec, &table).expect("renderer");
+    let dir = temp_dir("report-study");
+    let files = r
+        .write_study(&dir)
+        .expect("write the study")
+        .iter()
+        .map(|p| std::fs::read(p).unwrap())
+        .collect();
+    (r, files)
+}
+
+/// Posts the phantom study and analyses it; returns (id, study_uid, analysis JSON).
+pub async fn finished_study_analysis(app: &App) -> (String, String, Value) {
+    let (r, files) = phantom_study();
+    let ct = format!("multipart/related; type=\"application/dicom\"; boundary={BOUNDARY}");
+    for chunk in files.chunks(200) {
+        let res = app
+            .send(
+                reqwest::Method::POST,
+                "/dicomweb/studies",
+                &[],
+                "",
+                Some((&ct, related_body(chunk))),
+                None,
+            )
+            .await;
+        assert_eq!(res.status, 200, "{}", res.text);
+    }
+    let study = r.study().study_uid();
+    let body = serde_json::json!({"seed_mm": r.seed_mm(), "segment": {"length_cm": 3.5}});
+    let res = app
+        .send(
+            reqwest::Method::POST,
+            "/v1/studies/{study_uid}/analyses",
+            &[&study],
+            "",
+            Some(("application/json", serde_json::to_vec(&body).unwrap())),
+            None,
+        )
+        .await;
+    assert_eq!(res.status, 202, "{}", res.text);
+    let id = res.json()["id"].as_str().unwrap().to_owned();
+    let a = app.wait_done(&id, Duration::from_secs(180)).await;
+    assert_eq!(a["status"], "succeeded", "{}", a["error"]);
+    (id, study, a)
 }
