@@ -3,279 +3,15 @@
 //! centerlines, correlated noise, wide point spread), rendered by point
 //! sampling independently of the tube renderer, against their known S(t, x).
 
-use ctaflow::engine::AreaTable;
+use crate::support::appearance::{
+    errors, lumen_alone, matrix, measure_anatomy, try_measure_anatomy, wave_table, whole_aorta_as,
+    whole_aorta_spec,
+};
+use crate::support::env;
 use ctaflow::engine::window::WindowShape;
-use ctaflow::imaging::layout::Geometry;
-use ctaflow::imaging::measure::{Measurement, SegmentRequest, StudyGrid, measure};
-use ctaflow::phantom::anatomy::{Anatomy, AnatomySpec, PixelModel};
+use ctaflow::imaging::measure::SegmentRequest;
+use ctaflow::phantom::anatomy::{Anatomy, AnatomySpec};
 use ctaflow::phantom::tube::{InflowShape, Phantom};
-
-/// A travelling wave: S = S0 (1 + 0.08 cos 2 pi (t - x / c)), c = 5 m/s,
-/// over `length_cm` every mm, at `phases` phases.
-pub fn wave_table(phases: usize, length_cm: f64, s0: f64) -> AreaTable {
-    let n = (length_cm * 10.0).round() as usize + 1;
-    let positions_cm: Vec<f64> = (0..n).map(|j| j as f64 / 10.0).collect();
-    let ph: Vec<f64> = (0..phases).map(|p| p as f64 / phases as f64).collect();
-    let areas_cm2 = ph
-        .iter()
-        .map(|t| {
-            positions_cm
-                .iter()
-                .map(|x| s0 * (1.0 + 0.08 * (std::f64::consts::TAU * (t - x / 500.0)).cos()))
-                .collect()
-        })
-        .collect();
-    AreaTable {
-        heart_rate_bpm: 60.0,
-        phases: ph,
-        positions_cm,
-        areas_cm2,
-        temporal_window_s: None,
-        error_correlation_mm: None,
-        area_error_sd_cm2: None,
-    }
-}
-
-pub fn measure_anatomy(a: &Anatomy, request: &SegmentRequest) -> Measurement {
-    try_measure_anatomy(a, request).expect("measure")
-}
-
-pub fn try_measure_anatomy(
-    a: &Anatomy,
-    request: &SegmentRequest,
-) -> Result<Measurement, ctaflow::imaging::measure::MeasureError> {
-    measure_anatomy_with(a, request, &mut |p| Ok(a.render_phase(p)))
-}
-
-/// Measures the anatomy's study grid from the phases `load` gives (the
-/// renderer's own, or noise draws over a kept rendering).
-pub fn measure_anatomy_with(
-    a: &Anatomy,
-    request: &SegmentRequest,
-    load: &mut dyn FnMut(usize) -> Result<Vec<i16>, ctaflow::imaging::volume::VolumeError>,
-) -> Result<Measurement, ctaflow::imaging::measure::MeasureError> {
-    let spec = a.spec();
-    let positions: Vec<[f64; 3]> = (0..a.slices()).map(|k| a.slice_position_mm(k)).collect();
-    let g = Geometry {
-        rows: spec.rows,
-        columns: spec.columns,
-        pixel_spacing_mm: [spec.pixel_spacing_mm; 2],
-        orientation: [1.0, 0.0, 0.0, 0.0, 1.0, 0.0],
-        normal: [0.0, 0.0, 1.0],
-        slice_spacing_mm: Some(spec.slice_spacing_mm),
-        slice_offsets_mm: positions.iter().map(|p| p[2]).collect(),
-        frame_of_reference_uid: None,
-    };
-    let phases: Vec<f64> = a.table().phases.iter().map(|p| p * 100.0).collect();
-    let grid = StudyGrid {
-        geometry: &g,
-        slice_positions_mm: &positions,
-        phases_percent: &phases,
-        heart_rate_bpm: Some(a.table().heart_rate_bpm),
-    };
-    measure(&grid, request, load, &|_, _| true)
-}
-
-#[derive(Debug)]
-pub struct Errors {
-    pub bias: f64,
-    pub mean_abs: f64,
-    pub max_abs: f64,
-    pub positions: usize,
-}
-
-/// Relative area errors position by position; the measured centerline
-/// point is mapped to the phantom's arc length.
-pub fn errors(a: &Anatomy, m: &Measurement) -> Errors {
-    let mut e = Vec::new();
-    for (j, c) in m.centerline_mm.iter().enumerate() {
-        let x = a.position_cm(*c);
-        for p in 0..m.areas.phases.len() {
-            e.push(m.areas.areas_cm2[p][j] / a.area_cm2(p, x) - 1.0);
-        }
-    }
-    let n = e.len() as f64;
-    Errors {
-        bias: e.iter().sum::<f64>() / n,
-        mean_abs: e.iter().map(|v| v.abs()).sum::<f64>() / n,
-        max_abs: e.iter().fold(0.0, |a, v| a.max(v.abs())),
-        positions: m.centerline_mm.len(),
-    }
-}
-
-fn matrix() -> Vec<(&'static str, AnatomySpec)> {
-    let d = || AnatomySpec {
-        sub_px: 3,
-        ..AnatomySpec::default()
-    };
-    let everything = || AnatomySpec {
-        psf_sigma_mm: 0.5,
-        noise_correlation_mm: 0.4,
-        noise_hu: 15.0,
-        axis_ratio: 1.1,
-        axis_deg: 70.0,
-        calcifications: 3,
-        branches: 2,
-        motion_mm: 2.0,
-        curve_radius_mm: -400.0,
-        tilt_deg: 15.0,
-        spine_diameter_mm: 30.0,
-        rows: 160,
-        columns: 160,
-        seed: 7,
-        ..d()
-    };
-    vec![
-        (
-            "plain tube (no wall, fat or lung)",
-            AnatomySpec {
-                wall_mm: 0.0,
-                fat_mm: 0.0,
-                lung_gap_mm: -1.0,
-                ..d()
-            },
-        ),
-        ("wall, fat, lung (default)", d()),
-        (
-            "pixels as point samples of the blurred scene",
-            AnatomySpec {
-                pixel_model: PixelModel::Point,
-                ..d()
-            },
-        ),
-        (
-            "point samples, small branches",
-            AnatomySpec {
-                pixel_model: PixelModel::Point,
-                branches: 3,
-                ..d()
-            },
-        ),
-        (
-            "correlated noise 0.5 mm, 25 HU",
-            AnatomySpec {
-                noise_hu: 25.0,
-                noise_correlation_mm: 0.5,
-                ..d()
-            },
-        ),
-        (
-            "point spread sigma 0.25 mm, lumen 500 HU",
-            AnatomySpec {
-                psf_sigma_mm: 0.25,
-                lumen_hu: 500.0,
-                ..d()
-            },
-        ),
-        (
-            "point spread sigma 0.5 mm (FWHM 1.2 mm)",
-            AnatomySpec {
-                psf_sigma_mm: 0.5,
-                ..d()
-            },
-        ),
-        (
-            "point spread sigma 0.8 mm (out of range)",
-            AnatomySpec {
-                psf_sigma_mm: 0.8,
-                ..d()
-            },
-        ),
-        (
-            "point spread sigma 1.2 mm (out of range)",
-            AnatomySpec {
-                psf_sigma_mm: 1.2,
-                ..d()
-            },
-        ),
-        (
-            "lumen 250 HU, noise 12",
-            AnatomySpec {
-                lumen_hu: 250.0,
-                noise_hu: 12.0,
-                ..d()
-            },
-        ),
-        (
-            "lumen 250 HU, noise 20",
-            AnatomySpec {
-                lumen_hu: 250.0,
-                noise_hu: 20.0,
-                seed: 3,
-                ..d()
-            },
-        ),
-        (
-            "lumen 250 HU, noise 30 correlated over 0.4 mm (noisy)",
-            AnatomySpec {
-                lumen_hu: 250.0,
-                noise_hu: 30.0,
-                noise_correlation_mm: 0.4,
-                ..d()
-            },
-        ),
-        (
-            "elliptical 1.15 at 30 degrees",
-            AnatomySpec {
-                axis_ratio: 1.15,
-                axis_deg: 30.0,
-                ..d()
-            },
-        ),
-        (
-            "calcified plaques",
-            AnatomySpec {
-                calcifications: 4,
-                ..d()
-            },
-        ),
-        ("small branches", AnatomySpec { branches: 3, ..d() }),
-        (
-            "motion 3 mm",
-            AnatomySpec {
-                motion_mm: 3.0,
-                ..d()
-            },
-        ),
-        (
-            "curved R 300 mm, tilt 30",
-            AnatomySpec {
-                curve_radius_mm: 300.0,
-                tilt_deg: 30.0,
-                plane_deg: 60.0,
-                rows: 160,
-                columns: 160,
-                ..d()
-            },
-        ),
-        (
-            "tilt 40",
-            AnatomySpec {
-                tilt_deg: -40.0,
-                rows: 160,
-                columns: 160,
-                ..d()
-            },
-        ),
-        (
-            "spine, 512 x 512",
-            AnatomySpec {
-                rows: 512,
-                columns: 512,
-                spine_diameter_mm: 30.0,
-                ..d()
-            },
-        ),
-        ("everything", everything()),
-        (
-            "everything, pixels as point samples",
-            AnatomySpec {
-                pixel_model: PixelModel::Point,
-                ..everything()
-            },
-        ),
-    ]
-}
 
 /// Measures one rendering and checks it against the targets (bias
 /// and mean |error| <= 1 %, worst position <= 4 %), or, for a rendering
@@ -331,46 +67,6 @@ fn areas_are_right_across_image_appearance_first_half() {
 fn areas_are_right_across_image_appearance_second_half() {
     for (name, spec) in matrix().iter().skip(1).step_by(2) {
         check(name, spec);
-    }
-}
-
-#[test]
-#[ignore = "survey: [SURVEY=name] [SURVEY_SET=json] [SURVEY_LENGTH_CM=cm] cargo test --release --test integration appearance::survey -- --ignored --nocapture"]
-fn survey() {
-    // SURVEY_LENGTH_CM: a longer segment than the matrix's 2 cm, so the
-    // later phases are tracked in several runs.
-    let length = env("SURVEY_LENGTH_CM", 2.0);
-    let table = wave_table(4, length, 4.5);
-    let only = std::env::var("SURVEY").unwrap_or_default();
-    for (name, mut spec) in matrix().into_iter().filter(|(n, _)| n.contains(&only)) {
-        if let Ok(v) = std::env::var("SURVEY_SET") {
-            // SURVEY_SET='{"pixel_model":"box"}': fields over the rendering's.
-            let mut j = serde_json::to_value(&spec).unwrap();
-            for (k, x) in
-                serde_json::from_str::<serde_json::Map<String, serde_json::Value>>(&v).unwrap()
-            {
-                j[k] = x;
-            }
-            spec = serde_json::from_value(j).unwrap();
-        }
-        let a = Anatomy::new(&spec, &table).expect("anatomy");
-        let request = SegmentRequest {
-            seed_mm: Some(a.seed_mm()),
-            length_cm: Some(length),
-            ..SegmentRequest::default()
-        };
-        let m = measure_anatomy(&a, &request);
-        let e = errors(&a, &m);
-        eprintln!(
-            "{name:40} bias {:+.2} % mean |e| {:.2} % max {:.2} % ({} positions) edge sigma {:.2} mm noise bias {:+.2} % warnings {:?}",
-            100.0 * e.bias,
-            100.0 * e.mean_abs,
-            100.0 * e.max_abs,
-            e.positions,
-            m.quality.edge_sigma_mm,
-            100.0 * m.quality.edge_noise_bias,
-            m.warnings
-        );
     }
 }
 
@@ -486,44 +182,6 @@ fn whole_aorta(noise_hu: f64, slice_mm: f64, seed: u64) -> (&'static Phantom, An
     whole_aorta_as(whole_aorta_spec(noise_hu, slice_mm, seed))
 }
 
-fn whole_aorta_as(spec: AnatomySpec) -> (&'static Phantom, Anatomy) {
-    let p = crate::windowed::long_phantom(500.0, InflowShape::Harmonic, 27.0);
-    let mut table = crate::windowed::windowed_table(p, 10, 0.12, WindowShape::Box);
-    table.temporal_window_s = Some(0.12);
-    (p, Anatomy::new(&spec, &table).expect("anatomy"))
-}
-
-/// No wall, fat or lung: the lumen's edge alone.
-fn lumen_alone(spec: &mut AnatomySpec) {
-    (spec.wall_mm, spec.fat_mm, spec.lung_gap_mm) = (0.0, 0.0, -1.0);
-}
-
-fn whole_aorta_spec(noise_hu: f64, slice_mm: f64, seed: u64) -> AnatomySpec {
-    AnatomySpec {
-        rows: 128,
-        columns: 128,
-        pixel_spacing_mm: 0.8,
-        slice_spacing_mm: slice_mm,
-        tilt_deg: -10.0,
-        curve_radius_mm: 600.0,
-        plane_deg: 80.0,
-        margin_below_mm: -15.0,
-        sub_px: 3,
-        noise_hu,
-        seed,
-        pixel_model: PixelModel::Point,
-        ..AnatomySpec::default()
-    }
-}
-
-/// A number from the environment, or `d`: the research probes' settings.
-fn env(k: &str, d: f64) -> f64 {
-    std::env::var(k)
-        .ok()
-        .and_then(|v| v.parse().ok())
-        .unwrap_or(d)
-}
-
 /// A straight aorta along the stack's axis stays put on the pixel grid, so
 /// whatever the images or the segmentation get wrong as a function of the
 /// lumen's radius is the same along the whole segment in every phase, and
@@ -567,7 +225,7 @@ fn a_straight_aorta_on_the_grid_gives_its_wave_speed() {
     };
     let r = reconstruct(&m.areas, &options).expect("reconstruct");
     let rb = r.robust.as_ref().expect("robust");
-    let o = crate::robust::judge(rb, p);
+    let o = crate::support::robust::judge(rb, p);
     println!(
         "straight, noise-free: error shared along the segment {shared:.5} cm² RMS over the phases; c {:?} 90% {:?}, identified {}, Birge {:.1}",
         rb.wave_speed_cm_s, rb.wave_speed_ci90_cm_s, o.identified, o.birge
@@ -575,49 +233,6 @@ fn a_straight_aorta_on_the_grid_gives_its_wave_speed() {
     assert!(shared < 0.0003, "{per_phase:?}");
     assert!(o.c_covered, "{:?}", rb.wave_speed_ci90_cm_s);
     assert!(o.c_error < 0.05, "c off by {:.1} %", 100.0 * o.c_error);
-}
-
-/// For researchers: whether "identified" holds the truth on segmented
-/// areas, over many noise draws of the end-to-end rendering (seeds
-/// 1..=DRAWS, NOISE HU, SLICE mm): how many draws are identified and how
-/// many of those hold c = 5 m/s in their interval, e.g. `NOISE=9 DRAWS=20
-/// cargo test --release --test integration appearance::segmented_calibration
-/// -- --ignored --nocapture` (about 35 s a draw).
-#[test]
-#[ignore]
-fn segmented_calibration() {
-    use ctaflow::engine::{AnalysisOptions, Method, reconstruct};
-    let (noise, slice, draws) = (env("NOISE", 9.0), env("SLICE", 2.0), env("DRAWS", 20.0));
-    let options = AnalysisOptions {
-        method: Method::Robust,
-        temporal_window_s: Some(0.12),
-        ..Default::default()
-    };
-    let (mut identified, mut held, mut held_all, mut errors) = (0, 0, 0, Vec::new());
-    for seed in 1..=draws as u64 {
-        let (p, a) = whole_aorta_as(whole_aorta_spec(noise, slice, seed));
-        let m = measure_anatomy(&a, &SegmentRequest::default());
-        let r = reconstruct(&m.areas, &options).expect("reconstruct");
-        let rb = r.robust.as_ref().expect("robust");
-        let o = crate::robust::judge(rb, p);
-        identified += o.identified as usize;
-        held += (o.identified && o.c_covered) as usize;
-        held_all += o.c_covered as usize;
-        errors.push(o.c_error);
-        eprintln!(
-            "seed {seed}: c {:?} 90% {:?} identified {} held {} correlated over {:.1}, Birge {:.2}",
-            rb.wave_speed_cm_s.map(|c| c.round()),
-            rb.wave_speed_ci90_cm_s.map(|c| c.map(|c| c.round())),
-            o.identified,
-            o.c_covered,
-            rb.diagnostics.noise_correlation_samples,
-            o.birge
-        );
-    }
-    eprintln!(
-        "{noise} HU, {slice} mm slices, {draws} draws: {identified} identified, {held} of them hold c; all draws: {held_all} hold c, median |c error| {:.1} %",
-        100.0 * crate::robust::median(errors)
-    );
 }
 
 /// End to end: a 25 cm curved descending aorta whose S(t, x) is the forward
@@ -707,7 +322,7 @@ async fn a_whole_descending_aorta_posted_by_stow_rs_gives_its_wave_speed() {
     // The wave speed: identified within 10 %, or not identified with its
     // 90 % interval holding the truth (an honest "not measured").
     let rb: Robust = serde_json::from_value(res["robust"].clone()).expect("robust");
-    let o = crate::robust::judge(&rb, p);
+    let o = crate::support::robust::judge(&rb, p);
     // The table states its smoother's shared error (11.875 slices of 2 mm
     // along a centerline tilted about 10°, 1 mm positions) and its size,
     // and the estimate fits with that covariance.
@@ -748,272 +363,12 @@ async fn a_whole_descending_aorta_posted_by_stow_rs_gives_its_wave_speed() {
     let res = &short["result"];
     assert_eq!(res["segmentation"]["extent"]["end_reason"], "length");
     let rb: Robust = serde_json::from_value(res["robust"].clone()).expect("robust");
-    let o = crate::robust::judge(&rb, p);
+    let o = crate::support::robust::judge(&rb, p);
     eprintln!(
         "10 cm: c error {:.3}, identified {}",
         o.c_error, o.identified
     );
     assert!(!o.identified || o.c_error <= 0.20, "{o:?}");
-}
-
-/// Where the end-to-end wave speed error comes from: the rendered 25 cm
-/// aorta segmented directly (no server), its area error split into the
-/// part constant over the cycle and the pulsatile part, and the robust
-/// estimate on the truth with each part added. NOISE (HU), SLICE (mm) and
-/// SEED vary the rendering:
-/// `NOISE=0 cargo test --release --test integration appearance::sources_of -- --ignored --nocapture`
-#[test]
-#[ignore]
-fn sources_of_the_wave_speed_error() {
-    use ctaflow::engine::{AnalysisOptions, Method, reconstruct};
-    let mut spec = whole_aorta_spec(
-        env("NOISE", 15.0),
-        env("SLICE", 2.0),
-        env("SEED", 11.0) as u64,
-    );
-    // PLAIN=1: no wall, fat or lung; STRAIGHT=1: no curve or tilt; SUB=n
-    // samples per pixel side.
-    if env("PLAIN", 0.0) > 0.0 {
-        lumen_alone(&mut spec);
-    }
-    if env("STRAIGHT", 0.0) > 0.0 {
-        (spec.tilt_deg, spec.curve_radius_mm) = (0.0, 0.0);
-    }
-    spec.sub_px = env("SUB", spec.sub_px as f64) as usize;
-    let (p, a) = whole_aorta_as(spec);
-    let t0 = std::time::Instant::now();
-    let m = measure_anatomy(&a, &SegmentRequest::default());
-    eprintln!(
-        "rendered and measured in {:?}: {:?}",
-        t0.elapsed(),
-        m.extent
-    );
-    let measured = m.areas.clone();
-    let xs: Vec<f64> = m.centerline_mm.iter().map(|c| a.position_cm(*c)).collect();
-    eprintln!(
-        "positions: measured {:.3}..{:.3}, true {:.3}..{:.3}",
-        measured.positions_cm[0],
-        measured.positions_cm.last().unwrap(),
-        xs[0],
-        xs.last().unwrap()
-    );
-    let n = xs.len();
-    let truth: Vec<Vec<f64>> = (0..10)
-        .map(|k| xs.iter().map(|&x| a.area_cm2(k, x)).collect())
-        .collect();
-    let resid: Vec<Vec<f64>> = (0..10)
-        .map(|k| {
-            (0..n)
-                .map(|j| measured.areas_cm2[k][j] - truth[k][j])
-                .collect()
-        })
-        .collect();
-    let static_r: Vec<f64> = (0..n)
-        .map(|j| (0..10).map(|k| resid[k][j]).sum::<f64>() / 10.0)
-        .collect();
-    let sd = |v: &dyn Fn(usize, usize) -> f64| {
-        let mut s = 0.0;
-        for k in 0..10 {
-            for j in 0..n {
-                s += v(k, j).powi(2);
-            }
-        }
-        (s / (10 * n) as f64).sqrt()
-    };
-    eprintln!(
-        "residual RMS {:.5}, static part RMS {:.5}, pulsatile part RMS {:.5}",
-        sd(&|k, j| resid[k][j]),
-        sd(&|_, j| static_r[j]),
-        sd(&|k, j| resid[k][j] - static_r[j])
-    );
-    // The pulsatile errors' own integrated correlation time along the
-    // segment (against the truth, nothing fitted): the sum of their
-    // autocorrelation over lags up to a quarter of the positions.
-    let autocov = |lag: usize| -> f64 {
-        (0..10)
-            .map(|k| {
-                (0..n - lag)
-                    .map(|j| (resid[k][j] - static_r[j]) * (resid[k][j + lag] - static_r[j + lag]))
-                    .sum::<f64>()
-            })
-            .sum()
-    };
-    let c0 = autocov(0);
-    let mut tau = 1.0;
-    let mut line = Vec::new();
-    for lag in 1..n / 4 {
-        tau += 2.0 * autocov(lag) / c0;
-        if lag % 10 == 0 {
-            line.push(format!("{lag}: {tau:.1}"));
-        }
-    }
-    eprintln!(
-        "pulsatile errors' correlation time summed to lag {}",
-        line.join(", ")
-    );
-    let worst = (0..n)
-        .flat_map(|j| (0..10).map(move |k| (k, j)))
-        .max_by(|a, b| {
-            let e = |(k, j): (usize, usize)| (resid[k][j] - static_r[j]).abs();
-            e(*a).total_cmp(&e(*b))
-        });
-    if let Some((k, j)) = worst {
-        eprintln!(
-            "worst pulsatile error {:+.4} cm² at phase {k}, {:.1} cm (static there {:+.4})",
-            resid[k][j] - static_r[j],
-            measured.positions_cm[j],
-            static_r[j]
-        );
-    }
-    // Per phase: the pulsatile error's mean along the segment against the
-    // true pulsation's there.
-    let line: Vec<String> = (0..10)
-        .map(|k| {
-            let e = (0..n).map(|j| resid[k][j] - static_r[j]).sum::<f64>() / n as f64;
-            let t = (0..n)
-                .map(|j| truth[k][j] - (0..10).map(|i| truth[i][j]).sum::<f64>() / 10.0)
-                .sum::<f64>()
-                / n as f64;
-            format!("{e:+.5}/{t:+.3}")
-        })
-        .collect();
-    eprintln!("per phase, mean error/pulsation: {}", line.join(" "));
-    // Per harmonic along the segment: the measured harmonic against the
-    // true one (gain − 1 and phase), which tells a gain error from a shift.
-    let harmonic = |v: &dyn Fn(usize) -> f64, m: usize| {
-        let (mut re, mut im) = (0.0, 0.0);
-        for k in 0..10 {
-            let th = std::f64::consts::TAU * (m * k) as f64 / 10.0;
-            re += v(k) * th.cos();
-            im -= v(k) * th.sin();
-        }
-        (re, im)
-    };
-    for m in 1..=3 {
-        let line: Vec<String> = (0..n)
-            .step_by(25)
-            .map(|j| {
-                let (mr, mi) = harmonic(&|k| measured.areas_cm2[k][j], m);
-                let (tr, ti) = harmonic(&|k| truth[k][j], m);
-                let t2 = tr * tr + ti * ti;
-                let (gr, gi) = ((mr * tr + mi * ti) / t2, (mi * tr - mr * ti) / t2);
-                format!(
-                    "{:+.2}%/{:+.1}mrad",
-                    100.0 * ((gr * gr + gi * gi).sqrt() - 1.0),
-                    1000.0 * gi.atan2(gr)
-                )
-            })
-            .collect();
-        eprintln!("harmonic {m} every 2.5 cm: {}", line.join(" "));
-    }
-    let options = AnalysisOptions {
-        method: Method::Robust,
-        temporal_window_s: Some(0.12),
-        ..Default::default()
-    };
-    let run = |name: &str, areas: Vec<Vec<f64>>, positions: Vec<f64>| {
-        let mut t = measured.clone();
-        t.areas_cm2 = areas;
-        t.positions_cm = positions;
-        let r = reconstruct(&t, &options).unwrap();
-        let rb = r.robust.as_ref().unwrap();
-        let o = crate::robust::judge(rb, p);
-        eprintln!(
-            "{name:>28}: c {:?} 90% {:?} identified {} flow {:.3} Birge {:.2}, correlated over {:.1}",
-            rb.wave_speed_cm_s.map(|c| c.round()),
-            rb.wave_speed_ci90_cm_s.map(|c| c.map(|c| c.round())),
-            o.identified,
-            o.flow_error,
-            o.birge,
-            rb.diagnostics.noise_correlation_samples
-        );
-    };
-    let x0 = xs[0];
-    let true_pos: Vec<f64> = xs.iter().map(|x| x - x0).collect();
-    run(
-        "measured",
-        measured.areas_cm2.clone(),
-        measured.positions_cm.clone(),
-    );
-    run(
-        "measured, true x",
-        measured.areas_cm2.clone(),
-        true_pos.clone(),
-    );
-    run("truth", truth.clone(), true_pos.clone());
-    let add = |f: &dyn Fn(usize, usize) -> f64| -> Vec<Vec<f64>> {
-        (0..10)
-            .map(|k| (0..n).map(|j| truth[k][j] + f(k, j)).collect())
-            .collect()
-    };
-    run("truth + static", add(&|_, j| static_r[j]), true_pos.clone());
-    run(
-        "truth + pulsatile",
-        add(&|k, j| resid[k][j] - static_r[j]),
-        true_pos.clone(),
-    );
-    run(
-        "truth x measured",
-        truth.clone(),
-        measured.positions_cm.clone(),
-    );
-    // The same errors given to other phases (a cyclic shift of 3): what
-    // stays is their structure along the segment, not their relation to
-    // the signal.
-    run(
-        "truth + pulsatile, shifted",
-        add(&|k, j| resid[(k + 3) % 10][j] - static_r[j]),
-        true_pos.clone(),
-    );
-    // The part of the pulsatile error that follows the signal: a gain g(x)
-    // on the true pulsation at each position (least squares over the
-    // phases), and what is left without it.
-    let pulse = |k: usize, j: usize| truth[k][j] - (0..10).map(|i| truth[i][j]).sum::<f64>() / 10.0;
-    let gain: Vec<f64> = (0..n)
-        .map(|j| {
-            let (num, den) = (0..10).fold((0.0, 0.0), |(a, b), k| {
-                let d = pulse(k, j);
-                (a + (resid[k][j] - static_r[j]) * d, b + d * d)
-            });
-            num / den.max(f64::MIN_POSITIVE)
-        })
-        .collect();
-    let g_mean = gain.iter().sum::<f64>() / n as f64;
-    let g_sd = (gain.iter().map(|g| (g - g_mean).powi(2)).sum::<f64>() / n as f64).sqrt();
-    eprintln!(
-        "gain on the pulsation: mean {:+.2} %, sd along x {:.2} %; error RMS in it {:.5} of {:.5}",
-        100.0 * g_mean,
-        100.0 * g_sd,
-        sd(&|k, j| gain[j] * pulse(k, j)),
-        sd(&|k, j| resid[k][j] - static_r[j])
-    );
-    run(
-        "truth + gain part",
-        add(&|k, j| gain[j] * pulse(k, j)),
-        true_pos.clone(),
-    );
-    run(
-        "truth + pulsatile - gain part",
-        add(&|k, j| resid[k][j] - static_r[j] - gain[j] * pulse(k, j)),
-        true_pos.clone(),
-    );
-    // White noise of the same RMS, independent between positions.
-    let rms = sd(&|k, j| resid[k][j] - static_r[j]);
-    let mut zero = measured.clone();
-    zero.areas_cm2 = vec![vec![0.0; n]; 10];
-    let white = crate::robust::noisy(&zero, rms, 7).areas_cm2;
-    run("truth + white", add(&|k, j| white[k][j]), true_pos.clone());
-    // The pulsatile errors smoothed over ±W samples (W env, default 5)
-    // along the segment: how their correlation matters.
-    let w = env("W", 5.0) as usize;
-    run(
-        "truth + pulsatile, smoothed",
-        add(&|k, j| {
-            let (a, b) = (j.saturating_sub(w), (j + w).min(n - 1));
-            (a..=b).map(|i| resid[k][i] - static_r[i]).sum::<f64>() / (b - a + 1) as f64
-        }),
-        true_pos.clone(),
-    );
 }
 
 /// What the images of the end-to-end study hold of the wave speed, by the
@@ -1065,9 +420,12 @@ fn the_images_bound_the_wave_speed() {
         "unknowns cost nothing: {c_wall} {c_thick} {c_all}"
     );
     let m = ctaflow::engine::AnalysisOptions::default().wave_speed_model_error;
-    assert!(!crate::windowed::identifiable(c_15, m), "{c_15}");
-    assert!(!crate::windowed::identifiable(c_thick, m), "{c_thick}");
-    assert!(crate::windowed::identifiable(c_6, m), "{c_6}");
+    assert!(!crate::support::windowed::identifiable(c_15, m), "{c_15}");
+    assert!(
+        !crate::support::windowed::identifiable(c_thick, m),
+        "{c_thick}"
+    );
+    assert!(crate::support::windowed::identifiable(c_6, m), "{c_6}");
 }
 
 /// σ_A (cm²) per slice and phase of the end-to-end rendering at `noise_hu`
@@ -1104,8 +462,8 @@ fn image_bound_unknown(
 ) -> (f64, f64) {
     let mut spec = whole_aorta_spec(0.0, slice_mm, 1);
     change(&mut spec);
-    let p = crate::windowed::long_phantom(500.0, InflowShape::Harmonic, 27.0);
-    let table = crate::windowed::windowed_table(p, 10, 0.12, WindowShape::Box);
+    let p = crate::support::windowed::long_phantom(500.0, InflowShape::Harmonic, 27.0);
+    let table = crate::support::windowed::windowed_table(p, 10, 0.12, WindowShape::Box);
     let render = |spec: &AnatomySpec, scale: f64| -> Vec<f64> {
         let mut t = table.clone();
         t.areas_cm2.iter_mut().flatten().for_each(|s| *s *= scale);
@@ -1139,7 +497,7 @@ fn image_bound_unknown(
     let sigma_area = fisher
         .try_inverse()
         .map_or(f64::INFINITY, |inv| inv[(0, 0)].sqrt());
-    let case = crate::windowed::Case {
+    let case = crate::support::windowed::Case {
         c: 500.0,
         inflow: InflowShape::Harmonic,
         phases: 10,
@@ -1148,7 +506,7 @@ fn image_bound_unknown(
         shape: WindowShape::Box,
         length_cm: 27.0,
     };
-    (sigma_area, crate::information::bound(&case).c_sd)
+    (sigma_area, crate::support::information::bound(&case).c_sd)
 }
 
 /// The snake's own precision on one slice against the images' bound: 60
@@ -1190,8 +548,8 @@ fn snake_spread(change: &dyn Fn(&mut AnatomySpec)) -> (f64, f64) {
     use ctaflow::imaging::snake::{EdgeMap, Snake, SnakeParams, polygon_area};
     let (noise, draws) = (env("NOISE", 15.0), env("DRAWS", 60.0) as u64);
     let (bound_area, _) = image_bound(noise, 2.0, change);
-    let p = crate::windowed::long_phantom(500.0, InflowShape::Harmonic, 27.0);
-    let table = crate::windowed::windowed_table(p, 10, 0.12, WindowShape::Box);
+    let p = crate::support::windowed::long_phantom(500.0, InflowShape::Harmonic, 27.0);
+    let table = crate::support::windowed::windowed_table(p, 10, 0.12, WindowShape::Box);
     let snake = Snake::new(SnakeParams::default());
     let mut areas = Vec::new();
     for seed in 1..=draws {

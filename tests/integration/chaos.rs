@@ -152,8 +152,14 @@ const ARGS: &[&str] = &[
     "127.0.0.1:0",
 ];
 
+/// A regression, ignored only because it is too slow for CI (100 server
+/// lives, minutes): every accepted analysis and instance survives SIGKILL
+/// at random moments once, exactly. Run it after changing the queue, the
+/// store or the archive: `cargo test --release --test integration
+/// chaos::kills_at_random -- --ignored --nocapture` (CHAOS_KILLS, 100; with
+/// DCMTK's storescu the lives also store by C-STORE).
 #[tokio::test(flavor = "multi_thread", worker_threads = 4)]
-#[ignore = "long: 100 kills; run with --ignored (figures in the closing note of issue 16)"]
+#[ignore = "a regression too slow for CI (100 kills): cargo test --release --test integration chaos::kills_at_random -- --ignored"]
 async fn kills_at_random_moments_lose_and_duplicate_nothing() {
     let kills: usize = std::env::var("CHAOS_KILLS")
         .ok()

@@ -24,4 +24,5 @@ mod segmentation;
 mod service;
 mod studies;
 mod support;
+mod surveys;
 mod windowed;

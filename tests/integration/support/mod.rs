@@ -16,14 +16,28 @@
 //!   rendered phantoms), shared by the tests and the surveys.
 
 pub mod app;
+pub mod appearance;
 pub mod browser;
 pub mod dicom;
 pub mod dicomweb;
+pub mod errormodel;
 pub mod fixtures;
+pub mod information;
 pub mod openapi;
 pub mod orthanc;
 pub mod peers;
 pub mod phantom;
 pub mod postgres;
+pub mod robust;
 pub mod scenarios;
 pub mod studies;
+pub mod windowed;
+
+/// A number from the environment, or `d`: the knobs of the surveys and of
+/// a few slow tests (NOISE, SLICE, SEED, DRAWS, ...).
+pub fn env(k: &str, d: f64) -> f64 {
+    std::env::var(k)
+        .ok()
+        .and_then(|v| v.parse().ok())
+        .unwrap_or(d)
+}
