@@ -3,9 +3,12 @@
 //! table, watch the job succeed, see the figures and the plots render. The
 //! screenshot is kept in target/e2e/dashboard.png.
 
+use std::path::Path;
 use std::time::{Duration, Instant};
 
 use serde_json::{Value, json};
+
+use ctaflow::phantom::render::Renderer;
 
 use crate::support::app::{App, temp_dir};
 use crate::support::browser::Driver;
@@ -147,7 +150,22 @@ async fn dashboard_uploads_a_table_and_shows_figures_and_plots() {
     let csv = dir.join("table.csv");
     std::fs::write(&csv, "phase,position_cm,area_cm2\n0,0,4\n").unwrap();
 
-    // No token, then a wrong one: each said beside the token field.
+    // One browser session through the steps, in order: each step starts
+    // where the one before left the dashboard.
+    sign_in(&driver, &app).await;
+    let table_id = upload_a_table(&driver, &app, &table, &csv).await;
+    every_plot_reads_on_a_laptop_and_a_tablet(&driver).await;
+    the_verdict_leads_and_colours_the_list(&driver).await;
+    cancel_a_running_job(&driver, &app).await;
+    let renderer = upload_and_analyse_a_study(&driver, &dir).await;
+    let study_id = browse_the_slices(&driver).await;
+    reopen_by_url_and_compare(&driver, &app, &table_id, &study_id).await;
+    analyse_from_a_placed_seed(&driver, &renderer).await;
+    delete_an_analysis(&driver, &app, &table_id).await;
+}
+
+/// No token, then a wrong one: each said beside the token field.
+async fn sign_in(driver: &Driver, app: &App) {
     driver.goto(&format!("{}/", app.base)).await;
     driver
         .wait_for(
@@ -174,9 +192,12 @@ async fn dashboard_uploads_a_table_and_shows_figures_and_plots() {
             "the token accepted",
         )
         .await;
+}
 
-    // A CSV without its heart rate, and an option the server refuses: the
-    // errors stand beside the fields at fault.
+/// A CSV without its heart rate, and an option the server refuses: the
+/// errors stand beside the fields at fault.
+/// Returns the analysis id.
+async fn upload_a_table(driver: &Driver, app: &App, table: &Path, csv: &Path) -> String {
     driver.type_into("#table-file", csv.to_str().unwrap()).await;
     driver.click("#upload").await;
     driver
@@ -235,9 +256,12 @@ async fn dashboard_uploads_a_table_and_shows_figures_and_plots() {
         None => "not evaluated (no answer)",
     };
     assert_eq!(driver.text("kotin").await, want);
+    table_id
+}
 
-    // Every plot inline, its smallest text at least 12 px as displayed on
-    // a laptop and on a tablet.
+/// Every plot inline, its smallest text at least 12 px as displayed on
+/// a laptop and on a tablet.
+async fn every_plot_reads_on_a_laptop_and_a_tablet(driver: &Driver) {
     let laptop = driver
         .wait_for(SMALLEST_PLOT_TEXT, "seven inline plots")
         .await;
@@ -288,8 +312,11 @@ async fn dashboard_uploads_a_table_and_shows_figures_and_plots() {
         robust.contains('('),
         "robust wave speed with its interval: {robust}"
     );
-    // The verdict leads the detail view; the list shows it apart from the
-    // job's status, coloured by the verdict alone.
+}
+
+/// The verdict leads the detail view; the list shows it apart from the
+/// job's status, coloured by the verdict alone.
+async fn the_verdict_leads_and_colours_the_list(driver: &Driver) {
     let shown = driver
         .script(
             "return [document.getElementById('verdict').textContent, \
@@ -315,13 +342,12 @@ async fn dashboard_uploads_a_table_and_shows_figures_and_plots() {
         .script("return document.getElementById('download-csv').href;")
         .await;
     assert!(csv.as_str().unwrap().starts_with("blob:"));
+}
 
-    // A running job shows its stage and progress in the list, and is
-    // canceled from its detail view.
-    cancel_a_running_job(&driver, &app).await;
-
-    // A study: first one file of it (incomplete, so Analyse is disabled
-    // and says why), then the zip of all, with the upload's percentage.
+/// A study: first one file of it (incomplete, so Analyse is disabled
+/// and says why), then the zip of all, with the upload's percentage.
+/// Returns the rendered phantom the study was written from.
+async fn upload_and_analyse_a_study(driver: &Driver, dir: &Path) -> Renderer {
     let study_dir = dir.join("study");
     let renderer = ctaflow::phantom::render::Renderer::new(
         &ctaflow::phantom::render::RenderSpec::default(),
@@ -425,8 +451,13 @@ async fn dashboard_uploads_a_table_and_shows_figures_and_plots() {
             "the study's link to its analysis",
         )
         .await;
-    // The slice browser: the contour on the slice, a scale bar and the
-    // patient directions (axial: anterior up, the patient's left on the right).
+    renderer
+}
+
+/// The slice browser: the contour on the slice, a scale bar and the
+/// patient directions (axial: anterior up, the patient's left on the right).
+/// Returns the study analysis' id.
+async fn browse_the_slices(driver: &Driver) -> String {
     driver
         .wait_for(
             "(() => { const i = document.getElementById('slice-img'); return i.complete && i.naturalWidth === 128; })()",
@@ -510,8 +541,11 @@ async fn dashboard_uploads_a_table_and_shows_figures_and_plots() {
         .as_str()
         .unwrap()
         .to_owned();
+    study_id
+}
 
-    // The URL opens the analysis after a reload.
+/// The URL opens the analysis after a reload.
+async fn reopen_by_url_and_compare(driver: &Driver, app: &App, table_id: &str, study_id: &str) {
     driver
         .goto(&format!("{}/#/analyses/{table_id}", app.base))
         .await;
@@ -547,9 +581,11 @@ async fn dashboard_uploads_a_table_and_shows_figures_and_plots() {
     driver.screenshot("dashboard-compare.png").await;
     let status = driver.text("status").await;
     assert!(!status.starts_with("Cannot"), "the status line: {status}");
+}
 
-    // Review the study, place the seed on the aorta where the phantom has
-    // it, and analyse 8 cm from there: the analysis starts at that seed.
+/// Review the study, place the seed on the aorta where the phantom has
+/// it, and analyse 8 cm from there: the analysis starts at that seed.
+async fn analyse_from_a_placed_seed(driver: &Driver, renderer: &Renderer) {
     let seed = renderer.seed_mm();
     driver.click("#studies button.review").await;
     driver
@@ -630,8 +666,10 @@ async fn dashboard_uploads_a_table_and_shows_figures_and_plots() {
         extent.starts_with("8.0 cm of aorta") && extent.contains("to the length asked for"),
         "extent shown: {extent:?}"
     );
+}
 
-    // A finished analysis is deleted from its detail view.
+/// A finished analysis is deleted from its detail view.
+async fn delete_an_analysis(driver: &Driver, app: &App, table_id: &str) {
     driver
         .goto(&format!("{}/#/analyses/{table_id}", app.base))
         .await;
