@@ -535,13 +535,12 @@ async fn browse_the_slices(driver: &Driver) -> String {
     driver
         .element_screenshot("#segmentation", "dashboard-slices.png")
         .await;
-    let study_id = driver
+    driver
         .script("return location.hash.split('/').pop();")
         .await
         .as_str()
         .unwrap()
-        .to_owned();
-    study_id
+        .to_owned()
 }
 
 /// The URL opens the analysis after a reload.
@@ -690,6 +689,6 @@ async fn delete_an_analysis(driver: &Driver, app: &App, table_id: &str) {
             "the deleted analysis gone from the list",
         )
         .await;
-    let gone = app.get("/v1/analyses/{id}", &[&table_id]).await;
+    let gone = app.get("/v1/analyses/{id}", &[table_id]).await;
     assert_eq!(gone.status, 404);
 }

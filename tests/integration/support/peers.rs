@@ -137,9 +137,7 @@ fn pg_bin() -> Option<PathBuf> {
 pub fn python() -> Option<PathBuf> {
     static LOCK: Mutex<()> = Mutex::new(());
     let _guard = LOCK.lock().unwrap_or_else(|e| e.into_inner());
-    if peer("python3").is_none() {
-        return None;
-    }
+    peer("python3")?;
     let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("target/peers/venv");
     let python = dir.join("bin/python");
     let marker = dir.join("installed.txt");
