@@ -5,15 +5,20 @@
 //!   HTTP client; every JSON answer is checked against openapi.yaml
 //!   (`openapi`).
 //! - `peers`: the real peers (DCMTK, dicom3tools, poppler, Chromium,
-//!   Python packages) and the one policy for a missing one;
-//!   `orthanc` and `postgres` start those two servers.
-//! - `fixtures`: studies written as DICOM files, phantom tables, multipart
-//!   bodies, DICOM and log helpers shared by several test files.
+//!   Python packages) and the one policy for a missing one, `peer(name)`;
+//!   `orthanc`, `postgres` and `browser` start Orthanc, PostgreSQL and a
+//!   headless Chromium.
+//! - `fixtures`: studies written as DICOM files, phantom tables, analysis
+//!   requests; `dicom`: stored files compared with sent ones, C-STORE by
+//!   hand; `dicomweb` and `studies`: DICOMweb requests, STOW-RS and the
+//!   waits for a study's arrival.
 //! - `scenarios`: API scenarios that run on SQLite from their own test
 //!   files and on PostgreSQL from `cluster`.
-//! - the ground truth of the numerical tests: `phantom` (the tube),
-//!   `robust`, `windowed`, `bound` (the Cramér–Rao bound), `anatomy` (the
-//!   rendered phantoms), shared by the tests and the surveys.
+//! - the ground truth of the numerical tests, shared by them and the
+//!   surveys, named after the test file it came from: `phantom` (the tube),
+//!   `robust`, `windowed`, `information` (the Cramér–Rao bound),
+//!   `appearance` and `errormodel` (the rendered anatomy); `env` reads a
+//!   survey's knob.
 
 pub mod app;
 pub mod appearance;
