@@ -8,7 +8,7 @@
 //! Long (100 kills by default, `CHAOS_KILLS` to change): run with
 //! `cargo test --release --test integration chaos -- --ignored --nocapture`.
 
-use std::collections::{HashMap, HashSet};
+use std::collections::HashSet;
 use std::path::PathBuf;
 use std::process::Command;
 use std::sync::{Arc, Mutex};
@@ -18,11 +18,12 @@ use serde_json::{Value, json};
 
 use ctaflow::phantom::StudySpec;
 
-use crate::app::{App, temp_dir};
-use crate::dimse::{assert_same_instances, files_under, instance_uid, stored};
-use crate::imaging::write_pattern;
-use crate::peers::have;
-use crate::phantom;
+use crate::support::app::count_by_job;
+use crate::support::app::{App, temp_dir};
+use crate::support::dicom::{assert_same_instances, files_under, instance_uid, stored};
+use crate::support::fixtures::write_pattern;
+use crate::support::peers::peer;
+use crate::support::phantom;
 
 /// What the servers confirmed, over all their lives.
 #[derive(Default)]
@@ -140,21 +141,6 @@ fn store_scu(addr: std::net::SocketAddr, tag: String, accepted: Arc<Mutex<Accept
     }
 }
 
-/// How many times each job logged `message`.
-pub fn count_by_job(logs: &[String], message: &str) -> HashMap<String, usize> {
-    let mut count: HashMap<String, usize> = HashMap::new();
-    for line in logs {
-        if let Ok(v) = serde_json::from_str::<Value>(line)
-            && v["message"] == message
-        {
-            *count
-                .entry(v["job"].as_str().unwrap_or_default().to_owned())
-                .or_default() += 1;
-        }
-    }
-    count
-}
-
 const ARGS: &[&str] = &[
     "--workers",
     "2",
@@ -166,14 +152,21 @@ const ARGS: &[&str] = &[
     "127.0.0.1:0",
 ];
 
+/// A regression, ignored only because it is too slow for CI (100 server
+/// lives, minutes): every accepted analysis and instance survives SIGKILL
+/// at random moments once, exactly. Run it after changing the queue, the
+/// store or the archive: `cargo test --release --test integration
+/// chaos::kills_at_random -- --ignored --nocapture` (CHAOS_KILLS, 100; with
+/// DCMTK's storescu the lives also store by C-STORE).
 #[tokio::test(flavor = "multi_thread", worker_threads = 4)]
-#[ignore = "long: 100 kills; run with --ignored (figures in the closing note of issue 16)"]
+#[ignore = "a regression too slow for CI (100 kills): cargo test --release --test integration chaos::kills_at_random -- --ignored"]
 async fn kills_at_random_moments_lose_and_duplicate_nothing() {
     let kills: usize = std::env::var("CHAOS_KILLS")
         .ok()
         .and_then(|v| v.parse().ok())
         .unwrap_or(100);
-    let dimse = have("storescu");
+    // DCMTK is optional here: without it the lives post by HTTP only.
+    let dimse = peer("storescu").is_some();
     let dir = temp_dir("chaos");
     let accepted = Arc::new(Mutex::new(Accepted::default()));
     let mut logs = Vec::new();

@@ -1,13 +1,10 @@
 //! Beyond one machine: the store on PostgreSQL, and several servers on one
 //! PostgreSQL database and one shared data directory. Each test starts its
-//! own PostgreSQL cluster (Debian's `postgresql` package: `initdb` and
-//! `pg_ctl` in a temporary directory, on a free port) and stops it after.
+//! own PostgreSQL cluster (`support::postgres`: `initdb` and `pg_ctl` in a
+//! temporary directory, on a free port) and stops it after.
 
 use std::collections::{HashMap, HashSet};
-use std::os::unix::fs::MetadataExt;
-use std::os::unix::process::CommandExt;
 use std::path::{Path, PathBuf};
-use std::process::{Command, Stdio};
 use std::sync::Arc;
 use std::time::{Duration, Instant};
 
@@ -16,155 +13,12 @@ use serde_json::{Value, json};
 use ctaflow::phantom::StudySpec;
 use ctaflow::service::storage::{Backend, Outcome, Store, Summary};
 
-use crate::app::{App, free_port, temp_dir};
-use crate::chaos::count_by_job;
-use crate::dimse::{assert_same_instances, files_under, stored};
-use crate::imaging::write_pattern;
-
-/// A PostgreSQL server of its own, stopped (and removed) on drop.
-pub struct Postgres {
-    bin: PathBuf,
-    data: PathBuf,
-    pub url: String,
-}
-
-/// The directory of `initdb` and `pg_ctl`: Debian keeps them under
-/// /usr/lib/postgresql/<major>/bin, off the PATH. The newest major wins.
-fn pg_bin() -> PathBuf {
-    let mut found: Vec<(u32, PathBuf)> = std::fs::read_dir("/usr/lib/postgresql")
-        .into_iter()
-        .flatten()
-        .flatten()
-        .filter_map(|e| {
-            let major = e.file_name().to_str()?.parse().ok()?;
-            let bin = e.path().join("bin");
-            bin.join("initdb").exists().then_some((major, bin))
-        })
-        .collect();
-    found.sort();
-    if let Some((_, bin)) = found.pop() {
-        return bin;
-    }
-    let on_path = std::env::var_os("PATH")
-        .map(|p| std::env::split_paths(&p).collect::<Vec<_>>())
-        .unwrap_or_default()
-        .into_iter()
-        .find(|d| d.join("initdb").exists() && d.join("pg_ctl").exists());
-    on_path.unwrap_or_else(|| {
-        panic!(
-            "PostgreSQL is not installed: the cluster tests need its initdb and pg_ctl \
-             (Debian: apt-get install postgresql; .ci/run installs it)"
-        )
-    })
-}
-
-/// (uid, gid) of the `postgres` user: initdb refuses to run as root.
-fn postgres_user() -> Option<(u32, u32)> {
-    let passwd = std::fs::read_to_string("/etc/passwd").ok()?;
-    let line = passwd.lines().find(|l| l.starts_with("postgres:"))?;
-    let f: Vec<&str> = line.split(':').collect();
-    Some((f.get(2)?.parse().ok()?, f.get(3)?.parse().ok()?))
-}
-
-impl Postgres {
-    pub fn start(name: &str) -> Postgres {
-        let bin = pg_bin();
-        let data = temp_dir(name).join("pg");
-        std::fs::create_dir_all(&data).unwrap();
-        let root = std::fs::metadata("/proc/self").map(|m| m.uid() == 0);
-        let user = match root {
-            Ok(true) => {
-                let (uid, gid) = postgres_user().expect("a postgres user to run PostgreSQL as");
-                std::os::unix::fs::chown(&data, Some(uid), Some(gid)).unwrap();
-                Some((uid, gid))
-            }
-            _ => None,
-        };
-        let run = |program: &str, args: &[&str]| {
-            let mut cmd = Command::new(bin.join(program));
-            cmd.args(args).stdout(Stdio::null()).stderr(Stdio::piped());
-            if let Some((uid, gid)) = user {
-                cmd.uid(uid).gid(gid);
-            }
-            let out = cmd.output().unwrap_or_else(|e| panic!("{program}: {e}"));
-            assert!(
-                out.status.success(),
-                "{program} {args:?}: {}",
-                String::from_utf8_lossy(&out.stderr)
-            );
-        };
-        let d = data.to_str().unwrap();
-        run(
-            "initdb",
-            &[
-                "-D",
-                d,
-                "-A",
-                "trust",
-                "-U",
-                "ctaflow",
-                "-E",
-                "UTF8",
-                "--locale=C",
-            ],
-        );
-        let port = free_port();
-        // Durability is PostgreSQL's own, tested by its authors: off here
-        // for speed. The socket goes in the data directory.
-        let options = format!(
-            "-p {port} -c listen_addresses=127.0.0.1 -c unix_socket_directories={d} \
-             -c fsync=off -c synchronous_commit=off -c full_page_writes=off"
-        );
-        let log = data.join("server.log");
-        run(
-            "pg_ctl",
-            &[
-                "-D",
-                d,
-                "-l",
-                log.to_str().unwrap(),
-                "-w",
-                "-t",
-                "60",
-                "-o",
-                &options,
-                "start",
-            ],
-        );
-        Postgres {
-            bin,
-            data,
-            url: format!("postgres://ctaflow@127.0.0.1:{port}/postgres"),
-        }
-    }
-
-    /// A connection for checks made behind the servers' backs.
-    pub async fn pool(&self) -> sqlx::PgPool {
-        sqlx::PgPool::connect(&self.url)
-            .await
-            .expect("connect to the test PostgreSQL")
-    }
-}
-
-impl Drop for Postgres {
-    fn drop(&mut self) {
-        let mut cmd = Command::new(self.bin.join("pg_ctl"));
-        cmd.args([
-            "-D",
-            self.data.to_str().unwrap_or_default(),
-            "-m",
-            "immediate",
-            "stop",
-        ])
-        .stdout(Stdio::null())
-        .stderr(Stdio::null());
-        if let Ok(m) = std::fs::metadata(&self.data) {
-            cmd.uid(m.uid()).gid(m.gid());
-        }
-        let _ = cmd.status();
-        let _ = std::fs::remove_dir_all(&self.data);
-    }
-}
+use crate::support::app::count_by_job;
+use crate::support::app::{App, temp_dir};
+use crate::support::dicom::{assert_same_instances, files_under, stored};
+use crate::support::fixtures::write_pattern;
+use crate::support::peers::peer;
+use crate::support::postgres::Postgres;
 
 fn done(verdict: &str) -> Outcome {
     Outcome::Succeeded {
@@ -336,6 +190,9 @@ async fn the_queue_keeps_its_contract_on_sqlite_and_on_postgresql() {
     assert_eq!(sqlite.backend(), Backend::Sqlite);
     queue_contract(&sqlite).await;
 
+    if peer("postgresql").is_none() {
+        return;
+    }
     let pg = Postgres::start("contract-pg");
     let store = Store::connect(&temp_dir("contract-pg-data"), Some(&pg.url))
         .await
@@ -378,7 +235,7 @@ fn node(dir: &Path, url: &str, workers: &str) -> App {
 }
 
 fn small_table_body(n: usize) -> Value {
-    let mut t = crate::phantom::table(500.0, 12);
+    let mut t = crate::support::phantom::table(500.0, 12);
     t.positions_cm.truncate(21);
     for row in &mut t.areas_cm2 {
         row.truncate(21);
@@ -424,6 +281,9 @@ async fn stow(app: &App, files: &[PathBuf]) -> Value {
 /// once, the study is analysed automatically once, nothing is stuck.
 #[tokio::test(flavor = "multi_thread", worker_threads = 4)]
 async fn three_servers_on_one_postgresql_lose_and_duplicate_nothing() {
+    if peer("postgresql").is_none() {
+        return;
+    }
     let pg = Postgres::start("cluster-pg");
     let dir = temp_dir("cluster");
     let mut a = node(&dir, &pg.url, "1");
@@ -639,18 +499,24 @@ fn arrival_args(pg: &Postgres, dicom: bool) -> Vec<&str> {
 /// stamps' renewal and analysed automatically once.
 #[tokio::test(flavor = "multi_thread", worker_threads = 4)]
 async fn a_transfer_on_one_server_holds_its_study_on_the_others() {
+    if peer("postgresql").is_none() {
+        return;
+    }
     let pg = Postgres::start("arriving-pg");
     let dir = temp_dir("arriving-cluster");
     let a = App::start_in(&dir, &arrival_args(&pg, true));
     let b = App::start_in(&dir, &arrival_args(&pg, false));
-    let spec = crate::imaging::small_spec("arriving-cluster");
+    let spec = crate::support::fixtures::small_spec("arriving-cluster");
     let files = write_pattern(&spec, &temp_dir("arriving-cluster-files"));
     let uid = spec.study_uid();
-    let mut association = crate::dimse::store_association(a.dicom.unwrap(), &files[0]);
+    let mut association = crate::support::dicom::store_association(a.dicom.unwrap(), &files[0]);
     for (i, f) in files.iter().enumerate() {
-        assert_eq!(crate::dimse::store_on(&mut association, i as u16 + 1, f), 0);
+        assert_eq!(
+            crate::support::dicom::store_on(&mut association, i as u16 + 1, f),
+            0
+        );
     }
-    crate::studies::assert_arriving_once_all_are_stored(&b, &uid, files.len()).await;
+    crate::support::studies::assert_arriving_once_all_are_stored(&b, &uid, files.len()).await;
     // Idle past the stamps' renewal and twice the quiet period.
     tokio::time::sleep(Duration::from_millis(4500)).await;
     let view = b.get("/v1/studies/{study_uid}", &[&uid]).await.json();
@@ -659,8 +525,8 @@ async fn a_transfer_on_one_server_holds_its_study_on_the_others() {
     assert_eq!(list["items"].as_array().unwrap().len(), 0, "{list}");
 
     association.release().expect("a released association");
-    crate::studies::assert_complete_once_settled(&b, &uid, Duration::from_secs(5)).await;
-    crate::studies::wait_for_automatic_analysis(&a, &uid).await;
+    crate::support::studies::assert_complete_once_settled(&b, &uid, Duration::from_secs(5)).await;
+    crate::support::studies::wait_for_automatic_analysis(&a, &uid).await;
     tokio::time::sleep(Duration::from_secs(2)).await;
     let list = b.get("/v1/analyses", &[]).await.json();
     assert_eq!(
@@ -676,22 +542,31 @@ async fn a_transfer_on_one_server_holds_its_study_on_the_others() {
 /// nothing is analysed, and it is complete once both have ended.
 #[tokio::test(flavor = "multi_thread", worker_threads = 4)]
 async fn a_study_held_by_two_servers_waits_for_both() {
+    if peer("postgresql").is_none() {
+        return;
+    }
     let pg = Postgres::start("holders-pg");
     let dir = temp_dir("holders-cluster");
     let a = App::start_in(&dir, &arrival_args(&pg, true));
     let b = App::start_in(&dir, &arrival_args(&pg, true));
-    let spec = crate::imaging::small_spec("holders-cluster");
+    let spec = crate::support::fixtures::small_spec("holders-cluster");
     let files = write_pattern(&spec, &temp_dir("holders-cluster-files"));
     let uid = spec.study_uid();
     let half = files.len() / 2;
     // B first, then A: A's stamp is the last written when A's ends.
-    let mut on_b = crate::dimse::store_association(b.dicom.unwrap(), &files[half]);
+    let mut on_b = crate::support::dicom::store_association(b.dicom.unwrap(), &files[half]);
     for (i, f) in files[half..].iter().enumerate() {
-        assert_eq!(crate::dimse::store_on(&mut on_b, i as u16 + 1, f), 0);
+        assert_eq!(
+            crate::support::dicom::store_on(&mut on_b, i as u16 + 1, f),
+            0
+        );
     }
-    let mut on_a = crate::dimse::store_association(a.dicom.unwrap(), &files[0]);
+    let mut on_a = crate::support::dicom::store_association(a.dicom.unwrap(), &files[0]);
     for (i, f) in files[..half].iter().enumerate() {
-        assert_eq!(crate::dimse::store_on(&mut on_a, i as u16 + 1, f), 0);
+        assert_eq!(
+            crate::support::dicom::store_on(&mut on_a, i as u16 + 1, f),
+            0
+        );
     }
     on_a.release().expect("a released association");
     for _ in 0..10 {
@@ -707,26 +582,16 @@ async fn a_study_held_by_two_servers_waits_for_both() {
     let list = a.get("/v1/analyses", &[]).await.json();
     assert_eq!(list["items"].as_array().unwrap().len(), 0, "{list}");
     on_b.release().expect("a released association");
-    crate::studies::assert_complete_once_settled(&a, &uid, Duration::from_secs(5)).await;
-}
-
-impl Postgres {
-    /// A fresh database on this server, for one test's store.
-    pub async fn database(&self, name: &str) -> String {
-        let db = self.pool().await;
-        sqlx::query(sqlx::AssertSqlSafe(format!("CREATE DATABASE {name}")))
-            .execute(&db)
-            .await
-            .unwrap();
-        db.close().await;
-        self.url.replace("/postgres", &format!("/{name}"))
-    }
+    crate::support::studies::assert_complete_once_settled(&a, &uid, Duration::from_secs(5)).await;
 }
 
 /// The API tests that exercise the store most, on PostgreSQL: the same
 /// tests as on SQLite, each on a database of its own.
 #[tokio::test(flavor = "multi_thread", worker_threads = 4)]
 async fn the_api_answers_the_same_on_postgresql() {
+    if peer("postgresql").is_none() {
+        return;
+    }
     let pg = Postgres::start("api-pg");
     let (qido, wado, corrections, round_trip, twice, outbox) = (
         pg.database("qido").await,
@@ -737,11 +602,11 @@ async fn the_api_answers_the_same_on_postgresql() {
         pg.database("outbox").await,
     );
     tokio::join!(
-        crate::dicomweb::qido_searches_on(Some(&qido)),
-        crate::dicomweb::wado_retrieves_on(Some(&wado)),
-        crate::dicomweb::corrections_on(Some(&corrections)),
-        crate::service::round_trip_on(Some(&round_trip)),
-        crate::service::posted_twice_on(Some(&twice)),
-        crate::reports::deliveries_on(Some(&outbox)),
+        crate::support::scenarios::dicomweb::qido_searches_on(Some(&qido)),
+        crate::support::scenarios::dicomweb::wado_retrieves_on(Some(&wado)),
+        crate::support::scenarios::dicomweb::corrections_on(Some(&corrections)),
+        crate::support::scenarios::service::round_trip_on(Some(&round_trip)),
+        crate::support::scenarios::service::posted_twice_on(Some(&twice)),
+        crate::support::scenarios::reports::deliveries_on(Some(&outbox)),
     );
 }

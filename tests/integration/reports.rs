@@ -9,89 +9,11 @@ use std::time::{Duration, Instant};
 
 use serde_json::Value;
 
-use ctaflow::phantom::render::{RenderSpec, Renderer};
-use ctaflow::phantom::tube::PhantomSpec;
-
-use crate::app::free_port;
-use crate::app::{App, temp_dir};
-use crate::orthanc::Orthanc;
-use crate::report_peers::tool;
-
-const BOUNDARY: &str = "ctaflow-report-test-boundary";
-
-/// A small rendered phantom study: 10 phases, a 4 cm segment.
-fn phantom_study() -> (Renderer, Vec<Vec<u8>>) {
-    let table = PhantomSpec {
-        phases: 10,
-        segment_length_cm: 4.0,
-        ..PhantomSpec::default()
-    }
-    .build()
-    .expect("phantom")
-    .table;
-    let spec = RenderSpec {
-        margin_mm: 4.0,
-        ..RenderSpec::default()
-    };
-    let r = Renderer::new(&spec, &table).expect("renderer");
-    let dir = temp_dir("report-study");
-    let files = r
-        .write_study(&dir)
-        .expect("write the study")
-        .iter()
-        .map(|p| std::fs::read(p).unwrap())
-        .collect();
-    (r, files)
-}
-
-fn related_body(parts: &[Vec<u8>]) -> Vec<u8> {
-    let mut body = Vec::new();
-    for p in parts {
-        body.extend_from_slice(
-            format!("--{BOUNDARY}\r\nContent-Type: application/dicom\r\n\r\n").as_bytes(),
-        );
-        body.extend_from_slice(p);
-        body.extend_from_slice(b"\r\n");
-    }
-    body.extend_from_slice(format!("--{BOUNDARY}--\r\n").as_bytes());
-    body
-}
-
-/// Posts the phantom study and analyses it; returns (id, study_uid, analysis JSON).
-async fn finished_study_analysis(app: &App) -> (String, String, Value) {
-    let (r, files) = phantom_study();
-    let ct = format!("multipart/related; type=\"application/dicom\"; boundary={BOUNDARY}");
-    for chunk in files.chunks(200) {
-        let res = app
-            .send(
-                reqwest::Method::POST,
-                "/dicomweb/studies",
-                &[],
-                "",
-                Some((&ct, related_body(chunk))),
-                None,
-            )
-            .await;
-        assert_eq!(res.status, 200, "{}", res.text);
-    }
-    let study = r.study().study_uid();
-    let body = serde_json::json!({"seed_mm": r.seed_mm(), "segment": {"length_cm": 3.5}});
-    let res = app
-        .send(
-            reqwest::Method::POST,
-            "/v1/studies/{study_uid}/analyses",
-            &[&study],
-            "",
-            Some(("application/json", serde_json::to_vec(&body).unwrap())),
-            None,
-        )
-        .await;
-    assert_eq!(res.status, 202, "{}", res.text);
-    let id = res.json()["id"].as_str().unwrap().to_owned();
-    let a = app.wait_done(&id, Duration::from_secs(180)).await;
-    assert_eq!(a["status"], "succeeded", "{}", a["error"]);
-    (id, study, a)
-}
+use crate::support::app::{App, temp_dir};
+use crate::support::orthanc::Orthanc;
+use crate::support::peers::{peer, tool};
+use crate::support::scenarios;
+use crate::support::studies::finished_study_analysis;
 
 async fn bytes(app: &App, path: &str) -> (u16, String, Vec<u8>) {
     let r = app
@@ -342,6 +264,19 @@ fn check_sr(path: &Path, result: &Value) {
 
 #[tokio::test]
 async fn a_finished_study_analysis_reports_as_sr_and_pdf_read_by_dcmtk_poppler_and_orthanc() {
+    let peers = [
+        "Orthanc",
+        "dsrdump",
+        "dcm2pdf",
+        "dcmdump",
+        "dciodvfy",
+        "pdfinfo",
+        "pdftotext",
+        "pdftoppm",
+    ];
+    if !peers.iter().all(|p| peer(p).is_some()) {
+        return;
+    }
     let orthanc = Orthanc::start(serde_json::json!({})).await;
     let dest = format!("pacs={}", orthanc.stow_url());
     let app = App::start(&["--workers", "1", "--report-destination", &dest]);
@@ -523,9 +458,12 @@ fn dicom_uid(path: &Path) -> String {
 
 #[tokio::test]
 async fn report_of_an_area_table_unknown_or_unfinished_analysis() {
+    if peer("pdftotext").is_none() {
+        return;
+    }
     // A queued analysis (no workers) has no report yet: 409.
     let idle = App::start(&["--workers", "0"]);
-    let table = serde_json::to_value(crate::segmentation::phantom_table(20)).unwrap();
+    let table = serde_json::to_value(crate::support::fixtures::phantom_table(20)).unwrap();
     let res = idle.post_json(&serde_json::json!({"areas": table})).await;
     let queued = res.json()["id"].as_str().unwrap().to_owned();
     for route in [
@@ -572,118 +510,7 @@ async fn report_of_an_area_table_unknown_or_unfinished_analysis() {
     assert_eq!(d["items"], serde_json::json!([]));
 }
 
-async fn deliveries(app: &App, id: &str) -> Vec<Value> {
-    app.get("/v1/analyses/{id}/deliveries", &[id]).await.json()["items"]
-        .as_array()
-        .unwrap()
-        .clone()
-}
-
-fn of<'a>(items: &'a [Value], name: &str) -> &'a Value {
-    items
-        .iter()
-        .find(|d| d["destination"] == name)
-        .unwrap_or_else(|| panic!("no delivery to {name}: {items:?}"))
-}
-
-/// A destination that accepts connections and never answers: a delivery
-/// to it stays `sending` until its request times out.
-fn black_hole() -> (std::net::TcpListener, u16) {
-    let l = std::net::TcpListener::bind("127.0.0.1:0").unwrap();
-    let port = l.local_addr().unwrap().port();
-    (l, port)
-}
-
 #[tokio::test]
 async fn deliveries_retry_a_dead_destination_and_survive_a_kill_mid_delivery() {
-    deliveries_on(None).await;
-}
-
-/// The outbox on the store in `db` (PostgreSQL) or SQLite.
-pub async fn deliveries_on(db: Option<&str>) {
-    let dead = format!("dead=http://127.0.0.1:{}/dicom-web/studies", free_port());
-    let (hole, hole_port) = black_hole();
-    let stuck = format!("pacs=http://127.0.0.1:{hole_port}/dicom-web/studies");
-    let common = [
-        "--workers",
-        "1",
-        "--report-retry-seconds",
-        "1",
-        "--report-max-attempts",
-        "3",
-        "--report-timeout-seconds",
-        "3",
-    ];
-    let data = temp_dir("outbox");
-    let mut args: Vec<&str> = common.to_vec();
-    args.extend([
-        "--report-destination",
-        &dead,
-        "--report-destination",
-        &stuck,
-    ]);
-    let mut app = App::start_on(db, &data, &args);
-    let (id, study, _) = finished_study_analysis(&app).await;
-
-    // The delivery to the black hole is in flight: kill the server now.
-    let start = Instant::now();
-    loop {
-        let items = deliveries(&app, &id).await;
-        if of(&items, "pacs")["state"] == "sending" {
-            break;
-        }
-        assert!(
-            start.elapsed() < Duration::from_secs(20),
-            "never sending: {items:?}"
-        );
-        tokio::time::sleep(Duration::from_millis(20)).await;
-    }
-    app.kill();
-    drop(hole);
-
-    // Restarted with the same destination name now pointing at Orthanc:
-    // the interrupted delivery is taken back and delivered.
-    let orthanc = Orthanc::start(serde_json::json!({})).await;
-    let pacs = format!("pacs={}", orthanc.stow_url());
-    let mut args: Vec<&str> = common.to_vec();
-    args.extend(["--report-destination", &dead, "--report-destination", &pacs]);
-    let app = App::start_on(db, &data, &args);
-    let start = Instant::now();
-    let items = loop {
-        let items = deliveries(&app, &id).await;
-        let done = |n| {
-            matches!(
-                of(&items, n)["state"].as_str(),
-                Some("delivered" | "failed")
-            )
-        };
-        if done("pacs") && done("dead") {
-            break items;
-        }
-        // While it retries, the dead destination says why.
-        let d = of(&items, "dead");
-        if d["attempts"].as_i64().unwrap_or(0) >= 1 && d["state"] == "pending" {
-            let e = d["last_error"].as_str().unwrap_or("");
-            assert!(e.contains("failed") || e.contains("stopped"), "{d}");
-            assert!(d["next_attempt_at"].is_string(), "{d}");
-        }
-        assert!(start.elapsed() < Duration::from_secs(60), "{items:?}");
-        tokio::time::sleep(Duration::from_millis(100)).await;
-    };
-    let pacs = of(&items, "pacs");
-    assert_eq!(pacs["state"], "delivered", "{pacs}");
-    assert!(pacs["attempts"].as_i64().unwrap() >= 2, "{pacs}");
-    assert!(pacs["delivered_at"].is_string());
-    let dead = of(&items, "dead");
-    assert_eq!(dead["state"], "failed", "{dead}");
-    assert_eq!(dead["attempts"], 3, "{dead}");
-    assert!(
-        dead["last_error"].as_str().unwrap().contains("127.0.0.1"),
-        "{dead}"
-    );
-    // The analysis shows both deliveries too.
-    let a = app.get("/v1/analyses/{id}", &[&id]).await.json();
-    assert_eq!(a["deliveries"].as_array().unwrap().len(), 2);
-    let series = orthanc.find("Series", &study).await;
-    assert_eq!(series.len(), 2, "SR and PDF series in Orthanc: {series:?}");
+    scenarios::reports::deliveries_on(None).await;
 }
