@@ -885,6 +885,22 @@ mod tests {
         (Store::open(&dir).await.unwrap(), dir)
     }
 
+    /// The job `worker` claims for `lease_ms`; there must be one.
+    async fn claim(s: &Store, worker: &str, lease_ms: u64) -> Claimed {
+        s.claim(worker, Duration::from_millis(lease_ms))
+            .await
+            .unwrap()
+            .expect("a job to claim")
+    }
+
+    /// Whether `worker` finds nothing to claim.
+    async fn nothing_to_claim(s: &Store, worker: &str) -> bool {
+        s.claim(worker, Duration::from_secs(30))
+            .await
+            .unwrap()
+            .is_none()
+    }
+
     fn done() -> Outcome {
         Outcome::Succeeded {
             summary: Summary::default(),
@@ -896,11 +912,7 @@ mod tests {
     async fn a_running_job_that_is_canceled_ends_canceled() {
         let (s, dir) = store().await;
         let row = s.insert("area_table", "{}", 3).await.unwrap();
-        let job = s
-            .claim("w1", Duration::from_secs(30))
-            .await
-            .unwrap()
-            .unwrap();
+        let job = claim(&s, "w1", 30000).await;
         assert_eq!(job.id, row.id);
         assert_eq!(s.cancel(&row.id).await.unwrap(), CancelOutcome::Requested);
         assert_eq!(
@@ -915,10 +927,7 @@ mod tests {
         );
         assert_eq!(s.get(&row.id).await.unwrap().unwrap().status, "canceled");
         assert!(
-            s.claim("w1", Duration::from_secs(30))
-                .await
-                .unwrap()
-                .is_none()
+            nothing_to_claim(&s, "w1").await
         );
         let _ = std::fs::remove_dir_all(dir);
     }
@@ -927,17 +936,10 @@ mod tests {
     async fn an_expired_lease_is_retaken_and_the_old_worker_cannot_finish() {
         let (s, dir) = store().await;
         let row = s.insert("area_table", "{}", 2).await.unwrap();
-        s.claim("dead", Duration::from_millis(1))
-            .await
-            .unwrap()
-            .unwrap();
+        claim(&s, "dead", 1).await;
         tokio::time::sleep(Duration::from_millis(5)).await;
         assert_eq!(s.reap_expired().await.unwrap(), (1, 0));
-        let again = s
-            .claim("alive", Duration::from_secs(30))
-            .await
-            .unwrap()
-            .unwrap();
+        let again = claim(&s, "alive", 30000).await;
         assert_eq!((again.id.as_str(), again.attempts), (row.id.as_str(), 2));
         // The dead worker's late result is refused; the live one's is kept.
         assert_eq!(s.finish(&row.id, "dead", done()).await.unwrap(), None);
@@ -959,11 +961,7 @@ mod tests {
         let (s, dir) = store().await;
         let row = s.insert("area_table", "{}", 2).await.unwrap();
         for attempt in 1..=2 {
-            let job = s
-                .claim("w", Duration::from_millis(1))
-                .await
-                .unwrap()
-                .unwrap();
+            let job = claim(&s, "w", 1).await;
             assert_eq!(job.attempts, attempt);
             tokio::time::sleep(Duration::from_millis(5)).await;
             s.reap_expired().await.unwrap();
@@ -979,10 +977,7 @@ mod tests {
         let (s, dir) = store().await;
         // Given back at shutdown: canceled, not queued again.
         let a = s.insert("area_table", "{}", 3).await.unwrap();
-        s.claim("w", Duration::from_secs(30))
-            .await
-            .unwrap()
-            .unwrap();
+        claim(&s, "w", 30000).await;
         assert_eq!(s.cancel(&a.id).await.unwrap(), CancelOutcome::Requested);
         assert_eq!(s.cancel_requested(&a.id, "w").await.unwrap(), Some(true));
         assert_eq!(s.cancel_requested(&a.id, "other").await.unwrap(), None);
@@ -990,19 +985,13 @@ mod tests {
         assert_eq!(s.get(&a.id).await.unwrap().unwrap().status, "canceled");
         // Its worker died: the reaper cancels it, it does not re-queue it.
         let b = s.insert("area_table", "{}", 3).await.unwrap();
-        s.claim("dead", Duration::from_millis(1))
-            .await
-            .unwrap()
-            .unwrap();
+        claim(&s, "dead", 1).await;
         s.cancel(&b.id).await.unwrap();
         tokio::time::sleep(Duration::from_millis(5)).await;
         s.reap_expired().await.unwrap();
         assert_eq!(s.get(&b.id).await.unwrap().unwrap().status, "canceled");
         assert!(
-            s.claim("w", Duration::from_secs(30))
-                .await
-                .unwrap()
-                .is_none()
+            nothing_to_claim(&s, "w").await
         );
         let _ = std::fs::remove_dir_all(dir);
     }
@@ -1011,10 +1000,7 @@ mod tests {
     async fn a_job_given_back_at_shutdown_keeps_its_attempts() {
         let (s, dir) = store().await;
         let row = s.insert("area_table", "{}", 3).await.unwrap();
-        s.claim("w", Duration::from_secs(30))
-            .await
-            .unwrap()
-            .unwrap();
+        claim(&s, "w", 30000).await;
         s.release(&row.id, "w").await.unwrap();
         let row = s.get(&row.id).await.unwrap().unwrap();
         assert_eq!((row.status.as_str(), row.attempts), ("queued", 0));
