@@ -217,8 +217,9 @@ pub fn check(
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::engine::control::{Control, reconstruct_within};
     use crate::engine::options::Method;
+    use crate::engine::reconstruct::reconstruct_within;
+    use crate::engine::stop::Control;
     use std::time::{Duration, Instant};
 
     /// A reflecting tube at 5 m/s, 1 mm apart.

@@ -43,5 +43,5 @@ pub enum EngineError {
     Numerical(String),
     /// Stopped from outside before the end: canceled or out of time.
     #[error("stopped: {0}")]
-    Stopped(#[from] super::control::Stopped),
+    Stopped(#[from] super::stop::Stopped),
 }

@@ -1,6 +1,7 @@
 //! The smooth area field S(t, x): the trigonometric fit in time at every
 //! table position, interpolated in x by splines of its coefficients. From it
-//! come the Riccati coefficients of any block [x0, x1] of the segment.
+//! come the Riccati coefficients of any block [x0, x1] of the segment, and
+//! the RK4 step polynomials in alpha that periodic.rs integrates with.
 
 use super::spline::Spline;
 use super::trig::{TrigBasis, TrigFit};
@@ -142,7 +143,7 @@ impl Block {
         let steps = if points.is_empty() {
             Vec::new()
         } else {
-            super::periodic::step_polynomials(&points, grid)
+            step_polynomials(&points, grid)
         };
         Sampled {
             grid: *grid,
@@ -199,6 +200,79 @@ pub struct Sampled {
     pub length: f64,
     pub points: Vec<Coeffs>,
     /// The RK4 step matrix of every step as a polynomial in alpha
-    /// (see [`super::periodic::step_polynomials`]).
-    pub steps: Vec<super::periodic::StepPoly>,
+    /// (see [`step_polynomials`]).
+    pub steps: Vec<StepPoly>,
+}
+
+/// One classical RK4 step of Y' = F Y, F = [[B, C0 + alpha C1], [-A, 0]],
+/// is Y <- P Y with P a polynomial of degree 4 in alpha. Its coefficients
+/// are computed once per block, so each alpha costs one 2x2 product a step:
+/// `StepPoly[5 * e + k]` is the alpha^k coefficient of entry e of P (row-major).
+pub type StepPoly = [f64; 20];
+
+/// 2x2 matrices with entries polynomial (degree <= 4) in alpha: [entry][power].
+type PolyMat = [[f64; 5]; 4];
+
+fn poly_mul(x: &PolyMat, y: &PolyMat) -> PolyMat {
+    let mut out = [[0.0; 5]; 4];
+    for r in 0..2 {
+        for c in 0..2 {
+            for k in 0..2 {
+                let (a, b) = (&x[2 * r + k], &y[2 * k + c]);
+                for i in 0..5 {
+                    for j in 0..5 - i {
+                        out[2 * r + c][i + j] += a[i] * b[j];
+                    }
+                }
+            }
+        }
+    }
+    out
+}
+
+fn poly_f(p: &Coeffs) -> PolyMat {
+    let mut f = [[0.0; 5]; 4];
+    f[0][0] = p.b;
+    f[1][0] = p.c0;
+    f[1][1] = p.c1;
+    f[2][0] = -p.a;
+    f
+}
+
+/// I + s K
+fn poly_shift(k: &PolyMat, s: f64) -> PolyMat {
+    let mut out = *k;
+    for entry in out.iter_mut() {
+        for v in entry.iter_mut() {
+            *v *= s;
+        }
+    }
+    out[0][0] += 1.0;
+    out[3][0] += 1.0;
+    out
+}
+
+/// The step polynomials of every step of `grid` from the coefficients on its half steps.
+pub fn step_polynomials(points: &[Coeffs], grid: &TimeGrid) -> Vec<StepPoly> {
+    let h = grid.h;
+    (0..grid.steps)
+        .map(|n| {
+            let f1 = poly_f(&points[2 * n]);
+            let f2 = poly_f(&points[2 * n + 1]);
+            let f3 = poly_f(&points[2 * n + 2]);
+            let k2 = poly_mul(&f2, &poly_shift(&f1, 0.5 * h));
+            let k3 = poly_mul(&f2, &poly_shift(&k2, 0.5 * h));
+            let k4 = poly_mul(&f3, &poly_shift(&k3, h));
+            let mut p = [0.0; 20];
+            for e in 0..4 {
+                for i in 0..5 {
+                    p[5 * e + i] =
+                        h / 6.0 * (f1[e][i] + 2.0 * k2[e][i] + 2.0 * k3[e][i] + k4[e][i]);
+                }
+            }
+            p[0] += 1.0;
+            p[15] += 1.0;
+            p
+        })
+        .collect()
 }

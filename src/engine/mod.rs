@@ -13,6 +13,7 @@ pub mod result;
 pub mod robust;
 pub mod search;
 pub mod spline;
+mod stop;
 pub mod table;
 pub mod trig;
 pub mod verdict;

@@ -8,6 +8,7 @@ use super::periodic::{BlockSolve, Periodic, fundamental, solve_block};
 use super::result::*;
 use super::robust;
 use super::search::{Pair, Piece, Scan, polish, search};
+use super::stop::{self, Control};
 use super::table::AreaTable;
 use super::trig::{self, Harmonics, HarmonicsSource, TrigBasis, TrigFit};
 use super::verdict;
@@ -176,6 +177,15 @@ pub fn reconstruct(
     options: &AnalysisOptions,
 ) -> Result<Reconstruction, EngineError> {
     reconstruct_in(table, options, WindowSource::Table)
+}
+
+/// [`reconstruct`] under `control`: stopped when it says so.
+pub fn reconstruct_within(
+    table: &AreaTable,
+    options: &AnalysisOptions,
+    control: &Control,
+) -> Result<Reconstruction, EngineError> {
+    stop::run(control, || reconstruct(table, options))?
 }
 
 /// [`reconstruct`], with `table_window` naming where the table's own

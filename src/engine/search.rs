@@ -50,7 +50,7 @@ impl<'a> Pair<'a> {
     }
 
     pub fn eval(&mut self, alpha: f64) -> PairEval {
-        crate::engine::control::checkpoint();
+        crate::engine::stop::checkpoint();
         self.evaluations += 1;
         let up = solve_block(self.upstream, alpha, &mut self.work);
         let down = solve_block(self.downstream, alpha, &mut self.work);

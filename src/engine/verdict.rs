@@ -8,8 +8,9 @@
 //! robust method and set by the cardiac-output bounds in the paper's. So a
 //! stroke volume or cardiac output is always marked as the prior it is.
 
-use serde::{Deserialize, Serialize};
-
+pub use super::result::{
+    Basis, Figure, Figures, HeadlineMethod, Reason, ReasonCode, Verdict, VerdictKind,
+};
 use super::result::{CurvesBasis, Reconstruction, Status};
 use super::window::WindowSource;
 
@@ -21,90 +22,6 @@ pub const MIN_PHASE_CHANGE_RAD: f64 = 0.24;
 /// end of the data's 90 % interval, held to a young adult's 5 m/s and an
 /// older adult's 10 m/s (an unidentified estimate can sit anywhere).
 const ADULT_WAVE_SPEED_CM_S: [f64; 2] = [500.0, 1000.0];
-
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
-#[serde(rename_all = "snake_case")]
-pub enum VerdictKind {
-    /// The data identify the wave speed and the pulsatile flow, within the
-    /// stated intervals.
-    Measured,
-    /// Numbers exist, but the priors or bounds set them, not the data.
-    BoundedByPriors,
-    /// Neither method measured anything.
-    NotMeasurable,
-}
-
-/// Which method's numbers the headline quotes.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
-#[serde(rename_all = "snake_case")]
-pub enum HeadlineMethod {
-    Robust,
-    Paper,
-}
-
-/// Where a headline figure comes from.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
-#[serde(rename_all = "snake_case")]
-pub enum Basis {
-    Measured,
-    Prior,
-}
-
-/// A headline figure in a clinician's units, marked measured or prior.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-pub struct Figure {
-    pub value: f64,
-    /// The 90 % interval where the method gives one.
-    pub ci90: Option<[Option<f64>; 2]>,
-    pub basis: Basis,
-}
-
-/// The figures a list of analyses shows.
-#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
-pub struct Figures {
-    pub wave_speed_m_s: Option<Figure>,
-    pub stroke_volume_ml: Option<Figure>,
-    pub cardiac_output_l_min: Option<Figure>,
-}
-
-/// One reason behind a verdict.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-pub struct Reason {
-    pub code: ReasonCode,
-    pub message: String,
-}
-
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
-#[serde(rename_all = "snake_case")]
-pub enum ReasonCode {
-    /// The robust method identifies the wave speed.
-    WaveSpeedIdentified,
-    /// The paper's method identifies alpha (an interior, curved minimum).
-    PaperIdentified,
-    /// Too short for the fundamental's phase to change measurably.
-    SegmentTooShort,
-    /// The robust method does not identify the wave speed.
-    WaveSpeedNotIdentified,
-    /// The robust curves rest on options.wave_speed_prior.
-    WaveSpeedFromPrior,
-    /// The paper's method gives no answer or an unidentified one.
-    PaperNotIdentified,
-    /// The mean flow (stroke volume, cardiac output) is a prior.
-    MeanFlowIsPrior,
-    /// The scanner's temporal window is assumed, not known.
-    TemporalWindowAssumed,
-}
-
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-pub struct Verdict {
-    pub verdict: VerdictKind,
-    /// One sentence for a clinician.
-    pub headline: String,
-    /// Whose numbers the headline and `figures` quote (null: nobody's).
-    pub headline_method: Option<HeadlineMethod>,
-    pub figures: Figures,
-    pub reasons: Vec<Reason>,
-}
 
 fn reason(code: ReasonCode, message: impl Into<String>) -> Reason {
     Reason {

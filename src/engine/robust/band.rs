@@ -268,7 +268,7 @@ pub(crate) fn bootstrap(
     };
     let (mut re, mut im) = (vec![0.0; h.x.len()], vec![0.0; h.x.len()]);
     for _ in 0..options.bootstrap_draws {
-        crate::engine::control::checkpoint();
+        crate::engine::stop::checkpoint();
         if !window.is_instant() {
             let (u1, u2): (f64, f64) = (
                 StandardUniform.sample(&mut window_rng),

@@ -385,7 +385,7 @@ pub fn solve_flow(
     let mut hess = DMatrix::<f64>::zeros(np, np);
     let mut grad = DVector::<f64>::zeros(np);
     for _ in 0..max_iterations {
-        crate::engine::control::checkpoint();
+        crate::engine::stop::checkpoint();
         iterations += 1;
         for (m, (mm, e)) in mats.iter().zip(&tt.e).enumerate() {
             let (q, dq) = q_and_dq(&theta, mean, e, tt.omega);

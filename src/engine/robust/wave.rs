@@ -245,7 +245,7 @@ impl<'a> Residual<'a> {
     }
 
     pub fn eval(&mut self, eta: f64) -> f64 {
-        crate::engine::control::checkpoint();
+        crate::engine::stop::checkpoint();
         self.evaluations += 1;
         self.model
             .basis(eta, &self.h.x, self.harmonics(), &mut self.basis);
