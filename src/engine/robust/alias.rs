@@ -20,8 +20,7 @@
 use nalgebra::{Complex, DMatrix, DVector, Matrix4, Vector4};
 
 use super::covariance::AreaErrors;
-use super::tail::bin_of;
-use super::wave::{Basis, Harmonics, WaveModel};
+use super::model::{Basis, Harmonics, WaveModel, bin_of};
 
 type C64 = Complex<f64>;
 

@@ -24,12 +24,14 @@ use rand_chacha::ChaCha8Rng;
 use rand_distr::{Distribution, StandardNormal, StandardUniform};
 
 use super::super::options::AnalysisOptions;
+use super::super::window::TemporalWindow;
 use super::covariance::AreaErrors;
 use super::flow::{FieldScratch, SecondOrder};
-use super::speed::SpeedEstimate;
-use super::tail::{self, Tail};
+use super::model::bin_of;
+use super::pulsatile::{Fitted, FlowInput, FlowSetup, MeanFlowDraw, curves_of, flow_at};
+use super::speed::{EtaDraw, SpeedEstimate};
+use super::tail::Tail;
 use super::wave::Residual;
-use super::{Fitted, FlowSetup, MeanFlowDraw, curves_of, flow_at};
 
 type C64 = Complex<f64>;
 
@@ -189,7 +191,7 @@ fn alias_waves(res: &Residual, eta: f64, tail: &Tail, inflate: f64) -> Vec<Alias
     let (u, w) = (res.model.u, res.model.omega);
     tail.harmonics()
         .filter_map(|(m, area, _)| {
-            let (bin, conj) = tail::bin_of(m, h.phases, h.count())?;
+            let (bin, conj) = bin_of(m, h.phases, h.count())?;
             let (kp, km) = (m as f64 * w / (c + u), m as f64 * w / (c - u));
             Some(AliasWave {
                 bin,
@@ -203,109 +205,186 @@ fn alias_waves(res: &Residual, eta: f64, tail: &Tail, inflate: f64) -> Vec<Alias
         .collect()
 }
 
-#[allow(clippy::too_many_arguments)]
-pub(crate) fn bootstrap(
-    setup: &FlowSetup,
-    res: &mut Residual,
-    speed: &SpeedEstimate,
-    fitted: &Fitted,
-    tail: &Tail,
-    second: Option<&SecondOrder>,
-    theta: &[f64],
-    centers: Centers,
-    options: &AnalysisOptions,
-    scratch: &mut FieldScratch,
-) -> Option<Band> {
-    let draw = speed.draw.as_ref()?;
-    if options.bootstrap_draws == 0 {
-        return None;
-    }
-    let mut rng = ChaCha8Rng::seed_from_u64(options.bootstrap_seed);
-    let h = res.h;
-    let n = h.phases as f64;
-    // A harmonic's real and imaginary parts each carry σ²/(2N); the mean σ²/N.
-    let (sd_k, sd_0) = (
-        speed.noise_cm2 / (2.0 * n).sqrt(),
-        speed.noise_cm2 / n.sqrt(),
-    );
-    // Harmonics that disagree beyond their noise (Birge ratio φ) say the
-    // model errs; the unresolved part, the model error of the flow, grows
-    // with the same factor.
-    let inflate = speed.birge_ratio.max(1.0).sqrt();
-    let waves = alias_waves(res, draw.center, tail, inflate);
-    let tt = &setup.output;
-    let nt = tt.t.len();
-    let nl = setup.geo.reports.len();
-    let mut inlet: Vec<Vec<f64>> = vec![Vec::with_capacity(options.bootstrap_draws); nt];
-    let mut local: Vec<Vec<Vec<f64>>> = vec![inlet.clone(); nl];
-    let (mut sk, mut s0) = (fitted.sk.clone(), fitted.s0.clone());
-    let mut missing = vec![0.0; nt];
-    // cos and sin of the missing harmonics at the output times.
-    let missing_basis: Vec<(f64, Vec<(f64, f64)>)> = tail
-        .harmonics()
-        .map(|(m, _, q)| {
-            let w = m as f64 * tt.omega;
-            (
-                inflate * q / 2f64.sqrt(),
-                tt.t.iter().map(|t| (w * t).sin_cos()).collect(),
-            )
-        })
-        .collect();
-    let mut failed = 0;
-    let mut gauss = || -> f64 { StandardNormal.sample(&mut rng) };
-    // Uniform draws for the mean flow, from their own stream.
-    let mut uniform_rng = ChaCha8Rng::seed_from_u64(options.bootstrap_seed ^ 0x9e37_79b9_7f4a_7c15);
-    // The window's shape (box to Hann) and, for a default, its width: drawn
-    // from a stream of their own.
-    let mut window_rng = ChaCha8Rng::seed_from_u64(options.bootstrap_seed ^ 0x5851_f42d_4c95_7f2d);
-    let window = h.window;
-    let [scale_lo, scale_hi] = window.width_scale_range();
-    let mut gains = setup.gains.clone();
-    let along = if h.errors.is_white() {
-        Noise::Along(AlongSegment::new(speed.correlation_samples))
-    } else {
-        Noise::Stated(&h.errors)
-    };
-    let (mut re, mut im) = (vec![0.0; h.x.len()], vec![0.0; h.x.len()]);
-    for _ in 0..options.bootstrap_draws {
-        crate::engine::stop::checkpoint();
-        if !window.is_instant() {
-            let (u1, u2): (f64, f64) = (
-                StandardUniform.sample(&mut window_rng),
-                StandardUniform.sample(&mut window_rng),
-            );
-            let scale = scale_lo + (scale_hi - scale_lo) * u2;
-            for (k, g) in gains.iter_mut().enumerate() {
-                *g = window.gain_scaled(k + 1, scale, u1);
-            }
+/// The reported estimate the band is drawn around.
+pub(crate) struct Reported<'a> {
+    pub speed: &'a SpeedEstimate,
+    pub fitted: &'a Fitted,
+    pub tail: &'a Tail,
+    pub second: Option<&'a SecondOrder>,
+    /// The reported flow's θ: every draw's warm start.
+    pub theta: &'a [f64],
+    pub centers: Centers<'a>,
+}
+
+/// The bootstrap's random streams, each of its own so that one kind of draw
+/// does not shift another: normal numbers; the uniform ones of η and the
+/// mean flow; the window's shape and width.
+struct Streams {
+    normal: ChaCha8Rng,
+    uniform: ChaCha8Rng,
+    window: ChaCha8Rng,
+}
+
+impl Streams {
+    fn new(seed: u64) -> Self {
+        Self {
+            normal: ChaCha8Rng::seed_from_u64(seed),
+            uniform: ChaCha8Rng::seed_from_u64(seed ^ 0x9e37_79b9_7f4a_7c15),
+            window: ChaCha8Rng::seed_from_u64(seed ^ 0x5851_f42d_4c95_7f2d),
         }
-        let (z, z_model) = (gauss(), gauss());
-        let u: f64 = StandardUniform.sample(&mut uniform_rng);
-        let eta = draw.sample(z, z_model, u);
-        let mean = match setup.mean_flow_draw {
-            MeanFlowDraw::Uniform(lo, hi) => {
-                let u: f64 = StandardUniform.sample(&mut uniform_rng);
-                lo + (hi - lo) * u
-            }
-            MeanFlowDraw::Normal(m, sd) => m + sd * gauss(),
+    }
+
+    fn gauss(&mut self) -> f64 {
+        StandardNormal.sample(&mut self.normal)
+    }
+
+    fn uniform(&mut self) -> f64 {
+        StandardUniform.sample(&mut self.uniform)
+    }
+}
+
+/// One draw's inputs to the flow fit, overwritten every draw.
+struct Draw {
+    eta: f64,
+    mean: f64,
+    gains: Vec<f64>,
+    sk: Vec<Vec<C64>>,
+    s0: Vec<f64>,
+    /// The missing flow harmonics at the output times.
+    missing: Vec<f64>,
+    /// Scratch for the noise along the segment.
+    re: Vec<f64>,
+    im: Vec<f64>,
+}
+
+impl Draw {
+    fn new(setup: &FlowSetup, fitted: &Fitted, positions: usize) -> Self {
+        Self {
+            eta: 0.0,
+            mean: 0.0,
+            gains: setup.gains.clone(),
+            sk: fitted.sk.clone(),
+            s0: fitted.s0.clone(),
+            missing: vec![0.0; setup.output.t.len()],
+            re: vec![0.0; positions],
+            im: vec![0.0; positions],
+        }
+    }
+}
+
+/// How every draw departs from the reported fit: η, the mean flow and the
+/// window drawn from their priors, the area noise, the unresolved waves and
+/// the missing flow harmonics.
+struct Perturbation<'a> {
+    eta: &'a EtaDraw,
+    mean_flow: MeanFlowDraw,
+    window: TemporalWindow,
+    width_scale: [f64; 2],
+    /// The noise sd of a harmonic's real and imaginary parts, and of the mean.
+    sd_k: f64,
+    sd_0: f64,
+    noise: Noise<'a>,
+    waves: Vec<AliasWave>,
+    /// Per missing harmonic: its flow sd, and sin and cos at the output times.
+    missing_basis: Vec<(f64, Vec<(f64, f64)>)>,
+    fitted: &'a Fitted,
+}
+
+impl<'a> Perturbation<'a> {
+    fn new(setup: &FlowSetup, res: &Residual<'a>, reported: &Reported<'a>) -> Option<Self> {
+        let speed = reported.speed;
+        let eta = speed.draw.as_ref()?;
+        let h = res.h;
+        let n = h.phases as f64;
+        // Harmonics that disagree beyond their noise (Birge ratio φ) say the
+        // model errs; the unresolved part, the model error of the flow, grows
+        // with the same factor.
+        let inflate = speed.birge_ratio.max(1.0).sqrt();
+        let tt = &setup.output;
+        let missing_basis = reported
+            .tail
+            .harmonics()
+            .map(|(m, _, q)| {
+                let w = m as f64 * tt.omega;
+                (
+                    inflate * q / 2f64.sqrt(),
+                    tt.t.iter().map(|t| (w * t).sin_cos()).collect(),
+                )
+            })
+            .collect();
+        Some(Self {
+            eta,
+            mean_flow: setup.mean_flow_draw,
+            window: h.window,
+            width_scale: h.window.width_scale_range(),
+            // A harmonic's real and imaginary parts each carry σ²/(2N); the mean σ²/N.
+            sd_k: speed.noise_cm2 / (2.0 * n).sqrt(),
+            sd_0: speed.noise_cm2 / n.sqrt(),
+            noise: if h.errors.is_white() {
+                Noise::Along(AlongSegment::new(speed.correlation_samples))
+            } else {
+                Noise::Stated(&h.errors)
+            },
+            waves: alias_waves(res, eta.center, reported.tail, inflate),
+            missing_basis,
+            fitted: reported.fitted,
+        })
+    }
+
+    /// Overwrites `d` with the next draw (the streams' order is part of
+    /// the seed's meaning: a band is reproducible from it).
+    fn next(&self, streams: &mut Streams, d: &mut Draw) {
+        self.window_gains(streams, &mut d.gains);
+        let (z, z_model) = (streams.gauss(), streams.gauss());
+        let u = streams.uniform();
+        d.eta = self.eta.sample(z, z_model, u);
+        d.mean = match self.mean_flow {
+            MeanFlowDraw::Uniform(lo, hi) => lo + (hi - lo) * streams.uniform(),
+            MeanFlowDraw::Normal(m, sd) => m + sd * streams.gauss(),
         };
-        for (row, fit_row) in sk.iter_mut().zip(&fitted.sk) {
-            along.draw(sd_k, &mut re, &mut gauss);
-            along.draw(sd_k, &mut im, &mut gauss);
-            for ((v, f), (a, b)) in row.iter_mut().zip(fit_row).zip(re.iter().zip(&im)) {
+        self.area_noise(streams, d);
+        self.unresolved_waves(streams, d);
+        self.missing_harmonics(streams, d);
+    }
+
+    /// The window's shape (box to Hann) and, for a default, its width.
+    fn window_gains(&self, streams: &mut Streams, gains: &mut [f64]) {
+        if self.window.is_instant() {
+            return;
+        }
+        let (u1, u2): (f64, f64) = (
+            StandardUniform.sample(&mut streams.window),
+            StandardUniform.sample(&mut streams.window),
+        );
+        let [scale_lo, scale_hi] = self.width_scale;
+        let scale = scale_lo + (scale_hi - scale_lo) * u2;
+        for (k, g) in gains.iter_mut().enumerate() {
+            *g = self.window.gain_scaled(k + 1, scale, u1);
+        }
+    }
+
+    fn area_noise(&self, streams: &mut Streams, d: &mut Draw) {
+        let mut gauss = || streams.gauss();
+        for (row, fit_row) in d.sk.iter_mut().zip(&self.fitted.sk) {
+            self.noise.draw(self.sd_k, &mut d.re, &mut gauss);
+            self.noise.draw(self.sd_k, &mut d.im, &mut gauss);
+            for ((v, f), (a, b)) in row.iter_mut().zip(fit_row).zip(d.re.iter().zip(&d.im)) {
                 *v = f + C64::new(*a, *b);
             }
         }
-        along.draw(sd_0, &mut re, &mut gauss);
-        for ((v, f), e) in s0.iter_mut().zip(&fitted.s0).zip(&re) {
+        self.noise.draw(self.sd_0, &mut d.re, &mut gauss);
+        for ((v, f), e) in d.s0.iter_mut().zip(&self.fitted.s0).zip(&d.re) {
             *v = f + e;
         }
-        // Unresolved waves: each of the two carries half the harmonic's power.
-        for w in &waves {
+    }
+
+    /// Unresolved waves: each of the two carries half the harmonic's power.
+    fn unresolved_waves(&self, streams: &mut Streams, d: &mut Draw) {
+        for w in &self.waves {
             let s = 0.25 * w.area;
-            let a = C64::new(s * gauss(), s * gauss());
-            let b = C64::new(s * gauss(), s * gauss());
-            for (v, (f, bk)) in sk[w.bin - 1]
+            let a = C64::new(s * streams.gauss(), s * streams.gauss());
+            let b = C64::new(s * streams.gauss(), s * streams.gauss());
+            for (v, (f, bk)) in d.sk[w.bin - 1]
                 .iter_mut()
                 .zip(w.forward.iter().zip(&w.backward))
             {
@@ -313,54 +392,107 @@ pub(crate) fn bootstrap(
                 *v += if w.conj { wave.conj() } else { wave };
             }
         }
-        missing.iter_mut().for_each(|v| *v = 0.0);
-        for (q, sc) in &missing_basis {
-            let (a, b) = (q * gauss(), q * gauss());
-            for (v, (sn, cs)) in missing.iter_mut().zip(sc) {
+    }
+
+    fn missing_harmonics(&self, streams: &mut Streams, d: &mut Draw) {
+        d.missing.iter_mut().for_each(|v| *v = 0.0);
+        for (q, sc) in &self.missing_basis {
+            let (a, b) = (q * streams.gauss(), q * streams.gauss());
+            for (v, (sn, cs)) in d.missing.iter_mut().zip(sc) {
                 *v += a * cs + b * sn;
             }
         }
-        match flow_at(
-            setup,
-            res,
-            eta,
-            &sk,
-            &s0,
-            second,
-            mean,
-            Some(theta),
-            &gains,
-            scratch,
-        ) {
-            Ok(sol) => {
-                let shift = setup.mean_flow - mean;
-                let (q, lf) = curves_of(setup, &sol);
-                for ((acc, v), extra) in inlet.iter_mut().zip(q).zip(&missing) {
-                    acc.push(v + shift + extra);
-                }
-                for (acc_l, l) in local.iter_mut().zip(lf) {
-                    for ((acc, v), extra) in acc_l.iter_mut().zip(l).zip(&missing) {
-                        acc.push(v + shift + extra);
-                    }
-                }
-            }
-            Err(_) => failed += 1,
+    }
+}
+
+/// The draws' curves per output time (inlet, then per reported position),
+/// and how many draws gave no flow.
+struct Samples {
+    inlet: Vec<Vec<f64>>,
+    local: Vec<Vec<Vec<f64>>>,
+    failed: usize,
+}
+
+impl Samples {
+    fn new(times: usize, positions: usize, draws: usize) -> Self {
+        let inlet: Vec<Vec<f64>> = vec![Vec::with_capacity(draws); times];
+        Self {
+            local: vec![inlet.clone(); positions],
+            inlet,
+            failed: 0,
         }
     }
-    let draws = options.bootstrap_draws - failed;
-    if draws < 2 {
+
+    /// One draw's curves, shifted by `shift` and with the missing harmonics added.
+    fn push(&mut self, (q, lf): (Vec<f64>, Vec<Vec<f64>>), shift: f64, missing: &[f64]) {
+        for ((acc, v), extra) in self.inlet.iter_mut().zip(q).zip(missing) {
+            acc.push(v + shift + extra);
+        }
+        for (acc_l, l) in self.local.iter_mut().zip(lf) {
+            for ((acc, v), extra) in acc_l.iter_mut().zip(l).zip(missing) {
+                acc.push(v + shift + extra);
+            }
+        }
+    }
+
+    /// The band about `centers` of `total` draws (None: fewer than 2 gave a flow).
+    fn band(&self, centers: &Centers, total: usize) -> Option<Band> {
+        let draws = total - self.failed;
+        if draws < 2 {
+            return None;
+        }
+        Some(Band {
+            inlet: bands(&self.inlet, centers.inlet),
+            local: self
+                .local
+                .iter()
+                .zip(centers.local)
+                .map(|(l, c)| bands(l, c))
+                .collect(),
+            draws,
+            failed: self.failed,
+        })
+    }
+}
+
+/// The band of `options.bootstrap_draws` draws about the reported fit; None
+/// when none are asked for, η has no draw, or fewer than 2 gave a flow.
+pub(crate) fn bootstrap(
+    setup: &FlowSetup,
+    res: &mut Residual,
+    reported: &Reported,
+    options: &AnalysisOptions,
+    scratch: &mut FieldScratch,
+) -> Option<Band> {
+    if options.bootstrap_draws == 0 {
         return None;
     }
-    Some(Band {
-        inlet: bands(&inlet, centers.inlet),
-        local: local
-            .iter()
-            .zip(centers.local)
-            .map(|(l, c)| bands(l, c))
-            .collect(),
-        draws,
-        failed,
-    })
+    let perturbation = Perturbation::new(setup, res, reported)?;
+    let mut streams = Streams::new(options.bootstrap_seed);
+    let mut d = Draw::new(setup, reported.fitted, res.h.x.len());
+    let mut samples = Samples::new(
+        setup.output.t.len(),
+        setup.geo.reports.len(),
+        options.bootstrap_draws,
+    );
+    for _ in 0..options.bootstrap_draws {
+        crate::engine::stop::checkpoint();
+        perturbation.next(&mut streams, &mut d);
+        let input = FlowInput {
+            eta: d.eta,
+            sk: &d.sk,
+            s0: &d.s0,
+            second: reported.second,
+            mean: d.mean,
+            start: Some(reported.theta),
+            gains: &d.gains,
+        };
+        match flow_at(setup, res, &input, scratch) {
+            Ok(sol) => samples.push(curves_of(setup, &sol), setup.mean_flow - d.mean, &d.missing),
+            Err(_) => samples.failed += 1,
+        }
+    }
+    samples.band(&reported.centers, options.bootstrap_draws)
 }
 
 #[cfg(test)]

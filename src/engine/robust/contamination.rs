@@ -9,8 +9,8 @@
 //! noise). Such bins are left out of the wave-speed fit (the flow still
 //! uses them, their aliases being in its band).
 
+use super::model::Harmonics;
 use super::tail::Tail;
-use super::wave::Harmonics;
 
 /// The share of a bin's measured signal an alias may carry before the bin
 /// is left out of the wave-speed fit.

@@ -12,7 +12,7 @@
 
 use nalgebra::{Complex, DMatrix, DVector, Matrix4, Vector4};
 
-use super::wave::{Basis, WaveModel};
+use super::model::{Basis, WaveModel};
 
 type C64 = Complex<f64>;
 
@@ -140,19 +140,31 @@ impl SecondOrder {
     }
 }
 
-/// S_k at the stations and its integrals, from the two-wave coefficients at
-/// η (plus a second-order part) and the quadratic (in x) mean area.
-#[allow(clippy::too_many_arguments)]
+/// The area field a [`StationField`] is built from: the two-wave
+/// coefficients per bin at η, a second-order part, and the quadratic (in x)
+/// mean area.
+#[derive(Debug, Clone, Copy)]
+pub struct FieldSpec<'a> {
+    pub eta: f64,
+    pub coefs: &'a [[C64; 2]],
+    pub second: Option<&'a SecondOrder>,
+    pub quad_s0: [f64; 3],
+}
+
+/// S_k at the stations and its integrals, from the field `spec` describes.
 pub fn station_field(
     geo: &Geometry,
     model: &WaveModel,
-    eta: f64,
-    coefs: &[[C64; 2]],
-    second: Option<&SecondOrder>,
-    quad_s0: [f64; 3],
+    spec: FieldSpec,
     scratch: &mut FieldScratch,
     out: &mut StationField,
 ) {
+    let FieldSpec {
+        eta,
+        coefs,
+        second,
+        quad_s0,
+    } = spec;
     let k_max = coefs.len();
     let n = geo.stations.len();
     model.basis(eta, &geo.stations, k_max, &mut scratch.at_stations);
@@ -317,7 +329,6 @@ pub fn pair_gram(g: &mut [Vector4<f64>], gap: usize) -> Matrix4<f64> {
 #[derive(Debug, Clone)]
 pub struct FlowFit {
     pub theta: Vec<f64>,
-    pub objective: f64,
     pub iterations: usize,
     pub converged: bool,
 }
@@ -437,7 +448,6 @@ pub fn solve_flow(
     }
     FlowFit {
         theta,
-        objective: f,
         iterations,
         converged,
     }

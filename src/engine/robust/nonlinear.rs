@@ -25,7 +25,7 @@
 
 use nalgebra::Complex;
 
-use super::wave::WaveModel;
+use super::model::{WaveModel, bin_of};
 
 type C64 = Complex<f64>;
 
@@ -135,11 +135,11 @@ pub fn second_order(
 }
 
 /// What equally spaced sampling at N phases makes of harmonics 1..=m_max in
-/// the bins 1..=k_bins (see [`super::tail::bin_of`]).
+/// the bins 1..=k_bins (see [`bin_of`]).
 pub fn fold(phases: usize, k_bins: usize, field: &[Vec<C64>]) -> Vec<Vec<C64>> {
     let mut bins: Vec<Vec<C64>> = field.iter().take(k_bins).cloned().collect();
     for (i, row) in field.iter().enumerate().skip(k_bins) {
-        let Some((bin, conj)) = super::tail::bin_of(i + 1, phases, k_bins) else {
+        let Some((bin, conj)) = bin_of(i + 1, phases, k_bins) else {
             continue;
         };
         for (t, v) in bins[bin - 1].iter_mut().zip(row) {

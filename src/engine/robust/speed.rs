@@ -5,8 +5,9 @@ use nalgebra::Complex;
 
 use super::super::options::{AnalysisOptions, WaveSpeedPrior};
 use super::alias::{self, Aliases};
+use super::model::{Harmonics, WaveModel};
 use super::nonlinear;
-use super::wave::{self, Harmonics, Likelihood, Residual, WaveModel};
+use super::wave::{self, Likelihood, Residual};
 
 type C64 = Complex<f64>;
 

@@ -8,7 +8,7 @@
 //! and the fitted flow's (a power law through the upper, significant bins)
 //! and drawing random waves of that size.
 
-use super::wave::Harmonics;
+use super::model::Harmonics;
 
 /// Amplitude exponents p in |S_m| ~ m^-p allowed for the extrapolation:
 /// no flatter than a pulse with a kink, no steeper than a smooth one.
@@ -184,19 +184,6 @@ impl PowerLaw {
     }
 }
 
-/// The bin (1..=k_bins) harmonic m falls into at N equally spaced phases,
-/// and whether it arrives conjugated; None for the bins not kept.
-pub fn bin_of(m: usize, phases: usize, k_bins: usize) -> Option<(usize, bool)> {
-    let r = m % phases;
-    if (1..=k_bins).contains(&r) {
-        Some((r, false))
-    } else if r != 0 && (1..=k_bins).contains(&(phases - r)) {
-        Some((phases - r, true))
-    } else {
-        None
-    }
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -276,22 +263,6 @@ mod tests {
                 "harmonic {m}: {a} against {}",
                 clamped(m)
             );
-        }
-    }
-
-    #[test]
-    fn folding_follows_the_sampling() {
-        // 10 phases keep bins 1-4: 6 -> conj 4, 9 -> conj 1, 11 -> 1, 5 and 10 are lost.
-        assert_eq!(bin_of(6, 10, 4), Some((4, true)));
-        assert_eq!(bin_of(9, 10, 4), Some((1, true)));
-        assert_eq!(bin_of(11, 10, 4), Some((1, false)));
-        assert_eq!(bin_of(5, 10, 4), None);
-        assert_eq!(bin_of(10, 10, 4), None);
-        // A sampled cosine at harmonic 7 of 10 phases equals one at harmonic 3.
-        let n = 10;
-        for i in 0..n {
-            let t = i as f64 / n as f64 * std::f64::consts::TAU;
-            assert!(((7.0 * t + 0.3).cos() - (3.0 * t - 0.3).cos()).abs() < 1e-12);
         }
     }
 }
