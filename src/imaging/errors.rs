@@ -9,7 +9,7 @@
 //! much; the cut perpendicular to a centerline tilted by θ sees it times
 //! cos θ, spread over 1 / cos θ as much length.
 
-use super::measure::PhaseContours;
+use super::contour::PhaseContours;
 use super::surface::ERROR_CORRELATION_SLICES;
 
 /// Slices either side whose second differences estimate one slice's error:
@@ -113,7 +113,7 @@ pub(super) fn correlation_mm(slice_mm: f64, tilt_deg: f64) -> f64 {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::imaging::measure::SliceContour;
+    use crate::imaging::contour::SliceContour;
     use rand::SeedableRng;
     use rand_distr::{Distribution, StandardNormal};
 

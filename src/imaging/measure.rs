@@ -12,6 +12,8 @@ use serde::Serialize;
 use crate::engine::AreaTable;
 
 use super::arch;
+use super::contour::{EdgeRead, LEAK_JUMP, MIN_CIRCULARITY, Stop, Stops};
+pub use super::contour::{MeasureError, PhaseContours, SliceContour};
 use super::layout::{Geometry, dot};
 use super::seed::{self, CONTRAST_MIN_HU};
 use super::snake::{Snake, SnakeParams, centroid, circularity};
@@ -27,9 +29,6 @@ const MAX_BRIDGE_MM: f64 = 10.0;
 /// A stretch longer than this, mm, that also adds a third to the area is
 /// a large branch (the coeliac trunk: 6 mm): the segment ends there.
 const LARGE_BRANCH_MM: f64 = 5.5;
-/// Area change between neighbouring slices that counts as a leak.
-pub(super) const LEAK_JUMP: f64 = 0.2;
-pub(super) const MIN_CIRCULARITY: f64 = 0.8;
 /// The longest segment measured.
 pub const MAX_SEGMENT_CM: f64 = 40.0;
 /// The default segment starts this far below the upper end of the lumen
@@ -52,15 +51,6 @@ const MAX_EDGE_SIGMA_MM: f64 = 0.95;
 /// other rendering of the matrix.
 const MAX_EDGE_NOISE_BIAS: f64 = 0.005;
 
-/// What a contour's edge read gives beside its points.
-#[derive(Debug, Clone, Copy)]
-pub(super) struct EdgeRead {
-    /// The edge's blur, px.
-    pub sigma_px: f64,
-    /// See [`Quality::edge_noise_bias`].
-    pub noise_bias: f64,
-}
-
 #[derive(Debug, Clone, Default, Serialize, PartialEq)]
 pub struct SegmentRequest {
     /// A point inside the aorta (patient coordinates, mm); found
@@ -77,52 +67,12 @@ pub struct SegmentRequest {
     pub harmonics: Option<usize>,
 }
 
-#[derive(Debug, thiserror::Error)]
-pub enum MeasureError {
-    #[error(transparent)]
-    Volume(#[from] VolumeError),
-    #[error("no seed: {0}")]
-    Seed(String),
-    #[error("the segment cannot be measured: {0}")]
-    Segment(String),
-    #[error("the study has no heart rate; give heart_rate_bpm with the analysis")]
-    NoHeartRate,
-    #[error("canceled")]
-    Canceled,
-}
-
 #[derive(Debug, Clone, Serialize)]
 pub struct SeedReport {
     pub position_mm: [f64; 3],
     /// `given` or `automatic`.
     pub source: &'static str,
     pub detail: String,
-}
-
-/// One slice's contour, for viewers: pixel coordinates (row, column) of the
-/// slice image, rounded to 0.01 px.
-#[derive(Debug, Clone, Serialize)]
-pub struct SliceContour {
-    pub slice: usize,
-    pub points_px: Vec<[f64; 2]>,
-    pub area_mm2: f64,
-    pub converged: bool,
-    /// The contour left the lumen here (a side branch, a plaque) and the
-    /// lumen resumed within a few millimetres: shown, but the wall surface
-    /// passes over it.
-    #[serde(skip_serializing_if = "std::ops::Not::not")]
-    pub bridged: bool,
-    /// A calcified plaque (or bone) lies just outside the contour: its
-    /// blur moves the edge found with the cycle, so the wall surface
-    /// passes over this slice too (unless most slices have one).
-    #[serde(skip_serializing_if = "std::ops::Not::not")]
-    pub calcium: bool,
-}
-
-#[derive(Debug, Clone, Serialize)]
-pub struct PhaseContours {
-    pub phase_percent: f64,
-    pub slices: Vec<SliceContour>,
 }
 
 #[derive(Debug, Clone, Serialize)]
@@ -170,29 +120,6 @@ pub struct Extent {
     pub end_reason: &'static str,
     /// The same in words.
     pub detail: String,
-}
-
-/// Why following the lumen from one slice to the next stopped.
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub(super) enum Stop {
-    Branch,
-    LumenLost,
-    /// The centerline bends into the arch.
-    Arch,
-}
-
-/// The first slice, each way (down, up in slice index), where some phase
-/// lost the lumen, and why.
-pub(super) type Stops = [Option<(usize, Stop)>; 2];
-
-impl Stop {
-    fn code(self) -> &'static str {
-        match self {
-            Stop::Branch => "branch",
-            Stop::LumenLost => "lumen_lost",
-            Stop::Arch => "arch",
-        }
-    }
 }
 
 #[derive(Debug, Clone, Serialize)]

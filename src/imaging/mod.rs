@@ -12,6 +12,7 @@
 //!   table S(t, x) measured perpendicular to its centerline.
 
 pub mod arch;
+mod contour;
 mod errors;
 pub mod filter;
 pub mod instance;

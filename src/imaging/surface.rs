@@ -10,7 +10,7 @@ use nalgebra::{Complex, DMatrix, DVector};
 use crate::engine::spline::Spline;
 use crate::engine::trig::{TrigBasis, fit};
 
-use super::measure::{MeasureError, PhaseContours, SliceContour};
+use super::contour::{MeasureError, PhaseContours, SliceContour};
 use super::snake::centroid;
 
 /// Angles of the radial wall function and of the perpendicular cut.

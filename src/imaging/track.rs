@@ -13,9 +13,9 @@
 
 use std::sync::atomic::{AtomicUsize, Ordering};
 
+use super::contour::{EdgeRead, LEAK_JUMP, MIN_CIRCULARITY, MeasureError, PhaseContours};
+use super::contour::{SliceContour, Stop, Stops};
 use super::filter::Plane;
-use super::measure::{EdgeRead, LEAK_JUMP, MIN_CIRCULARITY, MeasureError, PhaseContours};
-use super::measure::{SliceContour, Stop, Stops};
 use super::snake::{EdgeMap, Snake, centroid, circularity, polygon_area};
 
 /// Slices of a run after the first phase. Fixed, not taken from the core
