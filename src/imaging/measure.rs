@@ -183,6 +183,162 @@ impl Frame {
     }
 }
 
+/// The study's frame (at its first slice) and every slice's position in it,
+/// when there are enough slices and phases to measure.
+fn frame_of(grid: &StudyGrid) -> Result<(Frame, Vec<[f64; 3]>), MeasureError> {
+    let nslices = grid.slice_positions_mm.len();
+    let nphases = grid.phases_percent.len();
+    if nslices < 5 || nphases == 0 {
+        return Err(MeasureError::Segment(format!(
+            "{nslices} slices and {nphases} phases; at least 5 slices are needed"
+        )));
+    }
+    let frame = Frame::new(grid.geometry, grid.slice_positions_mm[0]);
+    let slice_local: Vec<[f64; 3]> = grid
+        .slice_positions_mm
+        .iter()
+        .map(|p| frame.local(*p))
+        .collect();
+    Ok((frame, slice_local))
+}
+
+impl Cut {
+    fn length_cm(&self) -> f64 {
+        self.positions.last().copied().unwrap_or(0.0)
+    }
+
+    /// Where the segment lies (`centerline_mm`: its centerline in patient
+    /// coordinates) and why.
+    fn extent(&self, centerline_mm: &[[f64; 3]]) -> Extent {
+        let length_cm = self.length_cm();
+        Extent {
+            start_mm: centerline_mm.first().copied().unwrap_or_default(),
+            end_mm: centerline_mm.last().copied().unwrap_or_default(),
+            length_cm,
+            start_reason: self.start_reason,
+            end_reason: self.end_reason,
+            detail: describe_extent(length_cm, self.start_reason, self.arch, self.end_reason),
+        }
+    }
+}
+
+/// The slices as the seed is looked for and located on: their frame,
+/// their positions in it, and the rows and columns of a slice.
+struct Stack<'a> {
+    frame: &'a Frame,
+    slice_local: &'a [[f64; 3]],
+    /// The slices' positions along the normal, mm.
+    w: &'a [f64],
+    shape: [usize; 2],
+    /// The slice index's step away from the heart.
+    step: i64,
+}
+
+/// The segment cut from the wall: areas, centerline (frame coordinates),
+/// positions and tilt as [`Surface::cut`] gives them, and why it starts
+/// and ends where it does.
+struct Cut {
+    areas_cm2: Vec<Vec<f64>>,
+    centerline: Vec<[f64; 3]>,
+    positions: Vec<f64>,
+    tilt: f64,
+    start_reason: &'static str,
+    end_reason: &'static str,
+    /// The lumen followed upwards bent into the arch.
+    arch: bool,
+}
+
+impl Stack<'_> {
+    /// The seed (given or found on the first phase), its slice and pixel;
+    /// a requested start is checked to lie in the stack too.
+    fn seed(
+        &self,
+        request: &SegmentRequest,
+        first: &[i16],
+        warnings: &mut Vec<String>,
+    ) -> Result<(SeedReport, usize, [f64; 2]), MeasureError> {
+        let [rows, cols] = self.shape;
+        let seed = match request.seed_mm {
+            Some(p) => SeedReport {
+                position_mm: p,
+                source: "given",
+                detail: "given in the request".into(),
+            },
+            None => find_seed(first, rows, cols, self.step, self.frame, self.slice_local)?,
+        };
+        let locate = |p: [f64; 3]| locate(self.frame, self.slice_local, self.shape, p);
+        let (seed_slice, seed_px) = locate(seed.position_mm)?;
+        if let Some(start) = request.start_mm {
+            locate(start)?;
+        }
+        let seed_hu = first[seed_slice * rows * cols
+            + seed_px[0].round() as usize * cols
+            + seed_px[1].round() as usize];
+        if f32::from(seed_hu) < CONTRAST_MIN_HU {
+            warnings.push(format!(
+                "the seed lies at {seed_hu} HU, outside contrast-filled blood (>= {CONTRAST_MIN_HU} HU)"
+            ));
+        }
+        Ok((seed, seed_slice, seed_px))
+    }
+
+    /// The segment from its start (requested, or below the heart end
+    /// `top` of the slices followed) down to the length asked for or the
+    /// `[up, down]` stops.
+    fn cut(
+        &self,
+        surface: &Surface,
+        request: &SegmentRequest,
+        top: usize,
+        [up_stop, down_stop]: [Option<(usize, Stop)>; 2],
+        warnings: &mut Vec<String>,
+    ) -> Result<Cut, MeasureError> {
+        // Down is away from the heart.
+        let down_w = self.step as f64 * w_sign(self.w);
+        let arch = up_stop.is_some_and(|(_, why)| why == Stop::Arch);
+        let (start_w, start_reason) =
+            segment_start(request, self.frame, self.w[top], down_w, up_stop)?;
+        let limit_cm = request
+            .length_cm
+            .unwrap_or(MAX_SEGMENT_CM)
+            .min(MAX_SEGMENT_CM);
+        let (areas_cm2, centerline, positions, tilt) = surface.cut(start_w, down_w, limit_cm)?;
+        let length_cm = positions.last().copied().unwrap_or(0.0);
+        let end_reason = segment_end(request, length_cm, limit_cm, down_stop, warnings);
+        Ok(Cut {
+            areas_cm2,
+            centerline,
+            positions,
+            tilt,
+            start_reason,
+            end_reason,
+            arch,
+        })
+    }
+}
+
+/// Why the segment ends where it does (said in `warnings` when it is
+/// shorter than the length asked for).
+fn segment_end(
+    request: &SegmentRequest,
+    length_cm: f64,
+    limit_cm: f64,
+    down_stop: Option<(usize, Stop)>,
+    warnings: &mut Vec<String>,
+) -> &'static str {
+    let end_reason = if (length_cm - limit_cm).abs() <= 0.05 {
+        "length"
+    } else {
+        down_stop.map_or("stack_end", |(_, why)| why.code())
+    };
+    if request.length_cm.is_some() && end_reason != "length" {
+        warnings.push(format!(
+            "the segment ends {length_cm:.1} cm along ({end_reason}); the table is shorter than the {limit_cm:.1} cm asked for"
+        ));
+    }
+    end_reason
+}
+
 /// Measures S(t, x). `load_phase(k)` returns phase k, slice x row x column
 /// HU; `progress(fraction, stage)` returns false to stop.
 pub fn measure(
@@ -194,21 +350,9 @@ pub fn measure(
     let g = grid.geometry;
     let heart_rate = grid.heart_rate_bpm.ok_or(MeasureError::NoHeartRate)?;
     let (rows, cols) = (g.rows as usize, g.columns as usize);
-    let nslices = grid.slice_positions_mm.len();
-    let nphases = grid.phases_percent.len();
-    if nslices < 5 || nphases == 0 {
-        return Err(MeasureError::Segment(format!(
-            "{nslices} slices and {nphases} phases; at least 5 slices are needed"
-        )));
-    }
-    let frame = Frame::new(g, grid.slice_positions_mm[0]);
-    let slice_local: Vec<[f64; 3]> = grid
-        .slice_positions_mm
-        .iter()
-        .map(|p| frame.local(*p))
-        .collect();
+    let (frame, slice_local) = frame_of(grid)?;
+    let nslices = slice_local.len();
     let w: Vec<f64> = slice_local.iter().map(|l| l[2]).collect();
-    let plane = rows * cols;
     let mut warnings = Vec::new();
 
     if !progress(0.0, "loading") {
@@ -222,26 +366,14 @@ pub fn measure(
             .push("the slices are not axial; the segment is followed along the slice order".into());
     }
 
-    let seed = match request.seed_mm {
-        Some(p) => SeedReport {
-            position_mm: p,
-            source: "given",
-            detail: "given in the request".into(),
-        },
-        None => find_seed(&first, rows, cols, step, &frame, &slice_local)?,
+    let stack = Stack {
+        frame: &frame,
+        slice_local: &slice_local,
+        w: &w,
+        shape: [rows, cols],
+        step,
     };
-    let locate = |p: [f64; 3]| locate(&frame, &slice_local, [rows, cols], p);
-    let (seed_slice, seed_px) = locate(seed.position_mm)?;
-    if let Some(start) = request.start_mm {
-        locate(start)?;
-    }
-    let seed_hu = first
-        [seed_slice * plane + seed_px[0].round() as usize * cols + seed_px[1].round() as usize];
-    if f32::from(seed_hu) < CONTRAST_MIN_HU {
-        warnings.push(format!(
-            "the seed lies at {seed_hu} HU, outside contrast-filled blood (>= {CONTRAST_MIN_HU} HU)"
-        ));
-    }
+    let (seed, seed_slice, seed_px) = stack.seed(request, &first, &mut warnings)?;
 
     let Tracked {
         mut contours,
@@ -293,29 +425,16 @@ pub fn measure(
         grid.phases_percent,
         heart_rate,
     )?;
-    // Down is away from the heart.
-    let down_w = step as f64 * w_sign(&w);
     let top = if step < 0 { hi } else { lo };
-    let arch = stops[up].is_some_and(|(_, why)| why == Stop::Arch);
-    let (start_w, start_reason) = segment_start(request, &frame, w[top], down_w, stops[up])?;
-    let limit_cm = request
-        .length_cm
-        .unwrap_or(MAX_SEGMENT_CM)
-        .min(MAX_SEGMENT_CM);
-    let (areas_cm2, centerline, positions, tilt) = surface.cut(start_w, down_w, limit_cm)?;
-    quality.tilt_deg = tilt;
-    let length_cm = positions.last().copied().unwrap_or(0.0);
-    let end_reason = if (length_cm - limit_cm).abs() <= 0.05 {
-        "length"
-    } else {
-        stops[down].map_or("stack_end", |(_, why)| why.code())
-    };
-    if request.length_cm.is_some() && end_reason != "length" {
-        warnings.push(format!(
-            "the segment ends {length_cm:.1} cm along ({end_reason}); the table is shorter than the {limit_cm:.1} cm asked for"
-        ));
-    }
-    let position_w: Vec<f64> = centerline.iter().map(|l| l[2]).collect();
+    let cut = stack.cut(
+        &surface,
+        request,
+        top,
+        [stops[up], stops[down]],
+        &mut warnings,
+    )?;
+    quality.tilt_deg = cut.tilt;
+    let position_w: Vec<f64> = cut.centerline.iter().map(|l| l[2]).collect();
     let slice_w: Vec<f64> = tracked.iter().map(|&k| w[k]).collect();
     let area_error_sd_cm2 = super::errors::area_error_sd(
         &contours,
@@ -323,24 +442,17 @@ pub fn measure(
         &passed_over,
         &slice_w,
         &position_w,
-        tilt,
+        cut.tilt,
     );
-    let centerline_mm: Vec<[f64; 3]> = centerline.into_iter().map(|l| frame.patient(l)).collect();
-    let extent = Extent {
-        start_mm: centerline_mm.first().copied().unwrap_or_default(),
-        end_mm: centerline_mm.last().copied().unwrap_or_default(),
-        length_cm,
-        start_reason,
-        end_reason,
-        detail: describe_extent(length_cm, start_reason, arch, end_reason),
-    };
+    let centerline_mm: Vec<[f64; 3]> = cut.centerline.iter().map(|&l| frame.patient(l)).collect();
+    let extent = cut.extent(&centerline_mm);
     let areas = AreaTable {
         heart_rate_bpm: heart_rate,
         phases: grid.phases_percent.iter().map(|p| p / 100.0).collect(),
-        positions_cm: positions,
-        areas_cm2,
+        positions_cm: cut.positions,
+        areas_cm2: cut.areas_cm2,
         temporal_window_s: None,
-        error_correlation_mm: Some(super::errors::correlation_mm(slice_mm(&w), tilt)),
+        error_correlation_mm: Some(super::errors::correlation_mm(slice_mm(&w), cut.tilt)),
         area_error_sd_cm2,
     };
     Ok(Measurement {
