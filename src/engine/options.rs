@@ -207,6 +207,51 @@ impl AnalysisOptions {
             self.block_length_cm,
             limits::BLOCK_LENGTH_CM,
         )?;
+        self.check_mean_flow()?;
+        if let Some(h) = self.harmonics {
+            count_in("harmonics", h, 1, limits::HARMONICS)?;
+        }
+        positive_at_most(
+            "blood_density_g_cm3",
+            self.blood_density_g_cm3,
+            limits::BLOOD_DENSITY_G_CM3,
+        )?;
+        positive_at_most(
+            "blood_viscosity_poise",
+            self.blood_viscosity_poise,
+            limits::BLOOD_VISCOSITY_POISE,
+        )?;
+        self.check_report_fractions()?;
+        self.check_alpha_search()?;
+        count_in(
+            "scan_points_per_decade",
+            self.scan_points_per_decade,
+            2,
+            limits::SCAN_POINTS_PER_DECADE,
+        )?;
+        count_in("curve_points", self.curve_points, 3, limits::CURVE_POINTS)?;
+        if let Some(co) = self.cardiac_output_l_min {
+            positive_at_most("cardiac_output_l_min", co, limits::CARDIAC_OUTPUT_L_MIN)?;
+        }
+        self.check_wave_speed()?;
+        if let Some(w) = self.temporal_window_s {
+            crate::engine::window::check_width("options.temporal_window_s", w, f64::INFINITY)?;
+        }
+        if self.bootstrap_draws > limits::BOOTSTRAP_DRAWS {
+            return Err(InputError::new(
+                "options.bootstrap_draws",
+                format!(
+                    "must be at most {}, got {}",
+                    limits::BOOTSTRAP_DRAWS,
+                    self.bootstrap_draws
+                ),
+            ));
+        }
+        Ok(())
+    }
+
+    /// The mean-flow bounds: each in range, min below max.
+    fn check_mean_flow(&self) -> Result<(), InputError> {
         positive_at_most(
             "mean_flow_min_cm3_s",
             self.mean_flow_min_cm3_s,
@@ -227,19 +272,11 @@ impl AnalysisOptions {
                 ),
             ));
         }
-        if let Some(h) = self.harmonics {
-            count_in("harmonics", h, 1, limits::HARMONICS)?;
-        }
-        positive_at_most(
-            "blood_density_g_cm3",
-            self.blood_density_g_cm3,
-            limits::BLOOD_DENSITY_G_CM3,
-        )?;
-        positive_at_most(
-            "blood_viscosity_poise",
-            self.blood_viscosity_poise,
-            limits::BLOOD_VISCOSITY_POISE,
-        )?;
+        Ok(())
+    }
+
+    /// At most so many report positions, each a fraction of the segment.
+    fn check_report_fractions(&self) -> Result<(), InputError> {
         if self.report_fractions.len() > limits::REPORT_FRACTIONS {
             return Err(InputError::new(
                 "options.report_fractions",
@@ -261,6 +298,11 @@ impl AnalysisOptions {
                 ));
             }
         }
+        Ok(())
+    }
+
+    /// The alpha search range, where given: in range, min below max, not too wide.
+    fn check_alpha_search(&self) -> Result<(), InputError> {
         if let Some(a) = self.alpha_search_min {
             positive_at_most("alpha_search_min", a, limits::ALPHA)?;
         }
@@ -280,16 +322,11 @@ impl AnalysisOptions {
             }
             check_decades(lo, hi)?;
         }
-        count_in(
-            "scan_points_per_decade",
-            self.scan_points_per_decade,
-            2,
-            limits::SCAN_POINTS_PER_DECADE,
-        )?;
-        count_in("curve_points", self.curve_points, 3, limits::CURVE_POINTS)?;
-        if let Some(co) = self.cardiac_output_l_min {
-            positive_at_most("cardiac_output_l_min", co, limits::CARDIAC_OUTPUT_L_MIN)?;
-        }
+        Ok(())
+    }
+
+    /// The wave-speed grid, its prior and its model error.
+    fn check_wave_speed(&self) -> Result<(), InputError> {
         positive_at_most(
             "wave_speed_min_cm_s",
             self.wave_speed_min_cm_s,
@@ -327,19 +364,6 @@ impl AnalysisOptions {
             return Err(InputError::new(
                 "options.wave_speed_model_error",
                 format!("must be a relative error in [0, 1], got {}", num(m)),
-            ));
-        }
-        if let Some(w) = self.temporal_window_s {
-            crate::engine::window::check_width("options.temporal_window_s", w, f64::INFINITY)?;
-        }
-        if self.bootstrap_draws > limits::BOOTSTRAP_DRAWS {
-            return Err(InputError::new(
-                "options.bootstrap_draws",
-                format!(
-                    "must be at most {}, got {}",
-                    limits::BOOTSTRAP_DRAWS,
-                    self.bootstrap_draws
-                ),
             ));
         }
         Ok(())

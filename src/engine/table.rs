@@ -111,56 +111,8 @@ impl AreaTable {
     /// Checks the table's shape and values; the first problem found is
     /// returned with the path of the value at fault.
     pub fn validate(&self) -> Result<(), InputError> {
-        let hr = self.heart_rate_bpm;
-        if !hr.is_finite() || hr <= 0.0 {
-            return Err(InputError::new(
-                "heart_rate_bpm",
-                format!(
-                    "must be a positive finite number of beats per minute, got {}",
-                    num(hr)
-                ),
-            ));
-        }
-        if !(20.0..=250.0).contains(&hr) {
-            return Err(InputError::new(
-                "heart_rate_bpm",
-                format!("{} bpm is outside the physiological range 20-250", num(hr)),
-            ));
-        }
-        if self.phases.is_empty() {
-            return Err(InputError::new("phases", "must not be empty"));
-        }
-        if self.phases.len() > limits::PHASES {
-            return Err(InputError::new(
-                "phases",
-                format!(
-                    "at most {} phases are accepted, got {}",
-                    limits::PHASES,
-                    self.phases.len()
-                ),
-            ));
-        }
-        for (i, &p) in self.phases.iter().enumerate() {
-            if !p.is_finite() || !(0.0..1.0).contains(&p) {
-                return Err(InputError::new(
-                    format!("phases[{i}]"),
-                    format!(
-                        "must be a fraction of the R-R interval in [0, 1), got {}",
-                        num(p)
-                    ),
-                ));
-            }
-            if i > 0 && p <= self.phases[i - 1] {
-                return Err(InputError::new(
-                    format!("phases[{i}]"),
-                    format!(
-                        "phases must increase strictly, but {} follows {}",
-                        num(p),
-                        num(self.phases[i - 1])
-                    ),
-                ));
-            }
-        }
+        self.validate_heart_rate()?;
+        self.validate_phases()?;
         if self.positions_cm.len() < 2 {
             return Err(InputError::new(
                 "positions_cm",
@@ -200,6 +152,72 @@ impl AreaTable {
         if let Some(w) = self.temporal_window_s {
             crate::engine::window::check_width("temporal_window_s", w, self.period_s())?;
         }
+        self.validate_areas()?;
+        Ok(())
+    }
+
+    /// A finite heart rate in the physiological range.
+    fn validate_heart_rate(&self) -> Result<(), InputError> {
+        let hr = self.heart_rate_bpm;
+        if !hr.is_finite() || hr <= 0.0 {
+            return Err(InputError::new(
+                "heart_rate_bpm",
+                format!(
+                    "must be a positive finite number of beats per minute, got {}",
+                    num(hr)
+                ),
+            ));
+        }
+        if !(20.0..=250.0).contains(&hr) {
+            return Err(InputError::new(
+                "heart_rate_bpm",
+                format!("{} bpm is outside the physiological range 20-250", num(hr)),
+            ));
+        }
+        Ok(())
+    }
+
+    /// At least one phase, at most so many, increasing strictly in [0, 1).
+    fn validate_phases(&self) -> Result<(), InputError> {
+        if self.phases.is_empty() {
+            return Err(InputError::new("phases", "must not be empty"));
+        }
+        if self.phases.len() > limits::PHASES {
+            return Err(InputError::new(
+                "phases",
+                format!(
+                    "at most {} phases are accepted, got {}",
+                    limits::PHASES,
+                    self.phases.len()
+                ),
+            ));
+        }
+        for (i, &p) in self.phases.iter().enumerate() {
+            if !p.is_finite() || !(0.0..1.0).contains(&p) {
+                return Err(InputError::new(
+                    format!("phases[{i}]"),
+                    format!(
+                        "must be a fraction of the R-R interval in [0, 1), got {}",
+                        num(p)
+                    ),
+                ));
+            }
+            if i > 0 && p <= self.phases[i - 1] {
+                return Err(InputError::new(
+                    format!("phases[{i}]"),
+                    format!(
+                        "phases must increase strictly, but {} follows {}",
+                        num(p),
+                        num(self.phases[i - 1])
+                    ),
+                ));
+            }
+        }
+        Ok(())
+    }
+
+    /// One row per phase, one positive area in range per position.
+    fn validate_areas(&self) -> Result<(), InputError> {
         if self.areas_cm2.len() != self.phases.len() {
             return Err(InputError::new(
                 "areas_cm2",
