@@ -375,6 +375,52 @@ fn solution_warnings(max_velocity_ratio: f64, unique: bool, kotin: bool) -> Vec<
 }
 
 /// The paper's block method on `table`.
+/// A result being written: the reconstruction, and the diagnostics and
+/// warnings that go into it when it is done.
+struct Draft {
+    result: Reconstruction,
+    diagnostics: Diagnostics,
+    warnings: Vec<String>,
+}
+
+impl Draft {
+    /// The result stopped with `status` for `reason` (also a warning).
+    fn stop(mut self, status: Status, reason: String, evaluations: usize) -> Reconstruction {
+        self.result.status = status;
+        self.result.reason = Some(reason);
+        self.warnings
+            .push(self.result.reason.clone().unwrap_or_default());
+        self.finish(evaluations)
+    }
+
+    fn finish(mut self, evaluations: usize) -> Reconstruction {
+        self.diagnostics.evaluations = evaluations;
+        self.result.diagnostics = self.diagnostics;
+        self.result.warnings = self.warnings;
+        self.result
+    }
+
+    /// How well the data determine alpha at the optimum: on an edge of the
+    /// feasible piece or not, and the consistency functional's curvature.
+    fn how_determined(&mut self, pair: &mut Pair, alpha: f64, i_opt: f64, piece: &Piece) {
+        let diagnostics = &mut self.diagnostics;
+        let edge = on_edge(alpha, piece);
+        diagnostics.optimum_on_edge = edge.as_ref().map(|(e, _)| *e);
+        self.warnings.extend(edge.map(|(_, w)| w));
+        if let Some(curv) = consistency_curvature(pair, alpha, i_opt) {
+            diagnostics.consistency_curvature = Some(curv);
+            diagnostics.alpha_relative_width =
+                (curv > 0.0).then(|| (2.0 * i_opt.max(0.0) / curv).sqrt());
+        }
+        if diagnostics.alpha_relative_width.is_none_or(|w| w > 0.1) {
+            self.warnings.push(
+                "I(alpha) is nearly flat at alpha_opt (a 10 % change of alpha less than doubles it): alpha is poorly determined by the data"
+                    .to_owned(),
+            );
+        }
+    }
+}
+
 fn paper(
     table: &AreaTable,
     options: &AnalysisOptions,
@@ -437,10 +483,10 @@ fn paper(
 
     let fit_rel = fit.residual_rms_cm2 / fit.pulsatile_rms_cm2.max(f64::MIN_POSITIVE);
     let womersley = womersley(&field, &table.positions_cm, options);
-    let mut warnings = fit_warnings(fit_rel, harmonics.count, &dropped, window);
-    let mut diagnostics =
+    let warnings = fit_warnings(fit_rel, harmonics.count, &dropped, window);
+    let diagnostics =
         Diagnostics::before_search(fit.residual_rms_cm2, fit_rel, grid.steps, &harmonics);
-    let mut result = Reconstruction {
+    let result = Reconstruction {
         period_s: period,
         segment_length_cm: x1 - x0,
         feasible_set: found.pieces.clone(),
@@ -448,19 +494,19 @@ fn paper(
         scan: found.scan.clone(),
         ..Reconstruction::unanswered(table, options, womersley, diagnostics.clone())
     };
+    let mut draft = Draft {
+        result,
+        diagnostics,
+        warnings,
+    };
 
     let Some((piece, opt)) = polished else {
         let (status, reason) = no_optimum(&found.scan, [lo, hi], options);
-        result.status = status;
-        result.reason = Some(reason);
-        warnings.push(result.reason.clone().unwrap_or_default());
-        diagnostics.evaluations = pair.evaluations;
-        result.diagnostics = diagnostics;
-        result.warnings = warnings;
-        return Ok(result);
+        return Ok(draft.stop(status, reason, pair.evaluations));
     };
 
     let alpha = opt.alpha;
+    let result = &mut draft.result;
     if let Some((i, _)) = found.optimum {
         result.feasible_set[i] = piece.clone();
     }
@@ -471,21 +517,9 @@ fn paper(
     result.mse = Some((i_opt / period).sqrt());
     result.wave_speed_cm_s = Some((alpha / sqrt_s).sqrt());
 
-    let edge = on_edge(alpha, &piece);
-    diagnostics.optimum_on_edge = edge.as_ref().map(|(e, _)| *e);
-    warnings.extend(edge.map(|(_, w)| w));
-    if let Some(curv) = consistency_curvature(&mut pair, alpha, i_opt) {
-        diagnostics.consistency_curvature = Some(curv);
-        diagnostics.alpha_relative_width =
-            (curv > 0.0).then(|| (2.0 * i_opt.max(0.0) / curv).sqrt());
-    }
-    if diagnostics.alpha_relative_width.is_none_or(|w| w > 0.1) {
-        warnings.push(
-            "I(alpha) is nearly flat at alpha_opt (a 10 % change of alpha less than doubles it): alpha is poorly determined by the data"
-                .to_owned(),
-        );
-    }
-    result.consistency_profile = Some(profile(&mut pair, piece.alpha_low, piece.alpha_high));
+    draft.how_determined(&mut pair, alpha, i_opt, &piece);
+    draft.result.consistency_profile = Some(profile(&mut pair, piece.alpha_low, piece.alpha_high));
+    let diagnostics = &mut draft.diagnostics;
     diagnostics.upstream_block = Some(block_diagnostics(&up_block, &up, &opt.upstream, alpha));
     diagnostics.downstream_block = Some(block_diagnostics(
         &down_block,
@@ -493,33 +527,48 @@ fn paper(
         &opt.downstream,
         alpha,
     ));
-    if let Some(c) = result.wave_speed_cm_s
+    if let Some(c) = draft.result.wave_speed_cm_s
         && !(PLAUSIBLE_WAVE_SPEED_CM_S[0]..=PLAUSIBLE_WAVE_SPEED_CM_S[1]).contains(&c)
     {
-        warnings.push(format!(
+        draft.warnings.push(format!(
             "alpha_opt implies a pulse-wave velocity of {:.2} m/s, outside the 2-20 m/s of a human aorta",
             c / 100.0
         ));
     }
 
+    draft.diagnostics.evaluations = pair.evaluations;
+    Ok(whole_segment(draft, &seg, alpha, &field, table, options))
+}
+
+/// The whole segment at alpha_opt: its periodic solution (or why there is
+/// none), the mean flow, the curves and whether alpha is identified.
+fn whole_segment(
+    mut draft: Draft,
+    seg: &Sampled,
+    alpha: f64,
+    field: &AreaField,
+    table: &AreaTable,
+    options: &AnalysisOptions,
+) -> Reconstruction {
     // The whole segment at alpha_opt.
     let mut work = Vec::new();
-    let seg_solve = solve_block(&seg, alpha, &mut work);
+    let seg_solve = solve_block(seg, alpha, &mut work);
     let sol = match seg_solve.solution {
         Ok(p) => p,
         Err(why) => {
-            result.status = Status::SegmentInadmissible;
-            result.reason = Some(format!(
+            let reason = format!(
                 "at alpha_opt the whole segment has no admissible periodic solution: {}",
                 why.describe()
-            ));
-            warnings.push(result.reason.clone().unwrap_or_default());
-            diagnostics.evaluations = pair.evaluations;
-            result.diagnostics = diagnostics;
-            result.warnings = warnings;
-            return Ok(result);
+            );
+            let evaluations = draft.diagnostics.evaluations;
+            return draft.stop(Status::SegmentInadmissible, reason, evaluations);
         }
     };
+    let Draft {
+        result,
+        diagnostics,
+        warnings,
+    } = &mut draft;
     result.mean_flow = Some(sol.mean);
     // The feasible set holds the distal blocks' mean flow within the bounds;
     // the whole segment's may still fall outside when the areas are noisy.
@@ -529,8 +578,8 @@ fn paper(
             sol.mean, options.mean_flow_min_cm3_s, options.mean_flow_max_cm3_s
         ));
     }
-    result.kotin = Some(kotin(&seg, alpha));
-    let outputs = outputs(&field, &seg, &sol, alpha, table, options);
+    result.kotin = Some(kotin(seg, alpha));
+    let outputs = outputs(field, seg, &sol, alpha, table, options);
     diagnostics.max_velocity_ratio = Some(outputs.max_velocity_ratio);
     diagnostics.floquet_multiplier = Some(outputs.floquet);
     warnings.extend(solution_warnings(
@@ -544,7 +593,7 @@ fn paper(
         .is_some_and(|c| (options.wave_speed_min_cm_s..=options.wave_speed_max_cm_s).contains(&c));
     diagnostics.identified = diagnostics.optimum_on_edge.is_none()
         && outputs.max_velocity_ratio <= 0.5
-        && fit_rel <= 0.05
+        && diagnostics.fit_residual_relative <= 0.05
         && plausible
         && diagnostics.alpha_relative_width.is_some_and(|w| w <= 0.1);
     if diagnostics.identified {
@@ -561,10 +610,8 @@ fn paper(
             "alpha is not identified by the data (an optimum on an edge of the feasible set, a near-sonic or implausible solution, a poor fit or a flat consistency functional): the flow curves of the paper's method are not measurements".to_owned(),
         );
     }
-    diagnostics.evaluations = pair.evaluations;
-    result.diagnostics = diagnostics;
-    result.warnings = warnings;
-    Ok(result)
+    let evaluations = diagnostics.evaluations;
+    draft.finish(evaluations)
 }
 
 /// The coarsest grid (a multiple of the output intervals) on which the

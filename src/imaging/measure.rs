@@ -282,6 +282,16 @@ impl Stack<'_> {
         Ok((seed, seed_slice, seed_px))
     }
 
+    /// How far the lumen may leave the contour and still be followed
+    /// (bridged), and from how far on that is a large branch, in slices.
+    fn reach(&self) -> track::Reach {
+        track::Reach {
+            until: None,
+            bridge: ((MAX_BRIDGE_MM / slice_mm(self.w)).floor() as usize).max(1),
+            large: (LARGE_BRANCH_MM / slice_mm(self.w)).floor() as usize,
+        }
+    }
+
     /// The segment from its start (requested, or below the heart end
     /// `top` of the slices followed) down to the length asked for or the
     /// `[up, down]` stops.
@@ -389,11 +399,7 @@ pub fn measure(
         FollowFrom {
             slice: seed_slice,
             px: seed_px,
-            reach: track::Reach {
-                until: None,
-                bridge: ((MAX_BRIDGE_MM / slice_mm(&w)).floor() as usize).max(1),
-                large: (LARGE_BRANCH_MM / slice_mm(&w)).floor() as usize,
-            },
+            reach: stack.reach(),
         },
     )?;
     // `up` indexes `stops` for the heart end: +1 in index.
