@@ -170,6 +170,27 @@ pub struct SpeedEstimate {
 }
 
 impl SpeedEstimate {
+    /// Nothing estimated yet over the grid [c_min, c_max] of `bins` bins.
+    fn unsearched(grid_cm_s: [f64; 2], bins: usize) -> Self {
+        Self {
+            eta: None,
+            draw: None,
+            c_cm_s: None,
+            ci90_cm_s: [None, None],
+            profile_ci90_cm_s: [None, None],
+            mle_cm_s: None,
+            posterior: false,
+            grid_cm_s,
+            noise_cm2: 0.0,
+            identified: false,
+            warnings: Vec::new(),
+            correction: None,
+            birge_ratio: 1.0,
+            correlation_samples: 1.0,
+            aliases: vec![Vec::new(); bins],
+        }
+    }
+
     /// An estimate made on the lower bins of `h`, extended to all of them for
     /// the flow: no aliases in the others, and the second-order field of
     /// every bin's waves at the estimate's η.
@@ -486,6 +507,51 @@ fn warnings(
     out
 }
 
+/// Whether a closed interval is at most [`IDENTIFIED_MAX_RATIO`] wide.
+fn narrow(ci: [Option<f64>; 2]) -> bool {
+    match ci {
+        [Some(lo), Some(hi)] => hi / lo <= IDENTIFIED_MAX_RATIO,
+        _ => false,
+    }
+}
+
+/// Removes the steepening the fitted waves imply and refits. Intermediate
+/// passes only move η̂ (a local minimisation); the grid and the interval
+/// are redone once, on the finally corrected data.
+/// The linear model's misfit can make a wrong minimum its deepest (a
+/// 40 cm tube at low noise: c 43 m/s against 5), so the steepening is
+/// removed from its deepest few, and the one the corrected model fits
+/// best is kept: `res` is left on its corrected data.
+fn best_correction(
+    res: &mut Residual,
+    lik: Likelihood,
+    grid: &[f64],
+    mean_area: f64,
+    [floor, top]: [f64; 2],
+) -> (Likelihood, Option<Correction>) {
+    let linear = res.data().to_vec();
+    let mut best: Option<(f64, f64, Correction)> = None;
+    for start in corrected_starts(&lik, floor) {
+        res.set_data(linear.clone());
+        let Some((eta, corr)) = remove_steepening(res, start, mean_area, floor, top) else {
+            continue;
+        };
+        let r = res.eval(eta);
+        if best.as_ref().is_none_or(|b| r < b.0) {
+            best = Some((r, eta, corr));
+        }
+    }
+    res.set_data(linear);
+    match best {
+        Some((_, eta, corr)) => {
+            res.set_data(subtract(&res.h.sk, &corr.folded));
+            let lik = near(res, &lik, grid, eta, floor, top);
+            (lik, Some(corr))
+        }
+        None => (lik, None),
+    }
+}
+
 pub fn estimate(
     h: &Harmonics,
     model: WaveModel,
@@ -495,23 +561,7 @@ pub fn estimate(
     let c_min = options.wave_speed_min_cm_s.max(2.0 * model.u.abs());
     let c_max = options.wave_speed_max_cm_s;
     let (top, floor) = (1.0 / (c_min * c_min), 1.0 / (c_max * c_max));
-    let mut out = SpeedEstimate {
-        eta: None,
-        draw: None,
-        c_cm_s: None,
-        ci90_cm_s: [None, None],
-        profile_ci90_cm_s: [None, None],
-        mle_cm_s: None,
-        posterior: false,
-        grid_cm_s: [c_min, c_max],
-        noise_cm2: 0.0,
-        identified: false,
-        warnings: Vec::new(),
-        correction: None,
-        birge_ratio: 1.0,
-        correlation_samples: 1.0,
-        aliases: vec![Vec::new(); h.count()],
-    };
+    let mut out = SpeedEstimate::unsearched([c_min, c_max], h.count());
     if c_min >= c_max {
         out.warnings.push(format!(
             "the assumed mean flow implies a mean velocity of {:.0} cm/s: no wave speed up to options.wave_speed_max_cm_s ({c_max:.0} cm/s) is more than twice as fast, so none is searched",
@@ -529,33 +579,11 @@ pub fn estimate(
     }
     let mut res = Residual::new(h, model);
     let grid = wave::eta_grid(top, GRID_HALF_POINTS);
-    let mut lik = wave::likelihood(&mut res, grid.clone());
-    lik = with_aliases(&mut res, lik, &grid, floor, top);
-    // Remove the steepening the fitted waves imply and refit. Intermediate
-    // passes only move η̂ (a local minimisation); the grid and the interval
-    // are redone once, on the finally corrected data.
-    // The linear model's misfit can make a wrong minimum its deepest (a
-    // 40 cm tube at low noise: c 43 m/s against 5), so the steepening is
-    // removed from its deepest few, and the one the corrected model fits
-    // best is kept.
-    let linear = res.data().to_vec();
-    let mut best: Option<(f64, f64, Correction)> = None;
-    for start in corrected_starts(&lik, floor) {
-        res.set_data(linear.clone());
-        let Some((eta, corr)) = remove_steepening(&mut res, start, mean_area, floor, top) else {
-            continue;
-        };
-        let r = res.eval(eta);
-        if best.as_ref().is_none_or(|b| r < b.0) {
-            best = Some((r, eta, corr));
-        }
-    }
-    res.set_data(linear);
-    if let Some((_, eta, corr)) = best {
-        res.set_data(subtract(&h.sk, &corr.folded));
-        out.correction = Some(corr);
-        lik = near(&mut res, &lik, &grid, eta, floor, top);
-    }
+    let lik = wave::likelihood(&mut res, grid.clone());
+    let lik = with_aliases(&mut res, lik, &grid, floor, top);
+    let (lik, correction) = best_correction(&mut res, lik, &grid, mean_area, [floor, top]);
+    let mut lik = lik;
+    out.correction = correction;
     let widening = widen_for_errors(&mut res, &mut lik, options.wave_speed_model_error);
     out.birge_ratio = widening.birge;
     out.correlation_samples = widening.tau;
@@ -580,13 +608,8 @@ pub fn estimate(
     // wide, so an identified answer is rarely more than 20 % off.
     let wide = |h: Option<f64>| widen(data_center, h.map(|h| h * Z99 / Z90), m);
     let ci99 = c_interval(lik.eta_hat, wide(half_lo), wide(half_hi));
-    out.identified = !fast_edge
-        && !slow_edge
-        && data_ci.iter().all(Option::is_some)
-        && match ci99 {
-            [Some(lo), Some(hi)] => hi / lo <= IDENTIFIED_MAX_RATIO,
-            _ => false,
-        };
+    out.identified =
+        !fast_edge && !slow_edge && data_ci.iter().all(Option::is_some) && narrow(ci99);
 
     let (center, lo, hi) = match options
         .wave_speed_prior
