@@ -155,52 +155,8 @@ impl StudyLayout {
         );
         let mut by_phase: BTreeMap<i64, Vec<&Candidate>> = BTreeMap::new();
         for (c, &p) in candidates.iter().zip(&percents) {
-            if c.orientation
-                .iter()
-                .zip(&orientation)
-                .any(|(a, b)| (a - b).abs() > ORIENTATION_TOL)
-            {
-                problems.push(LayoutProblem {
-                    code: "orientation",
-                    detail: format!(
-                        "instance {} frame {} is oriented differently from the rest",
-                        c.meta.sop_instance_uid, c.frame
-                    ),
-                    blocking: true,
-                });
-                continue;
-            }
-            if (c.rows, c.columns) != (reference.rows, reference.columns)
-                || c.spacing
-                    .iter()
-                    .zip(&reference.spacing)
-                    .any(|(a, b)| (a - b).abs() > 1e-4 * b.abs().max(1.0))
-            {
-                problems.push(LayoutProblem {
-                    code: "grid",
-                    detail: format!(
-                        "instance {} has a {}x{} grid at {:?} mm, the study {}x{} at {:?} mm",
-                        c.meta.sop_instance_uid,
-                        c.rows,
-                        c.columns,
-                        c.spacing,
-                        reference.rows,
-                        reference.columns,
-                        reference.spacing
-                    ),
-                    blocking: true,
-                });
-                continue;
-            }
-            if c.meta.frame_of_reference_uid != reference.meta.frame_of_reference_uid {
-                problems.push(LayoutProblem {
-                    code: "frame_of_reference",
-                    detail: format!(
-                        "instance {} is in a different frame of reference",
-                        c.meta.sop_instance_uid
-                    ),
-                    blocking: true,
-                });
+            if let Some(problem) = mismatch(c, reference) {
+                problems.push(problem);
                 continue;
             }
             by_phase.entry(percent_key(p)).or_default().push(c);
@@ -209,75 +165,11 @@ impl StudyLayout {
         for (key, mut members) in by_phase {
             let percent = key as f64 / 100.0;
             members.sort_by(|a, b| dot(a.position, normal).total_cmp(&dot(b.position, normal)));
-            let mut slices: Vec<SliceRef> = Vec::with_capacity(members.len());
-            let mut last: Option<f64> = None;
-            for c in members {
-                let d = dot(c.position, normal);
-                if let Some(l) = last
-                    && (d - l).abs() < POSITION_TOL_MM
-                {
-                    problems.push(LayoutProblem {
-                        code: "duplicate_slice",
-                        detail: format!(
-                            "phase {percent}%: two slices at {d:.2} mm; instance {} frame {} is ignored",
-                            c.meta.sop_instance_uid, c.frame
-                        ),
-                        blocking: false,
-                    });
-                    continue;
-                }
-                last = Some(d);
-                slices.push(SliceRef {
-                    sop_instance_uid: c.meta.sop_instance_uid.clone(),
-                    frame: c.frame,
-                    position_mm: c.position,
-                    rescale_slope: c.slope,
-                    rescale_intercept: c.intercept,
-                });
-            }
+            let slices = distinct_slices(percent, members, normal, &mut problems);
             layout.phases.push(PhaseLayout { percent, slices });
         }
 
-        let offsets: Vec<f64> = layout
-            .phases
-            .first()
-            .map(|p| {
-                p.slices
-                    .iter()
-                    .map(|s| dot(s.position_mm, normal))
-                    .collect()
-            })
-            .unwrap_or_default();
-        check_spacing(&offsets, &mut problems);
-        for p in layout.phases.iter().skip(1) {
-            let other: Vec<f64> = p
-                .slices
-                .iter()
-                .map(|s| dot(s.position_mm, normal))
-                .collect();
-            let same = other.len() == offsets.len()
-                && other
-                    .iter()
-                    .zip(&offsets)
-                    .all(|(a, b)| (a - b).abs() < POSITION_TOL_MM);
-            if !same {
-                problems.push(LayoutProblem {
-                    code: "slice_positions",
-                    detail: format!(
-                        "phase {}% has {} slices from {:.2} to {:.2} mm; phase {}% has {} from {:.2} to {:.2} mm",
-                        p.percent,
-                        other.len(),
-                        other.first().copied().unwrap_or(f64::NAN),
-                        other.last().copied().unwrap_or(f64::NAN),
-                        layout.phases[0].percent,
-                        offsets.len(),
-                        offsets.first().copied().unwrap_or(f64::NAN),
-                        offsets.last().copied().unwrap_or(f64::NAN),
-                    ),
-                    blocking: true,
-                });
-            }
-        }
+        let offsets = common_offsets(&layout.phases, normal, &mut problems);
         if heart_rate_bpm.is_none() && layout.phases.len() > 1 {
             problems.push(LayoutProblem {
                 code: "no_heart_rate",
@@ -313,6 +205,143 @@ struct Candidate<'a> {
     intercept: f64,
     percent: Option<f64>,
     trigger_ms: Option<f64>,
+}
+
+/// Why candidate `c` cannot stand in one volume with `reference`: another
+/// orientation, grid or frame of reference.
+fn mismatch(c: &Candidate, reference: &Candidate) -> Option<LayoutProblem> {
+    if c.orientation
+        .iter()
+        .zip(&reference.orientation)
+        .any(|(a, b)| (a - b).abs() > ORIENTATION_TOL)
+    {
+        return Some(LayoutProblem {
+            code: "orientation",
+            detail: format!(
+                "instance {} frame {} is oriented differently from the rest",
+                c.meta.sop_instance_uid, c.frame
+            ),
+            blocking: true,
+        });
+    }
+    if (c.rows, c.columns) != (reference.rows, reference.columns)
+        || c.spacing
+            .iter()
+            .zip(&reference.spacing)
+            .any(|(a, b)| (a - b).abs() > 1e-4 * b.abs().max(1.0))
+    {
+        return Some(LayoutProblem {
+            code: "grid",
+            detail: format!(
+                "instance {} has a {}x{} grid at {:?} mm, the study {}x{} at {:?} mm",
+                c.meta.sop_instance_uid,
+                c.rows,
+                c.columns,
+                c.spacing,
+                reference.rows,
+                reference.columns,
+                reference.spacing
+            ),
+            blocking: true,
+        });
+    }
+    if c.meta.frame_of_reference_uid != reference.meta.frame_of_reference_uid {
+        return Some(LayoutProblem {
+            code: "frame_of_reference",
+            detail: format!(
+                "instance {} is in a different frame of reference",
+                c.meta.sop_instance_uid
+            ),
+            blocking: true,
+        });
+    }
+    None
+}
+
+/// A phase's slices, sorted along the normal, the second of two at one
+/// position left out (said in `problems`).
+fn distinct_slices(
+    percent: f64,
+    members: Vec<&Candidate>,
+    normal: [f64; 3],
+    problems: &mut Vec<LayoutProblem>,
+) -> Vec<SliceRef> {
+    let mut slices: Vec<SliceRef> = Vec::with_capacity(members.len());
+    let mut last: Option<f64> = None;
+    for c in members {
+        let d = dot(c.position, normal);
+        if let Some(l) = last
+            && (d - l).abs() < POSITION_TOL_MM
+        {
+            problems.push(LayoutProblem {
+                code: "duplicate_slice",
+                detail: format!(
+                    "phase {percent}%: two slices at {d:.2} mm; instance {} frame {} is ignored",
+                    c.meta.sop_instance_uid, c.frame
+                ),
+                blocking: false,
+            });
+            continue;
+        }
+        last = Some(d);
+        slices.push(SliceRef {
+            sop_instance_uid: c.meta.sop_instance_uid.clone(),
+            frame: c.frame,
+            position_mm: c.position,
+            rescale_slope: c.slope,
+            rescale_intercept: c.intercept,
+        });
+    }
+    slices
+}
+
+/// The slices' offsets along the normal in the first phase, checked to be
+/// evenly spaced and the same in every other phase.
+fn common_offsets(
+    phases: &[PhaseLayout],
+    normal: [f64; 3],
+    problems: &mut Vec<LayoutProblem>,
+) -> Vec<f64> {
+    let offsets: Vec<f64> = phases
+        .first()
+        .map(|p| {
+            p.slices
+                .iter()
+                .map(|s| dot(s.position_mm, normal))
+                .collect()
+        })
+        .unwrap_or_default();
+    check_spacing(&offsets, problems);
+    for p in phases.iter().skip(1) {
+        let other: Vec<f64> = p
+            .slices
+            .iter()
+            .map(|s| dot(s.position_mm, normal))
+            .collect();
+        let same = other.len() == offsets.len()
+            && other
+                .iter()
+                .zip(&offsets)
+                .all(|(a, b)| (a - b).abs() < POSITION_TOL_MM);
+        if !same {
+            problems.push(LayoutProblem {
+                code: "slice_positions",
+                detail: format!(
+                    "phase {}% has {} slices from {:.2} to {:.2} mm; phase {}% has {} from {:.2} to {:.2} mm",
+                    p.percent,
+                    other.len(),
+                    other.first().copied().unwrap_or(f64::NAN),
+                    other.last().copied().unwrap_or(f64::NAN),
+                    phases[0].percent,
+                    offsets.len(),
+                    offsets.first().copied().unwrap_or(f64::NAN),
+                    offsets.last().copied().unwrap_or(f64::NAN),
+                ),
+                blocking: true,
+            });
+        }
+    }
+    offsets
 }
 
 fn candidates<'a>(
