@@ -289,15 +289,8 @@ impl Renderer {
 
         // The stack, with P0 at z = 0: from below the segment's end to above P0.
         let dz = spec.slice_spacing_mm;
-        let (z_lo, z_hi) = (-length_mm * cos - spec.margin_mm, spec.margin_mm);
-        let steps = ((z_hi - z_lo) / dz - 1e-9).ceil().max(0.0);
-        check(
-            steps < 10_000.0,
-            "slice_spacing_mm",
-            format!("{} slices are too many", steps + 1.0),
-        )?;
-        let slices = steps as usize + 1;
-        let z_first = z_lo - (steps * dz - (z_hi - z_lo)) / 2.0;
+        let (slices, z_first) = stack(spec, length_mm * cos)?;
+        let steps = (slices - 1) as f64;
 
         // Structures relative to the centerline at P0 (local coordinates).
         // The centre of the aorta in a plane z is at x = -z tan(tilt).
@@ -362,49 +355,12 @@ impl Renderer {
             ..d
         };
         let (bone, vessel) = (bone_local.map(place), vessel_local.map(place));
-        let semi = [
-            BODY_SEMI_AXES_MM[0].min(0.47 * width),
-            BODY_SEMI_AXES_MM[1].min(0.42 * height),
-        ];
-        let inside_body = |x: f64, y: f64| (x / semi[0]).powi(2) + (y / semi[1]).powi(2) <= 1.0;
-        let c = BODY_CLEARANCE_MM;
-        let (bx0, bx1) = (all_box[0] + shift[0] - c, all_box[1] + shift[0] + c);
-        let (by0, by1) = (all_box[2] + shift[1] - c, all_box[3] + shift[1] + c);
-        let body = [(bx0, by0), (bx0, by1), (bx1, by0), (bx1, by1)]
-            .iter()
-            .all(|&(x, y)| inside_body(x, y))
-            .then_some(Body {
-                centre_mm: [0.0, 0.0],
-                semi_axes_mm: semi,
-            });
+        let body = body_around(all_box, shift, [width, height]);
 
-        let mut hasher = Sha256::new();
-        hasher.update(serde_json::to_vec(spec).unwrap_or_default());
-        hasher.update(serde_json::to_vec(table).unwrap_or_default());
-        let digest = hasher.finalize();
-        let study = StudySpec {
-            seed: format!("ctaflow-render/{}", hex::encode(&digest[..12])),
-            rows: spec.rows,
-            columns: spec.columns,
-            pixel_spacing_mm: [px, px],
-            orientation: [1.0, 0.0, 0.0, 0.0, 1.0, 0.0],
-            origin_mm: [(px - width) / 2.0, (px - height) / 2.0, z_first],
-            slice_spacing_mm: dz,
-            slices,
-            phases_percent: table.phases.iter().map(|p| 100.0 * p).collect(),
-            heart_rate_bpm: table.heart_rate_bpm,
-            tagging: PhaseTagging::NominalPercentage,
-            signed: true,
-            implicit_vr: false,
-            temporal_window_ms: table
-                .temporal_window_s
-                .filter(|&w| w > 0.0)
-                .map(|w| 1e3 * w),
-        };
         let mut r = Self {
             spec: spec.clone(),
             table: table.clone(),
-            study,
+            study: study_spec(spec, table, z_first, slices),
             p0: [shift[0], shift[1], 0.0],
             sin,
             cos,
@@ -759,6 +715,73 @@ impl Renderer {
     /// in memory at a time.
     pub fn write_study(&self, dir: &Path) -> Result<Vec<PathBuf>, WriteError> {
         writer::write_study(&self.study, dir, |p, s| self.render_slice(p, s))
+    }
+}
+
+/// The slices of the stack, P0 at z = 0, from `below_mm` below it (the
+/// segment's end) and a margin beyond either end: how many, and the first's z.
+fn stack(spec: &RenderSpec, below_mm: f64) -> Result<(usize, f64), InputError> {
+    let dz = spec.slice_spacing_mm;
+    let (z_lo, z_hi) = (-below_mm - spec.margin_mm, spec.margin_mm);
+    let steps = ((z_hi - z_lo) / dz - 1e-9).ceil().max(0.0);
+    check(
+        steps < 10_000.0,
+        "slice_spacing_mm",
+        format!("{} slices are too many", steps + 1.0),
+    )?;
+    let slices = steps as usize + 1;
+    let z_first = z_lo - (steps * dz - (z_hi - z_lo)) / 2.0;
+    Ok((slices, z_first))
+}
+
+/// The body ellipse, when every corner of the structures' box (`all_box`,
+/// local, moved by `shift`) lies inside it with clearance.
+fn body_around(all_box: [f64; 4], shift: [f64; 2], [width, height]: [f64; 2]) -> Option<Body> {
+    let semi = [
+        BODY_SEMI_AXES_MM[0].min(0.47 * width),
+        BODY_SEMI_AXES_MM[1].min(0.42 * height),
+    ];
+    let inside_body = |x: f64, y: f64| (x / semi[0]).powi(2) + (y / semi[1]).powi(2) <= 1.0;
+    let c = BODY_CLEARANCE_MM;
+    let (bx0, bx1) = (all_box[0] + shift[0] - c, all_box[1] + shift[0] + c);
+    let (by0, by1) = (all_box[2] + shift[1] - c, all_box[3] + shift[1] + c);
+    [(bx0, by0), (bx0, by1), (bx1, by0), (bx1, by1)]
+        .iter()
+        .all(|&(x, y)| inside_body(x, y))
+        .then_some(Body {
+            centre_mm: [0.0, 0.0],
+            semi_axes_mm: semi,
+        })
+}
+
+/// The synthetic study the rendering is written as: its seed from the
+/// spec and the table, so that the same inputs give the same UIDs.
+fn study_spec(spec: &RenderSpec, table: &AreaTable, z_first: f64, slices: usize) -> StudySpec {
+    let px = spec.pixel_spacing_mm;
+    let dz = spec.slice_spacing_mm;
+    let (width, height) = (f64::from(spec.columns) * px, f64::from(spec.rows) * px);
+    let mut hasher = Sha256::new();
+    hasher.update(serde_json::to_vec(spec).unwrap_or_default());
+    hasher.update(serde_json::to_vec(table).unwrap_or_default());
+    let digest = hasher.finalize();
+    StudySpec {
+        seed: format!("ctaflow-render/{}", hex::encode(&digest[..12])),
+        rows: spec.rows,
+        columns: spec.columns,
+        pixel_spacing_mm: [px, px],
+        orientation: [1.0, 0.0, 0.0, 0.0, 1.0, 0.0],
+        origin_mm: [(px - width) / 2.0, (px - height) / 2.0, z_first],
+        slice_spacing_mm: dz,
+        slices,
+        phases_percent: table.phases.iter().map(|p| 100.0 * p).collect(),
+        heart_rate_bpm: table.heart_rate_bpm,
+        tagging: PhaseTagging::NominalPercentage,
+        signed: true,
+        implicit_vr: false,
+        temporal_window_ms: table
+            .temporal_window_s
+            .filter(|&w| w > 0.0)
+            .map(|w| 1e3 * w),
     }
 }
 
