@@ -151,18 +151,8 @@ pub fn write_slice(
         });
     }
     let percent = spec.phases_percent[phase];
-    let rr_ms = 60_000.0 / spec.heart_rate_bpm;
     let intercept = spec.intercept();
-    let pixels: Vec<u16> = hu
-        .iter()
-        .map(|&v| {
-            if spec.signed {
-                v as u16
-            } else {
-                (f64::from(v) - intercept).clamp(0.0, 65535.0) as u16
-            }
-        })
-        .collect();
+    let pixels = stored_values(spec, hu);
     let description = match spec.tagging {
         PhaseTagging::SeriesDescription => format!("Cardiac {percent:.0}% 0.7 mm phantom"),
         _ => "Cardiac phantom".to_owned(),
@@ -226,6 +216,28 @@ pub fn write_slice(
         el(tags::RESCALE_TYPE, VR::LO, "HU"),
         DataElement::new(tags::PIXEL_DATA, VR::OW, PrimitiveValue::U16(pixels.into())),
     ]);
+    tag_phase(&mut obj, spec, percent);
+    save(obj, spec.implicit_vr, path)
+}
+
+/// The stored pixel values of `hu`: as they are (signed), or shifted by the
+/// intercept and clamped (unsigned).
+fn stored_values(spec: &StudySpec, hu: &[i16]) -> Vec<u16> {
+    let intercept = spec.intercept();
+    hu.iter()
+        .map(|&v| {
+            if spec.signed {
+                v as u16
+            } else {
+                (f64::from(v) - intercept).clamp(0.0, 65535.0) as u16
+            }
+        })
+        .collect()
+}
+
+/// The phase as the study's tagging states it, and the temporal window as
+/// a reconstruction angle.
+fn tag_phase(obj: &mut InMemDicomObject, spec: &StudySpec, percent: f64) {
     match spec.tagging {
         PhaseTagging::NominalPercentage => {
             obj.put(el(
@@ -238,7 +250,7 @@ pub fn write_slice(
             obj.put(el(
                 tags::TRIGGER_TIME,
                 VR::DS,
-                ds(&[percent / 100.0 * rr_ms]),
+                ds(&[percent / 100.0 * (60_000.0 / spec.heart_rate_bpm)]),
             ));
         }
         PhaseTagging::SeriesDescription => {}
@@ -251,7 +263,10 @@ pub fn write_slice(
             360.0 * ms / 1e3 / REVOLUTION_TIME_S,
         ));
     }
-    let ts = if spec.implicit_vr {
+}
+
+fn save(obj: InMemDicomObject, implicit_vr: bool, path: &Path) -> Result<(), WriteError> {
+    let ts = if implicit_vr {
         uids::IMPLICIT_VR_LITTLE_ENDIAN
     } else {
         uids::EXPLICIT_VR_LITTLE_ENDIAN
