@@ -609,22 +609,7 @@ impl Anatomy {
             .fold(f64::MIN, f64::max);
         let (z_lo, z_hi) = (b[2].min(a[2]), b[2].max(a[2]).max(arch_top));
         let slices = ((z_hi - z_lo) / dz).ceil() as usize + 1;
-        check(
-            slices <= 2000,
-            "slice_spacing_mm",
-            format!("{slices} slices are too many"),
-        )?;
-        let voxels = slices as f64 * f64::from(spec.rows) * f64::from(spec.columns);
-        check(
-            voxels * table.phases.len() as f64 <= 1.5e9,
-            "rows",
-            format!(
-                "{} phases x {slices} slices of {}x{} are more than 1.5e9 voxels",
-                table.phases.len(),
-                spec.rows,
-                spec.columns
-            ),
-        )?;
+        check_size(spec, slices, table.phases.len())?;
         // The ascending aorta is wider: its sweep is padded by the difference.
         let pad = (spec.ascending_scale - 1.0).max(0.0) * r_max;
         // With an arch, the descending aorta begins at the start.
@@ -633,22 +618,12 @@ impl Anatomy {
         } else {
             0.0
         };
-        let span = length + spec.margin_below_mm - s_top;
-        let (xs, ys): (Vec<f64>, Vec<f64>) = (0..=40)
-            .map(|i| arc.point(s_top + span * i as f64 / 40.0))
-            .chain(
-                arch_points
-                    .iter()
-                    .flat_map(|p| [-pad, pad].map(|d| [p[0] + d, p[1] + d, p[2]])),
-            )
-            .map(|p| (p[0], p[1]))
-            .unzip();
-        let span = |v: &[f64]| {
-            v.iter()
-                .fold((f64::MAX, f64::MIN), |(l, h), &x| (l.min(x), h.max(x)))
-        };
-        let (xl, xh) = span(&xs);
-        let (yl, yh) = span(&ys);
+        let ([xl, xh], [yl, yh]) = sweep(
+            &arc,
+            arch_points,
+            [s_top, length + spec.margin_below_mm],
+            pad,
+        );
         let px = spec.pixel_spacing_mm;
         let (w, h) = (f64::from(spec.columns) * px, f64::from(spec.rows) * px);
         let cos_max = (arc.tilt.abs().max((end_tilt.to_radians()).abs())).cos();
@@ -1196,6 +1171,51 @@ impl Anatomy {
             .flat_map(|k| self.render_slice(p, k))
             .collect()
     }
+}
+
+/// At most 2000 slices and 1.5e9 voxels over `phases` phases.
+fn check_size(spec: &AnatomySpec, slices: usize, phases: usize) -> Result<(), InputError> {
+    check(
+        slices <= 2000,
+        "slice_spacing_mm",
+        format!("{slices} slices are too many"),
+    )?;
+    let voxels = slices as f64 * f64::from(spec.rows) * f64::from(spec.columns);
+    check(
+        voxels * phases as f64 <= 1.5e9,
+        "rows",
+        format!(
+            "{phases} phases x {slices} slices of {}x{} are more than 1.5e9 voxels",
+            spec.rows, spec.columns
+        ),
+    )?;
+    Ok(())
+}
+
+/// The extent in x and y of the centerline from `s_top` to `s_end` along
+/// it, and of the arch's points padded by `pad` (the wider ascending aorta).
+fn sweep(
+    arc: &Arc,
+    arch_points: &[[f64; 3]],
+    [s_top, s_end]: [f64; 2],
+    pad: f64,
+) -> ([f64; 2], [f64; 2]) {
+    let span = s_end - s_top;
+    let (xs, ys): (Vec<f64>, Vec<f64>) = (0..=40)
+        .map(|i| arc.point(s_top + span * i as f64 / 40.0))
+        .chain(
+            arch_points
+                .iter()
+                .flat_map(|p| [-pad, pad].map(|d| [p[0] + d, p[1] + d, p[2]])),
+        )
+        .map(|p| (p[0], p[1]))
+        .unzip();
+    let span = |v: &[f64]| {
+        v.iter()
+            .fold((f64::MAX, f64::MIN), |(l, h), &x| (l.min(x), h.max(x)))
+    };
+    let ((xl, xh), (yl, yh)) = (span(&xs), span(&ys));
+    ([xl, xh], [yl, yh])
 }
 
 #[cfg(test)]
