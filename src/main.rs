@@ -37,37 +37,7 @@ enum Command {
     /// Reconstruct the flow from an area table (JSON, or CSV with --heart-rate),
     /// or from a 4D CT study (a directory of DICOM files, or a zip of them):
     /// the aorta is segmented, its areas measured, then the flow analysed.
-    Analyze {
-        /// Area table file (docs/method.md section 3), or - for standard input.
-        #[arg(
-            long,
-            value_name = "TABLE",
-            required_unless_present = "study",
-            conflicts_with = "study"
-        )]
-        areas: Option<PathBuf>,
-        /// A study: a directory (searched recursively) or a zip of DICOM files.
-        #[arg(long, value_name = "DIR_OR_ZIP")]
-        study: Option<PathBuf>,
-        /// With --study: a point inside the descending aorta, patient mm (found automatically otherwise).
-        #[arg(long, value_name = "X,Y,Z", value_parser = cli::parse_point, allow_hyphen_values = true)]
-        seed: Option<[f64; 3]>,
-        /// With --study: where the segment starts, patient mm (by default 1 cm below where the aorta followed upwards stops).
-        #[arg(long, value_name = "X,Y,Z", value_parser = cli::parse_point, allow_hyphen_values = true)]
-        segment_start: Option<[f64; 3]>,
-        /// With --study: the longest segment, cm (by default as far as the aorta can be followed, at most 40).
-        #[arg(long, value_name = "CM")]
-        segment_length: Option<f64>,
-        /// Heart rate in beats per minute (required for CSV tables; overrides a JSON table's).
-        #[arg(long, value_name = "BPM")]
-        heart_rate: Option<f64>,
-        /// Analysis options as JSON; every field optional.
-        #[arg(long, value_name = "OPTIONS.json")]
-        options: Option<PathBuf>,
-        /// Write the result here instead of standard output.
-        #[arg(long, value_name = "RESULT.json")]
-        output: Option<PathBuf>,
-    },
+    Analyze(AnalyzeArgs),
     /// Write a phantom area table with a known answer (a reflecting elastic tube).
     ///
     /// With --dicom DIR, also render the same phantom as a 4D CTA study: a
@@ -78,77 +48,115 @@ enum Command {
     /// segment, one DICOM series per phase. Standard error then gives the
     /// seed point (the centerline at the heart end, inside the lumen) and
     /// the centerline's direction, in patient coordinates (LPS, mm).
-    Phantom {
-        /// Pulse-wave velocity of the tube, m/s.
-        #[arg(long, default_value_t = 5.0)]
-        wave_speed: f64,
-        /// Outlet reflection coefficient, in [0, 1).
-        #[arg(long, default_value_t = 0.5)]
-        reflection: f64,
-        #[arg(long, default_value_t = 60.0, value_name = "BPM")]
-        heart_rate: f64,
-        /// Mean lumen area, cm².
-        #[arg(long, default_value_t = 4.0)]
-        area: f64,
-        /// Mean flow, cm³/s.
-        #[arg(long, default_value_t = 80.0)]
-        mean_flow: f64,
-        /// Inflow waveform.
-        #[arg(long, value_enum, default_value_t = InflowArg::Harmonic)]
-        inflow: InflowArg,
-        /// Cardiac phases sampled over the R-R interval.
-        #[arg(long, default_value_t = 20)]
-        phases: usize,
-        /// Slice spacing along the centerline, mm.
-        #[arg(long, default_value_t = 1.0)]
-        spacing_mm: f64,
-        /// Segment length, cm.
-        #[arg(long, default_value_t = 10.0)]
-        length_cm: f64,
-        /// Standard deviation of white noise on every area, cm².
-        #[arg(long, default_value_t = 0.0)]
-        noise: f64,
-        /// Seed of the noise (on the areas, and in the images with --dicom).
-        #[arg(long, default_value_t = 1)]
-        seed: u64,
-        /// The scanner's temporal window each phase is seen through, seconds
-        /// (full width at half maximum; 0: instantaneous samples). With
-        /// --dicom the study records it in its acquisition timing.
-        #[arg(long, default_value_t = 0.0, value_name = "SECONDS")]
-        temporal_window_s: f64,
-        /// The window's profile: box, or a smooth (Hann) one of the same width.
-        #[arg(long, value_enum, default_value_t = ShapeArg::Box)]
-        window_shape: ShapeArg,
-        /// Write the area table here instead of standard output.
-        #[arg(long, value_name = "TABLE.json")]
-        output: Option<PathBuf>,
-        /// Also write the true alpha and inlet flow Q(t).
-        #[arg(long, value_name = "TRUTH.json")]
-        truth: Option<PathBuf>,
-        /// Also render the phantom as a 4D CTA study into this directory (DICOM, one series per phase).
-        #[arg(long, value_name = "DIR")]
-        dicom: Option<PathBuf>,
-        /// Tilt of the centerline from the z axis, degrees (with --dicom).
-        #[arg(long, default_value_t = RenderSpec::default().tilt_deg, allow_negative_numbers = true)]
-        tilt_deg: f64,
-        /// Standard deviation of the image noise, HU (with --dicom).
-        #[arg(long, default_value_t = RenderSpec::default().noise_hu)]
-        noise_hu: f64,
-        /// Image rows (with --dicom; 0.7 mm pixels).
-        #[arg(long, default_value_t = RenderSpec::default().rows)]
-        rows: u32,
-        /// Image columns (with --dicom; 0.7 mm pixels).
-        #[arg(long, default_value_t = RenderSpec::default().columns)]
-        columns: u32,
-        /// With --dicom, render the anatomical phantom instead (aortic wall,
-        /// fat, lung, spine, plaques, branches, motion, a curved and tilted
-        /// centerline, pixel model): a JSON object of its settings, each
-        /// optional (README, "Phantoms"). Its own fields replace --tilt-deg,
-        /// --noise-hu, --rows, --columns and the image seed.
-        #[arg(long, value_name = "SPEC.json", requires = "dicom",
-              conflicts_with_all = ["tilt_deg", "noise_hu", "rows", "columns"])]
-        anatomy: Option<PathBuf>,
-    },
+    Phantom(PhantomArgs),
+}
+
+// The arguments of `ctaflow analyze` (its help is the variant's).
+#[derive(clap::Args)]
+struct AnalyzeArgs {
+    /// Area table file (docs/method.md section 3), or - for standard input.
+    #[arg(
+        long,
+        value_name = "TABLE",
+        required_unless_present = "study",
+        conflicts_with = "study"
+    )]
+    areas: Option<PathBuf>,
+    /// A study: a directory (searched recursively) or a zip of DICOM files.
+    #[arg(long, value_name = "DIR_OR_ZIP")]
+    study: Option<PathBuf>,
+    /// With --study: a point inside the descending aorta, patient mm (found automatically otherwise).
+    #[arg(long, value_name = "X,Y,Z", value_parser = cli::parse_point, allow_hyphen_values = true)]
+    seed: Option<[f64; 3]>,
+    /// With --study: where the segment starts, patient mm (by default 1 cm below where the aorta followed upwards stops).
+    #[arg(long, value_name = "X,Y,Z", value_parser = cli::parse_point, allow_hyphen_values = true)]
+    segment_start: Option<[f64; 3]>,
+    /// With --study: the longest segment, cm (by default as far as the aorta can be followed, at most 40).
+    #[arg(long, value_name = "CM")]
+    segment_length: Option<f64>,
+    /// Heart rate in beats per minute (required for CSV tables; overrides a JSON table's).
+    #[arg(long, value_name = "BPM")]
+    heart_rate: Option<f64>,
+    /// Analysis options as JSON; every field optional.
+    #[arg(long, value_name = "OPTIONS.json")]
+    options: Option<PathBuf>,
+    /// Write the result here instead of standard output.
+    #[arg(long, value_name = "RESULT.json")]
+    output: Option<PathBuf>,
+}
+
+// The arguments of `ctaflow phantom` (its help is the variant's).
+#[derive(clap::Args)]
+struct PhantomArgs {
+    /// Pulse-wave velocity of the tube, m/s.
+    #[arg(long, default_value_t = 5.0)]
+    wave_speed: f64,
+    /// Outlet reflection coefficient, in [0, 1).
+    #[arg(long, default_value_t = 0.5)]
+    reflection: f64,
+    #[arg(long, default_value_t = 60.0, value_name = "BPM")]
+    heart_rate: f64,
+    /// Mean lumen area, cm².
+    #[arg(long, default_value_t = 4.0)]
+    area: f64,
+    /// Mean flow, cm³/s.
+    #[arg(long, default_value_t = 80.0)]
+    mean_flow: f64,
+    /// Inflow waveform.
+    #[arg(long, value_enum, default_value_t = InflowArg::Harmonic)]
+    inflow: InflowArg,
+    /// Cardiac phases sampled over the R-R interval.
+    #[arg(long, default_value_t = 20)]
+    phases: usize,
+    /// Slice spacing along the centerline, mm.
+    #[arg(long, default_value_t = 1.0)]
+    spacing_mm: f64,
+    /// Segment length, cm.
+    #[arg(long, default_value_t = 10.0)]
+    length_cm: f64,
+    /// Standard deviation of white noise on every area, cm².
+    #[arg(long, default_value_t = 0.0)]
+    noise: f64,
+    /// Seed of the noise (on the areas, and in the images with --dicom).
+    #[arg(long, default_value_t = 1)]
+    seed: u64,
+    /// The scanner's temporal window each phase is seen through, seconds
+    /// (full width at half maximum; 0: instantaneous samples). With
+    /// --dicom the study records it in its acquisition timing.
+    #[arg(long, default_value_t = 0.0, value_name = "SECONDS")]
+    temporal_window_s: f64,
+    /// The window's profile: box, or a smooth (Hann) one of the same width.
+    #[arg(long, value_enum, default_value_t = ShapeArg::Box)]
+    window_shape: ShapeArg,
+    /// Write the area table here instead of standard output.
+    #[arg(long, value_name = "TABLE.json")]
+    output: Option<PathBuf>,
+    /// Also write the true alpha and inlet flow Q(t).
+    #[arg(long, value_name = "TRUTH.json")]
+    truth: Option<PathBuf>,
+    /// Also render the phantom as a 4D CTA study into this directory (DICOM, one series per phase).
+    #[arg(long, value_name = "DIR")]
+    dicom: Option<PathBuf>,
+    /// Tilt of the centerline from the z axis, degrees (with --dicom).
+    #[arg(long, default_value_t = RenderSpec::default().tilt_deg, allow_negative_numbers = true)]
+    tilt_deg: f64,
+    /// Standard deviation of the image noise, HU (with --dicom).
+    #[arg(long, default_value_t = RenderSpec::default().noise_hu)]
+    noise_hu: f64,
+    /// Image rows (with --dicom; 0.7 mm pixels).
+    #[arg(long, default_value_t = RenderSpec::default().rows)]
+    rows: u32,
+    /// Image columns (with --dicom; 0.7 mm pixels).
+    #[arg(long, default_value_t = RenderSpec::default().columns)]
+    columns: u32,
+    /// With --dicom, render the anatomical phantom instead (aortic wall,
+    /// fat, lung, spine, plaques, branches, motion, a curved and tilted
+    /// centerline, pixel model): a JSON object of its settings, each
+    /// optional (README, "Phantoms"). Its own fields replace --tilt-deg,
+    /// --noise-hu, --rows, --columns and the image seed.
+    #[arg(long, value_name = "SPEC.json", requires = "dicom",
+          conflicts_with_all = ["tilt_deg", "noise_hu", "rows", "columns"])]
+    anatomy: Option<PathBuf>,
 }
 
 #[derive(Clone, Copy, clap::ValueEnum)]
@@ -184,127 +192,133 @@ fn run(cli: Cli) -> Result<Done> {
                 .block_on(ctaflow::service::serve(*config))
                 .map(|()| Done::Quiet)
         }
-        Command::Analyze {
-            areas,
-            study,
-            seed,
-            segment_start,
-            segment_length,
-            heart_rate,
-            options,
-            output,
-        } => {
-            let options = match options {
-                Some(p) => cli::parse_options(&cli::read_input(&p)?, &p.display().to_string())?,
-                None => engine::AnalysisOptions::default(),
-            };
-            if let Some(dir) = study {
-                let request = ctaflow::pipeline::StudyRequest {
-                    seed_mm: seed,
-                    segment: Some(ctaflow::pipeline::SegmentSpec {
-                        start_mm: segment_start,
-                        length_cm: segment_length,
-                    }),
-                    heart_rate_bpm: heart_rate,
-                    options,
-                };
-                request.validate()?;
-                let (instances, _temp) = cli::read_study(&dir)?;
-                let out = ctaflow::pipeline::analyze_study(&request, instances, &|_, stage| {
-                    eprintln!("ctaflow: {stage}");
-                    true
-                })?;
-                if let Some(reason) = &out.reconstruction.reason
-                    && out.reconstruction.status != engine::Status::NotRun
-                {
-                    eprintln!("ctaflow: no answer: {reason}");
-                }
-                cli::write_json(&out.document, output.as_deref())?;
-                return Ok(Done::Analysed(out.reconstruction.verdict.clone()));
-            }
-            let Some(areas) = areas else {
-                anyhow::bail!("give --areas TABLE or --study DIR_OR_ZIP");
-            };
-            let source = areas.display().to_string();
-            let table = cli::parse_area_table(&cli::read_input(&areas)?, &source, heart_rate)?;
-            let result = engine::reconstruct(&table, &options)?;
-            // With method = "robust" the paper's method is not run: not a failure.
-            if let Some(reason) = &result.reason
-                && result.status != engine::Status::NotRun
-            {
-                eprintln!("ctaflow: no answer: {reason}");
-            }
-            cli::write_json(&result, output.as_deref())?;
-            Ok(Done::Analysed(result.verdict))
-        }
-        Command::Phantom {
-            wave_speed,
-            reflection,
-            heart_rate,
-            area,
-            mean_flow,
-            inflow,
-            phases,
-            spacing_mm,
-            length_cm,
-            noise,
-            seed,
-            temporal_window_s,
-            window_shape,
-            output,
-            truth,
-            dicom,
-            tilt_deg,
-            noise_hu,
-            rows,
-            columns,
-            anatomy,
-        } => {
-            let spec = PhantomSpec {
-                wave_speed_cm_s: wave_speed * 100.0,
-                reflection,
-                heart_rate_bpm: heart_rate,
-                mean_area_cm2: area,
-                mean_flow_cm3_s: mean_flow,
-                inflow: match inflow {
-                    InflowArg::Harmonic => InflowShape::Harmonic,
-                    InflowArg::Physiological => InflowShape::Physiological,
-                },
-                phases,
-                spacing_cm: spacing_mm / 10.0,
-                segment_length_cm: length_cm,
-                noise_cm2: noise,
-                seed,
-                temporal_window_s,
-                window_shape: match window_shape {
-                    ShapeArg::Box => WindowShape::Box,
-                    ShapeArg::Hann => WindowShape::Hann,
-                },
-            };
-            let render = RenderSpec {
-                tilt_deg,
-                noise_hu,
-                rows,
-                columns,
-                seed,
-                ..RenderSpec::default()
-            };
-            let anatomy = anatomy.map(|p| cli::read_anatomy_spec(&p)).transpose()?;
-            if dicom.is_some() && anatomy.is_none() {
-                render.validate().context("cannot render the phantom")?;
-            }
-            let phantom = spec.build().context("cannot build the phantom")?;
-            match (dicom, anatomy) {
-                (Some(dir), Some(a)) => cli::write_anatomy_study(&a, &phantom.table, &dir)?,
-                (Some(dir), None) => cli::write_rendered_study(&render, &phantom.table, &dir)?,
-                _ => {}
-            }
-            if let Some(p) = truth {
-                cli::write_json(&phantom.truth, Some(&p))?;
-            }
-            cli::write_json(&phantom.table, output.as_deref()).map(|()| Done::Quiet)
-        }
+        Command::Analyze(args) => analyze(args),
+        Command::Phantom(args) => phantom(args),
     }
+}
+
+fn analyze(args: AnalyzeArgs) -> Result<Done> {
+    let AnalyzeArgs {
+        areas,
+        study,
+        seed,
+        segment_start,
+        segment_length,
+        heart_rate,
+        options,
+        output,
+    } = args;
+    let options = match options {
+        Some(p) => cli::parse_options(&cli::read_input(&p)?, &p.display().to_string())?,
+        None => engine::AnalysisOptions::default(),
+    };
+    if let Some(dir) = study {
+        let request = ctaflow::pipeline::StudyRequest {
+            seed_mm: seed,
+            segment: Some(ctaflow::pipeline::SegmentSpec {
+                start_mm: segment_start,
+                length_cm: segment_length,
+            }),
+            heart_rate_bpm: heart_rate,
+            options,
+        };
+        request.validate()?;
+        let (instances, _temp) = cli::read_study(&dir)?;
+        let out = ctaflow::pipeline::analyze_study(&request, instances, &|_, stage| {
+            eprintln!("ctaflow: {stage}");
+            true
+        })?;
+        if let Some(reason) = &out.reconstruction.reason
+            && out.reconstruction.status != engine::Status::NotRun
+        {
+            eprintln!("ctaflow: no answer: {reason}");
+        }
+        cli::write_json(&out.document, output.as_deref())?;
+        return Ok(Done::Analysed(out.reconstruction.verdict.clone()));
+    }
+    let Some(areas) = areas else {
+        anyhow::bail!("give --areas TABLE or --study DIR_OR_ZIP");
+    };
+    let source = areas.display().to_string();
+    let table = cli::parse_area_table(&cli::read_input(&areas)?, &source, heart_rate)?;
+    let result = engine::reconstruct(&table, &options)?;
+    // With method = "robust" the paper's method is not run: not a failure.
+    if let Some(reason) = &result.reason
+        && result.status != engine::Status::NotRun
+    {
+        eprintln!("ctaflow: no answer: {reason}");
+    }
+    cli::write_json(&result, output.as_deref())?;
+    Ok(Done::Analysed(result.verdict))
+}
+
+fn phantom(args: PhantomArgs) -> Result<Done> {
+    let PhantomArgs {
+        wave_speed,
+        reflection,
+        heart_rate,
+        area,
+        mean_flow,
+        inflow,
+        phases,
+        spacing_mm,
+        length_cm,
+        noise,
+        seed,
+        temporal_window_s,
+        window_shape,
+        output,
+        truth,
+        dicom,
+        tilt_deg,
+        noise_hu,
+        rows,
+        columns,
+        anatomy,
+    } = args;
+    let spec = PhantomSpec {
+        wave_speed_cm_s: wave_speed * 100.0,
+        reflection,
+        heart_rate_bpm: heart_rate,
+        mean_area_cm2: area,
+        mean_flow_cm3_s: mean_flow,
+        inflow: match inflow {
+            InflowArg::Harmonic => InflowShape::Harmonic,
+            InflowArg::Physiological => InflowShape::Physiological,
+        },
+        phases,
+        spacing_cm: spacing_mm / 10.0,
+        segment_length_cm: length_cm,
+        noise_cm2: noise,
+        seed,
+        temporal_window_s,
+        window_shape: match window_shape {
+            ShapeArg::Box => WindowShape::Box,
+            ShapeArg::Hann => WindowShape::Hann,
+        },
+    };
+    let render = RenderSpec {
+        tilt_deg,
+        noise_hu,
+        rows,
+        columns,
+        seed,
+        ..RenderSpec::default()
+    };
+    let anatomy = anatomy.map(|p| cli::read_anatomy_spec(&p)).transpose()?;
+    if dicom.is_some() && anatomy.is_none() {
+        render.validate().context("cannot render the phantom")?;
+    }
+    let phantom = spec.build().context("cannot build the phantom")?;
+    match (dicom, anatomy) {
+        (Some(dir), Some(a)) => cli::write_anatomy_study(&a, &phantom.table, &dir)?,
+        (Some(dir), None) => cli::write_rendered_study(&render, &phantom.table, &dir)?,
+        _ => {}
+    }
+    if let Some(p) = truth {
+        cli::write_json(&phantom.truth, Some(&p))?;
+    }
+    cli::write_json(&phantom.table, output.as_deref()).map(|()| Done::Quiet)
 }
 
 fn main() -> ExitCode {
