@@ -303,12 +303,21 @@ fn expand_zip(path: &Path, dir: &Path, out: &mut Vec<std::path::PathBuf>) -> Res
     Ok(())
 }
 
+/// Why a point given on the command line is not one.
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+pub enum PointError {
+    #[error("'{0}' is not x,y,z in mm")]
+    NotNumbers(String),
+    #[error("'{0}' is not three numbers x,y,z")]
+    NotThree(String),
+}
+
 /// `x,y,z` in mm.
-pub fn parse_point(text: &str) -> std::result::Result<[f64; 3], String> {
+pub fn parse_point(text: &str) -> std::result::Result<[f64; 3], PointError> {
     let v: Vec<f64> = text
         .split(',')
         .map(|s| s.trim().parse::<f64>())
         .collect::<std::result::Result<_, _>>()
-        .map_err(|_| format!("'{text}' is not x,y,z in mm"))?;
-    <[f64; 3]>::try_from(v.as_slice()).map_err(|_| format!("'{text}' is not three numbers x,y,z"))
+        .map_err(|_| PointError::NotNumbers(text.to_owned()))?;
+    <[f64; 3]>::try_from(v.as_slice()).map_err(|_| PointError::NotThree(text.to_owned()))
 }

@@ -5,6 +5,7 @@
 //! input is accepted, `Err` with the message a client would read. A panic,
 //! an unbounded allocation or a hang is the bug a fuzzer looks for.
 
+use std::convert::Infallible;
 use std::io::{Cursor, Write};
 use std::path::PathBuf;
 
@@ -21,7 +22,34 @@ use crate::service::routes::qido::{Level, Query};
 use crate::service::upload::{Entry, RATIO_FREE_BYTES, extract};
 
 /// What the server would make of one input.
-pub type Outcome = Result<String, String>;
+pub type Outcome = Result<String, Refused>;
+
+/// Why the server would refuse an input: the message a client would read.
+#[derive(Clone, PartialEq, Eq, thiserror::Error)]
+#[error("{0}")]
+pub struct Refused(pub String);
+
+impl From<String> for Refused {
+    fn from(message: String) -> Self {
+        Self(message)
+    }
+}
+
+/// The message, as a corpus check reads it.
+impl std::ops::Deref for Refused {
+    type Target = str;
+
+    fn deref(&self) -> &str {
+        &self.0
+    }
+}
+
+/// Shown as the message itself, as a failed check prints it.
+impl std::fmt::Debug for Refused {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        std::fmt::Debug::fmt(&self.0, f)
+    }
+}
 
 /// One fuzz target's entry point.
 pub type Target = fn(&[u8]) -> Outcome;
@@ -37,7 +65,7 @@ const ZIP_MAX_RATIO: u64 = 200;
 const _: () = assert!(RATIO_FREE_BYTES <= ZIP_BUDGET_BYTES);
 
 /// A scratch directory of this process for the checks that read files.
-fn scratch() -> Result<PathBuf, String> {
+fn scratch() -> Result<PathBuf, Refused> {
     let dir = std::env::temp_dir().join(format!("ctaflow-fuzz-{}", std::process::id()));
     std::fs::create_dir_all(&dir).map_err(|e| format!("scratch directory: {e}"))?;
     Ok(dir)
@@ -64,7 +92,9 @@ pub fn dicom_instance(data: &[u8]) -> Outcome {
         }
         Err(e) => {
             let (class, instance) = identify(file.path());
-            Err(format!("{e} (class {class:?}, instance {instance:?})"))
+            Err(Refused(format!(
+                "{e} (class {class:?}, instance {instance:?})"
+            )))
         }
     }
 }
@@ -80,7 +110,7 @@ pub fn stow_multipart(data: &[u8]) -> Outcome {
     );
     let b = boundary(&content_type).map_err(|e| e.to_string())?;
     let size = 1 + usize::from(body.first().copied().unwrap_or(0)) * 37;
-    let chunks: Vec<Result<Bytes, String>> = body
+    let chunks: Vec<Result<Bytes, Infallible>> = body
         .chunks(size)
         .map(|c| Ok(Bytes::copy_from_slice(c)))
         .collect();
@@ -114,7 +144,7 @@ pub fn zip_archive(data: &[u8]) -> Outcome {
     let mut za = zip::ZipArchive::new(Cursor::new(data))
         .map_err(|e| format!("not a readable zip archive: {e}"))?;
     if za.len() > ZIP_MAX_ENTRIES {
-        return Err(format!("the zip has {} entries", za.len()));
+        return Err(Refused(format!("the zip has {} entries", za.len())));
     }
     let dir = scratch()?;
     let mut remaining = ZIP_BUDGET_BYTES;
@@ -184,7 +214,7 @@ pub fn options_json(data: &[u8]) -> Outcome {
     crate::engine::validate(&table, &options).map_err(|e| e.to_string())?;
     crate::engine::budget::check(&table, &options, BUDGET_SECONDS)
         .map(|e| format!("estimated {:.3} s", e.seconds()))
-        .map_err(|e| e.to_string())
+        .map_err(|e| Refused(e.to_string()))
 }
 
 /// A QIDO-RS query string at each of the three levels.
@@ -219,7 +249,7 @@ fn summarise(
             input.areas.phases.len(),
             input.areas.positions_cm.len()
         )),
-        Err(p) => Err(format!("{} {}", p.status, p.detail)),
+        Err(p) => Err(Refused(format!("{} {}", p.status, p.detail))),
     }
 }
 
