@@ -331,11 +331,9 @@ mod tests {
         );
     }
 
-    /// Prints estimate against measurement (run with --release and
-    /// --ignored --nocapture); each case is stopped at 60 s.
-    #[test]
-    #[ignore]
-    fn calibration() {
+    /// The tables and options `calibration` times: defaults, each method's
+    /// heavy options, and tubes whose wave speed is identified.
+    fn calibration_cases() -> Vec<(&'static str, AreaTable, AnalysisOptions)> {
         let d = AnalysisOptions::default();
         let robust = |draws| AnalysisOptions {
             method: Method::Robust,
@@ -346,7 +344,7 @@ mod tests {
             method: Method::Paper,
             ..o
         };
-        let cases: Vec<(&str, AreaTable, AnalysisOptions)> = vec![
+        vec![
             ("default 20x101", table(20, 101, 10.0), d.clone()),
             ("paper 20x101", table(20, 101, 10.0), paper(d.clone())),
             (
@@ -456,8 +454,15 @@ mod tests {
                     ..d.clone()
                 },
             ),
-        ];
-        for (name, t, o) in cases {
+        ]
+    }
+
+    /// Prints estimate against measurement (run with --release and
+    /// --ignored --nocapture); each case is stopped at 60 s.
+    #[test]
+    #[ignore]
+    fn calibration() {
+        for (name, t, o) in calibration_cases() {
             let e = estimate(&t, &o).unwrap();
             let control = Control {
                 cancel: None,

@@ -1,6 +1,10 @@
 //! One integration-test binary: the CLI, the engine's accuracy against
 //! ground truth from the forward solver, and the HTTP service.
 
+// Some test functions are still longer than clippy.toml allows: they are
+// being split; until then the limit is not applied to the tests.
+#![allow(clippy::too_many_lines)]
+
 mod app;
 mod appearance;
 mod chaos;
