@@ -17,7 +17,7 @@ pub use super::contour::{MeasureError, PhaseContours, SliceContour};
 use super::layout::{Geometry, dot};
 use super::seed::{self, CONTRAST_MIN_HU};
 use super::snake::{Snake, SnakeParams, centroid, circularity};
-use super::surface::Surface;
+use super::surface::{Cycle, Surface};
 use super::track::{self, shrink, track_slice};
 use super::volume::VolumeError;
 
@@ -282,6 +282,26 @@ impl Stack<'_> {
         Ok((seed, seed_slice, seed_px))
     }
 
+    /// The wall through the `tracked` slices' contours over `cycle`, and
+    /// the slices it passes over.
+    fn wall(
+        &self,
+        contours: &[PhaseContours],
+        tracked: &[usize],
+        cycle: Cycle,
+    ) -> Result<(Surface, Vec<bool>), MeasureError> {
+        let passed_over = super::surface::passed_over(contours, tracked);
+        let surface = Surface::build(
+            contours,
+            tracked,
+            &passed_over,
+            self.slice_local,
+            self.frame.spacing,
+            cycle,
+        )?;
+        Ok((surface, passed_over))
+    }
+
     /// How far the lumen may leave the contour and still be followed
     /// (bridged), and from how far on that is a large branch, in slices.
     fn reach(&self) -> track::Reach {
@@ -413,24 +433,18 @@ pub fn measure(
         up,
     )?;
     let tracked: Vec<usize> = (lo..=hi).collect();
-    let quality = assess(&contours, &edge_reads, frame.spacing[0], &mut warnings);
+    let mut quality = assess(&contours, &edge_reads, frame.spacing[0], &mut warnings);
 
     if !progress(0.85, "surface") {
         return Err(MeasureError::Canceled);
     }
-    let passed_over = super::surface::passed_over(&contours, &tracked);
-    let mut quality = quality;
-    quality.passed_over = passed_over.iter().filter(|&&p| p).count();
-    let surface = Surface::build(
-        &contours,
-        &tracked,
-        &passed_over,
-        &slice_local,
-        frame.spacing,
-        request.harmonics,
-        grid.phases_percent,
+    let cycle = Cycle {
+        harmonics: request.harmonics,
+        phases_percent: grid.phases_percent,
         heart_rate,
-    )?;
+    };
+    let (surface, passed_over) = stack.wall(&contours, &tracked, cycle)?;
+    quality.passed_over = passed_over.iter().filter(|&&p| p).count();
     let top = if step < 0 { hi } else { lo };
     let cut = stack.cut(
         &surface,

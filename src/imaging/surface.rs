@@ -32,18 +32,29 @@ pub(super) struct Surface {
     w_range: (f64, f64),
 }
 
+/// The cardiac cycle the wall is fitted over: its phases, the heart rate,
+/// and how many harmonics the fit keeps (None: all the phases resolve).
+#[derive(Debug, Clone, Copy)]
+pub(super) struct Cycle<'a> {
+    pub harmonics: Option<usize>,
+    pub phases_percent: &'a [f64],
+    pub heart_rate: f64,
+}
+
 impl Surface {
-    #[allow(clippy::too_many_arguments)]
     pub(super) fn build(
         contours: &[PhaseContours],
         tracked: &[usize],
         passed_over: &[bool],
         slice_local: &[[f64; 3]],
         spacing: [f64; 2],
-        harmonics: Option<usize>,
-        phases_percent: &[f64],
-        heart_rate: f64,
+        cycle: Cycle,
     ) -> Result<Self, MeasureError> {
+        let Cycle {
+            harmonics,
+            phases_percent,
+            heart_rate,
+        } = cycle;
         let n = tracked.len();
         let np = contours.len();
         let cols = 2 + ANGLES;

@@ -4,7 +4,9 @@
 //! segment (Fig. 4), I(alpha) around alpha_opt, the area S(t, x), and the
 //! robust estimate's inlet flow with its band beside the paper's.
 
+use plotters::chart::MeshStyle;
 use plotters::coord::Shift;
+use plotters::coord::ranged1d::ValueFormatter;
 use plotters::prelude::*;
 use plotters::style::full_palette::{GREY_600, ORANGE_800};
 
@@ -150,6 +152,28 @@ fn chart_on<'a, 'b>(root: &'a Area<'b>, caption: &str) -> ChartBuilder<'a, 'b, S
     b
 }
 
+/// The x axis of the charts over the cycle.
+const CYCLE: &str = "Cardiac cycle (% of R-R)";
+
+/// The mesh every chart draws: the common fonts and the axes' descriptions.
+fn mesh<'a, 'b, DB, X, Y, XT, YT>(
+    chart: &'b mut ChartContext<'a, DB, Cartesian2d<X, Y>>,
+    x_desc: &str,
+    y_desc: &str,
+) -> MeshStyle<'a, 'b, X, Y, DB>
+where
+    DB: DrawingBackend,
+    X: Ranged<ValueType = XT> + ValueFormatter<XT>,
+    Y: Ranged<ValueType = YT> + ValueFormatter<YT>,
+{
+    let mut mesh = chart.configure_mesh();
+    mesh.label_style((FONT, TICKS))
+        .axis_desc_style((FONT, AXIS))
+        .x_desc(x_desc)
+        .y_desc(y_desc);
+    mesh
+}
+
 /// The short line a legend entry shows.
 fn sample(x: i32, y: i32, style: ShapeStyle) -> PathElement<(i32, i32)> {
     PathElement::new(vec![(x, y), (x + 24, y)], style)
@@ -163,12 +187,7 @@ fn local_flows(root: &Area, r: &Reconstruction) -> Result<(), PlotError> {
     let mut chart = chart_on(root, "Local flow rate over the cardiac cycle")
         .build_cartesian_2d(0.0..100.0, y)
         .map_err(draw_err)?;
-    chart
-        .configure_mesh()
-        .label_style((FONT, TICKS))
-        .axis_desc_style((FONT, AXIS))
-        .x_desc("Cardiac cycle (% of R-R)")
-        .y_desc("Local flow rate (cm³/s)")
+    mesh(&mut chart, CYCLE, "Local flow rate (cm³/s)")
         .draw()
         .map_err(draw_err)?;
     for (k, lf) in c.local_flows.iter().enumerate() {
@@ -208,12 +227,7 @@ fn phase_picture(root: &Area, r: &Reconstruction) -> Result<(), PlotError> {
     let mut chart = chart_on(root, "Phase picture: periodic solution and nullclines")
         .build_cartesian_2d(0.0..100.0, with_legend_room(y.clone(), 2))
         .map_err(draw_err)?;
-    chart
-        .configure_mesh()
-        .label_style((FONT, TICKS))
-        .axis_desc_style((FONT, AXIS))
-        .x_desc("Cardiac cycle (% of R-R)")
-        .y_desc("Flow rate Q (cm³/s)")
+    mesh(&mut chart, CYCLE, "Flow rate Q (cm³/s)")
         .draw()
         .map_err(draw_err)?;
     // Nullclines: A Q² + B Q + C = 0, two branches where real; drawn in
@@ -267,12 +281,7 @@ fn sensitivity(root: &Area, r: &Reconstruction) -> Result<(), PlotError> {
     let mut chart = chart_on(root, "Sensitivity coefficient P = dQ/dalpha")
         .build_cartesian_2d(0.0..100.0, range(p))
         .map_err(draw_err)?;
-    chart
-        .configure_mesh()
-        .label_style((FONT, TICKS))
-        .axis_desc_style((FONT, AXIS))
-        .x_desc("Cardiac cycle (% of R-R)")
-        .y_desc("P = dQ/dalpha (s)")
+    mesh(&mut chart, CYCLE, "P = dQ/dalpha (s)")
         .y_label_formatter(&|v| format!("{v:.2e}"))
         .draw()
         .map_err(draw_err)?;
@@ -299,14 +308,13 @@ fn reynolds_womersley(root: &Area, r: &Reconstruction) -> Result<(), PlotError> 
         .build_cartesian_2d(x.clone(), y)
         .map_err(draw_err)?
         .set_secondary_coord(x, y2);
-    chart
-        .configure_mesh()
-        .label_style((FONT, TICKS))
-        .axis_desc_style((FONT, AXIS))
-        .x_desc("Distance from the start of the segment (cm)")
-        .y_desc("Reynolds number (dimensionless)")
-        .draw()
-        .map_err(draw_err)?;
+    mesh(
+        &mut chart,
+        "Distance from the start of the segment (cm)",
+        "Reynolds number (dimensionless)",
+    )
+    .draw()
+    .map_err(draw_err)?;
     chart
         .configure_secondary_axes()
         .label_style((FONT, TICKS))
@@ -375,12 +383,7 @@ fn consistency(root: &Area, r: &Reconstruction) -> Result<(), PlotError> {
     )
     .build_cartesian_2d(lo..hi, y.clone())
     .map_err(draw_err)?;
-    chart
-        .configure_mesh()
-        .label_style((FONT, TICKS))
-        .axis_desc_style((FONT, AXIS))
-        .x_desc("alpha (cm³/s²)")
-        .y_desc("I(alpha) ((cm³/s)² s)")
+    mesh(&mut chart, "alpha (cm³/s²)", "I(alpha) ((cm³/s)² s)")
         .x_label_formatter(&|v| format!("{:.3e}", 10f64.powf(*v)))
         .y_label_formatter(&|v| format!("{v:.2e}"))
         .draw()
@@ -428,12 +431,7 @@ fn robust_flow(root: &Area, r: &Reconstruction) -> Result<(), PlotError> {
     )
     .build_cartesian_2d(0.0..100.0, with_legend_room(range(all), entries))
     .map_err(draw_err)?;
-    chart
-        .configure_mesh()
-        .label_style((FONT, TICKS))
-        .axis_desc_style((FONT, AXIS))
-        .x_desc("Cardiac cycle (% of R-R)")
-        .y_desc("Inlet flow rate (cm³/s)")
+    mesh(&mut chart, CYCLE, "Inlet flow rate (cm³/s)")
         .draw()
         .map_err(draw_err)?;
     if let (Some(lo), Some(hi)) = (&c.inlet_flow_q05_cm3_s, &c.inlet_flow_q95_cm3_s) {
@@ -490,13 +488,8 @@ fn area_map(root: &Area, t: &AreaTable) -> Result<(), PlotError> {
     let mut chart = chart_on(&main, "Cross-sectional area S(t, x)")
         .build_cartesian_2d(x0..x1, 0.0..100.0)
         .map_err(draw_err)?;
-    chart
-        .configure_mesh()
-        .label_style((FONT, TICKS))
-        .axis_desc_style((FONT, AXIS))
+    mesh(&mut chart, "Position along the centerline (cm)", CYCLE)
         .disable_mesh()
-        .x_desc("Position along the centerline (cm)")
-        .y_desc("Cardiac cycle (% of R-R)")
         .draw()
         .map_err(draw_err)?;
     let nx = t.positions_cm.len();
