@@ -29,10 +29,6 @@ impl AreaField {
         }
     }
 
-    pub fn period_s(&self) -> f64 {
-        2.0 * std::f64::consts::PI / self.basis.omega
-    }
-
     /// Trigonometric coefficients of S(·, x).
     pub fn coeffs_at(&self, x: f64) -> Vec<f64> {
         self.splines.iter().map(|s| s.eval(x)).collect()
@@ -147,7 +143,6 @@ impl Block {
         };
         Sampled {
             grid: *grid,
-            length: self.length(),
             points,
             steps,
         }
@@ -197,7 +192,6 @@ impl TimeGrid {
 #[derive(Debug, Clone)]
 pub struct Sampled {
     pub grid: TimeGrid,
-    pub length: f64,
     pub points: Vec<Coeffs>,
     /// The RK4 step matrix of every step as a polynomial in alpha
     /// (see [`step_polynomials`]).

@@ -142,7 +142,6 @@ pub struct Search {
     pub pieces: Vec<Piece>,
     /// Index into `pieces` and the optimum, when the feasible set is not empty.
     pub optimum: Option<(usize, PairEval)>,
-    pub evaluations: usize,
 }
 
 /// Relative tolerance on alpha for edges and the optimum.
@@ -319,7 +318,6 @@ pub fn search(
         scan,
         pieces,
         optimum,
-        evaluations: pair.evaluations,
     }
 }
 

@@ -11,7 +11,7 @@
 //!   (balloon snake per slice and phase), the smoothed wall, and the area
 //!   table S(t, x) measured perpendicular to its centerline.
 
-pub mod arch;
+mod arch;
 mod contour;
 mod errors;
 pub mod filter;
@@ -19,12 +19,12 @@ pub mod instance;
 pub mod layout;
 pub mod measure;
 pub mod part10;
-pub mod seed;
+mod seed;
 pub mod snake;
 pub mod straighten;
-pub mod structure;
-pub mod surface;
-pub mod track;
+mod structure;
+mod surface;
+mod track;
 pub mod volume;
 
 pub use instance::{
