@@ -50,7 +50,7 @@ impl<'a> Pair<'a> {
     }
 
     pub fn eval(&mut self, alpha: f64) -> PairEval {
-        crate::engine::control::checkpoint();
+        crate::engine::stop::checkpoint();
         self.evaluations += 1;
         let up = solve_block(self.upstream, alpha, &mut self.work);
         let down = solve_block(self.downstream, alpha, &mut self.work);
@@ -142,7 +142,6 @@ pub struct Search {
     pub pieces: Vec<Piece>,
     /// Index into `pieces` and the optimum, when the feasible set is not empty.
     pub optimum: Option<(usize, PairEval)>,
-    pub evaluations: usize,
 }
 
 /// Relative tolerance on alpha for edges and the optimum.
@@ -319,7 +318,6 @@ pub fn search(
         scan,
         pieces,
         optimum,
-        evaluations: pair.evaluations,
     }
 }
 

@@ -12,10 +12,12 @@ use serde::Serialize;
 use crate::engine::AreaTable;
 
 use super::arch;
+use super::contour::{EdgeRead, LEAK_JUMP, MIN_CIRCULARITY, Stop, Stops};
+pub use super::contour::{MeasureError, PhaseContours, SliceContour};
 use super::layout::{Geometry, dot};
 use super::seed::{self, CONTRAST_MIN_HU};
 use super::snake::{Snake, SnakeParams, centroid, circularity};
-use super::surface::Surface;
+use super::surface::{Cycle, Surface};
 use super::track::{self, shrink, track_slice};
 use super::volume::VolumeError;
 
@@ -27,9 +29,6 @@ const MAX_BRIDGE_MM: f64 = 10.0;
 /// A stretch longer than this, mm, that also adds a third to the area is
 /// a large branch (the coeliac trunk: 6 mm): the segment ends there.
 const LARGE_BRANCH_MM: f64 = 5.5;
-/// Area change between neighbouring slices that counts as a leak.
-pub(super) const LEAK_JUMP: f64 = 0.2;
-pub(super) const MIN_CIRCULARITY: f64 = 0.8;
 /// The longest segment measured.
 pub const MAX_SEGMENT_CM: f64 = 40.0;
 /// The default segment starts this far below the upper end of the lumen
@@ -52,15 +51,6 @@ const MAX_EDGE_SIGMA_MM: f64 = 0.95;
 /// other rendering of the matrix.
 const MAX_EDGE_NOISE_BIAS: f64 = 0.005;
 
-/// What a contour's edge read gives beside its points.
-#[derive(Debug, Clone, Copy)]
-pub(super) struct EdgeRead {
-    /// The edge's blur, px.
-    pub sigma_px: f64,
-    /// See [`Quality::edge_noise_bias`].
-    pub noise_bias: f64,
-}
-
 #[derive(Debug, Clone, Default, Serialize, PartialEq)]
 pub struct SegmentRequest {
     /// A point inside the aorta (patient coordinates, mm); found
@@ -77,52 +67,12 @@ pub struct SegmentRequest {
     pub harmonics: Option<usize>,
 }
 
-#[derive(Debug, thiserror::Error)]
-pub enum MeasureError {
-    #[error(transparent)]
-    Volume(#[from] VolumeError),
-    #[error("no seed: {0}")]
-    Seed(String),
-    #[error("the segment cannot be measured: {0}")]
-    Segment(String),
-    #[error("the study has no heart rate; give heart_rate_bpm with the analysis")]
-    NoHeartRate,
-    #[error("canceled")]
-    Canceled,
-}
-
 #[derive(Debug, Clone, Serialize)]
 pub struct SeedReport {
     pub position_mm: [f64; 3],
     /// `given` or `automatic`.
     pub source: &'static str,
     pub detail: String,
-}
-
-/// One slice's contour, for viewers: pixel coordinates (row, column) of the
-/// slice image, rounded to 0.01 px.
-#[derive(Debug, Clone, Serialize)]
-pub struct SliceContour {
-    pub slice: usize,
-    pub points_px: Vec<[f64; 2]>,
-    pub area_mm2: f64,
-    pub converged: bool,
-    /// The contour left the lumen here (a side branch, a plaque) and the
-    /// lumen resumed within a few millimetres: shown, but the wall surface
-    /// passes over it.
-    #[serde(skip_serializing_if = "std::ops::Not::not")]
-    pub bridged: bool,
-    /// A calcified plaque (or bone) lies just outside the contour: its
-    /// blur moves the edge found with the cycle, so the wall surface
-    /// passes over this slice too (unless most slices have one).
-    #[serde(skip_serializing_if = "std::ops::Not::not")]
-    pub calcium: bool,
-}
-
-#[derive(Debug, Clone, Serialize)]
-pub struct PhaseContours {
-    pub phase_percent: f64,
-    pub slices: Vec<SliceContour>,
 }
 
 #[derive(Debug, Clone, Serialize)]
@@ -170,29 +120,6 @@ pub struct Extent {
     pub end_reason: &'static str,
     /// The same in words.
     pub detail: String,
-}
-
-/// Why following the lumen from one slice to the next stopped.
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub(super) enum Stop {
-    Branch,
-    LumenLost,
-    /// The centerline bends into the arch.
-    Arch,
-}
-
-/// The first slice, each way (down, up in slice index), where some phase
-/// lost the lumen, and why.
-pub(super) type Stops = [Option<(usize, Stop)>; 2];
-
-impl Stop {
-    fn code(self) -> &'static str {
-        match self {
-            Stop::Branch => "branch",
-            Stop::LumenLost => "lumen_lost",
-            Stop::Arch => "arch",
-        }
-    }
 }
 
 #[derive(Debug, Clone, Serialize)]
@@ -256,6 +183,192 @@ impl Frame {
     }
 }
 
+/// The study's frame (at its first slice) and every slice's position in it,
+/// when there are enough slices and phases to measure.
+fn frame_of(grid: &StudyGrid) -> Result<(Frame, Vec<[f64; 3]>), MeasureError> {
+    let nslices = grid.slice_positions_mm.len();
+    let nphases = grid.phases_percent.len();
+    if nslices < 5 || nphases == 0 {
+        return Err(MeasureError::Segment(format!(
+            "{nslices} slices and {nphases} phases; at least 5 slices are needed"
+        )));
+    }
+    let frame = Frame::new(grid.geometry, grid.slice_positions_mm[0]);
+    let slice_local: Vec<[f64; 3]> = grid
+        .slice_positions_mm
+        .iter()
+        .map(|p| frame.local(*p))
+        .collect();
+    Ok((frame, slice_local))
+}
+
+impl Cut {
+    fn length_cm(&self) -> f64 {
+        self.positions.last().copied().unwrap_or(0.0)
+    }
+
+    /// Where the segment lies (`centerline_mm`: its centerline in patient
+    /// coordinates) and why.
+    fn extent(&self, centerline_mm: &[[f64; 3]]) -> Extent {
+        let length_cm = self.length_cm();
+        Extent {
+            start_mm: centerline_mm.first().copied().unwrap_or_default(),
+            end_mm: centerline_mm.last().copied().unwrap_or_default(),
+            length_cm,
+            start_reason: self.start_reason,
+            end_reason: self.end_reason,
+            detail: describe_extent(length_cm, self.start_reason, self.arch, self.end_reason),
+        }
+    }
+}
+
+/// The slices as the seed is looked for and located on: their frame,
+/// their positions in it, and the rows and columns of a slice.
+struct Stack<'a> {
+    frame: &'a Frame,
+    slice_local: &'a [[f64; 3]],
+    /// The slices' positions along the normal, mm.
+    w: &'a [f64],
+    shape: [usize; 2],
+    /// The slice index's step away from the heart.
+    step: i64,
+}
+
+/// The segment cut from the wall: areas, centerline (frame coordinates),
+/// positions and tilt as [`Surface::cut`] gives them, and why it starts
+/// and ends where it does.
+struct Cut {
+    areas_cm2: Vec<Vec<f64>>,
+    centerline: Vec<[f64; 3]>,
+    positions: Vec<f64>,
+    tilt: f64,
+    start_reason: &'static str,
+    end_reason: &'static str,
+    /// The lumen followed upwards bent into the arch.
+    arch: bool,
+}
+
+impl Stack<'_> {
+    /// The seed (given or found on the first phase), its slice and pixel;
+    /// a requested start is checked to lie in the stack too.
+    fn seed(
+        &self,
+        request: &SegmentRequest,
+        first: &[i16],
+        warnings: &mut Vec<String>,
+    ) -> Result<(SeedReport, usize, [f64; 2]), MeasureError> {
+        let [rows, cols] = self.shape;
+        let seed = match request.seed_mm {
+            Some(p) => SeedReport {
+                position_mm: p,
+                source: "given",
+                detail: "given in the request".into(),
+            },
+            None => find_seed(first, rows, cols, self.step, self.frame, self.slice_local)?,
+        };
+        let locate = |p: [f64; 3]| locate(self.frame, self.slice_local, self.shape, p);
+        let (seed_slice, seed_px) = locate(seed.position_mm)?;
+        if let Some(start) = request.start_mm {
+            locate(start)?;
+        }
+        let seed_hu = first[seed_slice * rows * cols
+            + seed_px[0].round() as usize * cols
+            + seed_px[1].round() as usize];
+        if f32::from(seed_hu) < CONTRAST_MIN_HU {
+            warnings.push(format!(
+                "the seed lies at {seed_hu} HU, outside contrast-filled blood (>= {CONTRAST_MIN_HU} HU)"
+            ));
+        }
+        Ok((seed, seed_slice, seed_px))
+    }
+
+    /// The wall through the `tracked` slices' contours over `cycle`, and
+    /// the slices it passes over.
+    fn wall(
+        &self,
+        contours: &[PhaseContours],
+        tracked: &[usize],
+        cycle: Cycle,
+    ) -> Result<(Surface, Vec<bool>), MeasureError> {
+        let passed_over = super::surface::passed_over(contours, tracked);
+        let surface = Surface::build(
+            contours,
+            tracked,
+            &passed_over,
+            self.slice_local,
+            self.frame.spacing,
+            cycle,
+        )?;
+        Ok((surface, passed_over))
+    }
+
+    /// How far the lumen may leave the contour and still be followed
+    /// (bridged), and from how far on that is a large branch, in slices.
+    fn reach(&self) -> track::Reach {
+        track::Reach {
+            until: None,
+            bridge: ((MAX_BRIDGE_MM / slice_mm(self.w)).floor() as usize).max(1),
+            large: (LARGE_BRANCH_MM / slice_mm(self.w)).floor() as usize,
+        }
+    }
+
+    /// The segment from its start (requested, or below the heart end
+    /// `top` of the slices followed) down to the length asked for or the
+    /// `[up, down]` stops.
+    fn cut(
+        &self,
+        surface: &Surface,
+        request: &SegmentRequest,
+        top: usize,
+        [up_stop, down_stop]: [Option<(usize, Stop)>; 2],
+        warnings: &mut Vec<String>,
+    ) -> Result<Cut, MeasureError> {
+        // Down is away from the heart.
+        let down_w = self.step as f64 * w_sign(self.w);
+        let arch = up_stop.is_some_and(|(_, why)| why == Stop::Arch);
+        let (start_w, start_reason) =
+            segment_start(request, self.frame, self.w[top], down_w, up_stop)?;
+        let limit_cm = request
+            .length_cm
+            .unwrap_or(MAX_SEGMENT_CM)
+            .min(MAX_SEGMENT_CM);
+        let (areas_cm2, centerline, positions, tilt) = surface.cut(start_w, down_w, limit_cm)?;
+        let length_cm = positions.last().copied().unwrap_or(0.0);
+        let end_reason = segment_end(request, length_cm, limit_cm, down_stop, warnings);
+        Ok(Cut {
+            areas_cm2,
+            centerline,
+            positions,
+            tilt,
+            start_reason,
+            end_reason,
+            arch,
+        })
+    }
+}
+
+/// Why the segment ends where it does (said in `warnings` when it is
+/// shorter than the length asked for).
+fn segment_end(
+    request: &SegmentRequest,
+    length_cm: f64,
+    limit_cm: f64,
+    down_stop: Option<(usize, Stop)>,
+    warnings: &mut Vec<String>,
+) -> &'static str {
+    let end_reason = if (length_cm - limit_cm).abs() <= 0.05 {
+        "length"
+    } else {
+        down_stop.map_or("stack_end", |(_, why)| why.code())
+    };
+    if request.length_cm.is_some() && end_reason != "length" {
+        warnings.push(format!(
+            "the segment ends {length_cm:.1} cm along ({end_reason}); the table is shorter than the {limit_cm:.1} cm asked for"
+        ));
+    }
+    end_reason
+}
+
 /// Measures S(t, x). `load_phase(k)` returns phase k, slice x row x column
 /// HU; `progress(fraction, stage)` returns false to stop.
 pub fn measure(
@@ -267,21 +380,9 @@ pub fn measure(
     let g = grid.geometry;
     let heart_rate = grid.heart_rate_bpm.ok_or(MeasureError::NoHeartRate)?;
     let (rows, cols) = (g.rows as usize, g.columns as usize);
-    let nslices = grid.slice_positions_mm.len();
-    let nphases = grid.phases_percent.len();
-    if nslices < 5 || nphases == 0 {
-        return Err(MeasureError::Segment(format!(
-            "{nslices} slices and {nphases} phases; at least 5 slices are needed"
-        )));
-    }
-    let frame = Frame::new(g, grid.slice_positions_mm[0]);
-    let slice_local: Vec<[f64; 3]> = grid
-        .slice_positions_mm
-        .iter()
-        .map(|p| frame.local(*p))
-        .collect();
+    let (frame, slice_local) = frame_of(grid)?;
+    let nslices = slice_local.len();
     let w: Vec<f64> = slice_local.iter().map(|l| l[2]).collect();
-    let plane = rows * cols;
     let mut warnings = Vec::new();
 
     if !progress(0.0, "loading") {
@@ -295,26 +396,14 @@ pub fn measure(
             .push("the slices are not axial; the segment is followed along the slice order".into());
     }
 
-    let seed = match request.seed_mm {
-        Some(p) => SeedReport {
-            position_mm: p,
-            source: "given",
-            detail: "given in the request".into(),
-        },
-        None => find_seed(&first, rows, cols, step, &frame, &slice_local)?,
+    let stack = Stack {
+        frame: &frame,
+        slice_local: &slice_local,
+        w: &w,
+        shape: [rows, cols],
+        step,
     };
-    let locate = |p: [f64; 3]| locate(&frame, &slice_local, [rows, cols], p);
-    let (seed_slice, seed_px) = locate(seed.position_mm)?;
-    if let Some(start) = request.start_mm {
-        locate(start)?;
-    }
-    let seed_hu = first
-        [seed_slice * plane + seed_px[0].round() as usize * cols + seed_px[1].round() as usize];
-    if f32::from(seed_hu) < CONTRAST_MIN_HU {
-        warnings.push(format!(
-            "the seed lies at {seed_hu} HU, outside contrast-filled blood (>= {CONTRAST_MIN_HU} HU)"
-        ));
-    }
+    let (seed, seed_slice, seed_px) = stack.seed(request, &first, &mut warnings)?;
 
     let Tracked {
         mut contours,
@@ -330,11 +419,7 @@ pub fn measure(
         FollowFrom {
             slice: seed_slice,
             px: seed_px,
-            reach: track::Reach {
-                until: None,
-                bridge: ((MAX_BRIDGE_MM / slice_mm(&w)).floor() as usize).max(1),
-                large: (LARGE_BRANCH_MM / slice_mm(&w)).floor() as usize,
-            },
+            reach: stack.reach(),
         },
     )?;
     // `up` indexes `stops` for the heart end: +1 in index.
@@ -348,47 +433,28 @@ pub fn measure(
         up,
     )?;
     let tracked: Vec<usize> = (lo..=hi).collect();
-    let quality = assess(&contours, &edge_reads, frame.spacing[0], &mut warnings);
+    let mut quality = assess(&contours, &edge_reads, frame.spacing[0], &mut warnings);
 
     if !progress(0.85, "surface") {
         return Err(MeasureError::Canceled);
     }
-    let passed_over = super::surface::passed_over(&contours, &tracked);
-    let mut quality = quality;
-    quality.passed_over = passed_over.iter().filter(|&&p| p).count();
-    let surface = Surface::build(
-        &contours,
-        &tracked,
-        &passed_over,
-        &slice_local,
-        frame.spacing,
-        request.harmonics,
-        grid.phases_percent,
+    let cycle = Cycle {
+        harmonics: request.harmonics,
+        phases_percent: grid.phases_percent,
         heart_rate,
-    )?;
-    // Down is away from the heart.
-    let down_w = step as f64 * w_sign(&w);
-    let top = if step < 0 { hi } else { lo };
-    let arch = stops[up].is_some_and(|(_, why)| why == Stop::Arch);
-    let (start_w, start_reason) = segment_start(request, &frame, w[top], down_w, stops[up])?;
-    let limit_cm = request
-        .length_cm
-        .unwrap_or(MAX_SEGMENT_CM)
-        .min(MAX_SEGMENT_CM);
-    let (areas_cm2, centerline, positions, tilt) = surface.cut(start_w, down_w, limit_cm)?;
-    quality.tilt_deg = tilt;
-    let length_cm = positions.last().copied().unwrap_or(0.0);
-    let end_reason = if (length_cm - limit_cm).abs() <= 0.05 {
-        "length"
-    } else {
-        stops[down].map_or("stack_end", |(_, why)| why.code())
     };
-    if request.length_cm.is_some() && end_reason != "length" {
-        warnings.push(format!(
-            "the segment ends {length_cm:.1} cm along ({end_reason}); the table is shorter than the {limit_cm:.1} cm asked for"
-        ));
-    }
-    let position_w: Vec<f64> = centerline.iter().map(|l| l[2]).collect();
+    let (surface, passed_over) = stack.wall(&contours, &tracked, cycle)?;
+    quality.passed_over = passed_over.iter().filter(|&&p| p).count();
+    let top = if step < 0 { hi } else { lo };
+    let cut = stack.cut(
+        &surface,
+        request,
+        top,
+        [stops[up], stops[down]],
+        &mut warnings,
+    )?;
+    quality.tilt_deg = cut.tilt;
+    let position_w: Vec<f64> = cut.centerline.iter().map(|l| l[2]).collect();
     let slice_w: Vec<f64> = tracked.iter().map(|&k| w[k]).collect();
     let area_error_sd_cm2 = super::errors::area_error_sd(
         &contours,
@@ -396,24 +462,17 @@ pub fn measure(
         &passed_over,
         &slice_w,
         &position_w,
-        tilt,
+        cut.tilt,
     );
-    let centerline_mm: Vec<[f64; 3]> = centerline.into_iter().map(|l| frame.patient(l)).collect();
-    let extent = Extent {
-        start_mm: centerline_mm.first().copied().unwrap_or_default(),
-        end_mm: centerline_mm.last().copied().unwrap_or_default(),
-        length_cm,
-        start_reason,
-        end_reason,
-        detail: describe_extent(length_cm, start_reason, arch, end_reason),
-    };
+    let centerline_mm: Vec<[f64; 3]> = cut.centerline.iter().map(|&l| frame.patient(l)).collect();
+    let extent = cut.extent(&centerline_mm);
     let areas = AreaTable {
         heart_rate_bpm: heart_rate,
         phases: grid.phases_percent.iter().map(|p| p / 100.0).collect(),
-        positions_cm: positions,
-        areas_cm2,
+        positions_cm: cut.positions,
+        areas_cm2: cut.areas_cm2,
         temporal_window_s: None,
-        error_correlation_mm: Some(super::errors::correlation_mm(slice_mm(&w), tilt)),
+        error_correlation_mm: Some(super::errors::correlation_mm(slice_mm(&w), cut.tilt)),
         area_error_sd_cm2,
     };
     Ok(Measurement {
