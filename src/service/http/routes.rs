@@ -8,6 +8,7 @@ use axum::routing::MethodRouter;
 use crate::service::state::AppState;
 
 /// A router that remembers (method, path) of every route.
+#[derive(Default)]
 pub struct Routes {
     pub(super) router: Router<AppState>,
     pub(super) table: Vec<(String, String)>,
@@ -15,10 +16,7 @@ pub struct Routes {
 
 impl Routes {
     pub fn new() -> Self {
-        Self {
-            router: Router::new(),
-            table: Vec::new(),
-        }
+        Self::default()
     }
 
     pub fn add(self, path: &str, methods: &[Method], route: MethodRouter<AppState>) -> Self {

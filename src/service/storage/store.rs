@@ -926,9 +926,7 @@ mod tests {
             Some(JobStatus::Canceled)
         );
         assert_eq!(s.get(&row.id).await.unwrap().unwrap().status, "canceled");
-        assert!(
-            nothing_to_claim(&s, "w1").await
-        );
+        assert!(nothing_to_claim(&s, "w1").await);
         let _ = std::fs::remove_dir_all(dir);
     }
 
@@ -990,9 +988,7 @@ mod tests {
         tokio::time::sleep(Duration::from_millis(5)).await;
         s.reap_expired().await.unwrap();
         assert_eq!(s.get(&b.id).await.unwrap().unwrap().status, "canceled");
-        assert!(
-            nothing_to_claim(&s, "w").await
-        );
+        assert!(nothing_to_claim(&s, "w").await);
         let _ = std::fs::remove_dir_all(dir);
     }
 
