@@ -152,7 +152,7 @@ struct PhantomArgs {
     /// With --dicom, render the anatomical phantom instead (aortic wall,
     /// fat, lung, spine, plaques, branches, motion, a curved and tilted
     /// centerline, pixel model): a JSON object of its settings, each
-    /// optional (README, "Phantoms"). Its own fields replace --tilt-deg,
+    /// optional (docs/api.md, "Phantoms"). Its own fields replace --tilt-deg,
     /// --noise-hu, --rows, --columns and the image seed.
     #[arg(long, value_name = "SPEC.json", requires = "dicom",
           conflicts_with_all = ["tilt_deg", "noise_hu", "rows", "columns"])]
@@ -171,7 +171,7 @@ enum ShapeArg {
     Hann,
 }
 
-/// Exit codes of `analyze` by verdict (README, "Exit codes"); 2 is an error.
+/// Exit codes of `analyze` by verdict (docs/api.md, "Analyze, the verdict and exit codes"); 2 is an error.
 const EXIT_BOUNDED_BY_PRIORS: u8 = 3;
 const EXIT_NOT_MEASURABLE: u8 = 4;
 

@@ -132,7 +132,7 @@ impl Default for AnalysisOptions {
 }
 
 /// The largest values a request may give (each bounds the work or memory a
-/// job takes; openapi.yaml and the README state the same).
+/// job takes; openapi.yaml and docs/operations.md state the same).
 pub mod limits {
     pub const HARMONICS: usize = 32;
     pub const REPORT_FRACTIONS: usize = 20;

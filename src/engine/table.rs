@@ -5,7 +5,7 @@ use serde::{Deserialize, Serialize};
 
 use super::error::{InputError, num};
 
-/// The largest tables accepted (openapi.yaml and the README state the same):
+/// The largest tables accepted (openapi.yaml and docs/operations.md state the same):
 /// a 4D CTA gives 10-40 phases and a position per millimetre over 10-50 cm.
 pub mod limits {
     pub const PHASES: usize = 100;

@@ -188,14 +188,20 @@ pub fn gradient(p: &Plane) -> (Plane, Plane) {
 mod tests {
     use super::*;
 
-    #[test]
-    fn smoothing_keeps_the_mean_and_a_ramp_has_unit_gradient() {
+    /// 20 x 30 pixels rising by 1 a column and 2 a row.
+    fn ramp() -> Plane {
         let mut p = Plane::new(20, 30);
         for r in 0..20 {
             for c in 0..30 {
                 p.data[r * 30 + c] = c as f32 + 2.0 * r as f32;
             }
         }
+        p
+    }
+
+    #[test]
+    fn smoothing_keeps_the_mean_and_a_ramp_has_unit_gradient() {
+        let p = ramp();
         let s = gaussian(&p, 1.5);
         // Away from the border a linear ramp is unchanged by a symmetric kernel.
         assert!((s.at(10, 15) - p.at(10, 15)).abs() < 1e-3);
@@ -210,12 +216,7 @@ mod tests {
     /// place between pixel centres (a flat image none).
     #[test]
     fn the_gradient_at_a_point_is_exact_between_pixels() {
-        let mut p = Plane::new(20, 30);
-        for r in 0..20 {
-            for c in 0..30 {
-                p.data[r * 30 + c] = c as f32 + 2.0 * r as f32;
-            }
-        }
+        let p = ramp();
         for (y, x) in [(10.0, 15.0), (9.37, 14.81), (10.5, 15.5)] {
             let [gy, gx] = p.gaussian_gradient_at(y, x, 0.7);
             assert!(

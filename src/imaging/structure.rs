@@ -291,6 +291,15 @@ fn fits(pos: u64, n: u32, end: Option<u64>, tag: Tag) -> Result<(), StructureErr
     Ok(())
 }
 
+/// Refuses sequences nested beyond [`MAX_DEPTH`] (a hostile file's
+/// recursion).
+fn within_depth(depth: usize) -> Result<(), StructureError> {
+    if depth > MAX_DEPTH {
+        return Err(err(format!("sequences nested deeper than {MAX_DEPTH}")));
+    }
+    Ok(())
+}
+
 /// Elements up to `end` (None: up to an item delimiter or the end of the stream).
 fn walk<R: BufRead>(
     r: &mut Counted<R>,
@@ -299,9 +308,7 @@ fn walk<R: BufRead>(
     depth: usize,
     pixels: &mut Option<PixelData>,
 ) -> Result<(), StructureError> {
-    if depth > MAX_DEPTH {
-        return Err(err(format!("sequences nested deeper than {MAX_DEPTH}")));
-    }
+    within_depth(depth)?;
     loop {
         if end.is_some_and(|end| r.pos >= end) {
             return Ok(());
@@ -400,9 +407,7 @@ fn items<R: BufRead>(
     end: Option<u64>,
     depth: usize,
 ) -> Result<(), StructureError> {
-    if depth > MAX_DEPTH {
-        return Err(err(format!("sequences nested deeper than {MAX_DEPTH}")));
-    }
+    within_depth(depth)?;
     loop {
         if end.is_some_and(|end| r.pos >= end) {
             return Ok(());

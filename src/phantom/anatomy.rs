@@ -33,7 +33,7 @@ use sha2::{Digest, Sha256};
 use std::path::{Path, PathBuf};
 
 use crate::engine::{AreaTable, InputError};
-use crate::phantom::render::{blur, check};
+use crate::phantom::render::{blur, check, check_hu};
 use crate::phantom::writer::{self, PhaseTagging, StudySpec, WriteError};
 
 /// Sub-pixel samples of a block of pixels, row-major.
@@ -310,7 +310,7 @@ impl AnatomySpec {
         for (field, v, max) in at_most {
             check(v <= max, field, format!("must be at most {max}, got {v}"))?;
         }
-        for (field, v) in [
+        check_hu(&[
             ("lumen_hu", self.lumen_hu),
             ("tissue_hu", self.tissue_hu),
             ("wall_hu", self.wall_hu),
@@ -318,14 +318,7 @@ impl AnatomySpec {
             ("lung_hu", self.lung_hu),
             ("spine_hu", self.spine_hu),
             ("calcium_hu", self.calcium_hu),
-        ] {
-            check(
-                (-1024.0..=3071.0).contains(&v),
-                field,
-                format!("must be -1024 to 3071 HU, got {v}"),
-            )?;
-        }
-        Ok(())
+        ])
     }
 }
 

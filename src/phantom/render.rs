@@ -146,6 +146,18 @@ pub(crate) fn check(
     }
 }
 
+/// Each value a CT number of a stored image, -1024 to 3071 HU (NaN is not).
+pub(crate) fn check_hu(values: &[(&str, f64)]) -> Result<(), InputError> {
+    for &(field, v) in values {
+        check(
+            (-1024.0..=3071.0).contains(&v),
+            field,
+            format!("must be a CT value in [-1024, 3071] HU, got {v}"),
+        )?;
+    }
+    Ok(())
+}
+
 impl RenderSpec {
     pub fn validate(&self) -> Result<(), InputError> {
         for (field, v) in [("rows", self.rows), ("columns", self.columns)] {
@@ -170,19 +182,13 @@ impl RenderSpec {
             "tilt_deg",
             format!("must lie in [-60, 60] degrees, got {}", self.tilt_deg),
         )?;
-        for (field, v) in [
+        check_hu(&[
             ("lumen_hu", self.lumen_hu),
             ("tissue_hu", self.tissue_hu),
             ("air_hu", self.air_hu),
             ("bone_hu", self.bone_hu),
             ("vessel_hu", self.vessel_hu),
-        ] {
-            check(
-                v.is_finite() && (-1024.0..=3071.0).contains(&v),
-                field,
-                format!("must be a CT value in [-1024, 3071] HU, got {v}"),
-            )?;
-        }
+        ])?;
         for (field, v) in [
             ("noise_hu", self.noise_hu),
             ("blur_sigma_mm", self.blur_sigma_mm),

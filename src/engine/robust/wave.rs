@@ -646,6 +646,17 @@ fn expected_seen(rho: &[f64], n: usize, window: usize, directions: &[Vec<Vec<C64
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// The residual of `h` under the two-wave model at a mean velocity of 20 cm/s.
+    fn reflecting(h: &Harmonics) -> Residual<'_> {
+        Residual::new(
+            h,
+            WaveModel {
+                omega: h.omega,
+                u: 20.0,
+            },
+        )
+    }
     use crate::engine::window::TemporalWindow;
 
     fn harmonics_of(c: f64, u: f64, reflection: f64, k_max: usize) -> Harmonics {
@@ -731,13 +742,7 @@ mod tests {
                 *z += C64::new(a, b);
             }
         }
-        let mut res = Residual::new(
-            &h,
-            WaveModel {
-                omega: h.omega,
-                u: 20.0,
-            },
-        );
+        let mut res = reflecting(&h);
         let lik = likelihood(&mut res, eta_grid(1e-4, 200));
         let (lo, hi) = (lik.eta_lo.unwrap(), lik.eta_hi.unwrap());
         assert!(lo < lik.eta_hat && lik.eta_hat < hi);
@@ -784,13 +789,7 @@ mod tests {
                             .collect()
                     })
                     .collect();
-                let mut res = Residual::new(
-                    &h,
-                    WaveModel {
-                        omega: h.omega,
-                        u: 20.0,
-                    },
-                );
+                let mut res = reflecting(&h);
                 let lik = likelihood(&mut res, eta_grid(1e-4, 200));
                 taus.push(correlation_time(&mut res, &lik));
             }
