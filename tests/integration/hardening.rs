@@ -149,14 +149,7 @@ async fn requests_over_a_limit_are_refused_before_any_work() {
     assert!(body.len() < 16 << 20);
     let t0 = Instant::now();
     let r = app
-        .send(
-            Method::POST,
-            "/v1/analyses",
-            &[],
-            "",
-            Some(("application/json", body.into_bytes())),
-            None,
-        )
+        .post_body("", "application/json", body.into_bytes())
         .await;
     assert_refused(&r, 422, "areas.phases");
     assert!(t0.elapsed() < Duration::from_secs(10));
@@ -168,30 +161,17 @@ async fn requests_over_a_limit_are_refused_before_any_work() {
     }
     let t0 = Instant::now();
     let r = app
-        .send(
-            Method::POST,
-            "/v1/analyses",
-            &[],
-            "?heart_rate_bpm=60",
-            Some(("text/csv", csv.into_bytes())),
-            None,
-        )
+        .post_body("?heart_rate_bpm=60", "text/csv", csv.into_bytes())
         .await;
     assert_refused(&r, 422, "areas.csv");
     assert!(t0.elapsed() < quick);
 
     // Query options beside a JSON body are merged, not ignored.
     let r = app
-        .send(
-            Method::POST,
-            "/v1/analyses",
-            &[],
+        .post_body(
             "?options=%7B%22harmonic%22%3A8%7D",
-            Some((
-                "application/json",
-                serde_json::to_vec(&json!({"areas": table})).unwrap(),
-            )),
-            None,
+            "application/json",
+            serde_json::to_vec(&json!({"areas": table})).unwrap(),
         )
         .await;
     assert_eq!(r.status, 422, "{}", r.text);
@@ -271,20 +251,9 @@ async fn cancel_stops_a_running_job_within_a_second_and_the_time_limit_fails_one
     wait_status(&app, &id, "running", Duration::from_secs(10)).await;
     tokio::time::sleep(Duration::from_millis(100)).await;
     // A running analysis cannot be deleted, only canceled.
-    let r = app
-        .send(Method::DELETE, "/v1/analyses/{id}", &[&id], "", None, None)
-        .await;
+    let r = app.delete(&id).await;
     assert_eq!(r.status, 409, "{}", r.text);
-    let r = app
-        .send(
-            Method::POST,
-            "/v1/analyses/{id}/cancel",
-            &[&id],
-            "",
-            None,
-            None,
-        )
-        .await;
+    let r = app.cancel(&id).await;
     assert_eq!(r.status, 202, "{}", r.text);
     let (_, took) = wait_status(&app, &id, "canceled", Duration::from_secs(5)).await;
     assert!(took < Duration::from_secs(1), "cancel took {took:?}");
@@ -362,30 +331,20 @@ async fn concurrent_deletes_and_writes_never_answer_5xx() {
                 statuses.push(a.post_json(&body).await.status);
             }
             // Store again and delete again while the others write.
-            statuses.push(stow(&a, &parts, true).await.status);
-            let d = a
-                .send(
-                    Method::DELETE,
-                    "/v1/studies/{study_uid}",
-                    &[&uid],
-                    "",
-                    None,
-                    None,
-                )
-                .await;
-            statuses.push(d.status);
-            statuses.push(stow(&a, &parts, true).await.status);
-            let d = a
-                .send(
-                    Method::DELETE,
-                    "/v1/studies/{study_uid}",
-                    &[&uid],
-                    "",
-                    None,
-                    None,
-                )
-                .await;
-            statuses.push(d.status);
+            for _ in 0..2 {
+                statuses.push(stow(&a, &parts, true).await.status);
+                let d = a
+                    .send(
+                        Method::DELETE,
+                        "/v1/studies/{study_uid}",
+                        &[&uid],
+                        "",
+                        None,
+                        None,
+                    )
+                    .await;
+                statuses.push(d.status);
+            }
             statuses
         });
     }

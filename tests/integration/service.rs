@@ -5,10 +5,8 @@ use std::time::Duration;
 use reqwest::Method;
 use serde_json::{Value, json};
 
-use ctaflow::engine::{AnalysisOptions, reconstruct};
-
 use crate::support::app::{App, temp_dir};
-use crate::support::fixtures::{request_body, small_table};
+use crate::support::fixtures::{engine_answer, request_body, small_table};
 use crate::support::scenarios;
 
 #[tokio::test]
@@ -30,28 +28,10 @@ async fn queued_jobs_cancel_and_no_answer_results_have_no_curves() {
         app.get("/v1/analyses/{id}", &[&id]).await.json()["status"],
         "queued"
     );
-    let r = app
-        .send(
-            Method::POST,
-            "/v1/analyses/{id}/cancel",
-            &[&id],
-            "",
-            None,
-            None,
-        )
-        .await;
+    let r = app.cancel(&id).await;
     assert_eq!(r.status, 200, "{}", r.text);
     assert_eq!(r.json()["status"], "canceled");
-    let r = app
-        .send(
-            Method::POST,
-            "/v1/analyses/{id}/cancel",
-            &[&id],
-            "",
-            None,
-            None,
-        )
-        .await;
+    let r = app.cancel(&id).await;
     assert_eq!(r.status, 409);
     let csv = app.get("/v1/analyses/{id}/curves.csv", &[&id]).await;
     assert_eq!(csv.status, 409);
@@ -102,17 +82,7 @@ async fn errors_are_problem_json_naming_the_fault() {
         let q = query.to_owned();
         let ct = ct.to_owned();
         let app = &app;
-        async move {
-            app.send(
-                Method::POST,
-                "/v1/analyses",
-                &[],
-                &q,
-                Some((&ct, body)),
-                None,
-            )
-            .await
-        }
+        async move { app.post_body(&q, &ct, body).await }
     };
     let problem = |r: &crate::support::app::Response, status: u16| {
         assert_eq!(r.status, status, "{}", r.text);
@@ -340,14 +310,7 @@ async fn killed_server_loses_no_job_and_runs_none_twice() {
     let logs_first = first.logs();
 
     let second = App::start_in(&dir, &["--workers", "2", "--lease-seconds", "1"]);
-    let direct = reconstruct(
-        &table,
-        &AnalysisOptions {
-            harmonics: Some(8),
-            ..Default::default()
-        },
-    )
-    .unwrap();
+    let direct = engine_answer(&table, 8);
     let mut retried = 0;
     for id in &ids {
         let done = second.wait_done(id, Duration::from_secs(60)).await;

@@ -251,29 +251,54 @@ impl App {
         .await
     }
 
-    /// Posts an analysis with `allow_duplicate=true`: a new job even when
-    /// the same one is queued or running.
-    pub async fn post_json_again(&self, value: &Value) -> Response {
-        let body = Some(("application/json", serde_json::to_vec(value).unwrap()));
+    /// Posts `bytes` of type `content_type` to `/v1/analyses` with `query`
+    /// (`""` or `?…`).
+    pub async fn post_body(&self, query: &str, content_type: &str, bytes: Vec<u8>) -> Response {
         self.send(
             reqwest::Method::POST,
             "/v1/analyses",
             &[],
-            "?allow_duplicate=true",
-            body,
+            query,
+            Some((content_type, bytes)),
             self.token.as_deref(),
         )
         .await
     }
 
+    /// Posts an analysis with `allow_duplicate=true`: a new job even when
+    /// the same one is queued or running.
+    pub async fn post_json_again(&self, value: &Value) -> Response {
+        let bytes = serde_json::to_vec(value).unwrap();
+        self.post_body("?allow_duplicate=true", "application/json", bytes)
+            .await
+    }
+
     pub async fn post_json(&self, value: &Value) -> Response {
-        let body = Some(("application/json", serde_json::to_vec(value).unwrap()));
+        let bytes = serde_json::to_vec(value).unwrap();
+        self.post_body("", "application/json", bytes).await
+    }
+
+    /// Posts `/v1/analyses/{id}/cancel`.
+    pub async fn cancel(&self, id: &str) -> Response {
         self.send(
             reqwest::Method::POST,
-            "/v1/analyses",
-            &[],
+            "/v1/analyses/{id}/cancel",
+            &[id],
             "",
-            body,
+            None,
+            self.token.as_deref(),
+        )
+        .await
+    }
+
+    /// Deletes `/v1/analyses/{id}`.
+    pub async fn delete(&self, id: &str) -> Response {
+        self.send(
+            reqwest::Method::DELETE,
+            "/v1/analyses/{id}",
+            &[id],
+            "",
+            None,
             self.token.as_deref(),
         )
         .await

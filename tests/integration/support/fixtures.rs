@@ -9,7 +9,7 @@ use dicom_core::{DataElement, PrimitiveValue, VR};
 use dicom_dictionary_std::tags;
 use serde_json::{Value, json};
 
-use ctaflow::engine::AreaTable;
+use ctaflow::engine::{AnalysisOptions, AreaTable, Reconstruction, reconstruct};
 use ctaflow::phantom::tube::PhantomSpec;
 use ctaflow::phantom::writer::{StudySpec, write_study};
 
@@ -101,6 +101,19 @@ pub fn phantom_table(phases: usize) -> AreaTable {
 
 pub fn read(paths: &[PathBuf]) -> Vec<Vec<u8>> {
     paths.iter().map(|p| std::fs::read(p).unwrap()).collect()
+}
+
+/// What the CLI's engine gives for `table` with `harmonics` and every
+/// other option at its default: what a served analysis must equal.
+pub fn engine_answer(table: &AreaTable, harmonics: usize) -> Reconstruction {
+    reconstruct(
+        table,
+        &AnalysisOptions {
+            harmonics: Some(harmonics),
+            ..Default::default()
+        },
+    )
+    .unwrap()
 }
 
 pub fn request_body(table: &ctaflow::engine::AreaTable, options: Value) -> Value {

@@ -3,9 +3,8 @@
 //! them on SQLite, `cluster.rs` on PostgreSQL.
 
 use crate::support::app::{App, temp_dir};
-use crate::support::fixtures::{request_body, small_table};
+use crate::support::fixtures::{engine_answer, request_body, small_table};
 use crate::support::phantom;
-use ctaflow::engine::{AnalysisOptions, reconstruct};
 use reqwest::Method;
 use serde_json::json;
 use std::time::Duration;
@@ -35,14 +34,7 @@ pub async fn round_trip_on(db: Option<&str>) {
     assert_eq!(done["status"], "succeeded", "{done}");
     assert_eq!(done["progress"], 1.0);
     // Exactly what the CLI's engine gives for the same input.
-    let direct = reconstruct(
-        &table,
-        &AnalysisOptions {
-            harmonics: Some(8),
-            ..Default::default()
-        },
-    )
-    .unwrap();
+    let direct = engine_answer(&table, 8);
     assert_eq!(done["result"]["alpha_opt"].as_f64(), direct.alpha_opt);
     assert_eq!(done["summary"]["alpha_opt"].as_f64(), direct.alpha_opt);
     assert_eq!(done["summary"]["mean_flow"].as_f64(), direct.mean_flow);
@@ -190,25 +182,12 @@ pub async fn round_trip_on(db: Option<&str>) {
     assert!(queued["items"].as_array().unwrap().is_empty());
 
     // A finished job cannot be canceled; it can be deleted, and then it is gone.
-    let r = app
-        .send(
-            Method::POST,
-            "/v1/analyses/{id}/cancel",
-            &[&id],
-            "",
-            None,
-            None,
-        )
-        .await;
+    let r = app.cancel(&id).await;
     assert_eq!(r.status, 409);
-    let r = app
-        .send(Method::DELETE, "/v1/analyses/{id}", &[&id], "", None, None)
-        .await;
+    let r = app.delete(&id).await;
     assert_eq!(r.status, 204, "{}", r.text);
     assert_eq!(app.get("/v1/analyses/{id}", &[&id]).await.status, 404);
-    let r = app
-        .send(Method::DELETE, "/v1/analyses/{id}", &[&id], "", None, None)
-        .await;
+    let r = app.delete(&id).await;
     assert_eq!(r.status, 404);
 }
 
@@ -229,16 +208,7 @@ pub async fn posted_twice_on(db: Option<&str>) {
         .post_json(&request_body(&small_table(), json!({"harmonics": 5})))
         .await;
     assert_eq!(other.status, 202);
-    let forced = app
-        .send(
-            Method::POST,
-            "/v1/analyses",
-            &[],
-            "?allow_duplicate=true",
-            Some(("application/json", serde_json::to_vec(&body).unwrap())),
-            None,
-        )
-        .await;
+    let forced = app.post_json_again(&body).await;
     assert_eq!(forced.status, 202, "{}", forced.text);
     assert_ne!(forced.json()["id"], id.as_str());
     // Eight identical posts at once: still the one job.
