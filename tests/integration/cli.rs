@@ -1,6 +1,6 @@
 //! `ctaflow analyze` on bad input: a specific message and a non-zero exit.
 
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 use std::process::{Command, Output};
 
 fn bin() -> Command {
@@ -22,6 +22,38 @@ fn analyze(table: &str, options: Option<&str>) -> Output {
             .arg(temp_file(&format!("o{}.json", o.len()), o));
     }
     cmd.output().unwrap()
+}
+
+fn read_json(path: &Path) -> serde_json::Value {
+    serde_json::from_slice(&std::fs::read(path).unwrap()).unwrap()
+}
+
+/// `analyze --study STUDY` followed by `args`.
+fn analyze_study(study: &Path, args: &[&str]) -> Output {
+    bin()
+        .args(["analyze", "--study"])
+        .arg(study)
+        .args(args)
+        .output()
+        .unwrap()
+}
+
+/// `analyze --study STUDY` at `seed` over `segment_length` cm, its result
+/// written to `result`.
+fn measure_study(study: &Path, seed: &str, segment_length: &str, result: &Path) -> Output {
+    bin()
+        .args(["analyze", "--study"])
+        .arg(study)
+        .args([
+            "--seed",
+            seed,
+            "--segment-length",
+            segment_length,
+            "--output",
+        ])
+        .arg(result)
+        .output()
+        .unwrap()
 }
 
 /// The "seed point (x, y, z) mm" a phantom writer says, as `x,y,z`.
@@ -161,7 +193,7 @@ fn phantom_then_analyze_recovers_the_true_alpha_from_json_and_csv() {
         "{}",
         String::from_utf8_lossy(&out.stderr)
     );
-    let truth: serde_json::Value = serde_json::from_slice(&std::fs::read(&truth).unwrap()).unwrap();
+    let truth = read_json(&truth);
     let alpha_true = truth["alpha"].as_f64().unwrap();
     let options = temp_file("h8.json", r#"{"harmonics": 8}"#);
     let options_instant = temp_file("h8w0.json", r#"{"harmonics": 8, "temporal_window_s": 0}"#);
@@ -187,7 +219,7 @@ fn phantom_then_analyze_recovers_the_true_alpha_from_json_and_csv() {
     assert_eq!(result["temporal_window_source"], "table");
 
     // The same table as CSV rows, with the heart rate on the command line.
-    let t: serde_json::Value = serde_json::from_slice(&std::fs::read(&table).unwrap()).unwrap();
+    let t = read_json(&table);
     let mut csv = String::from("phase,position_cm,area_cm2\n");
     for (i, p) in t["phases"].as_array().unwrap().iter().enumerate() {
         for (j, x) in t["positions_cm"].as_array().unwrap().iter().enumerate() {
@@ -206,8 +238,7 @@ fn phantom_then_analyze_recovers_the_true_alpha_from_json_and_csv() {
         .arg(&result_path)
         .output()
         .unwrap();
-    let from_csv: serde_json::Value =
-        serde_json::from_slice(&std::fs::read(&result_path).unwrap()).unwrap();
+    let from_csv = read_json(&result_path);
     assert_verdict_exit(&out, &from_csv);
     // A CSV table does not say how its phases were sampled: the options do.
     assert_eq!(from_csv["temporal_window_source"], "options");
@@ -255,14 +286,8 @@ fn analyze_study_segments_a_phantom_written_by_phantom_dicom() {
     );
     let seed = seed_point(&said);
     let result = dir.join("result.json");
-    let out = bin()
-        .args(["analyze", "--study"])
-        .arg(&study)
-        .args(["--seed", &seed, "--segment-length", "8", "--output"])
-        .arg(&result)
-        .output()
-        .unwrap();
-    let r: serde_json::Value = serde_json::from_slice(&std::fs::read(&result).unwrap()).unwrap();
+    let out = measure_study(&study, &seed, "8", &result);
+    let r = read_json(&result);
     // 8 cm at 5 m/s and 60 bpm: the wave speed needs 19 cm.
     assert_verdict_exit(&out, &r);
     assert_eq!(
@@ -293,31 +318,16 @@ fn analyze_study_segments_a_phantom_written_by_phantom_dicom() {
     let w = r["temporal_window_s"].as_f64().unwrap();
     assert!((w - 0.14).abs() < 1e-9, "{w}");
     assert_eq!(r["areas"]["temporal_window_s"], r["temporal_window_s"]);
-    let t: serde_json::Value =
-        serde_json::from_slice(&std::fs::read(dir.join("table.json")).unwrap()).unwrap();
+    let t = read_json(&dir.join("table.json"));
     assert_eq!(t["temporal_window_s"], 0.14);
 
     // Bad study input: named, non-zero exit.
-    let out = bin()
-        .args(["analyze", "--study"])
-        .arg(dir.join("nope"))
-        .output()
-        .unwrap();
+    let out = analyze_study(&dir.join("nope"), &[]);
     assert_fails(&out, "nope");
-    let out = bin()
-        .args(["analyze", "--study"])
-        .arg(&study)
-        .args(["--seed", "1,2"])
-        .output()
-        .unwrap();
+    let out = analyze_study(&study, &["--seed", "1,2"]);
     assert!(!out.status.success());
     assert!(String::from_utf8_lossy(&out.stderr).contains("x,y,z"));
-    let out = bin()
-        .args(["analyze", "--study"])
-        .arg(&study)
-        .args(["--seed", "300,300,0"])
-        .output()
-        .unwrap();
+    let out = analyze_study(&study, &["--seed", "300,300,0"]);
     assert_fails(&out, "outside the imaged volume");
     // Said once, not repeated by every layer it passed through.
     let err = String::from_utf8_lossy(&out.stderr);
@@ -352,17 +362,10 @@ fn phantom_anatomy_renders_a_study_that_analyze_measures() {
     assert!(out.status.success(), "{said}");
     let seed = seed_point(&said);
     let result = dir.join("result.json");
-    let out = bin()
-        .args(["analyze", "--study"])
-        .arg(&study)
-        .args(["--seed", &seed, "--segment-length", "2", "--output"])
-        .arg(&result)
-        .output()
-        .unwrap();
+    let out = measure_study(&study, &seed, "2", &result);
     assert!(result.exists(), "{}", String::from_utf8_lossy(&out.stderr));
-    let r: serde_json::Value = serde_json::from_slice(&std::fs::read(&result).unwrap()).unwrap();
-    let t: serde_json::Value =
-        serde_json::from_slice(&std::fs::read(dir.join("table.json")).unwrap()).unwrap();
+    let r = read_json(&result);
+    let t = read_json(&dir.join("table.json"));
     let mean = |v: &serde_json::Value| {
         let all: Vec<f64> = v
             .as_array()
