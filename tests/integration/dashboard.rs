@@ -173,25 +173,30 @@ async fn sign_in(driver: &Driver, app: &App) {
             "the missing-token message",
         )
         .await;
-    driver.type_into("#token", "wrong-token").await;
-    driver.click("#token-form button").await;
-    driver
-        .wait_for(
-            "document.getElementById('token-error').textContent.includes('refused this token')",
-            "the wrong-token message",
-        )
-        .await;
+    submit_token(
+        driver,
+        "wrong-token",
+        "document.getElementById('token-error').textContent.includes('refused this token')",
+        "the wrong-token message",
+    )
+    .await;
     driver
         .script("document.getElementById('token').value = '';")
         .await;
-    driver.type_into("#token", "dash-token").await;
+    submit_token(
+        driver,
+        "dash-token",
+        "document.getElementById('token-error').textContent === ''",
+        "the token accepted",
+    )
+    .await;
+}
+
+/// Types `token` into the sign-in form, submits it and waits for `check`.
+async fn submit_token(driver: &Driver, token: &str, check: &str, what: &str) {
+    driver.type_into("#token", token).await;
     driver.click("#token-form button").await;
-    driver
-        .wait_for(
-            "document.getElementById('token-error').textContent === ''",
-            "the token accepted",
-        )
-        .await;
+    driver.wait_for(check, what).await;
 }
 
 /// A CSV without its heart rate, and an option the server refuses: the
