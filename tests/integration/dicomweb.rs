@@ -44,14 +44,7 @@ async fn stow_takes_long_boundaries_and_untyped_dicom_and_names_what_is_wrong() 
     )
     .await;
     assert_eq!(r.status, 400);
-    assert!(
-        r.json()["detail"]
-            .as_str()
-            .unwrap()
-            .contains("300 characters"),
-        "{}",
-        r.text
-    );
+    assert!(r.detail().contains("300 characters"), "{}", r.text);
 
     // DICOM declared as octet-stream, or without a type: stored; a
     // non-DICOM octet-stream part and a JPEG part: refused, saying why.
@@ -152,12 +145,7 @@ async fn stow_takes_long_boundaries_and_untyped_dicom_and_names_what_is_wrong() 
     )
     .await;
     assert_eq!(r.status, 400);
-    assert!(
-        r.json()["detail"]
-            .as_str()
-            .unwrap()
-            .contains("without a boundary parameter")
-    );
+    assert!(r.detail().contains("without a boundary parameter"));
     // A STOW-RS response in XML cannot be produced.
     let r = request(
         &app,
@@ -219,14 +207,7 @@ async fn a_study_is_complete_only_when_the_counts_its_files_declare_are_met() {
         )
         .await;
     assert_eq!(r.status, 409);
-    assert!(
-        r.json()["detail"]
-            .as_str()
-            .unwrap()
-            .contains("15 of 30 instances"),
-        "{}",
-        r.text
-    );
+    assert!(r.detail().contains("15 of 30 instances"), "{}", r.text);
     // Past the quiet period, the half study is not analysed.
     tokio::time::sleep(std::time::Duration::from_millis(2500)).await;
     let list = app.get("/v1/analyses", &[]).await.json();

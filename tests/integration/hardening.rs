@@ -124,11 +124,7 @@ async fn requests_over_a_limit_are_refused_before_any_work() {
     )
     .await;
     assert_refused(&r, 422, "options.bootstrap_draws");
-    assert!(
-        r.json()["detail"].as_str().unwrap().contains("budget"),
-        "{}",
-        r.text
-    );
+    assert!(r.detail().contains("budget"), "{}", r.text);
     assert!(took < quick);
 
     // 2000 x 3600 cells under the body limit.

@@ -53,12 +53,7 @@ async fn queued_jobs_cancel_and_no_answer_results_have_no_curves() {
     assert!(done["result"]["alpha_opt"].is_null());
     let csv = app.get("/v1/analyses/{id}/curves.csv", &[&id]).await;
     assert_eq!(csv.status, 409);
-    assert!(
-        csv.json()["detail"]
-            .as_str()
-            .unwrap()
-            .contains("no flow curves")
-    );
+    assert!(csv.detail().contains("no flow curves"));
     // The canceled job from before the restart is still there.
     let list = app
         .send(

@@ -291,12 +291,7 @@ async fn zip_and_form_uploads_report_every_file_and_keep_the_good_ones() {
     };
     let r = analyze(None, uid.clone()).await;
     assert_eq!(r.status, 409, "{}", r.text);
-    assert!(
-        r.json()["detail"]
-            .as_str()
-            .unwrap()
-            .contains("not a complete")
-    );
+    assert!(r.detail().contains("not a complete"));
     let r = analyze(None, "1.2.3.4.5".into()).await;
     assert_eq!(r.status, 404);
     let r = analyze(
@@ -387,7 +382,7 @@ async fn zip_and_form_uploads_report_every_file_and_keep_the_good_ones() {
     assert_eq!(r.json()["refused"], 1);
     let r = post_study(&app, "application/zip", b"PK not really a zip".to_vec()).await;
     assert_eq!(r.status, 422);
-    assert!(r.json()["detail"].as_str().unwrap().contains("zip"));
+    assert!(r.detail().contains("zip"));
     let r = post_study(&app, "text/plain", b"x".to_vec()).await;
     assert_eq!(r.status, 415);
 
@@ -692,14 +687,14 @@ async fn limits_stop_zip_bombs_and_oversized_uploads_without_losing_what_was_sto
     let refs: Vec<(&str, Vec<u8>)> = many.iter().map(|(n, b)| (n.as_str(), b.clone())).collect();
     let r = post_study(&app, "application/zip", zip_of(&refs, false)).await;
     assert_eq!(r.status, 422);
-    assert!(r.json()["detail"].as_str().unwrap().contains("25 entries"));
+    assert!(r.detail().contains("25 entries"));
 
     // Over the body limit, declared: refused before anything is read.
     let mut parts = files[2..10].to_vec();
     parts.push(vec![0u8; 200_000]);
     let r = stow(&app, &parts).await;
     assert_eq!(r.status, 413, "{}", r.text);
-    assert!(r.json()["detail"].as_str().unwrap().contains("declares"));
+    assert!(r.detail().contains("declares"));
     // Streamed without a length: the instances before the limit are stored.
     let ct = format!("multipart/related; type=\"application/dicom\"; boundary={BOUNDARY}");
     let body = related_body(&parts);

@@ -84,6 +84,11 @@ impl Response {
     pub fn json(&self) -> Value {
         serde_json::from_str(&self.text).unwrap_or_else(|e| panic!("not JSON ({e}): {}", self.text))
     }
+    /// The problem's `detail`.
+    pub fn detail(&self) -> String {
+        self.json()["detail"].as_str().unwrap().to_owned()
+    }
+
     pub fn content_type(&self) -> String {
         self.headers
             .get("content-type")

@@ -113,11 +113,7 @@ pub async fn qido_searches_on(db: Option<&str>) {
     ] {
         let r = studies(q).await;
         assert_eq!(r.status, 400, "{q}");
-        assert!(
-            r.json()["detail"].as_str().unwrap().contains(needle),
-            "{q}: {}",
-            r.text
-        );
+        assert!(r.detail().contains(needle), "{q}: {}", r.text);
     }
     let r = get(
         &app,
@@ -397,12 +393,7 @@ pub async fn wado_retrieves_on(db: Option<&str>) {
     };
     openapi::check_response("GET", "/dicomweb/studies", &r);
     assert_eq!(r.status, 400, "{}", r.text);
-    assert!(
-        r.json()["detail"]
-            .as_str()
-            .unwrap()
-            .contains("more than one Authorization header")
-    );
+    assert!(r.detail().contains("more than one Authorization header"));
 }
 
 /// Corrections on the store in `db` (PostgreSQL) or SQLite.
