@@ -94,6 +94,14 @@ fn assert_verdict_exit(out: &Output, result: &serde_json::Value) {
     );
 }
 
+fn assert_succeeds(out: &Output) {
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+}
+
 fn assert_fails(out: &Output, needle: &str) {
     let err = String::from_utf8_lossy(&out.stderr);
     assert!(!out.status.success(), "expected failure, got success");
@@ -188,11 +196,7 @@ fn phantom_then_analyze_recovers_the_true_alpha_from_json_and_csv() {
         .arg(&truth)
         .output()
         .unwrap();
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
+    assert_succeeds(&out);
     let truth = read_json(&truth);
     let alpha_true = truth["alpha"].as_f64().unwrap();
     let options = temp_file("h8.json", r#"{"harmonics": 8}"#);
@@ -273,11 +277,7 @@ fn analyze_study_segments_a_phantom_written_by_phantom_dicom() {
         .arg(&study)
         .output()
         .unwrap();
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
+    assert_succeeds(&out);
     // "... seed point (x, y, z) mm ..."
     let said = format!(
         "{}{}",
