@@ -199,41 +199,40 @@ async fn submit_token(driver: &Driver, token: &str, check: &str, what: &str) {
     driver.wait_for(check, what).await;
 }
 
+/// Presses Upload and waits for `check`.
+async fn upload_and_wait(driver: &Driver, check: &str, what: &str) {
+    driver.click("#upload").await;
+    driver.wait_for(check, what).await;
+}
+
+/// Presses Upload and waits for the error beside `field` that says `says`.
+async fn upload_refused(driver: &Driver, field: &str, says: &str) {
+    let check = format!("document.getElementById('{field}-error').textContent.includes('{says}')");
+    let what = format!("the {field} error beside its field");
+    upload_and_wait(driver, &check, &what).await;
+}
+
 /// A CSV without its heart rate, and an option the server refuses: the
 /// errors stand beside the fields at fault.
 /// Returns the analysis id.
 async fn upload_a_table(driver: &Driver, app: &App, table: &Path, csv: &Path) -> String {
     driver.type_into("#table-file", csv.to_str().unwrap()).await;
-    driver.click("#upload").await;
-    driver
-        .wait_for(
-            "document.getElementById('heart-rate-error').textContent.includes('heart rate')",
-            "the heart-rate error beside its field",
-        )
-        .await;
+    upload_refused(driver, "heart-rate", "heart rate").await;
     driver
         .type_into("#table-file", table.to_str().unwrap())
         .await;
     driver.type_into("#options", r#"{"harmonics": 99}"#).await;
-    driver.click("#upload").await;
-    driver
-        .wait_for(
-            "document.getElementById('options-error').textContent.includes('options.harmonics')",
-            "the options error beside its field",
-        )
-        .await;
+    upload_refused(driver, "options", "options.harmonics").await;
     driver
         .script("document.getElementById('options').value = '';")
         .await;
     driver.type_into("#options", r#"{"harmonics": 8}"#).await;
-    driver.click("#upload").await;
-
-    driver
-        .wait_for(
-            "[...document.querySelectorAll('#analyses td')].some(td => td.textContent === 'done')",
-            "a finished analysis in the list",
-        )
-        .await;
+    upload_and_wait(
+        driver,
+        "[...document.querySelectorAll('#analyses td')].some(td => td.textContent === 'done')",
+        "a finished analysis in the list",
+    )
+    .await;
     driver
         .wait_for("document.getElementById('alpha-opt') && document.getElementById('alpha-opt').textContent.length > 1", "alpha_opt in the detail view")
         .await;
@@ -548,20 +547,27 @@ async fn browse_the_slices(driver: &Driver) -> String {
         .to_owned()
 }
 
+/// Opens the analysis `id` by its URL and waits for its detail view's
+/// title, and for `and` (a further condition, `" && …"`, or `""`).
+async fn open_analysis(driver: &Driver, app: &App, id: &str, and: &str, what: &str) {
+    driver.goto(&format!("{}/#/analyses/{id}", app.base)).await;
+    let title = format!(
+        "document.getElementById('detail-title').textContent.includes('{}')",
+        &id[..8]
+    );
+    driver.wait_for(&format!("{title}{and}"), what).await;
+}
+
 /// The URL opens the analysis after a reload.
 async fn reopen_by_url_and_compare(driver: &Driver, app: &App, table_id: &str, study_id: &str) {
-    driver
-        .goto(&format!("{}/#/analyses/{table_id}", app.base))
-        .await;
-    driver
-        .wait_for(
-            &format!(
-                "document.getElementById('detail-title').textContent.includes('{}')",
-                &table_id[..8]
-            ),
-            "the analysis opened from its URL",
-        )
-        .await;
+    open_analysis(
+        driver,
+        app,
+        table_id,
+        "",
+        "the analysis opened from its URL",
+    )
+    .await;
 
     // The inlet flows of two analyses, overlaid.
     for id in [&table_id, &study_id] {
@@ -674,18 +680,14 @@ async fn analyse_from_a_placed_seed(driver: &Driver, renderer: &Renderer) {
 
 /// A finished analysis is deleted from its detail view.
 async fn delete_an_analysis(driver: &Driver, app: &App, table_id: &str) {
-    driver
-        .goto(&format!("{}/#/analyses/{table_id}", app.base))
-        .await;
-    driver
-        .wait_for(
-            &format!(
-                "document.getElementById('detail-title').textContent.includes('{}') && !document.getElementById('delete').hidden",
-                &table_id[..8]
-            ),
-            "the analysis to delete",
-        )
-        .await;
+    open_analysis(
+        driver,
+        app,
+        table_id,
+        " && !document.getElementById('delete').hidden",
+        "the analysis to delete",
+    )
+    .await;
     driver.script("window.confirm = () => true;").await;
     driver.click("#delete").await;
     driver
