@@ -16,7 +16,7 @@ use ctaflow::service::storage::{Backend, Outcome, Store, Summary};
 use crate::support::app::count_by_job;
 use crate::support::app::{App, temp_dir};
 use crate::support::dicom::{assert_same_instances, files_under, stored};
-use crate::support::fixtures::write_pattern;
+use crate::support::fixtures::{pattern_study, write_pattern};
 use crate::support::peers::peer;
 use crate::support::postgres::Postgres;
 
@@ -506,8 +506,7 @@ async fn a_transfer_on_one_server_holds_its_study_on_the_others() {
     let dir = temp_dir("arriving-cluster");
     let a = App::start_in(&dir, &arrival_args(&pg, true));
     let b = App::start_in(&dir, &arrival_args(&pg, false));
-    let spec = crate::support::fixtures::small_spec("arriving-cluster");
-    let files = write_pattern(&spec, &temp_dir("arriving-cluster-files"));
+    let (spec, files) = pattern_study("arriving-cluster");
     let uid = spec.study_uid();
     let mut association = crate::support::dicom::store_association(a.dicom.unwrap(), &files[0]);
     for (i, f) in files.iter().enumerate() {
@@ -549,8 +548,7 @@ async fn a_study_held_by_two_servers_waits_for_both() {
     let dir = temp_dir("holders-cluster");
     let a = App::start_in(&dir, &arrival_args(&pg, true));
     let b = App::start_in(&dir, &arrival_args(&pg, true));
-    let spec = crate::support::fixtures::small_spec("holders-cluster");
-    let files = write_pattern(&spec, &temp_dir("holders-cluster-files"));
+    let (spec, files) = pattern_study("holders-cluster");
     let uid = spec.study_uid();
     let half = files.len() / 2;
     // B first, then A: A's stamp is the last written when A's ends.

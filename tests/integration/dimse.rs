@@ -17,7 +17,7 @@ use crate::support::dicom::{
     assert_same_instances, dataset_bytes, files_under, instance_uid, store_association, store_on,
     stored,
 };
-use crate::support::fixtures::{small_spec, write_pattern};
+use crate::support::fixtures::{pattern_study, small_spec};
 use crate::support::orthanc::Orthanc;
 use crate::support::peers::{peer, run, storescp};
 
@@ -141,8 +141,7 @@ async fn storescu_stores_a_whole_study_and_resends_are_duplicates_or_conflicts()
     let data = temp_dir("dimse-store");
     let app = dicom_app(&data, &[]);
     let addr = app.dicom.unwrap();
-    let spec = small_spec("dimse-store");
-    let files = write_pattern(&spec, &temp_dir("dimse-store-files"));
+    let (spec, files) = pattern_study("dimse-store");
     let paths: Vec<&Path> = files.iter().map(PathBuf::as_path).collect();
     // One instance is already there, from STOW-RS with its own meta header.
     let mut body = b"--b7\r\nContent-Type: application/dicom\r\n\r\n".to_vec();
@@ -227,8 +226,7 @@ async fn broken_data_sets_and_limits_fail_cleanly_and_the_server_stays_healthy()
     let data = temp_dir("dimse-bad");
     let app = dicom_app(&data, &["--dicom-max-object-bytes", "20000"]);
     let addr = app.dicom.unwrap();
-    let spec = small_spec("dimse-bad");
-    let files = write_pattern(&spec, &temp_dir("dimse-bad-files"));
+    let (_, files) = pattern_study("dimse-bad");
     let dir = temp_dir("dimse-bad-crafted");
     let ct = "1.2.840.10008.5.1.4.1.1.2";
     let good_ds = dataset_bytes(&files[0]);
@@ -345,8 +343,7 @@ async fn the_scu_sends_stored_files_to_storescp() {
     }
     let out_dir = temp_dir("dimse-scu-out");
     let peer_scp = storescp("RECEIVER", &out_dir);
-    let spec = small_spec("dimse-scu");
-    let files = write_pattern(&spec, &temp_dir("dimse-scu-files"));
+    let (_, files) = pattern_study("dimse-scu");
     let sent = &files[..4];
     let mut peer = Peer::new("127.0.0.1", peer_scp.port, "RECEIVER");
     peer.timeout = Duration::from_secs(20);
@@ -376,8 +373,7 @@ async fn a_dimse_report_destination_delivers_by_c_store() {
     }
     let out_dir = temp_dir("dimse-report-out");
     let peer_scp = storescp("PACS", &out_dir);
-    let spec = small_spec("dimse-report");
-    let files = write_pattern(&spec, &temp_dir("dimse-report-files"));
+    let (_, files) = pattern_study("dimse-report");
     let objects: Vec<Vec<u8>> = files[..2]
         .iter()
         .map(|p| std::fs::read(p).unwrap())
@@ -415,8 +411,7 @@ async fn orthanc_pushes_a_study_by_c_store() {
         },
     }))
     .await;
-    let spec = small_spec("dimse-orthanc");
-    let files = write_pattern(&spec, &temp_dir("dimse-orthanc-files"));
+    let (spec, files) = pattern_study("dimse-orthanc");
     let mut study = String::new();
     for f in &files {
         let r = orthanc.post("/instances", std::fs::read(f).unwrap()).await;
@@ -524,8 +519,7 @@ async fn sigterm_stops_accepting_and_open_associations_get_the_grace_period() {
 async fn a_study_is_arriving_while_its_association_is_open() {
     let data = temp_dir("dimse-arriving");
     let app = dicom_app(&data, &["--auto-analyze-after-seconds", "1"]);
-    let spec = small_spec("dimse-arriving");
-    let files = write_pattern(&spec, &temp_dir("dimse-arriving-files"));
+    let (spec, files) = pattern_study("dimse-arriving");
     let uid = spec.study_uid();
     let mut association = store_association(app.dicom.unwrap(), &files[0]);
     for (i, f) in files.iter().enumerate() {

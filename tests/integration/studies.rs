@@ -15,7 +15,7 @@ use ctaflow::service::storage::Store;
 
 use crate::support::app::{App, Response, temp_dir};
 use crate::support::fixtures::read;
-use crate::support::fixtures::{pattern, small_spec, write_pattern};
+use crate::support::fixtures::{pattern, pattern_study, small_spec, write_pattern};
 use crate::support::studies::{
     BOUNDARY, assert_arriving_once_all_are_stored, related_body, stow, stow_to,
     wait_for_automatic_analysis,
@@ -109,6 +109,12 @@ fn failed_reasons(v: &Value) -> Vec<u64> {
         .unwrap_or_default()
 }
 
+/// A small pattern study and its files' bytes.
+fn study_files(seed: &str) -> (StudySpec, Vec<Vec<u8>>) {
+    let (spec, paths) = pattern_study(seed);
+    (spec, read(&paths))
+}
+
 fn referenced(v: &Value) -> usize {
     v["00081199"]["Value"].as_array().map_or(0, Vec::len)
 }
@@ -117,8 +123,7 @@ fn referenced(v: &Value) -> usize {
 async fn stow_rs_over_two_requests_stores_indexes_and_assembles_voxel_for_voxel() {
     let data = temp_dir("stow");
     let mut app = App::start_in(&data, &["--workers", "0"]);
-    let spec = small_spec("stow");
-    let files = read(&write_pattern(&spec, &temp_dir("stow-files")));
+    let (spec, files) = study_files("stow");
     let (a, b) = files.split_at(23);
     let r = stow(&app, a).await;
     assert_eq!(r.status, 200, "{}", r.text);
@@ -404,8 +409,7 @@ async fn a_study_is_not_complete_while_its_upload_is_still_under_way() {
         &data,
         &["--workers", "0", "--auto-analyze-after-seconds", "1"],
     );
-    let spec = small_spec("arriving");
-    let files = read(&write_pattern(&spec, &temp_dir("arriving-files")));
+    let (spec, files) = study_files("arriving");
     let uid = spec.study_uid();
     let b = "arriving-boundary-3";
     let (tx, upload) = streamed(
@@ -483,8 +487,7 @@ fn streamed(
 #[tokio::test]
 async fn a_study_is_arriving_while_its_stow_rs_request_is_open() {
     let app = App::start_in(&temp_dir("stow-arriving"), &["--workers", "0"]);
-    let spec = small_spec("stow-arriving");
-    let files = read(&write_pattern(&spec, &temp_dir("stow-arriving-files")));
+    let (spec, files) = study_files("stow-arriving");
     let uid = spec.study_uid();
     let (tx, request) = streamed(
         &app,
@@ -519,8 +522,7 @@ async fn a_study_is_arriving_while_its_stow_rs_request_is_open() {
 async fn a_request_mixing_good_and_bad_instances_stores_the_good_and_says_why_for_the_rest() {
     let data = temp_dir("mixed");
     let mut app = App::start_in(&data, &["--workers", "0"]);
-    let spec = small_spec("mixed");
-    let files = read(&write_pattern(&spec, &temp_dir("mixed-files")));
+    let (spec, files) = study_files("mixed");
     let real = |n: &str| {
         std::fs::read(
             Path::new(env!("CARGO_MANIFEST_DIR"))
@@ -594,31 +596,26 @@ async fn a_request_mixing_good_and_bad_instances_stores_the_good_and_says_why_fo
     assert_eq!(r.status, 409);
     assert_eq!(failed_reasons(&r.json()), vec![0xA900]);
     // Wrong framing.
-    let r = app
-        .send(
-            Method::POST,
-            "/dicomweb/studies",
-            &[],
-            "",
-            Some(("application/dicom", files[0].clone())),
-            None,
-        )
-        .await;
-    assert_eq!(r.status, 415);
-    let r = app
-        .send(
-            Method::POST,
-            "/dicomweb/studies",
-            &[],
-            "",
-            Some((
-                "multipart/related; type=\"application/dicom+xml\"; boundary=x",
-                b"--x--".to_vec(),
-            )),
-            None,
-        )
-        .await;
-    assert_eq!(r.status, 415);
+    let framings = [
+        ("application/dicom", files[0].clone()),
+        (
+            "multipart/related; type=\"application/dicom+xml\"; boundary=x",
+            b"--x--".to_vec(),
+        ),
+    ];
+    for (content_type, body) in framings {
+        let r = app
+            .send(
+                Method::POST,
+                "/dicomweb/studies",
+                &[],
+                "",
+                Some((content_type, body)),
+                None,
+            )
+            .await;
+        assert_eq!(r.status, 415, "{content_type}");
+    }
     app.terminate();
 
     let store = Store::open(&data).await.unwrap();
@@ -657,8 +654,7 @@ async fn limits_stop_zip_bombs_and_oversized_uploads_without_losing_what_was_sto
             "secret-token",
         ],
     );
-    let spec = small_spec("limits");
-    let files = read(&write_pattern(&spec, &temp_dir("limits-files")));
+    let (spec, files) = study_files("limits");
     // A bomb: 50 MB of zeros compresses to ~50 kB.
     let bomb = vec![0u8; 50 << 20];
     let zip = zip_of(

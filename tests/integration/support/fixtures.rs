@@ -42,6 +42,13 @@ pub fn write_pattern(spec: &StudySpec, dir: &Path) -> Vec<PathBuf> {
 }
 
 /// Rewrites attributes of a written file (what a real scanner would set).
+/// [`small_spec`] written by [`write_pattern`] under a fresh `SEED-files`.
+pub fn pattern_study(seed: &str) -> (StudySpec, Vec<PathBuf>) {
+    let spec = small_spec(seed);
+    let files = write_pattern(&spec, &temp_dir(&format!("{seed}-files")));
+    (spec, files)
+}
+
 pub fn retag(path: &Path, values: &[(dicom_core::Tag, VR, &str)]) {
     let mut obj = dicom_object::open_file(path).unwrap();
     for (tag, vr, v) in values {
