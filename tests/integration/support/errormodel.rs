@@ -5,28 +5,22 @@
 
 use ctaflow::engine::window::WindowShape;
 use ctaflow::imaging::measure::SegmentRequest;
-use ctaflow::phantom::anatomy::{Anatomy, AnatomySpec, PixelModel};
+use ctaflow::phantom::anatomy::{Anatomy, AnatomySpec};
 
+/// The whole aorta of the appearance tests on a finer grid, with the
+/// clutter of a real scan: correlated noise, calcifications, branches and
+/// motion.
 pub fn realistic_spec(noise_hu: f64, slice_mm: f64, seed: u64) -> AnatomySpec {
     AnatomySpec {
         rows: 160,
         columns: 160,
         pixel_spacing_mm: 0.7,
-        slice_spacing_mm: slice_mm,
-        tilt_deg: -10.0,
-        curve_radius_mm: 600.0,
-        plane_deg: 80.0,
-        margin_below_mm: -15.0,
-        sub_px: 3,
-        noise_hu,
         noise_correlation_mm: 0.4,
         calcifications: 6,
         branches: 6,
         branch_radius_mm: 1.3,
         motion_mm: 1.0,
-        seed,
-        pixel_model: PixelModel::Point,
-        ..AnatomySpec::default()
+        ..crate::support::appearance::whole_aorta_spec(noise_hu, slice_mm, seed)
     }
 }
 

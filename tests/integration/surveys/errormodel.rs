@@ -388,6 +388,7 @@ fn dump_errors(a: &Anatomy, m: &ctaflow::imaging::measure::Measurement) {
     );
 }
 
+#[rustfmt::skip]
 fn survey_settings() -> Vec<Setting> {
     let base = |noise: f64, slice: f64| realistic_spec(noise, slice, 1);
     let plain = |mut s: AnatomySpec| {
@@ -399,7 +400,8 @@ fn survey_settings() -> Vec<Setting> {
         ) = (0, 0, 0.0, 0.0);
         s
     };
-    let set = |name, spec, c, inflow, tube_cm, phases, window_s| Setting {
+    // The study of a setting: (wave speed cm/s, inflow, tube cm, phases, window s).
+    let set = |name, spec, (c, inflow, tube_cm, phases, window_s)| Setting {
         name,
         spec,
         wave_speed_cm_s: c,
@@ -410,69 +412,13 @@ fn survey_settings() -> Vec<Setting> {
     };
     use InflowShape::{Harmonic, Physiological};
     vec![
-        set(
-            "realistic 20 HU corr, 1 mm, 10 ph, 0.15 s",
-            base(20.0, 1.0),
-            500.0,
-            Harmonic,
-            27.0,
-            10,
-            0.15,
-        ),
-        set(
-            "realistic 10 HU corr, 1 mm, 10 ph, 0.15 s",
-            base(10.0, 1.0),
-            500.0,
-            Harmonic,
-            27.0,
-            10,
-            0.15,
-        ),
-        set(
-            "realistic 10 HU corr, 1 mm, 20 ph, 0.10 s, physiological",
-            base(10.0, 1.0),
-            500.0,
-            Physiological,
-            27.0,
-            20,
-            0.10,
-        ),
-        set(
-            "plain tube 10 HU white, 2 mm, 10 ph, 0.125 s, 4 m/s",
-            plain(base(10.0, 2.0)),
-            400.0,
-            Harmonic,
-            27.0,
-            10,
-            0.125,
-        ),
-        set(
-            "realistic 30 HU corr, 0.6 mm, 20 ph, 0.075 s, 8 m/s",
-            base(30.0, 0.6),
-            800.0,
-            Physiological,
-            32.0,
-            20,
-            0.075,
-        ),
-        set(
-            "realistic 15 HU corr, 2 mm, 10 ph, 0.175 s, 10 m/s, 30 cm",
-            base(15.0, 2.0),
-            1000.0,
-            Physiological,
-            32.0,
-            10,
-            0.175,
-        ),
-        set(
-            "realistic 20 HU corr, 1 mm, 10 ph, 0.15 s, physiological",
-            base(20.0, 1.0),
-            500.0,
-            Physiological,
-            27.0,
-            10,
-            0.15,
-        ),
+        set("realistic 20 HU corr, 1 mm, 10 ph, 0.15 s", base(20.0, 1.0), (500.0, Harmonic, 27.0, 10, 0.15)),
+        set("realistic 10 HU corr, 1 mm, 10 ph, 0.15 s", base(10.0, 1.0), (500.0, Harmonic, 27.0, 10, 0.15)),
+        set("realistic 10 HU corr, 1 mm, 20 ph, 0.10 s, physiological", base(10.0, 1.0), (500.0, Physiological, 27.0, 20, 0.10)),
+        set("plain tube 10 HU white, 2 mm, 10 ph, 0.125 s, 4 m/s", plain(base(10.0, 2.0)), (400.0, Harmonic, 27.0, 10, 0.125)),
+        set("realistic 30 HU corr, 0.6 mm, 20 ph, 0.075 s, 8 m/s", base(30.0, 0.6), (800.0, Physiological, 32.0, 20, 0.075)),
+        set("realistic 15 HU corr, 2 mm, 10 ph, 0.175 s, 10 m/s, 30 cm", base(15.0, 2.0), (1000.0, Physiological, 32.0, 10, 0.175)),
+        set("realistic 20 HU corr, 1 mm, 10 ph, 0.15 s, physiological", base(20.0, 1.0), (500.0, Physiological, 27.0, 10, 0.15)),
     ]
 }
 
