@@ -6,6 +6,7 @@ use crate::support::app::{App, Response, temp_dir};
 use crate::support::dicomweb::{get, stow};
 use crate::support::fixtures::{retag, two_studies};
 use crate::support::openapi;
+use ctaflow::phantom::writer::StudySpec;
 use dicom_core::VR;
 use dicom_dictionary_std::tags;
 use serde_json::Value;
@@ -24,10 +25,23 @@ pub async fn qido_searches_on(db: Option<&str>) {
         .map(|f| (Some("application/dicom"), f.as_slice()))
         .collect();
     assert_eq!(stow(&app, "qido-b", &parts).await.status, 200);
+    studies_level(&app, &a, &b).await;
+    series_level(&app, &a, &b).await;
+    instance_level(&app, &a, &b).await;
+    assert!(
+        !app.logs()
+            .iter()
+            .any(|l| l.contains("Doe^Jane") || l.contains("Roe^Richard") || l.contains("PID-A")),
+        "patient data in the log"
+    );
+}
+
+/// QIDO-RS at the study level: every required attribute, the matching
+/// rules, paging, includefield, and what is refused.
+async fn studies_level(app: &App, a: &StudySpec, b: &StudySpec) {
     let (ua, ub) = (a.study_uid(), b.study_uid());
     let studies = |q: &str| {
         let q = q.to_owned();
-        let app = &app;
         async move {
             get(
                 app,
@@ -123,7 +137,11 @@ pub async fn qido_searches_on(db: Option<&str>) {
     )
     .await;
     assert_eq!(r.status, 406);
+}
 
+/// QIDO-RS at the series level, in a study and across studies.
+async fn series_level(app: &App, a: &StudySpec, b: &StudySpec) {
+    let ua = a.study_uid();
     // Series level, in a study and across studies.
     let r = get(
         &app,
@@ -148,7 +166,6 @@ pub async fn qido_searches_on(db: Option<&str>) {
     assert_eq!(s0["00201209"]["Value"][0], 2);
     let series = |q: &str| {
         let q = q.to_owned();
-        let app = &app;
         async move {
             get(
                 app,
@@ -174,7 +191,11 @@ pub async fn qido_searches_on(db: Option<&str>) {
         "study attributes across studies"
     );
     assert_eq!(series("?SOPInstanceUID=1.2").await.status, 400);
+}
 
+/// QIDO-RS at the instance level: in a series, in a study, anywhere.
+async fn instance_level(app: &App, a: &StudySpec, b: &StudySpec) {
+    let ua = a.study_uid();
     // Instance level: in a series, in a study, anywhere.
     let r = get(
         &app,
@@ -242,12 +263,6 @@ pub async fn qido_searches_on(db: Option<&str>) {
     )
     .await;
     assert_eq!(r.status, 204);
-    assert!(
-        !app.logs()
-            .iter()
-            .any(|l| l.contains("Doe^Jane") || l.contains("Roe^Richard") || l.contains("PID-A")),
-        "patient data in the log"
-    );
 }
 
 /// WADO-RS on the store in `db` (PostgreSQL) or SQLite.
