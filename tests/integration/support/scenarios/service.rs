@@ -5,8 +5,9 @@
 use crate::support::app::{App, temp_dir};
 use crate::support::fixtures::{engine_answer, request_body, small_table};
 use crate::support::phantom;
+use ctaflow::engine::Reconstruction;
 use reqwest::Method;
-use serde_json::json;
+use serde_json::{Value, json};
 use std::time::Duration;
 
 /// Analyses posted, listed, canceled and read back, on the store in `db`
@@ -41,8 +42,17 @@ pub async fn round_trip_on(db: Option<&str>) {
     let truth = phantom::alpha(500.0);
     assert!((direct.alpha_opt.unwrap() / truth - 1.0).abs() < 0.01);
 
-    // Conditional GET: unchanged -> 304 without a body.
-    let full = app.get("/v1/analyses/{id}", &[&id]).await;
+    conditional_get(&app, &id).await;
+    flow_field_is_its_own(&app, &id, &done, &direct).await;
+    plots_are_svg(&app, &id, &done).await;
+    curves_csv(&app, &id, &direct).await;
+    listing(&app, &id, &body).await;
+    finished_job_is_deleted(&app, &id).await;
+}
+
+/// Conditional GET: unchanged -> 304 without a body.
+async fn conditional_get(app: &App, id: &str) {
+    let full = app.get("/v1/analyses/{id}", &[id]).await;
     let tag = full.headers["etag"].to_str().unwrap().to_owned();
     let again = app
         .client
@@ -53,9 +63,11 @@ pub async fn round_trip_on(db: Option<&str>) {
         .unwrap();
     assert_eq!(again.status(), 304);
     assert!(again.text().await.unwrap().is_empty());
+}
 
-    // The flow field is a resource of its own, not in `result`: exactly
-    // the engine's.
+/// The flow field is a resource of its own, not in `result`: exactly
+/// the engine's.
+async fn flow_field_is_its_own(app: &App, id: &str, done: &Value, direct: &Reconstruction) {
     let curves = direct.curves.as_ref().unwrap();
     assert!(done["result"]["curves"]["t_s"].is_array());
     assert!(
@@ -66,7 +78,7 @@ pub async fn round_trip_on(db: Option<&str>) {
         done["links"]["flow_field"],
         format!("/v1/analyses/{id}/flow-field")
     );
-    let field = app.get("/v1/analyses/{id}/flow-field", &[&id]).await;
+    let field = app.get("/v1/analyses/{id}/flow-field", &[id]).await;
     assert_eq!(field.status, 200, "{}", field.text);
     let field = field.json();
     let q: Vec<Vec<f64>> = serde_json::from_value(field["flow_field_cm3_s"].clone()).unwrap();
@@ -79,15 +91,17 @@ pub async fn round_trip_on(db: Option<&str>) {
         done["links"].get("contours").is_none(),
         "no images, no contours"
     );
-    let none = app.get("/v1/analyses/{id}/contours", &[&id]).await;
+    let none = app.get("/v1/analyses/{id}/contours", &[id]).await;
     assert_eq!(none.status, 404, "{}", none.text);
+}
 
-    // Every listed plot is an SVG.
+/// Every listed plot is an SVG.
+async fn plots_are_svg(app: &App, id: &str, done: &Value) {
     let plots = done["links"]["plots"].as_object().unwrap().clone();
     assert_eq!(plots.len(), ctaflow::report::plots::PLOTS.len());
     for (name, url) in &plots {
         let r = app
-            .get("/v1/analyses/{id}/plots/{name}.svg", &[&id, name])
+            .get("/v1/analyses/{id}/plots/{name}.svg", &[id, name])
             .await;
         assert_eq!(r.status, 200, "{name}: {}", r.text);
         assert_eq!(r.content_type(), "image/svg+xml");
@@ -98,12 +112,14 @@ pub async fn round_trip_on(db: Option<&str>) {
         );
     }
     let r = app
-        .get("/v1/analyses/{id}/plots/{name}.svg", &[&id, "pie_chart"])
+        .get("/v1/analyses/{id}/plots/{name}.svg", &[id, "pie_chart"])
         .await;
     assert_eq!(r.status, 404);
+}
 
-    // CSV: a header and one row per time sample.
-    let csv = app.get("/v1/analyses/{id}/curves.csv", &[&id]).await;
+/// CSV: a header and one row per time sample.
+async fn curves_csv(app: &App, id: &str, direct: &Reconstruction) {
+    let csv = app.get("/v1/analyses/{id}/curves.csv", &[id]).await;
     assert_eq!(csv.status, 200);
     assert!(csv.content_type().starts_with("text/csv"));
     let lines: Vec<&str> = csv.text.lines().collect();
@@ -122,9 +138,11 @@ pub async fn round_trip_on(db: Option<&str>) {
         first[1],
         direct.curves.as_ref().unwrap().inlet_flow_cm3_s[0]
     );
+}
 
-    // Listing: newest first, filter, pagination.
-    let mut ids = vec![id.clone()];
+/// Listing: newest first, filter, pagination.
+async fn listing(app: &App, id: &str, body: &Value) {
+    let mut ids = vec![id.to_owned()];
     for _ in 0..2 {
         ids.push(
             app.post_json_again(&body).await.json()["id"]
@@ -180,13 +198,15 @@ pub async fn round_trip_on(db: Option<&str>) {
         .await
         .json();
     assert!(queued["items"].as_array().unwrap().is_empty());
+}
 
-    // A finished job cannot be canceled; it can be deleted, and then it is gone.
+/// A finished job cannot be canceled; it can be deleted, and then it is gone.
+async fn finished_job_is_deleted(app: &App, id: &str) {
     let r = app.cancel(&id).await;
     assert_eq!(r.status, 409);
     let r = app.delete(&id).await;
     assert_eq!(r.status, 204, "{}", r.text);
-    assert_eq!(app.get("/v1/analyses/{id}", &[&id]).await.status, 404);
+    assert_eq!(app.get("/v1/analyses/{id}", &[id]).await.status, 404);
     let r = app.delete(&id).await;
     assert_eq!(r.status, 404);
 }
