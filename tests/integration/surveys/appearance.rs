@@ -7,8 +7,10 @@ use crate::support::appearance::{
     errors, lumen_alone, matrix, measure_anatomy, wave_table, whole_aorta_as, whole_aorta_spec,
 };
 use crate::support::env;
+use ctaflow::engine::AreaTable;
 use ctaflow::imaging::measure::SegmentRequest;
-use ctaflow::phantom::anatomy::Anatomy;
+use ctaflow::phantom::anatomy::{Anatomy, AnatomySpec};
+use ctaflow::phantom::tube::Phantom;
 
 /// The areas measured across image appearance, setting by setting of the
 /// matrix `areas_are_right_across_image_appearance_*` checks, printed rather
@@ -114,7 +116,15 @@ fn segmented_calibration() {
 #[test]
 #[ignore = "survey: cargo test --release --test integration surveys::appearance::sources_of_the_wave_speed_error -- --ignored --nocapture"]
 fn sources_of_the_wave_speed_error() {
-    use ctaflow::engine::{AnalysisOptions, Method, reconstruct};
+    let (p, a) = whole_aorta_as(survey_spec());
+    let (measured, xs) = measure_timed(&a);
+    let e = Errors::against_truth(&a, measured, &xs);
+    print_error_structure(&e);
+    reconstruct_with_each_part(&e, p, &xs);
+}
+
+/// The whole aorta at the knobs NOISE, SLICE, SEED, PLAIN, STRAIGHT, SUB.
+fn survey_spec() -> AnatomySpec {
     let mut spec = whole_aorta_spec(
         env("NOISE", 15.0),
         env("SLICE", 2.0),
@@ -129,9 +139,14 @@ fn sources_of_the_wave_speed_error() {
         (spec.tilt_deg, spec.curve_radius_mm) = (0.0, 0.0);
     }
     spec.sub_px = env("SUB", spec.sub_px as f64) as usize;
-    let (p, a) = whole_aorta_as(spec);
+    spec
+}
+
+/// Measures the anatomy, saying how long it took, and returns the areas
+/// measured and the true positions (cm) of the measured centerline.
+fn measure_timed(a: &Anatomy) -> (AreaTable, Vec<f64>) {
     let t0 = std::time::Instant::now();
-    let m = measure_anatomy(&a, &SegmentRequest::default());
+    let m = measure_anatomy(a, &SegmentRequest::default());
     eprintln!(
         "rendered and measured in {:?}: {:?}",
         t0.elapsed(),
@@ -146,29 +161,63 @@ fn sources_of_the_wave_speed_error() {
         xs[0],
         xs.last().unwrap()
     );
-    let n = xs.len();
-    let truth: Vec<Vec<f64>> = (0..10)
-        .map(|k| xs.iter().map(|&x| a.area_cm2(k, x)).collect())
-        .collect();
-    let resid: Vec<Vec<f64>> = (0..10)
-        .map(|k| {
-            (0..n)
-                .map(|j| measured.areas_cm2[k][j] - truth[k][j])
-                .collect()
-        })
-        .collect();
-    let static_r: Vec<f64> = (0..n)
-        .map(|j| (0..10).map(|k| resid[k][j]).sum::<f64>() / 10.0)
-        .collect();
-    let sd = |v: &dyn Fn(usize, usize) -> f64| {
+    (measured, xs)
+}
+
+/// The measured areas' errors against the truth, 10 phases by `n`
+/// positions: `resid`, and its static part (the mean over the phases)
+/// `static_r`.
+struct Errors {
+    measured: AreaTable,
+    truth: Vec<Vec<f64>>,
+    resid: Vec<Vec<f64>>,
+    static_r: Vec<f64>,
+    n: usize,
+}
+
+impl Errors {
+    fn against_truth(a: &Anatomy, measured: AreaTable, xs: &[f64]) -> Errors {
+        let n = xs.len();
+        let truth: Vec<Vec<f64>> = (0..10)
+            .map(|k| xs.iter().map(|&x| a.area_cm2(k, x)).collect())
+            .collect();
+        let resid: Vec<Vec<f64>> = (0..10)
+            .map(|k| {
+                (0..n)
+                    .map(|j| measured.areas_cm2[k][j] - truth[k][j])
+                    .collect()
+            })
+            .collect();
+        let static_r: Vec<f64> = (0..n)
+            .map(|j| (0..10).map(|k| resid[k][j]).sum::<f64>() / 10.0)
+            .collect();
+        Errors {
+            measured,
+            truth,
+            resid,
+            static_r,
+            n,
+        }
+    }
+
+    /// The RMS of `v` over the phases and positions.
+    fn sd(&self, v: &dyn Fn(usize, usize) -> f64) -> f64 {
         let mut s = 0.0;
         for k in 0..10 {
-            for j in 0..n {
+            for j in 0..self.n {
                 s += v(k, j).powi(2);
             }
         }
-        (s / (10 * n) as f64).sqrt()
-    };
+        (s / (10 * self.n) as f64).sqrt()
+    }
+}
+
+/// The errors' parts, their correlation along the segment, the worst, and
+/// their relation to the pulsation phase by phase and harmonic by harmonic.
+fn print_error_structure(e: &Errors) {
+    let (measured, truth, resid, static_r) = (&e.measured, &e.truth, &e.resid, &e.static_r);
+    let n = e.n;
+    let sd = |v: &dyn Fn(usize, usize) -> f64| e.sd(v);
     eprintln!(
         "residual RMS {:.5}, static part RMS {:.5}, pulsatile part RMS {:.5}",
         sd(&|k, j| resid[k][j]),
@@ -255,6 +304,15 @@ fn sources_of_the_wave_speed_error() {
             .collect();
         eprintln!("harmonic {m} every 2.5 cm: {}", line.join(" "));
     }
+}
+
+/// The robust estimate on the measured areas, on the truth, and on the
+/// truth with each part of the error added.
+fn reconstruct_with_each_part(e: &Errors, p: &Phantom, xs: &[f64]) {
+    use ctaflow::engine::{AnalysisOptions, Method, reconstruct};
+    let (measured, truth, resid, static_r) = (&e.measured, &e.truth, &e.resid, &e.static_r);
+    let n = e.n;
+    let sd = |v: &dyn Fn(usize, usize) -> f64| e.sd(v);
     let options = AnalysisOptions {
         method: Method::Robust,
         temporal_window_s: Some(0.12),
