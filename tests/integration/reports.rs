@@ -295,8 +295,16 @@ async fn a_finished_study_analysis_reports_as_sr_and_pdf_read_by_dcmtk_poppler_a
     );
     assert_eq!(a["deliveries"][0]["destination"], "pacs");
 
-    // The SR: DCMTK reads it, dicom3tools finds no error.
-    let (status, ct, sr) = bytes(&app, &format!("/v1/analyses/{id}/report.dcm")).await;
+    let sr_path = sr_report(&app, &id, result, &dir).await;
+    let verdict = pdf_report(&app, &id, result, &dir).await;
+    encapsulated_pdf(&app, &id, &dir, verdict).await;
+    delivered_to_orthanc(&app, &id, &orthanc, &study, &sr_path).await;
+}
+
+/// The SR: DCMTK reads it, dicom3tools finds no error.
+/// Returns where it was saved.
+async fn sr_report(app: &App, id: &str, result: &Value, dir: &Path) -> PathBuf {
+    let (status, ct, sr) = bytes(app, &format!("/v1/analyses/{id}/report.dcm")).await;
     assert_eq!((status, ct.as_str()), (200, "application/dicom"));
     let sr_path = dir.join("report.dcm");
     std::fs::write(&sr_path, &sr).unwrap();
@@ -305,11 +313,15 @@ async fn a_finished_study_analysis_reports_as_sr_and_pdf_read_by_dcmtk_poppler_a
     eprintln!("dciodvfy SR warnings: {warnings:#?}");
     assert!(errors.is_empty(), "dciodvfy SR errors: {errors:#?}");
     // Served twice, the same object (same UIDs).
-    let (_, _, again) = bytes(&app, &format!("/v1/analyses/{id}/report.dcm")).await;
+    let (_, _, again) = bytes(app, &format!("/v1/analyses/{id}/report.dcm")).await;
     assert_eq!(again, sr);
+    sr_path
+}
 
-    // The PDF: poppler reads the verdict and the numbers.
-    let (status, ct, pdf) = bytes(&app, &format!("/v1/analyses/{id}/report.pdf")).await;
+/// The PDF: poppler reads the verdict and the numbers.
+/// Returns the verdict it states.
+async fn pdf_report(app: &App, id: &str, result: &Value, dir: &Path) -> &'static str {
+    let (status, ct, pdf) = bytes(app, &format!("/v1/analyses/{id}/report.pdf")).await;
     assert_eq!((status, ct.as_str()), (200, "application/pdf"));
     let pdf_path = dir.join("report.pdf");
     std::fs::write(&pdf_path, &pdf).unwrap();
@@ -374,9 +386,12 @@ async fn a_finished_study_analysis_reports_as_sr_and_pdf_read_by_dcmtk_poppler_a
         "poppler-utils",
     );
     assert!(png.status.success());
+    verdict
+}
 
-    // The Encapsulated PDF: no dciodvfy error, and DCMTK unwraps the same PDF.
-    let (status, _, enc) = bytes(&app, &format!("/v1/analyses/{id}/report-pdf.dcm")).await;
+/// The Encapsulated PDF: no dciodvfy error, and DCMTK unwraps the same PDF.
+async fn encapsulated_pdf(app: &App, id: &str, dir: &Path, verdict: &str) {
+    let (status, _, enc) = bytes(app, &format!("/v1/analyses/{id}/report-pdf.dcm")).await;
     assert_eq!(status, 200);
     let enc_path = dir.join("report-pdf.dcm");
     std::fs::write(&enc_path, &enc).unwrap();
@@ -398,11 +413,13 @@ async fn a_finished_study_analysis_reports_as_sr_and_pdf_read_by_dcmtk_poppler_a
         String::from_utf8_lossy(&out.stderr)
     );
     assert!(pdftotext(&unwrapped).contains(&format!("Verdict: {verdict}")));
+}
 
-    // The outbox delivered both to Orthanc, into the source study.
+/// The outbox delivered both to Orthanc, into the source study.
+async fn delivered_to_orthanc(app: &App, id: &str, orthanc: &Orthanc, study: &str, sr_path: &Path) {
     let start = Instant::now();
     let delivery = loop {
-        let v = app.get("/v1/analyses/{id}/deliveries", &[&id]).await.json();
+        let v = app.get("/v1/analyses/{id}/deliveries", &[id]).await.json();
         let d = v["items"][0].clone();
         if d["state"] == "delivered" || d["state"] == "failed" {
             break d;
@@ -415,7 +432,7 @@ async fn a_finished_study_analysis_reports_as_sr_and_pdf_read_by_dcmtk_poppler_a
     };
     assert_eq!(delivery["state"], "delivered", "{delivery}");
     assert_eq!(delivery["attempts"], 1);
-    let series = orthanc.find("Series", &study).await;
+    let series = orthanc.find("Series", study).await;
     let modalities: Vec<&str> = series
         .iter()
         .filter_map(|s| s["MainDicomTags"]["Modality"].as_str())
@@ -424,12 +441,12 @@ async fn a_finished_study_analysis_reports_as_sr_and_pdf_read_by_dcmtk_poppler_a
         modalities.contains(&"SR") && modalities.contains(&"DOC"),
         "Orthanc's series of the study: {modalities:?}"
     );
-    let instances = orthanc.find("Instance", &study).await;
+    let instances = orthanc.find("Instance", study).await;
     let uids: Vec<&str> = instances
         .iter()
         .filter_map(|i| i["MainDicomTags"]["SOPInstanceUID"].as_str())
         .collect();
-    let sr_uid = dicom_uid(&sr_path);
+    let sr_uid = dicom_uid(sr_path);
     assert!(
         uids.contains(&sr_uid.as_str()),
         "{uids:?} lacks the SR {sr_uid}"
