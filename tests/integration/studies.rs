@@ -15,7 +15,7 @@ use ctaflow::service::storage::Store;
 
 use crate::support::app::{App, Response, temp_dir};
 use crate::support::fixtures::read;
-use crate::support::fixtures::{pattern, pattern_study, small_spec, write_pattern};
+use crate::support::fixtures::{pattern, pattern_study};
 use crate::support::studies::{
     BOUNDARY, assert_arriving_once_all_are_stored, related_body, stow, stow_to,
     wait_for_automatic_analysis,
@@ -228,9 +228,22 @@ async fn stow_rs_over_two_requests_stores_indexes_and_assembles_voxel_for_voxel(
 async fn zip_and_form_uploads_report_every_file_and_keep_the_good_ones() {
     let data = temp_dir("zip");
     let mut app = App::start_in(&data, &[]);
-    let spec = small_spec("zip");
-    let paths = write_pattern(&spec, &temp_dir("zip-files"));
-    let files = read(&paths);
+    let (spec, files) = study_files("zip");
+    zip_upload(&app, &files).await;
+    incomplete_study_analyses(&app, &spec.study_uid()).await;
+    form_upload(&app, &files).await;
+    unusable_uploads(&app).await;
+    app.terminate();
+    let vol = assemble_stored(&data, &spec.study_uid()).await;
+    assert_pattern(&spec, &vol);
+    // Files are named by content hash, under the data dir only.
+    assert!(!data.join("etc").exists());
+}
+
+/// A zip of 41 instances, one named to climb out of the data dir, beside
+/// a folder, a DICOMDIR, a text file and a cut instance: a report for
+/// every entry.
+async fn zip_upload(app: &App, files: &[Vec<u8>]) {
     let good = &files[0];
     // The name of a zip entry must never become a path on disk.
     let mut entries: Vec<(String, Vec<u8>)> = vec![
@@ -247,7 +260,7 @@ async fn zip_and_form_uploads_report_every_file_and_keep_the_good_ones() {
         .iter()
         .map(|(n, b)| (n.as_str(), b.clone()))
         .collect();
-    let r = post_study(&app, "application/zip", zip_of(&refs, true)).await;
+    let r = post_study(app, "application/zip", zip_of(&refs, true)).await;
     assert_eq!(r.status, 200, "{}", r.text);
     let v = r.json();
     assert_eq!(v["stored"], 41, "{v}");
@@ -277,31 +290,29 @@ async fn zip_and_form_uploads_report_every_file_and_keep_the_good_ones() {
     assert_eq!(by_name("study/DICOMDIR")["status"], "skipped");
     assert_eq!(by_name("../../etc/evil.dcm")["status"], "stored");
     assert_eq!(v["studies"][0]["complete"], false);
+}
 
-    // An incomplete study cannot be analysed yet; bad requests are named.
-    let uid = spec.study_uid();
-    let analyze = |body: Option<(&'static str, Vec<u8>)>, study: String| {
-        let app = &app;
-        async move {
-            app.send(
-                Method::POST,
-                "/v1/studies/{study_uid}/analyses",
-                &[&study],
-                "",
-                body,
-                app.token.as_deref(),
-            )
-            .await
-        }
+/// An incomplete study cannot be analysed yet; bad requests are named.
+async fn incomplete_study_analyses(app: &App, uid: &str) {
+    let analyze = |body: Option<(&'static str, Vec<u8>)>, study: String| async move {
+        app.send(
+            Method::POST,
+            "/v1/studies/{study_uid}/analyses",
+            &[&study],
+            "",
+            body,
+            app.token.as_deref(),
+        )
+        .await
     };
-    let r = analyze(None, uid.clone()).await;
+    let r = analyze(None, uid.to_owned()).await;
     assert_eq!(r.status, 409, "{}", r.text);
     assert!(r.detail().contains("not a complete"));
     let r = analyze(None, "1.2.3.4.5".into()).await;
     assert_eq!(r.status, 404);
     let r = analyze(
         Some(("application/json", br#"{"seed_mm": [1, 2]}"#.to_vec())),
-        uid.clone(),
+        uid.to_owned(),
     )
     .await;
     assert_eq!(r.status, 422, "{}", r.text);
@@ -311,21 +322,23 @@ async fn zip_and_form_uploads_report_every_file_and_keep_the_good_ones() {
             "application/json",
             br#"{"segment": {"length_cm": 0.1}}"#.to_vec(),
         )),
-        uid.clone(),
+        uid.to_owned(),
     )
     .await;
     assert_eq!(r.status, 422);
     assert_eq!(r.json()["field"], "segment.length_cm");
     let r = analyze(
         Some(("application/json", br#"{"sede_mm": [1, 2, 3]}"#.to_vec())),
-        uid.clone(),
+        uid.to_owned(),
     )
     .await;
     assert_eq!(r.status, 422);
-    let r = analyze(Some(("text/plain", b"x".to_vec())), uid.clone()).await;
+    let r = analyze(Some(("text/plain", b"x".to_vec())), uid.to_owned()).await;
     assert_eq!(r.status, 415);
+}
 
-    // The rest as multipart/form-data: the remaining files, one inside a zip.
+/// The rest as multipart/form-data: the remaining files, one inside a zip.
+async fn form_upload(app: &App, files: &[Vec<u8>]) {
     let mut form = Vec::new();
     let b = "form-boundary-91";
     // A part: (disposition after form-data;, content type or none, bytes).
@@ -362,7 +375,7 @@ async fn zip_and_form_uploads_report_every_file_and_keep_the_good_ones() {
     // Already stored: a duplicate, accepted.
     add(&file("again.dcm"), Some("application/dicom"), &files[5]);
     write!(form, "--{b}--\r\n").unwrap();
-    let r = post_study(&app, &format!("multipart/form-data; boundary={b}"), form).await;
+    let r = post_study(app, &format!("multipart/form-data; boundary={b}"), form).await;
     assert_eq!(r.status, 200, "{}", r.text);
     let v = r.json();
     assert_eq!(
@@ -375,27 +388,23 @@ async fn zip_and_form_uploads_report_every_file_and_keep_the_good_ones() {
         "{v}"
     );
     assert_eq!(v["studies"][0]["complete"], true, "{v}");
+}
 
-    // Nothing usable at all: 422 with the report.
+/// Nothing usable at all: 422 with the report.
+async fn unusable_uploads(app: &App) {
     let r = post_study(
-        &app,
+        app,
         "application/zip",
         zip_of(&[("a.txt", b"hello".to_vec())], true),
     )
     .await;
     assert_eq!(r.status, 422);
     assert_eq!(r.json()["refused"], 1);
-    let r = post_study(&app, "application/zip", b"PK not really a zip".to_vec()).await;
+    let r = post_study(app, "application/zip", b"PK not really a zip".to_vec()).await;
     assert_eq!(r.status, 422);
     assert!(r.detail().contains("zip"));
-    let r = post_study(&app, "text/plain", b"x".to_vec()).await;
+    let r = post_study(app, "text/plain", b"x".to_vec()).await;
     assert_eq!(r.status, 415);
-
-    app.terminate();
-    let vol = assemble_stored(&data, &spec.study_uid()).await;
-    assert_pattern(&spec, &vol);
-    // Files are named by content hash, under the data dir only.
-    assert!(!data.join("etc").exists());
 }
 
 /// Every instance of a regular grid stored while the upload is still under
