@@ -436,10 +436,54 @@ fn broken_or_undecodable_files_from_other_software_are_refused_with_the_reason()
 /// per-frame items, spacing and orientation shared.
 #[test]
 fn an_enhanced_multi_frame_ct_object_is_read_frame_by_frame() {
+    use dicom_dictionary_std::uids;
+    use dicom_object::FileMetaTableBuilder;
+    let (rows, cols, slices, phases) = (6usize, 8usize, 3usize, 4usize);
+    let obj = enhanced_ct(rows, cols, slices, phases);
+    let dir = tempfile::tempdir().expect("tempdir");
+    let path = dir.path().join("enhanced.dcm");
+    obj.with_meta(FileMetaTableBuilder::new().transfer_syntax(uids::EXPLICIT_VR_LITTLE_ENDIAN))
+        .expect("meta")
+        .write_to_file(&path)
+        .expect("write");
+
+    let meta = read_instance(&path).expect("read");
+    assert_eq!(
+        meta.image.as_ref().map(|i| i.frames.len()),
+        Some(phases * slices)
+    );
+    let layout = StudyLayout::from_instances(std::slice::from_ref(&meta));
+    assert_eq!(layout.phase_source, Some(PhaseSource::NominalPercentage));
+    assert!(layout.is_complete(), "{:?}", layout.problems);
+    assert_eq!(layout.heart_rate_bpm, Some(75.0));
+    let vol = Volume4D::load(&layout, &|_| Some(path.clone())).expect("volume");
+    assert_eq!(vol.phases_percent, vec![0.0, 25.0, 50.0, 75.0]);
+    assert_eq!(vol.geometry.pixel_spacing_mm, [0.5, 0.75]);
+    for p in 0..phases {
+        for s in 0..slices {
+            assert!((vol.slice_positions_mm[s][2] - 2.0 * s as f64).abs() < 1e-9);
+            for r in 0..rows {
+                for c in 0..cols {
+                    assert_eq!(vol.voxel(p, s, r, c), pattern(p, s, r, c));
+                }
+            }
+        }
+    }
+}
+
+/// An Enhanced CT object of `phases` × `slices` frames of `rows` × `cols`
+/// pixels of the [`pattern`], spacing and orientation in the shared
+/// functional groups, position and cardiac phase in the per-frame ones, the
+/// frames in an order that is neither by phase nor by position.
+fn enhanced_ct(
+    rows: usize,
+    cols: usize,
+    slices: usize,
+    phases: usize,
+) -> dicom_object::InMemDicomObject {
     use dicom_core::{DataElement, PrimitiveValue, VR};
     use dicom_dictionary_std::{tags, uids};
-    use dicom_object::{FileMetaTableBuilder, InMemDicomObject};
-    let (rows, cols, slices, phases) = (6usize, 8usize, 3usize, 4usize);
+    use dicom_object::InMemDicomObject;
     let el = |t, vr, v: PrimitiveValue| DataElement::new(t, vr, v);
     let item =
         |elems: Vec<DataElement<InMemDicomObject>>| InMemDicomObject::from_element_iter(elems);
@@ -507,7 +551,7 @@ fn an_enhanced_multi_frame_ct_object_is_read_frame_by_frame() {
             }
         }
     }
-    let obj = InMemDicomObject::from_element_iter([
+    InMemDicomObject::from_element_iter([
         el(
             tags::SOP_CLASS_UID,
             VR::UI,
@@ -554,34 +598,5 @@ fn an_enhanced_multi_frame_ct_object_is_read_frame_by_frame() {
         seq(tags::SHARED_FUNCTIONAL_GROUPS_SEQUENCE, vec![shared]),
         seq(tags::PER_FRAME_FUNCTIONAL_GROUPS_SEQUENCE, per_frame),
         DataElement::new(tags::PIXEL_DATA, VR::OW, PrimitiveValue::U16(pixels.into())),
-    ]);
-    let dir = tempfile::tempdir().expect("tempdir");
-    let path = dir.path().join("enhanced.dcm");
-    obj.with_meta(FileMetaTableBuilder::new().transfer_syntax(uids::EXPLICIT_VR_LITTLE_ENDIAN))
-        .expect("meta")
-        .write_to_file(&path)
-        .expect("write");
-
-    let meta = read_instance(&path).expect("read");
-    assert_eq!(
-        meta.image.as_ref().map(|i| i.frames.len()),
-        Some(phases * slices)
-    );
-    let layout = StudyLayout::from_instances(std::slice::from_ref(&meta));
-    assert_eq!(layout.phase_source, Some(PhaseSource::NominalPercentage));
-    assert!(layout.is_complete(), "{:?}", layout.problems);
-    assert_eq!(layout.heart_rate_bpm, Some(75.0));
-    let vol = Volume4D::load(&layout, &|_| Some(path.clone())).expect("volume");
-    assert_eq!(vol.phases_percent, vec![0.0, 25.0, 50.0, 75.0]);
-    assert_eq!(vol.geometry.pixel_spacing_mm, [0.5, 0.75]);
-    for p in 0..phases {
-        for s in 0..slices {
-            assert!((vol.slice_positions_mm[s][2] - 2.0 * s as f64).abs() < 1e-9);
-            for r in 0..rows {
-                for c in 0..cols {
-                    assert_eq!(vol.voxel(p, s, r, c), pattern(p, s, r, c));
-                }
-            }
-        }
-    }
+    ])
 }
