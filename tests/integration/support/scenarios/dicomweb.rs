@@ -130,7 +130,7 @@ async fn studies_level(app: &App, a: &StudySpec, b: &StudySpec) {
         assert!(r.detail().contains(needle), "{q}: {}", r.text);
     }
     let r = get(
-        &app,
+        app,
         "/dicomweb/studies",
         "/dicomweb/studies",
         Some("application/dicom+xml"),
@@ -144,7 +144,7 @@ async fn series_level(app: &App, a: &StudySpec, b: &StudySpec) {
     let ua = a.study_uid();
     // Series level, in a study and across studies.
     let r = get(
-        &app,
+        app,
         "/dicomweb/studies/{study_uid}/series",
         &format!("/dicomweb/studies/{ua}/series"),
         None,
@@ -198,7 +198,7 @@ async fn instance_level(app: &App, a: &StudySpec, b: &StudySpec) {
     let ua = a.study_uid();
     // Instance level: in a series, in a study, anywhere.
     let r = get(
-        &app,
+        app,
         "/dicomweb/studies/{study_uid}/series/{series_uid}/instances",
         &format!(
             "/dicomweb/studies/{ua}/series/{}/instances",
@@ -223,7 +223,7 @@ async fn instance_level(app: &App, a: &StudySpec, b: &StudySpec) {
     }
     assert_eq!(i0["00280010"]["Value"][0], 8);
     let r = get(
-        &app,
+        app,
         "/dicomweb/studies/{study_uid}/instances",
         &format!("/dicomweb/studies/{ua}/instances?InstanceNumber=2&SeriesNumber=3"),
         None,
@@ -231,7 +231,7 @@ async fn instance_level(app: &App, a: &StudySpec, b: &StudySpec) {
     .await;
     assert_eq!(uids(&r, "00080018"), vec![a.instance_uid(2, 1)]);
     let r = get(
-        &app,
+        app,
         "/dicomweb/instances",
         &format!(
             "/dicomweb/instances?SOPInstanceUID={}&includefield=all",
@@ -248,7 +248,7 @@ async fn instance_level(app: &App, a: &StudySpec, b: &StudySpec) {
     );
     assert!(one.get("7FE00010").is_none(), "no bulk data");
     let r = get(
-        &app,
+        app,
         "/dicomweb/instances",
         "/dicomweb/instances?SOPClassUID=1.2.840.10008.5.1.4.1.1.2&limit=3",
         None,
@@ -256,7 +256,7 @@ async fn instance_level(app: &App, a: &StudySpec, b: &StudySpec) {
     .await;
     assert_eq!(r.json().as_array().unwrap().len(), 3);
     let r = get(
-        &app,
+        app,
         "/dicomweb/instances",
         "/dicomweb/instances?PatientID=nobody",
         None,

@@ -145,7 +145,7 @@ async fn listing(app: &App, id: &str, body: &Value) {
     let mut ids = vec![id.to_owned()];
     for _ in 0..2 {
         ids.push(
-            app.post_json_again(&body).await.json()["id"]
+            app.post_json_again(body).await.json()["id"]
                 .as_str()
                 .unwrap()
                 .to_owned(),
@@ -202,12 +202,12 @@ async fn listing(app: &App, id: &str, body: &Value) {
 
 /// A finished job cannot be canceled; it can be deleted, and then it is gone.
 async fn finished_job_is_deleted(app: &App, id: &str) {
-    let r = app.cancel(&id).await;
+    let r = app.cancel(id).await;
     assert_eq!(r.status, 409);
-    let r = app.delete(&id).await;
+    let r = app.delete(id).await;
     assert_eq!(r.status, 204, "{}", r.text);
     assert_eq!(app.get("/v1/analyses/{id}", &[id]).await.status, 404);
-    let r = app.delete(&id).await;
+    let r = app.delete(id).await;
     assert_eq!(r.status, 404);
 }
 
