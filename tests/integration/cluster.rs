@@ -289,48 +289,9 @@ async fn three_servers_on_one_postgresql_lose_and_duplicate_nothing() {
     let mut a = node(&dir, &pg.url, "1");
     let b = node(&dir, &pg.url, "1");
     let c = node(&dir, &pg.url, "0");
-    // Every node sees the latest migration (the first migrated for all).
-    let latest =
-        std::fs::read_dir(Path::new(env!("CARGO_MANIFEST_DIR")).join("migrations/postgres"))
-            .unwrap()
-            .count();
-    for n in [&a, &b, &c] {
-        let r = n.get("/readyz", &[]).await.json();
-        assert_eq!(
-            r["database"],
-            json!({"backend": "postgres", "migration": latest}),
-            "{r}"
-        );
-    }
+    every_node_sees_the_latest_migration(&[&a, &b, &c]).await;
 
-    // 200 analyses, posted to the three in turn, 8 at a time.
-    let bases = Arc::new([a.base.clone(), b.base.clone(), c.base.clone()]);
-    let client = reqwest::Client::new();
-    let mut accepted = Vec::new();
-    for chunk in (0..200).collect::<Vec<_>>().chunks(8) {
-        let posts: Vec<_> = chunk
-            .iter()
-            .map(|&n| {
-                let (client, bases) = (client.clone(), bases.clone());
-                tokio::spawn(async move {
-                    let r = client
-                        .post(format!("{}/v1/analyses", bases[n % 3]))
-                        .json(&small_table_body(n))
-                        .send()
-                        .await
-                        .unwrap();
-                    assert_eq!(r.status(), 202);
-                    r.json::<Value>().await.unwrap()["id"]
-                        .as_str()
-                        .unwrap()
-                        .to_owned()
-                })
-            })
-            .collect();
-        for p in posts {
-            accepted.push(p.await.unwrap());
-        }
-    }
+    let accepted = post_in_turn(&[&a, &b, &c]).await;
 
     // The same study posted to two servers at once: stored once.
     let spec = StudySpec::axial("cluster-study", 8, 8, 2);
@@ -358,53 +319,8 @@ async fn three_servers_on_one_postgresql_lose_and_duplicate_nothing() {
         let done = c.wait_done(id, Duration::from_secs(600)).await;
         assert_eq!(done["status"], "succeeded", "{done}");
     }
-    // The study's automatic analysis: once, by whichever node swept first.
-    let study_jobs = || async {
-        let all = c
-            .send(
-                reqwest::Method::GET,
-                "/v1/analyses",
-                &[],
-                "?limit=500",
-                None,
-                None,
-            )
-            .await
-            .json();
-        all["items"]
-            .as_array()
-            .unwrap()
-            .iter()
-            .filter(|i| i["study_uid"] == spec.study_uid())
-            .map(|i| i["id"].as_str().unwrap().to_owned())
-            .collect::<Vec<_>>()
-    };
-    let start = Instant::now();
-    while study_jobs().await.is_empty() {
-        assert!(
-            start.elapsed() < Duration::from_secs(60),
-            "the study was never analysed"
-        );
-        tokio::time::sleep(Duration::from_millis(200)).await;
-    }
-    // Every node has swept several times since.
-    tokio::time::sleep(Duration::from_secs(3)).await;
-    let jobs = study_jobs().await;
-    assert_eq!(jobs.len(), 1, "the study was analysed {} times", jobs.len());
-    c.wait_done(&jobs[0], Duration::from_secs(300)).await;
-
-    let db = pg.pool().await;
-    let stuck: i64 =
-        sqlx::query_scalar("SELECT COUNT(*) FROM analyses WHERE status IN ('queued', 'running')")
-            .fetch_one(&db)
-            .await
-            .unwrap();
-    assert_eq!(stuck, 0);
-    let rows: i64 = sqlx::query_scalar("SELECT COUNT(*) FROM instances")
-        .fetch_one(&db)
-        .await
-        .unwrap();
-    assert_eq!(rows as usize, files.len());
+    the_study_is_analysed_once(&c, &spec).await;
+    nothing_stuck_and_each_instance_once(&pg, files.len()).await;
 
     for n in [&b, &c, &a2] {
         logs.extend(n.logs());
@@ -440,6 +356,112 @@ async fn three_servers_on_one_postgresql_lose_and_duplicate_nothing() {
         retaken,
         held.len()
     );
+}
+
+/// Every node sees the latest migration (the first migrated for all).
+async fn every_node_sees_the_latest_migration(nodes: &[&App]) {
+    let latest =
+        std::fs::read_dir(Path::new(env!("CARGO_MANIFEST_DIR")).join("migrations/postgres"))
+            .unwrap()
+            .count();
+    for n in nodes {
+        let r = n.get("/readyz", &[]).await.json();
+        assert_eq!(
+            r["database"],
+            json!({"backend": "postgres", "migration": latest}),
+            "{r}"
+        );
+    }
+}
+
+/// 200 analyses, posted to the three in turn, 8 at a time.
+/// Returns their ids.
+async fn post_in_turn(nodes: &[&App; 3]) -> Vec<String> {
+    let bases = Arc::new([
+        nodes[0].base.clone(),
+        nodes[1].base.clone(),
+        nodes[2].base.clone(),
+    ]);
+    let client = reqwest::Client::new();
+    let mut accepted = Vec::new();
+    for chunk in (0..200).collect::<Vec<_>>().chunks(8) {
+        let posts: Vec<_> = chunk
+            .iter()
+            .map(|&n| {
+                let (client, bases) = (client.clone(), bases.clone());
+                tokio::spawn(async move {
+                    let r = client
+                        .post(format!("{}/v1/analyses", bases[n % 3]))
+                        .json(&small_table_body(n))
+                        .send()
+                        .await
+                        .unwrap();
+                    assert_eq!(r.status(), 202);
+                    r.json::<Value>().await.unwrap()["id"]
+                        .as_str()
+                        .unwrap()
+                        .to_owned()
+                })
+            })
+            .collect();
+        for p in posts {
+            accepted.push(p.await.unwrap());
+        }
+    }
+    accepted
+}
+
+/// The study's automatic analysis: once, by whichever node swept first.
+async fn the_study_is_analysed_once(c: &App, spec: &StudySpec) {
+    let study_jobs = || async {
+        let all = c
+            .send(
+                reqwest::Method::GET,
+                "/v1/analyses",
+                &[],
+                "?limit=500",
+                None,
+                None,
+            )
+            .await
+            .json();
+        all["items"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .filter(|i| i["study_uid"] == spec.study_uid())
+            .map(|i| i["id"].as_str().unwrap().to_owned())
+            .collect::<Vec<_>>()
+    };
+    let start = Instant::now();
+    while study_jobs().await.is_empty() {
+        assert!(
+            start.elapsed() < Duration::from_secs(60),
+            "the study was never analysed"
+        );
+        tokio::time::sleep(Duration::from_millis(200)).await;
+    }
+    // Every node has swept several times since.
+    tokio::time::sleep(Duration::from_secs(3)).await;
+    let jobs = study_jobs().await;
+    assert_eq!(jobs.len(), 1, "the study was analysed {} times", jobs.len());
+    c.wait_done(&jobs[0], Duration::from_secs(300)).await;
+}
+
+/// No analysis left queued or running, and every instance stored once.
+async fn nothing_stuck_and_each_instance_once(pg: &Postgres, instances: usize) {
+    let db = pg.pool().await;
+    let stuck: i64 =
+        sqlx::query_scalar("SELECT COUNT(*) FROM analyses WHERE status IN ('queued', 'running')")
+            .fetch_one(&db)
+            .await
+            .unwrap();
+    assert_eq!(stuck, 0);
+    let rows: i64 = sqlx::query_scalar("SELECT COUNT(*) FROM instances")
+        .fetch_one(&db)
+        .await
+        .unwrap();
+    assert_eq!(rows as usize, instances);
 }
 
 /// `cached` serves finished analyses from memory: a deletion through
