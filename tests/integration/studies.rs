@@ -15,7 +15,7 @@ use ctaflow::service::storage::Store;
 
 use crate::support::app::{App, Response, temp_dir};
 use crate::support::fixtures::read;
-use crate::support::fixtures::{pattern, small_spec, write_pattern};
+use crate::support::fixtures::{pattern, pattern_study};
 use crate::support::studies::{
     BOUNDARY, assert_arriving_once_all_are_stored, related_body, stow, stow_to,
     wait_for_automatic_analysis,
@@ -109,6 +109,12 @@ fn failed_reasons(v: &Value) -> Vec<u64> {
         .unwrap_or_default()
 }
 
+/// A small pattern study and its files' bytes.
+fn study_files(seed: &str) -> (StudySpec, Vec<Vec<u8>>) {
+    let (spec, paths) = pattern_study(seed);
+    (spec, read(&paths))
+}
+
 fn referenced(v: &Value) -> usize {
     v["00081199"]["Value"].as_array().map_or(0, Vec::len)
 }
@@ -117,8 +123,7 @@ fn referenced(v: &Value) -> usize {
 async fn stow_rs_over_two_requests_stores_indexes_and_assembles_voxel_for_voxel() {
     let data = temp_dir("stow");
     let mut app = App::start_in(&data, &["--workers", "0"]);
-    let spec = small_spec("stow");
-    let files = read(&write_pattern(&spec, &temp_dir("stow-files")));
+    let (spec, files) = study_files("stow");
     let (a, b) = files.split_at(23);
     let r = stow(&app, a).await;
     assert_eq!(r.status, 200, "{}", r.text);
@@ -223,9 +228,22 @@ async fn stow_rs_over_two_requests_stores_indexes_and_assembles_voxel_for_voxel(
 async fn zip_and_form_uploads_report_every_file_and_keep_the_good_ones() {
     let data = temp_dir("zip");
     let mut app = App::start_in(&data, &[]);
-    let spec = small_spec("zip");
-    let paths = write_pattern(&spec, &temp_dir("zip-files"));
-    let files = read(&paths);
+    let (spec, files) = study_files("zip");
+    zip_upload(&app, &files).await;
+    incomplete_study_analyses(&app, &spec.study_uid()).await;
+    form_upload(&app, &files).await;
+    unusable_uploads(&app).await;
+    app.terminate();
+    let vol = assemble_stored(&data, &spec.study_uid()).await;
+    assert_pattern(&spec, &vol);
+    // Files are named by content hash, under the data dir only.
+    assert!(!data.join("etc").exists());
+}
+
+/// A zip of 41 instances, one named to climb out of the data dir, beside
+/// a folder, a DICOMDIR, a text file and a cut instance: a report for
+/// every entry.
+async fn zip_upload(app: &App, files: &[Vec<u8>]) {
     let good = &files[0];
     // The name of a zip entry must never become a path on disk.
     let mut entries: Vec<(String, Vec<u8>)> = vec![
@@ -242,7 +260,7 @@ async fn zip_and_form_uploads_report_every_file_and_keep_the_good_ones() {
         .iter()
         .map(|(n, b)| (n.as_str(), b.clone()))
         .collect();
-    let r = post_study(&app, "application/zip", zip_of(&refs, true)).await;
+    let r = post_study(app, "application/zip", zip_of(&refs, true)).await;
     assert_eq!(r.status, 200, "{}", r.text);
     let v = r.json();
     assert_eq!(v["stored"], 41, "{v}");
@@ -272,36 +290,29 @@ async fn zip_and_form_uploads_report_every_file_and_keep_the_good_ones() {
     assert_eq!(by_name("study/DICOMDIR")["status"], "skipped");
     assert_eq!(by_name("../../etc/evil.dcm")["status"], "stored");
     assert_eq!(v["studies"][0]["complete"], false);
+}
 
-    // An incomplete study cannot be analysed yet; bad requests are named.
-    let uid = spec.study_uid();
-    let analyze = |body: Option<(&'static str, Vec<u8>)>, study: String| {
-        let app = &app;
-        async move {
-            app.send(
-                Method::POST,
-                "/v1/studies/{study_uid}/analyses",
-                &[&study],
-                "",
-                body,
-                app.token.as_deref(),
-            )
-            .await
-        }
+/// An incomplete study cannot be analysed yet; bad requests are named.
+async fn incomplete_study_analyses(app: &App, uid: &str) {
+    let analyze = |body: Option<(&'static str, Vec<u8>)>, study: String| async move {
+        app.send(
+            Method::POST,
+            "/v1/studies/{study_uid}/analyses",
+            &[&study],
+            "",
+            body,
+            app.token.as_deref(),
+        )
+        .await
     };
-    let r = analyze(None, uid.clone()).await;
+    let r = analyze(None, uid.to_owned()).await;
     assert_eq!(r.status, 409, "{}", r.text);
-    assert!(
-        r.json()["detail"]
-            .as_str()
-            .unwrap()
-            .contains("not a complete")
-    );
+    assert!(r.detail().contains("not a complete"));
     let r = analyze(None, "1.2.3.4.5".into()).await;
     assert_eq!(r.status, 404);
     let r = analyze(
         Some(("application/json", br#"{"seed_mm": [1, 2]}"#.to_vec())),
-        uid.clone(),
+        uid.to_owned(),
     )
     .await;
     assert_eq!(r.status, 422, "{}", r.text);
@@ -311,21 +322,23 @@ async fn zip_and_form_uploads_report_every_file_and_keep_the_good_ones() {
             "application/json",
             br#"{"segment": {"length_cm": 0.1}}"#.to_vec(),
         )),
-        uid.clone(),
+        uid.to_owned(),
     )
     .await;
     assert_eq!(r.status, 422);
     assert_eq!(r.json()["field"], "segment.length_cm");
     let r = analyze(
         Some(("application/json", br#"{"sede_mm": [1, 2, 3]}"#.to_vec())),
-        uid.clone(),
+        uid.to_owned(),
     )
     .await;
     assert_eq!(r.status, 422);
-    let r = analyze(Some(("text/plain", b"x".to_vec())), uid.clone()).await;
+    let r = analyze(Some(("text/plain", b"x".to_vec())), uid.to_owned()).await;
     assert_eq!(r.status, 415);
+}
 
-    // The rest as multipart/form-data: the remaining files, one inside a zip.
+/// The rest as multipart/form-data: the remaining files, one inside a zip.
+async fn form_upload(app: &App, files: &[Vec<u8>]) {
     let mut form = Vec::new();
     let b = "form-boundary-91";
     // A part: (disposition after form-data;, content type or none, bytes).
@@ -362,7 +375,7 @@ async fn zip_and_form_uploads_report_every_file_and_keep_the_good_ones() {
     // Already stored: a duplicate, accepted.
     add(&file("again.dcm"), Some("application/dicom"), &files[5]);
     write!(form, "--{b}--\r\n").unwrap();
-    let r = post_study(&app, &format!("multipart/form-data; boundary={b}"), form).await;
+    let r = post_study(app, &format!("multipart/form-data; boundary={b}"), form).await;
     assert_eq!(r.status, 200, "{}", r.text);
     let v = r.json();
     assert_eq!(
@@ -375,27 +388,23 @@ async fn zip_and_form_uploads_report_every_file_and_keep_the_good_ones() {
         "{v}"
     );
     assert_eq!(v["studies"][0]["complete"], true, "{v}");
+}
 
-    // Nothing usable at all: 422 with the report.
+/// Nothing usable at all: 422 with the report.
+async fn unusable_uploads(app: &App) {
     let r = post_study(
-        &app,
+        app,
         "application/zip",
         zip_of(&[("a.txt", b"hello".to_vec())], true),
     )
     .await;
     assert_eq!(r.status, 422);
     assert_eq!(r.json()["refused"], 1);
-    let r = post_study(&app, "application/zip", b"PK not really a zip".to_vec()).await;
+    let r = post_study(app, "application/zip", b"PK not really a zip".to_vec()).await;
     assert_eq!(r.status, 422);
-    assert!(r.json()["detail"].as_str().unwrap().contains("zip"));
-    let r = post_study(&app, "text/plain", b"x".to_vec()).await;
+    assert!(r.detail().contains("zip"));
+    let r = post_study(app, "text/plain", b"x".to_vec()).await;
     assert_eq!(r.status, 415);
-
-    app.terminate();
-    let vol = assemble_stored(&data, &spec.study_uid()).await;
-    assert_pattern(&spec, &vol);
-    // Files are named by content hash, under the data dir only.
-    assert!(!data.join("etc").exists());
 }
 
 /// Every instance of a regular grid stored while the upload is still under
@@ -409,8 +418,7 @@ async fn a_study_is_not_complete_while_its_upload_is_still_under_way() {
         &data,
         &["--workers", "0", "--auto-analyze-after-seconds", "1"],
     );
-    let spec = small_spec("arriving");
-    let files = read(&write_pattern(&spec, &temp_dir("arriving-files")));
+    let (spec, files) = study_files("arriving");
     let uid = spec.study_uid();
     let b = "arriving-boundary-3";
     let (tx, upload) = streamed(
@@ -488,8 +496,7 @@ fn streamed(
 #[tokio::test]
 async fn a_study_is_arriving_while_its_stow_rs_request_is_open() {
     let app = App::start_in(&temp_dir("stow-arriving"), &["--workers", "0"]);
-    let spec = small_spec("stow-arriving");
-    let files = read(&write_pattern(&spec, &temp_dir("stow-arriving-files")));
+    let (spec, files) = study_files("stow-arriving");
     let uid = spec.study_uid();
     let (tx, request) = streamed(
         &app,
@@ -524,8 +531,7 @@ async fn a_study_is_arriving_while_its_stow_rs_request_is_open() {
 async fn a_request_mixing_good_and_bad_instances_stores_the_good_and_says_why_for_the_rest() {
     let data = temp_dir("mixed");
     let mut app = App::start_in(&data, &["--workers", "0"]);
-    let spec = small_spec("mixed");
-    let files = read(&write_pattern(&spec, &temp_dir("mixed-files")));
+    let (spec, files) = study_files("mixed");
     let real = |n: &str| {
         std::fs::read(
             Path::new(env!("CARGO_MANIFEST_DIR"))
@@ -599,31 +605,26 @@ async fn a_request_mixing_good_and_bad_instances_stores_the_good_and_says_why_fo
     assert_eq!(r.status, 409);
     assert_eq!(failed_reasons(&r.json()), vec![0xA900]);
     // Wrong framing.
-    let r = app
-        .send(
-            Method::POST,
-            "/dicomweb/studies",
-            &[],
-            "",
-            Some(("application/dicom", files[0].clone())),
-            None,
-        )
-        .await;
-    assert_eq!(r.status, 415);
-    let r = app
-        .send(
-            Method::POST,
-            "/dicomweb/studies",
-            &[],
-            "",
-            Some((
-                "multipart/related; type=\"application/dicom+xml\"; boundary=x",
-                b"--x--".to_vec(),
-            )),
-            None,
-        )
-        .await;
-    assert_eq!(r.status, 415);
+    let framings = [
+        ("application/dicom", files[0].clone()),
+        (
+            "multipart/related; type=\"application/dicom+xml\"; boundary=x",
+            b"--x--".to_vec(),
+        ),
+    ];
+    for (content_type, body) in framings {
+        let r = app
+            .send(
+                Method::POST,
+                "/dicomweb/studies",
+                &[],
+                "",
+                Some((content_type, body)),
+                None,
+            )
+            .await;
+        assert_eq!(r.status, 415, "{content_type}");
+    }
     app.terminate();
 
     let store = Store::open(&data).await.unwrap();
@@ -662,8 +663,7 @@ async fn limits_stop_zip_bombs_and_oversized_uploads_without_losing_what_was_sto
             "secret-token",
         ],
     );
-    let spec = small_spec("limits");
-    let files = read(&write_pattern(&spec, &temp_dir("limits-files")));
+    let (spec, files) = study_files("limits");
     // A bomb: 50 MB of zeros compresses to ~50 kB.
     let bomb = vec![0u8; 50 << 20];
     let zip = zip_of(
@@ -692,14 +692,14 @@ async fn limits_stop_zip_bombs_and_oversized_uploads_without_losing_what_was_sto
     let refs: Vec<(&str, Vec<u8>)> = many.iter().map(|(n, b)| (n.as_str(), b.clone())).collect();
     let r = post_study(&app, "application/zip", zip_of(&refs, false)).await;
     assert_eq!(r.status, 422);
-    assert!(r.json()["detail"].as_str().unwrap().contains("25 entries"));
+    assert!(r.detail().contains("25 entries"));
 
     // Over the body limit, declared: refused before anything is read.
     let mut parts = files[2..10].to_vec();
     parts.push(vec![0u8; 200_000]);
     let r = stow(&app, &parts).await;
     assert_eq!(r.status, 413, "{}", r.text);
-    assert!(r.json()["detail"].as_str().unwrap().contains("declares"));
+    assert!(r.detail().contains("declares"));
     // Streamed without a length: the instances before the limit are stored.
     let ct = format!("multipart/related; type=\"application/dicom\"; boundary={BOUNDARY}");
     let body = related_body(&parts);

@@ -6,6 +6,7 @@ use crate::support::app::{App, Response, temp_dir};
 use crate::support::dicomweb::{get, stow};
 use crate::support::fixtures::{retag, two_studies};
 use crate::support::openapi;
+use ctaflow::phantom::writer::StudySpec;
 use dicom_core::VR;
 use dicom_dictionary_std::tags;
 use serde_json::Value;
@@ -24,10 +25,23 @@ pub async fn qido_searches_on(db: Option<&str>) {
         .map(|f| (Some("application/dicom"), f.as_slice()))
         .collect();
     assert_eq!(stow(&app, "qido-b", &parts).await.status, 200);
+    studies_level(&app, &a, &b).await;
+    series_level(&app, &a, &b).await;
+    instance_level(&app, &a, &b).await;
+    assert!(
+        !app.logs()
+            .iter()
+            .any(|l| l.contains("Doe^Jane") || l.contains("Roe^Richard") || l.contains("PID-A")),
+        "patient data in the log"
+    );
+}
+
+/// QIDO-RS at the study level: every required attribute, the matching
+/// rules, paging, includefield, and what is refused.
+async fn studies_level(app: &App, a: &StudySpec, b: &StudySpec) {
     let (ua, ub) = (a.study_uid(), b.study_uid());
     let studies = |q: &str| {
         let q = q.to_owned();
-        let app = &app;
         async move {
             get(
                 app,
@@ -113,24 +127,24 @@ pub async fn qido_searches_on(db: Option<&str>) {
     ] {
         let r = studies(q).await;
         assert_eq!(r.status, 400, "{q}");
-        assert!(
-            r.json()["detail"].as_str().unwrap().contains(needle),
-            "{q}: {}",
-            r.text
-        );
+        assert!(r.detail().contains(needle), "{q}: {}", r.text);
     }
     let r = get(
-        &app,
+        app,
         "/dicomweb/studies",
         "/dicomweb/studies",
         Some("application/dicom+xml"),
     )
     .await;
     assert_eq!(r.status, 406);
+}
 
+/// QIDO-RS at the series level, in a study and across studies.
+async fn series_level(app: &App, a: &StudySpec, b: &StudySpec) {
+    let ua = a.study_uid();
     // Series level, in a study and across studies.
     let r = get(
-        &app,
+        app,
         "/dicomweb/studies/{study_uid}/series",
         &format!("/dicomweb/studies/{ua}/series"),
         None,
@@ -152,7 +166,6 @@ pub async fn qido_searches_on(db: Option<&str>) {
     assert_eq!(s0["00201209"]["Value"][0], 2);
     let series = |q: &str| {
         let q = q.to_owned();
-        let app = &app;
         async move {
             get(
                 app,
@@ -178,10 +191,14 @@ pub async fn qido_searches_on(db: Option<&str>) {
         "study attributes across studies"
     );
     assert_eq!(series("?SOPInstanceUID=1.2").await.status, 400);
+}
 
+/// QIDO-RS at the instance level: in a series, in a study, anywhere.
+async fn instance_level(app: &App, a: &StudySpec, b: &StudySpec) {
+    let ua = a.study_uid();
     // Instance level: in a series, in a study, anywhere.
     let r = get(
-        &app,
+        app,
         "/dicomweb/studies/{study_uid}/series/{series_uid}/instances",
         &format!(
             "/dicomweb/studies/{ua}/series/{}/instances",
@@ -206,7 +223,7 @@ pub async fn qido_searches_on(db: Option<&str>) {
     }
     assert_eq!(i0["00280010"]["Value"][0], 8);
     let r = get(
-        &app,
+        app,
         "/dicomweb/studies/{study_uid}/instances",
         &format!("/dicomweb/studies/{ua}/instances?InstanceNumber=2&SeriesNumber=3"),
         None,
@@ -214,7 +231,7 @@ pub async fn qido_searches_on(db: Option<&str>) {
     .await;
     assert_eq!(uids(&r, "00080018"), vec![a.instance_uid(2, 1)]);
     let r = get(
-        &app,
+        app,
         "/dicomweb/instances",
         &format!(
             "/dicomweb/instances?SOPInstanceUID={}&includefield=all",
@@ -231,7 +248,7 @@ pub async fn qido_searches_on(db: Option<&str>) {
     );
     assert!(one.get("7FE00010").is_none(), "no bulk data");
     let r = get(
-        &app,
+        app,
         "/dicomweb/instances",
         "/dicomweb/instances?SOPClassUID=1.2.840.10008.5.1.4.1.1.2&limit=3",
         None,
@@ -239,19 +256,13 @@ pub async fn qido_searches_on(db: Option<&str>) {
     .await;
     assert_eq!(r.json().as_array().unwrap().len(), 3);
     let r = get(
-        &app,
+        app,
         "/dicomweb/instances",
         "/dicomweb/instances?PatientID=nobody",
         None,
     )
     .await;
     assert_eq!(r.status, 204);
-    assert!(
-        !app.logs()
-            .iter()
-            .any(|l| l.contains("Doe^Jane") || l.contains("Roe^Richard") || l.contains("PID-A")),
-        "patient data in the log"
-    );
 }
 
 /// WADO-RS on the store in `db` (PostgreSQL) or SQLite.
@@ -397,12 +408,7 @@ pub async fn wado_retrieves_on(db: Option<&str>) {
     };
     openapi::check_response("GET", "/dicomweb/studies", &r);
     assert_eq!(r.status, 400, "{}", r.text);
-    assert!(
-        r.json()["detail"]
-            .as_str()
-            .unwrap()
-            .contains("more than one Authorization header")
-    );
+    assert!(r.detail().contains("more than one Authorization header"));
 }
 
 /// Corrections on the store in `db` (PostgreSQL) or SQLite.
