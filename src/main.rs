@@ -198,32 +198,22 @@ fn run(cli: Cli) -> Result<Done> {
 }
 
 fn analyze(args: AnalyzeArgs) -> Result<Done> {
-    let AnalyzeArgs {
-        areas,
-        study,
-        seed,
-        segment_start,
-        segment_length,
-        heart_rate,
-        options,
-        output,
-    } = args;
-    let options = match options {
-        Some(p) => cli::parse_options(&cli::read_input(&p)?, &p.display().to_string())?,
+    let options = match &args.options {
+        Some(p) => cli::parse_options(&cli::read_input(p)?, &p.display().to_string())?,
         None => engine::AnalysisOptions::default(),
     };
-    if let Some(dir) = study {
+    if let Some(dir) = &args.study {
         let request = ctaflow::pipeline::StudyRequest {
-            seed_mm: seed,
+            seed_mm: args.seed,
             segment: Some(ctaflow::pipeline::SegmentSpec {
-                start_mm: segment_start,
-                length_cm: segment_length,
+                start_mm: args.segment_start,
+                length_cm: args.segment_length,
             }),
-            heart_rate_bpm: heart_rate,
+            heart_rate_bpm: args.heart_rate,
             options,
         };
         request.validate()?;
-        let (instances, _temp) = cli::read_study(&dir)?;
+        let (instances, _temp) = cli::read_study(dir)?;
         let out = ctaflow::pipeline::analyze_study(&request, instances, &|_, stage| {
             eprintln!("ctaflow: {stage}");
             true
@@ -233,14 +223,14 @@ fn analyze(args: AnalyzeArgs) -> Result<Done> {
         {
             eprintln!("ctaflow: no answer: {reason}");
         }
-        cli::write_json(&out.document, output.as_deref())?;
+        cli::write_json(&out.document, args.output.as_deref())?;
         return Ok(Done::Analysed(out.reconstruction.verdict.clone()));
     }
-    let Some(areas) = areas else {
+    let Some(areas) = &args.areas else {
         anyhow::bail!("give --areas TABLE or --study DIR_OR_ZIP");
     };
     let source = areas.display().to_string();
-    let table = cli::parse_area_table(&cli::read_input(&areas)?, &source, heart_rate)?;
+    let table = cli::parse_area_table(&cli::read_input(areas)?, &source, args.heart_rate)?;
     let result = engine::reconstruct(&table, &options)?;
     // With method = "robust" the paper's method is not run: not a failure.
     if let Some(reason) = &result.reason
@@ -248,7 +238,7 @@ fn analyze(args: AnalyzeArgs) -> Result<Done> {
     {
         eprintln!("ctaflow: no answer: {reason}");
     }
-    cli::write_json(&result, output.as_deref())?;
+    cli::write_json(&result, args.output.as_deref())?;
     Ok(Done::Analysed(result.verdict))
 }
 

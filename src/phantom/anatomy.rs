@@ -33,7 +33,7 @@ use sha2::{Digest, Sha256};
 use std::path::{Path, PathBuf};
 
 use crate::engine::{AreaTable, InputError};
-use crate::phantom::render::{blur, check, check_hu};
+use crate::phantom::render::{blur, check, check_hu, check_positive, check_sizes};
 use crate::phantom::writer::{self, PhaseTagging, StudySpec, WriteError};
 
 /// Sub-pixel samples of a block of pixels, row-major.
@@ -217,25 +217,12 @@ impl Default for AnatomySpec {
 
 impl AnatomySpec {
     pub fn validate(&self) -> Result<(), InputError> {
-        for (field, v) in [("rows", self.rows), ("columns", self.columns)] {
-            check(
-                (16..=1024).contains(&v),
-                field,
-                format!("must be 16-1024, got {v}"),
-            )?;
-        }
-        let positive = [
+        check_sizes(&[("rows", self.rows), ("columns", self.columns)], 16..=1024)?;
+        check_positive(&[
             ("pixel_spacing_mm", self.pixel_spacing_mm),
             ("slice_spacing_mm", self.slice_spacing_mm),
             ("axis_ratio", self.axis_ratio),
-        ];
-        for (field, v) in positive {
-            check(
-                v.is_finite() && v > 0.0,
-                field,
-                format!("must be positive, got {v}"),
-            )?;
-        }
+        ])?;
         check(
             (1.0..=1.5).contains(&self.axis_ratio),
             "axis_ratio",

@@ -146,6 +146,33 @@ pub(crate) fn check(
     }
 }
 
+/// Each value a finite positive number.
+pub(crate) fn check_positive(values: &[(&str, f64)]) -> Result<(), InputError> {
+    for &(field, v) in values {
+        check(
+            v.is_finite() && v > 0.0,
+            field,
+            format!("must be positive, got {v}"),
+        )?;
+    }
+    Ok(())
+}
+
+/// Each image size (rows, columns) within `range`.
+pub(crate) fn check_sizes(
+    values: &[(&str, u32)],
+    range: std::ops::RangeInclusive<u32>,
+) -> Result<(), InputError> {
+    for &(field, v) in values {
+        check(
+            range.contains(&v),
+            field,
+            format!("must be {}-{}, got {v}", range.start(), range.end()),
+        )?;
+    }
+    Ok(())
+}
+
 /// Each value a CT number of a stored image, -1024 to 3071 HU (NaN is not).
 pub(crate) fn check_hu(values: &[(&str, f64)]) -> Result<(), InputError> {
     for &(field, v) in values {
@@ -160,23 +187,11 @@ pub(crate) fn check_hu(values: &[(&str, f64)]) -> Result<(), InputError> {
 
 impl RenderSpec {
     pub fn validate(&self) -> Result<(), InputError> {
-        for (field, v) in [("rows", self.rows), ("columns", self.columns)] {
-            check(
-                (8..=4096).contains(&v),
-                field,
-                format!("must be 8-4096, got {v}"),
-            )?;
-        }
-        for (field, v) in [
+        check_sizes(&[("rows", self.rows), ("columns", self.columns)], 8..=4096)?;
+        check_positive(&[
             ("pixel_spacing_mm", self.pixel_spacing_mm),
             ("slice_spacing_mm", self.slice_spacing_mm),
-        ] {
-            check(
-                v.is_finite() && v > 0.0,
-                field,
-                format!("must be positive, got {v}"),
-            )?;
-        }
+        ])?;
         check(
             self.tilt_deg.is_finite() && self.tilt_deg.abs() <= 60.0,
             "tilt_deg",

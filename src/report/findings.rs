@@ -36,26 +36,17 @@ pub struct Unit {
     pub meaning: &'static str,
 }
 
-pub const M_PER_S: Unit = Unit {
-    ucum: "m/s",
-    meaning: "meter per second",
-};
-pub const ML: Unit = Unit {
-    ucum: "ml",
-    meaning: "milliliter",
-};
-pub const L_PER_MIN: Unit = Unit {
-    ucum: "l/min",
-    meaning: "liter per minute",
-};
-pub const ML_PER_S: Unit = Unit {
-    ucum: "ml/s",
-    meaning: "milliliter per second",
-};
-pub const ALPHA: Unit = Unit {
-    ucum: "cm3/s2",
-    meaning: "cubic centimeter per square second",
-};
+impl Unit {
+    const fn new(ucum: &'static str, meaning: &'static str) -> Self {
+        Self { ucum, meaning }
+    }
+}
+
+pub const M_PER_S: Unit = Unit::new("m/s", "meter per second");
+pub const ML: Unit = Unit::new("ml", "milliliter");
+pub const L_PER_MIN: Unit = Unit::new("l/min", "liter per minute");
+pub const ML_PER_S: Unit = Unit::new("ml/s", "milliliter per second");
+pub const ALPHA: Unit = Unit::new("cm3/s2", "cubic centimeter per square second");
 
 /// The quantities reported, in the order they are listed.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]

@@ -196,9 +196,9 @@ async fn delivered(store: &Store, id: &str, owner: &str) -> Result<(), StoreErro
     .bind(id)
     .bind(owner)
     .execute(store.pool())
-    .await?;
-    store.changes().note();
-    Ok(())
+    .await
+    .map(|_| store.changes().note())
+    .map_err(StoreError::from)
 }
 
 async fn failed(
@@ -225,9 +225,9 @@ async fn failed(
     .bind(&job.id)
     .bind(owner)
     .execute(store.pool())
-    .await?;
-    store.changes().note();
-    Ok(())
+    .await
+    .map(|_| store.changes().note())
+    .map_err(StoreError::from)
 }
 
 /// Gives a claimed row back without counting the attempt (shutdown).
@@ -240,9 +240,9 @@ async fn release(store: &Store, id: &str, owner: &str) -> Result<(), StoreError>
     .bind(id)
     .bind(owner)
     .execute(store.pool())
-    .await?;
-    store.changes().note();
-    Ok(())
+    .await
+    .map(|_| store.changes().note())
+    .map_err(StoreError::from)
 }
 
 /// Works the outbox until shutdown: one sender per destination, so a slow
