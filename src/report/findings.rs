@@ -201,6 +201,22 @@ fn push(out: &mut Vec<Measurement>, quantity: Quantity, value: Option<f64>, sour
     }
 }
 
+/// The pulse-wave velocity (from cm/s to m/s) and the wall stiffness alpha.
+fn push_stiffness(
+    out: &mut Vec<Measurement>,
+    wave_speed_cm_s: Option<f64>,
+    alpha: Option<f64>,
+    source: Source,
+) {
+    push(
+        out,
+        Quantity::PulseWaveVelocity,
+        wave_speed_cm_s.map(|c| c / 100.0),
+        source,
+    );
+    push(out, Quantity::Alpha, alpha, source);
+}
+
 fn paper(r: &Reconstruction) -> MethodFindings {
     let identified = r.diagnostics.identified;
     let mut m = Vec::new();
@@ -219,13 +235,7 @@ fn paper(r: &Reconstruction) -> MethodFindings {
         } else {
             Source::NotIdentified
         };
-        push(
-            &mut m,
-            Quantity::PulseWaveVelocity,
-            r.wave_speed_cm_s.map(|c| c / 100.0),
-            source,
-        );
-        push(&mut m, Quantity::Alpha, r.alpha_opt, source);
+        push_stiffness(&mut m, r.wave_speed_cm_s, r.alpha_opt, source);
         push(
             &mut m,
             Quantity::StrokeVolume,
@@ -262,13 +272,7 @@ fn robust(r: &Reconstruction) -> Option<MethodFindings> {
         Source::NotIdentified
     };
     let mut m = Vec::new();
-    push(
-        &mut m,
-        Quantity::PulseWaveVelocity,
-        rb.wave_speed_cm_s.map(|c| c / 100.0),
-        speed,
-    );
-    push(&mut m, Quantity::Alpha, rb.alpha, speed);
+    push_stiffness(&mut m, rb.wave_speed_cm_s, rb.alpha, speed);
     // The robust mean flow is always the prior (mean_flow_source), and so
     // are the stroke volume and cardiac output made from it, and the peak,
     // which sits on that mean.

@@ -185,20 +185,28 @@ async fn orphans(store: &Store, names: &[String]) -> Result<u64, StoreError> {
     Ok(failed)
 }
 
+/// Runs an update of a leased delivery row and tells the dashboard's
+/// pollers that something changed.
+async fn end_lease<'q>(
+    store: &Store,
+    update: sqlx::query::Query<'q, sqlx::Any, sqlx::any::AnyArguments>,
+) -> Result<(), StoreError> {
+    update.execute(store.pool()).await?;
+    store.changes().note();
+    Ok(())
+}
+
 async fn delivered(store: &Store, id: &str, owner: &str) -> Result<(), StoreError> {
     let now = now_ms();
-    sqlx::query(
+    let update = sqlx::query(
         "UPDATE report_deliveries SET state = 'delivered', delivered_ms = $1, updated_ms = $2, last_error = NULL, \
          lease_owner = NULL, lease_expires_ms = NULL WHERE id = $3 AND lease_owner = $4 AND state = 'sending'",
     )
     .bind(now)
     .bind(now)
     .bind(id)
-    .bind(owner)
-    .execute(store.pool())
-    .await
-    .map(|_| store.changes().note())
-    .map_err(StoreError::from)
+    .bind(owner);
+    end_lease(store, update).await
 }
 
 async fn failed(
@@ -214,7 +222,7 @@ async fn failed(
     } else {
         "pending"
     };
-    sqlx::query(
+    let update = sqlx::query(
         "UPDATE report_deliveries SET state = $1, last_error = $2, next_attempt_ms = $3, updated_ms = $4, \
          lease_owner = NULL, lease_expires_ms = NULL WHERE id = $5 AND lease_owner = $6 AND state = 'sending'",
     )
@@ -223,26 +231,20 @@ async fn failed(
     .bind(now + retry_in.as_millis() as i64)
     .bind(now)
     .bind(&job.id)
-    .bind(owner)
-    .execute(store.pool())
-    .await
-    .map(|_| store.changes().note())
-    .map_err(StoreError::from)
+    .bind(owner);
+    end_lease(store, update).await
 }
 
 /// Gives a claimed row back without counting the attempt (shutdown).
 async fn release(store: &Store, id: &str, owner: &str) -> Result<(), StoreError> {
-    sqlx::query(
+    let update = sqlx::query(
         "UPDATE report_deliveries SET state = 'pending', attempts = CASE WHEN attempts > 0 THEN attempts - 1 ELSE 0 END, updated_ms = $1, \
          lease_owner = NULL, lease_expires_ms = NULL WHERE id = $2 AND lease_owner = $3 AND state = 'sending'",
     )
     .bind(now_ms())
     .bind(id)
-    .bind(owner)
-    .execute(store.pool())
-    .await
-    .map(|_| store.changes().note())
-    .map_err(StoreError::from)
+    .bind(owner);
+    end_lease(store, update).await
 }
 
 /// Works the outbox until shutdown: one sender per destination, so a slow
