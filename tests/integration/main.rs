@@ -17,6 +17,7 @@ mod engine;
 mod errormodel;
 mod fuzz;
 mod hardening;
+mod house;
 mod imaging;
 mod information;
 mod openapi;
