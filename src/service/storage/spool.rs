@@ -30,10 +30,6 @@ pub fn write_spool(dir: &Path, bytes: &[u8]) -> std::io::Result<Spooled> {
     Ok(Spooled {
         file,
         len: bytes.len() as u64,
-        sha256: hex(&Sha256::digest(bytes)),
+        sha256: hex::encode(Sha256::digest(bytes)),
     })
-}
-
-pub fn hex(digest: &[u8]) -> String {
-    hex::encode(digest)
 }

@@ -16,7 +16,7 @@ use tokio::io::AsyncWriteExt;
 use crate::service::multipart::MultipartError;
 use crate::service::storage::archive::{Archive, FileReport};
 use crate::service::storage::arrivals::Transfer;
-use crate::service::storage::spool::{Received, Spooled, hex};
+use crate::service::storage::spool::{Received, Spooled};
 
 /// A body stream that hands out one chunk per poll and then yields to the
 /// runtime: a reader that buffers whatever is ready (multer does) then
@@ -174,7 +174,7 @@ where
     Ok(Spooled {
         file,
         len,
-        sha256: hex(&hasher.finalize()),
+        sha256: hex::encode(hasher.finalize()),
     })
 }
 
@@ -286,7 +286,7 @@ pub fn extract<R: std::io::Read + std::io::Seek>(
         Ok(Spooled {
             file,
             len: out.len,
-            sha256: hex(&out.hasher.finalize()),
+            sha256: hex::encode(out.hasher.finalize()),
         })
     })();
     match result {
