@@ -458,6 +458,30 @@ fn widen_for_errors(res: &mut Residual, lik: &mut Likelihood, model_error: f64) 
     }
 }
 
+/// The widened likelihood over the whole grid where its interval runs
+/// off the piece of it searched so far: a refit searches only around the
+/// white interval (see [`near`]), which the errors' widening can leave.
+fn whole_grid_if_open(res: &mut Residual, lik: &mut Likelihood, grid: &[f64]) {
+    let open = lik.eta_lo.is_none() || lik.eta_hi.is_none();
+    if !open || lik.grid.len() >= grid.len() {
+        return;
+    }
+    lik.r_grid = grid.iter().map(|&e| res.eval(e)).collect();
+    lik.grid = grid.to_vec();
+    // Walk out from the grid point nearest the estimate, not from another basin.
+    lik.i_min = lik
+        .grid
+        .iter()
+        .enumerate()
+        .min_by(|a, b| {
+            (a.1 - lik.eta_hat)
+                .abs()
+                .total_cmp(&(b.1 - lik.eta_hat).abs())
+        })
+        .map_or(0, |(i, _)| i);
+    wave::find_edges(res, lik);
+}
+
 /// What the reader must be told about the wave speed's estimate.
 fn warnings(
     phi: f64,
@@ -585,6 +609,7 @@ pub fn estimate(
     let mut lik = lik;
     out.correction = correction;
     let widening = widen_for_errors(&mut res, &mut lik, options.wave_speed_model_error);
+    whole_grid_if_open(&mut res, &mut lik, &grid);
     out.birge_ratio = widening.birge;
     out.correlation_samples = widening.tau;
     out.noise_cm2 = widening.sigma;
