@@ -15,7 +15,6 @@ use crate::engine::window::{self, WindowShape};
 /// A published physiological inflow (upper thoracic aorta, Boileau et al.
 /// 2015 benchmark, as distributed with openBF, Apache-2.0): time (s) and
 /// flow (m³/s) over one cycle of 0.955 s, mean 103 ml/s.
-const PHYSIOLOGICAL_INFLOW: &str = include_str!("../../assets/boileau2015_uta_inlet.dat");
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
@@ -175,23 +174,9 @@ impl PhantomSpec {
                 ],
             },
             InflowShape::Physiological => {
-                let (t, q): (Vec<f64>, Vec<f64>) = PHYSIOLOGICAL_INFLOW
-                    .lines()
-                    .filter_map(|l| {
-                        let mut it = l.split_whitespace().map(str::parse::<f64>);
-                        Some((it.next()?.ok()?, it.next()?.ok()? * 1e6))
-                    })
-                    .unzip();
-                let (t_end, period) = (0.955, 60.0 / self.heart_rate_bpm);
-                // Drop a sample repeating t = 0 a period later; rescale time and mean.
-                let keep: Vec<usize> = (0..t.len())
-                    .filter(|&i| t[i] < t_end * (1.0 - 1e-9))
-                    .collect();
-                let mean = keep.iter().map(|&i| q[i]).sum::<f64>() / keep.len() as f64;
-                Inflow::Samples {
-                    t_s: keep.iter().map(|&i| t[i] * period / t_end).collect(),
-                    flow_cm3_s: keep.iter().map(|&i| q[i] * m / mean).collect(),
-                }
+                let (t_s, flow_cm3_s) =
+                    crate::reference::physiological_inflow(self.heart_rate_bpm, m);
+                Inflow::Samples { t_s, flow_cm3_s }
             }
         }
     }
