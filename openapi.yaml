@@ -41,6 +41,10 @@ tags:
       PDF of a finished study analysis, and their deliveries to the configured destinations.
   - name: dashboard
     description: The web dashboard's page and assets.
+  - name: plan
+    description: >-
+      Before the scan: the precision a CT protocol will give on a model vessel (the robust
+      method's own precision under the area errors such images carry).
 paths:
   /:
     get:
@@ -153,6 +157,55 @@ paths:
           $ref: '#/components/responses/InternalError'
         '503':
           $ref: '#/components/responses/StoreUnavailable'
+  /v1/plan:
+    post:
+      tags: [plan]
+      operationId: planProtocol
+      summary: What accuracy a CT protocol will give, before the scan
+      description: >-
+        Puts the protocol on the model vessel (a 4 cm² descending aorta carrying 80 cm³/s with
+        the published physiological inflow, reflection 0.5) and evaluates the robust method's
+        precision on its noise-free table under the area errors the protocol's images will
+        state, times the efficiency measured against rendered studies: the expected SD of the
+        wave speed and of the pulsatile flow, the floor of what the phases cannot hold, the
+        probability of a "measured" verdict, the shortest segment and the fewest phases that
+        reach 90 %, and the single change that helps most. The same as `ctaflow plan --json`.
+        Takes about 0.2 s for one wave speed, up to a second for a range.
+      requestBody:
+        required: true
+        content:
+          application/json:
+            schema:
+              $ref: '#/components/schemas/Protocol'
+      responses:
+        '200':
+          description: The plan.
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/Plan'
+        '400':
+          $ref: '#/components/responses/BadRequest'
+        '401':
+          $ref: '#/components/responses/Unauthorized'
+        '408':
+          $ref: '#/components/responses/RequestTimeout'
+        '413':
+          description: The body exceeds 16 KiB.
+          content:
+            application/problem+json:
+              schema:
+                $ref: '#/components/schemas/Problem'
+        '422':
+          description: >-
+            A value no scanner has (the problem's `field` names it, e.g. `phases`), or a
+            document of the wrong shape.
+          content:
+            application/problem+json:
+              schema:
+                $ref: '#/components/schemas/Problem'
+        '500':
+          $ref: '#/components/responses/InternalError'
   /v1/analyses:
     get:
       tags: [analyses]
@@ -1706,6 +1759,180 @@ components:
           schema:
             $ref: '#/components/schemas/Problem'
   schemas:
+    Protocol:
+      type: object
+      description: A CT protocol to plan (`ctaflow plan`'s flags, snake_case).
+      additionalProperties: false
+      required: [length_cm, phases, temporal_window_s, noise_hu]
+      properties:
+        length_cm:
+          type: number
+          minimum: 2
+          maximum: 40
+          description: Segment of descending aorta covered, cm.
+        phases:
+          type: integer
+          minimum: 6
+          maximum: 100
+          description: Cardiac phases reconstructed over the R-R interval.
+        temporal_window_s:
+          type: number
+          minimum: 0
+          maximum: 0.5
+          description: >-
+            The scanner's temporal window (full width at half maximum), s; less than half the
+            cardiac cycle.
+        slice_thickness_mm:
+          type: number
+          minimum: 0.25
+          maximum: 10
+          default: 1
+        slice_spacing_mm:
+          type: number
+          minimum: 0.25
+          maximum: 10
+          default: 1
+        pixel_mm:
+          type: number
+          minimum: 0.1
+          maximum: 3
+          default: 0.7
+        noise_hu:
+          type: number
+          minimum: 0
+          maximum: 500
+          description: Image noise in the aorta (standard deviation per pixel), HU.
+        heart_rate_bpm:
+          type: number
+          minimum: 30
+          maximum: 200
+          default: 60
+        wave_speed_m_s:
+          description: One wave speed, or a range [low, high] planned at five speeds across it.
+          default: [4, 12]
+          oneOf:
+            - type: number
+              minimum: 1
+              maximum: 50
+            - type: array
+              items:
+                type: number
+                minimum: 1
+                maximum: 50
+              minItems: 2
+              maxItems: 2
+        lumen_hu:
+          type: number
+          minimum: 100
+          maximum: 1500
+          default: 350
+          description: Contrast in the lumen, HU.
+    PlanAtWaveSpeed:
+      type: object
+      required: [wave_speed_m_s, wave_speed_sd, pulsatile_flow_sd, probability_measured]
+      properties:
+        wave_speed_m_s:
+          type: number
+        wave_speed_sd:
+          type: number
+          description: Expected standard deviation of the measured wave speed, over it.
+        pulsatile_flow_sd:
+          type: number
+          description: >-
+            Expected standard deviation of the pulsatile inlet flow over its RMS: the wave
+            speed's share (the flow of a wave scales with its speed).
+        probability_measured:
+          type: number
+          minimum: 0
+          maximum: 1
+    Plan:
+      type: object
+      required: [protocol, vessel, errors, resolved_harmonics, floor, at_wave_speed,
+        wave_speed_sd, pulsatile_flow_sd, probability_measured, shortest_segment_cm,
+        fewest_phases, best_change, efficiency, summary]
+      properties:
+        protocol:
+          $ref: '#/components/schemas/Protocol'
+        vessel:
+          type: object
+          description: The model vessel the figures are for.
+          required: [mean_area_cm2, mean_flow_cm3_s, reflection, outlet_beyond, psf_sigma_mm, wall_hu]
+          properties:
+            mean_area_cm2: {type: number}
+            mean_flow_cm3_s: {type: number}
+            reflection: {type: number}
+            outlet_beyond:
+              type: number
+              description: The reflecting outlet's distance beyond the segment over its length.
+            psf_sigma_mm: {type: number}
+            wall_hu: {type: number}
+        errors:
+          type: object
+          description: The area errors the study's table will state.
+          required: [slice_sd_cm2, area_error_sd_cm2, error_correlation_mm]
+          properties:
+            slice_sd_cm2:
+              type: number
+              description: One phase's area error on one slice, cm².
+            area_error_sd_cm2:
+              type: number
+              description: Per table position after the wall smoother, cm².
+            error_correlation_mm:
+              type: number
+        resolved_harmonics:
+          type: integer
+          description: Harmonics the phases resolve and the window passes.
+        floor:
+          type: number
+          description: >-
+            F: the share of the pulsatile inflow (RMS) above the resolved harmonics, which no
+            analysis of this protocol can hold.
+        at_wave_speed:
+          type: array
+          items:
+            $ref: '#/components/schemas/PlanAtWaveSpeed'
+        wave_speed_sd:
+          type: number
+          description: The worst over the wave speeds planned for.
+        pulsatile_flow_sd:
+          type: number
+        probability_measured:
+          type: number
+          minimum: 0
+          maximum: 1
+        shortest_segment_cm:
+          type: [number, 'null']
+          description: >-
+            The shortest segment (whole cm) at which the worst wave speed is measured with
+            probability 90 %, the rest unchanged; null when none up to 40 cm.
+        fewest_phases:
+          type: [integer, 'null']
+          description: The fewest phases that reach it; null when none up to 40.
+        best_change:
+          description: The single change that lowers the worst SD most (null when none does).
+          oneOf:
+            - type: 'null'
+            - type: object
+              required: [field, from, to, description, wave_speed_sd_before, wave_speed_sd_after,
+                probability_measured_after]
+              properties:
+                field:
+                  type: string
+                  enum: [phases, length_cm, noise_hu, temporal_window_s, slice_mm]
+                from: {type: number}
+                to: {type: number}
+                description:
+                  type: string
+                  description: In words, e.g. "20 phases instead of 10".
+                wave_speed_sd_before: {type: number}
+                wave_speed_sd_after: {type: number}
+                probability_measured_after: {type: number}
+        efficiency:
+          type: number
+          description: The measured efficiency the bound is scaled by (SD over the bound).
+        summary:
+          type: string
+          description: The plan in words.
     QidoUidValue:
       type: string
       description: A UID or a list of UIDs separated by `,` or `\` (no wildcards).

@@ -321,3 +321,55 @@ pub fn parse_point(text: &str) -> std::result::Result<[f64; 3], PointError> {
         .map_err(|_| PointError::NotNumbers(text.to_owned()))?;
     <[f64; 3]>::try_from(v.as_slice()).map_err(|_| PointError::NotThree(text.to_owned()))
 }
+
+/// `--wave-speed`: one speed (`5`) or a range (`4-12`), m/s.
+pub fn parse_wave_speeds(s: &str) -> Result<crate::plan::WaveSpeeds, String> {
+    let number = |v: &str| {
+        v.trim()
+            .parse::<f64>()
+            .map_err(|_| format!("{v:?} is not a wave speed in m/s (give 5, or a range 4-12)"))
+    };
+    match s.split_once('-') {
+        Some((a, b)) => Ok(crate::plan::WaveSpeeds::Range([number(a)?, number(b)?])),
+        None => number(s).map(crate::plan::WaveSpeeds::One),
+    }
+}
+
+/// A planner's refusal, naming the command-line flag of the field.
+pub fn plan_error(e: crate::plan::PlanError) -> anyhow::Error {
+    match e {
+        crate::plan::PlanError::Input(i) => {
+            let flag = match i.field.as_str() {
+                "heart_rate_bpm" => "heart-rate".to_owned(),
+                "wave_speed_m_s" => "wave-speed".to_owned(),
+                f => f.replace('_', "-"),
+            };
+            anyhow::anyhow!("--{flag}: {}", i.message)
+        }
+        other => anyhow::anyhow!(other),
+    }
+}
+
+/// The plan as a person reads it at a terminal.
+pub fn plan_text(plan: &crate::plan::Plan) -> String {
+    let mut out = plan.summary.clone();
+    out.push_str("\n\nwave speed   SD of c   SD of pulsatile flow   P(measured)\n");
+    for a in &plan.at_wave_speed {
+        out.push_str(&format!(
+            "{:>6.1} m/s   {:>6.1} %   {:>20.1} %   {:>10.0} %\n",
+            a.wave_speed_m_s,
+            100.0 * a.wave_speed_sd,
+            100.0 * a.pulsatile_flow_sd,
+            100.0 * a.probability_measured
+        ));
+    }
+    out.push_str(&format!(
+        "\nareas: {:.4} cm² per slice and phase, {:.4} cm² per position, correlated over {:.0} mm; floor F {:.1} % above harmonic {}",
+        plan.errors.slice_sd_cm2,
+        plan.errors.area_error_sd_cm2,
+        plan.errors.error_correlation_mm,
+        100.0 * plan.floor,
+        plan.resolved_harmonics
+    ));
+    out
+}

@@ -49,6 +49,44 @@ enum Command {
     /// seed point (the centerline at the heart end, inside the lumen) and
     /// the centerline's direction, in patient coordinates (LPS, mm).
     Phantom(PhantomArgs),
+    /// Before the scan: the precision a CT protocol will give (the robust
+    /// method's on a model vessel with the published inflow), the chance of
+    /// a "measured" verdict, and which single change helps most.
+    Plan(PlanArgs),
+}
+
+// The arguments of `ctaflow plan` (its help is the variant's).
+#[derive(clap::Args)]
+struct PlanArgs {
+    /// Segment of descending aorta covered, cm.
+    #[arg(long, value_name = "CM")]
+    length_cm: f64,
+    /// Cardiac phases reconstructed over the R-R interval.
+    #[arg(long)]
+    phases: usize,
+    /// The scanner's temporal window (full width at half maximum), s.
+    #[arg(long, value_name = "S")]
+    temporal_window_s: f64,
+    #[arg(long, value_name = "MM", default_value_t = 1.0)]
+    slice_thickness_mm: f64,
+    #[arg(long, value_name = "MM", default_value_t = 1.0)]
+    slice_spacing_mm: f64,
+    #[arg(long, value_name = "MM", default_value_t = 0.7)]
+    pixel_mm: f64,
+    /// Image noise in the aorta (standard deviation per pixel), HU.
+    #[arg(long, value_name = "HU")]
+    noise_hu: f64,
+    #[arg(long, value_name = "BPM", default_value_t = 60.0)]
+    heart_rate: f64,
+    /// Wave speed to plan for, m/s: one (5) or a range (4-12).
+    #[arg(long, value_name = "M_S", default_value = "4-12", value_parser = cli::parse_wave_speeds)]
+    wave_speed: ctaflow::plan::WaveSpeeds,
+    /// Contrast in the lumen, HU.
+    #[arg(long, value_name = "HU", default_value_t = 350.0)]
+    lumen_hu: f64,
+    /// Print the plan as JSON (the body of POST /v1/plan's answer).
+    #[arg(long)]
+    json: bool,
 }
 
 // The arguments of `ctaflow analyze` (its help is the variant's).
@@ -194,7 +232,29 @@ fn run(cli: Cli) -> Result<Done> {
         }
         Command::Analyze(args) => analyze(args),
         Command::Phantom(args) => phantom(args),
+        Command::Plan(args) => plan(args).map(|()| Done::Quiet),
     }
+}
+
+fn plan(args: PlanArgs) -> Result<()> {
+    let protocol = ctaflow::plan::Protocol {
+        length_cm: args.length_cm,
+        phases: args.phases,
+        temporal_window_s: args.temporal_window_s,
+        slice_thickness_mm: args.slice_thickness_mm,
+        slice_spacing_mm: args.slice_spacing_mm,
+        pixel_mm: args.pixel_mm,
+        noise_hu: args.noise_hu,
+        heart_rate_bpm: args.heart_rate,
+        wave_speed_m_s: args.wave_speed,
+        lumen_hu: args.lumen_hu,
+    };
+    let plan = ctaflow::plan::plan(&protocol).map_err(cli::plan_error)?;
+    if args.json {
+        return cli::write_json(&plan, None);
+    }
+    println!("{}", cli::plan_text(&plan));
+    Ok(())
 }
 
 fn analyze(args: AnalyzeArgs) -> Result<Done> {

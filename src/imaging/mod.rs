@@ -27,6 +27,8 @@ mod surface;
 mod track;
 pub mod volume;
 
+pub use surface::ERROR_CORRELATION_SLICES;
+
 pub use instance::{
     FrameMeta, ImageMeta, InstanceError, InstanceMeta, read_instance, read_instance_bytes,
     read_instance_header,

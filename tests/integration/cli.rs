@@ -405,3 +405,58 @@ fn phantom_anatomy_renders_a_study_that_analyze_measures() {
         assert!(err.contains(named), "{bad}: {err}");
     }
 }
+
+/// `ctaflow plan` with the protocol of a new user's first study answers
+/// with the fields openapi.yaml names (checked against its Plan schema),
+/// the figures in range; bad values are refused naming the flag.
+#[test]
+fn plan_answers_for_a_protocol_and_refuses_bad_flags_by_name() {
+    let args = [
+        "plan",
+        "--length-cm",
+        "25",
+        "--phases",
+        "10",
+        "--temporal-window-s",
+        "0.15",
+        "--slice-thickness-mm",
+        "1",
+        "--slice-spacing-mm",
+        "1",
+        "--pixel-mm",
+        "0.7",
+        "--noise-hu",
+        "20",
+        "--heart-rate",
+        "60",
+        "--wave-speed",
+        "5",
+    ];
+    let out = bin().args(args).arg("--json").output().unwrap();
+    assert_succeeds(&out);
+    let plan: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    crate::support::openapi::check_schema("Plan", &plan);
+    let sd = plan["wave_speed_sd"].as_f64().unwrap();
+    let p = plan["probability_measured"].as_f64().unwrap();
+    assert!(sd > 0.0 && sd < 1.0 && (0.0..=1.0).contains(&p), "{plan}");
+    assert_eq!(plan["at_wave_speed"].as_array().unwrap().len(), 1);
+    assert_eq!(plan["resolved_harmonics"], 4);
+    let text = bin().args(args).output().unwrap();
+    assert_succeeds(&text);
+    assert!(String::from_utf8_lossy(&text.stdout).contains("called measured with probability"));
+    for (flag, value) in [
+        ("--phases", "3"),
+        ("--length-cm", "100"),
+        ("--noise-hu", "-5"),
+        ("--temporal-window-s", "0.9"),
+        ("--heart-rate", "500"),
+        ("--wave-speed", "12-4"),
+        ("--wave-speed", "fast"),
+    ] {
+        let mut a: Vec<&str> = args.to_vec();
+        let i = a.iter().position(|x| *x == flag).unwrap();
+        a[i + 1] = value;
+        let out = bin().args(&a).output().unwrap();
+        assert_fails(&out, flag);
+    }
+}

@@ -506,3 +506,62 @@ fn text_logs_to_a_pipe_have_no_colour_codes() {
 async fn the_same_analysis_posted_twice_is_queued_once() {
     scenarios::service::posted_twice_on(None).await;
 }
+
+/// POST /v1/plan answers what `ctaflow plan --json` prints for the same
+/// protocol (JSON fields as the flags, snake_case), and refuses a value no
+/// scanner has with 422 naming the field.
+#[tokio::test]
+async fn the_planner_answers_over_http_as_on_the_command_line() {
+    let app = App::start(&["--workers", "1"]);
+    let protocol = json!({
+        "length_cm": 25, "phases": 10, "temporal_window_s": 0.15,
+        "slice_thickness_mm": 1, "slice_spacing_mm": 1, "pixel_mm": 0.7,
+        "noise_hu": 20, "heart_rate_bpm": 60, "wave_speed_m_s": 5
+    });
+    let body = serde_json::to_vec(&protocol).unwrap();
+    let r = app
+        .send(
+            Method::POST,
+            "/v1/plan",
+            &[],
+            "",
+            Some(("application/json", body)),
+            None,
+        )
+        .await;
+    assert_eq!(r.status, 200, "{}", r.text);
+    let cli = std::process::Command::new(env!("CARGO_BIN_EXE_ctaflow"))
+        .args([
+            "plan",
+            "--length-cm",
+            "25",
+            "--phases",
+            "10",
+            "--temporal-window-s",
+            "0.15",
+            "--noise-hu",
+            "20",
+            "--wave-speed",
+            "5",
+            "--json",
+        ])
+        .output()
+        .unwrap();
+    assert!(cli.status.success());
+    let printed: Value = serde_json::from_slice(&cli.stdout).unwrap();
+    assert_eq!(r.json(), printed);
+    let mut bad = protocol.clone();
+    bad["phases"] = json!(2);
+    let r = app
+        .send(
+            Method::POST,
+            "/v1/plan",
+            &[],
+            "",
+            Some(("application/json", serde_json::to_vec(&bad).unwrap())),
+            None,
+        )
+        .await;
+    assert_eq!(r.status, 422, "{}", r.text);
+    assert_eq!(r.json()["field"], "phases");
+}

@@ -12,9 +12,11 @@ mod estimator;
 pub(crate) mod flow;
 mod model;
 mod nonlinear;
+pub mod precision;
 mod pulsatile;
 pub mod speed;
 mod tail;
 mod wave;
 
 pub use estimator::{estimate, harmonics, unavailable, validate};
+pub use model::{Harmonics, WaveModel};

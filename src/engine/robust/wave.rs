@@ -327,10 +327,16 @@ struct BinScore {
 }
 
 fn bin_scores(res: &mut Residual, lik: &Likelihood, full: bool) -> Vec<BinScore> {
+    let top = lik.grid.last().copied().unwrap_or(1.0);
+    bin_scores_at(res, lik.eta_hat, top, full)
+}
+
+/// The bins' scores at any η (`top`: the grid's slowest η, which sets the
+/// difference step near η = 0).
+fn bin_scores_at(res: &mut Residual, e: f64, top: f64, full: bool) -> Vec<BinScore> {
     let h = res.h;
     let k_max = res.harmonics();
-    let e = lik.eta_hat;
-    let d = 1e-4 * e.abs().max(1e-3 * lik.grid.last().copied().unwrap_or(1.0));
+    let d = 1e-4 * e.abs().max(1e-3 * top);
     let (b0, bp, bm) = (
         res.basis_at(e, k_max),
         res.basis_at(e + d, k_max),
@@ -503,6 +509,27 @@ pub fn error_scale(
         widen,
         tau,
     })
+}
+
+/// The variance of the least-squares η̂ at `eta` when the areas err with
+/// covariance s² Σ₀ per phase (`errors` the shape, `s2` the scale):
+/// Var η̂ = (s²/2N) Σ_k D_kᴴ Σ₀ D_k / (Σ_k |D_k|²)², the sandwich the
+/// interval is scaled by (see [`error_scale`]), evaluated on the data
+/// the residual holds (noise-free data at the truth give the variance
+/// the estimator will have). None without a direction in η.
+pub fn eta_variance(
+    res: &mut Residual,
+    eta: f64,
+    top: f64,
+    errors: &AreaErrors,
+    s2: f64,
+) -> Option<f64> {
+    let n = res.h.phases as f64;
+    let scores = bin_scores_at(res, eta, top, true);
+    let d2: f64 = scores.iter().map(|b| b.d2).sum();
+    let w: f64 = scores.iter().map(|b| errors.quadratic(&b.d)).sum();
+    let var = s2 * w / (2.0 * n * d2 * d2);
+    (var > 0.0 && var.is_finite()).then_some(var)
 }
 
 /// The residual's integrated correlation time along the segment, in

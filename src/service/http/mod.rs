@@ -7,6 +7,7 @@ pub(crate) mod auth;
 pub(crate) mod health;
 pub(crate) mod limits;
 pub(crate) mod listen;
+pub(crate) mod plan;
 pub(crate) mod reports;
 pub(crate) mod result_cache;
 pub(crate) mod routes;
@@ -52,6 +53,7 @@ fn public() -> Routes {
 fn protected() -> Routes {
     Routes::new()
         .add("/metrics", &[Method::GET], get(health::metrics))
+        .add("/v1/plan", &[Method::POST], post(plan::create))
         .add(
             "/v1/analyses",
             &[Method::GET, Method::POST],

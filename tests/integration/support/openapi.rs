@@ -70,3 +70,19 @@ pub fn check_response(method: &str, template: &str, r: &Response) {
         r.status
     );
 }
+
+/// Checks `instance` against the named schema of openapi.yaml's components
+/// (for documents the command line writes, as the API answers them).
+pub fn check_schema(name: &str, instance: &Value) {
+    let schema = json!({
+        "allOf": [{"$ref": format!("#/components/schemas/{name}")}],
+        "components": spec()["components"].clone()
+    });
+    let validator = jsonschema::validator_for(&schema).expect("schema compiles");
+    let errors: Vec<String> = validator
+        .iter_errors(instance)
+        .take(5)
+        .map(|e| format!("{} at {}", e, e.instance_path()))
+        .collect();
+    assert!(errors.is_empty(), "does not match {name}: {errors:#?}");
+}
