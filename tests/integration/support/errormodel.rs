@@ -30,6 +30,9 @@ pub struct Scene {
     pub anatomy: Anatomy,
     pub phantom: &'static ctaflow::phantom::tube::Phantom,
     pub clean: Vec<Vec<f32>>,
+    /// The temporal window the phases were rendered through, s: what a
+    /// study's timing tags would tell the analysis.
+    pub window_s: f64,
 }
 
 impl Scene {
@@ -64,6 +67,7 @@ impl Scene {
                 anatomy,
                 phantom,
                 clean,
+                window_s,
             };
         }
         let clean: Vec<Vec<f32>> = std::thread::scope(|s| {
@@ -104,10 +108,12 @@ impl Scene {
             anatomy,
             phantom,
             clean,
+            window_s,
         }
     }
 
-    /// The scene with the noise of `seed` (0: none), segmented with defaults.
+    /// The scene with the noise of `seed` (0: none), segmented with defaults;
+    /// its table states the window (as a study's timing tags would).
     pub fn measure(
         &self,
         seed: u64,
@@ -131,7 +137,13 @@ impl Scene {
                 })
                 .collect())
         };
-        crate::support::appearance::measure_anatomy_with(a, &SegmentRequest::default(), &mut load)
+        let mut m = crate::support::appearance::measure_anatomy_with(
+            a,
+            &SegmentRequest::default(),
+            &mut load,
+        )?;
+        m.areas.temporal_window_s = Some(self.window_s);
+        Ok(m)
     }
 }
 

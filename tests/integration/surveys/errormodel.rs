@@ -73,7 +73,8 @@ fn error_structure() {
 ///
 /// Run: `cargo test --release --test integration surveys::errormodel::calibration -- --ignored --nocapture`.
 /// Knobs (environment): DRAWS (noise seeds per setting, 30), SETTINGS=i,j (some
-/// settings only), SCENE_CACHE=dir (keeps renderings between runs).
+/// settings only), SCENE_CACHE=dir (keeps renderings between runs),
+/// TABLE_DIR=dir (keeps each draw's area table as `{setting}-{seed}.json`).
 #[test]
 #[ignore = "survey: cargo test --release --test integration surveys::errormodel::calibration -- --ignored --nocapture"]
 fn calibration() {
@@ -90,7 +91,9 @@ fn calibration() {
         let t0 = std::time::Instant::now();
         let scene = Scene::new(&s.spec, p, s.phases, s.window_s);
         eprintln!("{}: rendered in {:?}", s.name, t0.elapsed());
-        let d: Vec<Draw> = (1..=draws).map(|seed| run_draw(&scene, seed)).collect();
+        let d: Vec<Draw> = (1..=draws)
+            .map(|seed| run_draw(&scene, seed, &format!("{i}-{seed}")))
+            .collect();
         for (seed, x) in d.iter().enumerate() {
             eprintln!("  seed {}: {x:?}", seed + 1);
         }
@@ -422,9 +425,16 @@ fn survey_settings() -> Vec<Setting> {
     ]
 }
 
-pub fn run_draw(scene: &Scene, seed: u64) -> Draw {
+/// One noise draw of `scene`, segmented and analysed; with TABLE_DIR set,
+/// its area table is kept there as `{tag}.json` (for `ctaflow analyze --areas`).
+pub fn run_draw(scene: &Scene, seed: u64, tag: &str) -> Draw {
     let truth = scene.phantom.truth.wave_speed_cm_s;
     let m = scene.measure(seed).expect("measure");
+    if let Ok(dir) = std::env::var("TABLE_DIR") {
+        let path = std::path::Path::new(&dir).join(format!("{tag}.json"));
+        let json = serde_json::to_vec(&m.areas).expect("table as JSON");
+        std::fs::write(&path, json).expect("write the table");
+    }
     let stated = m.areas.area_error_sd_cm2.as_ref().map_or(f64::NAN, |s| {
         (s.iter().map(|v| v * v).sum::<f64>() / s.len() as f64).sqrt()
     });

@@ -16,5 +16,6 @@
 mod appearance;
 mod errormodel;
 mod information;
+mod plan;
 mod robust;
 mod windowed;
