@@ -170,7 +170,7 @@ paths:
         wave speed and of the pulsatile flow, the floor of what the phases cannot hold, the
         probability of a "measured" verdict, the shortest segment and the fewest phases that
         reach 90 %, and the single change that helps most. The same as `ctaflow plan --json`.
-        Takes about 0.2 s for one wave speed, up to a second for a range.
+        Takes about 0.2 s for one wave speed, about a second for a range.
       requestBody:
         required: true
         content:

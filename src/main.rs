@@ -1,3 +1,4 @@
+use std::io::Write;
 use std::path::PathBuf;
 use std::process::ExitCode;
 
@@ -253,8 +254,8 @@ fn plan(args: PlanArgs) -> Result<()> {
     if args.json {
         return cli::write_json(&plan, None);
     }
-    println!("{}", cli::plan_text(&plan));
-    Ok(())
+    let mut out = std::io::stdout().lock();
+    writeln!(out, "{}", cli::plan_text(&plan)).context("cannot write the plan to standard output")
 }
 
 fn analyze(args: AnalyzeArgs) -> Result<Done> {

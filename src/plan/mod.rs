@@ -17,10 +17,13 @@ use crate::engine::robust::precision;
 use crate::engine::robust::{self, WaveModel};
 
 /// The robust method's measured efficiency: the spread of its wave speed
-/// over rendered studies against the bound, with segmentation and model
-/// errors the bound does not carry. Measured by
-/// `cargo test --release --test integration surveys::plan -- --ignored --nocapture`.
-pub const EFFICIENCY: f64 = 1.0;
+/// over rendered studies of the anatomical phantom against the bound
+/// (1.62, 1.24 and 1.54 on three protocols: the image path's errors beyond
+/// the stated covariance, the segment's ends, misfit), the median taken.
+/// Measured by
+/// `cargo test --release --test integration surveys::plan -- --ignored --nocapture`
+/// (docs/validation.md, "The protocol planner").
+pub const EFFICIENCY: f64 = 1.5;
 
 /// The probability of "measured" a protocol should reach.
 pub const TARGET_PROBABILITY: f64 = 0.9;
@@ -224,7 +227,9 @@ pub struct Plan {
     /// the rest of the protocol unchanged; None when none up to 40.
     pub shortest_segment_cm: Option<f64>,
     pub fewest_phases: Option<usize>,
-    /// The single change that lowers the worst SD most.
+    /// The single change that lowers the worst SD most (asked, as the
+    /// shortest segment and the fewest phases, at the wave speed the
+    /// protocol serves worst).
     pub best_change: Option<Change>,
     pub efficiency: f64,
     pub summary: String,
@@ -294,11 +299,22 @@ pub fn plan(p: &Protocol) -> Result<Plan, PlanError> {
     let window = vessel::window_of(&s);
     let resolved = window.highest_resolved((p.phases - 1) / 2);
     let (at_wave_speed, sd, flow_sd, prob) = worst(p).ok_or(PlanError::NoInformation)?;
+    // The searches ask at the wave speed the protocol serves worst (the
+    // least likely measured): a change that serves it serves the others.
+    let mut hardest = p.clone();
+    if let Some(a) = at_wave_speed.iter().min_by(|a, b| {
+        a.probability_measured
+            .total_cmp(&b.probability_measured)
+            .then(b.wave_speed_sd.total_cmp(&a.wave_speed_sd))
+    }) {
+        hardest.wave_speed_m_s = WaveSpeeds::One(a.wave_speed_m_s);
+    }
     let shortest = (2..=40)
         .map(f64::from)
-        .find(|&l| probability_with(p, |q| q.length_cm = l) >= TARGET_PROBABILITY);
-    let fewest = (6..=40).find(|&n| probability_with(p, |q| q.phases = n) >= TARGET_PROBABILITY);
-    let best_change = best_change(p, sd);
+        .find(|&l| probability_with(&hardest, |q| q.length_cm = l) >= TARGET_PROBABILITY);
+    let fewest =
+        (6..=40).find(|&n| probability_with(&hardest, |q| q.phases = n) >= TARGET_PROBABILITY);
+    let best_change = best_change(&hardest, sd);
     let mut plan = Plan {
         protocol: p.clone(),
         vessel: vessel::VESSEL,
