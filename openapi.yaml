@@ -128,6 +128,8 @@ paths:
     get:
       tags: [operations]
       operationId: getMetrics
+      security:
+        - bearerAuth: [ctaflow.admin]
       summary: Prometheus metrics
       description: >-
         Prometheus text exposition format (version 0.0.4): HTTP request counts and
@@ -147,6 +149,8 @@ paths:
                 ctaflow_analyses{status="succeeded"} 12
         '401':
           $ref: '#/components/responses/Unauthorized'
+        '403':
+          $ref: '#/components/responses/Forbidden'
         '408':
           $ref: '#/components/responses/RequestTimeout'
         '500':
@@ -157,6 +161,8 @@ paths:
     get:
       tags: [analyses]
       operationId: listAnalyses
+      security:
+        - bearerAuth: [ctaflow.read]
       summary: List analyses, newest first
       description: >-
         Pages through analyses in descending id order (ids are UUIDv7, so newest first).
@@ -206,6 +212,8 @@ paths:
                 $ref: '#/components/schemas/Problem'
         '401':
           $ref: '#/components/responses/Unauthorized'
+        '403':
+          $ref: '#/components/responses/Forbidden'
         '408':
           $ref: '#/components/responses/RequestTimeout'
         '500':
@@ -215,6 +223,8 @@ paths:
     post:
       tags: [analyses]
       operationId: createAnalysis
+      security:
+        - bearerAuth: [ctaflow.write]
       summary: Queue an area-table analysis
       description: >-
         Validates the area table and the options with the engine's own rules and queues
@@ -350,6 +360,8 @@ paths:
                 $ref: '#/components/schemas/Problem'
         '401':
           $ref: '#/components/responses/Unauthorized'
+        '403':
+          $ref: '#/components/responses/Forbidden'
         '408':
           $ref: '#/components/responses/RequestTimeout'
         '413':
@@ -391,6 +403,8 @@ paths:
     get:
       tags: [analyses]
       operationId: getAnalysis
+      security:
+        - bearerAuth: [ctaflow.read]
       summary: Read one analysis
       description: >-
         The analysis' status and progress; once it has succeeded, also the engine's
@@ -424,6 +438,8 @@ paths:
           description: Not modified since the ETag given in If-None-Match.
         '401':
           $ref: '#/components/responses/Unauthorized'
+        '403':
+          $ref: '#/components/responses/Forbidden'
         '404':
           $ref: '#/components/responses/NotFound'
         '408':
@@ -435,6 +451,8 @@ paths:
     delete:
       tags: [analyses]
       operationId: deleteAnalysis
+      security:
+        - bearerAuth: [ctaflow.admin]
       summary: Delete an analysis
       description: >-
         Removes the analysis with its result and its report deliveries (pending ones are not
@@ -446,6 +464,8 @@ paths:
           description: Deleted.
         '401':
           $ref: '#/components/responses/Unauthorized'
+        '403':
+          $ref: '#/components/responses/Forbidden'
         '404':
           $ref: '#/components/responses/NotFound'
         '408':
@@ -466,6 +486,8 @@ paths:
     post:
       tags: [analyses]
       operationId: cancelAnalysis
+      security:
+        - bearerAuth: [ctaflow.write]
       summary: Cancel an analysis
       description: >-
         A queued analysis is canceled at once (200). For a running one, cancellation is
@@ -488,6 +510,8 @@ paths:
                 $ref: '#/components/schemas/Analysis'
         '401':
           $ref: '#/components/responses/Unauthorized'
+        '403':
+          $ref: '#/components/responses/Forbidden'
         '404':
           $ref: '#/components/responses/NotFound'
         '408':
@@ -508,6 +532,8 @@ paths:
     get:
       tags: [analyses]
       operationId: getAnalysisCurves
+      security:
+        - bearerAuth: [ctaflow.read]
       summary: Flow curves as CSV
       description: >-
         One row per time sample of one cardiac cycle (t = 0 and t = T both included), with
@@ -531,6 +557,8 @@ paths:
                 0,412.3,405.1,377.9,352.6,0.00021
         '401':
           $ref: '#/components/responses/Unauthorized'
+        '403':
+          $ref: '#/components/responses/Forbidden'
         '404':
           $ref: '#/components/responses/NotFound'
         '408':
@@ -553,6 +581,8 @@ paths:
     get:
       tags: [analyses]
       operationId: getAnalysisFlowField
+      security:
+        - bearerAuth: [ctaflow.read]
       summary: The flow field q(t, x)
       description: >-
         The flow at every time sample and every position of the table, of a succeeded
@@ -567,6 +597,8 @@ paths:
                 $ref: '#/components/schemas/FlowField'
         '401':
           $ref: '#/components/responses/Unauthorized'
+        '403':
+          $ref: '#/components/responses/Forbidden'
         '404':
           $ref: '#/components/responses/NotFound'
         '408':
@@ -589,6 +621,8 @@ paths:
     get:
       tags: [analyses]
       operationId: getAnalysisContours
+      security:
+        - bearerAuth: [ctaflow.read]
       summary: A study analysis' contours
       description: >-
         The segmented lumen contour of every followed slice in every phase, in the slice's
@@ -603,6 +637,8 @@ paths:
                 $ref: '#/components/schemas/Contours'
         '401':
           $ref: '#/components/responses/Unauthorized'
+        '403':
+          $ref: '#/components/responses/Forbidden'
         '404':
           description: No such analysis, or one made from an area table (it has no images).
           content:
@@ -627,6 +663,8 @@ paths:
     get:
       tags: [reports]
       operationId: getAnalysisReportPdf
+      security:
+        - bearerAuth: [ctaflow.read]
       summary: The PDF report of a succeeded analysis
       description: >-
         One A4 page (more if the warnings need it): the verdict and its headline, the key
@@ -648,6 +686,8 @@ paths:
               schema: {type: string, format: binary}
         '401':
           $ref: '#/components/responses/Unauthorized'
+        '403':
+          $ref: '#/components/responses/Forbidden'
         '404':
           $ref: '#/components/responses/NotFound'
         '408':
@@ -668,6 +708,8 @@ paths:
     get:
       tags: [reports]
       operationId: getAnalysisReportSr
+      security:
+        - bearerAuth: [ctaflow.read]
       summary: The DICOM Comprehensive SR of a succeeded study analysis
       description: >-
         A Comprehensive SR (1.2.840.10008.5.1.4.1.1.88.33, Part 10, explicit VR little
@@ -692,6 +734,8 @@ paths:
               schema: {type: string, format: binary}
         '401':
           $ref: '#/components/responses/Unauthorized'
+        '403':
+          $ref: '#/components/responses/Forbidden'
         '404':
           $ref: '#/components/responses/NotFound'
         '408':
@@ -712,6 +756,8 @@ paths:
     get:
       tags: [reports]
       operationId: getAnalysisReportEncapsulatedPdf
+      security:
+        - bearerAuth: [ctaflow.read]
       summary: The PDF report as a DICOM Encapsulated PDF of a succeeded study analysis
       description: >-
         Encapsulated PDF Storage (1.2.840.10008.5.1.4.1.1.104.1, modality DOC) in the source
@@ -730,6 +776,8 @@ paths:
               schema: {type: string, format: binary}
         '401':
           $ref: '#/components/responses/Unauthorized'
+        '403':
+          $ref: '#/components/responses/Forbidden'
         '404':
           $ref: '#/components/responses/NotFound'
         '408':
@@ -750,6 +798,8 @@ paths:
     get:
       tags: [reports]
       operationId: listAnalysisDeliveries
+      security:
+        - bearerAuth: [ctaflow.admin]
       summary: The deliveries of an analysis' reports to the configured destinations
       responses:
         '200':
@@ -760,6 +810,8 @@ paths:
                 $ref: '#/components/schemas/DeliveryList'
         '401':
           $ref: '#/components/responses/Unauthorized'
+        '403':
+          $ref: '#/components/responses/Forbidden'
         '404':
           $ref: '#/components/responses/NotFound'
         '408':
@@ -774,6 +826,8 @@ paths:
     get:
       tags: [analyses]
       operationId: getAnalysisSlice
+      security:
+        - bearerAuth: [ctaflow.read]
       summary: A study analysis' slice with its segmented contour (PNG)
       parameters:
         - name: phase
@@ -796,6 +850,8 @@ paths:
           $ref: '#/components/responses/BadRequest'
         '401':
           $ref: '#/components/responses/Unauthorized'
+        '403':
+          $ref: '#/components/responses/Forbidden'
         '404':
           $ref: '#/components/responses/NotFound'
         '408':
@@ -816,6 +872,8 @@ paths:
     get:
       tags: [analyses]
       operationId: getAnalysisStraightened
+      security:
+        - bearerAuth: [ctaflow.read]
       summary: A study analysis' segment straightened along its centerline, with the measured wall (PNG)
       description: >-
         One phase of the study resampled along the segment's centerline (rows, 0.5 mm apart,
@@ -839,6 +897,8 @@ paths:
           $ref: '#/components/responses/BadRequest'
         '401':
           $ref: '#/components/responses/Unauthorized'
+        '403':
+          $ref: '#/components/responses/Forbidden'
         '404':
           $ref: '#/components/responses/NotFound'
         '408':
@@ -872,6 +932,8 @@ paths:
     get:
       tags: [analyses]
       operationId: getAnalysisPlot
+      security:
+        - bearerAuth: [ctaflow.read]
       summary: A figure of the result as SVG
       description: Drawn on request from the stored result, with axes, units and legends.
       responses:
@@ -883,6 +945,8 @@ paths:
                 type: string
         '401':
           $ref: '#/components/responses/Unauthorized'
+        '403':
+          $ref: '#/components/responses/Forbidden'
         '404':
           description: No such analysis or no such plot.
           content:
@@ -907,6 +971,8 @@ paths:
     get:
       tags: [studies]
       operationId: listStudies
+      security:
+        - bearerAuth: [ctaflow.read]
       summary: List stored studies
       description: Studies, most recently changed first, with instance counts. No patient data.
       parameters:
@@ -932,6 +998,8 @@ paths:
           $ref: '#/components/responses/BadRequest'
         '401':
           $ref: '#/components/responses/Unauthorized'
+        '403':
+          $ref: '#/components/responses/Forbidden'
         '408':
           $ref: '#/components/responses/RequestTimeout'
         '500':
@@ -941,6 +1009,8 @@ paths:
     post:
       tags: [studies]
       operationId: uploadStudy
+      security:
+        - bearerAuth: [ctaflow.write]
       summary: Upload DICOM instances (zip, form or one file)
       description: >-
         The body is a zip of DICOM files (`application/zip`), `multipart/form-data` with one or
@@ -984,6 +1054,8 @@ paths:
           $ref: '#/components/responses/BadRequest'
         '401':
           $ref: '#/components/responses/Unauthorized'
+        '403':
+          $ref: '#/components/responses/Forbidden'
         '408':
           $ref: '#/components/responses/RequestTimeout'
         '413':
@@ -1017,6 +1089,8 @@ paths:
     get:
       tags: [studies]
       operationId: getStudy
+      security:
+        - bearerAuth: [ctaflow.read]
       summary: A study's summary
       description: >-
         Patient-free: the cardiac phases found and how their order was determined, slices per
@@ -1032,6 +1106,8 @@ paths:
                 $ref: '#/components/schemas/Study'
         '401':
           $ref: '#/components/responses/Unauthorized'
+        '403':
+          $ref: '#/components/responses/Forbidden'
         '404':
           $ref: '#/components/responses/NotFound'
         '408':
@@ -1043,12 +1119,16 @@ paths:
     delete:
       tags: [studies]
       operationId: deleteStudy
+      security:
+        - bearerAuth: [ctaflow.admin]
       summary: Delete a study (its files and index rows)
       responses:
         '204':
           description: Deleted.
         '401':
           $ref: '#/components/responses/Unauthorized'
+        '403':
+          $ref: '#/components/responses/Forbidden'
         '404':
           $ref: '#/components/responses/NotFound'
         '408':
@@ -1063,6 +1143,8 @@ paths:
     get:
       tags: [studies]
       operationId: getStudySlice
+      security:
+        - bearerAuth: [ctaflow.read]
       summary: One slice of a stored study (PNG), to review it and place a seed
       description: >-
         The slice as `GET /v1/analyses/{id}/slice.png` shows it, without a contour. With the
@@ -1091,6 +1173,8 @@ paths:
           $ref: '#/components/responses/BadRequest'
         '401':
           $ref: '#/components/responses/Unauthorized'
+        '403':
+          $ref: '#/components/responses/Forbidden'
         '404':
           $ref: '#/components/responses/NotFound'
         '408':
@@ -1111,6 +1195,8 @@ paths:
     post:
       tags: [studies]
       operationId: analyzeStudy
+      security:
+        - bearerAuth: [ctaflow.write]
       summary: Segment a study and analyse its flow
       description: >-
         Queues a study analysis on the same queue as `POST /v1/analyses`: the descending aorta is
@@ -1157,6 +1243,8 @@ paths:
           $ref: '#/components/responses/BadRequest'
         '401':
           $ref: '#/components/responses/Unauthorized'
+        '403':
+          $ref: '#/components/responses/Forbidden'
         '404':
           $ref: '#/components/responses/NotFound'
         '408':
@@ -1185,6 +1273,8 @@ paths:
     get:
       tags: [dicomweb]
       operationId: searchStudies
+      security:
+        - bearerAuth: [ctaflow.read]
       summary: QIDO-RS study search
       description: >-
         Study-level search (PS3.18 10.6). Every result carries the required study attributes
@@ -1233,6 +1323,8 @@ paths:
           $ref: '#/components/responses/BadRequest'
         '401':
           $ref: '#/components/responses/Unauthorized'
+        '403':
+          $ref: '#/components/responses/Forbidden'
         '406':
           $ref: '#/components/responses/NotAcceptable'
         '408':
@@ -1244,6 +1336,8 @@ paths:
     post:
       tags: [dicomweb]
       operationId: storeInstances
+      security:
+        - bearerAuth: [ctaflow.write]
       summary: STOW-RS store instances
       description: >-
         PS3.18 10.5: `multipart/related; type="application/dicom"` (the `type` parameter may be
@@ -1278,6 +1372,8 @@ paths:
           $ref: '#/components/responses/BadRequest'
         '401':
           $ref: '#/components/responses/Unauthorized'
+        '403':
+          $ref: '#/components/responses/Forbidden'
         '406':
           $ref: '#/components/responses/NotAcceptable'
         '408':
@@ -1304,6 +1400,8 @@ paths:
     get:
       tags: [dicomweb]
       operationId: retrieveStudy
+      security:
+        - bearerAuth: [ctaflow.read]
       summary: WADO-RS retrieve a study
       description: &retrieve_description >-
         PS3.18 10.4: the instances as `multipart/related; type="application/dicom"`, each part
@@ -1320,6 +1418,8 @@ paths:
               schema: {type: string, format: binary}
         '401':
           $ref: '#/components/responses/Unauthorized'
+        '403':
+          $ref: '#/components/responses/Forbidden'
         '404':
           $ref: '#/components/responses/NotFound'
         '406':
@@ -1333,6 +1433,8 @@ paths:
     post:
       tags: [dicomweb]
       operationId: storeStudyInstances
+      security:
+        - bearerAuth: [ctaflow.write]
       summary: STOW-RS store instances of one study
       description: >-
         As `POST /dicomweb/studies`; an instance of another study is refused with Failure
@@ -1349,6 +1451,8 @@ paths:
     get:
       tags: [dicomweb]
       operationId: retrieveStudyMetadata
+      security:
+        - bearerAuth: [ctaflow.read]
       summary: WADO-RS metadata of a study
       description: &metadata_description >-
         PS3.18 10.4: an array with each instance's header in the DICOM JSON model, without bulk
@@ -1366,6 +1470,8 @@ paths:
                   $ref: '#/components/schemas/DicomJsonDataset'
         '401':
           $ref: '#/components/responses/Unauthorized'
+        '403':
+          $ref: '#/components/responses/Forbidden'
         '404':
           $ref: '#/components/responses/NotFound'
         '406':
@@ -1382,6 +1488,8 @@ paths:
     get:
       tags: [dicomweb]
       operationId: searchStudySeries
+      security:
+        - bearerAuth: [ctaflow.read]
       summary: QIDO-RS series of a study
       description: &series_description >-
         Series-level search (PS3.18 10.6). Every result carries the required series attributes
@@ -1403,6 +1511,8 @@ paths:
     get:
       tags: [dicomweb]
       operationId: searchSeries
+      security:
+        - bearerAuth: [ctaflow.read]
       summary: QIDO-RS series search across studies
       description: *series_description
       parameters:
@@ -1418,6 +1528,8 @@ paths:
     get:
       tags: [dicomweb]
       operationId: searchStudyInstances
+      security:
+        - bearerAuth: [ctaflow.read]
       summary: QIDO-RS instances of a study
       description: &instances_description >-
         Instance-level search (PS3.18 10.6). Every result carries the required instance
@@ -1439,6 +1551,8 @@ paths:
     get:
       tags: [dicomweb]
       operationId: searchInstances
+      security:
+        - bearerAuth: [ctaflow.read]
       summary: QIDO-RS instance search across studies
       description: *instances_description
       parameters:
@@ -1455,6 +1569,8 @@ paths:
     get:
       tags: [dicomweb]
       operationId: retrieveSeries
+      security:
+        - bearerAuth: [ctaflow.read]
       summary: WADO-RS retrieve a series
       description: *retrieve_description
       responses: *retrieve_responses
@@ -1465,6 +1581,8 @@ paths:
     get:
       tags: [dicomweb]
       operationId: retrieveSeriesMetadata
+      security:
+        - bearerAuth: [ctaflow.read]
       summary: WADO-RS metadata of a series
       description: *metadata_description
       responses: *metadata_responses
@@ -1475,6 +1593,8 @@ paths:
     get:
       tags: [dicomweb]
       operationId: searchSeriesInstances
+      security:
+        - bearerAuth: [ctaflow.read]
       summary: QIDO-RS instances of a series
       description: *instances_description
       parameters:
@@ -1492,6 +1612,8 @@ paths:
     get:
       tags: [dicomweb]
       operationId: retrieveInstance
+      security:
+        - bearerAuth: [ctaflow.read]
       summary: WADO-RS retrieve an instance
       description: *retrieve_description
       responses: *retrieve_responses
@@ -1503,6 +1625,8 @@ paths:
     get:
       tags: [dicomweb]
       operationId: retrieveInstanceMetadata
+      security:
+        - bearerAuth: [ctaflow.read]
       summary: WADO-RS metadata of an instance
       description: *metadata_description
       responses: *metadata_responses
@@ -1512,8 +1636,14 @@ components:
       type: http
       scheme: bearer
       description: >-
-        An API token from `--api-tokens` / `CTAFLOW_API_TOKENS` or the token file, sent as
-        `Authorization: Bearer <token>`. When the server has no tokens configured it listens
+        An API token from `--api-tokens` / `CTAFLOW_API_TOKENS` or the token file, or a JWT
+        from the OpenID Connect provider of `--jwt-issuer`, sent as
+        `Authorization: Bearer <token>`. Each operation's `security` names the role it needs:
+        `ctaflow.read` (read studies, analyses, reports, images), `ctaflow.write` (upload,
+        analyse, cancel) or `ctaflow.admin` (delete, deliveries, metrics). A JWT carries roles
+        in its `scope` (space-separated) or `roles` claim; a token file line `TOKEN read,write`
+        names a static token's roles (a line without roles holds all three). A valid token
+        without the role is answered 403. When the server has no tokens configured it listens
         on loopback only and does not check them.
   parameters:
     AnalysisId:
@@ -1667,6 +1797,14 @@ components:
         application/dicom+json:
           schema:
             $ref: '#/components/schemas/StoreInstancesResponse'
+    Forbidden:
+      description: >-
+        The token is valid but lacks the role the operation needs; the `detail` names it
+        (`ctaflow.read`, `ctaflow.write` or `ctaflow.admin`).
+      content:
+        application/problem+json:
+          schema:
+            $ref: '#/components/schemas/Problem'
     Unauthorized:
       description: No bearer token, or a token that is not valid.
       headers:

@@ -22,6 +22,14 @@ pub struct ServeConfig {
     /// Address to listen on; port 0 picks a free port (the bound address is logged).
     #[arg(long, env = "CTAFLOW_LISTEN", default_value = "127.0.0.1:8080")]
     pub listen: SocketAddr,
+    /// A PEM file of the HTTPS certificate chain (leaf first); with
+    /// --tls-key, --listen serves HTTPS only (TLS 1.2 and 1.3). A changed
+    /// file is picked up within a second, or at once on SIGHUP.
+    #[arg(long, env = "CTAFLOW_TLS_CERT", requires = "tls_key")]
+    pub tls_cert: Option<PathBuf>,
+    /// The PEM file of the certificate's private key (PKCS#8, PKCS#1 or SEC1).
+    #[arg(long, env = "CTAFLOW_TLS_KEY", requires = "tls_cert")]
+    pub tls_key: Option<PathBuf>,
     /// Where the stored studies (and the SQLite database, the default
     /// store) live; servers sharing one PostgreSQL share this directory.
     #[arg(long, env = "CTAFLOW_DATA_DIR", default_value = "./data")]
@@ -43,9 +51,26 @@ pub struct ServeConfig {
         hide_env_values = true
     )]
     pub api_tokens: Vec<String>,
-    /// A file with one bearer token per line (# comments allowed).
+    /// A file with one bearer token per line (# comments allowed), each
+    /// optionally followed by its roles: `TOKEN read,write`. A line
+    /// without roles holds all three (read, write, admin).
     #[arg(long, env = "CTAFLOW_API_TOKENS_FILE")]
     pub api_tokens_file: Option<PathBuf>,
+    /// The OpenID Connect issuer whose bearer JWTs are accepted (their
+    /// `iss`); with --jwt-audience and --jwt-jwks.
+    #[arg(long, env = "CTAFLOW_JWT_ISSUER", requires_all = ["jwt_audience", "jwt_jwks"])]
+    pub jwt_issuer: Option<String>,
+    /// The audience a JWT must name in `aud` (this service's client id).
+    #[arg(long, env = "CTAFLOW_JWT_AUDIENCE", requires = "jwt_issuer")]
+    pub jwt_audience: Option<String>,
+    /// The issuer's JSON Web Key Set: a file, or an https URL (plain http
+    /// from loopback only), re-read when a token names an unknown key.
+    #[arg(long, env = "CTAFLOW_JWT_JWKS", requires = "jwt_issuer")]
+    pub jwt_jwks: Option<String>,
+    /// The audit trail: a file (JSON lines, appended, synced before each
+    /// answer) or `-` for stderr. Off when not set.
+    #[arg(long, env = "CTAFLOW_AUDIT_LOG")]
+    pub audit_log: Option<String>,
     /// Largest accepted JSON or CSV request body, bytes.
     #[arg(long, env = "CTAFLOW_MAX_BODY_BYTES", default_value_t = 16 * 1024 * 1024)]
     pub max_body_bytes: usize,
@@ -183,25 +208,13 @@ impl ServeConfig {
             .unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |n| n.get()))
     }
 
-    /// Tokens from the flag and the file, blanks and comments dropped.
-    pub fn tokens(&self) -> anyhow::Result<Vec<String>> {
-        let mut tokens: Vec<String> = self
-            .api_tokens
-            .iter()
-            .map(|t| t.trim().to_owned())
-            .filter(|t| !t.is_empty())
-            .collect();
-        if let Some(path) = &self.api_tokens_file {
-            let text = std::fs::read_to_string(path).map_err(|e| {
-                anyhow::anyhow!("cannot read the token file {}: {e}", path.display())
-            })?;
-            tokens.extend(
-                text.lines()
-                    .map(str::trim)
-                    .filter(|l| !l.is_empty() && !l.starts_with('#'))
-                    .map(str::to_owned),
-            );
-        }
-        Ok(tokens)
+    /// The token file's text, when one is configured.
+    pub fn tokens_file(&self) -> anyhow::Result<Option<String>> {
+        let Some(path) = &self.api_tokens_file else {
+            return Ok(None);
+        };
+        std::fs::read_to_string(path)
+            .map(Some)
+            .map_err(|e| anyhow::anyhow!("cannot read the token file {}: {e}", path.display()))
     }
 }

@@ -1,5 +1,6 @@
 //! The HTTP service: storage, queue and API around the engine.
 
+pub mod audit;
 pub mod config;
 pub mod delivery;
 pub(crate) mod dicom_json;
@@ -11,6 +12,7 @@ pub mod jobs;
 pub(crate) mod multipart;
 pub(crate) mod state;
 pub mod storage;
+pub mod tls;
 
 use std::sync::Arc;
 use std::time::{Duration, Instant};
@@ -87,6 +89,7 @@ async fn bind_dicom(
     config: &ServeConfig,
     addr: std::net::SocketAddr,
     archive: storage::archive::Archive,
+    audit: audit::Audit,
 ) -> Result<dimse::ScpListener> {
     let ae_title = dimse::check_ae_title(&config.ae_title)?;
     let allow = dimse::AllowList::resolve(&config.dicom_allow).await?;
@@ -100,7 +103,7 @@ async fn bind_dicom(
         association_timeout: Duration::from_secs(config.dicom_association_timeout_seconds.max(1)),
     };
     let allowed = scp.allow.describe();
-    let listener = dimse::ScpListener::bind(addr, scp, archive)
+    let listener = dimse::ScpListener::bind(addr, scp, archive, audit)
         .await
         .with_context(|| format!("cannot listen for DICOM on {addr}"))?;
     let bound = listener.status()?.addr;
@@ -128,11 +131,11 @@ async fn renew_arrivals(
 /// Runs the server until SIGTERM or Ctrl-C.
 pub async fn serve(config: ServeConfig) -> Result<()> {
     init_logging(config.log_format);
-    let tokens = config.tokens()?;
-    if tokens.is_empty() && !config.listen.ip().is_loopback() {
+    let auth = http_auth(&config).await?;
+    if !auth.is_on() && !config.listen.ip().is_loopback() {
         bail!(
             "refusing to listen on {} without API tokens: patient data must not be served unauthenticated \
-             beyond loopback; set CTAFLOW_API_TOKENS (or --api-tokens / --api-tokens-file), or listen on 127.0.0.1",
+             beyond loopback; set CTAFLOW_API_TOKENS (or --api-tokens / --api-tokens-file, or --jwt-issuer), or listen on 127.0.0.1",
             config.listen
         );
     }
@@ -142,7 +145,7 @@ pub async fn serve(config: ServeConfig) -> Result<()> {
     )?;
     let (store, archive) = open_storage(&config, &destinations).await?;
     let dicom = match config.dicom_listen {
-        Some(addr) => Some(bind_dicom(&config, addr, archive.clone()).await?),
+        Some(addr) => Some(bind_dicom(&config, addr, archive.clone(), auth.audit.clone()).await?),
         None => None,
     };
     let notify = Arc::new(Notify::new());
@@ -150,7 +153,7 @@ pub async fn serve(config: ServeConfig) -> Result<()> {
         dicom: dicom.as_ref().map(|l| l.status()).transpose()?,
         store: store.clone(),
         notify: notify.clone(),
-        tokens: http::auth::Tokens::new(&tokens),
+        auth: auth.clone(),
         metrics: install_metrics(),
         max_body_bytes: config.max_body_bytes,
         max_attempts: config.max_attempts.max(1),
@@ -176,15 +179,30 @@ pub async fn serve(config: ServeConfig) -> Result<()> {
         min_upload_bytes_per_second: config.min_upload_bytes_per_second,
     };
     let app = http::router(state.clone(), &http);
+    let tls = match (&config.tls_cert, &config.tls_key) {
+        (Some(cert), Some(key)) => Some(tls::Reloading::load(cert, key)?),
+        _ => None,
+    };
     let listener = tokio::net::TcpListener::bind(config.listen)
         .await
         .with_context(|| format!("cannot listen on {}", config.listen))?;
     let addr = listener.local_addr()?;
     let stop = shutdown_signal();
-    tracing::info!(%addr, workers = config.workers(), data_dir = %config.data_dir.display(), auth = !tokens.is_empty(), "listening");
+    let scheme = if tls.is_some() { "https" } else { "http" };
+    tracing::info!(%addr, scheme, workers = config.workers(), data_dir = %config.data_dir.display(), auth = auth.is_on(), audit = auth.audit.is_on(), "listening");
 
     let (shutdown_tx, shutdown_rx) = watch::channel::<Option<Instant>>(None);
-    let mut pool = start_background(&config, state, notify, dicom, destinations, shutdown_rx);
+    let mut pool = start_background(
+        &config,
+        state,
+        notify,
+        dicom,
+        destinations,
+        shutdown_rx.clone(),
+    );
+    if let Some(tls) = &tls {
+        pool.spawn(tls.clone().watch(shutdown_rx));
+    }
     let grace = Duration::from_secs(config.shutdown_grace_seconds);
     let signal = async move {
         stop.await;
@@ -199,11 +217,44 @@ pub async fn serve(config: ServeConfig) -> Result<()> {
         max_connections_per_ip: config.max_connections_per_ip.max(1),
         header_read_timeout: Duration::from_secs(config.header_read_timeout_seconds.max(1)),
     };
-    http::listen::serve(listener, app, limits, signal).await;
+    http::listen::serve(listener, app, limits, tls, signal).await;
     while pool.join_next().await.is_some() {}
     store.close().await;
     tracing::info!("stopped");
     Ok(())
+}
+
+/// The credentials accepted (static tokens, JWTs) and the audit trail.
+async fn http_auth(config: &ServeConfig) -> Result<http::auth::Auth> {
+    let file = config.tokens_file()?;
+    let file_name = config
+        .api_tokens_file
+        .as_ref()
+        .map(|p| p.display().to_string())
+        .unwrap_or_default();
+    let tokens = http::auth::Tokens::parse(
+        &config.api_tokens,
+        file.as_deref().map(|t| (file_name.as_str(), t)),
+    )?;
+    let jwt = match (&config.jwt_issuer, &config.jwt_audience, &config.jwt_jwks) {
+        (Some(iss), Some(aud), Some(jwks)) => Some(Arc::new(
+            http::auth::JwtVerifier::new(iss, aud, jwks).await?,
+        )),
+        _ => None,
+    };
+    let audit = match &config.audit_log {
+        Some(target) => {
+            std::fs::create_dir_all(&config.data_dir).with_context(|| {
+                format!(
+                    "cannot create the data directory {}",
+                    config.data_dir.display()
+                )
+            })?;
+            audit::Audit::open(target, &config.data_dir)?
+        }
+        None => audit::Audit::off(),
+    };
+    Ok(http::auth::Auth { tokens, jwt, audit })
 }
 
 /// The store (migrated on open) and the instance archive beside it.

@@ -6,7 +6,7 @@ use metrics_exporter_prometheus::PrometheusHandle;
 use tokio::sync::Notify;
 
 use crate::service::dimse::scp::ScpStatus;
-use crate::service::http::auth::Tokens;
+use crate::service::http::auth::Auth;
 use crate::service::http::result_cache::ResultCache;
 use crate::service::storage::archive::Archive;
 use crate::service::storage::store::Store;
@@ -17,7 +17,8 @@ pub struct AppState {
     pub store: Store,
     /// Wakes idle workers when a job is queued.
     pub notify: Arc<Notify>,
-    pub tokens: Tokens,
+    /// Credentials, roles and the audit trail.
+    pub auth: Auth,
     pub metrics: Option<PrometheusHandle>,
     pub max_body_bytes: usize,
     pub max_attempts: i64,

@@ -26,6 +26,7 @@ mod render;
 mod reports;
 mod robust;
 mod schemathesis;
+mod security;
 mod segmentation;
 mod service;
 mod studies;

@@ -110,3 +110,38 @@ fn urlencoding(v: &str) -> String {
         })
         .collect()
 }
+
+/// Each guarded operation states the role it needs (its `security` scope,
+/// the server's own rule) and documents the 403 of a token without it;
+/// the public ones need no token at all.
+#[test]
+fn every_operation_states_its_role() {
+    let roles = ctaflow::service::http::route_roles();
+    let paths = spec()["paths"].as_object().unwrap();
+    for (method, path, role) in &roles {
+        let op = &paths[path][method.to_ascii_lowercase()];
+        assert_eq!(
+            op["security"],
+            json!([{ "bearerAuth": [role.scope()] }]),
+            "{method} {path}: openapi.yaml's security scope"
+        );
+        assert!(
+            op["responses"]["403"].is_object() && op["responses"]["401"].is_object(),
+            "{method} {path}: no 401/403 documented"
+        );
+    }
+    let guarded: std::collections::BTreeSet<(String, String)> = roles
+        .iter()
+        .map(|(m, p, _)| (m.to_ascii_lowercase(), p.clone()))
+        .collect();
+    for (method, path) in ctaflow::service::http::route_table() {
+        let method = method.to_ascii_lowercase();
+        if !guarded.contains(&(method.clone(), path.clone())) {
+            assert_eq!(
+                paths[&path][&method]["security"],
+                json!([]),
+                "{method} {path}"
+            );
+        }
+    }
+}

@@ -119,6 +119,16 @@ impl AllowList {
 pub struct PeerCheck {
     pub allow: Arc<AllowList>,
     pub ip: IpAddr,
+    /// The calling AE title and the reason of a refusal, for the audit trail.
+    pub refused: Arc<std::sync::Mutex<Option<(String, &'static str)>>>,
+}
+
+impl PeerCheck {
+    fn refuse(&self, calling_ae: &str, why: &'static str) {
+        if let Ok(mut r) = self.refused.lock() {
+            *r = Some((calling_ae.to_owned(), why));
+        }
+    }
 }
 
 impl AccessControl for PeerCheck {
@@ -136,6 +146,7 @@ impl AccessControl for PeerCheck {
                 host = %self.ip,
                 "association refused: called AE title not recognised"
             );
+            self.refuse(calling_ae_title, "called AE title not recognised");
             return Err(AssociationRJServiceUserReason::CalledAETitleNotRecognized);
         }
         if !self.allow.allows(calling_ae_title, self.ip) {
@@ -144,6 +155,7 @@ impl AccessControl for PeerCheck {
                 host = %self.ip,
                 "association refused: calling AE title and host not allowed"
             );
+            self.refuse(calling_ae_title, "calling AE title and host not allowed");
             return Err(AssociationRJServiceUserReason::CallingAETitleNotRecognized);
         }
         Ok(())

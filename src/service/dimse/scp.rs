@@ -26,6 +26,7 @@ use tokio::sync::{Semaphore, watch};
 use tokio::task::JoinSet;
 
 use crate::imaging::instance::identify;
+use crate::service::audit::{Action, Audit, EventId, Object, Participant, Record};
 use crate::service::dimse::access::{AllowList, PeerCheck};
 use crate::service::dimse::command::{self, Request, status};
 use crate::service::storage::archive::{Archive, FileReport, FileStatus};
@@ -53,6 +54,7 @@ type Association = AsyncServerAssociation<TcpStream>;
 
 struct Shared {
     config: ScpConfig,
+    audit: Audit,
     archive: Archive,
     options: Options,
     active: AtomicUsize,
@@ -102,11 +104,13 @@ impl ScpListener {
         addr: SocketAddr,
         config: ScpConfig,
         archive: Archive,
+        audit: Audit,
     ) -> std::io::Result<Self> {
         let listener = TcpListener::bind(addr).await?;
         let shared = Arc::new(Shared {
             options: options(&config),
             config,
+            audit,
             archive,
             active: AtomicUsize::new(0),
         });
@@ -218,13 +222,22 @@ struct Counts {
 
 async fn serve(socket: TcpStream, peer: SocketAddr, shared: Arc<Shared>) {
     let started = Instant::now();
+    let refused = Arc::new(std::sync::Mutex::new(None));
     let options = shared.options.clone().ae_access_control(PeerCheck {
         allow: shared.config.allow.clone(),
         ip: peer.ip(),
+        refused: refused.clone(),
     });
     let association = match options.establish_async(socket).await {
         Ok(a) => a,
-        Err(UlError::Rejected { .. }) => return, // logged by the check
+        Err(UlError::Rejected { .. }) => {
+            // Logged by the check; recorded here.
+            let refusal = refused.lock().ok().and_then(|mut r| r.take());
+            let (calling, why) = refusal.unwrap_or_else(|| (String::new(), "refused"));
+            let record = association_record(&calling, peer, 4, format!("login-failure: {why}"));
+            let _ = shared.audit.record(&record).await;
+            return;
+        }
         Err(e) => {
             tracing::info!(host = %peer.ip(), error = %e, "association not established");
             return;
@@ -237,10 +250,23 @@ async fn serve(socket: TcpStream, peer: SocketAddr, shared: Arc<Shared>) {
         .filter(|pc| pc.reason == PresentationContextResultReason::Acceptance)
         .count();
     tracing::info!(calling_ae, host = %peer.ip(), accepted_contexts = contexts, "association accepted");
+    let record = association_record(&calling_ae, peer, 0, "association accepted");
+    if shared.audit.record(&record).await.is_err() {
+        // An association that cannot be recorded is not served.
+        let mut association = association;
+        let pdu = Pdu::AbortRQ {
+            source: AbortRQSource::ServiceProvider(
+                AbortRQServiceProviderReason::ReasonNotSpecified,
+            ),
+        };
+        let _ = association.send(&pdu).await;
+        return;
+    }
     shared.active.fetch_add(1, Ordering::Relaxed);
     let mut counts = Counts::default();
     let mut session = Session {
         association,
+        peer,
         shared: &shared,
         counts: &mut counts,
         command: Vec::new(),
@@ -289,6 +315,7 @@ struct Incoming {
 
 struct Session<'a> {
     association: Association,
+    peer: SocketAddr,
     shared: &'a Shared,
     counts: &'a mut Counts,
     command: Vec<u8>,
@@ -518,9 +545,12 @@ impl Session<'_> {
     /// The whole data set is in: store it and answer.
     async fn finish(&mut self, inc: Incoming) -> Result<(), Abort> {
         let ids = inc.ids.clone();
-        let (code, comment) = match self.store(inc).await {
-            Ok(report) => outcome(&report),
-            Err(refusal) => (refusal.0, Some(refusal.1)),
+        let (code, comment, study_uid) = match self.store(inc).await {
+            Ok(report) => {
+                let (code, comment) = outcome(&report);
+                (code, comment, report.study_uid)
+            }
+            Err(refusal) => (refusal.0, Some(refusal.1), None),
         };
         match code {
             status::SUCCESS if comment.is_some() => self.counts.duplicates += 1,
@@ -533,6 +563,13 @@ impl Session<'_> {
                     "C-STORE refused"
                 );
             }
+        }
+        let record = self.store_record(&ids, code, study_uid.as_deref());
+        if self.shared.audit.record(&record).await.is_err() {
+            return Err(Abort(
+                "aborted: the audit trail cannot be written",
+                String::new(),
+            ));
         }
         let comment = comment.filter(|_| code != status::SUCCESS);
         let rsp = command::store_response(
@@ -597,6 +634,53 @@ impl Session<'_> {
             .ingest(None, spooled, None, &self.transfer)
             .await)
     }
+}
+
+impl Session<'_> {
+    /// The audit record of a C-STORE: the instance, its study, the status.
+    fn store_record(&self, ids: &Ids, code: u16, study_uid: Option<&str>) -> Record {
+        let calling = self.association.peer_ae_title().to_owned();
+        let peer = self.peer;
+        let indicator = if code == status::SUCCESS { 0 } else { 4 };
+        let mut r = Record::new(
+            EventId::DicomInstancesTransferred,
+            Action::C,
+            dimse_participant(&calling, peer),
+            "C-STORE".to_owned(),
+        )
+        .outcome(indicator, format!("DICOM {code:04X}H"));
+        r.participant_object_identification
+            .extend(study_uid.map(Object::study));
+        r.participant_object_identification
+            .push(Object::instance(&ids.sop_instance_uid));
+        r
+    }
+}
+
+/// A DIMSE caller in the audit trail: the calling AE title as the user
+/// (and as `AETITLES=` in AlternativeUserID, PS3.15 A.5.2.1), and its address.
+fn dimse_participant(calling_ae: &str, peer: SocketAddr) -> Participant {
+    Participant::new(
+        calling_ae.to_owned(),
+        Some(format!("AETITLES={calling_ae}")),
+        peer.ip(),
+    )
+}
+
+/// The audit record of an association accepted (0) or refused (4).
+fn association_record(
+    calling_ae: &str,
+    peer: SocketAddr,
+    indicator: u8,
+    description: impl Into<String>,
+) -> Record {
+    Record::new(
+        EventId::UserAuthentication,
+        Action::E,
+        dimse_participant(calling_ae, peer),
+        "A-ASSOCIATE".to_owned(),
+    )
+    .outcome(indicator, description)
 }
 
 /// Appends a data set fragment, unless the object is already over the limit.

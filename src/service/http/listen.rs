@@ -4,7 +4,8 @@
 //! request header, counted from its opening or from its previous response
 //! (so an idle keep-alive connection is closed after it too). A connection
 //! over a cap is answered 503 at once and closed, so the listener never
-//! stops accepting and descriptors never run out.
+//! stops accepting and descriptors never run out. With a certificate, the
+//! connections speak TLS (the handshake within the same header time).
 
 use std::collections::HashMap;
 use std::net::{IpAddr, SocketAddr};
@@ -18,6 +19,12 @@ use hyper_util::service::TowerToHyperService;
 use tokio::net::{TcpListener, TcpStream};
 use tokio::sync::watch;
 use tokio::task::JoinSet;
+
+use crate::service::tls::Reloading;
+
+/// The peer of a request's connection, in its extensions (for the audit trail).
+#[derive(Debug, Clone, Copy)]
+pub struct ClientAddr(pub SocketAddr);
 
 #[derive(Debug, Clone, Copy)]
 pub struct ConnectionLimits {
@@ -87,6 +94,7 @@ pub async fn serve(
     listener: TcpListener,
     app: Router,
     limits: ConnectionLimits,
+    tls: Option<Reloading>,
     shutdown: impl std::future::Future<Output = ()>,
 ) {
     let counts = Arc::new(Mutex::new(Counts::default()));
@@ -119,13 +127,18 @@ pub async fn serve(
             continue;
         };
         let _ = stream.set_nodelay(true);
-        connections.spawn(connection(
-            stream,
+        let conn = Conn {
             peer,
-            app.clone(),
-            builder.clone(),
-            stop_rx.clone(),
-            slot,
+            app: app.clone(),
+            builder: builder.clone(),
+            stop: stop_rx.clone(),
+            _slot: slot,
+        };
+        connections.spawn(accept(
+            stream,
+            conn,
+            tls.clone(),
+            limits.header_read_timeout,
         ));
     }
     drop(listener);
@@ -133,16 +146,70 @@ pub async fn serve(
     while connections.join_next().await.is_some() {}
 }
 
-async fn connection(
-    stream: TcpStream,
+/// What serving one connection needs, its slot included (given back on drop).
+struct Conn {
     peer: SocketAddr,
     app: Router,
     builder: Arc<Builder<TokioExecutor>>,
-    mut stop: watch::Receiver<bool>,
+    stop: watch::Receiver<bool>,
     _slot: Slot,
-) {
+}
+
+/// Plain HTTP, or the TLS handshake first (within the header read time);
+/// a client speaking plain HTTP to the HTTPS port is told so and closed.
+async fn accept(stream: TcpStream, conn: Conn, tls: Option<Reloading>, limit: Duration) {
+    let Some(tls) = tls else {
+        return connection(TokioIo::new(stream), conn).await;
+    };
+    let mut first = [0u8; 1];
+    match tokio::time::timeout(limit, stream.peek(&mut first)).await {
+        // A TLS record of type handshake.
+        Ok(Ok(1)) if first[0] == 0x16 => {}
+        Ok(Ok(1)) => return refuse_plain(stream).await,
+        _ => return,
+    }
+    let acceptor = tokio_rustls::TlsAcceptor::from(tls.current());
+    match tokio::time::timeout(limit, acceptor.accept(stream)).await {
+        Ok(Ok(tls_stream)) => connection(TokioIo::new(tls_stream), conn).await,
+        Ok(Err(e)) => tracing::debug!(peer = %conn.peer, error = %e, "TLS handshake failed"),
+        Err(_) => tracing::debug!(peer = %conn.peer, "TLS handshake timed out"),
+    }
+}
+
+/// The answer to plain HTTP on the HTTPS port: read what came (so closing
+/// does not reset the connection before the client reads), say why, close.
+async fn refuse_plain(mut stream: TcpStream) {
+    use tokio::io::{AsyncReadExt, AsyncWriteExt};
+    let mut sink = [0u8; 8192];
+    let _ = tokio::time::timeout(Duration::from_millis(200), stream.read(&mut sink)).await;
+    let body = r#"{"type":"about:blank","title":"Bad Request","status":400,"detail":"this port speaks HTTPS only; use https://"}"#;
+    let head = format!(
+        "HTTP/1.1 400 Bad Request\r\ncontent-type: application/problem+json\r\nconnection: close\r\ncontent-length: {}\r\n\r\n",
+        body.len()
+    );
+    let _ = stream.write_all(format!("{head}{body}").as_bytes()).await;
+    let _ = stream.shutdown().await;
+}
+
+async fn connection<I>(io: TokioIo<I>, conn: Conn)
+where
+    I: tokio::io::AsyncRead + tokio::io::AsyncWrite + Unpin + Send + 'static,
+{
+    let Conn {
+        peer,
+        app,
+        builder,
+        mut stop,
+        _slot,
+    } = conn;
+    let app = tower::ServiceBuilder::new()
+        .map_request(move |mut req: axum::http::Request<hyper::body::Incoming>| {
+            req.extensions_mut().insert(ClientAddr(peer));
+            req
+        })
+        .service(app);
     let service = TowerToHyperService::new(app);
-    let conn = builder.serve_connection_with_upgrades(TokioIo::new(stream), service);
+    let conn = builder.serve_connection_with_upgrades(io, service);
     tokio::pin!(conn);
     let mut stopping = false;
     loop {

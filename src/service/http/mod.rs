@@ -48,7 +48,7 @@ fn public() -> Routes {
         .add("/readyz", &[Method::GET], get(health::readyz))
 }
 
-/// Routes that need a token when tokens are configured.
+/// Routes that need a token (and its role) when tokens are configured.
 fn protected() -> Routes {
     Routes::new()
         .add("/metrics", &[Method::GET], get(health::metrics))
@@ -160,6 +160,22 @@ pub fn route_table() -> Vec<(String, String)> {
         .table
 }
 
+/// Every guarded (method, path) with the role it needs; the public routes
+/// need none.
+pub fn route_roles() -> Vec<(String, String, auth::Role)> {
+    protected()
+        .merge(study_routes())
+        .merge(uploads())
+        .table
+        .into_iter()
+        .map(|(m, p)| {
+            let method = Method::from_bytes(m.as_bytes()).unwrap_or(Method::GET);
+            let role = auth::Role::required(&method, &p);
+            (m, p, role)
+        })
+        .collect()
+}
+
 pub struct HttpOptions {
     pub request_timeout: Duration,
     pub upload_timeout: Duration,
@@ -170,8 +186,8 @@ pub struct HttpOptions {
 
 fn with_token(routes: Routes, state: &AppState) -> Router<AppState> {
     routes.router.route_layer(middleware::from_fn_with_state(
-        state.tokens.clone(),
-        auth::require_token,
+        state.auth.clone(),
+        auth::guard,
     ))
 }
 

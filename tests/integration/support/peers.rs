@@ -35,6 +35,10 @@ const PYTHON_PACKAGES: &[&str] = &[
     "schemathesis==4.32.5",
     "pillow==13.0.0",
     "retrying==1.4.2",
+    "PyJWT==2.15.1",
+    "cryptography==50.0.2",
+    "cffi==2.1.1",
+    "pycparser==3.12",
 ];
 
 /// Orthanc's DICOMweb plugin, where Debian's `orthanc-dicomweb` puts it.
@@ -80,6 +84,7 @@ fn install_hint(name: &str) -> &'static str {
         "chromedriver" => "apt-get install chromium-driver",
         "python3" => "apt-get install python3 python3-venv",
         "curl" => "apt-get install curl",
+        "openssl" => "apt-get install openssl",
         "zip" => "apt-get install zip",
         _ => "see .ci/run",
     }
@@ -219,6 +224,14 @@ pub fn run(program: &str, args: &[&str]) -> Run {
 pub struct Daemon {
     child: Child,
     pub port: u16,
+}
+
+impl Daemon {
+    /// `child`, once it listens on `port` (killed when dropped).
+    pub fn wait_for(mut child: Child, port: u16, what: &str) -> Daemon {
+        wait_for_port(port, &mut child, what);
+        Daemon { child, port }
+    }
 }
 
 impl Drop for Daemon {
