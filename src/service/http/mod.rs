@@ -222,6 +222,7 @@ pub fn router(state: AppState, http: &HttpOptions) -> Router {
         .merge(uploads)
         .fallback(not_found)
         .layer(middleware::from_fn(problem_for_bare_errors))
+        .layer(middleware::map_response(no_sniffing))
         .layer(middleware::from_fn(http_metrics))
         .layer(
             TraceLayer::new_for_http()
@@ -309,6 +310,15 @@ async fn problem_for_bare_errors(req: Request, next: Next) -> Response {
         }
         return p;
     }
+    res
+}
+
+/// Every answer is to be taken as the type it declares: a browser must not
+/// sniff a stored DICOM file or a problem document into HTML.
+async fn no_sniffing(mut res: Response) -> Response {
+    res.headers_mut()
+        .entry(header::X_CONTENT_TYPE_OPTIONS)
+        .or_insert(HeaderValue::from_static("nosniff"));
     res
 }
 

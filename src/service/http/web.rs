@@ -19,7 +19,8 @@ fn page(content_type: &'static str, body: &'static str) -> impl IntoResponse {
             (header::X_CONTENT_TYPE_OPTIONS, "nosniff"),
             (
                 header::CONTENT_SECURITY_POLICY,
-                "default-src 'self'; img-src 'self' blob:; style-src 'self'; script-src 'self'",
+                "default-src 'self'; img-src 'self' blob:; style-src 'self'; script-src 'self'; \
+                 frame-ancestors 'none'; base-uri 'none'; form-action 'self'",
             ),
         ],
         body,

@@ -1,6 +1,7 @@
 //! Roles, JWTs from an independent signer (PyJWT), and the audit trail.
 
 mod audit;
+mod headers;
 mod https;
 mod jwt;
 mod roles;
