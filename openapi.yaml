@@ -132,6 +132,8 @@ paths:
     get:
       tags: [operations]
       operationId: getMetrics
+      security:
+        - bearerAuth: [ctaflow.admin]
       summary: Prometheus metrics
       description: >-
         Prometheus text exposition format (version 0.0.4): HTTP request counts and
@@ -151,6 +153,8 @@ paths:
                 ctaflow_analyses{status="succeeded"} 12
         '401':
           $ref: '#/components/responses/Unauthorized'
+        '403':
+          $ref: '#/components/responses/Forbidden'
         '408':
           $ref: '#/components/responses/RequestTimeout'
         '500':
@@ -210,6 +214,8 @@ paths:
     get:
       tags: [analyses]
       operationId: listAnalyses
+      security:
+        - bearerAuth: [ctaflow.read]
       summary: List analyses, newest first
       description: >-
         Pages through analyses in descending id order (ids are UUIDv7, so newest first).
@@ -259,6 +265,8 @@ paths:
                 $ref: '#/components/schemas/Problem'
         '401':
           $ref: '#/components/responses/Unauthorized'
+        '403':
+          $ref: '#/components/responses/Forbidden'
         '408':
           $ref: '#/components/responses/RequestTimeout'
         '500':
@@ -268,6 +276,8 @@ paths:
     post:
       tags: [analyses]
       operationId: createAnalysis
+      security:
+        - bearerAuth: [ctaflow.write]
       summary: Queue an area-table analysis
       description: >-
         Validates the area table and the options with the engine's own rules and queues
@@ -403,6 +413,8 @@ paths:
                 $ref: '#/components/schemas/Problem'
         '401':
           $ref: '#/components/responses/Unauthorized'
+        '403':
+          $ref: '#/components/responses/Forbidden'
         '408':
           $ref: '#/components/responses/RequestTimeout'
         '413':
@@ -444,6 +456,8 @@ paths:
     get:
       tags: [analyses]
       operationId: getAnalysis
+      security:
+        - bearerAuth: [ctaflow.read]
       summary: Read one analysis
       description: >-
         The analysis' status and progress; once it has succeeded, also the engine's
@@ -477,6 +491,8 @@ paths:
           description: Not modified since the ETag given in If-None-Match.
         '401':
           $ref: '#/components/responses/Unauthorized'
+        '403':
+          $ref: '#/components/responses/Forbidden'
         '404':
           $ref: '#/components/responses/NotFound'
         '408':
@@ -488,6 +504,8 @@ paths:
     delete:
       tags: [analyses]
       operationId: deleteAnalysis
+      security:
+        - bearerAuth: [ctaflow.admin]
       summary: Delete an analysis
       description: >-
         Removes the analysis with its result and its report deliveries (pending ones are not
@@ -499,6 +517,8 @@ paths:
           description: Deleted.
         '401':
           $ref: '#/components/responses/Unauthorized'
+        '403':
+          $ref: '#/components/responses/Forbidden'
         '404':
           $ref: '#/components/responses/NotFound'
         '408':
@@ -519,6 +539,8 @@ paths:
     post:
       tags: [analyses]
       operationId: cancelAnalysis
+      security:
+        - bearerAuth: [ctaflow.write]
       summary: Cancel an analysis
       description: >-
         A queued analysis is canceled at once (200). For a running one, cancellation is
@@ -541,6 +563,8 @@ paths:
                 $ref: '#/components/schemas/Analysis'
         '401':
           $ref: '#/components/responses/Unauthorized'
+        '403':
+          $ref: '#/components/responses/Forbidden'
         '404':
           $ref: '#/components/responses/NotFound'
         '408':
@@ -561,6 +585,8 @@ paths:
     get:
       tags: [analyses]
       operationId: getAnalysisCurves
+      security:
+        - bearerAuth: [ctaflow.read]
       summary: Flow curves as CSV
       description: >-
         One row per time sample of one cardiac cycle (t = 0 and t = T both included), with
@@ -584,6 +610,8 @@ paths:
                 0,412.3,405.1,377.9,352.6,0.00021
         '401':
           $ref: '#/components/responses/Unauthorized'
+        '403':
+          $ref: '#/components/responses/Forbidden'
         '404':
           $ref: '#/components/responses/NotFound'
         '408':
@@ -606,6 +634,8 @@ paths:
     get:
       tags: [analyses]
       operationId: getAnalysisFlowField
+      security:
+        - bearerAuth: [ctaflow.read]
       summary: The flow field q(t, x)
       description: >-
         The flow at every time sample and every position of the table, of a succeeded
@@ -620,6 +650,8 @@ paths:
                 $ref: '#/components/schemas/FlowField'
         '401':
           $ref: '#/components/responses/Unauthorized'
+        '403':
+          $ref: '#/components/responses/Forbidden'
         '404':
           $ref: '#/components/responses/NotFound'
         '408':
@@ -642,6 +674,8 @@ paths:
     get:
       tags: [analyses]
       operationId: getAnalysisContours
+      security:
+        - bearerAuth: [ctaflow.read]
       summary: A study analysis' contours
       description: >-
         The segmented lumen contour of every followed slice in every phase, in the slice's
@@ -656,6 +690,8 @@ paths:
                 $ref: '#/components/schemas/Contours'
         '401':
           $ref: '#/components/responses/Unauthorized'
+        '403':
+          $ref: '#/components/responses/Forbidden'
         '404':
           description: No such analysis, or one made from an area table (it has no images).
           content:
@@ -680,6 +716,8 @@ paths:
     get:
       tags: [reports]
       operationId: getAnalysisReportPdf
+      security:
+        - bearerAuth: [ctaflow.read]
       summary: The PDF report of a succeeded analysis
       description: >-
         One A4 page (more if the warnings need it): the verdict and its headline, the key
@@ -701,6 +739,8 @@ paths:
               schema: {type: string, format: binary}
         '401':
           $ref: '#/components/responses/Unauthorized'
+        '403':
+          $ref: '#/components/responses/Forbidden'
         '404':
           $ref: '#/components/responses/NotFound'
         '408':
@@ -721,6 +761,8 @@ paths:
     get:
       tags: [reports]
       operationId: getAnalysisReportSr
+      security:
+        - bearerAuth: [ctaflow.read]
       summary: The DICOM Comprehensive SR of a succeeded study analysis
       description: >-
         A Comprehensive SR (1.2.840.10008.5.1.4.1.1.88.33, Part 10, explicit VR little
@@ -745,6 +787,8 @@ paths:
               schema: {type: string, format: binary}
         '401':
           $ref: '#/components/responses/Unauthorized'
+        '403':
+          $ref: '#/components/responses/Forbidden'
         '404':
           $ref: '#/components/responses/NotFound'
         '408':
@@ -765,6 +809,8 @@ paths:
     get:
       tags: [reports]
       operationId: getAnalysisReportEncapsulatedPdf
+      security:
+        - bearerAuth: [ctaflow.read]
       summary: The PDF report as a DICOM Encapsulated PDF of a succeeded study analysis
       description: >-
         Encapsulated PDF Storage (1.2.840.10008.5.1.4.1.1.104.1, modality DOC) in the source
@@ -783,6 +829,8 @@ paths:
               schema: {type: string, format: binary}
         '401':
           $ref: '#/components/responses/Unauthorized'
+        '403':
+          $ref: '#/components/responses/Forbidden'
         '404':
           $ref: '#/components/responses/NotFound'
         '408':
@@ -803,6 +851,8 @@ paths:
     get:
       tags: [reports]
       operationId: listAnalysisDeliveries
+      security:
+        - bearerAuth: [ctaflow.admin]
       summary: The deliveries of an analysis' reports to the configured destinations
       responses:
         '200':
@@ -813,6 +863,8 @@ paths:
                 $ref: '#/components/schemas/DeliveryList'
         '401':
           $ref: '#/components/responses/Unauthorized'
+        '403':
+          $ref: '#/components/responses/Forbidden'
         '404':
           $ref: '#/components/responses/NotFound'
         '408':
@@ -827,6 +879,8 @@ paths:
     get:
       tags: [analyses]
       operationId: getAnalysisSlice
+      security:
+        - bearerAuth: [ctaflow.read]
       summary: A study analysis' slice with its segmented contour (PNG)
       parameters:
         - name: phase
@@ -849,6 +903,8 @@ paths:
           $ref: '#/components/responses/BadRequest'
         '401':
           $ref: '#/components/responses/Unauthorized'
+        '403':
+          $ref: '#/components/responses/Forbidden'
         '404':
           $ref: '#/components/responses/NotFound'
         '408':
@@ -869,6 +925,8 @@ paths:
     get:
       tags: [analyses]
       operationId: getAnalysisStraightened
+      security:
+        - bearerAuth: [ctaflow.read]
       summary: A study analysis' segment straightened along its centerline, with the measured wall (PNG)
       description: >-
         One phase of the study resampled along the segment's centerline (rows, 0.5 mm apart,
@@ -892,6 +950,8 @@ paths:
           $ref: '#/components/responses/BadRequest'
         '401':
           $ref: '#/components/responses/Unauthorized'
+        '403':
+          $ref: '#/components/responses/Forbidden'
         '404':
           $ref: '#/components/responses/NotFound'
         '408':
@@ -925,6 +985,8 @@ paths:
     get:
       tags: [analyses]
       operationId: getAnalysisPlot
+      security:
+        - bearerAuth: [ctaflow.read]
       summary: A figure of the result as SVG
       description: Drawn on request from the stored result, with axes, units and legends.
       responses:
@@ -936,6 +998,8 @@ paths:
                 type: string
         '401':
           $ref: '#/components/responses/Unauthorized'
+        '403':
+          $ref: '#/components/responses/Forbidden'
         '404':
           description: No such analysis or no such plot.
           content:
@@ -960,6 +1024,8 @@ paths:
     get:
       tags: [studies]
       operationId: listStudies
+      security:
+        - bearerAuth: [ctaflow.read]
       summary: List stored studies
       description: Studies, most recently changed first, with instance counts. No patient data.
       parameters:
@@ -985,6 +1051,8 @@ paths:
           $ref: '#/components/responses/BadRequest'
         '401':
           $ref: '#/components/responses/Unauthorized'
+        '403':
+          $ref: '#/components/responses/Forbidden'
         '408':
           $ref: '#/components/responses/RequestTimeout'
         '500':
@@ -994,6 +1062,8 @@ paths:
     post:
       tags: [studies]
       operationId: uploadStudy
+      security:
+        - bearerAuth: [ctaflow.write]
       summary: Upload DICOM instances (zip, form or one file)
       description: >-
         The body is a zip of DICOM files (`application/zip`), `multipart/form-data` with one or
@@ -1037,6 +1107,8 @@ paths:
           $ref: '#/components/responses/BadRequest'
         '401':
           $ref: '#/components/responses/Unauthorized'
+        '403':
+          $ref: '#/components/responses/Forbidden'
         '408':
           $ref: '#/components/responses/RequestTimeout'
         '413':
@@ -1070,6 +1142,8 @@ paths:
     get:
       tags: [studies]
       operationId: getStudy
+      security:
+        - bearerAuth: [ctaflow.read]
       summary: A study's summary
       description: >-
         Patient-free: the cardiac phases found and how their order was determined, slices per
@@ -1085,6 +1159,8 @@ paths:
                 $ref: '#/components/schemas/Study'
         '401':
           $ref: '#/components/responses/Unauthorized'
+        '403':
+          $ref: '#/components/responses/Forbidden'
         '404':
           $ref: '#/components/responses/NotFound'
         '408':
@@ -1096,12 +1172,16 @@ paths:
     delete:
       tags: [studies]
       operationId: deleteStudy
+      security:
+        - bearerAuth: [ctaflow.admin]
       summary: Delete a study (its files and index rows)
       responses:
         '204':
           description: Deleted.
         '401':
           $ref: '#/components/responses/Unauthorized'
+        '403':
+          $ref: '#/components/responses/Forbidden'
         '404':
           $ref: '#/components/responses/NotFound'
         '408':
@@ -1116,6 +1196,8 @@ paths:
     get:
       tags: [studies]
       operationId: getStudySlice
+      security:
+        - bearerAuth: [ctaflow.read]
       summary: One slice of a stored study (PNG), to review it and place a seed
       description: >-
         The slice as `GET /v1/analyses/{id}/slice.png` shows it, without a contour. With the
@@ -1144,6 +1226,8 @@ paths:
           $ref: '#/components/responses/BadRequest'
         '401':
           $ref: '#/components/responses/Unauthorized'
+        '403':
+          $ref: '#/components/responses/Forbidden'
         '404':
           $ref: '#/components/responses/NotFound'
         '408':
@@ -1164,6 +1248,8 @@ paths:
     post:
       tags: [studies]
       operationId: analyzeStudy
+      security:
+        - bearerAuth: [ctaflow.write]
       summary: Segment a study and analyse its flow
       description: >-
         Queues a study analysis on the same queue as `POST /v1/analyses`: the descending aorta is
@@ -1210,6 +1296,8 @@ paths:
           $ref: '#/components/responses/BadRequest'
         '401':
           $ref: '#/components/responses/Unauthorized'
+        '403':
+          $ref: '#/components/responses/Forbidden'
         '404':
           $ref: '#/components/responses/NotFound'
         '408':
@@ -1238,6 +1326,8 @@ paths:
     get:
       tags: [dicomweb]
       operationId: searchStudies
+      security:
+        - bearerAuth: [ctaflow.read]
       summary: QIDO-RS study search
       description: >-
         Study-level search (PS3.18 10.6). Every result carries the required study attributes
@@ -1286,6 +1376,8 @@ paths:
           $ref: '#/components/responses/BadRequest'
         '401':
           $ref: '#/components/responses/Unauthorized'
+        '403':
+          $ref: '#/components/responses/Forbidden'
         '406':
           $ref: '#/components/responses/NotAcceptable'
         '408':
@@ -1297,6 +1389,8 @@ paths:
     post:
       tags: [dicomweb]
       operationId: storeInstances
+      security:
+        - bearerAuth: [ctaflow.write]
       summary: STOW-RS store instances
       description: >-
         PS3.18 10.5: `multipart/related; type="application/dicom"` (the `type` parameter may be
@@ -1331,6 +1425,8 @@ paths:
           $ref: '#/components/responses/BadRequest'
         '401':
           $ref: '#/components/responses/Unauthorized'
+        '403':
+          $ref: '#/components/responses/Forbidden'
         '406':
           $ref: '#/components/responses/NotAcceptable'
         '408':
@@ -1357,6 +1453,8 @@ paths:
     get:
       tags: [dicomweb]
       operationId: retrieveStudy
+      security:
+        - bearerAuth: [ctaflow.read]
       summary: WADO-RS retrieve a study
       description: &retrieve_description >-
         PS3.18 10.4: the instances as `multipart/related; type="application/dicom"`, each part
@@ -1373,6 +1471,8 @@ paths:
               schema: {type: string, format: binary}
         '401':
           $ref: '#/components/responses/Unauthorized'
+        '403':
+          $ref: '#/components/responses/Forbidden'
         '404':
           $ref: '#/components/responses/NotFound'
         '406':
@@ -1386,6 +1486,8 @@ paths:
     post:
       tags: [dicomweb]
       operationId: storeStudyInstances
+      security:
+        - bearerAuth: [ctaflow.write]
       summary: STOW-RS store instances of one study
       description: >-
         As `POST /dicomweb/studies`; an instance of another study is refused with Failure
@@ -1402,6 +1504,8 @@ paths:
     get:
       tags: [dicomweb]
       operationId: retrieveStudyMetadata
+      security:
+        - bearerAuth: [ctaflow.read]
       summary: WADO-RS metadata of a study
       description: &metadata_description >-
         PS3.18 10.4: an array with each instance's header in the DICOM JSON model, without bulk
@@ -1419,6 +1523,8 @@ paths:
                   $ref: '#/components/schemas/DicomJsonDataset'
         '401':
           $ref: '#/components/responses/Unauthorized'
+        '403':
+          $ref: '#/components/responses/Forbidden'
         '404':
           $ref: '#/components/responses/NotFound'
         '406':
@@ -1435,6 +1541,8 @@ paths:
     get:
       tags: [dicomweb]
       operationId: searchStudySeries
+      security:
+        - bearerAuth: [ctaflow.read]
       summary: QIDO-RS series of a study
       description: &series_description >-
         Series-level search (PS3.18 10.6). Every result carries the required series attributes
@@ -1456,6 +1564,8 @@ paths:
     get:
       tags: [dicomweb]
       operationId: searchSeries
+      security:
+        - bearerAuth: [ctaflow.read]
       summary: QIDO-RS series search across studies
       description: *series_description
       parameters:
@@ -1471,6 +1581,8 @@ paths:
     get:
       tags: [dicomweb]
       operationId: searchStudyInstances
+      security:
+        - bearerAuth: [ctaflow.read]
       summary: QIDO-RS instances of a study
       description: &instances_description >-
         Instance-level search (PS3.18 10.6). Every result carries the required instance
@@ -1492,6 +1604,8 @@ paths:
     get:
       tags: [dicomweb]
       operationId: searchInstances
+      security:
+        - bearerAuth: [ctaflow.read]
       summary: QIDO-RS instance search across studies
       description: *instances_description
       parameters:
@@ -1508,6 +1622,8 @@ paths:
     get:
       tags: [dicomweb]
       operationId: retrieveSeries
+      security:
+        - bearerAuth: [ctaflow.read]
       summary: WADO-RS retrieve a series
       description: *retrieve_description
       responses: *retrieve_responses
@@ -1518,6 +1634,8 @@ paths:
     get:
       tags: [dicomweb]
       operationId: retrieveSeriesMetadata
+      security:
+        - bearerAuth: [ctaflow.read]
       summary: WADO-RS metadata of a series
       description: *metadata_description
       responses: *metadata_responses
@@ -1528,6 +1646,8 @@ paths:
     get:
       tags: [dicomweb]
       operationId: searchSeriesInstances
+      security:
+        - bearerAuth: [ctaflow.read]
       summary: QIDO-RS instances of a series
       description: *instances_description
       parameters:
@@ -1545,6 +1665,8 @@ paths:
     get:
       tags: [dicomweb]
       operationId: retrieveInstance
+      security:
+        - bearerAuth: [ctaflow.read]
       summary: WADO-RS retrieve an instance
       description: *retrieve_description
       responses: *retrieve_responses
@@ -1556,6 +1678,8 @@ paths:
     get:
       tags: [dicomweb]
       operationId: retrieveInstanceMetadata
+      security:
+        - bearerAuth: [ctaflow.read]
       summary: WADO-RS metadata of an instance
       description: *metadata_description
       responses: *metadata_responses
@@ -1565,8 +1689,14 @@ components:
       type: http
       scheme: bearer
       description: >-
-        An API token from `--api-tokens` / `CTAFLOW_API_TOKENS` or the token file, sent as
-        `Authorization: Bearer <token>`. When the server has no tokens configured it listens
+        An API token from `--api-tokens` / `CTAFLOW_API_TOKENS` or the token file, or a JWT
+        from the OpenID Connect provider of `--jwt-issuer`, sent as
+        `Authorization: Bearer <token>`. Each operation's `security` names the role it needs:
+        `ctaflow.read` (read studies, analyses, reports, images), `ctaflow.write` (upload,
+        analyse, cancel) or `ctaflow.admin` (delete, deliveries, metrics). A JWT carries roles
+        in its `scope` (space-separated) or `roles` claim; a token file line `TOKEN read,write`
+        names a static token's roles (a line without roles holds all three). A valid token
+        without the role is answered 403. When the server has no tokens configured it listens
         on loopback only and does not check them.
   parameters:
     AnalysisId:
@@ -1720,6 +1850,14 @@ components:
         application/dicom+json:
           schema:
             $ref: '#/components/schemas/StoreInstancesResponse'
+    Forbidden:
+      description: >-
+        The token is valid but lacks the role the operation needs; the `detail` names it
+        (`ctaflow.read`, `ctaflow.write` or `ctaflow.admin`).
+      content:
+        application/problem+json:
+          schema:
+            $ref: '#/components/schemas/Problem'
     Unauthorized:
       description: No bearer token, or a token that is not valid.
       headers:

@@ -49,7 +49,7 @@ fn public() -> Routes {
         .add("/readyz", &[Method::GET], get(health::readyz))
 }
 
-/// Routes that need a token when tokens are configured.
+/// Routes that need a token (and its role) when tokens are configured.
 fn protected() -> Routes {
     Routes::new()
         .add("/metrics", &[Method::GET], get(health::metrics))
@@ -162,6 +162,22 @@ pub fn route_table() -> Vec<(String, String)> {
         .table
 }
 
+/// Every guarded (method, path) with the role it needs; the public routes
+/// need none.
+pub fn route_roles() -> Vec<(String, String, auth::Role)> {
+    protected()
+        .merge(study_routes())
+        .merge(uploads())
+        .table
+        .into_iter()
+        .map(|(m, p)| {
+            let method = Method::from_bytes(m.as_bytes()).unwrap_or(Method::GET);
+            let role = auth::Role::required(&method, &p);
+            (m, p, role)
+        })
+        .collect()
+}
+
 pub struct HttpOptions {
     pub request_timeout: Duration,
     pub upload_timeout: Duration,
@@ -172,8 +188,8 @@ pub struct HttpOptions {
 
 fn with_token(routes: Routes, state: &AppState) -> Router<AppState> {
     routes.router.route_layer(middleware::from_fn_with_state(
-        state.tokens.clone(),
-        auth::require_token,
+        state.auth.clone(),
+        auth::guard,
     ))
 }
 
@@ -208,6 +224,7 @@ pub fn router(state: AppState, http: &HttpOptions) -> Router {
         .merge(uploads)
         .fallback(not_found)
         .layer(middleware::from_fn(problem_for_bare_errors))
+        .layer(middleware::map_response(no_sniffing))
         .layer(middleware::from_fn(http_metrics))
         .layer(
             TraceLayer::new_for_http()
@@ -295,6 +312,15 @@ async fn problem_for_bare_errors(req: Request, next: Next) -> Response {
         }
         return p;
     }
+    res
+}
+
+/// Every answer is to be taken as the type it declares: a browser must not
+/// sniff a stored DICOM file or a problem document into HTML.
+async fn no_sniffing(mut res: Response) -> Response {
+    res.headers_mut()
+        .entry(header::X_CONTENT_TYPE_OPTIONS)
+        .or_insert(HeaderValue::from_static("nosniff"));
     res
 }
 
