@@ -165,6 +165,8 @@ paths:
     post:
       tags: [plan]
       operationId: planProtocol
+      security:
+        - bearerAuth: [ctaflow.read]
       summary: What accuracy a CT protocol will give, before the scan
       description: >-
         Puts the protocol on the model vessel (a 4 cm² descending aorta carrying 80 cm³/s with
@@ -192,6 +194,8 @@ paths:
           $ref: '#/components/responses/BadRequest'
         '401':
           $ref: '#/components/responses/Unauthorized'
+        '403':
+          $ref: '#/components/responses/Forbidden'
         '408':
           $ref: '#/components/responses/RequestTimeout'
         '413':

@@ -42,11 +42,12 @@ impl Role {
     }
 
     /// The role an operation needs: deletions, deliveries and metrics are
-    /// administration; other changes (POST) are writes; the rest reads.
+    /// administration; other changes (POST) are writes; the rest reads. A
+    /// protocol's plan is posted but changes nothing: a read.
     pub fn required(method: &Method, path: &str) -> Role {
         if method == Method::DELETE || path.ends_with("/deliveries") || path == "/metrics" {
             Role::Admin
-        } else if method == Method::POST {
+        } else if method == Method::POST && path != "/v1/plan" {
             Role::Write
         } else {
             Role::Read
@@ -118,6 +119,7 @@ mod tests {
             (Method::GET, "/dicomweb/studies", Role::Read),
             (Method::POST, "/dicomweb/studies", Role::Write),
             (Method::POST, "/v1/analyses/{id}/cancel", Role::Write),
+            (Method::POST, "/v1/plan", Role::Read),
             (Method::DELETE, "/v1/studies/{study_uid}", Role::Admin),
             (Method::GET, "/v1/analyses/{id}/deliveries", Role::Admin),
             (Method::GET, "/metrics", Role::Admin),
