@@ -3539,6 +3539,21 @@ components:
               oneOf: [{$ref: '#/components/schemas/VerdictFigure'}, {type: 'null'}]
             cardiac_output_l_min:
               oneOf: [{$ref: '#/components/schemas/VerdictFigure'}, {type: 'null'}]
+            mean_flow_ml_s:
+              description: The mean flow the flow figures sit on, ml/s (always a prior).
+              oneOf: [{$ref: '#/components/schemas/VerdictFigure'}, {type: 'null'}]
+            peak_flow_ml_s:
+              description: Peak inlet flow, ml/s, with its band (from `robust_flow`).
+              oneOf: [{$ref: '#/components/schemas/VerdictFigure'}, {type: 'null'}]
+            minimum_flow_ml_s:
+              description: Minimum inlet flow, ml/s, with its band (from `robust_flow`).
+              oneOf: [{$ref: '#/components/schemas/VerdictFigure'}, {type: 'null'}]
+            backward_flow_fraction:
+              description: Backward over forward volume in a cycle, with its band (from `robust_flow`).
+              oneOf: [{$ref: '#/components/schemas/VerdictFigure'}, {type: 'null'}]
+            mean_flow_prior:
+              type: [string, 'null']
+              description: Where the mean-flow prior comes from, in words.
         reasons:
           type: array
           items:
@@ -3558,6 +3573,75 @@ components:
                   - mean_flow_is_prior
                   - temporal_window_assumed
               message: {type: string}
+    FlowExtreme:
+      type: object
+      additionalProperties: false
+      required: [flow_cm3_s, pulsatile_cm3_s, t_s, band_cm3_s]
+      properties:
+        flow_cm3_s:
+          type: number
+          description: The flow, cm³/s - the prior mean flow plus the measured pulsatile part.
+        pulsatile_cm3_s:
+          type: number
+          description: flow_cm3_s less the mean flow - the part the data measure.
+        t_s:
+          type: number
+          description: When in the cycle, s after the R wave.
+        band_cm3_s:
+          description: >-
+            The extreme of the band's lower and of its upper edge (5-95 %, of the pulsatile part,
+            on the prior mean); null without bootstrap draws.
+          oneOf:
+            - type: array
+              minItems: 2
+              maxItems: 2
+              items: {type: number}
+            - type: 'null'
+    RobustFlow:
+      type: object
+      additionalProperties: false
+      required:
+        - position_cm
+        - mean_flow_cm3_s
+        - peak
+        - minimum
+        - backward_flow_fraction
+        - backward_flow_fraction_band
+        - inlet_reynolds
+        - reynolds
+        - womersley
+      properties:
+        position_cm:
+          type: number
+          description: Where the peak, minimum and fraction are read - the segment's start, cm.
+        mean_flow_cm3_s:
+          type: number
+          description: The mean flow they sit on, cm³/s - the prior (robust.mean_flow_source).
+        peak:
+          $ref: '#/components/schemas/FlowExtreme'
+        minimum:
+          $ref: '#/components/schemas/FlowExtreme'
+        backward_flow_fraction:
+          type: number
+          minimum: 0
+          maximum: 1
+          description: Backward over forward volume in one cycle; it rests on the prior mean flow too.
+        backward_flow_fraction_band:
+          description: The fraction at the band's upper and lower edge; null without bootstrap draws.
+          oneOf:
+            - type: array
+              minItems: 2
+              maxItems: 2
+              items: {type: number}
+            - type: 'null'
+        inlet_reynolds:
+          type: array
+          description: Re(t) = 2 rho q / (eta sqrt(pi S)) at the inlet on robust.curves.t_s (S the time-mean area there).
+          items: {type: number}
+        reynolds:
+          $ref: '#/components/schemas/Reynolds'
+        womersley:
+          $ref: '#/components/schemas/Womersley'
     VerdictFigure:
       type: object
       additionalProperties: false
@@ -3574,8 +3658,11 @@ components:
             - type: 'null'
         basis:
           type: string
-          enum: [measured, prior]
-          description: '`prior`: set by the priors (the mean flow always is), not measured.'
+          enum: [measured, prior, measured_on_prior]
+          description: >-
+            `prior`: set by the priors (the mean flow always is), not measured.
+            `measured_on_prior`: the pulsatile part measured, on the mean flow of the prior (a
+            peak or minimum flow, the backward-flow fraction).
     Reconstruction:
       type: object
       description: >-
@@ -3715,6 +3802,13 @@ components:
           description: The robust estimator's answer; null when options.method is `paper`.
           oneOf:
             - $ref: '#/components/schemas/Robust'
+            - type: 'null'
+        robust_flow:
+          description: >-
+            What a clinician reads off the robust flow (peak, minimum, backward-flow fraction,
+            Reynolds and Womersley numbers); null without robust curves.
+          oneOf:
+            - $ref: '#/components/schemas/RobustFlow'
             - type: 'null'
         verdict:
           description: >-

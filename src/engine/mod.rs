@@ -5,6 +5,7 @@ pub mod budget;
 pub mod control;
 pub mod error;
 mod field;
+pub mod flow_figures;
 mod optimize;
 pub mod options;
 mod periodic;

@@ -3,6 +3,7 @@
 
 use super::error::{EngineError, InputError};
 use super::field::{AreaField, Block, Sampled, TimeGrid, dot};
+use super::flow_figures;
 use super::options::{AnalysisOptions, Method, limits};
 use super::periodic::{BlockSolve, Periodic, fundamental, solve_block};
 use super::result::*;
@@ -216,6 +217,10 @@ pub fn reconstruct_in(
             Err(e) => robust::unavailable(table, options, &e.to_string()),
         }),
     };
+    result.robust_flow = result
+        .robust
+        .as_ref()
+        .and_then(|rb| flow_figures::of(rb, table, options));
     result.temporal_window_s = window.width_s;
     result.temporal_window_source = window.source;
     if let Some(w) = window.warning() {

@@ -164,6 +164,11 @@ pub struct Reconstruction {
     /// The robust estimator's answer (docs/method.md section 6); null when
     /// options.method is "paper".
     pub robust: Option<Robust>,
+    /// What a clinician reads off the robust flow: peak and minimum with
+    /// their time and band, the backward-flow fraction, Reynolds and
+    /// Womersley numbers (null without robust curves).
+    #[serde(default)]
+    pub robust_flow: Option<super::flow_figures::RobustFlow>,
     /// The scanner's temporal window both methods corrected for, seconds
     /// (full width at half maximum; 0: instantaneous phases), and where it
     /// came from.
@@ -210,6 +215,7 @@ impl Reconstruction {
             diagnostics,
             warnings: Vec::new(),
             robust: None,
+            robust_flow: None,
             temporal_window_s: 0.0,
             temporal_window_source: WindowSource::Table,
             verdict: None,
@@ -408,6 +414,9 @@ pub enum HeadlineMethod {
 pub enum Basis {
     Measured,
     Prior,
+    /// The pulsatile part measured, on the mean flow of the prior (a peak
+    /// or minimum flow, the backward-flow fraction).
+    MeasuredOnPrior,
 }
 
 /// A headline figure in a clinician's units, marked measured or prior.
@@ -425,6 +434,20 @@ pub struct Figures {
     pub wave_speed_m_s: Option<Figure>,
     pub stroke_volume_ml: Option<Figure>,
     pub cardiac_output_l_min: Option<Figure>,
+    /// The mean flow the flow figures sit on, ml/s (a prior).
+    #[serde(default)]
+    pub mean_flow_ml_s: Option<Figure>,
+    /// Peak and minimum inlet flow, ml/s, and the backward-flow fraction,
+    /// from the robust flow (`robust_flow`), with their bands.
+    #[serde(default)]
+    pub peak_flow_ml_s: Option<Figure>,
+    #[serde(default)]
+    pub minimum_flow_ml_s: Option<Figure>,
+    #[serde(default)]
+    pub backward_flow_fraction: Option<Figure>,
+    /// Where the mean-flow prior comes from, in words.
+    #[serde(default)]
+    pub mean_flow_prior: Option<String>,
 }
 
 /// One reason behind a verdict.

@@ -8,6 +8,7 @@
 //! robust method and set by the cardiac-output bounds in the paper's. So a
 //! stroke volume or cardiac output is always marked as the prior it is.
 
+use super::options::MeanFlowSource;
 pub use super::result::{
     Basis, Figure, Figures, HeadlineMethod, Reason, ReasonCode, Verdict, VerdictKind,
 };
@@ -158,6 +159,17 @@ fn figures(r: &Reconstruction, method: Option<HeadlineMethod>) -> Figures {
             } else {
                 Basis::Prior
             };
+            let on_prior = if x.identified {
+                Basis::MeasuredOnPrior
+            } else {
+                Basis::Prior
+            };
+            let flow = r.robust_flow.as_ref();
+            let banded = |value: f64, band: Option<[f64; 2]>| Figure {
+                value,
+                ci90: band.map(|[lo, hi]| [Some(lo), Some(hi)]),
+                basis: on_prior,
+            };
             Figures {
                 wave_speed_m_s: x.wave_speed_cm_s.map(|c| Figure {
                     value: c / 100.0,
@@ -166,6 +178,12 @@ fn figures(r: &Reconstruction, method: Option<HeadlineMethod>) -> Figures {
                 }),
                 stroke_volume_ml: Some(prior(x.stroke_volume_ml)),
                 cardiac_output_l_min: Some(prior(x.cardiac_output_l_min)),
+                mean_flow_ml_s: Some(prior(x.mean_flow)),
+                peak_flow_ml_s: flow.map(|f| banded(f.peak.flow_cm3_s, f.peak.band_cm3_s)),
+                minimum_flow_ml_s: flow.map(|f| banded(f.minimum.flow_cm3_s, f.minimum.band_cm3_s)),
+                backward_flow_fraction: flow
+                    .map(|f| banded(f.backward_flow_fraction, f.backward_flow_fraction_band)),
+                mean_flow_prior: Some(prior_words(r, x.mean_flow_source)),
             }
         }
         Some(HeadlineMethod::Paper) => Figures {
@@ -176,8 +194,30 @@ fn figures(r: &Reconstruction, method: Option<HeadlineMethod>) -> Figures {
             }),
             stroke_volume_ml: r.mean_flow.map(|q| prior(q * r.period_s)),
             cardiac_output_l_min: r.mean_flow.map(|q| prior(q * 0.06)),
+            mean_flow_ml_s: r.mean_flow.map(prior),
+            mean_flow_prior: Some(format!(
+                "the paper's mean-flow bounds {:.1}-{:.1} ml/s",
+                r.options.mean_flow_min_cm3_s, r.options.mean_flow_max_cm3_s
+            )),
+            ..Figures::default()
         },
         None => Figures::default(),
+    }
+}
+
+/// Where the robust method's mean flow comes from, in words.
+pub fn prior_words(r: &Reconstruction, source: MeanFlowSource) -> String {
+    let o = &r.options;
+    match source {
+        MeanFlowSource::PriorBoundsMidpoint => format!(
+            "assumed: the middle of the mean-flow bounds {:.1}-{:.1} ml/s (no cardiac output given)",
+            o.mean_flow_min_cm3_s, o.mean_flow_max_cm3_s
+        ),
+        MeanFlowSource::CardiacOutput => format!(
+            "cardiac output {} l/min given with the analysis",
+            o.cardiac_output_l_min
+                .map_or("?".into(), |c| format!("{c:.2}"))
+        ),
     }
 }
 

@@ -11,7 +11,8 @@ fn trim(x: f64) -> String {
 
 /// Columns: t_s; the paper's inlet_flow_cm3_s, flow_cm3_s_at_<x>cm and
 /// sensitivity_s (empty where P is not unique); the robust method's
-/// robust_inlet_flow_cm3_s with its q05/q95 band and its local flows; the
+/// robust_inlet_flow_cm3_s with its q05/q95 band, its local flows with
+/// theirs and the Reynolds number over the cycle at the inlet; the
 /// temporal window corrected for and its source, on every row. None when
 /// neither method produced curves.
 pub fn curves_csv(r: &Reconstruction) -> Option<String> {
@@ -53,6 +54,12 @@ pub fn curves_csv(r: &Reconstruction) -> Option<String> {
                 band(&lf.flow_q95_cm3_s),
             ));
         }
+    }
+    if let Some(f) = r.robust_flow.as_ref().filter(|_| robust.is_some()) {
+        columns.push((
+            format!("robust_reynolds_at_{}cm", trim(f.position_cm)),
+            some(&f.inlet_reynolds),
+        ));
     }
     let mut w = csv::Writer::from_writer(Vec::new());
     let header: Vec<&str> = std::iter::once("t_s")
@@ -111,6 +118,8 @@ mod tests {
             "robust_inlet_flow_q05_cm3_s",
             "robust_inlet_flow_q95_cm3_s",
             "robust_flow_cm3_s_at_9cm",
+            "robust_flow_q05_cm3_s_at_9cm",
+            "robust_reynolds_at_0cm",
             "temporal_window_s",
             "temporal_window_source",
         ] {

@@ -10,7 +10,7 @@ use plotters::coord::ranged1d::ValueFormatter;
 use plotters::prelude::*;
 use plotters::style::full_palette::{GREY_600, ORANGE_800};
 
-use crate::engine::result::Reconstruction;
+use crate::engine::result::{Reconstruction, RobustCurves};
 use crate::engine::table::AreaTable;
 
 /// Every plot, by the name used in `/plots/{name}.svg`.
@@ -179,7 +179,91 @@ fn sample(x: i32, y: i32, style: ShapeStyle) -> PathElement<(i32, i32)> {
     PathElement::new(vec![(x, y), (x + 24, y)], style)
 }
 
+/// The robust method's local flows with their bands (and the paper's,
+/// dashed, where it identifies alpha); the paper's alone without robust curves.
 fn local_flows(root: &Area, r: &Reconstruction) -> Result<(), PlotError> {
+    match r.robust.as_ref().and_then(|rb| rb.curves.as_ref()) {
+        Some(c) => robust_local_flows(root, r, c),
+        None => paper_local_flows(root, r),
+    }
+}
+
+fn robust_local_flows(root: &Area, r: &Reconstruction, c: &RobustCurves) -> Result<(), PlotError> {
+    let x = percent(&c.t_s, r.period_s);
+    let paper = r.curves.as_ref();
+    let all = c.local_flows.iter().flat_map(|l| {
+        l.flow_cm3_s
+            .iter()
+            .chain(l.flow_q05_cm3_s.iter().flatten())
+            .chain(l.flow_q95_cm3_s.iter().flatten())
+    });
+    let paper_values = paper
+        .into_iter()
+        .flat_map(|p| p.local_flows.iter().flat_map(|l| l.flow_cm3_s.iter()));
+    let entries = c.local_flows.len() + 1 + usize::from(paper.is_some());
+    let y = with_legend_room(range(all.chain(paper_values)), entries);
+    let mut chart = chart_on(root, "Local flow rate over the cardiac cycle")
+        .build_cartesian_2d(0.0..100.0, y)
+        .map_err(draw_err)?;
+    mesh(&mut chart, CYCLE, "Local flow rate (cm³/s)")
+        .draw()
+        .map_err(draw_err)?;
+    for (k, lf) in c.local_flows.iter().enumerate() {
+        let color = COLORS[k % COLORS.len()];
+        if let (Some(lo), Some(hi)) = (&lf.flow_q05_cm3_s, &lf.flow_q95_cm3_s) {
+            let band = color.mix(0.15);
+            let outline: Vec<(f64, f64)> = x
+                .iter()
+                .copied()
+                .zip(lo.iter().copied())
+                .chain(x.iter().copied().zip(hi.iter().copied()).rev())
+                .collect();
+            let s = chart
+                .draw_series(std::iter::once(Polygon::new(outline, band.filled())))
+                .map_err(draw_err)?;
+            if k == 0 {
+                s.label("5-95 % bands").legend(move |(x, y)| {
+                    Rectangle::new([(x, y - 5), (x + 24, y + 5)], COLORS[0].mix(0.2).filled())
+                });
+            }
+        }
+    }
+    for (k, lf) in c.local_flows.iter().enumerate() {
+        let style = COLORS[k % COLORS.len()].stroke_width(3);
+        chart
+            .draw_series(LineSeries::new(
+                x.iter().copied().zip(lf.flow_cm3_s.iter().copied()),
+                style,
+            ))
+            .map_err(draw_err)?
+            .label(format!(
+                "{:.0} % of the segment ({:.1} cm)",
+                100.0 * lf.fraction,
+                lf.position_cm
+            ))
+            .legend(move |(x, y)| sample(x, y, style));
+    }
+    if let Some(p) = paper {
+        let style = GREY_600.stroke_width(2);
+        for (k, lf) in p.local_flows.iter().enumerate() {
+            let s = chart
+                .draw_series(DashedLineSeries::new(
+                    x.iter().copied().zip(lf.flow_cm3_s.iter().copied()),
+                    8,
+                    5,
+                    style,
+                ))
+                .map_err(draw_err)?;
+            if k == 0 {
+                s.label("paper's block method (dashed)")
+                    .legend(move |(x, y)| sample(x, y, style));
+            }
+        }
+    }
+    legend(&mut chart, SeriesLabelPosition::UpperRight)
+}
+
+fn paper_local_flows(root: &Area, r: &Reconstruction) -> Result<(), PlotError> {
     let c = r.curves.as_ref().ok_or_else(|| no_curves(r))?;
     let x = percent(&c.t_s, r.period_s);
     let y = range(c.local_flows.iter().flat_map(|l| l.flow_cm3_s.iter()));
@@ -294,15 +378,21 @@ fn sensitivity(root: &Area, r: &Reconstruction) -> Result<(), PlotError> {
     Ok(())
 }
 
+/// Reynolds numbers of the robust flow at the inlet and the report
+/// fractions (the paper's along the segment, dashed, where it identifies
+/// alpha), or the paper's alone; Womersley numbers along the segment.
 fn reynolds_womersley(root: &Area, r: &Reconstruction) -> Result<(), PlotError> {
-    let re = r.reynolds.as_ref().ok_or_else(|| no_curves(r))?;
+    let (re, paper) = match r.robust_flow.as_ref() {
+        Some(f) => (&f.reynolds, r.reynolds.as_ref()),
+        None => (r.reynolds.as_ref().ok_or_else(|| no_curves(r))?, None),
+    };
     let wo = &r.womersley;
-    let x = range(&re.position_cm);
-    let y = with_legend_room(
-        range(re.mean.iter().chain(re.peak.iter()).chain([0.0].iter())),
-        3,
-    );
-    let y2 = with_legend_room(range(wo.value.iter().chain([0.0].iter())), 3);
+    let entries = 3 + 2 * usize::from(paper.is_some());
+    let x = range(re.position_cm.iter().chain(&wo.position_cm));
+    let all_re = re.mean.iter().chain(&re.peak);
+    let paper_re = paper.into_iter().flat_map(|p| p.mean.iter().chain(&p.peak));
+    let y = with_legend_room(range(all_re.chain(paper_re).chain([0.0].iter())), entries);
+    let y2 = with_legend_room(range(wo.value.iter().chain([0.0].iter())), entries);
     let mut chart = chart_on(root, "Reynolds and Womersley numbers along the segment")
         .right_y_label_area_size(Y_LABELS)
         .build_cartesian_2d(x.clone(), y)
@@ -322,21 +412,52 @@ fn reynolds_womersley(root: &Area, r: &Reconstruction) -> Result<(), PlotError> 
         .y_desc("Womersley number (dimensionless)")
         .draw()
         .map_err(draw_err)?;
+    let marked = r.robust_flow.is_some();
     let series = [
         ("Reynolds, time mean", &re.mean, COLORS[0]),
         ("Reynolds, peak", &re.peak, COLORS[1]),
     ];
     for (label, values, color) in series {
+        let points: Vec<(f64, f64)> = re
+            .position_cm
+            .iter()
+            .copied()
+            .zip(values.iter().copied())
+            .collect();
         chart
-            .draw_series(LineSeries::new(
-                re.position_cm.iter().copied().zip(values.iter().copied()),
-                color.stroke_width(3),
-            ))
+            .draw_series(LineSeries::new(points.clone(), color.stroke_width(3)))
             .map_err(draw_err)?
             .label(label)
             .legend(move |(x, y)| {
                 PathElement::new(vec![(x, y), (x + 24, y)], color.stroke_width(3))
             });
+        if marked {
+            chart
+                .draw_series(
+                    points
+                        .into_iter()
+                        .map(|p| Circle::new(p, 6, color.filled())),
+                )
+                .map_err(draw_err)?;
+        }
+    }
+    if let Some(p) = paper {
+        for (label, values, color) in [
+            ("paper's method, mean (dashed)", &p.mean, COLORS[0]),
+            ("paper's method, peak (dashed)", &p.peak, COLORS[1]),
+        ] {
+            let style = color.mix(0.6).stroke_width(2);
+            chart
+                .draw_series(DashedLineSeries::new(
+                    p.position_cm.iter().copied().zip(values.iter().copied()),
+                    8,
+                    5,
+                    style,
+                ))
+                .map_err(draw_err)?
+                .label(label)
+                .legend(move |(x, y)| sample(x, y, style));
+        }
     }
     let style = COLORS[2].stroke_width(3);
     chart
@@ -425,12 +546,14 @@ fn robust_flow(root: &Area, r: &Reconstruction) -> Result<(), PlotError> {
         .chain(c.inlet_flow_q95_cm3_s.iter().flatten())
         .chain(paper.into_iter().flatten());
     let entries = 2 + usize::from(paper.is_some());
-    let mut chart = chart_on(
-        root,
-        "Inlet flow: robust estimate (5-95 % band) and the paper's method",
-    )
-    .build_cartesian_2d(0.0..100.0, with_legend_room(range(all), entries))
-    .map_err(draw_err)?;
+    let caption = if paper.is_some() {
+        "Inlet flow: robust estimate (5-95 % band) and the paper's method"
+    } else {
+        "Inlet flow: robust estimate with its 5-95 % band"
+    };
+    let mut chart = chart_on(root, caption)
+        .build_cartesian_2d(0.0..100.0, with_legend_room(range(all), entries))
+        .map_err(draw_err)?;
     mesh(&mut chart, CYCLE, "Inlet flow rate (cm³/s)")
         .draw()
         .map_err(draw_err)?;
@@ -622,7 +745,7 @@ mod tests {
                     "Womersley number (dimensionless)",
                     "Reynolds, peak",
                 ],
-                2,
+                0,
             ),
             (
                 "consistency",
@@ -687,6 +810,60 @@ mod tests {
             render("areas", &r, None),
             Err(PlotError::NoData(_))
         ));
+    }
+
+    /// The 25 cm study the robust method measures (docs/method.md section 7):
+    /// every plot is drawn, from the robust flow where the paper's method
+    /// does not identify alpha, but for the three only that method gives.
+    #[test]
+    fn a_measured_long_segment_draws_every_plot_from_the_robust_flow() {
+        let phantom = PhantomSpec {
+            segment_length_cm: 25.0,
+            temporal_window_s: 0.1,
+            noise_cm2: 0.003,
+            ..Default::default()
+        }
+        .build()
+        .unwrap();
+        let r = reconstruct(&phantom.table, &AnalysisOptions::default()).unwrap();
+        assert!(r.robust.as_ref().unwrap().identified);
+        assert!(r.curves.is_none(), "the paper's method identifies this one");
+        for name in ["robust_flow", "local_flows", "reynolds_womersley", "areas"] {
+            let svg = render(name, &r, Some(&phantom.table))
+                .unwrap_or_else(|e| panic!("{name} not drawn: {e}"));
+            let doc = roxmltree::Document::parse(&svg).unwrap();
+            let t = texts(&doc);
+            assert!(!t.iter().any(|s| s.contains("paper's")), "{name}: {t:?}");
+        }
+        // Local flows: three lines, each with its band.
+        let svg = render("local_flows", &r, None).unwrap();
+        let doc = roxmltree::Document::parse(&svg).unwrap();
+        assert_eq!(data_lines(&doc, 50), 3);
+        let polygons = doc
+            .descendants()
+            .filter(|n| n.has_tag_name("polygon"))
+            .count();
+        assert!(polygons >= 3, "{polygons} bands");
+        assert!(
+            texts(&doc)
+                .iter()
+                .any(|s| s.contains("90 % of the segment (22.5 cm)"))
+        );
+        // Reynolds at the inlet and the three positions, mean and peak, marked.
+        let svg = render("reynolds_womersley", &r, None).unwrap();
+        let doc = roxmltree::Document::parse(&svg).unwrap();
+        let marks = doc
+            .descendants()
+            .filter(|n| n.has_tag_name("circle"))
+            .count();
+        assert!(marks >= 8, "{marks} markers");
+        // The paper's own plots say why they are not drawn.
+        for name in ["phase_picture", "sensitivity"] {
+            assert!(
+                matches!(render(name, &r, None), Err(PlotError::NoData(_))),
+                "{name}"
+            );
+        }
     }
 
     #[test]

@@ -8,6 +8,7 @@
 mod appearance;
 mod chaos;
 mod cli;
+mod clinical;
 mod cluster;
 mod dashboard;
 mod dicomweb;
