@@ -4,7 +4,7 @@
 
 const TOKEN_KEY = "ctaflow.token";
 const PLOT_TITLES = {
-  robust_flow: "Inlet flow: robust estimate with its band, and the paper's",
+  robust_flow: "Inlet flow with its 5–95 % band",
   local_flows: "Local flow rate at 10/50/90 % of the segment",
   phase_picture: "Phase picture: Q(t) and the nullclines",
   sensitivity: "Sensitivity coefficient P(t) = dQ/dalpha",
@@ -12,6 +12,8 @@ const PLOT_TITLES = {
   consistency: "I(alpha) over the feasible set",
   areas: "Cross-sectional area S(t, x)",
 };
+/** Plots only the paper's block method gives: in its own, folded section. */
+const PAPER_PLOTS = ["phase_picture", "sensitivity", "consistency"];
 const VERDICT_LABEL = {
   measured: "measured",
   bounded_by_priors: "set by priors",
@@ -536,6 +538,45 @@ function showActions(a) {
   };
 }
 
+/** "(90 %: a–b)" of a verdict figure's interval, scaled. */
+function interval(f, scale, digits) {
+  if (!f || !f.ci90) return "";
+  const end = (v) => (v === null ? "open" : fmt(v * scale, digits));
+  return " (90 %: " + end(f.ci90[0]) + " to " + end(f.ci90[1]) + ")";
+}
+
+const BASIS_LABEL = { measured: "measured", prior: "prior", measured_on_prior: "pulsatile part measured, mean from the prior" };
+
+/** The figures a clinician reads first: the verdict's, each with its
+ *  interval and where it comes from (measured, or the prior and its source). */
+function measuredFigures(r) {
+  const dl = $("measured-figures");
+  dl.replaceChildren();
+  const v = r.verdict;
+  const f = (v && v.figures) || {};
+  const flow = r.robust_flow;
+  const tag = (x) => (x ? " — " + BASIS_LABEL[x.basis] : "");
+  const cycle = (t) => fmt(100 * t / r.period_s, 0) + " % of R-R";
+  if (f.wave_speed_m_s) {
+    figure(dl, "Pulse-wave velocity (m/s)", fmt(f.wave_speed_m_s.value, 1) + interval(f.wave_speed_m_s, 1, 1) + tag(f.wave_speed_m_s), "measured-pwv");
+  }
+  const extreme = (label, x, e, id) => {
+    if (!x) return;
+    let text = fmt(x.value, 0) + interval(x, 1, 0);
+    if (e) text += " at " + cycle(e.t_s) + "; mean " + fmt(flow.mean_flow_cm3_s, 0) + " (prior) " + (e.pulsatile_cm3_s < 0 ? "− " : "+ ") + fmt(Math.abs(e.pulsatile_cm3_s), 0) + " pulsatile (measured)";
+    figure(dl, label, text, id);
+  };
+  extreme("Peak flow (ml/s)", f.peak_flow_ml_s, flow && flow.peak, "measured-peak");
+  extreme("Minimum flow (ml/s)", f.minimum_flow_ml_s, flow && flow.minimum, "measured-minimum");
+  if (f.backward_flow_fraction) {
+    figure(dl, "Backward flow (% of forward volume)", fmt(100 * f.backward_flow_fraction.value, 1) + interval(f.backward_flow_fraction, 100, 1) + tag(f.backward_flow_fraction), "measured-backward");
+  }
+  const source = f.mean_flow_prior ? " — prior: " + f.mean_flow_prior : " — prior";
+  if (f.stroke_volume_ml) figure(dl, "Stroke volume (ml)", fmt(f.stroke_volume_ml.value, 1) + source, "measured-stroke-volume");
+  if (f.cardiac_output_l_min) figure(dl, "Cardiac output (l/min)", fmt(f.cardiac_output_l_min.value, 2) + source, "measured-cardiac-output");
+  if (!dl.children.length) figure(dl, "Nothing measured", (v && v.headline) || "no verdict");
+}
+
 function kotinText(k) {
   if (k === null || k === undefined) return "not evaluated (no answer)";
   return k ? "holds (−A·C > 0 for all t)" : "does not hold";
@@ -563,8 +604,11 @@ function paperFigures(r) {
   verdict.textContent = ok
     ? "alpha is identified by the data."
     : "alpha is NOT identified by the data: these numbers are bounded by the priors, not measured.";
-  // Numbers that mean nothing are greyed, with the reason above them.
+  // Numbers that mean nothing are greyed, with the reason above them;
+  // the section is folded unless the method identifies alpha.
   dl.classList.toggle("unidentified", !ok);
+  $("paper-section").open = !!ok && r.status === "ok";
+  $("paper-state").textContent = r.status === "not_run" ? "(not run)" : ok ? "(identifies alpha)" : "(does not identify alpha here)";
 }
 
 function robustFigures(r) {
@@ -600,7 +644,9 @@ function showWarnings(r) {
     li.textContent = text;
     w.appendChild(li);
   }
-  if (!w.children.length) { const li = document.createElement("li"); li.textContent = "none"; w.appendChild(li); }
+  const count = w.children.length;
+  $("warning-count").textContent = "(" + (count ? count + " warning" + (count > 1 ? "s" : "") : "no warnings") + ")";
+  if (!count) { const li = document.createElement("li"); li.textContent = "none"; w.appendChild(li); }
 }
 
 async function showDownloads(a, r) {
@@ -646,12 +692,13 @@ async function showDownloads(a, r) {
 /** Each plot inline (its text is then measurable), a button to enlarge it,
  *  or one line saying why it cannot be drawn. */
 function showPlots(a) {
-  const box = $("plots");
-  box.replaceChildren();
+  const boxes = { inlet: $("inlet-plot"), main: $("plots"), paper: $("paper-plots") };
+  Object.values(boxes).forEach((b) => b.replaceChildren());
   const order = Object.keys(PLOT_TITLES);
   const rank = (n) => (order.indexOf(n) + order.length + 1) % (order.length + 1);
   const plots = Object.entries(a.links.plots || {}).sort((x, y) => rank(x[0]) - rank(y[0]));
   for (const [name, url] of plots) {
+    const box = name === "robust_flow" ? boxes.inlet : PAPER_PLOTS.includes(name) ? boxes.paper : boxes.main;
     const title = PLOT_TITLES[name] || name;
     const fig = document.createElement("figure");
     fig.dataset.plot = name;
@@ -690,7 +737,7 @@ async function showDetail(id) {
   $("detail-title").textContent = "Analysis " + shortId(a.id) + " — " + jobText(a);
   showActions(a);
   blobUrls.splice(0).forEach((u) => URL.revokeObjectURL(u));
-  $("plots").replaceChildren();
+  ["plots", "inlet-plot", "paper-plots", "measured-figures"].forEach((id) => $(id).replaceChildren());
   const r = a.result;
   showVerdict(r && r.verdict);
   if (!r) {
@@ -704,6 +751,7 @@ async function showDetail(id) {
     v.textContent = a.status === "failed" && a.error ? "Failed: " + a.error.detail : "Progress: " + pct(a.progress) + " (" + (a.stage || a.status) + ")";
     return;
   }
+  measuredFigures(r);
   paperFigures(r);
   robustFigures(r);
   showSegmentation(a, r);

@@ -37,7 +37,7 @@ fn shown_number(s: &str) -> f64 {
 }
 
 /// The smallest text of the detail view's plots as displayed, in CSS px.
-const SMALLEST_PLOT_TEXT: &str = "(() => { const svgs = [...document.querySelectorAll('#plots svg')]; \
+const SMALLEST_PLOT_TEXT: &str = "(() => { const svgs = [...document.querySelectorAll('#detail .plots svg')]; \
      if (svgs.length < 7) return null; let min = 1e9; for (const s of svgs) { \
      const k = s.getBoundingClientRect().width / s.viewBox.baseVal.width; \
      for (const t of s.querySelectorAll('text')) min = Math.min(min, parseFloat(t.getAttribute('font-size')) * k); } \
@@ -156,6 +156,7 @@ async fn dashboard_uploads_a_table_and_shows_figures_and_plots() {
     let table_id = upload_a_table(&driver, &app, &table, &csv).await;
     every_plot_reads_on_a_laptop_and_a_tablet(&driver).await;
     the_verdict_leads_and_colours_the_list(&driver).await;
+    a_measured_segment_reads_in_a_clinicians_order(&driver, &app).await;
     cancel_a_running_job(&driver, &app).await;
     let renderer = upload_and_analyse_a_study(&driver, &dir).await;
     let study_id = browse_the_slices(&driver).await;
@@ -346,6 +347,99 @@ async fn the_verdict_leads_and_colours_the_list(driver: &Driver) {
         .script("return document.getElementById('download-csv').href;")
         .await;
     assert!(csv.as_str().unwrap().starts_with("blob:"));
+}
+
+/// The sections of the detail view from the top, by where they are drawn.
+const SECTION_ORDER: &str = "['verdict', 'measured-figures', 'inlet-plot', 'plots', 'paper-section', 'details-section'] \
+     .map((id) => [id, document.getElementById(id).getBoundingClientRect().top])";
+
+/// A 25 cm segment the robust method measures (the windowed tube with
+/// area noise): the verdict, the measured figures with their intervals and
+/// what is prior, the inlet flow with its band, the other plots, all drawn,
+/// then the paper's method folded (it does not identify alpha here) and
+/// the details folded.
+async fn a_measured_segment_reads_in_a_clinicians_order(driver: &Driver, app: &App) {
+    let table = ctaflow::phantom::tube::PhantomSpec {
+        segment_length_cm: 25.0,
+        temporal_window_s: 0.1,
+        noise_cm2: 0.003,
+        ..Default::default()
+    }
+    .build()
+    .unwrap()
+    .table;
+    let body = json!({"areas": table, "options": {"cardiac_output_l_min": 4.8}});
+    let id = app.post_json(&body).await.json()["id"]
+        .as_str()
+        .unwrap()
+        .to_owned();
+    let done = app.wait_done(&id, Duration::from_secs(60)).await;
+    assert_eq!(
+        done["result"]["verdict"]["verdict"], "measured",
+        "{}",
+        done["result"]["verdict"]
+    );
+    open_analysis(
+        driver,
+        app,
+        &id,
+        " && document.querySelectorAll('#inlet-plot svg, #plots svg').length === 4",
+        "the measured analysis with its plots",
+    )
+    .await;
+    let order = driver.script(&format!("return {SECTION_ORDER};")).await;
+    let tops: Vec<f64> = order
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|p| p[1].as_f64().unwrap())
+        .collect();
+    assert!(
+        tops.windows(2).all(|w| w[0] < w[1]),
+        "sections out of order: {order}"
+    );
+    let state = driver
+        .script(
+            "return [document.getElementById('paper-section').open, \
+             document.getElementById('details-section').open, \
+             document.querySelectorAll('#inlet-plot .no-plot, #plots .no-plot').length, \
+             document.getElementById('paper-state').textContent];",
+        )
+        .await;
+    assert_eq!(state[0], false, "the paper's section is open: {state}");
+    assert_eq!(state[1], false, "the details are open: {state}");
+    assert_eq!(state[2], 0, "a plot of the page is not drawn: {state}");
+    let pwv = driver.text("measured-pwv").await;
+    assert!(pwv.contains("(90 %: ") && pwv.contains("measured"), "{pwv}");
+    let peak = driver.text("measured-peak").await;
+    assert!(
+        peak.contains("(90 %: ")
+            && peak.contains("(prior)")
+            && peak.contains("pulsatile (measured)"),
+        "{peak}"
+    );
+    assert!(driver.text("measured-backward").await.contains("(90 %: "));
+    let stroke = driver.text("measured-stroke-volume").await;
+    assert!(
+        stroke.contains("prior: cardiac output 4.80 l/min"),
+        "{stroke}"
+    );
+    driver.screenshot("dashboard-measured.png").await;
+    // Unfolded on request: the paper's own plots, each saying why it is not drawn.
+    driver.click("#paper-section summary").await;
+    driver
+        .wait_for(
+            "document.getElementById('paper-section').open && \
+             document.querySelectorAll('#paper-plots svg, #paper-plots .no-plot').length === 3",
+            "the paper's section unfolded",
+        )
+        .await;
+    driver
+        .script("document.getElementById('paper-section').scrollIntoView();")
+        .await;
+    driver
+        .element_screenshot("#paper-section", "dashboard-paper-section.png")
+        .await;
 }
 
 /// A study: first one file of it (incomplete, so Analyse is disabled
