@@ -28,7 +28,7 @@ pub struct FlowExtreme {
 }
 
 /// Figures of the robust method's inlet flow (null without robust curves).
-#[derive(Debug, Clone, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct RobustFlow {
     /// Where they are read: the segment's start, cm.
     pub position_cm: f64,

@@ -54,14 +54,14 @@ pub struct Curves {
     pub riccati_c: Vec<f64>,
 }
 
-#[derive(Debug, Clone, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct Reynolds {
     pub position_cm: Vec<f64>,
     pub mean: Vec<f64>,
     pub peak: Vec<f64>,
 }
 
-#[derive(Debug, Clone, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct Womersley {
     pub position_cm: Vec<f64>,
     pub value: Vec<f64>,

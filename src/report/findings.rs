@@ -17,6 +17,8 @@ pub enum Source {
     Prior,
     /// Computed, but the data do not identify it (the method says so).
     NotIdentified,
+    /// The pulsatile part measured, on the mean flow of the prior (a peak flow).
+    PulsatileMeasured,
 }
 
 impl Source {
@@ -25,6 +27,7 @@ impl Source {
             Self::Measured => "measured",
             Self::Prior => "from prior",
             Self::NotIdentified => "not identified",
+            Self::PulsatileMeasured => "pulsatile part measured, mean from prior",
         }
     }
 }
@@ -87,6 +90,8 @@ pub struct Measurement {
     pub quantity: Quantity,
     /// In [`Quantity::unit`].
     pub value: f64,
+    /// The 90 % interval (an end None where open), where the method gives one.
+    pub ci90: Option<[Option<f64>; 2]>,
     pub source: Source,
 }
 
@@ -161,6 +166,11 @@ pub struct Segment {
 #[derive(Debug, Clone, PartialEq)]
 pub struct Findings {
     pub verdict: Verdict,
+    /// The verdict's figures (each with its interval and basis) and the
+    /// robust flow's times of peak and minimum, for the summary; None for a
+    /// result stored before verdicts had them.
+    pub figures: Option<crate::engine::result::Figures>,
+    pub flow: Option<crate::engine::flow_figures::RobustFlow>,
     pub methods: Vec<MethodFindings>,
     pub heart_rate_bpm: f64,
     pub period_s: f64,
@@ -196,8 +206,16 @@ fn push(out: &mut Vec<Measurement>, quantity: Quantity, value: Option<f64>, sour
         out.push(Measurement {
             quantity,
             value,
+            ci90: None,
             source,
         });
+    }
+}
+
+/// Sets the interval of the last measurement pushed, if it is of `quantity`.
+fn with_interval(out: &mut [Measurement], quantity: Quantity, ci90: [Option<f64>; 2]) {
+    if let Some(m) = out.last_mut().filter(|m| m.quantity == quantity) {
+        m.ci90 = Some(ci90);
     }
 }
 
@@ -272,10 +290,21 @@ fn robust(r: &Reconstruction) -> Option<MethodFindings> {
         Source::NotIdentified
     };
     let mut m = Vec::new();
-    push_stiffness(&mut m, rb.wave_speed_cm_s, rb.alpha, speed);
+    push(
+        &mut m,
+        Quantity::PulseWaveVelocity,
+        rb.wave_speed_cm_s.map(|c| c / 100.0),
+        speed,
+    );
+    with_interval(
+        &mut m,
+        Quantity::PulseWaveVelocity,
+        rb.wave_speed_ci90_cm_s.map(|e| e.map(|c| c / 100.0)),
+    );
+    push(&mut m, Quantity::Alpha, rb.alpha, speed);
     // The robust mean flow is always the prior (mean_flow_source), and so
-    // are the stroke volume and cardiac output made from it, and the peak,
-    // which sits on that mean.
+    // are the stroke volume and cardiac output made from it; the peak sits
+    // on that mean, its pulsatile part measured where the speed is.
     push(
         &mut m,
         Quantity::StrokeVolume,
@@ -298,8 +327,15 @@ fn robust(r: &Reconstruction) -> Option<MethodFindings> {
         &mut m,
         Quantity::PeakFlow,
         peak(rb.curves.as_ref().map(|c| &c.inlet_flow_cm3_s)),
-        Source::Prior,
+        if rb.identified {
+            Source::PulsatileMeasured
+        } else {
+            Source::Prior
+        },
     );
+    if let Some(band) = r.robust_flow.as_ref().and_then(|f| f.peak.band_cm3_s) {
+        with_interval(&mut m, Quantity::PeakFlow, band.map(Some));
+    }
     let note = rb.curves.is_none().then(|| {
         rb.curves_withheld
             .clone()
@@ -430,6 +466,8 @@ impl Findings {
         }
         Self {
             verdict,
+            figures: r.verdict.as_ref().map(|v| v.figures.clone()),
+            flow: r.robust_flow.clone(),
             methods,
             heart_rate_bpm: r.heart_rate_bpm,
             period_s: r.period_s,

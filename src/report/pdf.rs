@@ -3,7 +3,11 @@
 //! a prior, the inlet flow plot with its band, the segment, the warnings.
 //! A4, drawn with krilla in the DejaVu Sans font shipped in assets/fonts
 //! (no system fonts); the plot is the SVG of `plots`, drawn as vectors.
-//! The PDF names no patient: the DICOM object that wraps it does.
+//! Its first page is what a clinician files: the patient and study (from
+//! the study's DICOM, as a report in the PACS is read without its header),
+//! the verdict, the measured figures with their intervals and the flow
+//! plot; each method's numbers, the reasons, the segment and the warnings
+//! follow.
 
 use std::sync::{Arc, OnceLock};
 
@@ -18,6 +22,8 @@ use krilla::text::{Font, TextDirection};
 use krilla_svg::{SurfaceExt, SvgSettings};
 
 use super::findings::{Findings, Quantity, Source};
+use crate::engine::flow_figures::FlowExtreme;
+use crate::engine::result::{Basis, Figure};
 
 static REGULAR_TTF: &[u8] = include_bytes!("../../assets/fonts/DejaVuSans.ttf");
 static BOLD_TTF: &[u8] = include_bytes!("../../assets/fonts/DejaVuSans-Bold.ttf");
@@ -32,8 +38,20 @@ pub enum PdfError {
     Write(String),
 }
 
-/// What the report says about where it comes from (no patient data).
+/// Who and what a study analysis is about, from the study's DICOM.
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct Identity {
+    pub patient_name: Option<String>,
+    pub patient_id: Option<String>,
+    pub birth_date: Option<String>,
+    pub accession_number: Option<String>,
+    pub referring_physician: Option<String>,
+}
+
+/// What the report says about where it comes from.
 pub struct Context<'a> {
+    /// None for an area-table analysis (no patient).
+    pub identity: Option<&'a Identity>,
     pub analysis_id: &'a str,
     /// When the analysis finished, as text (UTC).
     pub finished: &'a str,
@@ -192,6 +210,16 @@ impl Layout {
         self.y += h;
     }
 
+    fn new_page(&mut self) {
+        self.pages.push(Vec::new());
+        self.y = MARGIN;
+    }
+
+    /// Room left on this page, points.
+    fn room(&self) -> f32 {
+        PAGE.1 - MARGIN - self.y
+    }
+
     fn heading(&mut self, text: &str) {
         self.need(40.0);
         self.gap(8.0);
@@ -222,20 +250,12 @@ fn source_color(s: Source) -> Rgb {
         Source::Measured => (20, 100, 40),
         Source::Prior => (140, 85, 0),
         Source::NotIdentified => (150, 30, 30),
+        Source::PulsatileMeasured => (20, 100, 40),
     }
 }
 
 fn verdict_box(l: &mut Layout, f: &Findings) {
-    let mut lines = wrap(&f.verdict.headline, 11.0, Face::Regular, WIDTH - 20.0);
-    // The reasons, one bullet each, under the headline.
-    for r in &f.verdict.reasons {
-        for (i, line) in wrap(r, 11.0, Face::Regular, WIDTH - 34.0)
-            .into_iter()
-            .enumerate()
-        {
-            lines.push(format!("{} {line}", if i == 0 { "-" } else { " " }));
-        }
-    }
+    let lines = wrap(&f.verdict.headline, 11.0, Face::Regular, WIDTH - 20.0);
     let h = 34.0 + lines.len() as f32 * 15.0;
     l.need(h + 10.0);
     let (bg, fg) = verdict_color(&f.verdict.code);
@@ -270,19 +290,24 @@ fn numbers(l: &mut Layout, f: &Findings) {
         for x in &m.measurements {
             l.need(15.0);
             let unit = x.quantity.unit().ucum;
-            let value = format!("{} {unit}", format_value(x.quantity, x.value));
+            let mut value = format!("{} {unit}", format_value(x.quantity, x.value));
+            if let Some([lo, hi]) = x.ci90 {
+                let end =
+                    |v: Option<f64>| v.map_or("open".to_owned(), |v| format_value(x.quantity, v));
+                value.push_str(&format!(" (90 %: {} to {})", end(lo), end(hi)));
+            }
             l.text_at(
                 MARGIN + 10.0,
-                10.5,
+                10.0,
                 Face::Regular,
                 BLACK,
                 x.quantity.label(),
             );
-            let vx = MARGIN + 300.0 - text_width(&value, 10.5, Face::Bold);
-            l.text_at(vx, 10.5, Face::Bold, BLACK, &value);
+            let vx = MARGIN + 290.0 - text_width(&value, 10.0, Face::Bold);
+            l.text_at(vx, 10.0, Face::Bold, BLACK, &value);
             l.text_at(
-                MARGIN + 320.0,
-                10.5,
+                MARGIN + 300.0,
+                9.0,
                 Face::Regular,
                 source_color(x.source),
                 x.source.label(),
@@ -325,50 +350,224 @@ fn segment(l: &mut Layout, f: &Findings) {
     l.paragraph(10.5, Face::Regular, BLACK, &text, 0.0);
 }
 
+/// "Family, Given" of a DICOM person name ("Family^Given^...").
+fn person(pn: &str) -> String {
+    let parts: Vec<&str> = pn
+        .split('^')
+        .map(str::trim)
+        .filter(|p| !p.is_empty())
+        .collect();
+    parts.join(", ")
+}
+
+/// YYYY-MM-DD of a DICOM date (YYYYMMDD), as it is otherwise.
+pub fn date(da: &str) -> String {
+    let d = da.trim();
+    if d.len() == 8 && d.bytes().all(|b| b.is_ascii_digit()) {
+        format!("{}-{}-{}", &d[..4], &d[4..6], &d[6..])
+    } else {
+        d.to_owned()
+    }
+}
+
+/// The header of page 1: the patient and the study, or that there is none.
+fn identity(l: &mut Layout, ctx: &Context) {
+    let dash = |v: Option<&String>| v.map_or("-".to_owned(), |s| s.clone());
+    let lines = match ctx.identity {
+        Some(id) => vec![
+            format!(
+                "Patient: {}    ID: {}    Born: {}",
+                id.patient_name.as_deref().map_or("-".to_owned(), person),
+                dash(id.patient_id.as_ref()),
+                id.birth_date.as_deref().map_or("-".to_owned(), date)
+            ),
+            format!(
+                "Study: {}    Date: {}    Accession: {}",
+                ctx.study_description
+                    .filter(|d| !d.is_empty())
+                    .unwrap_or("-"),
+                ctx.study_date.filter(|d| !d.is_empty()).unwrap_or("-"),
+                dash(id.accession_number.as_ref())
+            ),
+            format!(
+                "Referring physician: {}",
+                id.referring_physician
+                    .as_deref()
+                    .map_or("-".to_owned(), person)
+            ),
+        ],
+        None => vec!["No patient: an analysis of an area table, not of a study.".to_owned()],
+    };
+    let h = 10.0 + lines.len() as f32 * 15.0;
+    let top = l.y;
+    l.ops().push(Op::Rect {
+        rect: (MARGIN, top, WIDTH, h),
+        color: (238, 241, 246),
+    });
+    l.y = top + 5.0;
+    for line in lines {
+        l.text_at(MARGIN + 10.0, 10.5, Face::Bold, BLACK, &line);
+        l.y += 15.0;
+    }
+    l.y = top + h + 6.0;
+}
+
+fn interval(ci: Option<[Option<f64>; 2]>, scale: f64, digits: usize) -> String {
+    let end = |v: Option<f64>| v.map_or("open".to_owned(), |v| format!("{:.digits$}", v * scale));
+    match ci {
+        Some([lo, hi]) => format!(" (90 %: {} to {})", end(lo), end(hi)),
+        None => String::new(),
+    }
+}
+
+/// The summary's figures, in a clinician's order: what the data measure
+/// (with their intervals), then what is the prior and where it came from.
+fn summary_rows(f: &Findings) -> Vec<(String, String, String)> {
+    let Some(x) = f.figures.as_ref() else {
+        return Vec::new();
+    };
+    let basis = |b: Basis| match b {
+        Basis::Measured => "measured",
+        Basis::Prior => "prior",
+        Basis::MeasuredOnPrior => "pulsatile part measured, mean from prior",
+    };
+    let mut rows = Vec::new();
+    if let Some(w) = &x.wave_speed_m_s {
+        let value = format!("{:.1} m/s{}", w.value, interval(w.ci90, 1.0, 1));
+        rows.push(("Pulse-wave velocity".into(), value, basis(w.basis).into()));
+    }
+    let extreme = |label: &str, fig: &Option<Figure>, e: Option<&FlowExtreme>| {
+        fig.as_ref().map(|g| {
+            let mut value = format!("{:.0} ml/s{}", g.value, interval(g.ci90, 1.0, 0));
+            if let Some(e) = e {
+                value.push_str(&format!(
+                    " at {:.0} % of R-R: mean {:.0} (prior) {} {:.0} pulsatile (measured)",
+                    100.0 * e.t_s / f.period_s,
+                    g.value - e.pulsatile_cm3_s,
+                    if e.pulsatile_cm3_s < 0.0 { "-" } else { "+" },
+                    e.pulsatile_cm3_s.abs()
+                ));
+            }
+            (label.to_owned(), value, basis(g.basis).to_owned())
+        })
+    };
+    let flow = f.flow.as_ref();
+    rows.extend(extreme(
+        "Peak flow",
+        &x.peak_flow_ml_s,
+        flow.map(|f| &f.peak),
+    ));
+    rows.extend(extreme(
+        "Minimum flow",
+        &x.minimum_flow_ml_s,
+        flow.map(|f| &f.minimum),
+    ));
+    if let Some(b) = &x.backward_flow_fraction {
+        let value = format!(
+            "{:.1} % of forward volume{}",
+            100.0 * b.value,
+            interval(b.ci90, 100.0, 1)
+        );
+        rows.push(("Backward flow".into(), value, basis(b.basis).into()));
+    }
+    let prior = x
+        .mean_flow_prior
+        .as_ref()
+        .map_or("prior".to_owned(), |p| format!("prior: {p}"));
+    if let Some(v) = &x.stroke_volume_ml {
+        rows.push((
+            "Stroke volume".into(),
+            format!("{:.1} ml", v.value),
+            prior.clone(),
+        ));
+    }
+    if let Some(v) = &x.cardiac_output_l_min {
+        rows.push((
+            "Cardiac output".into(),
+            format!("{:.2} l/min", v.value),
+            prior,
+        ));
+    }
+    rows
+}
+
+fn summary(l: &mut Layout, f: &Findings) {
+    let rows = summary_rows(f);
+    if rows.is_empty() {
+        return;
+    }
+    l.heading("Measured figures");
+    for (label, value, basis) in rows {
+        let lines = wrap(&value, 10.0, Face::Bold, WIDTH - 120.0);
+        l.need(14.0 * (lines.len() + 1) as f32);
+        l.text_at(MARGIN + 5.0, 10.0, Face::Regular, BLACK, &label);
+        for line in lines {
+            l.text_at(MARGIN + 115.0, 10.0, Face::Bold, BLACK, &line);
+            l.y += 13.0;
+        }
+        l.text_at(MARGIN + 115.0, 9.0, Face::Regular, GREY, &basis);
+        l.y += 15.0;
+    }
+}
+
+/// The inlet flow plot with its heading, fitted into what page 1 has left
+/// (never split from its heading).
+fn flow_plot(l: &mut Layout, plot: Option<(f32, f32)>) {
+    match plot {
+        Some((w, h)) => {
+            let full = WIDTH / w;
+            let fit = ((l.room() - 30.0) / h).min(full);
+            // Below half its width a plot is not worth reading on this page.
+            let scale = if fit >= 0.5 * full { fit } else { full };
+            l.need(h * scale + 30.0);
+            l.heading("Inlet flow");
+            let y = l.y;
+            l.ops().push(Op::Svg {
+                x: MARGIN + 0.5 * (WIDTH - w * scale),
+                y,
+                w: w * scale,
+                h: h * scale,
+            });
+            l.y += h * scale + 4.0;
+        }
+        None => {
+            l.heading("Inlet flow");
+            l.paragraph(
+                10.0,
+                Face::Regular,
+                GREY,
+                "No flow curve to plot: neither method measured the flow (see why above).",
+                0.0,
+            );
+        }
+    }
+}
+
 fn layout(f: &Findings, plot: Option<(f32, f32)>, ctx: &Context) -> Layout {
     let mut l = Layout::new();
     l.line(20.0, Face::Bold, BLACK, "Aortic flow report");
+    identity(&mut l, ctx);
     let article = if ctx.source.starts_with(['a', 'e', 'i', 'o', 'u']) {
         "an"
     } else {
         "a"
     };
-    let mut about = format!(
+    let about = format!(
         "Analysis {} of {article} {}, finished {} UTC.",
         ctx.analysis_id, ctx.source, ctx.finished
     );
-    if let Some(d) = ctx.study_description.filter(|d| !d.is_empty()) {
-        about.push_str(&format!(" Study: {d}."));
-    }
-    if let Some(d) = ctx.study_date.filter(|d| !d.is_empty()) {
-        about.push_str(&format!(" Study date {d}."));
-    }
     l.paragraph(9.0, Face::Regular, GREY, &about, 0.0);
-    l.gap(6.0);
+    l.gap(4.0);
     verdict_box(&mut l, f);
-    numbers(&mut l, f);
-    l.heading("Inlet flow");
-    match plot {
-        Some((w, h)) => {
-            let scale = WIDTH / w;
-            l.need(h * scale + 4.0);
-            let y = l.y;
-            l.ops().push(Op::Svg {
-                x: MARGIN,
-                y,
-                w: WIDTH,
-                h: h * scale,
-            });
-            l.y += h * scale + 4.0;
-        }
-        None => l.paragraph(
-            10.0,
-            Face::Regular,
-            GREY,
-            "No flow curve to plot: neither method measured the flow (see why above).",
-            0.0,
-        ),
+    summary(&mut l, f);
+    flow_plot(&mut l, plot);
+    // The rest after the summary page.
+    l.new_page();
+    l.heading("Why this verdict");
+    for r in &f.verdict.reasons {
+        l.paragraph(10.0, Face::Regular, BLACK, &format!("- {r}"), 0.0);
     }
+    numbers(&mut l, f);
     segment(&mut l, f);
     if !f.warnings.is_empty() {
         l.heading("Warnings");
@@ -384,7 +583,7 @@ fn layout(f: &Findings, plot: Option<(f32, f32)>, ctx: &Context) -> Layout {
         &format!(
             "ctaflow {}. Values marked \"from prior\" are assumptions (the cardiac-output bounds or a given \
              cardiac output), not measurements; \"not identified\" values are computed but the data do not \
-             determine them.",
+             determine them; a peak flow's pulsatile part is measured where its mean is the prior's.",
             env!("CARGO_PKG_VERSION")
         ),
         0.0,

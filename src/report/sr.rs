@@ -100,6 +100,11 @@ fn source_concept(s: Source) -> Concept {
         Source::Measured => ("MEASURED", SCHEME, "Measured"),
         Source::Prior => ("PRIOR", SCHEME, "From prior"),
         Source::NotIdentified => ("NOT-IDENTIFIED", SCHEME, "Not identified by the data"),
+        Source::PulsatileMeasured => (
+            "PULSATILE-MEAS",
+            SCHEME,
+            "Pulsatile part measured, mean from prior",
+        ),
     }
 }
 

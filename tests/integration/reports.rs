@@ -108,11 +108,18 @@ fn dciodvfy(path: &Path) -> (Vec<String>, Vec<String>) {
 }
 
 fn pdftotext(path: &Path) -> String {
-    let out = tool(
-        "pdftotext",
-        &["-layout", path.to_str().unwrap(), "-"],
-        "poppler-utils",
-    );
+    pdftotext_pages(path, &[])
+}
+
+/// The text of the first page only.
+fn first_page(path: &Path) -> String {
+    pdftotext_pages(path, &["-f", "1", "-l", "1"])
+}
+
+fn pdftotext_pages(path: &Path, pages: &[&str]) -> String {
+    let mut args = pages.to_vec();
+    args.extend(["-layout", path.to_str().unwrap(), "-"]);
+    let out = tool("pdftotext", &args, "poppler-utils");
     assert!(
         out.status.success(),
         "pdftotext: {}",
@@ -374,6 +381,23 @@ async fn pdf_report(app: &App, id: &str, result: &Value, dir: &Path) -> &'static
         assert!(flat.contains(&m), "the PDF lacks the reason '{m}':\n{text}");
     }
     assert!(text.contains(&format!("Verdict: {verdict}")), "{text}");
+    // Page 1 names the patient and the study (the phantom's DICOM header:
+    // no birth date, accession or referring physician recorded) and
+    // carries the verdict and the plot.
+    let page1 = first_page(&pdf_path);
+    for needle in [
+        "Patient: Phantom, Ctaflow",
+        "ID: CTAFLOW-PHANTOM",
+        "Born: -",
+        "Study: 4D CTA aorta, synthetic tube",
+        "Date: 2026-01-01",
+        "Accession: -",
+        "Referring physician: -",
+        &format!("Verdict: {verdict}"),
+        "Inlet flow",
+    ] {
+        assert!(page1.contains(needle), "page 1 lacks '{needle}':\n{page1}");
+    }
     let png = tool(
         "pdftoppm",
         &[
@@ -473,6 +497,98 @@ fn dicom_uid(path: &Path) -> String {
         .to_owned()
 }
 
+/// A 25 cm segment the robust method measures: page 1 has the verdict, the
+/// measured figures with their intervals (the peak's pulsatile part told
+/// apart from the prior mean), the prior's source and the flow plot; the
+/// methods' numbers follow on page 2, the PWV's with its interval.
+async fn a_measured_segment_fills_page_one(app: &App) {
+    let table = ctaflow::phantom::tube::PhantomSpec {
+        segment_length_cm: 25.0,
+        temporal_window_s: 0.1,
+        noise_cm2: 0.003,
+        ..Default::default()
+    }
+    .build()
+    .unwrap()
+    .table;
+    let body = serde_json::json!({"areas": table, "options": {"cardiac_output_l_min": 4.8}});
+    let id = app.post_json(&body).await.json()["id"]
+        .as_str()
+        .unwrap()
+        .to_owned();
+    let a = app.wait_done(&id, Duration::from_secs(60)).await;
+    let f = &a["result"]["verdict"]["figures"];
+    assert_eq!(a["result"]["verdict"]["verdict"], "measured");
+    let (status, _, pdf) = bytes(app, &format!("/v1/analyses/{id}/report.pdf")).await;
+    assert_eq!(status, 200);
+    let path = temp_dir("measured-pdf").join("report.pdf");
+    std::fs::write(&path, pdf).unwrap();
+    let page1 = first_page(&path);
+    let pwv = &f["wave_speed_m_s"];
+    let peak = &f["peak_flow_ml_s"];
+    for needle in [
+        "No patient: an analysis of an area table".to_owned(),
+        "Verdict: Measured".to_owned(),
+        "Measured figures".to_owned(),
+        format!(
+            "{:.1} m/s (90 %: {:.1} to {:.1})",
+            pwv["value"].as_f64().unwrap(),
+            pwv["ci90"][0].as_f64().unwrap(),
+            pwv["ci90"][1].as_f64().unwrap()
+        ),
+        format!(
+            "{:.0} ml/s (90 %: {:.0} to {:.0})",
+            peak["value"].as_f64().unwrap(),
+            peak["ci90"][0].as_f64().unwrap(),
+            peak["ci90"][1].as_f64().unwrap()
+        ),
+        "(prior)".to_owned(),
+        "pulsatile (measured)".to_owned(),
+        "Backward flow".to_owned(),
+        "prior: cardiac output 4.80 l/min given with the analysis".to_owned(),
+        "Inlet flow".to_owned(),
+        "Cardiac cycle (% of R-R)".to_owned(),
+    ] {
+        assert!(page1.contains(&needle), "page 1 lacks '{needle}':\n{page1}");
+    }
+    let text = pdftotext(&path);
+    let rest = &text[text.find('\u{c}').expect("a second page")..];
+    assert!(
+        rest.contains("Why this verdict") && rest.contains("Warnings"),
+        "{rest}"
+    );
+    let ci = a["result"]["robust"]["wave_speed_ci90_cm_s"].clone();
+    let pwv_row = format!(
+        "(90 %: {:.2} to {:.2})",
+        ci[0].as_f64().unwrap() / 100.0,
+        ci[1].as_f64().unwrap() / 100.0
+    );
+    assert!(
+        rest.contains(&pwv_row),
+        "no '{pwv_row}' in the robust method's numbers:\n{rest}"
+    );
+    assert!(
+        rest.contains("pulsatile part measured, mean from prior"),
+        "{rest}"
+    );
+    let png = tool(
+        "pdftoppm",
+        &[
+            "-png",
+            "-r",
+            "70",
+            "-f",
+            "1",
+            "-l",
+            "2",
+            path.to_str().unwrap(),
+            out_dir().join("measured-report").to_str().unwrap(),
+        ],
+        "poppler-utils",
+    );
+    assert!(png.status.success());
+}
+
 #[tokio::test]
 async fn report_of_an_area_table_unknown_or_unfinished_analysis() {
     if peer("pdftotext").is_none() {
@@ -523,6 +639,7 @@ async fn report_of_an_area_table_unknown_or_unfinished_analysis() {
         assert_eq!(r.status, 404, "{}", r.text);
         assert!(r.text.contains("area table"), "{}", r.text);
     }
+    a_measured_segment_fills_page_one(&app).await;
     let d = app.get("/v1/analyses/{id}/deliveries", &[&id]).await.json();
     assert_eq!(d["items"], serde_json::json!([]));
 }

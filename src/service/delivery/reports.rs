@@ -135,12 +135,13 @@ pub async fn pdf(f: &Finished, source: Option<&SourceStudy>) -> ApiResult<Vec<u8
         "area table"
     };
     let description = attr(source, tags::STUDY_DESCRIPTION);
-    let date = attr(source, tags::STUDY_DATE).map(|d| {
-        if d.len() == 8 {
-            format!("{}-{}-{}", &d[..4], &d[4..6], &d[6..])
-        } else {
-            d
-        }
+    let date = attr(source, tags::STUDY_DATE).map(|d| pdf::date(&d));
+    let identity = source.map(|_| pdf::Identity {
+        patient_name: attr(source, tags::PATIENT_NAME).filter(|v| !v.is_empty()),
+        patient_id: attr(source, tags::PATIENT_ID).filter(|v| !v.is_empty()),
+        birth_date: attr(source, tags::PATIENT_BIRTH_DATE).filter(|v| !v.is_empty()),
+        accession_number: attr(source, tags::ACCESSION_NUMBER).filter(|v| !v.is_empty()),
+        referring_physician: attr(source, tags::REFERRING_PHYSICIAN_NAME).filter(|v| !v.is_empty()),
     });
     tokio::task::spawn_blocking(move || {
         // No plot when the robust method has no curve: the PDF says why.
@@ -149,6 +150,7 @@ pub async fn pdf(f: &Finished, source: Option<&SourceStudy>) -> ApiResult<Vec<u8
             &findings,
             svg.as_deref(),
             &pdf::Context {
+                identity: identity.as_ref(),
                 analysis_id: &id,
                 finished: finished.replace('T', " ").trim_end_matches('Z'),
                 source: source_kind,
