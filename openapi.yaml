@@ -2255,6 +2255,27 @@ components:
           description: >-
             A measured cardiac output, l/min, used as the robust method's mean flow (which the
             areas cannot determine). Null: the middle of the mean-flow bounds.
+        stroke_volume_ml:
+          type: [number, 'null']
+          exclusiveMinimum: 0
+          maximum: 1000
+          default: null
+          description: >-
+            A measured stroke volume, ml, instead of a cardiac output (not both): the mean flow is
+            it times the table's heart rate.
+        mean_flow_prior_source:
+          type: [string, 'null']
+          minLength: 1
+          maxLength: 64
+          default: null
+          description: >-
+            Where the cardiac output or stroke volume comes from (echo, MRI, ...); stated in the
+            verdict and the report. Needs one of them.
+        mean_flow_prior_date:
+          type: [string, 'null']
+          pattern: '^[0-9]{4}-[0-9]{2}-[0-9]{2}$'
+          default: null
+          description: When the cardiac output or stroke volume was measured, YYYY-MM-DD.
         wave_speed_min_cm_s:
           type: number
           exclusiveMinimum: 0
@@ -3212,7 +3233,8 @@ components:
       type: string
       description: >-
         Where the robust method's mean flow comes from: `prior_bounds_midpoint` (the middle of
-        the mean-flow bounds) or `cardiac_output` (options.cardiac_output_l_min). Never the areas.
+        the mean-flow bounds) or `cardiac_output` (options.cardiac_output_l_min, or the one
+        options.stroke_volume_ml gives at the table's heart rate). Never the areas.
       enum: [prior_bounds_midpoint, cardiac_output]
     Robust:
       type: object

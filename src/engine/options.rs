@@ -12,7 +12,8 @@ use super::error::{InputError, num};
 pub enum MeanFlowSource {
     /// The middle of options.mean_flow_min_cm3_s and mean_flow_max_cm3_s.
     PriorBoundsMidpoint,
-    /// options.cardiac_output_l_min.
+    /// options.cardiac_output_l_min, or the one options.stroke_volume_ml
+    /// gives at the table's heart rate.
     CardiacOutput,
 }
 
@@ -45,6 +46,14 @@ pub struct AnalysisOptions {
     /// A measured cardiac output, l/min: the robust method's mean flow.
     /// Null: the middle of the mean-flow bounds.
     pub cardiac_output_l_min: Option<f64>,
+    /// A measured stroke volume, ml, instead of a cardiac output: the mean
+    /// flow is it times the table's heart rate.
+    pub stroke_volume_ml: Option<f64>,
+    /// Where the clinician's cardiac output or stroke volume comes from
+    /// ("echo", "MRI", ...) and when it was measured (YYYY-MM-DD): stated in
+    /// the verdict and the report.
+    pub mean_flow_prior_source: Option<String>,
+    pub mean_flow_prior_date: Option<String>,
     /// The robust method's grid of wave speeds, cm/s.
     pub wave_speed_min_cm_s: f64,
     pub wave_speed_max_cm_s: f64,
@@ -120,6 +129,9 @@ impl Default for AnalysisOptions {
             curve_points: 101,
             method: Method::Both,
             cardiac_output_l_min: None,
+            stroke_volume_ml: None,
+            mean_flow_prior_source: None,
+            mean_flow_prior_date: None,
             wave_speed_min_cm_s: 100.0,
             wave_speed_max_cm_s: 5000.0,
             wave_speed_prior: None,
@@ -146,6 +158,9 @@ pub mod limits {
     pub const BLOOD_DENSITY_G_CM3: f64 = 10.0;
     pub const BLOOD_VISCOSITY_POISE: f64 = 10.0;
     pub const CARDIAC_OUTPUT_L_MIN: f64 = 100.0;
+    pub const STROKE_VOLUME_ML: f64 = 1000.0;
+    /// Characters of options.mean_flow_prior_source.
+    pub const PRIOR_SOURCE_CHARS: usize = 64;
     pub const WAVE_SPEED_CM_S: f64 = 100_000.0;
     pub const PRIOR_SIGMA_LOG: f64 = 10.0;
     /// alpha (cm³/s²) beyond which no search is meaningful.
@@ -153,6 +168,24 @@ pub mod limits {
 }
 
 /// `v` finite and in (0, max].
+/// A calendar date YYYY-MM-DD (month 1-12, day 1-31).
+fn is_date(d: &str) -> bool {
+    let b = d.as_bytes();
+    let digits = |r: std::ops::Range<usize>| b[r].iter().all(u8::is_ascii_digit);
+    if b.len() != 10
+        || b[4] != b'-'
+        || b[7] != b'-'
+        || !digits(0..4)
+        || !digits(5..7)
+        || !digits(8..10)
+    {
+        return false;
+    }
+    let month: u32 = d[5..7].parse().unwrap_or(0);
+    let day: u32 = d[8..10].parse().unwrap_or(0);
+    (1..=12).contains(&month) && (1..=31).contains(&day)
+}
+
 fn positive_at_most(field: &str, v: f64, max: f64) -> Result<(), InputError> {
     if v.is_finite() && v > 0.0 && v <= max {
         Ok(())
@@ -233,6 +266,7 @@ impl AnalysisOptions {
         if let Some(co) = self.cardiac_output_l_min {
             positive_at_most("cardiac_output_l_min", co, limits::CARDIAC_OUTPUT_L_MIN)?;
         }
+        self.check_mean_flow_prior()?;
         self.check_wave_speed()?;
         if let Some(w) = self.temporal_window_s {
             crate::engine::window::check_width("options.temporal_window_s", w, f64::INFINITY)?;
@@ -367,6 +401,64 @@ impl AnalysisOptions {
             ));
         }
         Ok(())
+    }
+
+    /// A stroke volume and its source and date, checked: one prior, a short
+    /// printable source, a calendar date.
+    fn check_mean_flow_prior(&self) -> Result<(), InputError> {
+        let err = |field: &str, why: String| Err(InputError::new(format!("options.{field}"), why));
+        if let Some(sv) = self.stroke_volume_ml {
+            positive_at_most("stroke_volume_ml", sv, limits::STROKE_VOLUME_ML)?;
+            if self.cardiac_output_l_min.is_some() {
+                return err(
+                    "stroke_volume_ml",
+                    "give a cardiac output or a stroke volume, not both".into(),
+                );
+            }
+        }
+        let given = self.cardiac_output_l_min.is_some() || self.stroke_volume_ml.is_some();
+        if let Some(src) = &self.mean_flow_prior_source {
+            let n = src.chars().count();
+            if n == 0 || n > limits::PRIOR_SOURCE_CHARS || src.chars().any(char::is_control) {
+                return err(
+                    "mean_flow_prior_source",
+                    format!(
+                        "must be 1-{} printable characters",
+                        limits::PRIOR_SOURCE_CHARS
+                    ),
+                );
+            }
+        }
+        if let Some(d) = &self.mean_flow_prior_date
+            && !is_date(d)
+        {
+            return err(
+                "mean_flow_prior_date",
+                format!(
+                    "must be a date YYYY-MM-DD, got '{}'",
+                    d.chars().take(20).collect::<String>()
+                ),
+            );
+        }
+        if !given && (self.mean_flow_prior_source.is_some() || self.mean_flow_prior_date.is_some())
+        {
+            return err(
+                "mean_flow_prior_source",
+                "a source or date needs cardiac_output_l_min or stroke_volume_ml".into(),
+            );
+        }
+        Ok(())
+    }
+
+    /// These options with a stroke volume turned into the cardiac output it
+    /// gives at `heart_rate_bpm` (what the estimators take).
+    pub fn at_heart_rate(&self, heart_rate_bpm: f64) -> Self {
+        let mut o = self.clone();
+        if let Some(sv) = self.stroke_volume_ml {
+            o.cardiac_output_l_min = Some(sv * heart_rate_bpm / 1000.0);
+            o.stroke_volume_ml = None;
+        }
+        o
     }
 
     /// The mean flow the robust method assumes, cm³/s, and where it comes from.
@@ -541,6 +633,56 @@ mod tests {
             ..d
         };
         assert_eq!(co.prior_mean_flow(), (100.0, MeanFlowSource::CardiacOutput));
+    }
+
+    #[test]
+    fn a_clinicians_prior_is_checked_and_a_stroke_volume_becomes_a_cardiac_output() {
+        let d = AnalysisOptions::default();
+        let sv = AnalysisOptions {
+            stroke_volume_ml: Some(70.0),
+            mean_flow_prior_source: Some("echo".into()),
+            mean_flow_prior_date: Some("2026-11-30".into()),
+            ..d.clone()
+        };
+        sv.validate().unwrap();
+        // 70 ml at 72 bpm: 5.04 l/min, 84 ml/s.
+        let at = sv.at_heart_rate(72.0);
+        assert!((at.cardiac_output_l_min.unwrap() - 5.04).abs() < 1e-12);
+        assert!((at.prior_mean_flow().0 - 84.0).abs() < 1e-9);
+        let refused = |o: AnalysisOptions, field: &str| {
+            let e = o.validate().unwrap_err();
+            assert_eq!(e.field, field, "{e}");
+        };
+        refused(
+            AnalysisOptions {
+                cardiac_output_l_min: Some(5.0),
+                ..sv.clone()
+            },
+            "options.stroke_volume_ml",
+        );
+        for bad in ["30/11/2026", "2026-13-01", "2026-11-3x", ""] {
+            refused(
+                AnalysisOptions {
+                    mean_flow_prior_date: Some(bad.into()),
+                    ..sv.clone()
+                },
+                "options.mean_flow_prior_date",
+            );
+        }
+        refused(
+            AnalysisOptions {
+                mean_flow_prior_source: Some("x".repeat(65)),
+                ..sv.clone()
+            },
+            "options.mean_flow_prior_source",
+        );
+        refused(
+            AnalysisOptions {
+                mean_flow_prior_source: Some("echo".into()),
+                ..d
+            },
+            "options.mean_flow_prior_source",
+        );
     }
 
     #[test]

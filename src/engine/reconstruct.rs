@@ -197,6 +197,11 @@ pub fn reconstruct_in(
     table_window: WindowSource,
 ) -> Result<Reconstruction, EngineError> {
     validate(table, options)?;
+    // A stroke volume is run as the cardiac output it gives at this heart
+    // rate; the result keeps the options as given and names the source.
+    let given = options;
+    let resolved = options.at_heart_rate(table.heart_rate_bpm);
+    let options = &resolved;
     let window = window::resolve(
         options.temporal_window_s,
         table.temporal_window_s,
@@ -217,6 +222,7 @@ pub fn reconstruct_in(
             Err(e) => robust::unavailable(table, options, &e.to_string()),
         }),
     };
+    result.options = given.clone();
     result.robust_flow = result
         .robust
         .as_ref()

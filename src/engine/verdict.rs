@@ -107,9 +107,12 @@ pub fn judge(r: &Reconstruction) -> Verdict {
     };
     let figures = figures(r, method);
     if figures.stroke_volume_ml.is_some() {
+        let from = figures.mean_flow_prior.as_deref().unwrap_or("the prior");
         reasons.push(reason(
             ReasonCode::MeanFlowIsPrior,
-            "the mean flow (stroke volume, cardiac output) is not measurable from areas: it is the prior",
+            format!(
+                "the mean flow (stroke volume, cardiac output) is not measurable from areas: it is the prior ({from})"
+            ),
         ));
     }
     let headline = headline(r, verdict, method, &figures, &reasons);
@@ -205,19 +208,39 @@ fn figures(r: &Reconstruction, method: Option<HeadlineMethod>) -> Figures {
     }
 }
 
-/// Where the robust method's mean flow comes from, in words.
+/// Where the robust method's mean flow comes from, in words: the
+/// clinician's cardiac output or stroke volume with its source and date,
+/// or the bounds' middle.
 pub fn prior_words(r: &Reconstruction, source: MeanFlowSource) -> String {
     let o = &r.options;
+    let given = |what: String| {
+        let from = o
+            .mean_flow_prior_source
+            .as_deref()
+            .map_or(String::new(), |s| format!(" from {s}"));
+        let on = o
+            .mean_flow_prior_date
+            .as_deref()
+            .map_or(String::new(), |d| format!(" ({d})"));
+        format!("{what}{from}{on} given with the analysis")
+    };
     match source {
         MeanFlowSource::PriorBoundsMidpoint => format!(
             "assumed: the middle of the mean-flow bounds {:.1}-{:.1} ml/s (no cardiac output given)",
             o.mean_flow_min_cm3_s, o.mean_flow_max_cm3_s
         ),
-        MeanFlowSource::CardiacOutput => format!(
-            "cardiac output {} l/min given with the analysis",
-            o.cardiac_output_l_min
-                .map_or("?".into(), |c| format!("{c:.2}"))
-        ),
+        MeanFlowSource::CardiacOutput => match o.stroke_volume_ml {
+            Some(v) => given(format!(
+                "stroke volume {v:.0} ml (cardiac output {:.2} l/min at {:.0} bpm)",
+                v * r.heart_rate_bpm / 1000.0,
+                r.heart_rate_bpm
+            )),
+            None => given(format!(
+                "cardiac output {} l/min",
+                o.cardiac_output_l_min
+                    .map_or("?".into(), |c| format!("{c:.2}"))
+            )),
+        },
     }
 }
 

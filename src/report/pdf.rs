@@ -499,14 +499,17 @@ fn summary(l: &mut Layout, f: &Findings) {
     l.heading("Measured figures");
     for (label, value, basis) in rows {
         let lines = wrap(&value, 10.0, Face::Bold, WIDTH - 120.0);
-        l.need(14.0 * (lines.len() + 1) as f32);
+        l.need(14.0 * (lines.len() + 2) as f32);
         l.text_at(MARGIN + 5.0, 10.0, Face::Regular, BLACK, &label);
         for line in lines {
             l.text_at(MARGIN + 115.0, 10.0, Face::Bold, BLACK, &line);
             l.y += 13.0;
         }
-        l.text_at(MARGIN + 115.0, 9.0, Face::Regular, GREY, &basis);
-        l.y += 15.0;
+        for line in wrap(&basis, 9.0, Face::Regular, WIDTH - 120.0) {
+            l.text_at(MARGIN + 115.0, 9.0, Face::Regular, GREY, &line);
+            l.y += 11.0;
+        }
+        l.y += 4.0;
     }
 }
 

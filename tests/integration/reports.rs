@@ -511,7 +511,13 @@ async fn a_measured_segment_fills_page_one(app: &App) {
     .build()
     .unwrap()
     .table;
-    let body = serde_json::json!({"areas": table, "options": {"cardiac_output_l_min": 4.8}});
+    // The clinician's prior: a stroke volume from echo, with its date.
+    let prior = serde_json::json!({
+        "stroke_volume_ml": 80,
+        "mean_flow_prior_source": "echo",
+        "mean_flow_prior_date": "2026-11-30"
+    });
+    let body = serde_json::json!({"areas": table, "options": prior});
     let id = app.post_json(&body).await.json()["id"]
         .as_str()
         .unwrap()
@@ -545,7 +551,8 @@ async fn a_measured_segment_fills_page_one(app: &App) {
         "(prior)".to_owned(),
         "pulsatile (measured)".to_owned(),
         "Backward flow".to_owned(),
-        "prior: cardiac output 4.80 l/min given with the analysis".to_owned(),
+        "prior: stroke volume 80 ml (cardiac output 4.80 l/min at 60 bpm)".to_owned(),
+        "from echo (2026-11-30)".to_owned(),
         "Inlet flow".to_owned(),
         "Cardiac cycle (% of R-R)".to_owned(),
     ] {
