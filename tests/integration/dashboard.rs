@@ -379,11 +379,18 @@ async fn a_measured_segment_reads_in_a_clinicians_order(driver: &Driver, app: &A
         "{}",
         done["result"]["verdict"]
     );
+    // The title shows the id's first 8 and last 4 characters; ids made in
+    // the same second share the first 8.
+    let tail = &id[id.len() - 4..];
+    let and = format!(
+        " && document.getElementById('detail-title').textContent.includes('{tail}') \
+         && document.querySelectorAll('#inlet-plot svg, #plots svg').length === 4"
+    );
     open_analysis(
         driver,
         app,
         &id,
-        " && document.querySelectorAll('#inlet-plot svg, #plots svg').length === 4",
+        &and,
         "the measured analysis with its plots",
     )
     .await;

@@ -556,7 +556,9 @@ async fn a_measured_segment_fills_page_one(app: &App) {
         "Inlet flow".to_owned(),
         "Cardiac cycle (% of R-R)".to_owned(),
     ] {
-        assert!(page1.contains(&needle), "page 1 lacks '{needle}':\n{page1}");
+        // Words as read, across the lines the PDF wraps.
+        let flat = page1.split_whitespace().collect::<Vec<_>>().join(" ");
+        assert!(flat.contains(&needle), "page 1 lacks '{needle}':\n{page1}");
     }
     let text = pdftotext(&path);
     let rest = &text[text.find('\u{c}').expect("a second page")..];
