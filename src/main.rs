@@ -179,7 +179,7 @@ const EXIT_NOT_MEASURABLE: u8 = 4;
 enum Done {
     Quiet,
     /// An analysis and its verdict.
-    Analysed(Option<engine::verdict::Verdict>),
+    Analysed(Option<Box<engine::verdict::Verdict>>),
 }
 
 fn run(cli: Cli) -> Result<Done> {
@@ -224,7 +224,9 @@ fn analyze(args: AnalyzeArgs) -> Result<Done> {
             eprintln!("ctaflow: no answer: {reason}");
         }
         cli::write_json(&out.document, args.output.as_deref())?;
-        return Ok(Done::Analysed(out.reconstruction.verdict.clone()));
+        return Ok(Done::Analysed(
+            out.reconstruction.verdict.clone().map(Box::new),
+        ));
     }
     let Some(areas) = &args.areas else {
         anyhow::bail!("give --areas TABLE or --study DIR_OR_ZIP");
@@ -239,7 +241,7 @@ fn analyze(args: AnalyzeArgs) -> Result<Done> {
         eprintln!("ctaflow: no answer: {reason}");
     }
     cli::write_json(&result, args.output.as_deref())?;
-    Ok(Done::Analysed(result.verdict))
+    Ok(Done::Analysed(result.verdict.map(Box::new)))
 }
 
 fn phantom(args: PhantomArgs) -> Result<Done> {

@@ -4,52 +4,12 @@
 //! reported positions. Derived from the robust curves after the fact, so
 //! they say no more than the curves and their band do.
 
-use serde::{Deserialize, Serialize};
-
 use super::options::AnalysisOptions;
 #[cfg(test)]
 use super::result::RobustCurves;
+pub use super::result::{FlowExtreme, RobustFlow};
 use super::result::{Reynolds, Robust, Womersley};
 use super::table::AreaTable;
-
-/// The flow at an extreme of the inlet curve.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-pub struct FlowExtreme {
-    /// The flow, cm³/s: the prior mean flow plus the measured pulsatile part.
-    pub flow_cm3_s: f64,
-    /// flow_cm3_s less the mean flow: the part the data measure.
-    pub pulsatile_cm3_s: f64,
-    /// When in the cycle, s after the R wave.
-    pub t_s: f64,
-    /// The extreme of the band's lower and of its upper edge (5-95 %, of
-    /// the pulsatile part, on the prior mean): a curve inside the band has
-    /// its extreme inside this.
-    pub band_cm3_s: Option<[f64; 2]>,
-}
-
-/// Figures of the robust method's inlet flow (null without robust curves).
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-pub struct RobustFlow {
-    /// Where they are read: the segment's start, cm.
-    pub position_cm: f64,
-    /// The mean flow they sit on, cm³/s: the prior (robust.mean_flow_source).
-    pub mean_flow_cm3_s: f64,
-    pub peak: FlowExtreme,
-    pub minimum: FlowExtreme,
-    /// Backward volume over forward volume in one cycle (0: no backward
-    /// flow). It rests on the prior mean flow as well as on the data.
-    pub backward_flow_fraction: f64,
-    /// The fraction at the band's upper and lower edge: a curve inside the
-    /// band has its fraction inside this.
-    pub backward_flow_fraction_band: Option<[f64; 2]>,
-    /// Re(t) = 2 rho q / (eta sqrt(pi S)) at the inlet on robust.curves.t_s,
-    /// with S the time-mean area there.
-    pub inlet_reynolds: Vec<f64>,
-    /// Time-mean and peak |Re| at the inlet and the reported positions.
-    pub reynolds: Reynolds,
-    /// Womersley numbers at the same positions.
-    pub womersley: Womersley,
-}
 
 /// The figures of `robust`'s curves, when it has them and they rest on the data.
 pub fn of(robust: &Robust, table: &AreaTable, options: &AnalysisOptions) -> Option<RobustFlow> {
