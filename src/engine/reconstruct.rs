@@ -3,6 +3,7 @@
 
 use super::error::{EngineError, InputError};
 use super::field::{AreaField, Block, Sampled, TimeGrid, dot};
+use super::flow_figures;
 use super::options::{AnalysisOptions, Method, limits};
 use super::periodic::{BlockSolve, Periodic, fundamental, solve_block};
 use super::result::*;
@@ -196,6 +197,11 @@ pub fn reconstruct_in(
     table_window: WindowSource,
 ) -> Result<Reconstruction, EngineError> {
     validate(table, options)?;
+    // A stroke volume is run as the cardiac output it gives at this heart
+    // rate; the result keeps the options as given and names the source.
+    let given = options;
+    let resolved = options.at_heart_rate(table.heart_rate_bpm);
+    let options = &resolved;
     let window = window::resolve(
         options.temporal_window_s,
         table.temporal_window_s,
@@ -216,6 +222,11 @@ pub fn reconstruct_in(
             Err(e) => robust::unavailable(table, options, &e.to_string()),
         }),
     };
+    result.options = given.clone();
+    result.robust_flow = result
+        .robust
+        .as_ref()
+        .and_then(|rb| flow_figures::of(rb, table, options));
     result.temporal_window_s = window.width_s;
     result.temporal_window_source = window.source;
     if let Some(w) = window.warning() {

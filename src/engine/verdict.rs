@@ -8,6 +8,7 @@
 //! robust method and set by the cardiac-output bounds in the paper's. So a
 //! stroke volume or cardiac output is always marked as the prior it is.
 
+use super::options::MeanFlowSource;
 pub use super::result::{
     Basis, Figure, Figures, HeadlineMethod, Reason, ReasonCode, Verdict, VerdictKind,
 };
@@ -106,9 +107,12 @@ pub fn judge(r: &Reconstruction) -> Verdict {
     };
     let figures = figures(r, method);
     if figures.stroke_volume_ml.is_some() {
+        let from = figures.mean_flow_prior.as_deref().unwrap_or("the prior");
         reasons.push(reason(
             ReasonCode::MeanFlowIsPrior,
-            "the mean flow (stroke volume, cardiac output) is not measurable from areas: it is the prior",
+            format!(
+                "the mean flow (stroke volume, cardiac output) is not measurable from areas: it is the prior ({from})"
+            ),
         ));
     }
     let headline = headline(r, verdict, method, &figures, &reasons);
@@ -158,6 +162,17 @@ fn figures(r: &Reconstruction, method: Option<HeadlineMethod>) -> Figures {
             } else {
                 Basis::Prior
             };
+            let on_prior = if x.identified {
+                Basis::MeasuredOnPrior
+            } else {
+                Basis::Prior
+            };
+            let flow = r.robust_flow.as_ref();
+            let banded = |value: f64, band: Option<[f64; 2]>| Figure {
+                value,
+                ci90: band.map(|[lo, hi]| [Some(lo), Some(hi)]),
+                basis: on_prior,
+            };
             Figures {
                 wave_speed_m_s: x.wave_speed_cm_s.map(|c| Figure {
                     value: c / 100.0,
@@ -166,6 +181,12 @@ fn figures(r: &Reconstruction, method: Option<HeadlineMethod>) -> Figures {
                 }),
                 stroke_volume_ml: Some(prior(x.stroke_volume_ml)),
                 cardiac_output_l_min: Some(prior(x.cardiac_output_l_min)),
+                mean_flow_ml_s: Some(prior(x.mean_flow)),
+                peak_flow_ml_s: flow.map(|f| banded(f.peak.flow_cm3_s, f.peak.band_cm3_s)),
+                minimum_flow_ml_s: flow.map(|f| banded(f.minimum.flow_cm3_s, f.minimum.band_cm3_s)),
+                backward_flow_fraction: flow
+                    .map(|f| banded(f.backward_flow_fraction, f.backward_flow_fraction_band)),
+                mean_flow_prior: Some(prior_words(r, x.mean_flow_source)),
             }
         }
         Some(HeadlineMethod::Paper) => Figures {
@@ -176,8 +197,50 @@ fn figures(r: &Reconstruction, method: Option<HeadlineMethod>) -> Figures {
             }),
             stroke_volume_ml: r.mean_flow.map(|q| prior(q * r.period_s)),
             cardiac_output_l_min: r.mean_flow.map(|q| prior(q * 0.06)),
+            mean_flow_ml_s: r.mean_flow.map(prior),
+            mean_flow_prior: Some(format!(
+                "the paper's mean-flow bounds {:.1}-{:.1} ml/s",
+                r.options.mean_flow_min_cm3_s, r.options.mean_flow_max_cm3_s
+            )),
+            ..Figures::default()
         },
         None => Figures::default(),
+    }
+}
+
+/// Where the robust method's mean flow comes from, in words: the
+/// clinician's cardiac output or stroke volume with its source and date,
+/// or the bounds' middle.
+pub fn prior_words(r: &Reconstruction, source: MeanFlowSource) -> String {
+    let o = &r.options;
+    let given = |what: String| {
+        let from = o
+            .mean_flow_prior_source
+            .as_deref()
+            .map_or(String::new(), |s| format!(" from {s}"));
+        let on = o
+            .mean_flow_prior_date
+            .as_deref()
+            .map_or(String::new(), |d| format!(" ({d})"));
+        format!("{what}{from}{on} given with the analysis")
+    };
+    match source {
+        MeanFlowSource::PriorBoundsMidpoint => format!(
+            "assumed: the middle of the mean-flow bounds {:.1}-{:.1} ml/s (no cardiac output given)",
+            o.mean_flow_min_cm3_s, o.mean_flow_max_cm3_s
+        ),
+        MeanFlowSource::CardiacOutput => match o.stroke_volume_ml {
+            Some(v) => given(format!(
+                "stroke volume {v:.0} ml (cardiac output {:.2} l/min at {:.0} bpm)",
+                v * r.heart_rate_bpm / 1000.0,
+                r.heart_rate_bpm
+            )),
+            None => given(format!(
+                "cardiac output {} l/min",
+                o.cardiac_output_l_min
+                    .map_or("?".into(), |c| format!("{c:.2}"))
+            )),
+        },
     }
 }
 
