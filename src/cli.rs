@@ -1,6 +1,7 @@
 //! Command-line helpers shared by the subcommands: reading area tables and
 //! options from files, writing results.
 
+use std::io::Write;
 use std::path::Path;
 
 use anyhow::{Context, Result, bail};
@@ -65,10 +66,9 @@ pub fn write_json(value: &impl serde::Serialize, path: Option<&Path>) -> Result<
         Some(p) => {
             std::fs::write(p, text + "\n").with_context(|| format!("cannot write {}", p.display()))
         }
-        None => {
-            println!("{text}");
-            Ok(())
-        }
+        // A closed pipe (`| head`) is an error to report, not a panic.
+        None => writeln!(std::io::stdout().lock(), "{text}")
+            .context("cannot write the result to standard output"),
     }
 }
 

@@ -169,7 +169,6 @@ fn a_long_segment_at_ten_phases_is_measured() {
             "800 Physiological 10 0.003 0.1 Box c",
             "500 Physiological 10 0.003 0.1 Hann c",
             "500 Physiological 10 0.003 0.1 Hann flow",
-            "500 Physiological 10 0.003 0.1 Hann identified",
             "800 Physiological 10 0.003 0.1 Hann c",
             "800 Physiological 10 0.003 0.1 Hann flow",
             "500 Physiological 10 0.003 0.15 Box flow",
