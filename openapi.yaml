@@ -88,6 +88,19 @@ paths:
             text/javascript:
               schema:
                 type: string
+  /assets/plan.js:
+    get:
+      tags: [dashboard]
+      operationId: getDashboardPlanScript
+      summary: The dashboard's protocol planner
+      security: []
+      responses:
+        '200':
+          description: JavaScript.
+          content:
+            text/javascript:
+              schema:
+                type: string
   /healthz:
     get:
       tags: [operations]
@@ -1194,6 +1207,59 @@ paths:
           $ref: '#/components/responses/InternalError'
         '503':
           $ref: '#/components/responses/StoreUnavailable'
+  /v1/studies/{study_uid}/plan:
+    parameters:
+      - $ref: '#/components/parameters/StudyUid'
+    get:
+      tags: [studies, plan]
+      operationId: planStudy
+      security:
+        - bearerAuth: [ctaflow.read]
+      summary: What a stored study can give, before it is analysed
+      description: >-
+        Reads the study's protocol from its DICOM (the phases of the series, Slice Thickness,
+        the slices' spacing, Pixel Spacing, the temporal window, the heart rate) and from its
+        images (the noise: the spread of the difference between two phases inside round
+        contrast-filled vessels, over √2; the lumen's value), and plans it as `POST /v1/plan`
+        does, for as much segment as the slices can hold (the stack less 2 cm) and the default
+        range of wave speeds. `read_from` says where each value came from. The analysis of the
+        study quotes the same plan for the segment it measured (its result's `plan`).
+        Decodes two phases: a second or two.
+      responses:
+        '200':
+          description: The protocol as read, and its plan.
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/StudyPlan'
+        '400':
+          $ref: '#/components/responses/BadRequest'
+        '401':
+          $ref: '#/components/responses/Unauthorized'
+        '403':
+          $ref: '#/components/responses/Forbidden'
+        '404':
+          $ref: '#/components/responses/NotFound'
+        '408':
+          $ref: '#/components/responses/RequestTimeout'
+        '409':
+          description: The study's instances do not form a complete volume.
+          content:
+            application/problem+json:
+              schema:
+                $ref: '#/components/schemas/Problem'
+        '422':
+          description: >-
+            The study does not give a value the planner needs (no heart rate, no vessel in
+            which to read the noise, fewer than 6 phases); `field` names it.
+          content:
+            application/problem+json:
+              schema:
+                $ref: '#/components/schemas/Problem'
+        '500':
+          $ref: '#/components/responses/InternalError'
+        '503':
+          $ref: '#/components/responses/StoreUnavailable'
   /v1/studies/{study_uid}/slice.png:
     parameters:
       - $ref: '#/components/parameters/StudyUid'
@@ -1987,9 +2053,46 @@ components:
           type: number
           minimum: 0
           maximum: 1
+    PlanAtLength:
+      type: object
+      description: >-
+        What the protocol would give over another segment length, at the wave speed it serves
+        worst.
+      required: [length_cm, wave_speed_sd, probability_measured]
+      properties:
+        length_cm:
+          type: number
+        wave_speed_sd:
+          type: number
+          description: Expected standard deviation of the measured wave speed, over it.
+        probability_measured:
+          type: number
+          minimum: 0
+          maximum: 1
+    StudyPlan:
+      type: object
+      description: A stored study's protocol as read from its DICOM and images, and its plan.
+      required: [read_from, coverage_cm, plan]
+      properties:
+        read_from:
+          type: object
+          description: Where each value of `plan.protocol` came from, in words (keys as the protocol's).
+          additionalProperties: {type: string}
+        coverage_cm:
+          type: number
+          minimum: 0
+          description: Length the slices cover along their normal, cm.
+        plan:
+          $ref: '#/components/schemas/Plan'
+    StudyPlanUnavailable:
+      type: object
+      description: Why an analysis quotes no plan (e.g. no vessel in which to read the noise).
+      required: [unavailable]
+      properties:
+        unavailable: {type: string}
     Plan:
       type: object
-      required: [protocol, vessel, errors, resolved_harmonics, floor, at_wave_speed,
+      required: [protocol, vessel, errors, resolved_harmonics, floor, at_wave_speed, by_length,
         wave_speed_sd, pulsatile_flow_sd, probability_measured, shortest_segment_cm,
         fewest_phases, best_change, efficiency, summary]
       properties:
@@ -2033,6 +2136,13 @@ components:
           type: array
           items:
             $ref: '#/components/schemas/PlanAtWaveSpeed'
+        by_length:
+          type: array
+          description: >-
+            The same protocol over segment lengths of 5-40 cm and its own, at the wave speed it
+            serves worst (the dashboard's SD-against-length plot).
+          items:
+            $ref: '#/components/schemas/PlanAtLength'
         wave_speed_sd:
           type: number
           description: The worst over the wave speeds planned for.
@@ -4103,6 +4213,14 @@ components:
           description: Study analyses only - the area table the segmentation measured (x = 0 at the segment's start).
         segmentation:
           $ref: '#/components/schemas/Segmentation'
+        plan:
+          description: >-
+            Study analyses only - what the study's protocol could give for the segment measured
+            (as `GET /v1/studies/{study_uid}/plan`, with the measured length), to read beside what
+            it gave; or why there is none.
+          oneOf:
+            - $ref: '#/components/schemas/StudyPlan'
+            - $ref: '#/components/schemas/StudyPlanUnavailable'
         reason:
           type: [string, 'null']
           description: Why there is no answer, when status is not `ok`; null otherwise.

@@ -6,6 +6,7 @@
 //! - [`structure`]: every declared length checked against the file first.
 //! - [`layout`]: which instances form which phase and slice, and what is wrong.
 //! - [`volume`]: decoding pixels into HU along that layout.
+//! - [`noise`]: the image noise and the lumen's value, read before segmenting.
 //! - [`part10`]: where a Part 10 file's meta header ends and its data set begins.
 //! - [`filter`], [`snake`], [`seed`], [`track`], [`surface`], [`measure`]: segmentation
 //!   (balloon snake per slice and phase), the smoothed wall, and the area
@@ -18,6 +19,7 @@ pub mod filter;
 pub mod instance;
 pub mod layout;
 pub mod measure;
+pub mod noise;
 pub mod part10;
 mod seed;
 pub mod snake;

@@ -179,6 +179,18 @@ pub struct AtWaveSpeed {
     pub probability_measured: f64,
 }
 
+/// What the protocol would give over another segment length, at the wave
+/// speed it serves worst (the dashboard's SD-against-length plot).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct AtLength {
+    pub length_cm: f64,
+    pub wave_speed_sd: f64,
+    pub probability_measured: f64,
+}
+
+/// Segment lengths of [`Plan::by_length`], cm.
+const CURVE_LENGTHS_CM: [f64; 8] = [5.0, 10.0, 15.0, 20.0, 25.0, 30.0, 35.0, 40.0];
+
 /// The area errors the study's table will state.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize)]
 pub struct PlannedErrors {
@@ -218,6 +230,9 @@ pub struct Plan {
     /// analysis of this protocol can hold.
     pub floor: f64,
     pub at_wave_speed: Vec<AtWaveSpeed>,
+    /// The same protocol over other segment lengths (5-40 cm and its own),
+    /// at the wave speed it serves worst.
+    pub by_length: Vec<AtLength>,
     /// The worst over the wave speeds planned for.
     pub wave_speed_sd: f64,
     pub pulsatile_flow_sd: f64,
@@ -315,6 +330,7 @@ pub fn plan(p: &Protocol) -> Result<Plan, PlanError> {
     let fewest =
         (6..=40).find(|&n| probability_with(&hardest, |q| q.phases = n) >= TARGET_PROBABILITY);
     let best_change = best_change(&hardest, sd);
+    let by_length = by_length(&hardest);
     let mut plan = Plan {
         protocol: p.clone(),
         vessel: vessel::VESSEL,
@@ -326,6 +342,7 @@ pub fn plan(p: &Protocol) -> Result<Plan, PlanError> {
         resolved_harmonics: resolved,
         floor: vessel::floor_above(p.heart_rate_bpm, resolved),
         at_wave_speed,
+        by_length,
         wave_speed_sd: sd,
         pulsatile_flow_sd: flow_sd,
         probability_measured: prob,
@@ -337,6 +354,29 @@ pub fn plan(p: &Protocol) -> Result<Plan, PlanError> {
     };
     plan.summary = summary(&plan);
     Ok(plan)
+}
+
+/// The protocol (at one wave speed) over the curve's lengths and its own.
+fn by_length(p: &Protocol) -> Vec<AtLength> {
+    let mut lengths = CURVE_LENGTHS_CM.to_vec();
+    if !lengths.iter().any(|l| (l - p.length_cm).abs() < 0.5) {
+        lengths.push(p.length_cm);
+        lengths.sort_by(f64::total_cmp);
+    }
+    lengths
+        .into_iter()
+        .filter_map(|length_cm| {
+            let mut q = p.clone();
+            q.length_cm = length_cm;
+            q.validate().ok()?;
+            let (_, sd, _, prob) = worst(&q)?;
+            Some(AtLength {
+                length_cm,
+                wave_speed_sd: sd,
+                probability_measured: prob,
+            })
+        })
+        .collect()
 }
 
 /// The candidate single changes: (field, new value, words).

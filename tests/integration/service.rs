@@ -565,3 +565,145 @@ async fn the_planner_answers_over_http_as_on_the_command_line() {
     assert_eq!(r.status, 422, "{}", r.text);
     assert_eq!(r.json()["field"], "phases");
 }
+
+/// What a stored study can give, before it is analysed: the protocol read
+/// from its DICOM (phases, Slice Thickness retagged apart from the slices'
+/// spacing, Pixel Spacing, the temporal window, the heart rate) and from
+/// its images (the noise and the lumen the renderer put in), planned as
+/// `POST /v1/plan` plans that protocol; the analysis quotes the plan for
+/// the segment it measured. An unknown study is 404.
+#[tokio::test]
+async fn a_stored_studys_protocol_is_read_from_its_dicom_and_images_and_planned() {
+    use crate::support::fixtures::retag;
+    use crate::support::studies::{BOUNDARY, related_body};
+    use ctaflow::phantom::render::{RenderSpec, Renderer};
+    use ctaflow::phantom::tube::PhantomSpec;
+    use dicom_core::VR;
+    use dicom_dictionary_std::tags;
+
+    let table = PhantomSpec {
+        phases: 10,
+        segment_length_cm: 8.0,
+        heart_rate_bpm: 72.0,
+        temporal_window_s: 0.15,
+        ..PhantomSpec::default()
+    }
+    .build()
+    .expect("phantom")
+    .table;
+    let spec = RenderSpec {
+        noise_hu: 25.0,
+        lumen_hu: 300.0,
+        pixel_spacing_mm: 0.8,
+        slice_spacing_mm: 1.5,
+        ..RenderSpec::default()
+    };
+    let r = Renderer::new(&spec, &table).expect("renderer");
+    let dir = temp_dir("study-plan");
+    let paths = r.write_study(&dir).expect("write the study");
+    for p in &paths {
+        retag(p, &[(tags::SLICE_THICKNESS, VR::DS, "2.0")]);
+    }
+    let files: Vec<Vec<u8>> = paths.iter().map(|p| std::fs::read(p).unwrap()).collect();
+    let app = App::start(&["--workers", "1"]);
+    let ct = format!("multipart/related; type=\"application/dicom\"; boundary={BOUNDARY}");
+    for chunk in files.chunks(200) {
+        let res = app
+            .send(
+                Method::POST,
+                "/dicomweb/studies",
+                &[],
+                "",
+                Some((&ct, related_body(chunk))),
+                None,
+            )
+            .await;
+        assert_eq!(res.status, 200, "{}", res.text);
+    }
+    let uid = r.study().study_uid();
+    let res = app.get("/v1/studies/{study_uid}/plan", &[&uid]).await;
+    assert_eq!(res.status, 200, "{}", res.text);
+    let sp = res.json();
+    let p = &sp["plan"]["protocol"];
+    let num = |v: &Value| v.as_f64().unwrap_or(f64::NAN);
+    assert_eq!(p["phases"], 10, "{p}");
+    assert!((num(&p["temporal_window_s"]) - 0.15).abs() < 1e-9, "{p}");
+    assert!((num(&p["heart_rate_bpm"]) - 72.0).abs() < 0.01, "{p}");
+    assert!((num(&p["slice_thickness_mm"]) - 2.0).abs() < 1e-9, "{p}");
+    assert!((num(&p["slice_spacing_mm"]) - 1.5).abs() < 1e-6, "{p}");
+    assert!((num(&p["pixel_mm"]) - 0.8).abs() < 1e-9, "{p}");
+    assert!((num(&p["noise_hu"]) / 25.0 - 1.0).abs() < 0.1, "{p}");
+    assert!((num(&p["lumen_hu"]) - 300.0).abs() < 5.0, "{p}");
+    let coverage = num(&sp["coverage_cm"]);
+    let span = 0.15 * (r.slices() as f64 - 1.0);
+    assert!((coverage - span).abs() < 1e-6, "{coverage} {span}");
+    assert!(
+        (num(&p["length_cm"]) - (coverage - 2.0)).abs() < 1e-9,
+        "{p}"
+    );
+    for key in [
+        "length_cm",
+        "phases",
+        "temporal_window_s",
+        "slice_thickness_mm",
+        "slice_spacing_mm",
+        "pixel_mm",
+        "noise_hu",
+        "lumen_hu",
+        "heart_rate_bpm",
+        "wave_speed_m_s",
+    ] {
+        assert!(
+            sp["read_from"][key].is_string(),
+            "{key}: {}",
+            sp["read_from"]
+        );
+    }
+    // The same protocol posted gives the same plan.
+    let posted = app
+        .send(
+            Method::POST,
+            "/v1/plan",
+            &[],
+            "",
+            Some(("application/json", serde_json::to_vec(p).unwrap())),
+            None,
+        )
+        .await;
+    assert_eq!(posted.status, 200, "{}", posted.text);
+    assert_eq!(posted.json(), sp["plan"]);
+    let missing = app.get("/v1/studies/{study_uid}/plan", &["1.2.3.4"]).await;
+    assert_eq!(missing.status, 404, "{}", missing.text);
+
+    // The analysis quotes the plan for the segment it measured.
+    let body = json!({"seed_mm": r.seed_mm(), "segment": {"length_cm": 6.0}});
+    let res = app
+        .send(
+            Method::POST,
+            "/v1/studies/{study_uid}/analyses",
+            &[&uid],
+            "",
+            Some(("application/json", serde_json::to_vec(&body).unwrap())),
+            None,
+        )
+        .await;
+    assert_eq!(res.status, 202, "{}", res.text);
+    let id = res.json()["id"].as_str().unwrap().to_owned();
+    let a = app.wait_done(&id, Duration::from_secs(240)).await;
+    assert_eq!(a["status"], "succeeded", "{}", a["error"]);
+    let result = &a["result"];
+    let quoted = &result["plan"]["plan"]["protocol"];
+    let measured = num(&result["segmentation"]["extent"]["length_cm"]);
+    assert!(
+        (num(&quoted["length_cm"]) - measured).abs() < 1e-9,
+        "{quoted} {measured}"
+    );
+    assert_eq!(
+        result["plan"]["read_from"]["length_cm"],
+        "the segment the analysis measured"
+    );
+    assert!(
+        (num(&quoted["noise_hu"]) / 25.0 - 1.0).abs() < 0.1,
+        "{quoted}"
+    );
+}

@@ -45,6 +45,7 @@ fn public() -> Routes {
         .add("/", &[Method::GET], get(web::index))
         .add("/assets/style.css", &[Method::GET], get(web::style))
         .add("/assets/app.js", &[Method::GET], get(web::app))
+        .add("/assets/plan.js", &[Method::GET], get(web::plan))
         .add("/healthz", &[Method::GET], get(health::healthz))
         .add("/readyz", &[Method::GET], get(health::readyz))
 }
@@ -145,6 +146,11 @@ fn study_routes() -> Routes {
             "/v1/studies/{study_uid}/analyses",
             &[Method::POST],
             post(studies::analyze),
+        )
+        .add(
+            "/v1/studies/{study_uid}/plan",
+            &[Method::GET],
+            get(plan::study),
         )
         .add(
             "/v1/studies/{study_uid}/slice.png",

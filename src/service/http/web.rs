@@ -8,6 +8,7 @@ use axum::response::IntoResponse;
 const INDEX: &str = include_str!("../../../web/index.html");
 const STYLE: &str = include_str!("../../../web/style.css");
 const APP: &str = include_str!("../../../web/app.js");
+const PLAN: &str = include_str!("../../../web/plan.js");
 
 /// No caching surprises across upgrades, and no framing by other sites.
 fn page(content_type: &'static str, body: &'static str) -> impl IntoResponse {
@@ -37,4 +38,8 @@ pub async fn style() -> impl IntoResponse {
 
 pub async fn app() -> impl IntoResponse {
     page("text/javascript; charset=utf-8", APP)
+}
+
+pub async fn plan() -> impl IntoResponse {
+    page("text/javascript; charset=utf-8", PLAN)
 }

@@ -3,6 +3,8 @@
 //! them. Shared by `ctaflow analyze --study` and the service's study jobs;
 //! no HTTP, no SQL.
 
+pub mod protocol;
+
 use std::collections::HashMap;
 use std::path::PathBuf;
 
@@ -15,6 +17,7 @@ use crate::imaging::layout::Geometry;
 use crate::imaging::measure::{MeasureError, Measurement, SegmentRequest, StudyGrid, measure};
 use crate::imaging::volume::load_phase;
 use crate::imaging::{InstanceMeta, StudyLayout};
+use protocol::NoiseSlices;
 
 #[derive(Debug, thiserror::Error)]
 pub enum PipelineError {
@@ -131,6 +134,7 @@ pub fn analyze_study(
             "the study has no stored instances".into(),
         ));
     }
+    let metas: Vec<InstanceMeta> = instances.iter().map(|(m, _)| m.clone()).collect();
     let (layout, files) = arrange(instances);
     if !layout.is_complete() {
         let why: Vec<String> = layout
@@ -158,7 +162,13 @@ pub fn analyze_study(
         heart_rate_bpm: request.heart_rate_bpm.or(layout.heart_rate_bpm),
     };
     let locate = |uid: &str| files.get(uid).cloned();
-    let mut load = |k: usize| load_phase(&layout, k, &locate);
+    let mut noise = NoiseSlices::default();
+    let plane = geometry.rows as usize * geometry.columns as usize;
+    let mut load = |k: usize| {
+        let hu = load_phase(&layout, k, &locate)?;
+        noise.offer(k, phases.len(), &hu, plane);
+        Ok(hu)
+    };
     let stage = |p: f64, s: &str| progress(0.9 * p, s);
     let m = measure(&grid, &request.segment_request(), &mut load, &stage)?;
     if !progress(0.9, "flow") {
@@ -177,11 +187,50 @@ pub fn analyze_study(
             serde_json::to_value(&areas).map_err(|e| EngineError::Numerical(e.to_string()))?,
         );
         map.insert("segmentation".into(), segmentation_json(&m, &geometry));
+        let quoted = quoted_plan(&layout, &metas, &noise, &m, request);
+        map.insert("plan".into(), quoted);
     }
     Ok(StudyResult {
         reconstruction: r,
         document,
     })
+}
+
+/// The plan for the segment measured (what the protocol could give, to
+/// read beside what it gave), or why there is none.
+fn quoted_plan(
+    layout: &StudyLayout,
+    metas: &[InstanceMeta],
+    noise: &NoiseSlices,
+    m: &Measurement,
+    request: &StudyRequest,
+) -> Value {
+    let planned = layout
+        .geometry
+        .as_ref()
+        .ok_or_else(|| protocol::StudyPlanError::Incomplete("no geometry".into()))
+        .and_then(|g| {
+            let lumen = noise.read(g);
+            let length = m.extent.length_cm.clamp(2.0, 40.0);
+            protocol::read_protocol(
+                layout,
+                metas,
+                lumen.as_ref(),
+                Some(length),
+                request.heart_rate_bpm,
+            )
+        })
+        .and_then(|(p, read_from, coverage_cm)| {
+            Ok(protocol::StudyPlan {
+                read_from,
+                coverage_cm,
+                plan: crate::plan::plan(&p)?,
+            })
+        });
+    match planned {
+        Ok(p) => serde_json::to_value(p).unwrap_or(Value::Null),
+        Err(e) => serde_json::json!({ "unavailable": e.to_string() }),
+    }
 }
 
 /// The segmentation part of a study result: seed, quality, centerline and
