@@ -350,6 +350,16 @@ pub fn plan_error(e: crate::plan::PlanError) -> anyhow::Error {
     }
 }
 
+/// A study's plan refused: the value the study does not give, named.
+pub fn study_plan_error(e: crate::pipeline::protocol::StudyPlanError) -> anyhow::Error {
+    match e {
+        crate::pipeline::protocol::StudyPlanError::Input(i) => {
+            anyhow::anyhow!("the study gives no {}: {}", i.field, i.message)
+        }
+        other => anyhow::anyhow!(other),
+    }
+}
+
 /// The plan as a person reads it at a terminal.
 pub fn plan_text(plan: &crate::plan::Plan) -> String {
     let mut out = plan.summary.clone();

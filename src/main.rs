@@ -60,14 +60,24 @@ enum Command {
 #[derive(clap::Args)]
 struct PlanArgs {
     /// Segment of descending aorta covered, cm.
-    #[arg(long, value_name = "CM")]
-    length_cm: f64,
+    #[arg(
+        long,
+        value_name = "CM",
+        required_unless_present = "study",
+        allow_negative_numbers = true
+    )]
+    length_cm: Option<f64>,
     /// Cardiac phases reconstructed over the R-R interval.
-    #[arg(long)]
-    phases: usize,
+    #[arg(long, required_unless_present = "study", allow_negative_numbers = true)]
+    phases: Option<usize>,
     /// The scanner's temporal window (full width at half maximum), s.
-    #[arg(long, value_name = "S")]
-    temporal_window_s: f64,
+    #[arg(
+        long,
+        value_name = "S",
+        required_unless_present = "study",
+        allow_negative_numbers = true
+    )]
+    temporal_window_s: Option<f64>,
     #[arg(long, value_name = "MM", default_value_t = 1.0)]
     slice_thickness_mm: f64,
     #[arg(long, value_name = "MM", default_value_t = 1.0)]
@@ -75,8 +85,13 @@ struct PlanArgs {
     #[arg(long, value_name = "MM", default_value_t = 0.7)]
     pixel_mm: f64,
     /// Image noise in the aorta (standard deviation per pixel), HU.
-    #[arg(long, value_name = "HU")]
-    noise_hu: f64,
+    #[arg(
+        long,
+        value_name = "HU",
+        required_unless_present = "study",
+        allow_negative_numbers = true
+    )]
+    noise_hu: Option<f64>,
     #[arg(long, value_name = "BPM", default_value_t = 60.0)]
     heart_rate: f64,
     /// Wave speed to plan for, m/s: one (5) or a range (4-12).
@@ -85,7 +100,13 @@ struct PlanArgs {
     /// Contrast in the lumen, HU.
     #[arg(long, value_name = "HU", default_value_t = 350.0)]
     lumen_hu: f64,
-    /// Print the plan as JSON (the body of POST /v1/plan's answer).
+    /// A stored study (a directory, searched recursively, or a zip of DICOM
+    /// files) whose protocol is read from its DICOM and images instead of
+    /// the flags (as GET /v1/studies/{uid}/plan reads it).
+    #[arg(long, value_name = "DIR_OR_ZIP", conflicts_with_all = ["length_cm", "phases", "temporal_window_s", "noise_hu"])]
+    study: Option<PathBuf>,
+    /// Print the plan as JSON (the body of POST /v1/plan's answer; with
+    /// --study, of GET /v1/studies/{uid}/plan's).
     #[arg(long)]
     json: bool,
 }
@@ -238,14 +259,27 @@ fn run(cli: Cli) -> Result<Done> {
 }
 
 fn plan(args: PlanArgs) -> Result<()> {
+    if let Some(study) = &args.study {
+        return plan_study(study, args.json);
+    }
+    let (Some(length_cm), Some(phases), Some(temporal_window_s), Some(noise_hu)) = (
+        args.length_cm,
+        args.phases,
+        args.temporal_window_s,
+        args.noise_hu,
+    ) else {
+        anyhow::bail!(
+            "give --length-cm, --phases, --temporal-window-s and --noise-hu, or --study DIR_OR_ZIP"
+        );
+    };
     let protocol = ctaflow::plan::Protocol {
-        length_cm: args.length_cm,
-        phases: args.phases,
-        temporal_window_s: args.temporal_window_s,
+        length_cm,
+        phases,
+        temporal_window_s,
         slice_thickness_mm: args.slice_thickness_mm,
         slice_spacing_mm: args.slice_spacing_mm,
         pixel_mm: args.pixel_mm,
-        noise_hu: args.noise_hu,
+        noise_hu,
         heart_rate_bpm: args.heart_rate,
         wave_speed_m_s: args.wave_speed,
         lumen_hu: args.lumen_hu,
@@ -256,6 +290,25 @@ fn plan(args: PlanArgs) -> Result<()> {
     }
     let mut out = std::io::stdout().lock();
     writeln!(out, "{}", cli::plan_text(&plan)).context("cannot write the plan to standard output")
+}
+
+/// `ctaflow plan --study`: the protocol read from the study, and its plan.
+fn plan_study(study: &std::path::Path, json: bool) -> Result<()> {
+    let (instances, _temp) = cli::read_study(study)?;
+    let metas: Vec<_> = instances.iter().map(|(m, _)| m.clone()).collect();
+    let (layout, files) = ctaflow::pipeline::arrange(instances);
+    let locate = |uid: &str| files.get(uid).cloned();
+    let planned = ctaflow::pipeline::protocol::plan_study(&layout, &metas, &locate)
+        .map_err(cli::study_plan_error)?;
+    if json {
+        return cli::write_json(&planned, None);
+    }
+    let mut out = std::io::stdout().lock();
+    let mut text = cli::plan_text(&planned.plan);
+    for (field, from) in &planned.read_from {
+        text.push_str(&format!("\n{field}: {from}"));
+    }
+    writeln!(out, "{text}").context("cannot write the plan to standard output")
 }
 
 fn analyze(args: AnalyzeArgs) -> Result<Done> {

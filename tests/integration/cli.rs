@@ -460,3 +460,85 @@ fn plan_answers_for_a_protocol_and_refuses_bad_flags_by_name() {
         assert_fails(&out, flag);
     }
 }
+
+/// `ctaflow plan --study` reads the protocol from a rendered study (the
+/// noise the renderer put in, within 10 %) and plans it as the flags of
+/// that protocol do; a study that is not there, and --study beside a
+/// protocol flag, are refused with a message and a non-zero exit.
+#[test]
+fn plan_reads_a_studys_protocol_from_its_files() {
+    use ctaflow::phantom::render::{RenderSpec, Renderer};
+    use ctaflow::phantom::tube::PhantomSpec;
+    let table = PhantomSpec {
+        phases: 10,
+        segment_length_cm: 6.0,
+        temporal_window_s: 0.12,
+        ..PhantomSpec::default()
+    }
+    .build()
+    .expect("phantom")
+    .table;
+    let spec = RenderSpec {
+        noise_hu: 15.0,
+        ..RenderSpec::default()
+    };
+    let dir = crate::support::app::temp_dir("cli-plan-study");
+    Renderer::new(&spec, &table)
+        .expect("renderer")
+        .write_study(&dir)
+        .expect("write the study");
+    let out = bin()
+        .args(["plan", "--json", "--study"])
+        .arg(&dir)
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let sp: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    let p = &sp["plan"]["protocol"];
+    let f = |k: &str| p[k].as_f64().unwrap();
+    assert!((f("noise_hu") / 15.0 - 1.0).abs() < 0.1, "{p}");
+    assert_eq!(p["phases"], 10, "{p}");
+    assert!((f("temporal_window_s") - 0.12).abs() < 1e-9, "{p}");
+    let flags = bin()
+        .args(["plan", "--json", "--wave-speed", "4-12"])
+        .args(["--length-cm", &f("length_cm").to_string()])
+        .args(["--phases", "10"])
+        .args(["--temporal-window-s", &f("temporal_window_s").to_string()])
+        .args(["--slice-thickness-mm", &f("slice_thickness_mm").to_string()])
+        .args(["--slice-spacing-mm", &f("slice_spacing_mm").to_string()])
+        .args(["--pixel-mm", &f("pixel_mm").to_string()])
+        .args(["--noise-hu", &f("noise_hu").to_string()])
+        .args(["--heart-rate", &f("heart_rate_bpm").to_string()])
+        .args(["--lumen-hu", &f("lumen_hu").to_string()])
+        .output()
+        .unwrap();
+    assert!(
+        flags.status.success(),
+        "{}",
+        String::from_utf8_lossy(&flags.stderr)
+    );
+    let by_flags: serde_json::Value = serde_json::from_slice(&flags.stdout).unwrap();
+    assert_eq!(by_flags, sp["plan"]);
+
+    let missing = bin()
+        .args(["plan", "--study", "/nonexistent/study"])
+        .output()
+        .unwrap();
+    assert!(!missing.status.success());
+    assert!(
+        String::from_utf8_lossy(&missing.stderr).contains("/nonexistent/study"),
+        "{}",
+        String::from_utf8_lossy(&missing.stderr)
+    );
+    let both = bin()
+        .args(["plan", "--phases", "10", "--study"])
+        .arg(&dir)
+        .output()
+        .unwrap();
+    assert_eq!(both.status.code(), Some(2));
+    assert!(String::from_utf8_lossy(&both.stderr).contains("--phases"));
+}

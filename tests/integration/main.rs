@@ -22,6 +22,7 @@ mod house;
 mod imaging;
 mod information;
 mod openapi;
+mod plan_page;
 mod quickstart;
 mod render;
 mod reports;
