@@ -229,18 +229,34 @@ fn read_checked<R: Read + Seek>(
 /// The SOP Class and Instance UIDs of a file that was refused, where its
 /// header can be read at all (for the STOW-RS Failed SOP Sequence).
 pub fn identify(path: &Path) -> (Option<String>, Option<String>) {
-    match File::open(path).and_then(|f| f.metadata().map(|m| (f, m.len()))) {
-        Ok((f, len)) => identify_from(f, len),
-        Err(_) => (None, None),
-    }
+    let id = identity(path);
+    (id.sop_class_uid, id.sop_instance_uid)
 }
 
 /// [`identify`] of a file held in memory.
 pub fn identify_bytes(bytes: &[u8]) -> (Option<String>, Option<String>) {
-    identify_from(Cursor::new(bytes), bytes.len() as u64)
+    let id = identity_from(Cursor::new(bytes), bytes.len() as u64);
+    (id.sop_class_uid, id.sop_instance_uid)
 }
 
-fn identify_from<R: Read + Seek>(mut source: R, len: u64) -> (Option<String>, Option<String>) {
+/// What a file's header says it is, where it can be read at all.
+#[derive(Debug, Clone, Default)]
+pub struct Identity {
+    pub sop_class_uid: Option<String>,
+    pub sop_instance_uid: Option<String>,
+    /// For the audit trail, which records it hashed only.
+    pub patient_id: Option<String>,
+}
+
+/// The [`Identity`] of a file.
+pub fn identity(path: &Path) -> Identity {
+    match File::open(path).and_then(|f| f.metadata().map(|m| (f, m.len()))) {
+        Ok((f, len)) => identity_from(f, len),
+        Err(_) => Identity::default(),
+    }
+}
+
+fn identity_from<R: Read + Seek>(mut source: R, len: u64) -> Identity {
     let header = (|| {
         skip_preamble(&mut source).ok()?;
         check_structure(&mut source, len).ok()?;
@@ -250,11 +266,12 @@ fn identify_from<R: Read + Seek>(mut source: R, len: u64) -> (Option<String>, Op
             .ok()
     })();
     match header {
-        Some(h) => (
-            text(&h, tags::SOP_CLASS_UID).filter(|u| check_uid(u, "").is_ok()),
-            text(&h, tags::SOP_INSTANCE_UID).filter(|u| check_uid(u, "").is_ok()),
-        ),
-        None => (None, None),
+        Some(h) => Identity {
+            sop_class_uid: text(&h, tags::SOP_CLASS_UID).filter(|u| check_uid(u, "").is_ok()),
+            sop_instance_uid: text(&h, tags::SOP_INSTANCE_UID).filter(|u| check_uid(u, "").is_ok()),
+            patient_id: text(&h, tags::PATIENT_ID),
+        },
+        None => Identity::default(),
     }
 }
 

@@ -30,6 +30,12 @@ pub struct ServeConfig {
     /// The PEM file of the certificate's private key (PKCS#8, PKCS#1 or SEC1).
     #[arg(long, env = "CTAFLOW_TLS_KEY", requires = "tls_cert")]
     pub tls_key: Option<PathBuf>,
+    /// Where clients reach the service, e.g. https://ctaflow.hospital.lan
+    /// behind a proxy: the base of the Retrieve URLs in DICOMweb answers.
+    /// Without it, the request's Host header and this listener's scheme
+    /// (forwarded headers are not taken from clients).
+    #[arg(long, env = "CTAFLOW_PUBLIC_URL")]
+    pub public_url: Option<String>,
     /// Where the stored studies (and the SQLite database, the default
     /// store) live; servers sharing one PostgreSQL share this directory.
     #[arg(long, env = "CTAFLOW_DATA_DIR", default_value = "./data")]
@@ -82,6 +88,9 @@ pub struct ServeConfig {
     /// Most entries a zip may have.
     #[arg(long, env = "CTAFLOW_MAX_ZIP_ENTRIES", default_value_t = 100_000)]
     pub max_zip_entries: usize,
+    /// Most parts one STOW-RS request may have; more get 413.
+    #[arg(long, env = "CTAFLOW_MAX_STOW_PARTS", default_value_t = 100_000)]
+    pub max_stow_parts: usize,
     /// Most bytes a zip's entries may expand to (zip bombs stop here).
     #[arg(long, env = "CTAFLOW_MAX_ZIP_UNCOMPRESSED_BYTES", default_value_t = 16 << 30)]
     pub max_zip_uncompressed_bytes: u64,
@@ -161,6 +170,19 @@ pub struct ServeConfig {
     /// (comma-separated); when not set, loopback callers only.
     #[arg(long, env = "CTAFLOW_DICOM_ALLOW", value_delimiter = ',')]
     pub dicom_allow: Vec<String>,
+    /// A PEM file of the DICOM TLS certificate chain (leaf first); with
+    /// --dicom-tls-key, the DIMSE listener speaks TLS only (TLS 1.2 and
+    /// 1.3), and the certificate is presented to `tls://` destinations.
+    #[arg(long, env = "CTAFLOW_DICOM_TLS_CERT", requires = "dicom_tls_key")]
+    pub dicom_tls_cert: Option<PathBuf>,
+    /// The PEM file of the DICOM TLS certificate's private key.
+    #[arg(long, env = "CTAFLOW_DICOM_TLS_KEY", requires = "dicom_tls_cert")]
+    pub dicom_tls_key: Option<PathBuf>,
+    /// A PEM file of the CA certificates DICOM TLS peers are checked
+    /// against: callers of the listener must present a certificate one of
+    /// them signed, and `tls://` destinations' certificates must chain to one.
+    #[arg(long, env = "CTAFLOW_DICOM_TLS_CA")]
+    pub dicom_tls_ca: Option<PathBuf>,
     /// Associations served at once; more are refused (local limit exceeded).
     #[arg(long, env = "CTAFLOW_DICOM_MAX_ASSOCIATIONS", default_value_t = 16)]
     pub dicom_max_associations: usize,
@@ -183,7 +205,8 @@ pub struct ServeConfig {
     pub dicom_association_timeout_seconds: u64,
     /// Where each finished study analysis' reports (SR and Encapsulated
     /// PDF) are sent: `[NAME=]URL` of a STOW-RS studies endpoint (http), or
-    /// `[NAME=]AET@host:port` of a DIMSE peer. Repeatable.
+    /// `[NAME=]AET@host:port` of a DIMSE peer (`tls://AET@host:port` over
+    /// DICOM TLS, checked against --dicom-tls-ca). Repeatable.
     #[arg(long, env = "CTAFLOW_REPORT_DESTINATIONS", value_delimiter = ',')]
     pub report_destination: Vec<String>,
     /// A JSON file of destinations with headers, e.g.

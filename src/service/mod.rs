@@ -90,6 +90,7 @@ async fn bind_dicom(
     addr: std::net::SocketAddr,
     archive: storage::archive::Archive,
     audit: audit::Audit,
+    tls: Option<Arc<rustls::ServerConfig>>,
 ) -> Result<dimse::ScpListener> {
     let ae_title = dimse::check_ae_title(&config.ae_title)?;
     let allow = dimse::AllowList::resolve(&config.dicom_allow).await?;
@@ -101,13 +102,15 @@ async fn bind_dicom(
         max_object_bytes: config.dicom_max_object_bytes,
         idle_timeout: Duration::from_secs(config.dicom_idle_timeout_seconds.max(1)),
         association_timeout: Duration::from_secs(config.dicom_association_timeout_seconds.max(1)),
+        tls,
     };
     let allowed = scp.allow.describe();
     let listener = dimse::ScpListener::bind(addr, scp, archive, audit)
         .await
         .with_context(|| format!("cannot listen for DICOM on {addr}"))?;
-    let bound = listener.status()?.addr;
-    tracing::info!(addr = %bound, ae_title, allowed, "dicom listening");
+    let status = listener.status()?;
+    let (bound, tls) = (status.addr, status.tls());
+    tracing::info!(addr = %bound, ae_title, allowed, tls, "dicom listening");
     Ok(listener)
 }
 
@@ -139,13 +142,19 @@ pub async fn serve(config: ServeConfig) -> Result<()> {
             config.listen
         );
     }
-    let destinations = delivery::parse_all(
+    let mut destinations = delivery::parse_all(
         &config.report_destination,
         config.report_destinations_file.as_deref(),
     )?;
+    let dicom_tls = dicom_tls(&config)?;
+    delivery::with_tls(&mut destinations, dicom_tls.client.as_ref())?;
     let (store, archive) = open_storage(&config, &destinations).await?;
     let dicom = match config.dicom_listen {
-        Some(addr) => Some(bind_dicom(&config, addr, archive.clone(), auth.audit.clone()).await?),
+        Some(addr) => {
+            let audit = auth.audit.clone();
+            let tls = dicom_tls.server.clone();
+            Some(bind_dicom(&config, addr, archive.clone(), audit, tls).await?)
+        }
         None => None,
     };
     let notify = Arc::new(Notify::new());
@@ -161,6 +170,7 @@ pub async fn serve(config: ServeConfig) -> Result<()> {
         upload_limits: storage::upload::UploadLimits {
             max_upload_bytes: config.max_upload_bytes,
             max_zip_entries: config.max_zip_entries,
+            max_stow_parts: config.max_stow_parts.max(1),
             max_zip_uncompressed_bytes: config.max_zip_uncompressed_bytes,
             max_zip_ratio: config.max_zip_ratio,
         },
@@ -171,6 +181,12 @@ pub async fn serve(config: ServeConfig) -> Result<()> {
             64 << 20,
             std::time::Duration::from_secs(1),
         )),
+        public_url: config
+            .public_url
+            .as_deref()
+            .map(dicomweb::check_public_url)
+            .transpose()?,
+        https: config.tls_cert.is_some(),
     };
     let http = http::HttpOptions {
         request_timeout: Duration::from_secs(config.request_timeout_seconds.max(1)),
@@ -222,6 +238,25 @@ pub async fn serve(config: ServeConfig) -> Result<()> {
     store.close().await;
     tracing::info!("stopped");
     Ok(())
+}
+
+/// The DICOM TLS configurations; a CA without a certificate on a DIMSE
+/// listener would leave it plain while it looks secured: refused.
+fn dicom_tls(config: &ServeConfig) -> Result<tls::DicomTls> {
+    if config.dicom_listen.is_some()
+        && config.dicom_tls_ca.is_some()
+        && config.dicom_tls_cert.is_none()
+    {
+        bail!(
+            "--dicom-tls-ca without --dicom-tls-cert and --dicom-tls-key would leave the DICOM \
+             listener plain: give the listener's certificate and key too"
+        );
+    }
+    Ok(tls::DicomTls::load(
+        config.dicom_tls_cert.as_deref(),
+        config.dicom_tls_key.as_deref(),
+        config.dicom_tls_ca.as_deref(),
+    )?)
 }
 
 /// The credentials accepted (static tokens, JWTs) and the audit trail.

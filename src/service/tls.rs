@@ -1,5 +1,6 @@
-//! TLS: the crypto provider every TLS use of the service shares, and the
-//! HTTPS listener's certificate, reloaded when its files change.
+//! TLS: the crypto provider every TLS use of the service shares, the
+//! HTTPS listener's certificate, reloaded when its files change, and the
+//! DICOM TLS configurations.
 
 use std::path::{Path, PathBuf};
 use std::sync::{Arc, RwLock};
@@ -42,6 +43,8 @@ pub enum TlsError {
         key: String,
         error: rustls::Error,
     },
+    #[error("the CA certificates cannot check peers: {0}")]
+    Verifier(String),
 }
 
 /// The certificate chain (leaf first) and the private key, from PEM files.
@@ -177,5 +180,113 @@ impl Reloading {
                 _ = stop.changed() => return,
             }
         }
+    }
+}
+
+/// DICOM TLS (PS3.15 B.1): the certificates of `--dicom-tls-cert`,
+/// `--dicom-tls-key` and `--dicom-tls-ca`, for the DIMSE listener and for
+/// `tls://` report destinations.
+#[derive(Debug, Clone)]
+pub struct DicomTls {
+    /// The listener's configuration, when a certificate and key are given;
+    /// with a CA, a client certificate it signed is required.
+    pub server: Option<Arc<ServerConfig>>,
+    /// The configuration for sending: peers are checked against the CA
+    /// (None without one); our certificate is presented when given.
+    pub client: Option<Arc<rustls::ClientConfig>>,
+}
+
+/// The CA certificates of a PEM file, as a root store.
+pub fn read_roots(ca: &Path) -> Result<Arc<rustls::RootCertStore>, TlsError> {
+    let what = "the CA file";
+    let pem = std::fs::read(ca).map_err(|error| TlsError::Read {
+        what,
+        path: ca.display().to_string(),
+        error,
+    })?;
+    let certs = CertificateDer::pem_slice_iter(&pem)
+        .collect::<Result<Vec<_>, _>>()
+        .map_err(|e| TlsError::Pem {
+            what,
+            path: ca.display().to_string(),
+            error: e.to_string(),
+        })?;
+    if certs.is_empty() {
+        return Err(TlsError::NoCertificate(ca.display().to_string()));
+    }
+    let mut roots = rustls::RootCertStore::empty();
+    for cert in certs {
+        roots.add(cert).map_err(|e| TlsError::Pem {
+            what,
+            path: ca.display().to_string(),
+            error: e.to_string(),
+        })?;
+    }
+    Ok(Arc::new(roots))
+}
+
+impl DicomTls {
+    /// Loads the files once: a server that cannot use them does not start.
+    pub fn load(
+        cert: Option<&Path>,
+        key: Option<&Path>,
+        ca: Option<&Path>,
+    ) -> Result<Self, TlsError> {
+        let roots = ca.map(read_roots).transpose()?;
+        let identity = match (cert, key) {
+            (Some(c), Some(k)) => Some((c, k, read_identity(c, k)?)),
+            _ => None,
+        };
+        let versions: &[&rustls::SupportedProtocolVersion] =
+            &[&rustls::version::TLS13, &rustls::version::TLS12];
+        let server = match &identity {
+            None => None,
+            Some((c, k, (chain, key_der))) => {
+                let mismatch = |error| TlsError::Mismatch {
+                    cert: c.display().to_string(),
+                    key: k.display().to_string(),
+                    error,
+                };
+                let builder = ServerConfig::builder_with_provider(provider())
+                    .with_protocol_versions(versions)
+                    .map_err(mismatch)?;
+                let builder = match &roots {
+                    Some(r) => builder.with_client_cert_verifier(
+                        rustls::server::WebPkiClientVerifier::builder_with_provider(
+                            r.clone(),
+                            provider(),
+                        )
+                        .build()
+                        .map_err(|e| TlsError::Verifier(e.to_string()))?,
+                    ),
+                    None => builder.with_no_client_auth(),
+                };
+                let config = builder
+                    .with_single_cert(chain.clone(), key_der.clone_key())
+                    .map_err(mismatch)?;
+                Some(Arc::new(config))
+            }
+        };
+        let client = match &roots {
+            None => None,
+            Some(r) => {
+                let builder = rustls::ClientConfig::builder_with_provider(provider())
+                    .with_protocol_versions(versions)
+                    .map_err(|e| TlsError::Verifier(e.to_string()))?
+                    .with_root_certificates(r.clone());
+                let config = match &identity {
+                    Some((c, k, (chain, key_der))) => builder
+                        .with_client_auth_cert(chain.clone(), key_der.clone_key())
+                        .map_err(|error| TlsError::Mismatch {
+                            cert: c.display().to_string(),
+                            key: k.display().to_string(),
+                            error,
+                        })?,
+                    None => builder.with_no_client_auth(),
+                };
+                Some(Arc::new(config))
+            }
+        };
+        Ok(Self { server, client })
     }
 }

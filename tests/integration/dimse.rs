@@ -538,3 +538,137 @@ async fn a_study_is_arriving_while_its_association_is_open() {
         .await;
     crate::support::studies::wait_for_automatic_analysis(&app, &uid).await;
 }
+
+/// A silent TCP connection from `ip` (a loopback address) to the listener.
+async fn silent_from(ip: &str, server: SocketAddr) -> tokio::net::TcpStream {
+    let socket = tokio::net::TcpSocket::new_v4().unwrap();
+    socket.bind(format!("{ip}:0").parse().unwrap()).unwrap();
+    socket.connect(server).await.unwrap()
+}
+
+/// Whether the server closes `s` within `within` (reads end, nothing sent).
+async fn closed_within(s: &mut tokio::net::TcpStream, within: Duration) -> bool {
+    use tokio::io::AsyncReadExt;
+    let mut buf = [0u8; 64];
+    matches!(
+        tokio::time::timeout(within, s.read(&mut buf)).await,
+        Ok(Ok(0)) | Ok(Err(_))
+    )
+}
+
+/// Silent connections cannot lock the modalities out: a host not on
+/// --dicom-allow is closed before it takes a slot, and an allowed one that
+/// sends no A-ASSOCIATE-RQ is closed at the request deadline (10 s).
+#[tokio::test]
+async fn silent_callers_take_no_slot_or_only_until_the_request_deadline() {
+    if peer("echoscu").is_none() {
+        return;
+    }
+    let app = dicom_app(
+        &temp_dir("dimse-silent"),
+        &[
+            "--dicom-allow",
+            "MODALITY@127.0.0.1",
+            "--dicom-max-associations",
+            "2",
+        ],
+    );
+    let addr = app.dicom.unwrap();
+    // 20 silent connections from a host that is not allowed (127.0.0.2).
+    let mut strangers = Vec::new();
+    for _ in 0..20 {
+        strangers.push(silent_from("127.0.0.2", addr).await);
+    }
+    for s in &mut strangers {
+        assert!(
+            closed_within(s, Duration::from_secs(2)).await,
+            "a host that is not allowed was kept"
+        );
+    }
+    let ok = echo(addr, "MODALITY", "CTAFLOW");
+    assert!(ok.ok, "the slots were taken: {}", ok.out);
+
+    // Two silent connections from the allowed host take both slots ...
+    let started = std::time::Instant::now();
+    let mut held = vec![
+        silent_from("127.0.0.1", addr).await,
+        silent_from("127.0.0.1", addr).await,
+    ];
+    let busy = echo(addr, "MODALITY", "CTAFLOW");
+    assert!(busy.out.contains("Local Limit Exceeded"), "{}", busy.out);
+    // ... until the request deadline, not the 60 s idle timeout.
+    for s in &mut held {
+        assert!(closed_within(s, Duration::from_secs(15)).await);
+    }
+    let waited = started.elapsed();
+    assert!(
+        waited >= Duration::from_secs(9) && waited < Duration::from_secs(14),
+        "{waited:?}"
+    );
+    let ok = echo(addr, "MODALITY", "CTAFLOW");
+    assert!(ok.ok, "{}", ok.out);
+    // Each was refused, or dropped when too many were being refused at once.
+    let refused = logged(&app, "DICOM connection refused: host not allowed", 1).len();
+    let dropped = logged(&app, "DICOM connection dropped: too many at once", 0).len();
+    assert_eq!(refused + dropped, 20);
+    assert!(refused >= 1);
+}
+
+/// PS3.8 9.3.2.2: presentation context IDs are unique odd integers. A
+/// request that repeats one is refused (A-ASSOCIATE-RJ); the same request
+/// with distinct IDs is accepted.
+#[tokio::test]
+async fn repeated_presentation_context_ids_are_refused() {
+    use dicom_ul::pdu::{AssociationRQ, PresentationContextProposed, UserVariableItem};
+    use std::io::{Read, Write};
+    let app = dicom_app(&temp_dir("dimse-pcid"), &[]);
+    let addr = app.dicom.unwrap();
+    let answer = |ids: &[u8]| -> dicom_ul::Pdu {
+        let rq = AssociationRQ {
+            protocol_version: 1,
+            calling_ae_title: "PROBE".into(),
+            called_ae_title: "CTAFLOW".into(),
+            application_context_name: "1.2.840.10008.3.1.1.1".into(),
+            presentation_contexts: ids
+                .iter()
+                .map(|&id| PresentationContextProposed {
+                    id,
+                    abstract_syntax: "1.2.840.10008.1.1".into(),
+                    transfer_syntaxes: vec!["1.2.840.10008.1.2".into()],
+                })
+                .collect(),
+            user_variables: vec![UserVariableItem::MaxLength(16_384)],
+        };
+        let mut out = Vec::new();
+        dicom_ul::write_pdu(&mut out, &dicom_ul::Pdu::AssociationRQ(rq)).unwrap();
+        let mut s = std::net::TcpStream::connect(addr).unwrap();
+        s.set_read_timeout(Some(Duration::from_secs(5))).unwrap();
+        s.write_all(&out).unwrap();
+        let mut buf = vec![0u8; 65_536];
+        let mut n = 0;
+        loop {
+            if let Ok(Some(pdu)) =
+                dicom_ul::read_pdu(&mut std::io::Cursor::new(&buf[..n]), 1 << 20, false)
+            {
+                return pdu;
+            }
+            let got = s.read(&mut buf[n..]).unwrap();
+            assert!(got > 0, "closed without an answer");
+            n += got;
+        }
+    };
+    assert!(matches!(answer(&[1, 3]), dicom_ul::Pdu::AssociationAC(_)));
+    assert!(matches!(
+        answer(&[1, 3, 1]),
+        dicom_ul::Pdu::AssociationRJ(_)
+    ));
+    assert_eq!(
+        logged(
+            &app,
+            "association refused: presentation context IDs repeated",
+            1
+        )
+        .len(),
+        1
+    );
+}

@@ -1,21 +1,29 @@
 //! Reports to a DIMSE storage SCP by C-STORE, through the DIMSE module's
 //! SCU: the objects are written to a temporary directory (the SCU streams
-//! files) and sent on one association.
+//! files) and sent on one association, over DICOM TLS for `tls://`.
 
 use std::time::Duration;
 
-use crate::service::delivery::{DeliveryError, SendFuture, Sender};
+use crate::service::delivery::{DeliveryError, DimseTls, SendFuture, Sender};
 use crate::service::dimse::{self, Peer};
 
 pub struct DimseSender {
     peer: Peer,
+    /// A `tls://` destination without a TLS configuration: never sent to
+    /// in the clear.
+    unconfigured: bool,
 }
 
 impl DimseSender {
-    pub fn new(ae_title: &str, host: &str, port: u16, timeout: Duration) -> Self {
+    pub fn new(ae_title: &str, host: &str, port: u16, tls: &DimseTls, timeout: Duration) -> Self {
         let mut peer = Peer::new(host, port, ae_title);
         peer.timeout = timeout;
-        Self { peer }
+        peer.tls = match tls {
+            DimseTls::Plain => None,
+            DimseTls::Tls(config) => config.clone(),
+        };
+        let unconfigured = matches!(tls, DimseTls::Tls(None));
+        Self { peer, unconfigured }
     }
 }
 
@@ -28,6 +36,11 @@ fn stored(status: u16) -> bool {
 impl Sender for DimseSender {
     fn send<'a>(&'a self, _study_uid: &'a str, objects: &'a [Vec<u8>]) -> SendFuture<'a> {
         Box::pin(async move {
+            if self.unconfigured {
+                return Err(DeliveryError::Transport(
+                    "a tls:// destination needs --dicom-tls-ca".into(),
+                ));
+            }
             let io = |e: std::io::Error| DeliveryError::Transport(format!("temporary file: {e}"));
             let dir = tempfile::tempdir().map_err(io)?;
             let mut paths = Vec::with_capacity(objects.len());

@@ -35,13 +35,49 @@ pub enum Destination {
         url: reqwest::Url,
         headers: Vec<(String, String)>,
     },
-    /// A DIMSE storage SCP.
+    /// A DIMSE storage SCP; `tls://AET@host:port` speaks DICOM TLS.
     Dimse {
         name: String,
         ae_title: String,
         host: String,
         port: u16,
+        tls: DimseTls,
     },
+}
+
+/// Whether a DIMSE destination speaks TLS, and with what configuration.
+#[derive(Debug, Clone)]
+pub enum DimseTls {
+    Plain,
+    /// `tls://`: the configuration is given by [`with_tls`] (the peer's
+    /// certificate checked against `--dicom-tls-ca`).
+    Tls(Option<std::sync::Arc<rustls::ClientConfig>>),
+}
+
+/// Gives the `tls://` destinations the DICOM TLS client configuration;
+/// without one (no `--dicom-tls-ca`), a `tls://` destination is an error.
+pub fn with_tls(
+    destinations: &mut [Destination],
+    client: Option<&std::sync::Arc<rustls::ClientConfig>>,
+) -> Result<(), ConfigError> {
+    for d in destinations {
+        if let Destination::Dimse {
+            name,
+            tls: DimseTls::Tls(config),
+            ..
+        } = d
+        {
+            let Some(client) = client else {
+                return Err(ConfigError::Invalid(
+                    name.clone(),
+                    "a tls:// destination needs --dicom-tls-ca to check the peer's certificate"
+                        .into(),
+                ));
+            };
+            *config = Some(client.clone());
+        }
+    }
+    Ok(())
 }
 
 impl Destination {
@@ -78,14 +114,19 @@ pub fn sender(dest: &Destination, timeout: std::time::Duration) -> Box<dyn Sende
             ae_title,
             host,
             port,
+            tls,
             ..
-        } => Box::new(dimse::DimseSender::new(ae_title, host, *port, timeout)),
+        } => Box::new(dimse::DimseSender::new(ae_title, host, *port, tls, timeout)),
     }
 }
 
-/// `AET@host:port`.
+/// `AET@host:port`, or `tls://AET@host:port`.
 fn parse_dimse(name: &str, spec: &str) -> Result<Destination, ConfigError> {
     let bad = |why: &str| ConfigError::Invalid(name.to_owned(), why.to_owned());
+    let (spec, tls) = match spec.strip_prefix("tls://") {
+        Some(rest) => (rest, DimseTls::Tls(None)),
+        None => (spec, DimseTls::Plain),
+    };
     let (aet, addr) = spec
         .split_once('@')
         .ok_or_else(|| bad("a DIMSE peer is AET@host:port"))?;
@@ -110,6 +151,7 @@ fn parse_dimse(name: &str, spec: &str) -> Result<Destination, ConfigError> {
         ae_title: aet.to_owned(),
         host: host.to_owned(),
         port,
+        tls,
     })
 }
 
@@ -140,7 +182,7 @@ fn parse_url(
 }
 
 /// A `--report-destination` value: `[NAME=]URL` (STOW-RS) or
-/// `[NAME=]AET@host:port` (DIMSE); the name defaults to the value itself.
+/// `[NAME=][tls://]AET@host:port` (DIMSE); the name defaults to the value itself.
 pub fn parse_flag(value: &str) -> Result<Destination, ConfigError> {
     let value = value.trim();
     let (name, spec) = match value.split_once('=') {
@@ -152,7 +194,7 @@ pub fn parse_flag(value: &str) -> Result<Destination, ConfigError> {
     if name.is_empty() {
         return Err(ConfigError::Invalid(value.to_owned(), "empty name".into()));
     }
-    if spec.contains("://") {
+    if spec.contains("://") && !spec.starts_with("tls://") {
         parse_url(name, spec, Vec::new())
     } else {
         parse_dimse(name, spec)
@@ -223,8 +265,14 @@ mod tests {
         assert_eq!(d.name(), "http://h/dicom-web/studies");
         let d = parse_flag("ORTHANC@10.0.0.5:4242").unwrap();
         assert!(
-            matches!(d, Destination::Dimse { ref ae_title, port: 4242, .. } if ae_title == "ORTHANC")
+            matches!(d, Destination::Dimse { ref ae_title, port: 4242, tls: DimseTls::Plain, .. } if ae_title == "ORTHANC")
         );
+        let mut all = vec![parse_flag("pacs=tls://PACS@pacs.example:2762").unwrap()];
+        assert!(
+            matches!(&all[0], Destination::Dimse { ae_title, host, port: 2762, tls: DimseTls::Tls(None), .. } if ae_title == "PACS" && host == "pacs.example")
+        );
+        let refused = with_tls(&mut all, None).unwrap_err().to_string();
+        assert!(refused.contains("--dicom-tls-ca"), "{refused}");
         for bad in [
             "",
             "x=",
@@ -233,6 +281,8 @@ mod tests {
             "A@h:0",
             "@h:104",
             "TOO-LONG-AE-TITLE-X@h:104",
+            "tls://A@h",
+            "tls://@h:104",
         ] {
             assert!(parse_flag(bad).is_err(), "{bad}");
         }

@@ -3,10 +3,6 @@
 //! callers only, under any AE title, when it is not set).
 
 use std::net::IpAddr;
-use std::sync::Arc;
-
-use dicom_ul::association::server::AccessControl;
-use dicom_ul::pdu::{AssociationRJServiceUserReason, UserIdentity};
 
 #[derive(Debug, thiserror::Error)]
 pub enum AccessError {
@@ -104,61 +100,22 @@ impl AllowList {
         }
     }
 
+    /// Whether `ip` is on the list under any AE title: checked when a
+    /// connection is accepted, before anything is read from it.
+    pub fn allows_host(&self, ip: IpAddr) -> bool {
+        let ip = canonical(ip);
+        match &self.entries {
+            None => ip.is_loopback(),
+            Some(list) => list.iter().any(|(_, host)| *host == ip),
+        }
+    }
+
     /// For the logs: how the list was configured.
     pub fn describe(&self) -> String {
         match &self.entries {
             None => "loopback callers only".into(),
             Some(list) => format!("{} AE title/host pairs", list.len()),
         }
-    }
-}
-
-/// The check of one incoming association: it knows the caller's address,
-/// which `dicom-ul`'s own policies do not.
-#[derive(Debug, Clone)]
-pub struct PeerCheck {
-    pub allow: Arc<AllowList>,
-    pub ip: IpAddr,
-    /// The calling AE title and the reason of a refusal, for the audit trail.
-    pub refused: Arc<std::sync::Mutex<Option<(String, &'static str)>>>,
-}
-
-impl PeerCheck {
-    fn refuse(&self, calling_ae: &str, why: &'static str) {
-        if let Ok(mut r) = self.refused.lock() {
-            *r = Some((calling_ae.to_owned(), why));
-        }
-    }
-}
-
-impl AccessControl for PeerCheck {
-    fn check_access(
-        &self,
-        this_ae_title: &str,
-        calling_ae_title: &str,
-        called_ae_title: &str,
-        _user_identity: Option<&UserIdentity>,
-    ) -> Result<(), AssociationRJServiceUserReason> {
-        if called_ae_title != this_ae_title {
-            tracing::info!(
-                calling_ae = calling_ae_title,
-                called_ae = called_ae_title,
-                host = %self.ip,
-                "association refused: called AE title not recognised"
-            );
-            self.refuse(calling_ae_title, "called AE title not recognised");
-            return Err(AssociationRJServiceUserReason::CalledAETitleNotRecognized);
-        }
-        if !self.allow.allows(calling_ae_title, self.ip) {
-            tracing::info!(
-                calling_ae = calling_ae_title,
-                host = %self.ip,
-                "association refused: calling AE title and host not allowed"
-            );
-            self.refuse(calling_ae_title, "calling AE title and host not allowed");
-            return Err(AssociationRJServiceUserReason::CallingAETitleNotRecognized);
-        }
-        Ok(())
     }
 }
 

@@ -3,9 +3,11 @@
 //! [`Archive`](crate::service::storage::archive::Archive) as STOW-RS ([`scp`]), and a small
 //! C-STORE service class user that sends stored files to a peer ([`scu`]).
 //!
+//! - [`accept`]: the acceptor's side of an association, on TCP or TLS.
 //! - [`access`]: which calling AE titles and hosts may associate.
 //! - [`command`]: the DIMSE command sets, encoded and decoded.
 
+pub(crate) mod accept;
 pub(crate) mod access;
 pub mod command;
 pub(crate) mod scp;

@@ -11,26 +11,24 @@ use std::time::{Duration, Instant};
 
 use dicom_object::FileMetaTableBuilder;
 use dicom_ul::Pdu;
-use dicom_ul::association::server::{AcceptAny, DefaultNegotiation, ServerAssociationOptions};
-use dicom_ul::association::{AsyncServerAssociation, Error as UlError};
-use dicom_ul::pdu::{
-    AbortRQServiceProviderReason, AbortRQSource, AssociationRJ, AssociationRJResult,
-    AssociationRJServiceProviderPresentationReason, AssociationRJSource, PDataValue,
-    PDataValueType, PresentationContextResultReason,
-};
-use dicom_ul::prelude::*;
+use dicom_ul::pdu::{PDataValue, PDataValueType, PresentationContextResultReason};
 use sha2::{Digest, Sha256};
 use tokio::io::AsyncWriteExt;
 use tokio::net::{TcpListener, TcpStream};
-use tokio::sync::{Semaphore, watch};
+use tokio::sync::{OwnedSemaphorePermit, Semaphore, watch};
 use tokio::task::JoinSet;
 
-use crate::imaging::instance::identify;
+use crate::imaging::instance::identity;
 use crate::service::audit::{Action, Audit, EventId, Object, Participant, Record};
-use crate::service::dimse::access::{AllowList, PeerCheck};
+use crate::service::dimse::accept::{self, EstablishError, Link, LinkError, Policy, Wire};
+use crate::service::dimse::access::AllowList;
 use crate::service::dimse::command::{self, Request, status};
 use crate::service::storage::archive::{Archive, FileReport, FileStatus};
 use crate::service::storage::spool::Spooled;
+
+/// How long a caller has, from its connection, to finish the TLS handshake
+/// and send its A-ASSOCIATE-RQ: a silent caller holds a slot no longer.
+pub const REQUEST_DEADLINE: Duration = Duration::from_secs(10);
 
 /// Settings of the SCP (`--dicom-*` flags).
 #[derive(Debug, Clone)]
@@ -47,16 +45,16 @@ pub struct ScpConfig {
     pub idle_timeout: Duration,
     /// Longest an association may last.
     pub association_timeout: Duration,
+    /// With it, the listener speaks DICOM TLS only (PS3.15 B.1).
+    pub tls: Option<Arc<rustls::ServerConfig>>,
 }
-
-type Options = ServerAssociationOptions<'static, AcceptAny, DefaultNegotiation>;
-type Association = AsyncServerAssociation<TcpStream>;
 
 struct Shared {
     config: ScpConfig,
     audit: Audit,
     archive: Archive,
-    options: Options,
+    policy: Policy,
+    tls: Option<tokio_rustls::TlsAcceptor>,
     active: AtomicUsize,
 }
 
@@ -80,23 +78,35 @@ impl ScpStatus {
     pub fn active_associations(&self) -> usize {
         self.shared.active.load(Ordering::Relaxed)
     }
+    pub fn tls(&self) -> bool {
+        self.shared.tls.is_some()
+    }
 }
 
-fn options(config: &ScpConfig) -> Options {
-    let mut o = ServerAssociationOptions::new()
-        .ae_title(config.ae_title.clone())
-        .strict(true)
-        .max_pdu_length(config.max_pdu_bytes)
-        .read_timeout(config.idle_timeout)
-        .write_timeout(config.idle_timeout)
-        .with_abstract_syntax(dicom_dictionary_std::uids::VERIFICATION);
-    for class in crate::service::dimse::STORAGE_CLASSES {
-        o = o.with_abstract_syntax(*class);
+fn policy(config: &ScpConfig) -> Policy {
+    let mut abstract_syntaxes: std::collections::BTreeSet<String> =
+        crate::service::dimse::STORAGE_CLASSES
+            .iter()
+            .map(|c| (*c).to_owned())
+            .collect();
+    abstract_syntaxes.insert(dicom_dictionary_std::uids::VERIFICATION.to_owned());
+    Policy {
+        ae_title: config.ae_title.clone(),
+        allow: config.allow.clone(),
+        abstract_syntaxes,
+        transfer_syntaxes: crate::service::dimse::transfer_syntaxes()
+            .into_iter()
+            .map(str::to_owned)
+            .collect(),
+        max_pdu_bytes: config.max_pdu_bytes,
     }
-    for ts in crate::service::dimse::transfer_syntaxes() {
-        o = o.with_transfer_syntax(ts);
-    }
-    o
+}
+
+/// The slots: associations served, and callers being refused as busy.
+struct Slots {
+    serving: Arc<Semaphore>,
+    refusing: Arc<Semaphore>,
+    max: usize,
 }
 
 impl ScpListener {
@@ -108,7 +118,8 @@ impl ScpListener {
     ) -> std::io::Result<Self> {
         let listener = TcpListener::bind(addr).await?;
         let shared = Arc::new(Shared {
-            options: options(&config),
+            policy: policy(&config),
+            tls: config.tls.clone().map(tokio_rustls::TlsAcceptor::from),
             config,
             audit,
             archive,
@@ -128,30 +139,17 @@ impl ScpListener {
     /// the open ones finish until it and aborts what is left.
     pub async fn run(self, mut shutdown: watch::Receiver<Option<Instant>>) {
         let max = self.shared.config.max_associations.max(1);
-        let permits = Arc::new(Semaphore::new(max));
         // Refusing a caller takes a read of its request: bounded too.
-        let refusals = Arc::new(Semaphore::new(max));
+        let slots = Slots {
+            serving: Arc::new(Semaphore::new(max)),
+            refusing: Arc::new(Semaphore::new(max)),
+            max,
+        };
         let mut tasks = JoinSet::new();
         loop {
             tokio::select! {
                 accepted = self.listener.accept() => match accepted {
-                    Ok((socket, peer)) => {
-                        if let Ok(permit) = permits.clone().try_acquire_owned() {
-                            let shared = self.shared.clone();
-                            tasks.spawn(async move {
-                                serve(socket, peer, shared).await;
-                                drop(permit);
-                            });
-                        } else if let Ok(permit) = refusals.clone().try_acquire_owned() {
-                            let max_pdu = self.shared.config.max_pdu_bytes;
-                            tasks.spawn(async move {
-                                refuse_busy(socket, peer, max_pdu, max).await;
-                                drop(permit);
-                            });
-                        } else {
-                            tracing::warn!(host = %peer.ip(), "DICOM connection dropped: too many at once");
-                        }
-                    }
+                    Ok((socket, peer)) => self.admit(socket, peer, &slots, &mut tasks),
                     Err(e) => {
                         // Out of file descriptors and the like: do not spin.
                         tracing::warn!(error = %e, "cannot accept a DICOM connection");
@@ -183,31 +181,103 @@ impl ScpListener {
         }
         tracing::info!("DICOM listener stopped");
     }
+
+    /// A new connection: a host that may not call is closed before a slot
+    /// is taken or a byte read; the others are served or refused as busy.
+    fn admit(&self, socket: TcpStream, peer: SocketAddr, slots: &Slots, tasks: &mut JoinSet<()>) {
+        let shared = self.shared.clone();
+        let mode = if !shared.config.allow.allows_host(peer.ip()) {
+            Mode::HostNotAllowed
+        } else if let Ok(permit) = slots.serving.clone().try_acquire_owned() {
+            Mode::Serve(permit)
+        } else {
+            Mode::Busy(slots.max)
+        };
+        // Refusals hold a permit of their own, so that a flood of them
+        // neither takes the slots nor grows without bound.
+        let refusal_permit = match mode {
+            Mode::Serve(_) => None,
+            _ => match slots.refusing.clone().try_acquire_owned() {
+                Ok(p) => Some(p),
+                Err(_) => {
+                    tracing::warn!(host = %peer.ip(), "DICOM connection dropped: too many at once");
+                    return;
+                }
+            },
+        };
+        tasks.spawn(async move {
+            connection(socket, peer, shared, mode).await;
+            drop(refusal_permit);
+        });
+    }
 }
 
-/// Reads the caller's A-ASSOCIATE-RQ and answers A-ASSOCIATE-RJ, transient,
-/// local limit exceeded (PS3.8 9.3.4).
-async fn refuse_busy(mut socket: TcpStream, peer: SocketAddr, max_pdu: u32, max: usize) {
-    let mut buf = bytes::BytesMut::with_capacity(4096);
-    let read = tokio::time::timeout(
-        Duration::from_secs(5),
-        dicom_ul::association::read_pdu_from_wire_async(&mut socket, &mut buf, max_pdu, true),
-    )
-    .await;
-    if !matches!(read, Ok(Ok(Pdu::AssociationRQ(_)))) {
+/// What is done with a connection.
+enum Mode {
+    Serve(OwnedSemaphorePermit),
+    Busy(usize),
+    HostNotAllowed,
+}
+
+/// Runs one connection: the TLS handshake (on a TLS listener) and the
+/// request by [`REQUEST_DEADLINE`], then the association or its refusal.
+async fn connection(socket: TcpStream, peer: SocketAddr, shared: Arc<Shared>, mode: Mode) {
+    if matches!(mode, Mode::HostNotAllowed) {
+        drop(socket);
+        tracing::info!(host = %peer.ip(), "DICOM connection refused: host not allowed");
+        let record = association_record("", peer, 4, "login-failure: host not allowed");
+        let _ = shared.audit.record(&record).await;
         return;
     }
-    let rj = Pdu::AssociationRJ(AssociationRJ {
-        result: AssociationRJResult::Transient,
-        source: AssociationRJSource::ServiceProviderPresentation(
-            AssociationRJServiceProviderPresentationReason::LocalLimitExceeded,
-        ),
-    });
-    let mut out = Vec::new();
-    if dicom_ul::write_pdu(&mut out, &rj).is_ok() {
-        let _ = tokio::time::timeout(Duration::from_secs(5), socket.write_all(&out)).await;
+    let deadline = tokio::time::Instant::now() + REQUEST_DEADLINE;
+    let Some(acceptor) = shared.tls.clone() else {
+        return on_stream(socket, peer, &shared, mode, deadline, None).await;
+    };
+    match tokio::time::timeout_at(deadline, acceptor.accept(socket)).await {
+        Ok(Ok(tls)) => {
+            let client = tls
+                .get_ref()
+                .1
+                .peer_certificates()
+                .and_then(|c| c.first())
+                .map(|c| hex::encode(Sha256::digest(c.as_ref())));
+            on_stream(tls, peer, &shared, mode, deadline, Some(client)).await;
+        }
+        Ok(Err(e)) => {
+            tracing::info!(host = %peer.ip(), error = %e, "DICOM TLS handshake failed");
+            let record =
+                association_record("", peer, 4, format!("login-failure: TLS handshake: {e}"));
+            let _ = shared.audit.record(&record).await;
+        }
+        Err(_) => {
+            tracing::info!(host = %peer.ip(), "DICOM TLS handshake not finished by the deadline");
+        }
     }
-    tracing::warn!(host = %peer.ip(), max_associations = max, "association refused: too many open associations");
+}
+
+/// The connection's stream is ready (TLS done): the association, or the
+/// busy refusal. `tls` is None on a plain listener, else the client
+/// certificate's SHA-256 (when it sent one).
+async fn on_stream<S: Wire>(
+    stream: S,
+    peer: SocketAddr,
+    shared: &Shared,
+    mode: Mode,
+    deadline: tokio::time::Instant,
+    tls: Option<Option<String>>,
+) {
+    match mode {
+        Mode::Serve(permit) => {
+            serve(stream, peer, shared, deadline, tls).await;
+            drop(permit);
+        }
+        Mode::Busy(max) => {
+            if accept::refuse_busy(stream, shared.config.max_pdu_bytes, deadline).await {
+                tracing::warn!(host = %peer.ip(), max_associations = max, "association refused: too many open associations");
+            }
+        }
+        Mode::HostNotAllowed => {}
+    }
 }
 
 /// What one association did, for its log line.
@@ -220,22 +290,35 @@ struct Counts {
     bytes: u64,
 }
 
-async fn serve(socket: TcpStream, peer: SocketAddr, shared: Arc<Shared>) {
+/// How an accepted association is described in the audit trail.
+fn accepted_description(tls: Option<&Option<String>>) -> String {
+    match tls {
+        None => "association accepted".to_owned(),
+        Some(None) => "association accepted over TLS".to_owned(),
+        Some(Some(sha)) => {
+            format!("association accepted over TLS; client certificate SHA-256 {sha}")
+        }
+    }
+}
+
+async fn serve<S: Wire>(
+    stream: S,
+    peer: SocketAddr,
+    shared: &Shared,
+    deadline: tokio::time::Instant,
+    tls: Option<Option<String>>,
+) {
     let started = Instant::now();
-    let refused = Arc::new(std::sync::Mutex::new(None));
-    let options = shared.options.clone().ae_access_control(PeerCheck {
-        allow: shared.config.allow.clone(),
-        ip: peer.ip(),
-        refused: refused.clone(),
-    });
-    let association = match options.establish_async(socket).await {
-        Ok(a) => a,
-        Err(UlError::Rejected { .. }) => {
-            // Logged by the check; recorded here.
-            let refusal = refused.lock().ok().and_then(|mut r| r.take());
-            let (calling, why) = refusal.unwrap_or_else(|| (String::new(), "refused"));
-            let record = association_record(&calling, peer, 4, format!("login-failure: {why}"));
-            let _ = shared.audit.record(&record).await;
+    let idle = shared.config.idle_timeout;
+    let link = match accept::establish(stream, &shared.policy, peer.ip(), deadline, idle).await {
+        Ok(link) => link,
+        Err(EstablishError::Refused(r)) => {
+            tracing::info!(calling_ae = r.calling_ae, host = %peer.ip(), "association refused: {}", r.why);
+            let why = format!("login-failure: {}", r.why);
+            let _ = shared
+                .audit
+                .record(&association_record(&r.calling_ae, peer, 4, why))
+                .await;
             return;
         }
         Err(e) => {
@@ -243,31 +326,26 @@ async fn serve(socket: TcpStream, peer: SocketAddr, shared: Arc<Shared>) {
             return;
         }
     };
-    let calling_ae = association.peer_ae_title().to_owned();
-    let contexts = association
-        .presentation_contexts()
+    let calling_ae = link.calling_ae.clone();
+    let contexts = link
+        .contexts
         .iter()
         .filter(|pc| pc.reason == PresentationContextResultReason::Acceptance)
         .count();
-    tracing::info!(calling_ae, host = %peer.ip(), accepted_contexts = contexts, "association accepted");
-    let record = association_record(&calling_ae, peer, 0, "association accepted");
+    tracing::info!(calling_ae, host = %peer.ip(), accepted_contexts = contexts, tls = tls.is_some(), "association accepted");
+    let record = association_record(&calling_ae, peer, 0, accepted_description(tls.as_ref()));
     if shared.audit.record(&record).await.is_err() {
         // An association that cannot be recorded is not served.
-        let mut association = association;
-        let pdu = Pdu::AbortRQ {
-            source: AbortRQSource::ServiceProvider(
-                AbortRQServiceProviderReason::ReasonNotSpecified,
-            ),
-        };
-        let _ = association.send(&pdu).await;
+        let mut link = link;
+        link.abort().await;
         return;
     }
     shared.active.fetch_add(1, Ordering::Relaxed);
     let mut counts = Counts::default();
     let mut session = Session {
-        association,
+        link,
         peer,
-        shared: &shared,
+        shared,
         counts: &mut counts,
         command: Vec::new(),
         incoming: None,
@@ -313,8 +391,8 @@ struct Incoming {
     refusal: Option<(u16, String)>,
 }
 
-struct Session<'a> {
-    association: Association,
+struct Session<'a, S> {
+    link: Link<S>,
     peer: SocketAddr,
     shared: &'a Shared,
     counts: &'a mut Counts,
@@ -327,19 +405,19 @@ struct Session<'a> {
 /// A protocol error: the association is aborted with this reason.
 struct Abort(&'static str, String);
 
-impl Session<'_> {
+impl<S: Wire> Session<'_, S> {
     /// Serves PDUs until release or abort; says how it ended.
     async fn run(&mut self, calling_ae: &str) -> &'static str {
         loop {
-            let pdu = match self.association.receive().await {
+            let pdu = match self.link.receive().await {
                 Ok(p) => p,
                 Err(e) => {
                     let end = match e {
-                        UlError::Timeout { .. } => "aborted: idle timeout",
-                        UlError::ConnectionClosed { .. } => "connection closed by the peer",
+                        LinkError::Timeout => "aborted: idle timeout",
+                        LinkError::Closed => "connection closed by the peer",
                         _ => "aborted: unreadable PDU",
                     };
-                    if !matches!(e, UlError::ConnectionClosed { .. }) {
+                    if !matches!(e, LinkError::Closed) {
                         tracing::info!(calling_ae, error = %e, "DICOM PDU not received");
                         self.abort().await;
                     }
@@ -357,7 +435,7 @@ impl Session<'_> {
                     }
                 }
                 Pdu::ReleaseRQ => {
-                    let _ = self.association.send(&Pdu::ReleaseRP).await;
+                    let _ = self.link.send(&Pdu::ReleaseRP).await;
                     return "released";
                 }
                 Pdu::AbortRQ { .. } => return "aborted by the peer",
@@ -370,12 +448,7 @@ impl Session<'_> {
     }
 
     async fn abort(&mut self) {
-        let pdu = Pdu::AbortRQ {
-            source: AbortRQSource::ServiceProvider(
-                AbortRQServiceProviderReason::ReasonNotSpecified,
-            ),
-        };
-        let _ = self.association.send(&pdu).await;
+        self.link.abort().await;
     }
 
     async fn on_pdv(&mut self, pdv: PDataValue) -> Result<(), Abort> {
@@ -431,8 +504,8 @@ impl Session<'_> {
     }
 
     fn context(&self, id: u8) -> Option<&dicom_ul::pdu::PresentationContextNegotiated> {
-        self.association
-            .presentation_contexts()
+        self.link
+            .contexts
             .iter()
             .find(|pc| pc.id == id && pc.reason == PresentationContextResultReason::Acceptance)
     }
@@ -536,7 +609,7 @@ impl Session<'_> {
                 data,
             }],
         };
-        self.association
+        self.link
             .send(&pdu)
             .await
             .map_err(|e| Abort("aborted: cannot send a response", e.to_string()))
@@ -545,7 +618,8 @@ impl Session<'_> {
     /// The whole data set is in: store it and answer.
     async fn finish(&mut self, inc: Incoming) -> Result<(), Abort> {
         let ids = inc.ids.clone();
-        let (code, comment, study_uid) = match self.store(inc).await {
+        let mut patient = None;
+        let (code, comment, study_uid) = match self.store(inc, &mut patient).await {
             Ok(report) => {
                 let (code, comment) = outcome(&report);
                 (code, comment, report.study_uid)
@@ -564,7 +638,7 @@ impl Session<'_> {
                 );
             }
         }
-        let record = self.store_record(&ids, code, study_uid.as_deref());
+        let record = self.store_record(&ids, code, study_uid.as_deref(), patient.as_deref());
         if self.shared.audit.record(&record).await.is_err() {
             return Err(Abort(
                 "aborted: the audit trail cannot be written",
@@ -582,7 +656,12 @@ impl Session<'_> {
         self.reply(ids.context_id, rsp).await
     }
 
-    async fn store(&self, mut inc: Incoming) -> Result<FileReport, (u16, String)> {
+    /// Stores the object; `patient` gets its Patient ID when it can be read.
+    async fn store(
+        &self,
+        mut inc: Incoming,
+        patient: &mut Option<String>,
+    ) -> Result<FileReport, (u16, String)> {
         if let Some(r) = inc.refusal.take() {
             return Err(r);
         }
@@ -604,9 +683,11 @@ impl Session<'_> {
         };
         inc.out.flush().await.map_err(io)?;
         let path = inc.file.path().to_owned();
-        let (class, instance) = tokio::task::spawn_blocking(move || identify(&path))
+        let id = tokio::task::spawn_blocking(move || identity(&path))
             .await
-            .unwrap_or((None, None));
+            .unwrap_or_default();
+        let (class, instance) = (id.sop_class_uid, id.sop_instance_uid);
+        *patient = id.patient_id;
         if let Some(class) = class.filter(|c| *c != inc.ids.sop_class_uid) {
             return Err((
                 status::DATA_SET_DOES_NOT_MATCH_SOP_CLASS,
@@ -636,10 +717,17 @@ impl Session<'_> {
     }
 }
 
-impl Session<'_> {
-    /// The audit record of a C-STORE: the instance, its study, the status.
-    fn store_record(&self, ids: &Ids, code: u16, study_uid: Option<&str>) -> Record {
-        let calling = self.association.peer_ae_title().to_owned();
+impl<S: Wire> Session<'_, S> {
+    /// The audit record of a C-STORE: the patient (hashed), the study, the
+    /// instance, the status.
+    fn store_record(
+        &self,
+        ids: &Ids,
+        code: u16,
+        study_uid: Option<&str>,
+        patient_id: Option<&str>,
+    ) -> Record {
+        let calling = self.link.calling_ae.clone();
         let peer = self.peer;
         let indicator = if code == status::SUCCESS { 0 } else { 4 };
         let mut r = Record::new(
@@ -649,6 +737,8 @@ impl Session<'_> {
             "C-STORE".to_owned(),
         )
         .outcome(indicator, format!("DICOM {code:04X}H"));
+        r.participant_object_identification
+            .extend(patient_id.and_then(|p| self.shared.audit.patient(p)));
         r.participant_object_identification
             .extend(study_uid.map(Object::study));
         r.participant_object_identification

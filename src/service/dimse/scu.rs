@@ -14,6 +14,7 @@
 use std::collections::BTreeSet;
 use std::io::{BufReader, Read};
 use std::path::{Path, PathBuf};
+use std::sync::Arc;
 use std::time::Duration;
 
 use dicom_object::meta::FileMetaTable;
@@ -21,15 +22,14 @@ use dicom_ul::Pdu;
 use dicom_ul::association::client::ClientAssociationOptions;
 use dicom_ul::association::{AsyncClientAssociation, Error as UlError};
 use dicom_ul::pdu::{PDataValue, PDataValueType, PresentationContextResultReason};
-use tokio::io::{AsyncReadExt, AsyncSeekExt};
-use tokio::net::TcpStream;
+use tokio::io::{AsyncRead, AsyncReadExt, AsyncSeekExt, AsyncWrite};
 
 use crate::imaging::part10::dataset_offset;
 use crate::service::dimse::access::check_ae_title;
 use crate::service::dimse::command::{self, C_STORE_RSP};
 
 /// A DIMSE peer to send to.
-#[derive(Debug, Clone, PartialEq)]
+#[derive(Debug, Clone)]
 pub struct Peer {
     pub host: String,
     pub port: u16,
@@ -41,6 +41,9 @@ pub struct Peer {
     pub timeout: Duration,
     /// The largest PDU we accept from the peer.
     pub max_pdu_bytes: u32,
+    /// DICOM TLS: the peer's certificate is checked by this configuration
+    /// (its roots), which also holds the certificate we present.
+    pub tls: Option<Arc<rustls::ClientConfig>>,
 }
 
 impl Peer {
@@ -52,11 +55,16 @@ impl Peer {
             calling_ae_title: "CTAFLOW".into(),
             timeout: Duration::from_secs(30),
             max_pdu_bytes: 65_536,
+            tls: None,
         }
     }
 
     fn label(&self) -> String {
-        format!("{}@{}:{}", self.called_ae_title, self.host, self.port)
+        let scheme = if self.tls.is_some() { "tls://" } else { "" };
+        format!(
+            "{scheme}{}@{}:{}",
+            self.called_ae_title, self.host, self.port
+        )
     }
 }
 
@@ -182,19 +190,51 @@ pub async fn send(peer: &Peer, files: &[PathBuf]) -> Result<Vec<StoreOutcome>, D
         options = options.with_presentation_context(class.clone(), vec![ts.clone()]);
     }
     let label = peer.label();
-    let mut association = options
-        .establish_async((peer.host.as_str(), peer.port))
-        .await
-        .map_err(|e| DimseError::Associate {
-            peer: label.clone(),
-            message: describe(&e),
-        })?;
-    let broke = |e: ExchangeError| DimseError::Association {
+    let associate = |e: UlError| DimseError::Associate {
         peer: label.clone(),
+        message: describe(&e),
+    };
+    // The TLS handshake has no limit of its own in dicom-ul: the whole
+    // establishment gets the peer's timeout.
+    let late = || DimseError::Associate {
+        peer: label.clone(),
+        message: format!("no association within {} s", peer.timeout.as_secs()),
+    };
+    let address = (peer.host.as_str(), peer.port);
+    match &peer.tls {
+        None => {
+            let association = tokio::time::timeout(peer.timeout, options.establish_async(address))
+                .await
+                .map_err(|_| late())?
+                .map_err(associate)?;
+            exchange(association, &label, outcomes, &infos, files.len()).await
+        }
+        Some(tls) => {
+            let options = options.tls_config(tls.clone()).server_name(&peer.host);
+            let association =
+                tokio::time::timeout(peer.timeout, options.establish_tls_async(address))
+                    .await
+                    .map_err(|_| late())?
+                    .map_err(associate)?;
+            exchange(association, &label, outcomes, &infos, files.len()).await
+        }
+    }
+}
+
+/// Sends each file on the established association, then releases it.
+async fn exchange<S: AsyncRead + AsyncWrite + Unpin + Send>(
+    mut association: AsyncClientAssociation<S>,
+    label: &str,
+    mut outcomes: Vec<StoreOutcome>,
+    infos: &[Option<FileInfo>],
+    files: usize,
+) -> Result<Vec<StoreOutcome>, DimseError> {
+    let broke = |e: ExchangeError| DimseError::Association {
+        peer: label.to_owned(),
         message: e.to_string(),
     };
     let mut message_id: u16 = 0;
-    for (outcome, info) in outcomes.iter_mut().zip(&infos) {
+    for (outcome, info) in outcomes.iter_mut().zip(infos) {
         let Some(info) = info else { continue };
         let context = association.presentation_contexts().iter().find(|pc| {
             pc.reason == PresentationContextResultReason::Acceptance
@@ -226,7 +266,7 @@ pub async fn send(peer: &Peer, files: &[PathBuf]) -> Result<Vec<StoreOutcome>, D
     }
     let sent = outcomes.iter().filter(|o| o.status.is_some()).count();
     let stored = outcomes.iter().filter(|o| o.stored()).count();
-    tracing::info!(peer = %label, files = files.len(), sent, stored, "C-STORE to peer done");
+    tracing::info!(peer = %label, files, sent, stored, "C-STORE to peer done");
     Ok(outcomes)
 }
 
@@ -236,7 +276,18 @@ fn describe(e: &UlError) -> String {
             "association rejected ({:?}: {})",
             association_rj.result, association_rj.source
         ),
-        other => other.to_string(),
+        other => {
+            // dicom-ul's connection and handshake errors say what failed
+            // in their sources (a certificate not trusted, refused, ...).
+            let mut text = other.to_string();
+            let mut source = std::error::Error::source(other);
+            while let Some(e) = source {
+                text.push_str(": ");
+                text.push_str(&e.to_string());
+                source = e.source();
+            }
+            text
+        }
     }
 }
 
@@ -265,8 +316,8 @@ enum ExchangeError {
     NoResponse(UlError),
 }
 
-async fn store_one(
-    association: &mut AsyncClientAssociation<TcpStream>,
+async fn store_one<S: AsyncRead + AsyncWrite + Unpin + Send>(
+    association: &mut AsyncClientAssociation<S>,
     context_id: u8,
     message_id: u16,
     path: &Path,
@@ -291,8 +342,8 @@ async fn store_one(
 /// Streams the data set as P-DATA PDUs of at most the peer's maximum
 /// length (not through `dicom-ul`'s P-DATA writer, whose drop blocks the
 /// runtime thread).
-async fn send_data_set(
-    association: &mut AsyncClientAssociation<TcpStream>,
+async fn send_data_set<S: AsyncRead + AsyncWrite + Unpin + Send>(
+    association: &mut AsyncClientAssociation<S>,
     context_id: u8,
     path: &Path,
     info: &FileInfo,
@@ -330,8 +381,8 @@ async fn send_data_set(
     }
 }
 
-async fn receive_response(
-    association: &mut AsyncClientAssociation<TcpStream>,
+async fn receive_response<S: AsyncRead + AsyncWrite + Unpin + Send>(
+    association: &mut AsyncClientAssociation<S>,
     message_id: u16,
 ) -> Result<command::Response, ExchangeError> {
     let mut buf = Vec::new();

@@ -254,8 +254,14 @@ fn wait_for_port(port: u16, child: &mut Child, what: &str) {
 
 /// DCMTK's `storescp` as AE `aet`, writing what it receives into `out_dir`.
 pub fn storescp(aet: &str, out_dir: &Path) -> Daemon {
+    storescp_with(aet, out_dir, &[])
+}
+
+/// [`storescp`] with more options (e.g. `+tls KEY CERT +cf CA`).
+pub fn storescp_with(aet: &str, out_dir: &Path, extra: &[&str]) -> Daemon {
     let port = free_port();
     let mut child = Command::new("storescp")
+        .args(extra)
         .args(["-aet", aet, "-od"])
         .arg(out_dir)
         .arg(port.to_string())
