@@ -21,7 +21,10 @@ info:
     Every error is an RFC 9457 problem document (`application/problem+json`), a
     request timeout (408) included. Every response carries an
     `X-Request-Id` header (the client's own, if it sent one). A method a route does not
-    accept is answered 405 with an `Allow` header.
+    accept is answered 405 with an `Allow` header. On any route, a request target over
+    8 KiB is answered 414 and a path that is not UTF-8 once percent-decoded 400, both
+    as problem documents; a problem's `detail` quotes what the client sent by a bounded
+    prefix (at most 4096 characters, a `field` at most 256).
 servers:
   - url: http://127.0.0.1:8080
 security:
@@ -1414,7 +1417,11 @@ paths:
         (0009,1001) LT of creator (0009,0010) `CTAFLOW`, and the first reason is repeated in a
         `Warning: 299` header. 200 when every instance was stored, 202 when some failed, 409
         when all failed. A body whose framing is broken is answered 400 naming what is wrong and
-        in which part (the instances before it stay stored).
+        in which part (the instances before it stay stored). A request of more than
+        `--max-stow-parts` parts (100,000) is answered 413 at the first part over it (the
+        instances before it stay stored, named). Of the refused parts the first 100 are listed
+        in the Failed SOP Sequence; the others are counted in the `Warning` header
+        ("N more parts refused, not listed").
       requestBody:
         required: true
         content:
@@ -1837,7 +1844,7 @@ components:
       description: >-
         The upload exceeds `--max-upload-bytes` (8 GiB by default): at once when its
         `Content-Length` declares more, otherwise when the limit is reached, with the instances
-        read before it stored.
+        read before it stored; or, in STOW-RS, more than `--max-stow-parts` parts.
       content:
         application/problem+json:
           schema:

@@ -21,13 +21,39 @@ pub struct Problem {
     pub field: Option<String>,
 }
 
+/// The longest detail a problem carries, in characters: a detail quotes
+/// what the client sent (an unknown key, a value), which may be megabytes.
+pub const MAX_DETAIL_CHARS: usize = 4096;
+/// The longest field path a problem names, in characters.
+pub const MAX_FIELD_CHARS: usize = 256;
+
+/// `text` cut to at most `max` characters (on a character boundary), saying
+/// how much was cut.
+pub fn clip(text: &str, max: usize) -> std::borrow::Cow<'_, str> {
+    match text.char_indices().nth(max) {
+        None => std::borrow::Cow::Borrowed(text),
+        Some((end, _)) => std::borrow::Cow::Owned(format!(
+            "{}... ({} more bytes)",
+            &text[..end],
+            text.len() - end
+        )),
+    }
+}
+
+fn clipped(text: String, max: usize) -> String {
+    match clip(&text, max) {
+        std::borrow::Cow::Borrowed(_) => text,
+        std::borrow::Cow::Owned(cut) => cut,
+    }
+}
+
 impl Problem {
     pub fn new(status: StatusCode, detail: impl Into<String>) -> Self {
         Self {
             kind: "about:blank",
             title: status.canonical_reason().unwrap_or("Error"),
             status: status.as_u16(),
-            detail: detail.into(),
+            detail: clipped(detail.into(), MAX_DETAIL_CHARS),
             field: None,
         }
     }
@@ -41,13 +67,11 @@ impl Problem {
     }
 
     pub fn invalid(e: &InputError) -> Self {
-        let mut p = Self::new(StatusCode::UNPROCESSABLE_ENTITY, e.to_string());
-        p.field = Some(e.field.clone());
-        p
+        Self::new(StatusCode::UNPROCESSABLE_ENTITY, e.to_string()).with_field(e.field.clone())
     }
 
     pub fn with_field(mut self, field: impl Into<String>) -> Self {
-        self.field = Some(field.into());
+        self.field = Some(clipped(field.into(), MAX_FIELD_CHARS));
         self
     }
 
@@ -105,3 +129,27 @@ impl From<EngineError> for Problem {
 }
 
 pub type ApiResult<T> = Result<T, Problem>;
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn details_and_fields_quote_at_most_a_bounded_prefix() {
+        let key = "é".repeat(100_000);
+        let p = Problem::new(
+            StatusCode::UNPROCESSABLE_ENTITY,
+            format!("unknown field `{key}`"),
+        )
+        .with_field(key.clone());
+        assert!(
+            p.detail.chars().count() < MAX_DETAIL_CHARS + 40,
+            "{}",
+            p.detail.len()
+        );
+        assert!(p.detail.starts_with("unknown field `éé"));
+        assert!(p.detail.ends_with("more bytes)"));
+        assert!(p.field.unwrap().chars().count() < MAX_FIELD_CHARS + 40);
+        assert_eq!(clip("short", 10), "short");
+    }
+}

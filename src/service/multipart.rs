@@ -439,6 +439,21 @@ where
         }
     }
 
+    /// Reads and drops the rest of the body, at most `max` more bytes, and
+    /// says how many: a client refused mid-body then reads its answer
+    /// instead of a reset connection.
+    pub async fn drain(&mut self, max: u64) -> u64 {
+        self.buf.clear();
+        let mut dropped = 0u64;
+        while !self.eof && dropped < max {
+            match self.stream.next().await {
+                Some(Ok(chunk)) => dropped += chunk.len() as u64,
+                _ => self.eof = true,
+            }
+        }
+        dropped
+    }
+
     /// The current part's body as a stream of chunks.
     pub fn part_body(&mut self) -> impl Stream<Item = Result<Bytes, MultipartError>> + '_ {
         futures_util::stream::unfold(self, |r| async move {

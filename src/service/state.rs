@@ -31,4 +31,10 @@ pub struct AppState {
     pub dicom: Option<ScpStatus>,
     /// Finished analyses' responses, ready to send.
     pub results: Arc<ResultCache>,
+    /// Where clients reach the service (`--public-url`), for the Retrieve
+    /// URLs of DICOMweb answers; None: the request's Host header.
+    pub public_url: Option<String>,
+    /// Whether `--listen` serves HTTPS (the scheme of Retrieve URLs
+    /// without `--public-url`).
+    pub https: bool,
 }

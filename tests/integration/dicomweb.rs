@@ -256,3 +256,62 @@ async fn a_study_is_complete_only_when_the_counts_its_files_declare_are_met() {
 async fn with_overwrite_a_corrected_instance_replaces_the_stored_one_and_stales_its_analyses() {
     scenarios::dicomweb::corrections_on(None).await;
 }
+
+/// Retrieve URLs come from `--public-url`, or from this listener's scheme
+/// and the Host header: a client's X-Forwarded-Proto or -Host sets nothing.
+#[tokio::test]
+async fn retrieve_urls_come_from_the_public_url_not_from_forwarded_headers() {
+    let (spec, files) = crate::support::fixtures::pattern_study("public-url");
+    let file = std::fs::read(&files[0]).unwrap();
+    let ct = "multipart/related; type=\"application/dicom\"; boundary=\"pu\"";
+    let forged = [
+        ("content-type", ct),
+        ("x-forwarded-proto", "https"),
+        ("x-forwarded-host", "evil.example"),
+    ];
+    let body = crate::support::dicomweb::related("pu", &[(Some("application/dicom"), &file)]);
+    let study_url = |r: &crate::support::app::Response| {
+        r.json()["00081190"]["Value"][0]
+            .as_str()
+            .unwrap()
+            .to_owned()
+    };
+    let plain = App::start(&["--workers", "0"]);
+    let r = crate::support::dicomweb::request(
+        &plain,
+        reqwest::Method::POST,
+        "/dicomweb/studies",
+        "/dicomweb/studies",
+        &forged,
+        Some(body.clone()),
+    )
+    .await;
+    assert_eq!(r.status, 200, "{}", r.text);
+    assert_eq!(
+        study_url(&r),
+        format!("{}/dicomweb/studies/{}", plain.base, spec.study_uid())
+    );
+    let public = App::start(&[
+        "--workers",
+        "0",
+        "--public-url",
+        "https://ctaflow.hospital.lan/",
+    ]);
+    let r = crate::support::dicomweb::request(
+        &public,
+        reqwest::Method::POST,
+        "/dicomweb/studies",
+        "/dicomweb/studies",
+        &forged,
+        Some(body),
+    )
+    .await;
+    assert_eq!(r.status, 200, "{}", r.text);
+    assert_eq!(
+        study_url(&r),
+        format!(
+            "https://ctaflow.hospital.lan/dicomweb/studies/{}",
+            spec.study_uid()
+        )
+    );
+}

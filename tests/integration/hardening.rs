@@ -565,3 +565,105 @@ async fn a_multipart_body_cut_before_its_final_boundary_names_what_was_stored() 
         assert!(detail.contains(uid.as_str()), "{detail}");
     }
 }
+
+/// The probe's body: 300,000 empty parts in 2.7 MB. Over the part cap it
+/// gets 413 problem+json at once; under it, the refusals beyond the first
+/// hundred are counted, not listed, and logged in one line.
+#[tokio::test]
+async fn stow_parts_are_capped_and_their_refusals_counted() {
+    let app = App::start(&["--workers", "0", "--max-stow-parts", "1000"]);
+    let ct = "multipart/related; type=\"application/dicom\"; boundary=B";
+    let body = |n: usize| {
+        let mut b = b"--B\r\n\r\n\r\n".repeat(n);
+        b.extend(b"--B--\r\n");
+        b
+    };
+    let t = Instant::now();
+    let r = app
+        .send(
+            Method::POST,
+            "/dicomweb/studies",
+            &[],
+            "",
+            Some((ct, body(300_000))),
+            None,
+        )
+        .await;
+    let took = t.elapsed();
+    assert_eq!(r.status, 413, "{}", r.text);
+    assert_eq!(r.content_type(), "application/problem+json");
+    assert!(r.detail().contains("more than 1000 parts"), "{}", r.text);
+    assert!(r.text.len() < 2048, "{} bytes", r.text.len());
+
+    let r = app
+        .send(
+            Method::POST,
+            "/dicomweb/studies",
+            &[],
+            "",
+            Some((ct, body(500))),
+            None,
+        )
+        .await;
+    assert_eq!(r.status, 409, "{}", r.text);
+    let failed = r.json()["00081198"]["Value"].as_array().unwrap().len();
+    assert_eq!(failed, 100);
+    let warning = r.headers["warning"].to_str().unwrap().to_owned();
+    assert!(warning.contains("400 more parts refused"), "{warning}");
+    tokio::time::sleep(Duration::from_millis(300)).await;
+    let logs = app.logs();
+    let each = logs
+        .iter()
+        .filter(|l| l.contains("\"instance refused\""))
+        .count();
+    assert_eq!(each, 3);
+    assert!(
+        logs.iter().any(
+            |l| l.contains("instances refused in one request") && l.contains("\"refused\":500")
+        )
+    );
+    let rss = peak_rss_kb(&app);
+    println!("300,000-part body refused in {took:?}; peak RSS {rss} kB");
+    assert!(rss < 200_000, "peak RSS {rss} kB");
+}
+
+/// A 1 MB unknown key is quoted by a bounded prefix, not three times.
+#[tokio::test]
+async fn a_huge_unknown_key_is_echoed_as_a_bounded_prefix() {
+    let app = App::start(&["--workers", "0"]);
+    let key = "k".repeat(1 << 20);
+    let body = format!("{{\"{key}\": 1}}");
+    let r = app
+        .send(
+            Method::POST,
+            "/v1/analyses",
+            &[],
+            "",
+            Some(("application/json", body.into_bytes())),
+            None,
+        )
+        .await;
+    assert_eq!(r.status, 422, "{}", &r.text[..r.text.len().min(500)]);
+    assert!(r.text.len() < 8192, "{} bytes", r.text.len());
+    assert!(r.detail().contains("unknown field `kkkk"), "{}", r.detail());
+    assert!(r.detail().contains("more bytes)"), "{}", r.detail());
+}
+
+/// A request target over 8 KiB gets 414 and a path that is not UTF-8 once
+/// percent-decoded gets 400: both problem+json with their X-Request-Id.
+#[tokio::test]
+async fn long_or_non_utf8_paths_are_answered_as_problems() {
+    let app = App::start(&["--workers", "0"]);
+    let client = reqwest::Client::new();
+    let long = format!("{}/v1/studies/{}", app.base, "1".repeat(9000));
+    let bad = format!("{}/v1/studies/%FF%FE", app.base);
+    for (url, status, words) in [(long, 414, "at most 8192"), (bad, 400, "not UTF-8")] {
+        let r = client.get(&url).send().await.unwrap();
+        assert_eq!(r.status().as_u16(), status);
+        assert!(r.headers().contains_key("x-request-id"));
+        assert_eq!(r.headers()["content-type"], "application/problem+json");
+        let v: Value = r.json().await.unwrap();
+        assert_eq!(v["status"], status);
+        assert!(v["detail"].as_str().unwrap().contains(words), "{v}");
+    }
+}

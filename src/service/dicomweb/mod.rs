@@ -18,6 +18,7 @@ use axum::routing::get;
 use crate::service::error::Problem;
 use crate::service::http::Routes;
 use crate::service::multipart::content_type_params;
+use crate::service::state::AppState;
 
 pub const DICOM_JSON: &str = "application/dicom+json";
 /// Where the DICOMweb routes are mounted.
@@ -34,10 +35,14 @@ pub fn dicom_json(status: StatusCode, body: &Value) -> Response {
     res
 }
 
-/// `scheme://host` of the request, for Retrieve URLs (0008,1190): the Host
-/// header (checked to be a plain authority) and X-Forwarded-Proto when a
-/// TLS proxy in front sets it.
-pub fn base_url(headers: &HeaderMap) -> String {
+/// The base of Retrieve URLs (0008,1190): `--public-url` when set;
+/// otherwise this listener's scheme and the request's Host header (checked
+/// to be a plain authority). Forwarded headers (X-Forwarded-Proto, -Host)
+/// are not taken from clients: behind a proxy, set `--public-url`.
+pub fn base_url(state: &AppState, headers: &HeaderMap) -> String {
+    if let Some(url) = &state.public_url {
+        return url.clone();
+    }
     let host = headers
         .get(header::HOST)
         .and_then(|v| v.to_str().ok())
@@ -48,14 +53,51 @@ pub fn base_url(headers: &HeaderMap) -> String {
                     .all(|c| c.is_ascii_alphanumeric() || "-._:[]".contains(c))
         })
         .unwrap_or("localhost");
-    let scheme = match headers
-        .get("x-forwarded-proto")
-        .and_then(|v| v.to_str().ok())
-    {
-        Some(p) if p.eq_ignore_ascii_case("https") => "https",
-        _ => "http",
-    };
+    let scheme = if state.https { "https" } else { "http" };
     format!("{scheme}://{host}")
+}
+
+/// A `--public-url` that cannot be the base of Retrieve URLs.
+#[derive(Debug, thiserror::Error)]
+#[error(
+    "--public-url {0}: give an http or https URL with a host and no query, e.g. https://ctaflow.hospital.lan"
+)]
+pub struct PublicUrlError(String);
+
+/// A `--public-url`: an absolute http(s) URL without query or fragment,
+/// kept without its trailing slash.
+pub fn check_public_url(url: &str) -> Result<String, PublicUrlError> {
+    let fine = reqwest::Url::parse(url).is_ok_and(|u| {
+        matches!(u.scheme(), "http" | "https")
+            && u.host_str().is_some()
+            && u.query().is_none()
+            && u.fragment().is_none()
+    });
+    if fine {
+        Ok(url.trim_end_matches('/').to_owned())
+    } else {
+        Err(PublicUrlError(url.to_owned()))
+    }
+}
+
+#[cfg(test)]
+mod public_url_tests {
+    use super::check_public_url;
+
+    #[test]
+    fn a_public_url_is_an_http_base() {
+        assert_eq!(
+            check_public_url("https://ctaflow.lan/").unwrap(),
+            "https://ctaflow.lan"
+        );
+        assert_eq!(
+            check_public_url("http://10.0.0.5:8080/pacs").unwrap(),
+            "http://10.0.0.5:8080/pacs"
+        );
+        for bad in ["ctaflow.lan", "ftp://x/", "https://x/?a=1", "https://x/#f"] {
+            assert!(check_public_url(bad).is_err(), "{bad}");
+        }
+    }
 }
 
 pub fn study_url(base: &str, study: &str) -> String {

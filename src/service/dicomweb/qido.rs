@@ -876,7 +876,7 @@ async fn search(
         warn_ignored(&mut res, &q);
         return Ok(res);
     }
-    let base = base_url(headers);
+    let base = base_url(state, headers);
     let items: Vec<Value> = hits
         .iter()
         .map(|h| item(h, level, &scope, &q, &base))

@@ -135,6 +135,9 @@ async fn stow(
     let outcome: Result<(), UploadError> = async {
         let mut budget = limits.max_upload_bytes;
         while let Some(part) = reader.next_part().await? {
+            if part.index > limits.max_stow_parts {
+                return Err(UploadError::TooManyParts(limits.max_stow_parts));
+            }
             if !matches!(
                 part.media_type().as_deref(),
                 Some("application/dicom") | Some("application/octet-stream") | None
@@ -170,47 +173,80 @@ async fn stow(
     .await;
     // Every part read is stored (or refused) before the answer, whatever
     // stopped the reading.
-    let files = pending.finish().await;
+    if matches!(outcome, Err(UploadError::TooManyParts(_))) {
+        // The rest is dropped unread (bounded in bytes and time), so that
+        // the client is still reading when the 413 comes.
+        let _ = tokio::time::timeout(DRAIN_TIME, reader.drain(DRAIN_BYTES)).await;
+    }
+    let (files, more_refused) = pending.finish().await;
     log_upload(&files);
     if let Err(e) = outcome {
         return Err(upload_failed(&files, e));
     }
-    if files.is_empty() {
+    if files.is_empty() && more_refused == 0 {
         return Err(Problem::bad_request(
             "the multipart/related body holds no parts (only a closing boundary)",
         ));
     }
     let accepted = files.iter().filter(|f| f.accepted()).count();
-    let status = if accepted == files.len() {
+    let status = if accepted == files.len() && more_refused == 0 {
         StatusCode::OK
     } else if accepted > 0 {
         StatusCode::ACCEPTED
     } else {
         StatusCode::CONFLICT
     };
-    for f in files.iter().filter(|f| f.status == FileStatus::Refused) {
-        tracing::info!(
-            reason = f.reason.as_deref().unwrap_or(""),
-            "instance refused"
-        );
-    }
-    let mut res = dicom_json(status, &stow_response(&files, &base_url(&headers)));
+    log_refusals(&files, more_refused);
+    let mut res = dicom_json(status, &stow_response(&files, &base_url(&state, &headers)));
     // PS3.18 8.4.4: a Warning header for responses with failures.
     if let Some(first) = files
         .iter()
         .find(|f| !f.accepted())
         .and_then(|f| f.reason.as_deref())
     {
-        let text: String = first
+        let mut text: String = first
             .chars()
             .filter(|c| c.is_ascii() && !c.is_ascii_control() && *c != '"' && *c != '\\')
             .take(200)
             .collect();
+        if more_refused > 0 {
+            text.push_str(&format!("; {more_refused} more parts refused, not listed"));
+        }
         if let Ok(v) = HeaderValue::from_str(&format!("299 ctaflow \"{text}\"")) {
             res.headers_mut().insert("warning", v);
         }
     }
     Ok(res)
+}
+
+/// What is read and dropped of a body refused for its parts' number.
+const DRAIN_BYTES: u64 = 64 << 20;
+const DRAIN_TIME: std::time::Duration = std::time::Duration::from_secs(10);
+
+/// Refusals kept with their reasons; beyond these, only counted.
+const KEPT_REFUSALS: usize = 100;
+/// Refusals whose reasons are logged; then one line counts them all.
+const LOGGED_REFUSALS: usize = 3;
+
+/// The first few refusals' reasons and one line with their number.
+fn log_refusals(files: &[FileReport], more: usize) {
+    let refused: Vec<&FileReport> = files
+        .iter()
+        .filter(|f| f.status == FileStatus::Refused)
+        .collect();
+    for f in refused.iter().take(LOGGED_REFUSALS) {
+        tracing::info!(
+            reason = f.reason.as_deref().unwrap_or(""),
+            "instance refused"
+        );
+    }
+    if refused.len() + more > LOGGED_REFUSALS {
+        tracing::info!(
+            refused = refused.len() + more,
+            logged = LOGGED_REFUSALS,
+            "instances refused in one request"
+        );
+    }
 }
 
 /// The parts of one request, in order: their reports, or the tasks that
@@ -224,6 +260,10 @@ struct Pending {
     in_flight: Arc<Semaphore>,
     /// The request's studies are arriving until every part is settled.
     transfer: Arc<Transfer>,
+    /// Refusals beyond [`KEPT_REFUSALS`]: a body of many empty parts
+    /// costs a counter, not a report each.
+    refusals: usize,
+    more_refused: usize,
 }
 
 enum Part {
@@ -238,10 +278,19 @@ impl Pending {
             uids: Default::default(),
             in_flight: Arc::new(Semaphore::new(IN_FLIGHT)),
             transfer: Arc::new(archive.transfer()),
+            refusals: 0,
+            more_refused: 0,
         }
     }
 
     fn done(&mut self, report: FileReport) {
+        if report.status == FileStatus::Refused {
+            self.refusals += 1;
+            if self.refusals > KEPT_REFUSALS {
+                self.more_refused += 1;
+                return;
+            }
+        }
         self.parts.push(Part::Done(report));
     }
 
@@ -279,15 +328,18 @@ impl Pending {
         }
     }
 
-    async fn finish(mut self) -> Vec<FileReport> {
+    /// Every part's report, and the number of refusals not kept.
+    async fn finish(mut self) -> (Vec<FileReport>, usize) {
         self.settle().await;
-        self.parts
+        let reports = self
+            .parts
             .into_iter()
             .map(|p| match p {
                 Part::Done(r) => r,
                 Part::Committing(_) => lost(),
             })
-            .collect()
+            .collect();
+        (reports, self.more_refused)
     }
 }
 

@@ -131,7 +131,7 @@ async fn retrieve(state: &AppState, target: Target, headers: &HeaderMap) -> ApiR
         }
     }
     let boundary = format!("ctaflow-{}", uuid::Uuid::now_v7().simple());
-    let base = base_url(headers);
+    let base = base_url(state, headers);
     let study = target.study.clone();
     let archive = state.archive.clone();
     let close = Bytes::from(format!("--{boundary}--\r\n"));

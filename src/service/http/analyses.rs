@@ -12,7 +12,7 @@ use serde::{Deserialize, Serialize};
 
 use crate::engine::{AnalysisOptions, AreaTable, InputError, Reconstruction};
 use crate::report::csv::curves_csv;
-use crate::service::error::{ApiResult, Problem};
+use crate::service::error::{ApiResult, MAX_DETAIL_CHARS, MAX_FIELD_CHARS, Problem, clip};
 use crate::service::http::result_cache::{Cached, preferred};
 use crate::service::http::views::AnalysisView;
 use crate::service::jobs::admission::{Queued, queue};
@@ -39,11 +39,16 @@ pub fn body_bytes(body: Result<Bytes, BytesRejection>, limit: usize) -> ApiResul
 pub fn parse_json<T: serde::de::DeserializeOwned>(bytes: &[u8]) -> ApiResult<T> {
     let de = &mut serde_json::Deserializer::from_slice(bytes);
     serde_path_to_error::deserialize(de).map_err(|e| {
-        let path = e.path().to_string();
+        // Both may quote a key or value of the client's, of any length.
+        let path = clip(&e.path().to_string(), MAX_FIELD_CHARS).into_owned();
         let inner = e.into_inner();
         match inner.classify() {
             serde_json::error::Category::Data => {
-                let p = Problem::new(StatusCode::UNPROCESSABLE_ENTITY, format!("{path}: {inner}"));
+                let message = clip(&inner.to_string(), MAX_DETAIL_CHARS / 2).into_owned();
+                let p = Problem::new(
+                    StatusCode::UNPROCESSABLE_ENTITY,
+                    format!("{path}: {message}"),
+                );
                 if path == "." { p } else { p.with_field(path) }
             }
             _ => Problem::bad_request(format!("malformed JSON: {inner}")),

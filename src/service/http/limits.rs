@@ -130,3 +130,60 @@ pub async fn minimum_upload_rate(
     }
     Problem::new(StatusCode::REQUEST_TIMEOUT, detail).into_response()
 }
+
+/// The longest request target (path and query) answered, bytes. Longer
+/// ones get 414 here, as problem+json; hyper itself cuts at 64 KiB.
+pub const MAX_URI_BYTES: usize = 8192;
+
+/// The path's bytes once percent-decoded (an invalid escape is kept as is).
+fn percent_decoded(path: &str) -> Vec<u8> {
+    let b = path.as_bytes();
+    let mut out = Vec::with_capacity(b.len());
+    let mut i = 0;
+    while i < b.len() {
+        let hex = |c: u8| (c as char).to_digit(16);
+        if b[i] == b'%'
+            && let (Some(h), Some(l)) = (
+                b.get(i + 1).copied().and_then(hex),
+                b.get(i + 2).copied().and_then(hex),
+            )
+        {
+            out.push((h * 16 + l) as u8);
+            i += 3;
+            continue;
+        }
+        out.push(b[i]);
+        i += 1;
+    }
+    out
+}
+
+/// Refuses, before routing, a request target over [`MAX_URI_BYTES`] (414)
+/// and a path that is not UTF-8 once percent-decoded (400), as problem+json.
+pub async fn check_request_target(req: Request, next: Next) -> Response {
+    let target = req.uri().path_and_query().map_or(0, |pq| pq.as_str().len());
+    if target > MAX_URI_BYTES {
+        return Problem::new(
+            StatusCode::URI_TOO_LONG,
+            format!("the request target is {target} bytes; at most {MAX_URI_BYTES} are accepted"),
+        )
+        .into_response();
+    }
+    if std::str::from_utf8(&percent_decoded(req.uri().path())).is_err() {
+        return Problem::bad_request("the path is not UTF-8 once percent-decoded").into_response();
+    }
+    next.run(req).await
+}
+
+#[cfg(test)]
+mod target_tests {
+    use super::percent_decoded;
+
+    #[test]
+    fn paths_are_percent_decoded_before_the_utf8_check() {
+        assert_eq!(percent_decoded("/a%20b"), b"/a b");
+        assert_eq!(percent_decoded("/%C3%A9"), "/é".as_bytes());
+        assert!(std::str::from_utf8(&percent_decoded("/%FF%FE")).is_err());
+        assert_eq!(percent_decoded("/%zz%4"), b"/%zz%4");
+    }
+}

@@ -223,6 +223,7 @@ pub fn router(state: AppState, http: &HttpOptions) -> Router {
     let mut app = api
         .merge(uploads)
         .fallback(not_found)
+        .layer(middleware::from_fn(limits::check_request_target))
         .layer(middleware::from_fn(problem_for_bare_errors))
         .layer(middleware::map_response(no_sniffing))
         .layer(middleware::from_fn(http_metrics))
@@ -298,6 +299,18 @@ async fn not_found(req: Request) -> Problem {
 async fn problem_for_bare_errors(req: Request, next: Next) -> Response {
     let res = next.run(req).await;
     let status = res.status();
+    // axum's extractors refuse in text/plain: the same words, as a problem.
+    let plain = res
+        .headers()
+        .get(header::CONTENT_TYPE)
+        .and_then(|v| v.to_str().ok())
+        .is_some_and(|v| v.starts_with("text/plain"));
+    if plain && (status.is_client_error() || status.is_server_error()) {
+        let body = axum::body::to_bytes(res.into_body(), 4096)
+            .await
+            .unwrap_or_default();
+        return Problem::new(status, String::from_utf8_lossy(&body).into_owned()).into_response();
+    }
     if (status.is_client_error() || status.is_server_error())
         && !res.headers().contains_key(header::CONTENT_TYPE)
     {

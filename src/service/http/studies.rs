@@ -26,7 +26,9 @@ use crate::service::storage::upload::{self, UploadError, UploadLimits};
 impl From<UploadError> for Problem {
     fn from(e: UploadError) -> Self {
         match e {
-            UploadError::TooLarge(_) => Problem::new(StatusCode::PAYLOAD_TOO_LARGE, e.to_string()),
+            UploadError::TooLarge(_) | UploadError::TooManyParts(_) => {
+                Problem::new(StatusCode::PAYLOAD_TOO_LARGE, e.to_string())
+            }
             UploadError::Body(_) | UploadError::Malformed(_) => Problem::bad_request(e.to_string()),
             UploadError::Invalid(_) => {
                 Problem::new(StatusCode::UNPROCESSABLE_ENTITY, e.to_string())

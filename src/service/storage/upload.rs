@@ -59,6 +59,8 @@ pub struct UploadLimits {
     pub max_upload_bytes: u64,
     /// Entries in one zip.
     pub max_zip_entries: usize,
+    /// Parts in one STOW-RS request.
+    pub max_stow_parts: usize,
     /// Bytes all entries of one zip may expand to.
     pub max_zip_uncompressed_bytes: u64,
     /// Most an entry may expand over its compressed size (entries up to
@@ -73,6 +75,10 @@ pub const RATIO_FREE_BYTES: u64 = 1 << 20;
 pub enum UploadError {
     #[error("the upload exceeds the limit of {0} bytes")]
     TooLarge(u64),
+    #[error(
+        "the request has more than {0} parts, the limit per request (--max-stow-parts); send the rest in another"
+    )]
+    TooManyParts(usize),
     #[error("cannot read the request body: {0}")]
     Body(String),
     #[error("{0}")]
