@@ -22,7 +22,7 @@ info:
     request timeout (408) included. Every response carries an
     `X-Request-Id` header (the client's own, if it sent one). A method a route does not
     accept is answered 405 with an `Allow` header. On any route, a request target over
-    8 KiB is answered 414 and a path that is not UTF-8 once percent-decoded 400, both
+    16 KiB is answered 414 and a path that is not UTF-8 once percent-decoded 400, both
     as problem documents; a problem's `detail` quotes what the client sent by a bounded
     prefix (at most 4096 characters, a `field` at most 256).
 servers:
@@ -59,6 +59,8 @@ paths:
         the page makes sends the token the user enters (kept in sessionStorage).
       security: []
       responses:
+        '414':
+          $ref: '#/components/responses/UriTooLong'
         '200':
           description: The dashboard page.
           content:
@@ -72,6 +74,8 @@ paths:
       summary: The dashboard's style sheet
       security: []
       responses:
+        '414':
+          $ref: '#/components/responses/UriTooLong'
         '200':
           description: CSS.
           content:
@@ -85,6 +89,8 @@ paths:
       summary: The dashboard's script
       security: []
       responses:
+        '414':
+          $ref: '#/components/responses/UriTooLong'
         '200':
           description: JavaScript.
           content:
@@ -99,6 +105,8 @@ paths:
       description: Always answers 200 while the process serves HTTP. Needs no token.
       security: []
       responses:
+        '414':
+          $ref: '#/components/responses/UriTooLong'
         '200':
           description: The process is alive.
           content:
@@ -115,6 +123,8 @@ paths:
         Needs no token.
       security: []
       responses:
+        '414':
+          $ref: '#/components/responses/UriTooLong'
         '200':
           description: Ready to accept analyses.
           content:
@@ -144,6 +154,8 @@ paths:
         by status (refreshed on every scrape). The body is empty when the metrics
         recorder is not installed.
       responses:
+        '414':
+          $ref: '#/components/responses/UriTooLong'
         '200':
           description: Metrics in the Prometheus text exposition format.
           content:
@@ -187,6 +199,8 @@ paths:
             schema:
               $ref: '#/components/schemas/Protocol'
       responses:
+        '414':
+          $ref: '#/components/responses/UriTooLong'
         '200':
           description: The plan.
           content:
@@ -255,6 +269,8 @@ paths:
             type: string
             format: uuid
       responses:
+        '414':
+          $ref: '#/components/responses/UriTooLong'
         '200':
           description: One page of analyses.
           content:
@@ -385,6 +401,8 @@ paths:
               0.875,1.0,4.716
               0.875,2.0,4.324
       responses:
+        '414':
+          $ref: '#/components/responses/UriTooLong'
         '200':
           description: >-
             An identical analysis is already queued or running (and `allow_duplicate` is not
@@ -483,6 +501,8 @@ paths:
           schema:
             type: string
       responses:
+        '414':
+          $ref: '#/components/responses/UriTooLong'
         '200':
           description: The analysis.
           headers:
@@ -520,6 +540,8 @@ paths:
         A running one cannot be deleted (409): cancel it (`POST /v1/analyses/{id}/cancel`)
         and delete it once it has stopped. Reports already delivered to a PACS stay there.
       responses:
+        '414':
+          $ref: '#/components/responses/UriTooLong'
         '204':
           description: Deleted.
         '401':
@@ -556,6 +578,8 @@ paths:
         already finished (succeeded, failed or canceled) cannot be canceled (409). The
         analysis stays readable; `DELETE /v1/analyses/{id}` removes it.
       responses:
+        '414':
+          $ref: '#/components/responses/UriTooLong'
         '200':
           description: Canceled; the analysis is now `canceled`.
           content:
@@ -601,6 +625,8 @@ paths:
         reported position (cm³/s), and `sensitivity_s` (s; empty where P = dQ/dalpha is
         not unique). Served as an attachment named `<id>-curves.csv`.
       responses:
+        '414':
+          $ref: '#/components/responses/UriTooLong'
         '200':
           description: The flow curves.
           headers:
@@ -649,6 +675,8 @@ paths:
         analysis: `flow_field_cm3_s[k][j]` at `t_s[k]`, `positions_cm[j]`. Served on its own,
         not in the analysis' `result`, because it is most of an area-table result.
       responses:
+        '414':
+          $ref: '#/components/responses/UriTooLong'
         '200':
           description: The flow field.
           content:
@@ -689,6 +717,8 @@ paths:
         pixel coordinates, of a succeeded study analysis. Served on its own, not in the
         analysis' `result`, because it is most of a study result (about a megabyte).
       responses:
+        '414':
+          $ref: '#/components/responses/UriTooLong'
         '200':
           description: The contours.
           content:
@@ -734,6 +764,8 @@ paths:
         warnings. It names no patient. Any succeeded analysis has one (an area-table
         analysis too). Served as an attachment named `<id>-report.pdf`.
       responses:
+        '414':
+          $ref: '#/components/responses/UriTooLong'
         '200':
           description: The PDF report.
           headers:
@@ -782,6 +814,8 @@ paths:
         (2.25 UUID-derived), so it is the same instance every time. Area-table analyses
         have no source study and answer 404.
       responses:
+        '414':
+          $ref: '#/components/responses/UriTooLong'
         '200':
           description: The SR.
           headers:
@@ -824,6 +858,8 @@ paths:
         study as a new series (number 9902), with the same PDF as report.pdf. Area-table
         analyses answer 404.
       responses:
+        '414':
+          $ref: '#/components/responses/UriTooLong'
         '200':
           description: The Encapsulated PDF.
           headers:
@@ -862,6 +898,8 @@ paths:
         - bearerAuth: [ctaflow.admin]
       summary: The deliveries of an analysis' reports to the configured destinations
       responses:
+        '414':
+          $ref: '#/components/responses/UriTooLong'
         '200':
           description: One delivery per destination (none for area-table analyses or without destinations).
           content:
@@ -901,6 +939,8 @@ paths:
           description: Index of the slice (default the middle of the segmented ones).
           schema: {type: integer, minimum: 0, maximum: 18446744073709551615}
       responses:
+        '414':
+          $ref: '#/components/responses/UriTooLong'
         '200':
           description: The slice (window -200 to 600 HU) with the contour in red.
           content:
@@ -948,6 +988,8 @@ paths:
           description: Index of the cardiac phase (default 0).
           schema: {type: integer, minimum: 0, maximum: 18446744073709551615}
       responses:
+        '414':
+          $ref: '#/components/responses/UriTooLong'
         '200':
           description: The straightened segment.
           content:
@@ -997,6 +1039,8 @@ paths:
       summary: A figure of the result as SVG
       description: Drawn on request from the stored result, with axes, units and legends.
       responses:
+        '414':
+          $ref: '#/components/responses/UriTooLong'
         '200':
           description: The figure.
           content:
@@ -1048,6 +1092,8 @@ paths:
             `cursor`).
           schema: {type: string, pattern: '^[0-9]{1,18}_.+$'}
       responses:
+        '414':
+          $ref: '#/components/responses/UriTooLong'
         '200':
           description: One page of studies.
           content:
@@ -1104,6 +1150,8 @@ paths:
           application/dicom:
             schema: {type: string, format: binary}
       responses:
+        '414':
+          $ref: '#/components/responses/UriTooLong'
         '200':
           description: At least one instance was stored or already held.
           content:
@@ -1158,6 +1206,8 @@ paths:
         keeps the study from forming a regular phase x slice grid (`complete` is false when one
         of them is blocking).
       responses:
+        '414':
+          $ref: '#/components/responses/UriTooLong'
         '200':
           description: The summary.
           content:
@@ -1183,6 +1233,8 @@ paths:
         - bearerAuth: [ctaflow.admin]
       summary: Delete a study (its files and index rows)
       responses:
+        '414':
+          $ref: '#/components/responses/UriTooLong'
         '204':
           description: Deleted.
         '401':
@@ -1224,6 +1276,8 @@ paths:
           description: Index of the slice in the phase (default the middle one).
           schema: {type: integer, minimum: 0, maximum: 18446744073709551615}
       responses:
+        '414':
+          $ref: '#/components/responses/UriTooLong'
         '200':
           description: The slice (window -200 to 600 HU).
           content:
@@ -1276,6 +1330,8 @@ paths:
       parameters:
         - $ref: '#/components/parameters/AllowDuplicate'
       responses:
+        '414':
+          $ref: '#/components/responses/UriTooLong'
         '200':
           description: >-
             An identical analysis is already queued or running (and `allow_duplicate` is not
@@ -1359,6 +1415,8 @@ paths:
         - $ref: '#/components/parameters/Limit'
         - $ref: '#/components/parameters/Offset'
       responses: &qido_responses
+        '414':
+          $ref: '#/components/responses/UriTooLong'
         '200':
           description: Matching resources, in the DICOM JSON model.
           headers:
@@ -1428,6 +1486,8 @@ paths:
           multipart/related:
             schema: {type: string, format: binary}
       responses: &stow_responses
+        '414':
+          $ref: '#/components/responses/UriTooLong'
         '200':
           $ref: '#/components/responses/StoreResponse'
         '202':
@@ -1475,6 +1535,8 @@ paths:
         stored transfer syntax; no transcoding is done, so another transfer syntax, or another
         media type (bulk data, zip, rendered), is answered 406 saying what is stored.
       responses: &retrieve_responses
+        '414':
+          $ref: '#/components/responses/UriTooLong'
         '200':
           description: The instances, one per part.
           content:
@@ -1524,6 +1586,8 @@ paths:
         values are inline (`InlineBinary`). Served as application/dicom+json only (406 for
         XML).
       responses: &metadata_responses
+        '414':
+          $ref: '#/components/responses/UriTooLong'
         '200':
           description: One data set per instance.
           content:
@@ -1895,6 +1959,14 @@ components:
             $ref: '#/components/schemas/Problem'
     InternalError:
       description: An internal error (see the server log).
+      content:
+        application/problem+json:
+          schema:
+            $ref: '#/components/schemas/Problem'
+    UriTooLong:
+      description: >-
+        The request target (path and query) is over 16 KiB; hyper itself refuses targets over
+        64 KiB with a bare 414.
       content:
         application/problem+json:
           schema:

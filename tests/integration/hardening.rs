@@ -649,15 +649,15 @@ async fn a_huge_unknown_key_is_echoed_as_a_bounded_prefix() {
     assert!(r.detail().contains("more bytes)"), "{}", r.detail());
 }
 
-/// A request target over 8 KiB gets 414 and a path that is not UTF-8 once
+/// A request target over 16 KiB gets 414 and a path that is not UTF-8 once
 /// percent-decoded gets 400: both problem+json with their X-Request-Id.
 #[tokio::test]
 async fn long_or_non_utf8_paths_are_answered_as_problems() {
     let app = App::start(&["--workers", "0"]);
     let client = reqwest::Client::new();
-    let long = format!("{}/v1/studies/{}", app.base, "1".repeat(9000));
+    let long = format!("{}/v1/studies/{}", app.base, "1".repeat(17_000));
     let bad = format!("{}/v1/studies/%FF%FE", app.base);
-    for (url, status, words) in [(long, 414, "at most 8192"), (bad, 400, "not UTF-8")] {
+    for (url, status, words) in [(long, 414, "at most 16384"), (bad, 400, "not UTF-8")] {
         let r = client.get(&url).send().await.unwrap();
         assert_eq!(r.status().as_u16(), status);
         assert!(r.headers().contains_key("x-request-id"));

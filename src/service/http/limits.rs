@@ -133,7 +133,7 @@ pub async fn minimum_upload_rate(
 
 /// The longest request target (path and query) answered, bytes. Longer
 /// ones get 414 here, as problem+json; hyper itself cuts at 64 KiB.
-pub const MAX_URI_BYTES: usize = 8192;
+pub const MAX_URI_BYTES: usize = 16_384;
 
 /// The path's bytes once percent-decoded (an invalid escape is kept as is).
 fn percent_decoded(path: &str) -> Vec<u8> {
