@@ -110,6 +110,8 @@ paths:
             text/javascript:
               schema:
                 type: string
+        '414':
+          $ref: '#/components/responses/UriTooLong'
   /healthz:
     get:
       tags: [operations]
@@ -1311,6 +1313,8 @@ paths:
             application/problem+json:
               schema:
                 $ref: '#/components/schemas/Problem'
+        '414':
+          $ref: '#/components/responses/UriTooLong'
         '500':
           $ref: '#/components/responses/InternalError'
         '503':
