@@ -41,6 +41,10 @@ tags:
       PDF of a finished study analysis, and their deliveries to the configured destinations.
   - name: dashboard
     description: The web dashboard's page and assets.
+  - name: patients
+    description: >-
+      A patient's studies and analyses side by side, by Patient ID (0010,0020): the trend of
+      the pulse-wave velocity and the peak flow over the study dates.
   - name: plan
     description: >-
       Before the scan: the precision a CT protocol will give on a model vessel (the robust
@@ -155,6 +159,55 @@ paths:
           $ref: '#/components/responses/Unauthorized'
         '403':
           $ref: '#/components/responses/Forbidden'
+        '408':
+          $ref: '#/components/responses/RequestTimeout'
+        '500':
+          $ref: '#/components/responses/InternalError'
+        '503':
+          $ref: '#/components/responses/StoreUnavailable'
+  /v1/patients/{patient_id}/analyses:
+    parameters:
+      - name: patient_id
+        in: path
+        required: true
+        description: >-
+          The Patient ID (0010,0020) as the studies carry it (1-64 characters, not only dots
+          and spaces; percent-encode what a path segment cannot hold).
+        schema: {type: string, minLength: 1, maxLength: 64, pattern: '[^.\s]'}
+        example: CTAFLOW-PHANTOM
+    get:
+      tags: [patients]
+      operationId: getPatientAnalyses
+      security:
+        - bearerAuth: [ctaflow.read]
+      summary: One patient's studies and their analyses, oldest study first
+      description: >-
+        The stored studies whose instances carry this Patient ID, oldest Study Date first (studies
+        without one last, in the order they were stored), each with its analyses
+        (oldest first) and what a trend reads off each: the verdict, its headline, the
+        pulse-wave velocity with its 90 % interval and the peak flow with its band (the
+        verdict's own `wave_speed_m_s` and `peak_flow_ml_s`). The Patient ID is the only
+        patient attribute served; names and birth dates are not. At most 500 studies and 200
+        analyses per study.
+      responses:
+        '200':
+          description: The patient's studies and analyses.
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/PatientAnalyses'
+        '400':
+          $ref: '#/components/responses/BadRequest'
+        '401':
+          $ref: '#/components/responses/Unauthorized'
+        '403':
+          $ref: '#/components/responses/Forbidden'
+        '404':
+          description: No stored study carries this Patient ID.
+          content:
+            application/problem+json:
+              schema:
+                $ref: '#/components/schemas/Problem'
         '408':
           $ref: '#/components/responses/RequestTimeout'
         '500':
@@ -1031,7 +1084,9 @@ paths:
       security:
         - bearerAuth: [ctaflow.read]
       summary: List stored studies
-      description: Studies, most recently changed first, with instance counts. No patient data.
+      description: >-
+        Studies, most recently changed first, with instance counts. No patient data but the
+        Patient ID (its `links.patient` lists the patient's studies and analyses).
       parameters:
         - name: limit
           in: query
@@ -1150,7 +1205,7 @@ paths:
         - bearerAuth: [ctaflow.read]
       summary: A study's summary
       description: >-
-        Patient-free: the cardiac phases found and how their order was determined, slices per
+        Patient-free but for the Patient ID: the cardiac phases found and how their order was determined, slices per
         phase, pixel and slice spacing, the slice range, the heart rate, and every problem that
         keeps the study from forming a regular phase x slice grid (`complete` is false when one
         of them is blocking).
@@ -2243,6 +2298,9 @@ components:
       required: [self]
       properties:
         self: {type: string}
+        patient:
+          type: string
+          description: The patient's studies and analyses (`/v1/patients/{patient_id}/analyses`), when the study has a Patient ID.
     LayoutProblem:
       type: object
       additionalProperties: false
@@ -2258,9 +2316,9 @@ components:
     Study:
       type: object
       additionalProperties: false
-      description: A stored study, summarised without patient data.
+      description: A stored study, summarised without patient data but its Patient ID.
       required: [study_uid, created_at, updated_at, instances, series, size_bytes, modalities, description,
-        study_date, complete, completeness, arriving, phase_source, phases, slices_per_phase, rows, columns, pixel_spacing_mm, orientation,
+        study_date, patient_id, complete, completeness, arriving, phase_source, phases, slices_per_phase, rows, columns, pixel_spacing_mm, orientation,
         slice_positions_mm, slice_spacing_mm, z_range_mm, heart_rate_bpm, heart_rate_source, problems, unused_instances, links]
       properties:
         study_uid: {type: string}
@@ -2282,6 +2340,11 @@ components:
           type: [string, 'null']
           format: date
           description: The Study Date (0008,0020) of its instances.
+        patient_id:
+          type: [string, 'null']
+          description: >-
+            The Patient ID (0010,0020) of its instances, the one patient attribute `/v1` serves
+            (to group a patient's studies); null when they carry none.
         complete:
           type: boolean
           description: >-
@@ -2384,6 +2447,67 @@ components:
               sop_instance_uid: {type: string}
               reason: {type: string}
         links: {$ref: '#/components/schemas/StudyLinks'}
+    PatientAnalyses:
+      type: object
+      additionalProperties: false
+      required: [patient_id, studies, links]
+      properties:
+        patient_id: {type: string}
+        studies:
+          type: array
+          items:
+            type: object
+            additionalProperties: false
+            required: [study_uid, study_date, description, analyses, links]
+            properties:
+              study_uid: {type: string}
+              study_date:
+                type: [string, 'null']
+                format: date
+                description: The Study Date (0008,0020) of its instances.
+              description:
+                type: [string, 'null']
+                description: The Study Description (0008,1030) of its instances.
+              analyses:
+                type: array
+                items:
+                  type: object
+                  additionalProperties: false
+                  required: [id, status, created_at, finished_at, verdict, headline, wave_speed_m_s,
+                    peak_flow_ml_s, links]
+                  properties:
+                    id: {type: string, format: uuid}
+                    status:
+                      type: string
+                      enum: [queued, running, succeeded, failed, canceled]
+                    created_at: {type: string, format: date-time}
+                    finished_at: {type: [string, 'null'], format: date-time}
+                    verdict:
+                      description: The result's verdict; null until it has one.
+                      oneOf:
+                        - type: string
+                          enum: [measured, bounded_by_priors, not_measurable]
+                        - type: 'null'
+                    headline: {type: [string, 'null']}
+                    wave_speed_m_s:
+                      description: The verdict's pulse-wave velocity, m/s, with its 90 % interval.
+                      oneOf: [{$ref: '#/components/schemas/VerdictFigure'}, {type: 'null'}]
+                    peak_flow_ml_s:
+                      description: The verdict's peak inlet flow, ml/s, with its band.
+                      oneOf: [{$ref: '#/components/schemas/VerdictFigure'}, {type: 'null'}]
+                    links:
+                      type: object
+                      additionalProperties: false
+                      required: [self]
+                      properties:
+                        self: {type: string}
+              links: {$ref: '#/components/schemas/StudyLinks'}
+        links:
+          type: object
+          additionalProperties: false
+          required: [self]
+          properties:
+            self: {type: string}
     StudyList:
       type: object
       additionalProperties: false
@@ -2395,7 +2519,7 @@ components:
             type: object
             additionalProperties: false
             required: [study_uid, created_at, updated_at, instances, series, size_bytes, modalities,
-              description, study_date, links]
+              description, study_date, patient_id, links]
             properties:
               study_uid: {type: string}
               created_at: {type: string, format: date-time}
@@ -2413,6 +2537,9 @@ components:
                 type: [string, 'null']
                 format: date
                 description: The Study Date (0008,0020) of its instances.
+              patient_id:
+                type: [string, 'null']
+                description: The Patient ID (0010,0020) of its instances (null when none).
               links: {$ref: '#/components/schemas/StudyLinks'}
         next_cursor: {type: [string, 'null']}
     Problem:
@@ -3602,9 +3729,10 @@ components:
       type: string
       description: >-
         Where the robust method's mean flow comes from: `prior_bounds_midpoint` (the middle of
-        the mean-flow bounds) or `cardiac_output` (options.cardiac_output_l_min, or the one
-        options.stroke_volume_ml gives at the table's heart rate). Never the areas.
-      enum: [prior_bounds_midpoint, cardiac_output]
+        the mean-flow bounds), `cardiac_output` (options.cardiac_output_l_min) or
+        `stroke_volume` (options.stroke_volume_ml, as the cardiac output it gives at the table's
+        heart rate). Never the areas.
+      enum: [prior_bounds_midpoint, cardiac_output, stroke_volume]
     Robust:
       type: object
       description: >-

@@ -7,6 +7,7 @@ pub(crate) mod auth;
 pub(crate) mod health;
 pub(crate) mod limits;
 pub(crate) mod listen;
+pub(crate) mod patients;
 pub(crate) mod plan;
 pub(crate) mod reports;
 pub(crate) mod result_cache;
@@ -151,6 +152,11 @@ fn study_routes() -> Routes {
             &[Method::GET],
             get(studies::slice),
         )
+        .add(
+            "/v1/patients/{patient_id}/analyses",
+            &[Method::GET],
+            get(patients::analyses),
+        )
 }
 
 /// Every (method, path) the router serves, in openapi.yaml's path syntax.
@@ -233,7 +239,7 @@ pub fn router(state: AppState, http: &HttpOptions) -> Router {
                     tracing::info_span!(
                         "request",
                         method = %req.method(),
-                        path = %req.uri().path(),
+                        path = %logged_path(req.uri().path()),
                         version = ?req.version(),
                     )
                 })
@@ -287,6 +293,18 @@ fn compressible(
         .get(header::CONTENT_TYPE)
         .and_then(|v| v.to_str().ok())
         .is_some_and(|ct| TYPES.iter().any(|t| ct.starts_with(t)))
+}
+
+/// The path as logged: a patient's view names its Patient ID, which the
+/// log never holds.
+fn logged_path(path: &str) -> std::borrow::Cow<'_, str> {
+    match path.strip_prefix("/v1/patients/") {
+        Some(rest) => {
+            let tail = rest.find('/').map_or("", |i| &rest[i..]);
+            format!("/v1/patients/{{patient_id}}{tail}").into()
+        }
+        None => path.into(),
+    }
 }
 
 async fn not_found(req: Request) -> Problem {

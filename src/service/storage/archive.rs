@@ -115,6 +115,9 @@ pub struct StudyRow {
     /// of its instances.
     pub description: Option<String>,
     pub study_date: Option<String>,
+    /// Patient ID (0010,0020) of its instances: what groups a patient's
+    /// studies (never logged).
+    pub patient_id: Option<String>,
 }
 
 /// How often a server renews the stamps of the studies its transfers hold,
@@ -128,7 +131,8 @@ fn study_select(backend: Backend, rest: &str) -> sqlx::AssertSqlSafe<String> {
         "SELECT s.study_uid, s.created_ms, s.updated_ms, \
          COUNT(i.sop_instance_uid) AS instances, COUNT(DISTINCT i.series_uid) AS series, \
          CAST(COALESCE(SUM(i.size_bytes), 0) AS BIGINT) AS size_bytes, {} AS modalities, \
-         MAX(i.study_description) AS description, MAX(i.study_date) AS study_date \
+         MAX(i.study_description) AS description, MAX(i.study_date) AS study_date, \
+         MAX(i.patient_id) AS patient_id \
          FROM studies s JOIN instances i ON i.study_uid = s.study_uid{rest}",
         backend.concat_distinct("i.modality")
     ))
@@ -720,6 +724,24 @@ impl Archive {
         ))
         .bind(study_uid)
         .fetch_optional(&self.pool)
+        .await?)
+    }
+
+    /// The studies of one patient (by Patient ID), oldest Study Date
+    /// first (those without one last, as stored), at most `limit`.
+    pub async fn patient_studies(
+        &self,
+        patient_id: &str,
+        limit: i64,
+    ) -> Result<Vec<StudyRow>, StoreError> {
+        Ok(sqlx::query_as(study_select(
+            self.backend,
+            " WHERE s.study_uid IN (SELECT study_uid FROM instances WHERE patient_id = $1) \
+             GROUP BY s.study_uid ORDER BY (MAX(i.study_date) IS NULL) ASC, MAX(i.study_date) ASC, s.created_ms ASC, s.study_uid ASC LIMIT $2",
+        ))
+        .bind(patient_id)
+        .bind(limit)
+        .fetch_all(&self.pool)
         .await?)
     }
 

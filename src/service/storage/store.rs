@@ -140,6 +140,17 @@ impl FromStr for JobStatus {
     }
 }
 
+/// What a patient's view lists of an analysis: no result.
+#[derive(Debug, Clone, FromRow)]
+pub struct StudyAnalysisRow {
+    pub id: String,
+    pub status: String,
+    pub created_ms: i64,
+    pub finished_ms: Option<i64>,
+    /// The verdict's JSON, once finished.
+    pub verdict: Option<String>,
+}
+
 /// One row of `analyses`.
 #[derive(Debug, Clone, FromRow)]
 pub struct AnalysisRow {
@@ -530,6 +541,17 @@ impl Store {
             .bind(id)
             .fetch_optional(&self.pool)
             .await?)
+    }
+
+    /// The analyses of a study, oldest first, without their results.
+    pub async fn of_study(&self, study_uid: &str) -> Result<Vec<StudyAnalysisRow>, StoreError> {
+        Ok(sqlx::query_as(
+            "SELECT id, status, created_ms, finished_ms, verdict FROM analyses \
+             WHERE study_uid = $1 ORDER BY id ASC LIMIT 200",
+        )
+        .bind(study_uid)
+        .fetch_all(&self.pool)
+        .await?)
     }
 
     /// Newest first; `before` is the cursor (an id from the previous page).

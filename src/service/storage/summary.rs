@@ -30,6 +30,9 @@ pub struct StudyRecord {
     /// Study Date (YYYY-MM-DD), when the instances give them.
     pub description: Option<String>,
     pub study_date: Option<String>,
+    /// Patient ID (0010,0020): the one patient attribute `/v1` serves, to
+    /// group a patient's studies (`/v1/patients/{id}/analyses`).
+    pub patient_id: Option<String>,
     pub links: StudyLinks,
 }
 
@@ -54,15 +57,41 @@ impl StudyRecord {
                 .filter(|d| !d.is_empty())
                 .map(str::to_owned),
             study_date: row.study_date.as_deref().and_then(iso_date),
+            patient_id: row
+                .patient_id
+                .as_deref()
+                .map(str::trim)
+                .filter(|p| !p.is_empty())
+                .map(str::to_owned),
             links: StudyLinks {
                 self_: format!("/v1/studies/{}", row.study_uid),
+                patient: row
+                    .patient_id
+                    .as_deref()
+                    .map(str::trim)
+                    .filter(|p| !p.is_empty())
+                    .map(patient_link),
             },
         }
     }
 }
 
+/// The patient view of a Patient ID, its path segment percent-encoded.
+pub fn patient_link(patient_id: &str) -> String {
+    let mut out = String::from("/v1/patients/");
+    for b in patient_id.bytes() {
+        if b.is_ascii_alphanumeric() || b"-._~".contains(&b) {
+            out.push(char::from(b));
+        } else {
+            out.push_str(&format!("%{b:02X}"));
+        }
+    }
+    out.push_str("/analyses");
+    out
+}
+
 /// A DICOM date (YYYYMMDD) as YYYY-MM-DD; None unless it is one.
-fn iso_date(da: &str) -> Option<String> {
+pub fn iso_date(da: &str) -> Option<String> {
     let d = da.trim();
     (d.len() == 8 && d.bytes().all(|b| b.is_ascii_digit()))
         .then(|| format!("{}-{}-{}", &d[..4], &d[4..6], &d[6..]))
@@ -195,6 +224,9 @@ impl Completeness {
 pub struct StudyLinks {
     #[serde(rename = "self")]
     pub self_: String,
+    /// The patient's studies and analyses, when the study has a Patient ID.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub patient: Option<String>,
 }
 
 pub fn study_view(

@@ -21,6 +21,7 @@ pub fn params_of(path: &str) -> Vec<&'static str> {
             "series_uid" => "1.2.826.0.1.3680043.10.999.1",
             "sop_instance_uid" => "1.2.826.0.1.3680043.10.999.1.1",
             "name" => "flow",
+            "patient_id" => "PID-NOT-STORED-7",
             other => panic!("no test value for the path parameter {other}"),
         })
         .collect()

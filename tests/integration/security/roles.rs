@@ -109,6 +109,28 @@ async fn each_route_needs_its_role_and_leaves_an_audit_record() {
         delete["ParticipantObjectIdentification"][0]["ParticipantObjectID"],
         "1.2.826.0.1.3680043.10.999"
     );
+    // A patient's view names the patient by a salted digest, never by the ID.
+    let patient = records
+        .iter()
+        .find(|r| r["Request"] == "GET /v1/patients/{patient_id}/analyses")
+        .expect("the patient view's record");
+    let object = &patient["ParticipantObjectIdentification"][0];
+    assert_eq!(object["ParticipantObjectIDTypeCode"], "PatientNumber");
+    assert!(
+        object["ParticipantObjectID"]
+            .as_str()
+            .unwrap()
+            .starts_with("sha256:"),
+        "{patient}"
+    );
+    assert!(
+        !text.contains("PID-NOT-STORED-7"),
+        "a Patient ID in the trail"
+    );
+    assert!(
+        !app.logs().iter().any(|l| l.contains("PID-NOT-STORED-7")),
+        "a Patient ID in the log"
+    );
     let refused: Vec<_> = records
         .iter()
         .filter(|r| r["EventID"] == "UserAuthentication")

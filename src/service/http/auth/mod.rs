@@ -119,7 +119,7 @@ pub async fn guard(State(auth): State<Auth>, req: Request, next: Next) -> Respon
         .map_or(std::net::Ipv4Addr::UNSPECIFIED.into(), |c| c.0.ip());
     let method = req.method().clone();
     let (mut parts, body) = req.into_parts();
-    let event = trail::Event::of(&mut parts, &route).await;
+    let event = trail::Event::of(&mut parts, &route, &auth.audit).await;
     let req = Request::from_parts(parts, body);
     let principal = match authenticate(&auth, req.headers()).await {
         Ok(p) => p,

@@ -66,9 +66,23 @@ fn objects(params: &RawPathParams) -> Vec<Object> {
 }
 
 impl Event {
-    pub(super) async fn of(parts: &mut Parts, route: &str) -> Self {
+    /// `audit` names a patient of the path by its salted digest, never by
+    /// the Patient ID.
+    pub(super) async fn of(
+        parts: &mut Parts,
+        route: &str,
+        audit: &crate::service::audit::Audit,
+    ) -> Self {
         let objects = match RawPathParams::from_request_parts(parts, &()).await {
-            Ok(p) => objects(&p),
+            Ok(p) => {
+                let mut o = objects(&p);
+                o.extend(
+                    p.iter()
+                        .filter(|(name, _)| *name == "patient_id")
+                        .filter_map(|(_, value)| audit.patient(value)),
+                );
+                o
+            }
             Err(_) => Vec::new(),
         };
         Self {
