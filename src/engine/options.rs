@@ -12,9 +12,11 @@ use super::error::{InputError, num};
 pub enum MeanFlowSource {
     /// The middle of options.mean_flow_min_cm3_s and mean_flow_max_cm3_s.
     PriorBoundsMidpoint,
-    /// options.cardiac_output_l_min, or the one options.stroke_volume_ml
-    /// gives at the table's heart rate.
+    /// options.cardiac_output_l_min.
     CardiacOutput,
+    /// options.stroke_volume_ml, run as the cardiac output it gives at the
+    /// table's heart rate.
+    StrokeVolume,
 }
 
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]

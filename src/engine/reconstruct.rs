@@ -223,6 +223,14 @@ pub fn reconstruct_in(
         }),
     };
     result.options = given.clone();
+    // The estimators saw the stroke volume as a cardiac output; the result
+    // names what the clinician gave.
+    if given.stroke_volume_ml.is_some()
+        && let Some(rb) = result.robust.as_mut()
+        && rb.mean_flow_source == super::options::MeanFlowSource::CardiacOutput
+    {
+        rb.mean_flow_source = super::options::MeanFlowSource::StrokeVolume;
+    }
     result.robust_flow = result
         .robust
         .as_ref()

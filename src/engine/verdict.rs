@@ -229,7 +229,7 @@ pub fn prior_words(r: &Reconstruction, source: MeanFlowSource) -> String {
             "assumed: the middle of the mean-flow bounds {:.1}-{:.1} ml/s (no cardiac output given)",
             o.mean_flow_min_cm3_s, o.mean_flow_max_cm3_s
         ),
-        MeanFlowSource::CardiacOutput => match o.stroke_volume_ml {
+        MeanFlowSource::CardiacOutput | MeanFlowSource::StrokeVolume => match o.stroke_volume_ml {
             Some(v) => given(format!(
                 "stroke volume {v:.0} ml (cardiac output {:.2} l/min at {:.0} bpm)",
                 v * r.heart_rate_bpm / 1000.0,

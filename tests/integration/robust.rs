@@ -165,6 +165,28 @@ fn the_mean_flow_is_the_prior_and_says_so() {
     )
     .unwrap();
     assert_eq!(json, "cardiac_output");
+    // A stroke volume is run as the cardiac output it gives at the heart
+    // rate (80 ml at 60 bpm: 80 ml/s), and named as what was given.
+    let given = AnalysisOptions {
+        stroke_volume_ml: Some(80.0),
+        ..robust_only()
+    };
+    let r = reconstruct(&table, &given).unwrap();
+    let rb = r.robust.as_ref().unwrap();
+    assert_eq!(rb.mean_flow_source, MeanFlowSource::StrokeVolume);
+    assert!((rb.mean_flow - 80.0 * table.heart_rate_bpm / 60.0).abs() < 1e-9);
+    assert_eq!(
+        serde_json::to_value(rb.mean_flow_source).unwrap(),
+        "stroke_volume"
+    );
+    let prior = r.verdict.as_ref().unwrap().figures.mean_flow_prior.clone();
+    assert!(
+        prior
+            .as_deref()
+            .unwrap_or("")
+            .starts_with("stroke volume 80 ml"),
+        "{prior:?}"
+    );
 }
 
 #[test]

@@ -147,6 +147,7 @@ fn input_warnings(
         "the mean flow ({mean_flow:.1} cm³/s) is not measured: the areas cannot determine it at realistic noise; it is {}, and so are the stroke volume and the cardiac output",
         match mean_flow_source {
             MeanFlowSource::CardiacOutput => "the cardiac output given in the options",
+            MeanFlowSource::StrokeVolume => "the stroke volume given in the options",
             MeanFlowSource::PriorBoundsMidpoint => "the middle of the mean-flow bounds",
         }
     )];

@@ -209,7 +209,7 @@ pub(crate) fn flow_setup(
         output: TimeTable::new(h.omega, t_s.clone(), k_max),
         mean_flow,
         mean_flow_draw: match mean_flow_source {
-            MeanFlowSource::CardiacOutput => {
+            MeanFlowSource::CardiacOutput | MeanFlowSource::StrokeVolume => {
                 MeanFlowDraw::Normal(mean_flow, CARDIAC_OUTPUT_RELATIVE_SD * mean_flow)
             }
             MeanFlowSource::PriorBoundsMidpoint => {
