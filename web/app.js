@@ -171,6 +171,25 @@ function analysisFromHash() {
   return m ? m[1] : null;
 }
 
+function patientFromHash() {
+  const m = location.hash.match(/^#\/patients\/(.+)$/);
+  if (!m) return null;
+  try { return decodeURIComponent(m[1]); } catch (_) { return null; }
+}
+
+function patientHash(pid) { return "#/patients/" + encodeURIComponent(pid); }
+
+/** Opens what the address names: an analysis, a patient, or neither. */
+function route() {
+  const id = analysisFromHash();
+  const pid = patientFromHash();
+  if (id) { $("patient").hidden = true; openAnalysis(id); return; }
+  selected = null;
+  $("detail").hidden = true;
+  if (pid) openPatient(pid);
+  else $("patient").hidden = true;
+}
+
 function select(id) {
   const target = "#/analyses/" + id;
   if (location.hash === target) openAnalysis(id);
@@ -190,11 +209,7 @@ async function openAnalysis(id) {
   refreshList();
 }
 
-window.addEventListener("hashchange", () => {
-  const id = analysisFromHash();
-  if (id) openAnalysis(id);
-  else { selected = null; $("detail").hidden = true; }
-});
+window.addEventListener("hashchange", route);
 
 // ---------------------------------------------------------------- lists
 
@@ -336,6 +351,18 @@ function studyRow(s, v, last) {
   const why = notReady(v);
   const state = cell(tr, why ? "not ready: " + why : "complete, " + v.slices_per_phase + " slices per phase", why ? "wrap not-ready" : "wrap");
   state.id = "study-state-" + s.study_uid.replace(/[^0-9A-Za-z]/g, "-");
+  const who = document.createElement("td");
+  if (s.patient_id) {
+    const p = document.createElement("a");
+    p.href = patientHash(s.patient_id);
+    p.className = "patient-link";
+    p.textContent = s.patient_id;
+    p.setAttribute("aria-label", "The studies and analyses of patient " + s.patient_id);
+    who.appendChild(p);
+  } else {
+    who.textContent = "—";
+  }
+  tr.appendChild(who);
   const td = document.createElement("td");
   const b = document.createElement("button");
   b.textContent = "Analyse";
@@ -691,13 +718,28 @@ async function showDownloads(a, r) {
 
 /** Each plot inline (its text is then measurable), a button to enlarge it,
  *  or one line saying why it cannot be drawn. */
-function showPlots(a) {
+function showPlots(a, r) {
   const boxes = { inlet: $("inlet-plot"), main: $("plots"), paper: $("paper-plots") };
   Object.values(boxes).forEach((b) => b.replaceChildren());
+  // The phase picture and P(t) are drawn from the paper's flow curves at
+  // alpha_opt: without them the section says why instead of drawing nothing.
+  const paperOnly = ["phase_picture", "sensitivity"];
+  const skip = r && !r.curves ? paperOnly : [];
+  if (skip.length) {
+    const why = document.createElement("p");
+    why.className = "paper-why";
+    why.id = "paper-why";
+    const because = r.status === "not_run" ? "the paper's method was not run (options.method)"
+      : "the paper's method gives no flow curves here: " + (r.curves_withheld || r.reason || "it does not identify alpha");
+    why.textContent = "The phase picture (Q(t) with the nullclines) and the sensitivity P(t) = dQ/dalpha exist only for the paper's flow curves at alpha_opt; " +
+      because.replace(/\.$/, "") + ". The measured flow is drawn above, from the robust method.";
+    boxes.paper.appendChild(why);
+  }
   const order = Object.keys(PLOT_TITLES);
   const rank = (n) => (order.indexOf(n) + order.length + 1) % (order.length + 1);
   const plots = Object.entries(a.links.plots || {}).sort((x, y) => rank(x[0]) - rank(y[0]));
   for (const [name, url] of plots) {
+    if (skip.includes(name)) continue;
     const box = name === "robust_flow" ? boxes.inlet : PAPER_PLOTS.includes(name) ? boxes.paper : boxes.main;
     const title = PLOT_TITLES[name] || name;
     const fig = document.createElement("figure");
@@ -756,7 +798,7 @@ async function showDetail(id) {
   robustFigures(r);
   showSegmentation(a, r);
   showWarnings(r);
-  showPlots(a);
+  showPlots(a, r);
   await showDownloads(a, r);
 }
 
@@ -982,6 +1024,10 @@ async function analyseReviewed() {
   const raw = $("sv-length").value.trim();
   const body = raw === "" ? {} : { segment: { length_cm: Number(raw) } };
   if (review.seed) body.seed_mm = review.seed;
+  fieldError("sv-prior-error", "");
+  const prior = priorOptions();
+  if (prior === null) return;
+  if (Object.keys(prior).length) body.options = prior;
   try {
     const res = await api("/v1/studies/" + encodeURIComponent(review.uid) + "/analyses", {
       method: "POST", headers: { "Content-Type": "application/json" }, body: JSON.stringify(body),
@@ -991,14 +1037,181 @@ async function analyseReviewed() {
     select(a.id);
   } catch (e) {
     const f = e.field || "";
-    fieldError(f.startsWith("seed") ? "sv-seed-error" : "sv-length-error", e.message + (f ? " (" + f + ")" : ""));
+    const at = f.startsWith("seed") ? "sv-seed-error" : f.startsWith("options") ? "sv-prior-error" : "sv-length-error";
+    fieldError(at, e.message + (f ? " (" + f + ")" : ""));
     say("The study analysis was refused: see the message beside the field.", true);
   }
+}
+
+/** The mean flow's prior from the study viewer's fields, as analysis
+ *  options ({} for none); null (with the error shown) when it is incomplete. */
+function priorOptions() {
+  const kind = $("sv-prior-kind").value;
+  const raw = $("sv-prior-value").value.trim();
+  const source = $("sv-prior-source").value.trim();
+  const date = $("sv-prior-date").value;
+  if (!kind) {
+    if (raw || source || date) { fieldError("sv-prior-error", "Say whether the value is a cardiac output or a stroke volume."); return null; }
+    return {};
+  }
+  if (!raw) { fieldError("sv-prior-error", "Give the " + (kind === "stroke_volume_ml" ? "stroke volume (ml)" : "cardiac output (l/min)") + "."); return null; }
+  const o = { [kind]: Number(raw) };
+  if (source) o.mean_flow_prior_source = source;
+  if (date) o.mean_flow_prior_date = date;
+  return o;
 }
 
 $("sv-img").addEventListener("click", pickSeed);
 $("sv-analyse").addEventListener("click", analyseReviewed);
 $("sv-clear").addEventListener("click", () => { clearSeed(); say("Seed cleared: it will be found automatically."); });
+
+// ---------------------------------------------------------------- patient
+
+/** The patient page: the studies and analyses of one Patient ID, the
+ *  trends over the study dates and the overlay of chosen inlet flows. */
+let patientView = null;
+
+async function openPatient(pid) {
+  let v;
+  try {
+    v = await (await api("/v1/patients/" + encodeURIComponent(pid) + "/analyses")).json();
+  } catch (e) {
+    $("patient").hidden = true;
+    say(e.status === 404 ? "No study of patient " + pid + " here." : "Cannot show patient " + pid + ": " + e.message, true);
+    return;
+  }
+  patientView = v;
+  $("patient").hidden = false;
+  $("patient-title").textContent = "Patient " + v.patient_id + ": " + v.studies.length + " stud" + (v.studies.length === 1 ? "y" : "ies");
+  patientTable(v);
+  const points = trendPoints(v);
+  $("pwv-trend").replaceChildren(trendSvg(points.pwv, "Pulse-wave velocity (m/s)", 1));
+  $("peak-trend").replaceChildren(trendSvg(points.peak, "Peak inlet flow (ml/s)", 0));
+  $("trend-note").textContent = points.note;
+  $("patient-compare").onclick = () => {
+    compare.clear();
+    for (const p of points.pwv) compare.add(p.id);
+    drawCompare();
+    refreshList();
+  };
+  $("patient-title").focus();
+  say("Patient " + v.patient_id + ": " + points.pwv.length + " point(s) in the trend.");
+}
+
+/** "5.0 (4.6 to 5.4)" of a verdict figure, or "—". */
+function withInterval(f, digits) {
+  if (!f) return "—";
+  return fmt(f.value, digits) + interval(f, 1, digits).replace(" (90 %: ", " (");
+}
+
+function patientTable(v) {
+  const body = $("patient-analyses").querySelector("tbody");
+  body.replaceChildren();
+  for (const st of v.studies) {
+    const list = st.analyses.length ? st.analyses : [null];
+    for (const a of list) {
+      const tr = document.createElement("tr");
+      const pick = document.createElement("td");
+      if (a) {
+        const box = document.createElement("input");
+        box.type = "checkbox";
+        box.className = "patient-compare-box";
+        box.dataset.id = a.id;
+        box.checked = compare.has(a.id);
+        box.disabled = a.status !== "succeeded";
+        box.setAttribute("aria-label", "Overlay the inlet flow of analysis " + a.id);
+        box.addEventListener("change", () => { if (box.checked) compare.add(a.id); else compare.delete(a.id); drawCompare(); refreshList(); });
+        pick.appendChild(box);
+      }
+      tr.appendChild(pick);
+      cell(tr, st.study_date || "—");
+      cell(tr, st.description || st.study_uid, "wrap");
+      const td = document.createElement("td");
+      if (a) {
+        const link = document.createElement("a");
+        link.href = "#/analyses/" + a.id;
+        link.textContent = shortId(a.id);
+        td.appendChild(link);
+      } else td.textContent = "not analysed";
+      tr.appendChild(td);
+      cell(tr, a && a.verdict ? VERDICT_LABEL[a.verdict] : a ? jobText(a) : "—", a && a.verdict ? "vd-" + a.verdict : "");
+      cell(tr, a ? withInterval(a.wave_speed_m_s, 1) : "—");
+      cell(tr, a ? withInterval(a.peak_flow_ml_s, 0) : "—");
+      if (a && a.headline) tr.title = a.headline;
+      body.appendChild(tr);
+    }
+  }
+}
+
+/** One point per dated study: its latest succeeded analysis with a figure. */
+function trendPoints(v) {
+  const pwv = [];
+  const peak = [];
+  const left = [];
+  for (const st of v.studies) {
+    const done = st.analyses.filter((a) => a.status === "succeeded" && a.wave_speed_m_s);
+    const a = done[done.length - 1];
+    if (!a) { left.push((st.study_date || st.study_uid) + " (no finished analysis with a pulse-wave velocity)"); continue; }
+    if (!st.study_date) { left.push((st.description || st.study_uid) + " (no study date)"); continue; }
+    const at = Date.parse(st.study_date + "T00:00:00Z");
+    const point = (f) => ({ id: a.id, at, date: st.study_date, value: f.value,
+      lo: f.ci90 ? f.ci90[0] : null, hi: f.ci90 ? f.ci90[1] : null, measured: a.verdict === "measured", open: !!f.ci90 });
+    pwv.push(point(a.wave_speed_m_s));
+    if (a.peak_flow_ml_s) peak.push(point(a.peak_flow_ml_s));
+  }
+  return { pwv, peak, note: left.length ? "Not in the trends: " + left.join("; ") + "." : "" };
+}
+
+/** A trend over study dates: each point with its interval as an error bar
+ *  (an open end runs to the plot's edge, dashed). */
+function trendSvg(points, yLabel, digits) {
+  const W = 800, H = 400, L = 90, R = 30, T = 20, B = 70;
+  const svg = svgEl("svg", { viewBox: "0 0 " + W + " " + H, role: "img", "aria-label": yLabel + " over the study dates" });
+  svg.appendChild(svgEl("rect", { x: L, y: T, width: W - L - R, height: H - T - B, fill: "#fff", stroke: "#888" }));
+  if (!points.length) {
+    svg.appendChild(svgEl("text", { x: W / 2, y: H / 2, "text-anchor": "middle", "font-size": 18 }, "No finished analysis with this figure yet"));
+    return svg;
+  }
+  const ends = points.flatMap((p) => [p.value, p.lo, p.hi]).filter((x) => x !== null);
+  let lo = Math.min(...ends), hi = Math.max(...ends);
+  const pad = 0.1 * (hi - lo || Math.abs(hi) || 1);
+  lo -= pad; hi += pad;
+  const day = 86400000;
+  let t0 = Math.min(...points.map((p) => p.at)), t1 = Math.max(...points.map((p) => p.at));
+  const tpad = Math.max(0.08 * (t1 - t0), 15 * day);
+  t0 -= tpad; t1 += tpad;
+  const px = (t) => L + (W - L - R) * (t - t0) / (t1 - t0);
+  const py = (y) => H - B - (H - T - B) * (y - lo) / (hi - lo);
+  for (const y of ticks(lo, hi, 6)) {
+    svg.appendChild(svgEl("line", { x1: L - 6, x2: W - R, y1: py(y), y2: py(y), stroke: "#ddd" }));
+    svg.appendChild(svgEl("text", { x: L - 10, y: py(y) + 5, "text-anchor": "end", "font-size": 16 }, String(y)));
+  }
+  for (const p of points) {
+    svg.appendChild(svgEl("text", { x: px(p.at), y: H - B + 24, "text-anchor": "middle", "font-size": 16, class: "trend-date" }, p.date));
+  }
+  svg.appendChild(svgEl("text", { x: (L + W - R) / 2, y: H - 14, "text-anchor": "middle", "font-size": 18 }, "Study date"));
+  svg.appendChild(svgEl("text", { x: 22, y: (T + H - B) / 2, "text-anchor": "middle", "font-size": 18, transform: "rotate(-90 22 " + (T + H - B) / 2 + ")" }, yLabel));
+  const line = points.map((p) => px(p.at).toFixed(1) + "," + py(p.value).toFixed(1)).join(" ");
+  svg.appendChild(svgEl("polyline", { points: line, fill: "none", stroke: "#888", "stroke-width": 1.5 }));
+  for (const p of points) trendPoint(svg, p, px, py, lo, hi, digits);
+  return svg;
+}
+
+function trendPoint(svg, p, px, py, lo, hi, digits) {
+  const x = px(p.at);
+  const colour = p.measured ? "#1d6b2f" : "#8a5a00";
+  const bar = (from, to, open) => svg.appendChild(svgEl("line", { x1: x, x2: x, y1: py(from), y2: py(to), stroke: colour, "stroke-width": 2.5,
+    class: "trend-bar", "stroke-dasharray": open ? "6 4" : "none" }));
+  if (p.open) {
+    bar(p.value, p.lo === null ? lo : p.lo, p.lo === null);
+    bar(p.value, p.hi === null ? hi : p.hi, p.hi === null);
+    for (const end of [p.lo, p.hi]) if (end !== null) svg.appendChild(svgEl("line", { x1: x - 10, x2: x + 10, y1: py(end), y2: py(end), stroke: colour, "stroke-width": 2.5, class: "trend-cap" }));
+  }
+  const dot = svgEl("circle", { cx: x, cy: py(p.value), r: 7, fill: p.measured ? colour : "#fff", stroke: colour, "stroke-width": 2.5, class: "trend-point",
+    "data-id": p.id, "data-value": p.value, "data-lo": p.lo === null ? "" : p.lo, "data-hi": p.hi === null ? "" : p.hi });
+  dot.appendChild(svgEl("title", {}, p.date + ": " + fmt(p.value, digits) + (p.open ? " (90 %: " + (p.lo === null ? "open" : fmt(p.lo, digits)) + " to " + (p.hi === null ? "open" : fmt(p.hi, digits)) + ")" : "")));
+  svg.appendChild(dot);
+}
 
 // ---------------------------------------------------------------- compare
 
@@ -1101,6 +1314,6 @@ $("token-form").addEventListener("submit", (ev) => {
 $("upload-form").addEventListener("submit", upload);
 $("study-form").addEventListener("submit", uploadStudy);
 $("token").value = token();
-refreshStudies().then(refreshList).then(() => { const id = analysisFromHash(); if (id) openAnalysis(id); });
+refreshStudies().then(refreshList).then(route);
 setInterval(refreshList, 2000);
 setInterval(refreshStudies, 5000);

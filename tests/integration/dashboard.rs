@@ -432,15 +432,23 @@ async fn a_measured_segment_reads_in_a_clinicians_order(driver: &Driver, app: &A
         "{stroke}"
     );
     driver.screenshot("dashboard-measured.png").await;
-    // Unfolded on request: the paper's own plots, each saying why it is not drawn.
+    // Unfolded on request: I(alpha) drawn, and in place of the phase
+    // picture and P(t), which only the paper's flow curves give, why it
+    // has none here; no "Not drawn" box.
     driver.click("#paper-section summary").await;
-    driver
+    let why = driver
         .wait_for(
             "document.getElementById('paper-section').open && \
-             document.querySelectorAll('#paper-plots svg, #paper-plots .no-plot').length === 3",
+             document.querySelectorAll('#paper-plots svg').length === 1 && \
+             document.querySelectorAll('#paper-plots .no-plot').length === 0 && \
+             document.getElementById('paper-why') && document.getElementById('paper-why').textContent",
             "the paper's section unfolded",
         )
         .await;
+    assert!(
+        why.as_str().unwrap().contains("gives no flow curves here"),
+        "{why}"
+    );
     driver
         .script("document.getElementById('paper-section').scrollIntoView();")
         .await;
