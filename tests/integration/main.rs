@@ -22,6 +22,7 @@ mod house;
 mod imaging;
 mod information;
 mod openapi;
+mod patients;
 mod quickstart;
 mod render;
 mod reports;
