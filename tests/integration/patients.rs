@@ -376,6 +376,9 @@ async fn the_patient_page_draws_the_trend(driver: &Driver, app: &App, view: &Val
         }
     }
     driver
+        .script("document.getElementById('patient').scrollIntoView();")
+        .await;
+    driver
         .element_screenshot("#patient", "dashboard-patient.png")
         .await;
     driver.click("#patient-compare").await;
