@@ -18,8 +18,9 @@ use crate::engine::robust::{self, WaveModel};
 
 /// The robust method's measured efficiency: the spread of its wave speed
 /// over rendered studies of the anatomical phantom against the bound
-/// (1.62, 1.24 and 1.54 on three protocols: the image path's errors beyond
-/// the stated covariance, the segment's ends, misfit), the median taken.
+/// (1.62, 1.24, 1.54, 1.98 and 1.34 on five protocols: the image path's
+/// errors beyond the stated covariance, the segment's ends, misfit), the
+/// median taken.
 /// Measured by
 /// `cargo test --release --test integration surveys::plan -- --ignored --nocapture`
 /// (docs/validation.md, "The protocol planner").
