@@ -36,6 +36,12 @@ pub struct ServeConfig {
     /// (forwarded headers are not taken from clients).
     #[arg(long, env = "CTAFLOW_PUBLIC_URL")]
     pub public_url: Option<String>,
+    /// Proxies (addresses or CIDR blocks, comma-separated) whose
+    /// X-Forwarded-For and X-Forwarded-Proto are believed: the audit
+    /// trail's client address and the Retrieve URLs' scheme follow them.
+    /// From any other peer those headers are ignored.
+    #[arg(long, env = "CTAFLOW_TRUSTED_PROXIES", value_delimiter = ',')]
+    pub trusted_proxies: Vec<String>,
     /// Where the stored studies (and the SQLite database, the default
     /// store) live; servers sharing one PostgreSQL share this directory.
     #[arg(long, env = "CTAFLOW_DATA_DIR", default_value = "./data")]

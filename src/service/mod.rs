@@ -134,7 +134,8 @@ async fn renew_arrivals(
 /// Runs the server until SIGTERM or Ctrl-C.
 pub async fn serve(config: ServeConfig) -> Result<()> {
     init_logging(config.log_format);
-    let auth = http_auth(&config).await?;
+    let trusted_proxies = http::forwarded::TrustedProxies::parse(&config.trusted_proxies)?;
+    let mut auth = http_auth(&config).await?;
     if !auth.is_on() && !config.listen.ip().is_loopback() {
         bail!(
             "refusing to listen on {} without API tokens: patient data must not be served unauthenticated \
@@ -149,6 +150,7 @@ pub async fn serve(config: ServeConfig) -> Result<()> {
     let dicom_tls = dicom_tls(&config)?;
     delivery::with_tls(&mut destinations, dicom_tls.client.as_ref())?;
     let (store, archive) = open_storage(&config, &destinations).await?;
+    auth.index = Some(archive.clone());
     let dicom = match config.dicom_listen {
         Some(addr) => {
             let audit = auth.audit.clone();
@@ -193,6 +195,7 @@ pub async fn serve(config: ServeConfig) -> Result<()> {
         upload_timeout: Duration::from_secs(config.upload_timeout_seconds.max(1)),
         cors_origins: config.cors_origins.clone(),
         min_upload_bytes_per_second: config.min_upload_bytes_per_second,
+        trusted_proxies,
     };
     let app = http::router(state.clone(), &http);
     let tls = match (&config.tls_cert, &config.tls_key) {
@@ -289,7 +292,12 @@ async fn http_auth(config: &ServeConfig) -> Result<http::auth::Auth> {
         }
         None => audit::Audit::off(),
     };
-    Ok(http::auth::Auth { tokens, jwt, audit })
+    Ok(http::auth::Auth {
+        tokens,
+        jwt,
+        audit,
+        index: None,
+    })
 }
 
 /// The store (migrated on open) and the instance archive beside it.

@@ -17,6 +17,7 @@ use axum::routing::get;
 
 use crate::service::error::Problem;
 use crate::service::http::Routes;
+use crate::service::http::forwarded;
 use crate::service::multipart::content_type_params;
 use crate::service::state::AppState;
 
@@ -36,9 +37,11 @@ pub fn dicom_json(status: StatusCode, body: &Value) -> Response {
 }
 
 /// The base of Retrieve URLs (0008,1190): `--public-url` when set;
-/// otherwise this listener's scheme and the request's Host header (checked
-/// to be a plain authority). Forwarded headers (X-Forwarded-Proto, -Host)
-/// are not taken from clients: behind a proxy, set `--public-url`.
+/// otherwise the request's Host header (checked to be a plain authority)
+/// and the scheme of X-Forwarded-Proto, which only a trusted proxy's
+/// request still carries here ([`forwarded::resolve`] removes it from
+/// others' requests), or else this listener's. X-Forwarded-Host is never
+/// taken: behind a proxy that changes the host, set `--public-url`.
 pub fn base_url(state: &AppState, headers: &HeaderMap) -> String {
     if let Some(url) = &state.public_url {
         return url.clone();
@@ -53,7 +56,8 @@ pub fn base_url(state: &AppState, headers: &HeaderMap) -> String {
                     .all(|c| c.is_ascii_alphanumeric() || "-._:[]".contains(c))
         })
         .unwrap_or("localhost");
-    let scheme = if state.https { "https" } else { "http" };
+    let scheme =
+        forwarded::forwarded_proto(headers).unwrap_or(if state.https { "https" } else { "http" });
     format!("{scheme}://{host}")
 }
 

@@ -198,6 +198,8 @@ async fn stow(
     };
     log_refusals(&files, more_refused);
     let mut res = dicom_json(status, &stow_response(&files, &base_url(&state, &headers)));
+    res.extensions_mut()
+        .insert(crate::service::http::auth::StoredPatients::of(&files));
     // PS3.18 8.4.4: a Warning header for responses with failures.
     if let Some(first) = files
         .iter()

@@ -4,6 +4,7 @@
 
 pub(crate) mod analyses;
 pub(crate) mod auth;
+pub(crate) mod forwarded;
 pub(crate) mod health;
 pub(crate) mod limits;
 pub(crate) mod listen;
@@ -184,6 +185,8 @@ pub struct HttpOptions {
     pub cors_origins: Vec<String>,
     /// 0: no minimum.
     pub min_upload_bytes_per_second: u64,
+    /// Whose forwarded headers count (`--trusted-proxies`).
+    pub trusted_proxies: forwarded::TrustedProxies,
 }
 
 fn with_token(routes: Routes, state: &AppState) -> Router<AppState> {
@@ -223,6 +226,10 @@ pub fn router(state: AppState, http: &HttpOptions) -> Router {
     let mut app = api
         .merge(uploads)
         .fallback(not_found)
+        .layer(middleware::from_fn_with_state(
+            http.trusted_proxies.clone(),
+            forwarded::resolve,
+        ))
         .layer(middleware::from_fn(limits::check_request_target))
         .layer(middleware::from_fn(problem_for_bare_errors))
         .layer(middleware::map_response(no_sniffing))

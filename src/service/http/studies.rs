@@ -110,13 +110,16 @@ pub async fn create(
     if files.is_empty() {
         return Err(Problem::bad_request("the upload holds no files").with_field("body"));
     }
+    let patients = crate::service::http::auth::StoredPatients::of(&files);
     let view = upload_view(archive, files).await?;
     let status = if view.stored + view.duplicates > 0 {
         StatusCode::OK
     } else {
         StatusCode::UNPROCESSABLE_ENTITY
     };
-    Ok((status, Json(view)).into_response())
+    let mut res = (status, Json(view)).into_response();
+    res.extensions_mut().insert(patients);
+    Ok(res)
 }
 
 /// The whole request body into one temporary file.

@@ -55,6 +55,9 @@ pub struct FileReport {
     pub series_uid: Option<String>,
     #[serde(skip_serializing_if = "Option::is_none")]
     pub reason: Option<String>,
+    /// For the audit trail only (hashed there), never served or logged.
+    #[serde(skip)]
+    pub patient_id: Option<String>,
     /// The STOW-RS Failure Reason code for refused and conflicting files.
     #[serde(skip)]
     pub failure_code: Option<u16>,
@@ -70,6 +73,7 @@ impl FileReport {
             study_uid: None,
             series_uid: None,
             reason: Some(reason.into()),
+            patient_id: None,
             failure_code: Some(code),
         }
     }
@@ -407,6 +411,7 @@ impl Archive {
             study_uid: Some(meta.study_uid.clone()),
             series_uid: Some(meta.series_uid.clone()),
             reason: None,
+            patient_id: meta.patient_id.clone(),
             failure_code: None,
         };
         if let Some(study) = study_scope
@@ -710,6 +715,31 @@ impl Archive {
         )
         .bind(study_uid)
         .fetch_one(&self.pool)
+        .await?)
+    }
+
+    /// The Patient IDs of a study's instances (for the audit trail; a few
+    /// at most, a study normally has one).
+    pub async fn patients_of_study(&self, study_uid: &str) -> Result<Vec<String>, StoreError> {
+        Ok(sqlx::query_scalar(
+            "SELECT DISTINCT patient_id FROM instances \
+             WHERE study_uid = $1 AND patient_id IS NOT NULL LIMIT 16",
+        )
+        .bind(study_uid)
+        .fetch_all(&self.pool)
+        .await?)
+    }
+
+    /// The Patient IDs of the study an analysis analysed (none for an
+    /// analysis of an area table).
+    pub async fn patients_of_analysis(&self, id: &str) -> Result<Vec<String>, StoreError> {
+        Ok(sqlx::query_scalar(
+            "SELECT DISTINCT i.patient_id FROM analyses a \
+             JOIN instances i ON i.study_uid = a.study_uid \
+             WHERE a.id = $1 AND i.patient_id IS NOT NULL LIMIT 16",
+        )
+        .bind(id)
+        .fetch_all(&self.pool)
         .await?)
     }
 

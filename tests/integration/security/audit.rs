@@ -6,8 +6,9 @@ use reqwest::Method;
 use super::audit_records;
 use crate::support::app::{App, temp_dir};
 use crate::support::dicom::instance_uid;
-use crate::support::fixtures::pattern_study;
+use crate::support::fixtures::{pattern_study, read, two_studies};
 use crate::support::peers::{peer, run};
+use crate::support::studies::stow;
 
 #[tokio::test]
 async fn a_kill_9_loses_no_answered_record() {
@@ -115,4 +116,133 @@ async fn associations_and_c_stores_are_recorded() {
                 .any(|o| o["ParticipantObjectID"] == uid.as_str())
         );
     }
+}
+
+/// The Study Instance UID of a file.
+fn study_of(path: &std::path::Path) -> String {
+    let obj = dicom_object::open_file(path).unwrap();
+    let uid = obj
+        .element(dicom_dictionary_std::tags::STUDY_INSTANCE_UID)
+        .unwrap()
+        .to_str()
+        .unwrap();
+    uid.trim_end_matches('\0').trim().to_owned()
+}
+
+/// The digest a patient must have: SHA-256 of the salt then the ID, 16 bytes.
+fn digest(salt: &[u8], patient_id: &str) -> String {
+    use sha2::{Digest, Sha256};
+    let mut h = Sha256::new();
+    h.update(salt);
+    h.update(patient_id.as_bytes());
+    format!("sha256:{}", hex::encode(&h.finalize()[..16]))
+}
+
+/// The last record of `request`.
+fn last<'a>(records: &'a [serde_json::Value], request: &str) -> &'a serde_json::Value {
+    records
+        .iter()
+        .rev()
+        .find(|r| r["Request"] == request)
+        .unwrap_or_else(|| panic!("no record of {request}: {records:#?}"))
+}
+
+/// The patient digests a record names.
+fn patients_in(record: &serde_json::Value) -> Vec<String> {
+    record["ParticipantObjectIdentification"]
+        .as_array()
+        .map(|objects| {
+            objects
+                .iter()
+                .filter(|o| o["ParticipantObjectIDTypeCode"] == "PatientNumber")
+                .map(|o| {
+                    assert_eq!(o["ParticipantObjectTypeCode"], 1);
+                    assert_eq!(o["ParticipantObjectTypeCodeRole"], 1);
+                    o["ParticipantObjectID"].as_str().unwrap().to_owned()
+                })
+                .collect()
+        })
+        .unwrap_or_default()
+}
+
+#[tokio::test]
+async fn http_records_name_the_patient_as_the_salted_digest() {
+    let dir = temp_dir("audit-patients");
+    let data = dir.join("data");
+    let audit = dir.join("audit.log");
+    let app = App::start_in(
+        &data,
+        &["--workers", "0", "--audit-log", audit.to_str().unwrap()],
+    );
+    let (_, pa, _, pb) = two_studies("audit-patients");
+    let study_a = study_of(&pa[0]);
+    // STOW-RS of study A (PID-A); POST /v1/studies of one file of B (PID-B).
+    assert_eq!(stow(&app, &read(&pa)).await.status, 200);
+    let r = app
+        .send(
+            Method::POST,
+            "/v1/studies",
+            &[],
+            "",
+            Some(("application/dicom", std::fs::read(&pb[0]).unwrap())),
+            None,
+        )
+        .await;
+    assert_eq!(r.status, 200, "{}", r.text);
+    assert_eq!(
+        app.get("/v1/studies/{study_uid}", &[&study_a]).await.status,
+        200
+    );
+    let png = app
+        .get("/v1/studies/{study_uid}/slice.png", &[&study_a])
+        .await;
+    assert_eq!(png.status, 200, "{}", png.text);
+    let r = app
+        .send(
+            Method::POST,
+            "/v1/studies/{study_uid}/analyses",
+            &[&study_a],
+            "",
+            None,
+            None,
+        )
+        .await;
+    assert_eq!(r.status, 202, "{}", r.text);
+    let id = r.json()["id"].as_str().unwrap().to_owned();
+    assert_eq!(app.get("/v1/analyses/{id}", &[&id]).await.status, 200);
+    let missing = app.get("/v1/studies/{study_uid}", &["1.2.3.4"]).await;
+    assert_eq!(missing.status, 404);
+
+    let salt = std::fs::read(data.join("audit-salt")).unwrap();
+    assert_eq!(salt.len(), 32);
+    let (a, b) = (digest(&salt, "PID-A"), digest(&salt, "PID-B"));
+    let records = audit_records(&audit);
+    assert_eq!(
+        patients_in(last(&records, "POST /dicomweb/studies")),
+        [a.clone()]
+    );
+    assert_eq!(patients_in(last(&records, "POST /v1/studies")), [b.clone()]);
+    let reads: Vec<_> = records
+        .iter()
+        .filter(|r| r["Request"] == "GET /v1/studies/{study_uid}")
+        .collect();
+    assert_eq!(reads.len(), 2);
+    assert_eq!(patients_in(reads[0]), [a.clone()]);
+    // The study nobody stored: no patient, and still a record.
+    assert_eq!(patients_in(reads[1]), Vec::<String>::new());
+    assert_eq!(reads[1]["EventOutcomeDescription"], "HTTP 404");
+    for request in [
+        "GET /v1/studies/{study_uid}/slice.png",
+        "POST /v1/studies/{study_uid}/analyses",
+        "GET /v1/analyses/{id}",
+    ] {
+        assert_eq!(
+            patients_in(last(&records, request)),
+            [a.clone()],
+            "{request}"
+        );
+    }
+    let text = std::fs::read_to_string(&audit).unwrap();
+    assert!(!text.contains("PID-A") && !text.contains("PID-B"), "{text}");
+    assert!(!text.contains("Doe^Jane") && !text.contains("Roe^Richard"));
 }

@@ -5,6 +5,7 @@ mod dicom_tls;
 mod headers;
 mod https;
 mod jwt;
+mod proxies;
 mod roles;
 
 use std::path::Path;

@@ -17,6 +17,7 @@ use axum::response::{IntoResponse, Response};
 use crate::service::audit::Audit;
 use crate::service::error::Problem;
 use crate::service::http::listen::ClientAddr;
+use crate::service::storage::archive::{Archive, FileReport};
 
 pub use jwt::JwtVerifier;
 pub use roles::{Role, Roles};
@@ -30,6 +31,31 @@ pub struct Auth {
     pub tokens: Tokens,
     pub jwt: Option<Arc<JwtVerifier>>,
     pub audit: Audit,
+    /// The index in which the audit trail looks up the patient of a study
+    /// or analysis a request names.
+    pub index: Option<Archive>,
+}
+
+/// The Patient IDs of the instances a request stored, in its response's
+/// extensions for the guard (taken out there, hashed in the record).
+#[derive(Debug, Clone, Default)]
+pub struct StoredPatients(pub Vec<String>);
+
+impl StoredPatients {
+    /// The distinct patients of the files accepted.
+    pub fn of(files: &[FileReport]) -> Self {
+        let mut ids: Vec<String> = Vec::new();
+        for id in files
+            .iter()
+            .filter(|f| f.accepted())
+            .filter_map(|f| f.patient_id.as_ref())
+        {
+            if !ids.contains(id) {
+                ids.push(id.clone());
+            }
+        }
+        Self(ids)
+    }
 }
 
 impl Auth {
@@ -119,7 +145,10 @@ pub async fn guard(State(auth): State<Auth>, req: Request, next: Next) -> Respon
         .map_or(std::net::Ipv4Addr::UNSPECIFIED.into(), |c| c.0.ip());
     let method = req.method().clone();
     let (mut parts, body) = req.into_parts();
-    let event = trail::Event::of(&mut parts, &route).await;
+    let mut event = trail::Event::of(&mut parts, &route).await;
+    // Looked up before the handler runs, so that a deleted study's
+    // patient is still found.
+    let mut patients = named_patients(&auth, &event).await;
     let req = Request::from_parts(parts, body);
     let principal = match authenticate(&auth, req.headers()).await {
         Ok(p) => p,
@@ -140,14 +169,47 @@ pub async fn guard(State(auth): State<Auth>, req: Request, next: Next) -> Respon
         let record = event.done(&principal, client, StatusCode::FORBIDDEN, None);
         return answer(&auth, &record, problem.into_response()).await;
     }
-    let res = next.run(req).await;
+    let mut res = next.run(req).await;
     let created = res
         .headers()
         .get(header::LOCATION)
         .and_then(|v| v.to_str().ok())
         .map(str::to_owned);
+    if let Some(stored) = res.extensions_mut().remove::<StoredPatients>() {
+        patients.extend(stored.0);
+    }
+    if let (Some(index), Some(id)) = (
+        auth.index.as_ref().filter(|_| auth.audit.is_on()),
+        created
+            .as_deref()
+            .and_then(|l| l.strip_prefix("/v1/analyses/")),
+    ) {
+        patients.extend(index.patients_of_analysis(id).await.unwrap_or_default());
+    }
+    event.add_patients(&auth.audit, patients);
     let record = event.done(&principal, client, res.status(), created.as_deref());
     answer(&auth, &record, res).await
+}
+
+/// The Patient IDs of the studies and analyses the request's path names,
+/// from the index (none when the trail is off or the index cannot say).
+async fn named_patients(auth: &Auth, event: &trail::Event) -> Vec<String> {
+    let Some(index) = auth.index.as_ref().filter(|_| auth.audit.is_on()) else {
+        return Vec::new();
+    };
+    let mut ids = Vec::new();
+    if let Some(study) = event.named("StudyInstanceUID") {
+        ids.extend(index.patients_of_study(study).await.unwrap_or_default());
+    }
+    if let Some(analysis) = event.named("AnalysisID") {
+        ids.extend(
+            index
+                .patients_of_analysis(analysis)
+                .await
+                .unwrap_or_default(),
+        );
+    }
+    ids
 }
 
 /// `res`, once its record is on disk; 503 when the trail cannot be written

@@ -7,7 +7,7 @@ use axum::extract::{FromRequestParts, RawPathParams};
 use axum::http::{Method, StatusCode, request::Parts};
 
 use super::Principal;
-use crate::service::audit::{Action, EventId, Object, Participant, Record, outcome_of_http};
+use crate::service::audit::{Action, Audit, EventId, Object, Participant, Record, outcome_of_http};
 use crate::service::error::Problem;
 
 pub(super) struct Event {
@@ -75,6 +75,25 @@ impl Event {
             kind: kind(&parts.method, route),
             request: format!("{} {route}", parts.method),
             objects,
+        }
+    }
+
+    /// The ID of the object of `id_type` the path names.
+    pub(super) fn named(&self, id_type: &str) -> Option<&str> {
+        self.objects
+            .iter()
+            .find(|o| o.id_type == id_type)
+            .map(|o| o.id.as_str())
+    }
+
+    /// The patients of the objects touched, as salted digests, once each.
+    pub(super) fn add_patients(&mut self, audit: &Audit, ids: Vec<String>) {
+        for id in ids {
+            if let Some(p) = audit.patient(&id)
+                && !self.objects.iter().any(|o| o.id == p.id)
+            {
+                self.objects.push(p);
+            }
         }
     }
 
