@@ -219,15 +219,18 @@ async fn http_records_name_the_patient_as_the_salted_digest() {
     let records = audit_records(&audit);
     assert_eq!(
         patients_in(last(&records, "POST /dicomweb/studies")),
-        [a.clone()]
+        [a.as_str()]
     );
-    assert_eq!(patients_in(last(&records, "POST /v1/studies")), [b.clone()]);
+    assert_eq!(
+        patients_in(last(&records, "POST /v1/studies")),
+        [b.as_str()]
+    );
     let reads: Vec<_> = records
         .iter()
         .filter(|r| r["Request"] == "GET /v1/studies/{study_uid}")
         .collect();
     assert_eq!(reads.len(), 2);
-    assert_eq!(patients_in(reads[0]), [a.clone()]);
+    assert_eq!(patients_in(reads[0]), [a.as_str()]);
     // The study nobody stored: no patient, and still a record.
     assert_eq!(patients_in(reads[1]), Vec::<String>::new());
     assert_eq!(reads[1]["EventOutcomeDescription"], "HTTP 404");
@@ -238,7 +241,7 @@ async fn http_records_name_the_patient_as_the_salted_digest() {
     ] {
         assert_eq!(
             patients_in(last(&records, request)),
-            [a.clone()],
+            [a.as_str()],
             "{request}"
         );
     }
