@@ -92,6 +92,7 @@ async function planReviewedStudy() {
 }
 
 function fillPlanForm(protocol) {
+  clearPlanErrors();
   for (const [id, name] of Object.entries(PLAN_FIELDS)) {
     const v = protocol[name];
     $(id).value = name === "phases" ? String(v) : String(Math.round(v * 1000) / 1000);

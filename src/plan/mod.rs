@@ -482,7 +482,7 @@ fn summary(plan: &Plan) -> String {
         WaveSpeeds::Range([a, b]) => format!("{a}-{b} m/s"),
     };
     let mut out = format!(
-        "{:.0} cm, {} phases, {:.0} ms window, {} HU: the wave speed ({speeds}) is expected to be read to {} (SD; worst over the range) and called measured with probability {}; the phases resolve {} harmonics, and {} of the pulsatile flow lies above them.",
+        "{:.0} cm, {} phases, {:.0} ms window, {:.0} HU: the wave speed ({speeds}) is expected to be read to {} (SD; worst over the range) and called measured with probability {}; the phases resolve {} harmonics, and {} of the pulsatile flow lies above them.",
         p.length_cm,
         p.phases,
         1e3 * p.temporal_window_s,
