@@ -295,11 +295,8 @@ fn plan(args: PlanArgs) -> Result<()> {
 /// `ctaflow plan --study`: the protocol read from the study, and its plan.
 fn plan_study(study: &std::path::Path, json: bool) -> Result<()> {
     let (instances, _temp) = cli::read_study(study)?;
-    let metas: Vec<_> = instances.iter().map(|(m, _)| m.clone()).collect();
-    let (layout, files) = ctaflow::pipeline::arrange(instances);
-    let locate = |uid: &str| files.get(uid).cloned();
-    let planned = ctaflow::pipeline::protocol::plan_study(&layout, &metas, &locate)
-        .map_err(cli::study_plan_error)?;
+    let planned =
+        ctaflow::pipeline::protocol::plan_instances(instances).map_err(cli::study_plan_error)?;
     if json {
         return cli::write_json(&planned, None);
     }

@@ -273,6 +273,16 @@ impl NoiseSlices {
     }
 }
 
+/// [`plan_study`] of a study's instances (meta and file), as stored.
+pub fn plan_instances(
+    instances: Vec<(InstanceMeta, std::path::PathBuf)>,
+) -> Result<StudyPlan, StudyPlanError> {
+    let metas: Vec<InstanceMeta> = instances.iter().map(|(m, _)| m.clone()).collect();
+    let (layout, files) = super::arrange(instances);
+    let locate = |uid: &str| files.get(uid).cloned();
+    plan_study(&layout, &metas, &locate)
+}
+
 /// The plan of a stored study, before it is analysed.
 pub fn plan_study(
     layout: &StudyLayout,

@@ -13,7 +13,7 @@ use ctaflow::phantom::tube::PhantomSpec;
 use crate::support::app::{App, temp_dir};
 use crate::support::browser::Driver;
 use crate::support::peers::peer;
-use crate::support::studies::{BOUNDARY, related_body};
+use crate::support::studies::stow;
 
 #[tokio::test]
 async fn the_dashboard_plans_a_protocol_and_a_stored_study() {
@@ -155,18 +155,8 @@ async fn store_a_study(app: &App) -> String {
         .iter()
         .map(|p| std::fs::read(p).unwrap())
         .collect();
-    let ct = format!("multipart/related; type=\"application/dicom\"; boundary={BOUNDARY}");
     for chunk in files.chunks(200) {
-        let res = app
-            .send(
-                Method::POST,
-                "/dicomweb/studies",
-                &[],
-                "",
-                Some((&ct, related_body(chunk))),
-                app.token.as_deref(),
-            )
-            .await;
+        let res = stow(app, chunk).await;
         assert_eq!(res.status, 200, "{}", res.text);
     }
     r.study().study_uid()

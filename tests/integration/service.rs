@@ -575,7 +575,7 @@ async fn the_planner_answers_over_http_as_on_the_command_line() {
 #[tokio::test]
 async fn a_stored_studys_protocol_is_read_from_its_dicom_and_images_and_planned() {
     use crate::support::fixtures::retag;
-    use crate::support::studies::{BOUNDARY, related_body};
+    use crate::support::studies::stow;
     use ctaflow::phantom::render::{RenderSpec, Renderer};
     use ctaflow::phantom::tube::PhantomSpec;
     use dicom_core::VR;
@@ -606,18 +606,8 @@ async fn a_stored_studys_protocol_is_read_from_its_dicom_and_images_and_planned(
     }
     let files: Vec<Vec<u8>> = paths.iter().map(|p| std::fs::read(p).unwrap()).collect();
     let app = App::start(&["--workers", "1"]);
-    let ct = format!("multipart/related; type=\"application/dicom\"; boundary={BOUNDARY}");
     for chunk in files.chunks(200) {
-        let res = app
-            .send(
-                Method::POST,
-                "/dicomweb/studies",
-                &[],
-                "",
-                Some((&ct, related_body(chunk))),
-                None,
-            )
-            .await;
+        let res = stow(&app, chunk).await;
         assert_eq!(res.status, 200, "{}", res.text);
     }
     let uid = r.study().study_uid();

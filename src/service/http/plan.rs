@@ -8,7 +8,7 @@ use axum::extract::rejection::BytesRejection;
 use axum::extract::{Path, State};
 use axum::http::StatusCode;
 
-use crate::pipeline::protocol::{StudyPlan, StudyPlanError, plan_study};
+use crate::pipeline::protocol::{StudyPlan, StudyPlanError, plan_instances};
 use crate::plan::{self, Plan, PlanError, Protocol};
 use crate::service::error::{ApiResult, Problem};
 use crate::service::http::analyses::{body_bytes, parse_json};
@@ -50,14 +50,9 @@ pub async fn study(
     if instances.is_empty() {
         return Err(Problem::not_found(format!("no study with UID '{uid}'")));
     }
-    let planned = tokio::task::spawn_blocking(move || {
-        let metas: Vec<_> = instances.iter().map(|(m, _)| m.clone()).collect();
-        let (layout, files) = crate::pipeline::arrange(instances);
-        let locate = |uid: &str| files.get(uid).cloned();
-        plan_study(&layout, &metas, &locate)
-    })
-    .await
-    .map_err(|_| Problem::internal())?;
+    let planned = tokio::task::spawn_blocking(move || plan_instances(instances))
+        .await
+        .map_err(|_| Problem::internal())?;
     planned.map(Json).map_err(|e| match e {
         StudyPlanError::Incomplete(_) => Problem::new(StatusCode::CONFLICT, e.to_string()),
         StudyPlanError::Input(i) => Problem::invalid(&i),
